@@ -1,0 +1,102 @@
+"""Command line: ``dqverify verify SPEC [--out DIR]``.
+
+Exit codes: 0 the specification holds from the initial state (and the
+simulation of the real dynamics confirms it); 1 unrealizable or violated;
+2 bad input or usage; 3 inconclusive (the independent simulation check
+disagrees with the synthesized guarantee).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+from .errors import DQVerifyError
+
+__all__ = ["main"]
+
+EXIT_HOLDS, EXIT_VIOLATED, EXIT_BAD_INPUT, EXIT_INCONCLUSIVE = 0, 1, 2, 3
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # usage errors exit 2 with a message, as argparse does
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_BAD_INPUT, f"dqverify: error: {message}\n")
+
+
+def _parser():
+    p = _Parser(prog="dqverify", description="Symbolic abstractions with dynamic quantization "
+                                             "and correct-by-construction controllers.")
+    sub = p.add_subparsers(dest="command", required=True)
+    v = sub.add_parser("verify", help="build, synthesize, model-check and simulate a spec file")
+    v.add_argument("spec", help="path to a spec file (TOML)")
+    v.add_argument("--out", default=None, help="output folder (default: out/<spec name>)")
+    v.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
+    v.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
+    return p
+
+
+def _verify(args) -> int:
+    from .pipeline import solve
+    from .report import build_report, summary
+    from .simulate import simulate, write_csv
+    from .spec import load_spec
+
+    t0 = time.perf_counter()
+    problem = load_spec(args.spec)
+    out = Path(args.out) if args.out else Path("out") / problem.name
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise _BadUsage(f"cannot create the output folder {out}: {e.strerror}")
+    sol = solve(problem)
+    traj = None
+    if sol.realizable:
+        t = time.perf_counter()
+        traj = simulate(sol)
+        sol.timings["simulation_s"] = time.perf_counter() - t
+        write_csv(out / "trajectory.csv", traj, problem.system.state_names,
+                  problem.system.input_names)
+    sol.controller.save(out / "controller.npz")
+    files = {"controller": str(out / "controller.npz"), "report": str(out / "report.json")}
+    if traj is not None:
+        files["trajectory"] = str(out / "trajectory.csv")
+    sol.timings["wall_s"] = time.perf_counter() - t0
+    rep = build_report(sol, traj, files)
+    (out / "report.json").write_text(json.dumps(rep, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(rep, indent=2))
+    else:
+        print(summary(rep))
+        print(f"  wrote {out}/report.json, controller.npz" + (", trajectory.csv" if traj else ""))
+    if sol.realizable is None or not sol.realizable:
+        return EXIT_VIOLATED if sol.realizable is False else EXIT_INCONCLUSIVE
+    if not traj.ok:
+        return EXIT_INCONCLUSIVE
+    return EXIT_HOLDS
+
+
+class _BadUsage(Exception):
+    pass
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    if not getattr(args, "quiet", False):
+        logging.basicConfig(level=logging.INFO, stream=sys.stderr,
+                            format="dqverify: %(message)s")
+    try:
+        if args.command == "verify":
+            return _verify(args)
+    except (DQVerifyError, _BadUsage) as e:
+        print(f"dqverify: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

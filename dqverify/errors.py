@@ -1,0 +1,64 @@
+"""One exception root for dqverify.
+
+Bad input (``...Error`` subclasses that also derive from :class:`ValueError`)
+is kept apart from "no solution" outcomes, which are results, not exceptions.
+"""
+
+__all__ = [
+    "DQVerifyError",
+    "InvalidSpec",
+    "ExpressionError",
+    "FormulaError",
+    "UnsupportedFormula",
+    "KernelError",
+    "EnclosureError",
+]
+
+
+class DQVerifyError(Exception):
+    """Root of every exception raised by dqverify."""
+
+
+class InvalidSpec(DQVerifyError, ValueError):
+    """A specification file (or the equivalent Python input) is malformed.
+
+    ``file`` and ``key`` name where the problem is; the message says what was
+    expected.
+    """
+
+    def __init__(self, message, *, file=None, key=None):
+        self.file = file
+        self.key = key
+        where = ""
+        if file is not None:
+            where += f"{file}: "
+        if key is not None:
+            where += f"[{key}] "
+        super().__init__(where + message)
+
+
+class ExpressionError(DQVerifyError, ValueError):
+    """An expression of the safe expression language could not be parsed."""
+
+    def __init__(self, message, *, text=None, column=None):
+        self.text = text
+        self.column = column
+        if text is not None and column is not None:
+            message = f"{message} (column {column})\n  {text}\n  {' ' * (column - 1)}^"
+        super().__init__(message)
+
+
+class FormulaError(ExpressionError):
+    """A temporal formula could not be parsed or names an unknown set."""
+
+
+class UnsupportedFormula(DQVerifyError, ValueError):
+    """The formula parses but lies outside the fragments dqverify solves."""
+
+
+class KernelError(DQVerifyError, RuntimeError):
+    """A casadi expression could not be compiled into a batch kernel."""
+
+
+class EnclosureError(DQVerifyError, ArithmeticError):
+    """A sound enclosure (interval bound, a priori enclosure) could not be found."""

@@ -1,0 +1,126 @@
+"""Uniform grids of cells, with SCOTS v0.2's exact conventions.
+
+Grid points are integer multiples of η counted from 0 (not from the lower
+bound); the cells are the boxes point ± η/2. Per dimension, with
+δ = η/10¹⁰ and s = sign,
+
+    first = s(lb)·llround(|lb|/η + s(lb)(0.5 − δ))·η
+    last  = s(ub)·llround(|ub|/η − s(ub)(0.5 − δ))·η
+
+Cell ids are row-major with dimension 0 fastest: id = Σ_k c_k·NN_k with
+NN_0 = 1, NN_k = NN_{k−1}·N_{k−1}, as SCOTS's ``UniformGrid``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InvalidSpec
+
+__all__ = ["UniformGrid", "llround"]
+
+
+def llround(x: float) -> int:
+    """C's llround: round half away from zero (exact for |x| < 2**52)."""
+    a = abs(x)
+    r = math.floor(a)
+    if a - r >= 0.5:
+        r += 1
+    return int(r) if x >= 0 else -int(r)
+
+
+def _sign(v):
+    return int(v > 0) - int(v < 0)
+
+
+@dataclass(frozen=True, eq=False)
+class UniformGrid:
+    """A uniform grid: ``first`` (n,), ``eta`` (n,), ``npts`` (n,) int."""
+
+    first: np.ndarray
+    eta: np.ndarray
+    npts: np.ndarray
+
+    @classmethod
+    def scots(cls, lb, ub, eta) -> "UniformGrid":
+        """The grid SCOTS v0.2 lays over the box [lb, ub] with spacing eta."""
+        lb, ub, eta = (np.asarray(v, dtype=np.float64).ravel() for v in (lb, ub, eta))
+        if not (len(lb) == len(ub) == len(eta)):
+            raise InvalidSpec("lower, upper and eta must have the same length")
+        first = np.empty_like(lb)
+        npts = np.empty(len(lb), dtype=np.int64)
+        for k in range(len(lb)):
+            if not eta[k] > 0:
+                raise InvalidSpec(f"eta[{k}] must be positive, got {eta[k]}")
+            if lb[k] > ub[k]:
+                raise InvalidSpec(f"lower[{k}] = {lb[k]} exceeds upper[{k}] = {ub[k]}")
+            d = eta[k] / 1e10
+            sl, su = _sign(lb[k]), _sign(ub[k])
+            nl = llround(abs(lb[k]) / eta[k] + sl * (0.5 - d))
+            nu = llround(abs(ub[k]) / eta[k] - su * (0.5 - d))
+            npts[k] = su * nu - sl * nl + 1
+            first[k] = float(sl) * float(nl) * eta[k]
+            if npts[k] < 1:
+                raise InvalidSpec(f"dimension {k}: no grid point lies in [{lb[k]}, {ub[k]}]")
+        return cls(first, eta.copy(), npts)
+
+    @property
+    def n(self) -> int:
+        return len(self.eta)
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.npts))
+
+    @property
+    def last(self) -> np.ndarray:
+        return self.first + self.eta * (self.npts - 1)
+
+    @property
+    def strides(self) -> np.ndarray:
+        nn = np.ones(self.n, dtype=np.int64)
+        for k in range(1, self.n):
+            nn[k] = nn[k - 1] * self.npts[k - 1]
+        return nn
+
+    def coords(self, ids) -> np.ndarray:
+        """Integer coordinates (P, n) of cell ids."""
+        ids = np.asarray(ids, dtype=np.int64)
+        out = np.empty(ids.shape + (self.n,), dtype=np.int64)
+        rest = ids.copy()
+        for k in range(self.n - 1, -1, -1):
+            s = self.strides[k]
+            out[..., k] = rest // s
+            rest = rest - out[..., k] * s
+        return out
+
+    def centres(self, ids=None) -> np.ndarray:
+        """Cell centres (P, n), computed as SCOTS's ``itox``."""
+        if ids is None:
+            ids = np.arange(self.size)
+        c = self.coords(ids)
+        return self.first + c * self.eta
+
+    def axis(self, k) -> np.ndarray:
+        return self.first[k] + np.arange(self.npts[k]) * self.eta[k]
+
+    def locate(self, x) -> np.ndarray:
+        """Cell ids of points (P, n) as SCOTS's ``xtoi``; -1 outside the grid."""
+        x = np.atleast_2d(np.asarray(x, dtype=np.float64))
+        ids = np.zeros(len(x), dtype=np.int64)
+        ok = np.ones(len(x), dtype=bool)
+        for k in range(self.n):
+            d = x[:, k] - self.first[k]
+            h = self.eta[k] / 2.0
+            ok &= (d > -h) & (d < self.npts[k] * self.eta[k] + h)
+            c = np.floor((d + h) / self.eta[k]).astype(np.int64)
+            ok &= (c >= 0) & (c < self.npts[k])
+            ids += np.clip(c, 0, self.npts[k] - 1) * self.strides[k]
+        return np.where(ok, ids, -1)
+
+    def to_dict(self) -> dict:
+        return {"first": self.first.tolist(), "eta": self.eta.tolist(),
+                "npts": self.npts.tolist()}

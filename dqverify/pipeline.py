@@ -1,0 +1,157 @@
+"""The one-direction pipeline: Problem → kernels → abstraction → controller.
+
+:func:`solve` runs the stages and returns a :class:`Solution`;
+:func:`dqverify.simulate.simulate` then checks the controller on the real
+dynamics. Stage timings are measured here; long stages log progress
+(``logging`` at INFO; the CLI prints it on stderr).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .abstraction import GrowthSpec, TransitionBoxes, build_uniform
+from .controller import Controller
+from .formula import label
+from .grid import UniformGrid
+from .growth import auto_growth_table
+from .kernels import compile_kernels
+from .synthesis import predecessor_index, reach, reach_allowed, safety
+
+__all__ = ["Solution", "solve", "cell_masks"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Solution:
+    problem: object
+    grid: UniformGrid
+    inputs: np.ndarray
+    kernels: object
+    boxes: TransitionBoxes
+    controller: Controller
+    inner: dict
+    outer: dict
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def initial_cell(self):
+        p = self.problem
+        return None if p.initial is None else self.controller.cell(p.initial)
+
+    @property
+    def realizable(self):
+        c = self.initial_cell
+        if c is None:
+            return None
+        return bool(c >= 0 and self.controller.winning[c])
+
+
+def cell_masks(sets: dict, grid: UniformGrid):
+    """``inner`` and ``outer`` masks of every named set on ``grid``."""
+    inner = {k: s.inner(grid) for k, s in sets.items()}
+    outer = {k: s.outer(grid) for k, s in sets.items()}
+    return inner, outer
+
+
+def input_lattice(problem) -> np.ndarray:
+    ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
+    return ig.centres()
+
+
+def solve(problem) -> Solution:
+    """Build the uniform abstraction of ``problem`` and synthesize its controller."""
+    t_start = time.perf_counter()
+    timings = {}
+    grid = UniformGrid.scots(problem.state_lower, problem.state_upper, problem.state_eta)
+    inputs = input_lattice(problem)
+    log.info("grid %s = %d cells, %d inputs", "x".join(map(str, grid.npts)), grid.size, len(inputs))
+
+    t = time.perf_counter()
+    kern = compile_kernels(problem.system, problem.growth_kind, problem.growth_fn)
+    kern.warm_up()
+    _warm_static_kernels()
+    timings["compile_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    inner, outer = cell_masks(problem.sets, grid)
+    excluded = np.zeros(grid.size, dtype=bool)
+    for name in problem.exclude:
+        excluded |= outer[name]
+    auto_table = None
+    if problem.growth_kind == "auto":
+        z = grid.eta / 1e10
+        auto_table = auto_growth_table(problem.system, grid.first, grid.last, inputs,
+                                       problem.tau, grid.eta / 2.0 + z)
+    growth = GrowthSpec(problem.growth_kind, problem.growth_depends_on_state)
+    boxes = build_uniform(problem.system, kern, grid, inputs, problem.tau, problem.substeps,
+                          growth, excluded=excluded, auto_table=auto_table)
+    timings["abstraction_s"] = time.perf_counter() - t
+    log.info("abstraction: %d transitions in %.3f s", boxes.n_transitions, timings["abstraction_s"])
+
+    t = time.perf_counter()
+    ctrl = synthesize(problem.task, boxes, inner, outer)
+    timings["synthesis_s"] = time.perf_counter() - t
+    log.info("synthesis (%s): domain %d cells in %.3f s", problem.task.kind, ctrl.domain_size,
+             timings["synthesis_s"])
+    timings["total_s"] = time.perf_counter() - t_start
+    return Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings)
+
+
+def synthesize(task, boxes: TransitionBoxes, inner: dict, outer: dict) -> Controller:
+    """Solve the game of ``task`` (a :class:`dqverify.formula.Task`) on ``boxes``."""
+    N, M = boxes.n_cells, boxes.n_inputs
+    idx = predecessor_index(boxes)
+    grid, inputs = boxes.grid, boxes.inputs
+    if task.kind == "safety":
+        safe = label(task.stay, inner, outer, N)
+        res = safety(boxes, safe, index=idx)
+        allowed = res.good.reshape(N, M)
+        choice = np.where(allowed.any(axis=1), np.argmax(allowed, axis=1), -1).astype(np.int32)
+        return Controller(grid, inputs, "safety", res.winning, allowed, choice)
+    goal = label(task.goal, inner, outer, N)
+    if task.kind in ("reach", "until"):
+        domain = None if task.kind == "reach" else label(task.stay, inner, outer, N)
+        res = reach(boxes, goal, domain=domain, index=idx)
+        allowed = reach_allowed(boxes, res)
+        return Controller(grid, inputs, task.kind, res.winning, allowed, res.choice,
+                          res.value, goal)
+    if task.kind == "reach_safe":
+        inv = safety(boxes, label(task.stay, inner, outer, N), index=idx)
+        goal_in = goal & inv.winning
+        res = reach(boxes, goal_in, domain=inv.winning, pair_ok=inv.good, index=idx)
+        allowed = reach_allowed(boxes, res, pair_ok=inv.good)
+        return Controller(grid, inputs, "reach_safe", res.winning, allowed, res.choice,
+                          res.value, goal_in, inv.good.reshape(N, M))
+    raise AssertionError(f"unknown task kind {task.kind}")
+
+
+_WARM = False
+
+
+def _warm_static_kernels():
+    """Compile (or load from numba's cache) the package's own kernels once."""
+    global _WARM
+    if _WARM:
+        return
+    from .sets import Box, NamedSet
+    from .abstraction import _box_kernel, _count_transitions
+    g = UniformGrid.scots([0.0], [1.0], [0.5])
+    lo = np.zeros((g.size, 1), dtype=np.int16)
+    hi = np.zeros((g.size, 1), dtype=np.int16)
+    tab = np.zeros((g.size, 1, 1))
+    _box_kernel(0, g.size, 1, g.strides, g.npts, g.first, g.eta, g.eta / 1e10, g.last,
+                np.zeros(1, bool), g.strides, 0, tab, tab, True, np.zeros(g.size, bool), lo, hi)
+    _count_transitions(lo, hi)
+    tb = TransitionBoxes(g, np.zeros((1, 1)), lo, hi, np.zeros(g.size, bool))
+    idx = predecessor_index(tb)
+    r = reach(tb, np.array([True, False, False]), index=idx)
+    reach_allowed(tb, r)
+    safety(tb, np.ones(g.size, bool), index=idx)
+    NamedSet("s", (Box((0.0,), (1.0,)),)).inner(g)
+    _WARM = True

@@ -1,0 +1,83 @@
+"""Reports of a verification run: a JSON-ready dict and a short text summary."""
+
+from __future__ import annotations
+
+import resource
+import sys
+
+__all__ = ["peak_memory_mb", "build_report", "summary"]
+
+
+def peak_memory_mb() -> float:
+    """Peak resident memory of this process in MB (``ru_maxrss``)."""
+    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return r / (1024.0 * 1024.0) if sys.platform == "darwin" else r / 1024.0
+
+
+def build_report(sol, traj=None, files=None) -> dict:
+    p = sol.problem
+    ctrl = sol.controller
+    domain = int(ctrl.winning.sum())
+    goal_in = int((ctrl.winning & ctrl.goal).sum()) if ctrl.goal is not None else 0
+    rep = {
+        "spec": p.name,
+        "file": p.file,
+        "formula": str(p.formula),
+        "task": p.task.kind,
+        "semantics": p.semantics,
+        "abstraction": "uniform",
+        "growth_bound": p.growth_kind,
+        "grid": {"npts": sol.grid.npts.tolist(), "first": sol.grid.first.tolist(),
+                 "eta": sol.grid.eta.tolist()},
+        "states": int(sol.grid.size),
+        "inputs": int(len(sol.inputs)),
+        "excluded_cells": int(sol.boxes.excluded.sum()),
+        "enabled_pairs": int((sol.boxes.lo[:, 0] >= 0).sum()),
+        "transitions": int(sol.boxes.n_transitions),
+        "domain_size": domain,
+        "goal_cells_in_domain": goal_in,
+        "domain_size_without_goal": domain - goal_in,
+        "initial": None if p.initial is None else [float(v) for v in p.initial],
+        "initial_cell": sol.initial_cell,
+        "realizable": sol.realizable,
+        "timings": {k: round(v, 6) for k, v in sol.timings.items()},
+        "peak_memory_mb": round(peak_memory_mb(), 1),
+        "kernel_backend": sol.kernels.backend,
+    }
+    if traj is not None:
+        rep["simulation"] = {
+            "steps": int(traj.steps),
+            "reached_goal": bool(traj.reached),
+            "ok": bool(traj.ok),
+            "violations": [{"t": t, "state": x} for t, x in traj.violations[:20]],
+            "abstraction_consistent": bool(traj.abstraction_consistent),
+            "reason": traj.reason,
+            "final_state": traj.states[-1].tolist(),
+        }
+    if files:
+        rep["files"] = files
+    return rep
+
+
+def summary(rep: dict) -> str:
+    t = rep["timings"]
+    lines = [
+        f"{rep['spec']}: {rep['formula']}  [{rep['task']}, {rep['semantics']} semantics]",
+        f"  abstraction: {rep['states']} states x {rep['inputs']} inputs, "
+        f"{rep['transitions']} transitions ({t.get('abstraction_s', 0):.3f} s)",
+        f"  synthesis:   winning domain {rep['domain_size']} states "
+        f"({rep['goal_cells_in_domain']} goal) ({t.get('synthesis_s', 0):.3f} s)",
+    ]
+    if rep["realizable"] is None:
+        lines.append("  no initial state given: no verdict for a run")
+    else:
+        lines.append(f"  initial state {rep['initial']}: "
+                     + ("in the winning domain" if rep["realizable"] else "NOT in the winning domain"))
+    sim = rep.get("simulation")
+    if sim:
+        lines.append(f"  simulation of the real dynamics: {sim['steps']} steps, "
+                     + ("goal reached, " if sim["reached_goal"] else "")
+                     + ("no violation" if sim["ok"] else f"FAILED ({sim['reason'] or 'violation'})"))
+    lines.append(f"  total {t.get('total_s', 0):.3f} s (kernel compile/load {t.get('compile_s', 0):.3f} s), "
+                 f"peak memory {rep['peak_memory_mb']} MB")
+    return "\n".join(lines)

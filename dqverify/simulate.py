@@ -1,0 +1,130 @@
+"""Closed-loop simulation of the real dynamics under a synthesized controller.
+
+This is the independent check on the concrete system: the state is
+integrated with RK4 at ``simulation.substeps`` steps per sampling period
+(finer than the abstraction's), the controller is queried only at sampling
+instants with the cell of the measured state, and the specification's state
+predicates are checked at ``check_points`` instants inside every period (not
+only at samples). Each sample is also checked against the abstraction: the
+new cell must be one of the abstract successors of (cell, input) — a direct
+test of the growth bound along the run.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .formula import holds_at
+
+__all__ = ["Trajectory", "simulate", "write_csv"]
+
+
+@dataclass
+class Trajectory:
+    times: np.ndarray
+    states: np.ndarray  # (K+1, n)
+    inputs: np.ndarray  # (K, m)
+    cells: np.ndarray  # (K+1,)
+    reached: bool = False
+    ok: bool = True
+    violations: list = field(default_factory=list)
+    abstraction_consistent: bool = True
+    reason: str = ""
+
+    @property
+    def steps(self):
+        return len(self.inputs)
+
+
+def _point_in(sets, x):
+    return {name: bool(s.contains(x)[0]) for name, s in sets.items()}
+
+
+def simulate(solution, x0=None, max_steps=None) -> Trajectory:
+    """Simulate the closed loop from ``x0`` (default: the spec's initial state)."""
+    p = solution.problem
+    ctrl = solution.controller
+    task = p.task
+    x = np.asarray(p.initial if x0 is None else x0, dtype=float).copy()
+    max_steps = p.max_steps if max_steps is None else max_steps
+    checks = p.sim_check_points
+    sub = max(1, p.sim_substeps // checks)
+    h_tau = p.tau / checks
+    M = len(solution.inputs)
+    states, inputs, cells, times = [x.copy()], [], [], [0.0]
+    violations = []
+    consistent = True
+    phase = 0
+    reached = False
+    stay = task.stay
+
+    def goal_here(pt):
+        return task.goal is not None and holds_at(task.goal, _point_in(p.sets, pt))
+
+    def stay_here(pt):
+        return stay is None or holds_at(stay, _point_in(p.sets, pt))
+
+    reason = ""
+    c = ctrl.cell(x)
+    cells.append(c)
+    if not stay_here(x) and not goal_here(x):
+        violations.append((0.0, x.tolist()))
+    reach_kind = task.kind != "safety"
+    for k in range(max_steps):
+        if reach_kind and phase == 0 and goal_here(x):
+            reached = True
+            if task.kind != "reach_safe":
+                break
+            phase = 1
+        if c < 0 or (phase == 0 and not ctrl.winning[c]):
+            reason = "the state left the winning domain"
+            break
+        j = ctrl.pick(c, phase)
+        if j < 0:
+            reason = "no allowed input at the current cell"
+            break
+        u = solution.inputs[j]
+        succ = solution.boxes.successors(c, j)
+        xs = x
+        for s in range(checks):
+            xs = solution.kernels.post(xs[None], u[None], h_tau, sub)[0]
+            if not stay_here(xs):
+                violations.append((times[-1] + (s + 1) * h_tau, xs.tolist()))
+        x = xs
+        c_new = ctrl.cell(x)
+        if c_new not in succ:
+            consistent = False
+        inputs.append(u.copy())
+        states.append(x.copy())
+        times.append((k + 1) * p.tau)
+        cells.append(c_new)
+        c = c_new
+    else:
+        if reach_kind and phase == 0 and goal_here(x):
+            reached = True
+    if reach_kind and not reached and not reason:
+        reason = f"goal not reached within {max_steps} steps"
+    ok = not violations and not reason
+    traj = Trajectory(np.array(times), np.array(states), np.array(inputs).reshape(-1, p.system.m),
+                      np.array(cells[1:]), reached, ok, violations, consistent, reason)
+    return traj
+
+
+def write_csv(path, traj: Trajectory, state_names, input_names, extra=None):
+    """``t``, states, inputs (blank on the last row), one row per sampling instant."""
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        cols = ["t", *state_names, *input_names] + (list(extra) if extra else [])
+        w.writerow(cols)
+        for k, t in enumerate(traj.times):
+            row = [repr(float(t))] + [repr(float(v)) for v in traj.states[k]]
+            if k < len(traj.inputs):
+                row += [repr(float(v)) for v in traj.inputs[k]]
+            else:
+                row += [""] * len(input_names)
+            if extra:
+                row += [extra[c][k] for c in extra]
+            w.writerow(row)

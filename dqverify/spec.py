@@ -1,0 +1,331 @@
+"""Spec files (TOML) → validated :class:`Problem`.
+
+Every key is checked; an error names the file, the key and what was
+expected (:class:`~dqverify.errors.InvalidSpec`). The file format is
+documented in ``docs/spec-format.md``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .errors import ExpressionError, FormulaError, InvalidSpec
+from .expr import parse_expression
+from .formula import classify, parse_formula
+from .errors import UnsupportedFormula
+from .sets import Box, NamedSet
+from .system import ControlSystem
+
+__all__ = ["Problem", "load_spec", "parse_spec"]
+
+_IDENT = re.compile(r"^[A-Za-z_][A-Za-z_0-9]*$")
+_RESERVED = {"X", "F", "G", "U", "R", "true", "false", "pi", "e", "tau"}
+
+_TOP_KEYS = {"name", "description", "system", "sampling", "state_space", "input_space",
+             "growth_bound", "sets", "specification", "abstraction", "simulation"}
+
+
+@dataclass
+class Problem:
+    """Everything a run needs, validated."""
+
+    name: str
+    file: str
+    system: ControlSystem
+    tau: float
+    substeps: int
+    state_lower: np.ndarray
+    state_upper: np.ndarray
+    state_eta: np.ndarray
+    input_lower: np.ndarray
+    input_upper: np.ndarray
+    input_eta: np.ndarray
+    growth_kind: str
+    growth_fn: object  # casadi Function (r, x, u) or None
+    growth_depends_on_state: tuple
+    sets: dict
+    formula: object
+    formula_text: str
+    task: object
+    exclude: tuple = ()
+    semantics: str = "refinement"
+    initial: np.ndarray | None = None
+    max_steps: int = 1000
+    sim_substeps: int = 10
+    sim_check_points: int = 10
+    description: str = ""
+    raw: dict = field(default_factory=dict, repr=False)
+
+
+class _V:
+    """Validation helpers bound to one file."""
+
+    def __init__(self, file):
+        self.file = file
+
+    def fail(self, key, msg):
+        raise InvalidSpec(msg, file=self.file, key=key)
+
+    def table(self, d, key, required=True):
+        if key not in d:
+            if required:
+                self.fail(key, "missing table")
+            return {}
+        v = d[key]
+        if not isinstance(v, dict):
+            self.fail(key, f"expected a table, got {type(v).__name__}")
+        return v
+
+    def keys(self, d, prefix, allowed, required=()):
+        for k in d:
+            if k not in allowed:
+                import difflib
+                hint = difflib.get_close_matches(k, list(allowed), n=1)
+                extra = f"; did you mean {hint[0]!r}?" if hint else ""
+                self.fail(f"{prefix}{k}", f"unknown key{extra} (allowed: {', '.join(sorted(allowed))})")
+        for k in required:
+            if k not in d:
+                self.fail(f"{prefix}{k}", "missing required key")
+
+    def number(self, d, key, full, *, positive=False, integer=False, default=None):
+        if key not in d:
+            if default is not None:
+                return default
+            self.fail(full, "missing required key")
+        v = d[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(full, f"expected a number, got {v!r}")
+        if integer and not (isinstance(v, int) or float(v).is_integer()):
+            self.fail(full, f"expected an integer, got {v!r}")
+        if not math.isfinite(v):
+            self.fail(full, f"expected a finite number, got {v!r}")
+        if positive and not v > 0:
+            self.fail(full, f"expected a positive number, got {v!r}")
+        return int(v) if integer else float(v)
+
+    def vector(self, d, key, full, n, *, positive=False):
+        if key not in d:
+            self.fail(full, "missing required key")
+        v = d[key]
+        if not isinstance(v, list) or len(v) != n:
+            self.fail(full, f"expected a list of {n} numbers, got {v!r}")
+        out = []
+        for i, x in enumerate(v):
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                self.fail(f"{full}[{i}]", f"expected a finite number, got {x!r}")
+            if positive and not x > 0:
+                self.fail(f"{full}[{i}]", f"expected a positive number, got {x!r}")
+            out.append(float(x))
+        return np.array(out)
+
+    def names(self, d, key, full):
+        if key not in d:
+            self.fail(full, "missing required key")
+        v = d[key]
+        if not isinstance(v, list) or not v or not all(isinstance(s, str) for s in v):
+            self.fail(full, f"expected a non-empty list of names, got {v!r}")
+        for s in v:
+            if not _IDENT.match(s) or s in _RESERVED:
+                self.fail(full, f"{s!r} is not a usable name (identifier, not one of "
+                                f"{', '.join(sorted(_RESERVED))})")
+        if len(set(v)) != len(v):
+            self.fail(full, f"duplicate names in {v!r}")
+        return tuple(v)
+
+    def expr(self, text, full, env):
+        if not isinstance(text, str):
+            self.fail(full, f"expected an expression string, got {text!r}")
+        try:
+            return parse_expression(text, env)
+        except ExpressionError as e:
+            self.fail(full, str(e))
+
+
+def load_spec(path) -> Problem:
+    """Read and validate a spec file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise InvalidSpec(f"cannot read the file: {e.strerror}", file=str(path)) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InvalidSpec(f"not valid TOML: {e}", file=str(path)) from None
+    return parse_spec(data, file=str(path))
+
+
+def parse_spec(data: dict, file: str = "<spec>") -> Problem:
+    """Validate a spec given as a dict (the parsed TOML)."""
+    v = _V(file)
+    v.keys(data, "", _TOP_KEYS, ("system", "sampling", "state_space", "input_space",
+                                 "specification"))
+    name = data.get("name", Path(file).stem)
+    if not isinstance(name, str):
+        v.fail("name", f"expected a string, got {name!r}")
+
+    # -- system ------------------------------------------------------------
+    sysd = v.table(data, "system")
+    v.keys(sysd, "system.", {"states", "inputs", "parameters", "definitions", "dynamics"},
+           ("states", "inputs", "dynamics"))
+    states = v.names(sysd, "states", "system.states")
+    inputs = v.names(sysd, "inputs", "system.inputs")
+    if set(states) & set(inputs):
+        v.fail("system.inputs", f"names shared with the states: {sorted(set(states) & set(inputs))}")
+    n, m = len(states), len(inputs)
+    x = ca.SX.sym("x", n)
+    u = ca.SX.sym("u", m)
+    env = {s: x[k] for k, s in enumerate(states)}
+    env.update({s: u[k] for k, s in enumerate(inputs)})
+    params = {}
+    pd = v.table(sysd, "parameters", required=False)
+    for k, val in pd.items():
+        full = f"system.parameters.{k}"
+        if not _IDENT.match(k) or k in _RESERVED or k in env:
+            v.fail(full, "parameter names must be identifiers distinct from states, inputs and "
+                         f"the reserved names {', '.join(sorted(_RESERVED))}")
+        params[k] = v.number(pd, k, full)
+        env[k] = params[k]
+    dd = v.table(sysd, "definitions", required=False)
+    for k, text in dd.items():
+        full = f"system.definitions.{k}"
+        if not _IDENT.match(k) or k in _RESERVED or k in env:
+            v.fail(full, "definition names must be new identifiers")
+        env[k] = v.expr(text, full, env)
+    dyn = v.table(sysd, "dynamics")
+    v.keys(dyn, "system.dynamics.", set(states), states)
+    f = ca.vertcat(*[v.expr(dyn[s], f"system.dynamics.{s}", env) for s in states])
+    system = ControlSystem(x, u, f, states, inputs, params)
+
+    # -- sampling ------------------------------------------------------------
+    samp = v.table(data, "sampling")
+    v.keys(samp, "sampling.", {"tau", "substeps"}, ("tau",))
+    tau = v.number(samp, "tau", "sampling.tau", positive=True)
+    substeps = v.number(samp, "substeps", "sampling.substeps", positive=True, integer=True,
+                        default=10)
+
+    # -- spaces --------------------------------------------------------------
+    def space(key, dim):
+        d = v.table(data, key)
+        v.keys(d, f"{key}.", {"lower", "upper", "eta"}, ("lower", "upper", "eta"))
+        lo = v.vector(d, "lower", f"{key}.lower", dim)
+        hi = v.vector(d, "upper", f"{key}.upper", dim)
+        eta = v.vector(d, "eta", f"{key}.eta", dim, positive=True)
+        for k in range(dim):
+            if lo[k] > hi[k]:
+                v.fail(f"{key}.lower[{k}]", f"lower bound {lo[k]} exceeds upper bound {hi[k]}")
+        return lo, hi, eta
+
+    slo, shi, seta = space("state_space", n)
+    ilo, ihi, ieta = space("input_space", m)
+
+    # -- growth bound --------------------------------------------------------
+    gbd = v.table(data, "growth_bound", required=False) or {"kind": "auto"}
+    v.keys(gbd, "growth_bound.", {"kind", "expressions"}, ("kind",))
+    kind = gbd["kind"]
+    if kind not in ("auto", "map", "ode"):
+        v.fail("growth_bound.kind", f"expected one of 'auto', 'map', 'ode', got {kind!r}")
+    gfn, gdep = None, tuple([False] * n)
+    if kind in ("map", "ode"):
+        exprs = v.table(gbd, "expressions")
+        rnames = [f"r_{s}" for s in states]
+        v.keys(exprs, "growth_bound.expressions.", set(rnames))
+        r = ca.SX.sym("r", n)
+        genv = dict(env)
+        genv.update({rn: r[k] for k, rn in enumerate(rnames)})
+        genv["tau"] = tau
+        rows = []
+        for k, rn in enumerate(rnames):
+            if rn in exprs:
+                rows.append(v.expr(exprs[rn], f"growth_bound.expressions.{rn}", genv))
+            else:  # map: unchanged; ode: zero derivative
+                rows.append(r[k] if kind == "map" else ca.SX(0))
+        g = ca.vertcat(*rows)
+        gfn = ca.Function("growth", [r, x, u], [g], ["r", "x", "u"], ["g"])
+        gdep = tuple(bool(b) for b in ca.which_depends(g, x, 1, False))
+
+    # -- sets ----------------------------------------------------------------
+    sets = {}
+    sd = v.table(data, "sets", required=False)
+    for sname, body in sd.items():
+        full = f"sets.{sname}"
+        if not _IDENT.match(sname) or sname in _RESERVED:
+            v.fail(full, f"set names must be identifiers, not one of {', '.join(sorted(_RESERVED))}")
+        if not isinstance(body, dict):
+            v.fail(full, "expected a table with key 'boxes'")
+        v.keys(body, f"{full}.", {"boxes"}, ("boxes",))
+        bl = body["boxes"]
+        if not isinstance(bl, list) or not bl:
+            v.fail(f"{full}.boxes", "expected a non-empty list of boxes, each a list of "
+                                   f"{n} entries [lo, hi] or \"any\"")
+        boxes = []
+        for bi, b in enumerate(bl):
+            bk = f"{full}.boxes[{bi}]"
+            if not isinstance(b, list) or len(b) != n:
+                v.fail(bk, f"expected {n} entries ([lo, hi] or \"any\"), got {b!r}")
+            lo, hi = [], []
+            for k, iv in enumerate(b):
+                if iv == "any":
+                    lo.append(-math.inf)
+                    hi.append(math.inf)
+                    continue
+                if (not isinstance(iv, list) or len(iv) != 2
+                        or any(isinstance(t, bool) or not isinstance(t, (int, float)) for t in iv)):
+                    v.fail(f"{bk}[{k}]", f"expected [lo, hi] or \"any\", got {iv!r}")
+                if iv[0] > iv[1]:
+                    v.fail(f"{bk}[{k}]", f"lower {iv[0]} exceeds upper {iv[1]}")
+                lo.append(float(iv[0]))
+                hi.append(float(iv[1]))
+            boxes.append(Box(tuple(lo), tuple(hi)))
+        sets[sname] = NamedSet(sname, tuple(boxes))
+
+    # -- specification -------------------------------------------------------
+    spec = v.table(data, "specification")
+    v.keys(spec, "specification.", {"formula", "initial"}, ("formula",))
+    ftext = spec["formula"]
+    try:
+        formula = parse_formula(ftext, sets.keys())
+        task = classify(formula)
+    except (FormulaError, UnsupportedFormula) as e:
+        v.fail("specification.formula", str(e))
+    initial = None
+    if "initial" in spec:
+        initial = v.vector(spec, "initial", "specification.initial", n)
+
+    # -- abstraction ---------------------------------------------------------
+    ab = v.table(data, "abstraction", required=False)
+    v.keys(ab, "abstraction.", {"semantics", "exclude"})
+    semantics = ab.get("semantics", "refinement")
+    if semantics not in ("refinement",):
+        v.fail("abstraction.semantics", f"expected 'refinement' (the bisimulation semantics comes "
+                                        f"with the dynamic abstraction), got {semantics!r}")
+    exclude = ab.get("exclude", [])
+    if not isinstance(exclude, list) or any(e not in sets for e in exclude):
+        v.fail("abstraction.exclude", f"expected a list of set names from {sorted(sets)}, "
+                                      f"got {exclude!r}")
+
+    # -- simulation ----------------------------------------------------------
+    sim = v.table(data, "simulation", required=False)
+    v.keys(sim, "simulation.", {"max_steps", "substeps", "check_points"})
+    max_steps = v.number(sim, "max_steps", "simulation.max_steps", positive=True, integer=True,
+                         default=1000)
+    sim_sub = v.number(sim, "substeps", "simulation.substeps", positive=True, integer=True,
+                       default=max(substeps, 10))
+    checks = v.number(sim, "check_points", "simulation.check_points", positive=True,
+                      integer=True, default=10)
+
+    return Problem(
+        name=name, file=file, system=system, tau=tau, substeps=substeps,
+        state_lower=slo, state_upper=shi, state_eta=seta,
+        input_lower=ilo, input_upper=ihi, input_eta=ieta,
+        growth_kind=kind, growth_fn=gfn, growth_depends_on_state=gdep,
+        sets=sets, formula=formula, formula_text=ftext, task=task, exclude=tuple(exclude),
+        semantics=semantics, initial=initial, max_steps=max_steps, sim_substeps=sim_sub,
+        sim_check_points=checks, description=str(data.get("description", "")), raw=data)
