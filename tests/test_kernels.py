@@ -1,0 +1,84 @@
+"""Compiled kernels equal casadi's own evaluation."""
+import casadi as ca
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from dqverify.expr import parse_expression
+from dqverify.kernels import compile_kernels
+from dqverify.system import ControlSystem
+
+
+def _rand_rows(rng, lo, hi, P):
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return lo + rng.random((P, len(lo))) * (hi - lo)
+
+
+@pytest.mark.parametrize("which", ["vehicle", "dcdc"])
+def test_post_equals_casadi(which, vehicle_problem, dcdc_problem):
+    p = vehicle_problem if which == "vehicle" else dcdc_problem
+    k = compile_kernels(p.system, p.growth_kind, p.growth_fn)
+    rng = np.random.default_rng(1)
+    X = _rand_rows(rng, p.state_lower, p.state_upper, 2000)
+    U = _rand_rows(rng, p.input_lower, p.input_upper, 2000)
+    if which == "dcdc":
+        U = np.round(U)  # the modes 1 and 2
+    Y = k.post(X, U, p.tau, p.substeps)
+    F = p.system.post_function(p.tau, p.substeps).map(len(X))
+    Yc = np.asarray(F(X.T, U.T)).T
+    assert np.max(np.abs(Y - Yc)) <= 1e-12
+    R0 = p.state_eta / 2
+    R = k.radius(R0, X, U, p.tau, p.substeps)
+    from dqverify.kernels import Kernels
+    Rc = Kernels(p.system, p.growth_kind, "casadi", None, p.growth_fn).radius(R0, X, U, p.tau,
+                                                                             p.substeps)
+    assert np.max(np.abs(R - Rc)) <= 1e-12
+
+
+def test_casadi_backend_matches(vehicle_problem, monkeypatch):
+    p = vehicle_problem
+    monkeypatch.setenv("DQVERIFY_KERNELS", "casadi")
+    kc = compile_kernels(p.system, p.growth_kind, p.growth_fn)
+    assert kc.backend == "casadi"
+    monkeypatch.delenv("DQVERIFY_KERNELS")
+    kn = compile_kernels(p.system, p.growth_kind, p.growth_fn)
+    X = np.array([[1.0, 2.0, 0.3], [5.0, 5.0, -2.0]])
+    U = np.array([[0.6, -0.3], [-0.9, 0.9]])
+    assert np.allclose(kc.post(X, U, 0.3, 10), kn.post(X, U, 0.3, 10), atol=1e-12, rtol=0)
+
+
+_FUNS = ["sin", "cos", "tanh", "atan", "exp"]
+
+
+@st.composite
+def small_expressions(draw, depth=3):
+    if depth == 0 or draw(st.booleans()):
+        return draw(st.sampled_from(["x0", "x1", "u0", "0.5", "2", "-1.25"]))
+    kind = draw(st.sampled_from(["bin", "fun", "ifelse"]))
+    a = draw(small_expressions(depth=depth - 1))
+    if kind == "fun":
+        return f"{draw(st.sampled_from(_FUNS))}({a})"
+    b = draw(small_expressions(depth=depth - 1))
+    if kind == "ifelse":
+        return f"if_else({a} < {b}, {a}, {b})"
+    return f"({a} {draw(st.sampled_from(['+', '-', '*']))} {b})"
+
+
+@given(small_expressions(), small_expressions())
+@settings(max_examples=25, deadline=None)
+def test_generated_kernel_equals_casadi(e0, e1):
+    x = ca.SX.sym("x", 2)
+    u = ca.SX.sym("u", 1)
+    env = {"x0": x[0], "x1": x[1], "u0": u[0]}
+    f = ca.vertcat(parse_expression(e0, env), parse_expression(e1, env))
+    s = ControlSystem(x, u, f, ("x0", "x1"), ("u0",))
+    k = compile_kernels(s)
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 1, (50, 2))
+    U = rng.uniform(-1, 1, (50, 1))
+    with np.errstate(all="ignore"):
+        Y = k.rhs(X, U)
+    Yc = s.evaluate(X, U)
+    finite = np.isfinite(Yc)
+    assert np.array_equal(finite, np.isfinite(Y))
+    assert np.allclose(Y[finite], Yc[finite], rtol=1e-12, atol=1e-12)
