@@ -8,7 +8,9 @@ import pytest
 
 from dqverify.cli import main
 from dqverify.controller import Controller
-from tests.conftest import SPECS
+from pathlib import Path
+
+SPECS = Path(__file__).resolve().parent.parent / "specs"
 
 SMALL = textwrap.dedent("""
     name = "integrator"
