@@ -143,7 +143,7 @@ def _index_dtype(grid):
 
 def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: float,
                   substeps: int, growth: GrowthSpec, *, excluded=None, auto_table=None,
-                  margin=None, use_invariance=True, chunk_pairs=1 << 18) -> TransitionBoxes:
+                  margin=None, use_invariance=True, chunk_pairs=1 << 20) -> TransitionBoxes:
     """Compute the successor boxes of every (cell, input) pair.
 
     Parameters
@@ -225,12 +225,12 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
         add_centre = np.zeros(n, dtype=bool)
         for c0 in range(0, N, cells_per_chunk):
             c1 = min(N, c0 + cells_per_chunk)
-            ids = np.arange(c0, c1)
-            XX = np.repeat(grid.centres(ids), M, axis=0)
-            UU = np.tile(inputs, (c1 - c0, 1))
-            post_tab = kernels.post(XX, UU, tau, substeps).reshape(c1 - c0, M, n)
-            rad_tab = rad_const if rad_const is not None else \
-                radius_rows(XX, UU).reshape(c1 - c0, M, n)
+            post_tab = kernels.post_cells(grid, c0, c1, inputs, tau, substeps)
+            if rad_const is not None:
+                rad_tab = rad_const
+            else:
+                XX = np.repeat(grid.centres(np.arange(c0, c1)), M, axis=0)
+                rad_tab = radius_rows(XX, np.tile(inputs, (c1 - c0, 1))).reshape(c1 - c0, M, n)
             _box_kernel(c0, c1, M, strides, grid.npts, grid.first, grid.eta, z, upper, add_centre,
                         strides, c0, post_tab, np.ascontiguousarray(rad_tab), rad_cellwise,
                         excluded, lo, hi)

@@ -116,6 +116,19 @@ def post_batch(X, U, h, nsub, out):
         y = rk4({row_x}, {row_u}, h, nsub)
 {store}
 """)
+    cell_x = "\n".join(f"        x{k} = first[{k}] + ((i // strides[{k}]) % npts[{k}]) * eta[{k}]"
+                       for k in range(n))
+    cell_u = ", ".join(f"U[j, {k}]" for k in range(m))
+    cell_store = "\n".join(f"            out[i - c0, j, {k}] = y[{k}]" for k in range(n))
+    parts.append(f"""
+@njit(cache=True, parallel=True)
+def post_cells(c0, c1, strides, npts, first, eta, U, h, nsub, out):
+    for i in prange(c0, c1):
+{cell_x}
+        for j in range(U.shape[0]):
+            y = rk4({", ".join(xs)}, {cell_u}, h, nsub)
+{cell_store}
+""")
     parts.append(f"""
 @njit(cache=True)
 def rhs_batch(X, U, out):
@@ -193,6 +206,22 @@ class Kernels:
             return out
         F = self.system.post_function(tau, substeps).map(len(X), "thread", 2)
         return np.asarray(F(X.T, U.T)).T.reshape(X.shape)
+
+    def post_cells(self, grid, c0, c1, U, tau, substeps):
+        """Posts of cells c0..c1-1 of ``grid`` (centres as SCOTS's itox) × all rows of U.
+
+        Returns an array (c1 - c0, M, n).
+        """
+        U = np.ascontiguousarray(U, dtype=np.float64)
+        if self.backend == "numba":
+            out = np.empty((c1 - c0, len(U), self.system.n))
+            self._mod.post_cells(c0, c1, grid.strides, grid.npts, grid.first, grid.eta, U,
+                                 tau / float(substeps), int(substeps), out)
+            return out
+        ids = np.arange(c0, c1)
+        XX = np.repeat(grid.centres(ids), len(U), axis=0)
+        UU = np.tile(U, (c1 - c0, 1))
+        return self.post(XX, UU, tau, substeps).reshape(c1 - c0, len(U), self.system.n)
 
     def rhs(self, X, U):
         X = np.ascontiguousarray(X, dtype=np.float64)

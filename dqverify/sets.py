@@ -68,29 +68,35 @@ class NamedSet:
 
     def inner(self, grid) -> np.ndarray:
         """Mask of cells lying entirely inside the set."""
-        X = grid.centres()
         h = grid.eta / 2.0
-        out = np.zeros(len(X), dtype=bool)
-        for b in self.boxes:
-            lo, hi = np.array(b.lo), np.array(b.hi)
-            ok = np.ones(len(X), dtype=bool)
-            for k in range(grid.n):
-                if np.isfinite(lo[k]):
-                    ok &= lo[k] <= (X[:, k] - h[k])
-                if np.isfinite(hi[k]):
-                    ok &= (X[:, k] + h[k]) <= hi[k]
-            out |= ok
-        return out
+
+        def axis_mask(b, k, x):
+            lo, hi = b.lo[k], b.hi[k]
+            ok = np.ones(len(x), dtype=bool)
+            if np.isfinite(lo):
+                ok &= lo <= (x - h[k])
+            if np.isfinite(hi):
+                ok &= (x + h[k]) <= hi
+            return ok
+        return self._mask(grid, axis_mask)
 
     def outer(self, grid) -> np.ndarray:
         """Mask of cells touching the set (closed contact included)."""
-        X = grid.centres()
         c = grid.eta / 2.0 + TOUCH_MARGIN
-        out = np.zeros(len(X), dtype=bool)
+
+        def axis_mask(b, k, x):
+            return ((b.lo[k] - c[k]) <= x) & (x <= (b.hi[k] + c[k]))
+        return self._mask(grid, axis_mask)
+
+    def _mask(self, grid, axis_mask) -> np.ndarray:
+        # a box condition is a product of per-axis conditions: evaluate it on the axes
+        # (centres first + c*eta, as SCOTS's itox) and take the outer product
+        out = np.zeros(grid.size, dtype=bool)
         for b in self.boxes:
-            lo, hi = np.array(b.lo), np.array(b.hi)
-            ok = np.ones(len(X), dtype=bool)
+            m = np.ones((1,) * grid.n, dtype=bool)
             for k in range(grid.n):
-                ok &= ((lo[k] - c[k]) <= X[:, k]) & (X[:, k] <= (hi[k] + c[k]))
-            out |= ok
+                shape = [1] * grid.n
+                shape[grid.n - 1 - k] = int(grid.npts[k])  # dim 0 varies fastest
+                m = m & axis_mask(b, k, grid.axis(k)).reshape(shape)
+            out |= m.ravel()
         return out

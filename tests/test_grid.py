@@ -44,3 +44,25 @@ def test_locate_outside():
     g = UniformGrid.scots([0, 0], [1, 1], [0.5, 0.5])
     assert g.locate([[2.0, 0.0]])[0] == -1
     assert g.locate([[-0.3, 0.0]])[0] == -1
+
+
+from dqverify.sets import Box, NamedSet, TOUCH_MARGIN  # noqa: E402
+
+
+@given(st.lists(st.tuples(st.floats(-1, 11), st.floats(0, 4)), min_size=3, max_size=3),
+       st.booleans())
+def test_set_masks_match_their_definition(iv, anyz):
+    g = UniformGrid.scots([0, 0, -1], [10, 5, 1], [0.5, 0.25, 0.4])
+    lo = [a for a, w in iv]
+    hi = [a + w for a, w in iv]
+    if anyz:
+        lo[2], hi[2] = -np.inf, np.inf
+    s = NamedSet("s", (Box(tuple(lo), tuple(hi)),))
+    X = g.centres()
+    h = g.eta / 2
+    fin = np.isfinite(lo)
+    inner = np.all(np.where(fin, np.array(lo) <= X - h, True) & np.where(fin, X + h <= np.array(hi), True), axis=1)
+    c = h + TOUCH_MARGIN
+    outer = np.all((np.array(lo) - c <= X) & (X <= np.array(hi) + c), axis=1)
+    assert np.array_equal(s.inner(g), inner)
+    assert np.array_equal(s.outer(g), outer)
