@@ -11,6 +11,8 @@ compiles the kernels into the cache; its compile time is reported apart.
 """
 import argparse
 import json
+import os
+import tempfile
 import statistics
 import subprocess
 import sys
@@ -23,11 +25,14 @@ SCOTS = {"vehicle_reach_avoid": {"abstraction_s": 1.89, "synthesis_s": 0.15, "to
                          "peak_mb": 49}}
 
 
-def run(spec, generic=False):
+def run(spec, generic=False, cache=None):
     cmd = [sys.executable, str(ROOT / "benchmarks" / "run_once.py"), str(spec)]
     if generic:
         cmd.append("--generic")
-    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    env = dict(os.environ)
+    if cache:
+        env["DQVERIFY_CACHE_DIR"] = cache
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
@@ -37,7 +42,9 @@ def main():
     args = ap.parse_args()
     for name in ("vehicle_reach_avoid", "dcdc_safety"):
         spec = ROOT / "specs" / f"{name}.toml"
-        first = run(spec)  # fills the kernel cache
+        with tempfile.TemporaryDirectory() as fresh:
+            first = run(spec, cache=fresh)  # generated kernels compiled from scratch
+        run(spec)  # fills the default kernel cache
         runs = [run(spec) for _ in range(args.runs)]
         base = [run(spec, generic=True) for _ in range(max(3, args.runs // 2))]
         med = {k: statistics.median(r[k] for r in runs)
@@ -49,7 +56,7 @@ def main():
               f"domain {r0['domain']}")
         print(f"  abstraction {med['abstraction_s']:.3f} s  synthesis {med['synthesis_s']:.3f} s  "
               f"total {med['total_s']:.3f} s  (median of {args.runs})  peak {med['peak_mb']:.0f} MB")
-        print(f"  kernel load from cache {med['compile_s']:.3f} s; first run compile "
+        print(f"  kernel load from cache {med['compile_s']:.3f} s; compile with an empty cache "
               f"{first['compile_s']:.3f} s")
         print(f"  generic path (no invariance shortcut): total {bmed:.3f} s  "
               f"-> speed-up x{bmed / med['total_s']:.2f}")

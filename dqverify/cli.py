@@ -75,7 +75,7 @@ def _verify(args) -> int:
         print(f"  wrote {out}/report.json, controller.npz" + (", trajectory.csv" if traj else ""))
     if sol.realizable is None or not sol.realizable:
         return EXIT_VIOLATED if sol.realizable is False else EXIT_INCONCLUSIVE
-    if not traj.ok:
+    if not traj.ok or not sol.certified:
         return EXIT_INCONCLUSIVE
     return EXIT_HOLDS
 

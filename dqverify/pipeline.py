@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .abstraction import GrowthSpec, TransitionBoxes, build_uniform
+from .certify import certify
 from .controller import Controller
 from .formula import label
 from .grid import UniformGrid
@@ -38,6 +39,7 @@ class Solution:
     inner: dict
     outer: dict
     timings: dict = field(default_factory=dict)
+    certificate: dict = field(default_factory=dict)
 
     @property
     def initial_cell(self):
@@ -50,6 +52,10 @@ class Solution:
         if c is None:
             return None
         return bool(c >= 0 and self.controller.winning[c])
+
+    @property
+    def certified(self) -> bool:
+        return bool(self.certificate.get("holds", False))
 
 
 def cell_masks(sets: dict, grid: UniformGrid):
@@ -100,7 +106,15 @@ def solve(problem) -> Solution:
     log.info("synthesis (%s): domain %d cells in %.3f s", problem.task.kind, ctrl.domain_size,
              timings["synthesis_s"])
     timings["total_s"] = time.perf_counter() - t_start
-    return Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings)
+    sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings)
+    t = time.perf_counter()
+    task = problem.task
+    keep = None if task.stay is None else label(task.stay, inner, outer, grid.size)
+    sol.certificate = certify(ctrl, boxes, keep)
+    sol.certificate["seconds"] = round(time.perf_counter() - t, 6)
+    log.info("independent check of the controller (%s): %s", sol.certificate["method"],
+             "holds" if sol.certificate["holds"] else "FAILED")
+    return sol
 
 
 def synthesize(task, boxes: TransitionBoxes, inner: dict, outer: dict) -> Controller:

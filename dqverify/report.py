@@ -40,6 +40,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         "initial": None if p.initial is None else [float(v) for v in p.initial],
         "initial_cell": sol.initial_cell,
         "realizable": sol.realizable,
+        "controller_check": sol.certificate,
         "timings": {k: round(v, 6) for k, v in sol.timings.items()},
         "peak_memory_mb": round(peak_memory_mb(), 1),
         "kernel_backend": sol.kernels.backend,
@@ -73,6 +74,10 @@ def summary(rep: dict) -> str:
     else:
         lines.append(f"  initial state {rep['initial']}: "
                      + ("in the winning domain" if rep["realizable"] else "NOT in the winning domain"))
+    cc = rep.get("controller_check") or {}
+    if cc:
+        lines.append(f"  independent check on the abstraction ({cc['method']}, {cc['checked']} states): "
+                     + ("holds" if cc["holds"] else "FAILED"))
     sim = rep.get("simulation")
     if sim:
         lines.append(f"  simulation of the real dynamics: {sim['steps']} steps, "

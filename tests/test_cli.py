@@ -61,6 +61,7 @@ def test_small_spec_end_to_end(tmp_path, capsys):
     assert rep["realizable"] is True and rep["semantics"] == "refinement"
     assert rep["simulation"]["ok"] and rep["simulation"]["reached_goal"]
     assert rep["simulation"]["abstraction_consistent"]
+    assert rep["controller_check"]["holds"] and rep["controller_check"]["checked"] > 0
     for k in ("abstraction_s", "synthesis_s", "total_s"):
         assert rep["timings"][k] >= 0
     rows = list(csv.reader((out / "trajectory.csv").open()))
