@@ -16,8 +16,6 @@ from dqverify.spec import load_spec  # noqa: E402
 spec = sys.argv[1]
 generic = "--generic" in sys.argv
 if generic:
-    import dqverify.abstraction as ab
-
     def no_inv(*a, **k):
         k["use_invariance"] = False
         return build_uniform(*a, **k)

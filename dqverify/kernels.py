@@ -71,7 +71,7 @@ def _rk4_source(n, m, fname, rname, state_prefix, extra_args):
     s = _names(state_prefix, n)
     ex = ", ".join(extra_args)
     call_args = lambda v: ", ".join(v + list(extra_args))  # noqa: E731
-    L = [f"@njit(cache=True, inline='always')",
+    L = ["@njit(cache=True, inline='always')",
          f"def {fname}({', '.join(s)}, {ex}{', ' if ex else ''}h, nsub):"]
     L.append("    for _step in range(nsub):")
     k1 = _names("k1_", n)
@@ -175,11 +175,8 @@ def _load_module(source: str):
 def _numba_available():
     if os.environ.get("DQVERIFY_KERNELS", "").lower() == "casadi":
         return False
-    try:
-        import numba  # noqa: F401
-    except ImportError:  # pragma: no cover - numba is a dependency
-        return False
-    return True
+    import importlib.util as iu
+    return iu.find_spec("numba") is not None
 
 
 @dataclass

@@ -53,7 +53,6 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     checks = p.sim_check_points
     sub = max(1, p.sim_substeps // checks)
     h_tau = p.tau / checks
-    M = len(solution.inputs)
     states, inputs, cells, times = [x.copy()], [], [], [0.0]
     violations = []
     consistent = True
@@ -107,6 +106,8 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
             reached = True
     if reach_kind and not reached and not reason:
         reason = f"goal not reached within {max_steps} steps"
+    if not consistent and not reason:
+        reason = "a sample left the abstract successors of (cell, input)"
     ok = not violations and not reason
     traj = Trajectory(np.array(times), np.array(states), np.array(inputs).reshape(-1, p.system.m),
                       np.array(cells[1:]), reached, ok, violations, consistent, reason)

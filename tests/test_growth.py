@@ -1,7 +1,6 @@
 """Growth bounds are sound: sampled points of a cell land in its successor cells."""
 import casadi as ca
 import numpy as np
-import pytest
 from hypothesis import given, settings, strategies as st
 
 from dqverify.abstraction import GrowthSpec, build_uniform

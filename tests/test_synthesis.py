@@ -40,7 +40,7 @@ def succ_sets(tb):
 
 def brute_reach(tb, target, domain):
     S = succ_sets(tb)
-    N, M = tb.n_cells, tb.n_inputs
+    N = tb.n_cells
     val = np.where(target, 0, -1)
     k = 0
     while True:
