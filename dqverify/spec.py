@@ -16,10 +16,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .errors import ExpressionError, FormulaError, InvalidSpec
+from .errors import ExpressionError, FormulaError, InvalidSpec, UnsupportedFormula
 from .expr import parse_expression
 from .formula import classify, parse_formula
-from .errors import UnsupportedFormula
+from .grid import UniformGrid
 from .sets import Box, NamedSet
 from .system import ControlSystem
 
@@ -221,6 +221,10 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
         for k in range(dim):
             if lo[k] > hi[k]:
                 v.fail(f"{key}.lower[{k}]", f"lower bound {lo[k]} exceeds upper bound {hi[k]}")
+        try:
+            UniformGrid.scots(lo, hi, eta)
+        except InvalidSpec as e:
+            v.fail(key, f"no usable grid: {e}")
         return lo, hi, eta
 
     slo, shi, seta = space("state_space", n)
@@ -307,7 +311,8 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
         v.fail("abstraction.semantics", f"expected 'refinement' (the bisimulation semantics comes "
                                         f"with the dynamic abstraction), got {semantics!r}")
     exclude = ab.get("exclude", [])
-    if not isinstance(exclude, list) or any(e not in sets for e in exclude):
+    if not isinstance(exclude, list) or any(not isinstance(e, str) or e not in sets
+                                            for e in exclude):
         v.fail("abstraction.exclude", f"expected a list of set names from {sorted(sets)}, "
                                       f"got {exclude!r}")
 

@@ -94,6 +94,14 @@ def test_unrealizable_exit_1(tmp_path):
     (('boxes = [[[3.5, 4.0], "any"]]', 'boxes = [[[4.0, 3.5], "any"]]'), "sets.goal.boxes[0][0]"),
     (('initial = [0.3, 0.0]', 'initial = [0.3]'), "specification.initial"),
     (('states = ["p", "q"]', 'states = ["p", "F"]'), "system.states"),
+    (('lower = [0, -1]\nupper = [4, 1]\neta = [0.1, 0.1]',
+      'lower = [0.1, -1]\nupper = [0.15, 1]\neta = [1.0, 0.1]'), "state_space"),
+    (('[specification]', '[abstraction]\nexclude = [[1]]\n[specification]'),
+     "abstraction.exclude"),
+    (('[specification]', '[abstraction]\nsemantics = "bisimulation"\n[specification]'),
+     "abstraction.semantics"),
+    (('substeps = 4', 'substeps = 2.5'), "sampling.substeps"),
+    (('[sets.goal]', '[sets.goal2]\nboxes = [[1, 2]]\n[sets.goal]'), "sets.goal2.boxes[0][0]"),
 ])
 def test_bad_spec_exit_2_names_key(tmp_path, capsys, mutation, key):
     old, new = mutation
