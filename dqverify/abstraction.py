@@ -84,7 +84,8 @@ class TransitionBoxes:
         p = i * self.n_inputs + j
         if self.lo[p, 0] < 0:
             return np.empty(0, dtype=np.int64)
-        ranges = [np.arange(self.lo[p, k], self.hi[p, k] + 1) for k in range(self.grid.n)]
+        ranges = [np.arange(self.lo[p, k], self.hi[p, k] + 1) % self.grid.npts[k]
+                  for k in range(self.grid.n)]
         mesh = np.meshgrid(*ranges, indexing="ij")
         ids = sum(m.ravel().astype(np.int64) * s for m, s in zip(mesh, self.grid.strides))
         return np.sort(ids)
@@ -94,7 +95,7 @@ class TransitionBoxes:
 
 
 @njit(cache=True, parallel=True)
-def _box_kernel(c0, c1, M, strides, npts, first, eta, z, upper, add_centre,
+def _box_kernel(c0, c1, M, strides, npts, per, first, eta, z, upper, add_centre,
                 red_strides, red_base, post_tab, rad_tab, rad_cellwise, excluded, lo, hi):
     n = len(npts)
     for i in prange(c0, c1):
@@ -116,6 +117,20 @@ def _box_kernel(c0, c1, M, strides, npts, first, eta, z, upper, add_centre,
                 rr = rad_tab[ri, j, k]
                 left = y - rr - z[k]
                 right = y + rr + z[k]
+                if per[k]:
+                    if not (np.isfinite(left) and np.isfinite(right)):
+                        ok = False
+                        break
+                    a = int(np.floor((left - first[k] + eta[k] / 2.0) / eta[k]))
+                    w = int(np.floor((right - first[k] + eta[k] / 2.0) / eta[k])) - a + 1
+                    if w >= npts[k]:
+                        lo[p, k] = 0
+                        hi[p, k] = npts[k] - 1
+                    else:
+                        a = a % npts[k]
+                        lo[p, k] = a
+                        hi[p, k] = a + w - 1
+                    continue
                 if not (left > first[k] - eta[k] / 2.0 and right < upper[k] + eta[k] / 2.0):
                     ok = False
                     break
@@ -216,7 +231,8 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
         post_tab = kernels.post(XX, UU, tau, substeps).reshape(Nr, M, n)
         rad_tab = rad_const if rad_const is not None else radius_rows(XX, UU).reshape(Nr, M, n)
         add_centre = np.array([k in inv for k in range(n)])
-        _box_kernel(0, N, M, strides, grid.npts, grid.first, grid.eta, z, upper, add_centre,
+        _box_kernel(0, N, M, strides, grid.npts, grid.periodic_mask, grid.first, grid.eta, z, upper,
+                    add_centre,
                     red_strides, 0, np.ascontiguousarray(post_tab), np.ascontiguousarray(rad_tab),
                     rad_cellwise, excluded, lo, hi)
         log.info("posts: %d classes x %d inputs (invariant dims %s)", Nr, M, sorted(inv))
@@ -231,7 +247,8 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
             else:
                 XX = np.repeat(grid.centres(np.arange(c0, c1)), M, axis=0)
                 rad_tab = radius_rows(XX, np.tile(inputs, (c1 - c0, 1))).reshape(c1 - c0, M, n)
-            _box_kernel(c0, c1, M, strides, grid.npts, grid.first, grid.eta, z, upper, add_centre,
+            _box_kernel(c0, c1, M, strides, grid.npts, grid.periodic_mask, grid.first, grid.eta, z,
+                        upper, add_centre,
                         strides, c0, post_tab, np.ascontiguousarray(rad_tab), rad_cellwise,
                         excluded, lo, hi)
             log.debug("abstraction: cells %d..%d of %d", c0, c1, N)

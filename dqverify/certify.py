@@ -25,7 +25,7 @@ __all__ = ["certify"]
 
 
 @njit(cache=True, parallel=True)
-def _check(lo, hi, strides, M, winning, choice, value, goal, keep, use_rank):
+def _check(lo, hi, strides, npts, M, winning, choice, value, goal, keep, use_rank):
     N = len(winning)
     bad = np.zeros(N, dtype=np.bool_)
     n = lo.shape[1]
@@ -51,7 +51,7 @@ def _check(lo, hi, strides, M, winning, choice, value, goal, keep, use_rank):
             c = 0
             for k in range(n):
                 w = hi[p, k] - lo[p, k] + 1
-                c += (lo[p, k] + rem % w) * strides[k]
+                c += ((lo[p, k] + rem % w) % npts[k]) * strides[k]
                 rem //= w
             if not winning[c] or (use_rank and value[c] >= value[i]):
                 bad[i] = True
@@ -70,7 +70,7 @@ def certify(controller, boxes, keep=None) -> dict:
     keep = np.ones(N, bool) if keep is None else np.ascontiguousarray(keep, bool)
     goal = controller.goal if controller.goal is not None else np.zeros(N, bool)
     value = controller.value if reach_kind else np.zeros(N, np.int32)
-    bad = _check(boxes.lo, boxes.hi, boxes.grid.strides, boxes.n_inputs,
+    bad = _check(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.npts, boxes.n_inputs,
                  np.ascontiguousarray(controller.winning), controller.choice.astype(np.int32),
                  value.astype(np.int32), np.ascontiguousarray(goal), keep, reach_kind)
     failed = np.flatnonzero(bad)

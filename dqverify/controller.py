@@ -104,7 +104,8 @@ class Controller:
             if meta.get("format") != "dqverify-controller":
                 raise ValueError(f"{path}: not a dqverify controller file")
             g = meta["grid"]
-            grid = UniformGrid(np.array(g["first"]), np.array(g["eta"]), np.array(g["npts"]))
+            grid = UniformGrid(np.array(g["first"]), np.array(g["eta"]), np.array(g["npts"]),
+                               tuple(g.get("periodic", ())))
             N, M = grid.size, meta["n_inputs"]
             win = np.zeros(N, bool)
             win[z["winning"]] = True

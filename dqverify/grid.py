@@ -43,10 +43,29 @@ class UniformGrid:
     first: np.ndarray
     eta: np.ndarray
     npts: np.ndarray
+    periodic: tuple = ()
+
+    def __post_init__(self):
+        if not self.periodic:
+            object.__setattr__(self, "periodic", (False,) * len(self.eta))
+
+    @property
+    def periodic_mask(self) -> np.ndarray:
+        return np.array(self.periodic, dtype=np.bool_)
+
+    @property
+    def period(self) -> np.ndarray:
+        """npts·η per dimension (the period of the periodic ones)."""
+        return self.npts * self.eta
 
     @classmethod
-    def scots(cls, lb, ub, eta) -> "UniformGrid":
-        """The grid SCOTS v0.2 lays over the box [lb, ub] with spacing eta."""
+    def scots(cls, lb, ub, eta, periodic=None) -> "UniformGrid":
+        """The grid SCOTS v0.2 lays over the box [lb, ub] with spacing eta.
+
+        A periodic dimension must be tiled exactly: its npts·η must equal
+        ub − lb (e.g. [−π, π] with η = 2π/35 gives 35 cells centred on
+        multiples of η); its cells then wrap around.
+        """
         lb, ub, eta = (np.asarray(v, dtype=np.float64).ravel() for v in (lb, ub, eta))
         if not (len(lb) == len(ub) == len(eta)):
             raise InvalidSpec("lower, upper and eta must have the same length")
@@ -65,7 +84,13 @@ class UniformGrid:
             first[k] = float(sl) * float(nl) * eta[k]
             if npts[k] < 1:
                 raise InvalidSpec(f"dimension {k}: no grid point lies in [{lb[k]}, {ub[k]}]")
-        return cls(first, eta.copy(), npts)
+        per = tuple(bool(b) for b in (periodic if periodic is not None else [False] * len(lb)))
+        for k, pk in enumerate(per):
+            if pk and abs(npts[k] * eta[k] - (ub[k] - lb[k])) > 1e-9 * max(1.0, ub[k] - lb[k]):
+                raise InvalidSpec(
+                    f"periodic dimension {k}: the {npts[k]} cells of width {eta[k]} cover "
+                    f"{npts[k] * eta[k]}, not the period {ub[k] - lb[k]}; choose eta = period/N")
+        return cls(first, eta.copy(), npts, per)
 
     @property
     def n(self) -> int:
@@ -110,6 +135,7 @@ class UniformGrid:
     def locate(self, x) -> np.ndarray:
         """Cell ids of points (P, n) as SCOTS's ``xtoi``; -1 outside the grid."""
         x = np.atleast_2d(np.asarray(x, dtype=np.float64))
+        x = self.wrap(x)
         ids = np.zeros(len(x), dtype=np.int64)
         ok = np.ones(len(x), dtype=bool)
         for k in range(self.n):
@@ -121,6 +147,16 @@ class UniformGrid:
             ids += np.clip(c, 0, self.npts[k] - 1) * self.strides[k]
         return np.where(ok, ids, -1)
 
+    def wrap(self, x) -> np.ndarray:
+        """Points with periodic coordinates brought into the grid's range."""
+        if not any(self.periodic):
+            return x
+        x = np.array(x, dtype=np.float64, copy=True)
+        for k in np.flatnonzero(self.periodic_mask):
+            lo = self.first[k] - self.eta[k] / 2.0
+            x[..., k] = lo + np.mod(x[..., k] - lo, self.period[k])
+        return x
+
     def to_dict(self) -> dict:
         return {"first": self.first.tolist(), "eta": self.eta.tolist(),
-                "npts": self.npts.tolist()}
+                "npts": self.npts.tolist(), "periodic": list(self.periodic)}

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["PredIndex", "predecessor_index", "reach", "safety", "reach_allowed",
+__all__ = ["PredIndex", "predecessor_index", "reach", "safety", "reach_allowed", "pairs_inside",
            "ReachResult", "SafetyResult"]
 
 
@@ -41,7 +41,7 @@ class PredIndex:
 
     offsets: np.ndarray  # (N+1,) int64
     order: np.ndarray  # (E,) int32 pair ids
-    hi: np.ndarray  # (E, n) upper corners of the boxes, in bucket order
+    wq: np.ndarray  # (E, n) box width - 1 per dim, in bucket order
     maxw: np.ndarray  # (n,) int64 largest box width per dim
 
 
@@ -63,7 +63,7 @@ def _bucket(lo, hi, strides, N):
         counts[i + 1] += counts[i]
     E = counts[N]
     order = np.empty(E, dtype=np.int32)
-    his = np.empty((E, n), dtype=hi.dtype)
+    wq = np.empty((E, n), dtype=hi.dtype)
     fill = counts[:N].copy()
     for p in range(P):
         if lo[p, 0] >= 0:
@@ -73,19 +73,20 @@ def _bucket(lo, hi, strides, N):
             q = fill[b]
             order[q] = p
             for k in range(n):
-                his[q, k] = hi[p, k]
+                wq[q, k] = hi[p, k] - lo[p, k]
             fill[b] += 1
-    return counts, order, his, maxw
+    return counts, order, wq, maxw
 
 
 def predecessor_index(boxes) -> PredIndex:
     """Bucket the enabled pairs of ``boxes`` (a TransitionBoxes)."""
-    off, order, his, maxw = _bucket(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.size)
-    return PredIndex(off, order, his, maxw)
+    off, order, wq, maxw = _bucket(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.size)
+    return PredIndex(off, order, wq, maxw)
 
 
 @njit(cache=True)
-def _for_predecessors_setup(c, strides, npts, maxw, cc, base, sz):
+def _pred_setup(c, strides, npts, per, maxw, cc, sz):
+    """Coordinates of c and, per dim, how many lower corners c - d to scan."""
     n = len(strides)
     rest = c
     for k in range(n - 1, -1, -1):
@@ -93,27 +94,44 @@ def _for_predecessors_setup(c, strides, npts, maxw, cc, base, sz):
         rest -= cc[k] * strides[k]
     tot = 1
     for k in range(n):
-        b = cc[k] - maxw[k] + 1
-        if b < 0:
-            b = 0
-        base[k] = b
-        sz[k] = cc[k] - b + 1
-        tot *= sz[k]
+        m = maxw[k]
+        if per[k]:
+            if m > npts[k]:
+                m = npts[k]
+        elif m > cc[k] + 1:
+            m = cc[k] + 1
+        sz[k] = m
+        tot *= m
     return tot
 
 
 @njit(cache=True)
-def _reach_kernel(lo, hi, strides, npts, M, target, domain, pair_ok, offsets, order, his, maxw):
-    P, n = lo.shape
+def _pred_bucket(t, cc, sz, strides, npts, per, d):
+    """The t-th scanned lower corner (flat id); d[k] receives the offset c_k - lo_k."""
+    rem = t
+    b = 0
+    for k in range(len(cc)):
+        off = rem % sz[k]
+        rem //= sz[k]
+        d[k] = off
+        v = cc[k] - off
+        if per[k] and v < 0:
+            v += npts[k]
+        b += v * strides[k]
+    return b
+
+
+@njit(cache=True)
+def _reach_kernel(lo, strides, npts, per, M, target, domain, pair_ok, offsets, order, wq, maxw):
+    n = lo.shape[1]
     N = len(target)
     E = len(order)
     cnt = np.empty(E, dtype=np.int32)  # in bucket order: scans stay sequential
     for q in range(E):
-        p = order[q]
-        if pair_ok[p]:
+        if pair_ok[order[q]]:
             v = 1
             for k in range(n):
-                v *= his[q, k] - lo[p, k] + 1
+                v *= wq[q, k] + 1
             cnt[q] = v
         else:
             cnt[q] = -1
@@ -128,23 +146,18 @@ def _reach_kernel(lo, hi, strides, npts, M, target, domain, pair_ok, offsets, or
             queue[tail] = i
             tail += 1
     cc = np.empty(n, dtype=np.int64)
-    base = np.empty(n, dtype=np.int64)
     sz = np.empty(n, dtype=np.int64)
+    d = np.empty(n, dtype=np.int64)
     while head < tail:
         c = queue[head]
         head += 1
-        tot = _for_predecessors_setup(c, strides, npts, maxw, cc, base, sz)
+        tot = _pred_setup(c, strides, npts, per, maxw, cc, sz)
         for t in range(tot):
-            rem = t
-            b = 0
-            for k in range(n):
-                off = rem % sz[k]
-                rem //= sz[k]
-                b += (base[k] + off) * strides[k]
+            b = _pred_bucket(t, cc, sz, strides, npts, per, d)
             for q in range(offsets[b], offsets[b + 1]):
                 inside = True
                 for k in range(n):
-                    if his[q, k] < cc[k]:
+                    if wq[q, k] < d[k]:
                         inside = False
                         break
                 if inside:
@@ -161,7 +174,7 @@ def _reach_kernel(lo, hi, strides, npts, M, target, domain, pair_ok, offsets, or
 
 
 @njit(cache=True)
-def _safety_kernel(lo, hi, strides, npts, M, safe, offsets, order, his, maxw):
+def _safety_kernel(lo, strides, npts, per, M, safe, sure, offsets, order, wq, maxw):
     P, n = lo.shape
     N = len(safe)
     E = len(order)
@@ -169,42 +182,37 @@ def _safety_kernel(lo, hi, strides, npts, M, safe, offsets, order, his, maxw):
     gc = np.zeros(N, dtype=np.int32)
     for q in range(E):
         gc[order[q] // M] += 1
-    alive = safe.copy()
+    alive = safe | sure
     queue = np.empty(N, dtype=np.int32)
     head = 0
     tail = 0
     for i in range(N):
-        if alive[i] and gc[i] == 0:
+        if alive[i] and gc[i] == 0 and not sure[i]:
             alive[i] = False
         if not alive[i]:
             queue[tail] = i
             tail += 1
     cc = np.empty(n, dtype=np.int64)
-    base = np.empty(n, dtype=np.int64)
     sz = np.empty(n, dtype=np.int64)
+    d = np.empty(n, dtype=np.int64)
     while head < tail:
         c = queue[head]
         head += 1
-        tot = _for_predecessors_setup(c, strides, npts, maxw, cc, base, sz)
+        tot = _pred_setup(c, strides, npts, per, maxw, cc, sz)
         for t in range(tot):
-            rem = t
-            b = 0
-            for k in range(n):
-                off = rem % sz[k]
-                rem //= sz[k]
-                b += (base[k] + off) * strides[k]
+            b = _pred_bucket(t, cc, sz, strides, npts, per, d)
             for q in range(offsets[b], offsets[b + 1]):
                 if not goodq[q]:
                     continue
                 inside = True
                 for k in range(n):
-                    if his[q, k] < cc[k]:
+                    if wq[q, k] < d[k]:
                         inside = False
                         break
                 if inside:
                     goodq[q] = False
                     i = order[q] // M
-                    if alive[i]:
+                    if alive[i] and not sure[i]:
                         gc[i] -= 1
                         if gc[i] == 0:
                             alive[i] = False
@@ -218,7 +226,36 @@ def _safety_kernel(lo, hi, strides, npts, M, safe, offsets, order, his, maxw):
 
 
 @njit(cache=True, parallel=True)
-def _reach_allowed_kernel(lo, hi, strides, M, value, pair_ok):
+def _pairs_inside_kernel(lo, hi, strides, npts, M, Z):
+    """good[p]: pair p is enabled and every successor lies in Z."""
+    P, n = lo.shape
+    N = len(Z)
+    good = np.zeros(P, dtype=np.bool_)
+    for i in prange(N):
+        for j in range(M):
+            p = i * M + j
+            if lo[p, 0] < 0:
+                continue
+            tot = 1
+            for k in range(n):
+                tot *= hi[p, k] - lo[p, k] + 1
+            ok = True
+            for t in range(tot):
+                rem = t
+                c = 0
+                for k in range(n):
+                    w = hi[p, k] - lo[p, k] + 1
+                    c += ((lo[p, k] + rem % w) % npts[k]) * strides[k]
+                    rem //= w
+                if not Z[c]:
+                    ok = False
+                    break
+            good[p] = ok
+    return good
+
+
+@njit(cache=True, parallel=True)
+def _reach_allowed_kernel(lo, hi, strides, npts, M, value, pair_ok):
     P, n = lo.shape
     N = len(value)
     allowed = np.zeros(P, dtype=np.bool_)
@@ -239,7 +276,7 @@ def _reach_allowed_kernel(lo, hi, strides, M, value, pair_ok):
                 c = 0
                 for k in range(n):
                     w = hi[p, k] - lo[p, k] + 1
-                    c += (lo[p, k] + rem % w) * strides[k]
+                    c += ((lo[p, k] + rem % w) % npts[k]) * strides[k]
                     rem //= w
                 v = value[c]
                 if v < 0 or v >= vi:
@@ -290,8 +327,8 @@ def reach(boxes, target, *, domain=None, pair_ok=None, index=None) -> ReachResul
     pair_ok = np.ones(N * M, np.bool_) if pair_ok is None else np.ascontiguousarray(pair_ok, np.bool_)
     idx = index or predecessor_index(boxes)
     g = boxes.grid
-    value, choice = _reach_kernel(boxes.lo, boxes.hi, g.strides, g.npts, M, target, domain,
-                                  pair_ok, idx.offsets, idx.order, idx.hi, idx.maxw)
+    value, choice = _reach_kernel(boxes.lo, g.strides, g.npts, g.periodic_mask, M, target,
+                                  domain, pair_ok, idx.offsets, idx.order, idx.wq, idx.maxw)
     return ReachResult(value, choice)
 
 
@@ -299,15 +336,28 @@ def reach_allowed(boxes, result: ReachResult, pair_ok=None) -> np.ndarray:
     """(N, M) inputs that strictly decrease the value (all progress inputs)."""
     N, M = boxes.n_cells, boxes.n_inputs
     pair_ok = np.ones(N * M, np.bool_) if pair_ok is None else np.ascontiguousarray(pair_ok, np.bool_)
-    a = _reach_allowed_kernel(boxes.lo, boxes.hi, boxes.grid.strides, M, result.value, pair_ok)
+    a = _reach_allowed_kernel(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.npts, M,
+                              result.value, pair_ok)
     return a.reshape(N, M)
 
 
-def safety(boxes, safe, *, index=None) -> SafetyResult:
-    """Greatest fixed point: cells from which the run can stay in ``safe``."""
+def safety(boxes, safe, *, sure=None, index=None) -> SafetyResult:
+    """Greatest fixed point: cells from which the run can stay in ``safe``.
+
+    ``sure`` (N bools) are cells that count as winning whatever happens next
+    (νY. (safe ∩ CPre(Y)) ∪ sure); their pairs are not marked good.
+    """
     safe = np.ascontiguousarray(safe, dtype=np.bool_)
+    sure = np.zeros(len(safe), np.bool_) if sure is None else np.ascontiguousarray(sure, np.bool_)
     idx = index or predecessor_index(boxes)
     g = boxes.grid
-    alive, good = _safety_kernel(boxes.lo, boxes.hi, g.strides, g.npts, boxes.n_inputs, safe,
-                                 idx.offsets, idx.order, idx.hi, idx.maxw)
+    alive, good = _safety_kernel(boxes.lo, g.strides, g.npts, g.periodic_mask, boxes.n_inputs,
+                                 safe, sure, idx.offsets, idx.order, idx.wq, idx.maxw)
     return SafetyResult(alive, good)
+
+
+def pairs_inside(boxes, Z) -> np.ndarray:
+    """(N·M,) mask of enabled pairs whose successors all lie in ``Z``."""
+    g = boxes.grid
+    return _pairs_inside_kernel(boxes.lo, boxes.hi, g.strides, g.npts, boxes.n_inputs,
+                                np.ascontiguousarray(Z, dtype=np.bool_))

@@ -12,13 +12,18 @@ def random_boxes(draw):
     n = draw(st.integers(1, 3))
     npts = [draw(st.integers(1, 5)) for _ in range(n)]
     M = draw(st.integers(1, 3))
-    g = UniformGrid(np.zeros(n), np.ones(n), np.array(npts))
+    per = tuple(draw(st.booleans()) for _ in range(n))
+    g = UniformGrid(np.zeros(n), np.ones(n), np.array(npts), per)
     N = g.size
     seed = draw(st.integers(0, 2 ** 31))
     rng = np.random.default_rng(seed)
     lo = np.empty((N * M, n), np.int16)
     hi = np.empty((N * M, n), np.int16)
     for k in range(n):
+        if per[k]:  # wrapped boxes: lo in range, hi = lo + width - 1 may pass the end
+            lo[:, k] = rng.integers(0, npts[k], N * M)
+            hi[:, k] = lo[:, k] + rng.integers(0, npts[k], N * M)
+            continue
         a = rng.integers(0, npts[k], N * M)
         b = rng.integers(0, npts[k], N * M)
         lo[:, k] = np.minimum(a, b)
