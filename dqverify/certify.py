@@ -1,19 +1,25 @@
 """Independent check of a synthesized controller on the abstraction.
 
 The games of :mod:`dqverify.synthesis` are worklist algorithms; this module
-checks their result directly against the definition, with a different
-algorithm (one pass over the closed loop, no worklist):
+checks their result directly against a certificate, with a different
+algorithm (one parallel pass over the closed loop, no worklist). For every
+memory m and cell i with ``winning[m, i]``:
 
-* reach kinds: ``value`` is a ranking function of the closed loop — for every
-  winning non-goal cell i, the chosen input is enabled and every successor c
-  is winning with ``value[c] < value[i]`` (so every run reaches the goal within
-  ``value[i]`` steps); for ``until``/``reach_safe`` every winning non-goal cell
-  also satisfies the predicate to keep;
-* safety kinds: the winning set is an invariant of the closed loop — every
-  winning cell satisfies the predicate and the chosen input's successors are
-  all winning.
+* the state predicate to keep holds at i;
+* in an *unranked* memory the chosen input is enabled and every successor c
+  is winning in the next memory (an invariant of the closed loop);
+* in a *ranked* memory with ``value[m, i] > 0`` the same, the memory stays
+  and ``value[m, c] < value[m, i]`` (a ranking function: the memory's goal
+  is reached within ``value[m, i]`` steps);
+* a ranked cell with value 0 lies in the memory's goal; it is either
+  terminal (reach kinds: the run has reached its goal) or its input leads
+  into the next memory's winning set — for patrolling, the next memory must
+  be m + 1 mod K, so every target is visited infinitely often.
 
-A controller that fails this check is never reported as correct.
+Together these prove the formula for every run from a winning (cell,
+memory) of the abstraction — for safety, reach, until, reach-and-stay and
+patrolling. For persistence (F G p) the check proves the invariant part
+only; the model checker (:mod:`dqverify.modelcheck`) proves the rest.
 """
 
 from __future__ import annotations
@@ -25,55 +31,87 @@ __all__ = ["certify"]
 
 
 @njit(cache=True, parallel=True)
-def _check(lo, hi, strides, npts, M, winning, choice, value, goal, keep, use_rank):
-    N = len(winning)
-    bad = np.zeros(N, dtype=np.bool_)
+def _check(lo, hi, strides, npts, M, winning, choice, nxt, value, ranked, goal, keep,
+           terminal_ok, cyclic):
+    K, N = winning.shape
     n = lo.shape[1]
+    bad = np.zeros((K, N), dtype=np.bool_)
     for i in prange(N):
-        if not winning[i] or goal[i]:
-            continue
-        if not keep[i]:
-            bad[i] = True
-            continue
-        j = choice[i]
-        if j < 0:
-            bad[i] = True
-            continue
-        p = i * M + j
-        if lo[p, 0] < 0:
-            bad[i] = True
-            continue
-        tot = 1
-        for k in range(n):
-            tot *= hi[p, k] - lo[p, k] + 1
-        for t in range(tot):
-            rem = t
-            c = 0
+        for m in range(K):
+            if not winning[m, i]:
+                continue
+            if not keep[i]:
+                bad[m, i] = True
+                continue
+            v = value[m, i]
+            j = choice[m, i]
+            m2 = nxt[m, i]
+            if ranked[m]:
+                if v < 0:
+                    bad[m, i] = True
+                    continue
+                if v == 0:
+                    if not goal[m, i]:
+                        bad[m, i] = True
+                        continue
+                    if j < 0:
+                        if not terminal_ok:
+                            bad[m, i] = True
+                        continue
+                    if cyclic and m2 != (m + 1) % K:
+                        bad[m, i] = True
+                        continue
+                elif m2 != m:
+                    bad[m, i] = True
+                    continue
+            if j < 0:
+                bad[m, i] = True
+                continue
+            p = i * M + j
+            if lo[p, 0] < 0:
+                bad[m, i] = True
+                continue
+            tot = 1
             for k in range(n):
-                w = hi[p, k] - lo[p, k] + 1
-                c += ((lo[p, k] + rem % w) % npts[k]) * strides[k]
-                rem //= w
-            if not winning[c] or (use_rank and value[c] >= value[i]):
-                bad[i] = True
-                break
+                tot *= hi[p, k] - lo[p, k] + 1
+            for t in range(tot):
+                rem = t
+                c = 0
+                for k in range(n):
+                    w = hi[p, k] - lo[p, k] + 1
+                    c += ((lo[p, k] + rem % w) % npts[k]) * strides[k]
+                    rem //= w
+                if not winning[m2, c]:
+                    bad[m, i] = True
+                    break
+                if ranked[m] and v > 0 and value[m, c] >= v:
+                    bad[m, i] = True
+                    break
     return bad
 
 
 def certify(controller, boxes, keep=None) -> dict:
-    """Check ``controller`` on ``boxes``; returns ``{"holds", "checked", "failed"}``.
+    """Check ``controller`` on ``boxes``; returns ``{"holds", "checked", "failed", "method"}``.
 
-    ``keep`` (N bools) is the predicate the run must satisfy outside the goal
-    (default: no constraint).
+    ``keep`` (N bools) is the predicate every winning cell must satisfy
+    (callers exempt the goal cells of ``p U q``).
     """
-    N = boxes.n_cells
-    reach_kind = controller.value is not None
+    c = controller
+    K, N = c.winning.shape
     keep = np.ones(N, bool) if keep is None else np.ascontiguousarray(keep, bool)
-    goal = controller.goal if controller.goal is not None else np.zeros(N, bool)
-    value = controller.value if reach_kind else np.zeros(N, np.int32)
+    value = c.value if c.value is not None else np.full((K, N), -1, np.int32)
+    ranked = c.ranked if c.ranked is not None else np.zeros(K, bool)
+    goal = c.goal if c.goal is not None else np.zeros((K, N), bool)
     bad = _check(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.npts, boxes.n_inputs,
-                 np.ascontiguousarray(controller.winning), controller.choice.astype(np.int32),
-                 value.astype(np.int32), np.ascontiguousarray(goal), keep, reach_kind)
-    failed = np.flatnonzero(bad)
-    return {"holds": bool(len(failed) == 0), "checked": int((controller.winning & ~goal).sum()),
-            "failed": failed[:20].tolist(), "method": "ranking function" if reach_kind
-            else "closed-loop invariant"}
+                 np.ascontiguousarray(c.winning), np.ascontiguousarray(c.choice, np.int32),
+                 np.ascontiguousarray(c.next_memory, np.int16),
+                 np.ascontiguousarray(value, np.int32), np.ascontiguousarray(ranked, bool),
+                 np.ascontiguousarray(goal, bool), keep, c.kind in ("reach", "until"),
+                 c.kind == "recurrence")
+    failed = np.argwhere(bad)
+    method = {"safety": "closed-loop invariant", "reach": "ranking function",
+              "until": "ranking function", "reach_safe": "ranking function, then invariant",
+              "recurrence": "cyclic ranking functions (one per target)",
+              "persistence": "closed-loop invariant (F G part: see model_check)"}[c.kind]
+    return {"holds": bool(len(failed) == 0), "checked": int(c.winning.sum()),
+            "failed": [[int(m), int(i)] for m, i in failed[:20]], "method": method}

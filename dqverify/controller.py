@@ -1,9 +1,20 @@
-"""Controllers synthesized on a uniform abstraction, and their file format.
+"""Finite-memory controllers on a uniform abstraction, and their file format.
 
-A :class:`Controller` maps the cell of the current state (and, for
-``reach_safe``, a one-bit memory "goal reached") to the set of allowed
-inputs. The file written by :meth:`Controller.save` is a numpy ``.npz``
-archive described in ``docs/controller-format.md``.
+A :class:`Controller` has K memory values (K = 1: memoryless). At a
+sampling instant with memory m and the cell i of the measured state it
+applies input ``choice[m, i]`` and moves to memory ``next_memory[m, i]``:
+
+* safety, reach, until, persistence: K = 1;
+* ``G p & F q``: memory 0 "goal not yet visited", 1 "visited" (then safety);
+* patrolling ``G p & G F q_1 & ... & G F q_k``: memory m = the target to
+  visit next; on a cell of target m (value 0) it leaves with an input whose
+  successors stay in the recurrence set and switches to m + 1 mod k.
+
+``value[m, i]`` is the ranking used by the independent check
+(:mod:`dqverify.certify`): within a ranked memory it decreases strictly at
+every step until a value-0 cell, which lies in the memory's goal. The file
+written by :meth:`Controller.save` is described in
+``docs/controller-format.md``.
 """
 
 from __future__ import annotations
@@ -17,83 +28,108 @@ from .grid import UniformGrid
 
 __all__ = ["Controller", "FORMAT_VERSION"]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 
 @dataclass
 class Controller:
-    """Allowed inputs per cell.
+    """A finite-memory controller.
 
     Attributes
     ----------
     grid : UniformGrid
     inputs : ndarray (M, m)
-        Input values; allowed sets index its rows.
     kind : str
-        The task kind ("safety", "reach", "until", "reach_safe").
-    winning : ndarray (N,) bool
-        Cells from which the specification is enforced.
-    allowed : ndarray (N, M) bool
-        Phase 0: inputs that keep the guarantee (reach kinds: inputs with all
-        successors of strictly smaller value; safety: inputs with all
-        successors winning).
-    choice : ndarray (N,) int32
-        A deterministic choice of phase 0 (-1: none, e.g. at targets).
-    value : ndarray (N,) int32 or None
-        Steps to the goal (reach kinds), -1 outside the domain.
-    goal : ndarray (N,) bool or None
-        Goal cells (reach kinds).
-    safe_allowed : ndarray (N, M) bool or None
-        Phase 1 of ``reach_safe``: inputs that keep the run in the invariant
-        once the goal has been reached.
+        The task kind (see :class:`dqverify.formula.Task`).
+    winning : ndarray (K, N) bool
+        ``winning[m, i]``: from cell i with memory m the specification is enforced.
+    choice : ndarray (K, N) int32
+        Input index to apply (-1: none; only at reached goals of reach kinds).
+    next_memory : ndarray (K, N) int16
+    value : ndarray (K, N) int32 or None
+        Ranking (-1 where unranked); ``ranked[m]`` says which memories use it.
+    ranked : ndarray (K,) bool
+    goal : ndarray (K, N) bool or None
+        Per memory, the cells a value 0 must lie in (goals / targets).
+    memory_names : tuple of str
+    allowed : ndarray (N, M) bool or None
+        All inputs that keep the guarantee from memory 0 (reach and safety
+        kinds), for users who want a permissive controller.
+    rank : ndarray (N,) int32 or None
+        Persistence only: the outer iteration a cell was won in.
+    initial : ndarray (K,) bool or None
+        Memories a run may start in (default: all; ``G p & F q``: only 0).
     """
 
     grid: UniformGrid
     inputs: np.ndarray
     kind: str
     winning: np.ndarray
-    allowed: np.ndarray
     choice: np.ndarray
+    next_memory: np.ndarray
     value: np.ndarray | None = None
+    ranked: np.ndarray | None = None
     goal: np.ndarray | None = None
-    safe_allowed: np.ndarray | None = None
+    memory_names: tuple = ("",)
+    allowed: np.ndarray | None = None
+    rank: np.ndarray | None = None
+    initial: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.initial is None:
+            self.initial = np.ones(self.winning.shape[0], dtype=bool)
+
+    @property
+    def n_memory(self) -> int:
+        return int(self.winning.shape[0])
+
+    @property
+    def domain(self) -> np.ndarray:
+        """Cells winning with some initial memory."""
+        return self.winning[self.initial].any(axis=0)
 
     @property
     def domain_size(self) -> int:
-        return int(self.winning.sum())
+        return int(self.domain.sum())
 
     def cell(self, x) -> int:
         return int(self.grid.locate(np.asarray(x, float)[None])[0])
 
-    def pick(self, cell: int, phase: int = 0) -> int:
-        """A deterministic input index for ``cell`` (-1 if none)."""
+    def initial_memory(self, cell: int) -> int:
+        """The first memory value winning at ``cell`` (-1 if none)."""
         if cell < 0:
             return -1
-        if phase == 1 and self.safe_allowed is not None:
-            row = self.safe_allowed[cell]
-            return int(np.argmax(row)) if row.any() else -1
-        if self.choice[cell] >= 0:
-            return int(self.choice[cell])
-        row = self.allowed[cell]
-        return int(np.argmax(row)) if row.any() else -1
+        w = np.flatnonzero(self.winning[:, cell] & self.initial)
+        return int(w[0]) if len(w) else -1
+
+    def step(self, cell: int, memory: int):
+        """(input index, next memory); input -1 when there is none."""
+        if cell < 0 or memory < 0:
+            return -1, memory
+        return int(self.choice[memory, cell]), int(self.next_memory[memory, cell])
 
     # ------------------------------------------------------------------ I/O
     def save(self, path) -> None:
         meta = {"format": "dqverify-controller", "version": FORMAT_VERSION, "kind": self.kind,
-                "grid": self.grid.to_dict(), "n_inputs": int(len(self.inputs))}
+                "grid": self.grid.to_dict(), "n_inputs": int(len(self.inputs)),
+                "memory": list(self.memory_names)}
         arrays = {
             "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
             "inputs": self.inputs,
-            "winning": np.flatnonzero(self.winning).astype(np.int64),
-            "allowed": np.packbits(self.allowed, axis=1),
+            "winning": np.packbits(self.winning, axis=1),
             "choice": self.choice.astype(np.int32),
+            "next_memory": self.next_memory.astype(np.int16),
+            "initial": self.initial.astype(bool),
         }
         if self.value is not None:
             arrays["value"] = self.value.astype(np.int32)
+            arrays["ranked"] = self.ranked.astype(bool)
         if self.goal is not None:
-            arrays["goal"] = np.flatnonzero(self.goal).astype(np.int64)
-        if self.safe_allowed is not None:
-            arrays["safe_allowed"] = np.packbits(self.safe_allowed, axis=1)
+            arrays["goal"] = np.packbits(self.goal, axis=1)
+        if self.allowed is not None:
+            arrays["allowed"] = np.packbits(self.allowed, axis=1)
+        if self.rank is not None:
+            arrays["rank"] = self.rank.astype(np.int32)
         with open(path, "wb") as fh:
             np.savez_compressed(fh, **arrays)
 
@@ -101,20 +137,22 @@ class Controller:
     def load(cls, path) -> "Controller":
         with np.load(path) as z:
             meta = json.loads(bytes(z["meta"]).decode())
-            if meta.get("format") != "dqverify-controller":
-                raise ValueError(f"{path}: not a dqverify controller file")
+            if meta.get("format") != "dqverify-controller" or meta.get("version") != FORMAT_VERSION:
+                raise ValueError(f"{path}: not a dqverify controller file of version {FORMAT_VERSION}")
             g = meta["grid"]
             grid = UniformGrid(np.array(g["first"]), np.array(g["eta"]), np.array(g["npts"]),
                                tuple(g.get("periodic", ())))
             N, M = grid.size, meta["n_inputs"]
-            win = np.zeros(N, bool)
-            win[z["winning"]] = True
-            allowed = np.unpackbits(z["allowed"], axis=1, count=M).astype(bool)
-            goal = None
-            if "goal" in z:
-                goal = np.zeros(N, bool)
-                goal[z["goal"]] = True
-            safe = (np.unpackbits(z["safe_allowed"], axis=1, count=M).astype(bool)
-                    if "safe_allowed" in z else None)
-            return cls(grid, z["inputs"], meta["kind"], win, allowed, z["choice"],
-                       z["value"] if "value" in z else None, goal, safe)
+
+            def bits(name, count):
+                return np.unpackbits(z[name], axis=1, count=count).astype(bool)
+            return cls(
+                grid, z["inputs"], meta["kind"], bits("winning", N), z["choice"],
+                z["next_memory"],
+                z["value"] if "value" in z else None,
+                z["ranked"] if "ranked" in z else None,
+                bits("goal", N) if "goal" in z else None,
+                tuple(meta.get("memory", ())),
+                bits("allowed", M) if "allowed" in z else None,
+                z["rank"] if "rank" in z else None,
+                z["initial"])

@@ -307,49 +307,85 @@ SUPPORTED = (
     "G p (safety)",
     "F q (reachability)",
     "p U q (reach while staying in p)",
-    "G p & F q (reach-avoid with safety forever)",
+    "G p & F q (reach, then stay safe forever)",
+    "F G p (reach and stay, persistence)",
+    "G F q (Büchi, recurrence)",
+    "G p & G F q1 & ... & G F qk (patrolling: generalized Büchi with safety)",
+    "G p & F G r (persistence with safety)",
 )
 
 
 @dataclass(frozen=True)
 class Task:
-    """A recognised fragment: ``kind`` in {"safety", "reach", "until", "reach_safe"}.
+    """A recognised fragment.
 
-    ``stay`` is the predicate to keep (or None), ``goal`` the one to reach.
+    ``kind`` is one of "safety", "reach", "until", "reach_safe", "recurrence",
+    "persistence"; ``stay`` the predicate kept at every step (or None),
+    ``goal`` the predicate to reach (reach kinds), ``targets`` the predicates
+    visited infinitely often (recurrence), ``persist`` the predicate that
+    must eventually hold forever (persistence).
     """
 
     kind: str
     stay: object = None
     goal: object = None
+    targets: tuple = ()
+    persist: object = None
 
 
 def _unsupported(f, why=""):
     return UnsupportedFormula(
         f"formula {str(f)!r} is not supported yet{': ' + why if why else ''}. Supported forms, "
-        f"with p and q boolean combinations of set names: {'; '.join(SUPPORTED)}")
+        f"with p, q, r boolean combinations of set names: {'; '.join(SUPPORTED)}")
+
+
+def _is_gf(c):
+    return isinstance(c, Always) and isinstance(c.arg, Eventually) and is_state_predicate(c.arg.arg)
+
+
+def _is_fg(c):
+    return isinstance(c, Eventually) and isinstance(c.arg, Always) and is_state_predicate(c.arg.arg)
 
 
 def classify(f) -> Task:
-    """Recognise the fragment of ``f`` or raise :class:`UnsupportedFormula`."""
+    """Recognise the fragment of ``f`` or raise :class:`UnsupportedFormula`.
+
+    Conjunctions are flattened and reordered, ``G (p & q)`` and ``G p & G q``
+    are the same safety part, and ``!p U q`` is recognised as a whole.
+    """
     if isinstance(f, Until) and is_state_predicate(f.left) and is_state_predicate(f.right):
         return Task("until", f.left, f.right)
-    stays, goals = [], []
+    stays, goals, recur, persist = [], [], [], []
     for c in _conjuncts(f):
-        if isinstance(c, Always) and is_state_predicate(c.arg):
+        if _is_gf(c):
+            recur.append(c.arg.arg)
+        elif _is_fg(c):
+            persist.append(c.arg.arg)
+        elif isinstance(c, Always) and is_state_predicate(c.arg):
             stays.append(c.arg)
         elif isinstance(c, Eventually) and is_state_predicate(c.arg):
             goals.append(c.arg)
         else:
             raise _unsupported(f, f"the conjunct {str(c)!r} is outside these forms")
-    if len(goals) > 1:
-        raise _unsupported(f, "more than one F goal (ordered or recurrent goals are a later fragment)")
     stay = None
     for s in stays:
         stay = s if stay is None else And(stay, s)
-    if goals and stay is not None:
-        return Task("reach_safe", stay, goals[0])
+    kinds = sum(bool(x) for x in (goals, recur, persist))
+    if kinds > 1:
+        raise _unsupported(f, "F, G F and F G goals cannot be mixed yet")
+    if len(goals) > 1:
+        raise _unsupported(f, "more than one F goal (ordered goals are a later fragment)")
+    if len(persist) > 1:
+        p = persist[0]
+        for q in persist[1:]:
+            p = And(p, q)  # F G a & F G b == F G (a & b)
+        persist = [p]
     if goals:
-        return Task("reach", None, goals[0])
+        return Task("reach_safe", stay, goals[0]) if stay is not None else Task("reach", None, goals[0])
+    if recur:
+        return Task("recurrence", stay, None, tuple(recur))
+    if persist:
+        return Task("persistence", stay, None, (), persist[0])
     if stay is not None:
         return Task("safety", stay, None)
     raise _unsupported(f)

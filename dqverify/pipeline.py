@@ -19,9 +19,11 @@ from .certify import certify
 from .controller import Controller
 from .formula import label
 from .grid import UniformGrid
+from .modelcheck import model_check
 from .growth import auto_growth_table
 from .kernels import compile_kernels
-from .synthesis import predecessor_index, reach, reach_allowed, safety
+from .synthesis import (persistence, predecessor_index, reach, reach_allowed, recurrence,
+                        safety)
 
 __all__ = ["Solution", "solve", "cell_masks"]
 
@@ -40,6 +42,7 @@ class Solution:
     outer: dict
     timings: dict = field(default_factory=dict)
     certificate: dict = field(default_factory=dict)
+    model_check: dict | None = None
 
     @property
     def initial_cell(self):
@@ -51,11 +54,13 @@ class Solution:
         c = self.initial_cell
         if c is None:
             return None
-        return bool(c >= 0 and self.controller.winning[c])
+        return bool(self.controller.initial_memory(c) >= 0)
 
     @property
     def certified(self) -> bool:
-        return bool(self.certificate.get("holds", False))
+        """Both independent checks on the abstraction agree with synthesis."""
+        mc = self.model_check
+        return bool(self.certificate.get("holds", False)) and (mc is None or mc["holds"])
 
 
 def cell_masks(sets: dict, grid: UniformGrid):
@@ -110,11 +115,26 @@ def solve(problem) -> Solution:
     t = time.perf_counter()
     task = problem.task
     keep = None if task.stay is None else label(task.stay, inner, outer, grid.size)
+    if keep is not None and task.kind == "until":
+        keep = keep | label(task.goal, inner, outer, grid.size)  # p U q: p needed before q
     sol.certificate = certify(ctrl, boxes, keep)
     sol.certificate["seconds"] = round(time.perf_counter() - t, 6)
     log.info("independent check of the controller (%s): %s", sol.certificate["method"],
              "holds" if sol.certificate["holds"] else "FAILED")
+    if sol.realizable:
+        sol.model_check = model_check(ctrl, boxes, task, lambda pr: label(pr, inner, outer,
+                                                                          grid.size),
+                                      [sol.initial_cell])
+        log.info("model check of the closed loop: %d states, %d edges: %s (%.3f s)",
+                 sol.model_check["states"], sol.model_check["edges"],
+                 "holds" if sol.model_check["holds"] else "VIOLATED",
+                 sol.model_check["seconds"])
     return sol
+
+
+def _first(mask2d):
+    """First True column per row (-1 where none)."""
+    return np.where(mask2d.any(axis=1), np.argmax(mask2d, axis=1), -1).astype(np.int32)
 
 
 def synthesize(task, boxes: TransitionBoxes, inner: dict, outer: dict) -> Controller:
@@ -122,26 +142,62 @@ def synthesize(task, boxes: TransitionBoxes, inner: dict, outer: dict) -> Contro
     N, M = boxes.n_cells, boxes.n_inputs
     idx = predecessor_index(boxes)
     grid, inputs = boxes.grid, boxes.inputs
+    lab = lambda pred: label(pred, inner, outer, N)  # noqa: E731
+    stay = None if task.stay is None else lab(task.stay)
+    zeros = np.zeros((1, N), np.int16)
     if task.kind == "safety":
-        safe = label(task.stay, inner, outer, N)
-        res = safety(boxes, safe, index=idx)
-        allowed = res.good.reshape(N, M)
-        choice = np.where(allowed.any(axis=1), np.argmax(allowed, axis=1), -1).astype(np.int32)
-        return Controller(grid, inputs, "safety", res.winning, allowed, choice)
-    goal = label(task.goal, inner, outer, N)
+        res = safety(boxes, stay, index=idx)
+        good = res.good.reshape(N, M)
+        return Controller(grid, inputs, "safety", res.winning[None], _first(good)[None], zeros,
+                          ranked=np.array([False]), memory_names=("safe",), allowed=good)
     if task.kind in ("reach", "until"):
-        domain = None if task.kind == "reach" else label(task.stay, inner, outer, N)
-        res = reach(boxes, goal, domain=domain, index=idx)
-        allowed = reach_allowed(boxes, res)
-        return Controller(grid, inputs, task.kind, res.winning, allowed, res.choice,
-                          res.value, goal)
+        goal = lab(task.goal)
+        res = reach(boxes, goal, domain=stay, index=idx)
+        return Controller(grid, inputs, task.kind, res.winning[None], res.choice[None], zeros,
+                          res.value[None], np.array([True]), goal[None], ("reach",),
+                          reach_allowed(boxes, res))
     if task.kind == "reach_safe":
-        inv = safety(boxes, label(task.stay, inner, outer, N), index=idx)
-        goal_in = goal & inv.winning
-        res = reach(boxes, goal_in, domain=inv.winning, pair_ok=inv.good, index=idx)
-        allowed = reach_allowed(boxes, res, pair_ok=inv.good)
-        return Controller(grid, inputs, "reach_safe", res.winning, allowed, res.choice,
-                          res.value, goal_in, inv.good.reshape(N, M))
+        inv = safety(boxes, stay, index=idx)
+        goal = lab(task.goal) & inv.winning
+        res = reach(boxes, goal, domain=inv.winning, pair_ok=inv.good, index=idx)
+        good = inv.good.reshape(N, M)
+        safe_choice = _first(good)
+        c0 = np.where(goal & res.winning, safe_choice, res.choice)
+        nm0 = np.where(goal, 1, 0).astype(np.int16)
+        winning = np.stack([res.winning, inv.winning])
+        choice = np.stack([c0, safe_choice])
+        nxt = np.stack([nm0, np.ones(N, np.int16)])
+        value = np.stack([res.value, np.full(N, -1, np.int32)])
+        return Controller(grid, inputs, "reach_safe", winning, choice, nxt, value,
+                          np.array([True, False]), np.stack([goal, np.zeros(N, bool)]),
+                          ("reach", "safe"), reach_allowed(boxes, res, pair_ok=inv.good),
+                          initial=np.array([True, False]))
+    if task.kind == "recurrence":
+        targets = [lab(t) for t in task.targets]
+        rec = recurrence(boxes, targets, stay, index=idx)
+        k = len(targets)
+        exit_choice = _first(rec.exit_ok.reshape(N, M))
+        winning, choice, nxt, value, goal = [], [], [], [], []
+        for m, r in enumerate(rec.modes):
+            at = r.value == 0
+            winning.append(r.winning)
+            choice.append(np.where(at, exit_choice, r.choice))
+            nxt.append(np.where(at, (m + 1) % k, m).astype(np.int16))
+            value.append(r.value)
+            goal.append(targets[m])
+        names = tuple(f"to {t}" for t in task.targets)
+        ctrl = Controller(grid, inputs, "recurrence", np.stack(winning), np.stack(choice),
+                          np.stack(nxt), np.stack(value), np.ones(k, bool), np.stack(goal),
+                          tuple(str(n) for n in names))
+        ctrl.recurrence_set = rec.Z
+        ctrl.iterations = rec.iterations
+        return ctrl
+    if task.kind == "persistence":
+        res = persistence(boxes, lab(task.persist), stay, index=idx)
+        ctrl = Controller(grid, inputs, "persistence", res.winning[None], res.choice[None], zeros,
+                          ranked=np.array([False]), memory_names=("persist",), rank=res.rank)
+        ctrl.iterations = res.iterations
+        return ctrl
     raise AssertionError(f"unknown task kind {task.kind}")
 
 

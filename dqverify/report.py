@@ -17,8 +17,9 @@ def peak_memory_mb() -> float:
 def build_report(sol, traj=None, files=None) -> dict:
     p = sol.problem
     ctrl = sol.controller
-    domain = int(ctrl.winning.sum())
-    goal_in = int((ctrl.winning & ctrl.goal).sum()) if ctrl.goal is not None else 0
+    domain = ctrl.domain_size
+    reachk = ctrl.kind in ("reach", "until", "reach_safe")
+    goal_in = int((ctrl.domain & ctrl.goal[0]).sum()) if reachk else 0
     rep = {
         "spec": p.name,
         "file": p.file,
@@ -37,6 +38,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         "domain_size": domain,
         "goal_cells_in_domain": goal_in,
         "domain_size_without_goal": domain - goal_in,
+        "memory": list(ctrl.memory_names),
         "initial": None if p.initial is None else [float(v) for v in p.initial],
         "initial_cell": sol.initial_cell,
         "realizable": sol.realizable,
@@ -45,6 +47,12 @@ def build_report(sol, traj=None, files=None) -> dict:
         "peak_memory_mb": round(peak_memory_mb(), 1),
         "kernel_backend": sol.kernels.backend,
     }
+    if ctrl.kind == "recurrence":
+        rep["recurrence_set"] = int(ctrl.recurrence_set.sum())
+    if hasattr(ctrl, "iterations"):
+        rep["outer_iterations"] = int(ctrl.iterations)
+    if getattr(sol, "model_check", None):
+        rep["model_check"] = sol.model_check
     if traj is not None:
         rep["simulation"] = {
             "steps": int(traj.steps),
@@ -55,6 +63,9 @@ def build_report(sol, traj=None, files=None) -> dict:
             "reason": traj.reason,
             "final_state": traj.states[-1].tolist(),
         }
+        if traj.visits:
+            rep["visits"] = traj.visits
+            rep["simulation"]["visit_order"] = traj.visit_order[:100]
     if files:
         rep["files"] = files
     return rep
@@ -78,11 +89,16 @@ def summary(rep: dict) -> str:
     if cc:
         lines.append(f"  independent check on the abstraction ({cc['method']}, {cc['checked']} states): "
                      + ("holds" if cc["holds"] else "FAILED"))
+    mc = rep.get("model_check")
+    if mc:
+        lines.append(f"  model check of the closed loop ({mc['states']} states, {mc['edges']} edges): "
+                     + ("holds" if mc["holds"] else "VIOLATED, counterexample in the report"))
     sim = rep.get("simulation")
     if sim:
         lines.append(f"  simulation of the real dynamics: {sim['steps']} steps, "
                      + ("goal reached, " if sim["reached_goal"] else "")
-                     + ("no violation" if sim["ok"] else f"FAILED ({sim['reason'] or 'violation'})"))
+                     + ("no violation" if sim["ok"] else f"FAILED ({sim['reason'] or 'violation'})")
+                     + (f", visits {rep['visits']}" if rep.get("visits") else ""))
     lines.append(f"  total {t.get('total_s', 0):.3f} s (kernel compile/load {t.get('compile_s', 0):.3f} s), "
                  f"peak memory {rep['peak_memory_mb']} MB")
     return "\n".join(lines)

@@ -28,11 +28,14 @@ class Trajectory:
     states: np.ndarray  # (K+1, n)
     inputs: np.ndarray  # (K, m)
     cells: np.ndarray  # (K+1,)
+    memory: np.ndarray  # (K+1,) controller memory at each sample
     reached: bool = False
     ok: bool = True
     violations: list = field(default_factory=list)
     abstraction_consistent: bool = True
     reason: str = ""
+    visits: dict = field(default_factory=dict)
+    visit_order: list = field(default_factory=list)
 
     @property
     def steps(self):
@@ -44,46 +47,58 @@ def _point_in(sets, x):
 
 
 def simulate(solution, x0=None, max_steps=None) -> Trajectory:
-    """Simulate the closed loop from ``x0`` (default: the spec's initial state)."""
+    """Simulate the closed loop from ``x0`` (default: the spec's initial state).
+
+    Reach kinds stop when the goal set is entered (``G p & F q`` goes on
+    with the safety memory up to ``max_steps``); safety, patrolling and
+    persistence run ``max_steps`` periods. For patrolling, entries into each
+    target set are counted (``visits``) and listed in order (``visit_order``).
+    """
     p = solution.problem
     ctrl = solution.controller
     task = p.task
-    x = np.asarray(p.initial if x0 is None else x0, dtype=float).copy()
+    grid = solution.grid
+    x = grid.wrap(np.asarray(p.initial if x0 is None else x0, dtype=float).copy()[None])[0]
     max_steps = p.max_steps if max_steps is None else max_steps
     checks = p.sim_check_points
     sub = max(1, p.sim_substeps // checks)
     h_tau = p.tau / checks
-    states, inputs, cells, times = [x.copy()], [], [], [0.0]
-    violations = []
-    consistent = True
-    phase = 0
-    reached = False
     stay = task.stay
+    tnames = [str(t) for t in task.targets]
+
+    def sat(pred, pt):
+        return holds_at(pred, _point_in(p.sets, pt))
 
     def goal_here(pt):
-        return task.goal is not None and holds_at(task.goal, _point_in(p.sets, pt))
+        return task.goal is not None and sat(task.goal, pt)
 
     def stay_here(pt):
-        return stay is None or holds_at(stay, _point_in(p.sets, pt))
+        return stay is None or sat(stay, pt)
 
-    reason = ""
     c = ctrl.cell(x)
-    cells.append(c)
+    m = ctrl.initial_memory(c)
+    states, inputs, cells, mems, times = [x.copy()], [], [c], [m], [0.0]
+    violations, visit_order = [], []
+    visits = {t: 0 for t in tnames}
+    inside = [sat(t, x) for t in task.targets]
+    for t, here in zip(tnames, inside):
+        if here:
+            visits[t] += 1
+            visit_order.append(t)
+    consistent, reached, reason = True, False, ""
     if not stay_here(x) and not goal_here(x):
         violations.append((0.0, x.tolist()))
-    reach_kind = task.kind != "safety"
     for k in range(max_steps):
-        if reach_kind and phase == 0 and goal_here(x):
+        if task.goal is not None and goal_here(x):
             reached = True
-            if task.kind != "reach_safe":
+            if task.kind in ("reach", "until"):
                 break
-            phase = 1
-        if c < 0 or (phase == 0 and not ctrl.winning[c]):
+        if c < 0 or m < 0 or not ctrl.winning[m, c]:
             reason = "the state left the winning domain"
             break
-        j = ctrl.pick(c, phase)
+        j, m_next = ctrl.step(c, m)
         if j < 0:
-            reason = "no allowed input at the current cell"
+            reason = "no input at the current cell"
             break
         u = solution.inputs[j]
         succ = solution.boxes.successors(c, j)
@@ -92,26 +107,33 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
             xs = solution.kernels.post(xs[None], u[None], h_tau, sub)[0]
             if not stay_here(xs):
                 violations.append((times[-1] + (s + 1) * h_tau, xs.tolist()))
-        x = xs
+        x = grid.wrap(xs[None])[0]
         c_new = ctrl.cell(x)
         if c_new not in succ:
             consistent = False
+        for i, tp in enumerate(task.targets):
+            now = sat(tp, x)
+            if now and not inside[i]:
+                visits[tnames[i]] += 1
+                visit_order.append(tnames[i])
+            inside[i] = now
         inputs.append(u.copy())
         states.append(x.copy())
         times.append((k + 1) * p.tau)
         cells.append(c_new)
-        c = c_new
+        c, m = c_new, m_next
+        mems.append(m)
     else:
-        if reach_kind and phase == 0 and goal_here(x):
+        if task.goal is not None and goal_here(x):
             reached = True
-    if reach_kind and not reached and not reason:
+    if task.goal is not None and not reached and not reason:
         reason = f"goal not reached within {max_steps} steps"
     if not consistent and not reason:
         reason = "a sample left the abstract successors of (cell, input)"
     ok = not violations and not reason
-    traj = Trajectory(np.array(times), np.array(states), np.array(inputs).reshape(-1, p.system.m),
-                      np.array(cells[1:]), reached, ok, violations, consistent, reason)
-    return traj
+    return Trajectory(np.array(times), np.array(states),
+                      np.array(inputs).reshape(-1, p.system.m), np.array(cells), np.array(mems),
+                      reached, ok, violations, consistent, reason, visits, visit_order)
 
 
 def write_csv(path, traj: Trajectory, state_names, input_names, extra=None):

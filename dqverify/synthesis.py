@@ -32,7 +32,8 @@ import numpy as np
 from numba import njit, prange
 
 __all__ = ["PredIndex", "predecessor_index", "reach", "safety", "reach_allowed", "pairs_inside",
-           "ReachResult", "SafetyResult"]
+           "recurrence", "persistence", "ReachResult", "SafetyResult", "RecurrenceResult",
+           "PersistenceResult"]
 
 
 @dataclass
@@ -361,3 +362,96 @@ def pairs_inside(boxes, Z) -> np.ndarray:
     g = boxes.grid
     return _pairs_inside_kernel(boxes.lo, boxes.hi, g.strides, g.npts, boxes.n_inputs,
                                 np.ascontiguousarray(Z, dtype=np.bool_))
+
+
+# ------------------------------------------------------------ nested fixed points
+@dataclass
+class RecurrenceResult:
+    """Generalized Büchi game νZ. S ∩ ⋂_i μY. (T_i ∩ CPre(Z)) ∪ (S ∩ CPre(Y)).
+
+    ``Z``: the recurrence set; ``modes[i]``: the attractor toward target i
+    (a :class:`ReachResult` whose value-0 cells are ``T_i ∩ Z ∩ CPre(Z)``);
+    ``exit_ok`` (N·M,): pairs whose successors all lie in Z; ``iterations``.
+    """
+
+    Z: np.ndarray
+    modes: list
+    exit_ok: np.ndarray
+    iterations: int
+
+
+def recurrence(boxes, targets, safe=None, *, index=None, max_iter=10_000) -> RecurrenceResult:
+    """Solve G safe & G F T_1 & ... & G F T_k (targets: list of N-bool masks).
+
+    Outer greatest fixed point over Z; each inner least fixed point is one
+    worklist attractor (:func:`reach`); Z shrinks monotonically.
+    """
+    N = boxes.n_cells
+    idx = index or predecessor_index(boxes)
+    S = np.ones(N, bool) if safe is None else np.asarray(safe, bool)
+    Z = safety(boxes, S, index=idx).winning
+    it = 0
+    while True:
+        it += 1
+        exit_ok = pairs_inside(boxes, Z)
+        cpre = exit_ok.reshape(N, boxes.n_inputs).any(axis=1)
+        modes = [reach(boxes, T & Z & cpre, domain=S, index=idx) for T in targets]
+        Znew = Z.copy()
+        for r in modes:
+            Znew &= r.winning
+        if np.array_equal(Znew, Z) or it >= max_iter:
+            assert np.array_equal(Znew, Z), "recurrence: iteration bound reached"
+            return RecurrenceResult(Z, modes, exit_ok, it)
+        Z = Znew
+
+
+@dataclass
+class PersistenceResult:
+    """Co-Büchi game μX. νY. (P ∩ CPre(Y)) ∪ Attr(X) (F G P), with S kept.
+
+    ``winning``; ``rank`` (outer iteration of first appearance, -1 outside);
+    ``choice`` (memoryless strategy); ``iterations``.
+    """
+
+    winning: np.ndarray
+    rank: np.ndarray
+    choice: np.ndarray
+    iterations: int
+
+
+def persistence(boxes, P, safe=None, *, index=None, max_iter=10_000) -> PersistenceResult:
+    """Solve G safe & F G P.
+
+    Each outer step takes the attractor of the current X inside S (which
+    accelerates the textbook μX. νY. (P ∩ CPre(Y)) ∪ CPre(X) without changing
+    its fixed point), then the largest set that can stay in P ∩ S or fall
+    into that attractor. Strategy: attractor cells move down in the
+    attractor's value; P-cells keep an input whose successors stay in the
+    current level set; a run can go down in rank only finitely often, and a
+    run that stays on one rank eventually stays on P-cells.
+    """
+    N, M = boxes.n_cells, boxes.n_inputs
+    idx = index or predecessor_index(boxes)
+    S = np.ones(N, bool) if safe is None else np.asarray(safe, bool)
+    PS = np.asarray(P, bool) & S
+    X = np.zeros(N, bool)
+    rank = np.full(N, -1, np.int32)
+    choice = np.full(N, -1, np.int32)
+    it = 0
+    while it < max_iter:
+        it += 1
+        A = reach(boxes, X, domain=S, index=idx) if X.any() else None
+        Aw = A.winning if A is not None else np.zeros(N, bool)
+        Y = safety(boxes, PS, sure=Aw, index=idx)
+        Xnew = Y.winning
+        new = Xnew & ~X
+        if not new.any():
+            return PersistenceResult(X, rank, choice, it)
+        rank[new] = it
+        good = Y.good.reshape(N, M)
+        in_attr = new & Aw
+        choice[in_attr] = A.choice[in_attr]
+        stay = new & ~Aw
+        choice[stay] = np.argmax(good[stay], axis=1)
+        X = Xnew
+    raise AssertionError("persistence: iteration bound reached")

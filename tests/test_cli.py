@@ -71,7 +71,7 @@ def test_small_spec_end_to_end(tmp_path, capsys):
     ctrl = Controller.load(out / "controller.npz")
     assert ctrl.domain_size == rep["domain_size"]
     c0 = ctrl.cell([0.3, 0.0])
-    assert ctrl.winning[c0] and ctrl.allowed[c0].any()
+    assert ctrl.initial_memory(c0) == 0 and ctrl.allowed[c0].any()
 
 
 def test_unrealizable_exit_1(tmp_path):
@@ -88,7 +88,7 @@ def test_unrealizable_exit_1(tmp_path):
     (('p = "v"', 'p = "v +"'), "system.dynamics.p"),
     (('p = "v"', 'p = "__import__(1)"'), "system.dynamics.p"),
     (('formula = "G !wall & F goal"', 'formula = "G !wal & F goal"'), "specification.formula"),
-    (('formula = "G !wall & F goal"', 'formula = "G F goal"'), "specification.formula"),
+    (('formula = "G !wall & F goal"', 'formula = "X goal"'), "specification.formula"),
     (('eta = [0.1, 0.1]', 'eta = [0.1]'), "state_space.eta"),
     (('kind = "auto"', 'kind = "magic"'), "growth_bound.kind"),
     (('boxes = [[[3.5, 4.0], "any"]]', 'boxes = [[[4.0, 3.5], "any"]]'), "sets.goal.boxes[0][0]"),
@@ -132,8 +132,8 @@ def test_vehicle_reference_figures(vehicle_solution):
     s = vehicle_solution
     assert s.grid.size == 91035 and len(s.inputs) == 49
     assert s.boxes.n_transitions == 35772302
-    assert int(s.controller.winning.sum()) == 48158
-    assert int((s.controller.winning & s.controller.goal).sum()) == 140
+    assert s.controller.domain_size == 48158
+    assert int((s.controller.domain & s.controller.goal[0]).sum()) == 140
     assert s.realizable
 
 
@@ -142,7 +142,7 @@ def test_dcdc_reference_figures(dcdc_solution):
     s = dcdc_solution
     assert s.grid.size == 639200 and len(s.inputs) == 2
     assert s.boxes.n_transitions == 3782927
-    assert int(s.controller.winning.sum()) == 593089
+    assert s.controller.domain_size == 593089
     assert s.realizable
 
 

@@ -45,7 +45,13 @@ def test_classify():
     assert classify(parse_formula("!a U b")).kind == "until"
     assert classify(parse_formula("G !a & F b")).kind == "reach_safe"
     assert classify(parse_formula("G a & G b")).stay == And(Atom("a"), Atom("b"))
-    for bad in ["G F a", "X a", "F a & F b", "a R b", "G (a -> F b)"]:
+    t = classify(parse_formula("G !a & G F b & G F target"))
+    assert t.kind == "recurrence" and t.targets == (Atom("b"), Atom("target"))
+    assert t.stay == Not(Atom("a"))
+    assert classify(parse_formula("G F a")).kind == "recurrence"
+    t = classify(parse_formula("F G a & G b & F G target"))
+    assert t.kind == "persistence" and t.persist == And(Atom("a"), Atom("target"))
+    for bad in ["X a", "F a & F b", "a R b", "G F a & F b", "F G a & G F b", "G (a | F b)"]:
         with pytest.raises(UnsupportedFormula, match="Supported forms"):
             classify(parse_formula(bad))
 
