@@ -224,9 +224,9 @@ def model_check(controller, boxes, task, labels, initial_cells, max_nodes=2_000_
             v = int(nodes[np.argmax(bad)])
             fail("a reachable state violates the predicate to keep", _path_from(cl, init, v))
             return done()
-    # dead ends: allowed only where a reach kind has reached its goal
+    # dead ends: allowed only once a reach kind has visited its goal
     for v in cl.dead:
-        if reach_kind and kind != "reach_safe" and goal[cl.cell(v)]:
+        if kind in ("reach", "until") and cl.flag(v) == 1:
             continue
         fail("a reachable state has no enabled input (the run blocks or leaves the grid)",
              _path_from(cl, init, v))

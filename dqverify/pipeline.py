@@ -79,7 +79,8 @@ def solve(problem) -> Solution:
     """Build the uniform abstraction of ``problem`` and synthesize its controller."""
     t_start = time.perf_counter()
     timings = {}
-    grid = UniformGrid.scots(problem.state_lower, problem.state_upper, problem.state_eta)
+    grid = UniformGrid.scots(problem.state_lower, problem.state_upper, problem.state_eta,
+                             problem.periodic)
     inputs = input_lattice(problem)
     log.info("grid %s = %d cells, %d inputs", "x".join(map(str, grid.npts)), grid.size, len(inputs))
 

@@ -44,6 +44,7 @@ class Problem:
     state_lower: np.ndarray
     state_upper: np.ndarray
     state_eta: np.ndarray
+    periodic: tuple
     input_lower: np.ndarray
     input_upper: np.ndarray
     input_eta: np.ndarray
@@ -148,6 +149,28 @@ class _V:
             self.fail(full, str(e))
 
 
+def _check_periodic(v, system, data, periodic):
+    """f must repeat with the period of each periodic dimension (sampled check)."""
+    if not any(periodic):
+        return
+    ss = data["state_space"]
+    lo, hi = np.array(ss["lower"], float), np.array(ss["upper"], float)
+    il, ih = np.array(data["input_space"]["lower"], float), np.array(data["input_space"]["upper"], float)
+    rng = np.random.default_rng(0)
+    X = lo + rng.random((256, system.n)) * (hi - lo)
+    U = il + rng.random((256, system.m)) * (ih - il)
+    f0 = system.evaluate(X, U)
+    for k in np.flatnonzero(periodic):
+        X2 = X.copy()
+        X2[:, k] += hi[k] - lo[k]
+        f1 = system.evaluate(X2, U)
+        err = np.nanmax(np.abs(f1 - f0) / (1 + np.abs(f0)))
+        if not err <= 1e-9:
+            v.fail("state_space.periodic", f"dimension {k} ({system.state_names[k]}) is declared "
+                                            f"periodic but f changes by {err:.3g} (relative) under a "
+                                            f"shift by the period {hi[k] - lo[k]}")
+
+
 def load_spec(path) -> Problem:
     """Read and validate a spec file."""
     path = Path(path)
@@ -212,23 +235,28 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
                         default=10)
 
     # -- spaces --------------------------------------------------------------
-    def space(key, dim):
+    def space(key, dim, allow_periodic=False):
         d = v.table(data, key)
-        v.keys(d, f"{key}.", {"lower", "upper", "eta"}, ("lower", "upper", "eta"))
+        v.keys(d, f"{key}.", {"lower", "upper", "eta"} | ({"periodic"} if allow_periodic else set()),
+               ("lower", "upper", "eta"))
         lo = v.vector(d, "lower", f"{key}.lower", dim)
         hi = v.vector(d, "upper", f"{key}.upper", dim)
         eta = v.vector(d, "eta", f"{key}.eta", dim, positive=True)
         for k in range(dim):
             if lo[k] > hi[k]:
                 v.fail(f"{key}.lower[{k}]", f"lower bound {lo[k]} exceeds upper bound {hi[k]}")
+        per = d.get("periodic", [False] * dim)
+        if not isinstance(per, list) or len(per) != dim or not all(isinstance(b, bool) for b in per):
+            v.fail(f"{key}.periodic", f"expected a list of {dim} booleans, got {per!r}")
         try:
-            UniformGrid.scots(lo, hi, eta)
+            UniformGrid.scots(lo, hi, eta, per)
         except InvalidSpec as e:
             v.fail(key, f"no usable grid: {e}")
-        return lo, hi, eta
+        return lo, hi, eta, tuple(per)
 
-    slo, shi, seta = space("state_space", n)
-    ilo, ihi, ieta = space("input_space", m)
+    slo, shi, seta, periodic = space("state_space", n, allow_periodic=True)
+    ilo, ihi, ieta, _ = space("input_space", m)
+    _check_periodic(v, system, data, periodic)
 
     # -- growth bound --------------------------------------------------------
     gbd = v.table(data, "growth_bound", required=False) or {"kind": "auto"}
@@ -328,7 +356,7 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
 
     return Problem(
         name=name, file=file, system=system, tau=tau, substeps=substeps,
-        state_lower=slo, state_upper=shi, state_eta=seta,
+        state_lower=slo, state_upper=shi, state_eta=seta, periodic=periodic,
         input_lower=ilo, input_upper=ihi, input_eta=ieta,
         growth_kind=kind, growth_fn=gfn, growth_depends_on_state=gdep,
         sets=sets, formula=formula, formula_text=ftext, task=task, exclude=tuple(exclude),

@@ -450,7 +450,8 @@ def persistence(boxes, P, safe=None, *, index=None, max_iter=10_000) -> Persiste
         rank[new] = it
         good = Y.good.reshape(N, M)
         in_attr = new & Aw
-        choice[in_attr] = A.choice[in_attr]
+        if A is not None:
+            choice[in_attr] = A.choice[in_attr]
         stay = new & ~Aw
         choice[stay] = np.argmax(good[stay], axis=1)
         X = Xnew

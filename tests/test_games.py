@@ -1,0 +1,217 @@
+"""Property tests of the LTL-like fragments on random small abstractions.
+
+* every synthesized controller passes the certificate check and the networkx
+  model checker from every winning cell;
+* where synthesis says a cell is losing, no controller of the same memory
+  structure found by brute force satisfies the formula from it;
+* the model checker agrees with brute-force lasso enumeration.
+"""
+import itertools
+
+import numpy as np
+from hypothesis import given, settings, strategies as st
+
+from dqverify.abstraction import TransitionBoxes
+from dqverify.certify import certify
+from dqverify.controller import Controller
+from dqverify.formula import classify, holds_at, label, parse_formula
+from dqverify.grid import UniformGrid
+from dqverify.modelcheck import closed_loop_graph, model_check
+from dqverify.pipeline import synthesize
+
+FORMULAS = ["G a", "F t1", "a U t1", "G a & F t1", "G F t1", "G a & G F t1 & G F t2",
+            "F G a", "G b & F G a", "G !b & F t2", "G (a | t1) & G F t1"]
+ATOMS = ["a", "b", "t1", "t2"]
+
+
+@st.composite
+def game(draw, max_cells=6, max_inputs=2):
+    n = draw(st.integers(1, 2))
+    npts = [draw(st.integers(1, 3)) for _ in range(n)]
+    while int(np.prod(npts)) > max_cells:
+        npts[0] -= 1
+    per = tuple(draw(st.booleans()) for _ in range(n))
+    g = UniformGrid(np.zeros(n), np.ones(n), np.array(npts), per)
+    N = g.size
+    M = draw(st.integers(1, max_inputs))
+    rng = np.random.default_rng(draw(st.integers(0, 2 ** 31)))
+    lo = np.empty((N * M, n), np.int16)
+    hi = np.empty((N * M, n), np.int16)
+    for k in range(n):
+        if per[k]:
+            lo[:, k] = rng.integers(0, npts[k], N * M)
+            hi[:, k] = lo[:, k] + rng.integers(0, 2, N * M)
+        else:
+            a = rng.integers(0, npts[k], N * M)
+            lo[:, k] = a
+            hi[:, k] = np.minimum(a + rng.integers(0, 2, N * M), npts[k] - 1)
+    lo[rng.random(N * M) < 0.15, 0] = -1
+    tb = TransitionBoxes(g, np.arange(M, dtype=float)[:, None], lo, hi, np.zeros(N, bool))
+    masks = {name: rng.random(N) < draw(st.floats(0.2, 0.9)) for name in ATOMS}
+    return tb, masks
+
+
+def labeller(masks, N):
+    return lambda pred: label(pred, masks, masks, N)
+
+
+def lasso_holds(task, word, cycle_start, labels_at):
+    """Does the ultimately periodic run word[:cycle_start] (word[cycle_start:])^ω satisfy task?"""
+    sat = lambda pred, cell: holds_at(pred, labels_at(cell))  # noqa: E731
+    cyc = word[cycle_start:]
+    k = task.kind
+    if task.stay is not None and k != "until" and not all(sat(task.stay, c) for c in word):
+        return False
+    if k in ("reach", "reach_safe"):
+        return any(sat(task.goal, c) for c in word)
+    if k == "until":
+        for c in word:
+            if sat(task.goal, c):
+                return True
+            if not sat(task.stay, c):
+                return False
+        return False
+    if k == "recurrence":
+        return all(any(sat(t, c) for c in cyc) for t in task.targets)
+    if k == "persistence":
+        return all(sat(task.persist, c) for c in cyc)
+    return True  # safety
+
+
+def finite_holds(task, word, labels_at):
+    """A run that blocks after word: only reach kinds that already reached the goal survive."""
+    sat = lambda pred, cell: holds_at(pred, labels_at(cell))  # noqa: E731
+    if task.kind == "reach":
+        return any(sat(task.goal, c) for c in word)
+    if task.kind == "until":
+        return lasso_holds(task, word, len(word), labels_at)
+    return False
+
+
+def brute_force_runs_ok(cl, init, task, labels_at):
+    """Enumerate every simple path from init; each ends in a dead end or closes a lasso."""
+    G = cl.graph
+    stack = [(init, [init])]
+    while stack:
+        v, path = stack.pop()
+        word = [cl.cell(u) for u in path]
+        if v in cl.dead:
+            if not finite_holds(task, word, labels_at):
+                return False
+            continue
+        for w in G.successors(v):
+            if w in path:
+                i = path.index(w)
+                if not lasso_holds(task, word, i, labels_at):
+                    return False
+            else:
+                stack.append((w, path + [w]))
+    return True
+
+
+def make_labels_at(masks):
+    return lambda cell: {k: bool(v[cell]) for k, v in masks.items()}
+
+
+@given(game(), st.sampled_from(FORMULAS))
+@settings(max_examples=120, deadline=None)
+def test_synthesized_controllers_are_certified_and_model_checked(data, text):
+    tb, masks = data
+    task = classify(parse_formula(text, ATOMS))
+    ctrl = synthesize(task, tb, masks, masks)
+    lab = labeller(masks, tb.n_cells)
+    keep = None if task.stay is None else lab(task.stay)
+    if keep is not None and task.kind == "until":
+        keep = keep | lab(task.goal)
+    cert = certify(ctrl, tb, keep)
+    if task.kind != "persistence":
+        assert cert["holds"], cert
+    labels_at = make_labels_at(masks)
+    for cell in np.flatnonzero(ctrl.domain):
+        mc = model_check(ctrl, tb, task, lab, [cell])
+        assert mc["holds"], (text, cell, mc)
+        cl, init = closed_loop_graph(ctrl, tb, [cell], goal=lab(task.goal)
+                                     if task.kind in ("reach", "until", "reach_safe") else None)
+        assert brute_force_runs_ok(cl, init[0], task, labels_at)
+
+
+def _brute_controllers(tb, K, next_rule):
+    """All controllers with K memories, inputs chosen freely, memory update fixed."""
+    N, M = tb.n_cells, tb.n_inputs
+    for choice in itertools.product(range(M), repeat=K * N):
+        ch = np.array(choice, np.int32).reshape(K, N)
+        yield Controller(tb.grid, tb.inputs, "brute", np.ones((K, N), bool), ch, next_rule)
+
+
+@given(game(max_cells=4, max_inputs=2), st.sampled_from(FORMULAS))
+@settings(max_examples=60, deadline=None)
+def test_losing_cells_have_no_small_controller(data, text):
+    tb, masks = data
+    task = classify(parse_formula(text, ATOMS))
+    ctrl = synthesize(task, tb, masks, masks)
+    lab = labeller(masks, tb.n_cells)
+    labels_at = make_labels_at(masks)
+    N = tb.n_cells
+    losing = np.flatnonzero(~ctrl.domain)
+    if not len(losing):
+        return
+    goal = lab(task.goal) if task.goal is not None else None
+    if task.kind == "recurrence":
+        k = len(task.targets)
+        tm = [lab(t) for t in task.targets]
+        nxt = np.array([[(m + 1) % k if tm[m][i] else m for i in range(N)] for m in range(k)],
+                       np.int16)
+        K = k
+    elif task.kind == "reach_safe":
+        nxt = np.array([[1 if goal[i] else 0 for i in range(N)], [1] * N], np.int16)
+        K = 2
+    else:
+        nxt = np.zeros((1, N), np.int16)
+        K = 1
+    for cand in _brute_controllers(tb, K, nxt):
+        for cell in losing:
+            cl, init = closed_loop_graph(cand, tb, [cell], goal=goal if task.kind in (
+                "reach", "until", "reach_safe") else None)
+            assert not brute_force_runs_ok(cl, init[0], task, labels_at), (text, cell)
+
+
+@given(game(max_cells=5), st.sampled_from(FORMULAS), st.integers(0, 2 ** 31))
+@settings(max_examples=120, deadline=None)
+def test_model_checker_agrees_with_lasso_enumeration(data, text, seed):
+    """Random (not synthesized) controllers: both verdicts must agree."""
+    tb, masks = data
+    task = classify(parse_formula(text, ATOMS))
+    N, M = tb.n_cells, tb.n_inputs
+    rng = np.random.default_rng(seed)
+    K = 2 if task.kind in ("recurrence", "reach_safe") else 1
+    ch = rng.integers(-1 if task.kind in ("reach", "until") else 0, M, (K, N)).astype(np.int32)
+    nxt = rng.integers(0, K, (K, N)).astype(np.int16)
+    cand = Controller(tb.grid, tb.inputs, "random", np.ones((K, N), bool), ch, nxt)
+    lab = labeller(masks, N)
+    labels_at = make_labels_at(masks)
+    goal = lab(task.goal) if task.goal is not None else None
+    for cell in range(N):
+        mc = model_check(cand, tb, task, lab, [cell])
+        cl, init = closed_loop_graph(cand, tb, [cell], goal=goal if task.kind in (
+            "reach", "until", "reach_safe") else None)
+        assert mc["holds"] == brute_force_runs_ok(cl, init[0], task, labels_at), (text, cell, mc)
+        if not mc["holds"]:
+            assert "counterexample" in mc
+
+
+def test_counterexample_is_a_lasso():
+    # two cells 0 <-> 1, target only in cell 2 which is unreachable
+    g = UniformGrid(np.zeros(1), np.ones(1), np.array([3]))
+    lo = np.array([[1], [0], [2]], np.int16)
+    hi = lo.copy()
+    tb = TransitionBoxes(g, np.zeros((1, 1)), lo, hi, np.zeros(3, bool))
+    masks = {"t1": np.array([False, False, True])}
+    task = classify(parse_formula("G F t1"))
+    bad = Controller(g, tb.inputs, "recurrence", np.ones((1, 3), bool),
+                     np.zeros((1, 3), np.int32), np.zeros((1, 3), np.int16))
+    mc = model_check(bad, tb, task, labeller(masks, 3), [0])
+    assert not mc["holds"]
+    cx = mc["counterexample"]
+    assert [s["cell"] for s in cx["cycle"]][0] == [s["cell"] for s in cx["cycle"]][-1]
+    assert {s["cell"] for s in cx["cycle"]} <= {0, 1}
+    assert cx["prefix"][0]["cell"] == 0
