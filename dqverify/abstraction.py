@@ -12,7 +12,10 @@ successors are the cells with integer coordinates in
 
 Successor sets are stored as boxes of cell coordinates: ``lo`` and ``hi``,
 arrays of shape (N·M, n) (int16 where the grid allows), row ``i*M + j``;
-``lo[p, 0] = -1`` marks a disabled pair. The vehicle's 3.6·10⁷ transitions
+``lo[p, 0] = -1`` marks a disabled pair. In a periodic dimension the box
+wraps: ``0 <= lo < npts``, ``hi = lo + width - 1`` may pass ``npts - 1``
+and coordinates are taken modulo ``npts``; the width never exceeds
+``npts`` (a box covering the circle is ``[0, npts - 1]``). The vehicle's 3.6·10⁷ transitions
 take 53 MB this way instead of hundreds of MB as a list.
 
 Soundness (feedback refinement): the successor box covers the growth-bound

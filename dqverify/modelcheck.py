@@ -1,25 +1,31 @@
-"""Model checking of the closed loop (controller ∘ abstraction) on networkx.
+"""Model checking of the closed loop (controller ∘ abstraction).
 
 This is a second, independent verdict on every synthesized controller: it
 does not reuse the synthesizer's fixed points, values or winning sets. The
-closed loop from the initial abstract states is built as a
-``networkx.DiGraph`` whose nodes are (cell, controller memory[, monitor])
-and whose edges are all abstract successors of the controller's input;
-then the formula is checked on the graph with graph algorithms:
+closed loop from the initial abstract states is built as a graph whose
+nodes are (cell, controller memory, monitor bit) and whose edges are all
+abstract successors of the controller's input; then the formula is checked
+with graph algorithms (strongly connected components, not fixed points):
 
 * ``G p``: every reachable node satisfies p and none is a dead end;
 * ``F q`` / ``p U q`` / ``G p & F q``: with a monitor bit "q visited", the
-  part of the graph where q has not been visited is acyclic and has no dead
-  end (and satisfies p before q, for U);
-* ``G F q_i``: no reachable strongly connected component (with a cycle)
+  part of the graph where q has not been visited has no cycle and no dead
+  end (and satisfies p, for U);
+* ``G F q_i``: no reachable strongly connected component with a cycle
   avoids some q_i;
 * ``F G r``: every reachable strongly connected component with a cycle lies
   in r.
 
 A violation comes with a counterexample: a lasso (prefix and cycle of
-abstract states with inputs) or a finite path to a dead end / bad state.
-Only the reachable part is built, so the graph stays far smaller than the
-abstraction (a networkx edge costs hundreds of bytes).
+abstract states with inputs) or a finite path to a dead end or a bad state.
+
+Graph backends: the closed loop is first built as compact CSR arrays. Small
+ones (at most ``NX_EDGE_LIMIT`` edges) are checked as a
+``networkx.DiGraph`` with networkx's algorithms — the interface users
+export and inspect (:func:`to_networkx`). Larger ones (a networkx edge costs
+hundreds of bytes: the uniform vehicle patrol has 7·10⁵) are checked by the
+same logic over a numba implementation of Tarjan's algorithm; the test
+suite checks that both backends give the same verdicts.
 """
 
 from __future__ import annotations
@@ -32,226 +38,434 @@ from numba import njit
 
 from .errors import DQVerifyError
 
-__all__ = ["closed_loop_graph", "model_check", "ClosedLoop"]
+__all__ = ["ClosedLoop", "closed_loop", "model_check", "to_networkx", "NX_EDGE_LIMIT"]
+
+NX_EDGE_LIMIT = 200_000
+
+
+# ------------------------------------------------------------------ building
+@njit(cache=True)
+def _succ_cells(lo, hi, strides, npts, p, buf):
+    n = lo.shape[1]
+    tot = 1
+    for k in range(n):
+        tot *= hi[p, k] - lo[p, k] + 1
+    for t in range(tot):
+        rem = t
+        c = 0
+        for k in range(n):
+            w = hi[p, k] - lo[p, k] + 1
+            c += ((lo[p, k] + rem % w) % npts[k]) * strides[k]
+            rem //= w
+        buf[t] = c
+    return tot
 
 
 @njit(cache=True)
-def _expand(lo, hi, strides, npts, pairs):
-    """Successor cells of each pair: (offsets, cells)."""
-    P = len(pairs)
-    n = lo.shape[1]
-    off = np.zeros(P + 1, dtype=np.int64)
-    for a in range(P):
-        p = pairs[a]
-        tot = 1
-        for k in range(n):
-            tot *= hi[p, k] - lo[p, k] + 1
-        off[a + 1] = off[a] + tot
-    out = np.empty(off[P], dtype=np.int64)
-    for a in range(P):
-        p = pairs[a]
-        tot = off[a + 1] - off[a]
+def _build(lo, hi, strides, npts, M, N, K, choice, nxt, track, goal, init, max_nodes):
+    space = (2 if track else 1) * K * N
+    local = np.full(space, -1, dtype=np.int64)
+    nodes = np.empty(min(space, max_nodes), dtype=np.int64)
+    nn = 0
+    for a in range(len(init)):
+        v = init[a]
+        if local[v] < 0:
+            local[v] = nn
+            nodes[nn] = v
+            nn += 1
+    maxbox = 1
+    for k in range(lo.shape[1]):
+        maxbox *= npts[k]
+    buf = np.empty(maxbox, dtype=np.int64)
+    deg = np.zeros(min(space, max_nodes) + 1, dtype=np.int64)
+    dead = np.zeros(min(space, max_nodes), dtype=np.bool_)
+    head = 0
+    overflow = False
+    # pass 1: discover nodes breadth first, count edges
+    while head < nn:
+        v = nodes[head]
+        cell = v % N
+        m = (v // N) % K
+        f = v // (N * K)
+        j = choice[m, cell]
+        if j < 0 or lo[cell * M + j, 0] < 0:
+            dead[head] = True
+            head += 1
+            continue
+        m2 = nxt[m, cell]
+        tot = _succ_cells(lo, hi, strides, npts, cell * M + j, buf)
+        deg[head + 1] = tot
         for t in range(tot):
-            rem = t
-            c = 0
-            for k in range(n):
-                w = hi[p, k] - lo[p, k] + 1
-                c += ((lo[p, k] + rem % w) % npts[k]) * strides[k]
-                rem //= w
-            out[off[a] + t] = c
-    return off, out
+            c = buf[t]
+            f2 = (f | (1 if goal[c] else 0)) if track else 0
+            w = (f2 * K + m2) * N + c
+            if local[w] < 0:
+                if nn >= len(nodes):
+                    overflow = True
+                    break
+                local[w] = nn
+                nodes[nn] = w
+                nn += 1
+        if overflow:
+            break
+        head += 1
+    for a in range(nn):
+        deg[a + 1] += deg[a]
+    targets = np.empty(deg[nn], dtype=np.int64)
+    # pass 2: fill the adjacency
+    for a in range(nn):
+        if dead[a]:
+            continue
+        v = nodes[a]
+        cell = v % N
+        m = (v // N) % K
+        f = v // (N * K)
+        j = choice[m, cell]
+        m2 = nxt[m, cell]
+        tot = _succ_cells(lo, hi, strides, npts, cell * M + j, buf)
+        for t in range(tot):
+            c = buf[t]
+            f2 = (f | (1 if goal[c] else 0)) if track else 0
+            targets[deg[a] + t] = local[(f2 * K + m2) * N + c]
+    return nodes[:nn], deg[:nn + 1], targets, dead[:nn], overflow
+
+
+@njit(cache=True)
+def _tarjan(off, tgt, mask):
+    """SCC ids of the subgraph induced by ``mask`` (-1 outside); iterative Tarjan."""
+    n = len(off) - 1
+    index = np.full(n, -1, dtype=np.int64)
+    low = np.zeros(n, dtype=np.int64)
+    onstack = np.zeros(n, dtype=np.bool_)
+    comp = np.full(n, -1, dtype=np.int64)
+    stack = np.empty(n, dtype=np.int64)
+    sp = 0
+    cstack = np.empty(n, dtype=np.int64)  # call stack: node
+    estack = np.empty(n, dtype=np.int64)  # next edge position
+    counter = 0
+    ncomp = 0
+    for s in range(n):
+        if not mask[s] or index[s] >= 0:
+            continue
+        top = 0
+        cstack[0] = s
+        estack[0] = off[s]
+        index[s] = counter
+        low[s] = counter
+        counter += 1
+        stack[sp] = s
+        sp += 1
+        onstack[s] = True
+        while top >= 0:
+            v = cstack[top]
+            e = estack[top]
+            if e < off[v + 1]:
+                estack[top] = e + 1
+                w = tgt[e]
+                if not mask[w]:
+                    continue
+                if index[w] < 0:
+                    index[w] = counter
+                    low[w] = counter
+                    counter += 1
+                    stack[sp] = w
+                    sp += 1
+                    onstack[w] = True
+                    top += 1
+                    cstack[top] = w
+                    estack[top] = off[w]
+                elif onstack[w]:
+                    if index[w] < low[v]:
+                        low[v] = index[w]
+            else:
+                if low[v] == index[v]:
+                    while True:
+                        sp -= 1
+                        w = stack[sp]
+                        onstack[w] = False
+                        comp[w] = ncomp
+                        if w == v:
+                            break
+                    ncomp += 1
+                top -= 1
+                if top >= 0:
+                    u = cstack[top]
+                    if low[v] < low[u]:
+                        low[u] = low[v]
+    return comp, ncomp
+
+
+@njit(cache=True)
+def _bfs_path(off, tgt, src, dst, mask):
+    """Shortest path src -> dst inside mask (list of local ids; empty if none)."""
+    n = len(off) - 1
+    parent = np.full(n, -2, dtype=np.int64)
+    queue = np.empty(n, dtype=np.int64)
+    h, t = 0, 0
+    queue[t] = src
+    t += 1
+    parent[src] = -1
+    found = src == dst
+    while h < t and not found:
+        v = queue[h]
+        h += 1
+        for e in range(off[v], off[v + 1]):
+            w = tgt[e]
+            if mask[w] and parent[w] == -2:
+                parent[w] = v
+                if w == dst:
+                    found = True
+                    break
+                queue[t] = w
+                t += 1
+    if not found:
+        return np.empty(0, dtype=np.int64)
+    path = []
+    v = dst
+    while v != -1:
+        path.append(v)
+        v = parent[v]
+    out = np.empty(len(path), dtype=np.int64)
+    for i in range(len(path)):
+        out[i] = path[len(path) - 1 - i]
+    return out
 
 
 class ClosedLoop:
-    """The reachable closed loop: ``graph`` plus node decoding helpers.
+    """The reachable closed loop in CSR form.
 
-    A node id is ``(flag * K + memory) * N + cell``; ``flag`` is the monitor
-    bit of reach kinds ("goal visited"), 0 otherwise.
+    ``nodes[a]`` is the global id ``(flag * K + memory) * N + cell`` of local
+    node a; ``off``/``tgt`` the adjacency (local ids); ``dead[a]``: no input
+    or the input is not enabled; ``init``: local ids of the initial nodes.
     """
 
-    def __init__(self, graph, N, K, dead, inputs_of):
-        self.graph = graph
+    def __init__(self, nodes, off, tgt, dead, init, N, K, choice):
+        self.nodes, self.off, self.tgt, self.dead, self.init = nodes, off, tgt, dead, init
         self.N, self.K = N, K
-        self.dead = dead  # set of dead-end nodes
-        self.inputs_of = inputs_of  # node -> input index (-1 none)
+        self.cells = nodes % N
+        self.memory = (nodes // N) % K
+        self.flag = nodes // (N * K)
+        self.input = choice[self.memory, self.cells]
 
-    def cell(self, v):
-        return v % self.N
+    @property
+    def n_nodes(self):
+        return len(self.nodes)
 
-    def memory(self, v):
-        return (v // self.N) % self.K
-
-    def flag(self, v):
-        return v // (self.N * self.K)
+    @property
+    def n_edges(self):
+        return len(self.tgt)
 
 
-def closed_loop_graph(controller, boxes, initial_cells, goal=None, max_nodes=2_000_000):
+def closed_loop(controller, boxes, initial_cells, goal=None, max_nodes=20_000_000) -> ClosedLoop:
     """Build the reachable closed loop from ``initial_cells`` (with their initial memory).
 
-    ``goal`` (N bools): cells of the monitor "goal visited" (reach kinds).
+    ``goal`` (N bools): the cells of the monitor "goal visited" (reach kinds).
     """
     c = controller
     K, N = c.winning.shape
-    M = boxes.n_inputs
-    g = boxes.grid
     track = goal is not None
-    seen = np.zeros(2 * K * N if track else K * N, dtype=bool)
+    goal_arr = np.ascontiguousarray(goal if track else np.zeros(N, bool), dtype=np.bool_)
     init = []
     for cell in initial_cells:
         m = c.initial_memory(int(cell))
         if m < 0:
             raise DQVerifyError(f"cell {cell} is not in the winning domain: nothing to check")
-        f = int(goal[cell]) if track else 0
+        f = int(goal_arr[cell]) if track else 0
         init.append((f * K + m) * N + int(cell))
-    frontier = np.unique(np.array(init, dtype=np.int64))
-    seen[frontier] = True
+    g = boxes.grid
+    nodes, off, tgt, dead, overflow = _build(
+        boxes.lo, boxes.hi, g.strides, g.npts, boxes.n_inputs, N, K,
+        np.ascontiguousarray(c.choice, np.int32), np.ascontiguousarray(c.next_memory, np.int64),
+        track, goal_arr, np.array(init, dtype=np.int64), max_nodes)
+    if overflow:
+        raise DQVerifyError(f"the closed loop has more than {max_nodes} reachable nodes")
+    # the initial nodes were inserted first, without repetition
+    pos = {int(v): a for a, v in enumerate(nodes[:len(set(init))].tolist())}
+    init_local = np.array(sorted(pos[v] for v in set(init)), dtype=np.int64)
+    return ClosedLoop(nodes, off, tgt, dead, init_local, N, K, c.choice)
+
+
+def to_networkx(cl: ClosedLoop, controller=None) -> nx.DiGraph:
+    """The closed loop as a networkx DiGraph (node = global id; attributes cell,
+    memory, visited, input index and, with a controller, the cell centre)."""
     G = nx.DiGraph()
-    G.add_nodes_from(frontier.tolist())
-    dead, inputs_of = set(), {}
-    while len(frontier):
-        cells = frontier % N
-        mems = (frontier // N) % K
-        flags = frontier // (N * K)
-        j = c.choice[mems, cells]
-        m2 = c.next_memory[mems, cells].astype(np.int64)
-        pairs = cells * M + np.maximum(j, 0)
-        ok = (j >= 0) & (boxes.lo[pairs, 0] >= 0)
-        for v, jj in zip(frontier.tolist(), j.tolist()):
-            inputs_of[v] = jj
-        dead.update(frontier[~ok].tolist())
-        src, pairs, m2, flags = frontier[ok], pairs[ok], m2[ok], flags[ok]
-        off, dst = _expand(boxes.lo, boxes.hi, g.strides, g.npts, pairs)
-        rep = np.repeat(np.arange(len(src)), np.diff(off))
-        f2 = flags[rep] | goal[dst].astype(np.int64) if track else np.zeros(len(dst), np.int64)
-        dnode = (f2 * K + m2[rep]) * N + dst
-        G.add_edges_from(zip(src[rep].tolist(), dnode.tolist()))
-        new = np.unique(dnode[~seen[dnode]])
-        seen[new] = True
-        frontier = new
-        if G.number_of_nodes() > max_nodes:
-            raise DQVerifyError(f"the closed loop has more than {max_nodes} reachable nodes")
-    return ClosedLoop(G, N, K, dead, inputs_of), [int(v) for v in np.unique(init)]
+    for a, v in enumerate(cl.nodes.tolist()):
+        attrs = {"cell": int(cl.cells[a]), "memory": int(cl.memory[a]),
+                 "visited": int(cl.flag[a]), "input": int(cl.input[a]),
+                 "dead": bool(cl.dead[a])}
+        if controller is not None:
+            x = controller.grid.centres([cl.cells[a]])[0]
+            for k, val in enumerate(x.tolist()):
+                attrs[f"x{k}"] = val
+        G.add_node(v, **attrs)
+    src = np.repeat(cl.nodes, np.diff(cl.off))
+    G.add_edges_from(zip(src.tolist(), cl.nodes[cl.tgt].tolist()))
+    return G
 
 
-def _lasso(cl, init, v, comp_nodes):
-    G = cl.graph
-    prefix = _path_from(cl, init, v)
-    if G.has_edge(v, v):
-        cycle = [v, v]
-    else:
-        sub = G.subgraph(comp_nodes)
-        w = next(s for s in sub.successors(v))
-        cycle = [v] + nx.shortest_path(sub, w, v)
-    return prefix, cycle
+# ------------------------------------------------------------------ backends
+def _cyclic(off, tgt, comp, ncomp, mask):
+    """Per component: does it contain a cycle (size > 1 or a self-loop)?"""
+    n = len(off) - 1
+    sizes = np.bincount(comp[comp >= 0], minlength=ncomp)
+    src = np.repeat(np.arange(n), np.diff(off))
+    cyc = sizes > 1
+    loops = src[(tgt == src) & mask[src]]
+    cyc[comp[loops]] = True
+    return cyc
 
 
-def _path_from(cl, init, v):
-    G = cl.graph
-    for s in init:
+class _CSRBackend:
+    name = "csr (numba Tarjan)"
+
+    def __init__(self, cl):
+        self.cl = cl
+
+    def components(self, mask):
+        """(comp id per node, -1 outside mask; cyclic flag per component)."""
+        cl = self.cl
+        comp, ncomp = _tarjan(cl.off, cl.tgt, mask)
+        return comp, _cyclic(cl.off, cl.tgt, comp, ncomp, mask)
+
+    def path(self, src, dst, mask):
+        return _bfs_path(self.cl.off, self.cl.tgt, src, dst, mask).tolist()
+
+    def successors(self, v):
+        return self.cl.tgt[self.cl.off[v]:self.cl.off[v + 1]].tolist()
+
+
+class _NXBackend:
+    name = "networkx"
+
+    def __init__(self, cl):
+        self.cl = cl
+        G = nx.DiGraph()
+        G.add_nodes_from(range(cl.n_nodes))
+        src = np.repeat(np.arange(cl.n_nodes), np.diff(cl.off))
+        G.add_edges_from(zip(src.tolist(), cl.tgt.tolist()))
+        self.G = G
+
+    def components(self, mask):
+        sub = self.G.subgraph(np.flatnonzero(mask).tolist())
+        comp = np.full(self.cl.n_nodes, -1, dtype=np.int64)
+        cyc = []
+        for cid, members in enumerate(nx.strongly_connected_components(sub)):
+            members = list(members)
+            comp[members] = cid
+            v = members[0]
+            cyc.append(len(members) > 1 or sub.has_edge(v, v))
+        return comp, np.array(cyc, dtype=bool)
+
+    def path(self, src, dst, mask):
+        sub = self.G.subgraph(np.flatnonzero(mask).tolist())
         try:
-            return nx.shortest_path(G, s, v)
-        except nx.NetworkXNoPath:
-            continue
-    return [v]
+            return nx.shortest_path(sub, src, dst)
+        except (nx.NetworkXNoPath, nx.NodeNotFound):
+            return []
+
+    def successors(self, v):
+        return list(self.G.successors(v))
 
 
+# ------------------------------------------------------------------ checking
 def _describe(cl, controller, path):
     g = controller.grid
     out = []
-    for v in path:
-        cell = cl.cell(v)
-        j = cl.inputs_of.get(v, -1)
-        out.append({"cell": int(cell), "memory": int(cl.memory(v)),
+    for a in path:
+        cell = int(cl.cells[a])
+        j = int(cl.input[a])
+        out.append({"cell": cell, "memory": int(cl.memory[a]),
                     "centre": g.centres([cell])[0].tolist(),
-                    "input": None if j < 0 else controller.inputs[j].tolist()})
+                    "input": None if j < 0 or cl.dead[a] else controller.inputs[j].tolist()})
     return out
 
 
-def _cyclic_components(G, nodes):
-    """Strongly connected components of G[nodes] that contain a cycle."""
-    sub = G.subgraph(nodes)
-    for comp in nx.strongly_connected_components(sub):
-        if len(comp) > 1:
-            yield comp
-        else:
-            (v,) = comp
-            if sub.has_edge(v, v):
-                yield comp
-
-
-def model_check(controller, boxes, task, labels, initial_cells, max_nodes=2_000_000) -> dict:
+def model_check(controller, boxes, task, labels, initial_cells, *, backend="auto",
+                max_nodes=20_000_000) -> dict:
     """Check that every run of the closed loop from ``initial_cells`` satisfies ``task``.
 
     ``labels(pred) -> N bools`` gives the cells of a state predicate (the
-    same sound labelling as synthesis). Returns a dict with ``holds``,
-    ``states``, ``edges``, ``seconds`` and, on violation, ``counterexample``.
+    same sound labelling as synthesis). ``backend``: "auto", "networkx" or
+    "csr". Returns ``holds``, ``states``, ``edges``, ``seconds``,
+    ``backend`` and, on violation, ``counterexample``.
     """
     t0 = time.perf_counter()
     kind = task.kind
+    reach_kind = kind in ("reach", "until", "reach_safe")
     goal = labels(task.goal) if task.goal is not None else None
     stay = labels(task.stay) if task.stay is not None else None
-    cl, init = closed_loop_graph(controller, boxes, initial_cells,
-                                 goal=goal if kind in ("reach", "until", "reach_safe") else None,
-                                 max_nodes=max_nodes)
-    G = cl.graph
-    nodes = np.fromiter(G.nodes, dtype=np.int64, count=G.number_of_nodes())
-    cells = nodes % cl.N
-    verdict = {"holds": True, "states": G.number_of_nodes(), "edges": G.number_of_edges()}
+    cl = closed_loop(controller, boxes, initial_cells, goal=goal if reach_kind else None,
+                     max_nodes=max_nodes)
+    if backend == "auto":
+        backend = "networkx" if cl.n_edges <= NX_EDGE_LIMIT else "csr"
+    be = _NXBackend(cl) if backend == "networkx" else _CSRBackend(cl)
+    allnodes = np.ones(cl.n_nodes, bool)
+    verdict = {"holds": True, "states": cl.n_nodes, "edges": cl.n_edges, "backend": be.name}
 
-    def fail(why, path=None, cycle=None):
-        verdict["holds"] = False
-        cx = {"reason": why}
-        if path is not None:
-            cx["prefix"] = _describe(cl, controller, path)
-        if cycle is not None:
-            cx["cycle"] = _describe(cl, controller, cycle)
-        verdict["counterexample"] = cx
-        return verdict
+    def path_to(v):
+        for s in cl.init.tolist():
+            p = be.path(s, v, allnodes)
+            if p:
+                return p
+        return [v]
 
-    def done():
+    def lasso(v, members):
+        prefix = path_to(v)
+        if v in be.successors(v):
+            return prefix, [v, v]
+        w = next(s for s in be.successors(v) if members[s])
+        return prefix, [v] + be.path(w, v, members)
+
+    def result(why=None, prefix=None, cycle=None):
+        if why is not None:
+            verdict["holds"] = False
+            cx = {"reason": why, "prefix": _describe(cl, controller, prefix or [])}
+            if cycle is not None:
+                cx["cycle"] = _describe(cl, controller, cycle)
+            verdict["counterexample"] = cx
         verdict["seconds"] = round(time.perf_counter() - t0, 6)
         return verdict
 
-    reach_kind = kind in ("reach", "until", "reach_safe")
-    before_goal = (nodes // (cl.N * cl.K)) == 0 if reach_kind else np.ones(len(nodes), bool)
-    # the predicate to keep
+    cells = cl.cells
+    before = cl.flag == 0
     if stay is not None:
-        must = before_goal if kind == "until" else np.ones(len(nodes), bool)
-        bad = must & ~stay[cells]
+        bad = ~stay[cells]
         if kind == "until":
-            bad &= ~goal[cells]
+            bad &= before & ~goal[cells]
         if bad.any():
-            v = int(nodes[np.argmax(bad)])
-            fail("a reachable state violates the predicate to keep", _path_from(cl, init, v))
-            return done()
-    # dead ends: allowed only once a reach kind has visited its goal
-    for v in cl.dead:
-        if kind in ("reach", "until") and cl.flag(v) == 1:
-            continue
-        fail("a reachable state has no enabled input (the run blocks or leaves the grid)",
-             _path_from(cl, init, v))
-        return done()
+            return result("a reachable state violates the predicate to keep",
+                          path_to(int(np.argmax(bad))))
+    dead = cl.dead.copy()
+    if kind in ("reach", "until"):
+        dead &= before  # a run may stop once its goal has been visited
+    if dead.any():
+        return result("a reachable state has no enabled input (the run blocks or leaves the grid)",
+                      path_to(int(np.argmax(dead))))
+
+    def on_cycle(mask, extra=None):
+        """A node on a cycle inside mask (and in extra), with its component."""
+        comp, cyc = be.components(mask)
+        if not len(cyc):
+            return None
+        hit = (comp >= 0) & cyc[np.maximum(comp, 0)]
+        if extra is not None:
+            hit &= extra
+        if not hit.any():
+            return None
+        v = int(np.argmax(hit))
+        return v, comp == comp[v]
+
     if reach_kind:
-        open_nodes = nodes[before_goal & ~goal[cells]]
-        for comp in _cyclic_components(G, open_nodes.tolist()):
-            v = next(iter(comp))
-            prefix, cycle = _lasso(cl, init, v, comp)
-            fail("a run can cycle forever without reaching the goal", prefix, cycle)
-            return done()
+        found = on_cycle(before & ~goal[cells])
+        if found:
+            return result("a run can cycle forever without reaching the goal", *lasso(*found))
     if kind == "recurrence":
         for t in task.targets:
-            tm = labels(t)
-            for comp in _cyclic_components(G, nodes[~tm[cells]].tolist()):
-                v = next(iter(comp))
-                prefix, cycle = _lasso(cl, init, v, comp)
-                fail(f"a run can cycle forever without visiting {t}", prefix, cycle)
-                return done()
+            found = on_cycle(~labels(t)[cells])
+            if found:
+                return result(f"a run can cycle forever without visiting {t}", *lasso(*found))
     if kind == "persistence":
-        pm = labels(task.persist)
-        for comp in _cyclic_components(G, nodes.tolist()):
-            outside = [v for v in comp if not pm[cl.cell(v)]]
-            if outside:
-                prefix, cycle = _lasso(cl, init, outside[0], comp)
-                fail(f"a run can leave {task.persist} infinitely often", prefix, cycle)
-                return done()
-    return done()
+        found = on_cycle(allnodes, ~labels(task.persist)[cells])
+        if found:
+            return result(f"a run can leave {task.persist} infinitely often", *lasso(*found))
+    return result()

@@ -16,7 +16,7 @@ from dqverify.certify import certify
 from dqverify.controller import Controller
 from dqverify.formula import classify, holds_at, label, parse_formula
 from dqverify.grid import UniformGrid
-from dqverify.modelcheck import closed_loop_graph, model_check
+from dqverify.modelcheck import closed_loop, model_check
 from dqverify.pipeline import synthesize
 
 FORMULAS = ["G a", "F t1", "a U t1", "G a & F t1", "G F t1", "G a & G F t1 & G F t2",
@@ -40,7 +40,7 @@ def game(draw, max_cells=6, max_inputs=2):
     for k in range(n):
         if per[k]:
             lo[:, k] = rng.integers(0, npts[k], N * M)
-            hi[:, k] = lo[:, k] + rng.integers(0, 2, N * M)
+            hi[:, k] = lo[:, k] + rng.integers(0, min(2, npts[k]), N * M)  # width <= npts
         else:
             a = rng.integers(0, npts[k], N * M)
             lo[:, k] = a
@@ -88,21 +88,20 @@ def finite_holds(task, word, labels_at):
     return False
 
 
-def brute_force_runs_ok(cl, init, task, labels_at):
-    """Enumerate every simple path from init; each ends in a dead end or closes a lasso."""
-    G = cl.graph
-    stack = [(init, [init])]
+def brute_force_runs_ok(cl, task, labels_at):
+    """Enumerate every simple path from the initial nodes; each ends in a dead end or a lasso."""
+    succ = lambda v: cl.tgt[cl.off[v]:cl.off[v + 1]].tolist()  # noqa: E731
+    stack = [(int(v), [int(v)]) for v in cl.init]
     while stack:
         v, path = stack.pop()
-        word = [cl.cell(u) for u in path]
-        if v in cl.dead:
+        word = [int(cl.cells[u]) for u in path]
+        if cl.dead[v]:
             if not finite_holds(task, word, labels_at):
                 return False
             continue
-        for w in G.successors(v):
+        for w in succ(v):
             if w in path:
-                i = path.index(w)
-                if not lasso_holds(task, word, i, labels_at):
+                if not lasso_holds(task, word, path.index(w), labels_at):
                     return False
             else:
                 stack.append((w, path + [w]))
@@ -130,9 +129,9 @@ def test_synthesized_controllers_are_certified_and_model_checked(data, text):
     for cell in np.flatnonzero(ctrl.domain):
         mc = model_check(ctrl, tb, task, lab, [cell])
         assert mc["holds"], (text, cell, mc)
-        cl, init = closed_loop_graph(ctrl, tb, [cell], goal=lab(task.goal)
-                                     if task.kind in ("reach", "until", "reach_safe") else None)
-        assert brute_force_runs_ok(cl, init[0], task, labels_at)
+        cl = closed_loop(ctrl, tb, [cell], goal=lab(task.goal)
+                         if task.kind in ("reach", "until", "reach_safe") else None)
+        assert brute_force_runs_ok(cl, task, labels_at)
 
 
 def _brute_controllers(tb, K, next_rule):
@@ -170,9 +169,9 @@ def test_losing_cells_have_no_small_controller(data, text):
         K = 1
     for cand in _brute_controllers(tb, K, nxt):
         for cell in losing:
-            cl, init = closed_loop_graph(cand, tb, [cell], goal=goal if task.kind in (
+            cl = closed_loop(cand, tb, [cell], goal=goal if task.kind in (
                 "reach", "until", "reach_safe") else None)
-            assert not brute_force_runs_ok(cl, init[0], task, labels_at), (text, cell)
+            assert not brute_force_runs_ok(cl, task, labels_at), (text, cell)
 
 
 @given(game(max_cells=5), st.sampled_from(FORMULAS), st.integers(0, 2 ** 31))
@@ -191,12 +190,17 @@ def test_model_checker_agrees_with_lasso_enumeration(data, text, seed):
     labels_at = make_labels_at(masks)
     goal = lab(task.goal) if task.goal is not None else None
     for cell in range(N):
-        mc = model_check(cand, tb, task, lab, [cell])
-        cl, init = closed_loop_graph(cand, tb, [cell], goal=goal if task.kind in (
+        mc = model_check(cand, tb, task, lab, [cell], backend="networkx")
+        mc2 = model_check(cand, tb, task, lab, [cell], backend="csr")
+        cl = closed_loop(cand, tb, [cell], goal=goal if task.kind in (
             "reach", "until", "reach_safe") else None)
-        assert mc["holds"] == brute_force_runs_ok(cl, init[0], task, labels_at), (text, cell, mc)
+        bf = brute_force_runs_ok(cl, task, labels_at)
+        assert mc["holds"] == bf == mc2["holds"], (text, cell, mc, mc2)
         if not mc["holds"]:
-            assert "counterexample" in mc
+            assert "counterexample" in mc and "counterexample" in mc2
+            for cx in (mc["counterexample"], mc2["counterexample"]):
+                if "cycle" in cx:
+                    assert cx["cycle"][0]["cell"] == cx["cycle"][-1]["cell"]
 
 
 def test_counterexample_is_a_lasso():

@@ -107,38 +107,32 @@ def test_safety_equals_brute_force(data):
 
 
 from dqverify.certify import certify  # noqa: E402
-from dqverify.controller import Controller  # noqa: E402
+from dqverify.formula import classify, parse_formula  # noqa: E402
+from dqverify.pipeline import synthesize  # noqa: E402
 
 
 @given(random_boxes())
 @settings(max_examples=100, deadline=None)
-def test_certificate_accepts_synthesized_and_rejects_corrupted(data):
+def test_certificate_rejects_corrupted_controllers(data):
     tb, target, safe, domain = data
-    N, M = tb.n_cells, tb.n_inputs
-    res = reach(tb, target, domain=domain)
-    ctrl = Controller(tb.grid, tb.inputs, "until", res.winning, reach_allowed(tb, res),
-                      res.choice, res.value, target)
+    masks = {"t": target, "s": safe, "d": domain}
+    ctrl = synthesize(classify(parse_formula("d U t")), tb, masks, masks)
     keep = domain | target
     assert certify(ctrl, tb, keep)["holds"]
-    # corrupt one winning non-goal cell: claim a value that its successors cannot beat
-    cand = np.flatnonzero(res.winning & ~target)
-    if len(cand):
-        i = cand[0]
-        bad = res.value.copy()
-        bad[i] = 0
-        broken = Controller(tb.grid, tb.inputs, "until", res.winning, ctrl.allowed, res.choice,
-                            bad, target)
-        assert not certify(broken, tb, keep)["holds"]
-    sres = safety(tb, safe)
-    choice = np.where(sres.good.reshape(N, M).any(1), np.argmax(sres.good.reshape(N, M), 1), -1)
-    sc = Controller(tb.grid, tb.inputs, "safety", sres.winning, sres.good.reshape(N, M),
-                    choice.astype(np.int32))
+    cand = np.flatnonzero(ctrl.winning[0] & ~target)
+    if len(cand):  # claim value 0 at a cell that is no goal
+        bad = ctrl.value.copy()
+        bad[0, cand[0]] = 0
+        ctrl.value, good = bad, ctrl.value
+        assert not certify(ctrl, tb, keep)["holds"]
+        ctrl.value = good
+        ch = ctrl.choice.copy()  # or drop its input
+        ctrl.choice[0, cand[0]] = -1
+        assert not certify(ctrl, tb, keep)["holds"]
+        ctrl.choice = ch
+    sc = synthesize(classify(parse_formula("G s")), tb, masks, masks)
     assert certify(sc, tb, safe)["holds"]
-    lost = np.flatnonzero(~sres.winning)
-    win = np.flatnonzero(sres.winning)
-    if len(lost) and len(win):
-        w2 = sres.winning.copy()
-        w2[lost[0]] = True  # a cell that cannot be kept safe, claimed winning
-        sc2 = Controller(tb.grid, tb.inputs, "safety", w2, sres.good.reshape(N, M),
-                         choice.astype(np.int32))
-        assert not certify(sc2, tb, safe)["holds"]
+    lost = np.flatnonzero(~sc.winning[0])
+    if len(lost):  # a cell that cannot be kept safe, claimed winning
+        sc.winning[0, lost[0]] = True
+        assert not certify(sc, tb, safe)["holds"]
