@@ -422,20 +422,25 @@ def label(pred, inner: dict, outer: dict, n_cells: int, positive=True) -> np.nda
     raise UnsupportedFormula(f"{pred} is not a state predicate")
 
 
-def holds_at(pred, point_in: dict) -> bool:
-    """Evaluate a state predicate at a concrete point; ``point_in[name]``: bool."""
+def holds_at(pred, point_in: dict):
+    """Evaluate a state predicate at concrete points.
+
+    ``point_in[name]`` is a bool (one point) or a bool array (many points);
+    the result has the same shape.
+    """
     if isinstance(pred, Const):
         return pred.value
     if isinstance(pred, Atom):
-        return bool(point_in[pred.name])
+        return point_in[pred.name]
     if isinstance(pred, Not):
-        return not holds_at(pred.arg, point_in)
+        return np.logical_not(holds_at(pred.arg, point_in))
     if isinstance(pred, And):
-        return holds_at(pred.left, point_in) and holds_at(pred.right, point_in)
+        return np.logical_and(holds_at(pred.left, point_in), holds_at(pred.right, point_in))
     if isinstance(pred, Or):
-        return holds_at(pred.left, point_in) or holds_at(pred.right, point_in)
+        return np.logical_or(holds_at(pred.left, point_in), holds_at(pred.right, point_in))
     if isinstance(pred, Implies):
-        return (not holds_at(pred.left, point_in)) or holds_at(pred.right, point_in)
+        return np.logical_or(np.logical_not(holds_at(pred.left, point_in)),
+                             holds_at(pred.right, point_in))
     if isinstance(pred, Iff):
-        return holds_at(pred.left, point_in) == holds_at(pred.right, point_in)
+        return np.equal(holds_at(pred.left, point_in), holds_at(pred.right, point_in))
     raise UnsupportedFormula(f"{pred} is not a state predicate")

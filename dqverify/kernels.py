@@ -129,6 +129,18 @@ def post_cells(c0, c1, strides, npts, first, eta, U, h, nsub, out):
             y = rk4({", ".join(xs)}, {cell_u}, h, nsub)
 {cell_store}
 """)
+    ys = ", ".join(f"y{k}" for k in range(n))
+    xin = ", ".join(f"x[{k}]" for k in range(n))
+    uin = ", ".join(f"u[{k}]" for k in range(m))
+    tstore = "\n".join(f"        out[s, {k}] = y{k}" for k in range(n))
+    parts.append(f"""
+@njit(cache=True)
+def trace(x, u, h, nsub, out):
+    {ys}{',' if n == 1 else ''} = {xin}{',' if n == 1 else ''}
+    for s in range(out.shape[0]):
+        {ys}{',' if n == 1 else ''} = rk4({ys}, {uin}, h, nsub)
+{tstore}
+""")
     parts.append(f"""
 @njit(cache=True)
 def rhs_batch(X, U, out):
@@ -220,6 +232,25 @@ class Kernels:
         UU = np.tile(U, (c1 - c0, 1))
         return self.post(XX, UU, tau, substeps).reshape(c1 - c0, len(U), self.system.n)
 
+    def trace(self, x, u, tau, substeps, points):
+        """States at ``points`` equally spaced instants of (0, τ] from x under u.
+
+        Each of the ``points`` pieces takes ``substeps`` RK4 steps. Returns
+        an array (points, n); the last row is x(τ).
+        """
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        u = np.ascontiguousarray(u, dtype=np.float64)
+        h = tau / points / float(substeps)
+        if self.backend == "numba":
+            out = np.empty((points, self.system.n))
+            self._mod.trace(x, u, h, int(substeps), out)
+            return out
+        out, y = [], x
+        for _ in range(points):
+            y = self.post(y[None], u[None], tau / points, substeps)[0]
+            out.append(y)
+        return np.array(out)
+
     def rhs(self, X, U):
         X = np.ascontiguousarray(X, dtype=np.float64)
         U = np.ascontiguousarray(U, dtype=np.float64)
@@ -259,6 +290,7 @@ class Kernels:
         X, U = np.zeros((1, n)), np.zeros((1, m))
         with np.errstate(all="ignore"):
             self.post(X, U, tau, substeps)
+            self.trace(X[0], U[0], tau, substeps, 1)
             self.rhs(X, U)
             if self.gb_kind in ("map", "ode"):
                 self.radius(np.zeros(n), X, U, tau, substeps)

@@ -42,8 +42,16 @@ class Trajectory:
         return len(self.inputs)
 
 
-def _point_in(sets, x):
-    return {name: bool(s.contains(x)[0]) for name, s in sets.items()}
+def _points_in(sets, X):
+    """Membership of the rows of X in every named set."""
+    return {name: s.contains(X) for name, s in sets.items()}
+
+
+def _in_box(grid, lo, hi, cell):
+    """Is ``cell`` in the (possibly wrapped) successor box [lo, hi]?"""
+    c = grid.coords([cell])[0]
+    d = np.where(grid.periodic_mask, np.mod(c - lo, grid.npts), c - lo)
+    return bool(np.all((d >= 0) & (d <= hi - lo)))
 
 
 def simulate(solution, x0=None, max_steps=None) -> Trajectory:
@@ -65,28 +73,26 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     h_tau = p.tau / checks
     stay = task.stay
     tnames = [str(t) for t in task.targets]
+    M = len(solution.inputs)
 
-    def sat(pred, pt):
-        return holds_at(pred, _point_in(p.sets, pt))
+    def sat(pred, X):
+        return np.asarray(holds_at(pred, _points_in(p.sets, np.atleast_2d(X))))
 
     def goal_here(pt):
-        return task.goal is not None and sat(task.goal, pt)
-
-    def stay_here(pt):
-        return stay is None or sat(stay, pt)
+        return task.goal is not None and bool(sat(task.goal, pt)[0])
 
     c = ctrl.cell(x)
     m = ctrl.initial_memory(c)
     states, inputs, cells, mems, times = [x.copy()], [], [c], [m], [0.0]
     violations, visit_order = [], []
     visits = {t: 0 for t in tnames}
-    inside = [sat(t, x) for t in task.targets]
+    inside = [bool(sat(t, x)[0]) for t in task.targets]
     for t, here in zip(tnames, inside):
         if here:
             visits[t] += 1
             visit_order.append(t)
     consistent, reached, reason = True, False, ""
-    if not stay_here(x) and not goal_here(x):
+    if stay is not None and not sat(stay, x)[0] and not goal_here(x):
         violations.append((0.0, x.tolist()))
     for k in range(max_steps):
         if task.goal is not None and goal_here(x):
@@ -101,18 +107,18 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
             reason = "no input at the current cell"
             break
         u = solution.inputs[j]
-        succ = solution.boxes.successors(c, j)
-        xs = x
-        for s in range(checks):
-            xs = solution.kernels.post(xs[None], u[None], h_tau, sub)[0]
-            if not stay_here(xs):
-                violations.append((times[-1] + (s + 1) * h_tau, xs.tolist()))
-        x = grid.wrap(xs[None])[0]
+        P = solution.kernels.trace(x, u, p.tau, sub, checks)
+        if stay is not None:
+            ok_pts = sat(stay, P)
+            for s in np.flatnonzero(~ok_pts):
+                violations.append((times[-1] + (s + 1) * h_tau, P[s].tolist()))
+        x = grid.wrap(P[-1:])[0]
         c_new = ctrl.cell(x)
-        if c_new not in succ:
+        pair = c * M + j
+        if c_new < 0 or not _in_box(grid, solution.boxes.lo[pair], solution.boxes.hi[pair], c_new):
             consistent = False
         for i, tp in enumerate(task.targets):
-            now = sat(tp, x)
+            now = bool(sat(tp, x)[0])
             if now and not inside[i]:
                 visits[tnames[i]] += 1
                 visit_order.append(tnames[i])
