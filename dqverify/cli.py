@@ -1,4 +1,4 @@
-"""Command line: ``dqverify verify SPEC [--out DIR]``.
+"""Command line: ``dqverify verify SPEC [--out DIR]``, ``dqverify export SPEC --graph FILE``.
 
 Exit codes: 0 the specification holds from the initial state (and the
 simulation of the real dynamics confirms it); 1 unrealizable or violated;
@@ -37,7 +37,33 @@ def _parser():
     v.add_argument("--out", default=None, help="output folder (default: out/<spec name>)")
     v.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     v.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
+    e = sub.add_parser("export", help="export the closed loop or the abstraction as GraphML/DOT")
+    e.add_argument("spec", help="path to a spec file (TOML)")
+    e.add_argument("--graph", help="closed loop from the initial state (.graphml, .dot, .gv)")
+    e.add_argument("--abstraction", help="the whole abstraction (small ones only)")
+    e.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     return p
+
+
+def _export(args) -> int:
+    from .export import abstraction_graph, closed_loop_graph, write_graph
+    from .pipeline import solve
+    from .spec import load_spec
+
+    if not args.graph and not args.abstraction:
+        raise _BadUsage("export needs --graph FILE and/or --abstraction FILE")
+    sol = solve(load_spec(args.spec))
+    if args.abstraction:
+        G = abstraction_graph(sol.boxes)
+        write_graph(G, args.abstraction)
+        print(f"abstraction: {G.number_of_nodes()} nodes, {G.number_of_edges()} edges -> "
+              f"{args.abstraction}")
+    if args.graph:
+        G = closed_loop_graph(sol)
+        write_graph(G, args.graph)
+        print(f"closed loop: {G.number_of_nodes()} nodes, {G.number_of_edges()} edges -> "
+              f"{args.graph}")
+    return EXIT_HOLDS
 
 
 def _verify(args) -> int:
@@ -59,8 +85,9 @@ def _verify(args) -> int:
         t = time.perf_counter()
         traj = simulate(sol)
         sol.timings["simulation_s"] = time.perf_counter() - t
+        extra = {"memory": traj.memory.tolist()} if sol.controller.n_memory > 1 else None
         write_csv(out / "trajectory.csv", traj, problem.system.state_names,
-                  problem.system.input_names)
+                  problem.system.input_names, extra)
     sol.controller.save(out / "controller.npz")
     files = {"controller": str(out / "controller.npz"), "report": str(out / "report.json")}
     if traj is not None:
@@ -72,6 +99,13 @@ def _verify(args) -> int:
         print(json.dumps(rep, indent=2))
     else:
         print(summary(rep))
+        cx = (rep.get("model_check") or {}).get("counterexample")
+        if cx:
+            print(f"  counterexample: {cx['reason']}")
+            for part in ("prefix", "cycle"):
+                if part in cx:
+                    cells = " -> ".join(str(s["cell"]) for s in cx[part][:30])
+                    print(f"    {part}: {cells}{' ...' if len(cx[part]) > 30 else ''}")
         print(f"  wrote {out}/report.json, controller.npz" + (", trajectory.csv" if traj else ""))
     if sol.realizable is None or not sol.realizable:
         return EXIT_VIOLATED if sol.realizable is False else EXIT_INCONCLUSIVE
@@ -92,6 +126,8 @@ def main(argv=None) -> int:
     try:
         if args.command == "verify":
             return _verify(args)
+        if args.command == "export":
+            return _export(args)
     except (DQVerifyError, _BadUsage) as e:
         print(f"dqverify: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

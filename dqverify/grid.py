@@ -7,6 +7,9 @@ bound); the cells are the boxes point ± η/2. Per dimension, with
     first = s(lb)·llround(|lb|/η + s(lb)(0.5 − δ))·η
     last  = s(ub)·llround(|ub|/η − s(ub)(0.5 − δ))·η
 
+A periodic dimension (an angle) is tiled from its lower bound instead, with
+(ub − lb)/η cells that wrap around.
+
 Cell ids are row-major with dimension 0 fastest: id = Σ_k c_k·NN_k with
 NN_0 = 1, NN_k = NN_{k−1}·N_{k−1}, as SCOTS's ``UniformGrid``.
 """
@@ -62,9 +65,9 @@ class UniformGrid:
     def scots(cls, lb, ub, eta, periodic=None) -> "UniformGrid":
         """The grid SCOTS v0.2 lays over the box [lb, ub] with spacing eta.
 
-        A periodic dimension must be tiled exactly: its npts·η must equal
-        ub − lb (e.g. [−π, π] with η = 2π/35 gives 35 cells centred on
-        multiples of η); its cells then wrap around.
+        A periodic dimension is tiled from its lower bound instead (centres
+        lb + η/2 + kη) and must be tiled exactly: (ub − lb)/η must be an
+        integer N (e.g. [−π, π] with η = 2π/35: 35 cells); its cells wrap.
         """
         lb, ub, eta = (np.asarray(v, dtype=np.float64).ravel() for v in (lb, ub, eta))
         if not (len(lb) == len(ub) == len(eta)):
@@ -86,10 +89,17 @@ class UniformGrid:
                 raise InvalidSpec(f"dimension {k}: no grid point lies in [{lb[k]}, {ub[k]}]")
         per = tuple(bool(b) for b in (periodic if periodic is not None else [False] * len(lb)))
         for k, pk in enumerate(per):
-            if pk and abs(npts[k] * eta[k] - (ub[k] - lb[k])) > 1e-9 * max(1.0, ub[k] - lb[k]):
+            if not pk:
+                continue
+            # a periodic dimension is tiled from its lower bound: centres lb + eta/2 + k*eta
+            period = ub[k] - lb[k]
+            cells = llround(period / eta[k])
+            if cells < 1 or abs(cells * eta[k] - period) > 1e-9 * max(1.0, period):
                 raise InvalidSpec(
-                    f"periodic dimension {k}: the {npts[k]} cells of width {eta[k]} cover "
-                    f"{npts[k] * eta[k]}, not the period {ub[k] - lb[k]}; choose eta = period/N")
+                    f"periodic dimension {k}: cells of width {eta[k]} do not tile the period "
+                    f"{period} ({period / eta[k]:.6g} cells); choose eta = period/N")
+            npts[k] = cells
+            first[k] = lb[k] + eta[k] / 2.0
         return cls(first, eta.copy(), npts, per)
 
     @property

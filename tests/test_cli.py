@@ -65,7 +65,7 @@ def test_small_spec_end_to_end(tmp_path, capsys):
     for k in ("abstraction_s", "synthesis_s", "total_s"):
         assert rep["timings"][k] >= 0
     rows = list(csv.reader((out / "trajectory.csv").open()))
-    assert rows[0] == ["t", "p", "q", "v"]
+    assert rows[0] == ["t", "p", "q", "v", "memory"]  # G p & F q: memory "goal visited"
     assert len(rows) == rep["simulation"]["steps"] + 2
     assert any(float(r[1]) >= 3.5 for r in rows[1:])  # the goal was visited
     ctrl = Controller.load(out / "controller.npz")
