@@ -25,7 +25,7 @@ sol = pl.solve(p)
 t = sol.timings
 print(json.dumps({
     "states": sol.grid.size, "transitions": sol.boxes.n_transitions,
-    "domain": int(sol.controller.winning.sum()),
+    "domain": sol.controller.domain_size,
     "compile_s": t["compile_s"], "abstraction_s": t["abstraction_s"],
     "synthesis_s": t["synthesis_s"], "total_s": t["abstraction_s"] + t["synthesis_s"],
     "process_s": time.perf_counter() - t0, "peak_mb": peak_memory_mb()}))

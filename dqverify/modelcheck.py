@@ -40,7 +40,7 @@ from .errors import DQVerifyError
 
 __all__ = ["ClosedLoop", "closed_loop", "model_check", "to_networkx", "NX_EDGE_LIMIT"]
 
-NX_EDGE_LIMIT = 200_000
+NX_EDGE_LIMIT = 20_000
 
 
 # ------------------------------------------------------------------ building
