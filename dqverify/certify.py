@@ -8,13 +8,15 @@ memory m and cell i with ``winning[m, i]``:
 * the state predicate to keep holds at i;
 * in an *unranked* memory the chosen input is enabled and every successor c
   is winning in the next memory (an invariant of the closed loop);
-* in a *ranked* memory with ``value[m, i] > 0`` the same, the memory stays
-  and ``value[m, c] < value[m, i]`` (a ranking function: the memory's goal
-  is reached within ``value[m, i]`` steps);
+* in a *ranked* memory with ``value[m, i] > 0`` the same, the next memory
+  m' has the same mode and ``value[m', c] < value[m, i]`` (a ranking
+  function: the mode's goal is reached within ``value[m, i]`` steps; with
+  response conjuncts a memory is a (mode, monitor state) pair);
 * a ranked cell with value 0 lies in the memory's goal; it is either
   terminal (reach kinds: the run has reached its goal) or its input leads
-  into the next memory's winning set — for patrolling, the next memory must
-  be m + 1 mod K, so every target is visited infinitely often.
+  into the next memory's winning set — for patrolling, the next mode must
+  be the following one (cyclically), so every target is visited infinitely
+  often (a response's target is "nothing pending").
 
 Together these prove the formula for every run from a winning (cell,
 memory) of the abstraction — for safety, reach, until, reach-and-stay and
@@ -32,7 +34,7 @@ __all__ = ["certify"]
 
 @njit(cache=True, parallel=True)
 def _check(lo, hi, strides, npts, M, winning, choice, nxt, value, ranked, goal, keep,
-           terminal_ok, cyclic):
+           terminal_ok, cyclic, mode_of, n_modes):
     K, N = winning.shape
     n = lo.shape[1]
     bad = np.zeros((K, N), dtype=np.bool_)
@@ -58,10 +60,10 @@ def _check(lo, hi, strides, npts, M, winning, choice, nxt, value, ranked, goal, 
                         if not terminal_ok:
                             bad[m, i] = True
                         continue
-                    if cyclic and m2 != (m + 1) % K:
+                    if cyclic and mode_of[m2] != (mode_of[m] + 1) % n_modes:
                         bad[m, i] = True
                         continue
-                elif m2 != m:
+                elif mode_of[m2] != mode_of[m]:
                     bad[m, i] = True
                     continue
             if j < 0:
@@ -84,7 +86,7 @@ def _check(lo, hi, strides, npts, M, winning, choice, nxt, value, ranked, goal, 
                 if not winning[m2, c]:
                     bad[m, i] = True
                     break
-                if ranked[m] and v > 0 and value[m, c] >= v:
+                if ranked[m] and v > 0 and value[m2, c] >= v:
                     bad[m, i] = True
                     break
     return bad
@@ -107,7 +109,8 @@ def certify(controller, boxes, keep=None) -> dict:
                  np.ascontiguousarray(c.next_memory, np.int16),
                  np.ascontiguousarray(value, np.int32), np.ascontiguousarray(ranked, bool),
                  np.ascontiguousarray(goal, bool), keep, c.kind in ("reach", "until"),
-                 c.kind == "recurrence")
+                 c.kind == "recurrence", np.ascontiguousarray(c.mode_of, np.int64),
+                 int(np.max(c.mode_of)) + 1)
     failed = np.argwhere(bad)
     method = {"safety": "closed-loop invariant", "reach": "ranking function",
               "until": "ranking function", "reach_safe": "ranking function, then invariant",

@@ -59,6 +59,10 @@ class Controller:
         Persistence only: the outer iteration a cell was won in.
     initial : ndarray (K,) bool or None
         Memories a run may start in (default: all; ``G p & F q``: only 0).
+    mode_of : ndarray (K,) int or None
+        The ranking mode of each memory (default: each memory its own). The
+        value decreases along a mode; patrolling cycles through the modes.
+        With response conjuncts a memory is (mode, monitor state).
     """
 
     grid: UniformGrid
@@ -74,10 +78,13 @@ class Controller:
     allowed: np.ndarray | None = None
     rank: np.ndarray | None = None
     initial: np.ndarray | None = None
+    mode_of: np.ndarray | None = None
 
     def __post_init__(self):
         if self.initial is None:
             self.initial = np.ones(self.winning.shape[0], dtype=bool)
+        if self.mode_of is None:
+            self.mode_of = np.arange(self.winning.shape[0])
 
     @property
     def n_memory(self) -> int:
@@ -120,6 +127,7 @@ class Controller:
             "choice": self.choice.astype(np.int32),
             "next_memory": self.next_memory.astype(np.int16),
             "initial": self.initial.astype(bool),
+            "mode_of": np.asarray(self.mode_of, np.int32),
         }
         if self.value is not None:
             arrays["value"] = self.value.astype(np.int32)
@@ -155,4 +163,4 @@ class Controller:
                 tuple(meta.get("memory", ())),
                 bits("allowed", M) if "allowed" in z else None,
                 z["rank"] if "rank" in z else None,
-                z["initial"])
+                z["initial"], z["mode_of"])

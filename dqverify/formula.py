@@ -312,6 +312,7 @@ SUPPORTED = (
     "G F q (Büchi, recurrence)",
     "G p & G F q1 & ... & G F qk (patrolling: generalized Büchi with safety)",
     "G p & F G r (persistence with safety)",
+    "G (a -> F b) (response), alone or with G p and G F q conjuncts",
 )
 
 
@@ -323,7 +324,9 @@ class Task:
     "persistence"; ``stay`` the predicate kept at every step (or None),
     ``goal`` the predicate to reach (reach kinds), ``targets`` the predicates
     visited infinitely often (recurrence), ``persist`` the predicate that
-    must eventually hold forever (persistence).
+    must eventually hold forever (persistence), ``responses`` pairs (a, b)
+    of G (a -> F b) conjuncts (solved as recurrence on a product with a
+    monitor).
     """
 
     kind: str
@@ -331,6 +334,7 @@ class Task:
     goal: object = None
     targets: tuple = ()
     persist: object = None
+    responses: tuple = ()
 
 
 def _unsupported(f, why=""):
@@ -341,6 +345,12 @@ def _unsupported(f, why=""):
 
 def _is_gf(c):
     return isinstance(c, Always) and isinstance(c.arg, Eventually) and is_state_predicate(c.arg.arg)
+
+
+def _is_response(c):
+    return (isinstance(c, Always) and isinstance(c.arg, Implies)
+            and is_state_predicate(c.arg.left) and isinstance(c.arg.right, Eventually)
+            and is_state_predicate(c.arg.right.arg))
 
 
 def _is_fg(c):
@@ -355,9 +365,11 @@ def classify(f) -> Task:
     """
     if isinstance(f, Until) and is_state_predicate(f.left) and is_state_predicate(f.right):
         return Task("until", f.left, f.right)
-    stays, goals, recur, persist = [], [], [], []
+    stays, goals, recur, persist, resp = [], [], [], [], []
     for c in _conjuncts(f):
-        if _is_gf(c):
+        if _is_response(c):
+            resp.append((c.arg.left, c.arg.right.arg))
+        elif _is_gf(c):
             recur.append(c.arg.arg)
         elif _is_fg(c):
             persist.append(c.arg.arg)
@@ -370,9 +382,11 @@ def classify(f) -> Task:
     stay = None
     for s in stays:
         stay = s if stay is None else And(stay, s)
-    kinds = sum(bool(x) for x in (goals, recur, persist))
+    kinds = sum(bool(x) for x in (goals, recur or resp, persist))
     if kinds > 1:
-        raise _unsupported(f, "F, G F and F G goals cannot be mixed yet")
+        raise _unsupported(f, "F, G F (or response) and F G goals cannot be mixed yet")
+    if len(resp) > 4:
+        raise _unsupported(f, "at most 4 response conjuncts (the monitor has 2^k states)")
     if len(goals) > 1:
         raise _unsupported(f, "more than one F goal (ordered goals are a later fragment)")
     if len(persist) > 1:
@@ -382,8 +396,8 @@ def classify(f) -> Task:
         persist = [p]
     if goals:
         return Task("reach_safe", stay, goals[0]) if stay is not None else Task("reach", None, goals[0])
-    if recur:
-        return Task("recurrence", stay, None, tuple(recur))
+    if recur or resp:
+        return Task("recurrence", stay, None, tuple(recur), None, tuple(resp))
     if persist:
         return Task("persistence", stay, None, (), persist[0])
     if stay is not None:

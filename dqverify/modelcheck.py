@@ -14,7 +14,9 @@ with graph algorithms (strongly connected components, not fixed points):
 * ``G F q_i``: no reachable strongly connected component with a cycle
   avoids some q_i;
 * ``F G r``: every reachable strongly connected component with a cycle lies
-  in r.
+  in r;
+* ``G (a -> F b)``: with a monitor bit "a request is pending" (set where a
+  may hold, cleared where b surely holds), no reachable cycle keeps it set.
 
 A violation comes with a counterexample: a lasso (prefix and cycle of
 abstract states with inputs) or a finite path to a dead end or a bad state.
@@ -37,6 +39,7 @@ import numpy as np
 from numba import njit
 
 from .errors import DQVerifyError
+from .formula import Not
 
 __all__ = ["ClosedLoop", "closed_loop", "model_check", "to_networkx", "NX_EDGE_LIMIT"]
 
@@ -62,8 +65,20 @@ def _succ_cells(lo, hi, strides, npts, p, buf):
 
 
 @njit(cache=True)
-def _build(lo, hi, strides, npts, M, N, K, choice, nxt, track, goal, init, max_nodes):
-    space = (2 if track else 1) * K * N
+def _monitor(f, c, goal, A, B):
+    """Monitor bits after reading cell c: bit 0 "goal visited", bit 1+r "request r pending"."""
+    f2 = (f & 1) | (1 if goal[c] else 0)
+    for r in range(A.shape[0]):
+        pend = ((f >> (1 + r)) & 1) | (1 if A[r, c] else 0)
+        if B[r, c]:
+            pend = 0
+        f2 |= pend << (1 + r)
+    return f2
+
+
+@njit(cache=True)
+def _build(lo, hi, strides, npts, M, N, K, choice, nxt, goal, A, B, init, max_nodes):
+    space = (2 ** (1 + A.shape[0])) * K * N
     local = np.full(space, -1, dtype=np.int64)
     nodes = np.empty(min(space, max_nodes), dtype=np.int64)
     nn = 0
@@ -97,8 +112,7 @@ def _build(lo, hi, strides, npts, M, N, K, choice, nxt, track, goal, init, max_n
         deg[head + 1] = tot
         for t in range(tot):
             c = buf[t]
-            f2 = (f | (1 if goal[c] else 0)) if track else 0
-            w = (f2 * K + m2) * N + c
+            w = (_monitor(f, c, goal, A, B) * K + m2) * N + c
             if local[w] < 0:
                 if nn >= len(nodes):
                     overflow = True
@@ -125,8 +139,7 @@ def _build(lo, hi, strides, npts, M, N, K, choice, nxt, track, goal, init, max_n
         tot = _succ_cells(lo, hi, strides, npts, cell * M + j, buf)
         for t in range(tot):
             c = buf[t]
-            f2 = (f | (1 if goal[c] else 0)) if track else 0
-            targets[deg[a] + t] = local[(f2 * K + m2) * N + c]
+            targets[deg[a] + t] = local[(_monitor(f, c, goal, A, B) * K + m2) * N + c]
     return nodes[:nn], deg[:nn + 1], targets, dead[:nn], overflow
 
 
@@ -234,8 +247,8 @@ def _bfs_path(off, tgt, src, dst, mask):
 class ClosedLoop:
     """The reachable closed loop in CSR form.
 
-    ``nodes[a]`` is the global id ``(flag * K + memory) * N + cell`` of local
-    node a; ``off``/``tgt`` the adjacency (local ids); ``dead[a]``: no input
+    ``nodes[a]`` is the global id ``(monitor * K + memory) * N + cell`` of
+    local node a (monitor bit 0: goal visited; bit 1 + r: request r pending); ``off``/``tgt`` the adjacency (local ids); ``dead[a]``: no input
     or the input is not enabled; ``init``: local ids of the initial nodes.
     """
 
@@ -244,7 +257,8 @@ class ClosedLoop:
         self.N, self.K = N, K
         self.cells = nodes % N
         self.memory = (nodes // N) % K
-        self.flag = nodes // (N * K)
+        self.monitor = nodes // (N * K)
+        self.flag = self.monitor & 1
         self.input = choice[self.memory, self.cells]
 
     @property
@@ -256,27 +270,33 @@ class ClosedLoop:
         return len(self.tgt)
 
 
-def closed_loop(controller, boxes, initial_cells, goal=None, max_nodes=20_000_000) -> ClosedLoop:
+def closed_loop(controller, boxes, initial_cells, goal=None, responses=None,
+                max_nodes=20_000_000) -> ClosedLoop:
     """Build the reachable closed loop from ``initial_cells`` (with their initial memory).
 
-    ``goal`` (N bools): the cells of the monitor "goal visited" (reach kinds).
+    ``goal`` (N bools): the cells of the monitor bit "goal visited" (reach
+    kinds); ``responses``: list of (may-a, must-b) cell masks of G (a -> F b).
     """
     c = controller
     K, N = c.winning.shape
-    track = goal is not None
-    goal_arr = np.ascontiguousarray(goal if track else np.zeros(N, bool), dtype=np.bool_)
+    goal_arr = np.ascontiguousarray(goal if goal is not None else np.zeros(N, bool), np.bool_)
+    R = len(responses or ())
+    A = np.zeros((R, N), np.bool_)
+    B = np.zeros((R, N), np.bool_)
+    for r, (a, b) in enumerate(responses or ()):
+        A[r], B[r] = a, b
     init = []
     for cell in initial_cells:
         m = c.initial_memory(int(cell))
         if m < 0:
             raise DQVerifyError(f"cell {cell} is not in the winning domain: nothing to check")
-        f = int(goal_arr[cell]) if track else 0
+        f = _monitor(0, int(cell), goal_arr, A, B)
         init.append((f * K + m) * N + int(cell))
     g = boxes.grid
     nodes, off, tgt, dead, overflow = _build(
         boxes.lo, boxes.hi, g.strides, g.npts, boxes.n_inputs, N, K,
         np.ascontiguousarray(c.choice, np.int32), np.ascontiguousarray(c.next_memory, np.int64),
-        track, goal_arr, np.array(init, dtype=np.int64), max_nodes)
+        goal_arr, A, B, np.array(init, dtype=np.int64), max_nodes)
     if overflow:
         raise DQVerifyError(f"the closed loop has more than {max_nodes} reachable nodes")
     # the initial nodes were inserted first, without repetition
@@ -394,8 +414,9 @@ def model_check(controller, boxes, task, labels, initial_cells, *, backend="auto
     reach_kind = kind in ("reach", "until", "reach_safe")
     goal = labels(task.goal) if task.goal is not None else None
     stay = labels(task.stay) if task.stay is not None else None
+    responses = [(~labels(Not(a)), labels(b)) for a, b in task.responses]
     cl = closed_loop(controller, boxes, initial_cells, goal=goal if reach_kind else None,
-                     max_nodes=max_nodes)
+                     responses=responses, max_nodes=max_nodes)
     if backend == "auto":
         backend = "networkx" if cl.n_edges <= NX_EDGE_LIMIT else "csr"
     be = _NXBackend(cl) if backend == "networkx" else _CSRBackend(cl)
@@ -464,6 +485,11 @@ def model_check(controller, boxes, task, labels, initial_cells, *, backend="auto
             found = on_cycle(~labels(t)[cells])
             if found:
                 return result(f"a run can cycle forever without visiting {t}", *lasso(*found))
+        for r, (a, b) in enumerate(task.responses):
+            found = on_cycle(((cl.monitor >> (1 + r)) & 1) == 1)
+            if found:
+                return result(f"a request {a} can stay unanswered by {b} forever",
+                              *lasso(*found))
     if kind == "persistence":
         found = on_cycle(allnodes, ~labels(task.persist)[cells])
         if found:

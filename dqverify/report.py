@@ -63,6 +63,8 @@ def build_report(sol, traj=None, files=None) -> dict:
             "reason": traj.reason,
             "final_state": traj.states[-1].tolist(),
         }
+        if traj.responses:
+            rep["simulation"]["responses"] = traj.responses
         if traj.visits:
             rep["visits"] = traj.visits
             rep["simulation"]["visit_order"] = traj.visit_order[:100]

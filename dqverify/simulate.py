@@ -36,6 +36,7 @@ class Trajectory:
     reason: str = ""
     visits: dict = field(default_factory=dict)
     visit_order: list = field(default_factory=list)
+    responses: dict = field(default_factory=dict)
 
     @property
     def steps(self):
@@ -137,9 +138,23 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     if not consistent and not reason:
         reason = "a sample left the abstract successors of (cell, input)"
     ok = not violations and not reason
-    return Trajectory(np.array(times), np.array(states),
+    S = np.array(states)
+    resp = {}
+    for a, b in task.responses:  # G (a -> F b) at the samples of the real run
+        A, B = sat(a, S), sat(b, S)
+        waits, start = [], None
+        for k in range(len(S)):
+            if A[k] and start is None:
+                start = k
+            if B[k] and start is not None:
+                waits.append(k - start)
+                start = None
+        resp[f"{a} -> F {b}"] = {"requests_served": len(waits),
+                                 "max_wait_steps": max(waits) if waits else 0,
+                                 "pending_at_end": start is not None}
+    return Trajectory(np.array(times), S,
                       np.array(inputs).reshape(-1, p.system.m), np.array(cells), np.array(mems),
-                      reached, ok, violations, consistent, reason, visits, visit_order)
+                      reached, ok, violations, consistent, reason, visits, visit_order, resp)
 
 
 def write_csv(path, traj: Trajectory, state_names, input_names, extra=None):

@@ -20,8 +20,11 @@ their successor box, and the pairs whose box contains cell c are found among
 the buckets of the cells c − d, 0 ≤ d < (largest box width). This costs a
 few bytes per pair instead of 4 bytes per transition.
 
-Each public function asserts its postcondition on request (``check=True``),
-in the style of small pure fixed-point functions.
+Response formulas are played on the product of the abstraction with a
+deterministic :class:`Monitor` (its state is read off the cells along the
+run); every kernel takes the monitor, and the trivial one (one state) gives
+the plain games. The results are checked independently by
+:mod:`dqverify.certify` and :mod:`dqverify.modelcheck`.
 """
 
 from __future__ import annotations
@@ -32,8 +35,8 @@ import numpy as np
 from numba import njit, prange
 
 __all__ = ["PredIndex", "predecessor_index", "reach", "safety", "reach_allowed", "pairs_inside",
-           "recurrence", "persistence", "ReachResult", "SafetyResult", "RecurrenceResult",
-           "PersistenceResult"]
+           "recurrence", "persistence", "Monitor", "ReachResult", "SafetyResult",
+           "RecurrenceResult", "PersistenceResult"]
 
 
 @dataclass
@@ -123,115 +126,139 @@ def _pred_bucket(t, cc, sz, strides, npts, per, d):
 
 
 @njit(cache=True)
-def _reach_kernel(lo, strides, npts, per, M, target, domain, pair_ok, offsets, order, wq, maxw):
+def _reach_kernel(lo, strides, npts, per, M, delta, lab, target, domain, pair_ok, offsets, order,
+                  wq, maxw):
+    """Attractor on the product abstraction × monitor (Q = delta.shape[0] states).
+
+    Product node (i, q): "at cell i, the monitor, having read i, is in q";
+    under input j its successors are (c, delta[q, lab[c]]) for c in box(i, j).
+    """
     n = lo.shape[1]
-    N = len(target)
+    Q, N = target.shape
     E = len(order)
-    cnt = np.empty(E, dtype=np.int32)  # in bucket order: scans stay sequential
-    for q in range(E):
-        if pair_ok[order[q]]:
-            v = 1
-            for k in range(n):
-                v *= wq[q, k] + 1
-            cnt[q] = v
-        else:
-            cnt[q] = -1
-    value = np.full(N, -1, dtype=np.int32)
-    choice = np.full(N, -1, dtype=np.int32)
-    queue = np.empty(N, dtype=np.int32)
+    cnt = np.empty((Q, E), dtype=np.int32)  # in bucket order: scans stay sequential
+    for q in range(Q):
+        for e in range(E):
+            if pair_ok[q, order[e]]:
+                v = 1
+                for k in range(n):
+                    v *= wq[e, k] + 1
+                cnt[q, e] = v
+            else:
+                cnt[q, e] = -1
+    value = np.full((Q, N), -1, dtype=np.int32)
+    choice = np.full((Q, N), -1, dtype=np.int32)
+    queue = np.empty(Q * N, dtype=np.int64)
     head = 0
     tail = 0
-    for i in range(N):
-        if target[i]:
-            value[i] = 0
-            queue[tail] = i
-            tail += 1
+    for q in range(Q):
+        for i in range(N):
+            if target[q, i]:
+                value[q, i] = 0
+                queue[tail] = q * N + i
+                tail += 1
     cc = np.empty(n, dtype=np.int64)
     sz = np.empty(n, dtype=np.int64)
     d = np.empty(n, dtype=np.int64)
     while head < tail:
-        c = queue[head]
+        node = queue[head]
         head += 1
+        c = node % N
+        q2 = node // N
+        lc = lab[c]
         tot = _pred_setup(c, strides, npts, per, maxw, cc, sz)
         for t in range(tot):
             b = _pred_bucket(t, cc, sz, strides, npts, per, d)
-            for q in range(offsets[b], offsets[b + 1]):
+            for e in range(offsets[b], offsets[b + 1]):
                 inside = True
                 for k in range(n):
-                    if wq[q, k] < d[k]:
+                    if wq[e, k] < d[k]:
                         inside = False
                         break
-                if inside:
-                    cnt[q] -= 1
-                    if cnt[q] == 0:
-                        p = order[q]
+                if not inside:
+                    continue
+                for q in range(Q):
+                    if delta[q, lc] != q2:
+                        continue
+                    cnt[q, e] -= 1
+                    if cnt[q, e] == 0:
+                        p = order[e]
                         i = p // M
-                        if value[i] < 0 and domain[i]:
-                            value[i] = value[c] + 1
-                            choice[i] = p % M
-                            queue[tail] = i
+                        if value[q, i] < 0 and domain[q, i]:
+                            value[q, i] = value[q2, c] + 1
+                            choice[q, i] = p % M
+                            queue[tail] = q * N + i
                             tail += 1
     return value, choice
 
 
 @njit(cache=True)
-def _safety_kernel(lo, strides, npts, per, M, safe, sure, offsets, order, wq, maxw):
+def _safety_kernel(lo, strides, npts, per, M, delta, lab, safe, sure, offsets, order, wq, maxw):
+    """Greatest fixed point on the product abstraction × monitor (see _reach_kernel)."""
     P, n = lo.shape
-    N = len(safe)
+    Q, N = safe.shape
     E = len(order)
-    goodq = np.ones(E, dtype=np.bool_)  # in bucket order
-    gc = np.zeros(N, dtype=np.int32)
-    for q in range(E):
-        gc[order[q] // M] += 1
+    goodq = np.ones((Q, E), dtype=np.bool_)  # in bucket order
+    gc = np.zeros((Q, N), dtype=np.int32)
+    for q in range(Q):
+        for e in range(E):
+            gc[q, order[e] // M] += 1
     alive = safe | sure
-    queue = np.empty(N, dtype=np.int32)
+    queue = np.empty(Q * N, dtype=np.int64)
     head = 0
     tail = 0
-    for i in range(N):
-        if alive[i] and gc[i] == 0 and not sure[i]:
-            alive[i] = False
-        if not alive[i]:
-            queue[tail] = i
-            tail += 1
+    for q in range(Q):
+        for i in range(N):
+            if alive[q, i] and gc[q, i] == 0 and not sure[q, i]:
+                alive[q, i] = False
+            if not alive[q, i]:
+                queue[tail] = q * N + i
+                tail += 1
     cc = np.empty(n, dtype=np.int64)
     sz = np.empty(n, dtype=np.int64)
     d = np.empty(n, dtype=np.int64)
     while head < tail:
-        c = queue[head]
+        node = queue[head]
         head += 1
+        c = node % N
+        q2 = node // N
+        lc = lab[c]
         tot = _pred_setup(c, strides, npts, per, maxw, cc, sz)
         for t in range(tot):
             b = _pred_bucket(t, cc, sz, strides, npts, per, d)
-            for q in range(offsets[b], offsets[b + 1]):
-                if not goodq[q]:
-                    continue
+            for e in range(offsets[b], offsets[b + 1]):
                 inside = True
                 for k in range(n):
-                    if wq[q, k] < d[k]:
+                    if wq[e, k] < d[k]:
                         inside = False
                         break
-                if inside:
-                    goodq[q] = False
-                    i = order[q] // M
-                    if alive[i] and not sure[i]:
-                        gc[i] -= 1
-                        if gc[i] == 0:
-                            alive[i] = False
-                            queue[tail] = i
+                if not inside:
+                    continue
+                for q in range(Q):
+                    if delta[q, lc] != q2 or not goodq[q, e]:
+                        continue
+                    goodq[q, e] = False
+                    i = order[e] // M
+                    if alive[q, i] and not sure[q, i]:
+                        gc[q, i] -= 1
+                        if gc[q, i] == 0:
+                            alive[q, i] = False
+                            queue[tail] = q * N + i
                             tail += 1
-    good = np.zeros(P, dtype=np.bool_)
-    for q in range(E):
-        p = order[q]
-        good[p] = goodq[q] and alive[p // M]
+    good = np.zeros((Q, P), dtype=np.bool_)
+    for q in range(Q):
+        for e in range(E):
+            p = order[e]
+            good[q, p] = goodq[q, e] and alive[q, p // M]
     return alive, good
 
 
 @njit(cache=True, parallel=True)
-def _pairs_inside_kernel(lo, hi, strides, npts, M, Z):
-    """good[p]: pair p is enabled and every successor lies in Z."""
+def _pairs_inside_kernel(lo, hi, strides, npts, M, delta, lab, Z):
+    """good[q, p]: pair p is enabled and every successor (c, delta[q, lab[c]]) lies in Z."""
     P, n = lo.shape
-    N = len(Z)
-    good = np.zeros(P, dtype=np.bool_)
+    Q, N = Z.shape
+    good = np.zeros((Q, P), dtype=np.bool_)
     for i in prange(N):
         for j in range(M):
             p = i * M + j
@@ -240,18 +267,19 @@ def _pairs_inside_kernel(lo, hi, strides, npts, M, Z):
             tot = 1
             for k in range(n):
                 tot *= hi[p, k] - lo[p, k] + 1
-            ok = True
-            for t in range(tot):
-                rem = t
-                c = 0
-                for k in range(n):
-                    w = hi[p, k] - lo[p, k] + 1
-                    c += ((lo[p, k] + rem % w) % npts[k]) * strides[k]
-                    rem //= w
-                if not Z[c]:
-                    ok = False
-                    break
-            good[p] = ok
+            for q in range(Q):
+                ok = True
+                for t in range(tot):
+                    rem = t
+                    c = 0
+                    for k in range(n):
+                        w = hi[p, k] - lo[p, k] + 1
+                        c += ((lo[p, k] + rem % w) % npts[k]) * strides[k]
+                        rem //= w
+                    if not Z[delta[q, lab[c]], c]:
+                        ok = False
+                        break
+                good[q, p] = ok
     return good
 
 
@@ -288,9 +316,36 @@ def _reach_allowed_kernel(lo, hi, strides, npts, M, value, pair_ok):
 
 
 @dataclass
+class Monitor:
+    """A deterministic monitor read along the run (for response formulas).
+
+    ``delta[q, lab[c]]`` is the state after reading cell c in state q;
+    ``lab`` (N,) gives each cell's label class; ``q0`` is the state before
+    the first cell. The trivial monitor (Q = 1) gives the plain games.
+    """
+
+    delta: np.ndarray  # (Q, L) int64
+    lab: np.ndarray  # (N,) int64
+    q0: int = 0
+
+    @property
+    def Q(self) -> int:
+        return int(self.delta.shape[0])
+
+    @classmethod
+    def trivial(cls, N) -> "Monitor":
+        return cls(np.zeros((1, 1), np.int64), np.zeros(N, np.int64), 0)
+
+    def start(self, cells) -> np.ndarray:
+        """Monitor states after reading the first cell."""
+        return self.delta[self.q0, self.lab[np.asarray(cells)]]
+
+
+@dataclass
 class ReachResult:
-    """``value[i]``: steps to the target (-1: not winning); ``choice[i]``:
-    the input that won i (-1 at targets and losing cells)."""
+    """``value``: steps to the target (-1: not winning); ``choice``: the input
+    that won the state (-1 at targets and losing states). Shapes (N,), or
+    (Q, N) on a product with a monitor."""
 
     value: np.ndarray
     choice: np.ndarray
@@ -302,39 +357,53 @@ class ReachResult:
 
 @dataclass
 class SafetyResult:
-    """``winning[i]``: i is in the invariant; ``good`` (N·M,): safe pairs."""
+    """``winning``: states of the invariant; ``good``: safe pairs (N·M,) or (Q, N·M)."""
 
     winning: np.ndarray
     good: np.ndarray
 
 
-def reach(boxes, target, *, domain=None, pair_ok=None, index=None) -> ReachResult:
-    """Least fixed point: cells from which the target is surely reached.
+def _lift(a, Q, shape_last, dtype=np.bool_, default=True):
+    """(X,) -> (Q, X) for the plain game; (Q, X) unchanged."""
+    if a is None:
+        return np.full((Q, shape_last), default, dtype=dtype)
+    a = np.asarray(a, dtype=dtype)
+    if a.ndim == 1:
+        a = np.broadcast_to(a, (Q, a.shape[0]))
+    return np.ascontiguousarray(a)
+
+
+def reach(boxes, target, *, domain=None, pair_ok=None, index=None, monitor=None) -> ReachResult:
+    """Least fixed point: states from which the target is surely reached.
 
     Parameters
     ----------
     boxes : TransitionBoxes
-    target : ndarray (N,) bool
-    domain : ndarray (N,) bool, optional
-        Cells allowed on the way (``p`` of ``p U target``); default all.
-    pair_ok : ndarray (N·M,) bool, optional
+    target : ndarray (N,) bool, or (Q, N) with a monitor
+    domain : ndarray, optional
+        States allowed on the way (``p`` of ``p U target``); default all.
+    pair_ok : ndarray (N·M,) or (Q, N·M) bool, optional
         Pairs the controller may use (e.g. the safe pairs of an invariant).
     index : PredIndex, optional
         Reuse a bucketing of ``boxes``.
+    monitor : Monitor, optional
+        Play on the product with a deterministic monitor.
     """
     N, M = boxes.n_cells, boxes.n_inputs
-    target = np.ascontiguousarray(target, dtype=np.bool_)
-    domain = np.ones(N, np.bool_) if domain is None else np.ascontiguousarray(domain, np.bool_)
-    pair_ok = np.ones(N * M, np.bool_) if pair_ok is None else np.ascontiguousarray(pair_ok, np.bool_)
+    plain = monitor is None
+    mon = Monitor.trivial(N) if plain else monitor
+    Q = mon.Q
     idx = index or predecessor_index(boxes)
     g = boxes.grid
-    value, choice = _reach_kernel(boxes.lo, g.strides, g.npts, g.periodic_mask, M, target,
-                                  domain, pair_ok, idx.offsets, idx.order, idx.wq, idx.maxw)
-    return ReachResult(value, choice)
+    value, choice = _reach_kernel(boxes.lo, g.strides, g.npts, g.periodic_mask, M, mon.delta,
+                                  mon.lab, _lift(target, Q, N), _lift(domain, Q, N),
+                                  _lift(pair_ok, Q, N * M), idx.offsets, idx.order, idx.wq,
+                                  idx.maxw)
+    return ReachResult(value[0], choice[0]) if plain else ReachResult(value, choice)
 
 
 def reach_allowed(boxes, result: ReachResult, pair_ok=None) -> np.ndarray:
-    """(N, M) inputs that strictly decrease the value (all progress inputs)."""
+    """(N, M) inputs that strictly decrease the value (all progress inputs; plain games)."""
     N, M = boxes.n_cells, boxes.n_inputs
     pair_ok = np.ones(N * M, np.bool_) if pair_ok is None else np.ascontiguousarray(pair_ok, np.bool_)
     a = _reach_allowed_kernel(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.npts, M,
@@ -342,26 +411,33 @@ def reach_allowed(boxes, result: ReachResult, pair_ok=None) -> np.ndarray:
     return a.reshape(N, M)
 
 
-def safety(boxes, safe, *, sure=None, index=None) -> SafetyResult:
-    """Greatest fixed point: cells from which the run can stay in ``safe``.
+def safety(boxes, safe, *, sure=None, index=None, monitor=None) -> SafetyResult:
+    """Greatest fixed point: states from which the run can stay in ``safe``.
 
-    ``sure`` (N bools) are cells that count as winning whatever happens next
+    ``sure`` are states that count as winning whatever happens next
     (νY. (safe ∩ CPre(Y)) ∪ sure); their pairs are not marked good.
     """
-    safe = np.ascontiguousarray(safe, dtype=np.bool_)
-    sure = np.zeros(len(safe), np.bool_) if sure is None else np.ascontiguousarray(sure, np.bool_)
+    N, M = boxes.n_cells, boxes.n_inputs
+    plain = monitor is None
+    mon = Monitor.trivial(N) if plain else monitor
+    Q = mon.Q
     idx = index or predecessor_index(boxes)
     g = boxes.grid
-    alive, good = _safety_kernel(boxes.lo, g.strides, g.npts, g.periodic_mask, boxes.n_inputs,
-                                 safe, sure, idx.offsets, idx.order, idx.wq, idx.maxw)
-    return SafetyResult(alive, good)
+    alive, good = _safety_kernel(boxes.lo, g.strides, g.npts, g.periodic_mask, M, mon.delta,
+                                 mon.lab, _lift(safe, Q, N), _lift(sure, Q, N, default=False),
+                                 idx.offsets, idx.order, idx.wq, idx.maxw)
+    return SafetyResult(alive[0], good[0]) if plain else SafetyResult(alive, good)
 
 
-def pairs_inside(boxes, Z) -> np.ndarray:
-    """(N·M,) mask of enabled pairs whose successors all lie in ``Z``."""
+def pairs_inside(boxes, Z, monitor=None) -> np.ndarray:
+    """Enabled pairs whose successors all lie in ``Z``: (N·M,), or (Q, N·M) with a monitor."""
+    N = boxes.n_cells
+    plain = monitor is None
+    mon = Monitor.trivial(N) if plain else monitor
     g = boxes.grid
-    return _pairs_inside_kernel(boxes.lo, boxes.hi, g.strides, g.npts, boxes.n_inputs,
-                                np.ascontiguousarray(Z, dtype=np.bool_))
+    good = _pairs_inside_kernel(boxes.lo, boxes.hi, g.strides, g.npts, boxes.n_inputs,
+                                mon.delta, mon.lab, _lift(Z, mon.Q, N))
+    return good[0] if plain else good
 
 
 # ------------------------------------------------------------ nested fixed points
@@ -380,22 +456,27 @@ class RecurrenceResult:
     iterations: int
 
 
-def recurrence(boxes, targets, safe=None, *, index=None, max_iter=10_000) -> RecurrenceResult:
-    """Solve G safe & G F T_1 & ... & G F T_k (targets: list of N-bool masks).
+def recurrence(boxes, targets, safe=None, *, index=None, monitor=None,
+               max_iter=10_000) -> RecurrenceResult:
+    """Solve G safe & G F T_1 & ... & G F T_k.
 
+    ``targets``: list of masks, (N,) or (Q, N) on a product with a monitor.
     Outer greatest fixed point over Z; each inner least fixed point is one
     worklist attractor (:func:`reach`); Z shrinks monotonically.
     """
-    N = boxes.n_cells
+    N, M = boxes.n_cells, boxes.n_inputs
     idx = index or predecessor_index(boxes)
-    S = np.ones(N, bool) if safe is None else np.asarray(safe, bool)
-    Z = safety(boxes, S, index=idx).winning
+    Q = 1 if monitor is None else monitor.Q
+    shape = (N,) if monitor is None else (Q, N)
+    S = np.ones(shape, bool) if safe is None else np.broadcast_to(np.asarray(safe, bool), shape)
+    Z = safety(boxes, S, index=idx, monitor=monitor).winning
     it = 0
     while True:
         it += 1
-        exit_ok = pairs_inside(boxes, Z)
-        cpre = exit_ok.reshape(N, boxes.n_inputs).any(axis=1)
-        modes = [reach(boxes, T & Z & cpre, domain=S, index=idx) for T in targets]
+        exit_ok = pairs_inside(boxes, Z, monitor)
+        cpre = exit_ok.reshape(shape + (M,)).any(axis=-1)
+        modes = [reach(boxes, np.broadcast_to(T, shape) & Z & cpre, domain=S, index=idx,
+                       monitor=monitor) for T in targets]
         Znew = Z.copy()
         for r in modes:
             Znew &= r.winning

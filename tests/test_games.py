@@ -14,13 +14,14 @@ from hypothesis import given, settings, strategies as st
 from dqverify.abstraction import TransitionBoxes
 from dqverify.certify import certify
 from dqverify.controller import Controller
-from dqverify.formula import classify, holds_at, label, parse_formula
+from dqverify.formula import Not, classify, holds_at, label, parse_formula
 from dqverify.grid import UniformGrid
 from dqverify.modelcheck import closed_loop, model_check
-from dqverify.pipeline import synthesize
+from dqverify.pipeline import response_monitor, synthesize
 
 FORMULAS = ["G a", "F t1", "a U t1", "G a & F t1", "G F t1", "G a & G F t1 & G F t2",
-            "F G a", "G b & F G a", "G !b & F t2", "G (a | t1) & G F t1"]
+            "F G a", "G b & F G a", "G !b & F t2", "G (a | t1) & G F t1", "G (a -> F t1)",
+            "G !b & G F t2 & G (a -> F t1)"]
 ATOMS = ["a", "b", "t1", "t2"]
 
 
@@ -72,6 +73,12 @@ def lasso_holds(task, word, cycle_start, labels_at):
                 return False
         return False
     if k == "recurrence":
+        for a, b in task.responses:  # G (a -> F b) on the lasso
+            for i in range(cycle_start):  # prefix: the future is word[i:], the cycle included
+                if sat(a, word[i]) and not any(sat(b, d) for d in word[i:]):
+                    return False
+            if any(sat(a, c) for c in cyc) and not any(sat(b, c) for c in cyc):
+                return False
         return all(any(sat(t, c) for c in cyc) for t in task.targets)
     if k == "persistence":
         return all(sat(task.persist, c) for c in cyc)
@@ -108,6 +115,13 @@ def brute_force_runs_ok(cl, task, labels_at):
     return True
 
 
+def loop_of(ctrl, tb, cell, task, lab):
+    """Closed loop with the monitor bits (goal visited, requests pending) in its nodes."""
+    goal = lab(task.goal) if task.kind in ("reach", "until", "reach_safe") else None
+    resp = [(~lab(Not(a)), lab(b)) for a, b in task.responses]
+    return closed_loop(ctrl, tb, [cell], goal=goal, responses=resp)
+
+
 def make_labels_at(masks):
     return lambda cell: {k: bool(v[cell]) for k, v in masks.items()}
 
@@ -129,9 +143,7 @@ def test_synthesized_controllers_are_certified_and_model_checked(data, text):
     for cell in np.flatnonzero(ctrl.domain):
         mc = model_check(ctrl, tb, task, lab, [cell])
         assert mc["holds"], (text, cell, mc)
-        cl = closed_loop(ctrl, tb, [cell], goal=lab(task.goal)
-                         if task.kind in ("reach", "until", "reach_safe") else None)
-        assert brute_force_runs_ok(cl, task, labels_at)
+        assert brute_force_runs_ok(loop_of(ctrl, tb, cell, task, lab), task, labels_at)
 
 
 def _brute_controllers(tb, K, next_rule):
@@ -155,7 +167,15 @@ def test_losing_cells_have_no_small_controller(data, text):
     if not len(losing):
         return
     goal = lab(task.goal) if task.goal is not None else None
-    if task.kind == "recurrence":
+    if task.kind == "recurrence" and task.responses:
+        if len(task.targets) + len(task.responses) > 1:
+            return  # the brute-force space (2^(K N)) is too large
+        mon = response_monitor(task.responses, lab, N)
+        Q = mon.Q
+        nxt = np.array([[mon.delta[qp, mon.lab[i]] for i in range(N)] for qp in range(Q)],
+                       np.int16)
+        K = Q
+    elif task.kind == "recurrence":
         k = len(task.targets)
         tm = [lab(t) for t in task.targets]
         nxt = np.array([[(m + 1) % k if tm[m][i] else m for i in range(N)] for m in range(k)],
@@ -169,8 +189,7 @@ def test_losing_cells_have_no_small_controller(data, text):
         K = 1
     for cand in _brute_controllers(tb, K, nxt):
         for cell in losing:
-            cl = closed_loop(cand, tb, [cell], goal=goal if task.kind in (
-                "reach", "until", "reach_safe") else None)
+            cl = loop_of(cand, tb, cell, task, lab)
             assert not brute_force_runs_ok(cl, task, labels_at), (text, cell)
 
 
@@ -188,13 +207,10 @@ def test_model_checker_agrees_with_lasso_enumeration(data, text, seed):
     cand = Controller(tb.grid, tb.inputs, "random", np.ones((K, N), bool), ch, nxt)
     lab = labeller(masks, N)
     labels_at = make_labels_at(masks)
-    goal = lab(task.goal) if task.goal is not None else None
     for cell in range(N):
         mc = model_check(cand, tb, task, lab, [cell], backend="networkx")
         mc2 = model_check(cand, tb, task, lab, [cell], backend="csr")
-        cl = closed_loop(cand, tb, [cell], goal=goal if task.kind in (
-            "reach", "until", "reach_safe") else None)
-        bf = brute_force_runs_ok(cl, task, labels_at)
+        bf = brute_force_runs_ok(loop_of(cand, tb, cell, task, lab), task, labels_at)
         assert mc["holds"] == bf == mc2["holds"], (text, cell, mc, mc2)
         if not mc["holds"]:
             assert "counterexample" in mc and "counterexample" in mc2

@@ -121,6 +121,18 @@ def test_persistence_and_violation_report(tmp_path, capsys):
     assert 0.3 <= final[0] <= 1.5
 
 
+def test_response_with_recurrence(tmp_path):
+    spec = tmp_path / "r.toml"
+    spec.write_text(SMALL.replace('formula = "G F a & G F b"', 'formula = "G (b -> F a) & G F b"'))
+    out = tmp_path / "o"
+    assert main(["verify", str(spec), "--out", str(out), "-q"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["model_check"]["holds"] and rep["controller_check"]["holds"]
+    assert len(rep["memory"]) == 4  # 2 modes (b, response) x 2 monitor states
+    r = rep["simulation"]["responses"]["b -> F a"]
+    assert r["requests_served"] >= 3
+
+
 def test_export_usage_error(tmp_path, capsys):
     spec = tmp_path / "circ.toml"
     spec.write_text(SMALL)
