@@ -104,13 +104,23 @@ def certify(controller, boxes, keep=None) -> dict:
     value = c.value if c.value is not None else np.full((K, N), -1, np.int32)
     ranked = c.ranked if c.ranked is not None else np.zeros(K, bool)
     goal = c.goal if c.goal is not None else np.zeros((K, N), bool)
-    bad = _check(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.npts, boxes.n_inputs,
-                 np.ascontiguousarray(c.winning), np.ascontiguousarray(c.choice, np.int32),
-                 np.ascontiguousarray(c.next_memory, np.int16),
-                 np.ascontiguousarray(value, np.int32), np.ascontiguousarray(ranked, bool),
-                 np.ascontiguousarray(goal, bool), keep, c.kind in ("reach", "until"),
-                 c.kind == "recurrence", np.ascontiguousarray(c.mode_of, np.int64),
-                 int(np.max(c.mode_of)) + 1)
+    from .explicit import ExplicitModel, ex_check
+    if isinstance(boxes, ExplicitModel):
+        bad = ex_check(boxes.succ_off, boxes.succ, boxes.n_inputs,
+                       np.ascontiguousarray(c.winning), np.ascontiguousarray(c.choice, np.int32),
+                       np.ascontiguousarray(c.next_memory, np.int16),
+                       np.ascontiguousarray(value, np.int32), np.ascontiguousarray(ranked, bool),
+                       np.ascontiguousarray(goal, bool), keep, c.kind in ("reach", "until"),
+                       c.kind == "recurrence", np.ascontiguousarray(c.mode_of, np.int64),
+                       int(np.max(c.mode_of)) + 1)
+    else:
+        bad = _check(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.npts, boxes.n_inputs,
+                     np.ascontiguousarray(c.winning), np.ascontiguousarray(c.choice, np.int32),
+                     np.ascontiguousarray(c.next_memory, np.int16),
+                     np.ascontiguousarray(value, np.int32), np.ascontiguousarray(ranked, bool),
+                     np.ascontiguousarray(goal, bool), keep, c.kind in ("reach", "until"),
+                     c.kind == "recurrence", np.ascontiguousarray(c.mode_of, np.int64),
+                     int(np.max(c.mode_of)) + 1)
     failed = np.argwhere(bad)
     method = {"safety": "closed-loop invariant", "reach": "ranking function",
               "until": "ranking function", "reach_safe": "ranking function, then invariant",

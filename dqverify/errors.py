@@ -12,6 +12,8 @@ __all__ = [
     "UnsupportedFormula",
     "KernelError",
     "EnclosureError",
+    "InvalidQuantizer",
+    "InvalidRegion",
 ]
 
 
@@ -62,3 +64,11 @@ class KernelError(DQVerifyError, RuntimeError):
 
 class EnclosureError(DQVerifyError, ArithmeticError):
     """A sound enclosure (interval bound, a priori enclosure) could not be found."""
+
+
+class InvalidQuantizer(DQVerifyError, ValueError):
+    """A quantizer violates its parameters or conditions (i)-(iii) of Section IV-A."""
+
+
+class InvalidRegion(DQVerifyError, ValueError):
+    """A region or a sequence of regions violates the choosing rules of Section IV-B."""

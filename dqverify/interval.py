@@ -93,17 +93,20 @@ def _sq(a):
     return _out(lo, np.maximum(lo2, hi2), 1)
 
 
-def _sin(a, shift=0.0):
-    """Enclosure of sin(x + shift) over a."""
-    lo, hi = a.lo + shift, a.hi + shift
+def _trig(a, cos=False):
+    """Enclosure of sin (or cos) over a: the end values, widened to ±1 where an extremum
+    (sin: π/2 + 2kπ and −π/2 + 2kπ; cos: 2kπ and π + 2kπ) may lie inside."""
+    lo, hi = a.lo, a.hi
+    f = np.cos if cos else np.sin
     with np.errstate(invalid="ignore"):
-        slo, shi = np.sin(lo), np.sin(hi)
-    rlo, rhi = np.minimum(slo, shi), np.maximum(slo, shi)
-    # maxima at pi/2 + 2k pi, minima at -pi/2 + 2k pi
-    kmax = np.ceil((lo - math.pi / 2) / _TWO_PI)
-    has_max = (math.pi / 2 + kmax * _TWO_PI) <= hi + 1e-12 * (1 + np.abs(hi))
-    kmin = np.ceil((lo + math.pi / 2) / _TWO_PI)
-    has_min = (-math.pi / 2 + kmin * _TWO_PI) <= hi + 1e-12 * (1 + np.abs(hi))
+        flo, fhi = f(lo), f(hi)
+    rlo, rhi = np.minimum(flo, fhi), np.maximum(flo, fhi)
+    pmax, pmin = (0.0, math.pi) if cos else (math.pi / 2, -math.pi / 2)
+    tol = 1e-12 * (1 + np.abs(hi))  # err towards including an extremum (sound)
+    kmax = np.ceil((lo - tol - pmax) / _TWO_PI)
+    has_max = (pmax + kmax * _TWO_PI) <= hi + tol
+    kmin = np.ceil((lo - tol - pmin) / _TWO_PI)
+    has_min = (pmin + kmin * _TWO_PI) <= hi + tol
     wide = ~np.isfinite(lo) | ~np.isfinite(hi) | ((hi - lo) >= _TWO_PI)
     rhi = np.where(has_max | wide, 1.0, rhi)
     rlo = np.where(has_min | wide, -1.0, rlo)
@@ -227,9 +230,9 @@ def _unary(op, a):
     if op == ca.OP_TWICE:
         return _exact(2.0 * a.lo, 2.0 * a.hi)
     if op == ca.OP_SIN:
-        return _sin(a)
+        return _trig(a)
     if op == ca.OP_COS:
-        return _sin(a, shift=math.pi / 2)
+        return _trig(a, cos=True)
     if op == ca.OP_TAN:
         return _tan(a)
     if op == ca.OP_ATAN:

@@ -77,7 +77,19 @@ def _monitor(f, c, goal, A, B):
 
 
 @njit(cache=True)
-def _build(lo, hi, strides, npts, M, N, K, choice, nxt, goal, A, B, init, max_nodes):
+def _succ(lo, hi, strides, npts, succ_off, succ, explicit, p, buf):
+    """Successor cells of pair p into buf (box or CSR representation); their count."""
+    if explicit:
+        a, b = succ_off[p], succ_off[p + 1]
+        for t in range(a, b):
+            buf[t - a] = succ[t]
+        return b - a
+    return _succ_cells(lo, hi, strides, npts, p, buf)
+
+
+@njit(cache=True)
+def _build(lo, hi, strides, npts, succ_off, succ, explicit, M, N, K, choice, nxt, goal, A, B,
+           init, max_nodes):
     space = (2 ** (1 + A.shape[0])) * K * N
     local = np.full(space, -1, dtype=np.int64)
     nodes = np.empty(min(space, max_nodes), dtype=np.int64)
@@ -89,8 +101,13 @@ def _build(lo, hi, strides, npts, M, N, K, choice, nxt, goal, A, B, init, max_no
             nodes[nn] = v
             nn += 1
     maxbox = 1
-    for k in range(lo.shape[1]):
-        maxbox *= npts[k]
+    if explicit:
+        for p in range(len(succ_off) - 1):
+            if succ_off[p + 1] - succ_off[p] > maxbox:
+                maxbox = succ_off[p + 1] - succ_off[p]
+    else:
+        for k in range(lo.shape[1]):
+            maxbox *= npts[k]
     buf = np.empty(maxbox, dtype=np.int64)
     deg = np.zeros(min(space, max_nodes) + 1, dtype=np.int64)
     dead = np.zeros(min(space, max_nodes), dtype=np.bool_)
@@ -103,12 +120,13 @@ def _build(lo, hi, strides, npts, M, N, K, choice, nxt, goal, A, B, init, max_no
         m = (v // N) % K
         f = v // (N * K)
         j = choice[m, cell]
-        if j < 0 or lo[cell * M + j, 0] < 0:
+        if j >= 0:
+            tot = _succ(lo, hi, strides, npts, succ_off, succ, explicit, cell * M + j, buf)
+        if j < 0 or tot == 0 or (not explicit and lo[cell * M + j, 0] < 0):
             dead[head] = True
             head += 1
             continue
         m2 = nxt[m, cell]
-        tot = _succ_cells(lo, hi, strides, npts, cell * M + j, buf)
         deg[head + 1] = tot
         for t in range(tot):
             c = buf[t]
@@ -136,7 +154,7 @@ def _build(lo, hi, strides, npts, M, N, K, choice, nxt, goal, A, B, init, max_no
         f = v // (N * K)
         j = choice[m, cell]
         m2 = nxt[m, cell]
-        tot = _succ_cells(lo, hi, strides, npts, cell * M + j, buf)
+        tot = _succ(lo, hi, strides, npts, succ_off, succ, explicit, cell * M + j, buf)
         for t in range(tot):
             c = buf[t]
             targets[deg[a] + t] = local[(_monitor(f, c, goal, A, B) * K + m2) * N + c]
@@ -292,9 +310,17 @@ def closed_loop(controller, boxes, initial_cells, goal=None, responses=None,
             raise DQVerifyError(f"cell {cell} is not in the winning domain: nothing to check")
         f = _monitor(0, int(cell), goal_arr, A, B)
         init.append((f * K + m) * N + int(cell))
-    g = boxes.grid
+    from .explicit import ExplicitModel
+    if isinstance(boxes, ExplicitModel):
+        z2 = np.zeros((1, 1), np.int16)
+        z1 = np.ones(1, np.int64)
+        args = (z2, z2, z1, z1, boxes.succ_off, boxes.succ, True)
+    else:
+        g = boxes.grid
+        args = (boxes.lo, boxes.hi, g.strides, g.npts, np.zeros(1, np.int64),
+                np.zeros(1, np.int32), False)
     nodes, off, tgt, dead, overflow = _build(
-        boxes.lo, boxes.hi, g.strides, g.npts, boxes.n_inputs, N, K,
+        *args, boxes.n_inputs, N, K,
         np.ascontiguousarray(c.choice, np.int32), np.ascontiguousarray(c.next_memory, np.int64),
         goal_arr, A, B, np.array(init, dtype=np.int64), max_nodes)
     if overflow:

@@ -82,8 +82,22 @@ def _bucket(lo, hi, strides, N):
     return counts, order, wq, maxw
 
 
-def predecessor_index(boxes) -> PredIndex:
-    """Bucket the enabled pairs of ``boxes`` (a TransitionBoxes)."""
+def _explicit(model, monitor=None):
+    from .explicit import ExplicitModel
+    if isinstance(model, ExplicitModel):
+        if monitor is not None:
+            raise NotImplementedError("games with a monitor (response formulas) are not "
+                                      "available on explicit (dynamic) models yet")
+        return True
+    return False
+
+
+def predecessor_index(boxes):
+    """Bucket the enabled pairs of ``boxes`` (a TransitionBoxes); the inverse CSR of an
+    explicit model."""
+    if _explicit(boxes):
+        from .explicit import explicit_pred
+        return explicit_pred(boxes)
     off, order, wq, maxw = _bucket(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.size)
     return PredIndex(off, order, wq, maxw)
 
@@ -391,6 +405,12 @@ def reach(boxes, target, *, domain=None, pair_ok=None, index=None, monitor=None)
     """
     N, M = boxes.n_cells, boxes.n_inputs
     plain = monitor is None
+    if _explicit(boxes, monitor):
+        from .explicit import ex_reach
+        idx = index or predecessor_index(boxes)
+        v, c = ex_reach(boxes.succ_off, idx.pred_off, idx.pred, M, _lift(target, 1, N)[0],
+                        _lift(domain, 1, N)[0], _lift(pair_ok, 1, N * M)[0])
+        return ReachResult(v, c)
     mon = Monitor.trivial(N) if plain else monitor
     Q = mon.Q
     idx = index or predecessor_index(boxes)
@@ -406,6 +426,10 @@ def reach_allowed(boxes, result: ReachResult, pair_ok=None) -> np.ndarray:
     """(N, M) inputs that strictly decrease the value (all progress inputs; plain games)."""
     N, M = boxes.n_cells, boxes.n_inputs
     pair_ok = np.ones(N * M, np.bool_) if pair_ok is None else np.ascontiguousarray(pair_ok, np.bool_)
+    if _explicit(boxes):
+        from .explicit import ex_reach_allowed
+        return ex_reach_allowed(boxes.succ_off, boxes.succ, M, result.value,
+                                pair_ok).reshape(N, M)
     a = _reach_allowed_kernel(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.npts, M,
                               result.value, pair_ok)
     return a.reshape(N, M)
@@ -419,6 +443,12 @@ def safety(boxes, safe, *, sure=None, index=None, monitor=None) -> SafetyResult:
     """
     N, M = boxes.n_cells, boxes.n_inputs
     plain = monitor is None
+    if _explicit(boxes, monitor):
+        from .explicit import ex_safety
+        idx = index or predecessor_index(boxes)
+        a, g = ex_safety(boxes.succ_off, idx.pred_off, idx.pred, M, _lift(safe, 1, N)[0].copy(),
+                         _lift(sure, 1, N, default=False)[0].copy())
+        return SafetyResult(a, g)
     mon = Monitor.trivial(N) if plain else monitor
     Q = mon.Q
     idx = index or predecessor_index(boxes)
@@ -433,6 +463,9 @@ def pairs_inside(boxes, Z, monitor=None) -> np.ndarray:
     """Enabled pairs whose successors all lie in ``Z``: (N·M,), or (Q, N·M) with a monitor."""
     N = boxes.n_cells
     plain = monitor is None
+    if _explicit(boxes, monitor):
+        from .explicit import ex_pairs_inside
+        return ex_pairs_inside(boxes.succ_off, boxes.succ, _lift(Z, 1, N)[0])
     mon = Monitor.trivial(N) if plain else monitor
     g = boxes.grid
     good = _pairs_inside_kernel(boxes.lo, boxes.hi, g.strides, g.npts, boxes.n_inputs,

@@ -1,0 +1,246 @@
+"""Symbolic models with explicit successor lists (CSR), and their game kernels.
+
+The dynamic abstraction (a union of local lattices, :mod:`dqverify.dynamic`)
+has far fewer states than a uniform grid but no global box structure, so
+its transitions are stored as compressed rows: pair p = state·M + input has
+the successors ``succ[succ_off[p]:succ_off[p+1]]`` (none: input disabled).
+The kernels here are the explicit-graph twins of the box kernels of
+:mod:`dqverify.synthesis` (same worklist algorithms, predecessors from an
+inverse CSR); :mod:`dqverify.synthesis`, :mod:`dqverify.certify` and
+:mod:`dqverify.modelcheck` dispatch to them for an :class:`ExplicitModel`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = ["ExplicitModel", "ExplicitPred", "explicit_pred"]
+
+
+@dataclass
+class ExplicitModel:
+    """Transitions as CSR rows per (state, input) pair.
+
+    ``n_cells`` states (the name the synthesis code uses), ``inputs`` (M, m),
+    ``succ_off`` (N·M + 1,) int64, ``succ`` (T,) int32. ``grid`` is None:
+    states are located by the model's owner (e.g. region lattices).
+    """
+
+    n_cells: int
+    inputs: np.ndarray
+    succ_off: np.ndarray
+    succ: np.ndarray
+    excluded: np.ndarray
+    grid: object = None
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.inputs)
+
+    @property
+    def n_transitions(self) -> int:
+        return int(len(self.succ))
+
+    def enabled(self) -> np.ndarray:
+        return (np.diff(self.succ_off) > 0).reshape(self.n_cells, self.n_inputs)
+
+    def successors(self, i: int, j: int) -> np.ndarray:
+        p = i * self.n_inputs + j
+        return np.sort(self.succ[self.succ_off[p]:self.succ_off[p + 1]].astype(np.int64))
+
+    def nbytes(self) -> int:
+        return self.succ_off.nbytes + self.succ.nbytes
+
+
+@dataclass
+class ExplicitPred:
+    """Inverse CSR: the pairs having state s as a successor."""
+
+    pred_off: np.ndarray
+    pred: np.ndarray
+
+
+@njit(cache=True)
+def _pred_csr(succ_off, succ, S):
+    P = len(succ_off) - 1
+    off = np.zeros(S + 1, dtype=np.int64)
+    for t in range(len(succ)):
+        off[succ[t] + 1] += 1
+    for s in range(S):
+        off[s + 1] += off[s]
+    pred = np.empty(len(succ), dtype=np.int32)
+    fill = off[:S].copy()
+    for p in range(P):
+        for t in range(succ_off[p], succ_off[p + 1]):
+            s = succ[t]
+            pred[fill[s]] = p
+            fill[s] += 1
+    return off, pred
+
+
+def explicit_pred(model: ExplicitModel) -> ExplicitPred:
+    off, pred = _pred_csr(model.succ_off, model.succ, model.n_cells)
+    return ExplicitPred(off, pred)
+
+
+@njit(cache=True)
+def ex_reach(succ_off, pred_off, pred, M, target, domain, pair_ok):
+    P = len(succ_off) - 1
+    N = len(target)
+    cnt = np.empty(P, dtype=np.int32)
+    for p in range(P):
+        d = succ_off[p + 1] - succ_off[p]
+        cnt[p] = d if (d > 0 and pair_ok[p]) else -1
+    value = np.full(N, -1, dtype=np.int32)
+    choice = np.full(N, -1, dtype=np.int32)
+    queue = np.empty(N, dtype=np.int64)
+    head, tail = 0, 0
+    for i in range(N):
+        if target[i]:
+            value[i] = 0
+            queue[tail] = i
+            tail += 1
+    while head < tail:
+        c = queue[head]
+        head += 1
+        for t in range(pred_off[c], pred_off[c + 1]):
+            p = pred[t]
+            cnt[p] -= 1
+            if cnt[p] == 0:
+                i = p // M
+                if value[i] < 0 and domain[i]:
+                    value[i] = value[c] + 1
+                    choice[i] = p % M
+                    queue[tail] = i
+                    tail += 1
+    return value, choice
+
+
+@njit(cache=True)
+def ex_safety(succ_off, pred_off, pred, M, safe, sure):
+    P = len(succ_off) - 1
+    N = len(safe)
+    good = np.zeros(P, dtype=np.bool_)
+    gc = np.zeros(N, dtype=np.int32)
+    for p in range(P):
+        if succ_off[p + 1] > succ_off[p]:
+            good[p] = True
+            gc[p // M] += 1
+    alive = safe | sure
+    queue = np.empty(N, dtype=np.int64)
+    head, tail = 0, 0
+    for i in range(N):
+        if alive[i] and gc[i] == 0 and not sure[i]:
+            alive[i] = False
+        if not alive[i]:
+            queue[tail] = i
+            tail += 1
+    while head < tail:
+        c = queue[head]
+        head += 1
+        for t in range(pred_off[c], pred_off[c + 1]):
+            p = pred[t]
+            if not good[p]:
+                continue
+            good[p] = False
+            i = p // M
+            if alive[i] and not sure[i]:
+                gc[i] -= 1
+                if gc[i] == 0:
+                    alive[i] = False
+                    queue[tail] = i
+                    tail += 1
+    for p in range(P):
+        if good[p] and not alive[p // M]:
+            good[p] = False
+    return alive, good
+
+
+@njit(cache=True, parallel=True)
+def ex_pairs_inside(succ_off, succ, Z):
+    P = len(succ_off) - 1
+    good = np.zeros(P, dtype=np.bool_)
+    for p in prange(P):
+        a, b = succ_off[p], succ_off[p + 1]
+        if b == a:
+            continue
+        ok = True
+        for t in range(a, b):
+            if not Z[succ[t]]:
+                ok = False
+                break
+        good[p] = ok
+    return good
+
+
+@njit(cache=True, parallel=True)
+def ex_reach_allowed(succ_off, succ, M, value, pair_ok):
+    P = len(succ_off) - 1
+    allowed = np.zeros(P, dtype=np.bool_)
+    for p in prange(P):
+        vi = value[p // M]
+        a, b = succ_off[p], succ_off[p + 1]
+        if vi <= 0 or b == a or not pair_ok[p]:
+            continue
+        ok = True
+        for t in range(a, b):
+            v = value[succ[t]]
+            if v < 0 or v >= vi:
+                ok = False
+                break
+        allowed[p] = ok
+    return allowed
+
+
+@njit(cache=True, parallel=True)
+def ex_check(succ_off, succ, M, winning, choice, nxt, value, ranked, goal, keep, terminal_ok,
+             cyclic, mode_of, n_modes):
+    """Certificate check of a finite-memory controller (see dqverify.certify._check)."""
+    K, N = winning.shape
+    bad = np.zeros((K, N), dtype=np.bool_)
+    for i in prange(N):
+        for m in range(K):
+            if not winning[m, i]:
+                continue
+            if not keep[i]:
+                bad[m, i] = True
+                continue
+            v = value[m, i]
+            j = choice[m, i]
+            m2 = nxt[m, i]
+            if ranked[m]:
+                if v < 0:
+                    bad[m, i] = True
+                    continue
+                if v == 0:
+                    if not goal[m, i]:
+                        bad[m, i] = True
+                        continue
+                    if j < 0:
+                        if not terminal_ok:
+                            bad[m, i] = True
+                        continue
+                    if cyclic and mode_of[m2] != (mode_of[m] + 1) % n_modes:
+                        bad[m, i] = True
+                        continue
+                elif mode_of[m2] != mode_of[m]:
+                    bad[m, i] = True
+                    continue
+            if j < 0:
+                bad[m, i] = True
+                continue
+            p = i * M + j
+            a, b = succ_off[p], succ_off[p + 1]
+            if b == a:
+                bad[m, i] = True
+                continue
+            for t in range(a, b):
+                c = succ[t]
+                if not winning[m2, c] or (ranked[m] and v > 0 and value[m2, c] >= v):
+                    bad[m, i] = True
+                    break
+    return bad
