@@ -67,9 +67,9 @@ def _export(args) -> int:
 
 
 def _verify(args) -> int:
-    from .pipeline import solve
+    from .pipeline import solve, solve_dynamic
     from .report import build_report, summary
-    from .simulate import simulate, write_csv
+    from .simulate import simulate, simulate_dynamic, write_csv
     from .spec import load_spec
 
     t0 = time.perf_counter()
@@ -79,17 +79,28 @@ def _verify(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise _BadUsage(f"cannot create the output folder {out}: {e.strerror}")
-    sol = solve(problem)
+    dynamic = problem.kind == "dynamic"
+    sol = solve_dynamic(problem) if dynamic else solve(problem)
     traj = None
     if sol.realizable:
         t = time.perf_counter()
-        traj = simulate(sol)
+        traj = simulate_dynamic(sol) if dynamic else simulate(sol)
         sol.timings["simulation_s"] = time.perf_counter() - t
-        extra = {"memory": traj.memory.tolist()} if sol.controller.n_memory > 1 else None
+        extra = {"memory": traj.memory.tolist()} if sol.controller.n_memory > 1 else {}
+        if dynamic:
+            extra["region"] = traj.region.tolist()
         write_csv(out / "trajectory.csv", traj, problem.system.state_names,
-                  problem.system.input_names, extra)
+                  problem.system.input_names, extra or None)
     sol.controller.save(out / "controller.npz")
     files = {"controller": str(out / "controller.npz"), "report": str(out / "report.json")}
+    if dynamic:
+        (out / "regions.json").write_text(json.dumps(
+            {"regions": [r.to_dict() for r in sol.dm.regions],
+             "lattices": [g.to_dict() for g in sol.dm.lattices],
+             "offsets": sol.dm.offsets.tolist(), "next_region": sol.dm.next_region.tolist(),
+             "omega": sol.dm.omega.tolist(), "heading_dim": sol.dm.heading_dim,
+             "guide_path": sol.path.tolist()}) + "\n")
+        files["regions"] = str(out / "regions.json")
     if traj is not None:
         files["trajectory"] = str(out / "trajectory.csv")
     sol.timings["wall_s"] = time.perf_counter() - t0

@@ -118,7 +118,8 @@ class Controller:
     # ------------------------------------------------------------------ I/O
     def save(self, path) -> None:
         meta = {"format": "dqverify-controller", "version": FORMAT_VERSION, "kind": self.kind,
-                "grid": self.grid.to_dict(), "n_inputs": int(len(self.inputs)),
+                "grid": None if self.grid is None else self.grid.to_dict(),
+                "n_inputs": int(len(self.inputs)),
                 "memory": list(self.memory_names)}
         arrays = {
             "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
@@ -148,9 +149,11 @@ class Controller:
             if meta.get("format") != "dqverify-controller" or meta.get("version") != FORMAT_VERSION:
                 raise ValueError(f"{path}: not a dqverify controller file of version {FORMAT_VERSION}")
             g = meta["grid"]
-            grid = UniformGrid(np.array(g["first"]), np.array(g["eta"]), np.array(g["npts"]),
-                               tuple(g.get("periodic", ())))
-            N, M = grid.size, meta["n_inputs"]
+            grid = None if g is None else UniformGrid(
+                np.array(g["first"]), np.array(g["eta"]), np.array(g["npts"]),
+                tuple(g.get("periodic", ())))
+            M = meta["n_inputs"]
+            N = z["choice"].shape[1]
 
             def bits(name, count):
                 return np.unpackbits(z[name], axis=1, count=count).astype(bool)

@@ -284,3 +284,134 @@ def _warm_static_kernels():
     safety(tb, np.ones(g.size, bool), index=idx)
     NamedSet("s", (Box((0.0,), (1.0,)),)).inner(g)
     _WARM = True
+
+
+# ----------------------------------------------------------------- dynamic
+@dataclass
+class DynamicSolution:
+    """The dynamic abstraction of a problem and its controller (see :mod:`dqverify.dynamic`)."""
+
+    problem: object
+    dm: object
+    inputs: np.ndarray
+    kernels: object
+    controller: Controller
+    inner: dict
+    outer: dict
+    path: np.ndarray
+    timings: dict = field(default_factory=dict)
+    certificate: dict = field(default_factory=dict)
+    model_check: dict | None = None
+    grid = None
+
+    @property
+    def boxes(self):
+        return self.dm.model
+
+    @property
+    def initial_cell(self):
+        p = self.problem
+        return None if p.initial is None else self.dm.locate(p.initial, 0)
+
+    @property
+    def realizable(self):
+        c = self.initial_cell
+        if c is None:
+            return None
+        return bool(c >= 0 and self.controller.initial_memory(c) >= 0)
+
+    @property
+    def certified(self) -> bool:
+        mc = self.model_check
+        return bool(self.certificate.get("holds", False)) and (mc is None or mc["holds"])
+
+
+def guide_path(problem) -> np.ndarray:
+    """The guide path of a dynamic spec: waypoints, or A*/RRT* through the ``visit`` sets
+    and back to the initial position (a closed loop)."""
+    from .guide import astar, rrt_star
+    d = problem.dynamic
+    g = d["guide"]
+    if g["kind"] == "waypoints":
+        return g["points"]
+    start = np.asarray(problem.initial, float)[:2]
+    stops = [start]
+    for name in g["visit"]:
+        b = problem.sets[name].boxes[0]
+        stops.append(np.array([(b.lo[k] + b.hi[k]) / 2 for k in range(2)]))
+    stops.append(start)
+    obstacles = [[[b.lo[0], b.hi[0]], [b.lo[1], b.hi[1]]]
+                 for name in problem.exclude for b in problem.sets[name].boxes]
+    lo, hi = problem.state_lower[:2], problem.state_upper[:2]
+    parts = []
+    for k, (a, b) in enumerate(zip(stops[:-1], stops[1:])):
+        if g["kind"] == "astar":
+            seg = astar(a, b, lo, hi, obstacles, clearance=g["clearance"],
+                        resolution=g["resolution"])
+        else:
+            seg = rrt_star(a, b, lo, hi, obstacles, clearance=g["clearance"],
+                           seed=g["seed"] + k, iterations=g["iterations"])
+        parts.append(seg if not parts else seg[1:])
+    return np.vstack(parts)
+
+
+def solve_dynamic(problem) -> DynamicSolution:
+    """Regions along the guide path, the dynamic abstraction, synthesis and both checks."""
+    from .dynamic import build_dynamic
+    from .regions import EventChooser, Remark1Chooser
+    t_start = time.perf_counter()
+    d = problem.dynamic
+    timings = {}
+    inputs = input_lattice(problem)
+    t = time.perf_counter()
+    kern = compile_kernels(problem.system, problem.growth_kind, problem.growth_fn)
+    kern.warm_up()
+    _warm_static_kernels()
+    timings["compile_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    path = guide_path(problem)
+    args = dict(omega=d["omega"], mu0=d["mu0"], eta0=d["eta0"], omega_in=d["omega_in"],
+                omega_out=d["omega_out"], heading_dim=d["heading_dim"], close_loop=True)
+    if d["chooser"] == "remark1":
+        ch = Remark1Chooser(d["s0_lower"], d["s0_upper"], Lambda=d["Lambda"],
+                            M=max(1, int(round(np.min((d["s0_upper"] - d["s0_lower"]) / 2
+                                                      / (d["Lambda"] * d["mu0"])))) - 1),
+                            **args)
+    else:
+        ch = EventChooser(d["s0_lower"], d["s0_upper"], **args)
+    obstacles = [problem.sets[n] for n in problem.exclude]
+    safe_sets = [problem.sets[n] for n in d["guide"].get("visit", [])]
+    regions = ch.choose(path, obstacles, safe_sets)
+    timings["regions_s"] = time.perf_counter() - t
+    log.info("guide path of length %.2f: %d regions", float(np.linalg.norm(
+        np.diff(path, axis=0), axis=1).sum()), len(regions))
+    t = time.perf_counter()
+    def auto(lo, hi, r0):  # local growth bound of one region
+        return auto_growth_table(problem.system, lo, hi, inputs, problem.tau, r0)
+    hd = d["heading_dim"]
+    period = float(problem.state_upper[hd] - problem.state_lower[hd]) if hd is not None \
+        else 2 * np.pi
+    dm = build_dynamic(problem.system, kern, regions, d["Lambda"], d["omega"], inputs,
+                       problem.tau, problem.substeps, growth_kind=problem.growth_kind,
+                       sets=problem.sets, exclude=problem.exclude, heading_dim=hd,
+                       period=period, auto_tables=auto)
+    timings["abstraction_s"] = time.perf_counter() - t
+    inner = {k: dm.label(s, "inner") for k, s in problem.sets.items()}
+    outer = {k: dm.label(s, "outer") for k, s in problem.sets.items()}
+    t = time.perf_counter()
+    ctrl = synthesize(problem.task, dm.model, inner, outer)
+    timings["synthesis_s"] = time.perf_counter() - t
+    log.info("synthesis (%s) on the dynamic model: domain %d states in %.3f s",
+             problem.task.kind, ctrl.domain_size, timings["synthesis_s"])
+    timings["total_s"] = time.perf_counter() - t_start
+    sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings)
+    task = problem.task
+    keep = None if task.stay is None else label(task.stay, inner, outer, dm.n_states)
+    if keep is not None and task.kind == "until":
+        keep = keep | label(task.goal, inner, outer, dm.n_states)
+    sol.certificate = certify(ctrl, dm.model, keep)
+    if sol.realizable:
+        sol.model_check = model_check(ctrl, dm.model, task,
+                                      lambda pr: label(pr, inner, outer, dm.n_states),
+                                      [sol.initial_cell])
+    return sol

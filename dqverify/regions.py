@@ -144,6 +144,8 @@ class EventChooser:
     step : the path is walked in steps of this length
     angle_step : at the corners of the path the heading turns in steps of
         this angle (in place), so consecutive regions overlap in heading too
+    close_loop : the path ends where it starts; the heading then turns back to
+        S_0's (modulo 2π) so that the last region can hand over to S_0
     """
 
     s0_lo: np.ndarray
@@ -157,6 +159,7 @@ class EventChooser:
     path_dims: tuple = (0, 1)
     step: float = 0.01
     angle_step: float = 0.02
+    close_loop: bool = False
     exits: list = field(default_factory=list, repr=False)
 
     def choose(self, path, obstacles=(), safe_sets=()) -> list:
@@ -170,7 +173,8 @@ class EventChooser:
                                 "(the ω-contraction would be empty)")
         h0 = None if self.heading_dim is None else float(
             (s0_lo[self.heading_dim] + s0_hi[self.heading_dim]) / 2)
-        pts, heads = _walk(np.asarray(path, float), self.step, self.angle_step, h0)
+        pts, heads = _walk(np.asarray(path, float), self.step, self.angle_step, h0,
+                           close=self.close_loop)
         dims = list(self.path_dims)
         base = (s0_lo + s0_hi) / 2.0
 
@@ -247,7 +251,7 @@ class UniformChooser:
                        (0, event_b(r, obstacles), event_c(r, safe_sets)))]
 
 
-def _walk(path, step, angle_step, h0=None):
+def _walk(path, step, angle_step, h0=None, close=False):
     """Points every ``step`` along a polyline, with the (unwrapped) heading of the path.
 
     At a corner (and at the start, from the initial heading ``h0``) the
@@ -272,6 +276,13 @@ def _walk(path, step, angle_step, h0=None):
             pts.append(a + seg * (s / k))
             heads.append(h)
         prev = h
+    if close and h0 is not None and prev is not None:
+        target = prev + (h0 - prev + np.pi) % (2 * np.pi) - np.pi  # h0 modulo 2π, nearest
+        turns = int(np.ceil(abs(target - prev) / angle_step))
+        for t in range(1, turns + 1):
+            pts.append(path[-1].copy())
+            heads.append(prev + (target - prev) * t / turns)
+        prev = target
     pts.append(path[-1])
     heads.append(prev if prev is not None else 0.0)
     return np.array(pts), np.array(heads)

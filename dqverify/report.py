@@ -5,6 +5,8 @@ from __future__ import annotations
 import resource
 import sys
 
+import numpy as np
+
 __all__ = ["peak_memory_mb", "build_report", "summary"]
 
 
@@ -26,14 +28,12 @@ def build_report(sol, traj=None, files=None) -> dict:
         "formula": str(p.formula),
         "task": p.task.kind,
         "semantics": p.semantics,
-        "abstraction": "uniform",
+        "abstraction": p.kind,
         "growth_bound": p.growth_kind,
-        "grid": {"npts": sol.grid.npts.tolist(), "first": sol.grid.first.tolist(),
-                 "eta": sol.grid.eta.tolist()},
-        "states": int(sol.grid.size),
+        "states": int(sol.boxes.n_cells),
         "inputs": int(len(sol.inputs)),
         "excluded_cells": int(sol.boxes.excluded.sum()),
-        "enabled_pairs": int((sol.boxes.lo[:, 0] >= 0).sum()),
+        "enabled_pairs": int(sol.boxes.enabled().sum()),
         "transitions": int(sol.boxes.n_transitions),
         "domain_size": domain,
         "goal_cells_in_domain": goal_in,
@@ -47,6 +47,24 @@ def build_report(sol, traj=None, files=None) -> dict:
         "peak_memory_mb": round(peak_memory_mb(), 1),
         "kernel_backend": sol.kernels.backend,
     }
+    if sol.grid is not None:
+        rep["grid"] = {"npts": sol.grid.npts.tolist(), "first": sol.grid.first.tolist(),
+                       "eta": sol.grid.eta.tolist(), "periodic": list(sol.grid.periodic)}
+    else:
+        from .grid import UniformGrid
+        dm = sol.dm
+        mu_min = min(r.mu for r in dm.regions)
+        uni = UniformGrid.scots(p.state_lower, p.state_upper, p.dynamic["Lambda"] * mu_min,
+                                p.periodic).size
+        rep["regions"] = len(dm.regions)
+        rep["states_per_region"] = dm.states_per_region()
+        rep["uniform_states"] = int(uni)
+        rep["reduction"] = round(uni / max(1, dm.n_states), 3)
+        rep["mu_range"] = [mu_min, max(r.mu for r in dm.regions)]
+        rep["guide_path_length"] = round(float(np.linalg.norm(np.diff(sol.path, axis=0),
+                                                              axis=1).sum()), 3)
+        rep["bisimulation"] = ("not built: the bisimulation semantics needs a certified δ-GAS "
+                               "system and Theorem 1/2 (issue #5); refinement semantics used")
     if ctrl.kind == "recurrence":
         rep["recurrence_set"] = int(ctrl.recurrence_set.sum())
     if hasattr(ctrl, "iterations"):
@@ -77,6 +95,9 @@ def summary(rep: dict) -> str:
     t = rep["timings"]
     lines = [
         f"{rep['spec']}: {rep['formula']}  [{rep['task']}, {rep['semantics']} semantics]",
+    ] + ([f"  dynamic quantization: {rep['regions']} regions, {rep['states']} states against "
+          f"{rep['uniform_states']} uniform (reduction x{rep['reduction']})"]
+         if "regions" in rep else []) + [
         f"  abstraction: {rep['states']} states x {rep['inputs']} inputs, "
         f"{rep['transitions']} transitions ({t.get('abstraction_s', 0):.3f} s)",
         f"  synthesis:   winning domain {rep['domain_size']} states "

@@ -172,3 +172,91 @@ def write_csv(path, traj: Trajectory, state_names, input_names, extra=None):
             if extra:
                 row += [extra[c][k] for c in extra]
             w.writerow(row)
+
+
+def simulate_dynamic(solution, x0=None, max_steps=None) -> Trajectory:
+    """Closed loop of the real dynamics under a dynamic-abstraction controller.
+
+    The region is tracked by the choosing rule (stay while the state is in the
+    region's ω-contraction, else move to the next region); the abstract state
+    is the lattice cell of the state in the current region. ``memory`` of the
+    trajectory holds the controller memory, ``region`` (an attribute set here)
+    the region at each sample.
+    """
+    p = solution.problem
+    ctrl = solution.controller
+    dm = solution.dm
+    task = p.task
+    x = np.asarray(p.initial if x0 is None else x0, dtype=float).copy()
+    max_steps = p.max_steps if max_steps is None else max_steps
+    checks = p.sim_check_points
+    sub = max(1, p.sim_substeps // checks)
+    h_tau = p.tau / checks
+    stay = task.stay
+    tnames = [str(t) for t in task.targets]
+    M = len(solution.inputs)
+
+    def sat(pred, X):
+        X = np.atleast_2d(X)
+        if dm.heading_dim is not None:  # the sets live in the state space's own range
+            X = X.copy()
+            h = dm.heading_dim
+            lo = p.state_lower[h]
+            X[:, h] = lo + np.mod(X[:, h] - lo, dm.period)
+        return np.asarray(holds_at(pred, _points_in(p.sets, X)))
+
+    region = 0
+    s = dm.locate(x, region)
+    m = ctrl.initial_memory(s) if s >= 0 else -1
+    states, inputs, cells, mems, times, regions = [x.copy()], [], [s], [m], [0.0], [region]
+    violations, visit_order = [], []
+    visits = {t: 0 for t in tnames}
+    inside = [bool(sat(t, x)[0]) for t in task.targets]
+    consistent, reached, reason = True, False, ""
+    for k in range(max_steps):
+        if task.goal is not None and bool(sat(task.goal, x)[0]):
+            reached = True
+            if task.kind in ("reach", "until"):
+                break
+        if s < 0 or m < 0 or not ctrl.winning[m, s]:
+            reason = "the state left the winning domain"
+            break
+        j, m_next = ctrl.step(s, m)
+        if j < 0:
+            reason = "no input at the current state"
+            break
+        u = solution.inputs[j]
+        P = solution.kernels.trace(x, u, p.tau, sub, checks)
+        if stay is not None:
+            for q in np.flatnonzero(~sat(stay, P)):
+                violations.append((times[-1] + (q + 1) * h_tau, P[q].tolist()))
+        x = P[-1].copy()
+        region = dm.track(x, region)
+        s_new = dm.locate(x, region)
+        pair = s * M + j
+        if s_new < 0 or s_new not in dm.model.succ[dm.model.succ_off[pair]:
+                                                   dm.model.succ_off[pair + 1]]:
+            consistent = False
+        for i, tp in enumerate(task.targets):
+            now = bool(sat(tp, x)[0])
+            if now and not inside[i]:
+                visits[tnames[i]] += 1
+                visit_order.append(tnames[i])
+            inside[i] = now
+        inputs.append(u.copy())
+        states.append(x.copy())
+        times.append((k + 1) * p.tau)
+        cells.append(s_new)
+        regions.append(region)
+        s, m = s_new, m_next
+        mems.append(m)
+    if task.goal is not None and not reached and not reason:
+        reason = f"goal not reached within {max_steps} steps"
+    if not consistent and not reason:
+        reason = "a sample left the abstract successors of (state, input)"
+    ok = not violations and not reason
+    traj = Trajectory(np.array(times), np.array(states),
+                      np.array(inputs).reshape(-1, p.system.m), np.array(cells), np.array(mems),
+                      reached, ok, violations, consistent, reason, visits, visit_order)
+    traj.region = np.array(regions)
+    return traj

@@ -58,6 +58,8 @@ class Problem:
     exclude: tuple = ()
     semantics: str = "refinement"
     initial: np.ndarray | None = None
+    kind: str = "uniform"
+    dynamic: dict | None = None
     max_steps: int = 1000
     sim_substeps: int = 10
     sim_check_points: int = 10
@@ -147,6 +149,84 @@ class _V:
             return parse_expression(text, env)
         except ExpressionError as e:
             self.fail(full, str(e))
+
+
+_DYN_KEYS = {"chooser", "Lambda", "M", "mu0", "eta0", "omega", "omega_in", "omega_out",
+             "s0_lower", "s0_upper", "heading_dim", "epsilon", "guide"}
+_GUIDE_KEYS = {"kind", "visit", "points", "clearance", "seed", "iterations", "resolution"}
+
+
+def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
+    """The [abstraction.dynamic] table: quantizer, regions, chooser and guide path."""
+    from .quantizer import UniformQuantizer
+    from .errors import InvalidQuantizer
+    d = v.table(ab, "dynamic")
+    pre = "abstraction.dynamic."
+    v.keys(d, pre, _DYN_KEYS, ("Lambda", "omega", "s0_lower", "s0_upper", "guide"))
+    lam = v.vector(d, "Lambda", pre + "Lambda", n, positive=True)
+    mu0 = v.number(d, "mu0", pre + "mu0", positive=True, default=1.0)
+    span = np.maximum(np.abs(slo), np.abs(shi)) + 2 * seta
+    M = v.number(d, "M", pre + "M", positive=True, integer=True,
+                 default=int(np.ceil(np.max(span / (lam * mu0)))) + 2)
+    try:
+        q = UniformQuantizer(lam, M)
+    except InvalidQuantizer as e:
+        v.fail(pre + "Lambda", str(e))
+    om = d["omega"]
+    omega = (v.vector(d, "omega", pre + "omega", n, positive=True) if isinstance(om, list)
+             else np.full(n, v.number(d, "omega", pre + "omega", positive=True)))
+    out = {
+        "quantizer": q, "Lambda": lam, "M": M, "mu0": mu0, "omega": omega,
+        "eta0": v.number(d, "eta0", pre + "eta0", positive=True, default=1.0),
+        "omega_in": v.number(d, "omega_in", pre + "omega_in", positive=True, default=1.0),
+        "omega_out": v.number(d, "omega_out", pre + "omega_out", positive=True, default=1.0),
+        "s0_lower": v.vector(d, "s0_lower", pre + "s0_lower", n),
+        "s0_upper": v.vector(d, "s0_upper", pre + "s0_upper", n),
+        "epsilon": v.number(d, "epsilon", pre + "epsilon", positive=True, default=1.0),
+        "chooser": d.get("chooser", "event"),
+    }
+    if not 0 < out["omega_in"] <= 1:
+        v.fail(pre + "omega_in", f"expected a number in (0, 1], got {out['omega_in']}")
+    if not out["omega_out"] >= 1:
+        v.fail(pre + "omega_out", f"expected a number >= 1, got {out['omega_out']}")
+    if np.any(out["s0_lower"] >= out["s0_upper"]):
+        v.fail(pre + "s0_lower", "each lower bound of S_0 must be below its upper bound")
+    if np.any(2 * omega >= out["s0_upper"] - out["s0_lower"]):
+        v.fail(pre + "omega", "the ω-contraction of S_0 is empty (2ω >= its width)")
+    hd = d.get("heading_dim")
+    if hd is not None and (isinstance(hd, bool) or not isinstance(hd, int) or not 0 <= hd < n):
+        v.fail(pre + "heading_dim", f"expected a state index in 0..{n - 1}, got {hd!r}")
+    if hd is not None and not periodic[hd]:
+        v.fail(pre + "heading_dim", f"the heading coordinate {hd} must be declared periodic")
+    out["heading_dim"] = hd
+    g = v.table(d, "guide")
+    gp = pre + "guide."
+    v.keys(g, gp, _GUIDE_KEYS, ("kind",))
+    gk = g["kind"]
+    if gk not in ("astar", "rrt_star", "waypoints"):
+        v.fail(gp + "kind", f"expected 'astar', 'rrt_star' or 'waypoints', got {gk!r}")
+    guide = {"kind": gk,
+             "clearance": v.number(g, "clearance", gp + "clearance", default=0.0) if
+             "clearance" in g else 0.0,
+             "seed": v.number(g, "seed", gp + "seed", integer=True, default=0) if "seed" in g
+             else 0,
+             "iterations": v.number(g, "iterations", gp + "iterations", positive=True,
+                                    integer=True, default=4000),
+             "resolution": v.number(g, "resolution", gp + "resolution", positive=True,
+                                    default=0.05)}
+    if gk == "waypoints":
+        pts = g.get("points")
+        if (not isinstance(pts, list) or len(pts) < 2
+                or not all(isinstance(p, list) and len(p) == 2 for p in pts)):
+            v.fail(gp + "points", "expected a list of at least two [x, y] points")
+        guide["points"] = np.array(pts, float)
+    else:
+        vis = g.get("visit")
+        if not isinstance(vis, list) or not vis or any(s not in sets for s in vis):
+            v.fail(gp + "visit", f"expected a list of set names from {sorted(sets)}, got {vis!r}")
+        guide["visit"] = list(vis)
+    out["guide"] = guide
+    return out
 
 
 def _check_periodic(v, system, data, periodic):
@@ -333,7 +413,11 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
 
     # -- abstraction ---------------------------------------------------------
     ab = v.table(data, "abstraction", required=False)
-    v.keys(ab, "abstraction.", {"semantics", "exclude"})
+    v.keys(ab, "abstraction.", {"semantics", "exclude", "kind", "dynamic"})
+    akind = ab.get("kind", "uniform")
+    if akind not in ("uniform", "dynamic"):
+        v.fail("abstraction.kind", f"expected 'uniform' or 'dynamic', got {akind!r}")
+    dyn = _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic) if akind == "dynamic" else None
     semantics = ab.get("semantics", "refinement")
     if semantics not in ("refinement",):
         v.fail("abstraction.semantics", f"expected 'refinement' (the bisimulation semantics comes "
@@ -360,5 +444,6 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
         input_lower=ilo, input_upper=ihi, input_eta=ieta,
         growth_kind=kind, growth_fn=gfn, growth_depends_on_state=gdep,
         sets=sets, formula=formula, formula_text=ftext, task=task, exclude=tuple(exclude),
-        semantics=semantics, initial=initial, max_steps=max_steps, sim_substeps=sim_sub,
+        semantics=semantics, initial=initial, kind=akind, dynamic=dyn, max_steps=max_steps,
+        sim_substeps=sim_sub,
         sim_check_points=checks, description=str(data.get("description", "")), raw=data)

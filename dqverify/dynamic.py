@@ -1,0 +1,271 @@
+"""The dynamic symbolic model T_{τ,μ̄,η̄}(Σ): a union of local lattices (Sections IV–V).
+
+Regions S_0, S_1, … are chosen along a guide path (:mod:`dqverify.regions`);
+region i carries the lattice [S_i]_{μ_i} of the zoom quantizer (spacing
+Λ_l μ_i per coordinate, cells = boxes ± Λ_l μ_i / 2; :mod:`dqverify.quantizer`).
+An abstract state is a pair (region i, lattice point of S_i).
+
+Transitions, refinement semantics (sound for any system with a sound growth
+bound). From state (i, q) under input u let B = x(τ, q, u) ± (r(τ) + z)
+cover every concrete successor of the cell. The choosing rule decides in
+which region the concrete successor x' lives: it stays in region i while
+x' ∈ S_i^ω, and moves to the next region of the sequence otherwise (where
+x' must lie in S_{i+1}). Hence
+
+* B ⊆ S_i^ω: the successors are the cells of [S_i]_{μ_i} meeting B;
+* otherwise, if B ⊆ S_{i+1}: the cells of [S_i]_{μ_i} meeting B ∩ S_i^ω and
+  the cells of [S_{i+1}]_{μ_{i+1}} meeting B;
+* otherwise the input is not enabled at (i, q).
+
+Every concrete transition of a point of the cell is matched by an abstract
+one (the relation is a feedback refinement), so controllers synthesized on
+this model are correct for the real system run with the same region rule.
+The sequence is closed into a cycle (the guide path returns to its start,
+and the last region hands over to S_1, which lies ahead of S_0), so a
+patrolling controller can go round for ever. Cells touching an excluded
+set get no transitions.
+
+The bisimulation semantics of the paper (Δ₂(q, u) = Q_{μ_i}(x(τ, q, u)),
+deterministic) is only sound for δ-GAS systems under Theorem 1/2; it is not
+built here for the vehicle, which is not δ-GAS.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from .explicit import ExplicitModel
+from .grid import UniformGrid
+
+__all__ = ["DynamicModel", "region_lattice", "build_dynamic"]
+
+log = logging.getLogger(__name__)
+
+
+def region_lattice(region, Lambda) -> UniformGrid:
+    """[S_i]_{μ_i}: the points k Λ_l μ_i inside S_i, as a small uniform grid."""
+    step = np.asarray(Lambda, float) * region.mu
+    kmin = np.ceil(region.lo / step - 1e-9)
+    kmax = np.floor(region.hi / step + 1e-9)
+    npts = (kmax - kmin + 1).astype(np.int64)
+    if np.any(npts < 1):
+        raise ValueError(f"region {region.index} contains no lattice point")
+    return UniformGrid(kmin * step, step, npts)
+
+
+@dataclass
+class DynamicModel:
+    """The union of the regions' lattices and its transitions (an :class:`ExplicitModel`)."""
+
+    regions: list
+    lattices: list  # UniformGrid per region
+    offsets: np.ndarray  # (L+1,) first global state id of each region
+    next_region: np.ndarray  # (L,)
+    omega: np.ndarray
+    heading_dim: int | None
+    period: float
+    model: ExplicitModel
+    centres: np.ndarray  # (S, n)
+    state_region: np.ndarray  # (S,)
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def n_states(self) -> int:
+        return int(self.offsets[-1])
+
+    def states_per_region(self) -> list:
+        return np.diff(self.offsets).tolist()
+
+    def align(self, x, i):
+        """x with its heading shifted by a multiple of the period towards region i."""
+        x = np.array(x, dtype=float, copy=True)
+        if self.heading_dim is not None:
+            h = self.heading_dim
+            c = self.regions[i].centre[h]
+            x[h] += self.period * np.round((c - x[h]) / self.period)
+        return x
+
+    def in_contraction(self, x, i) -> bool:
+        return bool(self.regions[i].in_contraction(self.align(x, i), self.omega)[0])
+
+    def in_region(self, x, i) -> bool:
+        return bool(self.regions[i].contains(self.align(x, i))[0])
+
+    def locate(self, x, i) -> int:
+        """Global state id of x in region i (-1 when x is outside S_i)."""
+        xa = self.align(x, i)
+        if not self.regions[i].contains(xa)[0]:
+            return -1
+        c = self.lattices[i].locate(xa[None])[0]
+        return -1 if c < 0 else int(self.offsets[i] + c)
+
+    def track(self, x, i) -> int:
+        """The choosing rule: stay in region i while x ∈ S_i^ω, else move to the next one."""
+        return i if self.in_contraction(x, i) else int(self.next_region[i])
+
+    def label(self, named_set, which) -> np.ndarray:
+        """``inner``/``outer`` masks of a named set over all states."""
+        return np.concatenate([getattr(named_set, which)(g) for g in self.lattices])
+
+
+@njit(cache=True)
+def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, npts, offsets,
+               nxt, hdim, period, excluded, count_only, succ_off, succ):
+    """Successor ids of every (state, input) pair by the rule of the module docstring."""
+    S, n = state_region.shape[0], post.shape[2]
+    total = 0
+    lo_a = np.empty(n, np.int64)
+    hi_a = np.empty(n, np.int64)
+    lo_b = np.empty(n, np.int64)
+    hi_b = np.empty(n, np.int64)
+    Bl = np.empty(n)
+    Bh = np.empty(n)
+    for s in range(S):
+        i = state_region[s]
+        k_next = nxt[i]
+        for j in range(M):
+            p = s * M + j
+            if not count_only:
+                succ_off[p] = total
+            if excluded[s]:
+                continue
+            ok = True
+            for k in range(n):
+                Bl[k] = post[s, j, k] - rad[s, j, k] - z[i, k]
+                Bh[k] = post[s, j, k] + rad[s, j, k] + z[i, k]
+                if not (np.isfinite(Bl[k]) and np.isfinite(Bh[k])):
+                    ok = False
+            if not ok:
+                continue
+            inside_c = True
+            for k in range(n):
+                if Bl[k] < Clo[i, k] or Bh[k] > Chi[i, k]:
+                    inside_c = False
+            # part A: cells of region i meeting B ∩ S_i^omega
+            has_a = True
+            for k in range(n):
+                a = max(Bl[k], Clo[i, k])
+                b = min(Bh[k], Chi[i, k])
+                if a > b:
+                    has_a = False
+                    break
+                la = int(np.floor((a - first[i, k] + eta[i, k] / 2.0) / eta[i, k]))
+                ha = int(np.floor((b - first[i, k] + eta[i, k] / 2.0) / eta[i, k]))
+                lo_a[k] = max(la, 0)
+                hi_a[k] = min(ha, npts[i, k] - 1)
+            has_b = False
+            if not inside_c:
+                shift = 0.0
+                if hdim >= 0:
+                    cn = (Slo[k_next, hdim] + Shi[k_next, hdim]) / 2.0
+                    cb = (Bl[hdim] + Bh[hdim]) / 2.0
+                    shift = period * np.round((cn - cb) / period)
+                has_b = True
+                for k in range(n):
+                    a = Bl[k] + (shift if k == hdim else 0.0)
+                    b = Bh[k] + (shift if k == hdim else 0.0)
+                    if a < Slo[k_next, k] or b > Shi[k_next, k]:
+                        has_b = False
+                        break
+                    lo_b[k] = max(int(np.floor((a - first[k_next, k] + eta[k_next, k] / 2.0)
+                                               / eta[k_next, k])), 0)
+                    hi_b[k] = min(int(np.floor((b - first[k_next, k] + eta[k_next, k] / 2.0)
+                                               / eta[k_next, k])), npts[k_next, k] - 1)
+                if not has_b:
+                    continue  # leaves S_i^omega but not into the next region: disabled
+            for part in range(2):
+                if part == 0 and not has_a:
+                    continue
+                if part == 1 and not has_b:
+                    continue
+                r = i if part == 0 else k_next
+                lo_ = lo_a if part == 0 else lo_b
+                hi_ = hi_a if part == 0 else hi_b
+                tot = 1
+                for k in range(n):
+                    tot *= hi_[k] - lo_[k] + 1
+                if not count_only:
+                    for t in range(tot):
+                        rem = t
+                        c = 0
+                        stride = 1
+                        for k in range(n):
+                            w = hi_[k] - lo_[k] + 1
+                            c += (lo_[k] + rem % w) * stride
+                            rem //= w
+                            stride *= npts[r, k]
+                        succ[total + t] = offsets[r] + c
+                total += tot
+    if not count_only:
+        succ_off[S * M] = total
+    return total
+
+
+def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps, *,
+                  growth_kind, sets, exclude=(), heading_dim=None, period=2 * np.pi,
+                  auto_tables=None, cyclic=True) -> DynamicModel:
+    """Build the dynamic symbolic model over ``regions`` (see the module docstring).
+
+    ``auto_tables``: for ``growth_kind == "auto"`` a function (lo, hi, r0) -> (M, n)
+    giving r(τ) for cells of half-width r0 inside [lo, hi].
+    """
+    t0 = time.perf_counter()
+    L = len(regions)
+    n = system.n
+    M = len(inputs)
+    lat = [region_lattice(r, Lambda) for r in regions]
+    sizes = np.array([g.size for g in lat])
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    S = int(offsets[-1])
+    centres = np.concatenate([g.centres() for g in lat])
+    state_region = np.repeat(np.arange(L), sizes)
+    omega = np.broadcast_to(np.asarray(omega, float), (n,)).copy()
+    Slo = np.array([r.lo for r in regions])
+    Shi = np.array([r.hi for r in regions])
+    Clo, Chi = Slo + omega, Shi - omega
+    first = np.array([g.first for g in lat])
+    eta = np.array([g.eta for g in lat])
+    npts = np.array([g.npts for g in lat], dtype=np.int64)
+    z = eta / 1e10
+    # a closed guide path ends where it started: the last region (≈ S_0) hands over to S_1,
+    # which lies ahead of S_0 along the path (a handover needs room beyond S_i^ω)
+    nxt = np.array([i + 1 for i in range(L - 1)] + [min(1, L - 1) if cyclic else L - 1],
+                   np.int64)
+    excluded = np.zeros(S, bool)
+    for name in exclude:
+        excluded |= np.concatenate([sets[name].outer(g) for g in lat])
+    XX = np.repeat(centres, M, axis=0)
+    UU = np.tile(inputs, (S, 1))
+    post = kernels.post(XX, UU, tau, substeps).reshape(S, M, n)
+    r0 = eta[state_region] / 2.0 + z[state_region]
+    if growth_kind == "auto":
+        rad = np.empty((S, M, n))
+        for i in range(L):  # local growth bounds: one per region
+            a, b = offsets[i], offsets[i + 1]
+            rad[a:b] = auto_tables(Slo[i], Shi[i], r0[a])[None]
+    else:
+        rad = np.empty((S * M, n))
+        R0 = np.repeat(r0, M, axis=0)
+        for i in range(L):  # r0 differs per region (its lattice spacing)
+            a, b = offsets[i] * M, offsets[i + 1] * M
+            rad[a:b] = kernels.radius(R0[a], XX[a:b], UU[a:b], tau, substeps)
+        rad = rad.reshape(S, M, n)
+    hdim = -1 if heading_dim is None else int(heading_dim)
+    args = (post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, npts, offsets, nxt,
+            hdim, float(period), excluded)
+    T = _dyn_pairs(*args, True, np.zeros(1, np.int64), np.zeros(1, np.int32))
+    succ_off = np.zeros(S * M + 1, np.int64)
+    succ = np.empty(T, np.int32)
+    _dyn_pairs(*args, False, succ_off, succ)
+    model = ExplicitModel(S, np.asarray(inputs, float), succ_off, succ, excluded)
+    dm = DynamicModel(regions, lat, offsets, nxt, omega, heading_dim, float(period), model,
+                      centres, state_region)
+    dm.timings["abstraction_s"] = time.perf_counter() - t0
+    log.info("dynamic abstraction: %d regions, %d states, %d transitions (%.3f s)", L, S, T,
+             dm.timings["abstraction_s"])
+    return dm
