@@ -48,10 +48,12 @@ log = logging.getLogger(__name__)
 
 
 def region_lattice(region, Lambda) -> UniformGrid:
-    """[S_i]_{μ_i}: the points k Λ_l μ_i inside S_i, as a small uniform grid."""
+    """[S_i]_{μ_i} as a small uniform grid: the points k Λ_l μ_i whose cells (± Λ_l μ_i / 2)
+    meet S_i, so that the cells cover S_i (a region need not be aligned with the lattice;
+    points inside S_i alone could leave a strip of S_i near its boundary uncovered)."""
     step = np.asarray(Lambda, float) * region.mu
-    kmin = np.ceil(region.lo / step - 1e-9)
-    kmax = np.floor(region.hi / step + 1e-9)
+    kmin = np.ceil(region.lo / step - 0.5)
+    kmax = np.floor(region.hi / step + 0.5)
     npts = (kmax - kmin + 1).astype(np.int64)
     if np.any(npts < 1):
         raise ValueError(f"region {region.index} contains no lattice point")

@@ -13,7 +13,9 @@ Discrete events (the paper's e = (a, b, c)):
 
 Update rules (8)–(9): μ_{i+1} = Ω_in μ_i if b or c, else Ω_out μ_i, with
 Ω_in ∈ (0, 1] and Ω_out ≥ 1 (Ω_in = Ω_out = 1 keeps μ fixed, as in the
-paper's example). The next region has the shape of S_0 scaled by
+paper's example). Since ω is fixed and the regions scale with μ, the event
+chooser does not contract μ below μ_0 · max(2.5 ω / half-width of S_0): a
+smaller region would have an (almost) empty ω-contraction. The next region has the shape of S_0 scaled by
 μ_{i+1}/μ_0, contains the exit point in its ω-contraction (hence meets
 S_i) — :func:`check_chain` verifies exactly these rules.
 
@@ -186,6 +188,7 @@ class EventChooser:
             return x
 
         X = np.array([embed(k) for k in range(len(pts))])
+        mu_floor = self.mu0 * float(np.max(2.5 * w / half0))
         first = Region(s0_lo, s0_hi, self.mu0, self.eta0, 0)
         first = Region(s0_lo, s0_hi, self.mu0, self.eta0, 0,
                        (0, event_b(first, obstacles), event_c(first, safe_sets)))
@@ -196,9 +199,11 @@ class EventChooser:
             if cur.in_contraction(x, w)[0]:
                 continue
             b, c = cur.events[1], cur.events[2]
-            mu = update_mu(cur.mu, b, c, self.omega_in, self.omega_out)
+            # rules (8)-(9); μ is not contracted below the size at which S^ω would be
+            # nearly empty (ω is fixed, the regions scale with μ)
+            mu = max(update_mu(cur.mu, b, c, self.omega_in, self.omega_out), mu_floor)
             half = half0 * mu / self.mu0
-            wk = np.minimum(w, 0.9 * half)
+            wk = w
             room = 0.9 * (half - wk)
             # centre: towards the path ahead, as far as keeping x in the contraction allows
             k2 = k

@@ -16,40 +16,17 @@ from dqverify.certify import certify
 from dqverify.controller import Controller
 from dqverify.formula import Not, classify, holds_at, label, parse_formula
 from dqverify.grid import UniformGrid
+from dqverify.testing import ATOMS, small_games
 from dqverify.modelcheck import closed_loop, model_check
 from dqverify.pipeline import response_monitor, synthesize
 
 FORMULAS = ["G a", "F t1", "a U t1", "G a & F t1", "G F t1", "G a & G F t1 & G F t2",
             "F G a", "G b & F G a", "G !b & F t2", "G (a | t1) & G F t1", "G (a -> F t1)",
             "G !b & G F t2 & G (a -> F t1)"]
-ATOMS = ["a", "b", "t1", "t2"]
 
 
-@st.composite
-def game(draw, max_cells=6, max_inputs=2):
-    n = draw(st.integers(1, 2))
-    npts = [draw(st.integers(1, 3)) for _ in range(n)]
-    while int(np.prod(npts)) > max_cells:
-        npts[0] -= 1
-    per = tuple(draw(st.booleans()) for _ in range(n))
-    g = UniformGrid(np.zeros(n), np.ones(n), np.array(npts), per)
-    N = g.size
-    M = draw(st.integers(1, max_inputs))
-    rng = np.random.default_rng(draw(st.integers(0, 2 ** 31)))
-    lo = np.empty((N * M, n), np.int16)
-    hi = np.empty((N * M, n), np.int16)
-    for k in range(n):
-        if per[k]:
-            lo[:, k] = rng.integers(0, npts[k], N * M)
-            hi[:, k] = lo[:, k] + rng.integers(0, min(2, npts[k]), N * M)  # width <= npts
-        else:
-            a = rng.integers(0, npts[k], N * M)
-            lo[:, k] = a
-            hi[:, k] = np.minimum(a + rng.integers(0, 2, N * M), npts[k] - 1)
-    lo[rng.random(N * M) < 0.15, 0] = -1
-    tb = TransitionBoxes(g, np.arange(M, dtype=float)[:, None], lo, hi, np.zeros(N, bool))
-    masks = {name: rng.random(N) < draw(st.floats(0.2, 0.9)) for name in ATOMS}
-    return tb, masks
+def game(max_cells=6, max_inputs=2):
+    return small_games(max_cells, max_inputs)
 
 
 def labeller(masks, N):

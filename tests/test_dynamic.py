@@ -1,0 +1,204 @@
+"""Dynamic quantization: quantizers, regions and choosers, guide paths, the dynamic model."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from dqverify.cli import main
+from dqverify.dynamic import region_lattice
+from dqverify.errors import InvalidQuantizer, InvalidRegion
+from dqverify.explicit import ExplicitModel
+from dqverify.formula import classify, parse_formula
+from dqverify.guide import astar, rrt_star, segment_free
+from dqverify.pipeline import synthesize
+from dqverify.quantizer import UniformQuantizer, ZoomQuantizer, check_conditions
+from dqverify.regions import (EventChooser, Region, check_chain, event_a, event_b, event_c,
+                              update_mu)
+from dqverify.sets import Box, NamedSet
+from dqverify.testing import small_games
+
+SPECS = Path(__file__).resolve().parent.parent / "specs"
+lam_st = st.lists(st.floats(0.05, 2.0), min_size=1, max_size=3)
+
+
+@given(lam_st, st.integers(2, 20), st.floats(0.1, 5.0), st.data())
+def test_zoom_quantizer_properties(lam, M, mu, data):
+    q = UniformQuantizer(lam, M)
+    Q = ZoomQuantizer(q, mu)
+    lam = np.array(lam)
+    n = len(lam)
+    z = np.array([data.draw(st.floats(-(M + 0.5) * l * mu, (M + 0.5) * l * mu * (1 - 1e-9)))
+                  for l in lam])[None]
+    assert np.all(np.abs(z - Q(z)) <= lam * mu / 2 * (1 + 1e-9))  # error within the range
+    assert np.allclose(Q(Q(z)), Q(z))  # idempotent
+    big = np.array([[(M + 1.5) * lam[0] * mu] + [0.0] * (n - 1)])
+    assert Q.saturated(big)[0] and not Q.saturated(np.zeros((1, n)))[0]
+    assert abs(Q(big)[0, 0]) > (Q.range - Q.error)[0] - 1e-12  # condition (ii), zoomed
+
+
+@given(lam_st, st.floats(0.2, 3.0), st.data())
+@settings(max_examples=40)
+def test_lattice_cells_cover_the_region(lam, mu, data):
+    lam = np.array(lam)
+    lo = np.array([data.draw(st.floats(-5, 5)) for _ in lam])
+    hi = lo + np.array([data.draw(st.floats(0.01, 3)) for _ in lam])
+    g = region_lattice(Region(lo, hi, mu, 1.0), lam)
+    rng = np.random.default_rng(0)
+    X = np.vstack([lo + rng.random((200, len(lam))) * (hi - lo), lo, hi])
+    assert np.all(g.locate(X) >= 0)  # every point of S_i lies in a cell of [S_i]_mu
+    pts = ZoomQuantizer(UniformQuantizer(lam, 10 ** 6), mu).lattice(lo, hi)
+    assert len(pts) <= g.size  # the lattice points inside S_i are among the cells' centres
+
+
+def test_paper_initial_region_has_80_states():
+    L3 = 2 * np.pi / 35
+    g = region_lattice(Region(np.array([0, 0, -4 * np.pi / 35]),
+                              np.array([0.6, 0.6, 4 * np.pi / 35]), 1.0, 0.2), [0.2, 0.2, L3])
+    assert g.size == 80
+
+
+class _Broken:
+    def __init__(self, which):
+        self.range, self.error, self.dead_zone = np.array([1.0]), np.array([0.2]), np.array([0.1])
+        self.which = which
+
+    def levels(self, l):
+        return np.array([0.0])
+
+    def __call__(self, Z):
+        Z = np.atleast_2d(Z)
+        if self.which == "i":
+            return np.zeros_like(Z)  # error |z| up to M
+        if self.which == "ii":
+            return np.where(np.abs(Z) > 1.0, 0.0, np.round(Z * 5) / 5)
+        return np.where(np.abs(Z) < 0.05, 0.1, np.round(Z * 5) / 5)  # nonzero near 0
+
+
+@pytest.mark.parametrize("which", ["i", "ii", "iii"])
+def test_broken_quantizers_refused_with_condition(which):
+    with pytest.raises(InvalidQuantizer, match=f"condition \\({which}\\)"):
+        check_conditions(_Broken(which))
+    with pytest.raises(InvalidQuantizer, match="M > error bound"):
+        UniformQuantizer([0.5], 0)
+
+
+def test_events_and_update_rules():
+    r = Region(np.array([0.0, 0.0]), np.array([1.0, 1.0]), 1.0, 1.0)
+    assert event_a(r, [0.95, 0.5], 0.1) == 1 and event_a(r, [0.5, 0.5], 0.1) == 0
+    obs = NamedSet("o", (Box((0.9, 0.9), (2.0, 2.0)),))
+    far = NamedSet("f", (Box((5.0, 5.0), (6.0, 6.0)),))
+    assert event_b(r, [obs]) == 1 and event_b(r, [far]) == 0
+    assert event_c(r, [far]) == 0
+    assert update_mu(1.0, 1, 0, 0.5, 2.0) == 0.5 and update_mu(1.0, 0, 0, 0.5, 2.0) == 2.0
+    with pytest.raises(InvalidRegion):
+        update_mu(1.0, 0, 0, 1.5, 2.0)
+    with pytest.raises(InvalidRegion):
+        update_mu(1.0, 0, 0, 0.5, 0.5)
+
+
+@given(st.lists(st.tuples(st.floats(1, 9), st.floats(1, 9)), min_size=2, max_size=5),
+       st.floats(0.5, 1.0), st.floats(1.0, 1.3), st.booleans())
+@settings(max_examples=40, deadline=None)
+def test_event_chooser_chains(points, w_in, w_out, heading):
+    path = np.array(points)
+    if np.any(np.linalg.norm(np.diff(path, axis=0), axis=1) < 1e-3):
+        return
+    n = 3 if heading else 2
+    lo = np.array([path[0][0] - 0.5, path[0][1] - 0.5] + ([-0.6] if heading else []))
+    hi = lo + np.array([1.0, 1.0] + ([1.2] if heading else []))
+    ch = EventChooser(lo, hi, 0.1, omega_in=w_in, omega_out=w_out,
+                      heading_dim=2 if heading else None, step=0.02)
+    obs = NamedSet("o", (Box((4.0, 4.0) + ((-10.0,) if heading else ()),
+                             (5.0, 5.0) + ((10.0,) if heading else ())),))
+    regs = ch.choose(path, [obs])
+    check_chain(regs, ch.exits, 0.1)
+    floor = float(np.max(2.5 * 0.1 / ((hi - lo) / 2)))
+    for a, b in zip(regs, regs[1:]):  # rules (8)-(9), with the floor on mu
+        expect = a.mu * (w_in if (a.events[1] or a.events[2]) else w_out)
+        assert np.isclose(b.mu, max(expect, floor))
+        assert len(b.lo) == n
+
+
+def test_guide_paths_are_free_and_seeded():
+    obstacles = [[[4.0, 6.0], [0.0, 7.0]]]
+    a = rrt_star([1, 1], [9, 1], [0, 0], [10, 10], obstacles, seed=3, clearance=0.2)
+    b = rrt_star([1, 1], [9, 1], [0, 0], [10, 10], obstacles, seed=3, clearance=0.2)
+    assert np.array_equal(a, b)
+    grown = [[[3.8, 6.2], [-0.2, 7.2]]]
+    for p in (a, astar([1, 1], [9, 1], [0, 0], [10, 10], obstacles, clearance=0.2)):
+        assert np.allclose(p[0], [1, 1]) and np.allclose(p[-1], [9, 1])
+        assert all(segment_free(u, v, grown, [0, 0], [10, 10]) for u, v in zip(p, p[1:]))
+
+
+def _to_explicit(tb):
+    N, M = tb.n_cells, tb.n_inputs
+    rows = [tb.successors(i, j) for i in range(N) for j in range(M)]
+    off = np.concatenate([[0], np.cumsum([len(r) for r in rows])]).astype(np.int64)
+    succ = np.concatenate(rows).astype(np.int32) if off[-1] else np.zeros(0, np.int32)
+    return ExplicitModel(N, tb.inputs, off, succ, tb.excluded)
+
+
+@given(st.data())
+@settings(max_examples=60, deadline=None)
+def test_explicit_kernels_agree_with_box_kernels(data):
+    tb, masks = data.draw(small_games())
+    text = data.draw(st.sampled_from(["G a", "F t1", "a U t1", "G a & F t1", "G F t1",
+                                      "G a & G F t1 & G F t2", "F G a", "G b & F G a"]))
+    task = classify(parse_formula(text, list(masks)))
+    a = synthesize(task, tb, masks, masks)
+    b = synthesize(task, _to_explicit(tb), masks, masks)
+    assert np.array_equal(a.domain, b.domain), text
+
+
+@pytest.fixture(scope="module")
+def zoom_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("zoom")
+    rc = main(["verify", str(SPECS / "integrator_patrol_zoom.toml"), "--out", str(out), "-q"])
+    return rc, out, json.loads((out / "report.json").read_text())
+
+
+def test_zoom_spec_verified(zoom_run):
+    rc, out, rep = zoom_run
+    assert rc == 0 and rep["abstraction"] == "dynamic"
+    assert rep["regions"] == len(rep["states_per_region"]) and rep["states"] == sum(
+        rep["states_per_region"])
+    assert rep["uniform_states"] > rep["states"] and rep["reduction"] > 5
+    assert rep["mu_range"][0] < 1 < rep["mu_range"][1]  # it really zooms
+    assert rep["controller_check"]["holds"] and rep["model_check"]["holds"]
+    assert rep["simulation"]["ok"] and rep["simulation"]["abstraction_consistent"]
+    assert rep["visits"]["t1"] >= 3 and rep["visits"]["t2"] >= 3
+    header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
+    assert header[-1] == "region"
+    regions = json.loads((out / "regions.json").read_text())
+    assert len(regions["regions"]) == rep["regions"]
+
+
+def test_dynamic_model_is_sound_on_samples():
+    """Points of a state's cell, integrated finely, land in the abstract successors."""
+    from dqverify.pipeline import solve_dynamic
+    from dqverify.spec import load_spec
+    p = load_spec(SPECS / "integrator_patrol_zoom.toml")
+    sol = solve_dynamic(p)
+    dm, m = sol.dm, sol.dm.model
+    rng = np.random.default_rng(1)
+    M = m.n_inputs
+    checked = 0
+    for s in rng.choice(dm.n_states, 150, replace=False):
+        i = dm.state_region[s]
+        g = dm.lattices[i]
+        for j in rng.choice(M, 3, replace=False):
+            succ = m.successors(s, j)
+            if not len(succ):
+                continue
+            X = dm.centres[s] + (rng.random((20, 2)) - 0.5) * g.eta
+            X = X[dm.regions[i].contains(X)]
+            if not len(X):
+                continue
+            Y = sol.kernels.post(X, np.repeat(sol.inputs[j][None], len(X), 0), p.tau, 40)
+            for y in Y:
+                r = dm.track(y, i)
+                assert dm.locate(y, r) in succ
+                checked += 1
+    assert checked > 100
