@@ -37,6 +37,8 @@ def _parser():
     v.add_argument("--out", default=None, help="output folder (default: out/<spec name>)")
     v.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     v.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
+    v.add_argument("--plot", action="store_true",
+                   help="write DIR/plot.png: sets, regions coloured by μ, guide path, trajectory")
     e = sub.add_parser("export", help="export the closed loop or the abstraction as GraphML/DOT")
     e.add_argument("spec", help="path to a spec file (TOML)")
     e.add_argument("--graph", help="closed loop from the initial state (.graphml, .dot, .gv)")
@@ -103,6 +105,10 @@ def _verify(args) -> int:
         files["regions"] = str(out / "regions.json")
     if traj is not None:
         files["trajectory"] = str(out / "trajectory.csv")
+    if args.plot:
+        from .plot import plot_solution
+        plot_solution(sol, traj, file=out / "plot.png")
+        files["plot"] = str(out / "plot.png")
     sol.timings["wall_s"] = time.perf_counter() - t0
     rep = build_report(sol, traj, files)
     (out / "report.json").write_text(json.dumps(rep, indent=2) + "\n")

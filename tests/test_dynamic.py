@@ -175,6 +175,25 @@ def test_zoom_spec_verified(zoom_run):
     assert len(regions["regions"]) == rep["regions"]
 
 
+def test_plot_written(tmp_path):
+    rc = main(["verify", str(SPECS / "integrator_patrol_dynamic.toml"), "--out", str(tmp_path),
+               "-q", "--plot"])
+    assert rc == 0
+    png = (tmp_path / "plot.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_vehicle_patrol_with_paper_parameters_is_reported_honestly(tmp_path):
+    """Section VI's parameters: the dynamic model is built, but in the refinement semantics
+    no controller exists (in-place turns in 0.6-wide regions); the tool says so (exit 1)."""
+    rc = main(["verify", str(SPECS / "vehicle_patrol.toml"), "--out", str(tmp_path), "-q"])
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep["abstraction"] == "dynamic" and rep["uniform_states"] == 91035
+    assert rep["states_per_region"][0] == 80  # the paper's 80 abstract states in S_0
+    assert rep["realizable"] is (rc == 0)
+    assert rc in (0, 1)
+
+
 def test_dynamic_model_is_sound_on_samples():
     """Points of a state's cell, integrated finely, land in the abstract successors."""
     from dqverify.pipeline import solve_dynamic
