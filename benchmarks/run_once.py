@@ -1,8 +1,12 @@
-"""One measured run of a spec in a fresh process (used by bench_reference.py).
+"""One measured run of a spec in a fresh process (used by the benchmark scripts).
 
 Prints one JSON line: states, transitions, domain, timings, peak memory.
-``--generic`` turns off the translation-invariance shortcut (the baseline).
+``--generic`` turns off the translation-invariance shortcut (the baseline of
+bench_reference.py); ``--uniform`` solves a dynamic spec with the uniform
+abstraction at the finest precision its regions use (η = Λ μ_min), the
+baseline of bench_dynamic.py.
 """
+import dataclasses
 import json
 import sys
 import time
@@ -14,18 +18,28 @@ from dqverify.report import peak_memory_mb  # noqa: E402
 from dqverify.spec import load_spec  # noqa: E402
 
 spec = sys.argv[1]
-generic = "--generic" in sys.argv
-if generic:
+if "--generic" in sys.argv:
     def no_inv(*a, **k):
         k["use_invariance"] = False
         return build_uniform(*a, **k)
     pl.build_uniform = no_inv
 p = load_spec(spec)
-sol = pl.solve(p)
+extra = {}
+if p.kind == "dynamic" and "--uniform" in sys.argv:
+    d = p.dynamic
+    probe = pl.solve_dynamic(p)  # only to know the finest mu of its regions
+    mu_min = min(r.mu for r in probe.dm.regions)
+    del probe
+    p = dataclasses.replace(p, kind="uniform", dynamic=None, state_eta=d["Lambda"] * mu_min)
+if p.kind == "dynamic":
+    sol = pl.solve_dynamic(p)
+    extra = {"regions": len(sol.dm.regions)}
+else:
+    sol = pl.solve(p)
 t = sol.timings
 print(json.dumps({
-    "states": sol.grid.size, "transitions": sol.boxes.n_transitions,
-    "domain": sol.controller.domain_size,
+    "states": int(sol.boxes.n_cells), "transitions": int(sol.boxes.n_transitions),
+    "domain": sol.controller.domain_size, "realizable": sol.realizable,
     "compile_s": t["compile_s"], "abstraction_s": t["abstraction_s"],
     "synthesis_s": t["synthesis_s"], "total_s": t["abstraction_s"] + t["synthesis_s"],
-    "process_s": time.perf_counter() - t0, "peak_mb": peak_memory_mb()}))
+    "process_s": time.perf_counter() - t0, "peak_mb": peak_memory_mb(), **extra}))
