@@ -357,8 +357,8 @@ def guide_path(problem) -> np.ndarray:
 
 def solve_dynamic(problem) -> DynamicSolution:
     """Regions along the guide path, the dynamic abstraction, synthesis and both checks."""
+    from . import plugins
     from .dynamic import build_dynamic
-    from .regions import EventChooser, Remark1Chooser
     t_start = time.perf_counter()
     d = problem.dynamic
     timings = {}
@@ -370,15 +370,7 @@ def solve_dynamic(problem) -> DynamicSolution:
     timings["compile_s"] = time.perf_counter() - t
     t = time.perf_counter()
     path = guide_path(problem)
-    args = dict(omega=d["omega"], mu0=d["mu0"], eta0=d["eta0"], omega_in=d["omega_in"],
-                omega_out=d["omega_out"], heading_dim=d["heading_dim"], close_loop=True)
-    if d["chooser"] == "remark1":
-        ch = Remark1Chooser(d["s0_lower"], d["s0_upper"], Lambda=d["Lambda"],
-                            M=max(1, int(round(np.min((d["s0_upper"] - d["s0_lower"]) / 2
-                                                      / (d["Lambda"] * d["mu0"])))) - 1),
-                            **args)
-    else:
-        ch = EventChooser(d["s0_lower"], d["s0_upper"], **args)
+    ch = plugins.load("dqverify.choosers", d["chooser"]).from_spec(problem)
     obstacles = [problem.sets[n] for n in problem.exclude]
     safe_sets = [problem.sets[n] for n in d["guide"].get("visit", [])]
     regions = ch.choose(path, obstacles, safe_sets)

@@ -164,6 +164,14 @@ class EventChooser:
     close_loop: bool = False
     exits: list = field(default_factory=list, repr=False)
 
+    @classmethod
+    def from_spec(cls, problem, **extra):
+        """The chooser of a spec's ``[abstraction.dynamic]`` table."""
+        d = problem.dynamic
+        return cls(d["s0_lower"], d["s0_upper"], d["omega"], mu0=d["mu0"], eta0=d["eta0"],
+                   omega_in=d["omega_in"], omega_out=d["omega_out"],
+                   heading_dim=d["heading_dim"], close_loop=True, **extra)
+
     def choose(self, path, obstacles=(), safe_sets=()) -> list:
         """Regions covering the polyline ``path`` (K×len(path_dims)), S_0 first."""
         s0_lo = np.asarray(self.s0_lo, float)
@@ -232,6 +240,13 @@ class Remark1Chooser(EventChooser):
     Lambda: np.ndarray = None
     M: int = 1
 
+    @classmethod
+    def from_spec(cls, problem):
+        d = problem.dynamic
+        levels = int(round(np.min((d["s0_upper"] - d["s0_lower"]) / 2 / (d["Lambda"] * d["mu0"]))))
+        return EventChooser.from_spec.__func__(cls, problem, Lambda=d["Lambda"],
+                                                M=max(1, levels - 1))
+
     def choose(self, path, obstacles=(), safe_sets=()) -> list:
         lam = np.asarray(self.Lambda, float)
         centre = (np.asarray(self.s0_lo, float) + np.asarray(self.s0_hi, float)) / 2
@@ -249,6 +264,11 @@ class UniformChooser:
     hi: np.ndarray
     mu0: float = 1.0
     eta0: float = 1.0
+
+    @classmethod
+    def from_spec(cls, problem):
+        d = problem.dynamic
+        return cls(problem.state_lower, problem.state_upper, d["mu0"], d["eta0"])
 
     def choose(self, path=None, obstacles=(), safe_sets=()) -> list:
         r = Region(np.asarray(self.lo, float), np.asarray(self.hi, float), self.mu0, self.eta0, 0)

@@ -185,6 +185,11 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
         "epsilon": v.number(d, "epsilon", pre + "epsilon", positive=True, default=1.0),
         "chooser": d.get("chooser", "event"),
     }
+    from .plugins import available
+    names = available("dqverify.choosers")
+    if out["chooser"] not in names:
+        v.fail(pre + "chooser", f"unknown chooser {out['chooser']!r} (installed: "
+                                f"{', '.join(sorted(names))})")
     if not 0 < out["omega_in"] <= 1:
         v.fail(pre + "omega_in", f"expected a number in (0, 1], got {out['omega_in']}")
     if not out["omega_out"] >= 1:

@@ -221,3 +221,28 @@ def test_dynamic_model_is_sound_on_samples():
                 assert dm.locate(y, r) in succ
                 checked += 1
     assert checked > 100
+
+
+@pytest.mark.parametrize("chooser", ["remark1", "uniform"])
+def test_choosers_by_name(tmp_path, chooser):
+    text = (SPECS / "integrator_patrol_dynamic.toml").read_text().replace(
+        'chooser = "event"', f'chooser = "{chooser}"').replace("max_steps = 1200",
+                                                                "max_steps = 300")
+    spec = tmp_path / "c.toml"
+    spec.write_text(text)
+    rc = main(["verify", str(spec), "--out", str(tmp_path / "o"), "-q"])
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert rep["abstraction"] == "dynamic" and rep["regions"] >= 1
+    if chooser == "uniform":
+        assert rep["regions"] == 1
+    assert rc in (0, 1) and rep["controller_check"]["holds"]
+
+
+def test_unknown_chooser_lists_installed(tmp_path, capsys):
+    text = (SPECS / "integrator_patrol_dynamic.toml").read_text().replace(
+        'chooser = "event"', 'chooser = "zigzag"')
+    spec = tmp_path / "c.toml"
+    spec.write_text(text)
+    assert main(["verify", str(spec), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "[abstraction.dynamic.chooser]" in err and "event" in err and "remark1" in err
