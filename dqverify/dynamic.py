@@ -9,12 +9,15 @@ Transitions, refinement semantics (sound for any system with a sound growth
 bound). From state (i, q) under input u let B = x(τ, q, u) ± (r(τ) + z)
 cover every concrete successor of the cell. The choosing rule decides in
 which region the concrete successor x' lives: it stays in region i while
-x' ∈ S_i^ω, and moves to the next region of the sequence otherwise (where
-x' must lie in S_{i+1}). Hence
+x' ∈ S_i^ω; otherwise it moves to the next region of the sequence if x' lies
+in S_{i+1}, and back to the previous one if not (so that a manoeuvre can go
+back and forth across a region boundary). Hence
 
 * B ⊆ S_i^ω: the successors are the cells of [S_i]_{μ_i} meeting B;
 * otherwise, if B ⊆ S_{i+1}: the cells of [S_i]_{μ_i} meeting B ∩ S_i^ω and
   the cells of [S_{i+1}]_{μ_{i+1}} meeting B;
+* otherwise, if B ⊆ S_{i−1}: the cells of [S_i]_{μ_i} meeting B ∩ S_i^ω, of
+  [S_{i+1}]_{μ_{i+1}} meeting B ∩ S_{i+1}, and of [S_{i−1}]_{μ_{i−1}} meeting B;
 * otherwise the input is not enabled at (i, q).
 
 Every concrete transition of a point of the cell is matched by an abstract
@@ -74,6 +77,7 @@ class DynamicModel:
     model: ExplicitModel
     centres: np.ndarray  # (S, n)
     state_region: np.ndarray  # (S,)
+    prev_region: np.ndarray | None = None  # (L,), -1 for S_0
     timings: dict = field(default_factory=dict)
 
     @property
@@ -107,8 +111,15 @@ class DynamicModel:
         return -1 if c < 0 else int(self.offsets[i] + c)
 
     def track(self, x, i) -> int:
-        """The choosing rule: stay in region i while x ∈ S_i^ω, else move to the next one."""
-        return i if self.in_contraction(x, i) else int(self.next_region[i])
+        """The choosing rule: stay in region i while x ∈ S_i^ω, else move to the next region
+        if x lies in it, else back to the previous one."""
+        if self.in_contraction(x, i):
+            return i
+        nx = int(self.next_region[i])
+        if self.in_region(x, nx) or self.prev_region is None or self.prev_region[i] < 0:
+            return nx
+        pv = int(self.prev_region[i])
+        return pv if self.in_region(x, pv) else nx
 
     def label(self, named_set, which) -> np.ndarray:
         """``inner``/``outer`` masks of a named set over all states."""
@@ -116,8 +127,36 @@ class DynamicModel:
 
 
 @njit(cache=True)
+def _fits(Bl, Bh, Slo, Shi, first, eta, npts, r, hdim, period, lo_, hi_, partial):
+    """Cell index box of region r's lattice covering B (heading aligned to region r).
+
+    ``partial=False``: B must lie in S_r (else False); ``partial=True``: the part of B
+    inside S_r (False if empty)."""
+    n = len(Bl)
+    shift = 0.0
+    if hdim >= 0:
+        cn = (Slo[r, hdim] + Shi[r, hdim]) / 2.0
+        cb = (Bl[hdim] + Bh[hdim]) / 2.0
+        shift = period * np.round((cn - cb) / period)
+    for k in range(n):
+        a = Bl[k] + (shift if k == hdim else 0.0)
+        b = Bh[k] + (shift if k == hdim else 0.0)
+        if partial:
+            a = max(a, Slo[r, k])
+            b = min(b, Shi[r, k])
+            if a > b:
+                return False
+        elif a < Slo[r, k] or b > Shi[r, k]:
+            return False
+        lo_[k] = max(int(np.floor((a - first[r, k] + eta[r, k] / 2.0) / eta[r, k])), 0)
+        hi_[k] = min(int(np.floor((b - first[r, k] + eta[r, k] / 2.0) / eta[r, k])),
+                     npts[r, k] - 1)
+    return True
+
+
+@njit(cache=True)
 def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, npts, offsets,
-               nxt, hdim, period, excluded, count_only, succ_off, succ):
+               nxt, prv, hdim, period, excluded, count_only, succ_off, succ):
     """Successor ids of every (state, input) pair by the rule of the module docstring."""
     S, n = state_region.shape[0], post.shape[2]
     total = 0
@@ -125,6 +164,8 @@ def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, np
     hi_a = np.empty(n, np.int64)
     lo_b = np.empty(n, np.int64)
     hi_b = np.empty(n, np.int64)
+    lo_c = np.empty(n, np.int64)
+    hi_c = np.empty(n, np.int64)
     Bl = np.empty(n)
     Bh = np.empty(n)
     for s in range(S):
@@ -161,33 +202,28 @@ def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, np
                 lo_a[k] = max(la, 0)
                 hi_a[k] = min(ha, npts[i, k] - 1)
             has_b = False
+            has_c = False
             if not inside_c:
-                shift = 0.0
-                if hdim >= 0:
-                    cn = (Slo[k_next, hdim] + Shi[k_next, hdim]) / 2.0
-                    cb = (Bl[hdim] + Bh[hdim]) / 2.0
-                    shift = period * np.round((cn - cb) / period)
-                has_b = True
-                for k in range(n):
-                    a = Bl[k] + (shift if k == hdim else 0.0)
-                    b = Bh[k] + (shift if k == hdim else 0.0)
-                    if a < Slo[k_next, k] or b > Shi[k_next, k]:
-                        has_b = False
-                        break
-                    lo_b[k] = max(int(np.floor((a - first[k_next, k] + eta[k_next, k] / 2.0)
-                                               / eta[k_next, k])), 0)
-                    hi_b[k] = min(int(np.floor((b - first[k_next, k] + eta[k_next, k] / 2.0)
-                                               / eta[k_next, k])), npts[k_next, k] - 1)
+                # the state may leave S_i^omega: it moves to the next region if it is there,
+                # else back to the previous one (both boxes must then cover B)
+                has_b = _fits(Bl, Bh, Slo, Shi, first, eta, npts, k_next, hdim, period,
+                              lo_b, hi_b, False)
                 if not has_b:
-                    continue  # leaves S_i^omega but not into the next region: disabled
-            for part in range(2):
-                if part == 0 and not has_a:
+                    k_prev = prv[i]
+                    if k_prev < 0 or not _fits(Bl, Bh, Slo, Shi, first, eta, npts, k_prev, hdim,
+                                               period, lo_c, hi_c, False):
+                        continue  # leaves S_i^omega but no neighbour covers it: disabled
+                    has_c = True
+                    # points of B inside S_{i+1} still go there
+                    has_b = _fits(Bl, Bh, Slo, Shi, first, eta, npts, k_next, hdim, period,
+                                  lo_b, hi_b, True)
+            for part in range(3):
+                if (part == 0 and not has_a) or (part == 1 and not has_b) or \
+                        (part == 2 and not has_c):
                     continue
-                if part == 1 and not has_b:
-                    continue
-                r = i if part == 0 else k_next
-                lo_ = lo_a if part == 0 else lo_b
-                hi_ = hi_a if part == 0 else hi_b
+                r = i if part == 0 else (k_next if part == 1 else prv[i])
+                lo_ = lo_a if part == 0 else (lo_b if part == 1 else lo_c)
+                hi_ = hi_a if part == 0 else (hi_b if part == 1 else hi_c)
                 tot = 1
                 for k in range(n):
                     tot *= hi_[k] - lo_[k] + 1
@@ -258,15 +294,16 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
             rad[a:b] = kernels.radius(R0[a], XX[a:b], UU[a:b], tau, substeps)
         rad = rad.reshape(S, M, n)
     hdim = -1 if heading_dim is None else int(heading_dim)
+    prv = np.array([-1] + list(range(L - 1)), np.int64)
     args = (post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, npts, offsets, nxt,
-            hdim, float(period), excluded)
+            prv, hdim, float(period), excluded)
     T = _dyn_pairs(*args, True, np.zeros(1, np.int64), np.zeros(1, np.int32))
     succ_off = np.zeros(S * M + 1, np.int64)
     succ = np.empty(T, np.int32)
     _dyn_pairs(*args, False, succ_off, succ)
     model = ExplicitModel(S, np.asarray(inputs, float), succ_off, succ, excluded)
     dm = DynamicModel(regions, lat, offsets, nxt, omega, heading_dim, float(period), model,
-                      centres, state_region)
+                      centres, state_region, prev_region=prv)
     dm.timings["abstraction_s"] = time.perf_counter() - t0
     log.info("dynamic abstraction: %d regions, %d states, %d transitions (%.3f s)", L, S, T,
              dm.timings["abstraction_s"])
