@@ -29,14 +29,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .succ import model_arrays, pair_count, pair_succ
+
 __all__ = ["certify"]
 
 
 @njit(cache=True, parallel=True)
-def _check(lo, hi, strides, npts, M, winning, choice, nxt, value, ranked, goal, keep,
-           terminal_ok, cyclic, mode_of, n_modes):
+def _check(lo, hi, strides, npts, succ_off, succ, explicit, M, winning, choice, nxt, value,
+           ranked, goal, keep, terminal_ok, cyclic, mode_of, n_modes):
     K, N = winning.shape
-    n = lo.shape[1]
     bad = np.zeros((K, N), dtype=np.bool_)
     for i in prange(N):
         for m in range(K):
@@ -70,19 +71,12 @@ def _check(lo, hi, strides, npts, M, winning, choice, nxt, value, ranked, goal, 
                 bad[m, i] = True
                 continue
             p = i * M + j
-            if lo[p, 0] < 0:
+            tot = pair_count(lo, hi, succ_off, explicit, p)
+            if tot == 0:
                 bad[m, i] = True
                 continue
-            tot = 1
-            for k in range(n):
-                tot *= hi[p, k] - lo[p, k] + 1
             for t in range(tot):
-                rem = t
-                c = 0
-                for k in range(n):
-                    w = hi[p, k] - lo[p, k] + 1
-                    c += ((lo[p, k] + rem % w) % npts[k]) * strides[k]
-                    rem //= w
+                c = pair_succ(lo, hi, strides, npts, succ_off, succ, explicit, p, t)
                 if not winning[m2, c]:
                     bad[m, i] = True
                     break
@@ -104,23 +98,13 @@ def certify(controller, boxes, keep=None) -> dict:
     value = c.value if c.value is not None else np.full((K, N), -1, np.int32)
     ranked = c.ranked if c.ranked is not None else np.zeros(K, bool)
     goal = c.goal if c.goal is not None else np.zeros((K, N), bool)
-    from .explicit import ExplicitModel, ex_check
-    if isinstance(boxes, ExplicitModel):
-        bad = ex_check(boxes.succ_off, boxes.succ, boxes.n_inputs,
-                       np.ascontiguousarray(c.winning), np.ascontiguousarray(c.choice, np.int32),
-                       np.ascontiguousarray(c.next_memory, np.int16),
-                       np.ascontiguousarray(value, np.int32), np.ascontiguousarray(ranked, bool),
-                       np.ascontiguousarray(goal, bool), keep, c.kind in ("reach", "until"),
-                       c.kind == "recurrence", np.ascontiguousarray(c.mode_of, np.int64),
-                       int(np.max(c.mode_of)) + 1)
-    else:
-        bad = _check(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.npts, boxes.n_inputs,
-                     np.ascontiguousarray(c.winning), np.ascontiguousarray(c.choice, np.int32),
-                     np.ascontiguousarray(c.next_memory, np.int16),
-                     np.ascontiguousarray(value, np.int32), np.ascontiguousarray(ranked, bool),
-                     np.ascontiguousarray(goal, bool), keep, c.kind in ("reach", "until"),
-                     c.kind == "recurrence", np.ascontiguousarray(c.mode_of, np.int64),
-                     int(np.max(c.mode_of)) + 1)
+    bad = _check(*model_arrays(boxes), boxes.n_inputs,
+                 np.ascontiguousarray(c.winning), np.ascontiguousarray(c.choice, np.int32),
+                 np.ascontiguousarray(c.next_memory, np.int16),
+                 np.ascontiguousarray(value, np.int32), np.ascontiguousarray(ranked, bool),
+                 np.ascontiguousarray(goal, bool), keep, c.kind in ("reach", "until"),
+                 c.kind == "recurrence", np.ascontiguousarray(c.mode_of, np.int64),
+                 int(np.max(c.mode_of)) + 1)
     failed = np.argwhere(bad)
     method = {"safety": "closed-loop invariant", "reach": "ranking function",
               "until": "ranking function", "reach_safe": "ranking function, then invariant",

@@ -6,8 +6,8 @@ its transitions are stored as compressed rows: pair p = state·M + input has
 the successors ``succ[succ_off[p]:succ_off[p+1]]`` (none: input disabled).
 The kernels here are the explicit-graph twins of the box kernels of
 :mod:`dqverify.synthesis` (same worklist algorithms, predecessors from an
-inverse CSR); :mod:`dqverify.synthesis`, :mod:`dqverify.certify` and
-:mod:`dqverify.modelcheck` dispatch to them for an :class:`ExplicitModel`.
+inverse CSR); the kernels that only read successors serve both forms through
+:mod:`dqverify.succ`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 __all__ = ["ExplicitModel", "ExplicitPred", "explicit_pred"]
 
@@ -158,89 +158,3 @@ def ex_safety(succ_off, pred_off, pred, M, safe, sure):
         if good[p] and not alive[p // M]:
             good[p] = False
     return alive, good
-
-
-@njit(cache=True, parallel=True)
-def ex_pairs_inside(succ_off, succ, Z):
-    P = len(succ_off) - 1
-    good = np.zeros(P, dtype=np.bool_)
-    for p in prange(P):
-        a, b = succ_off[p], succ_off[p + 1]
-        if b == a:
-            continue
-        ok = True
-        for t in range(a, b):
-            if not Z[succ[t]]:
-                ok = False
-                break
-        good[p] = ok
-    return good
-
-
-@njit(cache=True, parallel=True)
-def ex_reach_allowed(succ_off, succ, M, value, pair_ok):
-    P = len(succ_off) - 1
-    allowed = np.zeros(P, dtype=np.bool_)
-    for p in prange(P):
-        vi = value[p // M]
-        a, b = succ_off[p], succ_off[p + 1]
-        if vi <= 0 or b == a or not pair_ok[p]:
-            continue
-        ok = True
-        for t in range(a, b):
-            v = value[succ[t]]
-            if v < 0 or v >= vi:
-                ok = False
-                break
-        allowed[p] = ok
-    return allowed
-
-
-@njit(cache=True, parallel=True)
-def ex_check(succ_off, succ, M, winning, choice, nxt, value, ranked, goal, keep, terminal_ok,
-             cyclic, mode_of, n_modes):
-    """Certificate check of a finite-memory controller (see dqverify.certify._check)."""
-    K, N = winning.shape
-    bad = np.zeros((K, N), dtype=np.bool_)
-    for i in prange(N):
-        for m in range(K):
-            if not winning[m, i]:
-                continue
-            if not keep[i]:
-                bad[m, i] = True
-                continue
-            v = value[m, i]
-            j = choice[m, i]
-            m2 = nxt[m, i]
-            if ranked[m]:
-                if v < 0:
-                    bad[m, i] = True
-                    continue
-                if v == 0:
-                    if not goal[m, i]:
-                        bad[m, i] = True
-                        continue
-                    if j < 0:
-                        if not terminal_ok:
-                            bad[m, i] = True
-                        continue
-                    if cyclic and mode_of[m2] != (mode_of[m] + 1) % n_modes:
-                        bad[m, i] = True
-                        continue
-                elif mode_of[m2] != mode_of[m]:
-                    bad[m, i] = True
-                    continue
-            if j < 0:
-                bad[m, i] = True
-                continue
-            p = i * M + j
-            a, b = succ_off[p], succ_off[p + 1]
-            if b == a:
-                bad[m, i] = True
-                continue
-            for t in range(a, b):
-                c = succ[t]
-                if not winning[m2, c] or (ranked[m] and v > 0 and value[m2, c] >= v):
-                    bad[m, i] = True
-                    break
-    return bad

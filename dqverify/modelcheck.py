@@ -40,6 +40,7 @@ from numba import njit
 
 from .errors import DQVerifyError
 from .formula import Not
+from .succ import model_arrays, pair_count, pair_succ
 
 __all__ = ["ClosedLoop", "closed_loop", "model_check", "to_networkx", "NX_EDGE_LIMIT"]
 
@@ -48,19 +49,11 @@ NX_EDGE_LIMIT = 20_000
 
 # ------------------------------------------------------------------ building
 @njit(cache=True)
-def _succ_cells(lo, hi, strides, npts, p, buf):
-    n = lo.shape[1]
-    tot = 1
-    for k in range(n):
-        tot *= hi[p, k] - lo[p, k] + 1
+def _succ(lo, hi, strides, npts, succ_off, succ, explicit, p, buf):
+    """Successor cells of pair p into buf (box or CSR representation); their count."""
+    tot = pair_count(lo, hi, succ_off, explicit, p)
     for t in range(tot):
-        rem = t
-        c = 0
-        for k in range(n):
-            w = hi[p, k] - lo[p, k] + 1
-            c += ((lo[p, k] + rem % w) % npts[k]) * strides[k]
-            rem //= w
-        buf[t] = c
+        buf[t] = pair_succ(lo, hi, strides, npts, succ_off, succ, explicit, p, t)
     return tot
 
 
@@ -74,17 +67,6 @@ def _monitor(f, c, goal, A, B):
             pend = 0
         f2 |= pend << (1 + r)
     return f2
-
-
-@njit(cache=True)
-def _succ(lo, hi, strides, npts, succ_off, succ, explicit, p, buf):
-    """Successor cells of pair p into buf (box or CSR representation); their count."""
-    if explicit:
-        a, b = succ_off[p], succ_off[p + 1]
-        for t in range(a, b):
-            buf[t - a] = succ[t]
-        return b - a
-    return _succ_cells(lo, hi, strides, npts, p, buf)
 
 
 @njit(cache=True)
@@ -122,7 +104,7 @@ def _build(lo, hi, strides, npts, succ_off, succ, explicit, M, N, K, choice, nxt
         j = choice[m, cell]
         if j >= 0:
             tot = _succ(lo, hi, strides, npts, succ_off, succ, explicit, cell * M + j, buf)
-        if j < 0 or tot == 0 or (not explicit and lo[cell * M + j, 0] < 0):
+        if j < 0 or tot == 0:
             dead[head] = True
             head += 1
             continue
@@ -310,17 +292,8 @@ def closed_loop(controller, boxes, initial_cells, goal=None, responses=None,
             raise DQVerifyError(f"cell {cell} is not in the winning domain: nothing to check")
         f = _monitor(0, int(cell), goal_arr, A, B)
         init.append((f * K + m) * N + int(cell))
-    from .explicit import ExplicitModel
-    if isinstance(boxes, ExplicitModel):
-        z2 = np.zeros((1, 1), np.int16)
-        z1 = np.ones(1, np.int64)
-        args = (z2, z2, z1, z1, boxes.succ_off, boxes.succ, True)
-    else:
-        g = boxes.grid
-        args = (boxes.lo, boxes.hi, g.strides, g.npts, np.zeros(1, np.int64),
-                np.zeros(1, np.int32), False)
     nodes, off, tgt, dead, overflow = _build(
-        *args, boxes.n_inputs, N, K,
+        *model_arrays(boxes), boxes.n_inputs, N, K,
         np.ascontiguousarray(c.choice, np.int32), np.ascontiguousarray(c.next_memory, np.int64),
         goal_arr, A, B, np.array(init, dtype=np.int64), max_nodes)
     if overflow:

@@ -34,6 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from .succ import model_arrays, pair_count, pair_succ
+
 __all__ = ["PredIndex", "predecessor_index", "reach", "safety", "reach_allowed", "pairs_inside",
            "recurrence", "persistence", "Monitor", "ReachResult", "SafetyResult",
            "RecurrenceResult", "PersistenceResult"]
@@ -268,28 +270,20 @@ def _safety_kernel(lo, strides, npts, per, M, delta, lab, safe, sure, offsets, o
 
 
 @njit(cache=True, parallel=True)
-def _pairs_inside_kernel(lo, hi, strides, npts, M, delta, lab, Z):
+def _pairs_inside_kernel(lo, hi, strides, npts, succ_off, succ, explicit, M, delta, lab, Z):
     """good[q, p]: pair p is enabled and every successor (c, delta[q, lab[c]]) lies in Z."""
-    P, n = lo.shape
     Q, N = Z.shape
-    good = np.zeros((Q, P), dtype=np.bool_)
+    good = np.zeros((Q, N * M), dtype=np.bool_)
     for i in prange(N):
         for j in range(M):
             p = i * M + j
-            if lo[p, 0] < 0:
+            tot = pair_count(lo, hi, succ_off, explicit, p)
+            if tot == 0:
                 continue
-            tot = 1
-            for k in range(n):
-                tot *= hi[p, k] - lo[p, k] + 1
             for q in range(Q):
                 ok = True
                 for t in range(tot):
-                    rem = t
-                    c = 0
-                    for k in range(n):
-                        w = hi[p, k] - lo[p, k] + 1
-                        c += ((lo[p, k] + rem % w) % npts[k]) * strides[k]
-                        rem //= w
+                    c = pair_succ(lo, hi, strides, npts, succ_off, succ, explicit, p, t)
                     if not Z[delta[q, lab[c]], c]:
                         ok = False
                         break
@@ -298,30 +292,22 @@ def _pairs_inside_kernel(lo, hi, strides, npts, M, delta, lab, Z):
 
 
 @njit(cache=True, parallel=True)
-def _reach_allowed_kernel(lo, hi, strides, npts, M, value, pair_ok):
-    P, n = lo.shape
+def _reach_allowed_kernel(lo, hi, strides, npts, succ_off, succ, explicit, M, value, pair_ok):
+    """allowed[p]: every successor of the enabled pair p has a smaller value than its cell."""
     N = len(value)
-    allowed = np.zeros(P, dtype=np.bool_)
+    allowed = np.zeros(N * M, dtype=np.bool_)
     for i in prange(N):
         vi = value[i]
         if vi <= 0:
             continue
         for j in range(M):
             p = i * M + j
-            if lo[p, 0] < 0 or not pair_ok[p]:
+            tot = pair_count(lo, hi, succ_off, explicit, p)
+            if tot == 0 or not pair_ok[p]:
                 continue
-            tot = 1
-            for k in range(n):
-                tot *= hi[p, k] - lo[p, k] + 1
             ok = True
             for t in range(tot):
-                rem = t
-                c = 0
-                for k in range(n):
-                    w = hi[p, k] - lo[p, k] + 1
-                    c += ((lo[p, k] + rem % w) % npts[k]) * strides[k]
-                    rem //= w
-                v = value[c]
+                v = value[pair_succ(lo, hi, strides, npts, succ_off, succ, explicit, p, t)]
                 if v < 0 or v >= vi:
                     ok = False
                     break
@@ -426,12 +412,7 @@ def reach_allowed(boxes, result: ReachResult, pair_ok=None) -> np.ndarray:
     """(N, M) inputs that strictly decrease the value (all progress inputs; plain games)."""
     N, M = boxes.n_cells, boxes.n_inputs
     pair_ok = np.ones(N * M, np.bool_) if pair_ok is None else np.ascontiguousarray(pair_ok, np.bool_)
-    if _explicit(boxes):
-        from .explicit import ex_reach_allowed
-        return ex_reach_allowed(boxes.succ_off, boxes.succ, M, result.value,
-                                pair_ok).reshape(N, M)
-    a = _reach_allowed_kernel(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.npts, M,
-                              result.value, pair_ok)
+    a = _reach_allowed_kernel(*model_arrays(boxes), M, result.value, pair_ok)
     return a.reshape(N, M)
 
 
@@ -463,13 +444,10 @@ def pairs_inside(boxes, Z, monitor=None) -> np.ndarray:
     """Enabled pairs whose successors all lie in ``Z``: (N·M,), or (Q, N·M) with a monitor."""
     N = boxes.n_cells
     plain = monitor is None
-    if _explicit(boxes, monitor):
-        from .explicit import ex_pairs_inside
-        return ex_pairs_inside(boxes.succ_off, boxes.succ, _lift(Z, 1, N)[0])
+    _explicit(boxes, monitor)  # no monitors on explicit models yet
     mon = Monitor.trivial(N) if plain else monitor
-    g = boxes.grid
-    good = _pairs_inside_kernel(boxes.lo, boxes.hi, g.strides, g.npts, boxes.n_inputs,
-                                mon.delta, mon.lab, _lift(Z, mon.Q, N))
+    good = _pairs_inside_kernel(*model_arrays(boxes), boxes.n_inputs, mon.delta, mon.lab,
+                                _lift(Z, mon.Q, N))
     return good[0] if plain else good
 
 

@@ -1,0 +1,65 @@
+"""Successor enumeration shared by the kernels, for both model representations.
+
+A uniform abstraction stores each pair's successors as a box of cell coordinates
+(``lo``/``hi``, wrapped in periodic dimensions); an explicit model stores CSR rows
+(``succ_off``/``succ``). These small numba functions give the t-th successor of a pair in
+either form, so that a kernel written once serves both (``explicit`` selects the form; the
+arrays of the other form are dummies).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["box_size", "box_cell", "pair_count", "pair_succ", "model_arrays"]
+
+
+@njit(cache=True, inline="always")
+def box_size(lo, hi, p):
+    tot = 1
+    for k in range(lo.shape[1]):
+        tot *= hi[p, k] - lo[p, k] + 1
+    return tot
+
+
+@njit(cache=True, inline="always")
+def box_cell(lo, hi, strides, npts, p, t):
+    """Flat id of the t-th cell of pair p's box (coordinates taken modulo npts)."""
+    rem = t
+    c = 0
+    for k in range(lo.shape[1]):
+        w = hi[p, k] - lo[p, k] + 1
+        c += ((lo[p, k] + rem % w) % npts[k]) * strides[k]
+        rem //= w
+    return c
+
+
+@njit(cache=True, inline="always")
+def pair_count(lo, hi, succ_off, explicit, p):
+    """Number of successors of pair p (0: the input is not enabled)."""
+    if explicit:
+        return succ_off[p + 1] - succ_off[p]
+    if lo[p, 0] < 0:
+        return 0
+    return box_size(lo, hi, p)
+
+
+@njit(cache=True, inline="always")
+def pair_succ(lo, hi, strides, npts, succ_off, succ, explicit, p, t):
+    """The t-th successor of pair p."""
+    if explicit:
+        return succ[succ_off[p] + t]
+    return box_cell(lo, hi, strides, npts, p, t)
+
+
+def model_arrays(model):
+    """(lo, hi, strides, npts, succ_off, succ, explicit) for either representation."""
+    from .explicit import ExplicitModel
+    if isinstance(model, ExplicitModel):
+        z2 = np.zeros((1, 1), np.int16)
+        z1 = np.ones(1, np.int64)
+        return z2, z2, z1, z1, model.succ_off, model.succ, True
+    g = model.grid
+    return (model.lo, model.hi, g.strides, g.npts, np.zeros(1, np.int64),
+            np.zeros(1, np.int32), False)
