@@ -71,7 +71,7 @@ def _export(args) -> int:
 def _verify(args) -> int:
     from .pipeline import solve, solve_dynamic
     from .report import build_report, summary
-    from .simulate import simulate, simulate_dynamic, write_csv
+    from .simulate import simulate, write_csv
     from .spec import load_spec
 
     t0 = time.perf_counter()
@@ -86,7 +86,7 @@ def _verify(args) -> int:
     traj = None
     if sol.realizable:
         t = time.perf_counter()
-        traj = simulate_dynamic(sol) if dynamic else simulate(sol)
+        traj = simulate(sol)
         sol.timings["simulation_s"] = time.perf_counter() - t
         extra = {"memory": traj.memory.tolist()} if sol.controller.n_memory > 1 else {}
         if dynamic:

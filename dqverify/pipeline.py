@@ -70,6 +70,16 @@ def cell_masks(sets: dict, grid: UniformGrid):
     return inner, outer
 
 
+def _kernels(problem, timings):
+    """The problem's compiled kernels (loaded from the cache when possible), timed."""
+    t = time.perf_counter()
+    kern = compile_kernels(problem.system, problem.growth_kind, problem.growth_fn)
+    kern.warm_up()
+    _warm_static_kernels()
+    timings["compile_s"] = time.perf_counter() - t
+    return kern
+
+
 def input_lattice(problem) -> np.ndarray:
     ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
     return ig.centres()
@@ -84,11 +94,7 @@ def solve(problem) -> Solution:
     inputs = input_lattice(problem)
     log.info("grid %s = %d cells, %d inputs", "x".join(map(str, grid.npts)), grid.size, len(inputs))
 
-    t = time.perf_counter()
-    kern = compile_kernels(problem.system, problem.growth_kind, problem.growth_fn)
-    kern.warm_up()
-    _warm_static_kernels()
-    timings["compile_s"] = time.perf_counter() - t
+    kern = _kernels(problem, timings)
 
     t = time.perf_counter()
     inner, outer = cell_masks(problem.sets, grid)
@@ -363,11 +369,7 @@ def solve_dynamic(problem) -> DynamicSolution:
     d = problem.dynamic
     timings = {}
     inputs = input_lattice(problem)
-    t = time.perf_counter()
-    kern = compile_kernels(problem.system, problem.growth_kind, problem.growth_fn)
-    kern.warm_up()
-    _warm_static_kernels()
-    timings["compile_s"] = time.perf_counter() - t
+    kern = _kernels(problem, timings)
     t = time.perf_counter()
     path = guide_path(problem)
     ch = plugins.load("dqverify.choosers", d["chooser"]).from_spec(problem)

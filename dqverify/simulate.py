@@ -55,6 +55,57 @@ def _in_box(grid, lo, hi, cell):
     return bool(np.all((d >= 0) & (d <= hi - lo)))
 
 
+class _GridTracker:
+    """Abstract state of a uniform abstraction: the cell of the (wrapped) state."""
+
+    def __init__(self, solution):
+        self.sol = solution
+        self.grid = solution.grid
+
+    def start(self, x):
+        x = self.grid.wrap(x[None])[0]
+        return x, 0, self.sol.controller.cell(x)
+
+    def step(self, x, region):
+        x = self.grid.wrap(x[None])[0]
+        return x, 0, self.sol.controller.cell(x)
+
+    def for_sets(self, X):
+        return X
+
+    def is_successor(self, state, j, new):
+        pair = state * len(self.sol.inputs) + j
+        b = self.sol.boxes
+        return new >= 0 and _in_box(self.grid, b.lo[pair], b.hi[pair], new)
+
+
+class _RegionTracker:
+    """Abstract state of a dynamic abstraction: region by the choosing rule, then its cell."""
+
+    def __init__(self, solution):
+        self.sol = solution
+        self.dm = solution.dm
+
+    def start(self, x):
+        return x, 0, self.dm.locate(x, 0)
+
+    def step(self, x, region):
+        region = self.dm.track(x, region)
+        return x, region, self.dm.locate(x, region)
+
+    def for_sets(self, X):
+        dm, p = self.dm, self.sol.problem
+        if dm.heading_dim is None:
+            return X
+        X = X.copy()  # the sets live in the state space's own range of the heading
+        h = dm.heading_dim
+        X[:, h] = p.state_lower[h] + np.mod(X[:, h] - p.state_lower[h], dm.period)
+        return X
+
+    def is_successor(self, state, j, new):
+        return new >= 0 and new in self.dm.model.successors(state, j)
+
+
 def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     """Simulate the closed loop from ``x0`` (default: the spec's initial state).
 
@@ -62,29 +113,31 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     with the safety memory up to ``max_steps``); safety, patrolling and
     persistence run ``max_steps`` periods. For patrolling, entries into each
     target set are counted (``visits``) and listed in order (``visit_order``).
+    With a dynamic abstraction the region is tracked by the choosing rule
+    (stay while the state is in the region's ω-contraction, else move on) and
+    recorded in ``traj.region``.
     """
     p = solution.problem
     ctrl = solution.controller
     task = p.task
-    grid = solution.grid
-    x = grid.wrap(np.asarray(p.initial if x0 is None else x0, dtype=float).copy()[None])[0]
+    tr = _RegionTracker(solution) if getattr(solution, "dm", None) is not None \
+        else _GridTracker(solution)
+    x, region, c = tr.start(np.asarray(p.initial if x0 is None else x0, dtype=float).copy())
     max_steps = p.max_steps if max_steps is None else max_steps
     checks = p.sim_check_points
     sub = max(1, p.sim_substeps // checks)
     h_tau = p.tau / checks
     stay = task.stay
     tnames = [str(t) for t in task.targets]
-    M = len(solution.inputs)
 
     def sat(pred, X):
-        return np.asarray(holds_at(pred, _points_in(p.sets, np.atleast_2d(X))))
+        return np.asarray(holds_at(pred, _points_in(p.sets, tr.for_sets(np.atleast_2d(X)))))
 
     def goal_here(pt):
         return task.goal is not None and bool(sat(task.goal, pt)[0])
 
-    c = ctrl.cell(x)
     m = ctrl.initial_memory(c)
-    states, inputs, cells, mems, times = [x.copy()], [], [c], [m], [0.0]
+    states, inputs, cells, mems, times, regions = [x.copy()], [], [c], [m], [0.0], [region]
     violations, visit_order = [], []
     visits = {t: 0 for t in tnames}
     inside = [bool(sat(t, x)[0]) for t in task.targets]
@@ -110,13 +163,10 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         u = solution.inputs[j]
         P = solution.kernels.trace(x, u, p.tau, sub, checks)
         if stay is not None:
-            ok_pts = sat(stay, P)
-            for s in np.flatnonzero(~ok_pts):
-                violations.append((times[-1] + (s + 1) * h_tau, P[s].tolist()))
-        x = grid.wrap(P[-1:])[0]
-        c_new = ctrl.cell(x)
-        pair = c * M + j
-        if c_new < 0 or not _in_box(grid, solution.boxes.lo[pair], solution.boxes.hi[pair], c_new):
+            for q in np.flatnonzero(~sat(stay, P)):
+                violations.append((times[-1] + (q + 1) * h_tau, P[q].tolist()))
+        x, region, c_new = tr.step(P[-1].copy(), region)
+        if not tr.is_successor(c, j, c_new):
             consistent = False
         for i, tp in enumerate(task.targets):
             now = bool(sat(tp, x)[0])
@@ -128,6 +178,7 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         states.append(x.copy())
         times.append((k + 1) * p.tau)
         cells.append(c_new)
+        regions.append(region)
         c, m = c_new, m_next
         mems.append(m)
     else:
@@ -152,9 +203,11 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         resp[f"{a} -> F {b}"] = {"requests_served": len(waits),
                                  "max_wait_steps": max(waits) if waits else 0,
                                  "pending_at_end": start is not None}
-    return Trajectory(np.array(times), S,
-                      np.array(inputs).reshape(-1, p.system.m), np.array(cells), np.array(mems),
-                      reached, ok, violations, consistent, reason, visits, visit_order, resp)
+    traj = Trajectory(np.array(times), S, np.array(inputs).reshape(-1, p.system.m),
+                      np.array(cells), np.array(mems), reached, ok, violations, consistent,
+                      reason, visits, visit_order, resp)
+    traj.region = np.array(regions)
+    return traj
 
 
 def write_csv(path, traj: Trajectory, state_names, input_names, extra=None):
@@ -172,91 +225,3 @@ def write_csv(path, traj: Trajectory, state_names, input_names, extra=None):
             if extra:
                 row += [extra[c][k] for c in extra]
             w.writerow(row)
-
-
-def simulate_dynamic(solution, x0=None, max_steps=None) -> Trajectory:
-    """Closed loop of the real dynamics under a dynamic-abstraction controller.
-
-    The region is tracked by the choosing rule (stay while the state is in the
-    region's ω-contraction, else move to the next region); the abstract state
-    is the lattice cell of the state in the current region. ``memory`` of the
-    trajectory holds the controller memory, ``region`` (an attribute set here)
-    the region at each sample.
-    """
-    p = solution.problem
-    ctrl = solution.controller
-    dm = solution.dm
-    task = p.task
-    x = np.asarray(p.initial if x0 is None else x0, dtype=float).copy()
-    max_steps = p.max_steps if max_steps is None else max_steps
-    checks = p.sim_check_points
-    sub = max(1, p.sim_substeps // checks)
-    h_tau = p.tau / checks
-    stay = task.stay
-    tnames = [str(t) for t in task.targets]
-    M = len(solution.inputs)
-
-    def sat(pred, X):
-        X = np.atleast_2d(X)
-        if dm.heading_dim is not None:  # the sets live in the state space's own range
-            X = X.copy()
-            h = dm.heading_dim
-            lo = p.state_lower[h]
-            X[:, h] = lo + np.mod(X[:, h] - lo, dm.period)
-        return np.asarray(holds_at(pred, _points_in(p.sets, X)))
-
-    region = 0
-    s = dm.locate(x, region)
-    m = ctrl.initial_memory(s) if s >= 0 else -1
-    states, inputs, cells, mems, times, regions = [x.copy()], [], [s], [m], [0.0], [region]
-    violations, visit_order = [], []
-    visits = {t: 0 for t in tnames}
-    inside = [bool(sat(t, x)[0]) for t in task.targets]
-    consistent, reached, reason = True, False, ""
-    for k in range(max_steps):
-        if task.goal is not None and bool(sat(task.goal, x)[0]):
-            reached = True
-            if task.kind in ("reach", "until"):
-                break
-        if s < 0 or m < 0 or not ctrl.winning[m, s]:
-            reason = "the state left the winning domain"
-            break
-        j, m_next = ctrl.step(s, m)
-        if j < 0:
-            reason = "no input at the current state"
-            break
-        u = solution.inputs[j]
-        P = solution.kernels.trace(x, u, p.tau, sub, checks)
-        if stay is not None:
-            for q in np.flatnonzero(~sat(stay, P)):
-                violations.append((times[-1] + (q + 1) * h_tau, P[q].tolist()))
-        x = P[-1].copy()
-        region = dm.track(x, region)
-        s_new = dm.locate(x, region)
-        pair = s * M + j
-        if s_new < 0 or s_new not in dm.model.succ[dm.model.succ_off[pair]:
-                                                   dm.model.succ_off[pair + 1]]:
-            consistent = False
-        for i, tp in enumerate(task.targets):
-            now = bool(sat(tp, x)[0])
-            if now and not inside[i]:
-                visits[tnames[i]] += 1
-                visit_order.append(tnames[i])
-            inside[i] = now
-        inputs.append(u.copy())
-        states.append(x.copy())
-        times.append((k + 1) * p.tau)
-        cells.append(s_new)
-        regions.append(region)
-        s, m = s_new, m_next
-        mems.append(m)
-    if task.goal is not None and not reached and not reason:
-        reason = f"goal not reached within {max_steps} steps"
-    if not consistent and not reason:
-        reason = "a sample left the abstract successors of (state, input)"
-    ok = not violations and not reason
-    traj = Trajectory(np.array(times), np.array(states),
-                      np.array(inputs).reshape(-1, p.system.m), np.array(cells), np.array(mems),
-                      reached, ok, violations, consistent, reason, visits, visit_order)
-    traj.region = np.array(regions)
-    return traj
