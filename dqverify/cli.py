@@ -39,12 +39,55 @@ def _parser():
     v.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     v.add_argument("--plot", action="store_true",
                    help="write DIR/plot.png: sets, regions coloured by μ, guide path, trajectory")
+    c = sub.add_parser("conditions", help="δ-GAS certificate and Theorems 1-2 of a spec, "
+                                          "without building the abstraction")
+    c.add_argument("spec", help="path to a spec file (TOML)")
+    c.add_argument("--json", action="store_true", help="print the result as JSON")
+    c.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     e = sub.add_parser("export", help="export the closed loop or the abstraction as GraphML/DOT")
     e.add_argument("spec", help="path to a spec file (TOML)")
     e.add_argument("--graph", help="closed loop from the initial state (.graphml, .dot, .gv)")
     e.add_argument("--abstraction", help="the whole abstraction (small ones only)")
     e.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     return p
+
+
+def _conditions(args) -> int:
+    from .conditions import check_conditions_of
+    from .spec import load_spec
+
+    problem = load_spec(args.spec)
+    regions = None
+    if problem.kind == "dynamic":
+        from .pipeline import guide_path
+        from . import plugins
+        ch = plugins.load("dqverify.choosers", problem.dynamic["chooser"]).from_spec(problem)
+        regs = ch.choose(guide_path(problem), [problem.sets[n] for n in problem.exclude])
+        regions = [(r.mu, r.eta) for r in regs]
+    res = check_conditions_of(problem, regions)
+    if args.json:
+        print(json.dumps(res, indent=2))
+        return EXIT_HOLDS if res["bisimulation_certified"] else EXIT_VIOLATED
+    cert = res["certificate"]
+    print(f"{problem.name}: δ-GAS certificate V = (x1-x2)' P (x1-x2)")
+    if cert["kappa"] > 0:
+        print(f"  P = {cert['P']}, κ = {cert['kappa']:.6g}, sqrt(λmax/λmin) = {cert['gain']:.6g}")
+    print(f"  proven: {cert['proven']} ({cert['reason']}; {cert['boxes_checked']} boxes)")
+    if cert["counterexample"]:
+        print(f"  counterexample: {cert['counterexample']}")
+    t1, t2 = res.get("theorem1"), res.get("theorem2")
+    if t1:
+        print(f"  Theorem 1 (eq. 12), ε = {res['epsilon']}: β(ε,τ) = {t1['beta']:.6g}, "
+              f"smallest margin {t1['margin_min']:.3g} over {t1['regions']} region(s): "
+              + ("holds" if t1["holds"] else f"FAILS (regions {t1['failing_regions'][:10]})"))
+    if t2:
+        me = t2["max_expansions"]
+        print("  Theorem 2 (eq. 18): " + ("fails for the initial region" if me == -1 else
+                                          "any number of net expansions" if me is None else
+                                          f"at most {me} net expansions (Ω_out)"))
+    print("  bisimulation semantics: " + ("certified" if res["bisimulation_certified"]
+                                           else "NOT certified"))
+    return EXIT_HOLDS if res["bisimulation_certified"] else EXIT_VIOLATED
 
 
 def _export(args) -> int:
@@ -105,12 +148,26 @@ def _verify(args) -> int:
         files["regions"] = str(out / "regions.json")
     if traj is not None:
         files["trajectory"] = str(out / "trajectory.csv")
+    if "conditions" in problem.raw:  # an explicit [conditions] table: Theorems 1-2 reported
+        from .conditions import check_conditions_of
+        sol.timings["conditions_s"] = 0.0
+        cond = check_conditions_of(problem, None if not dynamic else
+                                   [(r.mu, r.eta) for r in sol.dm.regions])
+        sol.timings["conditions_s"] = cond["seconds"]
+    else:
+        cond = None
     if args.plot:
         from .plot import plot_solution
         plot_solution(sol, traj, file=out / "plot.png")
         files["plot"] = str(out / "plot.png")
     sol.timings["wall_s"] = time.perf_counter() - t0
     rep = build_report(sol, traj, files)
+    if cond is not None:
+        rep["certificate"] = cond["certificate"]
+        for k in ("theorem1", "theorem2"):
+            if k in cond:
+                rep[k] = cond[k]
+        rep["bisimulation_certified"] = cond["bisimulation_certified"]
     (out / "report.json").write_text(json.dumps(rep, indent=2) + "\n")
     if args.json:
         print(json.dumps(rep, indent=2))
@@ -145,6 +202,8 @@ def main(argv=None) -> int:
             return _verify(args)
         if args.command == "export":
             return _export(args)
+        if args.command == "conditions":
+            return _conditions(args)
     except (DQVerifyError, _BadUsage) as e:
         print(f"dqverify: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

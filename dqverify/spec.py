@@ -29,7 +29,7 @@ _IDENT = re.compile(r"^[A-Za-z_][A-Za-z_0-9]*$")
 _RESERVED = {"X", "F", "G", "U", "R", "true", "false", "pi", "e", "tau"}
 
 _TOP_KEYS = {"name", "description", "system", "sampling", "state_space", "input_space",
-             "growth_bound", "sets", "specification", "abstraction", "simulation"}
+             "growth_bound", "sets", "specification", "abstraction", "simulation", "conditions"}
 
 
 @dataclass
@@ -60,6 +60,7 @@ class Problem:
     initial: np.ndarray | None = None
     kind: str = "uniform"
     dynamic: dict | None = None
+    conditions: dict | None = None
     max_steps: int = 1000
     sim_substeps: int = 10
     sim_check_points: int = 10
@@ -231,6 +232,32 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
             v.fail(gp + "visit", f"expected a list of set names from {sorted(sets)}, got {vis!r}")
         guide["visit"] = list(vis)
     out["guide"] = guide
+    return out
+
+
+def _parse_conditions(v, data, n, seta, dyn):
+    """The [conditions] table (Theorems 1-2), defaulting to [abstraction.dynamic]'s values."""
+    if "conditions" not in data:
+        if dyn is None:
+            return None
+        return {"epsilon": dyn["epsilon"], "Lambda": dyn["Lambda"], "mu0": dyn["mu0"],
+                "eta0": dyn["eta0"], "omega_in": dyn["omega_in"], "omega_out": dyn["omega_out"]}
+    c = v.table(data, "conditions")
+    pre = "conditions."
+    v.keys(c, pre, {"epsilon", "Lambda", "mu0", "eta0", "omega_in", "omega_out"},
+           ("epsilon", "eta0"))
+    out = {"epsilon": v.number(c, "epsilon", pre + "epsilon", positive=True),
+           "Lambda": (v.vector(c, "Lambda", pre + "Lambda", n, positive=True) if "Lambda" in c
+                      else (dyn["Lambda"] if dyn else seta.copy())),
+           "mu0": v.number(c, "mu0", pre + "mu0", positive=True, default=1.0),
+           "eta0": v.number(c, "eta0", pre + "eta0", positive=True),
+           "omega_in": v.number(c, "omega_in", pre + "omega_in", positive=True, default=1.0),
+           "omega_out": v.number(c, "omega_out", pre + "omega_out", positive=True,
+                                 default=1.0)}
+    if not 0 < out["omega_in"] <= 1:
+        v.fail(pre + "omega_in", f"expected a number in (0, 1], got {out['omega_in']}")
+    if not out["omega_out"] >= 1:
+        v.fail(pre + "omega_out", f"expected a number >= 1, got {out['omega_out']}")
     return out
 
 
@@ -443,7 +470,9 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
     checks = v.number(sim, "check_points", "simulation.check_points", positive=True,
                       integer=True, default=10)
 
+    conditions = _parse_conditions(v, data, n, seta, dyn)
     return Problem(
+        conditions=conditions,
         name=name, file=file, system=system, tau=tau, substeps=substeps,
         state_lower=slo, state_upper=shi, state_eta=seta, periodic=periodic,
         input_lower=ilo, input_upper=ihi, input_eta=ieta,

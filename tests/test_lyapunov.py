@@ -1,0 +1,85 @@
+"""δ-GAS certificates (found with casadi, proven by intervals) and Theorems 1-2."""
+import json
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from dqverify.cli import main
+from dqverify.lyapunov import (Certificate, find_certificate, measure_bound, point_measure,
+                               prove_certificate, theorem1, theorem2)
+from dqverify.system import ControlSystem
+
+SPECS = Path(__file__).resolve().parent.parent / "specs"
+
+
+def _system(expr):
+    x = ca.SX.sym("x", 1)
+    u = ca.SX.sym("u", 1)
+    return ControlSystem(x, u, ca.vertcat(expr(x[0], u[0])), ("x",), ("u",))
+
+
+@given(st.integers(2, 3), st.integers(0, 2 ** 31))
+@settings(max_examples=60)
+def test_measure_bound_is_an_upper_bound(n, seed):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n))
+    P = A @ A.T + 0.1 * np.eye(n)
+    Jc = rng.normal(size=(n, n))
+    dJ = rng.random((n, n)) * rng.choice([0.0, 0.5], size=(n, n))
+    bound = measure_bound(P, Jc - dJ, Jc + dJ)
+    for _ in range(40):
+        J = Jc + (2 * rng.random((n, n)) - 1) * dJ
+        assert point_measure(P, J) <= bound
+
+
+def test_dcdc_certified_and_theorems(capsys):
+    assert main(["conditions", str(SPECS / "dcdc_safety.toml"), "--json", "-q"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    cert = res["certificate"]
+    assert cert["proven"] and cert["kappa"] > 0 and cert["counterexample"] is None
+    assert res["theorem1"]["holds"] and res["theorem1"]["margin_min"] > 0
+    assert res["theorem2"]["max_expansions"] >= 1
+    assert res["bisimulation_certified"]
+
+
+def test_vehicle_refused(capsys):
+    assert main(["conditions", str(SPECS / "vehicle_patrol.toml"), "-q"]) == 1
+    out = capsys.readouterr().out
+    assert "NOT certified" in out and "proven: False" in out
+
+
+def test_counterexample_instead_of_a_false_proof():
+    s = _system(lambda x, u: -x + x ** 3 + u)  # contracting near 0 only
+    cert = prove_certificate(s, Certificate(np.eye(1), 0.5), [-1.0], [1.0], [[0.0]])
+    assert not cert.proven and cert.counterexample is not None
+    x = cert.counterexample["x"][0]
+    assert -1 <= x <= 1 and -1 + 3 * x * x > -0.5  # really violates J <= -kappa
+    found = find_certificate(s, [-1.0], [1.0], [[0.0]])
+    assert found.kappa < 0  # the search reports the best (negative) rate, not a certificate
+
+
+def test_linear_contraction_proven_exactly():
+    s = _system(lambda x, u: -2 * x + u)
+    cert = find_certificate(s, [-1.0], [1.0], [[-1.0], [1.0]], tau=0.1)
+    cert = prove_certificate(s, cert, [-1.0], [1.0], [[-1.0], [1.0]])
+    assert cert.proven and 1.99 < cert.kappa <= 2.0
+    assert cert.beta(1.0, 0.1) == pytest.approx(np.exp(-cert.kappa * 0.1))
+    t1 = theorem1(cert, 0.5, 0.1, [0.01], [(1.0, 0.1), (3.0, 0.1)])
+    assert t1["holds"] and t1["regions"] == 2
+    t1b = theorem1(cert, 0.5, 0.1, [0.01], [(1000.0, 0.1)])
+    assert not t1b["holds"] and t1b["failing_regions"] == [0]
+    t2 = theorem2(cert, 0.5, 0.1, [0.01], 1.0, 0.1, 0.5, 2.0)
+    base = 0.01 * 0.1 + 0.01 * 0.5
+    assert base * 2 ** t2["max_expansions"] <= 0.5 - cert.beta(0.5, 0.1) < base * 2 ** (
+        t2["max_expansions"] + 1)
+
+
+def test_bad_conditions_table(tmp_path, capsys):
+    text = (SPECS / "dcdc_safety.toml").read_text().replace("eta0 = 0.001", "eta = 0.001")
+    spec = tmp_path / "d.toml"
+    spec.write_text(text)
+    assert main(["conditions", str(spec), "-q"]) == 2
+    assert "[conditions." in capsys.readouterr().err
