@@ -194,7 +194,7 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
     strides = grid.strides
     upper = grid.last
 
-    gb_state = np.zeros(n, bool) if growth.kind == "auto" else np.array(
+    gb_state = np.zeros(n, bool) if growth.kind in ("auto", "zero") else np.array(
         growth.depends_on_state or [True] * n, bool)
     inv = set(system.translation_invariant_dims()) if use_invariance else set()
     inv = {k for k in inv if not gb_state[k]}
@@ -204,8 +204,10 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
             raise AssertionError
         return kernels.radius(r0, X, U, tau, substeps)
 
-    rad_cellwise = growth.kind != "auto" and bool(gb_state.any())
-    if growth.kind == "auto":
+    rad_cellwise = growth.kind not in ("auto", "zero") and bool(gb_state.any())
+    if growth.kind == "zero":  # deterministic: the cell of the post (bisimulation semantics)
+        rad_const = np.zeros((1, M, n))
+    elif growth.kind == "auto":
         rad_const = np.ascontiguousarray(np.asarray(auto_table, dtype=np.float64)[None])
     elif not rad_cellwise:
         X1 = np.repeat(grid.centres([0]), M, axis=0)

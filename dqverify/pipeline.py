@@ -43,6 +43,8 @@ class Solution:
     timings: dict = field(default_factory=dict)
     certificate: dict = field(default_factory=dict)
     model_check: dict | None = None
+    semantics: str = "refinement"
+    conditions: dict | None = None
 
     @property
     def initial_cell(self):
@@ -68,6 +70,33 @@ def cell_masks(sets: dict, grid: UniformGrid):
     inner = {k: s.inner(grid) for k, s in sets.items()}
     outer = {k: s.outer(grid) for k, s in sets.items()}
     return inner, outer
+
+
+def _choose_semantics(problem):
+    """("refinement" | "bisimulation", conditions result or None) for the spec's semantics.
+
+    ``bisimulation`` is accepted only with a proven δ-GAS certificate and Theorem 1 holding;
+    otherwise the run stops (InvalidSpec, exit 2) naming the failed condition. ``auto``
+    falls back to the refinement semantics.
+    """
+    from .conditions import check_conditions_of
+    from .errors import InvalidSpec
+    if problem.semantics == "refinement":
+        return "refinement", None
+    cond = check_conditions_of(problem)
+    if cond["bisimulation_certified"]:
+        return "bisimulation", cond
+    if problem.semantics == "auto":
+        log.info("semantics 'auto': the bisimulation conditions fail; using refinement")
+        return "refinement", cond
+    cert = cond["certificate"]
+    if not cert["proven"]:
+        why = f"no proven δ-GAS certificate ({cert['reason']}; best κ = {cert['kappa']:.4g})"
+    else:
+        why = (f"Theorem 1 fails: margin {cond['theorem1']['margin_min']:.4g} "
+               f"(β(ε,τ) = {cond['theorem1']['beta']:.4g}, ε = {cond['epsilon']})")
+    raise InvalidSpec(f"semantics 'bisimulation' refused: {why}", file=problem.file,
+                      key="abstraction.semantics")
 
 
 def _kernels(problem, timings):
@@ -96,8 +125,16 @@ def solve(problem) -> Solution:
 
     kern = _kernels(problem, timings)
 
+    semantics, conditions = _choose_semantics(problem)
     t = time.perf_counter()
-    inner, outer = cell_masks(problem.sets, grid)
+    if semantics == "bisimulation":
+        # states are the cell centres q, related to x when ||x - q|| <= eps: a positive atom
+        # must hold on the ball B(q, eps), a negated one must miss it
+        eps = problem.conditions["epsilon"]
+        inner = {k: s.within(grid, eps) for k, s in problem.sets.items()}
+        outer = {k: s.within(grid, -eps) for k, s in problem.sets.items()}
+    else:
+        inner, outer = cell_masks(problem.sets, grid)
     excluded = np.zeros(grid.size, dtype=bool)
     for name in problem.exclude:
         excluded |= outer[name]
@@ -107,8 +144,11 @@ def solve(problem) -> Solution:
         auto_table = auto_growth_table(problem.system, grid.first, grid.last, inputs,
                                        problem.tau, grid.eta / 2.0 + z)
     growth = GrowthSpec(problem.growth_kind, problem.growth_depends_on_state)
+    margin = None
+    if semantics == "bisimulation":  # Δ₂(q, u) = Q(x(τ, q, u)): one successor per pair
+        growth, margin = GrowthSpec("zero"), np.zeros(grid.n)
     boxes = build_uniform(problem.system, kern, grid, inputs, problem.tau, problem.substeps,
-                          growth, excluded=excluded, auto_table=auto_table)
+                          growth, excluded=excluded, auto_table=auto_table, margin=margin)
     timings["abstraction_s"] = time.perf_counter() - t
     log.info("abstraction: %d transitions in %.3f s", boxes.n_transitions, timings["abstraction_s"])
 
@@ -119,6 +159,7 @@ def solve(problem) -> Solution:
              timings["synthesis_s"])
     timings["total_s"] = time.perf_counter() - t_start
     sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings)
+    sol.semantics, sol.conditions = semantics, conditions
     t = time.perf_counter()
     task = problem.task
     keep = None if task.stay is None else label(task.stay, inner, outer, grid.size)

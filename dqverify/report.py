@@ -27,7 +27,8 @@ def build_report(sol, traj=None, files=None) -> dict:
         "file": p.file,
         "formula": str(p.formula),
         "task": p.task.kind,
-        "semantics": p.semantics,
+        "semantics": getattr(sol, "semantics", "refinement"),
+        "semantics_requested": p.semantics,
         "abstraction": p.kind,
         "growth_bound": p.growth_kind,
         "states": int(sol.boxes.n_cells),
@@ -83,6 +84,9 @@ def build_report(sol, traj=None, files=None) -> dict:
         }
         if traj.responses:
             rep["simulation"]["responses"] = traj.responses
+        if hasattr(traj, "relation_max_distance"):
+            rep["simulation"]["relation_max_distance"] = traj.relation_max_distance
+            rep["simulation"]["epsilon"] = p.conditions["epsilon"]
         if traj.visits:
             rep["visits"] = traj.visits
             rep["simulation"]["visit_order"] = traj.visit_order[:100]

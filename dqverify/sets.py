@@ -88,6 +88,21 @@ class NamedSet:
             return ((b.lo[k] - c[k]) <= x) & (x <= (b.hi[k] + c[k]))
         return self._mask(grid, axis_mask)
 
+    def within(self, grid, margin) -> np.ndarray:
+        """Cells whose centre lies in the set shrunk by ``margin`` per coordinate (grown if
+        negative): for margin ε, the ball of radius ε around the centre lies in the set;
+        for margin −ε, a centre farther than ε from the set is outside this mask."""
+        m = np.broadcast_to(np.asarray(margin, float), (grid.n,))
+
+        def axis_mask(b, k, x):
+            ok = np.ones(len(x), dtype=bool)
+            if np.isfinite(b.lo[k]):
+                ok &= (b.lo[k] + m[k]) <= x
+            if np.isfinite(b.hi[k]):
+                ok &= x <= (b.hi[k] - m[k])
+            return ok
+        return self._mask(grid, axis_mask)
+
     def _mask(self, grid, axis_mask) -> np.ndarray:
         # a box condition is a product of per-axis conditions: evaluate it on the axes
         # (centres first + c*eta, as SCOTS's itox) and take the outer product

@@ -66,7 +66,7 @@ class _GridTracker:
         x = self.grid.wrap(x[None])[0]
         return x, 0, self.sol.controller.cell(x)
 
-    def step(self, x, region):
+    def step(self, x, region, c=None, j=None):
         x = self.grid.wrap(x[None])[0]
         return x, 0, self.sol.controller.cell(x)
 
@@ -79,6 +79,41 @@ class _GridTracker:
         return new >= 0 and _in_box(self.grid, b.lo[pair], b.hi[pair], new)
 
 
+class _BisimTracker(_GridTracker):
+    """Bisimulation semantics: the abstract state q runs by Δ₂(q, u) = Q(x(τ, q, u)) beside
+    the concrete x; the largest ‖x − q‖ is recorded (Theorem 1 keeps it ≤ ε)."""
+
+    def __init__(self, solution):
+        super().__init__(solution)
+        self.max_distance = 0.0
+
+    def _dist(self, x, cell):
+        q = self.grid.centres([cell])[0]
+        d = self.grid.wrap(x[None])[0] - q
+        if any(self.grid.periodic):
+            per = self.grid.periodic_mask
+            d[per] = (d[per] + self.grid.period[per] / 2) % self.grid.period[per] \
+                - self.grid.period[per] / 2
+        return float(np.linalg.norm(d))
+
+    def start(self, x):
+        x, r, c = super().start(x)
+        if c >= 0:
+            self.max_distance = self._dist(x, c)
+        return x, r, c
+
+    def step(self, x, region, c=None, j=None):
+        x = self.grid.wrap(x[None])[0]
+        succ = self.sol.boxes.successors(c, j)
+        q = int(succ[0]) if len(succ) else -1
+        if q >= 0:
+            self.max_distance = max(self.max_distance, self._dist(x, q))
+        return x, 0, q
+
+    def is_successor(self, state, j, new):
+        return new >= 0
+
+
 class _RegionTracker:
     """Abstract state of a dynamic abstraction: region by the choosing rule, then its cell."""
 
@@ -89,7 +124,7 @@ class _RegionTracker:
     def start(self, x):
         return x, 0, self.dm.locate(x, 0)
 
-    def step(self, x, region):
+    def step(self, x, region, c=None, j=None):
         region = self.dm.track(x, region)
         return x, region, self.dm.locate(x, region)
 
@@ -120,8 +155,12 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     p = solution.problem
     ctrl = solution.controller
     task = p.task
-    tr = _RegionTracker(solution) if getattr(solution, "dm", None) is not None \
-        else _GridTracker(solution)
+    if getattr(solution, "dm", None) is not None:
+        tr = _RegionTracker(solution)
+    elif getattr(solution, "semantics", "refinement") == "bisimulation":
+        tr = _BisimTracker(solution)
+    else:
+        tr = _GridTracker(solution)
     x, region, c = tr.start(np.asarray(p.initial if x0 is None else x0, dtype=float).copy())
     max_steps = p.max_steps if max_steps is None else max_steps
     checks = p.sim_check_points
@@ -165,7 +204,7 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         if stay is not None:
             for q in np.flatnonzero(~sat(stay, P)):
                 violations.append((times[-1] + (q + 1) * h_tau, P[q].tolist()))
-        x, region, c_new = tr.step(P[-1].copy(), region)
+        x, region, c_new = tr.step(P[-1].copy(), region, c, j)
         if not tr.is_successor(c, j, c_new):
             consistent = False
         for i, tp in enumerate(task.targets):
@@ -207,6 +246,12 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
                       np.array(cells), np.array(mems), reached, ok, violations, consistent,
                       reason, visits, visit_order, resp)
     traj.region = np.array(regions)
+    if isinstance(tr, _BisimTracker):
+        traj.relation_max_distance = tr.max_distance
+        eps = solution.problem.conditions["epsilon"]
+        if tr.max_distance > eps and not traj.reason:
+            traj.reason = f"the real state left the ε-relation ({tr.max_distance:.4g} > {eps})"
+            traj.ok = False
     return traj
 
 

@@ -451,9 +451,9 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
         v.fail("abstraction.kind", f"expected 'uniform' or 'dynamic', got {akind!r}")
     dyn = _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic) if akind == "dynamic" else None
     semantics = ab.get("semantics", "refinement")
-    if semantics not in ("refinement",):
-        v.fail("abstraction.semantics", f"expected 'refinement' (the bisimulation semantics comes "
-                                        f"with the dynamic abstraction), got {semantics!r}")
+    if semantics not in ("refinement", "bisimulation", "auto"):
+        v.fail("abstraction.semantics", f"expected 'refinement', 'bisimulation' or 'auto', "
+                                        f"got {semantics!r}")
     exclude = ab.get("exclude", [])
     if not isinstance(exclude, list) or any(not isinstance(e, str) or e not in sets
                                             for e in exclude):
@@ -471,6 +471,13 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
                       integer=True, default=10)
 
     conditions = _parse_conditions(v, data, n, seta, dyn)
+    if semantics in ("bisimulation", "auto"):
+        if conditions is None:
+            v.fail("abstraction.semantics", f"{semantics!r} needs a [conditions] table "
+                                            "(epsilon, eta0, ...) for Theorems 1-2")
+        if akind == "dynamic":
+            v.fail("abstraction.semantics", f"{semantics!r} is available for uniform "
+                                            "abstractions only (so far)")
     return Problem(
         conditions=conditions,
         name=name, file=file, system=system, tau=tau, substeps=substeps,

@@ -83,3 +83,32 @@ def test_bad_conditions_table(tmp_path, capsys):
     spec.write_text(text)
     assert main(["conditions", str(spec), "-q"]) == 2
     assert "[conditions." in capsys.readouterr().err
+
+
+def test_dcdc_bisimulation_end_to_end(tmp_path):
+    out = tmp_path / "o"
+    assert main(["verify", str(SPECS / "dcdc_safety_bisim.toml"), "--out", str(out), "-q"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["semantics"] == "bisimulation" and rep["certificate"]["proven"]
+    assert rep["theorem1"]["holds"] and rep["model_check"]["holds"]
+    # deterministic abstraction: at most one successor per enabled pair
+    assert rep["transitions"] <= rep["enabled_pairs"]
+    sim = rep["simulation"]
+    assert sim["ok"] and sim["relation_max_distance"] <= sim["epsilon"]
+
+
+def test_bisimulation_refused_for_the_vehicle(tmp_path, capsys):
+    text = (SPECS / "vehicle_reach_avoid.toml").read_text().replace(
+        'semantics = "refinement"', 'semantics = "bisimulation"') + (
+        "\n[conditions]\nepsilon = 0.5\neta0 = 0.1\n")
+    spec = tmp_path / "v.toml"
+    spec.write_text(text)
+    assert main(["verify", str(spec), "--out", str(tmp_path / "o"), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "[abstraction.semantics]" in err and "no proven δ-GAS certificate" in err
+    auto = text.replace('semantics = "bisimulation"', 'semantics = "auto"')
+    spec.write_text(auto)
+    assert main(["verify", str(spec), "--out", str(tmp_path / "o2"), "-q"]) == 0
+    rep = json.loads((tmp_path / "o2" / "report.json").read_text())
+    assert rep["semantics"] == "refinement" and rep["semantics_requested"] == "auto"
+    assert rep["bisimulation_certified"] is False
