@@ -95,6 +95,13 @@ def point_measure(P, J) -> float:
     return float(np.linalg.eigvalsh((A + A.T) / 2).max())
 
 
+def batch_measure(P, Js) -> np.ndarray:
+    """μ_P(J) for a stack of matrices Js (K×n×n)."""
+    T, Ti = _sqrtm(P)
+    A = T @ Js @ Ti
+    return np.linalg.eigvalsh((A + np.swapaxes(A, 1, 2)) / 2)[:, -1]
+
+
 def measure_bound(P, Jlo, Jhi) -> float:
     """An upper bound of μ_P(J) over the interval matrix [Jlo, Jhi], with a rounding margin."""
     T, Ti = _sqrtm(P)
@@ -147,7 +154,7 @@ def find_certificate(system, lo, hi, U, *, samples_per_dim=5, refine=True, tau=N
             pass
 
     def kappa_of(P):
-        return -max(point_measure(P, J) for J in Js)
+        return -float(batch_measure(P, Js).max())
 
     if refine and n <= 6:
         P0 = max(cands, key=kappa_of)
@@ -174,8 +181,8 @@ def _refine(P0, k0, Js, max_samples=60):
     """ipopt: maximize κ s.t. −(JᵀP + PJ + 2κP) = R Rᵀ at the sampled Jacobians, tr P = 1."""
     n = len(P0)
     if len(Js) > max_samples:  # keep the most binding samples
-        order = np.argsort([-point_measure(P0, J) for J in Js])
-        Js = Js[order[-max_samples:]]
+        order = np.argsort(-batch_measure(P0, Js))  # the largest measures first
+        Js = Js[order[:max_samples]]
     tril = [(i, j) for i in range(n) for j in range(i + 1)]
     Lc = np.linalg.cholesky(P0 + 1e-12 * np.eye(n))
     x0, g, lbg, ubg = [], [], [], []

@@ -112,3 +112,40 @@ def test_bisimulation_refused_for_the_vehicle(tmp_path, capsys):
     rep = json.loads((tmp_path / "o2" / "report.json").read_text())
     assert rep["semantics"] == "refinement" and rep["semantics_requested"] == "auto"
     assert rep["bisimulation_certified"] is False
+
+
+@pytest.fixture(scope="module")
+def contracting():
+    from dqverify.pipeline import solve
+    from dqverify.spec import load_spec
+    return solve(load_spec(SPECS / "contracting_reach_bisim.toml"))
+
+
+@given(st.data())
+@settings(max_examples=60, deadline=None)
+def test_successors_stay_epsilon_related(contracting, data):
+    """Theorem 1 on samples: ||x - q|| <= eps and the same input keep x' and q' eps-related."""
+    sol = contracting
+    eps = sol.problem.conditions["epsilon"]
+    g = sol.grid
+    i = data.draw(st.integers(0, g.size - 1))
+    q = g.centres([i])[0]
+    d = np.array([data.draw(st.floats(-1, 1)) for _ in range(2)])
+    x = q + d / max(1.0, np.linalg.norm(d)) * eps * data.draw(st.floats(0, 1))
+    if np.any(x < sol.problem.state_lower) or np.any(x > sol.problem.state_upper):
+        return
+    j = data.draw(st.integers(0, len(sol.inputs) - 1))
+    succ = sol.boxes.successors(i, j)
+    if not len(succ):
+        return  # the post of q leaves the grid: no transition
+    q2 = g.centres([int(succ[0])])[0]
+    x2 = sol.kernels.post(x[None], sol.inputs[j][None], sol.problem.tau, 100)[0]
+    assert np.linalg.norm(x2 - q2) <= eps
+
+
+def test_contracting_reach_end_to_end(contracting):
+    from dqverify.simulate import simulate
+    sol = contracting
+    assert sol.semantics == "bisimulation" and sol.certified and sol.realizable
+    traj = simulate(sol)
+    assert traj.ok and traj.reached and traj.relation_max_distance <= 0.2
