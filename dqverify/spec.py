@@ -470,6 +470,9 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
     checks = v.number(sim, "check_points", "simulation.check_points", positive=True,
                       integer=True, default=10)
 
+    if akind == "dynamic" and task.responses:
+        v.fail("specification.formula", "response conjuncts G (a -> F b) are not available with "
+                                        "the dynamic abstraction yet (use kind = \"uniform\")")
     conditions = _parse_conditions(v, data, n, seta, dyn)
     if semantics in ("bisimulation", "auto"):
         if conditions is None:

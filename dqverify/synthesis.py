@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from .errors import UnsupportedFormula
 from .succ import model_arrays, pair_count, pair_succ
 
 __all__ = ["PredIndex", "predecessor_index", "reach", "safety", "reach_allowed", "pairs_inside",
@@ -88,8 +89,8 @@ def _explicit(model, monitor=None):
     from .explicit import ExplicitModel
     if isinstance(model, ExplicitModel):
         if monitor is not None:
-            raise NotImplementedError("games with a monitor (response formulas) are not "
-                                      "available on explicit (dynamic) models yet")
+            raise UnsupportedFormula("response formulas G (a -> F b) are not available with "
+                                     "the dynamic abstraction yet")
         return True
     return False
 
