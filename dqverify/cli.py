@@ -91,15 +91,16 @@ def _conditions(args) -> int:
 
 
 def _export(args) -> int:
-    from .export import abstraction_graph, closed_loop_graph, write_graph
-    from .pipeline import solve
+    from .export import abstraction_graph_of, closed_loop_graph, write_graph
+    from .pipeline import solve, solve_dynamic
     from .spec import load_spec
 
     if not args.graph and not args.abstraction:
         raise _BadUsage("export needs --graph FILE and/or --abstraction FILE")
-    sol = solve(load_spec(args.spec))
+    problem = load_spec(args.spec)
+    sol = solve_dynamic(problem) if problem.kind == "dynamic" else solve(problem)
     if args.abstraction:
-        G = abstraction_graph(sol.boxes)
+        G = abstraction_graph_of(sol)
         write_graph(G, args.abstraction)
         print(f"abstraction: {G.number_of_nodes()} nodes, {G.number_of_edges()} edges -> "
               f"{args.abstraction}")
@@ -148,14 +149,13 @@ def _verify(args) -> int:
         files["regions"] = str(out / "regions.json")
     if traj is not None:
         files["trajectory"] = str(out / "trajectory.csv")
-    if "conditions" in problem.raw:  # an explicit [conditions] table: Theorems 1-2 reported
+    cond = getattr(sol, "conditions", None)  # computed already when the semantics needed it
+    if cond is None and "conditions" in problem.raw:  # explicit [conditions]: Theorems 1-2
         from .conditions import check_conditions_of
-        sol.timings["conditions_s"] = 0.0
         cond = check_conditions_of(problem, None if not dynamic else
                                    [(r.mu, r.eta) for r in sol.dm.regions])
+    if cond is not None:
         sol.timings["conditions_s"] = cond["seconds"]
-    else:
-        cond = None
     if args.plot:
         from .plot import plot_solution
         plot_solution(sol, traj, file=out / "plot.png")

@@ -22,20 +22,21 @@ __all__ = ["abstraction_graph", "closed_loop_graph", "write_graph", "ABSTRACTION
 ABSTRACTION_EDGE_LIMIT = 200_000
 
 
-def abstraction_graph(boxes, limit=ABSTRACTION_EDGE_LIMIT) -> nx.MultiDiGraph:
-    """The abstraction as a MultiDiGraph: node = cell id, one edge per (input, successor)."""
+def abstraction_graph(boxes, limit=ABSTRACTION_EDGE_LIMIT, centres=None) -> nx.MultiDiGraph:
+    """The abstraction as a MultiDiGraph: node = state id, one edge per (input, successor).
+
+    ``centres`` (N×n) gives the states' points (default: the grid's cell centres)."""
     if boxes.n_transitions > limit:
         raise DQVerifyError(f"the abstraction has {boxes.n_transitions} transitions; exporting more "
                             f"than {limit} as a networkx graph is refused (export the closed loop "
                             "instead)")
     G = nx.MultiDiGraph()
-    g = boxes.grid
-    X = g.centres()
-    for i in range(g.size):
+    X = boxes.grid.centres() if centres is None else centres
+    for i in range(boxes.n_cells):
         G.add_node(i, **{f"x{k}": float(v) for k, v in enumerate(X[i])},
                    excluded=bool(boxes.excluded[i]))
     M = boxes.n_inputs
-    for p in np.flatnonzero(boxes.lo[:, 0] >= 0):
+    for p in np.flatnonzero(boxes.enabled().ravel()):
         i, j = divmod(int(p), M)
         for c in boxes.successors(i, j).tolist():
             G.add_edge(i, c, input=j)
@@ -48,12 +49,17 @@ def closed_loop_graph(solution) -> nx.DiGraph:
     if solution.initial_cell is None or not solution.realizable:
         raise DQVerifyError("the closed loop needs an initial state inside the winning domain")
     task = p.task
-    from .formula import label
-    goal = None
-    if task.kind in ("reach", "until", "reach_safe"):
-        goal = label(task.goal, solution.inner, solution.outer, solution.grid.size)
-    cl = closed_loop(solution.controller, solution.boxes, [solution.initial_cell], goal=goal)
-    return to_networkx(cl, solution.controller)
+    from .formula import Not, label
+    N = solution.boxes.n_cells
+
+    def lab(pred):
+        return label(pred, solution.inner, solution.outer, N)
+    goal = lab(task.goal) if task.kind in ("reach", "until", "reach_safe") else None
+    resp = [(~lab(Not(a)), lab(b)) for a, b in task.responses]
+    cl = closed_loop(solution.controller, solution.boxes, [solution.initial_cell], goal=goal,
+                     responses=resp)
+    dm = getattr(solution, "dm", None)
+    return to_networkx(cl, solution.grid.centres() if dm is None else dm.centres)
 
 
 def _dot(G, path):
@@ -68,6 +74,12 @@ def _dot(G, path):
         lines.append(f"  n{a} -> n{b}{attrs(d)};")
     lines.append("}")
     Path(path).write_text("\n".join(lines) + "\n")
+
+
+def abstraction_graph_of(solution):
+    """The abstraction of a (uniform or dynamic) solution as a networkx graph."""
+    dm = getattr(solution, "dm", None)
+    return abstraction_graph(solution.boxes, centres=None if dm is None else dm.centres)
 
 
 def write_graph(G, path) -> None:

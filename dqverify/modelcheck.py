@@ -304,16 +304,16 @@ def closed_loop(controller, boxes, initial_cells, goal=None, responses=None,
     return ClosedLoop(nodes, off, tgt, dead, init_local, N, K, c.choice)
 
 
-def to_networkx(cl: ClosedLoop, controller=None) -> nx.DiGraph:
+def to_networkx(cl: ClosedLoop, centres=None) -> nx.DiGraph:
     """The closed loop as a networkx DiGraph (node = global id; attributes cell,
-    memory, visited, input index and, with a controller, the cell centre)."""
+    memory, visited, input index and, with ``centres`` (N×n), the state's point)."""
     G = nx.DiGraph()
     for a, v in enumerate(cl.nodes.tolist()):
         attrs = {"cell": int(cl.cells[a]), "memory": int(cl.memory[a]),
                  "visited": int(cl.flag[a]), "input": int(cl.input[a]),
                  "dead": bool(cl.dead[a])}
-        if controller is not None:
-            x = controller.grid.centres([cl.cells[a]])[0]
+        if centres is not None:
+            x = centres[cl.cells[a]]
             for k, val in enumerate(x.tolist()):
                 attrs[f"x{k}"] = val
         G.add_node(v, **attrs)
@@ -394,7 +394,7 @@ def _describe(cl, controller, path):
         cell = int(cl.cells[a])
         j = int(cl.input[a])
         out.append({"cell": cell, "memory": int(cl.memory[a]),
-                    "centre": g.centres([cell])[0].tolist(),
+                    "centre": None if g is None else g.centres([cell])[0].tolist(),
                     "input": None if j < 0 or cl.dead[a] else controller.inputs[j].tolist()})
     return out
 

@@ -246,3 +246,14 @@ def test_unknown_chooser_lists_installed(tmp_path, capsys):
     assert main(["verify", str(spec), "-q"]) == 2
     err = capsys.readouterr().err
     assert "[abstraction.dynamic.chooser]" in err and "event" in err and "remark1" in err
+
+
+def test_export_dynamic_closed_loop(tmp_path):
+    import networkx as nx
+    f = tmp_path / "cl.graphml"
+    assert main(["export", str(SPECS / "integrator_patrol_zoom.toml"), "--graph", str(f),
+                 "-q"]) == 0
+    G = nx.read_graphml(f)
+    assert G.number_of_nodes() > 100
+    x = [d["x0"] for _, d in G.nodes(data=True)]
+    assert min(x) >= -1 and max(x) <= 21  # the states' points, from the region lattices
