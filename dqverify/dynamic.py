@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .explicit import ExplicitModel
+from .explicit import ExplicitModel, reduce_inputs
 from .grid import UniformGrid
 
 __all__ = ["DynamicModel", "region_lattice", "build_dynamic"]
@@ -302,9 +302,12 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     succ = np.empty(T, np.int32)
     _dyn_pairs(*args, False, succ_off, succ)
     model = ExplicitModel(S, np.asarray(inputs, float), succ_off, succ, excluded)
+    pairs_before = int((np.diff(succ_off) > 0).sum())
+    model = reduce_inputs(model)  # U₂: one input per distinct successor set
     dm = DynamicModel(regions, lat, offsets, nxt, omega, heading_dim, float(period), model,
                       centres, state_region, prev_region=prv)
     dm.timings["abstraction_s"] = time.perf_counter() - t0
+    dm.pairs_before_u2 = pairs_before
     log.info("dynamic abstraction: %d regions, %d states, %d transitions (%.3f s)", L, S, T,
              dm.timings["abstraction_s"])
     return dm

@@ -158,3 +158,49 @@ def ex_safety(succ_off, pred_off, pred, M, safe, sure):
         if good[p] and not alive[p // M]:
             good[p] = False
     return alive, good
+
+
+@njit(cache=True)
+def _dedup_kernel(succ_off, succ, M):
+    """keep[p]: pair p is enabled and no earlier input of its state has the same successors."""
+    P = len(succ_off) - 1
+    keep = np.zeros(P, dtype=np.bool_)
+    N = P // M
+    for i in range(N):
+        for j in range(M):
+            p = i * M + j
+            a, b = succ_off[p], succ_off[p + 1]
+            if b == a:
+                continue
+            dup = False
+            for j2 in range(j):
+                p2 = i * M + j2
+                if not keep[p2]:
+                    continue
+                a2, b2 = succ_off[p2], succ_off[p2 + 1]
+                if b2 - a2 != b - a:
+                    continue
+                same = True
+                for t in range(b - a):  # rows are filled in the same box order
+                    if succ[a + t] != succ[a2 + t]:
+                        same = False
+                        break
+                if same:
+                    dup = True
+                    break
+            keep[p] = not dup
+    return keep
+
+
+def reduce_inputs(model: ExplicitModel) -> ExplicitModel:
+    """U₂ of Section IV-C: per state, one input for each distinct successor set.
+
+    Inputs with the same successors are interchangeable in every game, so the winning sets
+    are unchanged; transitions and pairs shrink.
+    """
+    keep = _dedup_kernel(model.succ_off, model.succ, model.n_inputs)
+    deg = np.diff(model.succ_off) * keep
+    off = np.concatenate([[0], np.cumsum(deg)]).astype(np.int64)
+    mask = np.repeat(keep, np.diff(model.succ_off))
+    return ExplicitModel(model.n_cells, model.inputs, off, model.succ[mask].copy(),
+                         model.excluded, model.grid, dict(model.timings))

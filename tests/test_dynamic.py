@@ -257,3 +257,18 @@ def test_export_dynamic_closed_loop(tmp_path):
     assert G.number_of_nodes() > 100
     x = [d["x0"] for _, d in G.nodes(data=True)]
     assert min(x) >= -1 and max(x) <= 21  # the states' points, from the region lattices
+
+
+@given(st.data())
+@settings(max_examples=40, deadline=None)
+def test_input_reduction_keeps_winning_sets(data):
+    from dqverify.explicit import reduce_inputs
+    tb, masks = data.draw(small_games(max_inputs=3))
+    text = data.draw(st.sampled_from(["G a", "a U t1", "G a & G F t1 & G F t2", "F G a"]))
+    task = classify(parse_formula(text, list(masks)))
+    ex = _to_explicit(tb)
+    red = reduce_inputs(ex)
+    assert red.n_transitions <= ex.n_transitions
+    a = synthesize(task, ex, masks, masks)
+    b = synthesize(task, red, masks, masks)
+    assert np.array_equal(a.domain, b.domain)
