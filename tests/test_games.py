@@ -9,6 +9,7 @@
 import itertools
 
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from dqverify.abstraction import TransitionBoxes
@@ -212,3 +213,11 @@ def test_counterexample_is_a_lasso():
     assert [s["cell"] for s in cx["cycle"]][0] == [s["cell"] for s in cx["cycle"]][-1]
     assert {s["cell"] for s in cx["cycle"]} <= {0, 1}
     assert cx["prefix"][0]["cell"] == 0
+
+
+@pytest.mark.slow
+@given(game(max_cells=6, max_inputs=3), st.sampled_from(FORMULAS))
+@settings(max_examples=1500, deadline=None)
+def test_exhaustive_synthesis_and_model_checking(data, text):
+    """The slow marker's run: many more random games than the default suite."""
+    test_synthesized_controllers_are_certified_and_model_checked.hypothesis.inner_test(data, text)
