@@ -246,7 +246,7 @@ def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, np
 
 def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps, *,
                   growth_kind, sets, exclude=(), heading_dim=None, period=2 * np.pi,
-                  auto_tables=None, cyclic=True) -> DynamicModel:
+                  auto_tables=None, cyclic=True, close_to=None) -> DynamicModel:
     """Build the dynamic symbolic model over ``regions`` (see the module docstring).
 
     ``auto_tables``: for ``growth_kind == "auto"`` a function (lo, hi, r0) -> (M, n)
@@ -272,8 +272,8 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     z = eta / 1e10
     # a closed guide path ends where it started: the last region (≈ S_0) hands over to S_1,
     # which lies ahead of S_0 along the path (a handover needs room beyond S_i^ω)
-    nxt = np.array([i + 1 for i in range(L - 1)] + [min(1, L - 1) if cyclic else L - 1],
-                   np.int64)
+    last = (min(1, L - 1) if close_to is None else int(close_to)) if cyclic else L - 1
+    nxt = np.array([i + 1 for i in range(L - 1)] + [last], np.int64)
     excluded = np.zeros(S, bool)
     for name in exclude:
         excluded |= np.concatenate([sets[name].outer(g) for g in lat])
