@@ -13,16 +13,22 @@ import time
 from .lyapunov import find_certificate, prove_certificate, theorem1, theorem2
 from .pipeline import input_lattice
 
-__all__ = ["check_conditions_of"]
+__all__ = ["check_conditions_of", "certificate_of"]
 
 
-def check_conditions_of(problem, regions=None) -> dict:
-    """Certificate and theorem margins of ``problem`` (regions: list of (mu_i, eta_i))."""
-    t0 = time.perf_counter()
+def certificate_of(problem):
+    """The δ-GAS certificate of ``problem``'s system on its state box (found, then proven)."""
     U = input_lattice(problem)
     cert = find_certificate(problem.system, problem.state_lower, problem.state_upper, U,
                             tau=problem.tau)
-    cert = prove_certificate(problem.system, cert, problem.state_lower, problem.state_upper, U)
+    return prove_certificate(problem.system, cert, problem.state_lower, problem.state_upper, U)
+
+
+def check_conditions_of(problem, regions=None, cert=None) -> dict:
+    """Certificate and theorem margins of ``problem`` (regions: list of (mu_i, eta_i));
+    ``cert`` reuses a certificate already found and proven."""
+    t0 = time.perf_counter()
+    cert = certificate_of(problem) if cert is None else cert
     out = {"certificate": cert.to_dict()}
     c = problem.conditions
     if c is not None and cert.kappa > 0:

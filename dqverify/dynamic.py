@@ -121,6 +121,10 @@ class DynamicModel:
         pv = int(self.prev_region[i])
         return pv if self.in_region(x, pv) else nx
 
+    def label_within(self, named_set, margin) -> np.ndarray:
+        """States whose point lies in the set shrunk by ``margin`` (grown if negative)."""
+        return np.concatenate([named_set.within(g, margin) for g in self.lattices])
+
     def label(self, named_set, which) -> np.ndarray:
         """``inner``/``outer`` masks of a named set over all states."""
         return np.concatenate([getattr(named_set, which)(g) for g in self.lattices])
@@ -246,7 +250,8 @@ def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, np
 
 def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps, *,
                   growth_kind, sets, exclude=(), heading_dim=None, period=2 * np.pi,
-                  auto_tables=None, cyclic=True, close_to=None) -> DynamicModel:
+                  auto_tables=None, cyclic=True, close_to=None,
+                  deterministic=False) -> DynamicModel:
     """Build the dynamic symbolic model over ``regions`` (see the module docstring).
 
     ``auto_tables``: for ``growth_kind == "auto"`` a function (lo, hi, r0) -> (M, n)
@@ -281,7 +286,10 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     UU = np.tile(inputs, (S, 1))
     post = kernels.post(XX, UU, tau, substeps).reshape(S, M, n)
     r0 = eta[state_region] / 2.0 + z[state_region]
-    if growth_kind == "auto":
+    if deterministic:  # bisimulation semantics: Δ₂(q, u) = Q_{μ}(x(τ, q, u)), one successor
+        rad = np.zeros((S, M, n))
+        z = np.zeros_like(z)
+    elif growth_kind == "auto":
         rad = np.empty((S, M, n))
         for i in range(L):  # local growth bounds: one per region
             a, b = offsets[i], offsets[i + 1]

@@ -72,7 +72,7 @@ def cell_masks(sets: dict, grid: UniformGrid):
     return inner, outer
 
 
-def _choose_semantics(problem):
+def _choose_semantics(problem, regions=None, cert=None):
     """("refinement" | "bisimulation", conditions result or None) for the spec's semantics.
 
     ``bisimulation`` is accepted only with a proven δ-GAS certificate and Theorem 1 holding;
@@ -83,7 +83,7 @@ def _choose_semantics(problem):
     from .errors import InvalidSpec
     if problem.semantics == "refinement":
         return "refinement", None
-    cond = check_conditions_of(problem)
+    cond = check_conditions_of(problem, regions, cert)
     if cond["bisimulation_certified"]:
         return "bisimulation", cond
     if problem.semantics == "auto":
@@ -93,8 +93,10 @@ def _choose_semantics(problem):
     if not cert["proven"]:
         why = f"no proven δ-GAS certificate ({cert['reason']}; best κ = {cert['kappa']:.4g})"
     else:
-        why = (f"Theorem 1 fails: margin {cond['theorem1']['margin_min']:.4g} "
-               f"(β(ε,τ) = {cond['theorem1']['beta']:.4g}, ε = {cond['epsilon']})")
+        t1 = cond["theorem1"]
+        why = (f"Theorem 1 fails: margin {t1['margin_min']:.4g} "
+               f"(β(ε,τ) = {t1['beta']:.4g}, ε = {cond['epsilon']}"
+               + (f", regions {t1['failing_regions'][:10]}" if t1["regions"] > 1 else "") + ")")
     raise InvalidSpec(f"semantics 'bisimulation' refused: {why}", file=problem.file,
                       key="abstraction.semantics")
 
@@ -349,6 +351,8 @@ class DynamicSolution:
     timings: dict = field(default_factory=dict)
     certificate: dict = field(default_factory=dict)
     model_check: dict | None = None
+    semantics: str = "refinement"
+    conditions: dict | None = None
     grid = None
 
     @property
@@ -411,16 +415,29 @@ def solve_dynamic(problem) -> DynamicSolution:
     timings = {}
     inputs = input_lattice(problem)
     kern = _kernels(problem, timings)
+    cert = None
+    ch = plugins.load("dqverify.choosers", d["chooser"]).from_spec(problem)
+    if problem.semantics != "refinement":
+        from .conditions import certificate_of
+        from .lyapunov import theorem2
+        cert = certificate_of(problem)
+        c = problem.conditions
+        if cert.kappa > 0 and c["omega_out"] > 1 and hasattr(ch, "mu_max"):
+            t2 = theorem2(cert, c["epsilon"], problem.tau, c["Lambda"], c["mu0"], c["eta0"],
+                          c["omega_in"], c["omega_out"])
+            if t2["max_expansions"] is not None and t2["max_expansions"] >= 0:
+                ch.mu_max = c["mu0"] * c["omega_out"] ** t2["max_expansions"]  # stay in (18)
     t = time.perf_counter()
     path = guide_path(problem)
-    ch = plugins.load("dqverify.choosers", d["chooser"]).from_spec(problem)
     obstacles = [problem.sets[n] for n in problem.exclude]
     safe_sets = [problem.sets[n] for n in d["guide"].get("visit", [])]
     regions = ch.choose(path, obstacles, safe_sets)
     timings["regions_s"] = time.perf_counter() - t
     log.info("guide path of length %.2f: %d regions", float(np.linalg.norm(
         np.diff(path, axis=0), axis=1).sum()), len(regions))
+    semantics, conditions = _choose_semantics(problem, [(r.mu, r.eta) for r in regions], cert)
     t = time.perf_counter()
+
     def auto(lo, hi, r0):  # local growth bound of one region
         return auto_growth_table(problem.system, lo, hi, inputs, problem.tau, r0)
     hd = d["heading_dim"]
@@ -429,10 +446,16 @@ def solve_dynamic(problem) -> DynamicSolution:
     dm = build_dynamic(problem.system, kern, regions, d["Lambda"], d["omega"], inputs,
                        problem.tau, problem.substeps, growth_kind=problem.growth_kind,
                        sets=problem.sets, exclude=problem.exclude, heading_dim=hd,
-                       period=period, auto_tables=auto)
+                       period=period, auto_tables=auto,
+                       deterministic=semantics == "bisimulation")
     timings["abstraction_s"] = time.perf_counter() - t
-    inner = {k: dm.label(s, "inner") for k, s in problem.sets.items()}
-    outer = {k: dm.label(s, "outer") for k, s in problem.sets.items()}
+    if semantics == "bisimulation":  # sets eroded / dilated by ε, as for uniform grids
+        eps = problem.conditions["epsilon"]
+        inner = {k: dm.label_within(s, eps) for k, s in problem.sets.items()}
+        outer = {k: dm.label_within(s, -eps) for k, s in problem.sets.items()}
+    else:
+        inner = {k: dm.label(s, "inner") for k, s in problem.sets.items()}
+        outer = {k: dm.label(s, "outer") for k, s in problem.sets.items()}
     t = time.perf_counter()
     ctrl = synthesize(problem.task, dm.model, inner, outer)
     timings["synthesis_s"] = time.perf_counter() - t
@@ -440,6 +463,7 @@ def solve_dynamic(problem) -> DynamicSolution:
              problem.task.kind, ctrl.domain_size, timings["synthesis_s"])
     timings["total_s"] = time.perf_counter() - t_start
     sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings)
+    sol.semantics, sol.conditions = semantics, conditions
     task = problem.task
     keep = None if task.stay is None else label(task.stay, inner, outer, dm.n_states)
     if keep is not None and task.kind == "until":

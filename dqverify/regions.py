@@ -148,6 +148,8 @@ class EventChooser:
         this angle (in place), so consecutive regions overlap in heading too
     close_loop : the path ends where it starts; the heading then turns back to
         S_0's (modulo 2π) so that the last region can hand over to S_0
+    mu_max : μ is never expanded beyond this (the bisimulation semantics sets it to
+        μ_0 Ω_out^k with k the largest number of net expansions condition (18) admits)
     """
 
     s0_lo: np.ndarray
@@ -162,6 +164,7 @@ class EventChooser:
     step: float = 0.01
     angle_step: float = 0.02
     close_loop: bool = False
+    mu_max: float = float("inf")
     exits: list = field(default_factory=list, repr=False)
 
     @classmethod
@@ -210,6 +213,7 @@ class EventChooser:
             # rules (8)-(9); μ is not contracted below the size at which S^ω would be
             # nearly empty (ω is fixed, the regions scale with μ)
             mu = max(update_mu(cur.mu, b, c, self.omega_in, self.omega_out), mu_floor)
+            mu = min(mu, self.mu_max)  # e.g. the net expansions Theorem 2 admits
             half = half0 * mu / self.mu0
             wk = w
             room = 0.9 * (half - wk)

@@ -114,6 +114,40 @@ class _BisimTracker(_GridTracker):
         return new >= 0
 
 
+class _BisimRegionTracker:
+    """Bisimulation semantics on a dynamic model: q runs by Δ₂ (one successor) beside x."""
+
+    def __init__(self, solution):
+        self.sol = solution
+        self.dm = solution.dm
+        self.max_distance = 0.0
+
+    def _dist(self, x, s):
+        dm = self.dm
+        q = dm.centres[s]
+        return float(np.linalg.norm(dm.align(x, int(dm.state_region[s])) - q))
+
+    def start(self, x):
+        s = self.dm.locate(x, 0)
+        if s >= 0:
+            self.max_distance = self._dist(x, s)
+        return x, 0, s
+
+    def step(self, x, region, c=None, j=None):
+        succ = self.dm.model.successors(c, j)
+        s = int(succ[0]) if len(succ) else -1
+        if s >= 0:
+            self.max_distance = max(self.max_distance, self._dist(x, s))
+            region = int(self.dm.state_region[s])
+        return x, region, s
+
+    def for_sets(self, X):
+        return _RegionTracker.for_sets(self, X)
+
+    def is_successor(self, state, j, new):
+        return new >= 0
+
+
 class _RegionTracker:
     """Abstract state of a dynamic abstraction: region by the choosing rule, then its cell."""
 
@@ -155,9 +189,10 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     p = solution.problem
     ctrl = solution.controller
     task = p.task
+    bisim = getattr(solution, "semantics", "refinement") == "bisimulation"
     if getattr(solution, "dm", None) is not None:
-        tr = _RegionTracker(solution)
-    elif getattr(solution, "semantics", "refinement") == "bisimulation":
+        tr = _BisimRegionTracker(solution) if bisim else _RegionTracker(solution)
+    elif bisim:
         tr = _BisimTracker(solution)
     else:
         tr = _GridTracker(solution)
@@ -246,7 +281,7 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
                       np.array(cells), np.array(mems), reached, ok, violations, consistent,
                       reason, visits, visit_order, resp)
     traj.region = np.array(regions)
-    if isinstance(tr, _BisimTracker):
+    if isinstance(tr, (_BisimTracker, _BisimRegionTracker)):
         traj.relation_max_distance = tr.max_distance
         eps = solution.problem.conditions["epsilon"]
         if tr.max_distance > eps and not traj.reason:

@@ -478,9 +478,7 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
         if conditions is None:
             v.fail("abstraction.semantics", f"{semantics!r} needs a [conditions] table "
                                             "(epsilon, eta0, ...) for Theorems 1-2")
-        if akind == "dynamic":
-            v.fail("abstraction.semantics", f"{semantics!r} is available for uniform "
-                                            "abstractions only (so far)")
+        pass
     return Problem(
         conditions=conditions,
         name=name, file=file, system=system, tau=tau, substeps=substeps,

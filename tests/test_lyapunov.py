@@ -149,3 +149,19 @@ def test_contracting_reach_end_to_end(contracting):
     assert sol.semantics == "bisimulation" and sol.certified and sol.realizable
     traj = simulate(sol)
     assert traj.ok and traj.reached and traj.relation_max_distance <= 0.2
+
+
+def test_dynamic_bisimulation_within_theorem2(tmp_path):
+    out = tmp_path / "o"
+    assert main(["verify", str(SPECS / "contracting_reach_dynamic.toml"), "--out", str(out),
+                 "-q"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["semantics"] == "bisimulation" and rep["abstraction"] == "dynamic"
+    t1, t2 = rep["theorem1"], rep["theorem2"]
+    assert t1["holds"] and t1["regions"] == rep["regions"] > 1
+    # the chooser zooms out, but never beyond the net expansions (18) admits
+    assert rep["mu_range"][1] > 1.0
+    assert rep["mu_range"][1] <= 1.2 ** t2["max_expansions"] * (1 + 1e-9)
+    assert rep["transitions"] <= rep["enabled_pairs"]  # deterministic
+    sim = rep["simulation"]
+    assert sim["ok"] and sim["reached_goal"] and sim["relation_max_distance"] <= 0.2
