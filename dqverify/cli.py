@@ -44,12 +44,26 @@ def _parser():
     c.add_argument("spec", help="path to a spec file (TOML)")
     c.add_argument("--json", action="store_true", help="print the result as JSON")
     c.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
+    sub.add_parser("plugins", help="list the installed plugins (group, name, distribution, "
+                                   "version, status)")
     e = sub.add_parser("export", help="export the closed loop or the abstraction as GraphML/DOT")
     e.add_argument("spec", help="path to a spec file (TOML)")
     e.add_argument("--graph", help="closed loop from the initial state (.graphml, .dot, .gv)")
     e.add_argument("--abstraction", help="the whole abstraction (small ones only)")
     e.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     return p
+
+
+def _plugins() -> int:
+    from .plugins import status
+    rows = [(i.group, i.name, i.distribution, i.version, st) for i, st in status()]
+    widths = [max(len(r[k]) for r in rows + [("group", "name", "distribution", "version", "")])
+              for k in range(4)]
+    print("  ".join(h.ljust(w) for h, w in zip(("group", "name", "distribution", "version"),
+                                             widths)) + "  status")
+    for r in rows:
+        print("  ".join(c.ljust(w) for c, w in zip(r[:4], widths)) + "  " + r[4])
+    return EXIT_HOLDS
 
 
 def _conditions(args) -> int:
@@ -204,6 +218,8 @@ def main(argv=None) -> int:
             return _export(args)
         if args.command == "conditions":
             return _conditions(args)
+        if args.command == "plugins":
+            return _plugins()
     except (DQVerifyError, _BadUsage) as e:
         print(f"dqverify: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -261,6 +261,43 @@ def _parse_conditions(v, data, n, seta, dyn):
     return out
 
 
+def _plugin_system(v, sysd):
+    """A ControlSystem from a ``dqverify.dynamics`` plugin and [system.parameters]."""
+    from .plugins import load
+    from .errors import DQVerifyError
+    name = sysd["plugin"]
+    if not isinstance(name, str):
+        v.fail("system.plugin", f"expected a plugin name, got {name!r}")
+    for k in ("states", "inputs", "dynamics", "definitions"):
+        if k in sysd:
+            v.fail(f"system.{k}", "not allowed with system.plugin (the plugin defines it)")
+    try:
+        plug = load("dqverify.dynamics", name)
+    except DQVerifyError as e:
+        v.fail("system.plugin", str(e))
+    params = dict(plug.parameters)
+    pd = sysd.get("parameters", {})
+    if not isinstance(pd, dict):
+        v.fail("system.parameters", "expected a table")
+    for k in pd:
+        if k not in params:
+            v.fail(f"system.parameters.{k}", f"unknown parameter of plugin {name!r} (it has: "
+                                             f"{', '.join(sorted(params)) or 'none'})")
+        params[k] = v.number(pd, k, f"system.parameters.{k}")
+    states, inputs = tuple(plug.states), tuple(plug.inputs)
+    x = ca.SX.sym("x", len(states))
+    u = ca.SX.sym("u", len(inputs))
+    try:
+        out = plug.rhs(x, u, params)
+        f = ca.vertcat(*[ca.SX(e) for e in out]) if isinstance(out, (list, tuple)) else ca.SX(out)
+    except Exception as e:
+        v.fail("system.plugin", f"plugin {name!r}: rhs(x, u, p) failed: {type(e).__name__}: {e}")
+    if f.shape != (len(states), 1):
+        v.fail("system.plugin", f"plugin {name!r}: rhs must give {len(states)} expressions, "
+                                f"got shape {f.shape}")
+    return ControlSystem(x, u, f, states, inputs, params)
+
+
 def _check_periodic(v, system, data, periodic):
     """f must repeat with the period of each periodic dimension (sampled check)."""
     if not any(periodic):
@@ -308,36 +345,52 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
 
     # -- system ------------------------------------------------------------
     sysd = v.table(data, "system")
-    v.keys(sysd, "system.", {"states", "inputs", "parameters", "definitions", "dynamics"},
-           ("states", "inputs", "dynamics"))
-    states = v.names(sysd, "states", "system.states")
-    inputs = v.names(sysd, "inputs", "system.inputs")
-    if set(states) & set(inputs):
-        v.fail("system.inputs", f"names shared with the states: {sorted(set(states) & set(inputs))}")
-    n, m = len(states), len(inputs)
-    x = ca.SX.sym("x", n)
-    u = ca.SX.sym("u", m)
-    env = {s: x[k] for k, s in enumerate(states)}
-    env.update({s: u[k] for k, s in enumerate(inputs)})
-    params = {}
-    pd = v.table(sysd, "parameters", required=False)
-    for k, val in pd.items():
-        full = f"system.parameters.{k}"
-        if not _IDENT.match(k) or k in _RESERVED or k in env:
-            v.fail(full, "parameter names must be identifiers distinct from states, inputs and "
-                         f"the reserved names {', '.join(sorted(_RESERVED))}")
-        params[k] = v.number(pd, k, full)
-        env[k] = params[k]
-    dd = v.table(sysd, "definitions", required=False)
-    for k, text in dd.items():
-        full = f"system.definitions.{k}"
-        if not _IDENT.match(k) or k in _RESERVED or k in env:
-            v.fail(full, "definition names must be new identifiers")
-        env[k] = v.expr(text, full, env)
-    dyn = v.table(sysd, "dynamics")
-    v.keys(dyn, "system.dynamics.", set(states), states)
-    f = ca.vertcat(*[v.expr(dyn[s], f"system.dynamics.{s}", env) for s in states])
-    system = ControlSystem(x, u, f, states, inputs, params)
+    if "plugin" in sysd:
+        return_sys = _plugin_system(v, sysd)
+    else:
+        return_sys = None
+    v.keys(sysd, "system.", {"states", "inputs", "parameters", "definitions", "dynamics"}
+           | ({"plugin"} if return_sys else set()),
+           () if return_sys else ("states", "inputs", "dynamics"))
+    if return_sys:
+        system = return_sys
+        states, inputs, n, m = system.state_names, system.input_names, system.n, system.m
+        x, u = system.x, system.u
+        env = {s: x[k] for k, s in enumerate(states)}
+        env.update({s: u[k] for k, s in enumerate(inputs)})
+        env.update(system.parameters)
+    else:
+        system = None
+        states = v.names(sysd, "states", "system.states")
+        inputs = v.names(sysd, "inputs", "system.inputs")
+    if system is None:
+        if set(states) & set(inputs):
+            v.fail("system.inputs",
+                   f"names shared with the states: {sorted(set(states) & set(inputs))}")
+        n, m = len(states), len(inputs)
+        x = ca.SX.sym("x", n)
+        u = ca.SX.sym("u", m)
+        env = {s: x[k] for k, s in enumerate(states)}
+        env.update({s: u[k] for k, s in enumerate(inputs)})
+        params = {}
+        pd = v.table(sysd, "parameters", required=False)
+        for k, val in pd.items():
+            full = f"system.parameters.{k}"
+            if not _IDENT.match(k) or k in _RESERVED or k in env:
+                v.fail(full, "parameter names must be identifiers distinct from states, inputs and "
+                             f"the reserved names {', '.join(sorted(_RESERVED))}")
+            params[k] = v.number(pd, k, full)
+            env[k] = params[k]
+        dd = v.table(sysd, "definitions", required=False)
+        for k, text in dd.items():
+            full = f"system.definitions.{k}"
+            if not _IDENT.match(k) or k in _RESERVED or k in env:
+                v.fail(full, "definition names must be new identifiers")
+            env[k] = v.expr(text, full, env)
+        dyn = v.table(sysd, "dynamics")
+        v.keys(dyn, "system.dynamics.", set(states), states)
+        f = ca.vertcat(*[v.expr(dyn[s], f"system.dynamics.{s}", env) for s in states])
+        system = ControlSystem(x, u, f, states, inputs, params)
 
     # -- sampling ------------------------------------------------------------
     samp = v.table(data, "sampling")

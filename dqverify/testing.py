@@ -1,4 +1,7 @@
-"""Hypothesis strategies for testing dqverify and its plugins (requires ``hypothesis``).
+"""Conformance kit: contract test classes for plugins, and hypothesis strategies.
+
+``DynamicsContract`` / ``QuantizerContract``: subclass one in a plugin's test suite, set
+``plugin`` (the entry-point name), and pytest runs the contract's tests against it.
 
 ``small_games()`` draws a small abstraction (a :class:`~dqverify.abstraction.TransitionBoxes`
 on a grid of at most ``max_cells`` cells, some dimensions periodic, some pairs disabled)
@@ -10,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["small_games", "ATOMS"]
+__all__ = ["small_games", "ATOMS", "DynamicsContract", "QuantizerContract"]
 
 ATOMS = ("a", "b", "t1", "t2")
 
@@ -48,3 +51,81 @@ def small_games(max_cells=6, max_inputs=2):
         return tb, masks
 
     return game()
+
+
+class DynamicsContract:
+    """Conformance tests of a ``dqverify.dynamics`` plugin: subclass it and set ``plugin``.
+
+    The plugin must load through its entry point, declare identifier names, and give one
+    casadi expression per state, depending only on the states and inputs, finite at random
+    points, whose compiled kernel equals casadi's evaluation.
+    """
+
+    plugin: str = ""
+
+    def _load(self):
+        from .plugins import load
+        return load("dqverify.dynamics", self.plugin)
+
+    def _system(self):
+        import casadi as ca
+
+        from .system import ControlSystem
+        plug = self._load()
+        x = ca.SX.sym("x", len(plug.states))
+        u = ca.SX.sym("u", len(plug.inputs))
+        out = plug.rhs(x, u, dict(plug.parameters))
+        f = ca.vertcat(*[ca.SX(e) for e in out]) if isinstance(out, (list, tuple)) else ca.SX(out)
+        return ControlSystem(x, u, f, tuple(plug.states), tuple(plug.inputs),
+                             dict(plug.parameters))
+
+    def test_loads_and_declares_names(self):
+        plug = self._load()
+        assert len(plug.states) >= 1 and len(plug.inputs) >= 1, "declare states and inputs"
+        for name in list(plug.states) + list(plug.inputs) + list(plug.parameters):
+            assert name.isidentifier(), f"{name!r} is not an identifier"
+        for k, v in plug.parameters.items():
+            assert isinstance(v, (int, float)), f"parameter {k!r} must have a numeric default"
+
+    def test_rhs_shape_and_symbols(self):
+        s = self._system()  # ControlSystem checks the shape and the free symbols
+        assert s.f.shape == (s.n, 1)
+
+    def test_finite_and_kernel_equals_casadi(self):
+        from .kernels import compile_kernels
+        s = self._system()
+        rng = np.random.default_rng(0)
+        X = rng.uniform(-1, 1, (64, s.n))
+        U = rng.uniform(-1, 1, (64, s.m))
+        ref = s.evaluate(X, U)
+        assert np.all(np.isfinite(ref)), "f must be finite on [-1, 1]^n x [-1, 1]^m"
+        got = compile_kernels(s).rhs(X, U)
+        assert np.allclose(got, ref, rtol=1e-12, atol=1e-12), "compiled f differs from casadi"
+
+
+class QuantizerContract:
+    """Conformance tests of a ``dqverify.quantizers`` plugin (a class Q(step, M, **params)).
+
+    Set ``plugin`` and optionally ``params``; the instance must satisfy conditions (i)-(iii)
+    of Section IV-A, and the zoomed quantizer's error must stay within its bound.
+    """
+
+    plugin: str = ""
+    params: dict = {}
+
+    def _make(self):
+        from .plugins import load
+        return load("dqverify.quantizers", self.plugin)(np.array([0.2, 0.5]), 8, **self.params)
+
+    def test_conditions(self):
+        from .quantizer import check_conditions
+        check_conditions(self._make())
+
+    def test_zoom_error_bound(self):
+        from .quantizer import ZoomQuantizer
+        q = self._make()
+        for mu in (0.5, 1.0, 3.0):
+            Z = ZoomQuantizer(q, mu)
+            rng = np.random.default_rng(1)
+            X = rng.uniform(-1, 1, (256, 2)) * np.asarray(q.range) * mu
+            assert np.all(np.abs(Z(X) - X) <= np.asarray(q.error) * mu * (1 + 1e-9))

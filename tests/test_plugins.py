@@ -1,0 +1,72 @@
+"""Entry-point plugins: discovery, failure reporting, contracts, the plugins command."""
+import importlib.metadata as md
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from dqverify import plugins
+from dqverify.cli import main
+from dqverify.testing import QuantizerContract
+
+SPECS = Path(__file__).resolve().parent.parent / "specs"
+
+
+class TestBuiltinUniformQuantizer(QuantizerContract):
+    plugin = "uniform"
+
+
+def test_plugins_command_lists_builtins_and_external(capsys):
+    assert main(["plugins"]) == 0
+    out = capsys.readouterr().out
+    assert "dqverify.choosers" in out and "event" in out
+    assert "unicycle" in out and "dqverify-unicycle" in out
+    assert "failed" not in out
+
+
+def test_broken_plugin_is_reported_and_the_rest_works(monkeypatch):
+    real = md.entry_points
+
+    def fake(group=None):
+        eps = list(real(group=group))
+        if group == "dqverify.dynamics":
+            eps.append(md.EntryPoint("broken", "no_such_module_xyz:Thing", group))
+            eps.append(md.EntryPoint("nameless", "dqverify.regions:Region", group))
+        return eps
+    monkeypatch.setattr(md, "entry_points", fake)
+    plugins._CACHE.clear()
+    st = {i.name: s for i, s in plugins.status() if i.group == "dqverify.dynamics"}
+    assert st["broken"].startswith("failed") and "no_such_module_xyz" in st["broken"]
+    assert "ModuleNotFoundError" in st["broken"]
+    assert st["nameless"].startswith("failed") and "needs 'states'" in st["nameless"]
+    assert st["unicycle"] == "ok"
+    with pytest.raises(plugins.PluginError, match="broken = no_such_module_xyz"):
+        plugins.load("dqverify.dynamics", "broken")
+    plugins._CACHE.clear()
+
+
+def test_no_plugins_env_keeps_only_builtins(monkeypatch):
+    monkeypatch.setenv("DQVERIFY_NO_PLUGINS", "1")
+    names = {i.name for i in plugins.discover()}
+    assert "unicycle" not in names and {"event", "remark1", "uniform"} <= names
+
+
+def test_spec_with_plugin_dynamics(tmp_path):
+    out = tmp_path / "o"
+    rc = main(["verify", str(SPECS / "unicycle_reach.toml"), "--out", str(out), "-q"])
+    assert rc == 0
+
+
+@pytest.mark.parametrize("change,key,fragment", [
+    (('plugin = "unicycle"', 'plugin = "unicycel"'), "system.plugin", "installed: unicycle"),
+    (('k = 1.0', 'speed = 1.0'), "system.parameters.speed", "it has: k"),
+    (('plugin = "unicycle"', 'plugin = "unicycle"\nstates = ["a"]'), "system.states",
+     "not allowed with system.plugin"),
+])
+def test_plugin_spec_errors(tmp_path, capsys, change, key, fragment):
+    text = (SPECS / "unicycle_reach.toml").read_text().replace(*change)
+    spec = tmp_path / "u.toml"
+    spec.write_text(text)
+    assert main(["verify", str(spec), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert f"[{key}]" in err and fragment in err
