@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["small_games", "ATOMS", "DynamicsContract", "QuantizerContract"]
+__all__ = ["small_games", "ATOMS", "DynamicsContract", "QuantizerContract", "ChooserContract"]
 
 ATOMS = ("a", "b", "t1", "t2")
 
@@ -129,3 +129,38 @@ class QuantizerContract:
             rng = np.random.default_rng(1)
             X = rng.uniform(-1, 1, (256, 2)) * np.asarray(q.range) * mu
             assert np.all(np.abs(Z(X) - X) <= np.asarray(q.error) * mu * (1 + 1e-9))
+
+
+class ChooserContract:
+    """Conformance tests of a ``dqverify.choosers`` plugin: set ``plugin`` and ``spec`` (a
+    dynamic spec file the chooser is tried on). The regions must chain by the rules of
+    Section IV-B: each exit point lies in the current region and in the next one's
+    ω-contraction, consecutive regions intersect, and their lattices cover them."""
+
+    plugin: str = ""
+    spec = None
+
+    def _regions(self):
+        from .pipeline import guide_path
+        from .plugins import load
+        from .spec import load_spec
+        p = load_spec(self.spec)
+        ch = load("dqverify.choosers", self.plugin).from_spec(p)
+        regs = ch.choose(guide_path(p), [p.sets[n] for n in p.exclude])
+        return p, ch, regs
+
+    def test_regions_chain(self):
+        from .regions import check_chain
+        p, ch, regs = self._regions()
+        assert len(regs) >= 1
+        if hasattr(ch, "exits") and len(regs) > 1:
+            check_chain(regs, ch.exits, p.dynamic["omega"])
+
+    def test_lattices_cover_regions(self):
+        from .dynamic import region_lattice
+        p, _, regs = self._regions()
+        rng = np.random.default_rng(0)
+        for r in regs[:50]:
+            g = region_lattice(r, p.dynamic["Lambda"])
+            X = r.lo + rng.random((64, len(r.lo))) * (r.hi - r.lo)
+            assert np.all(g.locate(X) >= 0)
