@@ -70,3 +70,44 @@ def test_plugin_spec_errors(tmp_path, capsys, change, key, fragment):
     assert main(["verify", str(spec), "-q"]) == 2
     err = capsys.readouterr().err
     assert f"[{key}]" in err and fragment in err
+
+
+class BrokenDynamics:
+    """A deliberately broken dynamics plugin: two expressions for three states."""
+
+    states = ("x", "y", "theta")
+    inputs = ("v",)
+    parameters = {}
+
+    def rhs(self, x, u, p):
+        return [u[0], u[0]]
+
+
+def test_conformance_kit_fails_a_broken_plugin_with_a_useful_message(monkeypatch):
+    from dqverify.testing import DynamicsContract
+    real = md.entry_points
+
+    def fake(group=None):
+        eps = list(real(group=group))
+        if group == "dqverify.dynamics":
+            eps.append(md.EntryPoint("brokendyn", "test_plugins:BrokenDynamics", group))
+        return eps
+    monkeypatch.setattr(md, "entry_points", fake)
+    plugins._CACHE.clear()
+
+    class TestBroken(DynamicsContract):
+        plugin = "brokendyn"
+    case = TestBroken()
+    case.test_loads_and_declares_names()  # the names are fine
+    with pytest.raises(Exception, match="f must be a column of 3 expressions"):
+        case.test_rhs_shape_and_symbols()
+    plugins._CACHE.clear()
+
+
+def test_pytest_option_runs_the_conformance_module(tmp_path):
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "--dqverify-conformance",
+                        "-p", "no:cacheprovider"], cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "passed" in r.stdout and "test_dynamics_plugin" not in r.stdout  # quiet, all passed
