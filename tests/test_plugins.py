@@ -24,17 +24,23 @@ def test_plugins_command_lists_builtins_and_external(capsys):
     assert "failed" not in out
 
 
-def test_broken_plugin_is_reported_and_the_rest_works(monkeypatch):
+def _add_entry_points(monkeypatch, group, entries):
+    """Make importlib.metadata report extra entry points (name, value) in ``group``."""
     real = md.entry_points
 
-    def fake(group=None):
+    def fake(group=None, _g=group):
         eps = list(real(group=group))
-        if group == "dqverify.dynamics":
-            eps.append(md.EntryPoint("broken", "no_such_module_xyz:Thing", group))
-            eps.append(md.EntryPoint("nameless", "dqverify.regions:Region", group))
+        if group == _g:
+            eps += [md.EntryPoint(n, v, group) for n, v in entries]
         return eps
     monkeypatch.setattr(md, "entry_points", fake)
     plugins._CACHE.clear()
+
+
+def test_broken_plugin_is_reported_and_the_rest_works(monkeypatch):
+    _add_entry_points(monkeypatch, "dqverify.dynamics",
+                      [("broken", "no_such_module_xyz:Thing"),
+                       ("nameless", "dqverify.regions:Region")])
     st = {i.name: s for i, s in plugins.status() if i.group == "dqverify.dynamics"}
     assert st["broken"].startswith("failed") and "no_such_module_xyz" in st["broken"]
     assert "ModuleNotFoundError" in st["broken"]
@@ -85,15 +91,8 @@ class BrokenDynamics:
 
 def test_conformance_kit_fails_a_broken_plugin_with_a_useful_message(monkeypatch):
     from dqverify.testing import DynamicsContract
-    real = md.entry_points
-
-    def fake(group=None):
-        eps = list(real(group=group))
-        if group == "dqverify.dynamics":
-            eps.append(md.EntryPoint("brokendyn", "test_plugins:BrokenDynamics", group))
-        return eps
-    monkeypatch.setattr(md, "entry_points", fake)
-    plugins._CACHE.clear()
+    _add_entry_points(monkeypatch, "dqverify.dynamics",
+                      [("brokendyn", "test_plugins:BrokenDynamics")])
 
     class TestBroken(DynamicsContract):
         plugin = "brokendyn"
