@@ -1,6 +1,5 @@
 """Entry-point plugins: discovery, failure reporting, contracts, the plugins command."""
 import importlib.metadata as md
-import textwrap
 from pathlib import Path
 
 import pytest
