@@ -96,6 +96,11 @@ class TransitionBoxes:
     def nbytes(self) -> int:
         return self.lo.nbytes + self.hi.nbytes + self.excluded.nbytes
 
+    def to_networkx(self, limit=None):
+        """The abstraction as a networkx MultiDiGraph (small ones; see dqverify.export)."""
+        from .export import ABSTRACTION_EDGE_LIMIT, abstraction_graph
+        return abstraction_graph(self, ABSTRACTION_EDGE_LIMIT if limit is None else limit)
+
 
 @njit(cache=True, parallel=True)
 def _box_kernel(c0, c1, M, strides, npts, per, first, eta, z, upper, add_centre,

@@ -84,6 +84,13 @@ class DynamicModel:
     def n_states(self) -> int:
         return int(self.offsets[-1])
 
+    def to_networkx(self, limit=None):
+        """T_{τ,μ̄,η̄}(Σ) as a networkx MultiDiGraph: node = state, with its point and region."""
+        G = self.model.to_networkx(self.centres, limit)
+        for s, r in enumerate(self.state_region.tolist()):
+            G.nodes[s]["region"] = r
+        return G
+
     def states_per_region(self) -> list:
         return np.diff(self.offsets).tolist()
 

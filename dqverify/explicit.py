@@ -55,6 +55,12 @@ class ExplicitModel:
     def nbytes(self) -> int:
         return self.succ_off.nbytes + self.succ.nbytes
 
+    def to_networkx(self, centres=None, limit=None):
+        """The model as a networkx MultiDiGraph (small models; see dqverify.export)."""
+        from .export import ABSTRACTION_EDGE_LIMIT, abstraction_graph
+        return abstraction_graph(self, ABSTRACTION_EDGE_LIMIT if limit is None else limit,
+                                 centres=centres)
+
 
 @dataclass
 class ExplicitPred:

@@ -272,3 +272,15 @@ def test_input_reduction_keeps_winning_sets(data):
     a = synthesize(task, ex, masks, masks)
     b = synthesize(task, red, masks, masks)
     assert np.array_equal(a.domain, b.domain)
+
+
+def test_dynamic_model_to_networkx():
+    from dqverify.pipeline import solve_dynamic
+    from dqverify.spec import load_spec
+    p = load_spec(SPECS / "integrator_patrol_dynamic.toml")
+    dm = solve_dynamic(p).dm
+    G = dm.to_networkx(limit=10 ** 7)
+    assert G.number_of_nodes() == dm.n_states
+    assert G.number_of_edges() == dm.model.n_transitions
+    s = int(np.flatnonzero(dm.model.enabled().any(axis=1))[0])
+    assert G.nodes[s]["region"] == dm.state_region[s]
