@@ -30,8 +30,25 @@ __all__ = ["Solution", "solve", "cell_masks"]
 log = logging.getLogger(__name__)
 
 
+class _Verdict:
+    """Verdict properties shared by uniform and dynamic solutions (they define initial_cell)."""
+
+    @property
+    def realizable(self):
+        c = self.initial_cell
+        if c is None:
+            return None
+        return bool(c >= 0 and self.controller.initial_memory(c) >= 0)
+
+    @property
+    def certified(self) -> bool:
+        """Both independent checks on the abstraction agree with synthesis."""
+        mc = self.model_check
+        return bool(self.certificate.get("holds", False)) and (mc is None or mc["holds"])
+
+
 @dataclass
-class Solution:
+class Solution(_Verdict):
     problem: object
     grid: UniformGrid
     inputs: np.ndarray
@@ -51,18 +68,6 @@ class Solution:
         p = self.problem
         return None if p.initial is None else self.controller.cell(p.initial)
 
-    @property
-    def realizable(self):
-        c = self.initial_cell
-        if c is None:
-            return None
-        return bool(self.controller.initial_memory(c) >= 0)
-
-    @property
-    def certified(self) -> bool:
-        """Both independent checks on the abstraction agree with synthesis."""
-        mc = self.model_check
-        return bool(self.certificate.get("holds", False)) and (mc is None or mc["holds"])
 
 
 def cell_masks(sets: dict, grid: UniformGrid):
@@ -162,24 +167,31 @@ def solve(problem) -> Solution:
     timings["total_s"] = time.perf_counter() - t_start
     sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings)
     sol.semantics, sol.conditions = semantics, conditions
+    _independent_checks(sol)
+    return sol
+
+
+def _independent_checks(sol) -> None:
+    """The certificate check and the closed-loop model check of ``sol``'s controller."""
     t = time.perf_counter()
-    task = problem.task
-    keep = None if task.stay is None else label(task.stay, inner, outer, grid.size)
+    task, model = sol.problem.task, sol.boxes
+    N = model.n_cells
+
+    def lab(pred):
+        return label(pred, sol.inner, sol.outer, N)
+    keep = None if task.stay is None else lab(task.stay)
     if keep is not None and task.kind == "until":
-        keep = keep | label(task.goal, inner, outer, grid.size)  # p U q: p needed before q
-    sol.certificate = certify(ctrl, boxes, keep)
+        keep = keep | lab(task.goal)  # p U q: p is needed only before q
+    sol.certificate = certify(sol.controller, model, keep)
     sol.certificate["seconds"] = round(time.perf_counter() - t, 6)
     log.info("independent check of the controller (%s): %s", sol.certificate["method"],
              "holds" if sol.certificate["holds"] else "FAILED")
     if sol.realizable:
-        sol.model_check = model_check(ctrl, boxes, task, lambda pr: label(pr, inner, outer,
-                                                                          grid.size),
-                                      [sol.initial_cell])
+        sol.model_check = model_check(sol.controller, model, task, lab, [sol.initial_cell])
         log.info("model check of the closed loop: %d states, %d edges: %s (%.3f s)",
                  sol.model_check["states"], sol.model_check["edges"],
                  "holds" if sol.model_check["holds"] else "VIOLATED",
                  sol.model_check["seconds"])
-    return sol
 
 
 def _first(mask2d):
@@ -337,7 +349,7 @@ def _warm_static_kernels():
 
 # ----------------------------------------------------------------- dynamic
 @dataclass
-class DynamicSolution:
+class DynamicSolution(_Verdict):
     """The dynamic abstraction of a problem and its controller (see :mod:`dqverify.dynamic`)."""
 
     problem: object
@@ -364,17 +376,6 @@ class DynamicSolution:
         p = self.problem
         return None if p.initial is None else self.dm.locate(p.initial, 0)
 
-    @property
-    def realizable(self):
-        c = self.initial_cell
-        if c is None:
-            return None
-        return bool(c >= 0 and self.controller.initial_memory(c) >= 0)
-
-    @property
-    def certified(self) -> bool:
-        mc = self.model_check
-        return bool(self.certificate.get("holds", False)) and (mc is None or mc["holds"])
 
 
 def guide_path(problem) -> np.ndarray:
@@ -464,13 +465,5 @@ def solve_dynamic(problem) -> DynamicSolution:
     timings["total_s"] = time.perf_counter() - t_start
     sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings)
     sol.semantics, sol.conditions = semantics, conditions
-    task = problem.task
-    keep = None if task.stay is None else label(task.stay, inner, outer, dm.n_states)
-    if keep is not None and task.kind == "until":
-        keep = keep | label(task.goal, inner, outer, dm.n_states)
-    sol.certificate = certify(ctrl, dm.model, keep)
-    if sol.realizable:
-        sol.model_check = model_check(ctrl, dm.model, task,
-                                      lambda pr: label(pr, inner, outer, dm.n_states),
-                                      [sol.initial_cell])
+    _independent_checks(sol)
     return sol

@@ -212,10 +212,8 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     if gk not in ("astar", "rrt_star", "waypoints"):
         v.fail(gp + "kind", f"expected 'astar', 'rrt_star' or 'waypoints', got {gk!r}")
     guide = {"kind": gk,
-             "clearance": v.number(g, "clearance", gp + "clearance", default=0.0) if
-             "clearance" in g else 0.0,
-             "seed": v.number(g, "seed", gp + "seed", integer=True, default=0) if "seed" in g
-             else 0,
+             "clearance": v.number(g, "clearance", gp + "clearance", default=0.0),
+             "seed": v.number(g, "seed", gp + "seed", integer=True, default=0),
              "iterations": v.number(g, "iterations", gp + "iterations", positive=True,
                                     integer=True, default=4000),
              "resolution": v.number(g, "resolution", gp + "resolution", positive=True,
