@@ -138,50 +138,120 @@ class DynamicModel:
 
 
 @njit(cache=True)
-def _fits(Bl, Bh, Slo, Shi, first, eta, npts, r, hdim, period, lo_, hi_, partial):
-    """Cell index box of region r's lattice covering B (heading aligned to region r).
-
-    ``partial=False``: B must lie in S_r (else False); ``partial=True``: the part of B
-    inside S_r (False if empty)."""
-    n = len(Bl)
+def _frame(Slo, Shi, r, hdim, period, cb, lo, hi):
+    """Region r's box moved into the frame of a box whose heading centre is ``cb`` (shifted by
+    a multiple of the period); returns the shift to add to go back to region r's frame."""
+    lo[:] = Slo[r]
+    hi[:] = Shi[r]
     shift = 0.0
     if hdim >= 0:
-        cn = (Slo[r, hdim] + Shi[r, hdim]) / 2.0
-        cb = (Bl[hdim] + Bh[hdim]) / 2.0
-        shift = period * np.round((cn - cb) / period)
-    for k in range(n):
-        a = Bl[k] + (shift if k == hdim else 0.0)
-        b = Bh[k] + (shift if k == hdim else 0.0)
-        if partial:
-            a = max(a, Slo[r, k])
-            b = min(b, Shi[r, k])
-            if a > b:
-                return False
-        elif a < Slo[r, k] or b > Shi[r, k]:
+        shift = period * np.round(((Slo[r, hdim] + Shi[r, hdim]) / 2.0 - cb) / period)
+        lo[hdim] -= shift
+        hi[hdim] -= shift
+    return shift
+
+
+@njit(cache=True)
+def _inside(Pl, Ph, Al, Ah):
+    for k in range(len(Pl)):
+        if Pl[k] < Al[k] or Ph[k] > Ah[k]:
             return False
-        lo_[k] = max(int(np.floor((a - first[r, k] + eta[r, k] / 2.0) / eta[r, k])), 0)
-        hi_[k] = min(int(np.floor((b - first[r, k] + eta[r, k] / 2.0) / eta[r, k])),
-                     npts[r, k] - 1)
     return True
 
 
 @njit(cache=True)
+def _minus(Pl, Ph, Al, Ah, outl, outh):
+    """Closed boxes covering P \\ A (at most 2n, written to outl/outh); returns their number."""
+    n = len(Pl)
+    Rl = Pl.copy()
+    Rh = Ph.copy()
+    for k in range(n):
+        if Rl[k] > Ah[k] or Rh[k] < Al[k]:  # disjoint: P minus A = P
+            outl[0] = Pl
+            outh[0] = Ph
+            return 1
+    cnt = 0
+    for k in range(n):
+        if Rl[k] < Al[k]:
+            outl[cnt] = Rl
+            outh[cnt] = Rh
+            outh[cnt, k] = Al[k]
+            cnt += 1
+            Rl[k] = Al[k]
+        if Rh[k] > Ah[k]:
+            outl[cnt] = Rl
+            outh[cnt] = Rh
+            outl[cnt, k] = Ah[k]
+            cnt += 1
+            Rh[k] = Ah[k]
+    return cnt
+
+
+@njit(cache=True)
+def _grow_hull(Hl, Hh, have, Pl, Ph, Al, Ah):
+    """Hull ∪= P ∩ A; returns whether the hull is non-empty."""
+    n = len(Pl)
+    for k in range(n):
+        if max(Pl[k], Al[k]) > min(Ph[k], Ah[k]):
+            return have
+    for k in range(n):
+        a = max(Pl[k], Al[k])
+        b = min(Ph[k], Ah[k])
+        if not have:
+            Hl[k] = a
+            Hh[k] = b
+        else:
+            Hl[k] = min(Hl[k], a)
+            Hh[k] = max(Hh[k], b)
+    return True
+
+
+@njit(cache=True)
+def _cells(Hl, Hh, shift, r, hdim, Slo, Shi, first, eta, npts, lo_, hi_):
+    """Index box of region r's lattice cells meeting the hull (given in the frame of B)."""
+    for k in range(len(Hl)):
+        a = Hl[k] + (shift if k == hdim else 0.0)
+        b = Hh[k] + (shift if k == hdim else 0.0)
+        a = max(a, Slo[r, k])
+        b = min(b, Shi[r, k])
+        lo_[k] = max(int(np.floor((a - first[r, k] + eta[r, k] / 2.0) / eta[r, k])), 0)
+        hi_[k] = min(int(np.floor((b - first[r, k] + eta[r, k] / 2.0) / eta[r, k])),
+                     npts[r, k] - 1)
+
+
+@njit(cache=True)
 def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, npts, offsets,
-               nxt, prv, hdim, period, excluded, count_only, succ_off, succ):
-    """Successor ids of every (state, input) pair by the rule of the module docstring."""
+               nxt, prv, hdim, period, excluded, Xlo, Xhi, count_only, succ_off, succ):
+    """Successor ids of every (state, input) pair by the rule of the module docstring.
+
+    B is split into B ∩ S_i^ω (stays in region i), the part of B \\ S_i^ω inside S_{i+1}
+    (moves on) and the rest, which must lie in S_{i−1} (moves back); each part is replaced by
+    its box hull, clipped to its region, and the lattice cells meeting it are the successors.
+    A part of B outside S_i^ω ∪ S_{i+1} ∪ S_{i−1}, or outside the state space [Xlo, Xhi],
+    disables the input."""
     S, n = state_region.shape[0], post.shape[2]
     total = 0
-    lo_a = np.empty(n, np.int64)
-    hi_a = np.empty(n, np.int64)
-    lo_b = np.empty(n, np.int64)
-    hi_b = np.empty(n, np.int64)
-    lo_c = np.empty(n, np.int64)
-    hi_c = np.empty(n, np.int64)
+    lo_ = np.empty((3, n), np.int64)
+    hi_ = np.empty((3, n), np.int64)
     Bl = np.empty(n)
     Bh = np.empty(n)
+    Cl = np.empty(n)
+    Ch = np.empty(n)
+    Nl = np.empty(n)
+    Nh = np.empty(n)
+    Pvl = np.empty(n)
+    Pvh = np.empty(n)
+    Hl = np.empty((3, n))
+    Hh = np.empty((3, n))
+    pl = np.empty((2 * n, n))
+    ph = np.empty((2 * n, n))
+    ql = np.empty((2 * n, n))
+    qh = np.empty((2 * n, n))
+    have = np.zeros(3, np.bool_)
+    reg = np.empty(3, np.int64)
+    sh = np.zeros(3)
     for s in range(S):
         i = state_region[s]
-        k_next = nxt[i]
         for j in range(M):
             p = s * M + j
             if not count_only:
@@ -194,58 +264,62 @@ def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, np
                 Bh[k] = post[s, j, k] + rad[s, j, k] + z[i, k]
                 if not (np.isfinite(Bl[k]) and np.isfinite(Bh[k])):
                     ok = False
+                if Bl[k] < Xlo[k] or Bh[k] > Xhi[k]:
+                    ok = False  # leaves the state space (as on uniform grids)
             if not ok:
                 continue
-            inside_c = True
-            for k in range(n):
-                if Bl[k] < Clo[i, k] or Bh[k] > Chi[i, k]:
-                    inside_c = False
-            # part A: cells of region i meeting B ∩ S_i^omega
-            has_a = True
-            for k in range(n):
-                a = max(Bl[k], Clo[i, k])
-                b = min(Bh[k], Chi[i, k])
-                if a > b:
-                    has_a = False
-                    break
-                la = int(np.floor((a - first[i, k] + eta[i, k] / 2.0) / eta[i, k]))
-                ha = int(np.floor((b - first[i, k] + eta[i, k] / 2.0) / eta[i, k]))
-                lo_a[k] = max(la, 0)
-                hi_a[k] = min(ha, npts[i, k] - 1)
-            has_b = False
-            has_c = False
-            if not inside_c:
-                # the state may leave S_i^omega: it moves to the next region if it is there,
-                # else back to the previous one (both boxes must then cover B)
-                has_b = _fits(Bl, Bh, Slo, Shi, first, eta, npts, k_next, hdim, period,
-                              lo_b, hi_b, False)
-                if not has_b:
-                    k_prev = prv[i]
-                    if k_prev < 0 or not _fits(Bl, Bh, Slo, Shi, first, eta, npts, k_prev, hdim,
-                                               period, lo_c, hi_c, False):
-                        continue  # leaves S_i^omega but no neighbour covers it: disabled
-                    has_c = True
-                    # points of B inside S_{i+1} still go there
-                    has_b = _fits(Bl, Bh, Slo, Shi, first, eta, npts, k_next, hdim, period,
-                                  lo_b, hi_b, True)
+            cb = (Bl[hdim] + Bh[hdim]) / 2.0 if hdim >= 0 else 0.0
+            reg[0], reg[1], reg[2] = i, nxt[i], prv[i]
+            sh[0] = _frame(Clo, Chi, i, hdim, period, cb, Cl, Ch)
+            have[:] = False
+            have[0] = _grow_hull(Hl[0], Hh[0], False, Bl, Bh, Cl, Ch)  # stays in region i
+            if not _inside(Bl, Bh, Cl, Ch):
+                sh[1] = _frame(Slo, Shi, reg[1], hdim, period, cb, Nl, Nh)
+                if reg[2] >= 0:
+                    sh[2] = _frame(Slo, Shi, reg[2], hdim, period, cb, Pvl, Pvh)
+                npc = _minus(Bl, Bh, Cl, Ch, pl, ph)
+                for a in range(npc):  # the part of B that leaves S_i^ω
+                    have[1] = _grow_hull(Hl[1], Hh[1], have[1], pl[a], ph[a], Nl, Nh)
+                    if _inside(pl[a], ph[a], Nl, Nh):
+                        continue
+                    if reg[2] < 0:
+                        ok = False
+                        break
+                    nq = _minus(pl[a], ph[a], Nl, Nh, ql, qh)
+                    for b in range(nq):  # ... and is not in S_{i+1}: back to S_{i-1}
+                        if not _inside(ql[b], qh[b], Pvl, Pvh):
+                            ok = False
+                            break
+                        have[2] = _grow_hull(Hl[2], Hh[2], have[2], ql[b], qh[b], Pvl, Pvh)
+                    if not ok:
+                        break
+                if not ok:
+                    continue  # a successor lies outside every region it could move to
+            for part in range(1, 3):  # a neighbour that is region i itself (ends of the
+                if have[part] and reg[part] == i:  # chain): merge into part 0
+                    have[0] = _grow_hull(Hl[0], Hh[0], have[0], Hl[part], Hh[part],
+                                         Hl[part], Hh[part])
+                    have[part] = False
+            if have[1] and have[2] and reg[1] == reg[2]:
+                have[1] = _grow_hull(Hl[1], Hh[1], True, Hl[2], Hh[2], Hl[2], Hh[2])
+                have[2] = False
             for part in range(3):
-                if (part == 0 and not has_a) or (part == 1 and not has_b) or \
-                        (part == 2 and not has_c):
+                if not have[part]:
                     continue
-                r = i if part == 0 else (k_next if part == 1 else prv[i])
-                lo_ = lo_a if part == 0 else (lo_b if part == 1 else lo_c)
-                hi_ = hi_a if part == 0 else (hi_b if part == 1 else hi_c)
+                r = reg[part]
+                _cells(Hl[part], Hh[part], sh[part], r, hdim, Slo, Shi, first, eta, npts,
+                       lo_[part], hi_[part])
                 tot = 1
                 for k in range(n):
-                    tot *= hi_[k] - lo_[k] + 1
+                    tot *= max(hi_[part, k] - lo_[part, k] + 1, 0)
                 if not count_only:
                     for t in range(tot):
                         rem = t
                         c = 0
                         stride = 1
                         for k in range(n):
-                            w = hi_[k] - lo_[k] + 1
-                            c += (lo_[k] + rem % w) * stride
+                            w = hi_[part, k] - lo_[part, k] + 1
+                            c += (lo_[part, k] + rem % w) * stride
                             rem //= w
                             stride *= npts[r, k]
                         succ[total + t] = offsets[r] + c
@@ -258,8 +332,11 @@ def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, np
 def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps, *,
                   growth_kind, sets, exclude=(), heading_dim=None, period=2 * np.pi,
                   auto_tables=None, cyclic=True, close_to=None,
-                  deterministic=False) -> DynamicModel:
+                  deterministic=False, bounds=None) -> DynamicModel:
     """Build the dynamic symbolic model over ``regions`` (see the module docstring).
+
+    ``bounds``: the state space (lo, hi); successors leaving it disable the input, as on
+    uniform grids (the heading coordinate is periodic and never leaves it).
 
     ``auto_tables``: for ``growth_kind == "auto"`` a function (lo, hi, r0) -> (M, n)
     giving r(τ) for cells of half-width r0 inside [lo, hi].
@@ -310,8 +387,13 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
         rad = rad.reshape(S, M, n)
     hdim = -1 if heading_dim is None else int(heading_dim)
     prv = np.array([-1] + list(range(L - 1)), np.int64)
+    Xlo, Xhi = np.full(n, -np.inf), np.full(n, np.inf)
+    if bounds is not None:
+        Xlo[:], Xhi[:] = bounds
+        if hdim >= 0:
+            Xlo[hdim], Xhi[hdim] = -np.inf, np.inf
     args = (post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, npts, offsets, nxt,
-            prv, hdim, float(period), excluded)
+            prv, hdim, float(period), excluded, Xlo, Xhi)
     T = _dyn_pairs(*args, True, np.zeros(1, np.int64), np.zeros(1, np.int32))
     succ_off = np.zeros(S * M + 1, np.int64)
     succ = np.empty(T, np.int32)

@@ -10,6 +10,13 @@ RRT* samples the plane uniformly; in mazes with narrow passages (the
 vehicle's 15 walls with 0.5-wide gaps once grown by the clearance) it needs
 very many samples, so :func:`astar` — optimal on an 8-connected occupancy
 grid, then shortcut — is offered beside it, and explicit waypoints.
+
+Geometric paths turn on the spot at their corners, which a car cannot do.
+:func:`kinodynamic` plans with the sampled dynamics itself (hybrid A*: the
+nodes are real states reached by applying lattice inputs for τ, pruned on a
+grid of position × heading cells, guided by the obstacle-aware distance to
+the goal), so the guide is a trajectory the system can follow and regions
+placed along it rotate their heading windows with the motion.
 """
 
 from __future__ import annotations
@@ -20,7 +27,7 @@ import numpy as np
 
 from .errors import DQVerifyError
 
-__all__ = ["rrt_star", "astar", "segment_free", "shortcut", "path_length"]
+__all__ = ["rrt_star", "astar", "kinodynamic", "segment_free", "shortcut", "path_length"]
 
 
 def _inside_any(P, boxes):
@@ -180,3 +187,127 @@ def astar(start, goal, lo, hi, obstacles, *, clearance=0.0, resolution=0.05) -> 
     path = lo + np.array(cells[::-1], float) * resolution
     path[0], path[-1] = start, goal
     return shortcut(path, grown, lo, hi, resolution / 2)
+
+
+def _distance_to(goal_lo, goal_hi, lo, hi, grown, resolution):
+    """8-connected obstacle-avoiding distance from every grid point of the plane to the goal box
+    (Dijkstra from the free grid points inside it); +inf where unreachable."""
+    nx_, ny_ = (np.floor((hi - lo) / resolution).astype(int) + 1)
+    gx = lo[0] + np.arange(nx_) * resolution
+    gy = lo[1] + np.arange(ny_) * resolution
+    P = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
+    free = ~_inside_any(P, grown).reshape(nx_, ny_)
+    ing = (np.all(P >= goal_lo, axis=1) & np.all(P <= goal_hi, axis=1)).reshape(nx_, ny_)
+    dist = np.full((nx_, ny_), np.inf)
+    heap = []
+    for c in zip(*np.nonzero(ing & free)):
+        dist[c] = 0.0
+        heap.append((0.0, (int(c[0]), int(c[1]))))
+    heapq.heapify(heap)
+    moves = [(dx, dy, resolution * float(np.hypot(dx, dy))) for dx in (-1, 0, 1)
+             for dy in (-1, 0, 1) if dx or dy]
+    while heap:
+        d, c = heapq.heappop(heap)
+        if d > dist[c]:
+            continue
+        for dx, dy, w in moves:
+            n = (c[0] + dx, c[1] + dy)
+            if 0 <= n[0] < nx_ and 0 <= n[1] < ny_ and free[n] and d + w < dist[n]:
+                dist[n] = d + w
+                heapq.heappush(heap, (d + w, n))
+    return dist
+
+
+def kinodynamic(start, goal_lo, goal_hi, lo, hi, obstacles, step, inputs, *, clearance=0.0,
+                resolution=0.1, heading_dim=None, heading_bins=36, reverse_cost=1.0,
+                weight=2.0, max_expansions=200_000, goal_heading=None,
+                heading_tolerance=np.pi) -> np.ndarray:
+    """A trajectory of the sampled system from ``start`` into the goal box (hybrid A*).
+
+    ``step(X, U)`` maps states (K×n) and inputs (K×m) to the states one sampling period later;
+    positions are coordinates 0 and 1. Each expansion applies every input of ``inputs``; a
+    successor is kept when the chord to it (sampled every resolution/2) stays clear of the
+    obstacles grown by ``clearance`` and inside the bounds shrunk by ``clearance``/2, and when
+    it improves the best cost of its position × heading cell. Costs count steps, plus
+    ``reverse_cost`` for a step against the heading. With ``goal_heading`` the goal also asks
+    the heading within ``heading_tolerance`` of it. Returns the states (K×n), start first;
+    raises :class:`DQVerifyError` when the goal is not reached in ``max_expansions``.
+    """
+    lo, hi = np.asarray(lo, float)[:2], np.asarray(hi, float)[:2]
+    start = np.asarray(start, float)
+    U = np.asarray(inputs, float)
+    grown = [[[b[0][0] - clearance, b[0][1] + clearance],
+              [b[1][0] - clearance, b[1][1] + clearance]] for b in obstacles]
+    blo, bhi = lo + clearance / 2, hi - clearance / 2
+    glo, ghi = np.asarray(goal_lo, float)[:2], np.asarray(goal_hi, float)[:2]
+    dist = _distance_to(glo, ghi, lo, hi, grown, resolution)
+    vmax = float(np.max(np.linalg.norm(step(np.repeat(start[None], len(U), 0), U)[:, :2]
+                                       - start[:2], axis=1)))
+    if vmax <= 0:
+        raise DQVerifyError("no input moves the position: cannot plan a guide trajectory")
+
+    def h(P):
+        k = np.clip(np.round((P - lo) / resolution).astype(int), 0, np.array(dist.shape) - 1)
+        return dist[k[:, 0], k[:, 1]] / vmax
+
+    ncell = np.floor((hi - lo) / resolution).astype(np.int64) + 3
+
+    def keys(X):  # one integer per position × heading cell
+        c = np.clip(np.floor((X[:, :2] - lo) / resolution).astype(np.int64) + 1, 0, ncell - 1)
+        k = c[:, 0] * ncell[1] + c[:, 1]
+        if heading_dim is None:
+            return k
+        hb = np.floor((X[:, heading_dim] % (2 * np.pi)) / (2 * np.pi) * heading_bins)
+        return k * heading_bins + hb.astype(np.int64) % heading_bins
+
+    if not np.isfinite(h(start[None, :2])[0]):
+        raise DQVerifyError(f"the goal box {glo.tolist()}–{ghi.tolist()} cannot be reached from "
+                            f"{start[:2].tolist()} (clearance {clearance})")
+    nodes, parent, cost = [start], [-1], [0.0]
+    best = {int(keys(start[None])[0]): 0.0}
+    heap = [(weight * h(start[None, :2])[0], 0)]
+    t = np.linspace(0.0, 1.0, 8)[1:]
+    goal = -1
+    for _ in range(max_expansions):
+        if not heap:
+            break
+        _, v = heapq.heappop(heap)
+        x = nodes[v]
+        if np.all(x[:2] >= glo) and np.all(x[:2] <= ghi) and (
+                goal_heading is None or abs((x[heading_dim] - goal_heading + np.pi)
+                                            % (2 * np.pi) - np.pi) <= heading_tolerance):
+            goal = v
+            break
+        Y = step(np.repeat(x[None], len(U), 0), U)
+        P = x[None, None, :2] + (Y[:, None, :2] - x[None, None, :2]) * t[None, :, None]
+        ok = ~_inside_any(P.reshape(-1, 2), grown).reshape(len(U), -1).any(axis=1)
+        ok &= np.all((P >= blo) & (P <= bhi), axis=(1, 2))
+        ok &= np.all(np.isfinite(Y), axis=1)
+        d = Y[:, :2] - x[None, :2]
+        moved = np.linalg.norm(d, axis=1) > 1e-9
+        ok &= moved
+        c = np.ones(len(U))
+        if heading_dim is not None and reverse_cost:
+            th = x[heading_dim]
+            back = d[:, 0] * np.cos(th) + d[:, 1] * np.sin(th) < 0
+            c += reverse_cost * back
+        hy = h(Y[:, :2])
+        ky = keys(Y).tolist()
+        for j in np.nonzero(ok & np.isfinite(hy))[0].tolist():
+            g = cost[v] + c[j]
+            kk = ky[j]
+            if g < best.get(kk, np.inf) - 1e-12:
+                best[kk] = g
+                nodes.append(Y[j])
+                parent.append(v)
+                cost.append(g)
+                heapq.heappush(heap, (g + weight * hy[j], len(nodes) - 1))
+    if goal < 0:
+        raise DQVerifyError(f"no trajectory into {glo.tolist()}–{ghi.tolist()} found in "
+                            f"{max_expansions} expansions (clearance {clearance}; try a smaller "
+                            "clearance or resolution)")
+    out = []
+    while goal >= 0:
+        out.append(nodes[goal])
+        goal = parent[goal]
+    return np.array(out[::-1])

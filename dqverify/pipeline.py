@@ -378,14 +378,52 @@ class DynamicSolution(_Verdict):
 
 
 
-def guide_path(problem) -> np.ndarray:
+def _kinodynamic_path(problem, kernels) -> np.ndarray:
+    """A closed trajectory of the sampled system (hybrid A*, :func:`guide.kinodynamic`): from
+    the initial state through the ``visit`` sets and back to the initial position with the
+    initial heading (within ``heading_tolerance``). Full states, K×n."""
+    from .guide import kinodynamic
+    d, g = problem.dynamic, problem.dynamic["guide"]
+    inputs = input_lattice(problem)
+    obstacles = [[[b.lo[0], b.hi[0]], [b.lo[1], b.hi[1]]]
+                 for name in problem.exclude for b in problem.sets[name].boxes]
+    hd = d["heading_dim"]
+    x0 = np.asarray(problem.initial, float)
+
+    def step(X, U):
+        return kernels.post(X, U, problem.tau, problem.substeps)
+    kw = dict(clearance=g["clearance"], resolution=g["resolution"], heading_dim=hd,
+              reverse_cost=g["reverse_cost"], max_expansions=g["max_expansions"])
+    legs, x = [x0[None]], x0
+    for name in g["visit"]:
+        b = problem.sets[name].boxes[0]
+        lo, hi = np.array(b.lo[:2], float), np.array(b.hi[:2], float)
+        m = np.minimum(g["resolution"], (hi - lo) / 4)  # end well inside the target
+        leg = kinodynamic(x, lo + m, hi - m, problem.state_lower, problem.state_upper,
+                          obstacles, step, inputs, **kw)
+        legs.append(leg[1:])
+        x = leg[-1]
+    tol = g["resolution"]
+    back = kinodynamic(x, x0[:2] - tol, x0[:2] + tol, problem.state_lower, problem.state_upper,
+                       obstacles, step, inputs, goal_heading=None if hd is None else x0[hd],
+                       heading_tolerance=g["heading_tolerance"], **kw)
+    legs.append(back[1:])
+    return np.vstack(legs)
+
+
+def guide_path(problem, kernels=None) -> np.ndarray:
     """The guide path of a dynamic spec: waypoints, or A*/RRT* through the ``visit`` sets
-    and back to the initial position (a closed loop)."""
+    and back to the initial position (a closed loop), or a closed trajectory of the system
+    (``kinodynamic``; needs the compiled ``kernels``)."""
     from .guide import astar, rrt_star
     d = problem.dynamic
     g = d["guide"]
     if g["kind"] == "waypoints":
         return g["points"]
+    if g["kind"] == "kinodynamic":
+        if kernels is None:
+            kernels = _kernels(problem, {})
+        return _kinodynamic_path(problem, kernels)
     start = np.asarray(problem.initial, float)[:2]
     stops = [start]
     for name in g["visit"]:
@@ -405,6 +443,12 @@ def guide_path(problem) -> np.ndarray:
                            seed=g["seed"] + k, iterations=g["iterations"])
         parts.append(seg if not parts else seg[1:])
     return np.vstack(parts)
+
+
+def _bounds(problem):
+    """The state space as (lo, hi), unbounded in its periodic coordinates."""
+    per = np.asarray(problem.periodic, bool)
+    return (np.where(per, -np.inf, problem.state_lower), np.where(per, np.inf, problem.state_upper))
 
 
 def solve_dynamic(problem) -> DynamicSolution:
@@ -429,13 +473,13 @@ def solve_dynamic(problem) -> DynamicSolution:
             if t2["max_expansions"] is not None and t2["max_expansions"] >= 0:
                 ch.mu_max = c["mu0"] * c["omega_out"] ** t2["max_expansions"]  # stay in (18)
     t = time.perf_counter()
-    path = guide_path(problem)
+    path = guide_path(problem, kern)
     obstacles = [problem.sets[n] for n in problem.exclude]
     safe_sets = [problem.sets[n] for n in d["guide"].get("visit", [])]
     regions = ch.choose(path, obstacles, safe_sets)
     timings["regions_s"] = time.perf_counter() - t
     log.info("guide path of length %.2f: %d regions", float(np.linalg.norm(
-        np.diff(path, axis=0), axis=1).sum()), len(regions))
+        np.diff(path[:, :2], axis=0), axis=1).sum()), len(regions))
     semantics, conditions = _choose_semantics(problem, [(r.mu, r.eta) for r in regions], cert)
     t = time.perf_counter()
 
@@ -448,7 +492,8 @@ def solve_dynamic(problem) -> DynamicSolution:
                        problem.tau, problem.substeps, growth_kind=problem.growth_kind,
                        sets=problem.sets, exclude=problem.exclude, heading_dim=hd,
                        period=period, auto_tables=auto,
-                       deterministic=semantics == "bisimulation")
+                       deterministic=semantics == "bisimulation",
+                       bounds=_bounds(problem))
     timings["abstraction_s"] = time.perf_counter() - t
     if semantics == "bisimulation":  # sets eroded / dilated by ε, as for uniform grids
         eps = problem.conditions["epsilon"]

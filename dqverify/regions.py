@@ -176,7 +176,9 @@ class EventChooser:
                    heading_dim=d["heading_dim"], close_loop=True, **extra)
 
     def choose(self, path, obstacles=(), safe_sets=()) -> list:
-        """Regions covering the polyline ``path`` (K×len(path_dims)), S_0 first."""
+        """Regions covering ``path``, S_0 first: a polyline in the path coordinates
+        (K×len(path_dims)), or a trajectory of full states (K×n), whose heading is then
+        followed as it is instead of being turned on the spot at corners."""
         s0_lo = np.asarray(self.s0_lo, float)
         s0_hi = np.asarray(self.s0_hi, float)
         half0 = (s0_hi - s0_lo) / 2.0
@@ -186,26 +188,22 @@ class EventChooser:
                                 "(the ω-contraction would be empty)")
         h0 = None if self.heading_dim is None else float(
             (s0_lo[self.heading_dim] + s0_hi[self.heading_dim]) / 2)
-        pts, heads = _walk(np.asarray(path, float), self.step, self.angle_step, h0,
-                           close=self.close_loop)
-        dims = list(self.path_dims)
-        base = (s0_lo + s0_hi) / 2.0
-
-        def embed(k):
-            x = base.copy()
-            x[dims] = pts[k]
+        path = np.asarray(path, float)
+        if path.shape[1] == len(s0_lo):  # a trajectory of full states (kinodynamic guide)
+            X = _walk_states(path, self.step, self.angle_step, self.heading_dim)
+        else:
+            pts, heads = _walk(path, self.step, self.angle_step, h0, close=self.close_loop)
+            X = np.repeat(((s0_lo + s0_hi) / 2.0)[None], len(pts), axis=0)
+            X[:, list(self.path_dims)] = pts
             if self.heading_dim is not None:
-                x[self.heading_dim] = heads[k]
-            return x
-
-        X = np.array([embed(k) for k in range(len(pts))])
+                X[:, self.heading_dim] = heads
         mu_floor = self.mu0 * float(np.max(2.5 * w / half0))
         first = Region(s0_lo, s0_hi, self.mu0, self.eta0, 0)
         first = Region(s0_lo, s0_hi, self.mu0, self.eta0, 0,
                        (0, event_b(first, obstacles), event_c(first, safe_sets)))
         regions, self.exits = [first], []
         cur = first
-        for k in range(len(pts)):
+        for k in range(len(X)):
             x = X[k]
             if cur.in_contraction(x, w)[0]:
                 continue
@@ -315,3 +313,20 @@ def _walk(path, step, angle_step, h0=None, close=False):
     pts.append(path[-1])
     heads.append(prev if prev is not None else 0.0)
     return np.array(pts), np.array(heads)
+
+
+def _walk_states(X, step, angle_step, heading_dim=None):
+    """Points along a trajectory of full states, linearly interpolated so that consecutive
+    points are at most ``step`` apart in every coordinate (``angle_step`` in the heading,
+    which is unwrapped first so that it turns the short way)."""
+    X = np.array(X, float, copy=True)
+    lim = np.full(X.shape[1], float(step))
+    if heading_dim is not None:
+        X[:, heading_dim] = np.unwrap(X[:, heading_dim])
+        lim[heading_dim] = angle_step
+    d = np.abs(np.diff(X, axis=0))
+    k = np.maximum(1, np.ceil(np.max(d / lim, axis=1))).astype(int)
+    seg = np.repeat(np.arange(len(k)), k)
+    frac = np.concatenate([np.arange(m) / m for m in k])
+    out = X[seg] + (X[seg + 1] - X[seg]) * frac[:, None]
+    return np.vstack([out, X[-1:]])

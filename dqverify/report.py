@@ -63,7 +63,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         rep["reduction"] = round(uni / max(1, dm.n_states), 3)
         rep["mu_range"] = [mu_min, max(r.mu for r in dm.regions)]
         rep["enabled_pairs_before_U2"] = int(getattr(dm, "pairs_before_u2", rep["enabled_pairs"]))
-        rep["guide_path_length"] = round(float(np.linalg.norm(np.diff(sol.path, axis=0),
+        rep["guide_path_length"] = round(float(np.linalg.norm(np.diff(sol.path[:, :2], axis=0),
                                                               axis=1).sum()), 3)
         rep["bisimulation"] = ("not built: the bisimulation semantics needs a certified δ-GAS "
                                "system and Theorem 1/2 (issue #5); refinement semantics used")

@@ -154,7 +154,8 @@ class _V:
 
 _DYN_KEYS = {"chooser", "Lambda", "M", "mu0", "eta0", "omega", "omega_in", "omega_out",
              "s0_lower", "s0_upper", "heading_dim", "epsilon", "guide"}
-_GUIDE_KEYS = {"kind", "visit", "points", "clearance", "seed", "iterations", "resolution"}
+_GUIDE_KEYS = {"kind", "visit", "points", "clearance", "seed", "iterations", "resolution",
+               "reverse_cost", "heading_tolerance", "max_expansions"}
 
 
 def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
@@ -209,15 +210,23 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     gp = pre + "guide."
     v.keys(g, gp, _GUIDE_KEYS, ("kind",))
     gk = g["kind"]
-    if gk not in ("astar", "rrt_star", "waypoints"):
-        v.fail(gp + "kind", f"expected 'astar', 'rrt_star' or 'waypoints', got {gk!r}")
+    if gk not in ("astar", "rrt_star", "waypoints", "kinodynamic"):
+        v.fail(gp + "kind", f"expected 'astar', 'rrt_star', 'kinodynamic' or 'waypoints', "
+                            f"got {gk!r}")
     guide = {"kind": gk,
              "clearance": v.number(g, "clearance", gp + "clearance", default=0.0),
              "seed": v.number(g, "seed", gp + "seed", integer=True, default=0),
              "iterations": v.number(g, "iterations", gp + "iterations", positive=True,
                                     integer=True, default=4000),
              "resolution": v.number(g, "resolution", gp + "resolution", positive=True,
-                                    default=0.05)}
+                                    default=0.1 if gk == "kinodynamic" else 0.05),
+             "reverse_cost": v.number(g, "reverse_cost", gp + "reverse_cost", default=1.0),
+             "heading_tolerance": v.number(g, "heading_tolerance", gp + "heading_tolerance",
+                                           positive=True, default=0.2),
+             "max_expansions": v.number(g, "max_expansions", gp + "max_expansions",
+                                        positive=True, integer=True, default=200_000)}
+    if guide["reverse_cost"] < 0:
+        v.fail(gp + "reverse_cost", f"expected a number >= 0, got {guide['reverse_cost']}")
     if gk == "waypoints":
         pts = g.get("points")
         if (not isinstance(pts, list) or len(pts) < 2

@@ -8,7 +8,7 @@ from hypothesis import given, settings, strategies as st
 
 from dqverify.cli import main
 from dqverify.dynamic import region_lattice
-from dqverify.errors import InvalidQuantizer, InvalidRegion
+from dqverify.errors import DQVerifyError, InvalidQuantizer, InvalidRegion
 from dqverify.explicit import ExplicitModel
 from dqverify.formula import classify, parse_formula
 from dqverify.guide import astar, rrt_star, segment_free
@@ -183,15 +183,43 @@ def test_plot_written(tmp_path):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
 
 
-def test_vehicle_patrol_with_paper_parameters_is_reported_honestly(tmp_path):
+@pytest.mark.parametrize("spec", ["vehicle_patrol.toml",
+                                  pytest.param("vehicle_patrol_zoom.toml",
+                                               marks=pytest.mark.slow)])
+def test_vehicle_patrol_with_paper_parameters_is_reported_honestly(tmp_path, spec):
     """Section VI's parameters: the dynamic model is built, but in the refinement semantics
-    no controller exists (in-place turns in 0.6-wide regions); the tool says so (exit 1)."""
-    rc = main(["verify", str(SPECS / "vehicle_patrol.toml"), "--out", str(tmp_path), "-q"])
+    no controller exists (cells spread over 0.6-wide regions); the tool says so (exit 1)."""
+    rc = main(["verify", str(SPECS / spec), "--out", str(tmp_path), "-q"])
     rep = json.loads((tmp_path / "report.json").read_text())
     assert rep["abstraction"] == "dynamic" and rep["uniform_states"] == 91035
     assert rep["states_per_region"][0] == 80  # the paper's 80 abstract states in S_0
     assert rep["realizable"] is (rc == 0)
     assert rc in (0, 1)
+
+
+def _check_samples(dm, kernels, inputs, tau, n_states=150, seed=1):
+    """Points of a state's cell (in its region), integrated finely, land in the abstract
+    successors, in the region the choosing rule (``track``) gives; returns the count."""
+    m = dm.model
+    rng = np.random.default_rng(seed)
+    checked = 0
+    for s in rng.choice(dm.n_states, n_states, replace=False):
+        i = dm.state_region[s]
+        g = dm.lattices[i]
+        for j in rng.choice(m.n_inputs, 3, replace=False):
+            succ = m.successors(s, j)
+            if not len(succ):
+                continue
+            X = dm.centres[s] + (rng.random((20, len(g.eta))) - 0.5) * g.eta
+            X = X[dm.regions[i].contains(X)]
+            if not len(X):
+                continue
+            Y = kernels.post(X, np.repeat(inputs[j][None], len(X), 0), tau, 40)
+            for y in Y:
+                r = dm.track(y, i)
+                assert dm.locate(y, r) in succ
+                checked += 1
+    return checked
 
 
 def test_dynamic_model_is_sound_on_samples():
@@ -200,27 +228,61 @@ def test_dynamic_model_is_sound_on_samples():
     from dqverify.spec import load_spec
     p = load_spec(SPECS / "integrator_patrol_zoom.toml")
     sol = solve_dynamic(p)
-    dm, m = sol.dm, sol.dm.model
-    rng = np.random.default_rng(1)
-    M = m.n_inputs
-    checked = 0
-    for s in rng.choice(dm.n_states, 150, replace=False):
-        i = dm.state_region[s]
-        g = dm.lattices[i]
-        for j in rng.choice(M, 3, replace=False):
-            succ = m.successors(s, j)
-            if not len(succ):
-                continue
-            X = dm.centres[s] + (rng.random((20, 2)) - 0.5) * g.eta
-            X = X[dm.regions[i].contains(X)]
-            if not len(X):
-                continue
-            Y = sol.kernels.post(X, np.repeat(sol.inputs[j][None], len(X), 0), p.tau, 40)
-            for y in Y:
-                r = dm.track(y, i)
-                assert dm.locate(y, r) in succ
-                checked += 1
-    assert checked > 100
+    assert _check_samples(sol.dm, sol.kernels, sol.inputs, p.tau) > 100
+
+
+def _vehicle_step(problem):
+    from dqverify.pipeline import _kernels, input_lattice
+    kern = _kernels(problem, {})
+    return kern, input_lattice(problem), lambda X, U: kern.post(X, U, problem.tau,
+                                                                 problem.substeps)
+
+
+def test_kinodynamic_guide_is_a_trajectory_of_the_system(vehicle_problem):
+    """Every step of the hybrid-A* guide is the sampled vehicle under a lattice input; the
+    chords avoid the grown obstacles and the last state is in the goal box; deterministic."""
+    from dqverify.guide import kinodynamic
+    _, U, step = _vehicle_step(vehicle_problem)
+    wall = [[[3.0, 3.4], [0.0, 6.0]]]
+    args = (np.array([1.0, 1.0, 0.0]), [5.0, 1.0], [5.6, 1.6], [0, 0], [10, 10], wall, step, U)
+    path = kinodynamic(*args, clearance=0.3, heading_dim=2)
+    assert np.array_equal(path, kinodynamic(*args, clearance=0.3, heading_dim=2))
+    Y = step(np.repeat(path[:-1], len(U), 0), np.tile(U, (len(path) - 1, 1)))
+    err = np.abs(Y.reshape(len(path) - 1, len(U), 3) - path[1:, None]).max(axis=2).min(axis=1)
+    assert np.all(err < 1e-9)  # each step is one sampled transition
+    grown = [[[2.7, 3.7], [-0.3, 6.3]]]
+    assert all(segment_free(a[:2], b[:2], grown, [0, 0], [10, 10]) for a, b in zip(path, path[1:]))
+    assert np.all(path[-1, :2] >= [5.0, 1.0]) and np.all(path[-1, :2] <= [5.6, 1.6])
+    back = kinodynamic(path[-1], [0.8, 0.8], [1.2, 1.2], [0, 0], [10, 10], wall, step, U,
+                       clearance=0.3, heading_dim=2, goal_heading=0.0, heading_tolerance=0.2)
+    assert abs((back[-1, 2] + np.pi) % (2 * np.pi) - np.pi) <= 0.2
+    with pytest.raises(DQVerifyError, match="cannot be reached"):
+        kinodynamic(args[0], [9.0, 9.0], [9.5, 9.5], [0, 0], [10, 10],
+                    [[[2.0, 2.2], [0.0, 10.0]]], step, U, clearance=0.3, heading_dim=2)
+
+
+def test_vehicle_dynamic_model_along_a_trajectory_is_sound(vehicle_problem):
+    """Regions along a kinodynamic guide (heading windows that turn with the motion), the
+    split handover rule and the state-space bound, checked on samples of the real vehicle."""
+    from dqverify.dynamic import build_dynamic
+    from dqverify.guide import kinodynamic
+    p = vehicle_problem
+    kern, U, step = _vehicle_step(p)
+    path = kinodynamic(np.array([0.6, 0.6, 0.0]), [2.0, 2.5], [2.6, 3.1], [0, 0], [10, 10], [],
+                       step, U, clearance=0.3, heading_dim=2)
+    lam = np.array([0.2, 0.2, 2 * np.pi / 35])
+    ch = EventChooser(np.array([-0.3, -0.3, -0.72]), np.array([0.9, 0.9, 0.72]), 0.1,
+                      heading_dim=2)  # S_0 sticks out of the state space
+    regions = ch.choose(path)
+    check_chain(regions, ch.exits, 0.1)
+    assert len(regions) >= 3 and np.ptp([r.centre[2] for r in regions]) > 0.5  # it turns
+    dm = build_dynamic(p.system, kern, regions, lam, 0.1, U, p.tau, p.substeps,
+                       growth_kind=p.growth_kind, sets=p.sets, heading_dim=2,
+                       bounds=([0.0, 0.0, -np.inf], [10.0, 10.0, np.inf]))
+    assert _check_samples(dm, kern, U, p.tau, n_states=120) > 200
+    # S_0 has lattice points outside the state space, but no successor box leaves it
+    assert np.any(dm.centres[:, :2] < -0.1)
+    assert np.all(dm.centres[dm.model.succ][:, :2] >= -0.1 - 1e-9)
 
 
 @pytest.mark.parametrize("chooser", ["remark1", "uniform"])
