@@ -42,25 +42,51 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .errors import InvalidRegion
 from .explicit import ExplicitModel, reduce_inputs
-from .grid import UniformGrid
+from .grid import RectilinearGrid, UniformGrid
+from .quantizer import UniformQuantizer
 
 __all__ = ["DynamicModel", "region_lattice", "build_dynamic"]
 
 log = logging.getLogger(__name__)
 
 
-def region_lattice(region, Lambda) -> UniformGrid:
-    """[S_i]_{μ_i} as a small uniform grid: the points k Λ_l μ_i whose cells (± Λ_l μ_i / 2)
-    meet S_i, so that the cells cover S_i (a region need not be aligned with the lattice;
-    points inside S_i alone could leave a strip of S_i near its boundary uncovered)."""
+def region_lattice(region, Lambda, quantizer=None):
+    """[S_i]_{μ_i}: the cells of the zoom quantizer Q_{μ_i} that meet S_i, so that the cells
+    cover S_i (a region need not be aligned with the lattice; points inside S_i alone could
+    leave a strip of S_i near its boundary uncovered).
+
+    For the uniform quantizer (``quantizer`` None or uniform) a small :class:`UniformGrid` of
+    the points k Λ_l μ_i with cells ± Λ_l μ_i / 2. For any other quantizer with per-coordinate
+    ``levels(l)`` and cell ``edges(l)`` a :class:`RectilinearGrid` of the values μ_i·level
+    whose cells μ_i·[edge_j, edge_j+1] meet S_i; a region reaching beyond the zoomed range
+    (where q saturates) is refused."""
+    if quantizer is not None and not isinstance(quantizer, UniformQuantizer):
+        return _rectilinear_lattice(region, quantizer)
     step = np.asarray(Lambda, float) * region.mu
-    kmin = np.ceil(region.lo / step - 0.5)
-    kmax = np.floor(region.hi / step + 0.5)
+    kmin = np.ceil(region.lo / step - 0.5 - 1e-9)  # a point on a shared edge is located in
+    # the upper cell: keep both cells at an edge (one extra state at worst)
+    kmax = np.floor(region.hi / step + 0.5 + 1e-9)
     npts = (kmax - kmin + 1).astype(np.int64)
     if np.any(npts < 1):
         raise ValueError(f"region {region.index} contains no lattice point")
     return UniformGrid(kmin * step, step, npts)
+
+
+def _rectilinear_lattice(region, q) -> RectilinearGrid:
+    pts, edges = [], []
+    for k in range(len(region.lo)):
+        v = region.mu * np.asarray(q.levels(k), float)
+        e = region.mu * np.asarray(q.edges(k), float)
+        if region.lo[k] < e[0] or region.hi[k] > e[-1]:
+            raise InvalidRegion(f"region {region.index} leaves the range of the zoomed quantizer "
+                                f"in coordinate {k} ([{e[0]:.6g}, {e[-1]:.6g}] at μ = "
+                                f"{region.mu:.6g}): q would saturate there")
+        j = np.nonzero((e[:-1] <= region.hi[k]) & (e[1:] >= region.lo[k]))[0]
+        pts.append(v[j])
+        edges.append(e[j[0]:j[-1] + 2])
+    return RectilinearGrid(tuple(pts), tuple(edges))
 
 
 @dataclass
@@ -207,20 +233,24 @@ def _grow_hull(Hl, Hh, have, Pl, Ph, Al, Ah):
 
 
 @njit(cache=True)
-def _cells(Hl, Hh, shift, r, hdim, Slo, Shi, first, eta, npts, lo_, hi_):
-    """Index box of region r's lattice cells meeting the hull (given in the frame of B)."""
+def _cells(Hl, Hh, shift, r, hdim, Slo, Shi, E, eoff, npts, lo_, hi_):
+    """Index box of region r's lattice cells meeting the hull (given in the frame of B).
+
+    Cell j of axis k is the closed interval [e_j, e_{j+1}] of the edges E[eoff[r, k]:]: the
+    cells meeting [a, b] are those with e_{j+1} >= a and e_j <= b (touching included)."""
     for k in range(len(Hl)):
         a = Hl[k] + (shift if k == hdim else 0.0)
         b = Hh[k] + (shift if k == hdim else 0.0)
         a = max(a, Slo[r, k])
         b = min(b, Shi[r, k])
-        lo_[k] = max(int(np.floor((a - first[r, k] + eta[r, k] / 2.0) / eta[r, k])), 0)
-        hi_[k] = min(int(np.floor((b - first[r, k] + eta[r, k] / 2.0) / eta[r, k])),
-                     npts[r, k] - 1)
+        m = npts[r, k]
+        e = E[eoff[r, k]:eoff[r, k] + m + 1]
+        lo_[k] = np.searchsorted(e[1:], a, side="left")
+        hi_[k] = min(np.searchsorted(e[:-1], b, side="right") - 1, m - 1)
 
 
 @njit(cache=True)
-def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, npts, offsets,
+def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts, offsets,
                nxt, prv, hdim, period, excluded, Xlo, Xhi, count_only, succ_off, succ):
     """Successor ids of every (state, input) pair by the rule of the module docstring.
 
@@ -260,8 +290,8 @@ def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, np
                 continue
             ok = True
             for k in range(n):
-                Bl[k] = post[s, j, k] - rad[s, j, k] - z[i, k]
-                Bh[k] = post[s, j, k] + rad[s, j, k] + z[i, k]
+                Bl[k] = post[s, j, k] - rad[s, j, k] - z[s, k]
+                Bh[k] = post[s, j, k] + rad[s, j, k] + z[s, k]
                 if not (np.isfinite(Bl[k]) and np.isfinite(Bh[k])):
                     ok = False
                 if Bl[k] < Xlo[k] or Bh[k] > Xhi[k]:
@@ -307,7 +337,7 @@ def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, np
                 if not have[part]:
                     continue
                 r = reg[part]
-                _cells(Hl[part], Hh[part], sh[part], r, hdim, Slo, Shi, first, eta, npts,
+                _cells(Hl[part], Hh[part], sh[part], r, hdim, Slo, Shi, E, eoff, npts,
                        lo_[part], hi_[part])
                 tot = 1
                 for k in range(n):
@@ -332,20 +362,22 @@ def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, np
 def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps, *,
                   growth_kind, sets, exclude=(), heading_dim=None, period=2 * np.pi,
                   auto_tables=None, cyclic=True, close_to=None,
-                  deterministic=False, bounds=None) -> DynamicModel:
+                  deterministic=False, bounds=None, quantizer=None) -> DynamicModel:
     """Build the dynamic symbolic model over ``regions`` (see the module docstring).
 
     ``bounds``: the state space (lo, hi); successors leaving it disable the input, as on
     uniform grids (the heading coordinate is periodic and never leaves it).
+    ``quantizer``: the static quantizer q whose zoomed cells make the region lattices (None:
+    the uniform one of step ``Lambda``); see :func:`region_lattice`.
 
-    ``auto_tables``: for ``growth_kind == "auto"`` a function (lo, hi, r0) -> (M, n)
-    giving r(τ) for cells of half-width r0 inside [lo, hi].
+    ``auto_tables``: for ``growth_kind == "auto"`` a function (lo, hi, r0) -> (M, n, n)
+    giving matrices Φ_u with r(τ) = Φ_u r for cells of half-width r ≤ r0 inside [lo, hi].
     """
     t0 = time.perf_counter()
     L = len(regions)
     n = system.n
     M = len(inputs)
-    lat = [region_lattice(r, Lambda) for r in regions]
+    lat = [region_lattice(r, Lambda, quantizer) for r in regions]
     sizes = np.array([g.size for g in lat])
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     S = int(offsets[-1])
@@ -355,10 +387,12 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     Slo = np.array([r.lo for r in regions])
     Shi = np.array([r.hi for r in regions])
     Clo, Chi = Slo + omega, Shi - omega
-    first = np.array([g.first for g in lat])
-    eta = np.array([g.eta for g in lat])
     npts = np.array([g.npts for g in lat], dtype=np.int64)
-    z = eta / 1e10
+    axes = [g.edges(k) for g in lat for k in range(n)]  # cell edges, region-major
+    eoff = np.concatenate([[0], np.cumsum([len(e) for e in axes])[:-1]]).reshape(L, n)
+    E = np.concatenate(axes)
+    half = np.concatenate([g.half_widths() for g in lat])  # (S, n): reach of each cell
+    z = half * 2e-10
     # a closed guide path ends where it started: the last region (≈ S_0) hands over to S_1,
     # which lies ahead of S_0 along the path (a handover needs room beyond S_i^ω)
     last = (min(1, L - 1) if close_to is None else int(close_to)) if cyclic else L - 1
@@ -369,7 +403,7 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     XX = np.repeat(centres, M, axis=0)
     UU = np.tile(inputs, (S, 1))
     post = kernels.post(XX, UU, tau, substeps).reshape(S, M, n)
-    r0 = eta[state_region] / 2.0 + z[state_region]
+    r0 = half + z
     if deterministic:  # bisimulation semantics: Δ₂(q, u) = Q_{μ}(x(τ, q, u)), one successor
         rad = np.zeros((S, M, n))
         z = np.zeros_like(z)
@@ -377,13 +411,14 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
         rad = np.empty((S, M, n))
         for i in range(L):  # local growth bounds: one per region
             a, b = offsets[i], offsets[i + 1]
-            rad[a:b] = auto_tables(Slo[i], Shi[i], r0[a])[None]
+            Phi = auto_tables(Slo[i], Shi[i], r0[a:b].max(axis=0))
+            rad[a:b] = np.einsum("jkl,sl->sjk", Phi, r0[a:b])  # each cell its own r0
     else:
         rad = np.empty((S * M, n))
-        R0 = np.repeat(r0, M, axis=0)
-        for i in range(L):  # r0 differs per region (its lattice spacing)
-            a, b = offsets[i] * M, offsets[i + 1] * M
-            rad[a:b] = kernels.radius(R0[a], XX[a:b], UU[a:b], tau, substeps)
+        for i in range(L):  # r0 differs per region (its lattice spacing); growth bounds are
+            a, b = offsets[i] * M, offsets[i + 1] * M  # monotone in r0: take the region's widest
+            r0i = r0[offsets[i]:offsets[i + 1]].max(axis=0)
+            rad[a:b] = kernels.radius(r0i, XX[a:b], UU[a:b], tau, substeps)
         rad = rad.reshape(S, M, n)
     hdim = -1 if heading_dim is None else int(heading_dim)
     prv = np.array([-1] + list(range(L - 1)), np.int64)
@@ -392,7 +427,7 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
         Xlo[:], Xhi[:] = bounds
         if hdim >= 0:
             Xlo[hdim], Xhi[hdim] = -np.inf, np.inf
-    args = (post, rad, z, state_region, M, Slo, Shi, Clo, Chi, first, eta, npts, offsets, nxt,
+    args = (post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts, offsets, nxt,
             prv, hdim, float(period), excluded, Xlo, Xhi)
     T = _dyn_pairs(*args, True, np.zeros(1, np.int64), np.zeros(1, np.int32))
     succ_off = np.zeros(S * M + 1, np.int64)

@@ -167,6 +167,109 @@ class UniformGrid:
             x[..., k] = lo + np.mod(x[..., k] - lo, self.period[k])
         return x
 
+    def edges(self, k) -> np.ndarray:
+        """Boundaries of the cells along axis k (npts[k] + 1)."""
+        return self.first[k] + (np.arange(self.npts[k] + 1) - 0.5) * self.eta[k]
+
+    def cell_bounds(self, k) -> tuple:
+        """(lower, upper) ends of the cells along axis k."""
+        a = self.axis(k)
+        return a - self.eta[k] / 2.0, a + self.eta[k] / 2.0
+
+    def half_widths(self) -> np.ndarray:
+        """Per cell (size, n): how far the cell reaches from its centre in each coordinate."""
+        return np.broadcast_to(self.eta / 2.0, (self.size, self.n)).copy()
+
     def to_dict(self) -> dict:
         return {"first": self.first.tolist(), "eta": self.eta.tolist(),
                 "npts": self.npts.tolist(), "periodic": list(self.periodic)}
+
+
+@dataclass(frozen=True, eq=False)
+class RectilinearGrid:
+    """A product of non-uniform axes: per coordinate k, cell j is the closed interval
+    [edges[k][j], edges[k][j+1]] and is represented by ``points[k][j]`` (a value of the
+    quantizer, not necessarily the interval's midpoint). Same id order as :class:`UniformGrid`
+    (coordinate 0 varies fastest); no periodic coordinates."""
+
+    points: tuple
+    bounds: tuple
+
+    def __post_init__(self):
+        for k, (p, e) in enumerate(zip(self.points, self.bounds)):
+            if len(e) != len(p) + 1 or np.any(np.diff(e) <= 0) or np.any(p < e[:-1]) \
+                    or np.any(p > e[1:]):
+                raise ValueError(f"axis {k}: need increasing edges around each point")
+
+    @property
+    def n(self) -> int:
+        return len(self.points)
+
+    @property
+    def npts(self) -> np.ndarray:
+        return np.array([len(p) for p in self.points], dtype=np.int64)
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.npts))
+
+    @property
+    def periodic(self) -> tuple:
+        return (False,) * self.n
+
+    @property
+    def periodic_mask(self) -> np.ndarray:
+        return np.zeros(self.n, dtype=np.bool_)
+
+    @property
+    def strides(self) -> np.ndarray:
+        nn = np.ones(self.n, dtype=np.int64)
+        for k in range(1, self.n):
+            nn[k] = nn[k - 1] * self.npts[k - 1]
+        return nn
+
+    def coords(self, ids) -> np.ndarray:
+        ids = np.asarray(ids, dtype=np.int64)
+        return np.stack([(ids // s) % m for s, m in zip(self.strides, self.npts)], axis=-1)
+
+    def axis(self, k) -> np.ndarray:
+        return np.asarray(self.points[k], float)
+
+    def edges(self, k) -> np.ndarray:
+        return np.asarray(self.bounds[k], float)
+
+    def cell_bounds(self, k) -> tuple:
+        e = self.edges(k)
+        return e[:-1], e[1:]
+
+    def centres(self, ids=None) -> np.ndarray:
+        c = self.coords(np.arange(self.size) if ids is None else ids)
+        return np.stack([self.axis(k)[c[..., k]] for k in range(self.n)], axis=-1)
+
+    def half_widths(self) -> np.ndarray:
+        c = self.coords(np.arange(self.size))
+        out = np.empty((self.size, self.n))
+        for k in range(self.n):
+            p, e = self.axis(k), self.edges(k)
+            out[:, k] = np.maximum(p - e[:-1], e[1:] - p)[c[:, k]]
+        return out
+
+    def locate(self, x) -> np.ndarray:
+        """Cell ids of points (P, n); -1 outside (a point on a shared edge goes up)."""
+        x = np.atleast_2d(np.asarray(x, dtype=np.float64))
+        ids = np.zeros(len(x), dtype=np.int64)
+        ok = np.ones(len(x), dtype=bool)
+        for k in range(self.n):
+            e = self.edges(k)
+            c = np.searchsorted(e, x[:, k], side="right") - 1
+            c = np.where(x[:, k] == e[-1], len(e) - 2, c)
+            ok &= (c >= 0) & (c < len(e) - 1)
+            ids += np.clip(c, 0, len(e) - 2) * self.strides[k]
+        return np.where(ok, ids, -1)
+
+    def wrap(self, x) -> np.ndarray:
+        return x
+
+    def to_dict(self) -> dict:
+        return {"points": [self.axis(k).tolist() for k in range(self.n)],
+                "edges": [self.edges(k).tolist() for k in range(self.n)]}

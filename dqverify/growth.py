@@ -47,7 +47,7 @@ import numpy as np
 from .errors import EnclosureError
 from .interval import interval_eval
 
-__all__ = ["expm", "metzler_bound", "a_priori_enclosure", "auto_growth_table"]
+__all__ = ["expm", "metzler_bound", "a_priori_enclosure", "auto_growth_table", "auto_growth_matrices"]
 
 
 def expm(A: np.ndarray) -> np.ndarray:
@@ -117,6 +117,13 @@ def auto_growth_table(system, lo, hi, U, tau, r0) -> np.ndarray:
     Returns an (M, n) array: a sound growth bound for every cell of radius
     r0 whose centre lies in [lo, hi] (see the module docstring).
     """
+    return auto_growth_matrices(system, lo, hi, U, tau, r0) @ np.asarray(r0, float)
+
+
+def auto_growth_matrices(system, lo, hi, U, tau, r0) -> np.ndarray:
+    """(M, n, n) matrices Φ_u = e^{L_u τ} (rounded up) with r(τ) = Φ_u r for every cell of
+    radius r ≤ r0 (per coordinate) whose centre lies in [lo, hi]: L_u bounds the Jacobian on
+    an enclosure of the reach of the cells of radius r0, which contains the smaller cells'."""
     U = np.atleast_2d(np.asarray(U, float))
     f_fn = system.rhs_function()
     J_fn = system.jacobian_function()
@@ -129,7 +136,4 @@ def auto_growth_table(system, lo, hi, U, tau, r0) -> np.ndarray:
     for j, u in enumerate(U):  # one small enclosure per input value (M of them)
         Dlo[j], Dhi[j] = a_priori_enclosure(f_fn, lo, hi, u, tau)
     L = metzler_bound(J_fn, n, Dlo, Dhi, U)
-    out = np.empty((len(U), n))
-    for j in range(len(U)):
-        out[j] = expm(L[j] * tau) @ r0
-    return out * (1.0 + 1e-9)
+    return np.stack([expm(L[j] * tau) for j in range(len(U))]) * (1.0 + 1e-9)

@@ -20,7 +20,7 @@ from .controller import Controller
 from .formula import Not, label
 from .grid import UniformGrid
 from .modelcheck import model_check
-from .growth import auto_growth_table
+from .growth import auto_growth_matrices, auto_growth_table
 from .kernels import compile_kernels
 from .synthesis import (Monitor, persistence, predecessor_index, reach, reach_allowed,
                         recurrence, safety)
@@ -454,7 +454,8 @@ def _bounds(problem):
 def solve_dynamic(problem) -> DynamicSolution:
     """Regions along the guide path, the dynamic abstraction, synthesis and both checks."""
     from . import plugins
-    from .dynamic import build_dynamic
+    from .dynamic import build_dynamic, region_lattice
+    from .errors import InvalidRegion, InvalidSpec
     t_start = time.perf_counter()
     d = problem.dynamic
     timings = {}
@@ -484,16 +485,22 @@ def solve_dynamic(problem) -> DynamicSolution:
     t = time.perf_counter()
 
     def auto(lo, hi, r0):  # local growth bound of one region
-        return auto_growth_table(problem.system, lo, hi, inputs, problem.tau, r0)
+        return auto_growth_matrices(problem.system, lo, hi, inputs, problem.tau, r0)
     hd = d["heading_dim"]
     period = float(problem.state_upper[hd] - problem.state_lower[hd]) if hd is not None \
         else 2 * np.pi
+    try:
+        for r in regions:  # a zoomed quantizer must cover its region without saturating
+            region_lattice(r, d["Lambda"], d["quantizer"])
+    except InvalidRegion as e:
+        raise InvalidSpec(f"{e}; give the quantizer a larger range (M or Lambda)",
+                          file=problem.file, key="abstraction.dynamic.quantizer") from None
     dm = build_dynamic(problem.system, kern, regions, d["Lambda"], d["omega"], inputs,
                        problem.tau, problem.substeps, growth_kind=problem.growth_kind,
                        sets=problem.sets, exclude=problem.exclude, heading_dim=hd,
                        period=period, auto_tables=auto,
                        deterministic=semantics == "bisimulation",
-                       bounds=_bounds(problem))
+                       bounds=_bounds(problem), quantizer=d["quantizer"])
     timings["abstraction_s"] = time.perf_counter() - t
     if semantics == "bisimulation":  # sets eroded / dilated by ε, as for uniform grids
         eps = problem.conditions["epsilon"]

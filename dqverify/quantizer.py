@@ -43,7 +43,11 @@ class Quantizer(Protocol):
 
     ``range`` (M), ``error`` (Λ) and ``dead_zone`` (Λ₀) are arrays of
     length n (one entry per coordinate); ``__call__(Z)`` maps rows of Z
-    (P×n) to quantized rows; ``levels(l)`` lists coordinate l's values.
+    (P×n) to quantized rows; ``levels(l)`` lists coordinate l's values in
+    increasing order. A quantizer that is to drive an abstraction also has
+    ``edges(l)``: len(levels(l)) + 1 increasing boundaries, level j being the
+    value of q on [edges[j], edges[j+1]] (its cell; the lattices of
+    :mod:`dqverify.dynamic` are products of these cells, zoomed by μ).
     """
 
     range: np.ndarray
@@ -95,6 +99,11 @@ class UniformQuantizer:
 
     def levels(self, l: int) -> np.ndarray:
         return np.arange(-self.M, self.M + 1) * self.step[l]
+
+    def edges(self, l: int) -> np.ndarray:
+        """Boundaries of the cells of coordinate l's levels (2M + 2; the outer two are the
+        ends of the saturating cells' unsaturated part, ±(M + 1/2)Λ_l)."""
+        return (np.arange(-self.M, self.M + 2) - 0.5) * self.step[l]
 
 
 def check_conditions(q, samples: int = 4096, seed: int = 0) -> None:

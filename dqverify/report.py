@@ -55,8 +55,12 @@ def build_report(sol, traj=None, files=None) -> dict:
         from .grid import UniformGrid
         dm = sol.dm
         mu_min = min(r.mu for r in dm.regions)
-        uni = UniformGrid.scots(p.state_lower, p.state_upper, p.dynamic["Lambda"] * mu_min,
-                                p.periodic).size
+        if all(isinstance(g, UniformGrid) for g in dm.lattices):
+            fine = p.dynamic["Lambda"] * mu_min
+        else:  # non-uniform cells: the uniform grid as fine as the finest cell in each coordinate
+            fine = np.min([[np.diff(g.edges(k)).min() for k in range(g.n)] for g in dm.lattices],
+                          axis=0)
+        uni = UniformGrid.scots(p.state_lower, p.state_upper, fine, p.periodic).size
         rep["regions"] = len(dm.regions)
         rep["states_per_region"] = dm.states_per_region()
         rep["uniform_states"] = int(uni)

@@ -68,24 +68,24 @@ class NamedSet:
 
     def inner(self, grid) -> np.ndarray:
         """Mask of cells lying entirely inside the set."""
-        h = grid.eta / 2.0
 
         def axis_mask(b, k, x):
             lo, hi = b.lo[k], b.hi[k]
+            clo, chi = grid.cell_bounds(k)
             ok = np.ones(len(x), dtype=bool)
             if np.isfinite(lo):
-                ok &= lo <= (x - h[k])
+                ok &= lo <= clo
             if np.isfinite(hi):
-                ok &= (x + h[k]) <= hi
+                ok &= chi <= hi
             return ok
         return self._mask(grid, axis_mask)
 
     def outer(self, grid) -> np.ndarray:
         """Mask of cells touching the set (closed contact included)."""
-        c = grid.eta / 2.0 + TOUCH_MARGIN
 
         def axis_mask(b, k, x):
-            return ((b.lo[k] - c[k]) <= x) & (x <= (b.hi[k] + c[k]))
+            clo, chi = grid.cell_bounds(k)
+            return ((b.lo[k] - TOUCH_MARGIN) <= chi) & (clo <= (b.hi[k] + TOUCH_MARGIN))
         return self._mask(grid, axis_mask)
 
     def within(self, grid, margin) -> np.ndarray:

@@ -153,7 +153,8 @@ class _V:
 
 
 _DYN_KEYS = {"chooser", "Lambda", "M", "mu0", "eta0", "omega", "omega_in", "omega_out",
-             "s0_lower", "s0_upper", "heading_dim", "epsilon", "guide"}
+             "s0_lower", "s0_upper", "heading_dim", "epsilon", "guide", "quantizer",
+             "quantizer_params"}
 _GUIDE_KEYS = {"kind", "visit", "points", "clearance", "seed", "iterations", "resolution",
                "reverse_cost", "heading_tolerance", "max_expansions"}
 
@@ -168,17 +169,28 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     lam = v.vector(d, "Lambda", pre + "Lambda", n, positive=True)
     mu0 = v.number(d, "mu0", pre + "mu0", positive=True, default=1.0)
     span = np.maximum(np.abs(slo), np.abs(shi)) + 2 * seta
-    M = v.number(d, "M", pre + "M", positive=True, integer=True,
-                 default=int(np.ceil(np.max(span / (lam * mu0)))) + 2)
-    try:
-        q = UniformQuantizer(lam, M)
-    except InvalidQuantizer as e:
-        v.fail(pre + "Lambda", str(e))
+    qname = d.get("quantizer", "uniform")
+    if qname == "uniform":
+        M = v.number(d, "M", pre + "M", positive=True, integer=True,
+                     default=int(np.ceil(np.max(span / (lam * mu0)))) + 2)
+        if "quantizer_params" in d:
+            v.fail(pre + "quantizer_params", "the uniform quantizer takes no parameters")
+        try:
+            q = UniformQuantizer(lam, M)
+        except InvalidQuantizer as e:
+            v.fail(pre + "Lambda", str(e))
+    else:
+        if "M" not in d:
+            v.fail(pre + "M", f"quantizer {qname!r}: expected M, the number of levels on each "
+                              "side of 0")
+        M = v.number(d, "M", pre + "M", positive=True, integer=True)
+        q = _plugin_quantizer(v, d, pre, qname, lam, M)
     om = d["omega"]
     omega = (v.vector(d, "omega", pre + "omega", n, positive=True) if isinstance(om, list)
              else np.full(n, v.number(d, "omega", pre + "omega", positive=True)))
     out = {
-        "quantizer": q, "Lambda": lam, "M": M, "mu0": mu0, "omega": omega,
+        "quantizer": q, "quantizer_name": qname, "Lambda": lam, "M": M, "mu0": mu0,
+        "omega": omega,
         "eta0": v.number(d, "eta0", pre + "eta0", positive=True, default=1.0),
         "omega_in": v.number(d, "omega_in", pre + "omega_in", positive=True, default=1.0),
         "omega_out": v.number(d, "omega_out", pre + "omega_out", positive=True, default=1.0),
@@ -240,6 +252,35 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
         guide["visit"] = list(vis)
     out["guide"] = guide
     return out
+
+
+def _plugin_quantizer(v, d, pre, name, lam, M):
+    """A ``dqverify.quantizers`` plugin built as Q(Lambda, M, **quantizer_params), checked
+    against conditions (i)-(iii) and for the cells (``edges``) the lattices are made of."""
+    from .errors import InvalidQuantizer
+    from .plugins import PluginError, available, load
+    from .quantizer import check_conditions
+    if not isinstance(name, str) or name not in available("dqverify.quantizers"):
+        v.fail(pre + "quantizer", f"unknown quantizer {name!r} (installed: "
+                                  f"{', '.join(sorted(available('dqverify.quantizers')))})")
+    params = v.table(d, "quantizer_params") if "quantizer_params" in d else {}
+    for k, val in params.items():
+        if isinstance(val, bool) or not isinstance(val, (int, float)):
+            v.fail(f"{pre}quantizer_params.{k}", f"expected a number, got {val!r}")
+    try:
+        cls = load("dqverify.quantizers", name)
+        q = cls(lam, M, **params)
+        check_conditions(q)
+    except PluginError as e:
+        v.fail(pre + "quantizer", str(e))
+    except InvalidQuantizer as e:
+        v.fail(pre + "quantizer", f"quantizer {name!r}: {e}")
+    except (TypeError, ValueError) as e:
+        v.fail(pre + "quantizer_params", f"quantizer {name!r} refused its parameters: {e}")
+    if not (hasattr(q, "levels") and hasattr(q, "edges")):
+        v.fail(pre + "quantizer", f"quantizer {name!r} has no levels(l)/edges(l): its cells are "
+                                  "unknown, so it cannot make an abstraction's lattices")
+    return q
 
 
 def _parse_conditions(v, data, n, seta, dyn):
@@ -533,12 +574,15 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
     if akind == "dynamic" and task.responses:
         v.fail("specification.formula", "response conjuncts G (a -> F b) are not available with "
                                         "the dynamic abstraction yet (use kind = \"uniform\")")
+    if semantics != "refinement" and dyn is not None and dyn["quantizer_name"] != "uniform":
+        v.fail("abstraction.semantics", f"{semantics!r} is checked (Theorems 1-2) for the "
+                                        "uniform quantizer only; use \"refinement\" with "
+                                        f"quantizer {dyn['quantizer_name']!r}")
     conditions = _parse_conditions(v, data, n, seta, dyn)
     if semantics in ("bisimulation", "auto"):
         if conditions is None:
             v.fail("abstraction.semantics", f"{semantics!r} needs a [conditions] table "
                                             "(epsilon, eta0, ...) for Theorems 1-2")
-        pass
     return Problem(
         conditions=conditions,
         name=name, file=file, system=system, tau=tau, substeps=substeps,

@@ -121,6 +121,27 @@ class QuantizerContract:
         from .quantizer import check_conditions
         check_conditions(self._make())
 
+    def test_cells_match_the_quantizer(self):
+        """With ``edges(l)``: q maps the inside of each cell to the cell's level, and every
+        level lies in its cell (what the abstraction's lattices rely on)."""
+        q = self._make()
+        if not hasattr(q, "edges"):
+            return
+        n = len(np.atleast_1d(q.range))
+        for l in range(n):
+            v, e = np.asarray(q.levels(l), float), np.asarray(q.edges(l), float)
+            assert len(e) == len(v) + 1, "edges(l) must have len(levels(l)) + 1 entries"
+            assert np.all(np.diff(e) > 0) and np.all(np.diff(v) > 0), \
+                "levels(l) and edges(l) must increase"
+            assert np.all((e[:-1] <= v) & (v <= e[1:])), "each level must lie in its cell"
+            mid = np.linspace(0.05, 0.95, 7)
+            Zl = (e[:-1, None] + (e[1:] - e[:-1])[:, None] * mid[None]).ravel()
+            Z = np.zeros((len(Zl), n))
+            Z[:, l] = Zl
+            got = np.asarray(q(Z))[:, l]
+            assert np.allclose(got, np.repeat(v, len(mid))), \
+                f"q does not map the inside of coordinate {l}'s cells to their levels"
+
     def test_zoom_error_bound(self):
         from .quantizer import ZoomQuantizer
         q = self._make()

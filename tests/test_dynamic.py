@@ -206,11 +206,14 @@ def _check_samples(dm, kernels, inputs, tau, n_states=150, seed=1):
     for s in rng.choice(dm.n_states, n_states, replace=False):
         i = dm.state_region[s]
         g = dm.lattices[i]
+        c = g.coords(s - dm.offsets[i])
+        clo = np.array([g.cell_bounds(k)[0][c[k]] for k in range(g.n)])
+        chi = np.array([g.cell_bounds(k)[1][c[k]] for k in range(g.n)])
         for j in rng.choice(m.n_inputs, 3, replace=False):
             succ = m.successors(s, j)
             if not len(succ):
                 continue
-            X = dm.centres[s] + (rng.random((20, len(g.eta))) - 0.5) * g.eta
+            X = clo + rng.random((20, g.n)) * (chi - clo)  # points of the cell
             X = X[dm.regions[i].contains(X)]
             if not len(X):
                 continue
@@ -346,3 +349,74 @@ def test_dynamic_model_to_networkx():
     assert G.number_of_edges() == dm.model.n_transitions
     s = int(np.flatnonzero(dm.model.enabled().any(axis=1))[0])
     assert G.nodes[s]["region"] == dm.state_region[s]
+
+
+@given(st.lists(st.lists(st.floats(-3, 3), min_size=2, max_size=6, unique=True), min_size=1,
+                max_size=3), st.data())
+@settings(max_examples=40)
+def test_rectilinear_grid_locates_and_labels_like_its_cells(axes, data):
+    """Non-uniform lattices: every point inside lands in the cell whose edges hold it, and the
+    inner/outer masks of a box agree with the cells' own bounds."""
+    from dqverify.grid import RectilinearGrid
+    edges = [np.sort(np.array(a)) for a in axes]
+    edges = [e for e in edges if np.all(np.diff(e) > 1e-6)]
+    if not edges:
+        return
+    pts = [e[:-1] + (e[1:] - e[:-1]) * data.draw(st.floats(0, 1)) for e in edges]
+    g = RectilinearGrid(tuple(pts), tuple(edges))
+    rng = np.random.default_rng(0)
+    lo, hi = np.array([e[0] for e in edges]), np.array([e[-1] for e in edges])
+    X = lo + rng.random((100, g.n)) * (hi - lo)
+    ids = g.locate(X)
+    assert np.all(ids >= 0)
+    c = g.coords(ids)
+    for k, e in enumerate(edges):
+        assert np.all((e[c[:, k]] <= X[:, k]) & (X[:, k] <= e[c[:, k] + 1]))
+    assert np.all(g.locate(lo[None] - 1.0) == -1)
+    box = NamedSet("b", (Box(tuple(lo + (hi - lo) * 0.3), tuple(lo + (hi - lo) * 0.7)),))
+    cl = np.stack([g.cell_bounds(k)[0][g.coords(np.arange(g.size))[:, k]] for k in range(g.n)], 1)
+    ch = np.stack([g.cell_bounds(k)[1][g.coords(np.arange(g.size))[:, k]] for k in range(g.n)], 1)
+    b = box.boxes[0]
+    inner = np.all((cl >= np.array(b.lo)) & (ch <= np.array(b.hi)), axis=1)
+    outer = np.all((ch >= np.array(b.lo) - 1e-10) & (cl <= np.array(b.hi) + 1e-10), axis=1)
+    assert np.array_equal(box.inner(g), inner) and np.array_equal(box.outer(g), outer)
+
+
+def test_log_quantized_model_is_sound_on_samples():
+    """The abstraction on the logarithmic quantizer's cells (plugin), checked on samples."""
+    pytest.importorskip("dqverify_logquantizer")
+    from dqverify.grid import RectilinearGrid
+    from dqverify.pipeline import solve_dynamic
+    from dqverify.spec import load_spec
+    p = load_spec(SPECS / "contracting_reach_log.toml")
+    sol = solve_dynamic(p)
+    g = sol.dm.lattices[0]
+    assert isinstance(g, RectilinearGrid) and g.size == 39 * 39
+    w = np.diff(g.edges(0))
+    assert w.max() / w.min() > 50  # really non-uniform
+    assert sol.realizable and sol.model_check["holds"]
+    assert _check_samples(sol.dm, sol.kernels, sol.inputs, p.tau, n_states=200) > 300
+
+
+@pytest.mark.parametrize("change,key,fragment", [
+    (('quantizer = "log"', 'quantizer = "logg"'), "abstraction.dynamic.quantizer",
+     "installed: log, uniform"),
+    (("M = 19 ", "# M = 19 "), "abstraction.dynamic.M", "levels on each side"),
+    (("growth = 1.3", "growth = 0.5"), "abstraction.dynamic.quantizer_params",
+     "growth must be > 1"),
+    (("growth = 1.3", 'growth = "fast"'), "abstraction.dynamic.quantizer_params.growth",
+     "expected a number"),
+    (("M = 19 ", "M = 12 "), "abstraction.dynamic.quantizer", "saturate"),
+    (('semantics = "refinement"', 'semantics = "bisimulation"'), "abstraction.semantics",
+     "uniform quantizer only"),
+])
+def test_quantizer_spec_errors(tmp_path, capsys, change, key, fragment):
+    pytest.importorskip("dqverify_logquantizer")
+    text = (SPECS / "contracting_reach_log.toml").read_text()
+    assert change[0] in text
+    text = text.replace(*change)
+    spec = tmp_path / "q.toml"
+    spec.write_text(text)
+    assert main(["verify", str(spec), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert f"[{key}]" in err and fragment in err, err
