@@ -365,6 +365,7 @@ class DynamicSolution(_Verdict):
     model_check: dict | None = None
     semantics: str = "refinement"
     conditions: dict | None = None
+    bisimulation: dict | None = None  # the uncertified comparison (compare_bisimulation)
     grid = None
 
     @property
@@ -518,4 +519,49 @@ def solve_dynamic(problem) -> DynamicSolution:
     sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings)
     sol.semantics, sol.conditions = semantics, conditions
     _independent_checks(sol)
+    if problem.compare_bisimulation:
+        sol.bisimulation = _uncertified_bisimulation(problem, regions, kern, inputs, auto, path)
     return sol
+
+
+def _uncertified_bisimulation(problem, regions, kern, inputs, auto, path) -> dict:
+    """What the paper's bisimulation semantics (Δ₂(q, u) = Q_μ(x(τ, q, u)), sets eroded by ε)
+    would give on the same regions, and why it is not certified: it is solved, but no
+    controller of it is returned or trusted (Theorems 1–2 need a proven δ-GAS certificate)."""
+    from .conditions import certificate_of
+    from .dynamic import build_dynamic
+    d = problem.dynamic
+    t = time.perf_counter()
+    hd = d["heading_dim"]
+    period = float(problem.state_upper[hd] - problem.state_lower[hd]) if hd is not None \
+        else 2 * np.pi
+    dm = build_dynamic(problem.system, kern, regions, d["Lambda"], d["omega"], inputs,
+                       problem.tau, problem.substeps, growth_kind=problem.growth_kind,
+                       sets=problem.sets, exclude=problem.exclude, heading_dim=hd, period=period,
+                       auto_tables=auto, deterministic=True, bounds=_bounds(problem),
+                       quantizer=d["quantizer"])
+    eps = d["epsilon"]
+    inner = {k: dm.label_within(s, eps) for k, s in problem.sets.items()}
+    outer = {k: dm.label_within(s, -eps) for k, s in problem.sets.items()}
+    ctrl = synthesize(problem.task, dm.model, inner, outer)
+    x0 = None if problem.initial is None else dm.locate(problem.initial, 0)
+    cert = certificate_of(problem)
+    why = (f"no proven δ-GAS certificate (best κ = {cert.kappa:.3g}: {cert.reason})"
+           if not (cert.proven and cert.kappa > 0) else
+           "refinement semantics requested (run `dqverify conditions` for Theorems 1–2)")
+    out = {"certified": False, "why": why, "epsilon": eps, "states": dm.n_states,
+           "transitions": dm.model.n_transitions, "domain": int(ctrl.domain_size),
+           "initial_in_domain": None if x0 is None else bool(x0 >= 0 and ctrl.domain[x0])}
+    if out["initial_in_domain"]:  # run its controller on the real dynamics: what it would do
+        from .simulate import simulate
+        sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path)
+        sol.semantics = "bisimulation"
+        tr = simulate(sol)
+        bad = tr.violations[0] if tr.violations else None
+        out["simulation"] = {"steps": tr.steps, "ok": tr.ok, "visits": tr.visits,
+                             "violations": len(tr.violations), "reason": tr.reason,
+                             "first_violation": bad}
+    out["seconds"] = round(time.perf_counter() - t, 3)
+    log.info("bisimulation semantics (uncertified): domain %d of %d states, initial state %s",
+             out["domain"], dm.n_states, "in" if out["initial_in_domain"] else "not in")
+    return out

@@ -69,8 +69,14 @@ def build_report(sol, traj=None, files=None) -> dict:
         rep["enabled_pairs_before_U2"] = int(getattr(dm, "pairs_before_u2", rep["enabled_pairs"]))
         rep["guide_path_length"] = round(float(np.linalg.norm(np.diff(sol.path[:, :2], axis=0),
                                                               axis=1).sum()), 3)
-        rep["bisimulation"] = ("not built: the bisimulation semantics needs a certified δ-GAS "
-                               "system and Theorem 1/2 (issue #5); refinement semantics used")
+        if sol.semantics == "bisimulation":
+            rep["bisimulation"] = "used: certified by a proven δ-GAS certificate and Theorems 1-2"
+        elif sol.bisimulation is not None:
+            rep["bisimulation"] = sol.bisimulation
+        else:
+            rep["bisimulation"] = ("not built: refinement semantics used (set [abstraction] "
+                                   "compare_bisimulation = true to solve the uncertified "
+                                   "bisimulation semantics beside it)")
     if ctrl.kind == "recurrence":
         rep["recurrence_set"] = int(ctrl.recurrence_set.sum())
     if hasattr(ctrl, "iterations"):

@@ -61,6 +61,7 @@ class Problem:
     kind: str = "uniform"
     dynamic: dict | None = None
     conditions: dict | None = None
+    compare_bisimulation: bool = False
     max_steps: int = 1000
     sim_substeps: int = 10
     sim_check_points: int = 10
@@ -546,7 +547,8 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
 
     # -- abstraction ---------------------------------------------------------
     ab = v.table(data, "abstraction", required=False)
-    v.keys(ab, "abstraction.", {"semantics", "exclude", "kind", "dynamic"})
+    v.keys(ab, "abstraction.", {"semantics", "exclude", "kind", "dynamic",
+                                "compare_bisimulation"})
     akind = ab.get("kind", "uniform")
     if akind not in ("uniform", "dynamic"):
         v.fail("abstraction.kind", f"expected 'uniform' or 'dynamic', got {akind!r}")
@@ -574,6 +576,13 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
     if akind == "dynamic" and task.responses:
         v.fail("specification.formula", "response conjuncts G (a -> F b) are not available with "
                                         "the dynamic abstraction yet (use kind = \"uniform\")")
+    compare = ab.get("compare_bisimulation", False)
+    if not isinstance(compare, bool):
+        v.fail("abstraction.compare_bisimulation", f"expected true or false, got {compare!r}")
+    if compare and (akind != "dynamic" or semantics != "refinement"):
+        v.fail("abstraction.compare_bisimulation", "only with kind = \"dynamic\" and "
+                                                   "semantics = \"refinement\" (it solves the "
+                                                   "uncertified bisimulation semantics beside)")
     if semantics != "refinement" and dyn is not None and dyn["quantizer_name"] != "uniform":
         v.fail("abstraction.semantics", f"{semantics!r} is checked (Theorems 1-2) for the "
                                         "uniform quantizer only; use \"refinement\" with "
@@ -591,5 +600,6 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
         growth_kind=kind, growth_fn=gfn, growth_depends_on_state=gdep,
         sets=sets, formula=formula, formula_text=ftext, task=task, exclude=tuple(exclude),
         semantics=semantics, initial=initial, kind=akind, dynamic=dyn, max_steps=max_steps,
+        compare_bisimulation=compare,
         sim_substeps=sim_sub,
         sim_check_points=checks, description=str(data.get("description", "")), raw=data)

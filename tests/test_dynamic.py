@@ -195,6 +195,12 @@ def test_vehicle_patrol_with_paper_parameters_is_reported_honestly(tmp_path, spe
     assert rep["states_per_region"][0] == 80  # the paper's 80 abstract states in S_0
     assert rep["realizable"] is (rc == 0)
     assert rc in (0, 1)
+    if spec == "vehicle_patrol.toml":  # the paper's semantics, solved beside but not trusted
+        b = rep["bisimulation"]
+        assert b["certified"] is False and "κ" in b["why"] and b["states"] == rep["states"]
+        assert b["transitions"] <= b["states"] * rep["inputs"]  # one successor per pair
+        if b["initial_in_domain"]:
+            assert set(b["simulation"]["visits"]) == {"r1", "r2"}
 
 
 def _check_samples(dm, kernels, inputs, tau, n_states=150, seed=1):
