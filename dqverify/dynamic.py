@@ -106,6 +106,22 @@ class DynamicModel:
     prev_region: np.ndarray | None = None  # (L,), -1 for S_0
     timings: dict = field(default_factory=dict)
 
+    @classmethod
+    def whole_space(cls, region, grid, boxes, omega, heading_dim, period) -> "DynamicModel":
+        """The model of one region covering the state box on ``grid``: the uniform abstraction
+        ``boxes`` (a TransitionBoxes, periodic coordinates wrapped) as it is."""
+        from .regions import Region
+        n = grid.n
+        omega = np.broadcast_to(np.asarray(omega, float), (n,)).copy()
+        # the region is the union of the grid's cells (SCOTS's cells reach η/2 beyond the box)
+        region = Region(grid.first - grid.eta / 2, grid.last + grid.eta / 2, region.mu,
+                        region.eta, region.index, region.events)
+        dm = cls([region], [grid], np.array([0, grid.size], np.int64), np.zeros(1, np.int64),
+                 omega, heading_dim, float(period), boxes, grid.centres(),
+                 np.zeros(grid.size, np.int64), prev_region=np.array([-1], np.int64))
+        dm.pairs_before_u2 = int((boxes.lo[:, 0] >= 0).sum())
+        return dm
+
     @property
     def n_states(self) -> int:
         return int(self.offsets[-1])

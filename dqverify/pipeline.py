@@ -134,6 +134,24 @@ def solve(problem) -> Solution:
 
     semantics, conditions = _choose_semantics(problem)
     t = time.perf_counter()
+    boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics)
+    timings["abstraction_s"] = time.perf_counter() - t
+    log.info("abstraction: %d transitions in %.3f s", boxes.n_transitions, timings["abstraction_s"])
+
+    t = time.perf_counter()
+    ctrl = synthesize(problem.task, boxes, inner, outer)
+    timings["synthesis_s"] = time.perf_counter() - t
+    log.info("synthesis (%s): domain %d cells in %.3f s", problem.task.kind, ctrl.domain_size,
+             timings["synthesis_s"])
+    timings["total_s"] = time.perf_counter() - t_start
+    sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings)
+    sol.semantics, sol.conditions = semantics, conditions
+    _independent_checks(sol)
+    return sol
+
+
+def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement"):
+    """The uniform abstraction of ``problem`` on ``grid``: (TransitionBoxes, inner, outer)."""
     if semantics == "bisimulation":
         # states are the cell centres q, related to x when ||x - q|| <= eps: a positive atom
         # must hold on the ball B(q, eps), a negated one must miss it
@@ -156,19 +174,7 @@ def solve(problem) -> Solution:
         growth, margin = GrowthSpec("zero"), np.zeros(grid.n)
     boxes = build_uniform(problem.system, kern, grid, inputs, problem.tau, problem.substeps,
                           growth, excluded=excluded, auto_table=auto_table, margin=margin)
-    timings["abstraction_s"] = time.perf_counter() - t
-    log.info("abstraction: %d transitions in %.3f s", boxes.n_transitions, timings["abstraction_s"])
-
-    t = time.perf_counter()
-    ctrl = synthesize(problem.task, boxes, inner, outer)
-    timings["synthesis_s"] = time.perf_counter() - t
-    log.info("synthesis (%s): domain %d cells in %.3f s", problem.task.kind, ctrl.domain_size,
-             timings["synthesis_s"])
-    timings["total_s"] = time.perf_counter() - t_start
-    sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings)
-    sol.semantics, sol.conditions = semantics, conditions
-    _independent_checks(sol)
-    return sol
+    return boxes, inner, outer
 
 
 def _independent_checks(sol) -> None:
@@ -455,8 +461,6 @@ def _bounds(problem):
 def solve_dynamic(problem) -> DynamicSolution:
     """Regions along the guide path, the dynamic abstraction, synthesis and both checks."""
     from . import plugins
-    from .dynamic import build_dynamic, region_lattice
-    from .errors import InvalidRegion, InvalidSpec
     t_start = time.perf_counter()
     d = problem.dynamic
     timings = {}
@@ -485,11 +489,54 @@ def solve_dynamic(problem) -> DynamicSolution:
     semantics, conditions = _choose_semantics(problem, [(r.mu, r.eta) for r in regions], cert)
     t = time.perf_counter()
 
-    def auto(lo, hi, r0):  # local growth bound of one region
-        return auto_growth_matrices(problem.system, lo, hi, inputs, problem.tau, r0)
+    dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, semantics)
+    timings["abstraction_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    ctrl = synthesize(problem.task, dm.model, inner, outer)
+    timings["synthesis_s"] = time.perf_counter() - t
+    log.info("synthesis (%s) on the dynamic model: domain %d states in %.3f s",
+             problem.task.kind, ctrl.domain_size, timings["synthesis_s"])
+    timings["total_s"] = time.perf_counter() - t_start
+    sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings)
+    sol.semantics, sol.conditions = semantics, conditions
+    _independent_checks(sol)
+    if problem.compare_bisimulation:
+        sol.bisimulation = _uncertified_bisimulation(problem, regions, kern, inputs, path)
+    return sol
+
+
+def _whole_space(problem, regions) -> bool:
+    """One region, the state box, with the uniform quantizer's lattice equal to the spec's
+    grid: the dynamic model is then the uniform abstraction itself."""
+    from .quantizer import UniformQuantizer
+    d = problem.dynamic
+    return (len(regions) == 1 and isinstance(d["quantizer"], UniformQuantizer)
+            and np.allclose(regions[0].lo, problem.state_lower)
+            and np.allclose(regions[0].hi, problem.state_upper)
+            and np.allclose(d["Lambda"] * regions[0].mu, problem.state_eta))
+
+
+def _dynamic_model(problem, regions, kern, inputs, semantics):
+    """The dynamic model over ``regions`` and its labels: (DynamicModel, inner, outer).
+
+    A single region covering the state box on the spec's grid (the ``uniform`` chooser) is
+    built by the uniform abstraction itself, so it reproduces it exactly (SCOTS's grid,
+    periodic coordinates wrapped, successor boxes)."""
+    from .dynamic import DynamicModel, build_dynamic, region_lattice
+    from .errors import InvalidRegion, InvalidSpec
+    d = problem.dynamic
     hd = d["heading_dim"]
     period = float(problem.state_upper[hd] - problem.state_lower[hd]) if hd is not None \
         else 2 * np.pi
+    if _whole_space(problem, regions):
+        grid = UniformGrid.scots(problem.state_lower, problem.state_upper, problem.state_eta,
+                                 problem.periodic)
+        boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics)
+        return DynamicModel.whole_space(regions[0], grid, boxes, d["omega"], hd, period), \
+            inner, outer
+
+    def auto(lo, hi, r0):  # local growth bound of one region
+        return auto_growth_matrices(problem.system, lo, hi, inputs, problem.tau, r0)
     try:
         for r in regions:  # a zoomed quantizer must cover its region without saturating
             region_lattice(r, d["Lambda"], d["quantizer"])
@@ -502,47 +549,24 @@ def solve_dynamic(problem) -> DynamicSolution:
                        period=period, auto_tables=auto,
                        deterministic=semantics == "bisimulation",
                        bounds=_bounds(problem), quantizer=d["quantizer"])
-    timings["abstraction_s"] = time.perf_counter() - t
     if semantics == "bisimulation":  # sets eroded / dilated by ε, as for uniform grids
-        eps = problem.conditions["epsilon"]
+        eps = d["epsilon"] if problem.conditions is None else problem.conditions["epsilon"]
         inner = {k: dm.label_within(s, eps) for k, s in problem.sets.items()}
         outer = {k: dm.label_within(s, -eps) for k, s in problem.sets.items()}
     else:
         inner = {k: dm.label(s, "inner") for k, s in problem.sets.items()}
         outer = {k: dm.label(s, "outer") for k, s in problem.sets.items()}
-    t = time.perf_counter()
-    ctrl = synthesize(problem.task, dm.model, inner, outer)
-    timings["synthesis_s"] = time.perf_counter() - t
-    log.info("synthesis (%s) on the dynamic model: domain %d states in %.3f s",
-             problem.task.kind, ctrl.domain_size, timings["synthesis_s"])
-    timings["total_s"] = time.perf_counter() - t_start
-    sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings)
-    sol.semantics, sol.conditions = semantics, conditions
-    _independent_checks(sol)
-    if problem.compare_bisimulation:
-        sol.bisimulation = _uncertified_bisimulation(problem, regions, kern, inputs, auto, path)
-    return sol
+    return dm, inner, outer
 
 
-def _uncertified_bisimulation(problem, regions, kern, inputs, auto, path) -> dict:
+def _uncertified_bisimulation(problem, regions, kern, inputs, path) -> dict:
     """What the paper's bisimulation semantics (Δ₂(q, u) = Q_μ(x(τ, q, u)), sets eroded by ε)
     would give on the same regions, and why it is not certified: it is solved, but no
     controller of it is returned or trusted (Theorems 1–2 need a proven δ-GAS certificate)."""
     from .conditions import certificate_of
-    from .dynamic import build_dynamic
-    d = problem.dynamic
     t = time.perf_counter()
-    hd = d["heading_dim"]
-    period = float(problem.state_upper[hd] - problem.state_lower[hd]) if hd is not None \
-        else 2 * np.pi
-    dm = build_dynamic(problem.system, kern, regions, d["Lambda"], d["omega"], inputs,
-                       problem.tau, problem.substeps, growth_kind=problem.growth_kind,
-                       sets=problem.sets, exclude=problem.exclude, heading_dim=hd, period=period,
-                       auto_tables=auto, deterministic=True, bounds=_bounds(problem),
-                       quantizer=d["quantizer"])
-    eps = d["epsilon"]
-    inner = {k: dm.label_within(s, eps) for k, s in problem.sets.items()}
-    outer = {k: dm.label_within(s, -eps) for k, s in problem.sets.items()}
+    eps = problem.dynamic["epsilon"]
+    dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, "bisimulation")
     ctrl = synthesize(problem.task, dm.model, inner, outer)
     x0 = None if problem.initial is None else dm.locate(problem.initial, 0)
     cert = certificate_of(problem)

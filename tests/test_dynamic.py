@@ -426,3 +426,22 @@ def test_quantizer_spec_errors(tmp_path, capsys, change, key, fragment):
     assert main(["verify", str(spec), "-q"]) == 2
     err = capsys.readouterr().err
     assert f"[{key}]" in err and fragment in err, err
+
+
+def test_uniform_chooser_reproduces_the_uniform_abstraction_exactly():
+    """Chooser "uniform" (one region, the state box, Λμ₀ = the spec's η): the dynamic model is
+    the uniform abstraction — same grid, same successor boxes, same winning domain."""
+    import dataclasses
+    from dqverify.pipeline import solve, solve_dynamic
+    from dqverify.spec import load_spec
+    p = load_spec(SPECS / "integrator_patrol_dynamic.toml")
+    p = dataclasses.replace(p, dynamic={**p.dynamic, "chooser": "uniform"}, max_steps=200)
+    dyn = solve_dynamic(p)
+    uni = solve(dataclasses.replace(p, kind="uniform", dynamic=None))
+    assert dyn.dm.n_states == uni.grid.size == 201 * 201
+    a, b = dyn.dm.model, uni.boxes
+    on = b.lo[:, 0] >= 0  # enabled pairs (a disabled pair has only lo[:, 0] = -1 defined)
+    assert np.array_equal(a.lo[:, 0] >= 0, on) and a.n_transitions == b.n_transitions
+    assert np.array_equal(a.lo[on], b.lo[on]) and np.array_equal(a.hi[on], b.hi[on])
+    assert np.array_equal(dyn.controller.domain, uni.controller.domain)
+    assert dyn.realizable and dyn.model_check["holds"]
