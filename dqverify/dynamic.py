@@ -40,7 +40,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .errors import InvalidRegion
 from .explicit import ExplicitModel, reduce_inputs
@@ -89,6 +89,16 @@ def _rectilinear_lattice(region, q) -> RectilinearGrid:
     return RectilinearGrid(tuple(pts), tuple(edges))
 
 
+def _cell_bounds(lattices) -> tuple:
+    """(lo, hi), each (S, n): the cells of the lattices, in state order."""
+    lo, hi = [], []
+    for g in lattices:
+        c = g.coords(np.arange(g.size))
+        lo.append(np.stack([g.cell_bounds(k)[0][c[:, k]] for k in range(g.n)], 1))
+        hi.append(np.stack([g.cell_bounds(k)[1][c[:, k]] for k in range(g.n)], 1))
+    return np.concatenate(lo), np.concatenate(hi)
+
+
 @dataclass
 class DynamicModel:
     """The union of the regions' lattices and its transitions (an :class:`ExplicitModel`)."""
@@ -105,6 +115,7 @@ class DynamicModel:
     state_region: np.ndarray  # (S,)
     prev_region: np.ndarray | None = None  # (L,), -1 for S_0
     timings: dict = field(default_factory=dict)
+    _bounds: tuple | None = field(default=None, repr=False)
 
     @classmethod
     def whole_space(cls, region, grid, boxes, omega, heading_dim, period) -> "DynamicModel":
@@ -170,13 +181,46 @@ class DynamicModel:
         pv = int(self.prev_region[i])
         return pv if self.in_region(x, pv) else nx
 
+    def cell_bounds(self) -> tuple:
+        """(lo, hi), each (S, n): the box of every state's cell (computed once)."""
+        if self._bounds is None:
+            self._bounds = _cell_bounds(self.lattices)
+        return self._bounds
+
     def label_within(self, named_set, margin) -> np.ndarray:
         """States whose point lies in the set shrunk by ``margin`` (grown if negative)."""
-        return np.concatenate([named_set.within(g, margin) for g in self.lattices])
+        return named_set.within_points(self.centres, margin)
 
     def label(self, named_set, which) -> np.ndarray:
-        """``inner``/``outer`` masks of a named set over all states."""
-        return np.concatenate([getattr(named_set, which)(g) for g in self.lattices])
+        """``inner``/``outer`` masks of a named set over all states (one vectorised test per
+        box of the set, on the cells' bounds)."""
+        if len(self.lattices) == 1:
+            return getattr(named_set, which)(self.lattices[0])
+        lo, hi = self.cell_bounds()
+        return (named_set.inner_cells if which == "inner" else named_set.outer_cells)(lo, hi)
+
+
+def eta_inputs(post, state_region, region_eta, Lambda) -> np.ndarray:
+    """The paper's U₂(q) (Section IV-C): per state q, one input for each point y of the
+    lattice [S_i]_{η_i} (spacing Λ_l η_i) that some post x(τ, q, u) rounds to, namely the
+    first such input. Any u₁ then has a kept u₂ with ‖x(τ, q, u₁) − x(τ, q, u₂)‖ ≤ Λη_i (per
+    coordinate). ``post`` (S, M, n); returns the kept pairs (S, M). Vectorised: one lexsort
+    of (state, lattice point, input) and the first of each (state, point) group."""
+    S, M, n = post.shape
+    step = np.asarray(Lambda, float)[None, :] * np.asarray(region_eta, float)[state_region, None]
+    key = np.floor(post / step[:, None, :] + 0.5)
+    key = np.where(np.isfinite(key), key, np.iinfo(np.int64).max).astype(np.int64)
+    key = key.reshape(S * M, n)
+    st = np.repeat(np.arange(S), M)
+    # primary key: the state, then the lattice point, then the input (the first one is kept)
+    order = np.lexsort((np.tile(np.arange(M), S),) + tuple(key[:, k] for k in range(n - 1, -1, -1))
+                       + (st,))
+    ks, ss = key[order], st[order]
+    first = np.ones(S * M, bool)
+    first[1:] = (ss[1:] != ss[:-1]) | np.any(ks[1:] != ks[:-1], axis=1)
+    keep = np.zeros(S * M, bool)
+    keep[order[first]] = True
+    return keep.reshape(S, M)
 
 
 @njit(cache=True)
@@ -202,11 +246,12 @@ def _inside(Pl, Ph, Al, Ah):
 
 
 @njit(cache=True)
-def _minus(Pl, Ph, Al, Ah, outl, outh):
-    """Closed boxes covering P \\ A (at most 2n, written to outl/outh); returns their number."""
+def _minus(Pl, Ph, Al, Ah, outl, outh, Rl, Rh):
+    """Closed boxes covering P \\ A (at most 2n, written to outl/outh); returns their number.
+    ``Rl``/``Rh`` are scratch (no allocation in the pair loop)."""
     n = len(Pl)
-    Rl = Pl.copy()
-    Rh = Ph.copy()
+    Rl[:] = Pl
+    Rh[:] = Ph
     for k in range(n):
         if Rl[k] > Ah[k] or Rh[k] < Al[k]:  # disjoint: P minus A = P
             outl[0] = Pl
@@ -265,18 +310,31 @@ def _cells(Hl, Hh, shift, r, hdim, Slo, Shi, E, eoff, npts, lo_, hi_):
         hi_[k] = min(np.searchsorted(e[:-1], b, side="right") - 1, m - 1)
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts, offsets,
-               nxt, prv, hdim, period, excluded, Xlo, Xhi, count_only, succ_off, succ):
+               nxt, prv, hdim, period, excluded, Xlo, Xhi, count_only, counts, succ_off, succ):
     """Successor ids of every (state, input) pair by the rule of the module docstring.
 
     B is split into B ∩ S_i^ω (stays in region i), the part of B \\ S_i^ω inside S_{i+1}
     (moves on) and the rest, which must lie in S_{i−1} (moves back); each part is replaced by
     its box hull, clipped to its region, and the lattice cells meeting it are the successors.
     A part of B outside S_i^ω ∪ S_{i+1} ∪ S_{i−1}, or outside the state space [Xlo, Xhi],
-    disables the input."""
-    S, n = state_region.shape[0], post.shape[2]
-    total = 0
+    disables the input.
+
+    Two passes, parallel over states: ``count_only`` writes each pair's number of successors
+    to ``counts``; the second pass writes them to ``succ`` from the offsets ``succ_off``."""
+    S = state_region.shape[0]
+    for s in prange(S):
+        _state_pairs(s, post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts,
+                     offsets, nxt, prv, hdim, period, excluded, Xlo, Xhi, count_only, counts,
+                     succ_off, succ)
+
+
+@njit(cache=True)
+def _state_pairs(s, post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts, offsets,
+                 nxt, prv, hdim, period, excluded, Xlo, Xhi, count_only, counts, succ_off, succ):
+    """The pairs of state s (see :func:`_dyn_pairs`); scratch arrays are its own."""
+    n = post.shape[2]
     lo_ = np.empty((3, n), np.int64)
     hi_ = np.empty((3, n), np.int64)
     Bl = np.empty(n)
@@ -293,98 +351,104 @@ def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts,
     ph = np.empty((2 * n, n))
     ql = np.empty((2 * n, n))
     qh = np.empty((2 * n, n))
+    Rl = np.empty(n)
+    Rh = np.empty(n)
     have = np.zeros(3, np.bool_)
     reg = np.empty(3, np.int64)
     sh = np.zeros(3)
-    for s in range(S):
-        i = state_region[s]
-        for j in range(M):
-            p = s * M + j
-            if not count_only:
-                succ_off[p] = total
-            if excluded[s]:
-                continue
-            ok = True
-            for k in range(n):
-                Bl[k] = post[s, j, k] - rad[s, j, k] - z[s, k]
-                Bh[k] = post[s, j, k] + rad[s, j, k] + z[s, k]
-                if not (np.isfinite(Bl[k]) and np.isfinite(Bh[k])):
+    i = state_region[s]
+    for j in range(M):
+        p = s * M + j
+        total = 0 if count_only else succ_off[p]
+        if count_only:
+            counts[p] = 0
+        if excluded[s]:
+            continue
+        ok = True
+        for k in range(n):
+            Bl[k] = post[s, j, k] - rad[s, j, k] - z[s, k]
+            Bh[k] = post[s, j, k] + rad[s, j, k] + z[s, k]
+            if not (np.isfinite(Bl[k]) and np.isfinite(Bh[k])):
+                ok = False
+            if Bl[k] < Xlo[k] or Bh[k] > Xhi[k]:
+                ok = False  # leaves the state space (as on uniform grids)
+        if not ok:
+            continue
+        cb = (Bl[hdim] + Bh[hdim]) / 2.0 if hdim >= 0 else 0.0
+        reg[0], reg[1], reg[2] = i, nxt[i], prv[i]
+        sh[0] = _frame(Clo, Chi, i, hdim, period, cb, Cl, Ch)
+        have[:] = False
+        have[0] = _grow_hull(Hl[0], Hh[0], False, Bl, Bh, Cl, Ch)  # stays in region i
+        if not _inside(Bl, Bh, Cl, Ch):
+            sh[1] = _frame(Slo, Shi, reg[1], hdim, period, cb, Nl, Nh)
+            if reg[2] >= 0:
+                sh[2] = _frame(Slo, Shi, reg[2], hdim, period, cb, Pvl, Pvh)
+            npc = _minus(Bl, Bh, Cl, Ch, pl, ph, Rl, Rh)
+            for a in range(npc):  # the part of B that leaves S_i^ω
+                have[1] = _grow_hull(Hl[1], Hh[1], have[1], pl[a], ph[a], Nl, Nh)
+                if _inside(pl[a], ph[a], Nl, Nh):
+                    continue
+                if reg[2] < 0:
                     ok = False
-                if Bl[k] < Xlo[k] or Bh[k] > Xhi[k]:
-                    ok = False  # leaves the state space (as on uniform grids)
-            if not ok:
-                continue
-            cb = (Bl[hdim] + Bh[hdim]) / 2.0 if hdim >= 0 else 0.0
-            reg[0], reg[1], reg[2] = i, nxt[i], prv[i]
-            sh[0] = _frame(Clo, Chi, i, hdim, period, cb, Cl, Ch)
-            have[:] = False
-            have[0] = _grow_hull(Hl[0], Hh[0], False, Bl, Bh, Cl, Ch)  # stays in region i
-            if not _inside(Bl, Bh, Cl, Ch):
-                sh[1] = _frame(Slo, Shi, reg[1], hdim, period, cb, Nl, Nh)
-                if reg[2] >= 0:
-                    sh[2] = _frame(Slo, Shi, reg[2], hdim, period, cb, Pvl, Pvh)
-                npc = _minus(Bl, Bh, Cl, Ch, pl, ph)
-                for a in range(npc):  # the part of B that leaves S_i^ω
-                    have[1] = _grow_hull(Hl[1], Hh[1], have[1], pl[a], ph[a], Nl, Nh)
-                    if _inside(pl[a], ph[a], Nl, Nh):
-                        continue
-                    if reg[2] < 0:
+                    break
+                nq = _minus(pl[a], ph[a], Nl, Nh, ql, qh, Rl, Rh)
+                for b in range(nq):  # ... and is not in S_{i+1}: back to S_{i-1}
+                    if not _inside(ql[b], qh[b], Pvl, Pvh):
                         ok = False
                         break
-                    nq = _minus(pl[a], ph[a], Nl, Nh, ql, qh)
-                    for b in range(nq):  # ... and is not in S_{i+1}: back to S_{i-1}
-                        if not _inside(ql[b], qh[b], Pvl, Pvh):
-                            ok = False
-                            break
-                        have[2] = _grow_hull(Hl[2], Hh[2], have[2], ql[b], qh[b], Pvl, Pvh)
-                    if not ok:
-                        break
+                    have[2] = _grow_hull(Hl[2], Hh[2], have[2], ql[b], qh[b], Pvl, Pvh)
                 if not ok:
-                    continue  # a successor lies outside every region it could move to
-            for part in range(1, 3):  # a neighbour that is region i itself (ends of the
-                if have[part] and reg[part] == i:  # chain): merge into part 0
-                    have[0] = _grow_hull(Hl[0], Hh[0], have[0], Hl[part], Hh[part],
-                                         Hl[part], Hh[part])
-                    have[part] = False
-            if have[1] and have[2] and reg[1] == reg[2]:
-                have[1] = _grow_hull(Hl[1], Hh[1], True, Hl[2], Hh[2], Hl[2], Hh[2])
-                have[2] = False
-            for part in range(3):
-                if not have[part]:
-                    continue
-                r = reg[part]
-                _cells(Hl[part], Hh[part], sh[part], r, hdim, Slo, Shi, E, eoff, npts,
-                       lo_[part], hi_[part])
-                tot = 1
-                for k in range(n):
-                    tot *= max(hi_[part, k] - lo_[part, k] + 1, 0)
-                if not count_only:
-                    for t in range(tot):
-                        rem = t
-                        c = 0
-                        stride = 1
-                        for k in range(n):
-                            w = hi_[part, k] - lo_[part, k] + 1
-                            c += (lo_[part, k] + rem % w) * stride
-                            rem //= w
-                            stride *= npts[r, k]
-                        succ[total + t] = offsets[r] + c
-                total += tot
-    if not count_only:
-        succ_off[S * M] = total
-    return total
+                    break
+            if not ok:
+                continue  # a successor lies outside every region it could move to
+        for part in range(1, 3):  # a neighbour that is region i itself (ends of the
+            if have[part] and reg[part] == i:  # chain): merge into part 0
+                have[0] = _grow_hull(Hl[0], Hh[0], have[0], Hl[part], Hh[part],
+                                     Hl[part], Hh[part])
+                have[part] = False
+        if have[1] and have[2] and reg[1] == reg[2]:
+            have[1] = _grow_hull(Hl[1], Hh[1], True, Hl[2], Hh[2], Hl[2], Hh[2])
+            have[2] = False
+        for part in range(3):
+            if not have[part]:
+                continue
+            r = reg[part]
+            _cells(Hl[part], Hh[part], sh[part], r, hdim, Slo, Shi, E, eoff, npts,
+                   lo_[part], hi_[part])
+            tot = 1
+            for k in range(n):
+                tot *= max(hi_[part, k] - lo_[part, k] + 1, 0)
+            if not count_only:
+                for t in range(tot):
+                    rem = t
+                    c = 0
+                    stride = 1
+                    for k in range(n):
+                        w = hi_[part, k] - lo_[part, k] + 1
+                        c += (lo_[part, k] + rem % w) * stride
+                        rem //= w
+                        stride *= npts[r, k]
+                    succ[total + t] = offsets[r] + c
+            total += tot
+        if count_only:
+            counts[p] = total
 
 
 def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps, *,
                   growth_kind, sets, exclude=(), heading_dim=None, period=2 * np.pi,
                   auto_tables=None, cyclic=True, close_to=None,
-                  deterministic=False, bounds=None, quantizer=None) -> DynamicModel:
+                  deterministic=False, bounds=None, quantizer=None,
+                  input_reduction="successors") -> DynamicModel:
     """Build the dynamic symbolic model over ``regions`` (see the module docstring).
 
     ``bounds``: the state space (lo, hi); successors leaving it disable the input, as on
     uniform grids (the heading coordinate is periodic and never leaves it).
     ``quantizer``: the static quantizer q whose zoomed cells make the region lattices (None:
     the uniform one of step ``Lambda``); see :func:`region_lattice`.
+    ``input_reduction``: U₂ of Section IV-C — ``"successors"`` keeps one input per distinct
+    successor set (winning sets unchanged), ``"eta"`` the paper's one input per point of the
+    [S_i]_{η_i} lattice that the posts round to (:func:`eta_inputs`; fewer choices, so still
+    sound in the refinement semantics), ``"none"`` keeps the spec's input lattice.
 
     ``auto_tables``: for ``growth_kind == "auto"`` a function (lo, hi, r0) -> (M, n, n)
     giving matrices Φ_u with r(τ) = Φ_u r for cells of half-width r ≤ r0 inside [lo, hi].
@@ -413,12 +477,18 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     # which lies ahead of S_0 along the path (a handover needs room beyond S_i^ω)
     last = (min(1, L - 1) if close_to is None else int(close_to)) if cyclic else L - 1
     nxt = np.array([i + 1 for i in range(L - 1)] + [last], np.int64)
+    bounds_lo, bounds_hi = _cell_bounds(lat)
     excluded = np.zeros(S, bool)
     for name in exclude:
-        excluded |= np.concatenate([sets[name].outer(g) for g in lat])
+        excluded |= sets[name].outer_cells(bounds_lo, bounds_hi)
     XX = np.repeat(centres, M, axis=0)
     UU = np.tile(inputs, (S, 1))
     post = kernels.post(XX, UU, tau, substeps).reshape(S, M, n)
+    if input_reduction not in ("successors", "eta", "none"):
+        raise ValueError(f"unknown input reduction {input_reduction!r}")
+    if input_reduction == "eta":  # dropped inputs get no successors (not enabled)
+        keep = eta_inputs(post, state_region, [r.eta for r in regions], Lambda)
+        post = np.where(keep[:, :, None], post, np.nan)
     r0 = half + z
     if deterministic:  # bisimulation semantics: Δ₂(q, u) = Q_{μ}(x(τ, q, u)), one successor
         rad = np.zeros((S, M, n))
@@ -445,15 +515,18 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
             Xlo[hdim], Xhi[hdim] = -np.inf, np.inf
     args = (post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts, offsets, nxt,
             prv, hdim, float(period), excluded, Xlo, Xhi)
-    T = _dyn_pairs(*args, True, np.zeros(1, np.int64), np.zeros(1, np.int32))
-    succ_off = np.zeros(S * M + 1, np.int64)
+    counts = np.empty(S * M, np.int64)
+    _dyn_pairs(*args, True, counts, np.zeros(1, np.int64), np.zeros(1, np.int32))
+    succ_off = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    T = int(succ_off[-1])
     succ = np.empty(T, np.int32)
-    _dyn_pairs(*args, False, succ_off, succ)
+    _dyn_pairs(*args, False, counts, succ_off, succ)
     model = ExplicitModel(S, np.asarray(inputs, float), succ_off, succ, excluded)
     pairs_before = int((np.diff(succ_off) > 0).sum())
-    model = reduce_inputs(model)  # U₂: one input per distinct successor set
+    if input_reduction == "successors":
+        model = reduce_inputs(model)  # U₂: one input per distinct successor set
     dm = DynamicModel(regions, lat, offsets, nxt, omega, heading_dim, float(period), model,
-                      centres, state_region, prev_region=prv)
+                      centres, state_region, prev_region=prv, _bounds=(bounds_lo, bounds_hi))
     dm.timings["abstraction_s"] = time.perf_counter() - t0
     dm.pairs_before_u2 = pairs_before
     log.info("dynamic abstraction: %d regions, %d states, %d transitions (%.3f s)", L, S, T,

@@ -49,6 +49,18 @@ def segment_free(a, b, boxes, lo, hi, resolution=0.02) -> bool:
     return not _inside_any(P, boxes).any()
 
 
+def _segments_free(a, ends, boxes, lo, hi, resolution) -> np.ndarray:
+    """:func:`segment_free` for the segments a–ends[j], all at once (each sampled at least as
+    finely as ``resolution``; one batch of points per call)."""
+    ends = np.asarray(ends, float)
+    if not len(ends):
+        return np.zeros(0, bool)
+    k = max(2, int(np.ceil(np.linalg.norm(ends - a, axis=1).max() / resolution)) + 1)
+    P = a + (ends[:, None, :] - a) * np.linspace(0, 1, k)[None, :, None]  # (J, k, 2)
+    ok = np.all((P >= lo) & (P <= hi), axis=(1, 2))
+    return ok & ~_inside_any(P.reshape(-1, 2), boxes).reshape(len(ends), k).any(axis=1)
+
+
 def path_length(path) -> float:
     path = np.asarray(path, float)
     return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
@@ -60,9 +72,8 @@ def shortcut(path, boxes, lo, hi, resolution=0.02):
     out = [path[0]]
     i = 0
     while i < len(path) - 1:
-        j = len(path) - 1
-        while j > i + 1 and not segment_free(path[i], path[j], boxes, lo, hi, resolution):
-            j -= 1
+        free = _segments_free(path[i], path[i + 2:], boxes, lo, hi, resolution)
+        j = i + 2 + int(np.flatnonzero(free)[-1]) if free.any() else i + 1
         out.append(path[j])
         i = j
     return np.array(out)

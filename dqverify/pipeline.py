@@ -548,7 +548,8 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
                        sets=problem.sets, exclude=problem.exclude, heading_dim=hd,
                        period=period, auto_tables=auto,
                        deterministic=semantics == "bisimulation",
-                       bounds=_bounds(problem), quantizer=d["quantizer"])
+                       bounds=_bounds(problem), quantizer=d["quantizer"],
+                       input_reduction=d["input_reduction"])
     if semantics == "bisimulation":  # sets eroded / dilated by ε, as for uniform grids
         eps = d["epsilon"] if problem.conditions is None else problem.conditions["epsilon"]
         inner = {k: dm.label_within(s, eps) for k, s in problem.sets.items()}

@@ -103,6 +103,32 @@ class NamedSet:
             return ok
         return self._mask(grid, axis_mask)
 
+    def inner_cells(self, lo, hi) -> np.ndarray:
+        """:meth:`inner` for arbitrary cells given by their bounds (P×n each)."""
+        out = np.zeros(len(lo), dtype=bool)
+        for b in self.boxes:
+            out |= np.all((np.asarray(b.lo) <= lo) & (hi <= np.asarray(b.hi)), axis=1)
+        return out
+
+    def outer_cells(self, lo, hi) -> np.ndarray:
+        """:meth:`outer` for arbitrary cells given by their bounds (P×n each)."""
+        out = np.zeros(len(lo), dtype=bool)
+        for b in self.boxes:
+            out |= np.all(((np.asarray(b.lo) - TOUCH_MARGIN) <= hi)
+                          & (lo <= (np.asarray(b.hi) + TOUCH_MARGIN)), axis=1)
+        return out
+
+    def within_points(self, X, margin) -> np.ndarray:
+        """:meth:`within` for arbitrary cell centres X (P×n)."""
+        m = np.broadcast_to(np.asarray(margin, float), (X.shape[1],))
+        out = np.zeros(len(X), dtype=bool)
+        for b in self.boxes:
+            blo, bhi = np.asarray(b.lo, float), np.asarray(b.hi, float)
+            ok = np.where(np.isfinite(blo), (blo + m) <= X, True)
+            ok &= np.where(np.isfinite(bhi), X <= (bhi - m), True)
+            out |= np.all(ok, axis=1)
+        return out
+
     def _mask(self, grid, axis_mask) -> np.ndarray:
         # a box condition is a product of per-axis conditions: evaluate it on the axes
         # (centres first + c*eta, as SCOTS's itox) and take the outer product

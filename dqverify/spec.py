@@ -155,7 +155,7 @@ class _V:
 
 _DYN_KEYS = {"chooser", "Lambda", "M", "mu0", "eta0", "omega", "omega_in", "omega_out",
              "s0_lower", "s0_upper", "heading_dim", "epsilon", "guide", "quantizer",
-             "quantizer_params"}
+             "quantizer_params", "input_reduction"}
 _GUIDE_KEYS = {"kind", "visit", "points", "clearance", "seed", "iterations", "resolution",
                "reverse_cost", "heading_tolerance", "max_expansions"}
 
@@ -199,7 +199,11 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
         "s0_upper": v.vector(d, "s0_upper", pre + "s0_upper", n),
         "epsilon": v.number(d, "epsilon", pre + "epsilon", positive=True, default=1.0),
         "chooser": d.get("chooser", "event"),
+        "input_reduction": d.get("input_reduction", "successors"),
     }
+    if out["input_reduction"] not in ("successors", "eta", "none"):
+        v.fail(pre + "input_reduction", f"expected 'successors', 'eta' or 'none', got "
+                                        f"{out['input_reduction']!r}")
     from .plugins import available
     names = available("dqverify.choosers")
     if out["chooser"] not in names:

@@ -238,6 +238,41 @@ def test_dynamic_model_is_sound_on_samples():
     p = load_spec(SPECS / "integrator_patrol_zoom.toml")
     sol = solve_dynamic(p)
     assert _check_samples(sol.dm, sol.kernels, sol.inputs, p.tau) > 100
+    dm = sol.dm  # the vectorised labels are the per-lattice ones
+    for ns in p.sets.values():
+        for which in ("inner", "outer"):
+            assert np.array_equal(dm.label(ns, which),
+                                  np.concatenate([getattr(ns, which)(g) for g in dm.lattices]))
+        assert np.array_equal(dm.label_within(ns, 0.1),
+                              np.concatenate([ns.within(g, 0.1) for g in dm.lattices]))
+
+
+@pytest.mark.parametrize("reduction", ["eta", "none"])
+def test_input_reductions_are_sound_and_ordered(reduction):
+    """U₂ variants on the vehicle's dynamic model: the paper's η_i reduction keeps a subset of
+    the inputs (so it stays sound), one per η-lattice point the posts round to."""
+    import dataclasses
+    from dqverify.pipeline import solve_dynamic
+    from dqverify.dynamic import eta_inputs
+    from dqverify.spec import load_spec
+    p = load_spec(SPECS / "vehicle_patrol.toml")
+    p = dataclasses.replace(p, dynamic={**p.dynamic, "input_reduction": reduction},
+                            compare_bisimulation=False)
+    sol = solve_dynamic(p)
+    full = dataclasses.replace(p, dynamic={**p.dynamic, "input_reduction": "none"})
+    ref = solve_dynamic(full).dm.model if reduction != "none" else sol.dm.model
+    got = sol.dm.model.enabled()
+    assert np.all(ref.enabled()[got])  # a subset of the enabled pairs
+    if reduction == "eta":
+        assert got.sum() < ref.enabled().sum()
+        rng = np.random.default_rng(0)
+        for s in rng.choice(sol.dm.n_states, 40, replace=False):  # same successors if kept
+            for j in np.flatnonzero(got[s]):
+                assert np.array_equal(sol.dm.model.successors(s, j), ref.successors(s, j))
+    post = np.array([[[0.0, 0.0], [0.01, 0.0], [0.3, 0.0]]])
+    keep = eta_inputs(post, np.array([0]), [1.0], [0.1, 0.1])
+    assert keep.tolist() == [[True, False, True]]  # 0 and 0.01 round to the same point
+    assert _check_samples(sol.dm, sol.kernels, sol.inputs, p.tau, n_states=60) > 0
 
 
 def _vehicle_step(problem):
