@@ -16,7 +16,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-SPECS = ["integrator_patrol_dynamic", "integrator_patrol_zoom", "vehicle_patrol"]
+SPECS = ["integrator_patrol_dynamic", "integrator_patrol_zoom", "vehicle_patrol",
+         "vehicle_patrol_zoom", "contracting_reach_log"]
 
 
 def run(spec, *flags):

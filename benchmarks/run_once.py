@@ -3,8 +3,8 @@
 Prints one JSON line: states, transitions, domain, timings, peak memory.
 ``--generic`` turns off the translation-invariance shortcut (the baseline of
 bench_reference.py); ``--uniform`` solves a dynamic spec with the uniform
-abstraction at the finest precision its regions use (η = Λ μ_min), the
-baseline of bench_dynamic.py.
+abstraction at the finest precision its regions use (η = Λ μ_min, or the
+finest cell of a non-uniform quantizer), the baseline of bench_dynamic.py.
 """
 import dataclasses
 import json
@@ -27,10 +27,11 @@ p = load_spec(spec)
 extra = {}
 if p.kind == "dynamic" and "--uniform" in sys.argv:
     d = p.dynamic
-    probe = pl.solve_dynamic(p)  # only to know the finest mu of its regions
-    mu_min = min(r.mu for r in probe.dm.regions)
-    del probe
-    p = dataclasses.replace(p, kind="uniform", dynamic=None, state_eta=d["Lambda"] * mu_min)
+    from dqverify.dynamic import finest_spacing, region_lattice
+    regions = pl.regions_of(p)[1]  # only to know the finest cell of its regions (no build)
+    fine = finest_spacing(regions, [region_lattice(r, d["Lambda"], d["quantizer"])
+                                    for r in regions], d["Lambda"])
+    p = dataclasses.replace(p, kind="uniform", dynamic=None, state_eta=fine)
 if p.kind == "dynamic":
     sol = pl.solve_dynamic(p)
     extra = {"regions": len(sol.dm.regions)}

@@ -73,11 +73,8 @@ def _conditions(args) -> int:
     problem = load_spec(args.spec)
     regions = None
     if problem.kind == "dynamic":
-        from .pipeline import guide_path
-        from . import plugins
-        ch = plugins.load("dqverify.choosers", problem.dynamic["chooser"]).from_spec(problem)
-        regs = ch.choose(guide_path(problem), [problem.sets[n] for n in problem.exclude])
-        regions = [(r.mu, r.eta) for r in regs]
+        from .pipeline import regions_of
+        regions = [(r.mu, r.eta) for r in regions_of(problem)[1]]
     res = check_conditions_of(problem, regions)
     if args.json:
         print(json.dumps(res, indent=2))

@@ -47,7 +47,7 @@ from .explicit import ExplicitModel, reduce_inputs
 from .grid import RectilinearGrid, UniformGrid
 from .quantizer import UniformQuantizer
 
-__all__ = ["DynamicModel", "region_lattice", "build_dynamic"]
+__all__ = ["DynamicModel", "region_lattice", "build_dynamic", "eta_inputs", "finest_spacing"]
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +87,14 @@ def _rectilinear_lattice(region, q) -> RectilinearGrid:
         pts.append(v[j])
         edges.append(e[j[0]:j[-1] + 2])
     return RectilinearGrid(tuple(pts), tuple(edges))
+
+
+def finest_spacing(regions, lattices, Lambda) -> np.ndarray:
+    """Per coordinate, the spacing of the uniform grid as fine as the finest cell of the
+    lattices (Λ μ_min for uniform lattices): the baseline a dynamic model is compared with."""
+    if all(isinstance(g, UniformGrid) for g in lattices):
+        return np.asarray(Lambda, float) * min(r.mu for r in regions)
+    return np.min([[np.diff(g.edges(k)).min() for k in range(g.n)] for g in lattices], axis=0)
 
 
 def _cell_bounds(lattices) -> tuple:
@@ -143,6 +151,10 @@ class DynamicModel:
         for s, r in enumerate(self.state_region.tolist()):
             G.nodes[s]["region"] = r
         return G
+
+    def finest_spacing(self, Lambda) -> np.ndarray:
+        """See :func:`finest_spacing`."""
+        return finest_spacing(self.regions, self.lattices, Lambda)
 
     def states_per_region(self) -> list:
         return np.diff(self.offsets).tolist()

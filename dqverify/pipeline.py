@@ -458,34 +458,44 @@ def _bounds(problem):
     return (np.where(per, -np.inf, problem.state_lower), np.where(per, np.inf, problem.state_upper))
 
 
-def solve_dynamic(problem) -> DynamicSolution:
-    """Regions along the guide path, the dynamic abstraction, synthesis and both checks."""
+def regions_of(problem, kernels=None, cert=None):
+    """The guide path and the chosen regions of a dynamic spec: (path, regions).
+
+    With a proven certificate ``cert`` (bisimulation semantics) the chooser is capped at
+    μ₀ Ω_out^k, k the net expansions condition (18) of Theorem 2 admits."""
     from . import plugins
-    t_start = time.perf_counter()
     d = problem.dynamic
-    timings = {}
-    inputs = input_lattice(problem)
-    kern = _kernels(problem, timings)
-    cert = None
     ch = plugins.load("dqverify.choosers", d["chooser"]).from_spec(problem)
-    if problem.semantics != "refinement":
-        from .conditions import certificate_of
+    if cert is not None:
         from .lyapunov import theorem2
-        cert = certificate_of(problem)
         c = problem.conditions
         if cert.kappa > 0 and c["omega_out"] > 1 and hasattr(ch, "mu_max"):
             t2 = theorem2(cert, c["epsilon"], problem.tau, c["Lambda"], c["mu0"], c["eta0"],
                           c["omega_in"], c["omega_out"])
             if t2["max_expansions"] is not None and t2["max_expansions"] >= 0:
                 ch.mu_max = c["mu0"] * c["omega_out"] ** t2["max_expansions"]  # stay in (18)
-    t = time.perf_counter()
-    path = guide_path(problem, kern)
+    path = guide_path(problem, kernels)
     obstacles = [problem.sets[n] for n in problem.exclude]
     safe_sets = [problem.sets[n] for n in d["guide"].get("visit", [])]
     regions = ch.choose(path, obstacles, safe_sets)
-    timings["regions_s"] = time.perf_counter() - t
     log.info("guide path of length %.2f: %d regions", float(np.linalg.norm(
         np.diff(path[:, :2], axis=0), axis=1).sum()), len(regions))
+    return path, regions
+
+
+def solve_dynamic(problem) -> DynamicSolution:
+    """Regions along the guide path, the dynamic abstraction, synthesis and both checks."""
+    t_start = time.perf_counter()
+    timings = {}
+    inputs = input_lattice(problem)
+    kern = _kernels(problem, timings)
+    cert = None
+    if problem.semantics != "refinement":
+        from .conditions import certificate_of
+        cert = certificate_of(problem)
+    t = time.perf_counter()
+    path, regions = regions_of(problem, kern, cert)
+    timings["regions_s"] = time.perf_counter() - t
     semantics, conditions = _choose_semantics(problem, [(r.mu, r.eta) for r in regions], cert)
     t = time.perf_counter()
 

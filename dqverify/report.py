@@ -55,11 +55,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         from .grid import UniformGrid
         dm = sol.dm
         mu_min = min(r.mu for r in dm.regions)
-        if all(isinstance(g, UniformGrid) for g in dm.lattices):
-            fine = p.dynamic["Lambda"] * mu_min
-        else:  # non-uniform cells: the uniform grid as fine as the finest cell in each coordinate
-            fine = np.min([[np.diff(g.edges(k)).min() for k in range(g.n)] for g in dm.lattices],
-                          axis=0)
+        fine = dm.finest_spacing(p.dynamic["Lambda"])
         uni = UniformGrid.scots(p.state_lower, p.state_upper, fine, p.periodic).size
         rep["regions"] = len(dm.regions)
         rep["states_per_region"] = dm.states_per_region()

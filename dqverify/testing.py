@@ -3,7 +3,9 @@
 ``DynamicsContract`` / ``QuantizerContract``: subclass one in a plugin's test suite, set
 ``plugin`` (the entry-point name), and pytest runs the contract's tests against it.
 
-``small_games()`` draws a small abstraction (a :class:`~dqverify.abstraction.TransitionBoxes`
+Strategies: ``boxes()`` (a box [lo, hi] in Rⁿ), ``lattices()`` (a uniform or rectilinear
+grid), ``quantizer_params()`` ((step, M) for ``Q(step, M)``), ``small_systems()`` (a
+ControlSystem with a few nonlinear terms), and ``small_games()``, which draws a small abstraction (a :class:`~dqverify.abstraction.TransitionBoxes`
 on a grid of at most ``max_cells`` cells, some dimensions periodic, some pairs disabled)
 with random cell masks for the atoms ``a``, ``b``, ``t1``, ``t2``: the material of the
 property tests that compare synthesis, certificates and model checking with brute force.
@@ -13,9 +15,88 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["small_games", "ATOMS", "DynamicsContract", "QuantizerContract", "ChooserContract"]
+__all__ = ["boxes", "lattices", "quantizer_params", "small_systems", "small_games", "ATOMS",
+           "DynamicsContract", "QuantizerContract", "ChooserContract"]
 
 ATOMS = ("a", "b", "t1", "t2")
+
+
+def boxes(n=None, bound=5.0, min_width=0.01, max_width=3.0):
+    """A box (lo, hi) of arrays in [-bound, bound + max_width]ⁿ (n drawn in 1..3 if None)."""
+    from hypothesis import strategies as st
+
+    @st.composite
+    def box(draw):
+        k = draw(st.integers(1, 3)) if n is None else n
+        lo = np.array([draw(st.floats(-bound, bound)) for _ in range(k)])
+        w = np.array([draw(st.floats(min_width, max_width)) for _ in range(k)])
+        return lo, lo + w
+    return box()
+
+
+def lattices(n=None, max_points=6):
+    """A lattice: a :class:`~dqverify.grid.UniformGrid` or a
+    :class:`~dqverify.grid.RectilinearGrid` (random increasing edges, a point in each cell)."""
+    from hypothesis import strategies as st
+
+    from .grid import RectilinearGrid, UniformGrid
+
+    @st.composite
+    def lattice(draw):
+        k = draw(st.integers(1, 3)) if n is None else n
+        npts = [draw(st.integers(1, max_points)) for _ in range(k)]
+        if draw(st.booleans()):
+            first = np.array([draw(st.floats(-3, 3)) for _ in range(k)])
+            eta = np.array([draw(st.floats(0.05, 1.0)) for _ in range(k)])
+            return UniformGrid(first, eta, np.array(npts))
+        pts, edges = [], []
+        for m in npts:
+            e = np.cumsum([draw(st.floats(-3, 3))] + [draw(st.floats(0.05, 1.0))
+                                                      for _ in range(m)])
+            t = np.array([draw(st.floats(0.0, 0.95)) for _ in range(m)])  # off the upper edge
+            edges.append(e)
+            pts.append(e[:-1] + (e[1:] - e[:-1]) * t)
+        return RectilinearGrid(tuple(pts), tuple(edges))
+    return lattice()
+
+
+def quantizer_params(n=None):
+    """(step, M): a step per coordinate and a number of levels, for ``Q(step, M)``."""
+    from hypothesis import strategies as st
+
+    @st.composite
+    def params(draw):
+        k = draw(st.integers(1, 3)) if n is None else n
+        return (np.array([draw(st.floats(0.01, 2.0)) for _ in range(k)]),
+                draw(st.integers(2, 30)))
+    return params()
+
+
+def small_systems(max_states=3, max_inputs=2):
+    """A :class:`~dqverify.system.ControlSystem`: x_k' = a_k x_k + b_k sin(x_{k+1}) +
+    c_k tanh(x_{k-1}) x_k + u_(k mod m), coefficients drawn (smooth, with cross terms)."""
+    from hypothesis import strategies as st
+
+    from .expr import parse_expression
+    from .system import ControlSystem
+    import casadi as ca
+
+    @st.composite
+    def system(draw):
+        n = draw(st.integers(1, max_states))
+        m = draw(st.integers(1, max_inputs))
+        x = ca.SX.sym("x", n)
+        u = ca.SX.sym("u", m)
+        env = {f"x{k}": x[k] for k in range(n)} | {f"u{k}": u[k] for k in range(m)}
+        rows = []
+        for k in range(n):
+            a, b, c = (draw(st.floats(-1.5, 1.5)) for _ in range(3))
+            text = (f"{a!r}*x{k} + {b!r}*sin(x{(k + 1) % n}) + {c!r}*tanh(x{(k - 1) % n})*x{k}"
+                    f" + u{k % m}")
+            rows.append(parse_expression(text, env))
+        return ControlSystem(x, u, ca.vertcat(*rows), tuple(f"x{k}" for k in range(n)),
+                             tuple(f"u{k}" for k in range(m)))
+    return system()
 
 
 def small_games(max_cells=6, max_inputs=2):

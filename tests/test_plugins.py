@@ -2,11 +2,13 @@
 import importlib.metadata as md
 from pathlib import Path
 
+import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from dqverify import plugins
 from dqverify.cli import main
-from dqverify.testing import QuantizerContract
+from dqverify.testing import QuantizerContract, boxes, lattices, quantizer_params, small_systems
 
 SPECS = Path(__file__).resolve().parent.parent / "specs"
 
@@ -109,3 +111,26 @@ def test_pytest_option_runs_the_conformance_module(tmp_path):
                         "-p", "no:cacheprovider"], cwd=tmp_path, capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "passed" in r.stdout and "test_dynamics_plugin" not in r.stdout  # quiet, all passed
+
+
+@given(small_systems(), st.integers(0, 2 ** 31))
+@settings(max_examples=15, deadline=None)
+def test_strategy_small_systems_compile_like_casadi(system, seed):
+    """dqverify.testing.small_systems: kernels generated for it agree with casadi."""
+    from dqverify.kernels import compile_kernels
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(-2, 2, (16, system.n))
+    U = rng.uniform(-1, 1, (16, system.m))
+    assert np.allclose(compile_kernels(system).rhs(X, U), system.evaluate(X, U), atol=1e-12)
+
+
+@given(lattices(), boxes(n=None), quantizer_params())
+@settings(max_examples=40, deadline=None)
+def test_strategies_boxes_lattices_quantizers(g, box, qp):
+    """The other strategies draw valid objects: lattices locate their own points, boxes are
+    proper, quantizer parameters make quantizers that pass conditions (i)-(iii)."""
+    from dqverify.quantizer import UniformQuantizer, check_conditions
+    assert np.all(g.locate(g.centres()) == np.arange(g.size))
+    lo, hi = box
+    assert np.all(lo < hi)
+    check_conditions(UniformQuantizer(*qp))

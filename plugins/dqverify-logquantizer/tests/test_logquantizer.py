@@ -2,8 +2,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
-from dqverify.testing import QuantizerContract
+from dqverify.testing import QuantizerContract, quantizer_params
 
 SPEC = Path(__file__).resolve().parents[3] / "specs" / "contracting_reach_log.toml"
 
@@ -42,3 +43,12 @@ def test_spec_verified(tmp_path):
     rep = json.loads((tmp_path / "report.json").read_text())
     assert rep["states"] == 39 * 39 and rep["simulation"]["ok"]
     assert rep["model_check"]["holds"]
+
+
+@given(quantizer_params(), st.floats(1.05, 3.0))
+@settings(max_examples=40, deadline=None)
+def test_conditions_on_many_parameters(qp, growth):
+    """Conditions (i)-(iii) hold for any step, number of levels and growth factor."""
+    from dqverify.quantizer import check_conditions
+    from dqverify_logquantizer import LogQuantizer
+    check_conditions(LogQuantizer(*qp, growth=growth))
