@@ -515,6 +515,12 @@ def solve_dynamic(problem) -> DynamicSolution:
     return sol
 
 
+def _epsilon(problem) -> float:
+    """The precision ε of the bisimulation semantics: [conditions]'s, else the dynamic one."""
+    return (problem.dynamic["epsilon"] if problem.conditions is None
+            else problem.conditions["epsilon"])
+
+
 def _whole_space(problem, regions) -> bool:
     """One region, the state box, with the uniform quantizer's lattice equal to the spec's
     grid: the dynamic model is then the uniform abstraction itself."""
@@ -561,7 +567,7 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
                        bounds=_bounds(problem), quantizer=d["quantizer"],
                        input_reduction=d["input_reduction"])
     if semantics == "bisimulation":  # sets eroded / dilated by ε, as for uniform grids
-        eps = d["epsilon"] if problem.conditions is None else problem.conditions["epsilon"]
+        eps = _epsilon(problem)
         inner = {k: dm.label_within(s, eps) for k, s in problem.sets.items()}
         outer = {k: dm.label_within(s, -eps) for k, s in problem.sets.items()}
     else:
@@ -576,7 +582,7 @@ def _uncertified_bisimulation(problem, regions, kern, inputs, path) -> dict:
     controller of it is returned or trusted (Theorems 1–2 need a proven δ-GAS certificate)."""
     from .conditions import certificate_of
     t = time.perf_counter()
-    eps = problem.dynamic["epsilon"]
+    eps = _epsilon(problem)
     dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, "bisimulation")
     ctrl = synthesize(problem.task, dm.model, inner, outer)
     x0 = None if problem.initial is None else dm.locate(problem.initial, 0)
