@@ -212,6 +212,30 @@ class DynamicModel:
         return (named_set.inner_cells if which == "inner" else named_set.outer_cells)(lo, hi)
 
 
+def _posts(system, kernels, centres, inputs, tau, substeps, growth_state=None) -> np.ndarray:
+    """x(τ, q, u) for every state centre q and input u, (S, M, n).
+
+    f does not read the translation-invariant coordinates (the vehicle's position), so the flow
+    and every Runge–Kutta scheme commute with translations along them: one post per distinct
+    value of the other coordinates, shifted by the centre (as the uniform builder does)."""
+    S, n, M = len(centres), centres.shape[1], len(inputs)
+    inv = np.zeros(n, bool)
+    inv[list(system.translation_invariant_dims())] = True
+    if growth_state is not None:
+        inv &= ~np.asarray(growth_state, bool)
+    if not inv.any():
+        return kernels.post(np.repeat(centres, M, axis=0), np.tile(inputs, (S, 1)), tau,
+                            substeps).reshape(S, M, n)
+    keys, cls = np.unique(centres[:, ~inv], axis=0, return_inverse=True)
+    X = np.zeros((len(keys), n))
+    X[:, ~inv] = keys
+    tab = kernels.post(np.repeat(X, M, axis=0), np.tile(inputs, (len(keys), 1)), tau,
+                       substeps).reshape(len(keys), M, n)
+    post = tab[cls.ravel()]
+    post[:, :, inv] += centres[:, None, inv]
+    return post
+
+
 def eta_inputs(post, state_region, region_eta, Lambda) -> np.ndarray:
     """The paper's U₂(q) (Section IV-C): per state q, one input for each point y of the
     lattice [S_i]_{η_i} (spacing Λ_l η_i) that some post x(τ, q, u) rounds to, namely the
@@ -450,13 +474,17 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
                   growth_kind, sets, exclude=(), heading_dim=None, period=2 * np.pi,
                   auto_tables=None, cyclic=True, close_to=None,
                   deterministic=False, bounds=None, quantizer=None,
-                  input_reduction="successors") -> DynamicModel:
+                  input_reduction="successors", growth_state=None) -> DynamicModel:
     """Build the dynamic symbolic model over ``regions`` (see the module docstring).
 
     ``bounds``: the state space (lo, hi); successors leaving it disable the input, as on
     uniform grids (the heading coordinate is periodic and never leaves it).
     ``quantizer``: the static quantizer q whose zoomed cells make the region lattices (None:
     the uniform one of step ``Lambda``); see :func:`region_lattice`.
+    ``growth_state``: per coordinate, whether the ``map``/``ode`` growth bound reads that state
+    coordinate (None: all); the posts are computed once per class of cells that differ only in
+    coordinates neither f nor the bound reads (translation invariance), and a bound that reads
+    no state once per region and input.
     ``input_reduction``: U₂ of Section IV-C — ``"successors"`` keeps one input per distinct
     successor set (winning sets unchanged), ``"eta"`` the paper's one input per point of the
     [S_i]_{η_i} lattice that the posts round to (:func:`eta_inputs`; fewer choices, so still
@@ -493,9 +521,7 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     excluded = np.zeros(S, bool)
     for name in exclude:
         excluded |= sets[name].outer_cells(bounds_lo, bounds_hi)
-    XX = np.repeat(centres, M, axis=0)
-    UU = np.tile(inputs, (S, 1))
-    post = kernels.post(XX, UU, tau, substeps).reshape(S, M, n)
+    post = _posts(system, kernels, centres, inputs, tau, substeps, growth_state)
     if input_reduction not in ("successors", "eta", "none"):
         raise ValueError(f"unknown input reduction {input_reduction!r}")
     if input_reduction == "eta":  # dropped inputs get no successors (not enabled)
@@ -507,17 +533,22 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
         z = np.zeros_like(z)
     elif growth_kind == "auto":
         rad = np.empty((S, M, n))
-        for i in range(L):  # local growth bounds: one per region
-            a, b = offsets[i], offsets[i + 1]
-            Phi = auto_tables(Slo[i], Shi[i], r0[a:b].max(axis=0))
+        for i in range(L):  # local growth bounds: one per region, on the hull of its cells'
+            a, b = offsets[i], offsets[i + 1]  # centres (covering cells reach beyond S_i)
+            Phi = auto_tables(centres[a:b].min(axis=0), centres[a:b].max(axis=0),
+                              r0[a:b].max(axis=0))
             rad[a:b] = np.einsum("jkl,sl->sjk", Phi, r0[a:b])  # each cell its own r0
     else:
-        rad = np.empty((S * M, n))
+        rad = np.empty((S, M, n))
         for i in range(L):  # r0 differs per region (its lattice spacing); growth bounds are
-            a, b = offsets[i] * M, offsets[i + 1] * M  # monotone in r0: take the region's widest
-            r0i = r0[offsets[i]:offsets[i + 1]].max(axis=0)
-            rad[a:b] = kernels.radius(r0i, XX[a:b], UU[a:b], tau, substeps)
-        rad = rad.reshape(S, M, n)
+            a, b = offsets[i], offsets[i + 1]  # monotone in r0: take the region's widest
+            r0i = r0[a:b].max(axis=0)
+            if growth_state is not None and not np.any(growth_state):  # r(τ) reads no state:
+                rad[a:b] = kernels.radius(r0i, np.zeros((M, n)), inputs, tau, substeps)[None]
+            else:
+                rad[a:b] = kernels.radius(r0i, np.repeat(centres[a:b], M, axis=0),
+                                          np.tile(inputs, (b - a, 1)), tau,
+                                          substeps).reshape(b - a, M, n)
     hdim = -1 if heading_dim is None else int(heading_dim)
     prv = np.array([-1] + list(range(L - 1)), np.int64)
     Xlo, Xhi = np.full(n, -np.inf), np.full(n, np.inf)

@@ -3,8 +3,8 @@
 The dynamic abstraction places its regions along a guide path (the paper
 plans it with RRT*, Fig. 2). :func:`rrt_star` is seeded, so the same seed
 gives the same path and hence the same regions. Obstacles are boxes in the
-plane, grown by ``clearance``; a segment is free when points sampled every
-``resolution`` along it lie outside every grown box and inside the bounds.
+plane, grown by ``clearance``; a segment is free when it misses every grown box and stays
+inside the bounds (an exact slab test, all candidate segments of a point at once).
 
 RRT* samples the plane uniformly; in mazes with narrow passages (the
 vehicle's 15 walls with 0.5-wide gaps once grown by the clearance) it needs
@@ -39,26 +39,37 @@ def _inside_any(P, boxes):
     return np.any(inx & iny, axis=1)
 
 
-def segment_free(a, b, boxes, lo, hi, resolution=0.02) -> bool:
-    """Is the segment a–b inside [lo, hi] and outside every box?"""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    k = max(2, int(np.ceil(np.linalg.norm(b - a) / resolution)) + 1)
-    P = a + (b - a) * np.linspace(0, 1, k)[:, None]
-    if np.any(P < lo) or np.any(P > hi):
-        return False
-    return not _inside_any(P, boxes).any()
+def segment_free(a, b, boxes, lo, hi, resolution=None) -> bool:
+    """Is the segment a–b inside [lo, hi] and outside every (closed) box? Exact (slab test);
+    ``resolution`` is accepted for compatibility and ignored."""
+    return bool(_segments_free(np.asarray(a, float), np.asarray(b, float)[None], boxes, lo, hi)[0])
 
 
-def _segments_free(a, ends, boxes, lo, hi, resolution) -> np.ndarray:
-    """:func:`segment_free` for the segments a–ends[j], all at once (each sampled at least as
-    finely as ``resolution``; one batch of points per call)."""
-    ends = np.asarray(ends, float)
-    if not len(ends):
-        return np.zeros(0, bool)
-    k = max(2, int(np.ceil(np.linalg.norm(ends - a, axis=1).max() / resolution)) + 1)
-    P = a + (ends[:, None, :] - a) * np.linspace(0, 1, k)[None, :, None]  # (J, k, 2)
-    ok = np.all((P >= lo) & (P <= hi), axis=(1, 2))
-    return ok & ~_inside_any(P.reshape(-1, 2), boxes).reshape(len(ends), k).any(axis=1)
+def _segments_free(a, ends, boxes, lo, hi, resolution=None) -> np.ndarray:
+    """:func:`segment_free` for the segments a–ends[j], all at once: a segment stays in the
+    (convex) bounds when its ends do, and misses a box when the parameter intervals of its
+    slabs [lo_k, hi_k] have no common point in [0, 1]."""
+    ends = np.atleast_2d(np.asarray(ends, float))
+    a = np.asarray(a, float)
+    ok = np.all((ends >= lo) & (ends <= hi), axis=1) & bool(np.all((a >= lo) & (a <= hi)))
+    if not len(boxes) or not len(ends):
+        return ok
+    B = np.asarray(boxes, float)  # (K, 2, 2)
+    d = ends - a  # (J, 2)
+    tmin = np.zeros((len(ends), len(B)))
+    tmax = np.ones((len(ends), len(B)))
+    for k in range(2):
+        dk = d[:, k][:, None]
+        blo, bhi = B[None, :, k, 0], B[None, :, k, 1]
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # ±inf is right
+            t1, t2 = (blo - a[k]) / dk, (bhi - a[k]) / dk
+        flat = dk == 0  # parallel to the slab: inside it or never
+        inside = (blo <= a[k]) & (a[k] <= bhi)
+        lo_t = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
+        hi_t = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
+        tmin = np.maximum(tmin, lo_t)
+        tmax = np.minimum(tmax, hi_t)
+    return ok & ~np.any(tmin <= tmax, axis=1)
 
 
 def path_length(path) -> float:

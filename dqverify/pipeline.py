@@ -565,7 +565,8 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
                        period=period, auto_tables=auto,
                        deterministic=semantics == "bisimulation",
                        bounds=_bounds(problem), quantizer=d["quantizer"],
-                       input_reduction=d["input_reduction"])
+                       input_reduction=d["input_reduction"],
+                       growth_state=problem.growth_depends_on_state or None)
     if semantics == "bisimulation":  # sets eroded / dilated by ε, as for uniform grids
         eps = _epsilon(problem)
         inner = {k: dm.label_within(s, eps) for k, s in problem.sets.items()}

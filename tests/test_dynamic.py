@@ -480,3 +480,20 @@ def test_uniform_chooser_reproduces_the_uniform_abstraction_exactly():
     assert np.array_equal(a.lo[on], b.lo[on]) and np.array_equal(a.hi[on], b.hi[on])
     assert np.array_equal(dyn.controller.domain, uni.controller.domain)
     assert dyn.realizable and dyn.model_check["holds"]
+
+
+@given(st.lists(st.floats(0, 10), min_size=4, max_size=4))
+@settings(max_examples=200)
+def test_segment_test_is_exact(c):
+    """segment_free agrees with dense sampling, and never calls a hitting segment free."""
+    from dqverify.guide import _inside_any
+    boxes = [[[2.0, 3.0], [0.0, 5.0]], [[5.0, 6.0], [4.0, 10.0]]]
+    a, b = np.array(c[:2]), np.array(c[2:])
+    P = a + (b - a) * np.linspace(0, 1, 20001)[:, None]
+    hit = bool(_inside_any(P, boxes).any())
+    free = segment_free(a, b, boxes, [0, 0], [10, 10])
+    assert not (free and hit)
+    if not free:  # a miss of the samples must be a graze of a box (within the sample gap)
+        Q = a + (b - a) * np.linspace(0, 1, 200001)[:, None]
+        near = [[[x0 - 1e-3, x1 + 1e-3], [y0 - 1e-3, y1 + 1e-3]] for (x0, x1), (y0, y1) in boxes]
+        assert bool(_inside_any(Q, near).any())
