@@ -201,7 +201,8 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
         "chooser": d.get("chooser", "event"),
         "input_reduction": d.get("input_reduction", "successors"),
     }
-    if out["input_reduction"] not in ("successors", "eta", "none"):
+    if not isinstance(out["input_reduction"], str) or \
+            out["input_reduction"] not in ("successors", "eta", "none"):
         v.fail(pre + "input_reduction", f"expected 'successors', 'eta' or 'none', got "
                                         f"{out['input_reduction']!r}")
     from .plugins import available
@@ -268,7 +269,9 @@ def _plugin_quantizer(v, d, pre, name, lam, M):
     if not isinstance(name, str) or name not in available("dqverify.quantizers"):
         v.fail(pre + "quantizer", f"unknown quantizer {name!r} (installed: "
                                   f"{', '.join(sorted(available('dqverify.quantizers')))})")
-    params = v.table(d, "quantizer_params") if "quantizer_params" in d else {}
+    params = d.get("quantizer_params", {})
+    if not isinstance(params, dict):
+        v.fail(pre + "quantizer_params", f"expected a table of numbers, got {params!r}")
     for k, val in params.items():
         if isinstance(val, bool) or not isinstance(val, (int, float)):
             v.fail(f"{pre}quantizer_params.{k}", f"expected a number, got {val!r}")
@@ -282,6 +285,8 @@ def _plugin_quantizer(v, d, pre, name, lam, M):
         v.fail(pre + "quantizer", f"quantizer {name!r}: {e}")
     except (TypeError, ValueError) as e:
         v.fail(pre + "quantizer_params", f"quantizer {name!r} refused its parameters: {e}")
+    except Exception as e:  # third-party code: report it, never a traceback
+        v.fail(pre + "quantizer", f"quantizer {name!r} failed: {type(e).__name__}: {e}")
     if not (hasattr(q, "levels") and hasattr(q, "edges")):
         v.fail(pre + "quantizer", f"quantizer {name!r} has no levels(l)/edges(l): its cells are "
                                   "unknown, so it cannot make an abstraction's lattices")

@@ -450,6 +450,12 @@ def test_log_quantized_model_is_sound_on_samples():
     (("M = 19 ", "M = 12 "), "abstraction.dynamic.quantizer", "saturate"),
     (('semantics = "refinement"', 'semantics = "bisimulation"'), "abstraction.semantics",
      "uniform quantizer only"),
+    (("quantizer_params = { growth = 1.3 }", "quantizer_params = 3"),
+     "abstraction.dynamic.quantizer_params", "expected a table"),
+    (("quantizer_params = { growth = 1.3 }", "quantizer_params = { growth = 1.3, base = 2 }"),
+     "abstraction.dynamic.quantizer_params", "refused its parameters"),
+    (('chooser = "uniform"', 'chooser = "uniform"\ninput_reduction = "all"'),
+     "abstraction.dynamic.input_reduction", "expected 'successors'"),
 ])
 def test_quantizer_spec_errors(tmp_path, capsys, change, key, fragment):
     pytest.importorskip("dqverify_logquantizer")
@@ -497,3 +503,25 @@ def test_segment_test_is_exact(c):
         Q = a + (b - a) * np.linspace(0, 1, 200001)[:, None]
         near = [[[x0 - 1e-3, x1 + 1e-3], [y0 - 1e-3, y1 + 1e-3]] for (x0, x1), (y0, y1) in boxes]
         assert bool(_inside_any(Q, near).any())
+
+
+@pytest.mark.parametrize("change,key,fragment", [
+    (("reverse_cost = 3.0", "reverse_cost = -1.0"), "abstraction.dynamic.guide.reverse_cost",
+     "expected a number >= 0"),
+    (('kind = "kinodynamic"', 'kind = "dubins"'), "abstraction.dynamic.guide.kind",
+     "'kinodynamic'"),
+    (("compare_bisimulation = false", "compare_bisimulation = 1"),
+     "abstraction.compare_bisimulation", "expected true or false"),
+    (('semantics = "refinement"\nexclude = ["obstacle"]\ncompare_bisimulation = false',
+      'semantics = "auto"\nexclude = ["obstacle"]\ncompare_bisimulation = true'),
+     "abstraction.compare_bisimulation", "only with kind"),
+])
+def test_guide_and_comparison_spec_errors(tmp_path, capsys, change, key, fragment):
+    text = (SPECS / "vehicle_patrol_zoom.toml").read_text().replace(
+        'exclude = ["obstacle"]', 'exclude = ["obstacle"]\ncompare_bisimulation = false')
+    assert change[0] in text
+    spec = tmp_path / "g.toml"
+    spec.write_text(text.replace(*change))
+    assert main(["verify", str(spec), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert f"[{key}]" in err and fragment in err, err
