@@ -403,7 +403,8 @@ def test_rectilinear_grid_locates_and_labels_like_its_cells(axes, data):
     edges = [e for e in edges if np.all(np.diff(e) > 1e-6)]
     if not edges:
         return
-    pts = [e[:-1] + (e[1:] - e[:-1]) * data.draw(st.floats(0, 1)) for e in edges]
+    pts = [np.clip(e[:-1] + (e[1:] - e[:-1]) * data.draw(st.floats(0, 1)), e[:-1], e[1:])
+           for e in edges]  # rounding must not push a point out of its cell
     g = RectilinearGrid(tuple(pts), tuple(edges))
     rng = np.random.default_rng(0)
     lo, hi = np.array([e[0] for e in edges]), np.array([e[-1] for e in edges])
