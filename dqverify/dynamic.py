@@ -550,6 +550,16 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
                                           np.tile(inputs, (b - a, 1)), tau,
                                           substeps).reshape(b - a, M, n)
     hdim = -1 if heading_dim is None else int(heading_dim)
+    if hdim >= 0:
+        # a successor box B is compared with each region in one shift of the heading (the one
+        # nearest B's centre), while the tracker shifts each point on its own; the two agree
+        # when a window's half-width plus half of B's heading width stays below half a period
+        hw = float(np.max(Shi[:, hdim] - Slo[:, hdim])) / 2
+        wb = float(np.nanmax(rad[:, :, hdim] + z[:, None, hdim], initial=0.0))
+        if hw + wb >= period / 2:
+            raise InvalidRegion(f"heading windows of half-width {hw:.4g} with successor boxes "
+                                f"{2 * wb:.4g} wide in the heading reach half a period "
+                                f"({period / 2:.4g}): the regions' headings are ambiguous")
     prv = np.array([-1] + list(range(L - 1)), np.int64)
     Xlo, Xhi = np.full(n, -np.inf), np.full(n, np.inf)
     if bounds is not None:

@@ -526,3 +526,16 @@ def test_guide_and_comparison_spec_errors(tmp_path, capsys, change, key, fragmen
     assert main(["verify", str(spec), "-q"]) == 2
     err = capsys.readouterr().err
     assert f"[{key}]" in err and fragment in err, err
+
+
+def test_ambiguous_heading_windows_are_refused(vehicle_problem):
+    """A heading window reaching half a period (with the boxes' width) is refused: the box
+    and the tracker could then shift a heading differently."""
+    from dqverify.dynamic import build_dynamic
+    p = vehicle_problem
+    kern, U, _ = _vehicle_step(p)
+    wide = Region(np.array([1.0, 1.0, -3.0]), np.array([2.0, 2.0, 3.0]), 1.0, 1.0, 0)
+    with pytest.raises(InvalidRegion, match="half a period"):
+        build_dynamic(p.system, kern, [wide], np.array([0.2, 0.2, 2 * np.pi / 35]), 0.1, U,
+                      p.tau, p.substeps, growth_kind=p.growth_kind, sets=p.sets,
+                      heading_dim=2, cyclic=False)
