@@ -534,7 +534,7 @@ def test_ambiguous_heading_windows_are_refused(vehicle_problem):
     from dqverify.dynamic import build_dynamic
     p = vehicle_problem
     kern, U, _ = _vehicle_step(p)
-    wide = Region(np.array([1.0, 1.0, -3.0]), np.array([2.0, 2.0, 3.0]), 1.0, 1.0, 0)
+    wide = Region(np.array([1.0, 1.0, -3.1]), np.array([2.0, 2.0, 3.1]), 1.0, 1.0, 0)
     with pytest.raises(InvalidRegion, match="half a period"):
         build_dynamic(p.system, kern, [wide], np.array([0.2, 0.2, 2 * np.pi / 35]), 0.1, U,
                       p.tau, p.substeps, growth_kind=p.growth_kind, sets=p.sets,
