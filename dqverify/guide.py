@@ -22,10 +22,14 @@ placed along it rotate their heading windows with the motion.
 from __future__ import annotations
 
 import heapq
+import logging
+import time
 
 import numpy as np
 
 from .errors import DQVerifyError
+
+log = logging.getLogger(__name__)
 
 __all__ = ["rrt_star", "astar", "kinodynamic", "segment_free", "shortcut", "path_length"]
 
@@ -290,7 +294,11 @@ def kinodynamic(start, goal_lo, goal_hi, lo, hi, obstacles, step, inputs, *, cle
     heap = [(weight * h(start[None, :2])[0], 0)]
     t = np.linspace(0.0, 1.0, 8)[1:]
     goal = -1
-    for _ in range(max_expansions):
+    t0 = time.perf_counter()
+    for it in range(max_expansions):
+        if it and it % 20000 == 0:
+            log.info("kinodynamic guide: %d expansions, %d states (%.1f s)", it, len(nodes),
+                     time.perf_counter() - t0)
         if not heap:
             break
         _, v = heapq.heappop(heap)
@@ -332,4 +340,6 @@ def kinodynamic(start, goal_lo, goal_hi, lo, hi, obstacles, step, inputs, *, cle
     while goal >= 0:
         out.append(nodes[goal])
         goal = parent[goal]
+    log.info("kinodynamic guide: %d steps into the goal, %d states expanded (%.1f s)",
+             len(out) - 1, len(nodes), time.perf_counter() - t0)
     return np.array(out[::-1])
