@@ -39,6 +39,17 @@ def _sign(v):
     return int(v > 0) - int(v < 0)
 
 
+def _strides(npts) -> np.ndarray:
+    """Flat-id strides of a grid with ``npts`` points per dimension (dimension 0 fastest)."""
+    return np.concatenate([[1], np.cumprod(np.asarray(npts, np.int64))[:-1]]).astype(np.int64)
+
+
+def _coords(ids, strides, npts) -> np.ndarray:
+    """Integer coordinates (…, n) of flat cell ids."""
+    ids = np.asarray(ids, dtype=np.int64)
+    return np.stack([(ids // s) % m for s, m in zip(strides, npts)], axis=-1)
+
+
 @dataclass(frozen=True, eq=False)
 class UniformGrid:
     """A uniform grid: ``first`` (n,), ``eta`` (n,), ``npts`` (n,) int."""
@@ -116,21 +127,11 @@ class UniformGrid:
 
     @property
     def strides(self) -> np.ndarray:
-        nn = np.ones(self.n, dtype=np.int64)
-        for k in range(1, self.n):
-            nn[k] = nn[k - 1] * self.npts[k - 1]
-        return nn
+        return _strides(self.npts)
 
     def coords(self, ids) -> np.ndarray:
         """Integer coordinates (P, n) of cell ids."""
-        ids = np.asarray(ids, dtype=np.int64)
-        out = np.empty(ids.shape + (self.n,), dtype=np.int64)
-        rest = ids.copy()
-        for k in range(self.n - 1, -1, -1):
-            s = self.strides[k]
-            out[..., k] = rest // s
-            rest = rest - out[..., k] * s
-        return out
+        return _coords(ids, self.strides, self.npts)
 
     def centres(self, ids=None) -> np.ndarray:
         """Cell centres (P, n), computed as SCOTS's ``itox``."""
@@ -223,14 +224,10 @@ class RectilinearGrid:
 
     @property
     def strides(self) -> np.ndarray:
-        nn = np.ones(self.n, dtype=np.int64)
-        for k in range(1, self.n):
-            nn[k] = nn[k - 1] * self.npts[k - 1]
-        return nn
+        return _strides(self.npts)
 
     def coords(self, ids) -> np.ndarray:
-        ids = np.asarray(ids, dtype=np.int64)
-        return np.stack([(ids // s) % m for s, m in zip(self.strides, self.npts)], axis=-1)
+        return _coords(ids, self.strides, self.npts)
 
     def axis(self, k) -> np.ndarray:
         return np.asarray(self.points[k], float)
