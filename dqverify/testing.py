@@ -16,7 +16,18 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["boxes", "lattices", "quantizer_params", "small_systems", "small_games", "ATOMS",
-           "DynamicsContract", "QuantizerContract", "ChooserContract"]
+           "DynamicsContract", "QuantizerContract", "ChooserContract", "verify_spec"]
+
+
+def verify_spec(spec, out, *flags):
+    """Run ``dqverify verify SPEC --out OUT -q [flags]``: (exit code, report.json as a dict),
+    for tests of a spec that uses a plugin."""
+    import json
+    from pathlib import Path
+
+    from .cli import main
+    rc = main(["verify", str(spec), "--out", str(out), "-q", *flags])
+    return rc, json.loads((Path(out) / "report.json").read_text())
 
 ATOMS = ("a", "b", "t1", "t2")
 

@@ -17,7 +17,7 @@ from dqverify.quantizer import UniformQuantizer, ZoomQuantizer, check_conditions
 from dqverify.regions import (EventChooser, Region, check_chain, event_a, event_b, event_c,
                               update_mu)
 from dqverify.sets import Box, NamedSet
-from dqverify.testing import small_games
+from dqverify.testing import small_games, verify_spec
 
 SPECS = Path(__file__).resolve().parent.parent / "specs"
 lam_st = st.lists(st.floats(0.05, 2.0), min_size=1, max_size=3)
@@ -155,8 +155,8 @@ def test_explicit_kernels_agree_with_box_kernels(data):
 @pytest.fixture(scope="module")
 def zoom_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("zoom")
-    rc = main(["verify", str(SPECS / "integrator_patrol_zoom.toml"), "--out", str(out), "-q"])
-    return rc, out, json.loads((out / "report.json").read_text())
+    rc, rep = verify_spec(SPECS / "integrator_patrol_zoom.toml", out)
+    return rc, out, rep
 
 
 def test_zoom_spec_verified(zoom_run):
@@ -189,8 +189,7 @@ def test_plot_written(tmp_path):
 def test_vehicle_patrol_with_paper_parameters_is_reported_honestly(tmp_path, spec):
     """Section VI's parameters: the dynamic model is built, but in the refinement semantics
     no controller exists (cells spread over 0.6-wide regions); the tool says so (exit 1)."""
-    rc = main(["verify", str(SPECS / spec), "--out", str(tmp_path), "-q"])
-    rep = json.loads((tmp_path / "report.json").read_text())
+    rc, rep = verify_spec(SPECS / spec, tmp_path)
     assert rep["abstraction"] == "dynamic" and rep["uniform_states"] == 91035
     assert rep["states_per_region"][0] == 80  # the paper's 80 abstract states in S_0
     assert rep["realizable"] is (rc == 0)

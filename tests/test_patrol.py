@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from dqverify.cli import main
+from dqverify.testing import verify_spec
 from dqverify.grid import UniformGrid
 from dqverify.errors import InvalidSpec
 from pathlib import Path
@@ -17,8 +18,8 @@ SPECS = Path(__file__).resolve().parent.parent / "specs"
 @pytest.fixture(scope="module")
 def patrol(tmp_path_factory):
     out = tmp_path_factory.mktemp("patrol")
-    rc = main(["verify", str(SPECS / "vehicle_patrol_uniform.toml"), "--out", str(out), "-q"])
-    return rc, out, json.loads((out / "report.json").read_text())
+    rc, rep = verify_spec(SPECS / "vehicle_patrol_uniform.toml", out)
+    return rc, out, rep
 
 
 def test_patrol_uniform_verified(patrol):

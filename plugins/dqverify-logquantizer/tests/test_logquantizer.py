@@ -37,10 +37,9 @@ def test_bad_parameters_are_refused():
 
 def test_spec_verified(tmp_path):
     """The spec this plugin drives: log cells, reach around a block, all checks pass."""
-    import json
-    from dqverify.cli import main
-    assert main(["verify", str(SPEC), "--out", str(tmp_path), "-q"]) == 0
-    rep = json.loads((tmp_path / "report.json").read_text())
+    from dqverify.testing import verify_spec
+    rc, rep = verify_spec(SPEC, tmp_path)
+    assert rc == 0
     assert rep["states"] == 39 * 39 and rep["simulation"]["ok"]
     assert rep["model_check"]["holds"]
 
