@@ -67,15 +67,18 @@ def _plugins() -> int:
 
 
 def _conditions(args) -> int:
-    from .conditions import check_conditions_of
+    from .conditions import certificate_of, check_conditions_of
     from .spec import load_spec
 
     problem = load_spec(args.spec)
-    regions = None
+    regions = cert = None
     if problem.kind == "dynamic":
+        # the regions the bisimulation semantics would use: with the certificate, the chooser
+        # keeps μ within the net expansions Theorem 2 admits (as `verify` does)
         from .pipeline import regions_of
-        regions = [(r.mu, r.eta) for r in regions_of(problem)[1]]
-    res = check_conditions_of(problem, regions)
+        cert = certificate_of(problem)
+        regions = [(r.mu, r.eta) for r in regions_of(problem, cert=cert)[1]]
+    res = check_conditions_of(problem, regions, cert)
     if args.json:
         print(json.dumps(res, indent=2))
         return EXIT_HOLDS if res["bisimulation_certified"] else EXIT_VIOLATED

@@ -45,6 +45,15 @@ def test_dcdc_certified_and_theorems(capsys):
     assert res["bisimulation_certified"]
 
 
+def test_conditions_use_the_regions_verify_uses(capsys):
+    """`dqverify conditions` on a zooming dynamic spec checks Theorem 1 on the regions that
+    `verify` builds in the bisimulation semantics (μ capped by Theorem 2), so both agree."""
+    spec = SPECS / "contracting_reach_dynamic.toml"
+    assert main(["conditions", str(spec), "--json", "-q"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["bisimulation_certified"] and res["theorem1"]["margin_min"] > 0
+
+
 def test_vehicle_refused(capsys):
     assert main(["conditions", str(SPECS / "vehicle_patrol.toml"), "-q"]) == 1
     out = capsys.readouterr().out
