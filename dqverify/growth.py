@@ -47,7 +47,8 @@ import numpy as np
 from .errors import EnclosureError
 from .interval import interval_eval
 
-__all__ = ["expm", "metzler_bound", "a_priori_enclosure", "auto_growth_table", "auto_growth_matrices"]
+__all__ = ["expm", "metzler_bound", "a_priori_enclosure", "auto_growth_table",
+           "auto_growth_matrices"]
 
 
 def expm(A: np.ndarray) -> np.ndarray:
