@@ -10,6 +10,11 @@ pair has no transitions (input j is not enabled at i); otherwise its
 successors are the cells with integer coordinates in
 ``[trunc((left − first + η/2)/η), trunc((right − first + η/2)/η)]``.
 
+A pair whose post or growth bound is not finite (f is inf/NaN somewhere on the way: a
+division by zero, an overflow, a domain error — the kernels compute these as IEEE values)
+is disabled too: no transition is claimed for it, which is sound (the controller never
+uses it) and counted in ``TransitionBoxes.nonfinite_pairs`` (``lo[p, 0] = -2``).
+
 Successor sets are stored as boxes of cell coordinates: ``lo`` and ``hi``,
 arrays of shape (N·M, n) (int16 where the grid allows), row ``i*M + j``;
 ``lo[p, 0] = -1`` marks a disabled pair. In a periodic dimension the box
@@ -64,11 +69,13 @@ class TransitionBoxes:
 
     grid: UniformGrid
     inputs: np.ndarray  # (M, m) input values
-    lo: np.ndarray  # (N*M, n) int16/int32; lo[p,0] == -1: disabled
+    lo: np.ndarray  # (N*M, n) int16/int32; lo[p,0] < 0: disabled (-2: post not finite)
     hi: np.ndarray
     excluded: np.ndarray  # (N,) bool: cells given no transitions
     n_transitions: int = 0
     timings: dict = field(default_factory=dict)
+    #: pairs disabled because their post or growth bound is inf/NaN (no transition claimed)
+    nonfinite_pairs: int = 0
 
     @property
     def n_cells(self) -> int:
@@ -118,6 +125,7 @@ def _box_kernel(c0, c1, M, strides, npts, per, first, eta, z, upper, add_centre,
                 lo[p, 0] = -1
                 continue
             ok = True
+            nonfinite = False
             for k in range(n):
                 y = post_tab[ridx, j, k]
                 if add_centre[k]:
@@ -125,16 +133,21 @@ def _box_kernel(c0, c1, M, strides, npts, per, first, eta, z, upper, add_centre,
                 rr = rad_tab[ri, j, k]
                 left = y - rr - z[k]
                 right = y + rr + z[k]
+                if not (np.isfinite(left) and np.isfinite(right)):
+                    ok = False
+                    nonfinite = True
+                    break
                 if per[k]:
-                    if not (np.isfinite(left) and np.isfinite(right)):
-                        ok = False
-                        break
-                    a = int(np.floor((left - first[k] + eta[k] / 2.0) / eta[k]))
-                    w = int(np.floor((right - first[k] + eta[k] / 2.0) / eta[k])) - a + 1
-                    if w >= npts[k]:
+                    fa = np.floor((left - first[k] + eta[k] / 2.0) / eta[k])
+                    fb = np.floor((right - first[k] + eta[k] / 2.0) / eta[k])
+                    if fb - fa + 1.0 >= npts[k] or abs(fa) > 4.0e15 or abs(fb) > 4.0e15:
+                        # the whole circle (also where the coordinate is too large for an
+                        # exact integer: covering every cell is the sound answer)
                         lo[p, k] = 0
                         hi[p, k] = npts[k] - 1
                     else:
+                        a = int(fa)
+                        w = int(fb) - a + 1
                         a = a % npts[k]
                         lo[p, k] = a
                         hi[p, k] = a + w - 1
@@ -145,7 +158,7 @@ def _box_kernel(c0, c1, M, strides, npts, per, first, eta, z, upper, add_centre,
                 lo[p, k] = int((left - first[k] + eta[k] / 2.0) / eta[k])
                 hi[p, k] = int((right - first[k] + eta[k] / 2.0) / eta[k])
             if not ok:
-                lo[p, 0] = -1
+                lo[p, 0] = -2 if nonfinite else -1
 
 
 @njit(cache=True, parallel=True)
@@ -263,6 +276,7 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
                         excluded, lo, hi)
             log.debug("abstraction: cells %d..%d of %d", c0, c1, N)
     T = int(_count_transitions(lo, hi))
-    tb = TransitionBoxes(grid, inputs, lo, hi, excluded, T)
+    tb = TransitionBoxes(grid, inputs, lo, hi, excluded, T,
+                         nonfinite_pairs=int(np.count_nonzero(lo[:, 0] == -2)))
     tb.timings["abstraction_s"] = time.perf_counter() - t0
     return tb

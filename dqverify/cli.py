@@ -2,8 +2,14 @@
 
 Exit codes: 0 the specification holds from the initial state (and the
 simulation of the real dynamics confirms it); 1 unrealizable or violated;
-2 bad input or usage; 3 inconclusive (the independent simulation check
-disagrees with the synthesized guarantee).
+2 bad input or usage (also a problem beyond ``--max-memory``); 3 inconclusive
+(the independent simulation check disagrees with the synthesized guarantee) or an
+internal error (a bug: rerun with ``--debug`` for the traceback); 130 interrupted.
+
+Spec files are untrusted input (docs/security.md): every failure to read, parse or
+validate one is a :class:`~dqverify.errors.DQVerifyError` printed as
+``dqverify: error: FILE: [KEY] message`` with exit 2; outputs go to ``--out DIR`` or
+``out/<name>`` with the name reduced to one safe path component, written atomically.
 """
 
 from __future__ import annotations
@@ -11,15 +17,63 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
+import re
 import sys
+import threading
 import time
 from pathlib import Path
 
 from .errors import DQVerifyError
 
-__all__ = ["main"]
+__all__ = ["main", "entry"]
 
 EXIT_HOLDS, EXIT_VIOLATED, EXIT_BAD_INPUT, EXIT_INCONCLUSIVE = 0, 1, 2, 3
+EXIT_INTERNAL, EXIT_INTERRUPTED = 3, 130
+
+log = logging.getLogger("dqverify")
+
+# control and bidirectional-format characters are escaped before a message reaches the
+# terminal (a spec's text must not move the cursor or reorder what the user reads)
+_CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\u200b-\u200f\u202a-\u202e"
+                      "\u2066-\u2069\ufeff]")
+
+
+def _clean(text: str, limit: int = 4000) -> str:
+    text = _CONTROL.sub(lambda m: f"\\u{ord(m.group()):04x}", str(text))
+    return text if len(text) <= limit else text[:limit] + f" ... ({len(text) - limit} more characters)"
+
+
+def _size(text):
+    from .errors import InvalidSpec
+    from .resources import parse_size
+    try:
+        return parse_size(text)
+    except InvalidSpec as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _positive_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def _common(p, spec=True):
+    """Options every command that reads a spec has."""
+    if spec:
+        p.add_argument("spec", help="path to a spec file (TOML)")
+        p.add_argument("--max-memory", type=_size, default=None, metavar="SIZE",
+                       help="refuse problems estimated to need more (e.g. 8GB, 500MiB; "
+                            "default: 80%% of the available memory)")
+        p.add_argument("--max-spec-size", type=_size, default=None, metavar="SIZE",
+                       help="largest spec file read (default 1MiB)")
+    p.add_argument("--debug", action="store_true",
+                   help="print the traceback of an internal error")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -33,7 +87,9 @@ def _parser():
                                              "and correct-by-construction controllers.")
     sub = p.add_subparsers(dest="command", required=True)
     v = sub.add_parser("verify", help="build, synthesize, model-check and simulate a spec file")
-    v.add_argument("spec", help="path to a spec file (TOML)")
+    _common(v)
+    v.add_argument("--max-steps", type=_positive_int, default=None, metavar="N",
+                   help="simulate at most N sampling periods (overrides [simulation] max_steps)")
     v.add_argument("--out", default=None, help="output folder (default: out/<spec name>)")
     v.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     v.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
@@ -41,13 +97,16 @@ def _parser():
                    help="write DIR/plot.png: sets, regions coloured by μ, guide path, trajectory")
     c = sub.add_parser("conditions", help="δ-GAS certificate and Theorems 1-2 of a spec, "
                                           "without building the abstraction")
-    c.add_argument("spec", help="path to a spec file (TOML)")
+    _common(c)
     c.add_argument("--json", action="store_true", help="print the result as JSON")
     c.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
-    sub.add_parser("plugins", help="list the installed plugins (group, name, distribution, "
-                                   "version, status)")
+    _common(sub.add_parser("plugins", help="list the installed plugins (group, name, "
+                                           "distribution, version, status)"), spec=False)
+    k = sub.add_parser("check", help="validate a spec file and estimate its size, without "
+                                     "solving it (exit 0 when it is well formed)")
+    _common(k)
     e = sub.add_parser("export", help="export the closed loop or the abstraction as GraphML/DOT")
-    e.add_argument("spec", help="path to a spec file (TOML)")
+    _common(e)
     e.add_argument("--graph", help="closed loop from the initial state (.graphml, .dot, .gv)")
     e.add_argument("--abstraction", help="the whole abstraction (small ones only)")
     e.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
@@ -66,11 +125,43 @@ def _plugins() -> int:
     return EXIT_HOLDS
 
 
+def _load(args):
+    """The spec of ``args`` with the command line's limits applied."""
+    from .spec import load_spec
+    problem = load_spec(args.spec, max_bytes=args.max_spec_size)
+    problem.max_memory = args.max_memory
+    if getattr(args, "max_steps", None) is not None:
+        problem.max_steps = args.max_steps
+    return problem
+
+
+def _check(args) -> int:
+    """Validate a spec and print its sizes and the memory estimate (nothing is built)."""
+    from .grid import UniformGrid
+    from .pipeline import guard_uniform, memory_states
+    from .resources import format_bytes, memory_limit, pairs_estimate
+    problem = _load(args)
+    ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
+    print(f"{_clean(problem.file)}: well formed ({problem.name!r}: {problem.system.n} states, "
+          f"{problem.system.m} inputs, formula {_clean(problem.formula_text)!r}, task "
+          f"{problem.task.kind}, abstraction {problem.kind})")
+    if problem.kind == "uniform":
+        grid = UniformGrid.scots(problem.state_lower, problem.state_upper, problem.state_eta,
+                                 problem.periodic)
+        need = pairs_estimate(grid.size, ig.size, grid.n, 2, memory_states(problem.task))
+        limit, source = memory_limit(problem.max_memory)
+        print(f"  {grid.size:,} cells x {ig.size:,} inputs: about {format_bytes(need)} "
+              f"(limit {format_bytes(limit)}, {source})")
+        guard_uniform(problem, grid)
+    else:
+        print(f"  {ig.size:,} inputs; the regions (and so the size) follow the guide path")
+    return EXIT_HOLDS
+
+
 def _conditions(args) -> int:
     from .conditions import certificate_of, check_conditions_of
-    from .spec import load_spec
 
-    problem = load_spec(args.spec)
+    problem = _load(args)
     regions = cert = None
     if problem.kind == "dynamic":
         # the regions the bisimulation semantics would use: with the certificate, the chooser
@@ -107,11 +198,10 @@ def _conditions(args) -> int:
 def _export(args) -> int:
     from .export import abstraction_graph_of, closed_loop_graph, write_graph
     from .pipeline import solve, solve_dynamic
-    from .spec import load_spec
 
     if not args.graph and not args.abstraction:
         raise _BadUsage("export needs --graph FILE and/or --abstraction FILE")
-    problem = load_spec(args.spec)
+    problem = _load(args)
     sol = solve_dynamic(problem) if problem.kind == "dynamic" else solve(problem)
     if args.abstraction:
         G = abstraction_graph_of(sol)
@@ -129,16 +219,23 @@ def _export(args) -> int:
 def _verify(args) -> int:
     from .pipeline import solve, solve_dynamic
     from .report import build_report, summary
+    from .files import safe_name, write_atomic
     from .simulate import simulate, write_csv
-    from .spec import load_spec
 
     t0 = time.perf_counter()
-    problem = load_spec(args.spec)
-    out = Path(args.out) if args.out else Path("out") / problem.name
+    problem = _load(args)
+    if args.out:
+        out = Path(args.out)
+    else:  # the spec's name is untrusted: one safe path component under out/
+        out = Path("out") / safe_name(problem.name)
+        if out.name != problem.name:
+            log.info("output folder %s (the spec's name %s reduced to a safe file name)", out,
+                     _clean(repr(problem.name), 120))
     try:
         out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise _BadUsage(f"cannot create the output folder {out}: {e.strerror}")
+    except (OSError, ValueError) as e:
+        raise _BadUsage(f"cannot create the output folder {out}: "
+                        f"{getattr(e, 'strerror', None) or e}")
     dynamic = problem.kind == "dynamic"
     sol = solve_dynamic(problem) if dynamic else solve(problem)
     traj = None
@@ -154,7 +251,7 @@ def _verify(args) -> int:
     sol.controller.save(out / "controller.npz")
     files = {"controller": str(out / "controller.npz"), "report": str(out / "report.json")}
     if dynamic:
-        (out / "regions.json").write_text(json.dumps(
+        write_atomic(out / "regions.json", json.dumps(
             {"regions": [r.to_dict() for r in sol.dm.regions],
              "lattices": [g.to_dict() for g in sol.dm.lattices],
              "offsets": sol.dm.offsets.tolist(), "next_region": sol.dm.next_region.tolist(),
@@ -182,7 +279,7 @@ def _verify(args) -> int:
             if k in cond:
                 rep[k] = cond[k]
         rep["bisimulation_certified"] = cond["bisimulation_certified"]
-    (out / "report.json").write_text(json.dumps(rep, indent=2) + "\n")
+    write_atomic(out / "report.json", json.dumps(rep, indent=2) + "\n")
     if args.json:
         print(json.dumps(rep, indent=2))
     else:
@@ -206,25 +303,87 @@ class _BadUsage(Exception):
     pass
 
 
+def _internal(e: BaseException, debug: bool) -> int:
+    """The last resort: an exception that is not a DQVerifyError is a bug of dqverify."""
+    if debug:
+        import traceback
+        traceback.print_exception(e, file=sys.stderr)
+    print(f"dqverify: internal error: {type(e).__name__}: {_clean(str(e), 300)} (this is a bug; "
+          "rerun with --debug for the traceback and report it)", file=sys.stderr)
+    return EXIT_INTERNAL
+
+
 def main(argv=None) -> int:
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     args = _parser().parse_args(argv)
     if not getattr(args, "quiet", False):
         logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                             format="dqverify: %(message)s")
+    debug = getattr(args, "debug", False)
+    commands = {"verify": _verify, "export": _export, "conditions": _conditions,
+                "check": _check, "plugins": lambda a: _plugins()}
+    import numpy as np
     try:
-        if args.command == "verify":
-            return _verify(args)
-        if args.command == "export":
-            return _export(args)
-        if args.command == "conditions":
-            return _conditions(args)
-        if args.command == "plugins":
-            return _plugins()
+        # inf/NaN are handled where they arise (disabled pairs, refused enclosures, a
+        # stopped simulation): numpy's warnings would only be noise on the terminal
+        with np.errstate(all="ignore"):
+            return commands[args.command](args)
     except (DQVerifyError, _BadUsage) as e:
-        print(f"dqverify: error: {e}", file=sys.stderr)
+        print(f"dqverify: error: {_clean(e)}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("dqverify: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except MemoryError as e:  # the guard's estimate was too low: still the problem's size
+        print(f"dqverify: error: out of memory ({_clean(str(e), 200) or 'MemoryError'}); "
+              "the problem is larger than the memory estimate: lower --max-memory or "
+              "coarsen eta", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as e:  # noqa: BLE001 - the last resort (a bug: tests treat it so)
+        return _internal(e, debug)
+
+
+#: seconds between Ctrl-C and a forced exit when the main thread is inside a compiled kernel
+INTERRUPT_GRACE_S = 1.0
+
+
+def _interrupt_watchdog() -> None:
+    """Exit 130 promptly on Ctrl-C even inside a long compiled (numba) kernel.
+
+    Python runs signal handlers between bytecodes only; the C-level handler still writes the
+    signal number to the wakeup fd at once. A daemon thread reads it and, if the main thread
+    has not finished handling KeyboardInterrupt within INTERRUPT_GRACE_S, ends the process
+    with 130. Output files are written atomically, so none is left truncated.
+    """
+    import signal
+    import socket
+    if threading.current_thread() is not threading.main_thread():
+        return
+    r, w = socket.socketpair()
+    r.setblocking(True)
+    w.setblocking(False)
+    try:
+        signal.set_wakeup_fd(w.fileno(), warn_on_full_buffer=False)
+    except (ValueError, OSError):
+        return
+
+    def watch():
+        while True:
+            data = r.recv(16)
+            if data and signal.SIGINT in data:
+                time.sleep(INTERRUPT_GRACE_S)
+                sys.stderr.write("dqverify: interrupted\n")
+                sys.stderr.flush()
+                os._exit(EXIT_INTERRUPTED)
+    threading.Thread(target=watch, name="dqverify-interrupt", daemon=True).start()
+    _interrupt_watchdog.keep = (r, w)  # the sockets live as long as the process
+
+
+def entry() -> None:
+    """The ``dqverify`` console script."""
+    _interrupt_watchdog()
+    sys.exit(main())
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

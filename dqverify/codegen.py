@@ -57,10 +57,10 @@ _UNARY = {
     ca.OP_ACOS: "math.acos({0})",
     ca.OP_ATAN: "math.atan({0})",
     ca.OP_NOT: "(1.0 if {0} == 0.0 else 0.0)",
-    ca.OP_FLOOR: "math.floor({0})",
-    ca.OP_CEIL: "math.ceil({0})",
+    ca.OP_FLOOR: "np.floor({0})",  # a float, inf/NaN kept (math.floor would give an int)
+    ca.OP_CEIL: "np.ceil({0})",
     ca.OP_FABS: "abs({0})",
-    ca.OP_SIGN: "(1.0 if {0} > 0.0 else (-1.0 if {0} < 0.0 else 0.0))",
+    ca.OP_SIGN: "(1.0 if {0} > 0.0 else (-1.0 if {0} < 0.0 else {0} * 0.0))",  # NaN stays NaN
     ca.OP_ERF: "math.erf({0})",
     ca.OP_INV: "(1.0 / {0})",
     ca.OP_SINH: "math.sinh({0})",

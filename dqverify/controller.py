@@ -139,8 +139,8 @@ class Controller:
             arrays["allowed"] = np.packbits(self.allowed, axis=1)
         if self.rank is not None:
             arrays["rank"] = self.rank.astype(np.int32)
-        with open(path, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+        from .files import save_npz
+        save_npz(path, arrays)  # atomic, and the same bytes for the same controller
 
     @classmethod
     def load(cls, path) -> "Controller":

@@ -68,7 +68,11 @@ def region_lattice(region, Lambda, quantizer=None):
     kmin = np.ceil(region.lo / step - 0.5 - 1e-9)  # a point on a shared edge is located in
     # the upper cell: keep both cells at an edge (one extra state at worst)
     kmax = np.floor(region.hi / step + 0.5 + 1e-9)
-    npts = (kmax - kmin + 1).astype(np.int64)
+    count = kmax - kmin + 1
+    if not np.all(count < 2.0 ** 40):
+        raise InvalidRegion(f"region {region.index} would have about {float(np.prod(count)):.3g} "
+                            f"lattice points (step Lambda·μ = {step.tolist()}): too fine")
+    npts = count.astype(np.int64)
     if np.any(npts < 1):
         raise ValueError(f"region {region.index} contains no lattice point")
     return UniformGrid(kmin * step, step, npts)
@@ -82,7 +86,8 @@ def _rectilinear_lattice(region, q) -> RectilinearGrid:
         if region.lo[k] < e[0] or region.hi[k] > e[-1]:
             raise InvalidRegion(f"region {region.index} leaves the range of the zoomed quantizer "
                                 f"in coordinate {k} ([{e[0]:.6g}, {e[-1]:.6g}] at μ = "
-                                f"{region.mu:.6g}): q would saturate there")
+                                f"{region.mu:.6g}): q would saturate there; give the quantizer "
+                                "a larger range (M or Lambda)")
         j = np.nonzero((e[:-1] <= region.hi[k]) & (e[1:] >= region.lo[k]))[0]
         pts.append(v[j])
         edges.append(e[j[0]:j[-1] + 2])
@@ -139,6 +144,8 @@ class DynamicModel:
                  omega, heading_dim, float(period), boxes, grid.centres(),
                  np.zeros(grid.size, np.int64), prev_region=np.array([-1], np.int64))
         dm.pairs_before_u2 = int((boxes.lo[:, 0] >= 0).sum())
+        dm.nonfinite_pairs = boxes.nonfinite_pairs
+        dm.candidate_pairs = int((~boxes.excluded).sum()) * boxes.n_inputs
         return dm
 
     @property
@@ -522,6 +529,8 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     for name in exclude:
         excluded |= sets[name].outer_cells(bounds_lo, bounds_hi)
     post = _posts(system, kernels, centres, inputs, tau, substeps, growth_state)
+    finite_post = np.isfinite(post).all(axis=2)  # pairs with a non-finite post get no
+    # successors (the pair kernel disables them); counted below for the report
     if input_reduction not in ("successors", "eta", "none"):
         raise ValueError(f"unknown input reduction {input_reduction!r}")
     if input_reduction == "eta":  # dropped inputs get no successors (not enabled)
@@ -549,6 +558,8 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
                 rad[a:b] = kernels.radius(r0i, np.repeat(centres[a:b], M, axis=0),
                                           np.tile(inputs, (b - a, 1)), tau,
                                           substeps).reshape(b - a, M, n)
+    nonfinite = int(np.count_nonzero(~(finite_post & np.isfinite(rad).all(axis=2))
+                                     & ~excluded[:, None]))
     hdim = -1 if heading_dim is None else int(heading_dim)
     if hdim >= 0:
         # a successor box B is compared with each region in one shift of the heading (the one
@@ -582,6 +593,8 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
                       centres, state_region, prev_region=prv, _bounds=(bounds_lo, bounds_hi))
     dm.timings["abstraction_s"] = time.perf_counter() - t0
     dm.pairs_before_u2 = pairs_before
+    dm.nonfinite_pairs = nonfinite
+    dm.candidate_pairs = int((~excluded).sum()) * M
     log.info("dynamic abstraction: %d regions, %d states, %d transitions (%.3f s)", L, S, T,
              dm.timings["abstraction_s"])
     return dm

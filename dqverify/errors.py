@@ -14,6 +14,7 @@ __all__ = [
     "EnclosureError",
     "InvalidQuantizer",
     "InvalidRegion",
+    "ResourceLimit",
 ]
 
 
@@ -46,7 +47,12 @@ class ExpressionError(DQVerifyError, ValueError):
         self.text = text
         self.column = column
         if text is not None and column is not None:
-            message = f"{message} (column {column})\n  {text}\n  {' ' * (column - 1)}^"
+            # a window of the text around the column (texts may be long), one line
+            a = max(0, column - 1 - 40)
+            shown = text[a:column - 1 + 40].replace("\n", " ").replace("\t", " ")
+            pre, post = ("..." if a > 0 else ""), ("..." if column - 1 + 40 < len(text) else "")
+            message = (f"{message} (column {column})\n  {pre}{shown}{post}\n  "
+                       f"{' ' * (len(pre) + column - 1 - a)}^")
         super().__init__(message)
 
 
@@ -72,3 +78,11 @@ class InvalidQuantizer(DQVerifyError, ValueError):
 
 class InvalidRegion(DQVerifyError, ValueError):
     """A region or a sequence of regions violates the choosing rules of Section IV-B."""
+
+
+class ResourceLimit(InvalidSpec):
+    """The problem would exceed a resource bound (memory, sizes, step counts).
+
+    Raised *before* the work starts, with the estimate and the limit in the message
+    (e.g. "needs about 9.3 TB for 10^12 cells x 2 inputs; limit 19 GB (--max-memory)").
+    """

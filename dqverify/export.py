@@ -15,6 +15,7 @@ import networkx as nx
 import numpy as np
 
 from .errors import DQVerifyError
+from .files import atomic_path, write_atomic
 from .modelcheck import closed_loop, to_networkx
 
 __all__ = ["abstraction_graph", "closed_loop_graph", "write_graph", "ABSTRACTION_EDGE_LIMIT"]
@@ -73,7 +74,7 @@ def _dot(G, path):
     for a, b, d in edges:
         lines.append(f"  n{a} -> n{b}{attrs(d)};")
     lines.append("}")
-    Path(path).write_text("\n".join(lines) + "\n")
+    write_atomic(path, "\n".join(lines) + "\n")
 
 
 def abstraction_graph_of(solution):
@@ -86,7 +87,8 @@ def write_graph(G, path) -> None:
     """Write ``G`` as GraphML (``.graphml``) or DOT (``.dot``, ``.gv``)."""
     ext = Path(path).suffix.lower()
     if ext == ".graphml":
-        nx.write_graphml(G, path)
+        with atomic_path(path) as tmp:
+            nx.write_graphml(G, tmp)
     elif ext in (".dot", ".gv"):
         _dot(G, path)
     else:

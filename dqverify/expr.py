@@ -14,6 +14,11 @@ Grammar (lowest precedence first)::
     power   := atom [("^" | "**") unary]          (right associative)
     atom    := NUMBER | NAME | NAME "(" [expr ("," expr)*] ")" | "(" expr ")"
 
+Limits (untrusted input, see ``docs/security.md``): at most :data:`MAX_TOKENS` tokens and
+:data:`MAX_NESTING` levels of nesting (parentheses, function arguments, prefix signs and
+exponents), so parsing never depends on Python's recursion limit; a numeric literal must
+be a finite double.
+
 Names are looked up in the environment given by the caller (states, inputs,
 parameters, definitions) and in the constants ``pi`` and ``e``. Functions are
 those of :data:`FUNCTIONS`; ``if_else(c, a, b)`` selects by a comparison.
@@ -30,7 +35,13 @@ import casadi as ca
 
 from .errors import ExpressionError
 
-__all__ = ["FUNCTIONS", "CONSTANTS", "parse_expression", "free_names"]
+__all__ = ["FUNCTIONS", "CONSTANTS", "MAX_TOKENS", "MAX_NESTING", "parse_expression",
+           "free_names"]
+
+#: most tokens in one expression (a right-hand side of a few hundred terms is ~2,000)
+MAX_TOKENS = 20_000
+#: deepest nesting of parentheses, calls, prefix signs and exponents
+MAX_NESTING = 100
 
 CONSTANTS = {"pi": math.pi, "e": math.e}
 
@@ -59,7 +70,7 @@ FUNCTIONS = {
 }
 
 _TOKEN = re.compile(
-    r"\s*(?:(?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)"
+    r"[ \t\r\n]*(?:(?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)"
     r"|(?P<name>[A-Za-z_][A-Za-z_0-9]*)"
     r"|(?P<op>\*\*|<=|>=|==|!=|[-+*/^(),<>]))"
 )
@@ -77,14 +88,21 @@ def _tokenize(text: str) -> list[_Tok]:
     pos = 0
     n = len(text)
     while pos < n:
-        if text[pos].isspace():
+        if text[pos] in " \t\r\n":
             pos += 1
             continue
         m = _TOKEN.match(text, pos)
         if not m or m.end() == pos:
-            raise ExpressionError(f"unexpected character {text[pos]!r}", text=text, column=pos + 1)
+            ch = text[pos]
+            what = (f"non-ASCII character U+{ord(ch):04X} (only ASCII is accepted: look-alikes "
+                    "of operators and names are refused)" if not ch.isascii()
+                    else f"unexpected character {ch!r}")
+            raise ExpressionError(what, text=text, column=pos + 1)
         kind = m.lastgroup
         start = m.start(kind)
+        if len(toks) >= MAX_TOKENS:
+            raise ExpressionError(f"expression too long: more than {MAX_TOKENS} tokens",
+                                  text=text[:start + 1][-60:], column=min(start + 1, 60))
         toks.append(_Tok(kind, m.group(kind), start + 1))
         pos = m.end()
     toks.append(_Tok("end", "", n + 1))
@@ -99,6 +117,14 @@ class _Parser:
         self.env = env
         self.functions = allowed_functions
         self.names = set()
+        self.depth = 0
+
+    def enter(self):
+        """One more level of nesting; refused past MAX_NESTING (no recursion-limit crash)."""
+        self.depth += 1
+        if self.depth > MAX_NESTING:
+            self.error(f"expression nested too deeply (more than {MAX_NESTING} levels of "
+                       "parentheses, calls, signs or exponents)")
 
     # -- helpers -----------------------------------------------------------
     def peek(self):
@@ -131,13 +157,15 @@ class _Parser:
         return e
 
     def cmp(self):
+        self.enter()
         a = self.sum()
         t = self.peek()
         if t.kind == "op" and t.text in ("<", "<=", ">", ">=", "==", "!="):
             self.take()
             b = self.sum()
-            return {"<": lambda: a < b, "<=": lambda: a <= b, ">": lambda: a > b,
-                    ">=": lambda: a >= b, "==": lambda: a == b, "!=": lambda: a != b}[t.text]()
+            a = {"<": lambda: a < b, "<=": lambda: a <= b, ">": lambda: a > b,
+                 ">=": lambda: a >= b, "==": lambda: a == b, "!=": lambda: a != b}[t.text]()
+        self.depth -= 1
         return a
 
     def sum(self):
@@ -160,7 +188,9 @@ class _Parser:
         t = self.peek()
         if t.kind == "op" and t.text in "+-":
             self.take()
+            self.enter()
             v = self.unary()
+            self.depth -= 1
             return -v if t.text == "-" else v
         return self.power()
 
@@ -169,14 +199,19 @@ class _Parser:
         t = self.peek()
         if t.kind == "op" and t.text in ("^", "**"):
             self.take()
+            self.enter()
             ex = self.unary()
+            self.depth -= 1
             return base ** ex
         return base
 
     def atom(self):
         t = self.take()
         if t.kind == "num":
-            return ca.SX(float(t.text))
+            v = float(t.text)
+            if not math.isfinite(v):
+                self.error(f"number {t.text} is out of the range of a double (about 1.8e308)", t)
+            return ca.SX(v)
         if t.kind == "op" and t.text == "(":
             e = self.cmp()
             self.expect(")")

@@ -12,7 +12,10 @@ right associative)::
     unary   := ("!" | "X" | "F" | "G") unary | atom
     atom    := "true" | "false" | NAME | "(" formula ")"
 
-Atoms are the names of the spec's ``[sets]``. :func:`parse_formula` returns
+Atoms are the names of the spec's ``[sets]``. Formulas are untrusted input: at most
+:data:`MAX_TOKENS` tokens, :data:`MAX_NESTING` levels of nesting and an AST at most
+:data:`MAX_DEPTH` deep (so that no recursive pass over it can hit Python's recursion
+limit); past these the parser raises :class:`~dqverify.errors.FormulaError`. :func:`parse_formula` returns
 an immutable AST; ``str(ast)`` prints it back in a form that parses to the
 same AST.
 
@@ -34,7 +37,15 @@ from .errors import FormulaError, UnsupportedFormula
 
 __all__ = ["Atom", "Const", "Not", "And", "Or", "Implies", "Iff", "Next", "Eventually",
            "Always", "Until", "Release", "parse_formula", "classify", "label", "Task",
-           "SUPPORTED", "is_state_predicate", "atoms"]
+           "SUPPORTED", "is_state_predicate", "atoms", "MAX_TOKENS", "MAX_NESTING",
+           "MAX_DEPTH"]
+
+#: most tokens in one formula
+MAX_TOKENS = 10_000
+#: deepest nesting of parentheses, prefix operators and right-associative chains
+MAX_NESTING = 100
+#: deepest AST (left-associative chains such as ``a & b & c`` count one level per operator)
+MAX_DEPTH = 200
 
 
 # ---------------------------------------------------------------------- AST
@@ -143,7 +154,7 @@ def _wrap(node, min_level):
 
 
 # ------------------------------------------------------------------- parser
-_TOK = re.compile(r"\s*(?:(?P<op><->|->|&&|\|\||[!&|()])|(?P<name>[A-Za-z_][A-Za-z_0-9]*))")
+_TOK = re.compile(r"[ \t\r\n]*(?:(?P<op><->|->|&&|\|\||[!&|()])|(?P<name>[A-Za-z_][A-Za-z_0-9]*))")
 _TEMPORAL = {"X", "F", "G", "U", "R"}
 
 
@@ -154,22 +165,49 @@ class _P:
         self.toks = []
         pos = 0
         while pos < len(text):
-            if text[pos].isspace():
+            if text[pos] in " \t\r\n":
                 pos += 1
                 continue
             m = _TOK.match(text, pos)
             if not m or m.end() == pos:
-                raise FormulaError(f"unexpected character {text[pos]!r}", text=text, column=pos + 1)
+                ch = text[pos]
+                what = (f"non-ASCII character U+{ord(ch):04X} (only ASCII is accepted)"
+                        if not ch.isascii() else f"unexpected character {ch!r}")
+                raise FormulaError(what, text=text, column=pos + 1)
             kind = m.lastgroup
             val = m.group(kind)
             if val == "&&":
                 val = "&"
             if val == "||":
                 val = "|"
+            if len(self.toks) >= MAX_TOKENS:
+                raise FormulaError(f"formula too long: more than {MAX_TOKENS} tokens")
             self.toks.append((kind, val, m.start(kind) + 1))
             pos = m.end()
         self.toks.append(("end", "", len(text) + 1))
         self.i = 0
+        self.nesting = 0
+        self.depths = {}  # id(node) -> depth of the subtree
+        self.keep = []  # the nodes made, so that their ids stay unique while parsing
+
+    def enter(self):
+        self.nesting += 1
+        if self.nesting > MAX_NESTING:
+            self.err(f"formula nested too deeply (more than {MAX_NESTING} levels)")
+
+    def leave(self, node):
+        self.nesting -= 1
+        return node
+
+    def mk(self, cls, *args):
+        """A node, refused when the AST would be deeper than MAX_DEPTH."""
+        node = cls(*args)
+        d = 1 + max((self.depths.get(id(a), 1) for a in args), default=0)
+        if d > MAX_DEPTH:
+            self.err(f"formula nested too deeply (an operator chain deeper than {MAX_DEPTH})")
+        self.depths[id(node)] = d
+        self.keep.append(node)
+        return node
 
     def peek(self):
         return self.toks[self.i]
@@ -199,51 +237,57 @@ class _P:
         a = self.implies()
         while self.is_op("<->"):
             self.take()
-            a = Iff(a, self.implies())
+            a = self.mk(Iff, a, self.implies())
         return a
 
     def implies(self):
         a = self.disj()
         if self.is_op("->"):
             self.take()
-            return Implies(a, self.implies())
+            self.enter()
+            return self.leave(self.mk(Implies, a, self.implies()))
         return a
 
     def disj(self):
         a = self.conj()
         while self.is_op("|"):
             self.take()
-            a = Or(a, self.conj())
+            a = self.mk(Or, a, self.conj())
         return a
 
     def conj(self):
         a = self.until()
         while self.is_op("&"):
             self.take()
-            a = And(a, self.until())
+            a = self.mk(And, a, self.until())
         return a
 
     def until(self):
         a = self.unary()
         if self.is_op("U", "R"):
             op = self.take()[1]
+            self.enter()
             b = self.until()
-            return Until(a, b) if op == "U" else Release(a, b)
+            return self.leave(self.mk(Until if op == "U" else Release, a, b))
         return a
 
     def unary(self):
         k, v, col = self.peek()
         if (k == "op" and v == "!") or (k == "name" and v in ("X", "F", "G")):
             self.take()
+            self.enter()
             arg = self.unary()
-            return {"!": Not, "X": Next, "F": Eventually, "G": Always}[v](arg)
+            return self.leave(self.mk({"!": Not, "X": Next, "F": Eventually, "G": Always}[v],
+                                      arg))
         return self.atom()
 
     def atom(self):
         tok = self.take()
         k, v, col = tok
         if k == "op" and v == "(":
+            self.enter()
             f = self.iff()
+            self.nesting -= 1
             if not self.is_op(")"):
                 self.err(f"expected ')', found {self.peek()[1] or 'end of formula'!r}")
             self.take()

@@ -23,7 +23,10 @@ import numpy as np
 
 from .errors import InvalidSpec
 
-__all__ = ["UniformGrid", "llround"]
+__all__ = ["UniformGrid", "llround", "MAX_POINTS_PER_DIM"]
+
+#: most grid points in one dimension (cell coordinates stay exact in a double and an int64)
+MAX_POINTS_PER_DIM = 2.0 ** 40
 
 
 def llround(x: float) -> int:
@@ -90,11 +93,20 @@ class UniformGrid:
                 raise InvalidSpec(f"eta[{k}] must be positive, got {eta[k]}")
             if lb[k] > ub[k]:
                 raise InvalidSpec(f"lower[{k}] = {lb[k]} exceeds upper[{k}] = {ub[k]}")
+            span = abs(lb[k]) / eta[k] + abs(ub[k]) / eta[k]
+            if not span < MAX_POINTS_PER_DIM:
+                raise InvalidSpec(f"dimension {k}: about {span:.3g} cells of width {eta[k]:g}, "
+                                  f"more than the {MAX_POINTS_PER_DIM:.0e} a grid dimension may "
+                                  "have")
             d = eta[k] / 1e10
             sl, su = _sign(lb[k]), _sign(ub[k])
             nl = llround(abs(lb[k]) / eta[k] + sl * (0.5 - d))
             nu = llround(abs(ub[k]) / eta[k] - su * (0.5 - d))
-            npts[k] = su * nu - sl * nl + 1
+            count = su * nu - sl * nl + 1
+            if count > MAX_POINTS_PER_DIM:
+                raise InvalidSpec(f"dimension {k}: eta = {eta[k]:g} gives no usable grid on "
+                                  f"[{lb[k]:g}, {ub[k]:g}]")
+            npts[k] = max(count, 0)
             first[k] = float(sl) * float(nl) * eta[k]
             if npts[k] < 1:
                 raise InvalidSpec(f"dimension {k}: no grid point lies in [{lb[k]}, {ub[k]}]")
@@ -119,7 +131,7 @@ class UniformGrid:
 
     @property
     def size(self) -> int:
-        return int(np.prod(self.npts))
+        return math.prod(int(v) for v in self.npts)  # exact: np.prod would wrap past 2^63
 
     @property
     def last(self) -> np.ndarray:
@@ -212,7 +224,7 @@ class RectilinearGrid:
 
     @property
     def size(self) -> int:
-        return int(np.prod(self.npts))
+        return math.prod(int(v) for v in self.npts)  # exact: np.prod would wrap past 2^63
 
     @property
     def periodic(self) -> tuple:

@@ -20,7 +20,9 @@ Three kinds, chosen in the spec file's ``[growth_bound]`` table:
     1. *a priori enclosure*: a box D ⊇ X with X ⊕ τ·[−F, F] ⊆ D, where F
        encloses |f(·, u)| over D (interval evaluation, rounded outward). A
        trajectory from x₀ ∈ X moves at speed at most F while in D, so it
-       cannot reach the boundary of D before τ: it stays in D on [0, τ];
+       cannot reach the boundary of D before τ: it stays in D on [0, τ]. When no
+       such D settles (τ·Lip(f) ≳ 1), [0, τ] is cut into k pieces, each enclosed from the
+       previous piece's box, and D is their hull;
     2. *Metzler majorant*: L_kk = sup_D ∂f_k/∂x_k and
        L_kl = sup_D |∂f_k/∂x_l| (k ≠ l), from an interval enclosure of the
        Jacobian over D (casadi's symbolic Jacobian, interval evaluated);
@@ -67,15 +69,12 @@ def expm(A: np.ndarray) -> np.ndarray:
     return E
 
 
-def a_priori_enclosure(f_fn: ca.Function, lo, hi, u, tau, *, max_iter=50):
-    """A box D ⊇ [lo, hi] containing every trajectory from [lo, hi] on [0, τ].
+class _NotSettled(EnclosureError):
+    pass
 
-    ``f_fn(x, u)`` is casadi's f; ``u`` a point (one input value).
-    Returns (D_lo, D_hi). Raises :class:`EnclosureError` if the iteration
-    does not settle (e.g. finite escape time within τ).
-    """
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    u = np.asarray(u, float)[None, :]
+
+def _enclosure_step(f_fn, lo, hi, u, tau, max_iter):
+    """D ⊇ [lo, hi] with [lo, hi] ⊕ τ·[−F, F] ⊆ D, F ⊇ |f(D, u)| (one piece of time)."""
     Dlo, Dhi = lo.copy(), hi.copy()
     for _ in range(max_iter):
         F = interval_eval(f_fn, [(Dlo[None], Dhi[None]), (u, u)])[0]
@@ -89,7 +88,36 @@ def a_priori_enclosure(f_fn: ca.Function, lo, hi, u, tau, *, max_iter=50):
         grow = 0.1 * tau * speed + 1e-12 * (1 + np.abs(hi - lo))
         Dlo = np.minimum(Dlo, need_lo - grow)
         Dhi = np.maximum(Dhi, need_hi + grow)
-    raise EnclosureError("a priori enclosure did not converge (the reachable set may be unbounded)")
+        if not (np.all(np.isfinite(Dlo)) and np.all(np.isfinite(Dhi))):
+            break
+    raise _NotSettled("a priori enclosure did not converge (the reachable set may be unbounded)")
+
+
+def a_priori_enclosure(f_fn: ca.Function, lo, hi, u, tau, *, max_iter=50, max_pieces=256):
+    """A box D ⊇ [lo, hi] containing every trajectory from [lo, hi] on [0, τ].
+
+    ``f_fn(x, u)`` is casadi's f; ``u`` a point (one input value). [0, τ] is cut into
+    k = 1, 2, 4, … ≤ ``max_pieces`` equal pieces until every piece settles: the enclosure
+    D_i of piece i starts from D_{i−1} (which contains the states at its start time), and D
+    is the hull of the D_i. One piece needs roughly τ·Lip(f)/k < 1, so a fast or long
+    sampling period is split instead of refused. Returns (D_lo, D_hi). Raises
+    :class:`EnclosureError` if f is unbounded or no split settles (e.g. finite escape time
+    within τ).
+    """
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    u = np.asarray(u, float)[None, :]
+    k = 1
+    while True:
+        try:
+            Dlo, Dhi, Xlo, Xhi = lo.copy(), hi.copy(), lo, hi
+            for _ in range(k):
+                Xlo, Xhi = _enclosure_step(f_fn, Xlo, Xhi, u, tau / k, max_iter)
+                Dlo, Dhi = np.minimum(Dlo, Xlo), np.maximum(Dhi, Xhi)
+            return Dlo, Dhi
+        except _NotSettled:
+            if k >= max_pieces:
+                raise
+            k *= 2
 
 
 def metzler_bound(J_fn: ca.Function, n: int, Dlo, Dhi, U) -> np.ndarray:

@@ -3,7 +3,9 @@
 :func:`compile_kernels` writes one Python module per (f, growth bound) pair
 into a cache folder and compiles it with numba (``cache=True``), so a second
 run of the same problem loads machine code from disk instead of compiling.
-The module holds
+The module holds (compiled with numba's ``error_model="numpy"``: a division by zero, an
+overflow or a domain error gives inf/NaN instead of raising, and the abstraction disables
+the pairs whose post or growth bound is not finite — see :mod:`dqverify.abstraction`)
 
 ``rhs(x.., u..)``
     f, straight-line code from the casadi instruction list;
@@ -71,7 +73,7 @@ def _rk4_source(n, m, fname, rname, state_prefix, extra_args):
     s = _names(state_prefix, n)
     ex = ", ".join(extra_args)
     call_args = lambda v: ", ".join(v + list(extra_args))  # noqa: E731
-    L = ["@njit(cache=True, inline='always')",
+    L = ["@njit(cache=True, inline='always', error_model='numpy')",
          f"def {fname}({', '.join(s)}, {ex}{', ' if ex else ''}h, nsub):"]
     L.append("    for _step in range(nsub):")
     k1 = _names("k1_", n)
@@ -103,14 +105,14 @@ def _module_source(system, gb_kind, gb_fn):
     n, m = system.n, system.m
     xs, us, rs = _names("x", n), _names("u", m), _names("r", n)
     parts = [_HEADER]
-    parts.append("@njit(cache=True, inline='always')\n"
+    parts.append("@njit(cache=True, inline='always', error_model='numpy')\n"
                  + scalar_function_source(system.rhs_function(), "rhs", [xs, us]))
     parts.append(_rk4_source(n, m, "rk4", "rhs", "x", us))
     row_x = ", ".join(f"X[p, {k}]" for k in range(n))
     row_u = ", ".join(f"U[p, {k}]" for k in range(m))
     store = "\n".join(f"        out[p, {k}] = y[{k}]" for k in range(n))
     parts.append(f"""
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model='numpy')
 def post_batch(X, U, h, nsub, out):
     for p in prange(X.shape[0]):
         y = rk4({row_x}, {row_u}, h, nsub)
@@ -121,7 +123,7 @@ def post_batch(X, U, h, nsub, out):
     cell_u = ", ".join(f"U[j, {k}]" for k in range(m))
     cell_store = "\n".join(f"            out[i - c0, j, {k}] = y[{k}]" for k in range(n))
     parts.append(f"""
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model='numpy')
 def post_cells(c0, c1, strides, npts, first, eta, U, h, nsub, out):
     for i in prange(c0, c1):
 {cell_x}
@@ -134,7 +136,7 @@ def post_cells(c0, c1, strides, npts, first, eta, U, h, nsub, out):
     uin = ", ".join(f"u[{k}]" for k in range(m))
     tstore = "\n".join(f"        out[s, {k}] = y{k}" for k in range(n))
     parts.append(f"""
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def trace(x, u, h, nsub, out):
     {ys}{',' if n == 1 else ''} = {xin}{',' if n == 1 else ''}
     for s in range(out.shape[0]):
@@ -142,7 +144,7 @@ def trace(x, u, h, nsub, out):
 {tstore}
 """)
     parts.append(f"""
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def rhs_batch(X, U, out):
     for p in range(X.shape[0]):
         y = rhs({row_x}, {row_u})
@@ -150,7 +152,7 @@ def rhs_batch(X, U, out):
 """)
     if gb_kind in ("map", "ode"):
         name = "gbmap" if gb_kind == "map" else "gbrhs"
-        parts.append("@njit(cache=True, inline='always')\n"
+        parts.append("@njit(cache=True, inline='always', error_model='numpy')\n"
                      + scalar_function_source(gb_fn, name, [rs, xs, us]))
         if gb_kind == "ode":
             parts.append(_rk4_source(n, m, "gbflow", "gbrhs", "r", xs + us))
@@ -158,7 +160,7 @@ def rhs_batch(X, U, out):
         call = (f"gbmap({row_r}, {row_x}, {row_u})" if gb_kind == "map"
                 else f"gbflow({row_r}, {row_x}, {row_u}, h, nsub)")
         parts.append(f"""
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model='numpy')
 def radius_batch(R0, X, U, h, nsub, out):
     for p in prange(X.shape[0]):
         y = {call}
@@ -284,10 +286,14 @@ class Kernels:
         R = np.repeat(R0[None, :], len(X), axis=0)
         return np.asarray(F(R.T, X.T, U.T)).T.reshape(X.shape)
 
-    def warm_up(self, tau=1.0, substeps=1):
-        """Run every kernel once on one row (compiles, or loads from cache)."""
+    def warm_up(self, tau=1.0, substeps=1, x=None, u=None):
+        """Run every kernel once on one row (compiles, or loads from cache).
+
+        ``x`` and ``u`` are the point evaluated (callers pass a point of the state and input
+        spaces: f need not be defined elsewhere, e.g. 1/v at v = 0)."""
         n, m = self.system.n, self.system.m
-        X, U = np.zeros((1, n)), np.zeros((1, m))
+        X = np.zeros((1, n)) if x is None else np.asarray(x, float).reshape(1, n)
+        U = np.zeros((1, m)) if u is None else np.asarray(u, float).reshape(1, m)
         with np.errstate(all="ignore"):
             self.post(X, U, tau, substeps)
             self.trace(X[0], U[0], tau, substeps, 1)

@@ -8,6 +8,7 @@ dynamics. Stage timings are measured here; long stages log progress
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from dataclasses import dataclass, field
@@ -17,9 +18,11 @@ import numpy as np
 from .abstraction import GrowthSpec, TransitionBoxes, build_uniform
 from .certify import certify
 from .controller import Controller
+from .errors import EnclosureError, InvalidSpec
 from .formula import Not, label
 from .grid import UniformGrid
 from .modelcheck import model_check
+from .resources import check_memory, describe_pairs, pairs_estimate
 from .growth import auto_growth_matrices, auto_growth_table
 from .kernels import compile_kernels
 from .synthesis import (Monitor, persistence, predecessor_index, reach, reach_allowed,
@@ -110,15 +113,39 @@ def _kernels(problem, timings):
     """The problem's compiled kernels (loaded from the cache when possible), timed."""
     t = time.perf_counter()
     kern = compile_kernels(problem.system, problem.growth_kind, problem.growth_fn)
-    kern.warm_up()
+    # warm up inside the spaces: f need not be defined elsewhere (SCOTS's aircraft: 1/v)
+    kern.warm_up(x=(problem.state_lower + problem.state_upper) / 2,
+                 u=(problem.input_lower + problem.input_upper) / 2)
     _warm_static_kernels()
     timings["compile_s"] = time.perf_counter() - t
     return kern
 
 
 def input_lattice(problem) -> np.ndarray:
+    """The input values (M×m): the centres of the input grid, after the resource guard."""
     ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
+    check_memory(pairs_estimate(1, ig.size, problem.system.n), f"{ig.size:.3g} inputs",
+                 problem.max_memory, file=problem.file, key="input_space.eta")
     return ig.centres()
+
+
+def memory_states(task) -> int:
+    """Memory values of the controller of ``task`` (the Q of the synthesis arrays)."""
+    if task.kind == "reach_safe":
+        return 2
+    if task.kind == "recurrence":
+        return max(1, len(task.targets) + len(task.responses)) * 2 ** len(task.responses)
+    return 1
+
+
+def guard_uniform(problem, grid) -> None:
+    """Refuse (before any allocation) a uniform abstraction larger than the memory limit."""
+    ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
+    need = pairs_estimate(grid.size, ig.size, grid.n, 2 if grid.npts.max() < 32000 else 4,
+                          memory_states(problem.task))
+    key = "state_space.eta" if grid.size >= ig.size else "input_space.eta"
+    check_memory(need, describe_pairs(grid.size, ig.size), problem.max_memory,
+                 file=problem.file, key=key)
 
 
 def solve(problem) -> Solution:
@@ -127,6 +154,7 @@ def solve(problem) -> Solution:
     timings = {}
     grid = UniformGrid.scots(problem.state_lower, problem.state_upper, problem.state_eta,
                              problem.periodic)
+    guard_uniform(problem, grid)
     inputs = input_lattice(problem)
     log.info("grid %s = %d cells, %d inputs", "x".join(map(str, grid.npts)), grid.size, len(inputs))
 
@@ -134,8 +162,11 @@ def solve(problem) -> Solution:
 
     semantics, conditions = _choose_semantics(problem)
     t = time.perf_counter()
-    boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics)
+    with _enclosure_errors(problem):
+        boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics)
     timings["abstraction_s"] = time.perf_counter() - t
+    check_nonfinite(problem, boxes.nonfinite_pairs,
+                    int((~boxes.excluded).sum()) * boxes.n_inputs)
     log.info("abstraction: %d transitions in %.3f s", boxes.n_transitions, timings["abstraction_s"])
 
     t = time.perf_counter()
@@ -148,6 +179,47 @@ def solve(problem) -> Solution:
     sol.semantics, sol.conditions = semantics, conditions
     _independent_checks(sol)
     return sol
+
+
+@contextlib.contextmanager
+def _enclosure_errors(problem):
+    """An automatic growth bound that cannot be found is bad input naming the spec's keys."""
+    try:
+        yield
+    except EnclosureError as e:
+        raise InvalidSpec(f"the automatic growth bound cannot be computed: {e} (is f finite and "
+                          "bounded on the state space for every input?)", file=problem.file,
+                          key="growth_bound") from None
+
+
+def nonfinite_expressions(problem, samples=512) -> list:
+    """Names of the components of f that are inf/NaN at some of ``samples`` seeded random
+    points of the state × input space (casadi's evaluation: an independent path)."""
+    rng = np.random.default_rng(0)
+    n, m = problem.system.n, problem.system.m
+    X = problem.state_lower + rng.random((samples, n)) * (problem.state_upper - problem.state_lower)
+    U = problem.input_lower + rng.random((samples, m)) * (problem.input_upper - problem.input_lower)
+    with np.errstate(all="ignore"):
+        F = problem.system.evaluate(X, U)
+    bad = ~np.isfinite(F).all(axis=0)
+    return [problem.system.state_names[k] for k in np.flatnonzero(bad)]
+
+
+def check_nonfinite(problem, nonfinite: int, candidates: int) -> None:
+    """Warn about pairs disabled for a non-finite post or growth bound; refuse (exit 2) when
+    that is every pair: f is then undefined on the whole state space, not "unrealizable"."""
+    if nonfinite == 0:
+        return
+    names = nonfinite_expressions(problem)
+    where = (", ".join(f"system.dynamics.{s}" for s in names) if names else
+             "the post over τ or the growth bound (f is finite at the sampled points)")
+    if nonfinite >= candidates:
+        raise InvalidSpec(f"f is not finite (inf or NaN) for any (cell, input) pair: "
+                          f"{nonfinite} pairs; non-finite: {where}", file=problem.file,
+                          key=f"system.dynamics.{names[0]}" if names else "system.dynamics")
+    log.warning("warning: %d of %d (cell, input) pairs have a non-finite post or growth bound "
+                "and were disabled (no transitions claimed); non-finite: %s", nonfinite,
+                candidates, where)
 
 
 def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement"):
@@ -499,8 +571,10 @@ def solve_dynamic(problem) -> DynamicSolution:
     semantics, conditions = _choose_semantics(problem, [(r.mu, r.eta) for r in regions], cert)
     t = time.perf_counter()
 
-    dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, semantics)
+    with _enclosure_errors(problem):
+        dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, semantics)
     timings["abstraction_s"] = time.perf_counter() - t
+    check_nonfinite(problem, dm.nonfinite_pairs, dm.candidate_pairs)
     t = time.perf_counter()
     ctrl = synthesize(problem.task, dm.model, inner, outer)
     timings["synthesis_s"] = time.perf_counter() - t
@@ -547,6 +621,7 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
     if _whole_space(problem, regions):
         grid = UniformGrid.scots(problem.state_lower, problem.state_upper, problem.state_eta,
                                  problem.periodic)
+        guard_uniform(problem, grid)
         boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics)
         return DynamicModel.whole_space(regions[0], grid, boxes, d["omega"], hd, period), \
             inner, outer
@@ -554,11 +629,16 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
     def auto(lo, hi, r0):  # local growth bound of one region
         return auto_growth_matrices(problem.system, lo, hi, inputs, problem.tau, r0)
     try:
+        cells = 0
         for r in regions:  # a zoomed quantizer must cover its region without saturating
-            region_lattice(r, d["Lambda"], d["quantizer"])
+            cells += region_lattice(r, d["Lambda"], d["quantizer"]).size
     except InvalidRegion as e:
-        raise InvalidSpec(f"{e}; give the quantizer a larger range (M or Lambda)",
-                          file=problem.file, key="abstraction.dynamic.quantizer") from None
+        raise InvalidSpec(str(e), file=problem.file, key="abstraction.dynamic.quantizer") \
+            from None
+    check_memory(pairs_estimate(cells, len(inputs), problem.system.n, 4,
+                                memory_states(problem.task)),
+                 f"{describe_pairs(cells, len(inputs))} in {len(regions)} regions",
+                 problem.max_memory, file=problem.file, key="abstraction.dynamic.Lambda")
     dm = build_dynamic(problem.system, kern, regions, d["Lambda"], d["omega"], inputs,
                        problem.tau, problem.substeps, growth_kind=problem.growth_kind,
                        sets=problem.sets, exclude=problem.exclude, heading_dim=hd,

@@ -65,6 +65,8 @@ def plot_solution(sol, traj=None, path=None, *, file=None, dims=(0, 1)):
     ax.set_title(title, fontsize=10)
     ax.legend(loc="upper right", fontsize=8)
     if file is not None:
-        fig.savefig(file, dpi=130, bbox_inches="tight")
+        from .files import atomic_path
+        with atomic_path(file) as tmp:
+            fig.savefig(tmp, dpi=130, bbox_inches="tight", format="png")
     plt.close(fig)
     return fig

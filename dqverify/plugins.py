@@ -134,15 +134,34 @@ def _validate(info: PluginInfo, obj):
     return obj
 
 
+#: plugins that live in dqverify's own repository (plugins/), by group and name
+KNOWN = {
+    ("dqverify.dynamics", "unicycle"): "dqverify-unicycle",
+    ("dqverify.choosers", "growth"): "dqverify-growth-chooser",
+    ("dqverify.quantizers", "log"): "dqverify-logquantizer",
+}
+
+
+def missing_message(group: str, name, installed) -> str:
+    """"no such plugin", with the package that provides it and the pip command when known."""
+    shown = repr(name) if isinstance(name, str) and len(name) < 60 else "given"
+    msg = (f"no {group} plugin named {shown} (installed: "
+           f"{', '.join(sorted(installed)) or 'none'})")
+    pkg = KNOWN.get((group, name)) if isinstance(name, str) else None
+    if pkg:
+        msg += (f"; it is provided by the package {pkg} in dqverify's plugins/ folder: "
+                f"pip install ./plugins/{pkg} (from a dqverify checkout)")
+    return msg
+
+
 def load(group: str, name: str):
     """Import (once), check the contract of, and return the plugin ``name`` of ``group``."""
-    key = (group, name)
+    key = (group, name if isinstance(name, str) else repr(name))
     if key in _CACHE:
         return _CACHE[key]
     infos = {p.name: p for p in discover(group)}
-    if name not in infos:
-        raise InvalidSpec(f"no {group} plugin named {name!r} (installed: "
-                          f"{', '.join(sorted(infos)) or 'none'})")
+    if not isinstance(name, str) or name not in infos:
+        raise InvalidSpec(missing_message(group, name, infos))
     info = infos[name]
     mod, _, attr = info.value.partition(":")
     try:

@@ -13,11 +13,15 @@ test of the growth bound along the run.
 from __future__ import annotations
 
 import csv
+import logging
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .formula import holds_at
+
+log = logging.getLogger(__name__)
 
 __all__ = ["Trajectory", "simulate", "write_csv"]
 
@@ -220,6 +224,7 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
             visits[t] += 1
             visit_order.append(t)
     consistent, reached, reason = True, False, ""
+    last_log = time.perf_counter()
     if stay is not None and not sat(stay, x)[0] and not goal_here(x):
         violations.append((0.0, x.tolist()))
     for k in range(max_steps):
@@ -236,6 +241,13 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
             break
         u = solution.inputs[j]
         P = solution.kernels.trace(x, u, p.tau, sub, checks)
+        if not np.isfinite(P).all():
+            reason = (f"the simulated state became non-finite (inf/NaN) in period {k + 1} "
+                      f"(t = {times[-1]:g}..{times[-1] + p.tau:g}) under input {u.tolist()}")
+            break
+        if k and k % 1000 == 0 and time.perf_counter() - last_log > 2.0:
+            last_log = time.perf_counter()
+            log.info("simulation: %d of at most %d periods", k, max_steps)
         if stay is not None:
             for q in np.flatnonzero(~sat(stay, P)):
                 violations.append((times[-1] + (q + 1) * h_tau, P[q].tolist()))
@@ -291,17 +303,21 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
 
 
 def write_csv(path, traj: Trajectory, state_names, input_names, extra=None):
-    """``t``, states, inputs (blank on the last row), one row per sampling instant."""
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        cols = ["t", *state_names, *input_names] + (list(extra) if extra else [])
-        w.writerow(cols)
-        for k, t in enumerate(traj.times):
-            row = [repr(float(t))] + [repr(float(v)) for v in traj.states[k]]
-            if k < len(traj.inputs):
-                row += [repr(float(v)) for v in traj.inputs[k]]
-            else:
-                row += [""] * len(input_names)
-            if extra:
-                row += [extra[c][k] for c in extra]
-            w.writerow(row)
+    """``t``, states, inputs (blank on the last row), one row per sampling instant; the
+    rows are built in memory and written to ``path`` atomically."""
+    import io
+    from .files import write_atomic
+    fh = io.StringIO(newline="")
+    w = csv.writer(fh)
+    cols = ["t", *state_names, *input_names] + (list(extra) if extra else [])
+    w.writerow(cols)
+    for k, t in enumerate(traj.times):
+        row = [repr(float(t))] + [repr(float(v)) for v in traj.states[k]]
+        if k < len(traj.inputs):
+            row += [repr(float(v)) for v in traj.inputs[k]]
+        else:
+            row += [""] * len(input_names)
+        if extra:
+            row += [extra[c][k] for c in extra]
+        w.writerow(row)
+    write_atomic(path, fh.getvalue())

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+import reprlib
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,14 +17,44 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .errors import ExpressionError, FormulaError, InvalidSpec, UnsupportedFormula
+from .errors import (ExpressionError, FormulaError, InvalidSpec, ResourceLimit,
+                     UnsupportedFormula)
 from .expr import parse_expression
 from .formula import classify, parse_formula
 from .grid import UniformGrid
 from .sets import Box, NamedSet
 from .system import ControlSystem
 
-__all__ = ["Problem", "load_spec", "parse_spec"]
+__all__ = ["Problem", "load_spec", "parse_spec", "parse_spec_text", "MAX_SPEC_BYTES", "LIMITS"]
+
+#: default largest spec file read (bytes); ``load_spec(max_bytes=...)``, ``--max-spec-size``
+MAX_SPEC_BYTES = 1 << 20
+
+#: bounds on sizes and counts that keep every stage's cost finite (key -> largest value);
+#: each is checked with an error naming the key (docs/security.md)
+LIMITS = {
+    "states": 16,               # state dimension n
+    "inputs": 16,               # input dimension m
+    "sets": 256,                # named sets
+    "boxes": 4096,              # boxes of all sets together
+    "substeps": 100_000,        # RK4 substeps per sampling period
+    "max_steps": 10_000_000,    # closed-loop simulation periods
+    "check_points": 10_000,     # samples per period checked in the simulation
+    "instructions": 50_000,     # casadi instructions of f (and of a growth bound)
+    "iterations": 10_000_000,   # RRT* iterations of a guide
+    "max_expansions": 50_000_000,  # hybrid-A* expansions of a guide
+}
+
+_SHOW = reprlib.Repr()
+_SHOW.maxstring = _SHOW.maxother = 60
+_SHOW.maxlist = _SHOW.maxdict = 8
+_SHOW.maxlevel = 3
+
+
+def _r(value) -> str:
+    """A short, bounded repr of untrusted input for error messages (deep or huge values
+    are elided, never recursed into)."""
+    return _SHOW.repr(value)
 
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z_0-9]*$")
 _RESERVED = {"X", "F", "G", "U", "R", "true", "false", "pi", "e", "tau"}
@@ -67,6 +98,9 @@ class Problem:
     sim_check_points: int = 10
     description: str = ""
     raw: dict = field(default_factory=dict, repr=False)
+    #: memory limit of the resource guard in bytes (None: a fraction of the available
+    #: memory; see dqverify.resources)
+    max_memory: int | None = None
 
 
 class _V:
@@ -88,12 +122,18 @@ class _V:
             self.fail(key, f"expected a table, got {type(v).__name__}")
         return v
 
+    def at_most(self, value, limit_key, full, what):
+        """Refuse ``value`` above ``LIMITS[limit_key]`` (a :class:`ResourceLimit`)."""
+        if value > LIMITS[limit_key]:
+            raise ResourceLimit(f"{value} {what}: more than the limit of {LIMITS[limit_key]}",
+                                file=self.file, key=full)
+
     def keys(self, d, prefix, allowed, required=()):
         for k in d:
             if k not in allowed:
                 import difflib
                 hint = difflib.get_close_matches(k, list(allowed), n=1)
-                extra = f"; did you mean {hint[0]!r}?" if hint else ""
+                extra = f"; did you mean {_r(hint[0])}?" if hint else ""
                 self.fail(f"{prefix}{k}", f"unknown key{extra} (allowed: {', '.join(sorted(allowed))})")
         for k in required:
             if k not in d:
@@ -106,13 +146,13 @@ class _V:
             self.fail(full, "missing required key")
         v = d[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            self.fail(full, f"expected a number, got {v!r}")
+            self.fail(full, f"expected a number, got {_r(v)}")
         if integer and not (isinstance(v, int) or float(v).is_integer()):
-            self.fail(full, f"expected an integer, got {v!r}")
+            self.fail(full, f"expected an integer, got {_r(v)}")
         if not math.isfinite(v):
-            self.fail(full, f"expected a finite number, got {v!r}")
+            self.fail(full, f"expected a finite number, got {_r(v)}")
         if positive and not v > 0:
-            self.fail(full, f"expected a positive number, got {v!r}")
+            self.fail(full, f"expected a positive number, got {_r(v)}")
         return int(v) if integer else float(v)
 
     def vector(self, d, key, full, n, *, positive=False):
@@ -120,13 +160,13 @@ class _V:
             self.fail(full, "missing required key")
         v = d[key]
         if not isinstance(v, list) or len(v) != n:
-            self.fail(full, f"expected a list of {n} numbers, got {v!r}")
+            self.fail(full, f"expected a list of {n} numbers, got {_r(v)}")
         out = []
         for i, x in enumerate(v):
             if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-                self.fail(f"{full}[{i}]", f"expected a finite number, got {x!r}")
+                self.fail(f"{full}[{i}]", f"expected a finite number, got {_r(x)}")
             if positive and not x > 0:
-                self.fail(f"{full}[{i}]", f"expected a positive number, got {x!r}")
+                self.fail(f"{full}[{i}]", f"expected a positive number, got {_r(x)}")
             out.append(float(x))
         return np.array(out)
 
@@ -135,18 +175,18 @@ class _V:
             self.fail(full, "missing required key")
         v = d[key]
         if not isinstance(v, list) or not v or not all(isinstance(s, str) for s in v):
-            self.fail(full, f"expected a non-empty list of names, got {v!r}")
+            self.fail(full, f"expected a non-empty list of names, got {_r(v)}")
         for s in v:
             if not _IDENT.match(s) or s in _RESERVED:
-                self.fail(full, f"{s!r} is not a usable name (identifier, not one of "
+                self.fail(full, f"{_r(s)} is not a usable name (identifier, not one of "
                                 f"{', '.join(sorted(_RESERVED))})")
         if len(set(v)) != len(v):
-            self.fail(full, f"duplicate names in {v!r}")
+            self.fail(full, f"duplicate names in {_r(v)}")
         return tuple(v)
 
     def expr(self, text, full, env):
         if not isinstance(text, str):
-            self.fail(full, f"expected an expression string, got {text!r}")
+            self.fail(full, f"expected an expression string, got {_r(text)}")
         try:
             return parse_expression(text, env)
         except ExpressionError as e:
@@ -172,8 +212,12 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     span = np.maximum(np.abs(slo), np.abs(shi)) + 2 * seta
     qname = d.get("quantizer", "uniform")
     if qname == "uniform":
+        levels = float(np.max(span / (lam * mu0)))
+        if not levels < 2.0 ** 40:
+            v.fail(pre + "Lambda", f"Lambda·mu0 = {(lam * mu0).tolist()} is too fine for the state "
+                                   f"space (about {levels:.3g} quantizer levels)")
         M = v.number(d, "M", pre + "M", positive=True, integer=True,
-                     default=int(np.ceil(np.max(span / (lam * mu0)))) + 2)
+                     default=int(np.ceil(levels)) + 2)
         if "quantizer_params" in d:
             v.fail(pre + "quantizer_params", "the uniform quantizer takes no parameters")
         try:
@@ -182,7 +226,7 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
             v.fail(pre + "Lambda", str(e))
     else:
         if "M" not in d:
-            v.fail(pre + "M", f"quantizer {qname!r}: expected M, the number of levels on each "
+            v.fail(pre + "M", f"quantizer {_r(qname)}: expected M, the number of levels on each "
                               "side of 0")
         M = v.number(d, "M", pre + "M", positive=True, integer=True)
         q = _plugin_quantizer(v, d, pre, qname, lam, M)
@@ -204,12 +248,11 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     if not isinstance(out["input_reduction"], str) or \
             out["input_reduction"] not in ("successors", "eta", "none"):
         v.fail(pre + "input_reduction", f"expected 'successors', 'eta' or 'none', got "
-                                        f"{out['input_reduction']!r}")
-    from .plugins import available
+                                        f"{_r(out['input_reduction'])}")
+    from .plugins import available, missing_message
     names = available("dqverify.choosers")
-    if out["chooser"] not in names:
-        v.fail(pre + "chooser", f"unknown chooser {out['chooser']!r} (installed: "
-                                f"{', '.join(sorted(names))})")
+    if not isinstance(out["chooser"], str) or out["chooser"] not in names:
+        v.fail(pre + "chooser", missing_message("dqverify.choosers", out["chooser"], names))
     if not 0 < out["omega_in"] <= 1:
         v.fail(pre + "omega_in", f"expected a number in (0, 1], got {out['omega_in']}")
     if not out["omega_out"] >= 1:
@@ -220,7 +263,7 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
         v.fail(pre + "omega", "the ω-contraction of S_0 is empty (2ω >= its width)")
     hd = d.get("heading_dim")
     if hd is not None and (isinstance(hd, bool) or not isinstance(hd, int) or not 0 <= hd < n):
-        v.fail(pre + "heading_dim", f"expected a state index in 0..{n - 1}, got {hd!r}")
+        v.fail(pre + "heading_dim", f"expected a state index in 0..{n - 1}, got {_r(hd)}")
     if hd is not None and not periodic[hd]:
         v.fail(pre + "heading_dim", f"the heading coordinate {hd} must be declared periodic")
     out["heading_dim"] = hd
@@ -230,7 +273,7 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     gk = g["kind"]
     if gk not in ("astar", "rrt_star", "waypoints", "kinodynamic"):
         v.fail(gp + "kind", f"expected 'astar', 'rrt_star', 'kinodynamic' or 'waypoints', "
-                            f"got {gk!r}")
+                            f"got {_r(gk)}")
     guide = {"kind": gk,
              "clearance": v.number(g, "clearance", gp + "clearance", default=0.0),
              "seed": v.number(g, "seed", gp + "seed", integer=True, default=0),
@@ -243,6 +286,8 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
                                            positive=True, default=0.2),
              "max_expansions": v.number(g, "max_expansions", gp + "max_expansions",
                                         positive=True, integer=True, default=200_000)}
+    v.at_most(guide["iterations"], "iterations", gp + "iterations", "iterations")
+    v.at_most(guide["max_expansions"], "max_expansions", gp + "max_expansions", "expansions")
     if guide["reverse_cost"] < 0:
         v.fail(gp + "reverse_cost", f"expected a number >= 0, got {guide['reverse_cost']}")
     if gk == "waypoints":
@@ -254,7 +299,7 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     else:
         vis = g.get("visit")
         if not isinstance(vis, list) or not vis or any(s not in sets for s in vis):
-            v.fail(gp + "visit", f"expected a list of set names from {sorted(sets)}, got {vis!r}")
+            v.fail(gp + "visit", f"expected a list of set names from {sorted(sets)}, got {_r(vis)}")
         guide["visit"] = list(vis)
     out["guide"] = guide
     return out
@@ -264,17 +309,17 @@ def _plugin_quantizer(v, d, pre, name, lam, M):
     """A ``dqverify.quantizers`` plugin built as Q(Lambda, M, **quantizer_params), checked
     against conditions (i)-(iii) and for the cells (``edges``) the lattices are made of."""
     from .errors import InvalidQuantizer
-    from .plugins import PluginError, available, load
+    from .plugins import PluginError, available, load, missing_message
     from .quantizer import check_conditions
     if not isinstance(name, str) or name not in available("dqverify.quantizers"):
-        v.fail(pre + "quantizer", f"unknown quantizer {name!r} (installed: "
-                                  f"{', '.join(sorted(available('dqverify.quantizers')))})")
+        v.fail(pre + "quantizer", missing_message("dqverify.quantizers", name,
+                                                  available("dqverify.quantizers")))
     params = d.get("quantizer_params", {})
     if not isinstance(params, dict):
-        v.fail(pre + "quantizer_params", f"expected a table of numbers, got {params!r}")
+        v.fail(pre + "quantizer_params", f"expected a table of numbers, got {_r(params)}")
     for k, val in params.items():
         if isinstance(val, bool) or not isinstance(val, (int, float)):
-            v.fail(f"{pre}quantizer_params.{k}", f"expected a number, got {val!r}")
+            v.fail(f"{pre}quantizer_params.{k}", f"expected a number, got {_r(val)}")
     try:
         cls = load("dqverify.quantizers", name)
         q = cls(lam, M, **params)
@@ -282,13 +327,13 @@ def _plugin_quantizer(v, d, pre, name, lam, M):
     except PluginError as e:
         v.fail(pre + "quantizer", str(e))
     except InvalidQuantizer as e:
-        v.fail(pre + "quantizer", f"quantizer {name!r}: {e}")
+        v.fail(pre + "quantizer", f"quantizer {_r(name)}: {e}")
     except (TypeError, ValueError) as e:
-        v.fail(pre + "quantizer_params", f"quantizer {name!r} refused its parameters: {e}")
+        v.fail(pre + "quantizer_params", f"quantizer {_r(name)} refused its parameters: {e}")
     except Exception as e:  # third-party code: report it, never a traceback
-        v.fail(pre + "quantizer", f"quantizer {name!r} failed: {type(e).__name__}: {e}")
+        v.fail(pre + "quantizer", f"quantizer {_r(name)} failed: {type(e).__name__}: {e}")
     if not (hasattr(q, "levels") and hasattr(q, "edges")):
-        v.fail(pre + "quantizer", f"quantizer {name!r} has no levels(l)/edges(l): its cells are "
+        v.fail(pre + "quantizer", f"quantizer {_r(name)} has no levels(l)/edges(l): its cells are "
                                   "unknown, so it cannot make an abstraction's lattices")
     return q
 
@@ -325,7 +370,7 @@ def _plugin_system(v, sysd):
     from .errors import DQVerifyError
     name = sysd["plugin"]
     if not isinstance(name, str):
-        v.fail("system.plugin", f"expected a plugin name, got {name!r}")
+        v.fail("system.plugin", f"expected a plugin name, got {_r(name)}")
     for k in ("states", "inputs", "dynamics", "definitions"):
         if k in sysd:
             v.fail(f"system.{k}", "not allowed with system.plugin (the plugin defines it)")
@@ -339,7 +384,7 @@ def _plugin_system(v, sysd):
         v.fail("system.parameters", "expected a table")
     for k in pd:
         if k not in params:
-            v.fail(f"system.parameters.{k}", f"unknown parameter of plugin {name!r} (it has: "
+            v.fail(f"system.parameters.{k}", f"unknown parameter of plugin {_r(name)} (it has: "
                                              f"{', '.join(sorted(params)) or 'none'})")
         params[k] = v.number(pd, k, f"system.parameters.{k}")
     states, inputs = tuple(plug.states), tuple(plug.inputs)
@@ -349,11 +394,20 @@ def _plugin_system(v, sysd):
         out = plug.rhs(x, u, params)
         f = ca.vertcat(*[ca.SX(e) for e in out]) if isinstance(out, (list, tuple)) else ca.SX(out)
     except Exception as e:
-        v.fail("system.plugin", f"plugin {name!r}: rhs(x, u, p) failed: {type(e).__name__}: {e}")
+        v.fail("system.plugin", f"plugin {_r(name)}: rhs(x, u, p) failed: {type(e).__name__}: {e}")
     if f.shape != (len(states), 1):
-        v.fail("system.plugin", f"plugin {name!r}: rhs must give {len(states)} expressions, "
+        v.fail("system.plugin", f"plugin {_r(name)}: rhs must give {len(states)} expressions, "
                                 f"got shape {f.shape}")
     return ControlSystem(x, u, f, states, inputs, params)
+
+
+def _check_size(v, fn, key):
+    """The compiled kernels are straight-line code: refuse functions too large to compile."""
+    k = fn.n_instructions()
+    if k > LIMITS["instructions"]:
+        raise ResourceLimit(f"the expressions make {k} casadi instructions, more than the limit "
+                            f"of {LIMITS['instructions']} (the kernels would take very long to "
+                            "compile); simplify them or use definitions", file=v.file, key=key)
 
 
 def _check_periodic(v, system, data, periodic):
@@ -378,18 +432,50 @@ def _check_periodic(v, system, data, periodic):
                                             f"shift by the period {hi[k] - lo[k]}")
 
 
-def load_spec(path) -> Problem:
-    """Read and validate a spec file."""
+def load_spec(path, *, max_bytes: int | None = None) -> Problem:
+    """Read and validate a spec file.
+
+    The file is untrusted input: it must be at most ``max_bytes`` long (default
+    :data:`MAX_SPEC_BYTES`), UTF-8 without NUL bytes, and TOML; any failure is an
+    :class:`~dqverify.errors.InvalidSpec` naming the file.
+    """
     path = Path(path)
+    limit = MAX_SPEC_BYTES if max_bytes is None else int(max_bytes)
     try:
-        text = path.read_text()
+        with open(path, "rb") as fh:
+            raw = fh.read(limit + 1)
     except OSError as e:
-        raise InvalidSpec(f"cannot read the file: {e.strerror}", file=str(path)) from None
+        raise InvalidSpec(f"cannot read the file: {e.strerror or e}", file=str(path)) from None
+    except ValueError as e:  # e.g. an embedded NUL in the path
+        raise InvalidSpec(f"cannot read the file: {e}", file=str(path)) from None
+    if len(raw) > limit:
+        raise InvalidSpec(f"file larger than the limit of {limit} bytes (--max-spec-size)",
+                          file=str(path))
+    return parse_spec_text(raw, file=str(path))
+
+
+def parse_spec_text(text, file: str = "<spec>") -> Problem:
+    """Validate a spec given as TOML text (``str`` or UTF-8 ``bytes``)."""
+    if isinstance(text, (bytes, bytearray)):
+        try:
+            text = bytes(text).decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise InvalidSpec(f"not UTF-8 text (byte {e.start}: {e.reason}); spec files are "
+                              "UTF-8 TOML", file=file) from None
+    if not isinstance(text, str):
+        raise InvalidSpec(f"expected TOML text, got {type(text).__name__}", file=file)
+    if "\x00" in text:
+        raise InvalidSpec(f"NUL byte at offset {text.index(chr(0))}: not a text file", file=file)
+    if text.startswith("\ufeff"):
+        text = text[1:]  # a UTF-8 byte-order mark
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise InvalidSpec(f"not valid TOML: {e}", file=str(path)) from None
-    return parse_spec(data, file=str(path))
+        raise InvalidSpec(f"not valid TOML: {e}", file=file) from None
+    except RecursionError:
+        raise InvalidSpec("not valid TOML here: arrays or tables nested too deeply",
+                          file=file) from None
+    return parse_spec(data, file=file)
 
 
 def parse_spec(data: dict, file: str = "<spec>") -> Problem:
@@ -399,7 +485,7 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
                                  "specification"))
     name = data.get("name", Path(file).stem)
     if not isinstance(name, str):
-        v.fail("name", f"expected a string, got {name!r}")
+        v.fail("name", f"expected a string, got {_r(name)}")
 
     # -- system ------------------------------------------------------------
     sysd = v.table(data, "system")
@@ -421,6 +507,8 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
         system = None
         states = v.names(sysd, "states", "system.states")
         inputs = v.names(sysd, "inputs", "system.inputs")
+        v.at_most(len(states), "states", "system.states", "states")
+        v.at_most(len(inputs), "inputs", "system.inputs", "inputs")
     if system is None:
         if set(states) & set(inputs):
             v.fail("system.inputs",
@@ -449,6 +537,7 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
         v.keys(dyn, "system.dynamics.", set(states), states)
         f = ca.vertcat(*[v.expr(dyn[s], f"system.dynamics.{s}", env) for s in states])
         system = ControlSystem(x, u, f, states, inputs, params)
+    _check_size(v, system.rhs_function(), "system.dynamics")
 
     # -- sampling ------------------------------------------------------------
     samp = v.table(data, "sampling")
@@ -456,6 +545,7 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
     tau = v.number(samp, "tau", "sampling.tau", positive=True)
     substeps = v.number(samp, "substeps", "sampling.substeps", positive=True, integer=True,
                         default=10)
+    v.at_most(substeps, "substeps", "sampling.substeps", "substeps")
 
     # -- spaces --------------------------------------------------------------
     def space(key, dim, allow_periodic=False):
@@ -470,7 +560,7 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
                 v.fail(f"{key}.lower[{k}]", f"lower bound {lo[k]} exceeds upper bound {hi[k]}")
         per = d.get("periodic", [False] * dim)
         if not isinstance(per, list) or len(per) != dim or not all(isinstance(b, bool) for b in per):
-            v.fail(f"{key}.periodic", f"expected a list of {dim} booleans, got {per!r}")
+            v.fail(f"{key}.periodic", f"expected a list of {dim} booleans, got {_r(per)}")
         try:
             UniformGrid.scots(lo, hi, eta, per)
         except InvalidSpec as e:
@@ -486,7 +576,7 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
     v.keys(gbd, "growth_bound.", {"kind", "expressions"}, ("kind",))
     kind = gbd["kind"]
     if kind not in ("auto", "map", "ode"):
-        v.fail("growth_bound.kind", f"expected one of 'auto', 'map', 'ode', got {kind!r}")
+        v.fail("growth_bound.kind", f"expected one of 'auto', 'map', 'ode', got {_r(kind)}")
     gfn, gdep = None, tuple([False] * n)
     if kind in ("map", "ode"):
         exprs = v.table(gbd, "expressions")
@@ -504,11 +594,14 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
                 rows.append(r[k] if kind == "map" else ca.SX(0))
         g = ca.vertcat(*rows)
         gfn = ca.Function("growth", [r, x, u], [g], ["r", "x", "u"], ["g"])
+        _check_size(v, gfn, "growth_bound.expressions")
         gdep = tuple(bool(b) for b in ca.which_depends(g, x, 1, False))
 
     # -- sets ----------------------------------------------------------------
     sets = {}
     sd = v.table(data, "sets", required=False)
+    v.at_most(len(sd), "sets", "sets", "sets")
+    n_boxes = 0
     for sname, body in sd.items():
         full = f"sets.{sname}"
         if not _IDENT.match(sname) or sname in _RESERVED:
@@ -521,10 +614,12 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
             v.fail(f"{full}.boxes", "expected a non-empty list of boxes, each a list of "
                                    f"{n} entries [lo, hi] or \"any\"")
         boxes = []
+        n_boxes += len(bl)
+        v.at_most(n_boxes, "boxes", f"{full}.boxes", "boxes in all sets")
         for bi, b in enumerate(bl):
             bk = f"{full}.boxes[{bi}]"
             if not isinstance(b, list) or len(b) != n:
-                v.fail(bk, f"expected {n} entries ([lo, hi] or \"any\"), got {b!r}")
+                v.fail(bk, f"expected {n} entries ([lo, hi] or \"any\"), got {_r(b)}")
             lo, hi = [], []
             for k, iv in enumerate(b):
                 if iv == "any":
@@ -532,8 +627,10 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
                     hi.append(math.inf)
                     continue
                 if (not isinstance(iv, list) or len(iv) != 2
-                        or any(isinstance(t, bool) or not isinstance(t, (int, float)) for t in iv)):
-                    v.fail(f"{bk}[{k}]", f"expected [lo, hi] or \"any\", got {iv!r}")
+                        or any(isinstance(t, bool) or not isinstance(t, (int, float))
+                               or math.isnan(t) for t in iv)):
+                    v.fail(f"{bk}[{k}]", f"expected [lo, hi] (numbers, ±inf allowed) or \"any\", "
+                                         f"got {_r(iv)}")
                 if iv[0] > iv[1]:
                     v.fail(f"{bk}[{k}]", f"lower {iv[0]} exceeds upper {iv[1]}")
                 lo.append(float(iv[0]))
@@ -553,6 +650,11 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
     initial = None
     if "initial" in spec:
         initial = v.vector(spec, "initial", "specification.initial", n)
+        for k in range(n):
+            if not periodic[k] and not slo[k] <= initial[k] <= shi[k]:
+                v.fail(f"specification.initial[{k}]",
+                       f"{initial[k]} lies outside the state space [{slo[k]}, {shi[k]}] "
+                       f"({states[k]})")
 
     # -- abstraction ---------------------------------------------------------
     ab = v.table(data, "abstraction", required=False)
@@ -560,17 +662,22 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
                                 "compare_bisimulation"})
     akind = ab.get("kind", "uniform")
     if akind not in ("uniform", "dynamic"):
-        v.fail("abstraction.kind", f"expected 'uniform' or 'dynamic', got {akind!r}")
+        v.fail("abstraction.kind", f"expected 'uniform' or 'dynamic', got {_r(akind)}")
     dyn = _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic) if akind == "dynamic" else None
     semantics = ab.get("semantics", "refinement")
     if semantics not in ("refinement", "bisimulation", "auto"):
         v.fail("abstraction.semantics", f"expected 'refinement', 'bisimulation' or 'auto', "
-                                        f"got {semantics!r}")
+                                        f"got {_r(semantics)}")
     exclude = ab.get("exclude", [])
     if not isinstance(exclude, list) or any(not isinstance(e, str) or e not in sets
                                             for e in exclude):
         v.fail("abstraction.exclude", f"expected a list of set names from {sorted(sets)}, "
-                                      f"got {exclude!r}")
+                                      f"got {_r(exclude)}")
+    if initial is not None:
+        for e in exclude:
+            if sets[e].contains(initial[None])[0]:
+                v.fail("specification.initial", f"{initial.tolist()} lies in the excluded set "
+                                                f"{e!r} ([abstraction] exclude)")
 
     # -- simulation ----------------------------------------------------------
     sim = v.table(data, "simulation", required=False)
@@ -581,25 +688,28 @@ def parse_spec(data: dict, file: str = "<spec>") -> Problem:
                        default=max(substeps, 10))
     checks = v.number(sim, "check_points", "simulation.check_points", positive=True,
                       integer=True, default=10)
+    v.at_most(max_steps, "max_steps", "simulation.max_steps", "steps")
+    v.at_most(sim_sub, "substeps", "simulation.substeps", "substeps")
+    v.at_most(checks, "check_points", "simulation.check_points", "check points")
 
     if akind == "dynamic" and task.responses:
         v.fail("specification.formula", "response conjuncts G (a -> F b) are not available with "
                                         "the dynamic abstraction yet (use kind = \"uniform\")")
     compare = ab.get("compare_bisimulation", False)
     if not isinstance(compare, bool):
-        v.fail("abstraction.compare_bisimulation", f"expected true or false, got {compare!r}")
+        v.fail("abstraction.compare_bisimulation", f"expected true or false, got {_r(compare)}")
     if compare and (akind != "dynamic" or semantics != "refinement"):
         v.fail("abstraction.compare_bisimulation", "only with kind = \"dynamic\" and "
                                                    "semantics = \"refinement\" (it solves the "
                                                    "uncertified bisimulation semantics beside)")
     if semantics != "refinement" and dyn is not None and dyn["quantizer_name"] != "uniform":
-        v.fail("abstraction.semantics", f"{semantics!r} is checked (Theorems 1-2) for the "
+        v.fail("abstraction.semantics", f"{_r(semantics)} is checked (Theorems 1-2) for the "
                                         "uniform quantizer only; use \"refinement\" with "
-                                        f"quantizer {dyn['quantizer_name']!r}")
+                                        f"quantizer {_r(dyn['quantizer_name'])}")
     conditions = _parse_conditions(v, data, n, seta, dyn)
     if semantics in ("bisimulation", "auto"):
         if conditions is None:
-            v.fail("abstraction.semantics", f"{semantics!r} needs a [conditions] table "
+            v.fail("abstraction.semantics", f"{_r(semantics)} needs a [conditions] table "
                                             "(epsilon, eta0, ...) for Theorems 1-2")
     return Problem(
         conditions=conditions,
