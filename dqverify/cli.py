@@ -329,7 +329,11 @@ def main(argv=None) -> int:
         with np.errstate(all="ignore"):
             return commands[args.command](args)
     except (DQVerifyError, _BadUsage) as e:
-        print(f"dqverify: error: {_clean(e)}", file=sys.stderr)
+        msg = str(e)
+        spec = getattr(args, "spec", None)
+        if spec is not None and getattr(e, "file", None) is None and not msg.startswith(spec):
+            msg = f"{spec}: {msg}"  # every error names the file it is about
+        print(f"dqverify: error: {_clean(msg)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("dqverify: interrupted", file=sys.stderr)

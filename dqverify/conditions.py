@@ -10,15 +10,23 @@ from __future__ import annotations
 
 import time
 
+from .errors import ResourceLimit
 from .lyapunov import find_certificate, prove_certificate, theorem1, theorem2
 from .pipeline import input_lattice
 
-__all__ = ["check_conditions_of", "certificate_of"]
+__all__ = ["check_conditions_of", "certificate_of", "MAX_CERTIFICATE_INPUTS"]
+
+#: most input values the certificate search and proof take (each is checked on its own)
+MAX_CERTIFICATE_INPUTS = 10_000
 
 
 def certificate_of(problem):
     """The δ-GAS certificate of ``problem``'s system on its state box (found, then proven)."""
     U = input_lattice(problem)
+    if len(U) > MAX_CERTIFICATE_INPUTS:
+        raise ResourceLimit(f"the δ-GAS certificate is searched and proven input by input: "
+                            f"{len(U):,} inputs is more than {MAX_CERTIFICATE_INPUTS:,}; coarsen "
+                            "the input grid", file=problem.file, key="input_space.eta")
     cert = find_certificate(problem.system, problem.state_lower, problem.state_upper, U,
                             tau=problem.tau)
     return prove_certificate(problem.system, cert, problem.state_lower, problem.state_upper, U)

@@ -191,7 +191,7 @@ def spec_documents():
                      "obst": {"boxes": [[[0.5, 0.6]] + ["any"] * (n - 1)]}},
             "specification": {"formula": draw(st.sampled_from(_FORMULAS)),
                               "initial": [draw(st.sampled_from([-0.8, -0.4, 0.0, 0.7]))] * n},
-            "simulation": {"max_steps": draw(st.integers(5, 60))},
+            "simulation": {"max_steps": draw(st.integers(50, 300))},
         }
         if draw(st.booleans()):  # no initial value lies in obst ([0.5, 0.6])
             doc["abstraction"] = {"exclude": ["obst"]}

@@ -27,11 +27,30 @@ import time
 
 import numpy as np
 
-from .errors import DQVerifyError
+from .errors import DQVerifyError, InvalidSpec
 
 log = logging.getLogger(__name__)
 
-__all__ = ["rrt_star", "astar", "kinodynamic", "segment_free", "shortcut", "path_length"]
+__all__ = ["rrt_star", "astar", "kinodynamic", "segment_free", "shortcut", "path_length",
+           "MAX_GRID_CELLS"]
+
+#: largest A* occupancy grid (cells)
+MAX_GRID_CELLS = 4_000_000
+
+
+def _plane_grid(lo, hi, resolution):
+    """(nx, ny, points (nx·ny)×2) of the planning grid over [lo, hi], refused beyond
+    MAX_GRID_CELLS (a spec's resolution is untrusted)."""
+    cells = np.floor((hi - lo) / resolution) + 1
+    if not float(np.prod(cells)) <= MAX_GRID_CELLS:
+        raise InvalidSpec(f"the A* occupancy grid would have {float(np.prod(cells)):.3g} cells "
+                          f"(resolution {resolution:g} over {(hi - lo).tolist()}); at most "
+                          f"{MAX_GRID_CELLS:,}: coarsen the resolution",
+                          key="abstraction.dynamic.guide.resolution")
+    nx_, ny_ = cells.astype(int)
+    gx = lo[0] + np.arange(nx_) * resolution
+    gy = lo[1] + np.arange(ny_) * resolution
+    return nx_, ny_, np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
 
 
 def _inside_any(P, boxes):
@@ -166,10 +185,7 @@ def astar(start, goal, lo, hi, obstacles, *, clearance=0.0, resolution=0.05) -> 
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     grown = [[[b[0][0] - clearance, b[0][1] + clearance],
               [b[1][0] - clearance, b[1][1] + clearance]] for b in obstacles]
-    nx_, ny_ = (np.floor((hi - lo) / resolution).astype(int) + 1)
-    gx = lo[0] + np.arange(nx_) * resolution
-    gy = lo[1] + np.arange(ny_) * resolution
-    P = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
+    nx_, ny_, P = _plane_grid(lo, hi, resolution)
     free = ~_inside_any(P, grown).reshape(nx_, ny_)
 
     def idx(p):
@@ -218,10 +234,7 @@ def astar(start, goal, lo, hi, obstacles, *, clearance=0.0, resolution=0.05) -> 
 def _distance_to(goal_lo, goal_hi, lo, hi, grown, resolution):
     """8-connected obstacle-avoiding distance from every grid point of the plane to the goal box
     (Dijkstra from the free grid points inside it); +inf where unreachable."""
-    nx_, ny_ = (np.floor((hi - lo) / resolution).astype(int) + 1)
-    gx = lo[0] + np.arange(nx_) * resolution
-    gy = lo[1] + np.arange(ny_) * resolution
-    P = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
+    nx_, ny_, P = _plane_grid(lo, hi, resolution)
     free = ~_inside_any(P, grown).reshape(nx_, ny_)
     ing = (np.all(P >= goal_lo, axis=1) & np.all(P <= goal_hi, axis=1)).reshape(nx_, ny_)
     dist = np.full((nx_, ny_), np.inf)

@@ -206,6 +206,9 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     from .errors import InvalidQuantizer
     d = v.table(ab, "dynamic")
     pre = "abstraction.dynamic."
+    if n < 2:
+        v.fail("abstraction.kind", "the dynamic abstraction plans its guide path in the first two "
+                                   "state coordinates: it needs at least 2 states")
     v.keys(d, pre, _DYN_KEYS, ("Lambda", "omega", "s0_lower", "s0_upper", "guide"))
     lam = v.vector(d, "Lambda", pre + "Lambda", n, positive=True)
     mu0 = v.number(d, "mu0", pre + "mu0", positive=True, default=1.0)
@@ -295,11 +298,27 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
         if (not isinstance(pts, list) or len(pts) < 2
                 or not all(isinstance(p, list) and len(p) == 2 for p in pts)):
             v.fail(gp + "points", "expected a list of at least two [x, y] points")
+        for i, p in enumerate(pts):
+            for k, c in enumerate(p):
+                if isinstance(c, bool) or not isinstance(c, (int, float)) or \
+                        not slo[k] <= c <= shi[k]:
+                    v.fail(f"{gp}points[{i}][{k}]", f"expected a number in the state space "
+                                                   f"[{slo[k]}, {shi[k]}], got {_r(c)}")
         guide["points"] = np.array(pts, float)
     else:
         vis = g.get("visit")
-        if not isinstance(vis, list) or not vis or any(s not in sets for s in vis):
+        if not isinstance(vis, list) or not vis or \
+                any(not isinstance(s, str) or s not in sets for s in vis):
             v.fail(gp + "visit", f"expected a list of set names from {sorted(sets)}, got {_r(vis)}")
+        for s in vis:  # the guide aims at the centre of the set's first box (x, y)
+            b = sets[s].boxes[0]
+            for k in range(min(2, n)):
+                c = (b.lo[k] + b.hi[k]) / 2
+                if not (math.isfinite(b.lo[k]) and math.isfinite(b.hi[k])
+                        and slo[k] <= c <= shi[k]):
+                    v.fail(gp + "visit", f"the guide aims at the centre of the first box of "
+                                         f"{s!r}, which must be bounded and lie in the state "
+                                         f"space in coordinate {k} (got [{b.lo[k]}, {b.hi[k]}])")
         guide["visit"] = list(vis)
     out["guide"] = guide
     return out

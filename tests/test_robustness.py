@@ -99,6 +99,18 @@ def test_hostile_corpus(name, tmp_path):
         assert rep["nonfinite_pairs"] >= 0
 
 
+@pytest.mark.parametrize("command", ["check", "conditions"])
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_hostile_corpus_other_commands(name, command, tmp_path):
+    """``check`` and ``conditions`` read the same files: a verdict or a clear error."""
+    data, expect = CASES[name]
+    (tmp_path / "spec.toml").write_bytes(data.replace(b"@ABS@", str(tmp_path).encode()))
+    rc, err = run_cli([command, "spec.toml", "-q"] if command == "conditions"
+                      else [command, "spec.toml"], tmp_path)
+    assert_clean(rc, err, (0, 1, 2))
+    assert files_under(tmp_path) == {Path("spec.toml")}  # neither writes a file
+
+
 def test_nonfinite_pairs_are_disabled_and_reported(tmp_path, caplog):
     """f is NaN where p < 2 (sqrt of a negative number): those pairs are disabled, counted
     (against casadi's own evaluation of the RK4 post, an independent path), named on
@@ -278,10 +290,14 @@ def _fuzz_case(doc_text: str, tmp: Path, verify_pairs=200_000):
     if p.kind == "uniform" and pairs > verify_pairs:
         return rc, None
     rc, err = run_cli(["verify", "s.toml", "--out", "o", "-q", "--max-memory", "2GB"], tmp)
-    assert_clean(rc, err, (0, 1, 2, 3) if "simulation" in err else (0, 1, 2))
+    assert_clean(rc, err, (0, 1, 2, 3))
     rep = None
-    if (tmp / "o" / "report.json").exists() and rc in (0, 1):
+    if rc != 2:
         rep = json.loads((tmp / "o" / "report.json").read_text())
+    if rc == 3:  # inconclusive is a verdict with its reason in the report, not a crash
+        sim = rep.get("simulation") or {}
+        assert sim.get("ok") is False or not rep["controller_check"]["holds"] \
+            or rep["realizable"] is None, rep
     return rc, rep
 
 
