@@ -12,10 +12,10 @@ import sys
 import time
 
 t0 = time.perf_counter()
-from dqverify.abstraction import build_uniform  # noqa: E402
+from dqverify.abstractions.uniform import build_uniform  # noqa: E402
 import dqverify.pipeline as pl  # noqa: E402
-from dqverify.report import peak_memory_mb  # noqa: E402
-from dqverify.spec import load_spec  # noqa: E402
+from dqverify.io.report import peak_memory_mb  # noqa: E402
+from dqverify.io.spec import load_spec  # noqa: E402
 
 spec = sys.argv[1]
 if "--generic" in sys.argv:
@@ -27,7 +27,7 @@ p = load_spec(spec)
 extra = {}
 if p.kind == "dynamic" and "--uniform" in sys.argv:
     d = p.dynamic
-    from dqverify.dynamic import finest_spacing, region_lattice
+    from dqverify.abstractions.dynamic import finest_spacing, region_lattice
     regions = pl.regions_of(p)[1]  # only to know the finest cell of its regions (no build)
     fine = finest_spacing(regions, [region_lattice(r, d["Lambda"], d["quantizer"])
                                     for r in regions], d["Lambda"])

@@ -24,9 +24,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from dqverify.pipeline import guide_path, solve  # noqa: E402
-from dqverify.regions import _walk_states  # noqa: E402
-from dqverify.spec import load_spec  # noqa: E402
-from dqverify.synthesis import recurrence  # noqa: E402
+from dqverify.abstractions.regions import _walk_states  # noqa: E402
+from dqverify.io.spec import load_spec  # noqa: E402
+from dqverify.games.fixpoints import recurrence  # noqa: E402
 
 TUBES = [(0.3, 0.36), (0.6, 0.72), (0.6, 1.5), (0.6, 2.0), (0.6, 2.5), (0.4, np.pi + 0.1),
          (0.6, np.pi + 0.1)]
@@ -42,7 +42,7 @@ def tube_mask(C, path, d, h):
 
 def closed_loop_states(sol) -> np.ndarray:
     """The states of the uniform controller's own closed loop (2,500 steps, 5 patrols)."""
-    from dqverify.simulate import simulate
+    from dqverify.checks.simulate import simulate
     res = simulate(sol)
     return np.asarray(res.states, float)
 

@@ -109,6 +109,9 @@ def _parser():
     _common(e)
     e.add_argument("--graph", help="closed loop from the initial state (.graphml, .dot, .gv)")
     e.add_argument("--abstraction", help="the whole abstraction (small ones only)")
+    e.add_argument("--controller-c", metavar="DIR",
+                   help="the controller as self-contained C99 (NAME.h, NAME.c) in DIR")
+    e.add_argument("--c-name", default="dqv", help="prefix of the C files and functions")
     e.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     return p
 
@@ -127,7 +130,7 @@ def _plugins() -> int:
 
 def _load(args):
     """The spec of ``args`` with the command line's limits applied."""
-    from .spec import load_spec
+    from .io.spec import load_spec
     problem = load_spec(args.spec, max_bytes=args.max_spec_size)
     problem.max_memory = args.max_memory
     if getattr(args, "max_steps", None) is not None:
@@ -137,7 +140,7 @@ def _load(args):
 
 def _check(args) -> int:
     """Validate a spec and print its sizes and the memory estimate (nothing is built)."""
-    from .grid import UniformGrid
+    from .abstractions.grid import UniformGrid
     from .pipeline import guard_uniform, memory_states
     from .resources import format_bytes, memory_limit, pairs_estimate
     problem = _load(args)
@@ -159,17 +162,12 @@ def _check(args) -> int:
 
 
 def _conditions(args) -> int:
-    from .conditions import certificate_of, check_conditions_of
+    from .api import conditions
 
     problem = _load(args)
-    regions = cert = None
-    if problem.kind == "dynamic":
-        # the regions the bisimulation semantics would use: with the certificate, the chooser
-        # keeps μ within the net expansions Theorem 2 admits (as `verify` does)
-        from .pipeline import regions_of
-        cert = certificate_of(problem)
-        regions = [(r.mu, r.eta) for r in regions_of(problem, cert=cert)[1]]
-    res = check_conditions_of(problem, regions, cert)
+    # for a dynamic spec, on the regions the bisimulation semantics would use: with the
+    # certificate, the chooser keeps μ within the net expansions Theorem 2 admits (as verify)
+    res = conditions(problem)
     if args.json:
         print(json.dumps(res, indent=2))
         return EXIT_HOLDS if res["bisimulation_certified"] else EXIT_VIOLATED
@@ -196,11 +194,12 @@ def _conditions(args) -> int:
 
 
 def _export(args) -> int:
-    from .export import abstraction_graph_of, closed_loop_graph, write_graph
+    from .io.export import abstraction_graph_of, closed_loop_graph, write_graph
     from .pipeline import solve, solve_dynamic
 
-    if not args.graph and not args.abstraction:
-        raise _BadUsage("export needs --graph FILE and/or --abstraction FILE")
+    if not args.graph and not args.abstraction and not args.controller_c:
+        raise _BadUsage("export needs --graph FILE, --abstraction FILE and/or "
+                        "--controller-c DIR")
     problem = _load(args)
     sol = solve_dynamic(problem) if problem.kind == "dynamic" else solve(problem)
     if args.abstraction:
@@ -208,6 +207,9 @@ def _export(args) -> int:
         write_graph(G, args.abstraction)
         print(f"abstraction: {G.number_of_nodes()} nodes, {G.number_of_edges()} edges -> "
               f"{args.abstraction}")
+    if args.controller_c:
+        paths = sol.controller.to_c(args.controller_c, args.c_name)
+        print(f"controller: {', '.join(str(p) for p in paths)}")
     if args.graph:
         G = closed_loop_graph(sol)
         write_graph(G, args.graph)
@@ -217,12 +219,10 @@ def _export(args) -> int:
 
 
 def _verify(args) -> int:
-    from .pipeline import solve, solve_dynamic
-    from .report import build_report, summary
-    from .files import safe_name, write_atomic
-    from .simulate import simulate, write_csv
+    from .api import solve
+    from .io.files import safe_name
+    from .io.report import summary
 
-    t0 = time.perf_counter()
     problem = _load(args)
     if args.out:
         out = Path(args.out)
@@ -236,50 +236,8 @@ def _verify(args) -> int:
     except (OSError, ValueError) as e:
         raise _BadUsage(f"cannot create the output folder {out}: "
                         f"{getattr(e, 'strerror', None) or e}")
-    dynamic = problem.kind == "dynamic"
-    sol = solve_dynamic(problem) if dynamic else solve(problem)
-    traj = None
-    if sol.realizable:
-        t = time.perf_counter()
-        traj = simulate(sol)
-        sol.timings["simulation_s"] = time.perf_counter() - t
-        extra = {"memory": traj.memory.tolist()} if sol.controller.n_memory > 1 else {}
-        if dynamic:
-            extra["region"] = traj.region.tolist()
-        write_csv(out / "trajectory.csv", traj, problem.system.state_names,
-                  problem.system.input_names, extra or None)
-    sol.controller.save(out / "controller.npz")
-    files = {"controller": str(out / "controller.npz"), "report": str(out / "report.json")}
-    if dynamic:
-        write_atomic(out / "regions.json", json.dumps(
-            {"regions": [r.to_dict() for r in sol.dm.regions],
-             "lattices": [g.to_dict() for g in sol.dm.lattices],
-             "offsets": sol.dm.offsets.tolist(), "next_region": sol.dm.next_region.tolist(),
-             "omega": sol.dm.omega.tolist(), "heading_dim": sol.dm.heading_dim,
-             "guide_path": sol.path.tolist()}) + "\n")
-        files["regions"] = str(out / "regions.json")
-    if traj is not None:
-        files["trajectory"] = str(out / "trajectory.csv")
-    cond = getattr(sol, "conditions", None)  # computed already when the semantics needed it
-    if cond is None and "conditions" in problem.raw:  # explicit [conditions]: Theorems 1-2
-        from .conditions import check_conditions_of
-        cond = check_conditions_of(problem, None if not dynamic else
-                                   [(r.mu, r.eta) for r in sol.dm.regions])
-    if cond is not None:
-        sol.timings["conditions_s"] = cond["seconds"]
-    if args.plot:
-        from .plot import plot_solution
-        plot_solution(sol, traj, file=out / "plot.png")
-        files["plot"] = str(out / "plot.png")
-    sol.timings["wall_s"] = time.perf_counter() - t0
-    rep = build_report(sol, traj, files)
-    if cond is not None:
-        rep["certificate"] = cond["certificate"]
-        for k in ("theorem1", "theorem2"):
-            if k in cond:
-                rep[k] = cond[k]
-        rep["bisimulation_certified"] = cond["bisimulation_certified"]
-    write_atomic(out / "report.json", json.dumps(rep, indent=2) + "\n")
+    sol = solve(problem)
+    rep = sol.save(out, plot=args.plot)
     if args.json:
         print(json.dumps(rep, indent=2))
     else:
@@ -291,12 +249,9 @@ def _verify(args) -> int:
                 if part in cx:
                     cells = " -> ".join(str(s["cell"]) for s in cx[part][:30])
                     print(f"    {part}: {cells}{' ...' if len(cx[part]) > 30 else ''}")
-        print(f"  wrote {out}/report.json, controller.npz" + (", trajectory.csv" if traj else ""))
-    if sol.realizable is None or not sol.realizable:
-        return EXIT_VIOLATED if sol.realizable is False else EXIT_INCONCLUSIVE
-    if not traj.ok or not sol.certified:
-        return EXIT_INCONCLUSIVE
-    return EXIT_HOLDS
+        print(f"  wrote {out}/report.json, controller.npz"
+              + (", trajectory.csv" if sol.trajectory is not None else ""))
+    return sol.exit_code
 
 
 class _BadUsage(Exception):

@@ -1,7 +1,7 @@
 """The one-direction pipeline: Problem → kernels → abstraction → controller.
 
 :func:`solve` runs the stages and returns a :class:`Solution`;
-:func:`dqverify.simulate.simulate` then checks the controller on the real
+:func:`dqverify.checks.simulate.simulate` then checks the controller on the real
 dynamics. Stage timings are measured here; long stages log progress
 (``logging`` at INFO; the CLI prints it on stderr).
 """
@@ -15,25 +15,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .abstraction import GrowthSpec, TransitionBoxes, build_uniform
-from .certify import certify
-from .controller import Controller
+from .abstractions.grid import UniformGrid
+from .api import SolutionAPI
+from .abstractions.uniform import GrowthSpec, TransitionBoxes, build_uniform
+from .checks.certify import certify
+from .checks.modelcheck import model_check
 from .errors import EnclosureError, InvalidSpec
-from .formula import Not, label
-from .grid import UniformGrid
-from .modelcheck import model_check
+from .games.controller import Controller
+from .games.fixpoints import predecessor_index, reach, reach_allowed, safety
+from .games.formula import label
+from .games.synthesize import synthesize
 from .resources import check_memory, describe_pairs, pairs_estimate
-from .growth import auto_growth_matrices, auto_growth_table
-from .kernels import compile_kernels
-from .synthesis import (Monitor, persistence, predecessor_index, reach, reach_allowed,
-                        recurrence, safety)
+from .systems.growth import auto_growth_matrices, auto_growth_table
+from .systems.kernels import compile_kernels
 
 __all__ = ["Solution", "solve", "cell_masks"]
 
 log = logging.getLogger(__name__)
 
 
-class _Verdict:
+class _Verdict(SolutionAPI):
     """Verdict properties shared by uniform and dynamic solutions (they define initial_cell)."""
 
     @property
@@ -46,7 +47,7 @@ class _Verdict:
     @property
     def certified(self) -> bool:
         """Both independent checks on the abstraction agree with synthesis."""
-        mc = self.model_check
+        mc = self.closed_loop_check
         return bool(self.certificate.get("holds", False)) and (mc is None or mc["holds"])
 
 
@@ -62,7 +63,7 @@ class Solution(_Verdict):
     outer: dict
     timings: dict = field(default_factory=dict)
     certificate: dict = field(default_factory=dict)
-    model_check: dict | None = None
+    closed_loop_check: dict | None = None  # the model check's result (see model_check())
     semantics: str = "refinement"
     conditions: dict | None = None
 
@@ -87,7 +88,7 @@ def _choose_semantics(problem, regions=None, cert=None):
     otherwise the run stops (InvalidSpec, exit 2) naming the failed condition. ``auto``
     falls back to the refinement semantics.
     """
-    from .conditions import check_conditions_of
+    from .stability.conditions import check_conditions_of
     from .errors import InvalidSpec
     if problem.semantics == "refinement":
         return "refinement", None
@@ -214,12 +215,14 @@ def check_nonfinite(problem, nonfinite: int, candidates: int) -> None:
     where = (", ".join(f"system.dynamics.{s}" for s in names) if names else
              "the post over τ or the growth bound (f is finite at the sampled points)")
     if nonfinite >= candidates:
-        raise InvalidSpec(f"f is not finite (inf or NaN) for any (cell, input) pair: "
-                          f"{nonfinite} pairs; non-finite: {where}", file=problem.file,
-                          key=f"system.dynamics.{names[0]}" if names else "system.dynamics")
-    log.warning("warning: %d of %d (cell, input) pairs have a non-finite post or growth bound "
-                "and were disabled (no transitions claimed); non-finite: %s", nonfinite,
-                candidates, where)
+        key = (f"system.dynamics.{names[0]}" if names else
+               "growth_bound" if problem.growth_kind in ("map", "ode") else "system.dynamics")
+        raise InvalidSpec(f"no (cell, input) pair has a finite post and a valid (finite, "
+                          f"non-negative) growth bound: {nonfinite} pairs; non-finite: {where}",
+                          file=problem.file, key=key)
+    log.warning("warning: %d of %d (cell, input) pairs have a non-finite post or an invalid "
+                "(non-finite or negative) growth bound and were disabled (no transitions "
+                "claimed); non-finite: %s", nonfinite, candidates, where)
 
 
 def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement"):
@@ -265,137 +268,11 @@ def _independent_checks(sol) -> None:
     log.info("independent check of the controller (%s): %s", sol.certificate["method"],
              "holds" if sol.certificate["holds"] else "FAILED")
     if sol.realizable:
-        sol.model_check = model_check(sol.controller, model, task, lab, [sol.initial_cell])
+        mc = model_check(sol.controller, model, task, lab, [sol.initial_cell])
+        sol.closed_loop_check = mc
         log.info("model check of the closed loop: %d states, %d edges: %s (%.3f s)",
-                 sol.model_check["states"], sol.model_check["edges"],
-                 "holds" if sol.model_check["holds"] else "VIOLATED",
-                 sol.model_check["seconds"])
-
-
-def _first(mask2d):
-    """First True column per row (-1 where none)."""
-    return np.where(mask2d.any(axis=1), np.argmax(mask2d, axis=1), -1).astype(np.int32)
-
-
-def synthesize(task, boxes: TransitionBoxes, inner: dict, outer: dict) -> Controller:
-    """Solve the game of ``task`` (a :class:`dqverify.formula.Task`) on ``boxes``."""
-    N, M = boxes.n_cells, boxes.n_inputs
-    idx = predecessor_index(boxes)
-    grid, inputs = boxes.grid, boxes.inputs
-    lab = lambda pred: label(pred, inner, outer, N)  # noqa: E731
-    stay = None if task.stay is None else lab(task.stay)
-    zeros = np.zeros((1, N), np.int16)
-    if task.kind == "safety":
-        res = safety(boxes, stay, index=idx)
-        good = res.good.reshape(N, M)
-        return Controller(grid, inputs, "safety", res.winning[None], _first(good)[None], zeros,
-                          ranked=np.array([False]), memory_names=("safe",), allowed=good)
-    if task.kind in ("reach", "until"):
-        goal = lab(task.goal)
-        res = reach(boxes, goal, domain=stay, index=idx)
-        return Controller(grid, inputs, task.kind, res.winning[None], res.choice[None], zeros,
-                          res.value[None], np.array([True]), goal[None], ("reach",),
-                          reach_allowed(boxes, res))
-    if task.kind == "reach_safe":
-        inv = safety(boxes, stay, index=idx)
-        goal = lab(task.goal) & inv.winning
-        res = reach(boxes, goal, domain=inv.winning, pair_ok=inv.good, index=idx)
-        good = inv.good.reshape(N, M)
-        safe_choice = _first(good)
-        c0 = np.where(goal & res.winning, safe_choice, res.choice)
-        nm0 = np.where(goal, 1, 0).astype(np.int16)
-        winning = np.stack([res.winning, inv.winning])
-        choice = np.stack([c0, safe_choice])
-        nxt = np.stack([nm0, np.ones(N, np.int16)])
-        value = np.stack([res.value, np.full(N, -1, np.int32)])
-        return Controller(grid, inputs, "reach_safe", winning, choice, nxt, value,
-                          np.array([True, False]), np.stack([goal, np.zeros(N, bool)]),
-                          ("reach", "safe"), reach_allowed(boxes, res, pair_ok=inv.good),
-                          initial=np.array([True, False]))
-    if task.kind == "recurrence":
-        return _recurrence_controller(task, boxes, lab, stay, idx)
-    if task.kind == "persistence":
-        res = persistence(boxes, lab(task.persist), stay, index=idx)
-        ctrl = Controller(grid, inputs, "persistence", res.winning[None], res.choice[None], zeros,
-                          ranked=np.array([False]), memory_names=("persist",), rank=res.rank)
-        ctrl.iterations = res.iterations
-        return ctrl
-    raise AssertionError(f"unknown task kind {task.kind}")
-
-
-def response_monitor(responses, lab, N) -> Monitor:
-    """The monitor of G (a_r -> F b_r), r < R: one "pending" bit per response.
-
-    After reading a cell, bit r is (bit_r or a_r) and not b_r. Sound
-    labelling for the refinement semantics: a_r is registered where it *may*
-    hold (cells not surely outside a_r), b_r only where it surely holds.
-    """
-    R = len(responses)
-    may_a = [~lab(Not(a)) for a, _ in responses]
-    must_b = [lab(b) for _, b in responses]
-    cls = np.zeros(N, np.int64)
-    for r in range(R):
-        cls += (may_a[r].astype(np.int64) + 2 * must_b[r].astype(np.int64)) * 4 ** r
-    Q, L = 2 ** R, 4 ** R
-    delta = np.zeros((Q, L), np.int64)
-    for q in range(Q):
-        for c in range(L):
-            nq = 0
-            for r in range(R):
-                a, b = (c >> (2 * r)) & 1, (c >> (2 * r + 1)) & 1
-                pend = ((q >> r) & 1) | a
-                nq |= (pend & (1 - b)) << r
-            delta[q, c] = nq
-    return Monitor(delta, cls, 0)
-
-
-def _recurrence_controller(task, boxes, lab, stay, idx) -> Controller:
-    """Patrolling (and response) controller; memory = (target index, monitor state read so far)."""
-    N, M = boxes.n_cells, boxes.n_inputs
-    mon = response_monitor(task.responses, lab, N) if task.responses else None
-    Q = 1 if mon is None else mon.Q
-    targets = [np.broadcast_to(lab(t), (Q, N)) for t in task.targets]
-    for r in range(len(task.responses)):  # "bit r clear" is visited infinitely often
-        idle = ((np.arange(Q) >> r) & 1) == 0
-        targets.append(np.broadcast_to(idle[:, None], (Q, N)))
-    rec = recurrence(boxes, [t if mon is not None else t[0] for t in targets], stay, index=idx,
-                     monitor=mon)
-    k = len(targets)
-    exit_choice = _first(rec.exit_ok.reshape(Q * N, M)).reshape(Q, N)
-    modes = [(r.value.reshape(Q, N), r.choice.reshape(Q, N)) for r in rec.modes]
-    tgt = [t.reshape(Q, N) for t in targets]
-    K = k * Q
-    delta = mon.delta if mon is not None else np.zeros((1, 1), np.int64)
-    labc = mon.lab if mon is not None else np.zeros(N, np.int64)
-    cells = np.arange(N)
-    winning = np.zeros((K, N), bool)
-    choice = np.full((K, N), -1, np.int32)
-    nxt = np.zeros((K, N), np.int16)
-    value = np.full((K, N), -1, np.int32)
-    goal = np.zeros((K, N), bool)
-    for mode in range(k):
-        val, ch = modes[mode]
-        for qp in range(Q):
-            m = mode * Q + qp
-            qt = delta[qp, labc]  # monitor state after reading each cell
-            v = val[qt, cells]
-            at = v == 0
-            winning[m] = v >= 0
-            value[m] = v
-            choice[m] = np.where(at, exit_choice[qt, cells], ch[qt, cells])
-            nxt[m] = np.where(at, ((mode + 1) % k) * Q + qt, mode * Q + qt)
-            goal[m] = tgt[mode][qt, cells]
-    names = [f"to {t}" for t in task.targets] + [f"serve {a} -> F {b}" for a, b in task.responses]
-    mem_names = tuple(f"{names[mm // Q]}" + (f" (pending {mm % Q:b})" if Q > 1 else "")
-                      for mm in range(K))
-    initial = (np.arange(K) % Q) == (mon.q0 if mon is not None else 0)
-    ctrl = Controller(grid=boxes.grid, inputs=boxes.inputs, kind="recurrence", winning=winning,
-                      choice=choice, next_memory=nxt, value=value, ranked=np.ones(K, bool),
-                      goal=goal, memory_names=mem_names, initial=initial,
-                      mode_of=np.arange(K) // Q)
-    ctrl.recurrence_set = rec.Z if mon is None else rec.Z.any(axis=0)
-    ctrl.iterations = rec.iterations
-    return ctrl
+                 mc["states"], mc["edges"], "holds" if mc["holds"] else "VIOLATED",
+                 mc["seconds"])
 
 
 _WARM = False
@@ -406,8 +283,8 @@ def _warm_static_kernels():
     global _WARM
     if _WARM:
         return
-    from .sets import Box, NamedSet
-    from .abstraction import _box_kernel, _count_transitions
+    from .abstractions.sets import Box, NamedSet
+    from .abstractions.uniform import _box_kernel, _count_transitions
     g = UniformGrid.scots([0.0], [1.0], [0.5])
     lo = np.zeros((g.size, 1), dtype=np.int16)
     hi = np.zeros((g.size, 1), dtype=np.int16)
@@ -428,7 +305,7 @@ def _warm_static_kernels():
 # ----------------------------------------------------------------- dynamic
 @dataclass
 class DynamicSolution(_Verdict):
-    """The dynamic abstraction of a problem and its controller (see :mod:`dqverify.dynamic`)."""
+    """The dynamic abstraction of a problem and its controller (see :mod:`dqverify.abstractions.dynamic`)."""
 
     problem: object
     dm: object
@@ -440,7 +317,7 @@ class DynamicSolution(_Verdict):
     path: np.ndarray
     timings: dict = field(default_factory=dict)
     certificate: dict = field(default_factory=dict)
-    model_check: dict | None = None
+    closed_loop_check: dict | None = None  # the model check's result (see model_check())
     semantics: str = "refinement"
     conditions: dict | None = None
     bisimulation: dict | None = None  # the uncertified comparison (compare_bisimulation)
@@ -457,71 +334,13 @@ class DynamicSolution(_Verdict):
 
 
 
-def _kinodynamic_path(problem, kernels) -> np.ndarray:
-    """A closed trajectory of the sampled system (hybrid A*, :func:`guide.kinodynamic`): from
-    the initial state through the ``visit`` sets and back to the initial position with the
-    initial heading (within ``heading_tolerance``). Full states, K×n."""
-    from .guide import kinodynamic
-    d, g = problem.dynamic, problem.dynamic["guide"]
-    inputs = input_lattice(problem)
-    obstacles = [[[b.lo[0], b.hi[0]], [b.lo[1], b.hi[1]]]
-                 for name in problem.exclude for b in problem.sets[name].boxes]
-    hd = d["heading_dim"]
-    x0 = np.asarray(problem.initial, float)
-
-    def step(X, U):
-        return kernels.post(X, U, problem.tau, problem.substeps)
-    kw = dict(clearance=g["clearance"], resolution=g["resolution"], heading_dim=hd,
-              reverse_cost=g["reverse_cost"], max_expansions=g["max_expansions"])
-    legs, x = [x0[None]], x0
-    for name in g["visit"]:
-        b = problem.sets[name].boxes[0]
-        lo, hi = np.array(b.lo[:2], float), np.array(b.hi[:2], float)
-        m = np.minimum(g["resolution"], (hi - lo) / 4)  # end well inside the target
-        leg = kinodynamic(x, lo + m, hi - m, problem.state_lower, problem.state_upper,
-                          obstacles, step, inputs, **kw)
-        legs.append(leg[1:])
-        x = leg[-1]
-    tol = g["resolution"]
-    back = kinodynamic(x, x0[:2] - tol, x0[:2] + tol, problem.state_lower, problem.state_upper,
-                       obstacles, step, inputs, goal_heading=None if hd is None else x0[hd],
-                       heading_tolerance=g["heading_tolerance"], **kw)
-    legs.append(back[1:])
-    return np.vstack(legs)
-
-
 def guide_path(problem, kernels=None) -> np.ndarray:
-    """The guide path of a dynamic spec: waypoints, or A*/RRT* through the ``visit`` sets
-    and back to the initial position (a closed loop), or a closed trajectory of the system
-    (``kinodynamic``; needs the compiled ``kernels``)."""
-    from .guide import astar, rrt_star
-    d = problem.dynamic
-    g = d["guide"]
-    if g["kind"] == "waypoints":
-        return g["points"]
-    if g["kind"] == "kinodynamic":
-        if kernels is None:
-            kernels = _kernels(problem, {})
-        return _kinodynamic_path(problem, kernels)
-    start = np.asarray(problem.initial, float)[:2]
-    stops = [start]
-    for name in g["visit"]:
-        b = problem.sets[name].boxes[0]
-        stops.append(np.array([(b.lo[k] + b.hi[k]) / 2 for k in range(2)]))
-    stops.append(start)
-    obstacles = [[[b.lo[0], b.hi[0]], [b.lo[1], b.hi[1]]]
-                 for name in problem.exclude for b in problem.sets[name].boxes]
-    lo, hi = problem.state_lower[:2], problem.state_upper[:2]
-    parts = []
-    for k, (a, b) in enumerate(zip(stops[:-1], stops[1:])):
-        if g["kind"] == "astar":
-            seg = astar(a, b, lo, hi, obstacles, clearance=g["clearance"],
-                        resolution=g["resolution"])
-        else:
-            seg = rrt_star(a, b, lo, hi, obstacles, clearance=g["clearance"],
-                           seed=g["seed"] + k, iterations=g["iterations"])
-        parts.append(seg if not parts else seg[1:])
-    return np.vstack(parts)
+    """The guide path of a dynamic spec (:func:`dqverify.abstractions.guide.guide_path_of`);
+    compiles the kernels when a kinodynamic guide needs them."""
+    from .abstractions.guide import guide_path_of
+    if problem.dynamic["guide"]["kind"] == "kinodynamic" and kernels is None:
+        kernels = _kernels(problem, {})
+    return guide_path_of(problem, kernels, input_lattice(problem))
 
 
 def _bounds(problem):
@@ -539,7 +358,7 @@ def regions_of(problem, kernels=None, cert=None):
     d = problem.dynamic
     ch = plugins.load("dqverify.choosers", d["chooser"]).from_spec(problem)
     if cert is not None:
-        from .lyapunov import theorem2
+        from .stability.lyapunov import theorem2
         c = problem.conditions
         if cert.kappa > 0 and c["omega_out"] > 1 and hasattr(ch, "mu_max"):
             t2 = theorem2(cert, c["epsilon"], problem.tau, c["Lambda"], c["mu0"], c["eta0"],
@@ -563,7 +382,7 @@ def solve_dynamic(problem) -> DynamicSolution:
     kern = _kernels(problem, timings)
     cert = None
     if problem.semantics != "refinement":
-        from .conditions import certificate_of
+        from .stability.conditions import certificate_of
         cert = certificate_of(problem)
     t = time.perf_counter()
     path, regions = regions_of(problem, kern, cert)
@@ -598,7 +417,7 @@ def _epsilon(problem) -> float:
 def _whole_space(problem, regions) -> bool:
     """One region, the state box, with the uniform quantizer's lattice equal to the spec's
     grid: the dynamic model is then the uniform abstraction itself."""
-    from .quantizer import UniformQuantizer
+    from .abstractions.quantizer import UniformQuantizer
     d = problem.dynamic
     return (len(regions) == 1 and isinstance(d["quantizer"], UniformQuantizer)
             and np.allclose(regions[0].lo, problem.state_lower)
@@ -612,7 +431,7 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
     A single region covering the state box on the spec's grid (the ``uniform`` chooser) is
     built by the uniform abstraction itself, so it reproduces it exactly (SCOTS's grid,
     periodic coordinates wrapped, successor boxes)."""
-    from .dynamic import DynamicModel, build_dynamic, region_lattice
+    from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
     from .errors import InvalidRegion, InvalidSpec
     d = problem.dynamic
     hd = d["heading_dim"]
@@ -661,7 +480,7 @@ def _uncertified_bisimulation(problem, regions, kern, inputs, path) -> dict:
     """What the paper's bisimulation semantics (Δ₂(q, u) = Q_μ(x(τ, q, u)), sets eroded by ε)
     would give on the same regions, and why it is not certified: it is solved, but no
     controller of it is returned or trusted (Theorems 1–2 need a proven δ-GAS certificate)."""
-    from .conditions import certificate_of
+    from .stability.conditions import certificate_of
     t = time.perf_counter()
     eps = _epsilon(problem)
     dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, "bisimulation")
@@ -675,7 +494,7 @@ def _uncertified_bisimulation(problem, regions, kern, inputs, path) -> dict:
            "transitions": dm.model.n_transitions, "domain": int(ctrl.domain_size),
            "initial_in_domain": None if x0 is None else bool(x0 >= 0 and ctrl.domain[x0])}
     if out["initial_in_domain"]:  # run its controller on the real dynamics: what it would do
-        from .simulate import simulate
+        from .checks.simulate import simulate
         sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path)
         sol.semantics = "bisimulation"
         tr = simulate(sol)

@@ -8,7 +8,7 @@ Groups (names must be identifiers):
     columns; p: dict of floats) — see :class:`DynamicsPlugin`;
 ``dqverify.quantizers``
     a class ``Q(step, M, **params)`` whose instances satisfy
-    :class:`dqverify.quantizer.Quantizer` and conditions (i)–(iii);
+    :class:`dqverify.abstractions.quantizer.Quantizer` and conditions (i)–(iii);
 ``dqverify.choosers``
     a class with ``from_spec(problem)`` returning an object with
     ``choose(path, obstacles, safe_sets) -> list[Region]``.
@@ -39,10 +39,10 @@ __all__ = ["GROUPS", "PluginInfo", "PluginError", "DynamicsPlugin", "discover", 
 GROUPS = ("dqverify.dynamics", "dqverify.quantizers", "dqverify.choosers")
 BUILTINS = {
     "dqverify.dynamics": {},
-    "dqverify.choosers": {"event": "dqverify.regions:EventChooser",
-                          "remark1": "dqverify.regions:Remark1Chooser",
-                          "uniform": "dqverify.regions:UniformChooser"},
-    "dqverify.quantizers": {"uniform": "dqverify.quantizer:UniformQuantizer"},
+    "dqverify.choosers": {"event": "dqverify.abstractions.regions:EventChooser",
+                          "remark1": "dqverify.abstractions.regions:Remark1Chooser",
+                          "uniform": "dqverify.abstractions.regions:UniformChooser"},
+    "dqverify.quantizers": {"uniform": "dqverify.abstractions.quantizer:UniformQuantizer"},
 }
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z_0-9]*$")
 _CACHE: dict = {}

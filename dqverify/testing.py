@@ -5,7 +5,7 @@
 
 Strategies: ``boxes()`` (a box [lo, hi] in Rⁿ), ``lattices()`` (a uniform or rectilinear
 grid), ``quantizer_params()`` ((step, M) for ``Q(step, M)``), ``small_systems()`` (a
-ControlSystem with a few nonlinear terms), and ``small_games()``, which draws a small abstraction (a :class:`~dqverify.abstraction.TransitionBoxes`
+ControlSystem with a few nonlinear terms), and ``small_games()``, which draws a small abstraction (a :class:`~dqverify.abstractions.uniform.TransitionBoxes`
 on a grid of at most ``max_cells`` cells, some dimensions periodic, some pairs disabled)
 with random cell masks for the atoms ``a``, ``b``, ``t1``, ``t2``: the material of the
 property tests that compare synthesis, certificates and model checking with brute force.
@@ -46,11 +46,11 @@ def boxes(n=None, bound=5.0, min_width=0.01, max_width=3.0):
 
 
 def lattices(n=None, max_points=6):
-    """A lattice: a :class:`~dqverify.grid.UniformGrid` or a
-    :class:`~dqverify.grid.RectilinearGrid` (random increasing edges, a point in each cell)."""
+    """A lattice: a :class:`~dqverify.abstractions.grid.UniformGrid` or a
+    :class:`~dqverify.abstractions.grid.RectilinearGrid` (random increasing edges, a point in each cell)."""
     from hypothesis import strategies as st
 
-    from .grid import RectilinearGrid, UniformGrid
+    from .abstractions.grid import RectilinearGrid, UniformGrid
 
     @st.composite
     def lattice(draw):
@@ -84,12 +84,12 @@ def quantizer_params(n=None):
 
 
 def small_systems(max_states=3, max_inputs=2):
-    """A :class:`~dqverify.system.ControlSystem`: x_k' = a_k x_k + b_k sin(x_{k+1}) +
+    """A :class:`~dqverify.systems.control.ControlSystem`: x_k' = a_k x_k + b_k sin(x_{k+1}) +
     c_k tanh(x_{k-1}) x_k + u_(k mod m), coefficients drawn (smooth, with cross terms)."""
     from hypothesis import strategies as st
 
-    from .expr import parse_expression
-    from .system import ControlSystem
+    from .systems.expr import parse_expression
+    from .systems.control import ControlSystem
     import casadi as ca
 
     @st.composite
@@ -113,8 +113,8 @@ def small_systems(max_states=3, max_inputs=2):
 def small_games(max_cells=6, max_inputs=2):
     from hypothesis import strategies as st
 
-    from .abstraction import TransitionBoxes
-    from .grid import UniformGrid
+    from .abstractions.uniform import TransitionBoxes
+    from .abstractions.grid import UniformGrid
 
     @st.composite
     def game(draw):
@@ -162,7 +162,7 @@ class DynamicsContract:
     def _system(self):
         import casadi as ca
 
-        from .system import ControlSystem
+        from .systems.control import ControlSystem
         plug = self._load()
         x = ca.SX.sym("x", len(plug.states))
         u = ca.SX.sym("u", len(plug.inputs))
@@ -184,7 +184,7 @@ class DynamicsContract:
         assert s.f.shape == (s.n, 1)
 
     def test_finite_and_kernel_equals_casadi(self):
-        from .kernels import compile_kernels
+        from .systems.kernels import compile_kernels
         s = self._system()
         rng = np.random.default_rng(0)
         X = rng.uniform(-1, 1, (64, s.n))
@@ -210,7 +210,7 @@ class QuantizerContract:
         return load("dqverify.quantizers", self.plugin)(np.array([0.2, 0.5]), 8, **self.params)
 
     def test_conditions(self):
-        from .quantizer import check_conditions
+        from .abstractions.quantizer import check_conditions
         check_conditions(self._make())
 
     def test_cells_match_the_quantizer(self):
@@ -235,7 +235,7 @@ class QuantizerContract:
                 f"q does not map the inside of coordinate {l}'s cells to their levels"
 
     def test_zoom_error_bound(self):
-        from .quantizer import ZoomQuantizer
+        from .abstractions.quantizer import ZoomQuantizer
         q = self._make()
         for mu in (0.5, 1.0, 3.0):
             Z = ZoomQuantizer(q, mu)
@@ -256,21 +256,21 @@ class ChooserContract:
     def _regions(self):
         from .pipeline import guide_path
         from .plugins import load
-        from .spec import load_spec
+        from .io.spec import load_spec
         p = load_spec(self.spec)
         ch = load("dqverify.choosers", self.plugin).from_spec(p)
         regs = ch.choose(guide_path(p), [p.sets[n] for n in p.exclude])
         return p, ch, regs
 
     def test_regions_chain(self):
-        from .regions import check_chain
+        from .abstractions.regions import check_chain
         p, ch, regs = self._regions()
         assert len(regs) >= 1
         if hasattr(ch, "exits") and len(regs) > 1:
             check_chain(regs, ch.exits, p.dynamic["omega"])
 
     def test_lattices_cover_regions(self):
-        from .dynamic import region_lattice
+        from .abstractions.dynamic import region_lattice
         p, _, regs = self._regions()
         rng = np.random.default_rng(0)
         for r in regs[:50]:

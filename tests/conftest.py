@@ -14,13 +14,13 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.ge
 
 @pytest.fixture(scope="session")
 def vehicle_problem():
-    from dqverify.spec import load_spec
+    from dqverify.io.spec import load_spec
     return load_spec(SPECS / "vehicle_reach_avoid.toml")
 
 
 @pytest.fixture(scope="session")
 def dcdc_problem():
-    from dqverify.spec import load_spec
+    from dqverify.io.spec import load_spec
     return load_spec(SPECS / "dcdc_safety.toml")
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from dqverify.cli import main
-from dqverify.controller import Controller
+from dqverify.games.controller import Controller
 from pathlib import Path
 
 SPECS = Path(__file__).resolve().parent.parent / "specs"
@@ -71,7 +71,7 @@ def test_small_spec_end_to_end(tmp_path, capsys):
     ctrl = Controller.load(out / "controller.npz")
     assert ctrl.domain_size == rep["domain_size"]
     c0 = ctrl.cell([0.3, 0.0])
-    assert ctrl.initial_memory(c0) == 0 and ctrl.allowed[c0].any()
+    assert ctrl.initial_memory(c0) == 0 and ctrl.permissive[c0].any()
 
 
 def test_unrealizable_exit_1(tmp_path):
@@ -147,7 +147,7 @@ def test_dcdc_reference_figures(dcdc_solution):
 
 
 def test_vehicle_invariance_shortcut_is_exact(vehicle_problem, vehicle_solution):
-    from dqverify.abstraction import GrowthSpec, build_uniform
+    from dqverify.abstractions.uniform import GrowthSpec, build_uniform
     p, s = vehicle_problem, vehicle_solution
     full = build_uniform(p.system, s.kernels, s.grid, s.inputs, p.tau, p.substeps,
                          GrowthSpec(p.growth_kind, p.growth_depends_on_state),
@@ -157,7 +157,7 @@ def test_vehicle_invariance_shortcut_is_exact(vehicle_problem, vehicle_solution)
 
 
 def test_vehicle_closed_loop(vehicle_solution):
-    from dqverify.simulate import simulate
+    from dqverify.checks.simulate import simulate
     traj = simulate(vehicle_solution)
     assert traj.ok and traj.reached and traj.abstraction_consistent
     p = vehicle_solution.problem

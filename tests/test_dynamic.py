@@ -7,16 +7,16 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from dqverify.cli import main
-from dqverify.dynamic import region_lattice
+from dqverify.abstractions.dynamic import region_lattice
 from dqverify.errors import DQVerifyError, InvalidQuantizer, InvalidRegion
-from dqverify.explicit import ExplicitModel
-from dqverify.formula import classify, parse_formula
-from dqverify.guide import astar, rrt_star, segment_free
-from dqverify.pipeline import synthesize
-from dqverify.quantizer import UniformQuantizer, ZoomQuantizer, check_conditions
-from dqverify.regions import (EventChooser, Region, check_chain, event_a, event_b, event_c,
+from dqverify.abstractions.explicit import ExplicitModel
+from dqverify.games.formula import classify, parse_formula
+from dqverify.abstractions.guide import astar, rrt_star, segment_free
+from dqverify.games.synthesize import synthesize
+from dqverify.abstractions.quantizer import UniformQuantizer, ZoomQuantizer, check_conditions
+from dqverify.abstractions.regions import (EventChooser, Region, check_chain, event_a, event_b, event_c,
                               update_mu)
-from dqverify.sets import Box, NamedSet
+from dqverify.abstractions.sets import Box, NamedSet
 from dqverify.testing import small_games, verify_spec
 
 SPECS = Path(__file__).resolve().parent.parent / "specs"
@@ -233,7 +233,7 @@ def _check_samples(dm, kernels, inputs, tau, n_states=150, seed=1):
 def test_dynamic_model_is_sound_on_samples():
     """Points of a state's cell, integrated finely, land in the abstract successors."""
     from dqverify.pipeline import solve_dynamic
-    from dqverify.spec import load_spec
+    from dqverify.io.spec import load_spec
     p = load_spec(SPECS / "integrator_patrol_zoom.toml")
     sol = solve_dynamic(p)
     assert _check_samples(sol.dm, sol.kernels, sol.inputs, p.tau) > 100
@@ -252,8 +252,8 @@ def test_input_reductions_are_sound_and_ordered(reduction):
     the inputs (so it stays sound), one per η-lattice point the posts round to."""
     import dataclasses
     from dqverify.pipeline import solve_dynamic
-    from dqverify.dynamic import eta_inputs
-    from dqverify.spec import load_spec
+    from dqverify.abstractions.dynamic import eta_inputs
+    from dqverify.io.spec import load_spec
     p = load_spec(SPECS / "vehicle_patrol.toml")
     p = dataclasses.replace(p, dynamic={**p.dynamic, "input_reduction": reduction},
                             compare_bisimulation=False)
@@ -284,7 +284,7 @@ def _vehicle_step(problem):
 def test_kinodynamic_guide_is_a_trajectory_of_the_system(vehicle_problem):
     """Every step of the hybrid-A* guide is the sampled vehicle under a lattice input; the
     chords avoid the grown obstacles and the last state is in the goal box; deterministic."""
-    from dqverify.guide import kinodynamic
+    from dqverify.abstractions.guide import kinodynamic
     _, U, step = _vehicle_step(vehicle_problem)
     wall = [[[3.0, 3.4], [0.0, 6.0]]]
     args = (np.array([1.0, 1.0, 0.0]), [5.0, 1.0], [5.6, 1.6], [0, 0], [10, 10], wall, step, U)
@@ -307,8 +307,8 @@ def test_kinodynamic_guide_is_a_trajectory_of_the_system(vehicle_problem):
 def test_vehicle_dynamic_model_along_a_trajectory_is_sound(vehicle_problem):
     """Regions along a kinodynamic guide (heading windows that turn with the motion), the
     split handover rule and the state-space bound, checked on samples of the real vehicle."""
-    from dqverify.dynamic import build_dynamic
-    from dqverify.guide import kinodynamic
+    from dqverify.abstractions.dynamic import build_dynamic
+    from dqverify.abstractions.guide import kinodynamic
     p = vehicle_problem
     kern, U, step = _vehicle_step(p)
     path = kinodynamic(np.array([0.6, 0.6, 0.0]), [2.0, 2.5], [2.6, 3.1], [0, 0], [10, 10], [],
@@ -367,7 +367,7 @@ def test_export_dynamic_closed_loop(tmp_path):
 @given(st.data())
 @settings(max_examples=40, deadline=None)
 def test_input_reduction_keeps_winning_sets(data):
-    from dqverify.explicit import reduce_inputs
+    from dqverify.abstractions.explicit import reduce_inputs
     tb, masks = data.draw(small_games(max_inputs=3))
     text = data.draw(st.sampled_from(["G a", "a U t1", "G a & G F t1 & G F t2", "F G a"]))
     task = classify(parse_formula(text, list(masks)))
@@ -381,7 +381,7 @@ def test_input_reduction_keeps_winning_sets(data):
 
 def test_dynamic_model_to_networkx():
     from dqverify.pipeline import solve_dynamic
-    from dqverify.spec import load_spec
+    from dqverify.io.spec import load_spec
     p = load_spec(SPECS / "integrator_patrol_dynamic.toml")
     dm = solve_dynamic(p).dm
     G = dm.to_networkx(limit=10 ** 7)
@@ -397,7 +397,7 @@ def test_dynamic_model_to_networkx():
 def test_rectilinear_grid_locates_and_labels_like_its_cells(axes, data):
     """Non-uniform lattices: every point inside lands in the cell whose edges hold it, and the
     inner/outer masks of a box agree with the cells' own bounds."""
-    from dqverify.grid import RectilinearGrid
+    from dqverify.abstractions.grid import RectilinearGrid
     edges = [np.sort(np.array(a)) for a in axes]
     edges = [e for e in edges if np.all(np.diff(e) > 1e-6)]
     if not edges:
@@ -426,16 +426,16 @@ def test_rectilinear_grid_locates_and_labels_like_its_cells(axes, data):
 def test_log_quantized_model_is_sound_on_samples():
     """The abstraction on the logarithmic quantizer's cells (plugin), checked on samples."""
     pytest.importorskip("dqverify_logquantizer")
-    from dqverify.grid import RectilinearGrid
+    from dqverify.abstractions.grid import RectilinearGrid
     from dqverify.pipeline import solve_dynamic
-    from dqverify.spec import load_spec
+    from dqverify.io.spec import load_spec
     p = load_spec(SPECS / "contracting_reach_log.toml")
     sol = solve_dynamic(p)
     g = sol.dm.lattices[0]
     assert isinstance(g, RectilinearGrid) and g.size == 39 * 39
     w = np.diff(g.edges(0))
     assert w.max() / w.min() > 50  # really non-uniform
-    assert sol.realizable and sol.model_check["holds"]
+    assert sol.realizable and sol.model_check()["holds"]
     assert _check_samples(sol.dm, sol.kernels, sol.inputs, p.tau, n_states=200) > 300
 
 
@@ -474,7 +474,7 @@ def test_uniform_chooser_reproduces_the_uniform_abstraction_exactly():
     the uniform abstraction — same grid, same successor boxes, same winning domain."""
     import dataclasses
     from dqverify.pipeline import solve, solve_dynamic
-    from dqverify.spec import load_spec
+    from dqverify.io.spec import load_spec
     p = load_spec(SPECS / "integrator_patrol_dynamic.toml")
     p = dataclasses.replace(p, dynamic={**p.dynamic, "chooser": "uniform"}, max_steps=200)
     dyn = solve_dynamic(p)
@@ -485,14 +485,14 @@ def test_uniform_chooser_reproduces_the_uniform_abstraction_exactly():
     assert np.array_equal(a.lo[:, 0] >= 0, on) and a.n_transitions == b.n_transitions
     assert np.array_equal(a.lo[on], b.lo[on]) and np.array_equal(a.hi[on], b.hi[on])
     assert np.array_equal(dyn.controller.domain, uni.controller.domain)
-    assert dyn.realizable and dyn.model_check["holds"]
+    assert dyn.realizable and dyn.model_check()["holds"]
 
 
 @given(st.lists(st.floats(0, 10), min_size=4, max_size=4))
 @settings(max_examples=200)
 def test_segment_test_is_exact(c):
     """segment_free agrees with dense sampling, and never calls a hitting segment free."""
-    from dqverify.guide import _inside_any
+    from dqverify.abstractions.guide import _inside_any
     boxes = [[[2.0, 3.0], [0.0, 5.0]], [[5.0, 6.0], [4.0, 10.0]]]
     a, b = np.array(c[:2]), np.array(c[2:])
     P = a + (b - a) * np.linspace(0, 1, 20001)[:, None]
@@ -530,7 +530,7 @@ def test_guide_and_comparison_spec_errors(tmp_path, capsys, change, key, fragmen
 def test_ambiguous_heading_windows_are_refused(vehicle_problem):
     """A heading window reaching half a period (with the boxes' width) is refused: the box
     and the tracker could then shift a heading differently."""
-    from dqverify.dynamic import build_dynamic
+    from dqverify.abstractions.dynamic import build_dynamic
     p = vehicle_problem
     kern, U, _ = _vehicle_step(p)
     wide = Region(np.array([1.0, 1.0, -3.1]), np.array([2.0, 2.0, 3.1]), 1.0, 1.0, 0)

@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given, strategies as st
 
 from dqverify.errors import ExpressionError
-from dqverify.expr import free_names, parse_expression
+from dqverify.systems.expr import free_names, parse_expression
 
 x = ca.SX.sym("x")
 y = ca.SX.sym("y")

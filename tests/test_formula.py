@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given, strategies as st
 
 from dqverify.errors import FormulaError, UnsupportedFormula
-from dqverify.formula import (And, Always, Atom, Const, Eventually, Iff, Implies, Next, Not, Or,
+from dqverify.games.formula import (And, Always, Atom, Const, Eventually, Iff, Implies, Next, Not, Or,
                               Release, Until, classify, label, parse_formula)
 
 NAMES = ["a", "b", "obstacle", "target"]

@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from dqverify.abstraction import TransitionBoxes
-from dqverify.certify import certify
-from dqverify.controller import Controller
-from dqverify.formula import Not, classify, holds_at, label, parse_formula
-from dqverify.grid import UniformGrid
+from dqverify.abstractions.uniform import TransitionBoxes
+from dqverify.checks.certify import certify
+from dqverify.games.controller import Controller
+from dqverify.games.formula import Not, classify, holds_at, label, parse_formula
+from dqverify.abstractions.grid import UniformGrid
 from dqverify.testing import ATOMS, small_games
-from dqverify.modelcheck import closed_loop, model_check
-from dqverify.pipeline import response_monitor, synthesize
+from dqverify.checks.modelcheck import closed_loop, model_check
+from dqverify.games.synthesize import response_monitor, synthesize
 
 FORMULAS = ["G a", "F t1", "a U t1", "G a & F t1", "G F t1", "G a & G F t1 & G F t2",
             "F G a", "G b & F G a", "G !b & F t2", "G (a | t1) & G F t1", "G (a -> F t1)",

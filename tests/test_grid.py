@@ -1,7 +1,7 @@
 import numpy as np
 from hypothesis import given, strategies as st
 
-from dqverify.grid import UniformGrid, llround
+from dqverify.abstractions.grid import UniformGrid, llround
 
 
 def test_scots_vehicle_grid():
@@ -46,7 +46,7 @@ def test_locate_outside():
     assert g.locate([[-0.3, 0.0]])[0] == -1
 
 
-from dqverify.sets import Box, NamedSet, TOUCH_MARGIN  # noqa: E402
+from dqverify.abstractions.sets import Box, NamedSet, TOUCH_MARGIN  # noqa: E402
 
 
 @given(st.lists(st.tuples(st.floats(-1, 11), st.floats(0, 4)), min_size=3, max_size=3),

@@ -3,11 +3,11 @@ import casadi as ca
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from dqverify.abstraction import GrowthSpec, build_uniform
-from dqverify.grid import UniformGrid
-from dqverify.growth import auto_growth_table, expm
-from dqverify.interval import interval_eval
-from dqverify.kernels import compile_kernels
+from dqverify.abstractions.uniform import GrowthSpec, build_uniform
+from dqverify.abstractions.grid import UniformGrid
+from dqverify.systems.growth import auto_growth_table, expm
+from dqverify.systems.interval import interval_eval
+from dqverify.systems.kernels import compile_kernels
 from dqverify.pipeline import input_lattice
 
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from dqverify.expr import parse_expression
-from dqverify.kernels import compile_kernels
-from dqverify.system import ControlSystem
+from dqverify.systems.expr import parse_expression
+from dqverify.systems.kernels import compile_kernels
+from dqverify.systems.control import ControlSystem
 
 
 def _rand_rows(rng, lo, hi, P):
@@ -29,7 +29,7 @@ def test_post_equals_casadi(which, vehicle_problem, dcdc_problem):
     assert np.max(np.abs(Y - Yc)) <= 1e-12
     R0 = p.state_eta / 2
     R = k.radius(R0, X, U, p.tau, p.substeps)
-    from dqverify.kernels import Kernels
+    from dqverify.systems.kernels import Kernels
     Rc = Kernels(p.system, p.growth_kind, "casadi", None, p.growth_fn).radius(R0, X, U, p.tau,
                                                                              p.substeps)
     assert np.max(np.abs(R - Rc)) <= 1e-12

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from dqverify.cli import main
-from dqverify.lyapunov import (Certificate, find_certificate, measure_bound, point_measure,
+from dqverify.stability.lyapunov import (Certificate, find_certificate, measure_bound, point_measure,
                                prove_certificate, theorem1, theorem2)
-from dqverify.system import ControlSystem
+from dqverify.systems.control import ControlSystem
 
 SPECS = Path(__file__).resolve().parent.parent / "specs"
 
@@ -126,7 +126,7 @@ def test_bisimulation_refused_for_the_vehicle(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def contracting():
     from dqverify.pipeline import solve
-    from dqverify.spec import load_spec
+    from dqverify.io.spec import load_spec
     return solve(load_spec(SPECS / "contracting_reach_bisim.toml"))
 
 
@@ -153,7 +153,7 @@ def test_successors_stay_epsilon_related(contracting, data):
 
 
 def test_contracting_reach_end_to_end(contracting):
-    from dqverify.simulate import simulate
+    from dqverify.checks.simulate import simulate
     sol = contracting
     assert sol.semantics == "bisimulation" and sol.certified and sol.realizable
     traj = simulate(sol)

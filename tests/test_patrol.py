@@ -8,7 +8,7 @@ import pytest
 
 from dqverify.cli import main
 from dqverify.testing import verify_spec
-from dqverify.grid import UniformGrid
+from dqverify.abstractions.grid import UniformGrid
 from dqverify.errors import InvalidSpec
 from pathlib import Path
 
@@ -37,7 +37,7 @@ def test_patrol_uniform_verified(patrol):
 
 
 def test_patrol_trajectory_avoids_obstacles(patrol):
-    from dqverify.spec import load_spec
+    from dqverify.io.spec import load_spec
     rc, out, rep = patrol
     rows = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1, usecols=(0, 1, 2, 3))
     p = load_spec(SPECS / "vehicle_patrol_uniform.toml")

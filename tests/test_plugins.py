@@ -41,7 +41,7 @@ def _add_entry_points(monkeypatch, group, entries):
 def test_broken_plugin_is_reported_and_the_rest_works(monkeypatch):
     _add_entry_points(monkeypatch, "dqverify.dynamics",
                       [("broken", "no_such_module_xyz:Thing"),
-                       ("nameless", "dqverify.regions:Region")])
+                       ("nameless", "dqverify.abstractions.regions:Region")])
     st = {i.name: s for i, s in plugins.status() if i.group == "dqverify.dynamics"}
     assert st["broken"].startswith("failed") and "no_such_module_xyz" in st["broken"]
     assert "ModuleNotFoundError" in st["broken"]
@@ -117,7 +117,7 @@ def test_pytest_option_runs_the_conformance_module(tmp_path):
 @settings(max_examples=15, deadline=None)
 def test_strategy_small_systems_compile_like_casadi(system, seed):
     """dqverify.testing.small_systems: kernels generated for it agree with casadi."""
-    from dqverify.kernels import compile_kernels
+    from dqverify.systems.kernels import compile_kernels
     rng = np.random.default_rng(seed)
     X = rng.uniform(-2, 2, (16, system.n))
     U = rng.uniform(-1, 1, (16, system.m))
@@ -129,7 +129,7 @@ def test_strategy_small_systems_compile_like_casadi(system, seed):
 def test_strategies_boxes_lattices_quantizers(g, box, qp):
     """The other strategies draw valid objects: lattices locate their own points, boxes are
     proper, quantizer parameters make quantizers that pass conditions (i)-(iii)."""
-    from dqverify.quantizer import UniformQuantizer, check_conditions
+    from dqverify.abstractions.quantizer import UniformQuantizer, check_conditions
     assert np.all(g.locate(g.centres()) == np.arange(g.size))
     lo, hi = box
     assert np.all(lo < hi)

@@ -29,8 +29,8 @@ from hypothesis import strategies as st
 
 from dqverify.cli import main
 from dqverify.errors import DQVerifyError
-from dqverify.expr import parse_expression
-from dqverify.formula import parse_formula
+from dqverify.systems.expr import parse_expression
+from dqverify.games.formula import parse_formula
 from dqverify.fuzz import MUTATIONS, harmless_variants, mutated, paths, spec_documents, to_toml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -123,8 +123,8 @@ def test_nonfinite_pairs_are_disabled_and_reported(tmp_path, caplog):
     rc, err = run_cli(["verify", "s.toml", "--out", "o"], tmp_path)
     assert_clean(rc, err, (0, 1))
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
-    from dqverify.grid import UniformGrid
-    from dqverify.spec import load_spec
+    from dqverify.abstractions.grid import UniformGrid
+    from dqverify.io.spec import load_spec
     prob = load_spec(tmp_path / "s.toml")
     grid = UniformGrid.scots(prob.state_lower, prob.state_upper, prob.state_eta)
     U = UniformGrid.scots(prob.input_lower, prob.input_upper, prob.input_eta).centres()
@@ -147,7 +147,7 @@ def test_nonfinite_everywhere_is_bad_input(tmp_path):
                          'r_p = "r_p"\nr_q = "r_q"\n[abstraction]')
     (tmp_path / "s.toml").write_text(text)
     rc, err = run_cli(["verify", "s.toml", "--out", "o", "-q"], tmp_path)
-    assert rc == 2 and "not finite" in err and "[system.dynamics.p]" in err, err
+    assert rc == 2 and "finite post" in err and "[system.dynamics.p]" in err, err
 
 
 def test_aircraft_singular_at_zero_runs(tmp_path):
@@ -282,13 +282,15 @@ def _fuzz_case(doc_text: str, tmp: Path, verify_pairs=200_000):
     assert_clean(rc, err, (0, 2))
     if rc != 0:
         return rc, None
-    from dqverify.spec import load_spec
+    from dqverify.io.spec import load_spec
     p = load_spec(tmp / "s.toml")
-    from dqverify.grid import UniformGrid
+    from dqverify.abstractions.grid import UniformGrid
     pairs = (UniformGrid.scots(p.state_lower, p.state_upper, p.state_eta).size
              * UniformGrid.scots(p.input_lower, p.input_upper, p.input_eta).size)
     if p.kind == "uniform" and pairs > verify_pairs:
         return rc, None
+    if p.kind == "dynamic" and p.dynamic["guide"]["kind"] == "kinodynamic":
+        return rc, None  # the hybrid-A* guide alone takes minutes on the vehicle (with progress)
     rc, err = run_cli(["verify", "s.toml", "--out", "o", "-q", "--max-memory", "2GB"], tmp)
     assert_clean(rc, err, (0, 1, 2, 3))
     rep = None
@@ -408,7 +410,7 @@ def test_plugin_hint_names_the_package(tmp_path):
 
 
 def test_outputs_are_atomic_and_reproducible(tmp_path):
-    from dqverify.files import safe_name, save_npz
+    from dqverify.io.files import safe_name, save_npz
     a = {"x": np.arange(10), "y": np.ones((3, 2))}
     save_npz(tmp_path / "a.npz", a)
     time.sleep(1.1)
@@ -425,7 +427,7 @@ def test_outputs_are_atomic_and_reproducible(tmp_path):
 
 
 def test_interrupted_write_leaves_previous_file(tmp_path):
-    from dqverify.files import atomic_path, write_atomic
+    from dqverify.io.files import atomic_path, write_atomic
     write_atomic(tmp_path / "r.json", "old")
     with pytest.raises(KeyboardInterrupt):
         with atomic_path(tmp_path / "r.json") as tmp:

@@ -2,9 +2,9 @@
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from dqverify.abstraction import TransitionBoxes
-from dqverify.grid import UniformGrid
-from dqverify.synthesis import reach, reach_allowed, safety
+from dqverify.abstractions.uniform import TransitionBoxes
+from dqverify.abstractions.grid import UniformGrid
+from dqverify.games.fixpoints import reach, reach_allowed, safety
 
 
 @st.composite
@@ -106,9 +106,9 @@ def test_safety_equals_brute_force(data):
             assert good[i, j] == expect
 
 
-from dqverify.certify import certify  # noqa: E402
-from dqverify.formula import classify, parse_formula  # noqa: E402
-from dqverify.pipeline import synthesize  # noqa: E402
+from dqverify.checks.certify import certify  # noqa: E402
+from dqverify.games.formula import classify, parse_formula  # noqa: E402
+from dqverify.games.synthesize import synthesize  # noqa: E402
 
 
 @given(random_boxes())

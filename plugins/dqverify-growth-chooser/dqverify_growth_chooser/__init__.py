@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dqverify.growth import auto_growth_table
-from dqverify.interval import interval_eval
+from dqverify.systems.growth import auto_growth_table
+from dqverify.systems.interval import interval_eval
 from dqverify.pipeline import input_lattice
-from dqverify.regions import EventChooser
+from dqverify.abstractions.regions import EventChooser
 
 __all__ = ["GrowthChooser"]
 

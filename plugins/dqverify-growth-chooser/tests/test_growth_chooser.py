@@ -12,7 +12,7 @@ class TestGrowthChooserContract(ChooserContract):
 
 def test_regions_leave_room_for_a_step():
     from dqverify.plugins import load
-    from dqverify.spec import load_spec
+    from dqverify.io.spec import load_spec
     p = load_spec(SPEC)
     ch = load("dqverify.choosers", "growth").from_spec(p)
     half = (ch.s0_hi - ch.s0_lo) / 2

@@ -9,14 +9,14 @@ error is at most δ: cells are fine near 0 and coarse far from it. 0 quantizes t
 Section IV-A's parameters: range M_l = ℓ_{M−1}/(1−δ); error bound Λ_l = the largest absolute
 error, max(ℓ_0/(1+δ), ℓ_{M−1} δ/(1−δ)), taken a hair larger so that condition (ii) holds
 strictly (|q(z)| = ℓ_{M−1} > M_l − Λ_l when saturated); dead zone Λ₀ just inside
-ℓ_0/(1+δ). :func:`dqverify.quantizer.check_conditions` verifies (i)–(iii) on construction.
+ℓ_0/(1+δ). :func:`dqverify.abstractions.quantizer.check_conditions` verifies (i)–(iii) on construction.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from dqverify.quantizer import check_conditions
+from dqverify.abstractions.quantizer import check_conditions
 
 __all__ = ["LogQuantizer"]
 __version__ = "0.1.0"

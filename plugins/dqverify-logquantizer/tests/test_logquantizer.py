@@ -48,6 +48,6 @@ def test_spec_verified(tmp_path):
 @settings(max_examples=40, deadline=None)
 def test_conditions_on_many_parameters(qp, growth):
     """Conditions (i)-(iii) hold for any step, number of levels and growth factor."""
-    from dqverify.quantizer import check_conditions
+    from dqverify.abstractions.quantizer import check_conditions
     from dqverify_logquantizer import LogQuantizer
     check_conditions(LogQuantizer(*qp, growth=growth))

@@ -1,0 +1,283 @@
+"""Uniform abstraction in the refinement semantics (SCOTS v0.2, exactly).
+
+For every cell i that is not excluded and every input j, with
+z = η/10¹⁰ and r = r(τ) the growth bound started from r₀ = η/2 + z,
+
+    left  = x(τ, c_i, u_j) − r − z,   right = x(τ, c_i, u_j) + r + z;
+
+if ``left ≤ first − η/2`` or ``right ≥ last + η/2`` in some dimension the
+pair has no transitions (input j is not enabled at i); otherwise its
+successors are the cells with integer coordinates in
+``[trunc((left − first + η/2)/η), trunc((right − first + η/2)/η)]``.
+
+A pair whose post or growth bound is not finite (f is inf/NaN somewhere on the way: a
+division by zero, an overflow, a domain error — the kernels compute these as IEEE values)
+is disabled too: no transition is claimed for it, which is sound (the controller never
+uses it) and counted in ``TransitionBoxes.nonfinite_pairs`` (``lo[p, 0] = -2``).
+
+Successor sets are stored as boxes of cell coordinates: ``lo`` and ``hi``,
+arrays of shape (N·M, n) (int16 where the grid allows), row ``i*M + j``;
+``lo[p, 0] = -1`` marks a disabled pair. In a periodic dimension the box
+wraps: ``0 <= lo < npts``, ``hi = lo + width - 1`` may pass ``npts - 1``
+and coordinates are taken modulo ``npts``; the width never exceeds
+``npts`` (a box covering the circle is ``[0, npts - 1]``). The vehicle's 3.6·10⁷ transitions
+take 53 MB this way instead of hundreds of MB as a list.
+
+Soundness (feedback refinement): the successor box covers the growth-bound
+over-approximation of the reachable set of the whole cell, so every
+concrete transition from a point of cell i under u_j lands in a successor
+cell (up to the integration error of the nominal post, see
+:mod:`dqverify.systems.growth`).
+
+Speed: posts are batch kernels (:mod:`dqverify.systems.kernels`); when f does not
+depend on some state coordinates (the vehicle's position), one post per
+class of cells is computed and translated (:meth:`ControlSystem.
+translation_invariant_dims`), which is exact for the flow and for RK4.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit, prange
+
+from .grid import UniformGrid
+
+__all__ = ["TransitionBoxes", "GrowthSpec", "build_uniform"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class GrowthSpec:
+    """How r(τ) is obtained: ``kind`` in {"map", "ode", "auto"}.
+
+    ``depends_on_state`` (n bools) says which state coordinates the bound
+    reads (expression kinds); "auto" bounds are per input.
+    """
+
+    kind: str
+    depends_on_state: tuple = ()
+
+
+@dataclass
+class TransitionBoxes:
+    """The transition relation of a uniform abstraction as successor boxes."""
+
+    grid: UniformGrid
+    inputs: np.ndarray  # (M, m) input values
+    lo: np.ndarray  # (N*M, n) int16/int32; lo[p,0] < 0: disabled (-2: post not finite)
+    hi: np.ndarray
+    excluded: np.ndarray  # (N,) bool: cells given no transitions
+    n_transitions: int = 0
+    timings: dict = field(default_factory=dict)
+    #: pairs disabled because their post or growth bound is inf/NaN (no transition claimed)
+    nonfinite_pairs: int = 0
+
+    @property
+    def n_cells(self) -> int:
+        return self.grid.size
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.inputs)
+
+    def enabled(self) -> np.ndarray:
+        """(N, M) mask of enabled pairs."""
+        return (self.lo[:, 0] >= 0).reshape(self.n_cells, self.n_inputs)
+
+    def successors(self, i: int, j: int) -> np.ndarray:
+        """Cell ids of the successors of (i, j) (empty when disabled)."""
+        p = i * self.n_inputs + j
+        if self.lo[p, 0] < 0:
+            return np.empty(0, dtype=np.int64)
+        ranges = [np.arange(self.lo[p, k], self.hi[p, k] + 1) % self.grid.npts[k]
+                  for k in range(self.grid.n)]
+        mesh = np.meshgrid(*ranges, indexing="ij")
+        ids = sum(m.ravel().astype(np.int64) * s for m, s in zip(mesh, self.grid.strides))
+        return np.sort(ids)
+
+    def nbytes(self) -> int:
+        return self.lo.nbytes + self.hi.nbytes + self.excluded.nbytes
+
+    def to_networkx(self, limit=None):
+        """The abstraction as a networkx MultiDiGraph (small ones; see dqverify.io.export)."""
+        from ..io.export import ABSTRACTION_EDGE_LIMIT, abstraction_graph
+        return abstraction_graph(self, ABSTRACTION_EDGE_LIMIT if limit is None else limit)
+
+
+@njit(cache=True, parallel=True)
+def _box_kernel(c0, c1, M, strides, npts, per, first, eta, z, upper, add_centre,
+                red_strides, red_base, post_tab, rad_tab, rad_cellwise, excluded, lo, hi):
+    n = len(npts)
+    for i in prange(c0, c1):
+        ridx = 0
+        for k in range(n):
+            ridx += ((i // strides[k]) % npts[k]) * red_strides[k]
+        ridx -= red_base
+        ri = ridx if rad_cellwise else 0
+        for j in range(M):
+            p = i * M + j
+            if excluded[i]:
+                lo[p, 0] = -1
+                continue
+            ok = True
+            nonfinite = False
+            for k in range(n):
+                y = post_tab[ridx, j, k]
+                if add_centre[k]:
+                    y += first[k] + ((i // strides[k]) % npts[k]) * eta[k]
+                rr = rad_tab[ri, j, k]
+                left = y - rr - z[k]
+                right = y + rr + z[k]
+                if not (np.isfinite(left) and np.isfinite(right) and rr >= 0.0):
+                    # a negative radius is no growth bound (a user's map can give one)
+                    ok = False
+                    nonfinite = True
+                    break
+                if per[k]:
+                    fa = np.floor((left - first[k] + eta[k] / 2.0) / eta[k])
+                    fb = np.floor((right - first[k] + eta[k] / 2.0) / eta[k])
+                    if fb - fa + 1.0 >= npts[k] or abs(fa) > 4.0e15 or abs(fb) > 4.0e15:
+                        # the whole circle (also where the coordinate is too large for an
+                        # exact integer: covering every cell is the sound answer)
+                        lo[p, k] = 0
+                        hi[p, k] = npts[k] - 1
+                    else:
+                        a = int(fa)
+                        w = int(fb) - a + 1
+                        a = a % npts[k]
+                        lo[p, k] = a
+                        hi[p, k] = a + w - 1
+                    continue
+                if not (left > first[k] - eta[k] / 2.0 and right < upper[k] + eta[k] / 2.0):
+                    ok = False
+                    break
+                lo[p, k] = int((left - first[k] + eta[k] / 2.0) / eta[k])
+                hi[p, k] = int((right - first[k] + eta[k] / 2.0) / eta[k])
+            if not ok:
+                lo[p, 0] = -2 if nonfinite else -1
+
+
+@njit(cache=True, parallel=True)
+def _count_transitions(lo, hi):
+    total = 0
+    for p in prange(lo.shape[0]):
+        if lo[p, 0] >= 0:
+            v = 1
+            for k in range(lo.shape[1]):
+                v *= hi[p, k] - lo[p, k] + 1
+            total += v
+    return total
+
+
+def _index_dtype(grid):
+    return np.int16 if int(grid.npts.max()) < 32000 else np.int32
+
+
+def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: float,
+                  substeps: int, growth: GrowthSpec, *, excluded=None, auto_table=None,
+                  margin=None, use_invariance=True, chunk_pairs=1 << 20) -> TransitionBoxes:
+    """Compute the successor boxes of every (cell, input) pair.
+
+    Parameters
+    ----------
+    system : ControlSystem
+    kernels : Kernels
+        From :func:`dqverify.systems.kernels.compile_kernels` for ``system``.
+    grid : UniformGrid
+    inputs : ndarray (M, m)
+    tau, substeps : sampling time and RK4 substeps of the post
+    growth : GrowthSpec
+    excluded : ndarray (N,) bool, optional
+        Cells given no transitions (SCOTS's ``avoid``).
+    auto_table : ndarray (M, n), optional
+        r(τ) per input for ``growth.kind == "auto"``.
+    margin : ndarray (n,), optional
+        Measurement margin z (default η/10¹⁰ as SCOTS).
+    use_invariance : bool
+        Use translation invariance of f when present (exact; see module doc).
+    """
+    t0 = time.perf_counter()
+    n, M, N = grid.n, len(inputs), grid.size
+    inputs = np.ascontiguousarray(np.atleast_2d(inputs), dtype=np.float64)
+    z = grid.eta / 1e10 if margin is None else np.asarray(margin, dtype=np.float64)
+    r0 = grid.eta / 2.0 + z
+    excluded = np.zeros(N, dtype=bool) if excluded is None else np.asarray(excluded, bool)
+    dt = _index_dtype(grid)
+    lo = np.empty((N * M, n), dtype=dt)
+    hi = np.empty((N * M, n), dtype=dt)
+    strides = grid.strides
+    upper = grid.last
+
+    gb_state = np.zeros(n, bool) if growth.kind in ("auto", "zero") else np.array(
+        growth.depends_on_state or [True] * n, bool)
+    inv = set(system.translation_invariant_dims()) if use_invariance else set()
+    inv = {k for k in inv if not gb_state[k]}
+
+    def radius_rows(X, U):
+        if growth.kind == "auto":
+            raise AssertionError
+        return kernels.radius(r0, X, U, tau, substeps)
+
+    rad_cellwise = growth.kind not in ("auto", "zero") and bool(gb_state.any())
+    if growth.kind == "zero":  # deterministic: the cell of the post (bisimulation semantics)
+        rad_const = np.zeros((1, M, n))
+    elif growth.kind == "auto":
+        rad_const = np.ascontiguousarray(np.asarray(auto_table, dtype=np.float64)[None])
+    elif not rad_cellwise:
+        X1 = np.repeat(grid.centres([0]), M, axis=0)
+        rad_const = radius_rows(X1, inputs).reshape(1, M, n)
+    else:
+        rad_const = None
+
+    if inv:
+        # one post per class of cells that differ only in invariant coordinates
+        keep = [k for k in range(n) if k not in inv]
+        red_strides = np.zeros(n, dtype=np.int64)
+        s = 1
+        for k in keep:
+            red_strides[k] = s
+            s *= int(grid.npts[k])
+        Nr = s
+        rid = np.arange(Nr)
+        Xr = np.zeros((Nr, n))
+        rest = rid.copy()
+        for k in reversed(keep):
+            c = rest // red_strides[k]
+            rest = rest - c * red_strides[k]
+            Xr[:, k] = grid.first[k] + c * grid.eta[k]
+        XX = np.repeat(Xr, M, axis=0)
+        UU = np.tile(inputs, (Nr, 1))
+        post_tab = kernels.post(XX, UU, tau, substeps).reshape(Nr, M, n)
+        rad_tab = rad_const if rad_const is not None else radius_rows(XX, UU).reshape(Nr, M, n)
+        add_centre = np.array([k in inv for k in range(n)])
+        _box_kernel(0, N, M, strides, grid.npts, grid.periodic_mask, grid.first, grid.eta, z, upper,
+                    add_centre,
+                    red_strides, 0, np.ascontiguousarray(post_tab), np.ascontiguousarray(rad_tab),
+                    rad_cellwise, excluded, lo, hi)
+        log.info("posts: %d classes x %d inputs (invariant dims %s)", Nr, M, sorted(inv))
+    else:
+        cells_per_chunk = max(1, chunk_pairs // M)
+        add_centre = np.zeros(n, dtype=bool)
+        for c0 in range(0, N, cells_per_chunk):
+            c1 = min(N, c0 + cells_per_chunk)
+            post_tab = kernels.post_cells(grid, c0, c1, inputs, tau, substeps)
+            if rad_const is not None:
+                rad_tab = rad_const
+            else:
+                XX = np.repeat(grid.centres(np.arange(c0, c1)), M, axis=0)
+                rad_tab = radius_rows(XX, np.tile(inputs, (c1 - c0, 1))).reshape(c1 - c0, M, n)
+            _box_kernel(c0, c1, M, strides, grid.npts, grid.periodic_mask, grid.first, grid.eta, z,
+                        upper, add_centre,
+                        strides, c0, post_tab, np.ascontiguousarray(rad_tab), rad_cellwise,
+                        excluded, lo, hi)
+            log.debug("abstraction: cells %d..%d of %d", c0, c1, N)
+    T = int(_count_transitions(lo, hi))
+    tb = TransitionBoxes(grid, inputs, lo, hi, excluded, T,
+                         nonfinite_pairs=int(np.count_nonzero(lo[:, 0] == -2)))
+    tb.timings["abstraction_s"] = time.perf_counter() - t0
+    return tb

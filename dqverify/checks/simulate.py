@@ -1,0 +1,330 @@
+"""Closed-loop simulation of the real dynamics under a synthesized controller.
+
+This is the independent check on the concrete system: the state is
+integrated with RK4 at ``simulation.substeps`` steps per sampling period
+(finer than the abstraction's), the controller is queried only at sampling
+instants with the cell of the measured state, and the specification's state
+predicates are checked at ``check_points`` instants inside every period (not
+only at samples). Each sample is also checked against the abstraction: the
+new cell must be one of the abstract successors of (cell, input) — a direct
+test of the growth bound along the run.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..games.formula import holds_at
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Trajectory", "simulate", "write_csv"]
+
+
+@dataclass
+class Trajectory:
+    times: np.ndarray
+    states: np.ndarray  # (K+1, n)
+    inputs: np.ndarray  # (K, m)
+    cells: np.ndarray  # (K+1,)
+    memory: np.ndarray  # (K+1,) controller memory at each sample
+    reached: bool = False
+    ok: bool = True
+    violations: list = field(default_factory=list)
+    abstraction_consistent: bool = True
+    reason: str = ""
+    visits: dict = field(default_factory=dict)
+    visit_order: list = field(default_factory=list)
+    responses: dict = field(default_factory=dict)
+
+    @property
+    def steps(self):
+        return len(self.inputs)
+
+
+def _points_in(sets, X):
+    """Membership of the rows of X in every named set."""
+    return {name: s.contains(X) for name, s in sets.items()}
+
+
+def _in_box(grid, lo, hi, cell):
+    """Is ``cell`` in the (possibly wrapped) successor box [lo, hi]?"""
+    c = grid.coords([cell])[0]
+    d = np.where(grid.periodic_mask, np.mod(c - lo, grid.npts), c - lo)
+    return bool(np.all((d >= 0) & (d <= hi - lo)))
+
+
+class _GridTracker:
+    """Abstract state of a uniform abstraction: the cell of the (wrapped) state."""
+
+    def __init__(self, solution):
+        self.sol = solution
+        self.grid = solution.grid
+
+    def start(self, x):
+        x = self.grid.wrap(x[None])[0]
+        return x, 0, self.sol.controller.cell(x)
+
+    def step(self, x, region, c=None, j=None):
+        x = self.grid.wrap(x[None])[0]
+        return x, 0, self.sol.controller.cell(x)
+
+    def for_sets(self, X):
+        return X
+
+    def is_successor(self, state, j, new):
+        pair = state * len(self.sol.inputs) + j
+        b = self.sol.boxes
+        return new >= 0 and _in_box(self.grid, b.lo[pair], b.hi[pair], new)
+
+
+class _BisimTracker(_GridTracker):
+    """Bisimulation semantics: the abstract state q runs by Δ₂(q, u) = Q(x(τ, q, u)) beside
+    the concrete x; the largest ‖x − q‖ is recorded (Theorem 1 keeps it ≤ ε)."""
+
+    def __init__(self, solution):
+        super().__init__(solution)
+        self.max_distance = 0.0
+
+    def _dist(self, x, cell):
+        q = self.grid.centres([cell])[0]
+        d = self.grid.wrap(x[None])[0] - q
+        if any(self.grid.periodic):
+            per = self.grid.periodic_mask
+            d[per] = (d[per] + self.grid.period[per] / 2) % self.grid.period[per] \
+                - self.grid.period[per] / 2
+        return float(np.linalg.norm(d))
+
+    def start(self, x):
+        x, r, c = super().start(x)
+        if c >= 0:
+            self.max_distance = self._dist(x, c)
+        return x, r, c
+
+    def step(self, x, region, c=None, j=None):
+        x = self.grid.wrap(x[None])[0]
+        succ = self.sol.boxes.successors(c, j)
+        q = int(succ[0]) if len(succ) else -1
+        if q >= 0:
+            self.max_distance = max(self.max_distance, self._dist(x, q))
+        return x, 0, q
+
+    def is_successor(self, state, j, new):
+        return new >= 0
+
+
+class _BisimRegionTracker:
+    """Bisimulation semantics on a dynamic model: q runs by Δ₂ (one successor) beside x."""
+
+    def __init__(self, solution):
+        self.sol = solution
+        self.dm = solution.dm
+        self.max_distance = 0.0
+
+    def _dist(self, x, s):
+        dm = self.dm
+        q = dm.centres[s]
+        return float(np.linalg.norm(dm.align(x, int(dm.state_region[s])) - q))
+
+    def start(self, x):
+        s = self.dm.locate(x, 0)
+        if s >= 0:
+            self.max_distance = self._dist(x, s)
+        return x, 0, s
+
+    def step(self, x, region, c=None, j=None):
+        succ = self.dm.model.successors(c, j)
+        s = int(succ[0]) if len(succ) else -1
+        if s >= 0:
+            self.max_distance = max(self.max_distance, self._dist(x, s))
+            region = int(self.dm.state_region[s])
+        return x, region, s
+
+    def for_sets(self, X):
+        return _RegionTracker.for_sets(self, X)
+
+    def is_successor(self, state, j, new):
+        return new >= 0
+
+
+class _RegionTracker:
+    """Abstract state of a dynamic abstraction: region by the choosing rule, then its cell."""
+
+    def __init__(self, solution):
+        self.sol = solution
+        self.dm = solution.dm
+
+    def start(self, x):
+        return x, 0, self.dm.locate(x, 0)
+
+    def step(self, x, region, c=None, j=None):
+        region = self.dm.track(x, region)
+        return x, region, self.dm.locate(x, region)
+
+    def for_sets(self, X):
+        dm, p = self.dm, self.sol.problem
+        if dm.heading_dim is None:
+            return X
+        X = X.copy()  # the sets live in the state space's own range of the heading
+        h = dm.heading_dim
+        X[:, h] = p.state_lower[h] + np.mod(X[:, h] - p.state_lower[h], dm.period)
+        return X
+
+    def is_successor(self, state, j, new):
+        return new >= 0 and new in self.dm.model.successors(state, j)
+
+
+def simulate(solution, x0=None, max_steps=None) -> Trajectory:
+    """Simulate the closed loop from ``x0`` (default: the spec's initial state).
+
+    Reach kinds stop when the goal set is entered (``G p & F q`` goes on
+    with the safety memory up to ``max_steps``); safety, patrolling and
+    persistence run ``max_steps`` periods. For patrolling, entries into each
+    target set are counted (``visits``) and listed in order (``visit_order``).
+    With a dynamic abstraction the region is tracked by the choosing rule
+    (stay while the state is in the region's ω-contraction, else move on) and
+    recorded in ``traj.region``.
+    """
+    p = solution.problem
+    ctrl = solution.controller
+    task = p.task
+    bisim = getattr(solution, "semantics", "refinement") == "bisimulation"
+    if getattr(solution, "dm", None) is not None:
+        tr = _BisimRegionTracker(solution) if bisim else _RegionTracker(solution)
+    elif bisim:
+        tr = _BisimTracker(solution)
+    else:
+        tr = _GridTracker(solution)
+    x, region, c = tr.start(np.asarray(p.initial if x0 is None else x0, dtype=float).copy())
+    max_steps = p.max_steps if max_steps is None else max_steps
+    checks = p.sim_check_points
+    sub = max(1, p.sim_substeps // checks)
+    h_tau = p.tau / checks
+    stay = task.stay
+    tnames = [str(t) for t in task.targets]
+
+    def sat(pred, X):
+        X = np.atleast_2d(X)  # (a constant predicate gives one bool: broadcast it to the rows)
+        v = holds_at(pred, _points_in(p.sets, tr.for_sets(X)))
+        return np.broadcast_to(np.asarray(v, bool), (len(X),))
+
+    def goal_here(pt):
+        return task.goal is not None and bool(sat(task.goal, pt)[0])
+
+    m = ctrl.initial_memory(c)
+    states, inputs, cells, mems, times, regions = [x.copy()], [], [c], [m], [0.0], [region]
+    violations, visit_order = [], []
+    visits = {t: 0 for t in tnames}
+    inside = [bool(sat(t, x)[0]) for t in task.targets]
+    for t, here in zip(tnames, inside):
+        if here:
+            visits[t] += 1
+            visit_order.append(t)
+    consistent, reached, reason = True, False, ""
+    last_log = time.perf_counter()
+    if stay is not None and not sat(stay, x)[0] and not goal_here(x):
+        violations.append((0.0, x.tolist()))
+    for k in range(max_steps):
+        if task.goal is not None and goal_here(x):
+            reached = True
+            if task.kind in ("reach", "until"):
+                break
+        if c < 0 or m < 0 or not ctrl.winning[m, c]:
+            reason = "the state left the winning domain"
+            break
+        j, m_next = ctrl.lookup(c, m)
+        if j < 0:
+            reason = "no input at the current cell"
+            break
+        u = solution.inputs[j]
+        P = solution.kernels.trace(x, u, p.tau, sub, checks)
+        if not np.isfinite(P).all():
+            reason = (f"the simulated state became non-finite (inf/NaN) in period {k + 1} "
+                      f"(t = {times[-1]:g}..{times[-1] + p.tau:g}) under input {u.tolist()}")
+            break
+        if k and k % 1000 == 0 and time.perf_counter() - last_log > 2.0:
+            last_log = time.perf_counter()
+            log.info("simulation: %d of at most %d periods", k, max_steps)
+        if stay is not None:
+            for q in np.flatnonzero(~sat(stay, P)):
+                violations.append((times[-1] + (q + 1) * h_tau, P[q].tolist()))
+        x, region, c_new = tr.step(P[-1].copy(), region, c, j)
+        if not tr.is_successor(c, j, c_new):
+            consistent = False
+        for i, tp in enumerate(task.targets):
+            now = bool(sat(tp, x)[0])
+            if now and not inside[i]:
+                visits[tnames[i]] += 1
+                visit_order.append(tnames[i])
+            inside[i] = now
+        inputs.append(u.copy())
+        states.append(x.copy())
+        times.append((k + 1) * p.tau)
+        cells.append(c_new)
+        regions.append(region)
+        c, m = c_new, m_next
+        mems.append(m)
+    else:
+        if task.goal is not None and goal_here(x):
+            reached = True
+    if task.goal is not None and not reached and not reason:
+        reason = f"goal not reached within {max_steps} steps"
+        m0 = ctrl.initial_memory(cells[0]) if cells[0] >= 0 else -1
+        bound = int(ctrl.value[m0, cells[0]]) if ctrl.value is not None and m0 >= 0 else -1
+        if bound > max_steps:  # the run was cut short, not refuted
+            reason += (f" (the controller guarantees it within {bound} steps from the initial "
+                       "cell: raise max_steps or --max-steps)")
+    if not consistent and not reason:
+        reason = "a sample left the abstract successors of (cell, input)"
+    ok = not violations and not reason
+    S = np.array(states)
+    resp = {}
+    for a, b in task.responses:  # G (a -> F b) at the samples of the real run
+        A, B = sat(a, S), sat(b, S)
+        waits, start = [], None
+        for k in range(len(S)):
+            if A[k] and start is None:
+                start = k
+            if B[k] and start is not None:
+                waits.append(k - start)
+                start = None
+        resp[f"{a} -> F {b}"] = {"requests_served": len(waits),
+                                 "max_wait_steps": max(waits) if waits else 0,
+                                 "pending_at_end": start is not None}
+    traj = Trajectory(np.array(times), S, np.array(inputs).reshape(-1, p.system.m),
+                      np.array(cells), np.array(mems), reached, ok, violations, consistent,
+                      reason, visits, visit_order, resp)
+    traj.region = np.array(regions)
+    if isinstance(tr, (_BisimTracker, _BisimRegionTracker)):
+        traj.relation_max_distance = tr.max_distance
+        eps = solution.problem.conditions["epsilon"]
+        if tr.max_distance > eps and not traj.reason:
+            traj.reason = f"the real state left the ε-relation ({tr.max_distance:.4g} > {eps})"
+            traj.ok = False
+    return traj
+
+
+def write_csv(path, traj: Trajectory, state_names, input_names, extra=None):
+    """``t``, states, inputs (blank on the last row), one row per sampling instant; the
+    rows are built in memory and written to ``path`` atomically."""
+    import io
+    from ..io.files import write_atomic
+    fh = io.StringIO(newline="")
+    w = csv.writer(fh)
+    cols = ["t", *state_names, *input_names] + (list(extra) if extra else [])
+    w.writerow(cols)
+    for k, t in enumerate(traj.times):
+        row = [repr(float(t))] + [repr(float(v)) for v in traj.states[k]]
+        if k < len(traj.inputs):
+            row += [repr(float(v)) for v in traj.inputs[k]]
+        else:
+            row += [""] * len(input_names)
+        if extra:
+            row += [extra[c][k] for c in extra]
+        w.writerow(row)
+    write_atomic(path, fh.getvalue())

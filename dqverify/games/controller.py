@@ -1,0 +1,246 @@
+"""Finite-memory controllers on a uniform abstraction, and their file format.
+
+A :class:`Controller` has K memory values (K = 1: memoryless). At a
+sampling instant with memory m and the cell i of the measured state it
+applies input ``choice[m, i]`` and moves to memory ``next_memory[m, i]``:
+
+* safety, reach, until, persistence: K = 1;
+* ``G p & F q``: memory 0 "goal not yet visited", 1 "visited" (then safety);
+* patrolling ``G p & G F q_1 & ... & G F q_k``: memory m = the target to
+  visit next; on a cell of target m (value 0) it leaves with an input whose
+  successors stay in the recurrence set and switches to m + 1 mod k.
+
+``value[m, i]`` is the ranking used by the independent check
+(:mod:`dqverify.checks.certify`): within a ranked memory it decreases strictly at
+every step until a value-0 cell, which lies in the memory's goal. The file
+written by :meth:`Controller.save` is described in
+``docs/controller-format.md``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..abstractions.grid import UniformGrid
+from ..errors import DQVerifyError
+
+
+class OutOfDomain(DQVerifyError, ValueError):
+    """A state outside the controller's grid or winning domain (no input is guaranteed)."""
+
+__all__ = ["Controller", "FORMAT_VERSION", "OutOfDomain"]
+
+FORMAT_VERSION = 2
+
+
+@dataclass
+class Controller:
+    """A finite-memory controller.
+
+    Attributes
+    ----------
+    grid : UniformGrid
+    inputs : ndarray (M, m)
+    kind : str
+        The task kind (see :class:`dqverify.games.formula.Task`).
+    winning : ndarray (K, N) bool
+        ``winning[m, i]``: from cell i with memory m the specification is enforced.
+    choice : ndarray (K, N) int32
+        Input index to apply (-1: none; only at reached goals of reach kinds).
+    next_memory : ndarray (K, N) int16
+    value : ndarray (K, N) int32 or None
+        Ranking (-1 where unranked); ``ranked[m]`` says which memories use it.
+    ranked : ndarray (K,) bool
+    goal : ndarray (K, N) bool or None
+        Per memory, the cells a value 0 must lie in (goals / targets).
+    memory_names : tuple of str
+    permissive : ndarray (N, M) bool or None
+        All inputs that keep the guarantee from memory 0 (reach and safety
+        kinds), for users who want a permissive controller (:meth:`allowed`).
+    rank : ndarray (N,) int32 or None
+        Persistence only: the outer iteration a cell was won in.
+    initial : ndarray (K,) bool or None
+        Memories a run may start in (default: all; ``G p & F q``: only 0).
+    mode_of : ndarray (K,) int or None
+        The ranking mode of each memory (default: each memory its own). The
+        value decreases along a mode; patrolling cycles through the modes.
+        With response conjuncts a memory is (mode, monitor state).
+    """
+
+    grid: UniformGrid
+    inputs: np.ndarray
+    kind: str
+    winning: np.ndarray
+    choice: np.ndarray
+    next_memory: np.ndarray
+    value: np.ndarray | None = None
+    ranked: np.ndarray | None = None
+    goal: np.ndarray | None = None
+    memory_names: tuple = ("",)
+    permissive: np.ndarray | None = None
+    rank: np.ndarray | None = None
+    initial: np.ndarray | None = None
+    mode_of: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.initial is None:
+            self.initial = np.ones(self.winning.shape[0], dtype=bool)
+        if self.mode_of is None:
+            self.mode_of = np.arange(self.winning.shape[0])
+        self.reset()
+
+    @property
+    def n_memory(self) -> int:
+        return int(self.winning.shape[0])
+
+    @property
+    def domain(self) -> np.ndarray:
+        """Cells winning with some initial memory."""
+        return self.winning[self.initial].any(axis=0)
+
+    @property
+    def domain_size(self) -> int:
+        return int(self.domain.sum())
+
+    def cell(self, x) -> int:
+        return int(self.grid.locate(np.asarray(x, float)[None])[0])
+
+    def initial_memory(self, cell: int) -> int:
+        """The first memory value winning at ``cell`` (-1 if none)."""
+        if cell < 0:
+            return -1
+        w = np.flatnonzero(self.winning[:, cell] & self.initial)
+        return int(w[0]) if len(w) else -1
+
+    def lookup(self, cell: int, memory: int):
+        """(input index, next memory) of the tables; input -1 when there is none."""
+        if cell < 0 or memory < 0:
+            return -1, memory
+        return int(self.choice[memory, cell]), int(self.next_memory[memory, cell])
+
+    # -------------------------------------------------------------- runtime
+    def reset(self) -> None:
+        """Forget the memory: the next :meth:`step` starts a run (its memory is the first
+        initial memory that wins at that state's cell)."""
+        self._memory = None
+        self.done = False
+
+    @property
+    def memory(self):
+        """The current memory value (None before the first step of a run)."""
+        return getattr(self, "_memory", None)
+
+    def _cell_of(self, x) -> int:
+        if self.grid is None:
+            raise OutOfDomain("this controller acts on the states of a dynamic model: its "
+                              "cells are the regions' lattices, which the controller file does "
+                              "not hold (run it with the solution: Solution.simulate)")
+        x = np.asarray(x, dtype=np.float64).reshape(-1)
+        if x.shape != (self.grid.n,) or not np.all(np.isfinite(x)):
+            raise OutOfDomain(f"expected a finite state of dimension {self.grid.n}, got "
+                              f"{x.tolist()}")
+        c = self.cell(x)
+        if c < 0:
+            raise OutOfDomain(f"state {x.tolist()} is outside the controller's grid")
+        return c
+
+    def step(self, x):
+        """The input (array of m values) to apply at the measured state ``x``, advancing the
+        memory; None when a reach goal is reached (nothing more is needed).
+
+        Raises :class:`OutOfDomain` when ``x`` is outside the grid or the winning domain (no
+        input is guaranteed to work there).
+        """
+        c = self._cell_of(x)
+        m = self.memory
+        if m is None:
+            m = self.initial_memory(c)
+            if m < 0:
+                raise OutOfDomain(f"state {np.asarray(x).tolist()} (cell {c}) is not in the "
+                                  "winning domain: no input enforces the specification from it")
+        elif not self.winning[m, c]:
+            raise OutOfDomain(f"state {np.asarray(x).tolist()} (cell {c}) left the winning "
+                              f"domain of memory {m} ({self.memory_names[m]!r})")
+        j, nm = self.lookup(c, m)
+        self._memory = nm
+        if j < 0:
+            self.done = True
+            return None
+        return np.array(self.inputs[j], dtype=np.float64)
+
+    def allowed(self, x) -> np.ndarray:
+        """Every input (rows, M'×m) that keeps the guarantee at ``x`` from the current memory:
+        the permissive table where the controller has one (safety and reach kinds, memory 0),
+        else the one input :meth:`step` would apply. Does not advance the memory."""
+        c = self._cell_of(x)
+        m = self.memory if self.memory is not None else self.initial_memory(c)
+        if m < 0 or not self.winning[m, c]:
+            raise OutOfDomain(f"state {np.asarray(x).tolist()} (cell {c}) is not in the "
+                              "winning domain")
+        if self.permissive is not None and m == 0:
+            return np.array(self.inputs[np.flatnonzero(self.permissive[c])], dtype=np.float64)
+        j = int(self.choice[m, c])
+        return np.array(self.inputs[[j]] if j >= 0 else self.inputs[:0], dtype=np.float64)
+
+    def to_c(self, folder, name="dqv") -> list:
+        """Write the controller as self-contained C99 (``name``.h, ``name``.c): see
+        :func:`dqverify.io.ccode.write_c`."""
+        from ..io.ccode import write_c
+        return write_c(self, folder, name)
+
+    # ------------------------------------------------------------------ I/O
+    def save(self, path) -> None:
+        meta = {"format": "dqverify-controller", "version": FORMAT_VERSION, "kind": self.kind,
+                "grid": None if self.grid is None else self.grid.to_dict(),
+                "n_inputs": int(len(self.inputs)),
+                "memory": list(self.memory_names)}
+        arrays = {
+            "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
+            "inputs": self.inputs,
+            "winning": np.packbits(self.winning, axis=1),
+            "choice": self.choice.astype(np.int32),
+            "next_memory": self.next_memory.astype(np.int16),
+            "initial": self.initial.astype(bool),
+            "mode_of": np.asarray(self.mode_of, np.int32),
+        }
+        if self.value is not None:
+            arrays["value"] = self.value.astype(np.int32)
+            arrays["ranked"] = self.ranked.astype(bool)
+        if self.goal is not None:
+            arrays["goal"] = np.packbits(self.goal, axis=1)
+        if self.permissive is not None:
+            arrays["allowed"] = np.packbits(self.permissive, axis=1)
+        if self.rank is not None:
+            arrays["rank"] = self.rank.astype(np.int32)
+        from ..io.files import save_npz
+        save_npz(path, arrays)  # atomic, and the same bytes for the same controller
+
+    @classmethod
+    def load(cls, path) -> "Controller":
+        with np.load(path) as z:
+            meta = json.loads(bytes(z["meta"]).decode())
+            if meta.get("format") != "dqverify-controller" or meta.get("version") != FORMAT_VERSION:
+                raise DQVerifyError(f"{path}: not a dqverify controller file of version "
+                                    f"{FORMAT_VERSION}")
+            g = meta["grid"]
+            grid = None if g is None else UniformGrid(
+                np.array(g["first"]), np.array(g["eta"]), np.array(g["npts"]),
+                tuple(g.get("periodic", ())))
+            M = meta["n_inputs"]
+            N = z["choice"].shape[1]
+
+            def bits(name, count):
+                return np.unpackbits(z[name], axis=1, count=count).astype(bool)
+            return cls(
+                grid, z["inputs"], meta["kind"], bits("winning", N), z["choice"],
+                z["next_memory"],
+                z["value"] if "value" in z else None,
+                z["ranked"] if "ranked" in z else None,
+                bits("goal", N) if "goal" in z else None,
+                tuple(meta.get("memory", ())),
+                bits("allowed", M) if "allowed" in z else None,
+                z["rank"] if "rank" in z else None,
+                z["initial"], z["mode_of"])

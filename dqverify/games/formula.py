@@ -1,0 +1,504 @@
+"""LTL-like formulas over the named sets of a spec file.
+
+Syntax (lowest precedence first; binary temporal operators and ``->`` are
+right associative)::
+
+    formula := iff
+    iff     := implies ("<->" implies)*
+    implies := or ["->" implies]
+    or      := and (("|" | "||") and)*
+    and     := until (("&" | "&&") until)*
+    until   := unary [("U" | "R") until]
+    unary   := ("!" | "X" | "F" | "G") unary | atom
+    atom    := "true" | "false" | NAME | "(" formula ")"
+
+Atoms are the names of the spec's ``[sets]``. Formulas are untrusted input: at most
+:data:`MAX_TOKENS` tokens, :data:`MAX_NESTING` levels of nesting and an AST at most
+:data:`MAX_DEPTH` deep (so that no recursive pass over it can hit Python's recursion
+limit); past these the parser raises :class:`~dqverify.errors.FormulaError`. :func:`parse_formula` returns
+an immutable AST; ``str(ast)`` prints it back in a form that parses to the
+same AST.
+
+:func:`classify` recognises the fragments the synthesizer solves (see
+:data:`SUPPORTED`) and :func:`label` turns a state predicate into a sound
+cell mask (positive atoms: cells inside the set; negated atoms: cells not
+touching it).
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import FormulaError, UnsupportedFormula
+
+__all__ = ["Atom", "Const", "Not", "And", "Or", "Implies", "Iff", "Next", "Eventually",
+           "Always", "Until", "Release", "parse_formula", "classify", "label", "Task",
+           "SUPPORTED", "is_state_predicate", "atoms", "MAX_TOKENS", "MAX_NESTING",
+           "MAX_DEPTH"]
+
+#: most tokens in one formula
+MAX_TOKENS = 10_000
+#: deepest nesting of parentheses, prefix operators and right-associative chains
+MAX_NESTING = 100
+#: deepest AST (left-associative chains such as ``a & b & c`` count one level per operator)
+MAX_DEPTH = 200
+
+
+# ---------------------------------------------------------------------- AST
+@dataclass(frozen=True)
+class Const:
+    value: bool
+
+    def __str__(self):
+        return "true" if self.value else "false"
+
+
+@dataclass(frozen=True)
+class Atom:
+    name: str
+
+    def __str__(self):
+        return self.name
+
+
+@dataclass(frozen=True)
+class _Unary:
+    arg: object
+    SYMBOL = "?"
+
+    def __str__(self):
+        return f"{self.SYMBOL}{_wrap(self.arg, 6)}" if self.SYMBOL == "!" else \
+            f"{self.SYMBOL} {_wrap(self.arg, 6)}"
+
+
+@dataclass(frozen=True)
+class Not(_Unary):
+    SYMBOL = "!"
+
+
+@dataclass(frozen=True)
+class Next(_Unary):
+    SYMBOL = "X"
+
+
+@dataclass(frozen=True)
+class Eventually(_Unary):
+    SYMBOL = "F"
+
+
+@dataclass(frozen=True)
+class Always(_Unary):
+    SYMBOL = "G"
+
+
+@dataclass(frozen=True)
+class _Binary:
+    left: object
+    right: object
+    SYMBOL = "?"
+    LEVEL = 0
+    RIGHT_ASSOC = False
+
+    def __str__(self):
+        lv = self.LEVEL
+        if self.RIGHT_ASSOC:
+            l, r = _wrap(self.left, lv + 1), _wrap(self.right, lv)
+        else:
+            l, r = _wrap(self.left, lv), _wrap(self.right, lv + 1)
+        return f"{l} {self.SYMBOL} {r}"
+
+
+@dataclass(frozen=True)
+class Iff(_Binary):
+    SYMBOL, LEVEL = "<->", 1
+
+
+@dataclass(frozen=True)
+class Implies(_Binary):
+    SYMBOL, LEVEL, RIGHT_ASSOC = "->", 2, True
+
+
+@dataclass(frozen=True)
+class Or(_Binary):
+    SYMBOL, LEVEL = "|", 3
+
+
+@dataclass(frozen=True)
+class And(_Binary):
+    SYMBOL, LEVEL = "&", 4
+
+
+@dataclass(frozen=True)
+class Until(_Binary):
+    SYMBOL, LEVEL, RIGHT_ASSOC = "U", 5, True
+
+
+@dataclass(frozen=True)
+class Release(_Binary):
+    SYMBOL, LEVEL, RIGHT_ASSOC = "R", 5, True
+
+
+def _level(node):
+    if isinstance(node, _Binary):
+        return node.LEVEL
+    return 7  # unary and atoms bind tightest
+
+
+def _wrap(node, min_level):
+    s = str(node)
+    return f"({s})" if _level(node) < min_level else s
+
+
+# ------------------------------------------------------------------- parser
+_TOK = re.compile(r"[ \t\r\n]*(?:(?P<op><->|->|&&|\|\||[!&|()])|(?P<name>[A-Za-z_][A-Za-z_0-9]*))")
+_TEMPORAL = {"X", "F", "G", "U", "R"}
+
+
+class _P:
+    def __init__(self, text, names):
+        self.text = text
+        self.names = names
+        self.toks = []
+        pos = 0
+        while pos < len(text):
+            if text[pos] in " \t\r\n":
+                pos += 1
+                continue
+            m = _TOK.match(text, pos)
+            if not m or m.end() == pos:
+                ch = text[pos]
+                what = (f"non-ASCII character U+{ord(ch):04X} (only ASCII is accepted)"
+                        if not ch.isascii() else f"unexpected character {ch!r}")
+                raise FormulaError(what, text=text, column=pos + 1)
+            kind = m.lastgroup
+            val = m.group(kind)
+            if val == "&&":
+                val = "&"
+            if val == "||":
+                val = "|"
+            if len(self.toks) >= MAX_TOKENS:
+                raise FormulaError(f"formula too long: more than {MAX_TOKENS} tokens")
+            self.toks.append((kind, val, m.start(kind) + 1))
+            pos = m.end()
+        self.toks.append(("end", "", len(text) + 1))
+        self.i = 0
+        self.nesting = 0
+        self.depths = {}  # id(node) -> depth of the subtree
+        self.keep = []  # the nodes made, so that their ids stay unique while parsing
+
+    def enter(self):
+        self.nesting += 1
+        if self.nesting > MAX_NESTING:
+            self.err(f"formula nested too deeply (more than {MAX_NESTING} levels)")
+
+    def leave(self, node):
+        self.nesting -= 1
+        return node
+
+    def mk(self, cls, *args):
+        """A node, refused when the AST would be deeper than MAX_DEPTH."""
+        node = cls(*args)
+        d = 1 + max((self.depths.get(id(a), 1) for a in args), default=0)
+        if d > MAX_DEPTH:
+            self.err(f"formula nested too deeply (an operator chain deeper than {MAX_DEPTH})")
+        self.depths[id(node)] = d
+        self.keep.append(node)
+        return node
+
+    def peek(self):
+        return self.toks[self.i]
+
+    def take(self):
+        t = self.toks[self.i]
+        self.i += 1
+        return t
+
+    def err(self, msg, tok=None):
+        tok = tok or self.peek()
+        raise FormulaError(msg, text=self.text, column=tok[2])
+
+    def is_op(self, *vals):
+        k, v, _ = self.peek()
+        return (k == "op" and v in vals) or (k == "name" and v in vals and v in _TEMPORAL)
+
+    def parse(self):
+        if self.peek()[0] == "end":
+            self.err("empty formula")
+        f = self.iff()
+        if self.peek()[0] != "end":
+            self.err(f"expected an operator or the end of the formula, found {self.peek()[1]!r}")
+        return f
+
+    def iff(self):
+        a = self.implies()
+        while self.is_op("<->"):
+            self.take()
+            a = self.mk(Iff, a, self.implies())
+        return a
+
+    def implies(self):
+        a = self.disj()
+        if self.is_op("->"):
+            self.take()
+            self.enter()
+            return self.leave(self.mk(Implies, a, self.implies()))
+        return a
+
+    def disj(self):
+        a = self.conj()
+        while self.is_op("|"):
+            self.take()
+            a = self.mk(Or, a, self.conj())
+        return a
+
+    def conj(self):
+        a = self.until()
+        while self.is_op("&"):
+            self.take()
+            a = self.mk(And, a, self.until())
+        return a
+
+    def until(self):
+        a = self.unary()
+        if self.is_op("U", "R"):
+            op = self.take()[1]
+            self.enter()
+            b = self.until()
+            return self.leave(self.mk(Until if op == "U" else Release, a, b))
+        return a
+
+    def unary(self):
+        k, v, col = self.peek()
+        if (k == "op" and v == "!") or (k == "name" and v in ("X", "F", "G")):
+            self.take()
+            self.enter()
+            arg = self.unary()
+            return self.leave(self.mk({"!": Not, "X": Next, "F": Eventually, "G": Always}[v],
+                                      arg))
+        return self.atom()
+
+    def atom(self):
+        tok = self.take()
+        k, v, col = tok
+        if k == "op" and v == "(":
+            self.enter()
+            f = self.iff()
+            self.nesting -= 1
+            if not self.is_op(")"):
+                self.err(f"expected ')', found {self.peek()[1] or 'end of formula'!r}")
+            self.take()
+            return f
+        if k == "name":
+            if v in ("U", "R"):
+                self.err(f"binary operator {v!r} needs a left operand", tok)
+            if v == "true":
+                return Const(True)
+            if v == "false":
+                return Const(False)
+            if self.names is not None and v not in self.names:
+                hint = difflib.get_close_matches(v, list(self.names), n=1)
+                extra = f"; did you mean {hint[0]!r}?" if hint else ""
+                self.err(f"unknown set {v!r}{extra} (defined sets: "
+                         f"{', '.join(sorted(self.names)) or 'none'})", tok)
+            return Atom(v)
+        if k == "end":
+            self.err("unexpected end of formula; expected a set name, 'true', 'false', '(' or "
+                     "a unary operator (!, X, F, G)", tok)
+        self.err(f"unexpected {v!r}; expected a set name, 'true', 'false', '(' or a unary "
+                 "operator (!, X, F, G)", tok)
+
+
+def parse_formula(text: str, names=None):
+    """Parse ``text``; ``names`` (iterable) restricts the atoms allowed."""
+    if not isinstance(text, str):
+        raise FormulaError(f"a formula must be a string, got {type(text).__name__}")
+    return _P(text, None if names is None else set(names)).parse()
+
+
+# ---------------------------------------------------------------- fragments
+def is_state_predicate(f) -> bool:
+    """True when ``f`` has no temporal operator."""
+    if isinstance(f, (Atom, Const)):
+        return True
+    if isinstance(f, Not):
+        return is_state_predicate(f.arg)
+    if isinstance(f, (And, Or, Implies, Iff)):
+        return is_state_predicate(f.left) and is_state_predicate(f.right)
+    return False
+
+
+def atoms(f) -> set:
+    if isinstance(f, Atom):
+        return {f.name}
+    if isinstance(f, Const):
+        return set()
+    if isinstance(f, _Unary):
+        return atoms(f.arg)
+    return atoms(f.left) | atoms(f.right)
+
+
+def _conjuncts(f):
+    if isinstance(f, And):
+        return _conjuncts(f.left) + _conjuncts(f.right)
+    return [f]
+
+
+SUPPORTED = (
+    "G p (safety)",
+    "F q (reachability)",
+    "p U q (reach while staying in p)",
+    "G p & F q (reach, then stay safe forever)",
+    "F G p (reach and stay, persistence)",
+    "G F q (Büchi, recurrence)",
+    "G p & G F q1 & ... & G F qk (patrolling: generalized Büchi with safety)",
+    "G p & F G r (persistence with safety)",
+    "G (a -> F b) (response), alone or with G p and G F q conjuncts",
+)
+
+
+@dataclass(frozen=True)
+class Task:
+    """A recognised fragment.
+
+    ``kind`` is one of "safety", "reach", "until", "reach_safe", "recurrence",
+    "persistence"; ``stay`` the predicate kept at every step (or None),
+    ``goal`` the predicate to reach (reach kinds), ``targets`` the predicates
+    visited infinitely often (recurrence), ``persist`` the predicate that
+    must eventually hold forever (persistence), ``responses`` pairs (a, b)
+    of G (a -> F b) conjuncts (solved as recurrence on a product with a
+    monitor).
+    """
+
+    kind: str
+    stay: object = None
+    goal: object = None
+    targets: tuple = ()
+    persist: object = None
+    responses: tuple = ()
+
+
+def _unsupported(f, why=""):
+    return UnsupportedFormula(
+        f"formula {str(f)!r} is not supported yet{': ' + why if why else ''}. Supported forms, "
+        f"with p, q, r boolean combinations of set names: {'; '.join(SUPPORTED)}")
+
+
+def _is_gf(c):
+    return isinstance(c, Always) and isinstance(c.arg, Eventually) and is_state_predicate(c.arg.arg)
+
+
+def _is_response(c):
+    return (isinstance(c, Always) and isinstance(c.arg, Implies)
+            and is_state_predicate(c.arg.left) and isinstance(c.arg.right, Eventually)
+            and is_state_predicate(c.arg.right.arg))
+
+
+def _is_fg(c):
+    return isinstance(c, Eventually) and isinstance(c.arg, Always) and is_state_predicate(c.arg.arg)
+
+
+def classify(f) -> Task:
+    """Recognise the fragment of ``f`` or raise :class:`UnsupportedFormula`.
+
+    Conjunctions are flattened and reordered, ``G (p & q)`` and ``G p & G q``
+    are the same safety part, and ``!p U q`` is recognised as a whole.
+    """
+    if isinstance(f, Until) and is_state_predicate(f.left) and is_state_predicate(f.right):
+        return Task("until", f.left, f.right)
+    stays, goals, recur, persist, resp = [], [], [], [], []
+    for c in _conjuncts(f):
+        if _is_response(c):
+            resp.append((c.arg.left, c.arg.right.arg))
+        elif _is_gf(c):
+            recur.append(c.arg.arg)
+        elif _is_fg(c):
+            persist.append(c.arg.arg)
+        elif isinstance(c, Always) and is_state_predicate(c.arg):
+            stays.append(c.arg)
+        elif isinstance(c, Eventually) and is_state_predicate(c.arg):
+            goals.append(c.arg)
+        else:
+            raise _unsupported(f, f"the conjunct {str(c)!r} is outside these forms")
+    stay = None
+    for s in stays:
+        stay = s if stay is None else And(stay, s)
+    kinds = sum(bool(x) for x in (goals, recur or resp, persist))
+    if kinds > 1:
+        raise _unsupported(f, "F, G F (or response) and F G goals cannot be mixed yet")
+    if len(resp) > 4:
+        raise _unsupported(f, "at most 4 response conjuncts (the monitor has 2^k states)")
+    if len(goals) > 1:
+        raise _unsupported(f, "more than one F goal (ordered goals are a later fragment)")
+    if len(persist) > 1:
+        p = persist[0]
+        for q in persist[1:]:
+            p = And(p, q)  # F G a & F G b == F G (a & b)
+        persist = [p]
+    if goals:
+        return Task("reach_safe", stay, goals[0]) if stay is not None else Task("reach", None, goals[0])
+    if recur or resp:
+        return Task("recurrence", stay, None, tuple(recur), None, tuple(resp))
+    if persist:
+        return Task("persistence", stay, None, (), persist[0])
+    if stay is not None:
+        return Task("safety", stay, None)
+    raise _unsupported(f)
+
+
+# ---------------------------------------------------------------- labelling
+def label(pred, inner: dict, outer: dict, n_cells: int, positive=True) -> np.ndarray:
+    """Cells at every point of which ``pred`` holds (sound labelling).
+
+    ``inner[name]``/``outer[name]`` are the cell masks of the named sets (see
+    :mod:`dqverify.abstractions.sets`). Negations are pushed to the atoms; a positive atom
+    uses ``inner``, a negated one ``~outer``.
+    """
+    if isinstance(pred, Const):
+        v = pred.value if positive else not pred.value
+        return np.full(n_cells, v, dtype=bool)
+    if isinstance(pred, Atom):
+        return inner[pred.name].copy() if positive else ~outer[pred.name]
+    if isinstance(pred, Not):
+        return label(pred.arg, inner, outer, n_cells, not positive)
+    if isinstance(pred, And):
+        a = label(pred.left, inner, outer, n_cells, positive)
+        b = label(pred.right, inner, outer, n_cells, positive)
+        return (a & b) if positive else (a | b)
+    if isinstance(pred, Or):
+        a = label(pred.left, inner, outer, n_cells, positive)
+        b = label(pred.right, inner, outer, n_cells, positive)
+        return (a | b) if positive else (a & b)
+    if isinstance(pred, Implies):
+        return label(Or(Not(pred.left), pred.right), inner, outer, n_cells, positive)
+    if isinstance(pred, Iff):
+        e = Or(And(pred.left, pred.right), And(Not(pred.left), Not(pred.right)))
+        return label(e, inner, outer, n_cells, positive)
+    raise UnsupportedFormula(f"{pred} is not a state predicate")
+
+
+def holds_at(pred, point_in: dict):
+    """Evaluate a state predicate at concrete points.
+
+    ``point_in[name]`` is a bool (one point) or a bool array (many points);
+    the result has the same shape.
+    """
+    if isinstance(pred, Const):
+        return pred.value
+    if isinstance(pred, Atom):
+        return point_in[pred.name]
+    if isinstance(pred, Not):
+        return np.logical_not(holds_at(pred.arg, point_in))
+    if isinstance(pred, And):
+        return np.logical_and(holds_at(pred.left, point_in), holds_at(pred.right, point_in))
+    if isinstance(pred, Or):
+        return np.logical_or(holds_at(pred.left, point_in), holds_at(pred.right, point_in))
+    if isinstance(pred, Implies):
+        return np.logical_or(np.logical_not(holds_at(pred.left, point_in)),
+                             holds_at(pred.right, point_in))
+    if isinstance(pred, Iff):
+        return np.equal(holds_at(pred.left, point_in), holds_at(pred.right, point_in))
+    raise UnsupportedFormula(f"{pred} is not a state predicate")

@@ -1,0 +1,95 @@
+"""Exports of abstractions and closed loops to GraphML and DOT (via networkx).
+
+``dqverify export SPEC --graph FILE`` writes the closed loop (controller ∘
+abstraction) reachable from the spec's initial state; ``--abstraction FILE``
+writes the whole abstraction, for small ones only (a networkx edge costs
+hundreds of bytes). The format follows the file extension: ``.graphml`` or
+``.dot`` / ``.gv``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import networkx as nx
+import numpy as np
+
+from ..errors import DQVerifyError
+from .files import atomic_path, write_atomic
+from ..checks.modelcheck import closed_loop, to_networkx
+
+__all__ = ["abstraction_graph", "closed_loop_graph", "write_graph", "ABSTRACTION_EDGE_LIMIT"]
+
+ABSTRACTION_EDGE_LIMIT = 200_000
+
+
+def abstraction_graph(boxes, limit=ABSTRACTION_EDGE_LIMIT, centres=None) -> nx.MultiDiGraph:
+    """The abstraction as a MultiDiGraph: node = state id, one edge per (input, successor).
+
+    ``centres`` (N×n) gives the states' points (default: the grid's cell centres)."""
+    if boxes.n_transitions > limit:
+        raise DQVerifyError(f"the abstraction has {boxes.n_transitions} transitions; exporting more "
+                            f"than {limit} as a networkx graph is refused (export the closed loop "
+                            "instead)")
+    G = nx.MultiDiGraph()
+    X = boxes.grid.centres() if centres is None else centres
+    for i in range(boxes.n_cells):
+        G.add_node(i, **{f"x{k}": float(v) for k, v in enumerate(X[i])},
+                   excluded=bool(boxes.excluded[i]))
+    M = boxes.n_inputs
+    for p in np.flatnonzero(boxes.enabled().ravel()):
+        i, j = divmod(int(p), M)
+        for c in boxes.successors(i, j).tolist():
+            G.add_edge(i, c, input=j)
+    return G
+
+
+def closed_loop_graph(solution) -> nx.DiGraph:
+    """The closed loop from the initial state of ``solution`` as a networkx DiGraph."""
+    p = solution.problem
+    if solution.initial_cell is None or not solution.realizable:
+        raise DQVerifyError("the closed loop needs an initial state inside the winning domain")
+    task = p.task
+    from ..games.formula import Not, label
+    N = solution.boxes.n_cells
+
+    def lab(pred):
+        return label(pred, solution.inner, solution.outer, N)
+    goal = lab(task.goal) if task.kind in ("reach", "until", "reach_safe") else None
+    resp = [(~lab(Not(a)), lab(b)) for a, b in task.responses]
+    cl = closed_loop(solution.controller, solution.boxes, [solution.initial_cell], goal=goal,
+                     responses=resp)
+    dm = getattr(solution, "dm", None)
+    return to_networkx(cl, solution.grid.centres() if dm is None else dm.centres)
+
+
+def _dot(G, path):
+    def attrs(d):
+        items = [f'{k}="{v}"' for k, v in d.items()]
+        return f" [{', '.join(items)}]" if items else ""
+    lines = [f"digraph {'abstraction' if G.is_multigraph() else 'closed_loop'} {{"]
+    for v, d in G.nodes(data=True):
+        lines.append(f"  n{v}{attrs(d)};")
+    edges = G.edges(data=True)
+    for a, b, d in edges:
+        lines.append(f"  n{a} -> n{b}{attrs(d)};")
+    lines.append("}")
+    write_atomic(path, "\n".join(lines) + "\n")
+
+
+def abstraction_graph_of(solution):
+    """The abstraction of a (uniform or dynamic) solution as a networkx graph."""
+    dm = getattr(solution, "dm", None)
+    return abstraction_graph(solution.boxes, centres=None if dm is None else dm.centres)
+
+
+def write_graph(G, path) -> None:
+    """Write ``G`` as GraphML (``.graphml``) or DOT (``.dot``, ``.gv``)."""
+    ext = Path(path).suffix.lower()
+    if ext == ".graphml":
+        with atomic_path(path) as tmp:
+            nx.write_graphml(G, tmp)
+    elif ext in (".dot", ".gv"):
+        _dot(G, path)
+    else:
+        raise DQVerifyError(f"{path}: unknown graph format {ext!r} (use .graphml, .dot or .gv)")

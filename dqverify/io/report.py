@@ -1,0 +1,140 @@
+"""Reports of a verification run: a JSON-ready dict and a short text summary."""
+
+from __future__ import annotations
+
+import resource
+import sys
+
+import numpy as np
+
+__all__ = ["peak_memory_mb", "build_report", "summary"]
+
+
+def peak_memory_mb() -> float:
+    """Peak resident memory of this process in MB (``ru_maxrss``)."""
+    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return r / (1024.0 * 1024.0) if sys.platform == "darwin" else r / 1024.0
+
+
+def build_report(sol, traj=None, files=None) -> dict:
+    p = sol.problem
+    ctrl = sol.controller
+    domain = ctrl.domain_size
+    reachk = ctrl.kind in ("reach", "until", "reach_safe")
+    goal_in = int((ctrl.domain & ctrl.goal[0]).sum()) if reachk else 0
+    rep = {
+        "spec": p.name,
+        "file": p.file,
+        "formula": str(p.formula),
+        "task": p.task.kind,
+        "semantics": getattr(sol, "semantics", "refinement"),
+        "semantics_requested": p.semantics,
+        "abstraction": p.kind,
+        "growth_bound": p.growth_kind,
+        "states": int(sol.boxes.n_cells),
+        "inputs": int(len(sol.inputs)),
+        "excluded_cells": int(sol.boxes.excluded.sum()),
+        "enabled_pairs": int(sol.boxes.enabled().sum()),
+        "nonfinite_pairs": int(getattr(sol.dm, "nonfinite_pairs", 0) if sol.grid is None
+                               else getattr(sol.boxes, "nonfinite_pairs", 0)),
+        "transitions": int(sol.boxes.n_transitions),
+        "domain_size": domain,
+        "goal_cells_in_domain": goal_in,
+        "domain_size_without_goal": domain - goal_in,
+        "memory": list(ctrl.memory_names),
+        "initial": None if p.initial is None else [float(v) for v in p.initial],
+        "initial_cell": sol.initial_cell,
+        "realizable": sol.realizable,
+        "controller_check": sol.certificate,
+        "timings": {k: round(v, 6) for k, v in sol.timings.items()},
+        "peak_memory_mb": round(peak_memory_mb(), 1),
+        "kernel_backend": sol.kernels.backend,
+    }
+    if sol.grid is not None:
+        rep["grid"] = {"npts": sol.grid.npts.tolist(), "first": sol.grid.first.tolist(),
+                       "eta": sol.grid.eta.tolist(), "periodic": list(sol.grid.periodic)}
+    else:
+        from ..abstractions.grid import UniformGrid
+        dm = sol.dm
+        mu_min = min(r.mu for r in dm.regions)
+        fine = dm.finest_spacing(p.dynamic["Lambda"])
+        uni = UniformGrid.scots(p.state_lower, p.state_upper, fine, p.periodic).size
+        rep["regions"] = len(dm.regions)
+        rep["states_per_region"] = dm.states_per_region()
+        rep["uniform_states"] = int(uni)
+        rep["reduction"] = round(uni / max(1, dm.n_states), 3)
+        rep["mu_range"] = [mu_min, max(r.mu for r in dm.regions)]
+        rep["enabled_pairs_before_U2"] = int(getattr(dm, "pairs_before_u2", rep["enabled_pairs"]))
+        rep["guide_path_length"] = round(float(np.linalg.norm(np.diff(sol.path[:, :2], axis=0),
+                                                              axis=1).sum()), 3)
+        if sol.semantics == "bisimulation":
+            rep["bisimulation"] = "used: certified by a proven δ-GAS certificate and Theorems 1-2"
+        elif sol.bisimulation is not None:
+            rep["bisimulation"] = sol.bisimulation
+        else:
+            rep["bisimulation"] = ("not built: refinement semantics used (set [abstraction] "
+                                   "compare_bisimulation = true to solve the uncertified "
+                                   "bisimulation semantics beside it)")
+    if ctrl.kind == "recurrence":
+        rep["recurrence_set"] = int(ctrl.recurrence_set.sum())
+    if hasattr(ctrl, "iterations"):
+        rep["outer_iterations"] = int(ctrl.iterations)
+    if getattr(sol, "closed_loop_check", None):
+        rep["model_check"] = sol.closed_loop_check
+    if traj is not None:
+        rep["simulation"] = {
+            "steps": int(traj.steps),
+            "reached_goal": bool(traj.reached),
+            "ok": bool(traj.ok),
+            "violations": [{"t": t, "state": x} for t, x in traj.violations[:20]],
+            "abstraction_consistent": bool(traj.abstraction_consistent),
+            "reason": traj.reason,
+            "final_state": traj.states[-1].tolist(),
+        }
+        if traj.responses:
+            rep["simulation"]["responses"] = traj.responses
+        if hasattr(traj, "relation_max_distance"):
+            rep["simulation"]["relation_max_distance"] = traj.relation_max_distance
+            rep["simulation"]["epsilon"] = p.conditions["epsilon"]
+        if traj.visits:
+            rep["visits"] = traj.visits
+            rep["simulation"]["visit_order"] = traj.visit_order[:100]
+    if files:
+        rep["files"] = files
+    return rep
+
+
+def summary(rep: dict) -> str:
+    t = rep["timings"]
+    lines = [
+        f"{rep['spec']}: {rep['formula']}  [{rep['task']}, {rep['semantics']} semantics]",
+    ] + ([f"  dynamic quantization: {rep['regions']} regions, {rep['states']} states against "
+          f"{rep['uniform_states']} uniform (reduction x{rep['reduction']})"]
+         if "regions" in rep else []) + [
+        f"  abstraction: {rep['states']} states x {rep['inputs']} inputs, "
+        f"{rep['transitions']} transitions ({t.get('abstraction_s', 0):.3f} s)",
+        f"  synthesis:   winning domain {rep['domain_size']} states "
+        f"({rep['goal_cells_in_domain']} goal) ({t.get('synthesis_s', 0):.3f} s)",
+    ]
+    if rep["realizable"] is None:
+        lines.append("  no initial state given: no verdict for a run")
+    else:
+        lines.append(f"  initial state {rep['initial']}: "
+                     + ("in the winning domain" if rep["realizable"] else "NOT in the winning domain"))
+    cc = rep.get("controller_check") or {}
+    if cc:
+        lines.append(f"  independent check on the abstraction ({cc['method']}, {cc['checked']} states): "
+                     + ("holds" if cc["holds"] else "FAILED"))
+    mc = rep.get("model_check")
+    if mc:
+        lines.append(f"  model check of the closed loop ({mc['states']} states, {mc['edges']} edges): "
+                     + ("holds" if mc["holds"] else "VIOLATED, counterexample in the report"))
+    sim = rep.get("simulation")
+    if sim:
+        lines.append(f"  simulation of the real dynamics: {sim['steps']} steps, "
+                     + ("goal reached, " if sim["reached_goal"] else "")
+                     + ("no violation" if sim["ok"] else f"FAILED ({sim['reason'] or 'violation'})")
+                     + (f", visits {rep['visits']}" if rep.get("visits") else ""))
+    lines.append(f"  total {t.get('total_s', 0):.3f} s (kernel compile/load {t.get('compile_s', 0):.3f} s), "
+                 f"peak memory {rep['peak_memory_mb']} MB")
+    return "\n".join(lines)

@@ -1,0 +1,774 @@
+"""Spec files (TOML) → validated :class:`Problem`.
+
+Every key is checked; an error names the file, the key and what was
+expected (:class:`~dqverify.errors.InvalidSpec`). The file format is
+documented in ``docs/spec-format.md``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import reprlib
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ..errors import (ExpressionError, FormulaError, InvalidSpec, ResourceLimit,
+                     UnsupportedFormula)
+from ..systems.expr import parse_expression
+from ..games.formula import classify, parse_formula
+from ..abstractions.grid import UniformGrid
+from ..abstractions.sets import Box, NamedSet
+from ..systems.control import ControlSystem
+
+__all__ = ["Problem", "load_spec", "parse_spec", "parse_spec_text", "MAX_SPEC_BYTES", "LIMITS"]
+
+#: default largest spec file read (bytes); ``load_spec(max_bytes=...)``, ``--max-spec-size``
+MAX_SPEC_BYTES = 1 << 20
+
+#: bounds on sizes and counts that keep every stage's cost finite (key -> largest value);
+#: each is checked with an error naming the key (docs/security.md)
+LIMITS = {
+    "states": 16,               # state dimension n
+    "inputs": 16,               # input dimension m
+    "sets": 256,                # named sets
+    "boxes": 4096,              # boxes of all sets together
+    "substeps": 100_000,        # RK4 substeps per sampling period
+    "max_steps": 10_000_000,    # closed-loop simulation periods
+    "check_points": 10_000,     # samples per period checked in the simulation
+    "instructions": 50_000,     # casadi instructions of f (and of a growth bound)
+    "iterations": 100_000,      # RRT* iterations of a guide
+    "max_expansions": 1_000_000,  # hybrid-A* expansions of a guide (it reports progress)
+}
+
+_SHOW = reprlib.Repr()
+_SHOW.maxstring = _SHOW.maxother = 60
+_SHOW.maxlist = _SHOW.maxdict = 8
+_SHOW.maxlevel = 3
+
+
+def _r(value) -> str:
+    """A short, bounded repr of untrusted input for error messages (deep or huge values
+    are elided, never recursed into)."""
+    return _SHOW.repr(value)
+
+_IDENT = re.compile(r"^[A-Za-z_][A-Za-z_0-9]*$")
+_RESERVED = {"X", "F", "G", "U", "R", "true", "false", "pi", "e", "tau"}
+
+_TOP_KEYS = {"name", "description", "system", "sampling", "state_space", "input_space",
+             "growth_bound", "sets", "specification", "abstraction", "simulation", "conditions"}
+
+
+@dataclass
+class Problem:
+    """Everything a run needs, validated."""
+
+    name: str
+    file: str
+    system: ControlSystem
+    tau: float
+    substeps: int
+    state_lower: np.ndarray
+    state_upper: np.ndarray
+    state_eta: np.ndarray
+    periodic: tuple
+    input_lower: np.ndarray
+    input_upper: np.ndarray
+    input_eta: np.ndarray
+    growth_kind: str
+    growth_fn: object  # casadi Function (r, x, u) or None
+    growth_depends_on_state: tuple
+    sets: dict
+    formula: object
+    formula_text: str
+    task: object
+    exclude: tuple = ()
+    semantics: str = "refinement"
+    initial: np.ndarray | None = None
+    kind: str = "uniform"
+    dynamic: dict | None = None
+    conditions: dict | None = None
+    compare_bisimulation: bool = False
+    max_steps: int = 1000
+    sim_substeps: int = 10
+    sim_check_points: int = 10
+    description: str = ""
+    raw: dict = field(default_factory=dict, repr=False)
+    #: memory limit of the resource guard in bytes (None: a fraction of the available
+    #: memory; see dqverify.resources)
+    max_memory: int | None = None
+
+    @classmethod
+    def from_toml(cls, text, file: str = "<toml>") -> "Problem":
+        """A problem from TOML text, validated as a spec file (see :func:`parse_spec_text`)."""
+        return parse_spec_text(text, file=file)
+
+    @classmethod
+    def from_file(cls, path) -> "Problem":
+        """A problem from a spec file (:func:`load_spec`)."""
+        return load_spec(path)
+
+    @classmethod
+    def build(cls, **kwargs) -> "Problem":
+        """A problem built in code: :func:`dqverify.api.build_problem`."""
+        from ..api import build_problem
+        return build_problem(**kwargs)
+
+
+class _V:
+    """Validation helpers bound to one file."""
+
+    def __init__(self, file):
+        self.file = file
+
+    def fail(self, key, msg):
+        raise InvalidSpec(msg, file=self.file, key=key)
+
+    def table(self, d, key, required=True):
+        if key not in d:
+            if required:
+                self.fail(key, "missing table")
+            return {}
+        v = d[key]
+        if not isinstance(v, dict):
+            self.fail(key, f"expected a table, got {type(v).__name__}")
+        return v
+
+    def at_most(self, value, limit_key, full, what):
+        """Refuse ``value`` above ``LIMITS[limit_key]`` (a :class:`ResourceLimit`)."""
+        if value > LIMITS[limit_key]:
+            raise ResourceLimit(f"{value} {what}: more than the limit of {LIMITS[limit_key]}",
+                                file=self.file, key=full)
+
+    def keys(self, d, prefix, allowed, required=()):
+        for k in d:
+            if k not in allowed:
+                import difflib
+                hint = difflib.get_close_matches(k, list(allowed), n=1)
+                extra = f"; did you mean {_r(hint[0])}?" if hint else ""
+                self.fail(f"{prefix}{k}", f"unknown key{extra} (allowed: {', '.join(sorted(allowed))})")
+        for k in required:
+            if k not in d:
+                self.fail(f"{prefix}{k}", "missing required key")
+
+    def number(self, d, key, full, *, positive=False, integer=False, default=None):
+        if key not in d:
+            if default is not None:
+                return default
+            self.fail(full, "missing required key")
+        v = d[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(full, f"expected a number, got {_r(v)}")
+        if integer and not (isinstance(v, int) or float(v).is_integer()):
+            self.fail(full, f"expected an integer, got {_r(v)}")
+        if not math.isfinite(v):
+            self.fail(full, f"expected a finite number, got {_r(v)}")
+        if positive and not v > 0:
+            self.fail(full, f"expected a positive number, got {_r(v)}")
+        return int(v) if integer else float(v)
+
+    def vector(self, d, key, full, n, *, positive=False):
+        if key not in d:
+            self.fail(full, "missing required key")
+        v = d[key]
+        if not isinstance(v, list) or len(v) != n:
+            self.fail(full, f"expected a list of {n} numbers, got {_r(v)}")
+        out = []
+        for i, x in enumerate(v):
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                self.fail(f"{full}[{i}]", f"expected a finite number, got {_r(x)}")
+            if positive and not x > 0:
+                self.fail(f"{full}[{i}]", f"expected a positive number, got {_r(x)}")
+            out.append(float(x))
+        return np.array(out)
+
+    def names(self, d, key, full):
+        if key not in d:
+            self.fail(full, "missing required key")
+        v = d[key]
+        if not isinstance(v, list) or not v or not all(isinstance(s, str) for s in v):
+            self.fail(full, f"expected a non-empty list of names, got {_r(v)}")
+        for s in v:
+            if not _IDENT.match(s) or s in _RESERVED:
+                self.fail(full, f"{_r(s)} is not a usable name (identifier, not one of "
+                                f"{', '.join(sorted(_RESERVED))})")
+        if len(set(v)) != len(v):
+            self.fail(full, f"duplicate names in {_r(v)}")
+        return tuple(v)
+
+    def expr(self, text, full, env):
+        if not isinstance(text, str):
+            self.fail(full, f"expected an expression string, got {_r(text)}")
+        try:
+            return parse_expression(text, env)
+        except ExpressionError as e:
+            self.fail(full, str(e))
+
+
+_DYN_KEYS = {"chooser", "Lambda", "M", "mu0", "eta0", "omega", "omega_in", "omega_out",
+             "s0_lower", "s0_upper", "heading_dim", "epsilon", "guide", "quantizer",
+             "quantizer_params", "input_reduction"}
+_GUIDE_KEYS = {"kind", "visit", "points", "clearance", "seed", "iterations", "resolution",
+               "reverse_cost", "heading_tolerance", "max_expansions"}
+
+
+def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
+    """The [abstraction.dynamic] table: quantizer, regions, chooser and guide path."""
+    from ..abstractions.quantizer import UniformQuantizer
+    from ..errors import InvalidQuantizer
+    d = v.table(ab, "dynamic")
+    pre = "abstraction.dynamic."
+    if n < 2:
+        v.fail("abstraction.kind", "the dynamic abstraction plans its guide path in the first two "
+                                   "state coordinates: it needs at least 2 states")
+    v.keys(d, pre, _DYN_KEYS, ("Lambda", "omega", "s0_lower", "s0_upper", "guide"))
+    lam = v.vector(d, "Lambda", pre + "Lambda", n, positive=True)
+    mu0 = v.number(d, "mu0", pre + "mu0", positive=True, default=1.0)
+    span = np.maximum(np.abs(slo), np.abs(shi)) + 2 * seta
+    qname = d.get("quantizer", "uniform")
+    if qname == "uniform":
+        levels = float(np.max(span / (lam * mu0)))
+        if not levels < 2.0 ** 40:
+            v.fail(pre + "Lambda", f"Lambda·mu0 = {(lam * mu0).tolist()} is too fine for the state "
+                                   f"space (about {levels:.3g} quantizer levels)")
+        M = v.number(d, "M", pre + "M", positive=True, integer=True,
+                     default=int(np.ceil(levels)) + 2)
+        if "quantizer_params" in d:
+            v.fail(pre + "quantizer_params", "the uniform quantizer takes no parameters")
+        try:
+            q = UniformQuantizer(lam, M)
+        except InvalidQuantizer as e:
+            v.fail(pre + "Lambda", str(e))
+    else:
+        if "M" not in d:
+            v.fail(pre + "M", f"quantizer {_r(qname)}: expected M, the number of levels on each "
+                              "side of 0")
+        M = v.number(d, "M", pre + "M", positive=True, integer=True)
+        q = _plugin_quantizer(v, d, pre, qname, lam, M)
+    om = d["omega"]
+    omega = (v.vector(d, "omega", pre + "omega", n, positive=True) if isinstance(om, list)
+             else np.full(n, v.number(d, "omega", pre + "omega", positive=True)))
+    out = {
+        "quantizer": q, "quantizer_name": qname, "Lambda": lam, "M": M, "mu0": mu0,
+        "omega": omega,
+        "eta0": v.number(d, "eta0", pre + "eta0", positive=True, default=1.0),
+        "omega_in": v.number(d, "omega_in", pre + "omega_in", positive=True, default=1.0),
+        "omega_out": v.number(d, "omega_out", pre + "omega_out", positive=True, default=1.0),
+        "s0_lower": v.vector(d, "s0_lower", pre + "s0_lower", n),
+        "s0_upper": v.vector(d, "s0_upper", pre + "s0_upper", n),
+        "epsilon": v.number(d, "epsilon", pre + "epsilon", positive=True, default=1.0),
+        "chooser": d.get("chooser", "event"),
+        "input_reduction": d.get("input_reduction", "successors"),
+    }
+    if not isinstance(out["input_reduction"], str) or \
+            out["input_reduction"] not in ("successors", "eta", "none"):
+        v.fail(pre + "input_reduction", f"expected 'successors', 'eta' or 'none', got "
+                                        f"{_r(out['input_reduction'])}")
+    from ..plugins import available, missing_message
+    names = available("dqverify.choosers")
+    if not isinstance(out["chooser"], str) or out["chooser"] not in names:
+        v.fail(pre + "chooser", missing_message("dqverify.choosers", out["chooser"], names))
+    if not 0 < out["omega_in"] <= 1:
+        v.fail(pre + "omega_in", f"expected a number in (0, 1], got {out['omega_in']}")
+    if not out["omega_out"] >= 1:
+        v.fail(pre + "omega_out", f"expected a number >= 1, got {out['omega_out']}")
+    if np.any(out["s0_lower"] >= out["s0_upper"]):
+        v.fail(pre + "s0_lower", "each lower bound of S_0 must be below its upper bound")
+    if np.any(2 * omega >= out["s0_upper"] - out["s0_lower"]):
+        v.fail(pre + "omega", "the ω-contraction of S_0 is empty (2ω >= its width)")
+    hd = d.get("heading_dim")
+    if hd is not None and (isinstance(hd, bool) or not isinstance(hd, int) or not 0 <= hd < n):
+        v.fail(pre + "heading_dim", f"expected a state index in 0..{n - 1}, got {_r(hd)}")
+    if hd is not None and not periodic[hd]:
+        v.fail(pre + "heading_dim", f"the heading coordinate {hd} must be declared periodic")
+    out["heading_dim"] = hd
+    g = v.table(d, "guide")
+    gp = pre + "guide."
+    v.keys(g, gp, _GUIDE_KEYS, ("kind",))
+    gk = g["kind"]
+    if gk not in ("astar", "rrt_star", "waypoints", "kinodynamic"):
+        v.fail(gp + "kind", f"expected 'astar', 'rrt_star', 'kinodynamic' or 'waypoints', "
+                            f"got {_r(gk)}")
+    guide = {"kind": gk,
+             "clearance": v.number(g, "clearance", gp + "clearance", default=0.0),
+             "seed": v.number(g, "seed", gp + "seed", integer=True, default=0),
+             "iterations": v.number(g, "iterations", gp + "iterations", positive=True,
+                                    integer=True, default=4000),
+             "resolution": v.number(g, "resolution", gp + "resolution", positive=True,
+                                    default=0.1 if gk == "kinodynamic" else 0.05),
+             "reverse_cost": v.number(g, "reverse_cost", gp + "reverse_cost", default=1.0),
+             "heading_tolerance": v.number(g, "heading_tolerance", gp + "heading_tolerance",
+                                           positive=True, default=0.2),
+             "max_expansions": v.number(g, "max_expansions", gp + "max_expansions",
+                                        positive=True, integer=True, default=200_000)}
+    v.at_most(guide["iterations"], "iterations", gp + "iterations", "iterations")
+    extent = float(np.min(shi[:2] - slo[:2]))
+    if not guide["resolution"] <= extent / 4:
+        v.fail(gp + "resolution", f"expected at most a quarter of the state space's extent in "
+                                  f"the plane ({extent / 4:g}), got {guide['resolution']:g}")
+    v.at_most(guide["max_expansions"], "max_expansions", gp + "max_expansions", "expansions")
+    if guide["reverse_cost"] < 0:
+        v.fail(gp + "reverse_cost", f"expected a number >= 0, got {guide['reverse_cost']}")
+    if gk == "waypoints":
+        pts = g.get("points")
+        if (not isinstance(pts, list) or len(pts) < 2
+                or not all(isinstance(p, list) and len(p) == 2 for p in pts)):
+            v.fail(gp + "points", "expected a list of at least two [x, y] points")
+        for i, p in enumerate(pts):
+            for k, c in enumerate(p):
+                if isinstance(c, bool) or not isinstance(c, (int, float)) or \
+                        not slo[k] <= c <= shi[k]:
+                    v.fail(f"{gp}points[{i}][{k}]", f"expected a number in the state space "
+                                                   f"[{slo[k]}, {shi[k]}], got {_r(c)}")
+        guide["points"] = np.array(pts, float)
+    else:
+        vis = g.get("visit")
+        if not isinstance(vis, list) or not vis or \
+                any(not isinstance(s, str) or s not in sets for s in vis):
+            v.fail(gp + "visit", f"expected a list of set names from {sorted(sets)}, got {_r(vis)}")
+        for s in vis:  # the guide aims at the centre of the set's first box (x, y)
+            b = sets[s].boxes[0]
+            for k in range(min(2, n)):
+                c = (b.lo[k] + b.hi[k]) / 2
+                if not (math.isfinite(b.lo[k]) and math.isfinite(b.hi[k])
+                        and slo[k] <= c <= shi[k]):
+                    v.fail(gp + "visit", f"the guide aims at the centre of the first box of "
+                                         f"{s!r}, which must be bounded and lie in the state "
+                                         f"space in coordinate {k} (got [{b.lo[k]}, {b.hi[k]}])")
+        guide["visit"] = list(vis)
+    out["guide"] = guide
+    return out
+
+
+def _plugin_quantizer(v, d, pre, name, lam, M):
+    """A ``dqverify.quantizers`` plugin built as Q(Lambda, M, **quantizer_params), checked
+    against conditions (i)-(iii) and for the cells (``edges``) the lattices are made of."""
+    from ..errors import InvalidQuantizer
+    from ..plugins import PluginError, available, load, missing_message
+    from ..abstractions.quantizer import check_conditions
+    if not isinstance(name, str) or name not in available("dqverify.quantizers"):
+        v.fail(pre + "quantizer", missing_message("dqverify.quantizers", name,
+                                                  available("dqverify.quantizers")))
+    params = d.get("quantizer_params", {})
+    if not isinstance(params, dict):
+        v.fail(pre + "quantizer_params", f"expected a table of numbers, got {_r(params)}")
+    for k, val in params.items():
+        if isinstance(val, bool) or not isinstance(val, (int, float)):
+            v.fail(f"{pre}quantizer_params.{k}", f"expected a number, got {_r(val)}")
+    try:
+        cls = load("dqverify.quantizers", name)
+        q = cls(lam, M, **params)
+        check_conditions(q)
+    except PluginError as e:
+        v.fail(pre + "quantizer", str(e))
+    except InvalidQuantizer as e:
+        v.fail(pre + "quantizer", f"quantizer {_r(name)}: {e}")
+    except (TypeError, ValueError) as e:
+        v.fail(pre + "quantizer_params", f"quantizer {_r(name)} refused its parameters: {e}")
+    except Exception as e:  # third-party code: report it, never a traceback
+        v.fail(pre + "quantizer", f"quantizer {_r(name)} failed: {type(e).__name__}: {e}")
+    if not (hasattr(q, "levels") and hasattr(q, "edges")):
+        v.fail(pre + "quantizer", f"quantizer {_r(name)} has no levels(l)/edges(l): its cells are "
+                                  "unknown, so it cannot make an abstraction's lattices")
+    return q
+
+
+def _parse_conditions(v, data, n, seta, dyn):
+    """The [conditions] table (Theorems 1-2), defaulting to [abstraction.dynamic]'s values."""
+    if "conditions" not in data:
+        if dyn is None:
+            return None
+        return {"epsilon": dyn["epsilon"], "Lambda": dyn["Lambda"], "mu0": dyn["mu0"],
+                "eta0": dyn["eta0"], "omega_in": dyn["omega_in"], "omega_out": dyn["omega_out"]}
+    c = v.table(data, "conditions")
+    pre = "conditions."
+    v.keys(c, pre, {"epsilon", "Lambda", "mu0", "eta0", "omega_in", "omega_out"},
+           ("epsilon", "eta0"))
+    out = {"epsilon": v.number(c, "epsilon", pre + "epsilon", positive=True),
+           "Lambda": (v.vector(c, "Lambda", pre + "Lambda", n, positive=True) if "Lambda" in c
+                      else (dyn["Lambda"] if dyn else seta.copy())),
+           "mu0": v.number(c, "mu0", pre + "mu0", positive=True, default=1.0),
+           "eta0": v.number(c, "eta0", pre + "eta0", positive=True),
+           "omega_in": v.number(c, "omega_in", pre + "omega_in", positive=True, default=1.0),
+           "omega_out": v.number(c, "omega_out", pre + "omega_out", positive=True,
+                                 default=1.0)}
+    if not 0 < out["omega_in"] <= 1:
+        v.fail(pre + "omega_in", f"expected a number in (0, 1], got {out['omega_in']}")
+    if not out["omega_out"] >= 1:
+        v.fail(pre + "omega_out", f"expected a number >= 1, got {out['omega_out']}")
+    return out
+
+
+def _plugin_system(v, sysd):
+    """A ControlSystem from a ``dqverify.dynamics`` plugin and [system.parameters]."""
+    from ..plugins import load
+    from ..errors import DQVerifyError
+    name = sysd["plugin"]
+    if not isinstance(name, str):
+        v.fail("system.plugin", f"expected a plugin name, got {_r(name)}")
+    for k in ("states", "inputs", "dynamics", "definitions"):
+        if k in sysd:
+            v.fail(f"system.{k}", "not allowed with system.plugin (the plugin defines it)")
+    try:
+        plug = load("dqverify.dynamics", name)
+    except DQVerifyError as e:
+        v.fail("system.plugin", str(e))
+    params = dict(plug.parameters)
+    pd = sysd.get("parameters", {})
+    if not isinstance(pd, dict):
+        v.fail("system.parameters", "expected a table")
+    for k in pd:
+        if k not in params:
+            v.fail(f"system.parameters.{k}", f"unknown parameter of plugin {_r(name)} (it has: "
+                                             f"{', '.join(sorted(params)) or 'none'})")
+        params[k] = v.number(pd, k, f"system.parameters.{k}")
+    states, inputs = tuple(plug.states), tuple(plug.inputs)
+    x = ca.SX.sym("x", len(states))
+    u = ca.SX.sym("u", len(inputs))
+    try:
+        out = plug.rhs(x, u, params)
+        f = ca.vertcat(*[ca.SX(e) for e in out]) if isinstance(out, (list, tuple)) else ca.SX(out)
+    except Exception as e:
+        v.fail("system.plugin", f"plugin {_r(name)}: rhs(x, u, p) failed: {type(e).__name__}: {e}")
+    if f.shape != (len(states), 1):
+        v.fail("system.plugin", f"plugin {_r(name)}: rhs must give {len(states)} expressions, "
+                                f"got shape {f.shape}")
+    return ControlSystem(x, u, f, states, inputs, params)
+
+
+def _check_size(v, fn, key):
+    """The compiled kernels are straight-line code: refuse functions too large to compile."""
+    k = fn.n_instructions()
+    if k > LIMITS["instructions"]:
+        raise ResourceLimit(f"the expressions make {k} casadi instructions, more than the limit "
+                            f"of {LIMITS['instructions']} (the kernels would take very long to "
+                            "compile); simplify them or use definitions", file=v.file, key=key)
+
+
+def _check_periodic(v, system, data, periodic):
+    """f must repeat with the period of each periodic dimension (sampled check)."""
+    if not any(periodic):
+        return
+    ss = data["state_space"]
+    lo, hi = np.array(ss["lower"], float), np.array(ss["upper"], float)
+    il, ih = np.array(data["input_space"]["lower"], float), np.array(data["input_space"]["upper"], float)
+    rng = np.random.default_rng(0)
+    X = lo + rng.random((256, system.n)) * (hi - lo)
+    U = il + rng.random((256, system.m)) * (ih - il)
+    f0 = system.evaluate(X, U)
+    for k in np.flatnonzero(periodic):
+        X2 = X.copy()
+        X2[:, k] += hi[k] - lo[k]
+        f1 = system.evaluate(X2, U)
+        err = np.nanmax(np.abs(f1 - f0) / (1 + np.abs(f0)))
+        if not err <= 1e-9:
+            v.fail("state_space.periodic", f"dimension {k} ({system.state_names[k]}) is declared "
+                                            f"periodic but f changes by {err:.3g} (relative) under a "
+                                            f"shift by the period {hi[k] - lo[k]}")
+
+
+def load_spec(path, *, max_bytes: int | None = None) -> Problem:
+    """Read and validate a spec file.
+
+    The file is untrusted input: it must be at most ``max_bytes`` long (default
+    :data:`MAX_SPEC_BYTES`), UTF-8 without NUL bytes, and TOML; any failure is an
+    :class:`~dqverify.errors.InvalidSpec` naming the file.
+    """
+    path = Path(path)
+    limit = MAX_SPEC_BYTES if max_bytes is None else int(max_bytes)
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(limit + 1)
+    except OSError as e:
+        raise InvalidSpec(f"cannot read the file: {e.strerror or e}", file=str(path)) from None
+    except ValueError as e:  # e.g. an embedded NUL in the path
+        raise InvalidSpec(f"cannot read the file: {e}", file=str(path)) from None
+    if len(raw) > limit:
+        raise InvalidSpec(f"file larger than the limit of {limit} bytes (--max-spec-size)",
+                          file=str(path))
+    return parse_spec_text(raw, file=str(path))
+
+
+def parse_spec_text(text, file: str = "<spec>") -> Problem:
+    """Validate a spec given as TOML text (``str`` or UTF-8 ``bytes``)."""
+    if isinstance(text, (bytes, bytearray)):
+        try:
+            text = bytes(text).decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise InvalidSpec(f"not UTF-8 text (byte {e.start}: {e.reason}); spec files are "
+                              "UTF-8 TOML", file=file) from None
+    if not isinstance(text, str):
+        raise InvalidSpec(f"expected TOML text, got {type(text).__name__}", file=file)
+    if "\x00" in text:
+        raise InvalidSpec(f"NUL byte at offset {text.index(chr(0))}: not a text file", file=file)
+    if text.startswith("\ufeff"):
+        text = text[1:]  # a UTF-8 byte-order mark
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InvalidSpec(f"not valid TOML: {e}", file=file) from None
+    except RecursionError:
+        raise InvalidSpec("not valid TOML here: arrays or tables nested too deeply",
+                          file=file) from None
+    return parse_spec(data, file=file)
+
+
+def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = None) -> Problem:
+    """Validate a spec given as a dict (the parsed TOML).
+
+    ``system`` replaces the ``[system]`` table's states, inputs and dynamics by a system built
+    in code (:func:`dqverify.api.system_from_casadi`); everything else is validated as usual.
+    """
+    if not isinstance(data, dict):
+        raise InvalidSpec(f"expected a table of tables, got {type(data).__name__}", file=file)
+    if system is not None and not isinstance(system, ControlSystem):
+        raise InvalidSpec(f"expected a ControlSystem, got {type(system).__name__}", file=file,
+                          key="system")
+    v = _V(file)
+    v.keys(data, "", _TOP_KEYS, (() if system is not None else ("system",))
+           + ("sampling", "state_space", "input_space", "specification"))
+    name = data.get("name", Path(file).stem)
+    if not isinstance(name, str):
+        v.fail("name", f"expected a string, got {_r(name)}")
+
+    # -- system ------------------------------------------------------------
+    sysd = v.table(data, "system", required=system is None)
+    if system is not None:
+        return_sys = system
+    elif "plugin" in sysd:
+        return_sys = _plugin_system(v, sysd)
+    else:
+        return_sys = None
+    v.keys(sysd, "system.", {"states", "inputs", "parameters", "definitions", "dynamics"}
+           | ({"plugin"} if return_sys else set()),
+           () if return_sys else ("states", "inputs", "dynamics"))
+    if return_sys:
+        system = return_sys
+        states, inputs, n, m = system.state_names, system.input_names, system.n, system.m
+        x, u = system.x, system.u
+        env = {s: x[k] for k, s in enumerate(states)}
+        env.update({s: u[k] for k, s in enumerate(inputs)})
+        env.update(system.parameters)
+    else:
+        system = None
+        states = v.names(sysd, "states", "system.states")
+        inputs = v.names(sysd, "inputs", "system.inputs")
+        v.at_most(len(states), "states", "system.states", "states")
+        v.at_most(len(inputs), "inputs", "system.inputs", "inputs")
+    if system is None:
+        if set(states) & set(inputs):
+            v.fail("system.inputs",
+                   f"names shared with the states: {sorted(set(states) & set(inputs))}")
+        n, m = len(states), len(inputs)
+        x = ca.SX.sym("x", n)
+        u = ca.SX.sym("u", m)
+        env = {s: x[k] for k, s in enumerate(states)}
+        env.update({s: u[k] for k, s in enumerate(inputs)})
+        params = {}
+        pd = v.table(sysd, "parameters", required=False)
+        for k, val in pd.items():
+            full = f"system.parameters.{k}"
+            if not _IDENT.match(k) or k in _RESERVED or k in env:
+                v.fail(full, "parameter names must be identifiers distinct from states, inputs and "
+                             f"the reserved names {', '.join(sorted(_RESERVED))}")
+            params[k] = v.number(pd, k, full)
+            env[k] = params[k]
+        dd = v.table(sysd, "definitions", required=False)
+        for k, text in dd.items():
+            full = f"system.definitions.{k}"
+            if not _IDENT.match(k) or k in _RESERVED or k in env:
+                v.fail(full, "definition names must be new identifiers")
+            env[k] = v.expr(text, full, env)
+        dyn = v.table(sysd, "dynamics")
+        v.keys(dyn, "system.dynamics.", set(states), states)
+        f = ca.vertcat(*[v.expr(dyn[s], f"system.dynamics.{s}", env) for s in states])
+        system = ControlSystem(x, u, f, states, inputs, params)
+    _check_size(v, system.rhs_function(), "system.dynamics")
+
+    # -- sampling ------------------------------------------------------------
+    samp = v.table(data, "sampling")
+    v.keys(samp, "sampling.", {"tau", "substeps"}, ("tau",))
+    tau = v.number(samp, "tau", "sampling.tau", positive=True)
+    substeps = v.number(samp, "substeps", "sampling.substeps", positive=True, integer=True,
+                        default=10)
+    v.at_most(substeps, "substeps", "sampling.substeps", "substeps")
+
+    # -- spaces --------------------------------------------------------------
+    def space(key, dim, allow_periodic=False):
+        d = v.table(data, key)
+        v.keys(d, f"{key}.", {"lower", "upper", "eta"} | ({"periodic"} if allow_periodic else set()),
+               ("lower", "upper", "eta"))
+        lo = v.vector(d, "lower", f"{key}.lower", dim)
+        hi = v.vector(d, "upper", f"{key}.upper", dim)
+        eta = v.vector(d, "eta", f"{key}.eta", dim, positive=True)
+        for k in range(dim):
+            if lo[k] > hi[k]:
+                v.fail(f"{key}.lower[{k}]", f"lower bound {lo[k]} exceeds upper bound {hi[k]}")
+        per = d.get("periodic", [False] * dim)
+        if not isinstance(per, list) or len(per) != dim or not all(isinstance(b, bool) for b in per):
+            v.fail(f"{key}.periodic", f"expected a list of {dim} booleans, got {_r(per)}")
+        try:
+            UniformGrid.scots(lo, hi, eta, per)
+        except InvalidSpec as e:
+            v.fail(key, f"no usable grid: {e}")
+        return lo, hi, eta, tuple(per)
+
+    slo, shi, seta, periodic = space("state_space", n, allow_periodic=True)
+    ilo, ihi, ieta, _ = space("input_space", m)
+    _check_periodic(v, system, data, periodic)
+
+    # -- growth bound --------------------------------------------------------
+    gbd = v.table(data, "growth_bound", required=False) or {"kind": "auto"}
+    v.keys(gbd, "growth_bound.", {"kind", "expressions"}, ("kind",))
+    kind = gbd["kind"]
+    if kind not in ("auto", "map", "ode"):
+        v.fail("growth_bound.kind", f"expected one of 'auto', 'map', 'ode', got {_r(kind)}")
+    gfn, gdep = None, tuple([False] * n)
+    if kind in ("map", "ode"):
+        exprs = v.table(gbd, "expressions")
+        rnames = [f"r_{s}" for s in states]
+        v.keys(exprs, "growth_bound.expressions.", set(rnames))
+        r = ca.SX.sym("r", n)
+        genv = dict(env)
+        genv.update({rn: r[k] for k, rn in enumerate(rnames)})
+        genv["tau"] = tau
+        rows = []
+        for k, rn in enumerate(rnames):
+            if rn in exprs:
+                rows.append(v.expr(exprs[rn], f"growth_bound.expressions.{rn}", genv))
+            else:  # map: unchanged; ode: zero derivative
+                rows.append(r[k] if kind == "map" else ca.SX(0))
+        g = ca.vertcat(*rows)
+        gfn = ca.Function("growth", [r, x, u], [g], ["r", "x", "u"], ["g"])
+        _check_size(v, gfn, "growth_bound.expressions")
+        gdep = tuple(bool(b) for b in ca.which_depends(g, x, 1, False))
+
+    # -- sets ----------------------------------------------------------------
+    sets = {}
+    sd = v.table(data, "sets", required=False)
+    v.at_most(len(sd), "sets", "sets", "sets")
+    n_boxes = 0
+    for sname, body in sd.items():
+        full = f"sets.{sname}"
+        if not _IDENT.match(sname) or sname in _RESERVED:
+            v.fail(full, f"set names must be identifiers, not one of {', '.join(sorted(_RESERVED))}")
+        if not isinstance(body, dict):
+            v.fail(full, "expected a table with key 'boxes'")
+        v.keys(body, f"{full}.", {"boxes"}, ("boxes",))
+        bl = body["boxes"]
+        if not isinstance(bl, list) or not bl:
+            v.fail(f"{full}.boxes", "expected a non-empty list of boxes, each a list of "
+                                   f"{n} entries [lo, hi] or \"any\"")
+        boxes = []
+        n_boxes += len(bl)
+        v.at_most(n_boxes, "boxes", f"{full}.boxes", "boxes in all sets")
+        for bi, b in enumerate(bl):
+            bk = f"{full}.boxes[{bi}]"
+            if not isinstance(b, list) or len(b) != n:
+                v.fail(bk, f"expected {n} entries ([lo, hi] or \"any\"), got {_r(b)}")
+            lo, hi = [], []
+            for k, iv in enumerate(b):
+                if iv == "any":
+                    lo.append(-math.inf)
+                    hi.append(math.inf)
+                    continue
+                if (not isinstance(iv, list) or len(iv) != 2
+                        or any(isinstance(t, bool) or not isinstance(t, (int, float))
+                               or math.isnan(t) for t in iv)):
+                    v.fail(f"{bk}[{k}]", f"expected [lo, hi] (numbers, ±inf allowed) or \"any\", "
+                                         f"got {_r(iv)}")
+                if iv[0] > iv[1]:
+                    v.fail(f"{bk}[{k}]", f"lower {iv[0]} exceeds upper {iv[1]}")
+                lo.append(float(iv[0]))
+                hi.append(float(iv[1]))
+            boxes.append(Box(tuple(lo), tuple(hi)))
+        sets[sname] = NamedSet(sname, tuple(boxes))
+
+    # -- specification -------------------------------------------------------
+    spec = v.table(data, "specification")
+    v.keys(spec, "specification.", {"formula", "initial"}, ("formula",))
+    ftext = spec["formula"]
+    try:
+        formula = parse_formula(ftext, sets.keys())
+        task = classify(formula)
+    except (FormulaError, UnsupportedFormula) as e:
+        v.fail("specification.formula", str(e))
+    initial = None
+    if "initial" in spec:
+        initial = v.vector(spec, "initial", "specification.initial", n)
+        for k in range(n):
+            if not periodic[k] and not slo[k] <= initial[k] <= shi[k]:
+                v.fail(f"specification.initial[{k}]",
+                       f"{initial[k]} lies outside the state space [{slo[k]}, {shi[k]}] "
+                       f"({states[k]})")
+
+    # -- abstraction ---------------------------------------------------------
+    ab = v.table(data, "abstraction", required=False)
+    v.keys(ab, "abstraction.", {"semantics", "exclude", "kind", "dynamic",
+                                "compare_bisimulation"})
+    akind = ab.get("kind", "uniform")
+    if akind not in ("uniform", "dynamic"):
+        v.fail("abstraction.kind", f"expected 'uniform' or 'dynamic', got {_r(akind)}")
+    dyn = _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic) if akind == "dynamic" else None
+    semantics = ab.get("semantics", "refinement")
+    if semantics not in ("refinement", "bisimulation", "auto"):
+        v.fail("abstraction.semantics", f"expected 'refinement', 'bisimulation' or 'auto', "
+                                        f"got {_r(semantics)}")
+    exclude = ab.get("exclude", [])
+    if not isinstance(exclude, list) or any(not isinstance(e, str) or e not in sets
+                                            for e in exclude):
+        v.fail("abstraction.exclude", f"expected a list of set names from {sorted(sets)}, "
+                                      f"got {_r(exclude)}")
+    if initial is not None:
+        for e in exclude:
+            if sets[e].contains(initial[None])[0]:
+                v.fail("specification.initial", f"{initial.tolist()} lies in the excluded set "
+                                                f"{e!r} ([abstraction] exclude)")
+
+    # -- simulation ----------------------------------------------------------
+    sim = v.table(data, "simulation", required=False)
+    v.keys(sim, "simulation.", {"max_steps", "substeps", "check_points"})
+    max_steps = v.number(sim, "max_steps", "simulation.max_steps", positive=True, integer=True,
+                         default=1000)
+    sim_sub = v.number(sim, "substeps", "simulation.substeps", positive=True, integer=True,
+                       default=max(substeps, 10))
+    checks = v.number(sim, "check_points", "simulation.check_points", positive=True,
+                      integer=True, default=10)
+    v.at_most(max_steps, "max_steps", "simulation.max_steps", "steps")
+    v.at_most(sim_sub, "substeps", "simulation.substeps", "substeps")
+    v.at_most(checks, "check_points", "simulation.check_points", "check points")
+
+    if akind == "dynamic" and task.responses:
+        v.fail("specification.formula", "response conjuncts G (a -> F b) are not available with "
+                                        "the dynamic abstraction yet (use kind = \"uniform\")")
+    compare = ab.get("compare_bisimulation", False)
+    if not isinstance(compare, bool):
+        v.fail("abstraction.compare_bisimulation", f"expected true or false, got {_r(compare)}")
+    if compare and (akind != "dynamic" or semantics != "refinement"):
+        v.fail("abstraction.compare_bisimulation", "only with kind = \"dynamic\" and "
+                                                   "semantics = \"refinement\" (it solves the "
+                                                   "uncertified bisimulation semantics beside)")
+    if semantics != "refinement" and dyn is not None and dyn["quantizer_name"] != "uniform":
+        v.fail("abstraction.semantics", f"{_r(semantics)} is checked (Theorems 1-2) for the "
+                                        "uniform quantizer only; use \"refinement\" with "
+                                        f"quantizer {_r(dyn['quantizer_name'])}")
+    conditions = _parse_conditions(v, data, n, seta, dyn)
+    if semantics in ("bisimulation", "auto"):
+        if conditions is None:
+            v.fail("abstraction.semantics", f"{_r(semantics)} needs a [conditions] table "
+                                            "(epsilon, eta0, ...) for Theorems 1-2")
+    return Problem(
+        conditions=conditions,
+        name=name, file=file, system=system, tau=tau, substeps=substeps,
+        state_lower=slo, state_upper=shi, state_eta=seta, periodic=periodic,
+        input_lower=ilo, input_upper=ihi, input_eta=ieta,
+        growth_kind=kind, growth_fn=gfn, growth_depends_on_state=gdep,
+        sets=sets, formula=formula, formula_text=ftext, task=task, exclude=tuple(exclude),
+        semantics=semantics, initial=initial, kind=akind, dynamic=dyn, max_steps=max_steps,
+        compare_bisimulation=compare,
+        sim_substeps=sim_sub,
+        sim_check_points=checks, description=str(data.get("description", "")), raw=data)

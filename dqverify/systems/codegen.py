@@ -1,0 +1,144 @@
+"""casadi SX instruction lists → straight-line Python source for numba.
+
+A casadi ``Function`` built from SX expressions is a flat list of
+instructions over a work vector (``Function.instruction_id/input/output/
+constant``). :func:`scalar_function_source` turns it into a Python function of
+scalar arguments returning a tuple, which numba compiles to machine code and
+inlines into batch loops (see :mod:`dqverify.systems.kernels`). The same instruction
+list drives the interval evaluator of :mod:`dqverify.systems.interval`, so both paths
+read one representation of ``f``.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from ..errors import KernelError
+
+__all__ = ["instructions", "scalar_function_source", "OPS"]
+
+OPS = {name: getattr(ca, name) for name in dir(ca) if name.startswith("OP_")}
+_NAME = {v: k for k, v in OPS.items()}
+
+# op -> format with {0}, {1} for the operands
+_BINARY = {
+    ca.OP_ADD: "({0} + {1})",
+    ca.OP_SUB: "({0} - {1})",
+    ca.OP_MUL: "({0} * {1})",
+    ca.OP_DIV: "({0} / {1})",
+    ca.OP_POW: "math.pow({0}, {1})",
+    ca.OP_CONSTPOW: "math.pow({0}, {1})",
+    ca.OP_LT: "(1.0 if {0} < {1} else 0.0)",
+    ca.OP_LE: "(1.0 if {0} <= {1} else 0.0)",
+    ca.OP_EQ: "(1.0 if {0} == {1} else 0.0)",
+    ca.OP_NE: "(1.0 if {0} != {1} else 0.0)",
+    ca.OP_AND: "(1.0 if ({0} != 0.0 and {1} != 0.0) else 0.0)",
+    ca.OP_OR: "(1.0 if ({0} != 0.0 or {1} != 0.0) else 0.0)",
+    ca.OP_FMOD: "math.fmod({0}, {1})",
+    ca.OP_COPYSIGN: "math.copysign({0}, {1})",
+    ca.OP_IF_ELSE_ZERO: "({1} if {0} != 0.0 else 0.0)",
+    ca.OP_FMIN: "min({0}, {1})",
+    ca.OP_FMAX: "max({0}, {1})",
+    ca.OP_ATAN2: "math.atan2({0}, {1})",
+    ca.OP_HYPOT: "math.hypot({0}, {1})",
+}
+_UNARY = {
+    ca.OP_ASSIGN: "{0}",
+    ca.OP_NEG: "(-{0})",
+    ca.OP_EXP: "math.exp({0})",
+    ca.OP_LOG: "math.log({0})",
+    ca.OP_SQRT: "math.sqrt({0})",
+    ca.OP_SQ: "({0} * {0})",
+    ca.OP_TWICE: "(2.0 * {0})",
+    ca.OP_SIN: "math.sin({0})",
+    ca.OP_COS: "math.cos({0})",
+    ca.OP_TAN: "math.tan({0})",
+    ca.OP_ASIN: "math.asin({0})",
+    ca.OP_ACOS: "math.acos({0})",
+    ca.OP_ATAN: "math.atan({0})",
+    ca.OP_NOT: "(1.0 if {0} == 0.0 else 0.0)",
+    ca.OP_FLOOR: "np.floor({0})",  # a float, inf/NaN kept (math.floor would give an int)
+    ca.OP_CEIL: "np.ceil({0})",
+    ca.OP_FABS: "abs({0})",
+    ca.OP_SIGN: "(1.0 if {0} > 0.0 else (-1.0 if {0} < 0.0 else {0} * 0.0))",  # NaN stays NaN
+    ca.OP_ERF: "math.erf({0})",
+    ca.OP_INV: "(1.0 / {0})",
+    ca.OP_SINH: "math.sinh({0})",
+    ca.OP_COSH: "math.cosh({0})",
+    ca.OP_TANH: "math.tanh({0})",
+    ca.OP_ASINH: "math.asinh({0})",
+    ca.OP_ACOSH: "math.acosh({0})",
+    ca.OP_ATANH: "math.atanh({0})",
+    ca.OP_LOG1P: "math.log1p({0})",
+    ca.OP_EXPM1: "math.expm1({0})",
+}
+
+
+def instructions(fn: ca.Function):
+    """The instruction list of an SX Function as tuples (op, out, in, const)."""
+    if not fn.is_a("SXFunction"):
+        raise KernelError(f"{fn.name()} is not an SX function; only SX expressions can be compiled")
+    out = []
+    for k in range(fn.n_instructions()):
+        op = fn.instruction_id(k)
+        const = fn.instruction_constant(k) if op == ca.OP_CONST else None
+        out.append((op, tuple(fn.instruction_output(k)), tuple(fn.instruction_input(k)), const))
+    return out
+
+
+def _const(v: float) -> str:
+    r = repr(float(v))
+    if r in ("inf", "-inf", "nan"):
+        return {"inf": "math.inf", "-inf": "(-math.inf)", "nan": "math.nan"}[r]
+    return r
+
+
+def scalar_function_source(fn: ca.Function, name: str, arg_names: list) -> str:
+    """Python source of ``def name(*scalars) -> tuple`` computing ``fn``.
+
+    ``arg_names[i][k]`` is the Python name of element k of input i. All
+    outputs are concatenated (column-major nonzeros, structural zeros as 0.0)
+    into one returned tuple.
+    """
+    sizes_in = [fn.sparsity_in(i) for i in range(fn.n_in())]
+    for i, sp in enumerate(sizes_in):
+        if len(arg_names[i]) != sp.numel():
+            raise KernelError(f"input {i} of {fn.name()} has {sp.numel()} elements, "
+                              f"got {len(arg_names[i])} names")
+    # output element offsets in the flat tuple
+    offsets, total = [], 0
+    for i in range(fn.n_out()):
+        offsets.append(total)
+        total += fn.sparsity_out(i).numel()
+    rows_out = [fn.sparsity_out(i) for i in range(fn.n_out())]
+
+    flat = [f"_a{i}_{k}" for i in range(fn.n_in()) for k in range(sizes_in[i].numel())]
+    params = [a for names in arg_names for a in names]
+    lines = [f"def {name}({', '.join(params)}):"]
+    for t in range(total):
+        lines.append(f"    o{t} = 0.0")
+    for op, o, i, c in instructions(fn):
+        if op == ca.OP_INPUT:
+            # i = (input index, nonzero index); map nonzero to dense element
+            sp = sizes_in[i[0]]
+            row, col = sp.row()[i[1]], sp.get_col()[i[1]]
+            elem = row + col * sp.size1()
+            lines.append(f"    w{o[0]} = {arg_names[i[0]][elem]}")
+        elif op == ca.OP_OUTPUT:
+            sp = rows_out[o[0]]
+            row, col = sp.row()[o[1]], sp.get_col()[o[1]]
+            elem = offsets[o[0]] + row + col * sp.size1()
+            lines.append(f"    o{elem} = w{i[0]}")
+        elif op == ca.OP_CONST:
+            lines.append(f"    w{o[0]} = {_const(c)}")
+        elif op in _BINARY:
+            lines.append(f"    w{o[0]} = " + _BINARY[op].format(f"w{i[0]}", f"w{i[1]}"))
+        elif op in _UNARY:
+            lines.append(f"    w{o[0]} = " + _UNARY[op].format(f"w{i[0]}"))
+        else:
+            raise KernelError(f"casadi operation {_NAME.get(op, op)} is not supported by the "
+                              f"numba code generator (function {fn.name()})")
+    del flat
+    outs = ", ".join(f"o{t}" for t in range(total))
+    lines.append(f"    return ({outs}{',' if total == 1 else ''})")
+    return "\n".join(lines) + "\n"

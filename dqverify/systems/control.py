@@ -1,0 +1,116 @@
+"""Control systems Σ = (Rⁿ, U, 𝒰, f) carried by casadi, and their sampled posts.
+
+A :class:`ControlSystem` holds the right-hand side ``f(x, u)`` as a casadi SX
+column, the symbols it is written in, names, parameters (already substituted
+as numbers) and bounds. A switched system with a finite mode set is the same
+object whose ``f`` selects by the input value (casadi ``if_else``).
+
+The sampled system T_τ(Σ) of the paper uses x(τ, x, u); dqverify computes it
+with the fixed-step classical Runge–Kutta scheme, written exactly as SCOTS
+v0.2 writes it (``x + h/2*k1`` ..., ``x + (h/6)*(k1 + 2 k2 + 2 k3 + k4)``), so
+that grids replicated from SCOTS give the same transitions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..errors import InvalidSpec
+
+__all__ = ["ControlSystem", "rk4_expression"]
+
+
+def rk4_expression(rhs, x, u, tau: float, substeps: int):
+    """The casadi expression of ``substeps`` RK4 steps of length tau/substeps.
+
+    ``rhs(x, u)`` returns an SX column. The arithmetic follows SCOTS v0.2's
+    ``runge_kutta_fixed4``.
+    """
+    h = tau / float(substeps)
+    for _ in range(substeps):
+        k1 = rhs(x, u)
+        k2 = rhs(x + h / 2 * k1, u)
+        k3 = rhs(x + h / 2 * k2, u)
+        k4 = rhs(x + h * k3, u)
+        x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+@dataclass(frozen=True, eq=False)
+class ControlSystem:
+    """A continuous-time control system dx/dt = f(x, u).
+
+    Attributes
+    ----------
+    x, u : casadi.SX
+        Column symbols of the state (n) and the input (m).
+    f : casadi.SX
+        Column of n expressions in ``x`` and ``u`` (parameters substituted).
+    state_names, input_names : tuple[str, ...]
+    parameters : dict[str, float]
+        The parameter values substituted into ``f`` (kept for reports).
+    """
+
+    x: ca.SX
+    u: ca.SX
+    f: ca.SX
+    state_names: tuple
+    input_names: tuple
+    parameters: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        n, m = self.x.numel(), self.u.numel()
+        if self.f.shape != (n, 1):
+            raise InvalidSpec(f"f must be a column of {n} expressions, got shape {self.f.shape}")
+        if len(self.state_names) != n or len(self.input_names) != m:
+            raise InvalidSpec("state/input names do not match the symbol dimensions")
+        free = ca.symvar(self.f)
+        allowed = {s.name() for s in ca.symvar(ca.vertcat(self.x, self.u))}
+        stray = [s.name() for s in free if s.name() not in allowed]
+        if stray:
+            raise InvalidSpec(f"f depends on symbols that are neither states nor inputs: {stray}")
+
+    @property
+    def n(self) -> int:
+        return self.x.numel()
+
+    @property
+    def m(self) -> int:
+        return self.u.numel()
+
+    def rhs_function(self) -> ca.Function:
+        """casadi Function ``f(x, u) -> dx``."""
+        return ca.Function("f", [self.x, self.u], [self.f], ["x", "u"], ["dx"])
+
+    def rhs(self, x, u):
+        """Substitute SX/MX/numeric ``x`` and ``u`` into ``f``."""
+        return ca.substitute([self.f], [self.x, self.u], [x, u])[0]
+
+    def jacobian_function(self) -> ca.Function:
+        """casadi Function ``J(x, u) = ∂f/∂x`` (n×n, dense output)."""
+        J = ca.densify(ca.jacobian(self.f, self.x))
+        return ca.Function("J", [self.x, self.u], [ca.reshape(J, -1, 1)], ["x", "u"], ["J"])
+
+    def post_function(self, tau: float, substeps: int) -> ca.Function:
+        """casadi Function of the sampled post x(τ, x, u) (fixed-step RK4)."""
+        y = rk4_expression(self.rhs, self.x, self.u, tau, substeps)
+        return ca.Function("post", [self.x, self.u], [y], ["x", "u"], ["y"])
+
+    def translation_invariant_dims(self) -> tuple:
+        """State dimensions k such that f does not depend on x_k.
+
+        For such k the flow commutes with translations along e_k:
+        x(τ, x + s e_k, u) = x(τ, x, u) + s e_k, exactly for the true flow and
+        for every Runge–Kutta scheme (their stages never read x_k). The
+        abstraction uses this to compute one post per class of cells.
+        """
+        dep = ca.which_depends(self.f, self.x, 1, False)
+        return tuple(k for k in range(self.n) if not dep[k])
+
+    def evaluate(self, X, U) -> np.ndarray:
+        """Evaluate f at rows of X (P×n) and U (P×m) with casadi (reference path)."""
+        F = self.rhs_function().map(len(X))
+        return np.asarray(F(np.asarray(X, float).T, np.asarray(U, float).T)).T

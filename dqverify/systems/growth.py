@@ -1,0 +1,168 @@
+"""Growth bounds: r(τ) ≥ |x(τ, x₀, u) − x(τ, x̄, u)| for all x₀ in a cell.
+
+Three kinds, chosen in the spec file's ``[growth_bound]`` table:
+
+``map``
+    r(τ) written by the user as expressions of ``r_<state>``, the states,
+    the inputs, the parameters and ``tau`` (SCOTS's vehicle bound is written
+    exactly as SCOTS has it). Soundness is the user's claim.
+``ode``
+    dr/dt written by the user and integrated by the same RK4 scheme as the
+    post, from r₀, with x fixed at the cell centre (SCOTS's DC-DC bound).
+    Sound when the right-hand side is a Metzler majorant L(u) of the
+    Jacobian over the reachable set, since then r(t) = e^{Lt} r₀ dominates
+    the error (comparison lemma); the RK4 solution of a linear ODE with
+    nonnegative L entries off the diagonal is the Taylor polynomial of
+    e^{Lτ}, which is within the rounding of SCOTS's result.
+``auto``
+    Computed here, soundly: for each input u (a point of the input lattice)
+
+    1. *a priori enclosure*: a box D ⊇ X with X ⊕ τ·[−F, F] ⊆ D, where F
+       encloses |f(·, u)| over D (interval evaluation, rounded outward). A
+       trajectory from x₀ ∈ X moves at speed at most F while in D, so it
+       cannot reach the boundary of D before τ: it stays in D on [0, τ]. When no
+       such D settles (τ·Lip(f) ≳ 1), [0, τ] is cut into k pieces, each enclosed from the
+       previous piece's box, and D is their hull;
+    2. *Metzler majorant*: L_kk = sup_D ∂f_k/∂x_k and
+       L_kl = sup_D |∂f_k/∂x_l| (k ≠ l), from an interval enclosure of the
+       Jacobian over D (casadi's symbolic Jacobian, interval evaluated);
+    3. r(τ) = e^{Lτ} r₀ by the comparison lemma for the quasi-monotone
+       system e' ≤ L e (Reissig, Weber & Rungger, IEEE TAC 2017, Thm. VIII.5),
+       computed by scaling and squaring and inflated by a relative 10⁻⁹ to
+       cover the rounding of the matrix exponential.
+
+    Regions of a dynamic abstraction pass their own box for X, which gives
+    local (tighter) bounds.
+
+In all three kinds the nominal post x(τ, x̄, u) is the RK4 approximation;
+as in SCOTS, its integration error is covered only by the measurement margin
+z = η/10¹⁰ unless the spec adds a larger ``margin``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from ..errors import EnclosureError
+from .interval import interval_eval
+
+__all__ = ["expm", "metzler_bound", "a_priori_enclosure", "auto_growth_table",
+           "auto_growth_matrices"]
+
+
+def expm(A: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring of a degree-24 Taylor series."""
+    A = np.asarray(A, dtype=np.float64)
+    nrm = np.abs(A).sum(axis=0).max() if A.size else 0.0
+    s = max(0, int(math.ceil(math.log2(nrm / 0.5))) if nrm > 0.5 else 0)
+    B = A / (2.0 ** s)
+    E = np.eye(len(A))
+    term = np.eye(len(A))
+    for k in range(1, 25):
+        term = term @ B / k
+        E = E + term
+    for _ in range(s):
+        E = E @ E
+    return E
+
+
+class _NotSettled(EnclosureError):
+    pass
+
+
+def _enclosure_step(f_fn, lo, hi, u, tau, max_iter):
+    """D ⊇ [lo, hi] with [lo, hi] ⊕ τ·[−F, F] ⊆ D, F ⊇ |f(D, u)| (one piece of time)."""
+    Dlo, Dhi = lo.copy(), hi.copy()
+    for _ in range(max_iter):
+        F = interval_eval(f_fn, [(Dlo[None], Dhi[None]), (u, u)])[0]
+        speed = np.maximum(np.abs(F.lo[0]), np.abs(F.hi[0]))
+        if not np.all(np.isfinite(speed)):
+            raise EnclosureError("f is unbounded on the enclosure; cannot bound the reachable set")
+        need_lo = np.nextafter(np.nextafter(lo - tau * speed, -np.inf), -np.inf)
+        need_hi = np.nextafter(np.nextafter(hi + tau * speed, np.inf), np.inf)
+        if np.all(need_lo >= Dlo) and np.all(need_hi <= Dhi):
+            return Dlo, Dhi
+        grow = 0.1 * tau * speed + 1e-12 * (1 + np.abs(hi - lo))
+        Dlo = np.minimum(Dlo, need_lo - grow)
+        Dhi = np.maximum(Dhi, need_hi + grow)
+        if not (np.all(np.isfinite(Dlo)) and np.all(np.isfinite(Dhi))):
+            break
+    raise _NotSettled("a priori enclosure did not converge (the reachable set may be unbounded)")
+
+
+def a_priori_enclosure(f_fn: ca.Function, lo, hi, u, tau, *, max_iter=50, max_pieces=256):
+    """A box D ⊇ [lo, hi] containing every trajectory from [lo, hi] on [0, τ].
+
+    ``f_fn(x, u)`` is casadi's f; ``u`` a point (one input value). [0, τ] is cut into
+    k = 1, 2, 4, … ≤ ``max_pieces`` equal pieces until every piece settles: the enclosure
+    D_i of piece i starts from D_{i−1} (which contains the states at its start time), and D
+    is the hull of the D_i. One piece needs roughly τ·Lip(f)/k < 1, so a fast or long
+    sampling period is split instead of refused. Returns (D_lo, D_hi). Raises
+    :class:`EnclosureError` if f is unbounded or no split settles (e.g. finite escape time
+    within τ).
+    """
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    u = np.asarray(u, float)[None, :]
+    k = 1
+    while True:
+        try:
+            Dlo, Dhi, Xlo, Xhi = lo.copy(), hi.copy(), lo, hi
+            for _ in range(k):
+                Xlo, Xhi = _enclosure_step(f_fn, Xlo, Xhi, u, tau / k, max_iter)
+                Dlo, Dhi = np.minimum(Dlo, Xlo), np.maximum(Dhi, Xhi)
+            return Dlo, Dhi
+        except _NotSettled:
+            if k >= max_pieces:
+                raise
+            k *= 2
+
+
+def metzler_bound(J_fn: ca.Function, n: int, Dlo, Dhi, U) -> np.ndarray:
+    """L[j] (M×n×n): Metzler majorants of ∂f/∂x over D = [Dlo, Dhi] per input row.
+
+    ``Dlo``/``Dhi`` are (M, n): one domain per input.
+    """
+    U = np.atleast_2d(np.asarray(U, float))
+    Jv = interval_eval(J_fn, [(Dlo, Dhi), (U, U)])[0]
+    # casadi reshape(J, -1, 1) is column-major: element k + n*l = J[k, l]
+    Jlo = Jv.lo.reshape(len(U), n, n).transpose(0, 2, 1)
+    Jhi = Jv.hi.reshape(len(U), n, n).transpose(0, 2, 1)
+    L = np.maximum(np.abs(Jlo), np.abs(Jhi))
+    diag = np.arange(n)
+    L[:, diag, diag] = Jhi[:, diag, diag]
+    if not np.all(np.isfinite(L)):
+        bad = np.argwhere(~np.isfinite(L))[0]
+        raise EnclosureError(f"the Jacobian entry ({bad[1]},{bad[2]}) is unbounded for input row "
+                             f"{bad[0]} on the enclosure")
+    return L
+
+
+def auto_growth_table(system, lo, hi, U, tau, r0) -> np.ndarray:
+    """r(τ) per input row of U (M×m) for cells inside the box [lo, hi].
+
+    Returns an (M, n) array: a sound growth bound for every cell of radius
+    r0 whose centre lies in [lo, hi] (see the module docstring).
+    """
+    return auto_growth_matrices(system, lo, hi, U, tau, r0) @ np.asarray(r0, float)
+
+
+def auto_growth_matrices(system, lo, hi, U, tau, r0) -> np.ndarray:
+    """(M, n, n) matrices Φ_u = e^{L_u τ} (rounded up) with r(τ) = Φ_u r for every cell of
+    radius r ≤ r0 (per coordinate) whose centre lies in [lo, hi]: L_u bounds the Jacobian on
+    an enclosure of the reach of the cells of radius r0, which contains the smaller cells'."""
+    U = np.atleast_2d(np.asarray(U, float))
+    f_fn = system.rhs_function()
+    J_fn = system.jacobian_function()
+    r0 = np.asarray(r0, float)
+    lo = np.asarray(lo, float) - r0
+    hi = np.asarray(hi, float) + r0
+    n = system.n
+    Dlo = np.empty((len(U), n))
+    Dhi = np.empty((len(U), n))
+    for j, u in enumerate(U):  # one small enclosure per input value (M of them)
+        Dlo[j], Dhi[j] = a_priori_enclosure(f_fn, lo, hi, u, tau)
+    L = metzler_bound(J_fn, n, Dlo, Dhi, U)
+    return np.stack([expm(L[j] * tau) for j in range(len(U))]) * (1.0 + 1e-9)

@@ -1,0 +1,192 @@
+"""The controller runtime (reset/step/allowed) and its C99 export, checked against each other.
+
+The C test compiles the generated source with the system C compiler (skipped when there is
+none) and feeds the same states to it and to the Python runtime: fresh runs from a few
+thousand random states (inside and outside the grid and the domain), and the closed-loop
+trajectories, where the memory moves.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import dqverify as dq
+from dqverify.games.controller import OutOfDomain
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from corpus import BASE  # noqa: E402
+
+PATROL = BASE.replace('formula = "G !wall & F goal"', 'formula = "G !wall & G F goal & G F home"') \
+    + '[sets.home]\nboxes = [[[0.0, 0.6], "any"]]\n'
+HEADING = """
+name = "heading"
+[system]
+states = ["x", "y", "th"]
+inputs = ["v", "w"]
+[system.dynamics]
+x = "v*cos(th)"
+y = "v*sin(th)"
+th = "w"
+[sampling]
+tau = 0.4
+substeps = 3
+[state_space]
+lower = [0, 0, -3.141592653589793]
+upper = [3, 3, 3.141592653589793]
+eta = [0.1, 0.1, 0.39269908169872414]
+periodic = [false, false, true]
+[input_space]
+lower = [0.2, -1]
+upper = [0.6, 1]
+eta = [0.2, 0.5]
+[sets.goal]
+boxes = [[[2.2, 3], [2.2, 3], "any"]]
+[sets.home]
+boxes = [[[0, 0.8], [0, 0.8], "any"]]
+[specification]
+formula = "G F goal & G F home"
+initial = [0.4, 0.4, 0.0]
+[simulation]
+max_steps = 300
+"""
+
+
+@pytest.fixture(scope="module", params=["reach_safe", "patrol", "heading"])
+def solved(request):
+    text = {"reach_safe": BASE, "patrol": PATROL, "heading": HEADING}[request.param]
+    sol = dq.solve(dq.Problem.from_toml(text))
+    assert sol.verdict == "holds", sol.report
+    return sol
+
+
+def _python_runs(ctrl, runs):
+    """For each run (a list of states): codes and inputs as the C driver prints them."""
+    out = []
+    for states in runs:
+        ctrl.reset()
+        for x in states:
+            try:
+                u = ctrl.step(x)
+                out.append(("1", None) if u is None else ("0", tuple(u)))
+            except OutOfDomain as e:
+                out.append(("-1" if "outside" in str(e) or "finite" in str(e) else "-2", None))
+    return out
+
+
+def _runs(sol, rng, count=3000):
+    g = sol.controller.grid
+    lo, hi = g.first - g.eta, g.last + g.eta
+    fresh = [[lo + rng.random(g.n) * (hi - lo)] for _ in range(count)]
+    traj = [list(sol.trajectory.states)]
+    other = sol.simulate(sol.trajectory.states[5], steps=60)
+    return fresh + traj + [list(other.states)]
+
+
+def test_runtime_matches_the_simulation(solved):
+    """step() replays the inputs the closed-loop simulation applied (same tables, same memory)."""
+    ctrl = solved.controller
+    ctrl.reset()
+    tr = solved.trajectory
+    for k in range(len(tr.inputs)):
+        u = ctrl.step(tr.states[k])
+        assert u is not None and np.array_equal(u, tr.inputs[k]), k
+        assert ctrl.memory == tr.memory[k + 1]
+
+
+def test_runtime_refuses_out_of_domain(solved):
+    ctrl = solved.controller
+    ctrl.reset()
+    g = ctrl.grid
+    with pytest.raises(OutOfDomain, match="outside"):
+        ctrl.step(np.where(g.periodic_mask, g.first, g.last + 10 * g.eta))
+    with pytest.raises(OutOfDomain, match="dimension"):
+        ctrl.step([0.0] * (g.n + 1))
+    with pytest.raises(OutOfDomain):
+        ctrl.step([np.nan] * g.n)
+    losing = np.flatnonzero(~ctrl.domain)
+    if len(losing):
+        with pytest.raises(OutOfDomain, match="winning domain"):
+            ctrl.step(g.centres([losing[0]])[0])
+
+
+def test_allowed_is_permissive_and_contains_the_choice(solved):
+    ctrl = solved.controller
+    ctrl.reset()
+    x = solved.trajectory.states[0]
+    A = ctrl.allowed(x)
+    u = ctrl.step(x)
+    assert len(A) >= 1 and any(np.array_equal(u, a) for a in A)
+
+
+def test_controller_file_roundtrip_runtime(solved, tmp_path):
+    solved.controller.save(tmp_path / "c.npz")
+    ctrl = dq.Controller.load(tmp_path / "c.npz")
+    rng = np.random.default_rng(1)
+    runs = _runs(solved, rng, 300)
+    assert _python_runs(ctrl, runs) == _python_runs(solved.controller, runs)
+
+
+DRIVER = r"""
+#include <stdio.h>
+#include "dqv.h"
+int main(void) {
+  dqv_state s; double x[DQV_N], u[DQV_NU]; int flag;
+  while (scanf("%d", &flag) == 1) {
+    if (flag) dqv_reset(&s);
+    for (int k = 0; k < DQV_N; ++k) if (scanf("%lf", &x[k]) != 1) return 1;
+    int r = dqv_step(&s, x, u);
+    printf("%d", r);
+    if (r == DQV_OK) for (int k = 0; k < DQV_NU; ++k) printf(" %.17g", u[k]);
+    printf("\n");
+  }
+  return 0;
+}
+"""
+
+
+def _cc():
+    return shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+
+
+@pytest.mark.skipif(_cc() is None, reason="no C compiler on this machine")
+def test_c_export_matches_python_runtime(solved, tmp_path):
+    paths = solved.controller.to_c(tmp_path, "dqv")
+    assert [p.name for p in paths] == ["dqv.h", "dqv.c"]
+    (tmp_path / "main.c").write_text(DRIVER)
+    exe = tmp_path / "ctrl"
+    r = subprocess.run([_cc(), "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror",
+                        "-o", str(exe), "main.c", "dqv.c", "-lm"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rng = np.random.default_rng(0)
+    runs = _runs(solved, rng)
+    lines = []
+    for states in runs:
+        for k, x in enumerate(states):
+            lines.append(f"{1 if k == 0 else 0} " + " ".join(repr(float(v)) for v in x))
+    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    got = []
+    for line in r.stdout.split("\n")[:-1]:
+        parts = line.split()
+        got.append((parts[0], tuple(float(v) for v in parts[1:]) if parts[0] == "0" else None))
+    want = _python_runs(solved.controller, runs)
+    assert len(got) == len(want) > 3000
+    assert got == want
+    codes = {c for c, _ in want}
+    assert {"0", "-1"} <= codes  # inside and outside the grid were both exercised
+
+
+def test_export_command_writes_c(tmp_path):
+    (tmp_path / "s.toml").write_text(BASE)
+    from dqverify.cli import main
+    rc = main(["export", str(tmp_path / "s.toml"), "--controller-c", str(tmp_path / "c"), "-q"])
+    assert rc == 0
+    assert (tmp_path / "c" / "dqv.h").exists() and (tmp_path / "c" / "dqv.c").exists()
