@@ -9,6 +9,7 @@ contents are built from :data:`BASE`, a small valid spec, and from the DC-DC spe
 from __future__ import annotations
 
 import textwrap
+from pathlib import Path
 
 BASE = textwrap.dedent("""
     name = "base"
@@ -178,7 +179,32 @@ def _build():
     c["plugin_not_string"] = _case(_sub('[system]\nstates = ["p", "q"]\ninputs = ["v"]\n'
                                         '[system.dynamics]\np = "v"\n'
                                         'q = "-q + 0.5*v"', '[system]\nplugin = ["x"]'), BAD)
+    # -- found by an independent red team (constant formulas, growth bounds, guides) -------
+    for k, f in enumerate(["G true", "F true", "G F true", "false U true", "G !false",
+                           "G (true -> F goal)", "G !wall & G F true"]):
+        c[f"formula_constant_{k}"] = _case(_sub('formula = "G !wall & F goal"',
+                                                f'formula = "{f}"'), RUNS)
+    growth = '[growth_bound]\nkind = "map"\n[growth_bound.expressions]\n'
+    c["growth_negative"] = _case(BASE + growth + 'r_p = "-r_p"\nr_q = "-r_q"\n', BAD)
+    c["growth_nan"] = _case(BASE + growth + 'r_p = "0/0"\n', BAD)
+    c["growth_partly_negative"] = _case(BASE + growth + 'r_p = "r_p*sign(p - 2)"\n', ANY)
+    # a zero growth bound is wrong (unsound): the simulation's consistency check may say so
+    c["growth_zero"] = _case(BASE + growth + 'r_p = "0"\nr_q = "0"\n', (0, 1, 3))
+    dyn = DYNAMIC
+    c["guide_resolution_huge"] = _case(dyn.replace('clearance = 0.4',
+                                                   'clearance = 0.4\nresolution = 1e6'), BAD)
+    c["guide_rrt_iterations"] = _case(dyn.replace('kind = "astar"', 'kind = "rrt_star"')
+                                      .replace('clearance = 0.4',
+                                               'clearance = 0.4\niterations = 10000000'), BAD)
+    c["guide_visit_unbounded"] = _case(dyn.replace('visit = ["t1", "t2"]', 'visit = ["all"]')
+                                       + '[sets.all]\nboxes = [["any", "any"]]\n', BAD)
+    c["guide_clearance_negative"] = _case(dyn.replace('clearance = 0.4', 'clearance = -5'), ANY)
+    c["dynamic_without_table"] = _case(BASE.replace('[abstraction]', '[abstraction]\nkind = "dynamic"'),
+                            BAD)
     return c
 
+
+DYNAMIC = (Path(__file__).resolve().parent.parent / "specs"
+           / "integrator_patrol_dynamic.toml").read_text()
 
 CASES = _build()
