@@ -310,11 +310,7 @@ class SolutionAPI:
         dm = getattr(self, "dm", None)
         if dm is not None:
             write_atomic(out / "regions.json", json.dumps(
-                {"regions": [r.to_dict() for r in dm.regions],
-                 "lattices": [g.to_dict() for g in dm.lattices],
-                 "offsets": dm.offsets.tolist(), "next_region": dm.next_region.tolist(),
-                 "omega": dm.omega.tolist(), "heading_dim": dm.heading_dim,
-                 "guide_path": self.path.tolist()}) + "\n")
+                {**dm.chain_dict(), "guide_path": self.path.tolist()}) + "\n")
             files["regions"] = str(out / "regions.json")
         if traj is not None:
             files["trajectory"] = str(out / "trajectory.csv")

@@ -141,22 +141,22 @@ def _load(args):
 def _check(args) -> int:
     """Validate a spec and print its sizes and the memory estimate (nothing is built)."""
     from .abstractions.grid import UniformGrid
-    from .pipeline import guard_uniform, memory_states
-    from .resources import format_bytes, memory_limit, pairs_estimate
+    from .pipeline import guard_uniform, uniform_estimate
+    from .resources import format_bytes, memory_limit
     problem = _load(args)
-    ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
-    print(f"{_clean(problem.file)}: well formed ({problem.name!r}: {problem.system.n} states, "
-          f"{problem.system.m} inputs, formula {_clean(problem.formula_text)!r}, task "
-          f"{problem.task.kind}, abstraction {problem.kind})")
+    print(_clean(f"{problem.file}: well formed ({problem.name!r}: {problem.system.n} states, "
+                 f"{problem.system.m} inputs, formula {problem.formula_text!r}, task "
+                 f"{problem.task.kind}, abstraction {problem.kind})"))
     if problem.kind == "uniform":
         grid = UniformGrid.scots(problem.state_lower, problem.state_upper, problem.state_eta,
                                  problem.periodic)
-        need = pairs_estimate(grid.size, ig.size, grid.n, 2, memory_states(problem.task))
+        need, inputs = uniform_estimate(problem, grid)
         limit, source = memory_limit(problem.max_memory)
-        print(f"  {grid.size:,} cells x {ig.size:,} inputs: about {format_bytes(need)} "
+        print(f"  {grid.size:,} cells x {inputs:,} inputs: about {format_bytes(need)} "
               f"(limit {format_bytes(limit)}, {source})")
         guard_uniform(problem, grid)
     else:
+        ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
         print(f"  {ig.size:,} inputs; the regions (and so the size) follow the guide path")
     return EXIT_HOLDS
 

@@ -139,13 +139,20 @@ def memory_states(task) -> int:
     return 1
 
 
-def guard_uniform(problem, grid) -> None:
-    """Refuse (before any allocation) a uniform abstraction larger than the memory limit."""
+def uniform_estimate(problem, grid) -> tuple:
+    """(bytes, inputs) of the uniform abstraction of ``problem`` on ``grid`` and its synthesis
+    (:func:`dqverify.resources.pairs_estimate`)."""
     ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
     need = pairs_estimate(grid.size, ig.size, grid.n, 2 if grid.npts.max() < 32000 else 4,
                           memory_states(problem.task))
-    key = "state_space.eta" if grid.size >= ig.size else "input_space.eta"
-    check_memory(need, describe_pairs(grid.size, ig.size), problem.max_memory,
+    return need, ig.size
+
+
+def guard_uniform(problem, grid) -> None:
+    """Refuse (before any allocation) a uniform abstraction larger than the memory limit."""
+    need, inputs = uniform_estimate(problem, grid)
+    key = "state_space.eta" if grid.size >= inputs else "input_space.eta"
+    check_memory(need, describe_pairs(grid.size, inputs), problem.max_memory,
                  file=problem.file, key=key)
 
 
@@ -396,6 +403,7 @@ def solve_dynamic(problem) -> DynamicSolution:
     check_nonfinite(problem, dm.nonfinite_pairs, dm.candidate_pairs)
     t = time.perf_counter()
     ctrl = synthesize(problem.task, dm.model, inner, outer)
+    ctrl.chain = dm  # the runtime locates states in the regions the choosing rule tracks
     timings["synthesis_s"] = time.perf_counter() - t
     log.info("synthesis (%s) on the dynamic model: domain %d states in %.3f s",
              problem.task.kind, ctrl.domain_size, timings["synthesis_s"])

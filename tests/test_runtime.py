@@ -190,3 +190,34 @@ def test_export_command_writes_c(tmp_path):
     rc = main(["export", str(tmp_path / "s.toml"), "--controller-c", str(tmp_path / "c"), "-q"])
     assert rc == 0
     assert (tmp_path / "c" / "dqv.h").exists() and (tmp_path / "c" / "dqv.c").exists()
+
+
+@pytest.fixture(scope="module")
+def dynamic_solved():
+    sol = dq.solve(dq.load_spec(Path(__file__).resolve().parent.parent / "specs"
+                                / "integrator_patrol_dynamic.toml"))
+    assert sol.verdict == "holds"
+    return sol
+
+
+def _replay(ctrl, tr):
+    ctrl.reset()
+    for k in range(len(tr.inputs)):
+        u = ctrl.step(tr.states[k])
+        assert u is not None and np.array_equal(u, tr.inputs[k]), k
+        assert ctrl.memory == tr.memory[k + 1] and ctrl.region == tr.region[k], k
+
+
+def test_dynamic_runtime_tracks_regions(dynamic_solved, tmp_path):
+    """On a dynamic model the runtime tracks the region by the choosing rule and replays the
+    simulated closed loop, in memory and from the files (controller.npz + regions.json)."""
+    _replay(dynamic_solved.controller, dynamic_solved.trajectory)
+    dynamic_solved.save(tmp_path)
+    ctrl = dq.Controller.load(tmp_path / "controller.npz")
+    _replay(ctrl, dynamic_solved.trajectory)
+    bare = dq.Controller.load(tmp_path / "controller.npz", regions=tmp_path / "missing.json")
+    with pytest.raises(OutOfDomain, match="regions"):
+        bare.step(dynamic_solved.trajectory.states[0])
+    ctrl.reset()
+    with pytest.raises(OutOfDomain, match="outside region"):
+        ctrl.step([19.5, 19.5])  # far from S_0

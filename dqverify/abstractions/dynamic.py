@@ -152,6 +152,41 @@ class DynamicModel:
     def n_states(self) -> int:
         return int(self.offsets[-1])
 
+    def chain_dict(self) -> dict:
+        """What locating and tracking a state needs (regions.json): regions, lattices,
+        offsets, next/previous regions, ω, the heading and its period."""
+        return {"regions": [r.to_dict() for r in self.regions],
+                "lattices": [g.to_dict() for g in self.lattices],
+                "offsets": self.offsets.tolist(), "next_region": self.next_region.tolist(),
+                "prev_region": None if self.prev_region is None else self.prev_region.tolist(),
+                "omega": self.omega.tolist(), "heading_dim": self.heading_dim,
+                "period": self.period}
+
+    @classmethod
+    def from_chain_dict(cls, d: dict) -> "DynamicModel":
+        """A model that locates and tracks states (:meth:`locate`, :meth:`track`) from
+        :meth:`chain_dict`'s output; it has no transitions (``model`` is None)."""
+        from .grid import RectilinearGrid, UniformGrid
+        from .regions import Region
+        regions = [Region(np.array(r["lo"], float), np.array(r["hi"], float), float(r["mu"]),
+                          float(r["eta"]), int(r["index"]), tuple(r.get("events", ())))
+                   for r in d["regions"]]
+        lat = []
+        for g in d["lattices"]:
+            if "edges" in g:
+                lat.append(RectilinearGrid(tuple(np.array(p, float) for p in g["points"]),
+                                           tuple(np.array(e, float) for e in g["edges"])))
+            else:
+                lat.append(UniformGrid(np.array(g["first"], float), np.array(g["eta"], float),
+                                       np.array(g["npts"], np.int64),
+                                       tuple(g.get("periodic", ()))))
+        prv = d.get("prev_region")
+        return cls(regions, lat, np.array(d["offsets"], np.int64),
+                   np.array(d["next_region"], np.int64), np.array(d["omega"], float),
+                   d["heading_dim"], float(d.get("period", 2 * np.pi)), None,
+                   np.empty((0, len(regions[0].lo))), np.empty(0, np.int64),
+                   prev_region=None if prv is None else np.array(prv, np.int64))
+
     def to_networkx(self, limit=None):
         """T_{τ,μ̄,η̄}(Σ) as a networkx MultiDiGraph: node = state, with its point and region."""
         G = self.model.to_networkx(self.centres, limit)

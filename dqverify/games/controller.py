@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -124,27 +125,45 @@ class Controller:
     # -------------------------------------------------------------- runtime
     def reset(self) -> None:
         """Forget the memory: the next :meth:`step` starts a run (its memory is the first
-        initial memory that wins at that state's cell)."""
+        initial memory that wins at that state's cell; on a dynamic model, in region S_0)."""
         self._memory = None
+        self._region = None
         self.done = False
+
+    @property
+    def region(self):
+        """The region the runtime tracks (dynamic models; None before the first step)."""
+        return getattr(self, "_region", None)
 
     @property
     def memory(self):
         """The current memory value (None before the first step of a run)."""
         return getattr(self, "_memory", None)
 
-    def _cell_of(self, x) -> int:
-        if self.grid is None:
-            raise OutOfDomain("this controller acts on the states of a dynamic model: its "
-                              "cells are the regions' lattices, which the controller file does "
-                              "not hold (run it with the solution: Solution.simulate)")
+    def _cell_of(self, x, commit=False) -> int:
+        """The abstract state of ``x``: its grid cell, or on a dynamic model its state in the
+        region the choosing rule tracks (S_0 at the start of a run; ``commit`` moves the
+        tracked region)."""
+        chain = getattr(self, "chain", None)
+        if self.grid is None and chain is None:
+            raise OutOfDomain("this controller acts on the states of a dynamic model: load it "
+                              "with its regions (Controller.load(path, regions='regions.json'))")
+        n = self.grid.n if self.grid is not None else len(chain.regions[0].lo)
         x = np.asarray(x, dtype=np.float64).reshape(-1)
-        if x.shape != (self.grid.n,) or not np.all(np.isfinite(x)):
-            raise OutOfDomain(f"expected a finite state of dimension {self.grid.n}, got "
-                              f"{x.tolist()}")
-        c = self.cell(x)
+        if x.shape != (n,) or not np.all(np.isfinite(x)):
+            raise OutOfDomain(f"expected a finite state of dimension {n}, got {x.tolist()}")
+        if self.grid is not None:
+            c = self.cell(x)
+            if c < 0:
+                raise OutOfDomain(f"state {x.tolist()} is outside the controller's grid")
+            return c
+        region = 0 if self.region is None else chain.track(x, self.region)
+        c = chain.locate(x, region)
         if c < 0:
-            raise OutOfDomain(f"state {x.tolist()} is outside the controller's grid")
+            raise OutOfDomain(f"state {x.tolist()} is outside region {region} (the regions "
+                              "tracked by the choosing rule)")
+        if commit:
+            self._region = region
         return c
 
     def step(self, x):
@@ -154,7 +173,7 @@ class Controller:
         Raises :class:`OutOfDomain` when ``x`` is outside the grid or the winning domain (no
         input is guaranteed to work there).
         """
-        c = self._cell_of(x)
+        c = self._cell_of(x, commit=True)
         m = self.memory
         if m is None:
             m = self.initial_memory(c)
@@ -219,7 +238,19 @@ class Controller:
         save_npz(path, arrays)  # atomic, and the same bytes for the same controller
 
     @classmethod
-    def load(cls, path) -> "Controller":
+    def load(cls, path, regions=None) -> "Controller":
+        """Read a controller file. A dynamic model's controller also needs its regions
+        (``regions``: the ``regions.json`` written beside it, the default when it exists)."""
+        ctrl = cls._load(path)
+        if ctrl.grid is None:
+            rp = Path(regions) if regions is not None else Path(path).with_name("regions.json")
+            if rp.exists():
+                from ..abstractions.dynamic import DynamicModel
+                ctrl.chain = DynamicModel.from_chain_dict(json.loads(rp.read_text()))
+        return ctrl
+
+    @classmethod
+    def _load(cls, path) -> "Controller":
         with np.load(path) as z:
             meta = json.loads(bytes(z["meta"]).decode())
             if meta.get("format") != "dqverify-controller" or meta.get("version") != FORMAT_VERSION:

@@ -587,6 +587,8 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         v.keys(dyn, "system.dynamics.", set(states), states)
         f = ca.vertcat(*[v.expr(dyn[s], f"system.dynamics.{s}", env) for s in states])
         system = ControlSystem(x, u, f, states, inputs, params)
+    v.at_most(system.n, "states", "system", "states")  # also for plugins and systems in code
+    v.at_most(system.m, "inputs", "system", "inputs")
     _check_size(v, system.rhs_function(), "system.dynamics")
 
     # -- sampling ------------------------------------------------------------
