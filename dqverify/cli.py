@@ -299,7 +299,26 @@ def main(argv=None) -> int:
               "coarsen eta", file=sys.stderr)
         return EXIT_BAD_INPUT
     except Exception as e:  # noqa: BLE001 - the last resort (a bug: tests treat it so)
+        if _interrupted(e):  # Ctrl-C inside a compiled kernel surfaces as a SystemError
+            print("dqverify: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
         return _internal(e, debug)
+
+
+_SIGINT_SEEN = threading.Event()
+
+
+def _interrupted(e: BaseException) -> bool:
+    """Was ``e`` caused by Ctrl-C? numba re-raises a KeyboardInterrupt that arrives during a
+    kernel call as ``SystemError: ... returned a result with an exception set``, the
+    interrupt in its context; the watchdog also records every SIGINT."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return _SIGINT_SEEN.is_set()
 
 
 #: seconds between Ctrl-C and a forced exit when the main thread is inside a compiled kernel
@@ -330,6 +349,7 @@ def _interrupt_watchdog() -> None:
         while True:
             data = r.recv(16)
             if data and signal.SIGINT in data:
+                _SIGINT_SEEN.set()
                 time.sleep(INTERRUPT_GRACE_S)
                 sys.stderr.write("dqverify: interrupted\n")
                 sys.stderr.flush()

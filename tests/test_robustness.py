@@ -487,3 +487,22 @@ def test_determinism_across_thread_counts(tmp_path):
         ctrls.append((out / "controller.npz").read_bytes())
     assert reps[0] == reps[1]
     assert ctrls[0] == ctrls[1]
+
+
+def test_ctrl_c_inside_compiled_kernels(tmp_path):
+    """SIGINT at several moments of a run dominated by numba kernels (the DC-DC converter at
+    η = 2·10⁻⁴: 4·10⁶ cells): always exit 130 (or 0 if the run had already ended), never the
+    internal-error path (numba re-raises the interrupt as a SystemError)."""
+    text = (SPECS / "dcdc_safety.toml").read_text().replace("eta = [0.0005, 0.0005]",
+                                                            "eta = [0.0002, 0.0002]")
+    (tmp_path / "d.toml").write_text(text)
+    codes = []
+    for delay in (1.5, 2.5, 3.5, 4.5):
+        p = _cli(["verify", "d.toml", "--out", f"o{delay}"], tmp_path)
+        time.sleep(delay)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+        assert "internal error" not in err and "Traceback" not in err, err[-2000:]
+        assert p.returncode in (130, 0), (delay, p.returncode, err[-2000:])
+        codes.append(p.returncode)
+    assert 130 in codes
