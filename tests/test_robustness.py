@@ -506,3 +506,19 @@ def test_ctrl_c_inside_compiled_kernels(tmp_path):
         assert p.returncode in (130, 0), (delay, p.returncode, err[-2000:])
         codes.append(p.returncode)
     assert 130 in codes
+
+
+def test_simulation_stops_on_a_nonfinite_state(monkeypatch):
+    """The real dynamics blowing up (here: a patched integrator returning NaN) ends the
+    simulation with a message, not a crash or a silent "holds"."""
+    import dqverify as dq
+    sol = dq.solve(dq.Problem.from_toml(BASE), simulate=False)
+    real = sol.kernels.trace
+
+    def blows_up(x, u, tau, sub, points):
+        out = real(x, u, tau, sub, points)
+        out[-1] = np.nan
+        return out
+    monkeypatch.setattr(sol.kernels, "trace", blows_up)
+    tr = sol.simulate()
+    assert not tr.ok and "non-finite" in tr.reason and len(tr.states) == 1
