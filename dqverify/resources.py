@@ -23,7 +23,7 @@ import re
 from .errors import InvalidSpec, ResourceLimit
 
 __all__ = ["parse_size", "format_bytes", "available_memory", "memory_limit",
-           "uniform_estimate", "pairs_estimate", "check_memory", "DEFAULT_FRACTION"]
+           "pairs_estimate", "describe_pairs", "check_memory", "DEFAULT_FRACTION"]
 
 #: default limit as a fraction of the available memory
 DEFAULT_FRACTION = 0.8
@@ -120,10 +120,6 @@ def check_memory(needed: int, what: str, max_memory=None, *, file=None,
                             f"{format_bytes(limit)} ({source})", file=file, key=key)
 
 
-def uniform_estimate(n_cells: int, n_inputs: int, n: int, memory_states: int = 1) -> int:
-    """Bytes of a uniform abstraction and its synthesis (:func:`pairs_estimate`)."""
-    return pairs_estimate(n_cells, n_inputs, n, 2, memory_states)
-
-
 def describe_pairs(cells: int, inputs: int) -> str:
+    """``10^12 cells × 2 inputs`` (for the guard's messages)."""
     return f"{_sci(cells)} cells × {_sci(inputs)} inputs"
