@@ -303,6 +303,9 @@ class SolutionAPI:
             extra = {"memory": traj.memory.tolist()} if self.controller.n_memory > 1 else {}
             if getattr(self, "dm", None) is not None:
                 extra["region"] = traj.region.tolist()
+            if traj.measured is not None:  # what the controller saw (measurement error)
+                for k, s in enumerate(p.system.state_names):
+                    extra[f"measured_{s}"] = [repr(float(v)) for v in traj.measured[:, k]]
             write_csv(out / "trajectory.csv", traj, p.system.state_names,
                       p.system.input_names, extra or None)
         self.controller.save(out / "controller.npz")

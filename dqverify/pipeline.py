@@ -74,10 +74,11 @@ class Solution(_Verdict):
 
 
 
-def cell_masks(sets: dict, grid: UniformGrid):
-    """``inner`` and ``outer`` masks of every named set on ``grid``."""
-    inner = {k: s.inner(grid) for k, s in sets.items()}
-    outer = {k: s.outer(grid) for k, s in sets.items()}
+def cell_masks(sets: dict, grid: UniformGrid, z=None):
+    """``inner`` and ``outer`` masks of every named set on ``grid`` (cells widened by the
+    measurement error ``z`` when given)."""
+    inner = {k: s.inner(grid, z) for k, s in sets.items()}
+    outer = {k: s.outer(grid, z) for k, s in sets.items()}
     return inner, outer
 
 
@@ -232,6 +233,14 @@ def check_nonfinite(problem, nonfinite: int, candidates: int) -> None:
                 "claimed); non-finite: %s", nonfinite, candidates, where)
 
 
+def measurement_margin(problem, grid) -> np.ndarray:
+    """z of SCOTS's abstraction: the spec's measurement error, else η/10¹⁰ (SCOTS's default).
+    The growth bound starts from r₀ = η/2 + z and successor boxes are post ± (r + z)."""
+    if problem.measurement_error is not None:
+        return np.asarray(problem.measurement_error, dtype=np.float64)
+    return grid.eta / 1e10
+
+
 def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement"):
     """The uniform abstraction of ``problem`` on ``grid``: (TransitionBoxes, inner, outer)."""
     if semantics == "bisimulation":
@@ -241,17 +250,17 @@ def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement"):
         inner = {k: s.within(grid, eps) for k, s in problem.sets.items()}
         outer = {k: s.within(grid, -eps) for k, s in problem.sets.items()}
     else:
-        inner, outer = cell_masks(problem.sets, grid)
+        inner, outer = cell_masks(problem.sets, grid, problem.measurement_error)
     excluded = np.zeros(grid.size, dtype=bool)
     for name in problem.exclude:
         excluded |= outer[name]
     auto_table = None
     if problem.growth_kind == "auto":
-        z = grid.eta / 1e10
+        z = measurement_margin(problem, grid)
         auto_table = auto_growth_table(problem.system, grid.first, grid.last, inputs,
                                        problem.tau, grid.eta / 2.0 + z)
     growth = GrowthSpec(problem.growth_kind, problem.growth_depends_on_state)
-    margin = None
+    margin = None if problem.measurement_error is None else measurement_margin(problem, grid)
     if semantics == "bisimulation":  # Δ₂(q, u) = Q(x(τ, q, u)): one successor per pair
         growth, margin = GrowthSpec("zero"), np.zeros(grid.n)
     boxes = build_uniform(problem.system, kern, grid, inputs, problem.tau, problem.substeps,

@@ -66,12 +66,15 @@ class NamedSet:
             out |= b.contains(x)
         return out
 
-    def inner(self, grid) -> np.ndarray:
-        """Mask of cells lying entirely inside the set."""
+    def inner(self, grid, z=None) -> np.ndarray:
+        """Mask of cells lying entirely inside the set (each cell widened by ``z`` per
+        coordinate: with a measurement error |x − x̃| ≤ z, every state measured in the cell)."""
 
         def axis_mask(b, k, x):
             lo, hi = b.lo[k], b.hi[k]
             clo, chi = grid.cell_bounds(k)
+            if z is not None:
+                clo, chi = clo - z[k], chi + z[k]
             ok = np.ones(len(x), dtype=bool)
             if np.isfinite(lo):
                 ok &= lo <= clo
@@ -80,11 +83,14 @@ class NamedSet:
             return ok
         return self._mask(grid, axis_mask)
 
-    def outer(self, grid) -> np.ndarray:
-        """Mask of cells touching the set (closed contact included)."""
+    def outer(self, grid, z=None) -> np.ndarray:
+        """Mask of cells touching the set (closed contact included), each cell widened by
+        ``z`` per coordinate (see :meth:`inner`)."""
 
         def axis_mask(b, k, x):
             clo, chi = grid.cell_bounds(k)
+            if z is not None:
+                clo, chi = clo - z[k], chi + z[k]
             return ((b.lo[k] - TOUCH_MARGIN) <= chi) & (clo <= (b.hi[k] + TOUCH_MARGIN))
         return self._mask(grid, axis_mask)
 

@@ -41,6 +41,8 @@ class Trajectory:
     visits: dict = field(default_factory=dict)
     visit_order: list = field(default_factory=list)
     responses: dict = field(default_factory=dict)
+    #: (K+1, n) the measured states the controller saw (with a measurement error), or None
+    measured: np.ndarray | None = None
 
     @property
     def steps(self):
@@ -60,19 +62,30 @@ def _in_box(grid, lo, hi, cell):
 
 
 class _GridTracker:
-    """Abstract state of a uniform abstraction: the cell of the (wrapped) state."""
+    """Abstract state of a uniform abstraction: the cell of the (wrapped) state — of the
+    *measured* state x̃ = x + e, e uniform in [−z, z] (seeded), with a measurement error z."""
 
-    def __init__(self, solution):
+    def __init__(self, solution, seed=0):
         self.sol = solution
         self.grid = solution.grid
+        z = solution.problem.measurement_error
+        self.z = None if z is None else np.asarray(z, float)
+        self.rng = np.random.default_rng(seed)
+        self.measured = []
+
+    def _cell(self, x):
+        xm = x if self.z is None else x + self.rng.uniform(-self.z, self.z)
+        xm = self.grid.wrap(xm[None])[0]
+        self.measured.append(xm)
+        return self.sol.controller.cell(xm)
 
     def start(self, x):
         x = self.grid.wrap(x[None])[0]
-        return x, 0, self.sol.controller.cell(x)
+        return x, 0, self._cell(x)
 
     def step(self, x, region, c=None, j=None):
         x = self.grid.wrap(x[None])[0]
-        return x, 0, self.sol.controller.cell(x)
+        return x, 0, self._cell(x)
 
     def for_sets(self, X):
         return X
@@ -300,6 +313,8 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
                       np.array(cells), np.array(mems), reached, ok, violations, consistent,
                       reason, visits, visit_order, resp)
     traj.region = np.array(regions)
+    if getattr(tr, "z", None) is not None:
+        traj.measured = np.array(tr.measured[:len(states)])
     if isinstance(tr, (_BisimTracker, _BisimRegionTracker)):
         traj.relation_max_distance = tr.max_distance
         eps = solution.problem.conditions["epsilon"]

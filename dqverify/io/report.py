@@ -35,6 +35,8 @@ def build_report(sol, traj=None, files=None) -> dict:
         "inputs": int(len(sol.inputs)),
         "excluded_cells": int(sol.boxes.excluded.sum()),
         "enabled_pairs": int(sol.boxes.enabled().sum()),
+        "measurement_error": (None if p.measurement_error is None
+                              else [float(v) for v in p.measurement_error]),
         "nonfinite_pairs": int(getattr(sol.dm, "nonfinite_pairs", 0) if sol.grid is None
                                else getattr(sol.boxes, "nonfinite_pairs", 0)),
         "transitions": int(sol.boxes.n_transitions),

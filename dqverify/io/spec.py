@@ -101,6 +101,8 @@ class Problem:
     #: memory limit of the resource guard in bytes (None: a fraction of the available
     #: memory; see dqverify.resources)
     max_memory: int | None = None
+    #: SCOTS's measurement error bound z (n,), or None (z = η/10¹⁰ as SCOTS's default)
+    measurement_error: np.ndarray | None = None
 
     @classmethod
     def from_toml(cls, text, file: str = "<toml>") -> "Problem":
@@ -711,7 +713,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     # -- abstraction ---------------------------------------------------------
     ab = v.table(data, "abstraction", required=False)
     v.keys(ab, "abstraction.", {"semantics", "exclude", "kind", "dynamic",
-                                "compare_bisimulation"})
+                                "compare_bisimulation", "measurement_error"})
     akind = ab.get("kind", "uniform")
     if akind not in ("uniform", "dynamic"):
         v.fail("abstraction.kind", f"expected 'uniform' or 'dynamic', got {_r(akind)}")
@@ -759,6 +761,15 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
                                         "uniform quantizer only; use \"refinement\" with "
                                         f"quantizer {_r(dyn['quantizer_name'])}")
     conditions = _parse_conditions(v, data, n, seta, dyn)
+    meas = None
+    if "measurement_error" in ab:
+        meas = v.vector(ab, "measurement_error", "abstraction.measurement_error", n)
+        if np.any(meas < 0):
+            v.fail("abstraction.measurement_error", "expected non-negative bounds |x - x̃| <= z")
+        if akind != "uniform" or semantics != "refinement":
+            v.fail("abstraction.measurement_error", "measurement errors are supported for the "
+                                                    "uniform abstraction in the refinement "
+                                                    "semantics (SCOTS's)")
     if semantics in ("bisimulation", "auto"):
         if conditions is None:
             v.fail("abstraction.semantics", f"{_r(semantics)} needs a [conditions] table "
@@ -771,6 +782,6 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         growth_kind=kind, growth_fn=gfn, growth_depends_on_state=gdep,
         sets=sets, formula=formula, formula_text=ftext, task=task, exclude=tuple(exclude),
         semantics=semantics, initial=initial, kind=akind, dynamic=dyn, max_steps=max_steps,
-        compare_bisimulation=compare,
+        compare_bisimulation=compare, measurement_error=meas,
         sim_substeps=sim_sub,
         sim_check_points=checks, description=str(data.get("description", "")), raw=data)
