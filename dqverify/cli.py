@@ -293,6 +293,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("dqverify: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except OSError as e:  # an output path the user gave cannot be written
+        print(f"dqverify: error: cannot write {_clean(getattr(e, 'filename', '') or '')}: "
+              f"{e.strerror or e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except MemoryError as e:  # the guard's estimate was too low: still the problem's size
         print(f"dqverify: error: out of memory ({_clean(str(e), 200) or 'MemoryError'}); "
               "the problem is larger than the memory estimate: lower --max-memory or "

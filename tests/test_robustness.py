@@ -446,9 +446,8 @@ def _cli(args, cwd, env=None, **kw):
 def test_ctrl_c_exits_130_promptly(tmp_path):
     """SIGINT during a long run (here the simulation of a million periods) exits 130."""
     (tmp_path / "s.toml").write_text(BASE.replace('formula = "G !wall & F goal"',
-                                                  'formula = "G !wall"')
-                                     + "[simulation]\nmax_steps = 5000000\n")
-    p = _cli(["verify", "s.toml", "--out", "o"], tmp_path)
+                                                  'formula = "G !wall"'))
+    p = _cli(["verify", "s.toml", "--out", "o", "--max-steps", "5000000"], tmp_path)
     deadline = time.time() + 240
     while time.time() < deadline:  # wait until the simulation runs
         if (tmp_path / "o").exists():
@@ -522,3 +521,17 @@ def test_simulation_stops_on_a_nonfinite_state(monkeypatch):
     monkeypatch.setattr(sol.kernels, "trace", blows_up)
     tr = sol.simulate()
     assert not tr.ok and "non-finite" in tr.reason and len(tr.states) == 1
+
+
+@pytest.mark.parametrize("x0", [0.0, 10.0, 20.0, -10.0, 1e15, 9.99, -3.0])
+def test_periodic_initial_state_on_the_boundary(x0):
+    """Found by the red team: a periodic coordinate's lower edge (and any value that wraps
+    to it) has a cell; it used to be "outside", so a winning spec said unrealizable."""
+    import dqverify as dq
+    p = dq.build_problem(states=["x"], inputs=["u"], dynamics={"x": "u"}, tau=0.5, substeps=4,
+                         state_space={"lower": [0.0], "upper": [10.0], "eta": [0.1],
+                                      "periodic": [True]},
+                         input_space={"lower": [-1.0], "upper": [1.0], "eta": [0.5]},
+                         sets={"b": [[[9.0, 10.0]]]}, formula="F b", initial=[x0])
+    sol = dq.solve(p)
+    assert sol.initial_cell >= 0 and sol.verdict == "holds", sol.report

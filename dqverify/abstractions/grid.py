@@ -164,10 +164,16 @@ class UniformGrid:
         for k in range(self.n):
             d = x[:, k] - self.first[k]
             h = self.eta[k] / 2.0
-            ok &= (d > -h) & (d < self.npts[k] * self.eta[k] + h)
-            c = np.floor((d + h) / self.eta[k]).astype(np.int64)
-            ok &= (c >= 0) & (c < self.npts[k])
-            ids += np.clip(c, 0, self.npts[k] - 1) * self.strides[k]
+            c = np.floor((d + h) / self.eta[k])
+            if self.periodic[k]:
+                # wrapped into [first - h, first - h + period]: every value has a cell (the
+                # lower edge included; rounding may give the upper edge: the last cell)
+                c = np.where(np.isfinite(c), c, -1.0)
+                ok &= c >= 0
+            else:
+                ok &= (d > -h) & (d < self.npts[k] * self.eta[k] + h)
+                ok &= (c >= 0) & (c < self.npts[k])
+            ids += np.clip(c, 0, self.npts[k] - 1).astype(np.int64) * self.strides[k]
         return np.where(ok, ids, -1)
 
     def wrap(self, x) -> np.ndarray:

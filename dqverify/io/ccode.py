@@ -146,9 +146,14 @@ int {name}_cell(const double x[{P}_N], long *cell) {{
     }}
     double d = xk - first[k];
     double h = eta[k] / 2.0;
-    if (!(d > -h && d < (double)npts[k] * eta[k] + h)) return {P}_OUTSIDE;
     double c = floor((d + h) / eta[k]);
-    if (c < 0 || c >= (double)npts[k]) return {P}_OUTSIDE;
+    if (periodic[k]) {{  /* wrapped: every value has a cell (as UniformGrid.locate) */
+      if (!(c >= 0)) return {P}_OUTSIDE;
+      if (c > (double)(npts[k] - 1)) c = (double)(npts[k] - 1);
+    }} else {{
+      if (!(d > -h && d < (double)npts[k] * eta[k] + h)) return {P}_OUTSIDE;
+      if (c < 0 || c >= (double)npts[k]) return {P}_OUTSIDE;
+    }}
     id += (long)c * (long)strides[k];
   }}
   *cell = id;

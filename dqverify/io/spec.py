@@ -38,7 +38,7 @@ LIMITS = {
     "sets": 256,                # named sets
     "boxes": 4096,              # boxes of all sets together
     "substeps": 100_000,        # RK4 substeps per sampling period
-    "max_steps": 10_000_000,    # closed-loop simulation periods
+    "max_steps": 1_000_000,     # closed-loop simulation periods (about 50 µs each)
     "check_points": 10_000,     # samples per period checked in the simulation
     "instructions": 50_000,     # casadi instructions of f (and of a growth bound)
     "iterations": 100_000,      # RRT* iterations of a guide
@@ -222,6 +222,8 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     """The [abstraction.dynamic] table: quantizer, regions, chooser and guide path."""
     from ..abstractions.quantizer import UniformQuantizer
     from ..errors import InvalidQuantizer
+    if "dynamic" not in ab:
+        v.fail("abstraction.dynamic", "missing table (kind = \"dynamic\" needs it)")
     d = v.table(ab, "dynamic")
     pre = "abstraction.dynamic."
     if n < 2:
