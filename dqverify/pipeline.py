@@ -17,7 +17,7 @@ import numpy as np
 
 from .abstractions.grid import UniformGrid
 from .api import SolutionAPI
-from .abstractions.uniform import GrowthSpec, TransitionBoxes, build_uniform
+from .abstractions.uniform import GrowthSpec, TransitionBoxes, _index_dtype, build_uniform
 from .checks.certify import certify
 from .checks.modelcheck import model_check
 from .errors import EnclosureError, InvalidSpec
@@ -144,7 +144,7 @@ def uniform_estimate(problem, grid) -> tuple:
     """(bytes, inputs) of the uniform abstraction of ``problem`` on ``grid`` and its synthesis
     (:func:`dqverify.resources.pairs_estimate`)."""
     ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
-    need = pairs_estimate(grid.size, ig.size, grid.n, 2 if grid.npts.max() < 32000 else 4,
+    need = pairs_estimate(grid.size, ig.size, grid.n, np.dtype(_index_dtype(grid)).itemsize,
                           memory_states(problem.task))
     return need, ig.size
 
@@ -255,12 +255,12 @@ def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement"):
     for name in problem.exclude:
         excluded |= outer[name]
     auto_table = None
+    z = measurement_margin(problem, grid)
     if problem.growth_kind == "auto":
-        z = measurement_margin(problem, grid)
         auto_table = auto_growth_table(problem.system, grid.first, grid.last, inputs,
                                        problem.tau, grid.eta / 2.0 + z)
     growth = GrowthSpec(problem.growth_kind, problem.growth_depends_on_state)
-    margin = None if problem.measurement_error is None else measurement_margin(problem, grid)
+    margin = z
     if semantics == "bisimulation":  # Δ₂(q, u) = Q(x(τ, q, u)): one successor per pair
         growth, margin = GrowthSpec("zero"), np.zeros(grid.n)
     boxes = build_uniform(problem.system, kern, grid, inputs, problem.tau, problem.substeps,
@@ -354,7 +354,9 @@ def guide_path(problem, kernels=None) -> np.ndarray:
     """The guide path of a dynamic spec (:func:`dqverify.abstractions.guide.guide_path_of`);
     compiles the kernels when a kinodynamic guide needs them."""
     from .abstractions.guide import guide_path_of
-    if problem.dynamic["guide"]["kind"] == "kinodynamic" and kernels is None:
+    if problem.dynamic["guide"]["kind"] != "kinodynamic":
+        return guide_path_of(problem)
+    if kernels is None:
         kernels = _kernels(problem, {})
     return guide_path_of(problem, kernels, input_lattice(problem))
 

@@ -74,8 +74,9 @@ class _GridTracker:
         self.measured = []
 
     def _cell(self, x):
-        xm = x if self.z is None else x + self.rng.uniform(-self.z, self.z)
-        xm = self.grid.wrap(xm[None])[0]
+        if self.z is None:
+            return self.sol.controller.cell(x)
+        xm = self.grid.wrap((x + self.rng.uniform(-self.z, self.z))[None])[0]
         self.measured.append(xm)
         return self.sol.controller.cell(xm)
 

@@ -130,14 +130,16 @@ class _V:
     def fail(self, key, msg):
         raise InvalidSpec(msg, file=self.file, key=key)
 
-    def table(self, d, key, required=True):
+    def table(self, d, key, required=True, full=None):
+        """``d[key]``, a table; errors name ``full`` (the dotted path, default ``key``)."""
+        full = key if full is None else full
         if key not in d:
             if required:
-                self.fail(key, "missing table")
+                self.fail(full, "missing table")
             return {}
         v = d[key]
         if not isinstance(v, dict):
-            self.fail(key, f"expected a table, got {type(v).__name__}")
+            self.fail(full, f"expected a table, got {type(v).__name__}")
         return v
 
     def at_most(self, value, limit_key, full, what):
@@ -222,9 +224,7 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     """The [abstraction.dynamic] table: quantizer, regions, chooser and guide path."""
     from ..abstractions.quantizer import UniformQuantizer
     from ..errors import InvalidQuantizer
-    if "dynamic" not in ab:
-        v.fail("abstraction.dynamic", "missing table (kind = \"dynamic\" needs it)")
-    d = v.table(ab, "dynamic")
+    d = v.table(ab, "dynamic", full="abstraction.dynamic")
     pre = "abstraction.dynamic."
     if n < 2:
         v.fail("abstraction.kind", "the dynamic abstraction plans its guide path in the first two "
@@ -290,7 +290,7 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     if hd is not None and not periodic[hd]:
         v.fail(pre + "heading_dim", f"the heading coordinate {hd} must be declared periodic")
     out["heading_dim"] = hd
-    g = v.table(d, "guide")
+    g = v.table(d, "guide", full=pre + "guide")
     gp = pre + "guide."
     v.keys(g, gp, _GUIDE_KEYS, ("kind",))
     gk = g["kind"]
@@ -573,7 +573,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         env = {s: x[k] for k, s in enumerate(states)}
         env.update({s: u[k] for k, s in enumerate(inputs)})
         params = {}
-        pd = v.table(sysd, "parameters", required=False)
+        pd = v.table(sysd, "parameters", required=False, full="system.parameters")
         for k, val in pd.items():
             full = f"system.parameters.{k}"
             if not _IDENT.match(k) or k in _RESERVED or k in env:
@@ -581,13 +581,13 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
                              f"the reserved names {', '.join(sorted(_RESERVED))}")
             params[k] = v.number(pd, k, full)
             env[k] = params[k]
-        dd = v.table(sysd, "definitions", required=False)
+        dd = v.table(sysd, "definitions", required=False, full="system.definitions")
         for k, text in dd.items():
             full = f"system.definitions.{k}"
             if not _IDENT.match(k) or k in _RESERVED or k in env:
                 v.fail(full, "definition names must be new identifiers")
             env[k] = v.expr(text, full, env)
-        dyn = v.table(sysd, "dynamics")
+        dyn = v.table(sysd, "dynamics", full="system.dynamics")
         v.keys(dyn, "system.dynamics.", set(states), states)
         f = ca.vertcat(*[v.expr(dyn[s], f"system.dynamics.{s}", env) for s in states])
         system = ControlSystem(x, u, f, states, inputs, params)
@@ -635,7 +635,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         v.fail("growth_bound.kind", f"expected one of 'auto', 'map', 'ode', got {_r(kind)}")
     gfn, gdep = None, tuple([False] * n)
     if kind in ("map", "ode"):
-        exprs = v.table(gbd, "expressions")
+        exprs = v.table(gbd, "expressions", full="growth_bound.expressions")
         rnames = [f"r_{s}" for s in states]
         v.keys(exprs, "growth_bound.expressions.", set(rnames))
         r = ca.SX.sym("r", n)
