@@ -362,8 +362,25 @@ def _interrupt_watchdog() -> None:
     _interrupt_watchdog.keep = (r, w)  # the sockets live as long as the process
 
 
+def _quiet_unraisable(hook=sys.unraisablehook):
+    """An unraisable-exception hook that drops KeyboardInterrupt without a traceback.
+
+    Ctrl-C that lands inside a ctypes callback (numba's compiler calls back into Python from
+    LLVM) cannot propagate: Python reports it through ``sys.unraisablehook``, which by default
+    prints a traceback. The interrupt is not lost: the watchdog saw it on the wakeup fd and ends
+    the process with exit 130. Every other unraisable exception goes to the previous hook.
+    """
+    def quiet(unraisable):
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            _SIGINT_SEEN.set()
+            return
+        hook(unraisable)
+    return quiet
+
+
 def entry() -> None:
     """The ``dqverify`` console script."""
+    sys.unraisablehook = _quiet_unraisable()
     _interrupt_watchdog()
     sys.exit(main())
 

@@ -464,6 +464,23 @@ def test_ctrl_c_exits_130_promptly(tmp_path):
     assert not any(n.endswith(".tmp") for n in left), left
 
 
+def test_unraisable_keyboard_interrupt_is_quiet():
+    """Ctrl-C inside a ctypes callback (numba compiling) reaches sys.unraisablehook: no
+    traceback is printed for it (the watchdog exits 130); other exceptions go to the old hook."""
+    from types import SimpleNamespace
+    from dqverify import cli
+    seen = []
+    hook = cli._quiet_unraisable(seen.append)
+    hook(SimpleNamespace(exc_type=KeyboardInterrupt, exc_value=KeyboardInterrupt(),
+                         exc_traceback=None, err_msg=None, object=None))
+    assert seen == [] and cli._SIGINT_SEEN.is_set()
+    cli._SIGINT_SEEN.clear()
+    other = SimpleNamespace(exc_type=ValueError, exc_value=ValueError("x"),
+                            exc_traceback=None, err_msg=None, object=None)
+    hook(other)
+    assert seen == [other]
+
+
 def test_determinism_across_thread_counts(tmp_path):
     """Two runs, NUMBA_NUM_THREADS = 1 and 2: identical report (timings and memory aside)
     and byte-identical controller files."""
