@@ -14,19 +14,90 @@ A state predicate is labelled *soundly* by polarity: in negation normal form
 a positive atom uses ``inner`` (every point of the cell is in the set), a
 negated atom the complement of ``outer`` (no point of the cell is in it).
 A cell labelled by a predicate then satisfies it at every one of its points.
+
+A set may also carry **constraints** (:class:`Constraint`, the spec's ``where``): the set is
+the union of its boxes intersected with every constraint ``g(x) ⋈ h(x)`` (⋈ one of
+``< <= > >=``). Constraints are decided on a whole cell by the outward-rounded interval
+evaluator (:mod:`dqverify.systems.interval`), on the cell widened by z and by a relative
+:data:`TOUCH_MARGIN` (the rounding of the centre): ``inner`` needs every constraint *proven* on
+the cell, ``outer`` drops a cell only where some constraint is *proven false* on it. A cell where
+the evaluator cannot decide is therefore outside ``inner`` and inside ``outer``, the
+conservative label for both polarities; interval overestimation can only cost cells, never
+soundness.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from ..errors import InvalidSpec
 
-__all__ = ["Box", "NamedSet", "TOUCH_MARGIN"]
+__all__ = ["Box", "Constraint", "NamedSet", "TOUCH_MARGIN"]
 
 TOUCH_MARGIN = 1e-10
+#: boxes per interval evaluation of a constraint (bounds the temporary arrays)
+CONSTRAINT_CHUNK = 1 << 18
+
+@dataclass(frozen=True, eq=False)
+class Constraint:
+    """A state constraint ``lhs ⋈ rhs`` (⋈ one of < <= > >=) from a spec's ``where``.
+
+    ``fn`` is a casadi SX Function x (n) -> the comparison's truth value (1 or 0); ``text`` is
+    the source, kept for reports and plots.
+    """
+
+    text: str
+    fn: ca.Function
+
+    @classmethod
+    def from_expression(cls, text: str, x: ca.SX, e: ca.SX, relation: str | None) -> "Constraint":
+        """Wrap the parsed ``e`` of ``text`` over the state symbols ``x``; ``relation`` is the
+        top-level comparison of the text (:func:`dqverify.systems.expr.top_comparison`), and
+        anything but < <= > >= is refused (:class:`InvalidSpec`). casadi may have folded a
+        comparison to a constant (``0*p <= 0``): that is a constraint that always or never
+        holds."""
+        if relation not in ("<", "<=", ">", ">="):
+            raise InvalidSpec("expected a comparison of two expressions with one of "
+                              "< <= > >=, e.g. \"v*sin(gam) >= -0.91\"")
+        return cls(text, ca.Function("where", [x], [ca.SX(e)], ["x"], ["holds"]))
+
+    def decide(self, lo, hi) -> tuple:
+        """(proven true, proven false) on the boxes [lo, hi] (P×n each), by the interval
+        evaluator rounded outward; a box where neither is proven is undecided, and so is one
+        where the expression may be undefined or infinite at some point (NaN compares false,
+        which the enclosure of the defined part does not see)."""
+        from ..systems.interval import interval_eval
+        lo = np.atleast_2d(np.asarray(lo, np.float64))
+        hi = np.atleast_2d(np.asarray(hi, np.float64))
+        t = np.zeros(len(lo), dtype=bool)
+        f = np.zeros(len(lo), dtype=bool)
+        with np.errstate(all="ignore"):
+            for a in range(0, len(lo), CONSTRAINT_CHUNK):
+                b = min(len(lo), a + CONSTRAINT_CHUNK)
+                (iv,), (undefined,) = interval_eval(self.fn, [(lo[a:b], hi[a:b])],
+                                                    track_undefined=True)
+                ok = ~undefined[:, 0]
+                t[a:b] = ok & (iv.lo[:, 0] >= 1.0)
+                f[a:b] = ok & (iv.hi[:, 0] <= 0.0)
+        return t, f
+
+    def holds(self, X) -> np.ndarray:
+        """The constraint at the points X (P×n), evaluated in floating point."""
+        X = np.atleast_2d(np.asarray(X, np.float64))
+        if not len(X):
+            return np.zeros(0, dtype=bool)
+        with np.errstate(all="ignore"):
+            v = np.asarray(self.fn.map(len(X))(X.T)).ravel()
+        return v >= 1.0
+
+
+def _widened(c, half):
+    """The boxes c ± half grown by the rounding margin (relative TOUCH_MARGIN)."""
+    pad = half + TOUCH_MARGIN * np.maximum(1.0, np.abs(c))
+    return c - pad, c + pad
 
 
 @dataclass(frozen=True)
@@ -54,17 +125,60 @@ class Box:
 
 @dataclass(frozen=True)
 class NamedSet:
-    """A union of :class:`Box` es with a name."""
+    """A union of :class:`Box` es with a name, intersected with the :class:`Constraint` s
+    in ``where`` (none: the boxes alone)."""
 
     name: str
     boxes: tuple
+    where: tuple = ()
 
     def contains(self, x) -> np.ndarray:
         x = np.atleast_2d(x)
         out = np.zeros(len(x), dtype=bool)
         for b in self.boxes:
             out |= b.contains(x)
+        for c in self.where:
+            idx = np.flatnonzero(out)
+            out[idx] = c.holds(x[idx])
         return out
+
+    # -- constraints on cells: only the cells the boxes leave are evaluated --------------
+    def _proven(self, mask, bounds_of, need):
+        """Refine ``mask`` by the constraints: ``need="true"`` keeps the cells where every
+        constraint is proven, ``need="not_false"`` drops those where one is proven false.
+        ``bounds_of(ids)`` gives the boxes (lo, hi), k×n each, of the candidate ids; they are
+        widened by the rounding margin before the decision."""
+        if not self.where:
+            return mask
+        mask = np.array(mask, dtype=bool, copy=True)
+        for c in self.where:
+            idx = np.flatnonzero(mask)
+            for a in range(0, len(idx), CONSTRAINT_CHUNK):
+                part = idx[a:a + CONSTRAINT_CHUNK]
+                lo, hi = bounds_of(part)
+                lo, hi = _widened((lo + hi) / 2.0, (hi - lo) / 2.0)
+                t, f = c.decide(lo, hi)
+                mask[part] = t if need == "true" else ~f
+        return mask
+
+    def _grid_proven(self, grid, mask, need, z=None, margin=None):
+        """:meth:`_proven` on grid cells: each cell widened by ``z`` or, with ``margin``,
+        the box centre ± |margin| (works for uniform and rectilinear grids)."""
+        if not self.where:
+            return mask
+        if margin is not None:
+            m = np.abs(margin)
+            return self._proven(mask, lambda ids: (grid.centres(ids) - m, grid.centres(ids) + m),
+                                need)
+        axes = [grid.cell_bounds(k) for k in range(grid.n)]
+        zz = np.zeros(grid.n) if z is None else np.broadcast_to(np.asarray(z, float), (grid.n,))
+
+        def bounds(ids):
+            c = grid.coords(ids)
+            lo = np.stack([axes[k][0][c[:, k]] - zz[k] for k in range(grid.n)], axis=1)
+            hi = np.stack([axes[k][1][c[:, k]] + zz[k] for k in range(grid.n)], axis=1)
+            return lo, hi
+        return self._proven(mask, bounds, need)
 
     def inner(self, grid, z=None) -> np.ndarray:
         """Mask of cells lying entirely inside the set (each cell widened by ``z`` per
@@ -81,7 +195,7 @@ class NamedSet:
             if np.isfinite(hi):
                 ok &= chi <= hi
             return ok
-        return self._mask(grid, axis_mask)
+        return self._grid_proven(grid, self._mask(grid, axis_mask), "true", z=z)
 
     def outer(self, grid, z=None) -> np.ndarray:
         """Mask of cells touching the set (closed contact included), each cell widened by
@@ -92,7 +206,7 @@ class NamedSet:
             if z is not None:
                 clo, chi = clo - z[k], chi + z[k]
             return ((b.lo[k] - TOUCH_MARGIN) <= chi) & (clo <= (b.hi[k] + TOUCH_MARGIN))
-        return self._mask(grid, axis_mask)
+        return self._grid_proven(grid, self._mask(grid, axis_mask), "not_false", z=z)
 
     def within(self, grid, margin) -> np.ndarray:
         """Cells whose centre lies in the set shrunk by ``margin`` per coordinate (grown if
@@ -107,14 +221,14 @@ class NamedSet:
             if np.isfinite(b.hi[k]):
                 ok &= x <= (b.hi[k] - m[k])
             return ok
-        return self._mask(grid, axis_mask)
+        return self._grid_proven(grid, self._mask(grid, axis_mask), _margin_need(m), margin=m)
 
     def inner_cells(self, lo, hi) -> np.ndarray:
         """:meth:`inner` for arbitrary cells given by their bounds (P×n each)."""
         out = np.zeros(len(lo), dtype=bool)
         for b in self.boxes:
             out |= np.all((np.asarray(b.lo) <= lo) & (hi <= np.asarray(b.hi)), axis=1)
-        return out
+        return self._cells_proven(out, lo, hi, "true")
 
     def outer_cells(self, lo, hi) -> np.ndarray:
         """:meth:`outer` for arbitrary cells given by their bounds (P×n each)."""
@@ -122,7 +236,11 @@ class NamedSet:
         for b in self.boxes:
             out |= np.all(((np.asarray(b.lo) - TOUCH_MARGIN) <= hi)
                           & (lo <= (np.asarray(b.hi) + TOUCH_MARGIN)), axis=1)
-        return out
+        return self._cells_proven(out, lo, hi, "not_false")
+
+    def _cells_proven(self, mask, lo, hi, need):
+        lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+        return self._proven(mask, lambda ids: (lo[ids], hi[ids]), need)
 
     def within_points(self, X, margin) -> np.ndarray:
         """:meth:`within` for arbitrary cell centres X (P×n)."""
@@ -133,7 +251,9 @@ class NamedSet:
             ok = np.where(np.isfinite(blo), (blo + m) <= X, True)
             ok &= np.where(np.isfinite(bhi), X <= (bhi - m), True)
             out |= np.all(ok, axis=1)
-        return out
+        X = np.asarray(X, np.float64)
+        return self._proven(out, lambda ids: (X[ids] - np.abs(m), X[ids] + np.abs(m)),
+                            _margin_need(m))
 
     def _mask(self, grid, axis_mask) -> np.ndarray:
         # a box condition is a product of per-axis conditions: evaluate it on the axes
@@ -147,3 +267,12 @@ class NamedSet:
                 m = m & axis_mask(b, k, grid.axis(k)).reshape(shape)
             out |= m.ravel()
         return out
+
+
+def _margin_need(m):
+    """A margin ε ≥ 0 asks the constraints proven on c ± ε; −ε, not proven false there."""
+    if np.all(m >= 0):
+        return "true"
+    if np.all(m <= 0):
+        return "not_false"
+    raise ValueError("a margin must not mix signs across coordinates")

@@ -16,6 +16,18 @@ def peak_memory_mb() -> float:
     return r / (1024.0 * 1024.0) if sys.platform == "darwin" else r / 1024.0
 
 
+def _bound(v):
+    return float(v) if np.isfinite(v) else None
+
+
+def _set_entry(ns) -> dict:
+    """A named set for report.json: its boxes (per dimension [lo, hi], null for an infinite end,
+    "any" for both) and its ``where`` constraints."""
+    boxes = [[("any" if not (np.isfinite(a) or np.isfinite(b)) else [_bound(a), _bound(b)])
+              for a, b in zip(box.lo, box.hi)] for box in ns.boxes]
+    return {"boxes": boxes, "where": [c.text for c in ns.where]}
+
+
 def build_report(sol, traj=None, files=None) -> dict:
     p = sol.problem
     ctrl = sol.controller
@@ -44,6 +56,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         "goal_cells_in_domain": goal_in,
         "domain_size_without_goal": domain - goal_in,
         "memory": list(ctrl.memory_names),
+        "sets": {name: _set_entry(ns) for name, ns in p.sets.items()},
         "initial": None if p.initial is None else [float(v) for v in p.initial],
         "initial_cell": sol.initial_cell,
         "realizable": sol.realizable,

@@ -19,10 +19,10 @@ import numpy as np
 
 from ..errors import (ExpressionError, FormulaError, InvalidSpec, ResourceLimit,
                      UnsupportedFormula)
-from ..systems.expr import parse_expression
+from ..systems.expr import parse_expression, top_comparison
 from ..games.formula import classify, parse_formula
 from ..abstractions.grid import UniformGrid
-from ..abstractions.sets import Box, NamedSet
+from ..abstractions.sets import Box, Constraint, NamedSet
 from ..systems.control import ControlSystem
 
 __all__ = ["Problem", "load_spec", "parse_spec", "parse_spec_text", "MAX_SPEC_BYTES", "LIMITS"]
@@ -37,6 +37,7 @@ LIMITS = {
     "inputs": 16,               # input dimension m
     "sets": 256,                # named sets
     "boxes": 4096,              # boxes of all sets together
+    "constraints": 256,         # `where` constraints of all sets together
     "substeps": 100_000,        # RK4 substeps per sampling period
     "max_steps": 1_000_000,     # closed-loop simulation periods (about 50 µs each)
     "check_points": 10_000,     # samples per period checked in the simulation
@@ -211,6 +212,28 @@ class _V:
             return parse_expression(text, env)
         except ExpressionError as e:
             self.fail(full, str(e))
+
+
+def _parse_where(v, body, full, system, env):
+    """A set's ``where``: a list of comparisons over the states (and parameters)."""
+    key = f"{full}.where"
+    wl = body["where"]
+    if not isinstance(wl, list) or not wl:
+        v.fail(key, 'expected a non-empty list of constraints such as "v*sin(gam) >= -0.91"')
+    out = []
+    for k, text in enumerate(wl):
+        e = v.expr(text, f"{key}[{k}]", env)
+        if not isinstance(e, ca.SX):
+            e = ca.SX(e)
+        if system.m and ca.depends_on(e, system.u):
+            v.fail(f"{key}[{k}]", "a set constraint may use the states and parameters, "
+                                  f"not the inputs {', '.join(system.input_names)}")
+        try:
+            out.append(Constraint.from_expression(text, system.x, e, top_comparison(text)))
+        except InvalidSpec as err:
+            v.fail(f"{key}[{k}]", f"{err}, got {_r(text)}")
+        _check_size(v, out[-1].fn, f"{key}[{k}]")
+    return tuple(out)
 
 
 _DYN_KEYS = {"chooser", "Lambda", "M", "mu0", "eta0", "omega", "omega_in", "omega_out",
@@ -657,15 +680,21 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     sets = {}
     sd = v.table(data, "sets", required=False)
     v.at_most(len(sd), "sets", "sets", "sets")
-    n_boxes = 0
+    n_boxes = n_constraints = 0
     for sname, body in sd.items():
         full = f"sets.{sname}"
         if not _IDENT.match(sname) or sname in _RESERVED:
             v.fail(full, f"set names must be identifiers, not one of {', '.join(sorted(_RESERVED))}")
         if not isinstance(body, dict):
-            v.fail(full, "expected a table with key 'boxes'")
-        v.keys(body, f"{full}.", {"boxes"}, ("boxes",))
-        bl = body["boxes"]
+            v.fail(full, "expected a table with key 'boxes' and/or 'where'")
+        v.keys(body, f"{full}.", {"boxes", "where"})
+        if "boxes" not in body and "where" not in body:
+            v.fail(full, "expected 'boxes' (a list of boxes), 'where' (a list of constraints) "
+                         "or both")
+        where = _parse_where(v, body, full, system, env) if "where" in body else ()
+        n_constraints += len(where)
+        v.at_most(n_constraints, "constraints", f"{full}.where", "constraints in all sets")
+        bl = body.get("boxes", [["any"] * n])
         if not isinstance(bl, list) or not bl:
             v.fail(f"{full}.boxes", "expected a non-empty list of boxes, each a list of "
                                    f"{n} entries [lo, hi] or \"any\"")
@@ -692,7 +721,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
                 lo.append(float(iv[0]))
                 hi.append(float(iv[1]))
             boxes.append(Box(tuple(lo), tuple(hi)))
-        sets[sname] = NamedSet(sname, tuple(boxes))
+        sets[sname] = NamedSet(sname, tuple(boxes), where)
 
     # -- specification -------------------------------------------------------
     spec = v.table(data, "specification")

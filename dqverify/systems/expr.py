@@ -282,6 +282,23 @@ def parse_expression(text: str, env: dict, *, functions=None) -> ca.SX:
     return p.parse()
 
 
+def top_comparison(text: str) -> str | None:
+    """The comparison operator at the top level of ``text`` (outside every parenthesis), or
+    None: ``"v*sin(g) >= -0.91"`` gives ``">="``, ``"if_else(p < 1, 0, 1)"`` gives None. Call
+    it on text that :func:`parse_expression` accepted."""
+    depth = 0
+    for t in _tokenize(text):
+        if t.kind != "op":
+            continue
+        if t.text == "(":
+            depth += 1
+        elif t.text == ")":
+            depth -= 1
+        elif depth == 0 and t.text in ("<", "<=", ">", ">=", "==", "!="):
+            return t.text
+    return None
+
+
 def free_names(text: str) -> set[str]:
     """Names (not functions, not constants) that ``text`` refers to."""
     toks = _tokenize(text)

@@ -314,7 +314,30 @@ def _binary(op, a, b):
     raise EnclosureError(f"no interval enclosure for casadi operation {op}")
 
 
-def interval_eval(fn: ca.Function, args: list) -> list:
+_PARTIAL_UNARY = {
+    ca.OP_SQRT: lambda a: a.lo < 0,
+    ca.OP_LOG: lambda a: a.lo <= 0,
+    ca.OP_LOG1P: lambda a: a.lo <= -1,
+    ca.OP_ASIN: lambda a: (a.lo < -1) | (a.hi > 1),
+    ca.OP_ACOS: lambda a: (a.lo < -1) | (a.hi > 1),
+}
+
+
+def _partial(op, a, b=None):
+    """Where an operation may leave its domain on the operand intervals (its value at some
+    point of the box is NaN) although the enclosure returned is finite."""
+    if b is None:
+        test = _PARTIAL_UNARY.get(op)
+        return None if test is None else test(a)
+    if op in (ca.OP_POW, ca.OP_CONSTPOW):
+        const = np.all(b.lo == b.hi) and np.all(b.lo == b.lo.flat[0])
+        if const and float(b.lo.flat[0]).is_integer():
+            return None  # integer powers are total (a zero base of a negative one: inf bounds)
+        return a.lo < 0 if const and float(b.lo.flat[0]) > 0 else a.lo <= 0
+    return None
+
+
+def interval_eval(fn: ca.Function, args: list, *, track_undefined: bool = False):
     """Evaluate an SX Function on interval arguments.
 
     Parameters
@@ -323,12 +346,20 @@ def interval_eval(fn: ca.Function, args: list) -> list:
         An SX function with dense vector inputs.
     args : list[tuple[ndarray, ndarray]]
         For input i, ``(lo, hi)`` arrays of shape (B, n_i): B boxes at once.
+    track_undefined : bool
+        Also return, per output, a (B, n_out_i) boolean array that is True where the value
+        may be undefined or infinite at some point of the box: an operation left its domain
+        (sqrt, log, log1p, asin, acos, a fractional power of a negative number) or an
+        intermediate enclosure is unbounded. The enclosure alone treats such operations
+        conservatively on their domain only; a decision about a comparison (a set's
+        ``where``) must not trust it there, since NaN compares false.
 
     Returns
     -------
     list[Interval]
         For output i, an :class:`Interval` with arrays of shape (B, n_out_i),
-        enclosing the range of the output over each box.
+        enclosing the range of the output over each box; with ``track_undefined``, the pair
+        (intervals, undefined flags).
     """
     B = None
     ins = []
@@ -340,25 +371,46 @@ def interval_eval(fn: ca.Function, args: list) -> list:
         B = lo.shape[0] if B is None else max(B, lo.shape[0])
         ins.append((lo, hi))
     w = {}
+    bad = {}
     outs = []
+    flags = []
     for i in range(fn.n_out()):
         k = fn.sparsity_out(i).numel()
         outs.append([np.zeros((B, k)), np.zeros((B, k))])
+        flags.append(np.zeros((B, k), dtype=bool))
     for op, o, i, c in instructions(fn):
         if op == ca.OP_INPUT:
             sp = fn.sparsity_in(i[0])
             elem = sp.row()[i[1]] + sp.get_col()[i[1]] * sp.size1()
             lo, hi = ins[i[0]]
             w[o[0]] = Interval(np.broadcast_to(lo[:, elem], (B,)), np.broadcast_to(hi[:, elem], (B,)))
+            used = ()
         elif op == ca.OP_OUTPUT:
             sp = fn.sparsity_out(o[0])
             elem = sp.row()[o[1]] + sp.get_col()[o[1]] * sp.size1()
             outs[o[0]][0][:, elem] = w[i[0]].lo
             outs[o[0]][1][:, elem] = w[i[0]].hi
+            if track_undefined:
+                flags[o[0]][:, elem] = bad[i[0]]
+            continue
         elif op == ca.OP_CONST:
             w[o[0]] = Interval(np.full(B, c))
+            used = ()
         elif len(i) == 1 or op in (ca.OP_ASSIGN,):
+            used = (i[0],)
             w[o[0]] = _unary(op, w[i[0]])
         else:
+            used = (i[0], i[1])
             w[o[0]] = _binary(op, w[i[0]], w[i[1]])
-    return [Interval(lo, hi) for lo, hi in outs]
+        if track_undefined:
+            r = w[o[0]]
+            flag = ~(np.isfinite(r.lo) & np.isfinite(r.hi))
+            if op != ca.OP_INPUT and used:
+                p = _partial(op, *[w[k] for k in used])
+                if p is not None:
+                    flag = flag | p
+                for k in used:
+                    flag = flag | bad[k]
+            bad[o[0]] = np.broadcast_to(flag, (B,))
+    res = [Interval(lo, hi) for lo, hi in outs]
+    return (res, flags) if track_undefined else res
