@@ -306,6 +306,10 @@ class SolutionAPI:
             if traj.measured is not None:  # what the controller saw (measurement error)
                 for k, s in enumerate(p.system.state_names):
                     extra[f"measured_{s}"] = [repr(float(v)) for v in traj.measured[:, k]]
+            if traj.disturbance is not None:  # the disturbance held during each period
+                for k, s in enumerate(p.system.state_names):
+                    col = [repr(float(v)) for v in traj.disturbance[:, k]]
+                    extra[f"disturbance_{s}"] = col + [""] * (len(traj.times) - len(col))
             write_csv(out / "trajectory.csv", traj, p.system.state_names,
                       p.system.input_names, extra or None)
         self.controller.save(out / "controller.npz")

@@ -26,7 +26,7 @@ from .games.fixpoints import predecessor_index, reach, reach_allowed, safety
 from .games.formula import label
 from .games.synthesize import synthesize
 from .resources import check_memory, describe_pairs, pairs_estimate
-from .systems.growth import auto_growth_matrices, auto_growth_table
+from .systems.growth import auto_growth_affine, auto_growth_table
 from .systems.kernels import compile_kernels
 
 __all__ = ["Solution", "solve", "cell_masks"]
@@ -258,7 +258,8 @@ def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement"):
     z = measurement_margin(problem, grid)
     if problem.growth_kind == "auto":
         auto_table = auto_growth_table(problem.system, grid.first, grid.last, inputs,
-                                       problem.tau, grid.eta / 2.0 + z)
+                                       problem.tau, grid.eta / 2.0 + z,
+                                       w=problem.disturbance_radius)
     growth = GrowthSpec(problem.growth_kind, problem.growth_depends_on_state)
     margin = z
     if semantics == "bisimulation":  # Δ₂(q, u) = Q(x(τ, q, u)): one successor per pair
@@ -464,8 +465,9 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
         return DynamicModel.whole_space(regions[0], grid, boxes, d["omega"], hd, period), \
             inner, outer
 
-    def auto(lo, hi, r0):  # local growth bound of one region
-        return auto_growth_matrices(problem.system, lo, hi, inputs, problem.tau, r0)
+    def auto(lo, hi, r0):  # local growth bound of one region: (Φ, g), r(τ) = Φ r + g
+        return auto_growth_affine(problem.system, lo, hi, inputs, problem.tau, r0,
+                                  w=problem.disturbance_radius)
     try:
         cells = 0
         for r in regions:  # a zoomed quantizer must cover its region without saturating

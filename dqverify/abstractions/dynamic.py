@@ -532,8 +532,9 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     [S_i]_{η_i} lattice that the posts round to (:func:`eta_inputs`; fewer choices, so still
     sound in the refinement semantics), ``"none"`` keeps the spec's input lattice.
 
-    ``auto_tables``: for ``growth_kind == "auto"`` a function (lo, hi, r0) -> (M, n, n)
-    giving matrices Φ_u with r(τ) = Φ_u r for cells of half-width r ≤ r0 inside [lo, hi].
+    ``auto_tables``: for ``growth_kind == "auto"`` a function (lo, hi, r0) -> (Φ, g), (M, n, n)
+    and (M, n), with r(τ) = Φ_u r + g_u for cells of half-width r ≤ r0 inside [lo, hi] (g is
+    the disturbance's share, 0 without one).
     """
     t0 = time.perf_counter()
     L = len(regions)
@@ -579,9 +580,9 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
         rad = np.empty((S, M, n))
         for i in range(L):  # local growth bounds: one per region, on the hull of its cells'
             a, b = offsets[i], offsets[i + 1]  # centres (covering cells reach beyond S_i)
-            Phi = auto_tables(centres[a:b].min(axis=0), centres[a:b].max(axis=0),
-                              r0[a:b].max(axis=0))
-            rad[a:b] = np.einsum("jkl,sl->sjk", Phi, r0[a:b])  # each cell its own r0
+            Phi, g = auto_tables(centres[a:b].min(axis=0), centres[a:b].max(axis=0),
+                                 r0[a:b].max(axis=0))
+            rad[a:b] = np.einsum("jkl,sl->sjk", Phi, r0[a:b]) + g[None]  # each cell its r0
     else:
         rad = np.empty((S, M, n))
         for i in range(L):  # r0 differs per region (its lattice spacing); growth bounds are

@@ -43,6 +43,8 @@ class Trajectory:
     responses: dict = field(default_factory=dict)
     #: (K+1, n) the measured states the controller saw (with a measurement error), or None
     measured: np.ndarray | None = None
+    #: (K, n) the disturbance d applied during each period (with a [system] disturbance), or None
+    disturbance: np.ndarray | None = None
 
     @property
     def steps(self):
@@ -193,6 +195,38 @@ class _RegionTracker:
         return new >= 0 and new in self.dm.model.successors(state, j)
 
 
+class _Disturbance:
+    """The real dynamics dx/dt = f(x, u) + d with d(t) in the spec's disturbance box: d is held
+    for one sampling period, a vertex of the box (each coordinate at one of its bounds, the
+    worst cases of an additive disturbance) with probability 1/2 and uniform in the box
+    otherwise; seeded, so runs repeat. The nominal system (f plus the box's centre) gets the
+    deviation δ = d − centre as extra inputs of a separately compiled trace kernel."""
+
+    def __init__(self, problem, seed=1):
+        import casadi as ca
+        from ..systems.control import ControlSystem
+        from ..systems.kernels import compile_kernels
+        lo, hi = problem.disturbance
+        self.centre, self.w = (lo + hi) / 2.0, (hi - lo) / 2.0
+        sys = problem.system
+        d = ca.SX.sym("d", sys.n)
+        aug = ControlSystem(sys.x, ca.vertcat(sys.u, d), sys.f + d, sys.state_names,
+                            tuple(sys.input_names) + tuple(f"d_{s}" for s in sys.state_names),
+                            sys.parameters)
+        self.kernels = compile_kernels(aug, "none")
+        self.rng = np.random.default_rng(seed)
+        self.applied = []
+
+    def trace(self, x, u, tau, sub, checks):
+        n = len(self.w)
+        if self.rng.random() < 0.5:
+            delta = self.w * self.rng.choice((-1.0, 1.0), size=n)
+        else:
+            delta = self.rng.uniform(-self.w, self.w)
+        self.applied.append(self.centre + delta)
+        return self.kernels.trace(x, np.concatenate([u, delta]), tau, sub, checks)
+
+
 def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     """Simulate the closed loop from ``x0`` (default: the spec's initial state).
 
@@ -202,9 +236,12 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     target set are counted (``visits``) and listed in order (``visit_order``).
     With a dynamic abstraction the region is tracked by the choosing rule
     (stay while the state is in the region's ω-contraction, else move on) and
-    recorded in ``traj.region``.
+    recorded in ``traj.region``. With a ``[system] disturbance`` the real dynamics get a
+    seeded disturbance in its box, held per period (:class:`_Disturbance`), recorded in
+    ``traj.disturbance``.
     """
     p = solution.problem
+    dist = _Disturbance(p) if p.disturbance is not None else None
     ctrl = solution.controller
     task = p.task
     bisim = getattr(solution, "semantics", "refinement") == "bisimulation"
@@ -256,7 +293,8 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
             reason = "no input at the current cell"
             break
         u = solution.inputs[j]
-        P = solution.kernels.trace(x, u, p.tau, sub, checks)
+        P = (dist.trace(x, u, p.tau, sub, checks) if dist is not None
+             else solution.kernels.trace(x, u, p.tau, sub, checks))
         if not np.isfinite(P).all():
             reason = (f"the simulated state became non-finite (inf/NaN) in period {k + 1} "
                       f"(t = {times[-1]:g}..{times[-1] + p.tau:g}) under input {u.tolist()}")
@@ -316,6 +354,8 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     traj.region = np.array(regions)
     if getattr(tr, "z", None) is not None:
         traj.measured = np.array(tr.measured[:len(states)])
+    if dist is not None:
+        traj.disturbance = np.array(dist.applied[:len(inputs)]).reshape(-1, p.system.n)
     if isinstance(tr, (_BisimTracker, _BisimRegionTracker)):
         traj.relation_max_distance = tr.max_distance
         eps = solution.problem.conditions["epsilon"]

@@ -12,6 +12,24 @@ import numpy as np
 __all__ = ["plot_solution"]
 
 
+def _shade_constrained(ax, s, p, dims, excluded, res=240):
+    """Shade the points of the plotted plane where the set ``s`` (boxes and ``where``) holds,
+    the other coordinates at the middle of the set's first box clipped to the state space."""
+    a, b = dims
+    lo, hi = p.state_lower, p.state_upper
+    box = s.boxes[0]
+    mid = (np.maximum(np.asarray(box.lo, float), lo) + np.minimum(np.asarray(box.hi, float), hi)) / 2
+    xa = np.linspace(lo[a], hi[a], res)
+    xb = np.linspace(lo[b], hi[b], res)
+    A, B = np.meshgrid(xa, xb)
+    X = np.tile(mid, (A.size, 1))
+    X[:, a], X[:, b] = A.ravel(), B.ravel()
+    inside = s.contains(X).reshape(A.shape).astype(float)
+    colour = "black" if excluded else "tab:green"
+    ax.contourf(A, B, inside, levels=[0.5, 1.5], colors=[colour], alpha=0.85 if excluded else 0.35)
+    ax.contour(A, B, inside, levels=[0.5], colors=[colour], linewidths=0.8)
+
+
 def plot_solution(sol, traj=None, path=None, *, file=None, dims=(0, 1)):
     """Draw ``sol`` (a uniform or dynamic solution) and optionally a trajectory; save to ``file``."""
     import matplotlib
@@ -29,11 +47,16 @@ def plot_solution(sol, traj=None, path=None, *, file=None, dims=(0, 1)):
     ax.set_aspect("equal")
     excluded = set(p.exclude)
     for name, s in p.sets.items():
+        if s.where:  # a set with constraints: shade where it holds on the plotted plane
+            _shade_constrained(ax, s, p, dims, name in excluded)
         for box in s.boxes:
             x0, x1 = max(box.lo[a], lo[a]), min(box.hi[a], hi[a])
             y0, y1 = max(box.lo[b], lo[b]), min(box.hi[b], hi[b])
             kw = dict(facecolor="black", alpha=0.85) if name in excluded else \
                 dict(facecolor="tab:green", alpha=0.35, edgecolor="tab:green")
+            if s.where:  # the box only outlines it; the shading is the set
+                kw = dict(fill=False, edgecolor="black" if name in excluded else "tab:green",
+                          linestyle="--", linewidth=0.8)
             ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, **kw))
         if name not in excluded:
             bx = s.boxes[0]

@@ -49,6 +49,9 @@ def build_report(sol, traj=None, files=None) -> dict:
         "enabled_pairs": int(sol.boxes.enabled().sum()),
         "measurement_error": (None if p.measurement_error is None
                               else [float(v) for v in p.measurement_error]),
+        "disturbance": (None if p.disturbance is None else
+                        {"lower": p.disturbance[0].tolist(), "upper": p.disturbance[1].tolist(),
+                         "radius_in_growth_bound": p.disturbance_radius.tolist()}),
         "nonfinite_pairs": int(getattr(sol.dm, "nonfinite_pairs", 0) if sol.grid is None
                                else getattr(sol.boxes, "nonfinite_pairs", 0)),
         "transitions": int(sol.boxes.n_transitions),
@@ -106,6 +109,12 @@ def build_report(sol, traj=None, files=None) -> dict:
             "reason": traj.reason,
             "final_state": traj.states[-1].tolist(),
         }
+        if traj.disturbance is not None and len(traj.disturbance):
+            D = traj.disturbance
+            rep["simulation"]["disturbance"] = {
+                "applied": "held per period: a vertex of the box (probability 1/2) or uniform "
+                           "in it, seeded",
+                "min": D.min(axis=0).tolist(), "max": D.max(axis=0).tolist()}
         if traj.responses:
             rep["simulation"]["responses"] = traj.responses
         if hasattr(traj, "relation_max_distance"):

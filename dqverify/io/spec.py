@@ -104,6 +104,17 @@ class Problem:
     max_memory: int | None = None
     #: SCOTS's measurement error bound z (n,), or None (z = η/10¹⁰ as SCOTS's default)
     measurement_error: np.ndarray | None = None
+    #: bounds (lower, upper) of an additive disturbance d on dx/dt, or None. ``system`` is
+    #: then the *nominal* system f + (lower + upper)/2 and the growth bounds add the radius
+    #: w = (upper − lower)/2 (docs/soundness.md)
+    disturbance: tuple | None = None
+
+    @property
+    def disturbance_radius(self) -> np.ndarray | None:
+        """w = (upper − lower)/2 of the disturbance, or None."""
+        if self.disturbance is None:
+            return None
+        return (self.disturbance[1] - self.disturbance[0]) / 2.0
 
     @classmethod
     def from_toml(cls, text, file: str = "<toml>") -> "Problem":
@@ -212,6 +223,24 @@ class _V:
             return parse_expression(text, env)
         except ExpressionError as e:
             self.fail(full, str(e))
+
+
+def _parse_disturbance(v, sysd, n):
+    """``[system] disturbance = { lower = [...], upper = [...] }`` -> (lower, upper) or None."""
+    if "disturbance" not in sysd:
+        return None
+    d = sysd["disturbance"]
+    key = "system.disturbance"
+    if not isinstance(d, dict):
+        v.fail(key, f"expected a table {{ lower = [...], upper = [...] }} of {n} numbers each, "
+                    f"got {_r(d)}")
+    v.keys(d, f"{key}.", {"lower", "upper"}, ("lower", "upper"))
+    lo = v.vector(d, "lower", f"{key}.lower", n)
+    hi = v.vector(d, "upper", f"{key}.upper", n)
+    for k in range(n):
+        if not lo[k] <= hi[k]:
+            v.fail(f"{key}.lower[{k}]", f"lower bound {lo[k]} exceeds upper bound {hi[k]}")
+    return np.asarray(lo, np.float64), np.asarray(hi, np.float64)
 
 
 def _parse_where(v, body, full, system, env):
@@ -570,7 +599,8 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         return_sys = _plugin_system(v, sysd)
     else:
         return_sys = None
-    v.keys(sysd, "system.", {"states", "inputs", "parameters", "definitions", "dynamics"}
+    v.keys(sysd, "system.", {"states", "inputs", "parameters", "definitions", "dynamics",
+                             "disturbance"}
            | ({"plugin"} if return_sys else set()),
            () if return_sys else ("states", "inputs", "dynamics"))
     if return_sys:
@@ -617,6 +647,11 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     v.at_most(system.n, "states", "system", "states")  # also for plugins and systems in code
     v.at_most(system.m, "inputs", "system", "inputs")
     _check_size(v, system.rhs_function(), "system.dynamics")
+    disturbance = _parse_disturbance(v, sysd, system.n)
+    if disturbance is not None:  # the nominal system: f at the disturbance box's centre
+        centre = (disturbance[0] + disturbance[1]) / 2.0
+        system = ControlSystem(system.x, system.u, system.f + ca.DM(centre), system.state_names,
+                               system.input_names, system.parameters)
 
     # -- sampling ------------------------------------------------------------
     samp = v.table(data, "sampling")
@@ -671,6 +706,13 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
                 rows.append(v.expr(exprs[rn], f"growth_bound.expressions.{rn}", genv))
             else:  # map: unchanged; ode: zero derivative
                 rows.append(r[k] if kind == "map" else ca.SX(0))
+        if disturbance is not None:
+            if kind == "map":
+                v.fail("system.disturbance", "a disturbance needs growth_bound kind 'auto' or "
+                                             "'ode' (a 'map' gives r(τ) in closed form and "
+                                             "cannot account for it)")
+            w = (disturbance[1] - disturbance[0]) / 2.0  # dr/dt = (the user's) + w
+            rows = [row + float(w[k]) for k, row in enumerate(rows)]
         g = ca.vertcat(*rows)
         gfn = ca.Function("growth", [r, x, u], [g], ["r", "x", "u"], ["g"])
         _check_size(v, gfn, "growth_bound.expressions")
@@ -793,6 +835,11 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
                                         f"quantizer {_r(dyn['quantizer_name'])}")
     conditions = _parse_conditions(v, data, n, seta, dyn)
     meas = None
+    if disturbance is not None and (semantics != "refinement" or compare):
+        v.fail("abstraction.semantics" if semantics != "refinement"
+               else "abstraction.compare_bisimulation",
+               "a [system] disturbance needs the refinement semantics (Theorems 1-2 are "
+               "proved for systems without disturbances)")
     if "measurement_error" in ab:
         meas = v.vector(ab, "measurement_error", "abstraction.measurement_error", n)
         if np.any(meas < 0):
@@ -813,6 +860,6 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         growth_kind=kind, growth_fn=gfn, growth_depends_on_state=gdep,
         sets=sets, formula=formula, formula_text=ftext, task=task, exclude=tuple(exclude),
         semantics=semantics, initial=initial, kind=akind, dynamic=dyn, max_steps=max_steps,
-        compare_bisimulation=compare, measurement_error=meas,
+        compare_bisimulation=compare, measurement_error=meas, disturbance=disturbance,
         sim_substeps=sim_sub,
         sim_check_points=checks, description=str(data.get("description", "")), raw=data)

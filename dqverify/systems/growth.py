@@ -50,7 +50,7 @@ from ..errors import EnclosureError
 from .interval import interval_eval
 
 __all__ = ["expm", "metzler_bound", "a_priori_enclosure", "auto_growth_table",
-           "auto_growth_matrices"]
+           "auto_growth_matrices", "auto_growth_affine"]
 
 
 def expm(A: np.ndarray) -> np.ndarray:
@@ -73,12 +73,14 @@ class _NotSettled(EnclosureError):
     pass
 
 
-def _enclosure_step(f_fn, lo, hi, u, tau, max_iter):
-    """D ⊇ [lo, hi] with [lo, hi] ⊕ τ·[−F, F] ⊆ D, F ⊇ |f(D, u)| (one piece of time)."""
+def _enclosure_step(f_fn, lo, hi, u, tau, max_iter, w=None):
+    """D ⊇ [lo, hi] with [lo, hi] ⊕ τ·[−F, F] ⊆ D, F ⊇ |f(D, u) + [−w, w]| (one piece of
+    time; w the radius of an additive disturbance around the nominal f, or None)."""
     Dlo, Dhi = lo.copy(), hi.copy()
+    w = 0.0 if w is None else np.asarray(w, float)
     for _ in range(max_iter):
         F = interval_eval(f_fn, [(Dlo[None], Dhi[None]), (u, u)])[0]
-        speed = np.maximum(np.abs(F.lo[0]), np.abs(F.hi[0]))
+        speed = np.maximum(np.abs(F.lo[0] - w), np.abs(F.hi[0] + w))
         if not np.all(np.isfinite(speed)):
             raise EnclosureError("f is unbounded on the enclosure; cannot bound the reachable set")
         need_lo = np.nextafter(np.nextafter(lo - tau * speed, -np.inf), -np.inf)
@@ -93,7 +95,8 @@ def _enclosure_step(f_fn, lo, hi, u, tau, max_iter):
     raise _NotSettled("a priori enclosure did not converge (the reachable set may be unbounded)")
 
 
-def a_priori_enclosure(f_fn: ca.Function, lo, hi, u, tau, *, max_iter=50, max_pieces=256):
+def a_priori_enclosure(f_fn: ca.Function, lo, hi, u, tau, *, max_iter=50, max_pieces=256,
+                       w=None):
     """A box D ⊇ [lo, hi] containing every trajectory from [lo, hi] on [0, τ].
 
     ``f_fn(x, u)`` is casadi's f; ``u`` a point (one input value). [0, τ] is cut into
@@ -111,7 +114,7 @@ def a_priori_enclosure(f_fn: ca.Function, lo, hi, u, tau, *, max_iter=50, max_pi
         try:
             Dlo, Dhi, Xlo, Xhi = lo.copy(), hi.copy(), lo, hi
             for _ in range(k):
-                Xlo, Xhi = _enclosure_step(f_fn, Xlo, Xhi, u, tau / k, max_iter)
+                Xlo, Xhi = _enclosure_step(f_fn, Xlo, Xhi, u, tau / k, max_iter, w)
                 Dlo, Dhi = np.minimum(Dlo, Xlo), np.maximum(Dhi, Xhi)
             return Dlo, Dhi
         except _NotSettled:
@@ -140,19 +143,33 @@ def metzler_bound(J_fn: ca.Function, n: int, Dlo, Dhi, U) -> np.ndarray:
     return L
 
 
-def auto_growth_table(system, lo, hi, U, tau, r0) -> np.ndarray:
+def auto_growth_table(system, lo, hi, U, tau, r0, w=None) -> np.ndarray:
     """r(τ) per input row of U (M×m) for cells inside the box [lo, hi].
 
     Returns an (M, n) array: a sound growth bound for every cell of radius
-    r0 whose centre lies in [lo, hi] (see the module docstring).
+    r0 whose centre lies in [lo, hi] (see the module docstring), under an additive
+    disturbance of radius ``w`` around the nominal f when given.
     """
-    return auto_growth_matrices(system, lo, hi, U, tau, r0) @ np.asarray(r0, float)
+    Phi, g = auto_growth_affine(system, lo, hi, U, tau, r0, w)
+    return Phi @ np.asarray(r0, float) + g
 
 
 def auto_growth_matrices(system, lo, hi, U, tau, r0) -> np.ndarray:
     """(M, n, n) matrices Φ_u = e^{L_u τ} (rounded up) with r(τ) = Φ_u r for every cell of
     radius r ≤ r0 (per coordinate) whose centre lies in [lo, hi]: L_u bounds the Jacobian on
     an enclosure of the reach of the cells of radius r0, which contains the smaller cells'."""
+    return auto_growth_affine(system, lo, hi, U, tau, r0)[0]
+
+
+def auto_growth_affine(system, lo, hi, U, tau, r0, w=None) -> tuple:
+    """(Φ, g): (M, n, n) and (M, n) with r(τ) = Φ_u r + g_u for every cell of radius r ≤ r0
+    whose centre lies in [lo, hi], for dx/dt = f(x, u) + d with |d| ≤ w (g = 0 without w).
+
+    The error e = x − x̄ against the nominal trajectory satisfies |e|' ≤ L_u |e| + w on the
+    enclosure (the disturbance enters additively, the nominal one is f), so by the comparison
+    lemma r(τ) = e^{L τ} r₀ + ∫₀^τ e^{L s} w ds. Both terms are read off one matrix exponential
+    of the augmented matrix [[L, w], [0, 0]] τ, inflated by a relative 10⁻⁹ (rounding).
+    """
     U = np.atleast_2d(np.asarray(U, float))
     f_fn = system.rhs_function()
     J_fn = system.jacobian_function()
@@ -160,9 +177,18 @@ def auto_growth_matrices(system, lo, hi, U, tau, r0) -> np.ndarray:
     lo = np.asarray(lo, float) - r0
     hi = np.asarray(hi, float) + r0
     n = system.n
+    wv = np.zeros(n) if w is None else np.asarray(w, float)
     Dlo = np.empty((len(U), n))
     Dhi = np.empty((len(U), n))
     for j, u in enumerate(U):  # one small enclosure per input value (M of them)
-        Dlo[j], Dhi[j] = a_priori_enclosure(f_fn, lo, hi, u, tau)
+        Dlo[j], Dhi[j] = a_priori_enclosure(f_fn, lo, hi, u, tau, w=w)
     L = metzler_bound(J_fn, n, Dlo, Dhi, U)
-    return np.stack([expm(L[j] * tau) for j in range(len(U))]) * (1.0 + 1e-9)
+    A = np.zeros((n + 1, n + 1))
+    A[:n, n] = wv
+    Phi = np.empty((len(U), n, n))
+    g = np.empty((len(U), n))
+    for j in range(len(U)):
+        A[:n, :n] = L[j]
+        E = expm(A * tau) * (1.0 + 1e-9)
+        Phi[j], g[j] = E[:n, :n], np.maximum(E[:n, n], 0.0)
+    return Phi, g
