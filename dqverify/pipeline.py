@@ -196,9 +196,11 @@ def _enclosure_errors(problem):
     try:
         yield
     except EnclosureError as e:
-        raise InvalidSpec(f"the automatic growth bound cannot be computed: {e} (is f finite and "
-                          "bounded on the state space for every input?)", file=problem.file,
-                          key="growth_bound") from None
+        hint = ("is f finite and bounded on the state space for every input, and the "
+                "disturbance bounded reasonably?" if problem.disturbance is not None else
+                "is f finite and bounded on the state space for every input?")
+        raise InvalidSpec(f"the automatic growth bound cannot be computed: {e} ({hint})",
+                          file=problem.file, key="growth_bound") from None
 
 
 def nonfinite_expressions(problem, samples=512) -> list:

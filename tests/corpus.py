@@ -201,6 +201,28 @@ def _build():
     c["guide_clearance_negative"] = _case(dyn.replace('clearance = 0.4', 'clearance = -5'), ANY)
     c["dynamic_without_table"] = _case(BASE.replace('[abstraction]', '[abstraction]\nkind = "dynamic"'),
                             BAD)
+    # -- set constraints and disturbances (#12) -----------------------------------------
+    goal = '[sets.goal]\nboxes = [[[3.5, 4.0], "any"]]'
+    c["where_out_of_range"] = _case(_sub(goal, goal + '\nwhere = ["p >= 1e309"]'), BAD)
+    for k, w in enumerate(["0/0 <= p", "sqrt(-p) < 1", "p^0.5^0.5^0.5 >= 1",
+                           "9^9^9^9 > q", "p >= p", "atan2(q, 0) <= 1"]):
+        c[f"where_odd_{k}"] = _case(_sub(goal, goal + f'\nwhere = ["{w}"]'), RUNS)
+    c["where_input"] = _case(_sub(goal, goal + '\nwhere = ["v > 0"]'), BAD)
+    c["where_deep"] = _case(_sub(goal, goal + '\nwhere = ["' + "(" * 5000 + "p" + ")" * 5000
+                                 + ' > 1"]'), BAD)
+    c["where_many"] = _case(_sub(goal, goal + "\nwhere = [" + ", ".join(['"p > 1"'] * 300)
+                                 + "]"), BAD)
+    c["where_not_comparison"] = _case(_sub(goal, goal + '\nwhere = ["if_else(p < 1, 1, 0)"]'),
+                                      BAD)
+    dist = 'q = "-q + 0.5*v"\n[system.disturbance]\n'
+    c["disturbance_huge"] = _case(_sub('q = "-q + 0.5*v"\n', dist + 'lower = [-1e308, 0]\n'
+                                                               'upper = [1e308, 0]\n'), ANY)
+    c["disturbance_inf"] = _case(_sub('q = "-q + 0.5*v"\n', dist + 'lower = [-inf, 0]\n'
+                                                              'upper = [0, 0]\n'), BAD)
+    c["disturbance_nan"] = _case(_sub('q = "-q + 0.5*v"\n', dist + 'lower = [nan, 0]\n'
+                                                              'upper = [0, 0]\n'), BAD)
+    c["disturbance_string"] = _case(_sub('inputs = ["v"]\n', 'inputs = ["v"]\n'
+                                         'disturbance = "small"\n'), BAD)
     return c
 
 
