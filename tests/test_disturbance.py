@@ -116,11 +116,11 @@ def textwrap_dedent(s):
 
 def test_disturbance_grows_boxes_and_shrinks_domain():
     """The same problem with a disturbance: every successor box contains the undisturbed
-    one's (the nominal post moves by the centre, the radius grows), so transitions only grow
-    and the winning domain only shrinks."""
+    one's (the box is symmetric, so the nominal posts are the same and the radius grows), so
+    enabled pairs and the winning domain only shrink."""
     plain = dq.solve(dq.Problem.from_toml(BASE))
     dist = dq.solve(dq.Problem.from_toml(_with(SMALL)))
-    assert dist.report["transitions"] > plain.report["transitions"]
+    assert dist.report["enabled_pairs"] <= plain.report["enabled_pairs"]
     assert dist.report["domain_size"] <= plain.report["domain_size"]
     sym = "[system.disturbance]\nlower = [-0.02, -0.05]\nupper = [0.02, 0.05]\n"
     centred = dq.solve(dq.Problem.from_toml(_with(sym)))
@@ -194,3 +194,24 @@ def test_disturbance_errors(dist, extra, key, needle, tmp_path, capsys):
     assert main(["check", str(f)]) == 2
     err = capsys.readouterr().err
     assert f"[{key}]" in err and needle in err, err
+
+
+def test_dynamic_abstraction_with_disturbance():
+    """The dynamic abstraction's local auto growth bounds take the disturbance too: on the same
+    regions, larger successor boxes enable fewer pairs and win fewer states than without (the
+    transition count itself may fall as pairs drop out), and the closed loop (with disturbances)
+    stays consistent with the abstract successors."""
+    spec = Path(__file__).parents[1] / "specs" / "integrator_patrol_dynamic.toml"
+    text = spec.read_text()
+    disturbed = text.replace("[system.dynamics]", "[system.disturbance]\nlower = [-0.01, -0.01]\n"
+                             "upper = [0.01, 0.01]\n\n[system.dynamics]", 1)
+    assert disturbed != text
+    plain = dq.solve(dq.Problem.from_toml(text), simulate=False)
+    sol = dq.solve(dq.Problem.from_toml(disturbed))
+    assert sol.report["regions"] == plain.report["regions"]
+    assert sol.report["enabled_pairs"] < plain.report["enabled_pairs"]
+    assert sol.report["domain_size"] <= plain.report["domain_size"]
+    assert sol.verdict == "holds"
+    sim = sol.report["simulation"]
+    assert sim["ok"] and sim["abstraction_consistent"]
+    assert sim["disturbance"]["max"] == [0.01, 0.01]
