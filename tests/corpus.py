@@ -204,8 +204,9 @@ def _build():
     # -- set constraints and disturbances (#12) -----------------------------------------
     goal = '[sets.goal]\nboxes = [[[3.5, 4.0], "any"]]'
     c["where_out_of_range"] = _case(_sub(goal, goal + '\nwhere = ["p >= 1e309"]'), BAD)
+    c["where_folded"] = _case(_sub(goal, goal + '\nwhere = ["p >= p"]'), BAD)
     for k, w in enumerate(["0/0 <= p", "sqrt(-p) < 1", "p^0.5^0.5^0.5 >= 1",
-                           "9^9^9^9 > q", "p >= p", "atan2(q, 0) <= 1"]):
+                           "9^9^9^9 > q", "atan2(q, 0) <= 1"]):
         c[f"where_odd_{k}"] = _case(_sub(goal, goal + f'\nwhere = ["{w}"]'), RUNS)
     c["where_input"] = _case(_sub(goal, goal + '\nwhere = ["v > 0"]'), BAD)
     c["where_deep"] = _case(_sub(goal, goal + '\nwhere = ["' + "(" * 5000 + "p" + ")" * 5000

@@ -94,9 +94,11 @@ def test_auto_growth_bound_covers_disturbed_trajectories():
     f_user = ca.Function("f", [x_user, u_user],
                          [ca.vertcat(x_user[1], -ca.sin(x_user[0]) - 0.5 * x_user[1] + u_user)])
     rng = np.random.default_rng(3)
+    missed_without_w = False
     for c in ([0.0, 0.0], [0.75, -0.55], [-0.95, 0.95]):
         c = np.array(c)
         table = auto_growth_table(p.system, c, c, U, p.tau, r0, w=p.disturbance_radius)
+        table0 = auto_growth_table(p.system, c, c, U, p.tau, r0)  # the disturbance ignored
         for j, u in enumerate(U):
             nominal = _true_reach(lambda x, v: f_user(x, v) + ca.DM(centre), c[None], u, p.tau,
                                   [np.zeros(2)])[0]
@@ -107,6 +109,8 @@ def test_auto_growth_bound_covers_disturbed_trajectories():
             for ds in seqs:
                 Y = _true_reach(f_user, X0, u, p.tau, ds)
                 assert np.all(np.abs(Y - nominal) <= table[j] + 1e-9), (c, u, ds)
+                missed_without_w |= bool(np.any(np.abs(Y - nominal) > table0[j] + 1e-9))
+    assert missed_without_w  # the test can fail: without w the disturbed points escape
 
 
 def textwrap_dedent(s):
@@ -122,10 +126,8 @@ def test_disturbance_grows_boxes_and_shrinks_domain():
     dist = dq.solve(dq.Problem.from_toml(_with(SMALL)))
     assert dist.report["enabled_pairs"] <= plain.report["enabled_pairs"]
     assert dist.report["domain_size"] <= plain.report["domain_size"]
-    sym = "[system.disturbance]\nlower = [-0.02, -0.05]\nupper = [0.02, 0.05]\n"
-    centred = dq.solve(dq.Problem.from_toml(_with(sym)))
     lo0, hi0 = plain.boxes.lo.astype(int), plain.boxes.hi.astype(int)
-    lo1, hi1 = centred.boxes.lo.astype(int), centred.boxes.hi.astype(int)
+    lo1, hi1 = dist.boxes.lo.astype(int), dist.boxes.hi.astype(int)
     both = (lo0[:, 0] >= 0) & (lo1[:, 0] >= 0)
     assert np.all(lo1[both] <= lo0[both]) and np.all(hi1[both] >= hi0[both])
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 
 import dqverify as dq
 from dqverify.abstractions.grid import UniformGrid
@@ -50,6 +50,7 @@ def _vertices(g):
 def test_half_space_inner_outer_match_vertices(a, b, d):
     """a·p + b·q <= d: a cell is inner iff all its vertices satisfy it (up to 1e-9 of the
     boundary), and outside outer iff all its vertices violate it strictly."""
+    assume(a != 0 and b != 0)  # casadi folds 0*p away: such a constraint is refused
     p = _problem([f"{a!r}*p + {b!r}*q <= {d!r}"], boxes='[["any", "any"]]')
     g = _grid(p)
     s = p.sets["goal"]
@@ -171,3 +172,61 @@ def test_where_errors(body, key, needle, tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"[{key}]" in err and needle in err, err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("where", ["acos(2*q) <= 4", "sqrt(p - 3.45) <= 10",
+                                   "(p - 3.45)^0.5 <= 10", "max(sqrt(p - 1.95), -1) <= -0.5",
+                                   "asin(3*q) >= -2", "log(p - 1) < 5"])
+def test_partial_functions_against_point_semantics(where):
+    """Constraints on cells that straddle the edge of a function's domain: a cell labelled
+    inner has every sampled point in the set, and every sampled point in the set lies in an
+    outer cell, with the set's own point evaluation (casadi's, NaN compares false) as truth."""
+    p = _problem([where], boxes='[["any", "any"]]')
+    g = _grid(p)
+    s = p.sets["goal"]
+    inner, outer = s.inner(g), s.outer(g)
+    rng = np.random.default_rng(0)
+    c = g.centres()
+    for k in range(30):
+        X = c + (rng.random(c.shape) - 0.5) * g.eta if k else c
+        ok = s.contains(X)
+        assert np.all(ok[inner]), where
+        assert np.all(outer[ok]), where
+
+
+@pytest.mark.parametrize("body, key, needle", [
+    ('where = ["sqrt(p - 3.5) >= 0"]', "sets.goal.where[0]", "no longer depends on p"),
+    ('where = ["0*log(p - 2) <= 0"]', "sets.goal.where[0]", "no longer depends on p"),
+    ('where = ["q/q >= 1"]', "sets.goal.where[0]", "no longer depends on q"),
+])
+def test_folded_constraints_refused(body, key, needle, tmp_path, capsys):
+    """casadi folds sqrt(p - 3.5) >= 0 to true, although the text is false (NaN) for p < 3.5:
+    such constraints are refused instead of silently meaning something else."""
+    f = tmp_path / "s.toml"
+    f.write_text(BASE.replace(GOAL, "[sets.goal]\n" + body))
+    assert main(["check", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert f"[{key}]" in err and needle in err, err
+
+
+def test_parenthesised_comparison_accepted():
+    p = _problem(["(p >= 3.7)"], boxes='[["any", "any"]]')
+    assert p.sets["goal"].inner(_grid(p)).sum() > 0
+
+
+def test_periodic_coordinate_refused_in_constraints_and_measurement_errors(tmp_path, capsys):
+    """Cells of a periodic coordinate wrap: a constraint on it, or a measurement error that
+    widens its cells across the period's edge, is refused (not yet supported soundly)."""
+    per = BASE.replace("eta = [0.2, 0.2]\n", "eta = [0.2, 0.2]\nperiodic = [true, false]\n")
+    f = tmp_path / "s.toml"
+    f.write_text(per)
+    assert main(["check", str(f)]) == 0
+    capsys.readouterr()
+    f.write_text(per.replace(GOAL, GOAL + '\nwhere = ["p <= 3.8"]'))
+    assert main(["check", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "[sets.goal.where[0]]" in err and "periodic coordinate p" in err, err
+    f.write_text(per.replace("[abstraction]\n", "[abstraction]\nmeasurement_error = [0.01, 0]\n"))
+    assert main(["check", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "[abstraction.measurement_error[0]]" in err and "periodic" in err, err

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import (ExpressionError, FormulaError, InvalidSpec, ResourceLimit,
                      UnsupportedFormula)
-from ..systems.expr import parse_expression, top_comparison
+from ..systems.expr import free_names, parse_expression, top_comparison
 from ..games.formula import classify, parse_formula
 from ..abstractions.grid import UniformGrid
 from ..abstractions.sets import Box, Constraint, NamedSet
@@ -243,7 +243,22 @@ def _parse_disturbance(v, sysd, n):
     return np.asarray(lo, np.float64), np.asarray(hi, np.float64)
 
 
-def _parse_where(v, body, full, system, env):
+def _folded_away(text, e, env, system) -> list:
+    """State names the text of a constraint depends on (directly or through definitions) that
+    casadi's simplification removed from its expression: such a constraint no longer says
+    what was written (NaN where it is undefined compares false; the folded form may be true)."""
+    states = set(system.state_names)
+    wanted = set()
+    for name in free_names(text):
+        val = env.get(name)
+        if isinstance(val, ca.SX):
+            wanted |= {sx.name() for sx in ca.symvar(val)}
+    have = {sx.name() for sx in ca.symvar(ca.SX(e))}
+    sym = {system.x[k].name(): system.state_names[k] for k in range(system.n)}
+    return sorted(sym[nm] for nm in wanted - have if nm in sym and sym[nm] in states)
+
+
+def _parse_where(v, body, full, system, env, periodic):
     """A set's ``where``: a list of comparisons over the states (and parameters)."""
     key = f"{full}.where"
     wl = body["where"]
@@ -257,6 +272,17 @@ def _parse_where(v, body, full, system, env):
         if system.m and ca.depends_on(e, system.u):
             v.fail(f"{key}[{k}]", "a set constraint may use the states and parameters, "
                                   f"not the inputs {', '.join(system.input_names)}")
+        lost = _folded_away(text, e, env, system)
+        if lost:
+            v.fail(f"{key}[{k}]", f"casadi simplified the constraint so that it no longer depends "
+                                  f"on {', '.join(lost)} (e.g. sqrt(p - 1) >= 0 becomes true, "
+                                  "although it is undefined for p < 1): write it without the "
+                                  "identity, e.g. p >= 1")
+        per = [system.state_names[d] for d in range(system.n) if periodic[d]
+               and ca.depends_on(ca.SX(e), system.x[d])]
+        if per:
+            v.fail(f"{key}[{k}]", f"a set constraint may not depend on the periodic coordinate "
+                                  f"{', '.join(per)} (its cells wrap around; use boxes for it)")
         try:
             out.append(Constraint.from_expression(text, system.x, e, top_comparison(text)))
         except InvalidSpec as err:
@@ -733,7 +759,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         if "boxes" not in body and "where" not in body:
             v.fail(full, "expected 'boxes' (a list of boxes), 'where' (a list of constraints) "
                          "or both")
-        where = _parse_where(v, body, full, system, env) if "where" in body else ()
+        where = _parse_where(v, body, full, system, env, periodic) if "where" in body else ()
         n_constraints += len(where)
         v.at_most(n_constraints, "constraints", f"{full}.where", "constraints in all sets")
         bl = body.get("boxes", [["any"] * n])
@@ -848,6 +874,11 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
             v.fail("abstraction.measurement_error", "measurement errors are supported for the "
                                                     "uniform abstraction in the refinement "
                                                     "semantics (SCOTS's)")
+        for k in range(n):
+            if periodic[k] and meas[k] > 0:
+                v.fail(f"abstraction.measurement_error[{k}]",
+                       "a measurement error on a periodic coordinate is not supported yet (the "
+                       "labels of cells widened across the period's edge would need to wrap)")
     if semantics in ("bisimulation", "auto"):
         if conditions is None:
             v.fail("abstraction.semantics", f"{_r(semantics)} needs a [conditions] table "

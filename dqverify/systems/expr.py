@@ -286,8 +286,19 @@ def top_comparison(text: str) -> str | None:
     """The comparison operator at the top level of ``text`` (outside every parenthesis), or
     None: ``"v*sin(g) >= -0.91"`` gives ``">="``, ``"if_else(p < 1, 0, 1)"`` gives None. Call
     it on text that :func:`parse_expression` accepted."""
+    toks = [t for t in _tokenize(text) if t.kind != "end"]
+    while len(toks) >= 2 and toks[0].text == "(" and toks[-1].text == ")":
+        depth, whole = 0, True  # strip parentheses around the whole text: "(p >= 1)"
+        for k, t in enumerate(toks):
+            depth += (t.kind == "op" and t.text == "(") - (t.kind == "op" and t.text == ")")
+            if depth == 0 and k < len(toks) - 1:
+                whole = False
+                break
+        if not whole:
+            break
+        toks = toks[1:-1]
     depth = 0
-    for t in _tokenize(text):
+    for t in toks:
         if t.kind != "op":
             continue
         if t.text == "(":

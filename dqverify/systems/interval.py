@@ -396,21 +396,20 @@ def interval_eval(fn: ca.Function, args: list, *, track_undefined: bool = False)
         elif op == ca.OP_CONST:
             w[o[0]] = Interval(np.full(B, c))
             used = ()
-        elif len(i) == 1 or op in (ca.OP_ASSIGN,):
-            used = (i[0],)
-            w[o[0]] = _unary(op, w[i[0]])
         else:
-            used = (i[0], i[1])
-            w[o[0]] = _binary(op, w[i[0]], w[i[1]])
-        if track_undefined:
-            r = w[o[0]]
-            flag = ~(np.isfinite(r.lo) & np.isfinite(r.hi))
-            if op != ca.OP_INPUT and used:
-                p = _partial(op, *[w[k] for k in used])
-                if p is not None:
-                    flag = flag | p
+            used = (i[0],) if (len(i) == 1 or op == ca.OP_ASSIGN) else (i[0], i[1])
+            operands = [w[k] for k in used]  # read before the result may reuse their slot
+            if track_undefined:  # the operands' flags and domains, before the slot is reused
+                flag = np.zeros(B, dtype=bool)
                 for k in used:
                     flag = flag | bad[k]
-            bad[o[0]] = np.broadcast_to(flag, (B,))
+                p = _partial(op, *operands)
+                if p is not None:
+                    flag = flag | p
+            w[o[0]] = _unary(op, operands[0]) if len(used) == 1 else _binary(op, *operands)
+        if track_undefined:
+            r = w[o[0]]
+            bad[o[0]] = np.broadcast_to(~(np.isfinite(r.lo) & np.isfinite(r.hi))
+                                        | (flag if used else False), (B,))
     res = [Interval(lo, hi) for lo, hi in outs]
     return (res, flags) if track_undefined else res
