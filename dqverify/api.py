@@ -91,7 +91,7 @@ def system_from_casadi(f, x=None, u=None, *, states=None, inputs=None, parameter
 def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau, substeps=10,
                   state_space, input_space, sets=None, formula, initial=None, name="problem",
                   parameters=None, definitions=None, growth_bound=None, abstraction=None,
-                  simulation=None, conditions=None, description=""):
+                  simulation=None, conditions=None, description="", disturbance=None):
     """A problem built in code, validated exactly as a spec file.
 
     Parameters
@@ -107,7 +107,9 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau, 
         ``{"lower": [...], "upper": [...], "eta": [...]}`` (``"periodic"`` for states).
     sets : dict, optional
         ``{name: [box, ...]}`` with a box a list of ``[lo, hi]`` or ``"any"`` per state, or
-        ``{name: {"boxes": [...]}}``.
+        ``{name: {"boxes": [...], "where": ["v*sin(gam) >= -0.91"]}}`` (constraints).
+    disturbance : dict, optional
+        ``{"lower": [...], "upper": [...]}``: a bounded additive disturbance on dx/dt.
     formula : str
         The LTL-like formula over the set names.
     initial : list of float, optional
@@ -142,6 +144,8 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau, 
         if definitions:
             sysd["definitions"] = dict(definitions)
         doc["system"] = sysd
+    if disturbance is not None:
+        doc["system"]["disturbance"] = dict(disturbance)
     if sets:
         doc["sets"] = {k: (v if isinstance(v, dict) else {"boxes": v}) for k, v in sets.items()}
     for key, val in (("growth_bound", growth_bound), ("abstraction", abstraction),

@@ -217,3 +217,21 @@ def test_dynamic_abstraction_with_disturbance():
     sim = sol.report["simulation"]
     assert sim["ok"] and sim["abstraction_consistent"]
     assert sim["disturbance"]["max"] == [0.01, 0.01]
+
+
+def test_build_problem_takes_disturbance_and_where():
+    """The Python API passes a disturbance and set constraints through the same validation."""
+    p = dq.build_problem(states=["p", "q"], inputs=["v"], dynamics={"p": "v", "q": "-q + 0.5*v"},
+                         tau=0.5, substeps=4,
+                         state_space={"lower": [0, -1], "upper": [4, 1], "eta": [0.2, 0.2]},
+                         input_space={"lower": [-1], "upper": [1], "eta": [0.5]},
+                         sets={"goal": {"boxes": [[[3.0, 4.0], "any"]], "where": ["q <= 0.3"]}},
+                         formula="F goal", initial=[0.3, 0.0],
+                         disturbance={"lower": [-0.02, -0.05], "upper": [0.02, 0.05]})
+    assert np.allclose(p.disturbance_radius, [0.02, 0.05])
+    assert p.sets["goal"].where[0].text == "q <= 0.3"
+    with pytest.raises(dq.InvalidSpec, match=r"\[system.disturbance.upper\]"):
+        dq.build_problem(states=["p"], inputs=["v"], dynamics={"p": "v"}, tau=0.5,
+                         state_space={"lower": [0], "upper": [1], "eta": [0.5]},
+                         input_space={"lower": [-1], "upper": [1], "eta": [1]},
+                         formula="G true", disturbance={"lower": [0]})
