@@ -142,6 +142,16 @@ def _pred_bucket(t, cc, sz, strides, npts, per, d):
     return b
 
 
+@njit(cache=True, inline="always")
+def _covers(wq, e, d):
+    """Whether the box of bucketed pair e (widths − 1 in wq[e]) reaches the scanned cell, which
+    lies d[k] past the box's lower corner in each dimension k."""
+    for k in range(len(d)):
+        if wq[e, k] < d[k]:
+            return False
+    return True
+
+
 @njit(cache=True)
 def _reach_kernel(lo, strides, npts, per, M, delta, lab, target, domain, pair_ok, offsets, order,
                   wq, maxw):
@@ -187,12 +197,7 @@ def _reach_kernel(lo, strides, npts, per, M, delta, lab, target, domain, pair_ok
         for t in range(tot):
             b = _pred_bucket(t, cc, sz, strides, npts, per, d)
             for e in range(offsets[b], offsets[b + 1]):
-                inside = True
-                for k in range(n):
-                    if wq[e, k] < d[k]:
-                        inside = False
-                        break
-                if not inside:
+                if not _covers(wq, e, d):
                     continue
                 for q in range(Q):
                     if delta[q, lc] != q2:
@@ -244,12 +249,7 @@ def _safety_kernel(lo, strides, npts, per, M, delta, lab, safe, sure, offsets, o
         for t in range(tot):
             b = _pred_bucket(t, cc, sz, strides, npts, per, d)
             for e in range(offsets[b], offsets[b + 1]):
-                inside = True
-                for k in range(n):
-                    if wq[e, k] < d[k]:
-                        inside = False
-                        break
-                if not inside:
+                if not _covers(wq, e, d):
                     continue
                 for q in range(Q):
                     if delta[q, lc] != q2 or not goodq[q, e]:
