@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 import sys
+import textwrap
 from pathlib import Path
 
 import casadi as ca
@@ -83,7 +84,7 @@ def _true_reach(f_fn, x0, u, tau, ds, sub=200):
 def test_auto_growth_bound_covers_disturbed_trajectories():
     """For each input, points of a cell driven by disturbances in the box (vertex sequences
     and random ones) stay within the nominal post ± r(τ) of the auto growth bound."""
-    p = dq.Problem.from_toml(textwrap_dedent(NONLINEAR))
+    p = dq.Problem.from_toml(textwrap.dedent(NONLINEAR))
     lo, hi = p.disturbance
     centre = (lo + hi) / 2
     eta = p.state_eta
@@ -111,11 +112,6 @@ def test_auto_growth_bound_covers_disturbed_trajectories():
                 assert np.all(np.abs(Y - nominal) <= table[j] + 1e-9), (c, u, ds)
                 missed_without_w |= bool(np.any(np.abs(Y - nominal) > table0[j] + 1e-9))
     assert missed_without_w  # the test can fail: without w the disturbed points escape
-
-
-def textwrap_dedent(s):
-    import textwrap
-    return textwrap.dedent(s)
 
 
 def test_disturbance_grows_boxes_and_shrinks_domain():

@@ -19,7 +19,7 @@ A set may also carry **constraints** (:class:`Constraint`, the spec's ``where``)
 the union of its boxes intersected with every constraint ``g(x) ⋈ h(x)`` (⋈ one of
 ``< <= > >=``). Constraints are decided on a whole cell by the outward-rounded interval
 evaluator (:mod:`dqverify.systems.interval`), on the cell widened by z and by a relative
-:data:`TOUCH_MARGIN` (the rounding of the centre): ``inner`` needs every constraint *proven* on
+:data:`TOUCH_MARGIN` (the rounding of the cell bounds): ``inner`` needs every constraint *proven* on
 the cell, ``outer`` drops a cell only where some constraint is *proven false* on it. A cell where
 the evaluator cannot decide is therefore outside ``inner`` and inside ``outer``, the
 conservative label for both polarities; interval overestimation can only cost cells, never
@@ -94,10 +94,19 @@ class Constraint:
         return v >= 1.0
 
 
-def _widened(c, half):
-    """The boxes c ± half grown by the rounding margin (relative TOUCH_MARGIN)."""
-    pad = half + TOUCH_MARGIN * np.maximum(1.0, np.abs(c))
-    return c - pad, c + pad
+def _padded(lo, hi):
+    """The boxes [lo, hi] grown by the rounding margin (TOUCH_MARGIN relative to the larger
+    end's magnitude, at least TOUCH_MARGIN)."""
+    pad = TOUCH_MARGIN * np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))
+    return lo - pad, hi + pad
+
+
+def _around(centres_of, half):
+    """A ``bounds_of`` for :meth:`NamedSet._proven`: the boxes centre ± half."""
+    def bounds(ids):
+        c = centres_of(ids)
+        return c - half, c + half
+    return bounds
 
 
 @dataclass(frozen=True)
@@ -156,20 +165,16 @@ class NamedSet:
             for a in range(0, len(idx), CONSTRAINT_CHUNK):
                 part = idx[a:a + CONSTRAINT_CHUNK]
                 lo, hi = bounds_of(part)
-                lo, hi = _widened((lo + hi) / 2.0, (hi - lo) / 2.0)
+                lo, hi = _padded(lo, hi)
                 t, f = c.decide(lo, hi)
                 mask[part] = t if need == "true" else ~f
         return mask
 
-    def _grid_proven(self, grid, mask, need, z=None, margin=None):
-        """:meth:`_proven` on grid cells: each cell widened by ``z`` or, with ``margin``,
-        the box centre ± |margin| (works for uniform and rectilinear grids)."""
+    def _grid_proven(self, grid, mask, need, z=None):
+        """:meth:`_proven` on grid cells, each widened by ``z`` (uniform and rectilinear
+        grids)."""
         if not self.where:
             return mask
-        if margin is not None:
-            m = np.abs(margin)
-            return self._proven(mask, lambda ids: (grid.centres(ids) - m, grid.centres(ids) + m),
-                                need)
         axes = [grid.cell_bounds(k) for k in range(grid.n)]
         zz = np.zeros(grid.n) if z is None else np.broadcast_to(np.asarray(z, float), (grid.n,))
 
@@ -221,7 +226,8 @@ class NamedSet:
             if np.isfinite(b.hi[k]):
                 ok &= x <= (b.hi[k] - m[k])
             return ok
-        return self._grid_proven(grid, self._mask(grid, axis_mask), _margin_need(m), margin=m)
+        return self._proven(self._mask(grid, axis_mask), _around(grid.centres, np.abs(m)),
+                            _margin_need(m))
 
     def inner_cells(self, lo, hi) -> np.ndarray:
         """:meth:`inner` for arbitrary cells given by their bounds (P×n each)."""
@@ -252,8 +258,7 @@ class NamedSet:
             ok &= np.where(np.isfinite(bhi), X <= (bhi - m), True)
             out |= np.all(ok, axis=1)
         X = np.asarray(X, np.float64)
-        return self._proven(out, lambda ids: (X[ids] - np.abs(m), X[ids] + np.abs(m)),
-                            _margin_need(m))
+        return self._proven(out, _around(lambda ids: X[ids], np.abs(m)), _margin_need(m))
 
     def _mask(self, grid, axis_mask) -> np.ndarray:
         # a box condition is a product of per-axis conditions: evaluate it on the axes

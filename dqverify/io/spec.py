@@ -253,7 +253,7 @@ def _folded_away(text, e, env, system) -> list:
         val = env.get(name)
         if isinstance(val, ca.SX):
             wanted |= {sx.name() for sx in ca.symvar(val)}
-    have = {sx.name() for sx in ca.symvar(ca.SX(e))}
+    have = {sx.name() for sx in ca.symvar(e)}
     sym = {system.x[k].name(): system.state_names[k] for k in range(system.n)}
     return sorted(sym[nm] for nm in wanted - have if nm in sym and sym[nm] in states)
 
@@ -279,7 +279,7 @@ def _parse_where(v, body, full, system, env, periodic):
                                   "although it is undefined for p < 1): write it without the "
                                   "identity, e.g. p >= 1")
         per = [system.state_names[d] for d in range(system.n) if periodic[d]
-               and ca.depends_on(ca.SX(e), system.x[d])]
+               and ca.depends_on(e, system.x[d])]
         if per:
             v.fail(f"{key}[{k}]", f"a set constraint may not depend on the periodic coordinate "
                                   f"{', '.join(per)} (its cells wrap around; use boxes for it)")
