@@ -10,6 +10,7 @@ __all__ = [
     "ExpressionError",
     "FormulaError",
     "UnsupportedFormula",
+    "AutomatonError",
     "KernelError",
     "EnclosureError",
     "InvalidQuantizer",
@@ -62,6 +63,10 @@ class FormulaError(ExpressionError):
 
 class UnsupportedFormula(DQVerifyError, ValueError):
     """The formula parses but lies outside the fragments dqverify solves."""
+
+
+class AutomatonError(InvalidSpec):
+    """An automaton file (HOA) is malformed, not deterministic, or too large."""
 
 
 class KernelError(DQVerifyError, RuntimeError):

@@ -1,0 +1,116 @@
+"""Deterministic parity automata over the letters of a formula's atoms.
+
+A :class:`DPA` reads words over the alphabet 2^AP, AP = ``atoms`` (set names). Letter
+index ``s`` (0 ≤ s < 2^|AP|) is the valuation in which atom ``atoms[k]`` holds iff bit k of
+``s`` is set. The automaton is complete and deterministic: ``delta[q, s]`` is the state after
+reading letter s in state q. Acceptance is **state-based max-even parity**, the convention of
+:mod:`dqverify.games.parity`: a run q_0 q_1 q_2 … (q_{k+1} = delta[q_k, w_k]) is accepting iff
+the largest ``priority`` seen infinitely often among q_1 q_2 … is even. ``initial`` is q_0,
+the state before the first letter; the priority of q_0 itself never matters (it occurs once).
+
+Produced by :func:`dqverify.games.automata.translate` (from LTL) and
+:func:`dqverify.io.hoa.read_hoa` (from a file); consumed by the product games of
+:mod:`dqverify.games.product` and stored in automaton controllers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["DPA", "MAX_ATOMS", "MAX_STATES"]
+
+#: most atoms of an automaton (letters are enumerated: 2^MAX_ATOMS of them)
+MAX_ATOMS = 12
+#: most states of an automaton used for synthesis
+MAX_STATES = 4096
+
+
+@dataclass(frozen=True, eq=False)
+class DPA:
+    atoms: tuple  # (A,) str
+    delta: np.ndarray  # (Q, 2**A) int32
+    priority: np.ndarray  # (Q,) int32, >= 0
+    initial: int = 0
+    names: tuple = ()  # optional state descriptions (e.g. the formula a state stands for)
+
+    def __post_init__(self):
+        A = len(self.atoms)
+        d = np.asarray(self.delta)
+        p = np.asarray(self.priority)
+        if A > MAX_ATOMS:
+            raise ValueError(f"an automaton has at most {MAX_ATOMS} atoms, got {A}")
+        if len(set(self.atoms)) != A:
+            raise ValueError(f"repeated atoms {list(self.atoms)}")
+        if d.ndim != 2 or d.shape[1] != 2 ** A or d.shape[0] < 1:
+            raise ValueError(f"delta must have shape (Q, {2 ** A}), got {d.shape}")
+        Q = d.shape[0]
+        if d.size and (d.min() < 0 or d.max() >= Q):
+            raise ValueError("delta names a state outside 0..Q-1")
+        if p.shape != (Q,) or (Q and p.min() < 0):
+            raise ValueError(f"priority must be {Q} non-negative integers")
+        if not 0 <= int(self.initial) < Q:
+            raise ValueError(f"initial state {self.initial} outside 0..{Q - 1}")
+        object.__setattr__(self, "delta", np.ascontiguousarray(d, dtype=np.int32))
+        object.__setattr__(self, "priority", np.ascontiguousarray(p, dtype=np.int32))
+        object.__setattr__(self, "atoms", tuple(self.atoms))
+        object.__setattr__(self, "initial", int(self.initial))
+
+    @property
+    def n_states(self) -> int:
+        return int(self.delta.shape[0])
+
+    @property
+    def n_letters(self) -> int:
+        return int(self.delta.shape[1])
+
+    def letter(self, valuation: dict) -> int:
+        """The letter index of ``{atom: bool}`` (atoms missing from the dict are false)."""
+        s = 0
+        for k, a in enumerate(self.atoms):
+            if valuation.get(a, False):
+                s |= 1 << k
+        return s
+
+    def run(self, letters) -> np.ndarray:
+        """States q_1 … q_n after reading the letter indices ``letters``."""
+        q = self.initial
+        out = np.empty(len(letters), np.int32)
+        for i, s in enumerate(letters):
+            q = int(self.delta[q, s])
+            out[i] = q
+        return out
+
+    def accepts_lasso(self, prefix, loop) -> bool:
+        """Whether ``prefix · loop^ω`` (lists of letter indices, ``loop`` non-empty) is
+        accepted: run the prefix, then the loop until a loop-start state repeats, and take the
+        largest priority on the repeating part."""
+        if not len(loop):
+            raise ValueError("the loop of a lasso word must not be empty")
+        q = self.initial
+        for s in prefix:
+            q = int(self.delta[q, s])
+        seen = {}
+        pri = []
+        while q not in seen:
+            seen[q] = len(pri)
+            best = -1
+            for s in loop:
+                q = int(self.delta[q, s])
+                best = max(best, int(self.priority[q]))
+            pri.append(best)
+        return max(pri[seen[q]:]) % 2 == 0
+
+    def reachable(self) -> np.ndarray:
+        """Mask of the states reachable from ``initial``."""
+        seen = np.zeros(self.n_states, bool)
+        seen[self.initial] = True
+        stack = [self.initial]
+        while stack:
+            q = stack.pop()
+            for t in np.unique(self.delta[q]):
+                if not seen[t]:
+                    seen[t] = True
+                    stack.append(int(t))
+        return seen
