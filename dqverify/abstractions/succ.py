@@ -63,3 +63,42 @@ def model_arrays(model):
     g = model.grid
     return (model.lo, model.hi, g.strides, g.npts, np.zeros(1, np.int64),
             np.zeros(1, np.int32), False)
+
+
+@njit(cache=True, inline="always")
+def fill_succ(lo, hi, strides, npts, succ_off, succ, explicit, p, buf, cur):
+    """Write the successors of pair p into ``buf`` and return their count (0: disabled).
+
+    Boxes are walked as an odometer over their coordinates (first dimension fastest, a
+    coordinate past ``npts`` wrapped once: boxes are never wider than a periodic dimension),
+    with no division per cell; ``cur`` is scratch of length n.
+    """
+    if explicit:
+        a = succ_off[p]
+        m = succ_off[p + 1] - a
+        for t in range(m):
+            buf[t] = succ[a + t]
+        return m
+    if lo[p, 0] < 0:
+        return 0
+    n = lo.shape[1]
+    tot = 1
+    for k in range(n):
+        tot *= hi[p, k] - lo[p, k] + 1
+        cur[k] = lo[p, k]
+    for t in range(tot):
+        c = 0
+        for k in range(n):
+            v = cur[k]
+            if v >= npts[k]:
+                v -= npts[k]
+            c += v * strides[k]
+        buf[t] = c
+        k = 0
+        while k < n:
+            cur[k] += 1
+            if cur[k] <= hi[p, k]:
+                break
+            cur[k] = lo[p, k]
+            k += 1
+    return tot
