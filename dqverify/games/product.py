@@ -49,7 +49,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ..abstractions.succ import fill_succ, model_arrays
 from .dpa import DPA
@@ -107,44 +107,59 @@ def _tables(dpa: DPA, letters):
             I_off, I)
 
 
+@njit(cache=True, parallel=True)
+def _post_round(lo, hi, strides, npts, succ_off, succ, explicit, M, N, nodes, width, pre_next):
+    """Mark pre_next[q, c′] for the successors c′ of every pair of the post nodes ``nodes``
+    (codes q·N + c). Threads only ever write True: the races are benign."""
+    n = lo.shape[1]
+    for x in prange(len(nodes)):
+        q = nodes[x] // N
+        c = nodes[x] - q * N
+        buf = np.empty(width, dtype=np.int64)
+        cur = np.empty(n, dtype=np.int64)
+        for j in range(M):
+            tot = fill_succ(lo, hi, strides, npts, succ_off, succ, explicit, c * M + j, buf, cur)
+            for s in range(tot):
+                pre_next[q, buf[s]] = True
+
+
 @njit(cache=True)
-def _reachable(lo, hi, strides, npts, succ_off, succ, explicit, M, cls, T_off, T, Q, q0, buf):
-    """Forward closure from the pre nodes (c, q0): (pre, post) masks (Q, N)."""
+def _pre_round(nodes, N, Q, cls, T_off, T, post):
+    """Post nodes (c, t) of the new pre nodes ``nodes`` (codes q·N + c) not yet in ``post``:
+    marked, and returned as codes t·N + c."""
+    out = np.empty(len(nodes) * Q, dtype=np.int64)
+    k = 0
+    for x in range(len(nodes)):
+        q = nodes[x] // N
+        c = nodes[x] - q * N
+        r = cls[c] * Q + q
+        for y in range(T_off[r], T_off[r + 1]):
+            t = T[y]
+            if not post[t, c]:
+                post[t, c] = True
+                out[k] = t * N + c
+                k += 1
+    return out[:k]
+
+
+def _reachable(arrays, M, cls, T_off, T, Q, q0, width):
+    """Forward closure from the pre nodes (c, q0) of every cell: (pre, post) masks (Q, N),
+    breadth-first by rounds, each round's post nodes expanded in parallel."""
+    lo, hi, strides, npts, succ_off, succ, explicit = arrays
     N = len(cls)
-    pre = np.zeros((Q, N), dtype=np.bool_)
-    post = np.zeros((Q, N), dtype=np.bool_)
-    stack = np.empty(2 * Q * N, dtype=np.int64)  # codes: 2·(q·N + c) + layer (0 pre, 1 post)
-    cur = np.empty(lo.shape[1], dtype=np.int64)
-    top = 0
-    for c in range(N - 1, -1, -1):
-        pre[q0, c] = True
-        stack[top] = 2 * (q0 * N + c)
-        top += 1
-    while top > 0:
-        top -= 1
-        code = stack[top]
-        layer = code & 1
-        node = code >> 1
-        q = node // N
-        c = node - q * N
-        if layer == 0:
-            r = cls[c] * Q + q
-            for k in range(T_off[r], T_off[r + 1]):
-                t = T[k]
-                if not post[t, c]:
-                    post[t, c] = True
-                    stack[top] = 2 * (t * N + c) + 1
-                    top += 1
-        else:
-            for j in range(M):
-                tot = fill_succ(lo, hi, strides, npts, succ_off, succ, explicit, c * M + j,
-                                buf, cur)
-                for s in range(tot):
-                    c2 = buf[s]
-                    if not pre[q, c2]:
-                        pre[q, c2] = True
-                        stack[top] = 2 * (q * N + c2)
-                        top += 1
+    pre = np.zeros((Q, N), bool)
+    post = np.zeros((Q, N), bool)
+    pre[q0] = True
+    new_pre = np.flatnonzero(pre.ravel()).astype(np.int64)
+    while len(new_pre):
+        new_post = _pre_round(new_pre, N, Q, cls, T_off, T, post)
+        nxt = np.zeros((Q, N), bool)
+        if len(new_post):
+            _post_round(lo, hi, strides, npts, succ_off, succ, explicit, M, N, new_post, width,
+                        nxt)
+        nxt &= ~pre
+        pre |= nxt
+        new_pre = np.flatnonzero(nxt.ravel()).astype(np.int64)
     return pre, post
 
 
@@ -162,7 +177,7 @@ def _slot_mask(slot_pair, M, post):
 
 
 @njit(cache=True)
-def _attract(player, lo, hi, strides, npts, per, succ_off, succ, explicit, M,
+def _attract(player, closed, lo, hi, strides, npts, per, succ_off, succ, explicit, M,
              b_off, wq, maxw, p_off, p_pred, slot_pair, pair_slot, cls, T_off, T, I_off, I,
              Gpost, Gpair, Gpre, Apost, Apair, Apre, choice, buf):
     """Grow (Apost, Apair, Apre) — initially the target, inside G — to ``player``'s attractor
@@ -171,7 +186,11 @@ def _attract(player, lo, hi, strides, npts, per, succ_off, succ, explicit, M,
 
     Pair nodes live in *slots*: on a uniform model the bucket order of the predecessor index
     (slot e is pair ``slot_pair[e]``), so that the scans of a cell's predecessor buckets read
-    the pair arrays sequentially; on an explicit model slot = pair id."""
+    the pair arrays sequentially; on an explicit model slot = pair id.
+
+    ``closed``: every environment node of G has all its successors in G (the full game and
+    the environment-trap complements of environment attractors); the controller's counters
+    then start at the successor counts without enumerating them."""
     Q, N = Gpost.shape
     S = Gpair.shape[1]
     n = lo.shape[1]
@@ -216,10 +235,13 @@ def _attract(player, lo, hi, strides, npts, per, succ_off, succ, explicit, M,
                 if not join:
                     if cpre[q, c] < 0:
                         r2 = cls[c] * Q + q
-                        cnt = 0
-                        for k2 in range(T_off[r2], T_off[r2 + 1]):
-                            if Gpost[T[k2], c]:
-                                cnt += 1
+                        if closed:
+                            cnt = T_off[r2 + 1] - T_off[r2]
+                        else:
+                            cnt = 0
+                            for k2 in range(T_off[r2], T_off[r2 + 1]):
+                                if Gpost[T[k2], c]:
+                                    cnt += 1
                         cpre[q, c] = cnt
                     cpre[q, c] -= 1
                     join = cpre[q, c] == 0
@@ -252,12 +274,19 @@ def _attract(player, lo, hi, strides, npts, per, succ_off, succ, explicit, M,
                     join = player == 1
                     if not join:
                         if cpair[q, e] < 0:
-                            m = fill_succ(lo, hi, strides, npts, succ_off, succ, explicit,
-                                          slot_pair[e], buf, cur)
-                            cnt = 0
-                            for s in range(m):
-                                if Gpre[q, buf[s]]:
-                                    cnt += 1
+                            if closed and explicit:
+                                cnt = succ_off[slot_pair[e] + 1] - succ_off[slot_pair[e]]
+                            elif closed:
+                                cnt = 1
+                                for k in range(n):
+                                    cnt *= wq[e, k] + 1
+                            else:
+                                m = fill_succ(lo, hi, strides, npts, succ_off, succ, explicit,
+                                              slot_pair[e], buf, cur)
+                                cnt = 0
+                                for s in range(m):
+                                    if Gpre[q, buf[s]]:
+                                        cnt += 1
                             cpair[q, e] = cnt
                         cpair[q, e] -= 1
                         join = cpair[q, e] == 0
@@ -299,9 +328,12 @@ class _Sub:
     post: np.ndarray
     pair: np.ndarray
     pre: np.ndarray
+    closed: bool = False  # every environment node keeps all its successors inside
 
-    def minus(self, o):
-        return _Sub(self.post & ~o.post, self.pair & ~o.pair, self.pre & ~o.pre)
+    def minus(self, o, closed=False):
+        """self \\ o; ``closed`` when o is an environment attractor of a closed self."""
+        return _Sub(self.post & ~o.post, self.pair & ~o.pair, self.pre & ~o.pre,
+                    closed and self.closed)
 
     def union(self, o):
         return _Sub(self.post | o.post, self.pair | o.pair, self.pre | o.pre)
@@ -357,10 +389,10 @@ class ProductGame:
         width = np.diff(succ_off).max(initial=1) if self.explicit else \
             int(np.prod(idx.maxw)) if len(idx.order) else 1
         self.buf = np.empty(max(int(width), 1), np.int64)
-        pre, post = _reachable(lo, hi, strides, npts, succ_off, succ, explicit, M, self.cls,
-                               self.T_off, self.T, self.Q, dpa.initial, self.buf)
+        pre, post = _reachable(self.arrays, M, self.cls, self.T_off, self.T, self.Q,
+                               dpa.initial, len(self.buf))
         pair = _slot_mask(self.slot_pair, M, post)
-        self.full = _Sub(post, pair, pre)
+        self.full = _Sub(post, pair, pre, True)  # closed under successors
         self.priority = dpa.priority.astype(np.int64)
         self.build_s = time.perf_counter() - t0
 
@@ -374,7 +406,7 @@ class ProductGame:
     def attract(self, player, G: _Sub, target: _Sub, choice) -> _Sub:
         lo, hi, strides, npts, succ_off, succ, explicit = self.arrays
         A = _Sub(target.post & G.post, target.pair & G.pair, target.pre & G.pre)
-        a, b, c = _attract(player, lo, hi, strides, npts, self.per, succ_off, succ, explicit,
+        a, b, c = _attract(player, G.closed, lo, hi, strides, npts, self.per, succ_off, succ, explicit,
                            self.M, *self.bucket, *self.pred, self.slot_pair, self.pair_slot,
                            self.cls, self.T_off, self.T, self.I_off, self.I, G.post, G.pair,
                            G.pre, A.post.copy(), A.pair.copy(), A.pre.copy(), choice, self.buf)
@@ -391,7 +423,7 @@ class ProductGame:
             top = _Sub(G.post & (self.priority == d)[:, None], np.zeros_like(G.pair),
                        np.zeros_like(G.pre))
             A = self.attract(i, G, top, choice)
-            sub = G.minus(A)
+            sub = G.minus(A, closed=i == 1)
             Wsub = self._zielonka(sub, choice, depth + 1)
             opp = Wsub[1 - i]
             if opp.empty():
@@ -403,7 +435,7 @@ class ProductGame:
                 return W
             B = self.attract(1 - i, G, opp, choice)
             W[1 - i] = W[1 - i].union(B)
-            G = G.minus(B)
+            G = G.minus(B, closed=i == 0)
         if not G.empty():
             raise AssertionError("product game: a sub-game without post nodes is not empty")
         return W
@@ -416,7 +448,7 @@ class ProductGame:
         dead = G.post & ~self.dense(G.pair).any(axis=2)
         lost = self.attract(1, G, _Sub(dead, np.zeros_like(G.pair), np.zeros_like(G.pre)),
                             choice)
-        W0 = self._zielonka(G.minus(lost), choice, 0)[0]
+        W0 = self._zielonka(G.minus(lost, closed=True), choice, 0)[0]
         choice[~W0.post] = -1
         pri = np.unique(self.priority[np.flatnonzero(G.post.any(axis=1))])
         stats = {"automaton_states": self.Q, "letter_classes": len(self.letters),
