@@ -305,6 +305,11 @@ class SolutionAPI:
         p, traj = self.problem, self.trajectory
         if traj is not None:
             extra = {"memory": traj.memory.tolist()} if self.controller.n_memory > 1 else {}
+            if getattr(traj, "letters", None) is not None:  # automaton controllers
+                atoms = self.controller.automaton.atoms
+                extra = {"automaton_state": traj.memory.tolist(),
+                         "letter": ["+".join(a for k, a in enumerate(atoms) if (s >> k) & 1)
+                                    for s in traj.letters.tolist()]}
             if getattr(self, "dm", None) is not None:
                 extra["region"] = traj.region.tolist()
             if traj.measured is not None:  # what the controller saw (measurement error)

@@ -186,6 +186,7 @@ def solve(problem) -> Solution:
     timings["total_s"] = time.perf_counter() - t_start
     sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings)
     sol.semantics, sol.conditions = semantics, conditions
+    sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
     _independent_checks(sol)
     return sol
 
@@ -271,8 +272,41 @@ def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement"):
     return boxes, inner, outer
 
 
+def _automaton_checks(sol) -> None:
+    """Automaton controllers: the parity condition on every cycle of the closed loop (the
+    certificate) and the LTL model check of the closed loop (:mod:`dqverify.checks.automaton_loop`),
+    both from the initial cell (or from every cell of the domain when the spec has no initial
+    state)."""
+    from .checks.automaton_loop import check_formula, check_parity, closed_loop
+    ctrl, p = sol.controller, sol.problem
+    c0 = sol.initial_cell
+    if c0 is None:
+        cells = np.flatnonzero(ctrl.domain)
+    else:
+        cells = np.array([c0] if c0 >= 0 and ctrl.domain[c0] else [], np.int64)
+    sol.closed_loop_check = None
+    if not len(cells):
+        sol.certificate = {"method": "parity condition on every cycle of the closed loop",
+                           "holds": True, "states": 0, "edges": 0, "seconds": 0.0,
+                           "note": "no initial state in the winning domain: nothing to check"}
+        return
+    loop = closed_loop(ctrl, sol.boxes, cells)
+    sol.certificate = check_parity(loop, ctrl.automaton)
+    log.info("independent check of the controller (%s): %s", sol.certificate["method"],
+             "holds" if sol.certificate["holds"] else "FAILED")
+    if p.formula is not None:
+        mc = check_formula(loop, p.formula, ctrl.automaton.atoms)
+        sol.closed_loop_check = mc
+        log.info("model check of the closed loop: %d states, %d edges: %s (%.3f s)",
+                 mc["states"], mc["edges"], "holds" if mc["holds"] else "VIOLATED",
+                 mc["seconds"])
+
+
 def _independent_checks(sol) -> None:
     """The certificate check and the closed-loop model check of ``sol``'s controller."""
+    if sol.problem.task.kind == "automaton":
+        _automaton_checks(sol)
+        return
     t = time.perf_counter()
     task, model = sol.problem.task, sol.boxes
     N = model.n_cells
@@ -424,6 +458,7 @@ def solve_dynamic(problem) -> DynamicSolution:
     timings["total_s"] = time.perf_counter() - t_start
     sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings)
     sol.semantics, sol.conditions = semantics, conditions
+    sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
     _independent_checks(sol)
     if problem.compare_bisimulation:
         sol.bisimulation = _uncertified_bisimulation(problem, regions, kern, inputs, path)

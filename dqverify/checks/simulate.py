@@ -267,7 +267,18 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     def goal_here(pt):
         return task.goal is not None and bool(sat(task.goal, pt)[0])
 
-    m = ctrl.initial_memory(c)
+    dpa = ctrl.automaton
+    letters = []
+    if dpa is not None:  # the automaton reads the letter of the real state at every sample
+        aset = {a: p.sets[a] for a in dpa.atoms}
+
+        def letter_at(pt):
+            inside = _points_in(aset, tr.for_sets(np.atleast_2d(pt)))
+            return dpa.letter({a: bool(inside[a][0]) for a in dpa.atoms})
+        letters.append(letter_at(x))
+        m = int(dpa.delta[dpa.initial, letters[0]]) if c >= 0 and ctrl.domain[c] else -1
+    else:
+        m = ctrl.initial_memory(c)
     states, inputs, cells, mems, times, regions = [x.copy()], [], [c], [m], [0.0], [region]
     violations, visit_order = [], []
     visits = {t: 0 for t in tnames}
@@ -308,6 +319,9 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         x, region, c_new = tr.step(P[-1].copy(), region, c, j)
         if not tr.is_successor(c, j, c_new):
             consistent = False
+        if dpa is not None:
+            letters.append(letter_at(x))
+            m_next = int(dpa.delta[m, letters[-1]])
         for i, tp in enumerate(task.targets):
             now = bool(sat(tp, x)[0])
             if now and not inside[i]:
@@ -352,6 +366,14 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
                       np.array(cells), np.array(mems), reached, ok, violations, consistent,
                       reason, visits, visit_order, resp)
     traj.region = np.array(regions)
+    if dpa is not None:
+        traj.letters = np.array(letters, np.int64)
+        traj.automaton = _automaton_verdict(dpa, traj)
+        if traj.automaton["verdict"] == "violated" and not traj.reason:
+            traj.reason = (f"the formula is violated by the simulated prefix (automaton state "
+                           f"{traj.automaton['violated_at_state']} at step "
+                           f"{traj.automaton['violated_at_step']} accepts no continuation)")
+            traj.ok = False
     if getattr(tr, "z", None) is not None:
         traj.measured = np.array(tr.measured[:len(states)])
     if dist is not None:
@@ -363,6 +385,25 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
             traj.reason = f"the real state left the ε-relation ({tr.max_distance:.4g} > {eps})"
             traj.ok = False
     return traj
+
+
+def _automaton_verdict(dpa, traj) -> dict:
+    """What the finite simulated word says about the formula: the automaton's run on the
+    letters of the real samples decides it when it reaches a state from which every
+    continuation is accepted ("satisfied") or none is ("violated"); else "undecided" (e.g.
+    G F a on any finite prefix)."""
+    v = dpa.verdicts()
+    run = traj.memory[traj.memory >= 0]
+    out = {"states_visited": sorted(set(int(q) for q in run)), "final_state":
+           int(run[-1]) if len(run) else None, "verdict": "undecided"}
+    bad = np.flatnonzero(v[run] < 0) if len(run) else []
+    good = np.flatnonzero(v[run] > 0) if len(run) else []
+    if len(bad):
+        out.update(verdict="violated", violated_at_step=int(bad[0]),
+                   violated_at_state=int(run[bad[0]]))
+    elif len(good):
+        out.update(verdict="satisfied", decided_at_step=int(good[0]))
+    return out
 
 
 def write_csv(path, traj: Trajectory, state_names, input_names, extra=None):

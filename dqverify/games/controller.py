@@ -8,7 +8,13 @@ applies input ``choice[m, i]`` and moves to memory ``next_memory[m, i]``:
 * ``G p & F q``: memory 0 "goal not yet visited", 1 "visited" (then safety);
 * patrolling ``G p & G F q_1 & ... & G F q_k``: memory m = the target to
   visit next; on a cell of target m (value 0) it leaves with an input whose
-  successors stay in the recurrence set and switches to m + 1 mod k.
+  successors stay in the recurrence set and switches to m + 1 mod k;
+* kind "automaton" (any formula, :mod:`dqverify.games.product`): memory = the state of the
+  deterministic parity automaton ``automaton``, moved by the *letter of the measured state*
+  (which sets contain it), not by its cell: at a sample, q ← δ(q, letter(x)), then
+  ``choice[q, cell]``. ``start_winning`` are the cells from which a run (automaton in its
+  initial state before the first letter) is won. Letters are decided from the cell where its
+  class is certain (``class_must == class_may``), else from the state and the sets.
 
 ``value[m, i]`` is the ranking used by the independent check
 (:mod:`dqverify.checks.certify`): within a ranked memory it decreases strictly at
@@ -85,6 +91,12 @@ class Controller:
     rank: np.ndarray | None = None
     initial: np.ndarray | None = None
     mode_of: np.ndarray | None = None
+    automaton: object = None  # games.dpa.DPA (kind "automaton")
+    start_winning: np.ndarray | None = None  # (N,) bool
+    cell_class: np.ndarray | None = None  # (N,) int: the letter class of each cell
+    class_must: np.ndarray | None = None  # (C,) int bitmask: atoms surely true on the class
+    class_may: np.ndarray | None = None  # (C,) int bitmask: atoms possibly true
+    sets: dict | None = None  # name -> NamedSet, to decide letters on boundary cells
 
     def __post_init__(self):
         if self.initial is None:
@@ -100,6 +112,8 @@ class Controller:
     @property
     def domain(self) -> np.ndarray:
         """Cells winning with some initial memory."""
+        if self.automaton is not None:
+            return self.start_winning
         return self.winning[self.initial].any(axis=0)
 
     @property
@@ -110,9 +124,12 @@ class Controller:
         return int(self.grid.locate(np.asarray(x, float)[None])[0])
 
     def initial_memory(self, cell: int) -> int:
-        """The first memory value winning at ``cell`` (-1 if none)."""
+        """The first memory value winning at ``cell`` (-1 if none). Automaton controllers: the
+        automaton's initial state (before the first letter) where a run from ``cell`` is won."""
         if cell < 0:
             return -1
+        if self.automaton is not None:
+            return self.automaton.initial if self.start_winning[cell] else -1
         w = np.flatnonzero(self.winning[:, cell] & self.initial)
         return int(w[0]) if len(w) else -1
 
@@ -166,13 +183,65 @@ class Controller:
             self._region = region
         return c
 
-    def step(self, x):
+    def letter_of(self, x, cell: int) -> int:
+        """The automaton letter of state ``x`` in ``cell``: bit k set iff x lies in the set
+        ``automaton.atoms[k]``. Certain cells answer from their class; boundary cells need the
+        sets (attached by the pipeline, or rebuilt from the file's boxes)."""
+        k = int(self.cell_class[cell])
+        must, may = int(self.class_must[k]), int(self.class_may[k])
+        if must == may:
+            return must
+        if self.sets is None or any(a not in self.sets for a in self.automaton.atoms):
+            raise OutOfDomain(f"cell {cell} lies on a set boundary and this controller file "
+                              "cannot decide the letter of the state there (sets with `where` "
+                              "constraints are not stored): pass letter= to step()")
+        s = 0
+        xx = np.asarray(x, np.float64)[None]
+        for b, a in enumerate(self.automaton.atoms):
+            if (must >> b) & 1 or ((may >> b) & 1 and bool(self.sets[a].contains(xx)[0])):
+                s |= 1 << b
+        return s
+
+    def _letter(self, x, c, letter):
+        if letter is None:
+            return self.letter_of(x, c)
+        if isinstance(letter, dict):
+            return self.automaton.letter(letter)
+        s = int(letter)
+        if not 0 <= s < self.automaton.n_letters:
+            raise OutOfDomain(f"letter {s} outside 0..{self.automaton.n_letters - 1}")
+        return s
+
+    def _automaton_step(self, x, c, letter, advance):
+        dpa = self.automaton
+        prev = self.memory
+        if prev is None:
+            if not self.start_winning[c]:
+                raise OutOfDomain(f"state {np.asarray(x).tolist()} (cell {c}) is not in the "
+                                  "winning domain: no input enforces the specification from it")
+            prev = dpa.initial
+        q = int(dpa.delta[prev, self._letter(x, c, letter)])
+        if not self.winning[q, c]:
+            raise OutOfDomain(f"state {np.asarray(x).tolist()} (cell {c}) left the winning "
+                              f"domain of automaton state {q}")
+        if advance:
+            self._memory = q
+        return int(self.choice[q, c])
+
+    def step(self, x, letter=None):
         """The input (array of m values) to apply at the measured state ``x``, advancing the
         memory; None when a reach goal is reached (nothing more is needed).
+
+        Automaton controllers read the letter of ``x`` (``letter``: a dict {set: bool} or a
+        letter index, when the caller knows it; else :meth:`letter_of`).
 
         Raises :class:`OutOfDomain` when ``x`` is outside the grid or the winning domain (no
         input is guaranteed to work there).
         """
+        if self.automaton is not None:
+            c = self._cell_of(x, commit=True)
+            j = self._automaton_step(x, c, letter, True)
+            return np.array(self.inputs[j], dtype=np.float64)
         c = self._cell_of(x, commit=True)
         m = self.memory
         if m is None:
@@ -195,6 +264,9 @@ class Controller:
         the permissive table where the controller has one (safety and reach kinds, memory 0),
         else the one input :meth:`step` would apply. Does not advance the memory."""
         c = self._cell_of(x)
+        if self.automaton is not None:
+            j = self._automaton_step(x, c, None, False)
+            return np.array(self.inputs[[j]], dtype=np.float64)
         m = self.memory if self.memory is not None else self.initial_memory(c)
         if m < 0 or not self.winning[m, c]:
             raise OutOfDomain(f"state {np.asarray(x).tolist()} (cell {c}) is not in the "
@@ -234,6 +306,17 @@ class Controller:
             arrays["allowed"] = np.packbits(self.permissive, axis=1)
         if self.rank is not None:
             arrays["rank"] = self.rank.astype(np.int32)
+        if self.automaton is not None:
+            a = self.automaton
+            meta["automaton"] = {"atoms": list(a.atoms), "initial": a.initial,
+                                 "sets": _boxes_of(self.sets, a.atoms)}
+            arrays["automaton_delta"] = a.delta.astype(np.int32)
+            arrays["automaton_priority"] = a.priority.astype(np.int32)
+            arrays["start_winning"] = np.packbits(self.start_winning)
+            arrays["cell_class"] = self.cell_class.astype(np.int32)
+            arrays["class_must"] = self.class_must.astype(np.int64)
+            arrays["class_may"] = self.class_may.astype(np.int64)
+            arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
         from ..io.files import save_npz
         save_npz(path, arrays)  # atomic, and the same bytes for the same controller
 
@@ -265,6 +348,16 @@ class Controller:
 
             def bits(name, count):
                 return np.unpackbits(z[name], axis=1, count=count).astype(bool)
+            extra = {}
+            if "automaton" in meta:
+                from .dpa import DPA
+                am = meta["automaton"]
+                extra = dict(
+                    automaton=DPA(tuple(am["atoms"]), z["automaton_delta"],
+                                  z["automaton_priority"], am["initial"]),
+                    start_winning=np.unpackbits(z["start_winning"], count=N).astype(bool),
+                    cell_class=z["cell_class"], class_must=z["class_must"],
+                    class_may=z["class_may"], sets=_sets_from(am.get("sets") or {}))
             return cls(
                 grid, z["inputs"], meta["kind"], bits("winning", N), z["choice"],
                 z["next_memory"],
@@ -274,4 +367,27 @@ class Controller:
                 tuple(meta.get("memory", ())),
                 bits("allowed", M) if "allowed" in z else None,
                 z["rank"] if "rank" in z else None,
-                z["initial"], z["mode_of"])
+                z["initial"], z["mode_of"], **extra)
+
+
+def _boxes_of(sets, atoms) -> dict:
+    """The boxes of the atoms' sets, for deciding letters after loading (sets with ``where``
+    constraints are left out: the runtime then asks for the letter)."""
+    out = {}
+    for a in atoms:
+        s = (sets or {}).get(a)
+        if s is None or s.where:
+            continue
+        out[a] = [[[None if not np.isfinite(v) else float(v) for v in b.lo],
+                   [None if not np.isfinite(v) else float(v) for v in b.hi]] for b in s.boxes]
+    return out
+
+
+def _sets_from(d: dict) -> dict:
+    from ..abstractions.sets import Box, NamedSet
+    out = {}
+    for name, boxes in d.items():
+        bs = tuple(Box(tuple(-np.inf if v is None else v for v in lo),
+                       tuple(np.inf if v is None else v for v in hi)) for lo, hi in boxes)
+        out[name] = NamedSet(name, bs)
+    return out

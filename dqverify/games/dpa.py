@@ -114,3 +114,35 @@ class DPA:
                     seen[t] = True
                     stack.append(int(t))
         return seen
+
+    def verdicts(self) -> np.ndarray:
+        """Per state: +1 when every word is accepted from it (a finite prefix reaching it
+        decides the formula true), -1 when none is (decided false), 0 otherwise.
+
+        A state accepts some word iff it reaches a cycle whose largest priority is even: for
+        each even p, a strongly connected component of the states of priority ≤ p that has a
+        cycle and a state of priority p. Universality is emptiness of the complement
+        (priorities + 1)."""
+        import networkx as nx
+        g = nx.DiGraph()
+        g.add_nodes_from(range(self.n_states))
+        for q in range(self.n_states):
+            g.add_edges_from((q, int(t)) for t in np.unique(self.delta[q]))
+
+        def nonempty(pri):
+            good = set()
+            for p in sorted(set(int(x) for x in pri if x % 2 == 0)):
+                sub = g.subgraph([q for q in range(self.n_states) if pri[q] <= p])
+                for comp in nx.strongly_connected_components(sub):
+                    cyc = len(comp) > 1 or any(sub.has_edge(q, q) for q in comp)
+                    if cyc and any(pri[q] == p for q in comp):
+                        good |= comp
+            ok = np.zeros(self.n_states, bool)
+            for q in good:
+                ok[q] = True
+                ok[list(nx.ancestors(g, q))] = True
+            return ok
+
+        some = nonempty(self.priority)
+        some_not = nonempty(self.priority + 1)
+        return np.where(~some, -1, np.where(~some_not, 1, 0)).astype(np.int8)

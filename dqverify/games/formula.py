@@ -365,7 +365,8 @@ class Task:
     """A recognised fragment.
 
     ``kind`` is one of "safety", "reach", "until", "reach_safe", "recurrence",
-    "persistence"; ``stay`` the predicate kept at every step (or None),
+    "persistence" (the fixed shapes, solved by the fixed points) or "automaton" (any formula,
+    solved as a parity game on the product with ``automaton``); ``stay`` the predicate kept at every step (or None),
     ``goal`` the predicate to reach (reach kinds), ``targets`` the predicates
     visited infinitely often (recurrence), ``persist`` the predicate that
     must eventually hold forever (persistence), ``responses`` pairs (a, b)
@@ -379,6 +380,10 @@ class Task:
     targets: tuple = ()
     persist: object = None
     responses: tuple = ()
+    #: kind "automaton": the deterministic parity automaton (a dqverify.games.dpa.DPA) the
+    #: game is played against, and where it came from ("translated" or the HOA file)
+    automaton: object = None
+    source: str = ""
 
 
 def _unsupported(f, why=""):

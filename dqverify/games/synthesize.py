@@ -17,7 +17,7 @@ from .fixpoints import (Monitor, persistence, predecessor_index, reach, reach_al
                         recurrence, safety)
 from .formula import Not, label
 
-__all__ = ["synthesize", "response_monitor"]
+__all__ = ["synthesize", "response_monitor", "automaton_controller"]
 
 
 def _first(mask2d):
@@ -27,6 +27,8 @@ def _first(mask2d):
 
 def synthesize(task, boxes: TransitionBoxes, inner: dict, outer: dict) -> Controller:
     """Solve the game of ``task`` (a :class:`dqverify.games.formula.Task`) on ``boxes``."""
+    if task.kind == "automaton":
+        return automaton_controller(task.automaton, boxes, inner, outer)
     N, M = boxes.n_cells, boxes.n_inputs
     idx = predecessor_index(boxes)
     grid, inputs = boxes.grid, boxes.inputs
@@ -143,4 +145,22 @@ def _recurrence_controller(task, boxes, lab, stay, idx) -> Controller:
                       mode_of=np.arange(K) // Q)
     ctrl.recurrence_set = rec.Z if mon is None else rec.Z.any(axis=0)
     ctrl.iterations = rec.iterations
+    return ctrl
+
+
+def automaton_controller(dpa, model, inner: dict, outer: dict) -> Controller:
+    """The controller of the parity game on ``model`` × ``dpa`` (:mod:`dqverify.games.product`):
+    memory = automaton state, moved by the letter of the measured state."""
+    from .product import ProductGame
+    game = ProductGame(model, dpa, inner, outer)
+    res = game.solve()
+    Q, N = res.win_post.shape
+    names = tuple(f"q{q} (priority {int(dpa.priority[q])})" for q in range(Q))
+    ctrl = Controller(grid=getattr(model, "grid", None), inputs=model.inputs, kind="automaton",
+                      winning=res.win_post, choice=res.choice,
+                      next_memory=np.full((Q, N), -1, np.int16), memory_names=names,
+                      initial=np.zeros(Q, bool), automaton=dpa,
+                      start_winning=res.win_pre[dpa.initial].copy(), cell_class=game.cls,
+                      class_must=game.must, class_may=game.may)
+    ctrl.product_stats = res.stats
     return ctrl

@@ -68,6 +68,14 @@ def build_report(sol, traj=None, files=None) -> dict:
         "peak_memory_mb": round(peak_memory_mb(), 1),
         "kernel_backend": sol.kernels.backend,
     }
+    if p.task.kind == "automaton":
+        a = p.task.automaton
+        rep["automaton"] = {"source": p.task.source, "atoms": list(a.atoms),
+                            "states": a.n_states,
+                            "priorities": sorted(set(int(x) for x in a.priority)),
+                            "product": getattr(ctrl, "product_stats", None)}
+        if p.formula is None:
+            rep["formula"] = None
     if sol.grid is not None:
         rep["grid"] = {"npts": sol.grid.npts.tolist(), "first": sol.grid.first.tolist(),
                        "eta": sol.grid.eta.tolist(), "periodic": list(sol.grid.periodic)}
@@ -117,6 +125,8 @@ def build_report(sol, traj=None, files=None) -> dict:
                 "min": D.min(axis=0).tolist(), "max": D.max(axis=0).tolist()}
         if traj.responses:
             rep["simulation"]["responses"] = traj.responses
+        if getattr(traj, "automaton", None) is not None:
+            rep["simulation"]["automaton"] = traj.automaton
         if hasattr(traj, "relation_max_distance"):
             rep["simulation"]["relation_max_distance"] = traj.relation_max_distance
             rep["simulation"]["epsilon"] = p.conditions["epsilon"]
@@ -147,17 +157,26 @@ def summary(rep: dict) -> str:
                      + ("in the winning domain" if rep["realizable"] else "NOT in the winning domain"))
     cc = rep.get("controller_check") or {}
     if cc:
-        lines.append(f"  independent check on the abstraction ({cc['method']}, {cc['checked']} states): "
+        n = cc.get("checked", cc.get("states", 0))
+        lines.append(f"  independent check on the abstraction ({cc['method']}, {n} states): "
                      + ("holds" if cc["holds"] else "FAILED"))
     mc = rep.get("model_check")
     if mc:
         lines.append(f"  model check of the closed loop ({mc['states']} states, {mc['edges']} edges): "
                      + ("holds" if mc["holds"] else "VIOLATED, counterexample in the report"))
+    au = rep.get("automaton")
+    if au:
+        pr = au.get("product") or {}
+        lines.append(f"  automaton ({au['source']}): {au['states']} states, priorities "
+                     f"{au['priorities']}; product {pr.get('product_post_nodes', 0)} nodes, "
+                     f"{pr.get('attractors', 0)} attractors")
     sim = rep.get("simulation")
     if sim:
+        verdict = (sim.get("automaton") or {}).get("verdict")
         lines.append(f"  simulation of the real dynamics: {sim['steps']} steps, "
                      + ("goal reached, " if sim["reached_goal"] else "")
                      + ("no violation" if sim["ok"] else f"FAILED ({sim['reason'] or 'violation'})")
+                     + (f", formula {verdict} by the simulated prefix" if verdict else "")
                      + (f", visits {rep['visits']}" if rep.get("visits") else ""))
     lines.append(f"  total {t.get('total_s', 0):.3f} s (kernel compile/load {t.get('compile_s', 0):.3f} s), "
                  f"peak memory {rep['peak_memory_mb']} MB")

@@ -553,6 +553,76 @@ def _check_periodic(v, system, data, periodic):
                                             f"shift by the period {hi[k] - lo[k]}")
 
 
+#: largest HOA file read for ``formula_automaton``
+MAX_HOA_BYTES = 10_000_000
+
+
+def _parse_formula(v, spec, sets, file):
+    """(formula AST or None, Task, formula text) of the [specification] table.
+
+    ``route = "auto"`` (default) solves the fixed shapes of :func:`classify` by their fixed
+    points and every other formula through its deterministic parity automaton;
+    ``route = "automaton"`` uses the automaton for every formula; ``formula_automaton`` names a
+    HOA file whose automaton is used instead of translating (the formula, when also given, is
+    what the closed loop is model-checked against)."""
+    from ..errors import AutomatonError, ResourceLimit
+    from ..games.automata import translate
+    from ..games.formula import Task, atoms
+    route = spec.get("route", "auto")
+    if route not in ("auto", "automaton"):
+        v.fail("specification.route", f"expected \"auto\" or \"automaton\", got {_r(route)}")
+    if "formula" not in spec and "formula_automaton" not in spec:
+        v.fail("specification", "expected a formula (or a formula_automaton file)")
+    formula, ftext, task = None, "", None
+    if "formula" in spec:
+        ftext = spec["formula"]
+        try:
+            formula = parse_formula(ftext, sets.keys())
+        except FormulaError as e:
+            v.fail("specification.formula", str(e))
+    if "formula_automaton" in spec:
+        hp = spec["formula_automaton"]
+        if not isinstance(hp, str) or not hp:
+            v.fail("specification.formula_automaton", f"expected a file name, got {_r(hp)}")
+        base = Path(file).parent if file and not file.startswith("<") else Path(".")
+        path = base / hp
+        try:
+            with open(path, "rb") as fh:
+                raw = fh.read(MAX_HOA_BYTES + 1)
+        except (OSError, ValueError) as e:
+            v.fail("specification.formula_automaton",
+                   f"cannot read {str(path)!r}: {getattr(e, 'strerror', None) or e}")
+        if len(raw) > MAX_HOA_BYTES:
+            v.fail("specification.formula_automaton",
+                   f"{str(path)!r} is larger than {MAX_HOA_BYTES} bytes")
+        from .hoa import read_hoa
+        try:
+            dpa = read_hoa(raw.decode("utf-8", errors="strict"), source=str(path),
+                           names=set(sets))
+        except UnicodeDecodeError as e:
+            v.fail("specification.formula_automaton", f"{str(path)!r} is not UTF-8 text "
+                                                      f"(byte {e.start})")
+        except AutomatonError as e:
+            v.fail("specification.formula_automaton", str(e))
+        if formula is not None and not atoms(formula) <= set(dpa.atoms):
+            v.fail("specification.formula_automaton",
+                   f"the automaton's atoms {list(dpa.atoms)} miss the formula's "
+                   f"{sorted(atoms(formula) - set(dpa.atoms))}")
+        return formula, Task("automaton", automaton=dpa, source=str(path)), ftext
+    if route == "auto":
+        try:
+            task = classify(formula)
+        except UnsupportedFormula:
+            task = None
+    if task is None:
+        try:
+            dpa = translate(formula)
+        except (UnsupportedFormula, ResourceLimit) as e:
+            v.fail("specification.formula", str(e))
+        task = Task("automaton", automaton=dpa, source="translated")
+    return formula, task, ftext
+
+
 def load_spec(path, *, max_bytes: int | None = None) -> Problem:
     """Read and validate a spec file.
 
@@ -793,13 +863,8 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
 
     # -- specification -------------------------------------------------------
     spec = v.table(data, "specification")
-    v.keys(spec, "specification.", {"formula", "initial"}, ("formula",))
-    ftext = spec["formula"]
-    try:
-        formula = parse_formula(ftext, sets.keys())
-        task = classify(formula)
-    except (FormulaError, UnsupportedFormula) as e:
-        v.fail("specification.formula", str(e))
+    v.keys(spec, "specification.", {"formula", "initial", "route", "formula_automaton"})
+    formula, task, ftext = _parse_formula(v, spec, sets, file)
     initial = None
     if "initial" in spec:
         initial = v.vector(spec, "initial", "specification.initial", n)
@@ -879,6 +944,16 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
                 v.fail(f"abstraction.measurement_error[{k}]",
                        "a measurement error on a periodic coordinate is not supported yet (the "
                        "labels of cells widened across the period's edge would need to wrap)")
+    if task.kind == "automaton":
+        if semantics != "refinement":
+            v.fail("abstraction.semantics", "formulas solved through an automaton need the "
+                                            "refinement semantics (the runtime reads the letter "
+                                            "of the state it measures)")
+        if meas is not None and np.any(meas > 0):
+            v.fail("abstraction.measurement_error", "formulas solved through an automaton are "
+                                                    "not supported with a measurement error yet "
+                                                    "(the automaton would read the letters of "
+                                                    "measured, not true, states)")
     if semantics in ("bisimulation", "auto"):
         if conditions is None:
             v.fail("abstraction.semantics", f"{_r(semantics)} needs a [conditions] table "

@@ -1,0 +1,249 @@
+"""Independent checks of automaton controllers (formulas solved through a parity automaton).
+
+The closed loop
+---------------
+:func:`closed_loop` builds the part of the closed loop reachable from the initial cells: a node
+is (cell c, automaton state q, letter σ) — the run is at c, the state it measures has letter σ
+(one of the letters c allows), and the controller's automaton, having read σ, is in q. Its
+successors under the controller's input j = choice[q, c] are (c′, δ(q, σ′), σ′) for every
+successor cell c′ of (c, j) and every letter σ′ that c′ allows. A node where the controller has
+no winning input is a dead end. Each node carries its single letter, so every path of the graph
+is a run of the abstraction with a word the real system may produce, and the automaton state
+on it is exactly what the runtime computes.
+
+Two checks, neither using the game solver
+-----------------------------------------
+* :func:`check_parity` (the *certificate*): every cycle of the closed loop must have an even
+  largest automaton priority. For each odd priority p: in the subgraph of nodes of priority
+  ≤ p, no strongly connected component with a cycle contains a node of priority p. This reuses
+  the automaton, not the strategy's derivation.
+* :func:`check_formula` (the *model check*): the LTL formula itself, through
+  :func:`dqverify.checks.ltl_check.check_ltl` — the negation translated to a nondeterministic
+  Büchi automaton by a construction of its own, product with the closed loop, emptiness by
+  SCCs, a lasso counterexample when it fails. This shares no code with the translation to a
+  parity automaton, so a wrong automaton (or a wrong HOA file) is caught here.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, types
+from numba.typed import Dict
+
+from ..abstractions.succ import fill_succ, model_arrays
+from ..errors import ResourceLimit
+from .modelcheck import _bfs_path, _tarjan
+
+__all__ = ["AutomatonLoop", "closed_loop", "check_parity", "check_formula", "MAX_LOOP_NODES"]
+
+#: most closed-loop nodes built
+MAX_LOOP_NODES = 50_000_000
+
+
+@njit(cache=True)
+def _build(lo, hi, strides, npts, succ_off, succ, explicit, M, N, delta, q0, winning, choice,
+           cls, l_off, l_let, init_cells, max_nodes, width):
+    Q, L = delta.shape
+    ids = Dict.empty(key_type=types.int64, value_type=types.int64)
+    cell = np.empty(1024, np.int64)
+    state = np.empty(1024, np.int64)
+    letter = np.empty(1024, np.int64)
+    n = 0
+    for c in init_cells:
+        k = cls[c]
+        for y in range(l_off[k], l_off[k + 1]):
+            s = l_let[y]
+            q = delta[q0, s]
+            key = (q * L + s) * N + c
+            if key not in ids:
+                ids[key] = n
+                cell[n] = c
+                state[n] = q
+                letter[n] = s
+                n += 1
+    n_init = n
+    off = [0]
+    tgt = []
+    buf = np.empty(width, np.int64)
+    cur = np.empty(lo.shape[1], np.int64)
+    v = 0
+    overflow = False
+    while v < n:
+        c, q = cell[v], state[v]
+        if winning[q, c] and choice[q, c] >= 0:
+            m = fill_succ(lo, hi, strides, npts, succ_off, succ, explicit, c * M + choice[q, c],
+                          buf, cur)
+            for t in range(m):
+                c2 = buf[t]
+                k = cls[c2]
+                for y in range(l_off[k], l_off[k + 1]):
+                    s = l_let[y]
+                    q2 = delta[q, s]
+                    key = (q2 * L + s) * N + c2
+                    w = ids.get(key, -1)
+                    if w < 0:
+                        if n >= max_nodes:
+                            overflow = True
+                            break
+                        w = n
+                        ids[key] = n
+                        if n == len(cell):
+                            cell = np.concatenate((cell, np.empty(n, np.int64)))
+                            state = np.concatenate((state, np.empty(n, np.int64)))
+                            letter = np.concatenate((letter, np.empty(n, np.int64)))
+                        cell[n] = c2
+                        state[n] = q2
+                        letter[n] = s
+                        n += 1
+                    tgt.append(w)
+        off.append(len(tgt))
+        v += 1
+    out_off = np.array(off, np.int64)
+    out_tgt = np.empty(len(tgt), np.int64)
+    for i in range(len(tgt)):
+        out_tgt[i] = tgt[i]
+    return out_off, out_tgt, cell[:n].copy(), state[:n].copy(), letter[:n].copy(), n_init, \
+        overflow
+
+
+@dataclass
+class AutomatonLoop:
+    """The reachable closed loop: CSR ``off``/``tgt``; per node its ``cell``, automaton
+    ``state`` and ``letter``; nodes ``0..n_init-1`` are the initial ones; ``dead`` marks the
+    nodes where the controller has no winning input."""
+
+    off: np.ndarray
+    tgt: np.ndarray
+    cell: np.ndarray
+    state: np.ndarray
+    letter: np.ndarray
+    n_init: int
+    dead: np.ndarray
+    seconds: float
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.cell)
+
+    @property
+    def n_edges(self) -> int:
+        return len(self.tgt)
+
+
+def _class_letters(ctrl):
+    L = ctrl.automaton.n_letters
+    s = np.arange(L)
+    rows = [s[((s & mu) == mu) & ((s & ~ma) == 0)] for mu, ma in zip(ctrl.class_must,
+                                                                       ctrl.class_may)]
+    off = np.zeros(len(rows) + 1, np.int64)
+    off[1:] = np.cumsum([len(r) for r in rows])
+    return off, np.concatenate(rows).astype(np.int64) if rows else np.zeros(0, np.int64)
+
+
+def closed_loop(ctrl, model, initial_cells) -> AutomatonLoop:
+    """The closed loop of the automaton controller ``ctrl`` on ``model`` from the cells
+    ``initial_cells`` (automaton in its initial state before the first letter)."""
+    t0 = time.perf_counter()
+    arrays = model_arrays(model)
+    l_off, l_let = _class_letters(ctrl)
+    explicit = arrays[-1]
+    width = int(np.diff(arrays[4]).max(initial=1)) if explicit else int(
+        np.prod((arrays[1].astype(np.int64) - arrays[0] + 1).max(axis=0, initial=1)))
+    off, tgt, cell, state, letter, n_init, overflow = _build(
+        *arrays, model.n_inputs, model.n_cells, ctrl.automaton.delta.astype(np.int64),
+        ctrl.automaton.initial, ctrl.winning, ctrl.choice, ctrl.cell_class.astype(np.int64),
+        l_off, l_let, np.asarray(initial_cells, np.int64), MAX_LOOP_NODES, max(width, 1))
+    if overflow:
+        raise ResourceLimit(f"the closed loop has more than {MAX_LOOP_NODES} nodes")
+    dead = ~(ctrl.winning[state, cell] & (ctrl.choice[state, cell] >= 0))
+    return AutomatonLoop(off, tgt, cell, state, letter, int(n_init), dead,
+                         time.perf_counter() - t0)
+
+
+def _lasso(loop, mask, comp, members_mask, start_from):
+    """(prefix, cycle) node lists: a path from an initial node to a node of members_mask and a
+    cycle through it inside the component."""
+    v = int(np.flatnonzero(members_mask)[0])
+    allm = np.ones(loop.n_nodes, bool)
+    prefix = []
+    for s in range(loop.n_init):
+        p = _bfs_path(loop.off, loop.tgt, s, v, allm)
+        if len(p):
+            prefix = p.tolist()[:-1]
+            break
+    inside = comp == comp[v]
+    cyc = []
+    for e in range(loop.off[v], loop.off[v + 1]):
+        w = int(loop.tgt[e])
+        if inside[w] and mask[w]:
+            back = _bfs_path(loop.off, loop.tgt, w, v, inside & mask)
+            if len(back):
+                cyc = [v] + back.tolist()[:-1]
+                break
+    return prefix, cyc
+
+
+def _describe(loop, nodes, atoms):
+    out = []
+    for v in nodes:
+        s = int(loop.letter[v])
+        out.append({"cell": int(loop.cell[v]), "automaton_state": int(loop.state[v]),
+                    "letter": [a for k, a in enumerate(atoms) if (s >> k) & 1]})
+    return out
+
+
+def check_parity(loop: AutomatonLoop, dpa) -> dict:
+    """Every cycle of the closed loop has an even largest priority, and no dead end is
+    reachable (the certificate of an automaton controller)."""
+    t0 = time.perf_counter()
+    res = {"method": "parity condition on every cycle of the closed loop (SCCs per odd "
+                     "priority)", "states": loop.n_nodes, "edges": loop.n_edges}
+    if loop.dead.any():
+        v = int(np.flatnonzero(loop.dead)[0])
+        res.update(holds=False, why="a reachable node has no winning input",
+                   at=_describe(loop, [v], dpa.atoms))
+        res["seconds"] = round(time.perf_counter() - t0, 6)
+        return res
+    pri = dpa.priority[loop.state]
+    for p in sorted(int(x) for x in np.unique(pri) if x % 2 == 1):
+        mask = pri <= p
+        comp, ncomp = _tarjan(loop.off, loop.tgt, mask)
+        src = np.repeat(np.arange(loop.n_nodes), np.diff(loop.off))
+        inner = mask[src] & mask[loop.tgt] & (comp[src] == comp[loop.tgt])
+        cyclic = np.zeros(ncomp, bool)
+        cyclic[comp[src[inner]]] = True  # an edge inside a component: it has a cycle
+        bad = (pri == p) & mask & (comp >= 0)
+        bad &= cyclic[np.maximum(comp, 0)]
+        if bad.any():
+            prefix, cyc = _lasso(loop, mask, comp, bad, 0)
+            res.update(holds=False, why=f"a cycle whose largest automaton priority is {p} "
+                                        "(odd)", prefix=_describe(loop, prefix, dpa.atoms),
+                       cycle=_describe(loop, cyc, dpa.atoms))
+            res["seconds"] = round(time.perf_counter() - t0, 6)
+            return res
+    res["holds"] = True
+    res["seconds"] = round(time.perf_counter() - t0 + loop.seconds, 6)
+    return res
+
+
+def check_formula(loop: AutomatonLoop, formula, atoms) -> dict:
+    """The closed loop against the LTL ``formula`` by :mod:`dqverify.checks.ltl_check`."""
+    from .ltl_check import check_ltl
+    t0 = time.perf_counter()
+    letters = loop.letter.astype(np.int64)
+    r = check_ltl(formula, tuple(atoms), loop.off, loop.tgt, letters, letters,
+                  np.arange(loop.n_init))
+    res = {"method": "LTL model check: the negation as a Büchi automaton, product with the "
+                     "closed loop, SCC emptiness", "states": loop.n_nodes,
+           "edges": loop.n_edges, "holds": bool(r.holds), "buchi_states": r.nba_states,
+           "product_states": r.product_nodes, "product_edges": r.product_edges,
+           "backend": r.backend}
+    if not r.holds:
+        res["why"] = r.why
+        res["prefix"] = _describe(loop, r.prefix, atoms)
+        res["cycle"] = _describe(loop, r.cycle, atoms)
+    res["seconds"] = round(time.perf_counter() - t0, 6)
+    return res
