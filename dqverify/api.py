@@ -91,7 +91,8 @@ def system_from_casadi(f, x=None, u=None, *, states=None, inputs=None, parameter
 def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau, substeps=10,
                   state_space, input_space, sets=None, formula, initial=None, name="problem",
                   parameters=None, definitions=None, growth_bound=None, abstraction=None,
-                  simulation=None, conditions=None, description="", disturbance=None):
+                  simulation=None, conditions=None, description="", disturbance=None,
+                  route=None, formula_automaton=None):
     """A problem built in code, validated exactly as a spec file.
 
     Parameters
@@ -111,7 +112,12 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau, 
     disturbance : dict, optional
         ``{"lower": [...], "upper": [...]}``: a bounded additive disturbance on dx/dt.
     formula : str
-        The LTL-like formula over the set names.
+        The LTL formula over the set names (None with ``formula_automaton``).
+    route : str, optional
+        ``"auto"`` (default: the fixed shapes by their fixed points, any other formula through
+        its parity automaton) or ``"automaton"`` (every formula through its automaton).
+    formula_automaton : str, optional
+        A HOA file with the automaton to play against (docs/spec-format.md).
     initial : list of float, optional
         The initial state (needed for a verdict).
     growth_bound, abstraction, simulation, conditions : dict, optional
@@ -129,7 +135,11 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau, 
     from .io.spec import parse_spec
     doc = {"name": name, "description": description, "sampling": {"tau": tau, "substeps": substeps},
            "state_space": dict(state_space), "input_space": dict(input_space),
-           "specification": {"formula": formula}}
+           "specification": {} if formula is None else {"formula": formula}}
+    if route is not None:
+        doc["specification"]["route"] = route
+    if formula_automaton is not None:
+        doc["specification"]["formula_automaton"] = str(formula_automaton)
     if initial is not None:
         doc["specification"]["initial"] = [float(v) for v in initial]
     prebuilt = None

@@ -92,13 +92,17 @@ The product has nodes ``(v, q)`` (graph node, automaton state) such that some le
 ``v`` matches the label of ``q`` (``P_q ⊆ may[v]`` and ``N_q ∩ must[v] = ∅``; then
 ``must[v] | P_q`` is such a letter), initial nodes ``(v0, q0)``, and edges ``(v, q) -> (w,
 q')`` for graph edges ``v -> w`` and automaton transitions ``q -> q'``.  Only the part
-reachable from the initial nodes is built (numba, breadth-first, with an open-addressing
-hash table and a per-node BFS parent).  Because the letter is chosen independently at each
-visit and the automaton reads exactly one letter per position, the words of the graph
-accepted by the automaton are exactly the labels of the product's infinite paths that
-visit accepting nodes infinitely often, i.e. the graph violates ``phi`` iff a reachable
-accepting product node lies on a cycle (in a non-trivial strongly connected component:
-more than one node, or a self-loop).  SCCs: ``networkx.strongly_connected_components``
+reachable from the initial nodes is built (numba, breadth-first, recording each node's BFS
+parent; the node index is a dense array over ``V x Q`` or, when that is too large, an
+open-addressing hash table).  *Correctness*: the graph violates ``phi`` iff some infinite
+path ``v_0 v_1 ...`` and letters ``sigma_i`` possible at ``v_i`` give a word accepted by the
+automaton, i.e. with an accepting run ``q_0 q_1 ...`` where ``q_i`` reads ``sigma_i``; then
+every ``(v_i, q_i)`` is a product node and ``(v_i, q_i)_i`` an infinite product path
+through accepting nodes infinitely often.  Conversely, from such a product path the
+letters ``must[v_i] | P_{q_i}`` (chosen per visit, which the semantics allows) give a word
+of the graph accepted by the automaton.  In a finite graph such a path exists iff a
+reachable accepting product node lies on a cycle (in a non-trivial strongly connected
+component: more than one node, or a self-loop).  SCCs: ``networkx.strongly_connected_components``
 when the product has fewer than :data:`NX_EDGE_LIMIT` edges, else an iterative Tarjan in
 numba (``backend="auto"``; ``"networkx"`` or ``"numba"`` force one); both give the same
 verdicts (tested).
@@ -412,7 +416,9 @@ class Buchi:
     initial: np.ndarray
     succ_off: np.ndarray
     succ: np.ndarray
+    #: states of the generalized (tableau) automaton before degeneralization
     tableau_nodes: int = 0
+    #: most generalized Büchi sets of one SCC of the tableau (the counter's range)
     acceptance_sets: int = 0
     _info: tuple = field(default=(), repr=False)
 
@@ -681,24 +687,6 @@ def _rehash(table, newcap):
     return t2
 
 
-@njit(cache=True, inline="always")
-def _lookup(table, index, key, mask, dense):
-    """Product node id of ``key`` (-1 if absent) and where to store it."""
-    if dense:
-        return index[key], key
-    i = _slot(table, key, mask)
-    return table[2 * i + 1], i
-
-
-@njit(cache=True, inline="always")
-def _store(table, index, key, slot, node, dense):
-    if dense:
-        index[slot] = node
-    else:
-        table[2 * slot] = key
-        table[2 * slot + 1] = node
-
-
 @njit(cache=True)
 def _product_initial(must, may, initial, Q, pos, neg, d_init, table, index, dense, nodes,
                      parent):
@@ -712,32 +700,39 @@ def _product_initial(must, may, initial, Q, pos, neg, d_init, table, index, dens
             if (pos[q] & ~may[v]) != 0 or (neg[q] & must[v]) != 0:
                 continue
             key = v * Q + q
-            node, slot = _lookup(table, index, key, mask, dense)
-            if node == -1:
-                _store(table, index, key, slot, n, dense)
-                nodes[n] = key
-                parent[n] = -1
-                n += 1
+            if dense:
+                if index[key] != -1:
+                    continue
+                index[key] = n
+            else:
+                i = _slot(table, key, mask)
+                if table[2 * i] != -1:
+                    continue
+                table[2 * i] = key
+                table[2 * i + 1] = n
+            nodes[n] = key
+            parent[n] = -1
+            n += 1
     return n
 
 
+# The two expansion loops below are the same but for the node index (kept apart: a
+# run-time switch inside the edge loop made it several times slower).  Each expands
+# product nodes head, head+1, ... breadth-first while the arrays have room (the caller
+# grows them; no array is reassigned inside, which keeps the loop fast) and returns
+# (head, n, ne, status, need): status 0 done, 1 grow for ``need`` more nodes/edges,
+# 2 more than ``max_edges`` edges.
 @njit(cache=True)
-def _product_chunk(succ_off, succ, must, may, Q, pos, neg, d_off, d_succ, table, index,
-                   dense, nodes, parent, off, tgt, head, n, ne, max_edges):
-    """Breadth-first expansion of product nodes ``head, head+1, ...`` while the arrays
-    have room (the caller grows them: no array is reassigned in this loop, which keeps it
-    fast).  Returns (head, n, ne, status, need): status 0 done, 1 grow for ``need`` more
-    nodes/edges, 2 more than ``max_edges`` edges."""
+def _chunk_dense(succ_off, succ, must, may, Q, pos, neg, d_off, d_succ, index, nodes, parent,
+                 off, tgt, head, n, ne, max_edges):
     ncap = len(nodes)
     ecap = len(tgt)
-    hcap = len(table) // 2
-    mask = hcap - 1
     while head < n:
         key = nodes[head]
         v = key // Q
         q = key % Q
         need = (succ_off[v + 1] - succ_off[v]) * (d_off[q + 1] - d_off[q])
-        if n + need > ncap or ne + need > ecap or (not dense and 2 * (n + need) > hcap):
+        if n + need > ncap or ne + need > ecap:
             return head, n, ne, 1, need
         off[head] = ne
         for e in range(succ_off[v], succ_off[v + 1]):
@@ -751,10 +746,51 @@ def _product_chunk(succ_off, succ, must, may, Q, pos, neg, d_off, d_succ, table,
                 if ne >= max_edges:
                     return head, n, ne, 2, 0
                 k2 = w * Q + q2
-                node, slot = _lookup(table, index, k2, mask, dense)
+                node = index[k2]
                 if node == -1:
                     node = n
-                    _store(table, index, k2, slot, n, dense)
+                    index[k2] = n
+                    nodes[n] = k2
+                    parent[n] = head
+                    n += 1
+                tgt[ne] = node
+                ne += 1
+        head += 1
+    return head, n, ne, 0, 0
+
+
+@njit(cache=True)
+def _chunk_hash(succ_off, succ, must, may, Q, pos, neg, d_off, d_succ, table, nodes, parent,
+                off, tgt, head, n, ne, max_edges):
+    ncap = len(nodes)
+    ecap = len(tgt)
+    hcap = len(table) // 2
+    mask = hcap - 1
+    while head < n:
+        key = nodes[head]
+        v = key // Q
+        q = key % Q
+        need = (succ_off[v + 1] - succ_off[v]) * (d_off[q + 1] - d_off[q])
+        if n + need > ncap or ne + need > ecap or 2 * (n + need) > hcap:
+            return head, n, ne, 1, need
+        off[head] = ne
+        for e in range(succ_off[v], succ_off[v + 1]):
+            w = succ[e]
+            mw = must[w]
+            Mw = may[w]
+            for f in range(d_off[q], d_off[q + 1]):
+                q2 = d_succ[f]
+                if (pos[q2] & ~Mw) != 0 or (neg[q2] & mw) != 0:
+                    continue
+                if ne >= max_edges:
+                    return head, n, ne, 2, 0
+                k2 = w * Q + q2
+                i = _slot(table, k2, mask)
+                node = table[2 * i + 1]
+                if node == -1:
+                    node = n
+                    table[2 * i] = k2
+                    table[2 * i + 1] = n
                     nodes[n] = k2
                     parent[n] = head
                     n += 1
@@ -780,11 +816,14 @@ def _product(succ_off, succ, must, may, initial, nba, max_edges):
     None past ``max_edges`` edges."""
     V, Q = len(succ_off) - 1, nba.n_states
     dense = V * Q <= DENSE_INDEX_LIMIT
-    ncap, ecap = max(1024, len(initial) * len(nba.initial)), 4096
+    n0 = len(initial) * len(nba.initial)
+    # first capacities from the graph's size (capped; grown by doubling when needed)
+    ncap = max(1024, n0, min(V, 1 << 20))
+    ecap = max(4096, min(len(succ), max_edges, 1 << 22))
     if dense:
         table, index = np.full(2, -1, np.int64), np.full(V * Q, -1, np.int32)
     else:
-        table = np.full(2 << max(10, int(4 * ncap).bit_length()), -1, np.int64)
+        table = np.full(2 << max(10, int(4 * n0).bit_length()), -1, np.int64)
         index = np.full(1, -1, np.int32)
     nodes, parent = np.empty(ncap, np.int64), np.empty(ncap, np.int64)
     off, tgt = np.zeros(ncap + 1, np.int64), np.empty(ecap, np.int32)
@@ -792,9 +831,14 @@ def _product(succ_off, succ, must, may, initial, nba, max_edges):
                          dense, nodes, parent)
     head = ne = 0
     while True:
-        head, n, ne, status, need = _product_chunk(
-            succ_off, succ, must, may, Q, nba.pos, nba.neg, nba.succ_off, nba.succ, table,
-            index, dense, nodes, parent, off, tgt, head, n, ne, max_edges)
+        if dense:
+            head, n, ne, status, need = _chunk_dense(
+                succ_off, succ, must, may, Q, nba.pos, nba.neg, nba.succ_off, nba.succ, index,
+                nodes, parent, off, tgt, head, n, ne, max_edges)
+        else:
+            head, n, ne, status, need = _chunk_hash(
+                succ_off, succ, must, may, Q, nba.pos, nba.neg, nba.succ_off, nba.succ, table,
+                nodes, parent, off, tgt, head, n, ne, max_edges)
         if status == 0:
             break
         if status == 2:
@@ -808,7 +852,7 @@ def _product(succ_off, succ, must, may, initial, nba, max_edges):
         if not dense and 2 * (n + need) > len(table) // 2:
             table = _rehash(table, 1 << int(4 * (n + need)).bit_length())
     off[n] = ne
-    return nodes[:n].copy(), off[:n + 1].copy(), tgt[:ne].copy(), parent[:n].copy()
+    return nodes[:n], off[:n + 1], tgt[:ne], parent[:n]
 
 
 @njit(cache=True)
@@ -1028,6 +1072,9 @@ def check_ltl(formula, atoms, succ_off, succ, must, may, initial, *, backend="au
         out.backend = "numba" if backend == "numba" else "networkx"
         return out
 
+    if len(initial) * len(nba.initial) > 1 << 30:
+        raise ResourceLimit(f"{len(initial):,} initial nodes x {len(nba.initial):,} initial "
+                            f"automaton states exceed {1 << 30:,} initial product nodes")
     built = _product(succ_off, succ, must, may, initial, nba, max_product_edges)
     if built is None:
         raise ResourceLimit(

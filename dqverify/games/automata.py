@@ -58,7 +58,7 @@ __all__ = ["translate", "TranslationStats", "MAX_TABLEAU_STATES", "MAX_SAFRA_STA
 #: most TGBA states of the tableau
 MAX_TABLEAU_STATES = 20_000
 #: most (tree, priority) states explored by determinization
-MAX_SAFRA_STATES = 200_000
+MAX_SAFRA_STATES = 20_000
 
 _T, _F, _AP, _AND, _OR, _X, _U, _R = range(8)
 
@@ -100,6 +100,12 @@ class _Formulas:
                 flat.update(self.nodes[p][1])
             else:
                 flat.add(p)
+        if op == _OR:  # p | F p = F p
+            flat -= {p for p in flat if self.until(self.TRUE, p) in flat and
+                     self.until(self.TRUE, p) != p}
+        else:  # p & G p = G p
+            flat -= {p for p in flat if self.release(self.FALSE, p) in flat and
+                     self.release(self.FALSE, p) != p}
         lits = {}
         for p in flat:
             if self.op(p) == _AP:
@@ -385,6 +391,67 @@ def _degeneralize(trans, k, n_letters):
     return out
 
 
+def _reduce(tba, n_letters):
+    """Direct-simulation reduction of a TBA (initial state 0), language preserving.
+
+    r *simulates* q when for every letter and transition q → q′ (accepting or not) there is
+    r → r′ on the same letter, accepting if q's is, with r′ simulating q′ (greatest fixed
+    point, computed with boolean matrix products). Mutually simulating states are merged, and a
+    transition p → q₁ is dropped when p → q₂ on the same letter with q₂ simulating q₁ and
+    accepting whenever p → q₁ is ("little brothers"). Both keep the language of every state
+    (a run through the dropped or merged state is matched step by step, accepting steps by
+    accepting steps)."""
+    Q = len(tba)
+    if Q <= 1:
+        return tba
+    T = np.zeros((n_letters, Q, Q), bool)
+    A = np.zeros((n_letters, Q, Q), bool)
+    for q in range(Q):
+        for s in range(n_letters):
+            for t, a in tba[q][s]:
+                T[s, q, t] = True
+                if a:
+                    A[s, q, t] = True
+    R = np.ones((Q, Q), bool)  # R[q, r]: r simulates q
+    while True:
+        Rn = R.copy()
+        Ri = R.astype(np.int32)
+        for s in range(n_letters):
+            # M[q', r]: some r -> r' (any) with R[q', r']; Ma: with an accepting transition
+            M = (Ri @ T[s].T.astype(np.int32)) > 0
+            Ma = (Ri @ A[s].T.astype(np.int32)) > 0
+            need_plain = T[s] & ~A[s]  # (q, q')
+            bad = ((need_plain.astype(np.int32) @ (~M).astype(np.int32)) > 0) | \
+                  ((A[s].astype(np.int32) @ (~Ma).astype(np.int32)) > 0)
+            Rn &= ~bad
+        if np.array_equal(Rn, R):
+            break
+        R = Rn
+    rep = np.arange(Q)
+    for q in range(Q):
+        eq = np.flatnonzero(R[q] & R[:, q])
+        rep[q] = eq[0] if q != 0 or not R[0, 0] else 0
+    rep[0] = 0
+    for q in range(1, Q):  # the initial state represents its class
+        if R[q, 0] and R[0, q]:
+            rep[q] = 0
+    out = []
+    keep = sorted(set(rep.tolist()))
+    idx = {q: k for k, q in enumerate(keep)}
+    for q in keep:
+        row = []
+        for s in range(n_letters):
+            moves = {}
+            for t, a in tba[q][s]:
+                t2 = int(rep[t])
+                moves[t2] = moves.get(t2, False) or a
+            lst = [(t, a) for t, a in moves.items()
+                   if not any(o != t and R[t, o] and (b or not a) for o, b in moves.items())]
+            row.append([(idx[t], a) for t, a in sorted(lst)])
+        out.append(row)
+    return out
+
+
 def _safra(tba, n_letters, stats):
     """Safra–Piterman determinization of a TBA with initial state 0.
 
@@ -554,7 +621,7 @@ def minimize(delta, priority, q0=0):
 
 
 def normalize_priorities(delta, priority) -> np.ndarray:
-    """Carton–Maceiras: the fewest priorities per strongly connected component that give every
+    r"""Carton–Maceiras: the fewest priorities per strongly connected component that give every
     cycle the same parity of its largest priority (max-even). States on no cycle get 0 (their
     priority is read finitely often). Language preserving; helps :func:`minimize` merge.
 
@@ -636,7 +703,7 @@ def translate(formula, atoms=None, *, stats=None) -> DPA:
     L = 2 ** len(atoms)
     states, trans, k = _tgba(fs, root, L)
     st.tableau_states, st.marks = len(states), k
-    tba = _degeneralize(trans, k, L)
+    tba = _reduce(_degeneralize(trans, k, L), L)
     st.buchi_states = len(tba)
     det = all(len(tba[q][s]) <= 1 for q in range(len(tba)) for s in range(L))
     st.deterministic_buchi = det

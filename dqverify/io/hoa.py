@@ -886,10 +886,9 @@ class _Parser:
         self.set_range(start, len(toks) - 1)
         self.endtok = toks[-1]
         L = self.L
-        self.rows = {}           # q -> (targets, priorities)
+        self.rows = {}           # q -> (targets, priorities, line of the edge) per letter
         self.state_line = {}
         self.state_names = {}
-        self.edges = {}          # q -> [(mask, line)] for error messages
         self.has_empty = False
         cache = {}
         q = None
@@ -921,8 +920,8 @@ class _Parser:
                 if self.peek().kind == "str":
                     self.state_names[q] = self.next().value
                 smarks = self.acc_sig() if self.peek().kind == "{" else frozenset()
-                self.rows[q] = (np.full(L, -1, np.int32), np.zeros(L, np.int32))
-                self.edges[q] = []
+                self.rows[q] = (np.full(L, -1, np.int32), np.zeros(L, np.int32),
+                                np.zeros(L, np.int32))
                 cur_marks = smarks
                 continue
             if t.kind in ("[", "flabel"):
@@ -966,7 +965,7 @@ class _Parser:
     def add_edge(self, q, mask, tgt, p, line):
         if mask == 0:
             return
-        row_t, row_p = self.rows[q]
+        row_t, row_p, row_line = self.rows[q]
         L = self.L
         sel = np.unpackbits(np.frombuffer(mask.to_bytes((L + 7) // 8, "little"), np.uint8),
                             bitorder="little")[:L].astype(bool)
@@ -974,7 +973,7 @@ class _Parser:
         bad = (cur_t >= 0) & ((cur_t != tgt) | (cur_p != p))
         if bad.any():
             s = int(np.flatnonzero(sel)[int(np.argmax(bad))])
-            other = next(ln for m, ln in self.edges[q] if m >> s & 1)
+            other = int(row_line[s])
             why = ("different target states" if int(row_t[s]) != tgt
                    else "different acceptance marks")
             raise self.err(f"state {q} is not deterministic: this edge and the edge on line "
@@ -982,7 +981,7 @@ class _Parser:
                            "expected edges with disjoint labels", line)
         row_t[sel] = tgt
         row_p[sel] = p
-        self.edges[q].append((mask, line))
+        row_line[sel] = line
 
     def letter_text(self, s):
         if not self.atoms:
