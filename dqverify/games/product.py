@@ -164,12 +164,14 @@ def _reachable(arrays, M, cls, T_off, T, Q, q0, width):
 
 
 @njit(cache=True)
-def _slot_mask(slot_pair, M, post):
-    """pair[q, s]: the enabled pair in slot s belongs to a product post node."""
+def _slot_mask(slot_pair, enabled, M, post):
+    """pair[q, s]: the pair in slot s is enabled and belongs to a product post node."""
     Q = post.shape[0]
     S = len(slot_pair)
     pair = np.zeros((Q, S), dtype=np.bool_)
     for s in range(S):
+        if not enabled[s]:
+            continue
         i = slot_pair[s] // M
         for q in range(Q):
             pair[q, s] = post[q, i]
@@ -391,7 +393,8 @@ class ProductGame:
         self.buf = np.empty(max(int(width), 1), np.int64)
         pre, post = _reachable(self.arrays, M, self.cls, self.T_off, self.T, self.Q,
                                dpa.initial, len(self.buf))
-        pair = _slot_mask(self.slot_pair, M, post)
+        enabled = (np.diff(succ_off) > 0) if self.explicit else np.ones(len(self.slot_pair), bool)
+        pair = _slot_mask(self.slot_pair, enabled, M, post)
         self.full = _Sub(post, pair, pre, True)  # closed under successors
         self.priority = dpa.priority.astype(np.int64)
         self.build_s = time.perf_counter() - t0
