@@ -105,6 +105,15 @@ def _parser():
     k = sub.add_parser("check", help="validate a spec file and estimate its size, without "
                                      "solving it (exit 0 when it is well formed)")
     _common(k)
+    a = sub.add_parser("automaton", help="translate an LTL formula to a deterministic parity "
+                                         "automaton and print its sizes (or write it as HOA)")
+    a.add_argument("formula", help="the formula, e.g. \"F (a & F b) & G !o\"")
+    a.add_argument("--atoms", default=None, metavar="A,B,...",
+                   help="the alphabet (default: the formula's atoms, sorted)")
+    a.add_argument("--out", default=None, metavar="FILE.hoa",
+                   help="write the automaton in the Hanoi Omega-Automata format")
+    a.add_argument("--hoa", action="store_true", help="print the HOA text on stdout")
+    _common(a, spec=False)
     e = sub.add_parser("export", help="export the closed loop or the abstraction as GraphML/DOT")
     _common(e)
     e.add_argument("--graph", help="closed loop from the initial state (.graphml, .dot, .gv)")
@@ -218,6 +227,39 @@ def _export(args) -> int:
     return EXIT_HOLDS
 
 
+def _automaton(args) -> int:
+    """``dqverify automaton FORMULA``: the translation's sizes, and the HOA text."""
+    from .games.automata import TranslationStats, translate
+    from .games.formula import parse_formula
+    from .io.files import write_atomic
+    from .io.hoa import write_hoa
+    atoms = None
+    if args.atoms is not None:
+        atoms = tuple(a.strip() for a in args.atoms.split(",") if a.strip())
+    f = parse_formula(args.formula, atoms)
+    st = TranslationStats()
+    dpa = translate(f, atoms, stats=st)
+    text = write_hoa(dpa, name=_clean(args.formula, 200))
+    if args.out:
+        try:
+            write_atomic(args.out, text)
+        except (OSError, ValueError) as e:
+            raise _BadUsage(f"cannot write {args.out}: {getattr(e, 'strerror', None) or e}")
+    if args.hoa:
+        sys.stdout.write(text)
+    else:
+        print(f"{_clean(str(f))}: {dpa.n_states} states, {len(dpa.atoms)} atoms "
+              f"({', '.join(dpa.atoms) or 'none'}), priorities "
+              f"{sorted(set(int(p) for p in dpa.priority))} (max-even)")
+        print(f"  tableau {st.tableau_states} states, {st.marks} until marks; Büchi automaton "
+              f"{st.buchi_states} states ("
+              + ("deterministic: no determinization" if st.deterministic_buchi
+                 else f"Safra-Piterman: {st.safra_states} trees") + f"); {st.seconds:.3f} s")
+        if args.out:
+            print(f"  wrote {args.out}")
+    return EXIT_HOLDS
+
+
 def _verify(args) -> int:
     from .api import solve
     from .io.files import safe_name
@@ -276,7 +318,7 @@ def main(argv=None) -> int:
                             format="dqverify: %(message)s")
     debug = getattr(args, "debug", False)
     commands = {"verify": _verify, "export": _export, "conditions": _conditions,
-                "check": _check, "plugins": lambda a: _plugins()}
+                "check": _check, "automaton": _automaton, "plugins": lambda a: _plugins()}
     import numpy as np
     try:
         # inf/NaN are handled where they arise (disabled pairs, refused enclosures, a

@@ -66,6 +66,11 @@ def write_c(ctrl, folder, name: str = "dqv") -> list:
     if not _NAME.match(name):
         raise DQVerifyError(f"the C name must be an identifier of at most 31 characters, got "
                             f"{name!r}")
+    if getattr(ctrl, "automaton", None) is not None:
+        raise DQVerifyError("C export of automaton controllers (formulas solved through a "
+                            "parity automaton) is not available yet: their memory moves by the "
+                            "letter of the measured state, which the C runtime would need the "
+                            "sets for; use the controller file (docs/controller-format.md)")
     g = ctrl.grid
     if g is None:
         raise DQVerifyError("C export needs a controller on a uniform grid (a dynamic model's "

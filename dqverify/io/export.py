@@ -50,6 +50,8 @@ def closed_loop_graph(solution) -> nx.DiGraph:
     if solution.initial_cell is None or not solution.realizable:
         raise DQVerifyError("the closed loop needs an initial state inside the winning domain")
     task = p.task
+    if task.kind == "automaton":
+        return _automaton_graph(solution)
     from ..games.formula import Not, label
     N = solution.boxes.n_cells
 
@@ -61,6 +63,26 @@ def closed_loop_graph(solution) -> nx.DiGraph:
                      responses=resp)
     dm = getattr(solution, "dm", None)
     return to_networkx(cl, solution.grid.centres() if dm is None else dm.centres)
+
+
+def _automaton_graph(solution) -> nx.DiGraph:
+    """The closed loop of an automaton controller: nodes (cell, automaton state, letter)."""
+    from ..checks.automaton_loop import closed_loop as automaton_loop
+    ctrl = solution.controller
+    loop = automaton_loop(ctrl, solution.boxes, [solution.initial_cell])
+    dm = getattr(solution, "dm", None)
+    centres = solution.grid.centres() if dm is None else dm.centres
+    atoms = ctrl.automaton.atoms
+    G = nx.DiGraph()
+    for v in range(loop.n_nodes):
+        c, s = int(loop.cell[v]), int(loop.letter[v])
+        G.add_node(v, cell=c, automaton_state=int(loop.state[v]),
+                   letter="+".join(a for k, a in enumerate(atoms) if (s >> k) & 1),
+                   centre=" ".join(f"{x:.6g}" for x in centres(np.array([c]))[0]),
+                   initial=bool(v < loop.n_init))
+    src = np.repeat(np.arange(loop.n_nodes), np.diff(loop.off))
+    G.add_edges_from(zip(src.tolist(), loop.tgt.tolist()))
+    return G
 
 
 def _dot(G, path):
