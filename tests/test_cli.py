@@ -88,7 +88,7 @@ def test_unrealizable_exit_1(tmp_path):
     (('p = "v"', 'p = "v +"'), "system.dynamics.p"),
     (('p = "v"', 'p = "__import__(1)"'), "system.dynamics.p"),
     (('formula = "G !wall & F goal"', 'formula = "G !wal & F goal"'), "specification.formula"),
-    (('formula = "G !wall & F goal"', 'formula = "X goal"'), "specification.formula"),
+    (('formula = "G !wall & F goal"', 'formula = "X goal U"'), "specification.formula"),
     (('eta = [0.1, 0.1]', 'eta = [0.1]'), "state_space.eta"),
     (('kind = "auto"', 'kind = "magic"'), "growth_bound.kind"),
     (('boxes = [[[3.5, 4.0], "any"]]', 'boxes = [[[4.0, 3.5], "any"]]'), "sets.goal.boxes[0][0]"),
