@@ -244,3 +244,42 @@ def test_hoa_automaton_in_a_spec(tmp_path):
     ws = dqverify.solve(w, simulate=False)
     assert ws.realizable and not ws.certified
     assert not ws.closed_loop_check["holds"]
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+_PROP_FORMULAS = ["G F a & G F b", "F a & G (a -> F b)", "!b U a", "F G !a", "G (a -> X b)",
+                  "(G F a -> G F b)", "F (a & F b) & G !(a & b)", "a R b", "X (a U b) | G F !a",
+                  "G (a -> (!b U a))", "(F G a | G F b) & G F !b", "true", "false"]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1), st.integers(2, 25), st.integers(1, 3),
+       st.sampled_from(_PROP_FORMULAS))
+def test_random_explicit_models(seed, N, M, text):
+    """Random CSR models with random uncertain labels: the implicit product solver agrees with
+    the explicit game on every reachable node."""
+    rng = np.random.default_rng(seed)
+    succ_off = [0]
+    succ = []
+    for p in range(N * M):
+        k = int(rng.integers(0, 4))
+        succ.extend(rng.choice(N, size=min(k, N), replace=False).tolist())
+        succ_off.append(len(succ))
+    model = ExplicitModel(N, np.zeros((M, 1)), np.array(succ_off, np.int64),
+                          np.array(succ, np.int32), np.zeros(N, bool))
+    inner = {"a": rng.random(N) < 0.3, "b": rng.random(N) < 0.3}
+    outer = {k: v | (rng.random(N) < 0.3) for k, v in inner.items()}
+    dpa = translate(text, ("a", "b"))
+    game = ProductGame(model, dpa, inner, outer)
+    r = game.solve()
+    pre_w, post_w = explicit_game(model, dpa, inner, outer)
+    assert np.array_equal(r.win_pre[game.full.pre], pre_w[game.full.pre])
+    assert np.array_equal(r.win_post[game.full.post], post_w[game.full.post])
+    # the strategy is winning: both closed-loop checks hold from every won cell
+    ctrl = automaton_controller(dpa, model, inner, outer)
+    cells = np.flatnonzero(ctrl.domain)
+    if len(cells):
+        loop = closed_loop(ctrl, model, cells)
+        assert check_parity(loop, dpa)["holds"]
+        assert check_formula(loop, parse_formula(text), dpa.atoms)["holds"]
