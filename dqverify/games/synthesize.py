@@ -151,8 +151,15 @@ def _recurrence_controller(task, boxes, lab, stay, idx) -> Controller:
 def automaton_controller(dpa, model, inner: dict, outer: dict) -> Controller:
     """The controller of the parity game on ``model`` × ``dpa`` (:mod:`dqverify.games.product`):
     memory = automaton state, moved by the letter of the measured state."""
+    import logging
     from .product import ProductGame
+    log = logging.getLogger("dqverify.games")
+    log.info("automaton: %d states, %d atoms, priorities %s; building the product",
+             dpa.n_states, len(dpa.atoms), sorted(set(int(p) for p in dpa.priority)))
     game = ProductGame(model, dpa, inner, outer)
+    log.info("product: %d post, %d pre nodes, %d pairs (%.3f s); solving the parity game",
+             int(game.full.post.sum()), int(game.full.pre.sum()), int(game.full.pair.sum()),
+             game.build_s)
     res = game.solve()
     Q, N = res.win_post.shape
     names = tuple(f"q{q} (priority {int(dpa.priority[q])})" for q in range(Q))

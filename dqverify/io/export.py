@@ -78,7 +78,7 @@ def _automaton_graph(solution) -> nx.DiGraph:
         c, s = int(loop.cell[v]), int(loop.letter[v])
         G.add_node(v, cell=c, automaton_state=int(loop.state[v]),
                    letter="+".join(a for k, a in enumerate(atoms) if (s >> k) & 1),
-                   centre=" ".join(f"{x:.6g}" for x in centres(np.array([c]))[0]),
+                   centre=" ".join(f"{x:.6g}" for x in np.asarray(centres[c]).ravel()),
                    initial=bool(v < loop.n_init))
     src = np.repeat(np.arange(loop.n_nodes), np.diff(loop.off))
     G.add_edges_from(zip(src.tolist(), loop.tgt.tolist()))
