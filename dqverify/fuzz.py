@@ -158,7 +158,10 @@ _DYNAMICS_2 = [("-{a}*x + {b}*y", "-{a}*y + {b}*u"), ("u", "-{a}*y + {b}*u"),
                ("y", "-{a}*x - y + {b}*u"), ("-{a}*x + 0.1*cos(y)", "-{a}*y + {b}*u")]
 _FORMULAS = ["G safe", "F goal", "safe U goal", "G safe & F goal", "F G goal", "G F goal",
              "G safe & G F goal", "G (safe -> F goal)", "G !obst & F goal", "!obst U goal",
-             "G F goal & G F safe", "G safe & F G goal"]
+             "G F goal & G F safe", "G safe & F G goal",
+             # outside the fixed shapes: solved through the formula's parity automaton
+             "F (goal & F safe)", "!goal U safe & F goal", "G (safe -> X !obst)",
+             "F goal & G (goal -> F safe)", "G F goal -> G F safe", "X X goal"]
 
 
 def spec_documents():
@@ -190,6 +193,7 @@ def spec_documents():
                      "goal": {"boxes": [[[-0.3, 0.3]] * n]},
                      "obst": {"boxes": [[[0.5, 0.6]] + ["any"] * (n - 1)]}},
             "specification": {"formula": draw(st.sampled_from(_FORMULAS)),
+                              "route": draw(st.sampled_from(["auto", "automaton"])),
                               "initial": [draw(st.sampled_from([-0.8, -0.4, 0.0, 0.7]))] * n},
             "simulation": {"max_steps": draw(st.integers(50, 300))},
         }
