@@ -98,6 +98,10 @@ def _parser():
     c = sub.add_parser("conditions", help="δ-GAS certificate and Theorems 1-2 of a spec, "
                                           "without building the abstraction")
     _common(c)
+    c.add_argument("--max-boxes", type=_positive_int, default=None, metavar="N",
+                   help="boxes per interval proof run (overrides [conditions] max_boxes)")
+    c.add_argument("--max-depth", type=_positive_int, default=None, metavar="D",
+                   help="subdivision depth of the proof (overrides [conditions] max_depth)")
     c.add_argument("--json", action="store_true", help="print the result as JSON")
     c.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     _common(sub.add_parser("plugins", help="list the installed plugins (group, name, "
@@ -171,9 +175,13 @@ def _check(args) -> int:
 
 
 def _conditions(args) -> int:
+    import numpy as np
     from .api import conditions
 
     problem = _load(args)
+    for key in ("max_boxes", "max_depth"):
+        if getattr(args, key, None) is not None:
+            problem.conditions = dict(problem.conditions or {}, **{key: getattr(args, key)})
     # for a dynamic spec, on the regions the bisimulation semantics would use: with the
     # certificate, the chooser keeps μ within the net expansions Theorem 2 admits (as verify)
     res = conditions(problem)
@@ -181,22 +189,36 @@ def _conditions(args) -> int:
         print(json.dumps(res, indent=2))
         return EXIT_HOLDS if res["bisimulation_certified"] else EXIT_VIOLATED
     cert = res["certificate"]
-    print(f"{problem.name}: δ-GAS certificate V = (x1-x2)' P (x1-x2)")
+    if cert["metric"] == "weighted_inf":
+        print(f"{problem.name}: δ-GAS certificate ‖D (x1-x2)‖∞, D = diag(weights) "
+              f"({cert['source']})")
+        shown = f"weights = {np.round(cert['weights'], 6).tolist()}"
+    else:
+        print(f"{problem.name}: δ-GAS certificate V = (x1-x2)' P (x1-x2) ({cert['source']})")
+        shown = f"P = {np.round(cert['P'], 6).tolist()}"
     if cert["kappa"] > 0:
-        print(f"  P = {cert['P']}, κ = {cert['kappa']:.6g}, sqrt(λmax/λmin) = {cert['gain']:.6g}")
-    print(f"  proven: {cert['proven']} ({cert['reason']}; {cert['boxes_checked']} boxes)")
+        print(f"  {shown}, κ = {cert['kappa']:.6g} (sampled optimum "
+              f"{cert['sampled_kappa']:.6g}), gain {cert['gain']:.6g}")
+    print(f"  proven: {cert['proven']} ({cert['reason']}; {cert['boxes_checked']} boxes, "
+          f"{cert['rounds']} round(s))")
     if cert["counterexample"]:
         print(f"  counterexample: {cert['counterexample']}")
     t1, t2 = res.get("theorem1"), res.get("theorem2")
-    if t1:
-        print(f"  Theorem 1 (eq. 12), ε = {res['epsilon']}: β(ε,τ) = {t1['beta']:.6g}, "
-              f"smallest margin {t1['margin_min']:.3g} over {t1['regions']} region(s): "
-              + ("holds" if t1["holds"] else f"FAILS (regions {t1['failing_regions'][:10]})"))
-    if t2:
-        me = t2["max_expansions"]
-        print("  Theorem 2 (eq. 18): " + ("fails for the initial region" if me == -1 else
-                                          "any number of net expansions" if me is None else
-                                          f"at most {me} net expansions (Ω_out)"))
+    if t1 and not t1.get("checked", True):
+        print(f"  Theorem 1 (eq. 12): {t1['reason']}")
+        print(f"  Theorem 2 (eq. 18): not checked: no proven δ-GAS certificate")
+    else:
+        if t1:
+            print(f"  Theorem 1 (eq. 12), ε = {res['epsilon']}: β(ε,τ) = {t1['beta']:.6g}, "
+                  f"smallest margin {t1['margin_min']:.3g} ({t1['quantity']}, region "
+                  f"{t1['worst_region']} of {t1['regions']}): "
+                  + ("holds" if t1["holds"] else f"FAILS (regions {t1['failing_regions'][:10]})"))
+        if t2:
+            me = t2["max_expansions"]
+            print("  Theorem 2 (eq. 18): " + (
+                f"fails for the initial region (margin {t2['margin']:.4g} = {t2['quantity']})"
+                if me == -1 else "any number of net expansions" if me is None else
+                f"at most {me} net expansions (Ω_out)"))
     print("  bisimulation semantics: " + ("certified" if res["bisimulation_certified"]
                                            else "NOT certified"))
     return EXIT_HOLDS if res["bisimulation_certified"] else EXIT_VIOLATED

@@ -102,9 +102,11 @@ def _choose_semantics(problem, regions=None, cert=None):
     cert = cond["certificate"]
     if not cert["proven"]:
         why = f"no proven δ-GAS certificate ({cert['reason']}; best κ = {cert['kappa']:.4g})"
+    elif "theorem1" not in cond:
+        why = "no [conditions] table"
     else:
         t1 = cond["theorem1"]
-        why = (f"Theorem 1 fails: margin {t1['margin_min']:.4g} "
+        why = (f"Theorem 1 fails: margin {t1['margin_min']:.4g} of {t1['quantity']} "
                f"(β(ε,τ) = {t1['beta']:.4g}, ε = {cond['epsilon']}"
                + (f", regions {t1['failing_regions'][:10]}" if t1["regions"] > 1 else "") + ")")
     raise InvalidSpec(f"semantics 'bisimulation' refused: {why}", file=problem.file,

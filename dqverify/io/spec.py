@@ -468,8 +468,8 @@ def _parse_conditions(v, data, n, seta, dyn):
                 "eta0": dyn["eta0"], "omega_in": dyn["omega_in"], "omega_out": dyn["omega_out"]}
     c = v.table(data, "conditions")
     pre = "conditions."
-    v.keys(c, pre, {"epsilon", "Lambda", "mu0", "eta0", "omega_in", "omega_out"},
-           ("epsilon", "eta0"))
+    v.keys(c, pre, {"epsilon", "Lambda", "mu0", "eta0", "omega_in", "omega_out", "metric", "P",
+                    "weights", "kappa", "max_boxes", "max_depth"}, ("epsilon", "eta0"))
     out = {"epsilon": v.number(c, "epsilon", pre + "epsilon", positive=True),
            "Lambda": (v.vector(c, "Lambda", pre + "Lambda", n, positive=True) if "Lambda" in c
                       else (dyn["Lambda"] if dyn else seta.copy())),
@@ -482,6 +482,54 @@ def _parse_conditions(v, data, n, seta, dyn):
         v.fail(pre + "omega_in", f"expected a number in (0, 1], got {out['omega_in']}")
     if not out["omega_out"] >= 1:
         v.fail(pre + "omega_out", f"expected a number >= 1, got {out['omega_out']}")
+    out.update(_parse_certificate_options(v, c, pre, n))
+    return out
+
+
+def _parse_certificate_options(v, c, pre, n) -> dict:
+    """The certificate keys of [conditions]: ``metric`` ("auto", "quadratic", "weighted_inf"),
+    a user metric ``P`` (n×n, symmetric positive definite) or ``weights`` (n positive), a rate
+    ``kappa`` the proof must establish, and the proof's budget ``max_boxes``/``max_depth``.
+    A user metric is checked by the proof, never trusted."""
+    out = {}
+    metric = c.get("metric", "auto")
+    if metric not in ("auto", "quadratic", "weighted_inf"):
+        v.fail(pre + "metric", f"expected \"auto\", \"quadratic\" or \"weighted_inf\", got "
+                               f"{_r(metric)}")
+    out["metric"] = metric
+    if "P" in c and "weights" in c:
+        v.fail(pre + "P", "give P (quadratic metric) or weights (weighted ∞-norm), not both")
+    if "P" in c:
+        M = c["P"]
+        if not (isinstance(M, list) and len(M) == n and all(isinstance(r, list) and len(r) == n
+                                                             for r in M)):
+            v.fail(pre + "P", f"expected a {n}x{n} matrix (list of {n} rows), got {_r(M)}")
+        rows = [v.vector({"r": r}, "r", f"{pre}P[{i}]", n) for i, r in enumerate(M)]
+        P = np.array(rows, float)
+        if not np.allclose(P, P.T, rtol=1e-12, atol=1e-12 * np.abs(P).max()):
+            v.fail(pre + "P", "expected a symmetric matrix")
+        if not np.linalg.eigvalsh(P).min() > 0:
+            v.fail(pre + "P", f"expected a positive definite matrix (smallest eigenvalue "
+                              f"{np.linalg.eigvalsh(P).min():.4g})")
+        if metric == "weighted_inf":
+            v.fail(pre + "metric", "P is a quadratic metric")
+        out["P"] = P
+    if "weights" in c:
+        out["weights"] = v.vector(c, "weights", pre + "weights", n, positive=True)
+        if metric == "quadratic":
+            v.fail(pre + "metric", "weights are a weighted ∞-norm metric")
+    if "kappa" in c:
+        if "P" not in c and "weights" not in c:
+            v.fail(pre + "kappa", "a rate to prove needs its metric (P or weights)")
+        out["kappa"] = v.number(c, "kappa", pre + "kappa", positive=True)
+    out["max_boxes"] = v.number(c, "max_boxes", pre + "max_boxes", positive=True, integer=True,
+                                default=20_000)
+    if out["max_boxes"] > 10_000_000:
+        v.fail(pre + "max_boxes", f"at most 10000000, got {out['max_boxes']}")
+    out["max_depth"] = v.number(c, "max_depth", pre + "max_depth", positive=True, integer=True,
+                                default=30)
+    if out["max_depth"] > 200:
+        v.fail(pre + "max_depth", f"at most 200, got {out['max_depth']}")
     return out
 
 

@@ -44,11 +44,24 @@ import numpy as np
 from ..systems.interval import interval_eval
 
 __all__ = ["Certificate", "find_certificate", "prove_certificate", "measure_bound",
-           "theorem1", "theorem2", "lyapunov_equation"]
+           "theorem1", "theorem2", "lyapunov_equation", "certify", "Quadratic", "WeightedInf",
+           "best_rate", "DEFAULT_MAX_BOXES", "DEFAULT_MAX_DEPTH"]
+
+#: default budget of the interval proof: boxes evaluated per proof run, and subdivision depth
+DEFAULT_MAX_BOXES = 20_000
+DEFAULT_MAX_DEPTH = 30
 
 
 @dataclass
 class Certificate:
+    """A contraction certificate: the metric (``"quadratic"``: V = (x₁−x₂)ᵀP(x₁−x₂);
+    ``"weighted_inf"``: ‖D(x₁−x₂)‖∞ with D = diag(``weights``)) and the rate κ.
+
+    ``kappa`` is the rate the interval proof established (``proven``) or, when nothing was
+    proven, the best rate found; ``sampled_kappa`` the rate on the samples for the same
+    metric (an upper bound of what any proof can give: the gap shows how tight the proof is).
+    """
+
     P: np.ndarray
     kappa: float
     proven: bool = False
@@ -57,9 +70,19 @@ class Certificate:
     reason: str = ""
     samples: int = 0
     extra: dict = field(default_factory=dict)
+    metric: str = "quadratic"
+    weights: np.ndarray | None = None
+    sampled_kappa: float | None = None
+    source: str = "searched"
+    rounds: int = 0
 
     @property
     def gain(self) -> float:
+        """G with ‖x₁(t) − x₂(t)‖₂ ≤ G e^{−κt} ‖x₁(0) − x₂(0)‖₂: sqrt(λmax/λmin) of P, or
+        sqrt(n)·max(D)/min(D) for the weighted ∞-norm."""
+        if self.metric == "weighted_inf":
+            d = np.asarray(self.weights, float)
+            return float(math.sqrt(len(d)) * d.max() / d.min())
         w = np.linalg.eigvalsh(self.P)
         return float(math.sqrt(w.max() / w.min()))
 
@@ -68,10 +91,13 @@ class Certificate:
         return self.gain * math.exp(-self.kappa * t) * r
 
     def to_dict(self) -> dict:
-        return {"P": self.P.tolist(), "kappa": self.kappa, "proven": self.proven,
-                "gain": self.gain, "boxes_checked": self.boxes_checked,
-                "samples": self.samples, "counterexample": self.counterexample,
-                "reason": self.reason}
+        return {"metric": self.metric, "source": self.source,
+                "P": None if self.P is None else np.asarray(self.P).tolist(),
+                "weights": None if self.weights is None else np.asarray(self.weights).tolist(),
+                "kappa": self.kappa, "sampled_kappa": self.sampled_kappa,
+                "proven": self.proven, "gain": self.gain, "boxes_checked": self.boxes_checked,
+                "samples": self.samples, "rounds": self.rounds,
+                "counterexample": self.counterexample, "reason": self.reason}
 
 
 def lyapunov_equation(A, Q=None) -> np.ndarray:
@@ -297,8 +323,11 @@ def theorem1(cert: Certificate, epsilon, tau, Lambda, regions) -> dict:
     b = cert.beta(epsilon, tau)
     margins = [epsilon - (b + L * eta + L * mu / 2) for mu, eta in regions]
     failing = [i for i, m in enumerate(margins) if m < 0]
-    return {"holds": bool(cert.proven and not failing), "beta": b, "margin_min": min(margins),
-            "failing_regions": failing[:50], "regions": len(margins)}
+    k = int(np.argmin(margins))
+    return {"checked": True, "holds": bool(cert.proven and not failing), "beta": b,
+            "margin_min": min(margins), "worst_region": k,
+            "failing_regions": failing[:50], "regions": len(margins),
+            "quantity": "ε − (β(ε,τ) + ‖Λ‖η_i + ‖Λ‖μ_i/2)"}
 
 
 def theorem2(cert: Certificate, epsilon, tau, Lambda, mu0, eta0, omega_in, omega_out) -> dict:
@@ -307,11 +336,371 @@ def theorem2(cert: Certificate, epsilon, tau, Lambda, mu0, eta0, omega_in, omega
     b = cert.beta(epsilon, tau)
     base = L * eta0 + L * mu0 / 2
     room = epsilon - b
+    q = "ε − β(ε,τ) − (‖Λ‖η₀ + ‖Λ‖μ₀/2)"
     if room < base:
-        return {"holds": False, "beta": b, "margin": room - base, "max_expansions": -1}
+        return {"checked": True, "holds": False, "beta": b, "margin": room - base,
+                "max_expansions": -1, "quantity": q}
     if omega_out <= 1:
-        return {"holds": bool(cert.proven), "beta": b, "margin": room - base,
-                "max_expansions": None}
+        return {"checked": True, "holds": bool(cert.proven), "beta": b, "margin": room - base,
+                "max_expansions": None, "quantity": q}
     k = int(math.floor(math.log(room / base) / math.log(omega_out) + 1e-12))
-    return {"holds": bool(cert.proven), "beta": b, "margin": room - base, "max_expansions": k,
-            "omega_in": omega_in}
+    return {"checked": True, "holds": bool(cert.proven), "beta": b, "margin": room - base,
+            "max_expansions": k, "omega_in": omega_in, "quantity": q}
+
+
+# ------------------------------------------------------------------ metrics and CEGIS
+class Quadratic:
+    """μ_P(J) = λ_max(sym(T J T⁻¹)), T = P^{1/2}: the rate of V = (x₁−x₂)ᵀP(x₁−x₂)."""
+
+    name = "quadratic"
+
+    def __init__(self, P):
+        self.P = np.asarray(P, float)
+        self.T, self.Ti = _sqrtm(self.P)
+
+    def point(self, Js) -> np.ndarray:
+        A = self.T @ Js @ self.Ti
+        return np.linalg.eigvalsh((A + np.swapaxes(A, 1, 2)) / 2)[:, -1]
+
+    def bound(self, Jlo, Jhi) -> np.ndarray:
+        """Upper bounds of μ_P over the interval matrices [Jlo_k, Jhi_k] (see
+        :func:`measure_bound`, batched)."""
+        Jc = (Jlo + Jhi) / 2
+        dJ = (Jhi - Jlo) / 2 + np.abs(Jc) * 1e-15
+        A = self.T @ Jc @ self.Ti
+        lam = np.linalg.eigvalsh((A + np.swapaxes(A, 1, 2)) / 2)[:, -1]
+        spread = np.linalg.norm(np.abs(self.T) @ dJ @ np.abs(self.Ti), 2, axis=(1, 2))
+        err = 1e-9 * (1 + np.abs(A).max(axis=(1, 2)) + spread)
+        return lam + spread + err
+
+    def certificate(self, kappa, **kw) -> Certificate:
+        return Certificate(self.P, kappa, metric="quadratic", **kw)
+
+
+class WeightedInf:
+    """The weighted ∞-norm ‖D x‖∞, D = diag(d): μ(J) = max_i (J_ii + Σ_{j≠i} |J_ij| d_j/d_i)
+    (the matrix measure of D J D⁻¹ for ‖·‖∞). Over an interval matrix the bound takes the
+    upper end of each diagonal entry and the largest magnitude of each off-diagonal one, which
+    is exact for the enclosure; the sum is rounded up by a relative margin."""
+
+    name = "weighted_inf"
+
+    def __init__(self, d):
+        self.d = np.asarray(d, float)
+        self.R = self.d[None, :] / self.d[:, None]  # d_j / d_i
+        self.off = ~np.eye(len(self.d), dtype=bool)
+
+    def point(self, Js) -> np.ndarray:
+        diag = np.diagonal(Js, axis1=1, axis2=2)
+        off = (np.abs(Js) * self.R * self.off).sum(axis=2)
+        return (diag + off).max(axis=1)
+
+    def bound(self, Jlo, Jhi) -> np.ndarray:
+        diag = np.diagonal(Jhi, axis1=1, axis2=2)
+        mag = np.maximum(np.abs(Jlo), np.abs(Jhi))
+        off = (mag * self.R * self.off).sum(axis=2)
+        tot = diag + off
+        err = 1e-12 * (1 + np.abs(diag) + off) * len(self.d)
+        return (tot + err).max(axis=1)
+
+    def certificate(self, kappa, **kw) -> Certificate:
+        return Certificate(None, kappa, metric="weighted_inf", weights=self.d, **kw)
+
+
+def perron_weights(Js) -> np.ndarray | None:
+    """Weights d for :class:`WeightedInf` from the samples: the Metzler majorant M (diagonal
+    J_ii, off-diagonal |J_ij|, largest over the samples) and d its right Perron vector, with
+    which max_i (M d)_i / d_i is M's spectral abscissa, the best any weights give for M."""
+    n = Js.shape[1]
+    M = np.abs(Js).max(axis=0)
+    M[np.diag_indices(n)] = np.diagonal(Js, axis1=1, axis2=2).max(axis=0)
+    shift = np.abs(M).max() + 1.0
+    w, V = np.linalg.eig(M + shift * np.eye(n))  # nonnegative matrix: Perron root is real, largest
+    k = int(np.argmax(w.real))
+    d = np.abs(V[:, k].real)
+    if not np.all(np.isfinite(d)) or d.min() <= 1e-9 * max(d.max(), 1e-300):
+        return None
+    return d / d.max()
+
+
+@dataclass
+class _Leaf:
+    bound: float
+    lo: np.ndarray
+    hi: np.ndarray
+    u: int
+    depth: int
+
+
+def best_rate(system, metric, lo, hi, U, *, max_boxes=DEFAULT_MAX_BOXES,
+              max_depth=DEFAULT_MAX_DEPTH, target=None, tol=0.01, batch=64) -> dict:
+    """The largest rate κ the interval proof establishes for ``metric`` on [lo, hi] × U
+    within the budget: best-first subdivision that always splits the boxes with the worst
+    bound, κ = −(largest bound over the leaves).
+
+    Every evaluated box also gives its centre's exact measure: the largest of these bounds
+    the achievable rate from above (``upper``), and its point is the worst point found
+    (``worst``: the counterexample when ``upper`` ≤ 0, or the sample fed back by the CEGIS
+    loop). Stops when the budget is spent, the depth limit is reached on a worst box, the
+    proven rate is within ``tol`` (relative) of ``upper``, or the proven rate reaches
+    ``target``.
+    """
+    import heapq
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    n = system.n
+    J_fn = system.jacobian_function()
+    U = np.atleast_2d(np.asarray(U, float))
+    heap = []
+    counter = 0
+    evaluated = 0
+    worst = {"measure": -math.inf, "x": None, "u": None}
+    width = np.maximum(hi - lo, 1e-300)
+
+    def evaluate(boxes):
+        nonlocal evaluated, counter
+        BL = np.array([b[0] for b in boxes])
+        BH = np.array([b[1] for b in boxes])
+        UU = U[[b[2] for b in boxes]]
+        with np.errstate(all="ignore"):
+            enc = interval_eval(J_fn, [(BL, BH), (UU, UU)])[0]
+            Jlo = enc.lo.reshape(len(boxes), n, n).transpose(0, 2, 1)
+            Jhi = enc.hi.reshape(len(boxes), n, n).transpose(0, 2, 1)
+            finite = np.all(np.isfinite(Jlo) & np.isfinite(Jhi), axis=(1, 2))
+            bd = np.full(len(boxes), math.inf)
+            if finite.any():
+                bd[finite] = metric.bound(Jlo[finite], Jhi[finite])
+            C = (BL + BH) / 2
+            Jc = np.asarray(J_fn.map(len(boxes))(C.T, UU.T)).T.reshape(len(boxes), n, n)
+            Jc = Jc.transpose(0, 2, 1)
+            ok = np.all(np.isfinite(Jc), axis=(1, 2))
+            pm = np.full(len(boxes), -math.inf)
+            if ok.any():
+                pm[ok] = metric.point(Jc[ok])
+        evaluated += len(boxes)
+        k = int(np.argmax(pm))
+        if pm[k] > worst["measure"]:
+            worst.update(measure=float(pm[k]), x=C[k].tolist(), u=UU[k].tolist())
+        for (blo, bhi, ui, dep), b in zip(boxes, bd):
+            counter += 1
+            heapq.heappush(heap, (-float(b), counter, _Leaf(float(b), blo, bhi, ui, dep)))
+
+    roots = [(lo.copy(), hi.copy(), k, 0) for k in range(len(U))]
+    for a in range(0, len(roots), 256):
+        evaluate(roots[a:a + 256])
+    reason = "budget"
+    while True:
+        top = heap[0][2]
+        proven, upper = -top.bound, -worst["measure"]
+        if target is not None and proven >= target:
+            reason = "target"
+            break
+        if proven >= upper - tol * abs(upper):
+            reason = "tight"
+            break
+        if evaluated + 2 >= max_boxes:
+            break
+        if top.depth >= max_depth:
+            reason = "depth"
+            break
+        kids = []
+        while heap and len(kids) < 2 * batch and evaluated + len(kids) + 2 <= max_boxes:
+            leaf = heap[0][2]
+            if leaf.depth >= max_depth:
+                break
+            heapq.heappop(heap)
+            w = int(np.argmax((leaf.hi - leaf.lo) / width))
+            mid = (leaf.lo[w] + leaf.hi[w]) / 2
+            a_hi, b_lo = leaf.hi.copy(), leaf.lo.copy()
+            a_hi[w] = mid
+            b_lo[w] = mid
+            kids.append((leaf.lo, a_hi, leaf.u, leaf.depth + 1))
+            kids.append((b_lo, leaf.hi, leaf.u, leaf.depth + 1))
+        if not kids:
+            reason = "depth"
+            break
+        evaluate(kids)
+    proven = -heap[0][2].bound
+    return {"kappa": float(proven), "upper": float(-worst["measure"]), "worst": worst,
+            "boxes": evaluated, "stop": reason}
+
+
+def _quadratic_candidates(Js, tau):
+    """Quadratic metrics from the samples: P = I, Lyapunov solutions of the mean Jacobians and
+    the ipopt refinement (as :func:`find_certificate`)."""
+    n = Js.shape[1]
+    cands = [np.eye(n)]
+    for A in [Js.mean(axis=0), Js[np.argmax(Quadratic(np.eye(n)).point(Js))]]:
+        try:
+            P = lyapunov_equation(A)
+            if np.all(np.linalg.eigvalsh(P) > 0):
+                cands.append(P / np.trace(P))
+        except np.linalg.LinAlgError:
+            pass
+
+    def kappa_of(P):
+        return -float(Quadratic(P).point(Js).max())
+    d = perron_weights(Js)
+    if d is not None:
+        cands += [np.diag(d ** 2) / np.sum(d ** 2), np.diag(d ** -2) / np.sum(d ** -2)]
+    cands.append(_diagonal_search(Js, max(cands, key=kappa_of)))
+    if n <= 6:
+        P0 = max(cands, key=kappa_of)
+        P2, _ = _refine(P0, kappa_of(P0), Js)
+        if P2 is not None:
+            cands.append(P2)
+    return cands
+
+
+def _diagonal_search(Js, P0, iters=300):
+    """A pattern search over diagonal scalings T = diag(e^s) applied to P0 (P = T P0 T):
+    maximizes the sampled rate; derivative-free, a few hundred batched evaluations. Robust
+    where the ipopt refinement does not converge (it then starts from here)."""
+    n = Js.shape[1]
+    T0, _ = _sqrtm(P0)
+
+    def kap(sv):
+        T = np.diag(np.exp(sv))
+        P = T @ P0 @ T
+        return -float(Quadratic(P).point(Js).max())
+    sv = np.zeros(n)
+    best = kap(sv)
+    step = 1.0
+    for _ in range(iters):
+        improved = False
+        for k in range(n):
+            for sgn in (1.0, -1.0):
+                t = sv.copy()
+                t[k] += sgn * step
+                v = kap(t)
+                if v > best + 1e-12:
+                    sv, best, improved = t, v, True
+        if not improved:
+            step /= 2
+            if step < 1e-3:
+                break
+    T = np.diag(np.exp(sv))
+    P = T @ P0 @ T
+    return P / np.trace(P)
+
+
+def _score(cert_kappa, gain, tau):
+    """Candidates are compared by κ, or with a sampling period by the one-step factor
+    gain·e^{−κτ} of Theorems 1–2 (smaller is better)."""
+    if tau is None:
+        return cert_kappa
+    if not cert_kappa > 0:
+        return -math.inf
+    return -(gain * math.exp(-cert_kappa * tau))
+
+
+def certify(system, lo, hi, U, *, tau=None, metric="auto", P=None, weights=None, kappa=None,
+            max_boxes=DEFAULT_MAX_BOXES, max_depth=DEFAULT_MAX_DEPTH, rounds=4,
+            samples_per_dim=5) -> Certificate:
+    """Find and prove a contraction certificate on [lo, hi] × U (counterexample-guided).
+
+    ``metric``: ``"quadratic"``, ``"weighted_inf"`` or ``"auto"`` (both; the better proven one
+    is kept: larger κ, or with ``tau`` the smaller one-step factor). ``P`` / ``weights``: a
+    user's metric, checked by the same proof and never trusted; ``kappa``: a user's rate, which
+    the proof must then establish (else the certificate is refused with the rate it reached).
+
+    Each round proposes metrics from the samples (for quadratic P: Lyapunov equations and the
+    ipopt refinement; for the ∞-norm: the Perron weights of the samples' Metzler majorant),
+    proves the largest rate it can for each (:func:`best_rate`, best-first subdivision within
+    the budget), and adds the worst point each proof found to the samples; it stops when the
+    proven rate is within 1% of the sampled one or after ``rounds`` rounds. The result is the
+    largest κ the interval proof established (κ backed off from the sampled optimum by what the
+    proof could show), with the sampled rate beside it; a system refused has its best rate and
+    a counterexample point where the inequality fails for the metric, when one was found.
+    """
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    n = system.n
+    U = np.atleast_2d(np.asarray(U, float))
+    data = _jacobian_samples(system, lo, hi, U, samples_per_dim)
+    Js = np.concatenate([d[2] for d in data])
+    Js = Js[np.all(np.isfinite(Js.reshape(len(Js), -1)), axis=1)]
+    J_fn = system.jacobian_function()
+    user = P is not None or weights is not None
+    best, best_score, total, rnd = None, -math.inf, 0, 0
+    tried_worst = []
+    for rnd in range(1, (1 if user else rounds) + 1):
+        metrics = []
+        if P is not None:
+            metrics.append(Quadratic(P))
+        elif weights is not None:
+            metrics.append(WeightedInf(weights))
+        else:
+            if metric in ("auto", "quadratic"):
+                metrics += [Quadratic(c) for c in _quadratic_candidates(Js, tau)]
+            if metric in ("auto", "weighted_inf"):
+                d = perron_weights(Js)
+                metrics += [WeightedInf(d)] if d is not None else []
+                metrics.append(WeightedInf(np.ones(n)))
+        # prove only the most promising candidate of each kind (by the sampled rate)
+        chosen = {}
+        for m in metrics:
+            k_s = -float(m.point(Js).max())
+            g = m.certificate(1.0).gain
+            sc = _score(k_s, g, tau)
+            if m.name not in chosen or sc > chosen[m.name][0]:
+                chosen[m.name] = (sc, k_s, m)
+        new_pts = []
+        for sc, k_s, m in chosen.values():
+            r = best_rate(system, m, lo, hi, U, max_boxes=max_boxes, max_depth=max_depth,
+                          target=kappa)
+            total += r["boxes"]
+            cert = m.certificate(r["kappa"], boxes_checked=r["boxes"], samples=len(Js),
+                                 sampled_kappa=min(k_s, r["upper"]),
+                                 source="user" if user else "searched")
+            cert.extra = {"stop": r["stop"]}
+            gain = cert.gain
+            s = _score(r["kappa"], gain, tau)
+            if best is None or s > best_score or (s == best_score and r["kappa"] > best.kappa):
+                best, best_score = cert, s
+                best.extra["worst"] = r["worst"]
+            if r["worst"]["x"] is not None and r["worst"]["measure"] > -k_s:
+                new_pts.append(r["worst"])  # a point the samples missed: feed it back
+        if best.kappa > 0 and best.sampled_kappa is not None and \
+                best.kappa >= 0.99 * best.sampled_kappa:
+            break
+        if not new_pts:
+            break
+        for w in new_pts:
+            Jw = np.asarray(J_fn(np.asarray(w["x"]), np.asarray(w["u"]))).reshape(n, n).T
+            if np.all(np.isfinite(Jw)):
+                Js = np.concatenate([Js, Jw[None]])
+                tried_worst.append(w)
+    best.rounds = rnd
+    best.boxes_checked = total
+    worst = best.extra.get("worst") or {}
+    if kappa is not None:
+        if best.kappa >= kappa:
+            best.kappa, best.proven = float(kappa), True
+            best.reason = (f"the given rate κ = {kappa:.6g} is proven for the given metric on every "
+                           "sub-box by interval enclosures")
+        else:
+            best.proven = False
+            best.reason = (f"the given rate κ = {kappa:.6g} is not proven: the interval proof "
+                           f"reached κ = {best.kappa:.6g} within {max_boxes} boxes")
+            if worst.get("x") is not None and worst["measure"] > -kappa:
+                best.counterexample = {"x": worst["x"], "u": worst["u"],
+                                       "measure": worst["measure"], "needed": -kappa}
+                best.reason += (f"; at x = {np.round(worst['x'], 6).tolist()} the measure is "
+                                f"{worst['measure']:.6g} > −κ")
+        return best
+    if best.kappa > 0:
+        best.proven = True
+        best.reason = (f"proven by interval enclosures on every sub-box ({best.metric} metric): "
+                       f"κ = {best.kappa:.6g}, sampled optimum {best.sampled_kappa:.6g}")
+    else:
+        best.proven = False
+        if worst.get("x") is not None and worst["measure"] >= 0:
+            best.counterexample = {"x": worst["x"], "u": worst["u"],
+                                   "measure": worst["measure"], "needed": "< 0"}
+            best.reason = (f"no contraction: at x = {np.round(worst['x'], 6).tolist()}, "
+                           f"u = {worst['u']} the {best.metric} measure of the Jacobian is "
+                           f"{worst['measure']:.4g} >= 0 (best proven κ {best.kappa:.4g})")
+        else:
+            best.reason = (f"no positive rate proven within {max_boxes} boxes / depth "
+                           f"{max_depth} (best bound κ = {best.kappa:.4g}, sampled "
+                           f"{best.sampled_kappa:.4g})")
+    return best
