@@ -258,6 +258,11 @@ def _automaton(args) -> int:
     atoms = None
     if args.atoms is not None:
         atoms = tuple(a.strip() for a in args.atoms.split(",") if a.strip())
+        bad = [a for a in atoms if not re.fullmatch(r"[A-Za-z_][A-Za-z_0-9]*", a)
+               or a in ("X", "F", "G", "U", "R", "true", "false")]
+        if bad or len(set(atoms)) != len(atoms):
+            raise _BadUsage(f"--atoms: expected distinct set names (identifiers), got "
+                            f"{_clean(args.atoms, 200)!r}")
     f = parse_formula(args.formula, atoms)
     st = TranslationStats()
     dpa = translate(f, atoms, stats=st)

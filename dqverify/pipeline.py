@@ -454,6 +454,8 @@ def solve_dynamic(problem) -> DynamicSolution:
     t = time.perf_counter()
     ctrl = synthesize(problem.task, dm.model, inner, outer)
     ctrl.chain = dm  # the runtime locates states in the regions the choosing rule tracks
+    if dm.heading_dim is not None:  # letters of automaton controllers: the sets' heading range
+        ctrl.heading_lower = float(problem.state_lower[dm.heading_dim])
     timings["synthesis_s"] = time.perf_counter() - t
     log.info("synthesis (%s) on the dynamic model: domain %d states in %.3f s",
              problem.task.kind, ctrl.domain_size, timings["synthesis_s"])

@@ -21,7 +21,8 @@ from dqverify.games.synthesize import automaton_controller
 
 def explicit_game(model, dpa, inner, outer):
     """The same game as an explicit graph: pre (q, c), post (q, c), pair (q, c, j), a losing
-    sink for post nodes without inputs."""
+    sink for post nodes without inputs, a winning one for post nodes whose automaton state
+    accepts every continuation."""
     N, M, Q = model.n_cells, model.n_inputs, dpa.n_states
     cls, must, may = letter_classes(dpa.atoms, inner, outer, N)
     letters = class_letters(must, may, dpa.n_letters)
@@ -62,6 +63,14 @@ def explicit_game(model, dpa, inner, outer):
     succ_lists.append([sink])
     owner.append(1)
     prio.append(1)
+    good = len(succ_lists)  # a state accepting every continuation: won, whatever follows
+    succ_lists.append([good])
+    owner.append(0)
+    prio.append(0)
+    univ = dpa.verdicts() == 1
+    for q in np.flatnonzero(univ):
+        for c in range(N):
+            succ_lists[post(int(q), c)] = [good]
     for v in range(len(succ_lists)):
         if not succ_lists[v]:
             succ_lists[v] = [sink]
@@ -283,3 +292,58 @@ def test_random_explicit_models(seed, N, M, text):
         loop = closed_loop(ctrl, model, cells)
         assert check_parity(loop, dpa)["holds"]
         assert check_formula(loop, parse_formula(text), dpa.atoms)["holds"]
+
+
+def _cube(formula, route):
+    """A 3-D integrator whose top and bottom layers have no enabled input (posts leave the
+    grid): dead ends the fast path and the automaton route must treat alike."""
+    return dqverify.build_problem(
+        states=["x", "y", "z"], inputs=["u", "v", "w"], dynamics={"x": "u", "y": "v", "z": "w"},
+        tau=1.0, substeps=2, state_space={"lower": [0, 0, 0], "upper": [6, 6, 2],
+                                          "eta": [0.5, 0.5, 0.5]},
+        input_space={"lower": [-1, -1, -1], "upper": [1, 1, 1], "eta": [1, 1, 1]},
+        sets={"a": [[[0, 2], [0, 2], [0, 2]]], "b": [[[4, 6], [4, 6], [0, 2]]]},
+        formula=formula, initial=[1, 1, 1], growth_bound={"kind": "auto"}, route=route,
+        simulation={"max_steps": 30})
+
+
+@pytest.mark.parametrize("text", ["F a", "!b U a", "G !b & F a"])
+def test_dead_ends_after_the_goal(text):
+    """Once the automaton accepts every continuation no input is needed (as a reach
+    controller stops at its goal): both routes give the same domain, the run stops there."""
+    fast = dqverify.solve(_cube(text, "auto"))
+    gen = dqverify.solve(_cube(text, "automaton"))
+    assert np.array_equal(fast.controller.domain, gen.controller.domain)
+    assert gen.controller.domain.any() and gen.certified and gen.trajectory.ok
+
+
+def test_letters_of_periodic_states_are_wrapped():
+    """A state given with its angle plus one period has the same letter as the runtime's
+    labels (the sets live in the grid's range)."""
+    p = dqverify.build_problem(
+        states=["x", "th"], inputs=["u"], dynamics={"x": "cos(th)", "th": "u"}, tau=0.5,
+        substeps=4, state_space={"lower": [0, -3.141592653589793], "upper": [4, 3.141592653589793],
+                                 "eta": [0.25, 0.39269908169872414], "periodic": [False, True]},
+        input_space={"lower": [-1], "upper": [1], "eta": [1]},
+        sets={"a": [[[0, 4], [0.1, 1.3]]], "b": [[[3, 4], "any"]]},
+        formula="G F a | F b", initial=[1, 0.5], growth_bound={"kind": "auto"},
+        route="automaton")
+    sol = dqverify.solve(p, simulate=False)
+    ctrl = sol.controller
+    two_pi = 2 * np.pi
+    for x in ([1.0, 0.15], [1.0, 1.25], [2.0, 1.2999], [0.5, -2.0], [3.5, 0.5]):
+        c = ctrl.cell(x)
+        c2 = ctrl.cell([x[0], x[1] + two_pi])
+        assert c == c2
+        assert ctrl.letter_of(x, c) == ctrl.letter_of([x[0], x[1] + two_pi], c)
+
+
+def test_step_refuses_a_letter_the_cell_cannot_have(tmp_path):
+    sol = dqverify.solve(integrator("F (a & F b) & G !c"), simulate=False)
+    ctrl = sol.controller
+    ctrl.reset()
+    x = [1.0, 1.0]  # inside a: the letter must contain a
+    with pytest.raises(OutOfDomain, match="allows"):
+        ctrl.step(x, letter={"b": True})
+    ctrl.reset()
+    assert ctrl.step(x, letter={"a": True}) is not None

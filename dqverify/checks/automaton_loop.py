@@ -150,17 +150,49 @@ def closed_loop(ctrl, model, initial_cells) -> AutomatonLoop:
     arrays = model_arrays(model)
     l_off, l_let = _class_letters(ctrl)
     explicit = arrays[-1]
-    width = int(np.diff(arrays[4]).max(initial=1)) if explicit else int(
-        np.prod((arrays[1].astype(np.int64) - arrays[0] + 1).max(axis=0, initial=1)))
+    if explicit:
+        width = int(np.diff(arrays[4]).max(initial=1))
+    else:  # over the enabled pairs only: a disabled pair's other coordinates are not set
+        lo, hi = arrays[0], arrays[1]
+        on = lo[:, 0] >= 0
+        width = int(np.prod((hi[on].astype(np.int64) - lo[on] + 1).max(axis=0, initial=1)))
     off, tgt, cell, state, letter, n_init, overflow = _build(
         *arrays, model.n_inputs, model.n_cells, ctrl.automaton.delta.astype(np.int64),
         ctrl.automaton.initial, ctrl.winning, ctrl.choice, ctrl.cell_class.astype(np.int64),
         l_off, l_let, np.asarray(initial_cells, np.int64), MAX_LOOP_NODES, max(width, 1))
     if overflow:
         raise ResourceLimit(f"the closed loop has more than {MAX_LOOP_NODES} nodes")
-    dead = ~(ctrl.winning[state, cell] & (ctrl.choice[state, cell] >= 0))
-    return AutomatonLoop(off, tgt, cell, state, letter, int(n_init), dead,
+    # where the automaton accepts every continuation the controller stops (choice −1): such a
+    # node moves to one extra node, "anything from here", with every letter and a self loop
+    univ = ctrl.automaton.verdicts() == 1
+    stop = ctrl.winning[state, cell] & (ctrl.choice[state, cell] < 0) & univ[state]
+    dead = ~(ctrl.winning[state, cell] & (ctrl.choice[state, cell] >= 0)) & ~stop
+    n = len(cell)
+    any_node = -1
+    if stop.any():
+        any_node = n
+        counts = np.diff(off)
+        counts[stop] = 1
+        counts = np.append(counts, 1)
+        new_off = np.zeros(n + 2, np.int64)
+        new_off[1:] = np.cumsum(counts)
+        new_tgt = np.empty(new_off[-1], np.int64)
+        keep = ~stop
+        src_rows = np.repeat(np.arange(n), np.diff(off))
+        dst_pos = new_off[src_rows] + (np.arange(len(tgt)) - off[src_rows])
+        sel = keep[src_rows]
+        new_tgt[dst_pos[sel]] = tgt[sel]
+        new_tgt[new_off[np.flatnonzero(stop)]] = any_node
+        new_tgt[new_off[n]] = any_node
+        off, tgt = new_off, new_tgt
+        cell = np.append(cell, -1)
+        state = np.append(state, -1)
+        letter = np.append(letter, -1)
+        dead = np.append(dead, False)
+    loop = AutomatonLoop(off, tgt, cell, state, letter, int(n_init), dead,
                          time.perf_counter() - t0)
+    loop.any_node = any_node
+    return loop
 
 
 def _lasso(loop, mask, comp, members_mask, start_from):
@@ -189,6 +221,9 @@ def _lasso(loop, mask, comp, members_mask, start_from):
 def _describe(loop, nodes, atoms):
     out = []
     for v in nodes:
+        if loop.state[v] < 0:
+            out.append({"cell": None, "automaton_state": None, "letter": "any (accepted)"})
+            continue
         s = int(loop.letter[v])
         out.append({"cell": int(loop.cell[v]), "automaton_state": int(loop.state[v]),
                     "letter": [a for k, a in enumerate(atoms) if (s >> k) & 1]})
@@ -207,9 +242,10 @@ def check_parity(loop: AutomatonLoop, dpa) -> dict:
                    at=_describe(loop, [v], dpa.atoms))
         res["seconds"] = round(time.perf_counter() - t0, 6)
         return res
-    pri = dpa.priority[loop.state]
-    for p in sorted(int(x) for x in np.unique(pri) if x % 2 == 1):
-        mask = pri <= p
+    real = loop.state >= 0  # the "anything from here" node: runs there are accepted
+    pri = np.where(real, dpa.priority[np.maximum(loop.state, 0)], -1)
+    for p in sorted(int(x) for x in np.unique(pri[real]) if x % 2 == 1):
+        mask = (pri <= p) & real
         comp, ncomp = _tarjan(loop.off, loop.tgt, mask)
         src = np.repeat(np.arange(loop.n_nodes), np.diff(loop.off))
         inner = mask[src] & mask[loop.tgt] & (comp[src] == comp[loop.tgt])
@@ -233,8 +269,13 @@ def check_formula(loop: AutomatonLoop, formula, atoms) -> dict:
     """The closed loop against the LTL ``formula`` by :mod:`dqverify.checks.ltl_check`."""
     from .ltl_check import check_ltl
     t0 = time.perf_counter()
-    letters = loop.letter.astype(np.int64)
-    r = check_ltl(formula, tuple(atoms), loop.off, loop.tgt, letters, letters,
+    must = loop.letter.astype(np.int64).copy()
+    may = must.copy()
+    anyv = getattr(loop, "any_node", -1)
+    if anyv >= 0:  # every continuation: every letter, forever
+        must[anyv] = 0
+        may[anyv] = (1 << len(atoms)) - 1
+    r = check_ltl(formula, tuple(atoms), loop.off, loop.tgt, must, may,
                   np.arange(loop.n_init))
     res = {"method": "LTL model check: the negation as a Büchi automaton, product with the "
                      "closed loop, SCC emptiness", "states": loop.n_nodes,

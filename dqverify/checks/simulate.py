@@ -273,10 +273,14 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         aset = {a: p.sets[a] for a in dpa.atoms}
 
         def letter_at(pt):
-            inside = _points_in(aset, tr.for_sets(np.atleast_2d(pt)))
+            X = tr.for_sets(np.atleast_2d(pt))
+            if getattr(solution, "grid", None) is not None:
+                X = solution.grid.wrap(X)  # periodic coordinates as the cells' labels read them
+            inside = _points_in(aset, X)
             return dpa.letter({a: bool(inside[a][0]) for a in dpa.atoms})
         letters.append(letter_at(x))
         m = int(dpa.delta[dpa.initial, letters[0]]) if c >= 0 and ctrl.domain[c] else -1
+        univ = dpa.verdicts() == 1
     else:
         m = ctrl.initial_memory(c)
     states, inputs, cells, mems, times, regions = [x.copy()], [], [c], [m], [0.0], [region]
@@ -300,6 +304,9 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
             reason = "the state left the winning domain"
             break
         j, m_next = ctrl.lookup(c, m)
+        if dpa is not None and j < 0 and univ[m]:
+            reached = True  # the automaton accepts every continuation: the formula holds
+            break
         if j < 0:
             reason = "no input at the current cell"
             break

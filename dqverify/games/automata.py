@@ -13,11 +13,12 @@ The route, each step language preserving:
    ``p R q`` either ends (``p`` and ``q``) or continues (``q`` now, ``p R q`` next). A move
    carries the mark of every until it does not postpone; a run is accepting iff every until
    mark occurs infinitely often. The language of state S is exactly the words satisfying ∧S.
-   *Subsumption*: for each letter only the moves with ⊆-minimal next sets are kept (one per
-   next set). Dropping a move m₂ when a move m₁ on the same letter has next₁ ⊆ next₂ keeps the
-   language: a word accepted through m₂ at its first use has a suffix satisfying ∧next₂,
-   hence ∧next₁, and from next₁ some accepting run reads that suffix (marks of a finite prefix
-   do not matter).
+   *Move reduction*: for each letter, a move m₂ = (next₂, marks₂) is dropped when another
+   move m₁ on the same letter has next₁ ⊆ next₂ and marks₁ ⊇ marks₂. Expanding a subset of
+   obligations is a sub-derivation of expanding the whole set, so the state next₁ simulates
+   next₂ step by step with at least the same marks; any run through m₂ is matched, step by
+   step, by a run of the reduced automaton through m₁ whose marks dominate at every step, so
+   an accepting run stays accepting (also when the replacement is needed infinitely often).
 3. **Degeneralization** to a transition-based Büchi automaton (TBA) with the usual counter over
    the k marks (a transition is accepting when the counter wraps).
 4. **Determinization**: when the TBA is already deterministic (one move per letter; common after
@@ -402,7 +403,7 @@ def _reduce(tba, n_letters):
     (a run through the dropped or merged state is matched step by step, accepting steps by
     accepting steps)."""
     Q = len(tba)
-    if Q <= 1:
+    if Q <= 1 or n_letters * Q * Q > 4_000_000:  # cubic: skipped for large automata
         return tba
     T = np.zeros((n_letters, Q, Q), bool)
     A = np.zeros((n_letters, Q, Q), bool)
@@ -415,14 +416,14 @@ def _reduce(tba, n_letters):
     R = np.ones((Q, Q), bool)  # R[q, r]: r simulates q
     while True:
         Rn = R.copy()
-        Ri = R.astype(np.int32)
+        Ri = R.astype(np.float32)  # float products go to BLAS; the counts stay exact
         for s in range(n_letters):
             # M[q', r]: some r -> r' (any) with R[q', r']; Ma: with an accepting transition
-            M = (Ri @ T[s].T.astype(np.int32)) > 0
-            Ma = (Ri @ A[s].T.astype(np.int32)) > 0
+            M = (Ri @ T[s].T.astype(np.float32)) > 0.5
+            Ma = (Ri @ A[s].T.astype(np.float32)) > 0.5
             need_plain = T[s] & ~A[s]  # (q, q')
-            bad = ((need_plain.astype(np.int32) @ (~M).astype(np.int32)) > 0) | \
-                  ((A[s].astype(np.int32) @ (~Ma).astype(np.int32)) > 0)
+            bad = ((need_plain.astype(np.float32) @ (~M).astype(np.float32)) > 0.5) | \
+                  ((A[s].astype(np.float32) @ (~Ma).astype(np.float32)) > 0.5)
             Rn &= ~bad
         if np.array_equal(Rn, R):
             break
@@ -681,6 +682,21 @@ def _canonical(delta, priority, q0):
     perm = np.array([pos[q] for q in range(Q)])
     inv = np.array(order)
     return perm[delta[inv]], priority[inv], 0
+
+
+def simplify(dpa: DPA) -> DPA:
+    """The same language with fewer states and priorities: priority normalization and Moore
+    minimization until stable, canonical numbering (used on automata read from HOA files)."""
+    d, p, q0 = minimize(dpa.delta, dpa.priority, dpa.initial)
+    for _ in range(8):
+        p = normalize_priorities(d, p)
+        d2, p2, q0 = minimize(d, p, q0)
+        done = d2.shape[0] == d.shape[0]
+        d, p = d2, p2
+        if done:
+            break
+    d, p, q0 = _canonical(d, p, q0)
+    return DPA(dpa.atoms, d, p, q0)
 
 
 def translate(formula, atoms=None, *, stats=None) -> DPA:

@@ -196,20 +196,43 @@ class Controller:
                               "cannot decide the letter of the state there (sets with `where` "
                               "constraints are not stored): pass letter= to step()")
         s = 0
-        xx = np.asarray(x, np.float64)[None]
+        xx = self._for_sets(np.asarray(x, np.float64)[None])
         for b, a in enumerate(self.automaton.atoms):
             if (must >> b) & 1 or ((may >> b) & 1 and bool(self.sets[a].contains(xx)[0])):
                 s |= 1 << b
         return s
 
+    def _for_sets(self, X):
+        """States brought into the range the sets (and the cells' labels) use: periodic
+        coordinates wrapped into the grid's range, a dynamic model's heading into the state
+        space's own range, as the simulation does."""
+        if self.grid is not None:
+            return self.grid.wrap(X)
+        chain = getattr(self, "chain", None)
+        if chain is None or chain.heading_dim is None:
+            return X
+        X = X.copy()
+        h = chain.heading_dim
+        lo = getattr(self, "heading_lower", None)
+        if lo is None:  # the usual heading range [-period/2, period/2)
+            lo = -chain.period / 2
+        X[:, h] = lo + np.mod(X[:, h] - lo, chain.period)
+        return X
+
     def _letter(self, x, c, letter):
         if letter is None:
             return self.letter_of(x, c)
         if isinstance(letter, dict):
-            return self.automaton.letter(letter)
-        s = int(letter)
+            s = self.automaton.letter(letter)
+        else:
+            s = int(letter)
         if not 0 <= s < self.automaton.n_letters:
             raise OutOfDomain(f"letter {s} outside 0..{self.automaton.n_letters - 1}")
+        k = int(self.cell_class[c])
+        must, may = int(self.class_must[k]), int(self.class_may[k])
+        if (s & must) != must or (s & ~may):
+            raise OutOfDomain(f"letter {s} is not one the cell {c} allows (atoms surely true "
+                              f"{must:b}, possibly true {may:b}): the state cannot have it")
         return s
 
     def _automaton_step(self, x, c, letter, advance):
@@ -239,8 +262,12 @@ class Controller:
         input is guaranteed to work there).
         """
         if self.automaton is not None:
-            c = self._cell_of(x, commit=True)
+            c = self._cell_of(x)
             j = self._automaton_step(x, c, letter, True)
+            self._cell_of(x, commit=True)  # move the tracked region only after success
+            if j < 0:  # the automaton accepts every continuation: nothing more is needed
+                self.done = True
+                return None
             return np.array(self.inputs[j], dtype=np.float64)
         c = self._cell_of(x, commit=True)
         m = self.memory
@@ -266,7 +293,7 @@ class Controller:
         c = self._cell_of(x)
         if self.automaton is not None:
             j = self._automaton_step(x, c, None, False)
-            return np.array(self.inputs[[j]], dtype=np.float64)
+            return np.array(self.inputs[[j]] if j >= 0 else self.inputs[:0], dtype=np.float64)
         m = self.memory if self.memory is not None else self.initial_memory(c)
         if m < 0 or not self.winning[m, c]:
             raise OutOfDomain(f"state {np.asarray(x).tolist()} (cell {c}) is not in the "
@@ -309,7 +336,8 @@ class Controller:
         if self.automaton is not None:
             a = self.automaton
             meta["automaton"] = {"atoms": list(a.atoms), "initial": a.initial,
-                                 "sets": _boxes_of(self.sets, a.atoms)}
+                                 "sets": _boxes_of(self.sets, a.atoms),
+                                 "heading_lower": getattr(self, "heading_lower", None)}
             arrays["automaton_delta"] = a.delta.astype(np.int32)
             arrays["automaton_priority"] = a.priority.astype(np.int32)
             arrays["start_winning"] = np.packbits(self.start_winning)
@@ -358,7 +386,8 @@ class Controller:
                     start_winning=np.unpackbits(z["start_winning"], count=N).astype(bool),
                     cell_class=z["cell_class"], class_must=z["class_must"],
                     class_may=z["class_may"], sets=_sets_from(am.get("sets") or {}))
-            return cls(
+            heading_lower = meta["automaton"].get("heading_lower") if "automaton" in meta else None
+            ctrl = cls(
                 grid, z["inputs"], meta["kind"], bits("winning", N), z["choice"],
                 z["next_memory"],
                 z["value"] if "value" in z else None,
@@ -368,6 +397,8 @@ class Controller:
                 bits("allowed", M) if "allowed" in z else None,
                 z["rank"] if "rank" in z else None,
                 z["initial"], z["mode_of"], **extra)
+            ctrl.heading_lower = heading_lower
+            return ctrl
 
 
 def _boxes_of(sets, atoms) -> dict:

@@ -52,10 +52,15 @@ import numpy as np
 from numba import njit, prange
 
 from ..abstractions.succ import fill_succ, model_arrays
+from ..errors import ResourceLimit
 from .dpa import DPA
 from .fixpoints import _covers, _pred_bucket, _pred_setup, predecessor_index
 
-__all__ = ["ProductGame", "ProductResult", "letter_classes", "solve_product"]
+__all__ = ["ProductGame", "ProductResult", "letter_classes", "solve_product",
+           "MAX_PRIORITIES"]
+
+#: most distinct priorities (Zielonka's recursion depth); translated automata have a few
+MAX_PRIORITIES = 400
 
 
 def letter_classes(atoms, inner: dict, outer: dict, N: int):
@@ -444,15 +449,29 @@ class ProductGame:
         return W
 
     def solve(self) -> ProductResult:
+        """Post nodes whose automaton state accepts every continuation are won outright (no
+        input needed, ``choice`` −1: like a reached goal), with the controller's attractor to
+        them; on the rest, post nodes without an enabled input lose, with the environment's
+        attractor to them; Zielonka solves what remains. Both removals are attractors, so
+        the winning regions are those of the whole game."""
         t0 = time.perf_counter()
         self.n_attractors = 0
         choice = np.full((self.Q, self.N), -1, np.int32)
         G = self.full
+        if self.Q > 1 and len(np.unique(self.priority)) > MAX_PRIORITIES:
+            raise ResourceLimit(f"the automaton has {len(np.unique(self.priority))} priorities; "
+                                f"the parity game solver takes at most {MAX_PRIORITIES}")
+        univ = self.dpa.verdicts() == 1
+        sure = _Sub(G.post & univ[:, None], np.zeros_like(G.pair), np.zeros_like(G.pre))
+        won = self.attract(0, G, sure, choice) if sure.post.any() else _Sub.none(G)
+        choice[sure.post] = -1
+        G = G.minus(won, closed=False) if sure.post.any() else G
         dead = G.post & ~self.dense(G.pair).any(axis=2)
         lost = self.attract(1, G, _Sub(dead, np.zeros_like(G.pair), np.zeros_like(G.pre)),
                             choice)
-        W0 = self._zielonka(G.minus(lost, closed=True), choice, 0)[0]
+        W0 = self._zielonka(G.minus(lost, closed=True), choice, 0)[0].union(won)
         choice[~W0.post] = -1
+        G = self.full
         pri = np.unique(self.priority[np.flatnonzero(G.post.any(axis=1))])
         stats = {"automaton_states": self.Q, "letter_classes": len(self.letters),
                  "product_post_nodes": int(G.post.sum()), "product_pre_nodes": int(G.pre.sum()),

@@ -76,6 +76,10 @@ def _automaton_graph(solution) -> nx.DiGraph:
     G = nx.DiGraph()
     for v in range(loop.n_nodes):
         c, s = int(loop.cell[v]), int(loop.letter[v])
+        if c < 0:  # the automaton accepts every continuation from here
+            G.add_node(v, cell=-1, automaton_state=-1, letter="any", centre="",
+                       initial=False)
+            continue
         G.add_node(v, cell=c, automaton_state=int(loop.state[v]),
                    letter="+".join(a for k, a in enumerate(atoms) if (s >> k) & 1),
                    centre=" ".join(f"{x:.6g}" for x in np.asarray(centres[c]).ravel()),

@@ -652,6 +652,8 @@ def _parse_formula(v, spec, sets, file):
                                                       f"(byte {e.start})")
         except AutomatonError as e:
             v.fail("specification.formula_automaton", str(e))
+        from ..games.automata import simplify
+        dpa = simplify(dpa)  # fewer states and priorities, the same language
         if formula is not None and not atoms(formula) <= set(dpa.atoms):
             v.fail("specification.formula_automaton",
                    f"the automaton's atoms {list(dpa.atoms)} miss the formula's "
