@@ -448,10 +448,28 @@ def _quiet_unraisable(hook=sys.unraisablehook):
 
 
 def entry() -> None:
-    """The ``dqverify`` console script."""
+    """The ``dqverify`` console script. A Ctrl-C that arrives after the work is done (while
+    the interpreter shuts down) no longer kills the process by the signal: it is ignored once
+    ``main`` has returned, and the exit code is the run's."""
+    import signal
     sys.unraisablehook = _quiet_unraisable()
     _interrupt_watchdog()
-    sys.exit(main())
+    code = EXIT_INTERRUPTED
+    try:
+        code = main()
+    except KeyboardInterrupt:
+        print("dqverify: interrupted", file=sys.stderr)
+        code = EXIT_INTERRUPTED
+    finally:
+        for _ in range(3):  # a second Ctrl-C while switching the handler off
+            try:
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+                break
+            except KeyboardInterrupt:
+                code = EXIT_INTERRUPTED
+            except (ValueError, OSError):
+                break
+    sys.exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover
