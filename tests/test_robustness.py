@@ -303,6 +303,21 @@ def _fuzz_case(doc_text: str, tmp: Path, verify_pairs=200_000):
     return rc, rep
 
 
+def _only_between_samples(rep, doc) -> bool:
+    """The one documented way a valid spec ends inconclusive (docs/soundness.md, limits): the
+    real trajectory crosses a set between two samples (the formula is about the sampled
+    system; the simulation checks between samples too). True when every reported violation
+    lies strictly between sampling instants and the abstraction stayed consistent."""
+    if rep is None:
+        return False
+    sim = rep.get("simulation") or {}
+    tau = doc["sampling"]["tau"]
+    viol = sim.get("violations") or []
+    between = all(abs(v["t"] / tau - round(v["t"] / tau)) > 1e-9 for v in viol)
+    return bool(viol) and between and sim.get("abstraction_consistent", False) and \
+        rep["controller_check"]["holds"] and (rep.get("model_check") or {}).get("holds", True)
+
+
 def _mutation_strategy(doc):
     ps = paths(doc)
     return st.tuples(st.sampled_from(MUTATIONS), st.sampled_from(ps),
@@ -318,7 +333,7 @@ _FUZZ = settings(deadline=None, suppress_health_check=list(HealthCheck),
 def test_fuzz_generated_specs(data, tmp_path_factory):
     doc = data.draw(spec_documents())
     rc0, rep0 = _fuzz_case(to_toml(doc), tmp_path_factory.mktemp("v"))
-    assert rc0 in (0, 1), "a generated spec is valid"
+    assert rc0 in (0, 1) or _only_between_samples(rep0, doc), "a generated spec is valid"
     kind, path, text = data.draw(_mutation_strategy(doc))
     _fuzz_case(to_toml(mutated(doc, kind, path, text)), tmp_path_factory.mktemp("m"))
 

@@ -44,16 +44,22 @@ __all__ = ["PredIndex", "predecessor_index", "reach", "safety", "reach_allowed",
 
 @dataclass
 class PredIndex:
-    """Pairs bucketed by the flat id of their successor box's lower corner."""
+    """Pairs bucketed by the flat id of their successor box's lower corner, and inside each
+    bucket grouped by box widths: a scan of cell c at offset d checks one width test per
+    group instead of one per pair (every pair of a group covers c or none does)."""
 
-    offsets: np.ndarray  # (N+1,) int64
-    order: np.ndarray  # (E,) int32 pair ids
-    wq: np.ndarray  # (E, n) box width - 1 per dim, in bucket order
+    offsets: np.ndarray  # (N+1,) int64: bucket -> slot range
+    order: np.ndarray  # (E,) int32 pair ids, in slot order
+    wq: np.ndarray  # (E, n) box width - 1 per dim, in slot order
     maxw: np.ndarray  # (n,) int64 largest box width per dim
+    goff: np.ndarray = None  # (G+1,) int64: group -> slot range
+    gw: np.ndarray = None  # (G, n): the group's widths - 1
+    bgoff: np.ndarray = None  # (N+1,) int64: bucket -> group range
 
 
 @njit(cache=True)
-def _bucket(lo, hi, strides, N):
+def _bucket_fill(lo, hi, strides, N):
+    """Slots in bucket order (the lower corner's flat id), pairs in id order inside."""
     P, n = lo.shape
     counts = np.zeros(N + 1, dtype=np.int64)
     maxw = np.ones(n, dtype=np.int64)
@@ -68,21 +74,82 @@ def _bucket(lo, hi, strides, N):
             counts[b + 1] += 1
     for i in range(N):
         counts[i + 1] += counts[i]
-    E = counts[N]
-    order = np.empty(E, dtype=np.int32)
-    wq = np.empty((E, n), dtype=hi.dtype)
+    order = np.empty(counts[N], dtype=np.int32)
+    key = np.empty(counts[N], dtype=np.int32)  # the widths in mixed radix maxw
     fill = counts[:N].copy()
     for p in range(P):
         if lo[p, 0] >= 0:
             b = 0
+            kk = 0
             for k in range(n):
                 b += lo[p, k] * strides[k]
-            q = fill[b]
-            order[q] = p
-            for k in range(n):
-                wq[q, k] = hi[p, k] - lo[p, k]
+            for k in range(n - 1, -1, -1):
+                kk = kk * maxw[k] + (hi[p, k] - lo[p, k])
+            order[fill[b]] = p
+            key[fill[b]] = kk
             fill[b] += 1
-    return counts, order, wq, maxw
+    return counts, order, key, maxw
+
+
+@njit(cache=True, parallel=True)
+def _bucket_sort(counts, order, key, maxw, wq):
+    """Inside each bucket (in parallel): pairs sorted by their width key (insertion sort, a
+    few dozen pairs per bucket), the widths decoded in slot order, and the number of width
+    groups. Reads only the slot arrays, sequentially."""
+    n = len(maxw)
+    N = len(counts) - 1
+    gcount = np.zeros(N, dtype=np.int64)
+    for b in prange(N):
+        a, z = counts[b], counts[b + 1]
+        for e in range(a + 1, z):  # stable insertion sort by key
+            kk, p = key[e], order[e]
+            f = e - 1
+            while f >= a and key[f] > kk:
+                key[f + 1] = key[f]
+                order[f + 1] = order[f]
+                f -= 1
+            key[f + 1] = kk
+            order[f + 1] = p
+        g = 0
+        for e in range(a, z):
+            kk = key[e]
+            for k in range(n):
+                wq[e, k] = kk % maxw[k]
+                kk //= maxw[k]
+            if e == a or key[e] != key[e - 1]:
+                g += 1
+        gcount[b] = g
+    return wq, gcount
+
+
+@njit(cache=True, parallel=True)
+def _bucket_groups(counts, key, wq, bgoff):
+    N = len(counts) - 1
+    G = bgoff[N]
+    n = wq.shape[1]
+    goff = np.empty(G + 1, dtype=np.int64)
+    gw = np.empty((G, n), dtype=wq.dtype)
+    for b in prange(N):
+        g = bgoff[b]
+        for e in range(counts[b], counts[b + 1]):
+            if e == counts[b] or key[e] != key[e - 1]:
+                goff[g] = e
+                for k in range(n):
+                    gw[g, k] = wq[e, k]
+                g += 1
+    goff[G] = len(key)
+    return goff, gw
+
+
+def _bucket(lo, hi, strides, N):
+    """Pairs bucketed by their box's lower corner and, inside a bucket, grouped by widths."""
+    counts, order, key, maxw = _bucket_fill(lo, hi, strides, N)
+    wq = np.empty((len(order), lo.shape[1]), dtype=hi.dtype)
+    wq, gcount = _bucket_sort(counts, order, key, maxw, wq)
+    bgoff = np.zeros(N + 1, np.int64)
+    np.cumsum(gcount, out=bgoff[1:])
+    goff, gw = _bucket_groups(counts, key, wq, bgoff)
+    return counts, order, wq, maxw, goff, gw, bgoff
 
 
 def _explicit(model, monitor=None):
@@ -101,8 +168,9 @@ def predecessor_index(boxes):
     if _explicit(boxes):
         from ..abstractions.explicit import explicit_pred
         return explicit_pred(boxes)
-    off, order, wq, maxw = _bucket(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.size)
-    return PredIndex(off, order, wq, maxw)
+    off, order, wq, maxw, goff, gw, bgoff = _bucket(boxes.lo, boxes.hi, boxes.grid.strides,
+                                                    boxes.grid.size)
+    return PredIndex(off, order, wq, maxw, goff, gw, bgoff)
 
 
 @njit(cache=True)
@@ -154,7 +222,7 @@ def _covers(wq, e, d):
 
 @njit(cache=True)
 def _reach_kernel(lo, strides, npts, per, M, delta, lab, target, domain, pair_ok, offsets, order,
-                  wq, maxw):
+                  wq, maxw, goff, gw, bgoff):
     """Attractor on the product abstraction × monitor (Q = delta.shape[0] states).
 
     Product node (i, q): "at cell i, the monitor, having read i, is in q";
@@ -196,26 +264,28 @@ def _reach_kernel(lo, strides, npts, per, M, delta, lab, target, domain, pair_ok
         tot = _pred_setup(c, strides, npts, per, maxw, cc, sz)
         for t in range(tot):
             b = _pred_bucket(t, cc, sz, strides, npts, per, d)
-            for e in range(offsets[b], offsets[b + 1]):
-                if not _covers(wq, e, d):
+            for g in range(bgoff[b], bgoff[b + 1]):
+                if not _covers(gw, g, d):
                     continue
-                for q in range(Q):
-                    if delta[q, lc] != q2:
-                        continue
-                    cnt[q, e] -= 1
-                    if cnt[q, e] == 0:
-                        p = order[e]
-                        i = p // M
-                        if value[q, i] < 0 and domain[q, i]:
-                            value[q, i] = value[q2, c] + 1
-                            choice[q, i] = p % M
-                            queue[tail] = q * N + i
-                            tail += 1
+                for e in range(goff[g], goff[g + 1]):
+                    for q in range(Q):
+                        if delta[q, lc] != q2:
+                            continue
+                        cnt[q, e] -= 1
+                        if cnt[q, e] == 0:
+                            p = order[e]
+                            i = p // M
+                            if value[q, i] < 0 and domain[q, i]:
+                                value[q, i] = value[q2, c] + 1
+                                choice[q, i] = p % M
+                                queue[tail] = q * N + i
+                                tail += 1
     return value, choice
 
 
 @njit(cache=True)
-def _safety_kernel(lo, strides, npts, per, M, delta, lab, safe, sure, offsets, order, wq, maxw):
+def _safety_kernel(lo, strides, npts, per, M, delta, lab, safe, sure, offsets, order, wq, maxw,
+                   goff, gw, bgoff):
     """Greatest fixed point on the product abstraction × monitor (see _reach_kernel)."""
     P, n = lo.shape
     Q, N = safe.shape
@@ -248,20 +318,21 @@ def _safety_kernel(lo, strides, npts, per, M, delta, lab, safe, sure, offsets, o
         tot = _pred_setup(c, strides, npts, per, maxw, cc, sz)
         for t in range(tot):
             b = _pred_bucket(t, cc, sz, strides, npts, per, d)
-            for e in range(offsets[b], offsets[b + 1]):
-                if not _covers(wq, e, d):
+            for g in range(bgoff[b], bgoff[b + 1]):
+                if not _covers(gw, g, d):
                     continue
-                for q in range(Q):
-                    if delta[q, lc] != q2 or not goodq[q, e]:
-                        continue
-                    goodq[q, e] = False
-                    i = order[e] // M
-                    if alive[q, i] and not sure[q, i]:
-                        gc[q, i] -= 1
-                        if gc[q, i] == 0:
-                            alive[q, i] = False
-                            queue[tail] = q * N + i
-                            tail += 1
+                for e in range(goff[g], goff[g + 1]):
+                    for q in range(Q):
+                        if delta[q, lc] != q2 or not goodq[q, e]:
+                            continue
+                        goodq[q, e] = False
+                        i = order[e] // M
+                        if alive[q, i] and not sure[q, i]:
+                            gc[q, i] -= 1
+                            if gc[q, i] == 0:
+                                alive[q, i] = False
+                                queue[tail] = q * N + i
+                                tail += 1
     good = np.zeros((Q, P), dtype=np.bool_)
     for q in range(Q):
         for e in range(E):
@@ -405,7 +476,7 @@ def reach(boxes, target, *, domain=None, pair_ok=None, index=None, monitor=None)
     value, choice = _reach_kernel(boxes.lo, g.strides, g.npts, g.periodic_mask, M, mon.delta,
                                   mon.lab, _lift(target, Q, N), _lift(domain, Q, N),
                                   _lift(pair_ok, Q, N * M), idx.offsets, idx.order, idx.wq,
-                                  idx.maxw)
+                                  idx.maxw, idx.goff, idx.gw, idx.bgoff)
     return ReachResult(value[0], choice[0]) if plain else ReachResult(value, choice)
 
 
@@ -437,7 +508,8 @@ def safety(boxes, safe, *, sure=None, index=None, monitor=None) -> SafetyResult:
     g = boxes.grid
     alive, good = _safety_kernel(boxes.lo, g.strides, g.npts, g.periodic_mask, M, mon.delta,
                                  mon.lab, _lift(safe, Q, N), _lift(sure, Q, N, default=False),
-                                 idx.offsets, idx.order, idx.wq, idx.maxw)
+                                 idx.offsets, idx.order, idx.wq, idx.maxw, idx.goff, idx.gw,
+                                 idx.bgoff)
     return SafetyResult(alive[0], good[0]) if plain else SafetyResult(alive, good)
 
 

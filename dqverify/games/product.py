@@ -185,7 +185,8 @@ def _slot_mask(slot_pair, enabled, M, post):
 
 @njit(cache=True)
 def _attract(player, closed, lo, hi, strides, npts, per, succ_off, succ, explicit, M,
-             b_off, wq, maxw, p_off, p_pred, slot_pair, pair_slot, cls, T_off, T, I_off, I,
+             b_off, wq, maxw, goff, gw, bgoff, p_off, p_pred, slot_pair, pair_slot, cls, T_off,
+             T, I_off, I,
              Gpost, Gpair, Gpre, Apost, Apair, Apre, choice, buf):
     """Grow (Apost, Apair, Apre) — initially the target, inside G — to ``player``'s attractor
     inside the sub-game G. For player 0 (the controller) ``choice[q, c]`` receives the input
@@ -265,42 +266,44 @@ def _attract(player, closed, lo, hi, strides, npts, per, succ_off, succ, explici
                 tot = _pred_setup(c, strides, npts, per, maxw, cc, sz)
             for t in range(tot):
                 if explicit:
-                    e0, e1 = p_off[c], p_off[c + 1]
+                    g0, g1 = 0, 1
                 else:
                     b = _pred_bucket(t, cc, sz, strides, npts, per, d)
-                    e0, e1 = b_off[b], b_off[b + 1]
-                for x in range(e0, e1):
+                    g0, g1 = bgoff[b], bgoff[b + 1]
+                for g in range(g0, g1):
                     if explicit:
-                        e = p_pred[x]
+                        e0, e1 = p_off[c], p_off[c + 1]
                     else:
-                        if not _covers(wq, x, d):
+                        if not _covers(gw, g, d):
                             continue
-                        e = x
-                    if not Gpair[q, e] or Apair[q, e]:
-                        continue
-                    join = player == 1
-                    if not join:
-                        if cpair[q, e] < 0:
-                            if closed and explicit:
-                                cnt = succ_off[slot_pair[e] + 1] - succ_off[slot_pair[e]]
-                            elif closed:
-                                cnt = 1
-                                for k in range(n):
-                                    cnt *= wq[e, k] + 1
-                            else:
-                                m = fill_succ(lo, hi, strides, npts, succ_off, succ, explicit,
-                                              slot_pair[e], buf, cur)
-                                cnt = 0
-                                for s in range(m):
-                                    if Gpre[q, buf[s]]:
-                                        cnt += 1
-                            cpair[q, e] = cnt
-                        cpair[q, e] -= 1
-                        join = cpair[q, e] == 0
-                    if join:
-                        Apair[q, e] = True
-                        queue[tail] = 3 * (q * S + e) + 2
-                        tail += 1
+                        e0, e1 = goff[g], goff[g + 1]
+                    for x in range(e0, e1):
+                        e = p_pred[x] if explicit else x
+                        if not Gpair[q, e] or Apair[q, e]:
+                            continue
+                        join = player == 1
+                        if not join:
+                            if cpair[q, e] < 0:
+                                if closed and explicit:
+                                    cnt = succ_off[slot_pair[e] + 1] - succ_off[slot_pair[e]]
+                                elif closed:
+                                    cnt = 1
+                                    for k in range(n):
+                                        cnt *= wq[e, k] + 1
+                                else:
+                                    m = fill_succ(lo, hi, strides, npts, succ_off, succ,
+                                                  explicit, slot_pair[e], buf, cur)
+                                    cnt = 0
+                                    for s in range(m):
+                                        if Gpre[q, buf[s]]:
+                                            cnt += 1
+                                cpair[q, e] = cnt
+                            cpair[q, e] -= 1
+                            join = cpair[q, e] == 0
+                        if join:
+                            Apair[q, e] = True
+                            queue[tail] = 3 * (q * S + e) + 2
+                            tail += 1
         else:  # pair (i, q, j) joined: its post node (i, q)
             q = node // S
             e = node - q * S
@@ -381,13 +384,14 @@ class ProductGame:
         idx = predecessor_index(model)
         P = N * M
         if self.explicit:
-            self.bucket = (np.zeros(1, np.int64), np.zeros((1, 1), np.int16), np.ones(1, np.int64))
+            z1, z2 = np.zeros(1, np.int64), np.zeros((1, 1), np.int16)
+            self.bucket = (z1, z2, np.ones(1, np.int64), np.zeros(2, np.int64), z2, z1)
             self.pred = (idx.pred_off, idx.pred)
             self.per = np.zeros(1, np.bool_)
             self.slot_pair = np.arange(P, dtype=np.int64)
             self.pair_slot = np.where(np.diff(succ_off) > 0, np.arange(P), -1).astype(np.int64)
         else:
-            self.bucket = (idx.offsets, idx.wq, idx.maxw)
+            self.bucket = (idx.offsets, idx.wq, idx.maxw, idx.goff, idx.gw, idx.bgoff)
             self.pred = (np.zeros(2, np.int64), np.zeros(1, np.int32))
             self.per = model.grid.periodic_mask
             self.slot_pair = idx.order.astype(np.int64)
