@@ -52,9 +52,9 @@ class PredIndex:
     order: np.ndarray  # (E,) int32 pair ids, in slot order
     wq: np.ndarray  # (E, n) box width - 1 per dim, in slot order
     maxw: np.ndarray  # (n,) int64 largest box width per dim
-    goff: np.ndarray = None  # (G+1,) int64: group -> slot range
-    gw: np.ndarray = None  # (G, n): the group's widths - 1
-    bgoff: np.ndarray = None  # (N+1,) int64: bucket -> group range
+    glist: np.ndarray = None  # (E,) int32: bucket b's groups start at glist[offsets[b]:...]
+    gcount: np.ndarray = None  # (N,) int32: groups per bucket
+    grouped: bool = False  # False: one width test per pair (glist, gcount unused)
 
 
 @njit(cache=True)
@@ -75,30 +75,42 @@ def _bucket_fill(lo, hi, strides, N):
     for i in range(N):
         counts[i + 1] += counts[i]
     order = np.empty(counts[N], dtype=np.int32)
-    key = np.empty(counts[N], dtype=np.int32)  # the widths in mixed radix maxw
+    wq = np.empty((counts[N], n), dtype=hi.dtype)
     fill = counts[:N].copy()
     for p in range(P):
         if lo[p, 0] >= 0:
             b = 0
-            kk = 0
             for k in range(n):
                 b += lo[p, k] * strides[k]
-            for k in range(n - 1, -1, -1):
-                kk = kk * maxw[k] + (hi[p, k] - lo[p, k])
-            order[fill[b]] = p
-            key[fill[b]] = kk
+            q = fill[b]
+            order[q] = p
+            for k in range(n):
+                wq[q, k] = hi[p, k] - lo[p, k]
             fill[b] += 1
-    return counts, order, key, maxw
+    return counts, order, wq, maxw
 
 
 @njit(cache=True, parallel=True)
-def _bucket_sort(counts, order, key, maxw, wq):
+def _width_keys(wq, maxw):
+    """Each slot's widths as one integer (mixed radix maxw)."""
+    E, n = wq.shape
+    key = np.empty(E, dtype=np.int32)
+    for e in prange(E):
+        kk = 0
+        for k in range(n - 1, -1, -1):
+            kk = kk * maxw[k] + wq[e, k]
+        key[e] = kk
+    return key
+
+
+@njit(cache=True, parallel=True)
+def _bucket_sort(counts, order, key, maxw, wq, glist):
     """Inside each bucket (in parallel): pairs sorted by their width key (insertion sort, a
     few dozen pairs per bucket), the widths decoded in slot order, and the number of width
     groups. Reads only the slot arrays, sequentially."""
     n = len(maxw)
     N = len(counts) - 1
-    gcount = np.zeros(N, dtype=np.int64)
+    gcount = np.zeros(N, dtype=np.int32)
     for b in prange(N):
         a, z = counts[b], counts[b + 1]
         for e in range(a + 1, z):  # stable insertion sort by key
@@ -117,39 +129,53 @@ def _bucket_sort(counts, order, key, maxw, wq):
                 wq[e, k] = kk % maxw[k]
                 kk //= maxw[k]
             if e == a or key[e] != key[e - 1]:
+                glist[a + g] = e  # a group starts here (its widths: wq[e])
                 g += 1
         gcount[b] = g
-    return wq, gcount
+    return wq, glist, gcount
 
 
-@njit(cache=True, parallel=True)
-def _bucket_groups(counts, key, wq, bgoff):
+@njit(cache=True)
+def _group_ratio(counts, wq, step):
+    """Pairs per width group, estimated on every ``step``-th bucket (distinct width rows)."""
     N = len(counts) - 1
-    G = bgoff[N]
     n = wq.shape[1]
-    goff = np.empty(G + 1, dtype=np.int64)
-    gw = np.empty((G, n), dtype=wq.dtype)
-    for b in prange(N):
-        g = bgoff[b]
-        for e in range(counts[b], counts[b + 1]):
-            if e == counts[b] or key[e] != key[e - 1]:
-                goff[g] = e
+    slots = 0
+    groups = 0
+    for b in range(0, N, step):
+        a, z = counts[b], counts[b + 1]
+        for e in range(a, z):
+            first = True
+            for f in range(a, e):
+                same = True
                 for k in range(n):
-                    gw[g, k] = wq[e, k]
-                g += 1
-    goff[G] = len(key)
-    return goff, gw
+                    if wq[f, k] != wq[e, k]:
+                        same = False
+                        break
+                if same:
+                    first = False
+                    break
+            if first:
+                groups += 1
+        slots += z - a
+    return slots / max(groups, 1)
+
+
+#: group the pairs of a bucket by widths when groups hold at least this many pairs on average
+#: (fewer: the sort and the indirection cost more than the width tests they save)
+GROUP_MIN_PAIRS = 3.0
 
 
 def _bucket(lo, hi, strides, N):
-    """Pairs bucketed by their box's lower corner and, inside a bucket, grouped by widths."""
-    counts, order, key, maxw = _bucket_fill(lo, hi, strides, N)
-    wq = np.empty((len(order), lo.shape[1]), dtype=hi.dtype)
-    wq, gcount = _bucket_sort(counts, order, key, maxw, wq)
-    bgoff = np.zeros(N + 1, np.int64)
-    np.cumsum(gcount, out=bgoff[1:])
-    goff, gw = _bucket_groups(counts, key, wq, bgoff)
-    return counts, order, wq, maxw, goff, gw, bgoff
+    """Pairs bucketed by their box's lower corner and, when it pays, grouped by widths inside
+    a bucket (``grouped``)."""
+    counts, order, wq, maxw = _bucket_fill(lo, hi, strides, N)
+    if len(order) and _group_ratio(counts, wq, 16) >= GROUP_MIN_PAIRS:
+        key = _width_keys(wq, maxw)
+        glist = np.empty(len(order), dtype=np.int32)
+        wq, glist, gcount = _bucket_sort(counts, order, key, maxw, wq, glist)
+        return counts, order, wq, maxw, glist, gcount, True
+    return counts, order, wq, maxw, np.zeros(1, np.int32), np.zeros(1, np.int32), False
 
 
 def _explicit(model, monitor=None):
@@ -168,9 +194,9 @@ def predecessor_index(boxes):
     if _explicit(boxes):
         from ..abstractions.explicit import explicit_pred
         return explicit_pred(boxes)
-    off, order, wq, maxw, goff, gw, bgoff = _bucket(boxes.lo, boxes.hi, boxes.grid.strides,
-                                                    boxes.grid.size)
-    return PredIndex(off, order, wq, maxw, goff, gw, bgoff)
+    off, order, wq, maxw, glist, gcount, grouped = _bucket(boxes.lo, boxes.hi,
+                                                           boxes.grid.strides, boxes.grid.size)
+    return PredIndex(off, order, wq, maxw, glist, gcount, grouped)
 
 
 @njit(cache=True)
@@ -222,7 +248,7 @@ def _covers(wq, e, d):
 
 @njit(cache=True)
 def _reach_kernel(lo, strides, npts, per, M, delta, lab, target, domain, pair_ok, offsets, order,
-                  wq, maxw, goff, gw, bgoff):
+                  wq, maxw, glist, gcount, grouped):
     """Attractor on the product abstraction × monitor (Q = delta.shape[0] states).
 
     Product node (i, q): "at cell i, the monitor, having read i, is in q";
@@ -264,28 +290,50 @@ def _reach_kernel(lo, strides, npts, per, M, delta, lab, target, domain, pair_ok
         tot = _pred_setup(c, strides, npts, per, maxw, cc, sz)
         for t in range(tot):
             b = _pred_bucket(t, cc, sz, strides, npts, per, d)
-            for g in range(bgoff[b], bgoff[b + 1]):
-                if not _covers(gw, g, d):
-                    continue
-                for e in range(goff[g], goff[g + 1]):
-                    for q in range(Q):
-                        if delta[q, lc] != q2:
-                            continue
-                        cnt[q, e] -= 1
-                        if cnt[q, e] == 0:
-                            p = order[e]
-                            i = p // M
-                            if value[q, i] < 0 and domain[q, i]:
-                                value[q, i] = value[q2, c] + 1
-                                choice[q, i] = p % M
-                                queue[tail] = q * N + i
-                                tail += 1
+            a0 = offsets[b]
+            # the two loops differ only in how slots are reached (the body is the same): a
+            # branch inside the slot loop costs about 8% on the aircraft, a helper call far more
+            if grouped:
+                ng = gcount[b]
+                for gi in range(ng):
+                    g = glist[a0 + gi]
+                    if not _covers(wq, g, d):
+                        continue
+                    end = glist[a0 + gi + 1] if gi + 1 < ng else offsets[b + 1]
+                    for e in range(g, end):
+                        for q in range(Q):
+                            if delta[q, lc] != q2:
+                                continue
+                            cnt[q, e] -= 1
+                            if cnt[q, e] == 0:
+                                p = order[e]
+                                i = p // M
+                                if value[q, i] < 0 and domain[q, i]:
+                                    value[q, i] = value[q2, c] + 1
+                                    choice[q, i] = p % M
+                                    queue[tail] = q * N + i
+                                    tail += 1
+            else:
+                for e in range(a0, offsets[b + 1]):
+                    if _covers(wq, e, d):
+                        for q in range(Q):
+                            if delta[q, lc] != q2:
+                                continue
+                            cnt[q, e] -= 1
+                            if cnt[q, e] == 0:
+                                p = order[e]
+                                i = p // M
+                                if value[q, i] < 0 and domain[q, i]:
+                                    value[q, i] = value[q2, c] + 1
+                                    choice[q, i] = p % M
+                                    queue[tail] = q * N + i
+                                    tail += 1
     return value, choice
 
 
 @njit(cache=True)
 def _safety_kernel(lo, strides, npts, per, M, delta, lab, safe, sure, offsets, order, wq, maxw,
-                   goff, gw, bgoff):
+                   glist, gcount, grouped):
     """Greatest fixed point on the product abstraction × monitor (see _reach_kernel)."""
     P, n = lo.shape
     Q, N = safe.shape
@@ -318,21 +366,40 @@ def _safety_kernel(lo, strides, npts, per, M, delta, lab, safe, sure, offsets, o
         tot = _pred_setup(c, strides, npts, per, maxw, cc, sz)
         for t in range(tot):
             b = _pred_bucket(t, cc, sz, strides, npts, per, d)
-            for g in range(bgoff[b], bgoff[b + 1]):
-                if not _covers(gw, g, d):
-                    continue
-                for e in range(goff[g], goff[g + 1]):
-                    for q in range(Q):
-                        if delta[q, lc] != q2 or not goodq[q, e]:
-                            continue
-                        goodq[q, e] = False
-                        i = order[e] // M
-                        if alive[q, i] and not sure[q, i]:
-                            gc[q, i] -= 1
-                            if gc[q, i] == 0:
-                                alive[q, i] = False
-                                queue[tail] = q * N + i
-                                tail += 1
+            a0 = offsets[b]
+            if grouped:  # as in _reach_kernel: two loops, one body
+                ng = gcount[b]
+                for gi in range(ng):
+                    g = glist[a0 + gi]
+                    if not _covers(wq, g, d):
+                        continue
+                    end = glist[a0 + gi + 1] if gi + 1 < ng else offsets[b + 1]
+                    for e in range(g, end):
+                        for q in range(Q):
+                            if delta[q, lc] != q2 or not goodq[q, e]:
+                                continue
+                            goodq[q, e] = False
+                            i = order[e] // M
+                            if alive[q, i] and not sure[q, i]:
+                                gc[q, i] -= 1
+                                if gc[q, i] == 0:
+                                    alive[q, i] = False
+                                    queue[tail] = q * N + i
+                                    tail += 1
+            else:
+                for e in range(a0, offsets[b + 1]):
+                    if _covers(wq, e, d):
+                        for q in range(Q):
+                            if delta[q, lc] != q2 or not goodq[q, e]:
+                                continue
+                            goodq[q, e] = False
+                            i = order[e] // M
+                            if alive[q, i] and not sure[q, i]:
+                                gc[q, i] -= 1
+                                if gc[q, i] == 0:
+                                    alive[q, i] = False
+                                    queue[tail] = q * N + i
+                                    tail += 1
     good = np.zeros((Q, P), dtype=np.bool_)
     for q in range(Q):
         for e in range(E):
@@ -476,7 +543,7 @@ def reach(boxes, target, *, domain=None, pair_ok=None, index=None, monitor=None)
     value, choice = _reach_kernel(boxes.lo, g.strides, g.npts, g.periodic_mask, M, mon.delta,
                                   mon.lab, _lift(target, Q, N), _lift(domain, Q, N),
                                   _lift(pair_ok, Q, N * M), idx.offsets, idx.order, idx.wq,
-                                  idx.maxw, idx.goff, idx.gw, idx.bgoff)
+                                  idx.maxw, idx.glist, idx.gcount, idx.grouped)
     return ReachResult(value[0], choice[0]) if plain else ReachResult(value, choice)
 
 
@@ -508,8 +575,8 @@ def safety(boxes, safe, *, sure=None, index=None, monitor=None) -> SafetyResult:
     g = boxes.grid
     alive, good = _safety_kernel(boxes.lo, g.strides, g.npts, g.periodic_mask, M, mon.delta,
                                  mon.lab, _lift(safe, Q, N), _lift(sure, Q, N, default=False),
-                                 idx.offsets, idx.order, idx.wq, idx.maxw, idx.goff, idx.gw,
-                                 idx.bgoff)
+                                 idx.offsets, idx.order, idx.wq, idx.maxw, idx.glist,
+                                 idx.gcount, idx.grouped)
     return SafetyResult(alive[0], good[0]) if plain else SafetyResult(alive, good)
 
 

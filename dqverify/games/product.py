@@ -185,7 +185,7 @@ def _slot_mask(slot_pair, enabled, M, post):
 
 @njit(cache=True)
 def _attract(player, closed, lo, hi, strides, npts, per, succ_off, succ, explicit, M,
-             b_off, wq, maxw, goff, gw, bgoff, p_off, p_pred, slot_pair, pair_slot, cls, T_off,
+             b_off, wq, maxw, glist, gcount, grouped, p_off, p_pred, slot_pair, pair_slot, cls, T_off,
              T, I_off, I,
              Gpost, Gpair, Gpre, Apost, Apair, Apre, choice, buf):
     """Grow (Apost, Apair, Apre) — initially the target, inside G — to ``player``'s attractor
@@ -266,17 +266,22 @@ def _attract(player, closed, lo, hi, strides, npts, per, succ_off, succ, explici
                 tot = _pred_setup(c, strides, npts, per, maxw, cc, sz)
             for t in range(tot):
                 if explicit:
-                    g0, g1 = 0, 1
+                    b, a0, ng = 0, 0, 1
                 else:
                     b = _pred_bucket(t, cc, sz, strides, npts, per, d)
-                    g0, g1 = bgoff[b], bgoff[b + 1]
-                for g in range(g0, g1):
+                    a0 = b_off[b]
+                    ng = gcount[b] if grouped else b_off[b + 1] - a0
+                for gi in range(ng):
                     if explicit:
                         e0, e1 = p_off[c], p_off[c + 1]
                     else:
-                        if not _covers(gw, g, d):
+                        e0 = glist[a0 + gi] if grouped else a0 + gi
+                        if not _covers(wq, e0, d):
                             continue
-                        e0, e1 = goff[g], goff[g + 1]
+                        if grouped:
+                            e1 = glist[a0 + gi + 1] if gi + 1 < ng else b_off[b + 1]
+                        else:
+                            e1 = e0 + 1
                     for x in range(e0, e1):
                         e = p_pred[x] if explicit else x
                         if not Gpair[q, e] or Apair[q, e]:
@@ -385,13 +390,14 @@ class ProductGame:
         P = N * M
         if self.explicit:
             z1, z2 = np.zeros(1, np.int64), np.zeros((1, 1), np.int16)
-            self.bucket = (z1, z2, np.ones(1, np.int64), np.zeros(2, np.int64), z2, z1)
+            self.bucket = (z1, z2, np.ones(1, np.int64), np.zeros(1, np.int32),
+                           np.zeros(1, np.int32), False)
             self.pred = (idx.pred_off, idx.pred)
             self.per = np.zeros(1, np.bool_)
             self.slot_pair = np.arange(P, dtype=np.int64)
             self.pair_slot = np.where(np.diff(succ_off) > 0, np.arange(P), -1).astype(np.int64)
         else:
-            self.bucket = (idx.offsets, idx.wq, idx.maxw, idx.goff, idx.gw, idx.bgoff)
+            self.bucket = (idx.offsets, idx.wq, idx.maxw, idx.glist, idx.gcount, idx.grouped)
             self.pred = (np.zeros(2, np.int64), np.zeros(1, np.int32))
             self.per = model.grid.periodic_mask
             self.slot_pair = idx.order.astype(np.int64)
