@@ -10,6 +10,10 @@ T = P^{1/2}. Along the segment between two states d/dt V ≤ −2κ V, hence
 ‖x₁(t) − x₂(t)‖ ≤ β(r, t) = sqrt(λ_max(P)/λ_min(P)) e^{−κt} r while both stay
 in X.
 
+* :func:`certify` is the counterexample-guided search and proof used by the pipeline
+  (quadratic and weighted ∞-norm metrics, :func:`best_rate`: the largest rate the interval
+  proof establishes within its budget); the two functions below are its older single-shot
+  form, kept as a library API;
 * :func:`find_certificate` searches P and κ with casadi: starting points
   from Lyapunov equations of sampled Jacobians, refined by ipopt (nlpsol)
   maximizing κ subject to the inequality at the sampled (x, u), written as
@@ -170,23 +174,10 @@ def find_certificate(system, lo, hi, U, *, samples_per_dim=5, refine=True, tau=N
     Js = np.concatenate([d[2] for d in data])
     keep = np.all(np.isfinite(Js.reshape(len(Js), -1)), axis=1)
     Js = Js[keep]
-    cands = [np.eye(n)]
-    for A in [Js.mean(axis=0)] + [d[2].mean(axis=0) for d in data]:
-        try:
-            P = lyapunov_equation(A)
-            if np.all(np.linalg.eigvalsh(P) > 0):
-                cands.append(P / np.trace(P))
-        except np.linalg.LinAlgError:
-            pass
+    cands = _quadratic_candidates(Js, tau, refine=refine)
 
     def kappa_of(P):
         return -float(batch_measure(P, Js).max())
-
-    if refine and n <= 6:
-        P0 = max(cands, key=kappa_of)
-        P2, _ = _refine(P0, kappa_of(P0), Js)
-        if P2 is not None:
-            cands.append(P2)
 
     def score(P):
         k = kappa_of(P)
@@ -524,9 +515,10 @@ def best_rate(system, metric, lo, hi, U, *, max_boxes=DEFAULT_MAX_BOXES,
             "boxes": evaluated, "stop": reason}
 
 
-def _quadratic_candidates(Js, tau):
-    """Quadratic metrics from the samples: P = I, Lyapunov solutions of the mean Jacobians and
-    the ipopt refinement (as :func:`find_certificate`)."""
+def _quadratic_candidates(Js, tau, refine=True):
+    """Quadratic metrics from the samples: P = I, Lyapunov solutions of the mean and the worst
+    sampled Jacobian, Perron diagonal scalings, a diagonal pattern search and (``refine``) the
+    ipopt refinement from the best of these."""
     n = Js.shape[1]
     cands = [np.eye(n)]
     for A in [Js.mean(axis=0), Js[np.argmax(Quadratic(np.eye(n)).point(Js))]]:
@@ -543,7 +535,7 @@ def _quadratic_candidates(Js, tau):
     if d is not None:
         cands += [np.diag(d ** 2) / np.sum(d ** 2), np.diag(d ** -2) / np.sum(d ** -2)]
     cands.append(_diagonal_search(Js, max(cands, key=kappa_of)))
-    if n <= 6:
+    if refine and n <= 6:
         P0 = max(cands, key=kappa_of)
         P2, _ = _refine(P0, kappa_of(P0), Js)
         if P2 is not None:
