@@ -13,9 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dqverify.systems.growth import auto_growth_table
-from dqverify.systems.interval import interval_eval
-from dqverify.pipeline import input_lattice
 from dqverify.abstractions.regions import EventChooser
 
 __all__ = ["GrowthChooser"]
@@ -29,6 +26,10 @@ class GrowthChooser(EventChooser):
 
     @classmethod
     def from_spec(cls, problem):
+        # imported here, not at import time: `dqverify plugins` only needs the class
+        from dqverify.pipeline import input_lattice
+        from dqverify.systems.growth import auto_growth_table
+        from dqverify.systems.interval import interval_eval
         d = problem.dynamic
         lo, hi = problem.state_lower, problem.state_upper
         U = input_lattice(problem)
