@@ -129,6 +129,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import FormulaError, InvalidSpec, ResourceLimit
+from .modelcheck import _tarjan as _tarjan_masked
 from ..games.formula import (Always, And, Atom, Const, Eventually, Iff, Implies, Next, Not, Or,
                              Release, Until, parse_formula)
 
@@ -855,66 +856,10 @@ def _product(succ_off, succ, must, may, initial, nba, max_edges):
     return nodes[:n], off[:n + 1], tgt[:ne], parent[:n]
 
 
-@njit(cache=True)
 def _tarjan(off, tgt):
-    """SCC id per node and number of SCCs; iterative Tarjan (as in modelcheck.py)."""
-    n = len(off) - 1
-    index = np.full(n, -1, np.int64)
-    low = np.zeros(n, np.int64)
-    onstack = np.zeros(n, np.bool_)
-    comp = np.full(n, -1, np.int64)
-    stack = np.empty(n, np.int64)
-    cstack = np.empty(n, np.int64)
-    estack = np.empty(n, np.int64)
-    sp = 0
-    counter = 0
-    ncomp = 0
-    for s in range(n):
-        if index[s] >= 0:
-            continue
-        top = 0
-        cstack[0] = s
-        estack[0] = off[s]
-        index[s] = counter
-        low[s] = counter
-        counter += 1
-        stack[sp] = s
-        sp += 1
-        onstack[s] = True
-        while top >= 0:
-            v = cstack[top]
-            e = estack[top]
-            if e < off[v + 1]:
-                estack[top] = e + 1
-                w = tgt[e]
-                if index[w] < 0:
-                    index[w] = counter
-                    low[w] = counter
-                    counter += 1
-                    stack[sp] = w
-                    sp += 1
-                    onstack[w] = True
-                    top += 1
-                    cstack[top] = w
-                    estack[top] = off[w]
-                elif onstack[w] and index[w] < low[v]:
-                    low[v] = index[w]
-            else:
-                if low[v] == index[v]:
-                    while True:
-                        sp -= 1
-                        w = stack[sp]
-                        onstack[w] = False
-                        comp[w] = ncomp
-                        if w == v:
-                            break
-                    ncomp += 1
-                top -= 1
-                if top >= 0:
-                    u = cstack[top]
-                    if low[v] < low[u]:
-                        low[u] = low[v]
-    return comp, ncomp
+    """SCC id per node and number of SCCs: the closed-loop model checker's iterative Tarjan
+    (:mod:`dqverify.checks.modelcheck`, no code shared with synthesis) on the whole graph."""
+    return _tarjan_masked(off, tgt, np.ones(len(off) - 1, np.bool_))
 
 
 @njit(cache=True)
