@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["box_size", "box_cell", "pair_count", "pair_succ", "model_arrays"]
+__all__ = ["box_size", "box_cell", "pair_count", "pair_succ", "model_arrays", "fill_succ",
+           "max_successors"]
 
 
 @njit(cache=True, inline="always")
@@ -102,3 +103,19 @@ def fill_succ(lo, hi, strides, npts, succ_off, succ, explicit, p, buf, cur):
             cur[k] = lo[p, k]
             k += 1
     return tot
+
+
+def max_successors(model, index=None) -> int:
+    """A buffer size for :func:`fill_succ`: at least the successor count of every enabled pair
+    (CSR: the longest row; boxes: the product of the widest extent per dimension, from the
+    predecessor ``index`` when one is at hand, else over the enabled pairs — a disabled pair
+    sets only its first lower coordinate)."""
+    lo, hi, _, _, succ_off, _, explicit = model_arrays(model)
+    if explicit:
+        return max(int(np.diff(succ_off).max(initial=0)), 1)
+    if index is not None:
+        return max(int(np.prod(index.maxw)), 1)
+    on = lo[:, 0] >= 0
+    if not on.any():
+        return 1
+    return int(np.prod((hi[on].astype(np.int64) - lo[on] + 1).max(axis=0)))

@@ -33,7 +33,7 @@ import numpy as np
 from numba import njit, types
 from numba.typed import Dict
 
-from ..abstractions.succ import fill_succ, model_arrays
+from ..abstractions.succ import fill_succ, max_successors, model_arrays
 from ..errors import ResourceLimit
 from .modelcheck import _bfs_path, _tarjan
 
@@ -149,17 +149,11 @@ def closed_loop(ctrl, model, initial_cells) -> AutomatonLoop:
     t0 = time.perf_counter()
     arrays = model_arrays(model)
     l_off, l_let = _class_letters(ctrl)
-    explicit = arrays[-1]
-    if explicit:
-        width = int(np.diff(arrays[4]).max(initial=1))
-    else:  # over the enabled pairs only: a disabled pair's other coordinates are not set
-        lo, hi = arrays[0], arrays[1]
-        on = lo[:, 0] >= 0
-        width = int(np.prod((hi[on].astype(np.int64) - lo[on] + 1).max(axis=0, initial=1)))
+    width = max_successors(model)
     off, tgt, cell, state, letter, n_init, overflow = _build(
         *arrays, model.n_inputs, model.n_cells, ctrl.automaton.delta.astype(np.int64),
         ctrl.automaton.initial, ctrl.winning, ctrl.choice, ctrl.cell_class.astype(np.int64),
-        l_off, l_let, np.asarray(initial_cells, np.int64), MAX_LOOP_NODES, max(width, 1))
+        l_off, l_let, np.asarray(initial_cells, np.int64), MAX_LOOP_NODES, width)
     if overflow:
         raise ResourceLimit(f"the closed loop has more than {MAX_LOOP_NODES} nodes")
     # where the automaton accepts every continuation the controller stops (choice −1): such a

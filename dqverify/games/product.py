@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit, prange
 
-from ..abstractions.succ import fill_succ, model_arrays
+from ..abstractions.succ import fill_succ, max_successors, model_arrays
 from ..errors import ResourceLimit
 from .dpa import DPA
 from .fixpoints import _covers, _pred_bucket, _pred_setup, predecessor_index
@@ -403,9 +403,7 @@ class ProductGame:
             self.slot_pair = idx.order.astype(np.int64)
             self.pair_slot = np.full(P, -1, np.int64)
             self.pair_slot[self.slot_pair] = np.arange(len(self.slot_pair))
-        width = np.diff(succ_off).max(initial=1) if self.explicit else \
-            int(np.prod(idx.maxw)) if len(idx.order) else 1
-        self.buf = np.empty(max(int(width), 1), np.int64)
+        self.buf = np.empty(max_successors(model, idx), np.int64)
         pre, post = _reachable(self.arrays, M, self.cls, self.T_off, self.T, self.Q,
                                dpa.initial, len(self.buf))
         enabled = (np.diff(succ_off) > 0) if self.explicit else np.ones(len(self.slot_pair), bool)
