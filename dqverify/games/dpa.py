@@ -122,7 +122,10 @@ class DPA:
         A state accepts some word iff it reaches a cycle whose largest priority is even: for
         each even p, a strongly connected component of the states of priority ≤ p that has a
         cycle and a state of priority p. Universality is emptiness of the complement
-        (priorities + 1)."""
+        (priorities + 1). Computed once per automaton (several stages ask)."""
+        cached = self.__dict__.get("_verdicts")
+        if cached is not None:
+            return cached
         import networkx as nx
         g = nx.DiGraph()
         g.add_nodes_from(range(self.n_states))
@@ -145,4 +148,7 @@ class DPA:
 
         some = nonempty(self.priority)
         some_not = nonempty(self.priority + 1)
-        return np.where(~some, -1, np.where(~some_not, 1, 0)).astype(np.int8)
+        out = np.where(~some, -1, np.where(~some_not, 1, 0)).astype(np.int8)
+        out.flags.writeable = False
+        object.__setattr__(self, "_verdicts", out)  # frozen dataclass: a private cache
+        return out
