@@ -684,19 +684,24 @@ def _canonical(delta, priority, q0):
     return perm[delta[inv]], priority[inv], 0
 
 
-def simplify(dpa: DPA) -> DPA:
-    """The same language with fewer states and priorities: priority normalization and Moore
-    minimization until stable, canonical numbering (used on automata read from HOA files)."""
-    d, p, q0 = minimize(dpa.delta, dpa.priority, dpa.initial)
-    for _ in range(8):
+def _reduced(d, p, q0, rounds):
+    """Minimization, then priority normalization and minimization alternated (each helps the
+    other) until the state count is stable or ``rounds`` are done; canonical numbering."""
+    d, p, q0 = minimize(d, p, q0)
+    for _ in range(rounds):
         p = normalize_priorities(d, p)
         d2, p2, q0 = minimize(d, p, q0)
         done = d2.shape[0] == d.shape[0]
         d, p = d2, p2
         if done:
             break
-    d, p, q0 = _canonical(d, p, q0)
-    return DPA(dpa.atoms, d, p, q0)
+    return _canonical(d, p, q0)
+
+
+def simplify(dpa: DPA) -> DPA:
+    """The same language with fewer states and priorities: priority normalization and Moore
+    minimization until stable, canonical numbering (used on automata read from HOA files)."""
+    return DPA(dpa.atoms, *_reduced(dpa.delta, dpa.priority, dpa.initial, 8))
 
 
 def translate(formula, atoms=None, *, stats=None) -> DPA:
@@ -738,15 +743,7 @@ def translate(formula, atoms=None, *, stats=None) -> DPA:
         delta, prio, neutral = _safra(tba, L, st)
         C = neutral + 1
     d, p = _state_based(delta, prio, 0, C)
-    d, p, q0 = minimize(d, p, 0)
-    for _ in range(4):  # normalizing and merging help each other; stop when nothing changes
-        p = normalize_priorities(d, p)
-        d2, p2, q0 = minimize(d, p, q0)
-        done = d2.shape[0] == d.shape[0]
-        d, p = d2, p2
-        if done:
-            break
-    d, p, q0 = _canonical(d, p, q0)
+    d, p, q0 = _reduced(d, p, 0, 4)
     if d.shape[0] > MAX_STATES:
         raise ResourceLimit(f"the formula's parity automaton has {d.shape[0]} states; at most "
                             f"{MAX_STATES} are used for synthesis")
