@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -46,100 +47,176 @@ __all__ = ["PredIndex", "predecessor_index", "reach", "safety", "reach_allowed",
 class PredIndex:
     """Pairs bucketed by the flat id of their successor box's lower corner, and inside each
     bucket grouped by box widths: a scan of cell c at offset d checks one width test per
-    group instead of one per pair (every pair of a group covers c or none does)."""
+    group instead of one per pair (every pair of a group covers c or none does).
+
+    A slot's widths are one small integer ``key`` into the table ``wtab`` (boxes come in few
+    shapes), 2 bytes per slot instead of 2n, and the table stays in cache."""
 
     offsets: np.ndarray  # (N+1,) int64: bucket -> slot range
     order: np.ndarray  # (E,) int32 pair ids, in slot order
-    wq: np.ndarray  # (E, n) box width - 1 per dim, in slot order
+    key: np.ndarray  # (E,) int16/int32: each slot's box widths, a row of wtab
+    wtab: np.ndarray  # (U, n) int64: box widths - 1 per dim (a few rows, cache-resident)
+    cov: np.ndarray  # (D, U) bool: a box of widths wtab[u] reaches offset code x; (0, U): none
+    rad: np.ndarray  # (n,) int64: offset code of d = sum d[k] rad[k] (radix maxw)
     maxw: np.ndarray  # (n,) int64 largest box width per dim
     glist: np.ndarray = None  # (E,) int32: bucket b's groups start at glist[offsets[b]:...]
     gcount: np.ndarray = None  # (N,) int32: groups per bucket
     grouped: bool = False  # False: one width test per pair (glist, gcount unused)
 
 
-@njit(cache=True)
-def _bucket_fill(lo, hi, strides, N):
-    """Slots in bucket order (the lower corner's flat id), pairs in id order inside."""
+@njit(cache=True, parallel=True)
+def _bucket_count(lo, hi, strides, N, T):
+    """The first pass of :func:`_bucket_fill`: per-chunk bucket counts (T, N) and maxw."""
     P, n = lo.shape
-    counts = np.zeros(N + 1, dtype=np.int64)
+    chunk = (P + T - 1) // T
+    part = np.zeros((T, N), dtype=np.int32)
+    mw = np.ones((T, n), dtype=np.int64)
+    for t in prange(T):
+        for p in range(t * chunk, min(P, (t + 1) * chunk)):
+            if lo[p, 0] >= 0:
+                b = 0
+                for k in range(n):
+                    b += lo[p, k] * strides[k]
+                    w = hi[p, k] - lo[p, k] + 1
+                    if w > mw[t, k]:
+                        mw[t, k] = w
+                part[t, b] += 1
     maxw = np.ones(n, dtype=np.int64)
-    for p in range(P):
-        if lo[p, 0] >= 0:
-            b = 0
-            for k in range(n):
-                b += lo[p, k] * strides[k]
-                w = hi[p, k] - lo[p, k] + 1
-                if w > maxw[k]:
-                    maxw[k] = w
-            counts[b + 1] += 1
-    for i in range(N):
-        counts[i + 1] += counts[i]
+    for t in range(T):
+        for k in range(n):
+            maxw[k] = max(maxw[k], mw[t, k])
+    return part, maxw
+
+
+@njit(cache=True, parallel=True)
+def _bucket_place(lo, hi, strides, part, maxw, key):
+    """The second pass of :func:`_bucket_fill`: ``key`` (E,) receives the width keys."""
+    P, n = lo.shape
+    T, N = part.shape
+    chunk = (P + T - 1) // T
+    counts = np.zeros(N + 1, dtype=np.int64)
+    for b in range(N):  # part[t, b] becomes chunk t's first slot in bucket b
+        run = counts[b]
+        for t in range(T):
+            c = part[t, b]
+            part[t, b] = run
+            run += c
+        counts[b + 1] = run
     order = np.empty(counts[N], dtype=np.int32)
-    wq = np.empty((counts[N], n), dtype=hi.dtype)
-    fill = counts[:N].copy()
-    for p in range(P):
-        if lo[p, 0] >= 0:
-            b = 0
-            for k in range(n):
-                b += lo[p, k] * strides[k]
-            q = fill[b]
-            order[q] = p
-            for k in range(n):
-                wq[q, k] = hi[p, k] - lo[p, k]
-            fill[b] += 1
-    return counts, order, wq, maxw
+    for t in prange(T):
+        for p in range(t * chunk, min(P, (t + 1) * chunk)):
+            if lo[p, 0] >= 0:
+                b = 0
+                kk = 0
+                for k in range(n - 1, -1, -1):
+                    b += lo[p, k] * strides[k]
+                    kk = kk * maxw[k] + hi[p, k] - lo[p, k]
+                q = part[t, b]
+                order[q] = p
+                key[q] = kk
+                part[t, b] = q + 1
+    return counts, order
 
 
-@njit(cache=True, parallel=True)
-def _width_keys(wq, maxw):
-    """Each slot's widths as one integer (mixed radix maxw)."""
-    E, n = wq.shape
-    key = np.empty(E, dtype=np.int32)
-    for e in prange(E):
-        kk = 0
-        for k in range(n - 1, -1, -1):
-            kk = kk * maxw[k] + wq[e, k]
-        key[e] = kk
-    return key
+def _bucket_fill(lo, hi, strides, N, T):
+    """Slots in bucket order (the lower corner's flat id), pairs in id order inside, and each
+    slot's box widths as a key into a table of widths - 1.
 
-
-@njit(cache=True, parallel=True)
-def _bucket_sort(counts, order, key, maxw, wq, glist):
-    """Inside each bucket (in parallel): pairs sorted by their width key (insertion sort, a
-    few dozen pairs per bucket), the widths decoded in slot order, and the number of width
-    groups. Reads only the slot arrays, sequentially."""
+    Two passes over the pairs, each split into T contiguous chunks run in parallel: per-chunk
+    bucket counts, then each chunk writes from its own running offsets (chunk t's pairs of a
+    bucket follow those of chunks < t, so the order is the sequential one). The key is the
+    mixed-radix code of the widths (radix maxw, dimension 0 fastest) where the table of all
+    K = prod(maxw) codes is small; otherwise the codes that occur are numbered densely."""
+    part, maxw = _bucket_count(lo, hi, strides, N, T)
     n = len(maxw)
+    E = int(part.sum(dtype=np.int64))
+    K = float(np.prod(maxw.astype(np.float64)))
+    dtype = np.int16 if K < 2 ** 15 else np.int32 if K < 2 ** 31 else np.int64
+    key = np.empty(E, dtype=dtype)
+    counts, order = _bucket_place(lo, hi, strides, part, maxw, key)
+    rad = np.concatenate([[1], np.cumprod(maxw)[:-1]]).astype(np.int64)
+    if K <= 2 ** 16:
+        codes = np.arange(int(K), dtype=np.int64)
+    else:  # huge boxes somewhere: number the width vectors that occur
+        codes, key = np.unique(key, return_inverse=True)
+        key = key.astype(np.int16 if len(codes) < 2 ** 15 else np.int32)
+    wtab = np.stack([(codes // rad[k]) % maxw[k] for k in range(n)], axis=1).astype(np.int64)
+    return counts, order, key, wtab, _cover_table(wtab, maxw, rad), rad, maxw
+
+
+#: largest cover table (offset codes × box shapes), in entries
+COVER_TABLE_MAX = 1 << 22
+
+
+def _cover_table(wtab, maxw, rad):
+    """cov[x, u]: a box of widths wtab[u] reaches the cell at offset code x past its lower
+    corner (every d_k <= widths_k - 1); empty (0 rows) where it would exceed COVER_TABLE_MAX."""
+    D = int(np.prod(maxw.astype(np.float64)))
+    if D * len(wtab) > COVER_TABLE_MAX:
+        return np.zeros((0, len(wtab)), np.bool_)
+    x = np.arange(D, dtype=np.int64)
+    d = np.stack([(x // rad[k]) % maxw[k] for k in range(len(maxw))], axis=1)
+    return np.all(d[:, None, :] <= wtab[None, :, :], axis=2)
+
+
+@njit(cache=True, parallel=True)
+def _bucket_sort(counts, order, key, K, glist):
+    """Inside each bucket (in parallel): pairs sorted stably by their width key (a counting
+    sort over the K keys, or insertion sort where K is large) and the width groups. Reads
+    only the slot arrays, sequentially."""
     N = len(counts) - 1
     gcount = np.zeros(N, dtype=np.int32)
-    for b in prange(N):
-        a, z = counts[b], counts[b + 1]
-        for e in range(a + 1, z):  # stable insertion sort by key
-            kk, p = key[e], order[e]
-            f = e - 1
-            while f >= a and key[f] > kk:
-                key[f + 1] = key[f]
-                order[f + 1] = order[f]
-                f -= 1
-            key[f + 1] = kk
-            order[f + 1] = p
-        g = 0
-        for e in range(a, z):
-            kk = key[e]
-            for k in range(n):
-                wq[e, k] = kk % maxw[k]
-                kk //= maxw[k]
-            if e == a or key[e] != key[e - 1]:
-                glist[a + g] = e  # a group starts here (its widths: wq[e])
-                g += 1
-        gcount[b] = g
-    return wq, glist, gcount
+    T = 64
+    step = (N + T - 1) // T
+    for t in prange(T):
+        counting = K <= 4096
+        hist = np.zeros(K + 1 if counting else 1, dtype=np.int32)
+        big = 0
+        for b in range(t * step, min(N, (t + 1) * step)):
+            big = max(big, counts[b + 1] - counts[b])
+        tk = np.empty(big, dtype=key.dtype)
+        to = np.empty(big, dtype=np.int32)
+        for b in range(t * step, min(N, (t + 1) * step)):
+            a, z = counts[b], counts[b + 1]
+            if z - a > 1 and counting:
+                for e in range(a, z):
+                    hist[key[e] + 1] += 1
+                for u in range(K):
+                    hist[u + 1] += hist[u]
+                for e in range(a, z):
+                    kk = key[e]
+                    f = hist[kk]
+                    tk[f] = kk
+                    to[f] = order[e]
+                    hist[kk] = f + 1
+                for u in range(K + 1):
+                    hist[u] = 0
+                for e in range(a, z):
+                    key[e] = tk[e - a]
+                    order[e] = to[e - a]
+            elif z - a > 1:
+                for e in range(a + 1, z):  # stable insertion sort by key
+                    kk, p = key[e], order[e]
+                    f = e - 1
+                    while f >= a and key[f] > kk:
+                        key[f + 1] = key[f]
+                        order[f + 1] = order[f]
+                        f -= 1
+                    key[f + 1] = kk
+                    order[f + 1] = p
+            g = 0
+            for e in range(a, z):
+                if e == a or key[e] != key[e - 1]:
+                    glist[a + g] = e  # a group starts here
+                    g += 1
+            gcount[b] = g
+    return glist, gcount
 
 
 @njit(cache=True)
-def _group_ratio(counts, wq, step):
-    """Pairs per width group, estimated on every ``step``-th bucket (distinct width rows)."""
+def _group_ratio(counts, key, step):
+    """Pairs per width group, estimated on every ``step``-th bucket (distinct width keys)."""
     N = len(counts) - 1
-    n = wq.shape[1]
     slots = 0
     groups = 0
     for b in range(0, N, step):
@@ -147,12 +224,7 @@ def _group_ratio(counts, wq, step):
         for e in range(a, z):
             first = True
             for f in range(a, e):
-                same = True
-                for k in range(n):
-                    if wq[f, k] != wq[e, k]:
-                        same = False
-                        break
-                if same:
+                if key[f] == key[e]:
                     first = False
                     break
             if first:
@@ -169,13 +241,14 @@ GROUP_MIN_PAIRS = 3.0
 def _bucket(lo, hi, strides, N):
     """Pairs bucketed by their box's lower corner and, when it pays, grouped by widths inside
     a bucket (``grouped``)."""
-    counts, order, wq, maxw = _bucket_fill(lo, hi, strides, N)
-    if len(order) and _group_ratio(counts, wq, 16) >= GROUP_MIN_PAIRS:
-        key = _width_keys(wq, maxw)
+    counts, order, key, wtab, cov, rad, maxw = _bucket_fill(lo, hi, strides, N,
+                                                            numba.get_num_threads())
+    if len(order) and _group_ratio(counts, key, 16) >= GROUP_MIN_PAIRS:
         glist = np.empty(len(order), dtype=np.int32)
-        wq, glist, gcount = _bucket_sort(counts, order, key, maxw, wq, glist)
-        return counts, order, wq, maxw, glist, gcount, True
-    return counts, order, wq, maxw, np.zeros(1, np.int32), np.zeros(1, np.int32), False
+        glist, gcount = _bucket_sort(counts, order, key, len(wtab), glist)
+        return counts, order, key, wtab, cov, rad, maxw, glist, gcount, True
+    return (counts, order, key, wtab, cov, rad, maxw, np.zeros(1, np.int32),
+            np.zeros(1, np.int32), False)
 
 
 def _explicit(model, monitor=None):
@@ -194,9 +267,7 @@ def predecessor_index(boxes):
     if _explicit(boxes):
         from ..abstractions.explicit import explicit_pred
         return explicit_pred(boxes)
-    off, order, wq, maxw, glist, gcount, grouped = _bucket(boxes.lo, boxes.hi,
-                                                           boxes.grid.strides, boxes.grid.size)
-    return PredIndex(off, order, wq, maxw, glist, gcount, grouped)
+    return PredIndex(*_bucket(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.size))
 
 
 @njit(cache=True)
@@ -237,172 +308,327 @@ def _pred_bucket(t, cc, sz, strides, npts, per, d):
 
 
 @njit(cache=True, inline="always")
-def _covers(wq, e, d):
-    """Whether the box of bucketed pair e (widths − 1 in wq[e]) reaches the scanned cell, which
-    lies d[k] past the box's lower corner in each dimension k."""
+def _scan_setup(c, strides, npts, per, maxw, cc, sz, contrib, own, T):
+    """Set up the scan of the buckets c - d (0 <= d < sz): ``contrib[k, x]`` is the flat-id
+    part of coordinate k at offset x, ``own[x]`` the thread that owns the buckets at offset x
+    in the slowest dimension (blocks of maxw[n-1] coordinates, see _owner). Returns the
+    number of buckets; the scan then walks them as an odometer (_scan_next), which needs no
+    division per bucket."""
+    tot = _pred_setup(c, strides, npts, per, maxw, cc, sz)
+    n = len(strides)
+    for k in range(n):
+        for x in range(sz[k]):
+            v = cc[k] - x
+            if per[k] and v < 0:
+                v += npts[k]
+            contrib[k, x] = v * strides[k]
+            if k == n - 1:
+                own[x] = (v // maxw[k]) % T
+    return tot
+
+
+@njit(cache=True, inline="always")
+def _scan_next(d, sz, contrib, rad, b, dix):
+    """Advance the odometer d (dimension 0 fastest), the bucket id b and the offset code dix
+    to the next scanned bucket; d returns to 0 after the last."""
+    k = 0
+    while d[k] + 1 == sz[k]:
+        b += contrib[k, 0] - contrib[k, d[k]]
+        dix -= d[k] * rad[k]
+        d[k] = 0
+        k += 1
+        if k == len(d):
+            return b, dix
+    b += contrib[k, d[k] + 1] - contrib[k, d[k]]
+    d[k] += 1
+    dix += rad[k]
+    return b, dix
+
+
+@njit(cache=True, inline="always")
+def _offset_code(d, rad, cov):
+    """The scanned offset d as a row of ``cov`` (mixed radix maxw); -1 without a table."""
+    if cov.shape[0] == 0:
+        return -1
+    x = 0
     for k in range(len(d)):
-        if wq[e, k] < d[k]:
+        x += d[k] * rad[k]
+    return x
+
+
+@njit(cache=True, inline="always")
+def _covers(key, wtab, cov, e, d, dix):
+    """Whether the box of bucketed pair e (widths − 1 in wtab[key[e]]) reaches the scanned
+    cell, which lies d[k] past the box's lower corner in each dimension k (one lookup in the
+    table cov[offset code, key] where there is one)."""
+    w = key[e]
+    if cov.shape[0] > 0:
+        return cov[dix, w]
+    for k in range(len(d)):
+        if wtab[w, k] < d[k]:
             return False
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _owner(b, block, T):
+    """The thread that owns the slots of bucket b (blocks of ``block`` buckets, dealt round-robin)."""
+    return (b // block) % T
+
+
+@njit(cache=True, parallel=True)
 def _reach_kernel(lo, strides, npts, per, M, delta, lab, target, domain, pair_ok, offsets, order,
-                  wq, maxw, glist, gcount, grouped):
-    """Attractor on the product abstraction × monitor (Q = delta.shape[0] states).
+                  key, wtab, cov, rad, maxw, glist, gcount, grouped, block, T, cnt):
+    """Attractor on the product abstraction × monitor (Q = delta.shape[0] states), breadth
+    first, one level at a time.
 
     Product node (i, q): "at cell i, the monitor, having read i, is in q";
     under input j its successors are (c, delta[q, lab[c]]) for c in box(i, j).
+
+    Parallel without atomics: the slots (bucketed pairs) are dealt to the threads by blocks of
+    buckets, and a thread decrements only its own slots' counters, so every counter has one
+    writer. A pair fires when its last successor is won, on level v = value[c]; its cell gets
+    v + 1 if it had no value (several threads may write that same value to the same cell, and
+    the merge keeps one queue entry per node, in thread order). ``allowed[q, p]``: p fired
+    while its cell was unwon or won on this very level, i.e. its largest successor value is
+    value[q, i] - 1 (every successor strictly smaller: the permissive reach controller).
+    Each pair lies in one slot, so allowed has one writer too. The result does not depend
+    on the number of threads.
     """
     n = lo.shape[1]
     Q, N = target.shape
     E = len(order)
-    cnt = np.empty((Q, E), dtype=np.int32)  # in bucket order: scans stay sequential
+    P = pair_ok.shape[1]
+    # cnt (Q, E), in bucket order so that scans stay sequential; int16 where boxes allow
     for q in range(Q):
-        for e in range(E):
+        for e in prange(E):
             if pair_ok[q, order[e]]:
                 v = 1
                 for k in range(n):
-                    v *= wq[e, k] + 1
+                    v *= wtab[key[e], k] + 1
                 cnt[q, e] = v
             else:
                 cnt[q, e] = -1
     value = np.full((Q, N), -1, dtype=np.int32)
-    choice = np.full((Q, N), -1, dtype=np.int32)
-    queue = np.empty(Q * N, dtype=np.int64)
-    head = 0
-    tail = 0
+    allowed = np.zeros((Q, P), dtype=np.bool_)
+    queued = np.zeros((Q, N), dtype=np.bool_)
+    frontier = np.empty(Q * N, dtype=np.int64)
+    found = np.empty((T, Q * N), dtype=np.int64)
+    nfound = np.zeros(T, dtype=np.int64)
+    nf = 0
     for q in range(Q):
         for i in range(N):
             if target[q, i]:
                 value[q, i] = 0
-                queue[tail] = q * N + i
-                tail += 1
-    cc = np.empty(n, dtype=np.int64)
-    sz = np.empty(n, dtype=np.int64)
-    d = np.empty(n, dtype=np.int64)
-    while head < tail:
-        node = queue[head]
-        head += 1
-        c = node % N
-        q2 = node // N
-        lc = lab[c]
-        tot = _pred_setup(c, strides, npts, per, maxw, cc, sz)
-        for t in range(tot):
-            b = _pred_bucket(t, cc, sz, strides, npts, per, d)
-            a0 = offsets[b]
-            # the two loops differ only in how slots are reached (the body is the same): a
-            # branch inside the slot loop costs about 8% on the aircraft, a helper call far more
-            if grouped:
-                ng = gcount[b]
-                for gi in range(ng):
-                    g = glist[a0 + gi]
-                    if not _covers(wq, g, d):
+                queued[q, i] = True
+                frontier[nf] = q * N + i
+                nf += 1
+    level = 0
+    while nf > 0:
+        for t in prange(T):
+            cc = np.empty(n, dtype=np.int64)
+            sz = np.empty(n, dtype=np.int64)
+            d = np.zeros(n, dtype=np.int64)
+            contrib = np.empty((n, maxw.max()), dtype=np.int64)
+            own = np.empty(maxw[n - 1], dtype=np.int64)
+            k0 = 0
+            for f in range(nf):
+                node = frontier[f]
+                c = node % N
+                q2 = node // N
+                lc = lab[c]
+                tot = _scan_setup(c, strides, npts, per, maxw, cc, sz, contrib, own, T)
+                b = c
+                dix = 0
+                d[:] = 0
+                for s in range(tot):
+                    if s > 0:
+                        b, dix = _scan_next(d, sz, contrib, rad, b, dix)
+                    if own[d[n - 1]] != t:
                         continue
-                    end = glist[a0 + gi + 1] if gi + 1 < ng else offsets[b + 1]
-                    for e in range(g, end):
-                        for q in range(Q):
-                            if delta[q, lc] != q2:
+                    a0 = offsets[b]
+                    # the two loops differ only in how slots are reached (the body is the
+                    # same): a branch inside the slot loop costs about 8% on the aircraft, a
+                    # helper call far more
+                    if grouped:
+                        ng = gcount[b]
+                        for gi in range(ng):
+                            g = glist[a0 + gi]
+                            if not _covers(key, wtab, cov, g, d, dix):
                                 continue
-                            cnt[q, e] -= 1
-                            if cnt[q, e] == 0:
-                                p = order[e]
-                                i = p // M
-                                if value[q, i] < 0 and domain[q, i]:
-                                    value[q, i] = value[q2, c] + 1
-                                    choice[q, i] = p % M
-                                    queue[tail] = q * N + i
-                                    tail += 1
-            else:
-                for e in range(a0, offsets[b + 1]):
-                    if _covers(wq, e, d):
-                        for q in range(Q):
-                            if delta[q, lc] != q2:
-                                continue
-                            cnt[q, e] -= 1
-                            if cnt[q, e] == 0:
-                                p = order[e]
-                                i = p // M
-                                if value[q, i] < 0 and domain[q, i]:
-                                    value[q, i] = value[q2, c] + 1
-                                    choice[q, i] = p % M
-                                    queue[tail] = q * N + i
-                                    tail += 1
-    return value, choice
+                            end = glist[a0 + gi + 1] if gi + 1 < ng else offsets[b + 1]
+                            for e in range(g, end):
+                                for q in range(Q):
+                                    if delta[q, lc] != q2:
+                                        continue
+                                    cnt[q, e] -= 1
+                                    if cnt[q, e] == 0:
+                                        p = order[e]
+                                        i = p // M
+                                        if domain[q, i]:
+                                            vi = value[q, i]
+                                            if vi < 0:
+                                                value[q, i] = level + 1
+                                                found[t, k0] = q * N + i
+                                                k0 += 1
+                                                allowed[q, p] = True
+                                            elif vi == level + 1:
+                                                allowed[q, p] = True
+                    else:
+                        for e in range(a0, offsets[b + 1]):
+                            if _covers(key, wtab, cov, e, d, dix):
+                                for q in range(Q):
+                                    if delta[q, lc] != q2:
+                                        continue
+                                    cnt[q, e] -= 1
+                                    if cnt[q, e] == 0:
+                                        p = order[e]
+                                        i = p // M
+                                        if domain[q, i]:
+                                            vi = value[q, i]
+                                            if vi < 0:
+                                                value[q, i] = level + 1
+                                                found[t, k0] = q * N + i
+                                                k0 += 1
+                                                allowed[q, p] = True
+                                            elif vi == level + 1:
+                                                allowed[q, p] = True
+            nfound[t] = k0
+        nf = 0
+        for t in range(T):
+            for k in range(nfound[t]):
+                node = found[t, k]
+                if not queued[node // N, node % N]:
+                    queued[node // N, node % N] = True
+                    frontier[nf] = node
+                    nf += 1
+        # in id order: consecutive cells scan overlapping buckets, which stay in cache
+        frontier[:nf] = np.sort(frontier[:nf])
+        level += 1
+    choice = np.full((Q, N), -1, dtype=np.int32)
+    for q in range(Q):
+        for i in prange(N):
+            if value[q, i] > 0:
+                for j in range(M):
+                    if allowed[q, i * M + j]:
+                        choice[q, i] = j
+                        break
+    return value, choice, allowed
 
 
-@njit(cache=True)
-def _safety_kernel(lo, strides, npts, per, M, delta, lab, safe, sure, offsets, order, wq, maxw,
-                   glist, gcount, grouped):
-    """Greatest fixed point on the product abstraction × monitor (see _reach_kernel)."""
+@njit(cache=True, parallel=True)
+def _safety_kernel(lo, strides, npts, per, M, delta, lab, safe, sure, offsets, order, key, wtab, cov, rad, maxw,
+                   glist, gcount, grouped, block, T):
+    """Greatest fixed point on the product abstraction × monitor (see _reach_kernel), one
+    level of dead nodes at a time.
+
+    As in _reach_kernel, thread t owns the slots of its blocks of buckets: it alone clears
+    their ``goodq`` bits and counts, in ``gct[t, q, i]``, the good slots of cell i among its
+    own. A thread whose count of i reaches 0 reports i; the merge (sequential) kills i when
+    every thread's count is 0. The dead set is the greatest fixed point whatever the number
+    of threads.
+    """
     P, n = lo.shape
     Q, N = safe.shape
     E = len(order)
     goodq = np.ones((Q, E), dtype=np.bool_)  # in bucket order
-    gc = np.zeros((Q, N), dtype=np.int32)
-    for q in range(Q):
-        for e in range(E):
-            gc[q, order[e] // M] += 1
+    gct = np.zeros((T, Q, N), dtype=np.int32)
+    for t in prange(T):
+        for b in range(N):
+            if _owner(b, block, T) == t:
+                for e in range(offsets[b], offsets[b + 1]):
+                    i = order[e] // M
+                    for q in range(Q):
+                        gct[t, q, i] += 1
     alive = safe | sure
-    queue = np.empty(Q * N, dtype=np.int64)
-    head = 0
-    tail = 0
+    frontier = np.empty(Q * N, dtype=np.int64)
+    found = np.empty((T, Q * N), dtype=np.int64)
+    nfound = np.zeros(T, dtype=np.int64)
+    nf = 0
     for q in range(Q):
         for i in range(N):
-            if alive[q, i] and gc[q, i] == 0 and not sure[q, i]:
-                alive[q, i] = False
+            if alive[q, i] and not sure[q, i]:
+                s = 0
+                for t in range(T):
+                    s += gct[t, q, i]
+                if s == 0:
+                    alive[q, i] = False
             if not alive[q, i]:
-                queue[tail] = q * N + i
-                tail += 1
-    cc = np.empty(n, dtype=np.int64)
-    sz = np.empty(n, dtype=np.int64)
-    d = np.empty(n, dtype=np.int64)
-    while head < tail:
-        node = queue[head]
-        head += 1
-        c = node % N
-        q2 = node // N
-        lc = lab[c]
-        tot = _pred_setup(c, strides, npts, per, maxw, cc, sz)
-        for t in range(tot):
-            b = _pred_bucket(t, cc, sz, strides, npts, per, d)
-            a0 = offsets[b]
-            if grouped:  # as in _reach_kernel: two loops, one body
-                ng = gcount[b]
-                for gi in range(ng):
-                    g = glist[a0 + gi]
-                    if not _covers(wq, g, d):
+                frontier[nf] = q * N + i
+                nf += 1
+    while nf > 0:
+        for t in prange(T):
+            cc = np.empty(n, dtype=np.int64)
+            sz = np.empty(n, dtype=np.int64)
+            d = np.zeros(n, dtype=np.int64)
+            contrib = np.empty((n, maxw.max()), dtype=np.int64)
+            own = np.empty(maxw[n - 1], dtype=np.int64)
+            k0 = 0
+            for f in range(nf):
+                node = frontier[f]
+                c = node % N
+                q2 = node // N
+                lc = lab[c]
+                tot = _scan_setup(c, strides, npts, per, maxw, cc, sz, contrib, own, T)
+                b = c
+                dix = 0
+                d[:] = 0
+                for s in range(tot):
+                    if s > 0:
+                        b, dix = _scan_next(d, sz, contrib, rad, b, dix)
+                    if own[d[n - 1]] != t:
                         continue
-                    end = glist[a0 + gi + 1] if gi + 1 < ng else offsets[b + 1]
-                    for e in range(g, end):
-                        for q in range(Q):
-                            if delta[q, lc] != q2 or not goodq[q, e]:
+                    a0 = offsets[b]
+                    if grouped:  # as in _reach_kernel: two loops, one body
+                        ng = gcount[b]
+                        for gi in range(ng):
+                            g = glist[a0 + gi]
+                            if not _covers(key, wtab, cov, g, d, dix):
                                 continue
-                            goodq[q, e] = False
-                            i = order[e] // M
-                            if alive[q, i] and not sure[q, i]:
-                                gc[q, i] -= 1
-                                if gc[q, i] == 0:
-                                    alive[q, i] = False
-                                    queue[tail] = q * N + i
-                                    tail += 1
-            else:
-                for e in range(a0, offsets[b + 1]):
-                    if _covers(wq, e, d):
-                        for q in range(Q):
-                            if delta[q, lc] != q2 or not goodq[q, e]:
-                                continue
-                            goodq[q, e] = False
-                            i = order[e] // M
-                            if alive[q, i] and not sure[q, i]:
-                                gc[q, i] -= 1
-                                if gc[q, i] == 0:
-                                    alive[q, i] = False
-                                    queue[tail] = q * N + i
-                                    tail += 1
+                            end = glist[a0 + gi + 1] if gi + 1 < ng else offsets[b + 1]
+                            for e in range(g, end):
+                                for q in range(Q):
+                                    if delta[q, lc] != q2 or not goodq[q, e]:
+                                        continue
+                                    goodq[q, e] = False
+                                    i = order[e] // M
+                                    if alive[q, i] and not sure[q, i]:
+                                        gct[t, q, i] -= 1
+                                        if gct[t, q, i] == 0:
+                                            found[t, k0] = q * N + i
+                                            k0 += 1
+                    else:
+                        for e in range(a0, offsets[b + 1]):
+                            if _covers(key, wtab, cov, e, d, dix):
+                                for q in range(Q):
+                                    if delta[q, lc] != q2 or not goodq[q, e]:
+                                        continue
+                                    goodq[q, e] = False
+                                    i = order[e] // M
+                                    if alive[q, i] and not sure[q, i]:
+                                        gct[t, q, i] -= 1
+                                        if gct[t, q, i] == 0:
+                                            found[t, k0] = q * N + i
+                                            k0 += 1
+            nfound[t] = k0
+        nf = 0
+        for t in range(T):
+            for k in range(nfound[t]):
+                node = found[t, k]
+                q = node // N
+                i = node % N
+                if alive[q, i]:
+                    s = 0
+                    for u in range(T):
+                        s += gct[u, q, i]
+                    if s == 0:
+                        alive[q, i] = False
+                        frontier[nf] = node
+                        nf += 1
+        frontier[:nf] = np.sort(frontier[:nf])  # as in _reach_kernel: buckets stay in cache
     good = np.zeros((Q, P), dtype=np.bool_)
     for q in range(Q):
-        for e in range(E):
+        for e in prange(E):
             p = order[e]
             good[q, p] = goodq[q, e] and alive[q, p // M]
     return alive, good
@@ -483,11 +709,14 @@ class Monitor:
 @dataclass
 class ReachResult:
     """``value``: steps to the target (-1: not winning); ``choice``: the input
-    that won the state (-1 at targets and losing states). Shapes (N,), or
-    (Q, N) on a product with a monitor."""
+    that won the state (the smallest input of ``allowed``; -1 at targets and losing states);
+    ``allowed``: the pairs whose successors all have a smaller value than their cell (the
+    permissive controller; None where the solver does not give it). Shapes (N,) and (N·M,),
+    or (Q, N) and (Q, N·M) on a product with a monitor."""
 
     value: np.ndarray
     choice: np.ndarray
+    allowed: np.ndarray = None
 
     @property
     def winning(self) -> np.ndarray:
@@ -540,16 +769,36 @@ def reach(boxes, target, *, domain=None, pair_ok=None, index=None, monitor=None)
     Q = mon.Q
     idx = index or predecessor_index(boxes)
     g = boxes.grid
-    value, choice = _reach_kernel(boxes.lo, g.strides, g.npts, g.periodic_mask, M, mon.delta,
-                                  mon.lab, _lift(target, Q, N), _lift(domain, Q, N),
-                                  _lift(pair_ok, Q, N * M), idx.offsets, idx.order, idx.wq,
-                                  idx.maxw, idx.glist, idx.gcount, idx.grouped)
-    return ReachResult(value[0], choice[0]) if plain else ReachResult(value, choice)
+    value, choice, allowed = _reach_kernel(
+        boxes.lo, g.strides, g.npts, g.periodic_mask, M, mon.delta, mon.lab, _lift(target, Q, N),
+        _lift(domain, Q, N), _lift(pair_ok, Q, N * M), idx.offsets, idx.order, idx.key, idx.wtab, idx.cov, idx.rad, idx.maxw,
+        idx.glist, idx.gcount, idx.grouped, _block(g, idx), numba.get_num_threads(),
+        np.empty((Q, len(idx.order)), _counter_dtype(idx.maxw)))
+    if plain:
+        return ReachResult(value[0], choice[0], allowed[0])
+    return ReachResult(value, choice, allowed)
+
+
+def _counter_dtype(maxw):
+    """int16 counters when no box holds more than 32,767 cells (half the memory traffic)."""
+    return np.int16 if int(np.prod(maxw.astype(np.float64))) < 2 ** 15 else np.int32
+
+
+def _block(grid, idx) -> int:
+    """Buckets per ownership block: a slab of the slowest dimension as thick as the widest box
+    in it, so that a cell's scan stays in one or two blocks and the blocks of a wave front are
+    spread over the threads."""
+    n = grid.n
+    return int(grid.strides[n - 1]) * max(1, int(idx.maxw[n - 1]))
 
 
 def reach_allowed(boxes, result: ReachResult, pair_ok=None) -> np.ndarray:
     """(N, M) inputs that strictly decrease the value (all progress inputs; plain games)."""
     N, M = boxes.n_cells, boxes.n_inputs
+    if result.allowed is not None and result.allowed.ndim == 1:
+        # the kernel's: it honoured the pair_ok that reach() was given
+        a = result.allowed if pair_ok is None else result.allowed & np.asarray(pair_ok, bool)
+        return a.reshape(N, M)
     pair_ok = np.ones(N * M, np.bool_) if pair_ok is None else np.ascontiguousarray(pair_ok, np.bool_)
     a = _reach_allowed_kernel(*model_arrays(boxes), M, result.value, pair_ok)
     return a.reshape(N, M)
@@ -575,8 +824,9 @@ def safety(boxes, safe, *, sure=None, index=None, monitor=None) -> SafetyResult:
     g = boxes.grid
     alive, good = _safety_kernel(boxes.lo, g.strides, g.npts, g.periodic_mask, M, mon.delta,
                                  mon.lab, _lift(safe, Q, N), _lift(sure, Q, N, default=False),
-                                 idx.offsets, idx.order, idx.wq, idx.maxw, idx.glist,
-                                 idx.gcount, idx.grouped)
+                                 idx.offsets, idx.order, idx.key, idx.wtab, idx.cov, idx.rad, idx.maxw, idx.glist,
+                                 idx.gcount, idx.grouped, _block(g, idx),
+                                 numba.get_num_threads())
     return SafetyResult(alive[0], good[0]) if plain else SafetyResult(alive, good)
 
 

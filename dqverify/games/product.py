@@ -54,7 +54,7 @@ from numba import njit, prange
 from ..abstractions.succ import fill_succ, max_successors, model_arrays
 from ..errors import ResourceLimit
 from .dpa import DPA
-from .fixpoints import _covers, _pred_bucket, _pred_setup, predecessor_index
+from .fixpoints import _covers, _offset_code, _pred_bucket, _pred_setup, predecessor_index
 
 __all__ = ["ProductGame", "ProductResult", "letter_classes", "solve_product",
            "MAX_PRIORITIES"]
@@ -185,7 +185,7 @@ def _slot_mask(slot_pair, enabled, M, post):
 
 @njit(cache=True)
 def _attract(player, closed, lo, hi, strides, npts, per, succ_off, succ, explicit, M,
-             b_off, wq, maxw, glist, gcount, grouped, p_off, p_pred, slot_pair, pair_slot, cls, T_off,
+             b_off, key, wtab, cov, rad, maxw, glist, gcount, grouped, p_off, p_pred, slot_pair, pair_slot, cls, T_off,
              T, I_off, I,
              Gpost, Gpair, Gpre, Apost, Apair, Apre, choice, buf):
     """Grow (Apost, Apair, Apre) — initially the target, inside G — to ``player``'s attractor
@@ -269,6 +269,7 @@ def _attract(player, closed, lo, hi, strides, npts, per, succ_off, succ, explici
                     b, a0, ng = 0, 0, 1
                 else:
                     b = _pred_bucket(t, cc, sz, strides, npts, per, d)
+                    dix = _offset_code(d, rad, cov)
                     a0 = b_off[b]
                     ng = gcount[b] if grouped else b_off[b + 1] - a0
                 for gi in range(ng):
@@ -276,7 +277,7 @@ def _attract(player, closed, lo, hi, strides, npts, per, succ_off, succ, explici
                         e0, e1 = p_off[c], p_off[c + 1]
                     else:
                         e0 = glist[a0 + gi] if grouped else a0 + gi
-                        if not _covers(wq, e0, d):
+                        if not _covers(key, wtab, cov, e0, d, dix):
                             continue
                         if grouped:
                             e1 = glist[a0 + gi + 1] if gi + 1 < ng else b_off[b + 1]
@@ -294,7 +295,7 @@ def _attract(player, closed, lo, hi, strides, npts, per, succ_off, succ, explici
                                 elif closed:
                                     cnt = 1
                                     for k in range(n):
-                                        cnt *= wq[e, k] + 1
+                                        cnt *= wtab[key[e], k] + 1
                                 else:
                                     m = fill_succ(lo, hi, strides, npts, succ_off, succ,
                                                   explicit, slot_pair[e], buf, cur)
@@ -389,15 +390,16 @@ class ProductGame:
         idx = predecessor_index(model)
         P = N * M
         if self.explicit:
-            z1, z2 = np.zeros(1, np.int64), np.zeros((1, 1), np.int16)
-            self.bucket = (z1, z2, np.ones(1, np.int64), np.zeros(1, np.int32),
-                           np.zeros(1, np.int32), False)
+            self.bucket = (np.zeros(1, np.int64), np.zeros(1, np.int16),
+                           np.zeros((1, 1), np.int64), np.zeros((0, 1), np.bool_),
+                           np.ones(1, np.int64), np.ones(1, np.int64),
+                           np.zeros(1, np.int32), np.zeros(1, np.int32), False)
             self.pred = (idx.pred_off, idx.pred)
             self.per = np.zeros(1, np.bool_)
             self.slot_pair = np.arange(P, dtype=np.int64)
             self.pair_slot = np.where(np.diff(succ_off) > 0, np.arange(P), -1).astype(np.int64)
         else:
-            self.bucket = (idx.offsets, idx.wq, idx.maxw, idx.glist, idx.gcount, idx.grouped)
+            self.bucket = (idx.offsets, idx.key, idx.wtab, idx.cov, idx.rad, idx.maxw, idx.glist, idx.gcount, idx.grouped)
             self.pred = (np.zeros(2, np.int64), np.zeros(1, np.int32))
             self.per = model.grid.periodic_mask
             self.slot_pair = idx.order.astype(np.int64)
