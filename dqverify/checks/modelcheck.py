@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import time
 
-import networkx as nx
 import numpy as np
 from numba import njit
 
@@ -304,9 +303,10 @@ def closed_loop(controller, boxes, initial_cells, goal=None, responses=None,
     return ClosedLoop(nodes, off, tgt, dead, init_local, N, K, c.choice)
 
 
-def to_networkx(cl: ClosedLoop, centres=None) -> nx.DiGraph:
+def to_networkx(cl: ClosedLoop, centres=None) -> "networkx.DiGraph":
     """The closed loop as a networkx DiGraph (node = global id; attributes cell,
     memory, visited, input index and, with ``centres`` (N×n), the state's point)."""
+    import networkx as nx  # imported where used: a large model check never needs it
     G = nx.DiGraph()
     for a, v in enumerate(cl.nodes.tolist()):
         attrs = {"cell": int(cl.cells[a]), "memory": int(cl.memory[a]),
@@ -357,6 +357,7 @@ class _NXBackend:
     name = "networkx"
 
     def __init__(self, cl):
+        import networkx as nx
         self.cl = cl
         G = nx.DiGraph()
         G.add_nodes_from(range(cl.n_nodes))
@@ -368,6 +369,7 @@ class _NXBackend:
         sub = self.G.subgraph(np.flatnonzero(mask).tolist())
         comp = np.full(self.cl.n_nodes, -1, dtype=np.int64)
         cyc = []
+        import networkx as nx
         for cid, members in enumerate(nx.strongly_connected_components(sub)):
             members = list(members)
             comp[members] = cid
@@ -376,6 +378,7 @@ class _NXBackend:
         return comp, np.array(cyc, dtype=bool)
 
     def path(self, src, dst, mask):
+        import networkx as nx
         sub = self.G.subgraph(np.flatnonzero(mask).tolist())
         try:
             return nx.shortest_path(sub, src, dst)
