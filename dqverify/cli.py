@@ -68,8 +68,13 @@ def _common(p, spec=True):
     if spec:
         p.add_argument("spec", help="path to a spec file (TOML)")
         p.add_argument("--max-memory", type=_size, default=None, metavar="SIZE",
-                       help="refuse problems estimated to need more (e.g. 8GB, 500MiB; "
-                            "default: 80%% of the available memory)")
+                       help="memory budget (e.g. 8GB, 500MiB; default: 80%% of the available "
+                            "memory): a uniform problem estimated above it is solved in tiles "
+                            "spilled to disk, and refused only when its per-cell arrays do "
+                            "not fit ([execution] max_memory in the spec)")
+        p.add_argument("--spill-dir", default=None, metavar="DIR",
+                       help="folder for the memory-mapped tiles (default: a temporary folder, "
+                            "removed after the run)")
         p.add_argument("--max-spec-size", type=_size, default=None, metavar="SIZE",
                        help="largest spec file read (default 1MiB)")
     p.add_argument("--debug", action="store_true",
@@ -145,7 +150,9 @@ def _load(args):
     """The spec of ``args`` with the command line's limits applied."""
     from .io.spec import load_spec
     problem = load_spec(args.spec, max_bytes=args.max_spec_size)
-    problem.max_memory = args.max_memory
+    if args.max_memory is not None:  # the command line overrides [execution] max_memory
+        problem.max_memory = args.max_memory
+    problem.spill_dir = getattr(args, "spill_dir", None)
     if getattr(args, "max_steps", None) is not None:
         problem.max_steps = args.max_steps
     return problem
@@ -154,7 +161,7 @@ def _load(args):
 def _check(args) -> int:
     """Validate a spec and print its sizes and the memory estimate (nothing is built)."""
     from .abstractions.grid import UniformGrid
-    from .pipeline import guard_uniform, uniform_estimate
+    from .pipeline import guard_uniform, tile_plan, uniform_estimate
     from .resources import format_bytes, memory_limit
     problem = _load(args)
     print(_clean(f"{problem.file}: well formed ({problem.name!r}: {problem.system.n} states, "
@@ -167,7 +174,15 @@ def _check(args) -> int:
         limit, source = memory_limit(problem.max_memory)
         print(f"  {grid.size:,} cells x {inputs:,} inputs: about {format_bytes(need)} "
               f"(limit {format_bytes(limit)}, {source})")
-        guard_uniform(problem, grid)
+        plan = tile_plan(problem, grid)
+        try:
+            guard_uniform(problem, grid, plan)
+            if plan is not None:
+                print(f"  would run in {plan.n_tiles} tiles of at most "
+                      f"{max(c1 - c0 for c0, c1 in plan.ranges):,} cells ({plan.reason})")
+        finally:
+            if plan is not None:
+                plan.spill.close()
     else:
         ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
         print(f"  {ig.size:,} inputs; the regions (and so the size) follow the guide path")

@@ -20,12 +20,13 @@ from .api import SolutionAPI
 from .abstractions.uniform import GrowthSpec, TransitionBoxes, _index_dtype, build_uniform
 from .checks.certify import certify
 from .checks.modelcheck import model_check
-from .errors import EnclosureError, InvalidSpec
+from .errors import EnclosureError, InvalidSpec, ResourceLimit
 from .games.controller import Controller
 from .games.fixpoints import predecessor_index, reach, reach_allowed, safety
 from .games.formula import label
 from .games.synthesize import synthesize
-from .resources import check_memory, describe_pairs, pairs_estimate
+from .resources import (check_memory, describe_pairs, format_bytes, memory_limit,
+                        pairs_estimate)
 from .systems.growth import auto_growth_affine, auto_growth_table
 from .systems.kernels import compile_kernels
 
@@ -151,12 +152,57 @@ def uniform_estimate(problem, grid) -> tuple:
     return need, ig.size
 
 
-def guard_uniform(problem, grid) -> None:
-    """Refuse (before any allocation) a uniform abstraction larger than the memory limit."""
+def tile_plan(problem, grid):
+    """The tiling of a uniform run (:func:`dqverify.abstractions.tiles.plan_tiles`), or None
+    where it runs in memory."""
+    import numba
+    from .abstractions.tiles import plan_tiles
+    ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
+    budget = problem.max_memory
+    if budget is None and problem.tile_cells is None:
+        need, _ = uniform_estimate(problem, grid)
+        limit, _ = memory_limit(None)
+        if need <= limit:
+            return None
+        budget = limit  # beyond the default limit: tiles rather than a refusal
+    return plan_tiles(grid, ig.size, np.dtype(_index_dtype(grid)).itemsize,
+                      memory_states(problem.task), budget, problem.tile_cells,
+                      problem.spill_dir, numba.get_num_threads())
+
+
+def guard_uniform(problem, grid, plan=None) -> None:
+    """Refuse (before any allocation) a uniform abstraction larger than the memory limit: the
+    whole in-memory estimate, or with ``plan`` (tiles) the arrays kept per cell and the free
+    disk space for the spilled tiles."""
     need, inputs = uniform_estimate(problem, grid)
     key = "state_space.eta" if grid.size >= inputs else "input_space.eta"
-    check_memory(need, describe_pairs(grid.size, inputs), problem.max_memory,
-                 file=problem.file, key=key)
+    if plan is None:
+        check_memory(need, describe_pairs(grid.size, inputs), problem.max_memory,
+                     file=problem.file, key=key)
+        return
+    from .abstractions.tiles import fixed_bytes
+    import numba
+    if not plan.ranges:
+        fixed = fixed_bytes(grid.size, inputs, memory_states(problem.task),
+                            numba.get_num_threads())
+        raise ResourceLimit(f"needs about {format_bytes(fixed)} in memory even when solved in "
+                            f"tiles (the arrays kept per cell of {describe_pairs(grid.size, inputs)}"
+                            f", besides about 350 MB for the libraries); limit "
+                            f"{format_bytes(plan.budget)} (--max-memory)", file=problem.file,
+                            key=key)
+    if problem.task.kind == "automaton":
+        raise InvalidSpec("formulas solved through an automaton do not run tiled yet (the "
+                          "product game needs the whole abstraction in memory): raise "
+                          "--max-memory or remove [execution] tile_cells",
+                          file=problem.file, key="specification.formula")
+    import shutil
+    free = shutil.disk_usage(plan.spill.root).free
+    if need > free:
+        plan.spill.close()
+        raise ResourceLimit(f"the tiles of {describe_pairs(grid.size, inputs)} need about "
+                            f"{format_bytes(need)} of disk in {plan.spill.root}; "
+                            f"{format_bytes(free)} free (--spill-dir)", file=problem.file,
+                            key=key)
 
 
 def solve(problem) -> Solution:
@@ -165,16 +211,21 @@ def solve(problem) -> Solution:
     timings = {}
     grid = UniformGrid.scots(problem.state_lower, problem.state_upper, problem.state_eta,
                              problem.periodic)
-    guard_uniform(problem, grid)
+    plan = tile_plan(problem, grid)
+    guard_uniform(problem, grid, plan)
     inputs = input_lattice(problem)
     log.info("grid %s = %d cells, %d inputs", "x".join(map(str, grid.npts)), grid.size, len(inputs))
+    if plan is not None:
+        log.info("tiles: %d of at most %d cells, spilled to %s (%s)", plan.n_tiles,
+                 max(c1 - c0 for c0, c1 in plan.ranges), plan.spill.root, plan.reason)
 
     kern = _kernels(problem, timings)
 
     semantics, conditions = _choose_semantics(problem)
     t = time.perf_counter()
     with _enclosure_errors(problem):
-        boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics)
+        boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics,
+                                                  tiles=plan)
     timings["abstraction_s"] = time.perf_counter() - t
     check_nonfinite(problem, boxes.nonfinite_pairs,
                     int((~boxes.excluded).sum()) * boxes.n_inputs)
@@ -246,7 +297,7 @@ def measurement_margin(problem, grid) -> np.ndarray:
     return grid.eta / 1e10
 
 
-def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement"):
+def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", tiles=None):
     """The uniform abstraction of ``problem`` on ``grid``: (TransitionBoxes, inner, outer)."""
     if semantics == "bisimulation":
         # states are the cell centres q, related to x when ||x - q|| <= eps: a positive atom
@@ -270,7 +321,8 @@ def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement"):
     if semantics == "bisimulation":  # Δ₂(q, u) = Q(x(τ, q, u)): one successor per pair
         growth, margin = GrowthSpec("zero"), np.zeros(grid.n)
     boxes = build_uniform(problem.system, kern, grid, inputs, problem.tau, problem.substeps,
-                          growth, excluded=excluded, auto_table=auto_table, margin=margin)
+                          growth, excluded=excluded, auto_table=auto_table, margin=margin,
+                          tiles=tiles)
     return boxes, inner, outer
 
 
@@ -324,6 +376,9 @@ def _independent_checks(sol) -> None:
              "holds" if sol.certificate["holds"] else "FAILED")
     if sol.realizable:
         mc = model_check(sol.controller, model, task, lab, [sol.initial_cell])
+        if getattr(model, "tiles", None) is not None:  # the pages of boxes it read
+            from .abstractions.tiles import release
+            release(model.lo, model.hi)
         sol.closed_loop_check = mc
         log.info("model check of the closed loop: %d states, %d edges: %s (%.3f s)",
                  mc["states"], mc["edges"], "holds" if mc["holds"] else "VIOLATED",
@@ -502,7 +557,8 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
         grid = UniformGrid.scots(problem.state_lower, problem.state_upper, problem.state_eta,
                                  problem.periodic)
         guard_uniform(problem, grid)
-        boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics)
+        boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics,
+                                                  tiles=plan)
         return DynamicModel.whole_space(regions[0], grid, boxes, d["omega"], hd, period), \
             inner, outer
 

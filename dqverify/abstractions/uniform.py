@@ -76,6 +76,8 @@ class TransitionBoxes:
     timings: dict = field(default_factory=dict)
     #: pairs disabled because their post or growth bound is inf/NaN (no transition claimed)
     nonfinite_pairs: int = 0
+    #: a :class:`~dqverify.abstractions.tiles.TilePlan` when lo/hi are memory-mapped tiles
+    tiles: object = None
 
     @property
     def n_cells(self) -> int:
@@ -180,7 +182,8 @@ def _index_dtype(grid):
 
 def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: float,
                   substeps: int, growth: GrowthSpec, *, excluded=None, auto_table=None,
-                  margin=None, use_invariance=True, chunk_pairs=1 << 20) -> TransitionBoxes:
+                  margin=None, use_invariance=True, chunk_pairs=1 << 20,
+                  tiles=None) -> TransitionBoxes:
     """Compute the successor boxes of every (cell, input) pair.
 
     Parameters
@@ -200,6 +203,10 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
         Measurement margin z (default η/10¹⁰ as SCOTS).
     use_invariance : bool
         Use translation invariance of f when present (exact; see module doc).
+    tiles : TilePlan, optional
+        Build into memory-mapped arrays of the plan's spill folder, one tile of cells at a
+        time, handing each tile's pages back when it is written
+        (:mod:`dqverify.abstractions.tiles`).
     """
     t0 = time.perf_counter()
     n, M, N = grid.n, len(inputs), grid.size
@@ -208,8 +215,15 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
     r0 = grid.eta / 2.0 + z
     excluded = np.zeros(N, dtype=bool) if excluded is None else np.asarray(excluded, bool)
     dt = _index_dtype(grid)
-    lo = np.empty((N * M, n), dtype=dt)
-    hi = np.empty((N * M, n), dtype=dt)
+    if tiles is None:
+        lo = np.empty((N * M, n), dtype=dt)
+        hi = np.empty((N * M, n), dtype=dt)
+        ranges = [(0, N)]
+    else:
+        from .tiles import release
+        lo = tiles.spill.array("lo", (N * M, n), dt)
+        hi = tiles.spill.array("hi", (N * M, n), dt)
+        ranges = tiles.ranges
     strides = grid.strides
     upper = grid.last
 
@@ -255,16 +269,20 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
         post_tab = kernels.post(XX, UU, tau, substeps).reshape(Nr, M, n)
         rad_tab = rad_const if rad_const is not None else radius_rows(XX, UU).reshape(Nr, M, n)
         add_centre = np.array([k in inv for k in range(n)])
-        _box_kernel(0, N, M, strides, grid.npts, grid.periodic_mask, grid.first, grid.eta, z, upper,
-                    add_centre,
-                    red_strides, 0, np.ascontiguousarray(post_tab), np.ascontiguousarray(rad_tab),
-                    rad_cellwise, excluded, lo, hi)
+        post_tab, rad_tab = np.ascontiguousarray(post_tab), np.ascontiguousarray(rad_tab)
+        for c0, c1 in ranges:
+            _box_kernel(c0, c1, M, strides, grid.npts, grid.periodic_mask, grid.first, grid.eta,
+                        z, upper, add_centre, red_strides, 0, post_tab, rad_tab, rad_cellwise,
+                        excluded, lo, hi)
+            if tiles is not None:
+                release(lo, hi)
         log.info("posts: %d classes x %d inputs (invariant dims %s)", Nr, M, sorted(inv))
     else:
         cells_per_chunk = max(1, chunk_pairs // M)
         add_centre = np.zeros(n, dtype=bool)
-        for c0 in range(0, N, cells_per_chunk):
-            c1 = min(N, c0 + cells_per_chunk)
+        chunks = [(a, min(t1, a + cells_per_chunk)) for t0, t1 in ranges
+                  for a in range(t0, t1, cells_per_chunk)]
+        for c0, c1 in chunks:
             post_tab = kernels.post_cells(grid, c0, c1, inputs, tau, substeps)
             if rad_const is not None:
                 rad_tab = rad_const
@@ -275,9 +293,19 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
                         upper, add_centre,
                         strides, c0, post_tab, np.ascontiguousarray(rad_tab), rad_cellwise,
                         excluded, lo, hi)
+            if tiles is not None:
+                release(lo, hi)
             log.debug("abstraction: cells %d..%d of %d", c0, c1, N)
-    T = int(_count_transitions(lo, hi))
-    tb = TransitionBoxes(grid, inputs, lo, hi, excluded, T,
-                         nonfinite_pairs=int(np.count_nonzero(lo[:, 0] == -2)))
+    T = nonfinite = 0
+    for c0, c1 in ranges:  # one tile at a time (the whole grid in memory)
+        a, b = lo[c0 * M:c1 * M], hi[c0 * M:c1 * M]
+        T += int(_count_transitions(a, b))
+        nonfinite += int(np.count_nonzero(a[:, 0] == -2))
+        if tiles is not None:
+            release(lo, hi)
+    if tiles is not None:  # read-only from here on
+        lo, hi = tiles.spill.reopen(lo), tiles.spill.reopen(hi)
+    tb = TransitionBoxes(grid, inputs, lo, hi, excluded, T, nonfinite_pairs=nonfinite,
+                         tiles=tiles)
     tb.timings["abstraction_s"] = time.perf_counter() - t0
     return tb

@@ -36,10 +36,10 @@ __all__ = ["certify"]
 
 @njit(cache=True, parallel=True)
 def _check(lo, hi, strides, npts, succ_off, succ, explicit, M, winning, choice, nxt, value,
-           ranked, goal, keep, terminal_ok, cyclic, mode_of, n_modes):
+           ranked, goal, keep, terminal_ok, cyclic, mode_of, n_modes, c0, c1, bad):
+    """bad[m, i] for the cells c0 .. c1-1 (a tile, or all)."""
     K, N = winning.shape
-    bad = np.zeros((K, N), dtype=np.bool_)
-    for i in prange(N):
+    for i in prange(c0, c1):
         for m in range(K):
             if not winning[m, i]:
                 continue
@@ -98,13 +98,20 @@ def certify(controller, boxes, keep=None) -> dict:
     value = c.value if c.value is not None else np.full((K, N), -1, np.int32)
     ranked = c.ranked if c.ranked is not None else np.zeros(K, bool)
     goal = c.goal if c.goal is not None else np.zeros((K, N), bool)
-    bad = _check(*model_arrays(boxes), boxes.n_inputs,
-                 np.ascontiguousarray(c.winning), np.ascontiguousarray(c.choice, np.int32),
-                 np.ascontiguousarray(c.next_memory, np.int16),
-                 np.ascontiguousarray(value, np.int32), np.ascontiguousarray(ranked, bool),
-                 np.ascontiguousarray(goal, bool), keep, c.kind in ("reach", "until"),
-                 c.kind == "recurrence", np.ascontiguousarray(c.mode_of, np.int64),
-                 int(np.max(c.mode_of)) + 1)
+    bad = np.zeros((K, N), dtype=np.bool_)
+    args = (np.ascontiguousarray(c.winning), np.ascontiguousarray(c.choice, np.int32),
+            np.ascontiguousarray(c.next_memory, np.int16),
+            np.ascontiguousarray(value, np.int32), np.ascontiguousarray(ranked, bool),
+            np.ascontiguousarray(goal, bool), keep, c.kind in ("reach", "until"),
+            c.kind == "recurrence", np.ascontiguousarray(c.mode_of, np.int64),
+            int(np.max(c.mode_of)) + 1)
+    arrays = model_arrays(boxes)
+    plan = getattr(boxes, "tiles", None)
+    for c0, c1 in (plan.ranges if plan is not None else [(0, N)]):
+        _check(*arrays, boxes.n_inputs, *args, c0, c1, bad)
+        if plan is not None:  # one tile's pages resident at a time
+            from ..abstractions.tiles import release
+            release(boxes.lo, boxes.hi)
     failed = np.argwhere(bad)
     method = {"safety": "closed-loop invariant", "reach": "ranking function",
               "until": "ranking function", "reach_safe": "ranking function, then invariant",

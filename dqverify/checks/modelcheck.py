@@ -72,8 +72,11 @@ def _monitor(f, c, goal, A, B):
 def _build(lo, hi, strides, npts, succ_off, succ, explicit, M, N, K, choice, nxt, goal, A, B,
            init, max_nodes):
     space = (2 ** (1 + A.shape[0])) * K * N
-    local = np.full(space, -1, dtype=np.int64)
-    nodes = np.empty(min(space, max_nodes), dtype=np.int64)
+    local = np.full(space, -1, dtype=np.int32)  # node ids < max_nodes < 2^31
+    cap = min(space, max_nodes, max(1 << 16, len(init)))  # grown by doubling (reachable part)
+    nodes = np.empty(cap, dtype=np.int64)
+    deg = np.zeros(cap + 1, dtype=np.int64)
+    dead = np.zeros(cap, dtype=np.bool_)
     nn = 0
     for a in range(len(init)):
         v = init[a]
@@ -90,8 +93,6 @@ def _build(lo, hi, strides, npts, succ_off, succ, explicit, M, N, K, choice, nxt
         for k in range(lo.shape[1]):
             maxbox *= npts[k]
     buf = np.empty(maxbox, dtype=np.int64)
-    deg = np.zeros(min(space, max_nodes) + 1, dtype=np.int64)
-    dead = np.zeros(min(space, max_nodes), dtype=np.bool_)
     head = 0
     overflow = False
     # pass 1: discover nodes breadth first, count edges
@@ -113,9 +114,20 @@ def _build(lo, hi, strides, npts, succ_off, succ, explicit, M, N, K, choice, nxt
             c = buf[t]
             w = (_monitor(f, c, goal, A, B) * K + m2) * N + c
             if local[w] < 0:
-                if nn >= len(nodes):
+                if nn >= min(space, max_nodes):
                     overflow = True
                     break
+                if nn >= len(nodes):
+                    cap = min(2 * len(nodes), min(space, max_nodes))
+                    grown = np.empty(cap, dtype=np.int64)
+                    grown[:nn] = nodes[:nn]
+                    nodes = grown
+                    gd = np.zeros(cap + 1, dtype=np.int64)
+                    gd[:nn + 1] = deg[:nn + 1]
+                    deg = gd
+                    gdd = np.zeros(cap, dtype=np.bool_)
+                    gdd[:nn] = dead[:nn]
+                    dead = gdd
                 local[w] = nn
                 nodes[nn] = w
                 nn += 1
@@ -124,7 +136,7 @@ def _build(lo, hi, strides, npts, succ_off, succ, explicit, M, N, K, choice, nxt
         head += 1
     for a in range(nn):
         deg[a + 1] += deg[a]
-    targets = np.empty(deg[nn], dtype=np.int64)
+    targets = np.empty(deg[nn], dtype=np.int32)
     # pass 2: fill the adjacency
     for a in range(nn):
         if dead[a]:
@@ -325,13 +337,26 @@ def to_networkx(cl: ClosedLoop, centres=None) -> "networkx.DiGraph":
 # ------------------------------------------------------------------ backends
 def _cyclic(off, tgt, comp, ncomp, mask):
     """Per component: does it contain a cycle (size > 1 or a self-loop)?"""
-    n = len(off) - 1
     sizes = np.bincount(comp[comp >= 0], minlength=ncomp)
-    src = np.repeat(np.arange(n), np.diff(off))
     cyc = sizes > 1
-    loops = src[(tgt == src) & mask[src]]
-    cyc[comp[loops]] = True
+    cyc[comp[_self_loops(off, tgt, mask)]] = True
     return cyc
+
+
+@njit(cache=True)
+def _self_loops(off, tgt, mask):
+    """Nodes of ``mask`` with an edge to themselves (no per-edge temporary arrays)."""
+    n = len(off) - 1
+    out = np.empty(n, dtype=np.int64)
+    k = 0
+    for v in range(n):
+        if mask[v]:
+            for e in range(off[v], off[v + 1]):
+                if tgt[e] == v:
+                    out[k] = v
+                    k += 1
+                    break
+    return out[:k]
 
 
 class _CSRBackend:

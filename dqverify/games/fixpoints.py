@@ -50,28 +50,47 @@ class PredIndex:
     group instead of one per pair (every pair of a group covers c or none does).
 
     A slot's widths are one small integer ``key`` into the table ``wtab`` (boxes come in few
-    shapes), 2 bytes per slot instead of 2n, and the table stays in cache."""
+    shapes), 2 bytes per slot instead of 2n, and the table stays in cache.
 
-    offsets: np.ndarray  # (N+1,) int64: bucket -> slot range
-    order: np.ndarray  # (E,) int32 pair ids, in slot order
+    An index covers the pairs of the cells ``c0 .. c1-1`` (all cells, or one tile of a tiled
+    abstraction): ``order`` holds pair ids relative to ``c0 * M`` and the buckets are those of
+    the lower corners ``b0 .. b0 + len(offsets) - 2``."""
+
+    offsets: np.ndarray  # (nb+1,) int64: bucket b0 + k -> slot range offsets[k]:offsets[k+1]
+    order: np.ndarray  # (E,) int32 pair ids (relative to c0 * M), in slot order
     key: np.ndarray  # (E,) int16/int32: each slot's box widths, a row of wtab
     wtab: np.ndarray  # (U, n) int64: box widths - 1 per dim (a few rows, cache-resident)
     cov: np.ndarray  # (D, U) bool: a box of widths wtab[u] reaches offset code x; (0, U): none
     rad: np.ndarray  # (n,) int64: offset code of d = sum d[k] rad[k] (radix maxw)
     maxw: np.ndarray  # (n,) int64 largest box width per dim
-    glist: np.ndarray = None  # (E,) int32: bucket b's groups start at glist[offsets[b]:...]
-    gcount: np.ndarray = None  # (N,) int32: groups per bucket
+    glist: np.ndarray = None  # (E,) int32: bucket k's groups start at glist[offsets[k]:...]
+    gcount: np.ndarray = None  # (nb,) int32: groups per bucket
     grouped: bool = False  # False: one width test per pair (glist, gcount unused)
+    c0: int = 0
+    c1: int = -1  # -1: all cells
+    b0: int = 0
+
+
+@dataclass
+class TiledIndex:
+    """The predecessor indexes of the tiles of a tiled abstraction (one :class:`PredIndex`
+    per tile, its arrays memory-mapped)."""
+
+    parts: list
 
 
 @njit(cache=True, parallel=True)
-def _bucket_count(lo, hi, strides, N, T):
-    """The first pass of :func:`_bucket_fill`: per-chunk bucket counts (T, N) and maxw."""
+def _bucket_range(lo, hi, strides, T):
+    """Smallest and largest lower-corner flat id of the enabled pairs, and the largest box
+    width per dimension (parallel over T chunks)."""
     P, n = lo.shape
     chunk = (P + T - 1) // T
-    part = np.zeros((T, N), dtype=np.int32)
+    bmin = np.full(T, np.iinfo(np.int64).max, dtype=np.int64)
+    bmax = np.full(T, -1, dtype=np.int64)
     mw = np.ones((T, n), dtype=np.int64)
     for t in prange(T):
+        b_lo = np.iinfo(np.int64).max
+        b_hi = -1
         for p in range(t * chunk, min(P, (t + 1) * chunk)):
             if lo[p, 0] >= 0:
                 b = 0
@@ -80,33 +99,58 @@ def _bucket_count(lo, hi, strides, N, T):
                     w = hi[p, k] - lo[p, k] + 1
                     if w > mw[t, k]:
                         mw[t, k] = w
-                part[t, b] += 1
+                if b < b_lo:  # thread-local: no shared cache line written per pair
+                    b_lo = b
+                if b > b_hi:
+                    b_hi = b
+        bmin[t] = b_lo
+        bmax[t] = b_hi
     maxw = np.ones(n, dtype=np.int64)
     for t in range(T):
         for k in range(n):
             maxw[k] = max(maxw[k], mw[t, k])
-    return part, maxw
+    lo_b = bmin.min()
+    hi_b = bmax.max()
+    if hi_b < 0:
+        return 0, 0, maxw
+    return lo_b, hi_b + 1, maxw
 
 
 @njit(cache=True, parallel=True)
-def _bucket_place(lo, hi, strides, part, maxw, key):
+def _bucket_count(lo, strides, b0, nb, T):
+    """The first pass of :func:`_bucket_fill`: per-chunk bucket counts (T, nb)."""
+    P, n = lo.shape
+    chunk = (P + T - 1) // T
+    part = np.zeros((T, nb), dtype=np.int32)
+    for t in prange(T):
+        for p in range(t * chunk, min(P, (t + 1) * chunk)):
+            if lo[p, 0] >= 0:
+                b = -b0
+                for k in range(n):
+                    b += lo[p, k] * strides[k]
+                part[t, b] += 1
+    return part
+
+
+@njit(cache=True, parallel=True)
+def _bucket_place(lo, hi, strides, b0, part, maxw, key):
     """The second pass of :func:`_bucket_fill`: ``key`` (E,) receives the width keys."""
     P, n = lo.shape
-    T, N = part.shape
+    T, nb = part.shape
     chunk = (P + T - 1) // T
-    counts = np.zeros(N + 1, dtype=np.int64)
-    for b in range(N):  # part[t, b] becomes chunk t's first slot in bucket b
+    counts = np.zeros(nb + 1, dtype=np.int64)
+    for b in range(nb):  # part[t, b] becomes chunk t's first slot in bucket b
         run = counts[b]
         for t in range(T):
             c = part[t, b]
             part[t, b] = run
             run += c
         counts[b + 1] = run
-    order = np.empty(counts[N], dtype=np.int32)
+    order = np.empty(counts[nb], dtype=np.int32)
     for t in prange(T):
         for p in range(t * chunk, min(P, (t + 1) * chunk)):
             if lo[p, 0] >= 0:
-                b = 0
+                b = -b0
                 kk = 0
                 for k in range(n - 1, -1, -1):
                     b += lo[p, k] * strides[k]
@@ -118,22 +162,26 @@ def _bucket_place(lo, hi, strides, part, maxw, key):
     return counts, order
 
 
-def _bucket_fill(lo, hi, strides, N, T):
+def _bucket_fill(lo, hi, strides, T):
     """Slots in bucket order (the lower corner's flat id), pairs in id order inside, and each
     slot's box widths as a key into a table of widths - 1.
 
-    Two passes over the pairs, each split into T contiguous chunks run in parallel: per-chunk
-    bucket counts, then each chunk writes from its own running offsets (chunk t's pairs of a
-    bucket follow those of chunks < t, so the order is the sequential one). The key is the
-    mixed-radix code of the widths (radix maxw, dimension 0 fastest) where the table of all
-    K = prod(maxw) codes is small; otherwise the codes that occur are numbered densely."""
-    part, maxw = _bucket_count(lo, hi, strides, N, T)
+    A range pass (the lower corners that occur, maxw), then two passes over the pairs, each
+    split into T contiguous chunks run in parallel: per-chunk bucket counts, then each chunk
+    writes from its own running offsets (chunk t's pairs of a bucket follow those of chunks
+    < t, so the order is the sequential one). The key is the mixed-radix code of the widths
+    (radix maxw, dimension 0 fastest) where the table of all K = prod(maxw) codes is small;
+    otherwise the codes that occur are numbered densely."""
+    b0, b1, maxw = _bucket_range(lo, hi, strides, T)
+    b0, b1 = int(b0), int(b1)
+    part = _bucket_count(lo, strides, b0, b1 - b0, T)
     n = len(maxw)
     E = int(part.sum(dtype=np.int64))
     K = float(np.prod(maxw.astype(np.float64)))
     dtype = np.int16 if K < 2 ** 15 else np.int32 if K < 2 ** 31 else np.int64
     key = np.empty(E, dtype=dtype)
-    counts, order = _bucket_place(lo, hi, strides, part, maxw, key)
+    counts, order = _bucket_place(lo, hi, strides, b0, part, maxw, key)
+    del part
     rad = np.concatenate([[1], np.cumprod(maxw)[:-1]]).astype(np.int64)
     if K <= 2 ** 16:
         codes = np.arange(int(K), dtype=np.int64)
@@ -141,7 +189,7 @@ def _bucket_fill(lo, hi, strides, N, T):
         codes, key = np.unique(key, return_inverse=True)
         key = key.astype(np.int16 if len(codes) < 2 ** 15 else np.int32)
     wtab = np.stack([(codes // rad[k]) % maxw[k] for k in range(n)], axis=1).astype(np.int64)
-    return counts, order, key, wtab, _cover_table(wtab, maxw, rad), rad, maxw
+    return counts, order, key, wtab, _cover_table(wtab, maxw, rad), rad, maxw, b0
 
 
 #: largest cover table (offset codes × box shapes), in entries
@@ -238,17 +286,19 @@ def _group_ratio(counts, key, step):
 GROUP_MIN_PAIRS = 3.0
 
 
-def _bucket(lo, hi, strides, N):
+def _bucket(lo, hi, strides):
     """Pairs bucketed by their box's lower corner and, when it pays, grouped by widths inside
-    a bucket (``grouped``)."""
-    counts, order, key, wtab, cov, rad, maxw = _bucket_fill(lo, hi, strides, N,
-                                                            numba.get_num_threads())
+    a bucket (``grouped``); the arguments of :class:`PredIndex` up to ``b0``."""
+    counts, order, key, wtab, cov, rad, maxw, b0 = _bucket_fill(lo, hi, strides,
+                                                                numba.get_num_threads())
     if len(order) and _group_ratio(counts, key, 16) >= GROUP_MIN_PAIRS:
         glist = np.empty(len(order), dtype=np.int32)
         glist, gcount = _bucket_sort(counts, order, key, len(wtab), glist)
-        return counts, order, key, wtab, cov, rad, maxw, glist, gcount, True
-    return (counts, order, key, wtab, cov, rad, maxw, np.zeros(1, np.int32),
-            np.zeros(1, np.int32), False)
+        grouped = True
+    else:
+        glist, gcount, grouped = np.zeros(1, np.int32), np.zeros(1, np.int32), False
+    return dict(offsets=counts, order=order, key=key, wtab=wtab, cov=cov, rad=rad, maxw=maxw,
+                glist=glist, gcount=gcount, grouped=grouped, b0=b0)
 
 
 def _explicit(model, monitor=None):
@@ -262,12 +312,46 @@ def _explicit(model, monitor=None):
 
 
 def predecessor_index(boxes):
-    """Bucket the enabled pairs of ``boxes`` (a TransitionBoxes); the inverse CSR of an
-    explicit model."""
+    """Bucket the enabled pairs of ``boxes`` (a TransitionBoxes): a :class:`PredIndex`, or a
+    :class:`TiledIndex` on a tiled abstraction; the inverse CSR of an explicit model."""
     if _explicit(boxes):
         from ..abstractions.explicit import explicit_pred
         return explicit_pred(boxes)
-    return PredIndex(*_bucket(boxes.lo, boxes.hi, boxes.grid.strides, boxes.grid.size))
+    plan = getattr(boxes, "tiles", None)
+    if plan is None:
+        return PredIndex(**_bucket(boxes.lo, boxes.hi, boxes.grid.strides), c0=0,
+                         c1=boxes.n_cells)
+    from ..abstractions.tiles import release
+    M, parts = boxes.n_inputs, []
+    for t, (c0, c1) in enumerate(plan.ranges):
+        lo, hi = boxes.lo[c0 * M:c1 * M], boxes.hi[c0 * M:c1 * M]
+        a = _bucket(lo, hi, boxes.grid.strides)
+        release(lo, hi)
+        for name in ("offsets", "order", "key", "glist", "gcount"):
+            a[name] = plan.spill.save(f"t{t}_{name}", a[name])
+        parts.append(PredIndex(**a, c0=c0, c1=c1))
+        release(*(a[k] for k in ("offsets", "order", "key", "glist", "gcount")))
+    return TiledIndex(parts)
+
+
+def global_buckets(idx: PredIndex, N: int):
+    """(offsets, gcount) of an in-memory index over all N buckets (b0 = 0), for kernels that
+    index buckets by the global flat id."""
+    nb = len(idx.offsets) - 1
+    off = np.empty(N + 1, dtype=np.int64)
+    off[:idx.b0] = 0
+    off[idx.b0:idx.b0 + nb + 1] = idx.offsets
+    off[idx.b0 + nb + 1:] = idx.offsets[-1]
+    gc = np.zeros(N, dtype=np.int32)
+    if idx.grouped:
+        gc[idx.b0:idx.b0 + nb] = idx.gcount
+    return off, gc
+
+
+def _parts(boxes, index) -> list:
+    """The parts an index consists of (one, in memory)."""
+    idx = index if index is not None else predecessor_index(boxes)
+    return idx.parts if isinstance(idx, TiledIndex) else [idx]
 
 
 @njit(cache=True)
@@ -377,134 +461,154 @@ def _owner(b, block, T):
 
 
 @njit(cache=True, parallel=True)
-def _reach_kernel(lo, strides, npts, per, M, delta, lab, target, domain, pair_ok, offsets, order,
-                  key, wtab, cov, rad, maxw, glist, gcount, grouped, block, T, cnt):
-    """Attractor on the product abstraction × monitor (Q = delta.shape[0] states), breadth
-    first, one level at a time.
-
-    Product node (i, q): "at cell i, the monitor, having read i, is in q";
-    under input j its successors are (c, delta[q, lab[c]]) for c in box(i, j).
-
-    Parallel without atomics: the slots (bucketed pairs) are dealt to the threads by blocks of
-    buckets, and a thread decrements only its own slots' counters, so every counter has one
-    writer. A pair fires when its last successor is won, on level v = value[c]; its cell gets
-    v + 1 if it had no value (several threads may write that same value to the same cell, and
-    the merge keeps one queue entry per node, in thread order). ``allowed[q, p]``: p fired
-    while its cell was unwon or won on this very level, i.e. its largest successor value is
-    value[q, i] - 1 (every successor strictly smaller: the permissive reach controller).
-    Each pair lies in one slot, so allowed has one writer too. The result does not depend
-    on the number of threads.
-    """
-    n = lo.shape[1]
-    Q, N = target.shape
-    E = len(order)
-    P = pair_ok.shape[1]
-    # cnt (Q, E), in bucket order so that scans stay sequential; int16 where boxes allow
+def _reach_init(cnt, pair_ok, order, key, wtab, p0):
+    """Counters of one part: the number of successors of each enabled slot (-1: not usable)."""
+    Q, E = cnt.shape
+    n = wtab.shape[1]
     for q in range(Q):
         for e in prange(E):
-            if pair_ok[q, order[e]]:
+            if pair_ok[q, p0 + order[e]]:
                 v = 1
                 for k in range(n):
                     v *= wtab[key[e], k] + 1
                 cnt[q, e] = v
             else:
                 cnt[q, e] = -1
-    value = np.full((Q, N), -1, dtype=np.int32)
-    allowed = np.zeros((Q, P), dtype=np.bool_)
-    queued = np.zeros((Q, N), dtype=np.bool_)
-    frontier = np.empty(Q * N, dtype=np.int64)
-    found = np.empty((T, Q * N), dtype=np.int64)
-    nfound = np.zeros(T, dtype=np.int64)
+
+
+@njit(cache=True, parallel=True)
+def _reach_level(strides, npts, per, M, delta, lab, domain, offsets, order, key, wtab, cov, rad,
+                 maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, cnt, frontier, nf,
+                 level, value, allowed, found, nfound):
+    """One breadth-first level of the attractor on the product abstraction × monitor, for the
+    pairs of one part (all pairs, or one tile).
+
+    Product node (i, q): "at cell i, the monitor, having read i, is in q"; under input j its
+    successors are (c, delta[q, lab[c]]) for c in box(i, j). The frontier holds the nodes of
+    value ``level``; a pair fires when its last successor is won, and its cell gets
+    ``level + 1`` if it had none.
+
+    Parallel without atomics: the slots are dealt to the threads by blocks of buckets along the
+    slowest dimension, and a thread decrements only its own slots' counters, so every counter
+    has one writer. Several threads may give a cell the same value; each reports it in its own
+    ``found`` row and :func:`_merge` keeps one queue entry per node. ``allowed[q, p]``: p fired
+    while its cell was unwon or won on this very level, i.e. its largest successor value is
+    value[q, i] - 1 (every successor strictly smaller: the permissive reach controller); each
+    pair lies in one slot, so allowed has one writer too. Nothing depends on the number of
+    threads or on how the pairs are split into parts.
+    """
+    n = len(strides)
+    Q, N = value.shape
+    T = found.shape[0]
+    nb = len(offsets) - 1
+    for t in prange(T):
+        cc = np.empty(n, dtype=np.int64)
+        sz = np.empty(n, dtype=np.int64)
+        d = np.zeros(n, dtype=np.int64)
+        contrib = np.empty((n, maxw.max()), dtype=np.int64)
+        own = np.empty(maxw[n - 1], dtype=np.int64)
+        k0 = nfound[t]
+        for f in range(nf):
+            node = frontier[f]
+            c = node % N
+            if not any_per and (c < b0 or c - reach_d >= b0 + nb):
+                continue  # no bucket of this part lies in c's scan
+            q2 = node // N
+            lc = lab[c]
+            tot = _scan_setup(c, strides, npts, per, maxw, cc, sz, contrib, own, T)
+            b = c
+            dix = 0
+            d[:] = 0
+            for s in range(tot):
+                if s > 0:
+                    b, dix = _scan_next(d, sz, contrib, rad, b, dix)
+                lb = b - b0
+                if own[d[n - 1]] != t or lb < 0 or lb >= nb:
+                    continue
+                a0 = offsets[lb]
+                # the two loops differ only in how slots are reached (the body is the same):
+                # a branch inside the slot loop costs about 8% on the aircraft, a helper call
+                # far more
+                if grouped:
+                    ng = gcount[lb]
+                    for gi in range(ng):
+                        g = glist[a0 + gi]
+                        if not _covers(key, wtab, cov, g, d, dix):
+                            continue
+                        end = glist[a0 + gi + 1] if gi + 1 < ng else offsets[lb + 1]
+                        for e in range(g, end):
+                            for q in range(Q):
+                                if delta[q, lc] != q2:
+                                    continue
+                                cnt[q, e] -= 1
+                                if cnt[q, e] == 0:
+                                    p = p0 + order[e]
+                                    i = p // M
+                                    if domain[q, i]:
+                                        vi = value[q, i]
+                                        if vi < 0:
+                                            value[q, i] = level + 1
+                                            found[t, k0] = q * N + i
+                                            k0 += 1
+                                            allowed[q, p] = True
+                                        elif vi == level + 1:
+                                            allowed[q, p] = True
+                else:
+                    for e in range(a0, offsets[lb + 1]):
+                        if _covers(key, wtab, cov, e, d, dix):
+                            for q in range(Q):
+                                if delta[q, lc] != q2:
+                                    continue
+                                cnt[q, e] -= 1
+                                if cnt[q, e] == 0:
+                                    p = p0 + order[e]
+                                    i = p // M
+                                    if domain[q, i]:
+                                        vi = value[q, i]
+                                        if vi < 0:
+                                            value[q, i] = level + 1
+                                            found[t, k0] = q * N + i
+                                            k0 += 1
+                                            allowed[q, p] = True
+                                        elif vi == level + 1:
+                                            allowed[q, p] = True
+        nfound[t] = k0
+    return _touched(frontier, nf, N, b0, nb, reach_d, any_per)
+
+
+@njit(cache=True)
+def _touched(frontier, nf, N, b0, nb, reach_d, any_per):
+    """Whether some frontier cell's scan meets the buckets of this part (its pages were read)."""
+    if any_per:
+        return nf > 0
+    for f in range(nf):
+        c = frontier[f] % N
+        if not (c < b0 or c - reach_d >= b0 + nb):
+            return True
+    return False
+
+
+@njit(cache=True)
+def _merge(found, nfound, queued, frontier):
+    """The next frontier: the nodes the threads found, once each, in id order (consecutive
+    cells scan overlapping buckets, which then stay in cache). Returns its length."""
+    Q, N = queued.shape
     nf = 0
-    for q in range(Q):
-        for i in range(N):
-            if target[q, i]:
-                value[q, i] = 0
-                queued[q, i] = True
-                frontier[nf] = q * N + i
+    for t in range(found.shape[0]):
+        for k in range(nfound[t]):
+            node = found[t, k]
+            if not queued[node // N, node % N]:
+                queued[node // N, node % N] = True
+                frontier[nf] = node
                 nf += 1
-    level = 0
-    while nf > 0:
-        for t in prange(T):
-            cc = np.empty(n, dtype=np.int64)
-            sz = np.empty(n, dtype=np.int64)
-            d = np.zeros(n, dtype=np.int64)
-            contrib = np.empty((n, maxw.max()), dtype=np.int64)
-            own = np.empty(maxw[n - 1], dtype=np.int64)
-            k0 = 0
-            for f in range(nf):
-                node = frontier[f]
-                c = node % N
-                q2 = node // N
-                lc = lab[c]
-                tot = _scan_setup(c, strides, npts, per, maxw, cc, sz, contrib, own, T)
-                b = c
-                dix = 0
-                d[:] = 0
-                for s in range(tot):
-                    if s > 0:
-                        b, dix = _scan_next(d, sz, contrib, rad, b, dix)
-                    if own[d[n - 1]] != t:
-                        continue
-                    a0 = offsets[b]
-                    # the two loops differ only in how slots are reached (the body is the
-                    # same): a branch inside the slot loop costs about 8% on the aircraft, a
-                    # helper call far more
-                    if grouped:
-                        ng = gcount[b]
-                        for gi in range(ng):
-                            g = glist[a0 + gi]
-                            if not _covers(key, wtab, cov, g, d, dix):
-                                continue
-                            end = glist[a0 + gi + 1] if gi + 1 < ng else offsets[b + 1]
-                            for e in range(g, end):
-                                for q in range(Q):
-                                    if delta[q, lc] != q2:
-                                        continue
-                                    cnt[q, e] -= 1
-                                    if cnt[q, e] == 0:
-                                        p = order[e]
-                                        i = p // M
-                                        if domain[q, i]:
-                                            vi = value[q, i]
-                                            if vi < 0:
-                                                value[q, i] = level + 1
-                                                found[t, k0] = q * N + i
-                                                k0 += 1
-                                                allowed[q, p] = True
-                                            elif vi == level + 1:
-                                                allowed[q, p] = True
-                    else:
-                        for e in range(a0, offsets[b + 1]):
-                            if _covers(key, wtab, cov, e, d, dix):
-                                for q in range(Q):
-                                    if delta[q, lc] != q2:
-                                        continue
-                                    cnt[q, e] -= 1
-                                    if cnt[q, e] == 0:
-                                        p = order[e]
-                                        i = p // M
-                                        if domain[q, i]:
-                                            vi = value[q, i]
-                                            if vi < 0:
-                                                value[q, i] = level + 1
-                                                found[t, k0] = q * N + i
-                                                k0 += 1
-                                                allowed[q, p] = True
-                                            elif vi == level + 1:
-                                                allowed[q, p] = True
-            nfound[t] = k0
-        nf = 0
-        for t in range(T):
-            for k in range(nfound[t]):
-                node = found[t, k]
-                if not queued[node // N, node % N]:
-                    queued[node // N, node % N] = True
-                    frontier[nf] = node
-                    nf += 1
-        # in id order: consecutive cells scan overlapping buckets, which stay in cache
-        frontier[:nf] = np.sort(frontier[:nf])
-        level += 1
+    frontier[:nf] = np.sort(frontier[:nf])
+    return nf
+
+
+@njit(cache=True, parallel=True)
+def _choose(value, allowed, M):
+    """The smallest allowed input of each cell of positive value (-1 elsewhere)."""
+    Q, N = value.shape
     choice = np.full((Q, N), -1, dtype=np.int32)
     for q in range(Q):
         for i in prange(N):
@@ -513,37 +617,124 @@ def _reach_kernel(lo, strides, npts, per, M, delta, lab, target, domain, pair_ok
                     if allowed[q, i * M + j]:
                         choice[q, i] = j
                         break
-    return value, choice, allowed
+    return choice
 
 
 @njit(cache=True, parallel=True)
-def _safety_kernel(lo, strides, npts, per, M, delta, lab, safe, sure, offsets, order, key, wtab, cov, rad, maxw,
-                   glist, gcount, grouped, block, T):
-    """Greatest fixed point on the product abstraction × monitor (see _reach_kernel), one
-    level of dead nodes at a time.
-
-    As in _reach_kernel, thread t owns the slots of its blocks of buckets: it alone clears
-    their ``goodq`` bits and counts, in ``gct[t, q, i]``, the good slots of cell i among its
-    own. A thread whose count of i reaches 0 reports i; the merge (sequential) kills i when
-    every thread's count is 0. The dead set is the greatest fixed point whatever the number
-    of threads.
-    """
-    P, n = lo.shape
-    Q, N = safe.shape
-    E = len(order)
-    goodq = np.ones((Q, E), dtype=np.bool_)  # in bucket order
-    gct = np.zeros((T, Q, N), dtype=np.int32)
+def _safety_init(gct, offsets, order, b0, p0, block, M):
+    """Per-thread live-pair counts of the cells of one part: thread t counts the slots of the
+    buckets it owns (see _owner)."""
+    T, Q, N = gct.shape
+    nb = len(offsets) - 1
     for t in prange(T):
-        for b in range(N):
-            if _owner(b, block, T) == t:
-                for e in range(offsets[b], offsets[b + 1]):
-                    i = order[e] // M
+        for lb in range(nb):
+            if _owner(b0 + lb, block, T) == t:
+                for e in range(offsets[lb], offsets[lb + 1]):
+                    i = (p0 + order[e]) // M
                     for q in range(Q):
                         gct[t, q, i] += 1
-    alive = safe | sure
-    frontier = np.empty(Q * N, dtype=np.int64)
-    found = np.empty((T, Q * N), dtype=np.int64)
-    nfound = np.zeros(T, dtype=np.int64)
+
+
+@njit(cache=True, parallel=True)
+def _safety_level(strides, npts, per, M, delta, lab, sure, offsets, order, key, wtab, cov, rad,
+                  maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, goodq, frontier, nf,
+                  alive, gct, found, nfound):
+    """One level of dead nodes of the greatest fixed point, for the pairs of one part (see
+    _reach_level): thread t alone clears the ``goodq`` bits of its slots and counts, in
+    ``gct[t, q, i]``, the good slots of cell i among its own; a thread whose count of i reaches
+    0 reports i, and :func:`_safety_merge` kills i when every thread's count is 0."""
+    n = len(strides)
+    Q, N = alive.shape
+    T = found.shape[0]
+    nb = len(offsets) - 1
+    for t in prange(T):
+        cc = np.empty(n, dtype=np.int64)
+        sz = np.empty(n, dtype=np.int64)
+        d = np.zeros(n, dtype=np.int64)
+        contrib = np.empty((n, maxw.max()), dtype=np.int64)
+        own = np.empty(maxw[n - 1], dtype=np.int64)
+        k0 = nfound[t]
+        for f in range(nf):
+            node = frontier[f]
+            c = node % N
+            if not any_per and (c < b0 or c - reach_d >= b0 + nb):
+                continue
+            q2 = node // N
+            lc = lab[c]
+            tot = _scan_setup(c, strides, npts, per, maxw, cc, sz, contrib, own, T)
+            b = c
+            dix = 0
+            d[:] = 0
+            for s in range(tot):
+                if s > 0:
+                    b, dix = _scan_next(d, sz, contrib, rad, b, dix)
+                lb = b - b0
+                if own[d[n - 1]] != t or lb < 0 or lb >= nb:
+                    continue
+                a0 = offsets[lb]
+                if grouped:  # as in _reach_level: two loops, one body
+                    ng = gcount[lb]
+                    for gi in range(ng):
+                        g = glist[a0 + gi]
+                        if not _covers(key, wtab, cov, g, d, dix):
+                            continue
+                        end = glist[a0 + gi + 1] if gi + 1 < ng else offsets[lb + 1]
+                        for e in range(g, end):
+                            for q in range(Q):
+                                if delta[q, lc] != q2 or not goodq[q, e]:
+                                    continue
+                                goodq[q, e] = False
+                                i = (p0 + order[e]) // M
+                                if alive[q, i] and not sure[q, i]:
+                                    gct[t, q, i] -= 1
+                                    if gct[t, q, i] == 0:
+                                        found[t, k0] = q * N + i
+                                        k0 += 1
+                else:
+                    for e in range(a0, offsets[lb + 1]):
+                        if _covers(key, wtab, cov, e, d, dix):
+                            for q in range(Q):
+                                if delta[q, lc] != q2 or not goodq[q, e]:
+                                    continue
+                                goodq[q, e] = False
+                                i = (p0 + order[e]) // M
+                                if alive[q, i] and not sure[q, i]:
+                                    gct[t, q, i] -= 1
+                                    if gct[t, q, i] == 0:
+                                        found[t, k0] = q * N + i
+                                        k0 += 1
+        nfound[t] = k0
+    return _touched(frontier, nf, N, b0, nb, reach_d, any_per)
+
+
+@njit(cache=True)
+def _safety_merge(found, nfound, alive, gct, frontier):
+    """Kill the reported cells whose live pairs are all gone; the next frontier, in id order."""
+    Q, N = alive.shape
+    T = gct.shape[0]
+    nf = 0
+    for t in range(found.shape[0]):
+        for k in range(nfound[t]):
+            node = found[t, k]
+            q = node // N
+            i = node % N
+            if alive[q, i]:
+                s = 0
+                for u in range(T):
+                    s += gct[u, q, i]
+                if s == 0:
+                    alive[q, i] = False
+                    frontier[nf] = node
+                    nf += 1
+    frontier[:nf] = np.sort(frontier[:nf])
+    return nf
+
+
+@njit(cache=True)
+def _safety_start(alive, sure, gct, frontier):
+    """Cells without a live pair die at once; the first frontier is every dead node."""
+    Q, N = alive.shape
+    T = gct.shape[0]
     nf = 0
     for q in range(Q):
         for i in range(N):
@@ -556,90 +747,26 @@ def _safety_kernel(lo, strides, npts, per, M, delta, lab, safe, sure, offsets, o
             if not alive[q, i]:
                 frontier[nf] = q * N + i
                 nf += 1
-    while nf > 0:
-        for t in prange(T):
-            cc = np.empty(n, dtype=np.int64)
-            sz = np.empty(n, dtype=np.int64)
-            d = np.zeros(n, dtype=np.int64)
-            contrib = np.empty((n, maxw.max()), dtype=np.int64)
-            own = np.empty(maxw[n - 1], dtype=np.int64)
-            k0 = 0
-            for f in range(nf):
-                node = frontier[f]
-                c = node % N
-                q2 = node // N
-                lc = lab[c]
-                tot = _scan_setup(c, strides, npts, per, maxw, cc, sz, contrib, own, T)
-                b = c
-                dix = 0
-                d[:] = 0
-                for s in range(tot):
-                    if s > 0:
-                        b, dix = _scan_next(d, sz, contrib, rad, b, dix)
-                    if own[d[n - 1]] != t:
-                        continue
-                    a0 = offsets[b]
-                    if grouped:  # as in _reach_kernel: two loops, one body
-                        ng = gcount[b]
-                        for gi in range(ng):
-                            g = glist[a0 + gi]
-                            if not _covers(key, wtab, cov, g, d, dix):
-                                continue
-                            end = glist[a0 + gi + 1] if gi + 1 < ng else offsets[b + 1]
-                            for e in range(g, end):
-                                for q in range(Q):
-                                    if delta[q, lc] != q2 or not goodq[q, e]:
-                                        continue
-                                    goodq[q, e] = False
-                                    i = order[e] // M
-                                    if alive[q, i] and not sure[q, i]:
-                                        gct[t, q, i] -= 1
-                                        if gct[t, q, i] == 0:
-                                            found[t, k0] = q * N + i
-                                            k0 += 1
-                    else:
-                        for e in range(a0, offsets[b + 1]):
-                            if _covers(key, wtab, cov, e, d, dix):
-                                for q in range(Q):
-                                    if delta[q, lc] != q2 or not goodq[q, e]:
-                                        continue
-                                    goodq[q, e] = False
-                                    i = order[e] // M
-                                    if alive[q, i] and not sure[q, i]:
-                                        gct[t, q, i] -= 1
-                                        if gct[t, q, i] == 0:
-                                            found[t, k0] = q * N + i
-                                            k0 += 1
-            nfound[t] = k0
-        nf = 0
-        for t in range(T):
-            for k in range(nfound[t]):
-                node = found[t, k]
-                q = node // N
-                i = node % N
-                if alive[q, i]:
-                    s = 0
-                    for u in range(T):
-                        s += gct[u, q, i]
-                    if s == 0:
-                        alive[q, i] = False
-                        frontier[nf] = node
-                        nf += 1
-        frontier[:nf] = np.sort(frontier[:nf])  # as in _reach_kernel: buckets stay in cache
-    good = np.zeros((Q, P), dtype=np.bool_)
-    for q in range(Q):
-        for e in prange(E):
-            p = order[e]
-            good[q, p] = goodq[q, e] and alive[q, p // M]
-    return alive, good
+    return nf
 
 
 @njit(cache=True, parallel=True)
-def _pairs_inside_kernel(lo, hi, strides, npts, succ_off, succ, explicit, M, delta, lab, Z):
-    """good[q, p]: pair p is enabled and every successor (c, delta[q, lab[c]]) lies in Z."""
+def _safety_good(good, goodq, order, alive, p0, M):
+    """good[q, p] for the pairs of one part: still good and its cell alive."""
+    Q, E = goodq.shape
+    for q in range(Q):
+        for e in prange(E):
+            p = p0 + order[e]
+            good[q, p] = goodq[q, e] and alive[q, p // M]
+
+
+@njit(cache=True, parallel=True)
+def _pairs_inside_kernel(lo, hi, strides, npts, succ_off, succ, explicit, M, delta, lab, Z, c0,
+                         c1, good):
+    """good[q, p]: pair p of a cell c0 .. c1-1 is enabled and every successor
+    (c, delta[q, lab[c]]) lies in Z."""
     Q, N = Z.shape
-    good = np.zeros((Q, N * M), dtype=np.bool_)
-    for i in prange(N):
+    for i in prange(c0, c1):
         for j in range(M):
             p = i * M + j
             tot = pair_count(lo, hi, succ_off, explicit, p)
@@ -767,16 +894,74 @@ def reach(boxes, target, *, domain=None, pair_ok=None, index=None, monitor=None)
         return ReachResult(v, c)
     mon = Monitor.trivial(N) if plain else monitor
     Q = mon.Q
-    idx = index or predecessor_index(boxes)
+    parts = _parts(boxes, index)
     g = boxes.grid
-    value, choice, allowed = _reach_kernel(
-        boxes.lo, g.strides, g.npts, g.periodic_mask, M, mon.delta, mon.lab, _lift(target, Q, N),
-        _lift(domain, Q, N), _lift(pair_ok, Q, N * M), idx.offsets, idx.order, idx.key, idx.wtab, idx.cov, idx.rad, idx.maxw,
-        idx.glist, idx.gcount, idx.grouped, _block(g, idx), numba.get_num_threads(),
-        np.empty((Q, len(idx.order)), _counter_dtype(idx.maxw)))
+    T = numba.get_num_threads()
+    target, domain = _lift(target, Q, N), _lift(domain, Q, N)
+    pair_ok = _lift(pair_ok, Q, N * M)
+    value = np.full((Q, N), -1, dtype=np.int32)
+    value[target] = 0
+    allowed = np.zeros((Q, N * M), dtype=np.bool_)
+    queued = target.copy()
+    ndt = _node_dtype(Q * N)
+    frontier = np.flatnonzero(target.ravel()).astype(ndt)
+    nf = len(frontier)
+    frontier = np.concatenate([frontier, np.empty(Q * N - nf, ndt)])
+    found = np.empty((T, Q * N), dtype=ndt)
+    nfound = np.zeros(T, dtype=np.int64)
+    cnts = []
+    for part in parts:
+        cnt = _scratch(boxes, part, "cnt", (Q, len(part.order)), _counter_dtype(part.maxw))
+        _reach_init(cnt, pair_ok, part.order, part.key, part.wtab, part.c0 * M)
+        _release(boxes, cnt)
+        cnts.append(cnt)
+    level = 0
+    strides, npts, per = g.strides, g.npts, g.periodic_mask
+    any_per = bool(per.any())
+    reach_ds = [_reach_d(g, part) for part in parts]
+    while nf > 0:
+        nfound[:] = 0
+        for part, cnt, rd in zip(parts, cnts, reach_ds):
+            if _reach_level(strides, npts, per, M, mon.delta, mon.lab, domain, part.offsets,
+                            part.order, part.key, part.wtab, part.cov, part.rad, part.maxw,
+                            part.glist, part.gcount, part.grouped, part.b0, part.c0 * M, rd,
+                            any_per, cnt, frontier, nf, level, value, allowed, found, nfound):
+                _release(boxes, cnt, part.offsets, part.order, part.key, part.glist,
+                         part.gcount)
+        nf = _merge(found, nfound, queued, frontier)
+        level += 1
+    choice = _choose(value, allowed, M)
     if plain:
         return ReachResult(value[0], choice[0], allowed[0])
     return ReachResult(value, choice, allowed)
+
+
+def _node_dtype(nodes: int):
+    return np.int32 if nodes < 2 ** 31 else np.int64
+
+
+def _reach_d(grid, part) -> int:
+    """The largest flat-id distance from a cell back to a lower corner whose box covers it."""
+    return int(sum((int(w) - 1) * int(s) for w, s in zip(part.maxw, grid.strides)))
+
+
+def _scratch(boxes, part, name, shape, dtype):
+    """A work array of one part: in memory, or memory-mapped in the tiles' spill folder (made
+    once per part, shape and dtype, and reused)."""
+    plan = getattr(boxes, "tiles", None)
+    if plan is None:
+        return np.empty(shape, dtype=dtype)
+    cache = part.__dict__.setdefault("_scratch", {})
+    k = (name, tuple(shape), np.dtype(dtype).str)
+    if k not in cache:
+        cache[k] = plan.spill.array(f"t{part.c0}_{name}_{len(cache)}", shape, dtype)
+    return cache[k]
+
+
+def _release(boxes, *arrays):
+    if getattr(boxes, "tiles", None) is not None:
+        from ..abstractions.tiles import release
+        release(*arrays)
 
 
 def _counter_dtype(maxw):
@@ -784,7 +969,7 @@ def _counter_dtype(maxw):
     return np.int16 if int(np.prod(maxw.astype(np.float64))) < 2 ** 15 else np.int32
 
 
-def _block(grid, idx) -> int:
+def _block(grid, idx) -> int:  # idx: a PredIndex (its maxw)
     """Buckets per ownership block: a slab of the slowest dimension as thick as the widest box
     in it, so that a cell's scan stays in one or two blocks and the blocks of a wave front are
     spread over the threads."""
@@ -820,13 +1005,42 @@ def safety(boxes, safe, *, sure=None, index=None, monitor=None) -> SafetyResult:
         return SafetyResult(a, g)
     mon = Monitor.trivial(N) if plain else monitor
     Q = mon.Q
-    idx = index or predecessor_index(boxes)
+    parts = _parts(boxes, index)
     g = boxes.grid
-    alive, good = _safety_kernel(boxes.lo, g.strides, g.npts, g.periodic_mask, M, mon.delta,
-                                 mon.lab, _lift(safe, Q, N), _lift(sure, Q, N, default=False),
-                                 idx.offsets, idx.order, idx.key, idx.wtab, idx.cov, idx.rad, idx.maxw, idx.glist,
-                                 idx.gcount, idx.grouped, _block(g, idx),
-                                 numba.get_num_threads())
+    T = numba.get_num_threads()
+    sure = _lift(sure, Q, N, default=False)
+    alive = _lift(safe, Q, N) | sure
+    gct = np.zeros((T, Q, N), dtype=np.int32)
+    goods = []
+    for part in parts:
+        _safety_init(gct, part.offsets, part.order, part.b0, part.c0 * M, _block(g, part), M)
+        goodq = _scratch(boxes, part, "goodq", (Q, len(part.order)), np.bool_)
+        goodq[...] = True
+        _release(boxes, goodq, part.offsets, part.order)
+        goods.append(goodq)
+    ndt = _node_dtype(Q * N)
+    frontier = np.empty(Q * N, dtype=ndt)
+    nf = _safety_start(alive, sure, gct, frontier)
+    found = np.empty((T, Q * N), dtype=ndt)
+    nfound = np.zeros(T, dtype=np.int64)
+    strides, npts, per = g.strides, g.npts, g.periodic_mask
+    any_per = bool(per.any())
+    reach_ds = [_reach_d(g, part) for part in parts]
+    while nf > 0:
+        nfound[:] = 0
+        for part, goodq, rd in zip(parts, goods, reach_ds):
+            if _safety_level(strides, npts, per, M, mon.delta, mon.lab, sure, part.offsets,
+                             part.order, part.key, part.wtab, part.cov, part.rad, part.maxw,
+                             part.glist, part.gcount, part.grouped, part.b0, part.c0 * M, rd,
+                             any_per, goodq, frontier, nf, alive, gct, found, nfound):
+                _release(boxes, goodq, part.offsets, part.order, part.key, part.glist,
+                         part.gcount)
+        nf = _safety_merge(found, nfound, alive, gct, frontier)
+    del gct, found
+    good = np.zeros((Q, N * M), dtype=np.bool_)
+    for part, goodq in zip(parts, goods):
+        _safety_good(good, goodq, part.order, alive, part.c0 * M, M)
+        _release(boxes, goodq, part.order)
     return SafetyResult(alive[0], good[0]) if plain else SafetyResult(alive, good)
 
 
@@ -836,8 +1050,13 @@ def pairs_inside(boxes, Z, monitor=None) -> np.ndarray:
     plain = monitor is None
     _explicit(boxes, monitor)  # no monitors on explicit models yet
     mon = Monitor.trivial(N) if plain else monitor
-    good = _pairs_inside_kernel(*model_arrays(boxes), boxes.n_inputs, mon.delta, mon.lab,
-                                _lift(Z, mon.Q, N))
+    Z = _lift(Z, mon.Q, N)
+    good = np.zeros((mon.Q, N * boxes.n_inputs), dtype=np.bool_)
+    arrays = model_arrays(boxes)
+    plan = getattr(boxes, "tiles", None)
+    for c0, c1 in (plan.ranges if plan is not None else [(0, N)]):
+        _pairs_inside_kernel(*arrays, boxes.n_inputs, mon.delta, mon.lab, Z, c0, c1, good)
+        _release(boxes, boxes.lo, boxes.hi)
     return good[0] if plain else good
 
 

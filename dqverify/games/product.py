@@ -52,9 +52,10 @@ import numpy as np
 from numba import njit, prange
 
 from ..abstractions.succ import fill_succ, max_successors, model_arrays
-from ..errors import ResourceLimit
+from ..errors import ResourceLimit, UnsupportedFormula
 from .dpa import DPA
-from .fixpoints import _covers, _offset_code, _pred_bucket, _pred_setup, predecessor_index
+from .fixpoints import (PredIndex, _covers, _offset_code, _pred_bucket, _pred_setup,
+                        global_buckets, predecessor_index)
 
 __all__ = ["ProductGame", "ProductResult", "letter_classes", "solve_product",
            "MAX_PRIORITIES"]
@@ -399,7 +400,13 @@ class ProductGame:
             self.slot_pair = np.arange(P, dtype=np.int64)
             self.pair_slot = np.where(np.diff(succ_off) > 0, np.arange(P), -1).astype(np.int64)
         else:
-            self.bucket = (idx.offsets, idx.key, idx.wtab, idx.cov, idx.rad, idx.maxw, idx.glist, idx.gcount, idx.grouped)
+            if not isinstance(idx, PredIndex):
+                raise UnsupportedFormula("the automaton route does not run on a tiled "
+                                         "abstraction yet: raise --max-memory (or drop "
+                                         "[execution] tile_cells)")
+            off, gcount = global_buckets(idx, N)
+            self.bucket = (off, idx.key, idx.wtab, idx.cov, idx.rad, idx.maxw, idx.glist, gcount,
+                           idx.grouped)
             self.pred = (np.zeros(2, np.int64), np.zeros(1, np.int32))
             self.per = model.grid.periodic_mask
             self.slot_pair = idx.order.astype(np.int64)

@@ -61,7 +61,8 @@ _IDENT = re.compile(r"^[A-Za-z_][A-Za-z_0-9]*$")
 _RESERVED = {"X", "F", "G", "U", "R", "true", "false", "pi", "e", "tau"}
 
 _TOP_KEYS = {"name", "description", "system", "sampling", "state_space", "input_space",
-             "growth_bound", "sets", "specification", "abstraction", "simulation", "conditions"}
+             "growth_bound", "sets", "specification", "abstraction", "simulation", "conditions",
+             "execution"}
 
 
 @dataclass
@@ -102,6 +103,11 @@ class Problem:
     #: memory limit of the resource guard in bytes (None: a fraction of the available
     #: memory; see dqverify.resources)
     max_memory: int | None = None
+    #: [execution] tile_cells: solve in tiles of this many cells (None: tiles only when the
+    #: in-memory estimate exceeds max_memory; dqverify.abstractions.tiles)
+    tile_cells: int | None = None
+    #: folder of the tiles' memory-mapped arrays (--spill-dir; None: a temporary folder)
+    spill_dir: str | None = None
     #: SCOTS's measurement error bound z (n,), or None (z = η/10¹⁰ as SCOTS's default)
     measurement_error: np.ndarray | None = None
     #: bounds (lower, upper) of an additive disturbance d on dx/dt, or None. ``system`` is
@@ -960,6 +966,25 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     v.at_most(sim_sub, "substeps", "simulation.substeps", "substeps")
     v.at_most(checks, "check_points", "simulation.check_points", "check points")
 
+    # -- execution -----------------------------------------------------------
+    exe = v.table(data, "execution", required=False)
+    v.keys(exe, "execution.", {"max_memory", "tile_cells"})
+    max_memory = None
+    if "max_memory" in exe:
+        from ..resources import parse_size
+        try:
+            max_memory = parse_size(exe["max_memory"])
+        except InvalidSpec as e:
+            v.fail("execution.max_memory", str(e))
+    tile_cells = None
+    if "tile_cells" in exe:
+        tile_cells = v.number(exe, "tile_cells", "execution.tile_cells", positive=True,
+                              integer=True)
+    if (max_memory is not None or tile_cells is not None) and akind != "uniform":
+        v.fail("execution.tile_cells" if tile_cells is not None else "execution.max_memory",
+               "tiled runs are available for the uniform abstraction only (a dynamic "
+               "abstraction is small by construction)")
+
     if akind == "dynamic" and task.responses:
         v.fail("specification.formula", "response conjuncts G (a -> F b) are not available with "
                                         "the dynamic abstraction yet (use kind = \"uniform\")")
@@ -1017,5 +1042,6 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         sets=sets, formula=formula, formula_text=ftext, task=task, exclude=tuple(exclude),
         semantics=semantics, initial=initial, kind=akind, dynamic=dyn, max_steps=max_steps,
         compare_bisimulation=compare, measurement_error=meas, disturbance=disturbance,
-        sim_substeps=sim_sub,
+        sim_substeps=sim_sub, max_memory=max_memory,
+        tile_cells=None if tile_cells is None else int(tile_cells),
         sim_check_points=checks, description=str(data.get("description", "")), raw=data)
