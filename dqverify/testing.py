@@ -9,13 +9,17 @@ ControlSystem with a few nonlinear terms), and ``small_games()``, which draws a 
 on a grid of at most ``max_cells`` cells, some dimensions periodic, some pairs disabled)
 with random cell masks for the atoms ``a``, ``b``, ``t1``, ``t2``: the material of the
 property tests that compare synthesis, certificates and model checking with brute force.
+``box_games()`` draws larger ones (up to a few hundred cells, three dimensions, wide and
+wrapped boxes, excluded cells) from hypothesis primitives only, so that a failure shrinks to a
+small game; it reports its shape with ``hypothesis.event``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["boxes", "lattices", "quantizer_params", "small_systems", "small_games", "ATOMS",
+__all__ = ["boxes", "lattices", "quantizer_params", "small_systems", "small_games", "box_games",
+           "ATOMS",
            "DynamicsContract", "QuantizerContract", "ChooserContract", "verify_spec"]
 
 
@@ -277,3 +281,56 @@ class ChooserContract:
             g = region_lattice(r, p.dynamic["Lambda"])
             X = r.lo + rng.random((64, len(r.lo))) * (r.hi - r.lo)
             assert np.all(g.locate(X) >= 0)
+
+
+def box_games(max_cells=300, max_inputs=3, max_dims=3, max_width=4):
+    """A :class:`~dqverify.abstractions.uniform.TransitionBoxes` with atom masks, drawn from
+    hypothesis primitives (no seed inside: every box, mask and flag shrinks).
+
+    Grids of 1 to ``max_dims`` dimensions and at most ``max_cells`` cells, each dimension
+    periodic or not; per pair a lower corner and widths up to ``max_width`` (clipped at a
+    non-periodic edge, never wider than a periodic dimension), about a sixth of the pairs
+    disabled, some cells excluded (no pair at all); masks for the atoms of ``ATOMS``.
+    Returns ``(boxes, masks)``.
+    """
+    from hypothesis import event
+    from hypothesis import strategies as st
+
+    from .abstractions.grid import UniformGrid
+    from .abstractions.uniform import TransitionBoxes
+
+    @st.composite
+    def game(draw):
+        n = draw(st.integers(1, max_dims))
+        npts = draw(st.lists(st.integers(1, 12), min_size=n, max_size=n))
+        while int(np.prod(npts)) > max_cells:
+            k = int(np.argmax(npts))
+            npts[k] -= 1
+        per = tuple(draw(st.lists(st.booleans(), min_size=n, max_size=n)))
+        g = UniformGrid(np.zeros(n), np.ones(n), np.array(npts), per)
+        N = g.size
+        M = draw(st.integers(1, max_inputs))
+        P = N * M
+        lo = np.empty((P, n), np.int16)
+        hi = np.empty((P, n), np.int16)
+        for k in range(n):
+            a = np.array(draw(st.lists(st.integers(0, npts[k] - 1), min_size=P, max_size=P)))
+            w = np.array(draw(st.lists(st.integers(0, max_width - 1), min_size=P, max_size=P)))
+            lo[:, k] = a
+            if per[k]:
+                hi[:, k] = a + np.minimum(w, npts[k] - 1)
+            else:
+                hi[:, k] = np.minimum(a + w, npts[k] - 1)
+        off = np.array(draw(st.lists(st.integers(0, 5), min_size=P, max_size=P))) == 0
+        lo[off, 0] = -1
+        excluded = np.array(draw(st.lists(st.integers(0, 9), min_size=N, max_size=N))) == 0
+        lo[np.repeat(excluded, M), 0] = -1
+        tb = TransitionBoxes(g, np.arange(M, dtype=float)[:, None], lo, hi, excluded)
+        masks = {name: np.array(draw(st.lists(st.booleans(), min_size=N, max_size=N)))
+                 for name in ATOMS}
+        event(f"dims {n}, periodic {sum(per)}")
+        event(f"cells {'<10' if N < 10 else '<50' if N < 50 else '<150' if N < 150 else '150+'}")
+        event(f"inputs {M}")
+        return tb, masks
+
+    return game()
