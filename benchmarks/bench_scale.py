@@ -1,6 +1,6 @@
 """Benchmark: how time and memory grow with the number of cells (the vehicle, uniform grid).
 
-    python benchmarks/bench_scale.py [--factors 1,1.26,1.587,2] [--plot docs/scale.png]
+    python benchmarks/bench_scale.py [--factors 1,1.26,1.587,2] [--tiles 8] [--plot docs/scale.png]
 
 ``specs/vehicle_reach_avoid.toml`` with its cell widths η divided by each factor f (f = 2 is
 η = 0.1: 724,271 cells, 328,577,808 transitions, the same counts and winning domain as SCOTS).
@@ -9,10 +9,10 @@ all cores and, as the baseline measured in the same run, on one thread
 (``NUMBA_NUM_THREADS=1``); the table gives cells, transitions, abstraction and synthesis time,
 peak resident memory, the parallel speedup of synthesis, and the growth exponent of time
 against cells between consecutive points (1 = linear). ``--plot`` draws time and peak memory
-against cells on log axes.
+against cells on log axes. ``--tiles K`` adds a third run per point solved in K tiles
+(``[execution] tile_cells`` = cells / K, spilled to disk), with its time and peak memory.
 
-The tiled and distributed runs of issue 15 are not built yet; this benchmark measures the
-in-process engine only.
+Distributed runs (issue 15) are not built yet.
 """
 import argparse
 import json
@@ -26,11 +26,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def scaled_spec(f: float) -> str:
+def scaled_spec(f: float, tile_cells=None) -> str:
     text = (ROOT / "specs" / "vehicle_reach_avoid.toml").read_text()
     eta = 0.2 / f
     assert "eta = [0.2, 0.2, 0.2]" in text
     text = text.replace("eta = [0.2, 0.2, 0.2]", f"eta = [{eta!r}, {eta!r}, {eta!r}]")
+    if tile_cells:
+        text += f"\n[execution]\ntile_cells = {tile_cells}\n"
     return text.replace('name = "vehicle_reach_avoid"', f'name = "vehicle_eta_{f:g}"')
 
 
@@ -46,12 +48,16 @@ def run(spec: Path, threads=None) -> dict:
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--factors", default="1,1.2599,1.5874,2")
+    # usage: python benchmarks/bench_scale.py --tiles 8 --plot docs/scale.png
     ap.add_argument("--plot", default=None)
+    ap.add_argument("--tiles", type=int, default=0)
     args = ap.parse_args()
     rows = []
+    tiled_cols = (f" synthesis, {args.tiles} tiles (s) | peak, tiles (MB) |" if args.tiles
+                  else "")
     print("| η | cells | transitions | abstraction (s) | synthesis (s) | synthesis, 1 thread (s) "
-          "| speedup | peak (MB) | exponent (total vs cells) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          f"| speedup | peak (MB) | exponent (total vs cells) |{tiled_cols}")
+    print("|---|---|---|---|---|---|---|---|---|" + ("---|---|" if args.tiles else ""))
     with tempfile.TemporaryDirectory() as tmp:
         for f in [float(v) for v in args.factors.split(",")]:
             spec = Path(tmp) / f"v{f:g}.toml"
@@ -63,26 +69,39 @@ def main():
             if rows:
                 p = rows[-1][1]
                 exp = f"{math.log(r['total_s'] / p['total_s']) / math.log(r['states'] / p['states']):.2f}"
-            rows.append((f, r, one))
+            tl = None
+            if args.tiles:
+                ts = Path(tmp) / f"t{f:g}.toml"
+                ts.write_text(scaled_spec(f, -(-r["states"] // args.tiles)))
+                tl = run(ts)
+            rows.append((f, r, one, tl))
+            extra = (f" {tl['synthesis_s']:.3f} | {tl['peak_mb']:.0f} |" if tl else "")
             print(f"| {0.2 / f:.4f} | {r['states']:,} | {r['transitions']:,} | "
                   f"{r['abstraction_s']:.3f} | {r['synthesis_s']:.3f} | {one['synthesis_s']:.3f} | "
-                  f"{one['synthesis_s'] / r['synthesis_s']:.2f}× | {r['peak_mb']:.0f} | {exp} |",
-                  flush=True)
+                  f"{one['synthesis_s'] / r['synthesis_s']:.2f}× | {r['peak_mb']:.0f} | {exp} |"
+                  + extra, flush=True)
     if args.plot:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
-        cells = [r["states"] for _, r, _ in rows]
+        cells = [r["states"] for _, r, _, _ in rows]
         fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-        ax[0].loglog(cells, [r["abstraction_s"] for _, r, _ in rows], "o-", label="abstraction")
-        ax[0].loglog(cells, [r["synthesis_s"] for _, r, _ in rows], "s-", label="synthesis")
-        ax[0].loglog(cells, [o["synthesis_s"] for _, _, o in rows], "s--",
+        ax[0].loglog(cells, [r["abstraction_s"] for _, r, _, _ in rows], "o-", label="abstraction")
+        ax[0].loglog(cells, [r["synthesis_s"] for _, r, _, _ in rows], "s-", label="synthesis")
+        ax[0].loglog(cells, [o["synthesis_s"] for _, _, o, _ in rows], "s--",
                      label="synthesis, 1 thread")
+        if args.tiles:
+            ax[0].loglog(cells, [t["synthesis_s"] for *_, t in rows], "^:",
+                         label=f"synthesis, {args.tiles} tiles")
         ax[0].set_xlabel("cells")
         ax[0].set_ylabel("seconds")
         ax[0].legend()
         ax[0].set_title("vehicle reach-avoid: time")
-        ax[1].loglog(cells, [r["peak_mb"] for _, r, _ in rows], "o-")
+        ax[1].loglog(cells, [r["peak_mb"] for _, r, _, _ in rows], "o-", label="in memory")
+        if args.tiles:
+            ax[1].loglog(cells, [t["peak_mb"] for *_, t in rows], "^:",
+                         label=f"{args.tiles} tiles")
+        ax[1].legend()
         ax[1].set_xlabel("cells")
         ax[1].set_ylabel("peak resident memory (MB)")
         ax[1].set_title("peak memory")

@@ -24,7 +24,7 @@ import threading
 import time
 from pathlib import Path
 
-from .errors import DQVerifyError
+from .errors import DQVerifyError, SoundnessAlarm
 
 __all__ = ["main", "entry"]
 
@@ -367,6 +367,9 @@ def main(argv=None) -> int:
         # stopped simulation): numpy's warnings would only be noise on the terminal
         with np.errstate(all="ignore"):
             return commands[args.command](args)
+    except SoundnessAlarm as e:  # a check refuted the abstraction: inconclusive, exit 3
+        print(f"dqverify: soundness alarm: {_clean(str(e), 2000)}", file=sys.stderr)
+        return EXIT_INCONCLUSIVE
     except (DQVerifyError, _BadUsage) as e:
         msg = str(e)
         spec = getattr(args, "spec", None)

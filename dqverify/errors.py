@@ -16,6 +16,7 @@ __all__ = [
     "InvalidQuantizer",
     "InvalidRegion",
     "ResourceLimit",
+    "SoundnessAlarm",
 ]
 
 
@@ -91,3 +92,18 @@ class ResourceLimit(InvalidSpec):
     Raised *before* the work starts, with the estimate and the limit in the message
     (e.g. "needs about 9.3 TB for 10^12 cells x 2 inputs; limit 19 GB (--max-memory)").
     """
+
+
+class SoundnessAlarm(DQVerifyError):
+    """An independent check refutes a claim the verdict would rest on (e.g. a user's growth
+    bound that sampled trajectories leave): the run stops with exit 3 and the counterexample
+    in the message, naming the file, the key and the check."""
+
+    def __init__(self, message, *, file=None, key=None, check=None):
+        self.file, self.key, self.check = file, key, check
+        where = ""
+        if file is not None:
+            where += f"{file}: "
+        if key is not None:
+            where += f"[{key}] "
+        super().__init__(where + (f"{check}: " if check else "") + message)

@@ -20,7 +20,7 @@ from .api import SolutionAPI
 from .abstractions.uniform import GrowthSpec, TransitionBoxes, _index_dtype, build_uniform
 from .checks.certify import certify
 from .checks.modelcheck import model_check
-from .errors import EnclosureError, InvalidSpec, ResourceLimit
+from .errors import EnclosureError, InvalidSpec, ResourceLimit, SoundnessAlarm
 from .games.controller import Controller
 from .games.fixpoints import predecessor_index, reach, reach_allowed, safety
 from .games.formula import label
@@ -230,6 +230,7 @@ def solve(problem) -> Solution:
     check_nonfinite(problem, boxes.nonfinite_pairs,
                     int((~boxes.excluded).sum()) * boxes.n_inputs)
     log.info("abstraction: %d transitions in %.3f s", boxes.n_transitions, timings["abstraction_s"])
+    growth_check = check_user_growth(problem, grid, inputs, kern, boxes, semantics)
 
     t = time.perf_counter()
     ctrl = synthesize(problem.task, boxes, inner, outer)
@@ -239,9 +240,40 @@ def solve(problem) -> Solution:
     timings["total_s"] = time.perf_counter() - t_start
     sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings)
     sol.semantics, sol.conditions = semantics, conditions
+    sol.growth_check = growth_check
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
     _independent_checks(sol)
     return sol
+
+
+def check_user_growth(problem, grid, inputs, kern, boxes, semantics) -> dict | None:
+    """Sample a user-given growth bound (kind "map" or "ode") against the real dynamics
+    before synthesis (:mod:`dqverify.checks.growth_check`); a sampled point that leaves its
+    successor box stops the run (:class:`SoundnessAlarm`, exit 3). None where not sampled
+    (automatic bounds are proven; the bisimulation semantics claims no cover)."""
+    if problem.growth_kind not in ("map", "ode") or semantics != "refinement":
+        return None
+    from .checks.growth_check import sample_growth
+    gc = sample_growth(problem, grid, inputs, kern, boxes, measurement_margin(problem, grid))
+    log.info("growth bound sampled on %d pairs (%d points, finer RK4): %d escapes (%.3f s)",
+             gc["pairs"], gc["points"], gc["escapes"], gc["seconds"])
+    if gc["auto"]:
+        log.info("growth bound against the automatic one: %s", gc["auto"])
+    if gc["escapes"]:
+        ce = gc["counterexample"]
+        raise SoundnessAlarm(
+            f"the growth bound is refuted: {gc['escapes']} of {gc['points']} sampled points "
+            f"({gc['pairs']} cells x inputs) leave their successor boxes; e.g. from "
+            f"x = {_fmt(ce['point'])} in cell {ce['cell']} under u = {_fmt(ce['input'])} the "
+            f"state lands at {_fmt(ce['landed'])} (cell coordinates {ce['landed_cell']}), "
+            f"outside the box {ce['box'][0]}..{ce['box'][1]}: the bound must cover every "
+            f"trajectory started in the cell", file=problem.file, key="growth_bound",
+            check="growth-bound sampling")
+    return gc
+
+
+def _fmt(v) -> str:
+    return "[" + ", ".join(f"{x:.6g}" for x in v) + "]"
 
 
 @contextlib.contextmanager
@@ -557,8 +589,8 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
         grid = UniformGrid.scots(problem.state_lower, problem.state_upper, problem.state_eta,
                                  problem.periodic)
         guard_uniform(problem, grid)
-        boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics,
-                                                  tiles=plan)
+        boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics)
+        check_user_growth(problem, grid, inputs, kern, boxes, semantics)
         return DynamicModel.whole_space(regions[0], grid, boxes, d["omega"], hd, period), \
             inner, outer
 

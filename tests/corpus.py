@@ -187,9 +187,10 @@ def _build():
     growth = '[growth_bound]\nkind = "map"\n[growth_bound.expressions]\n'
     c["growth_negative"] = _case(BASE + growth + 'r_p = "-r_p"\nr_q = "-r_q"\n', BAD)
     c["growth_nan"] = _case(BASE + growth + 'r_p = "0/0"\n', BAD)
-    c["growth_partly_negative"] = _case(BASE + growth + 'r_p = "r_p*sign(p - 2)"\n', ANY)
-    # a zero growth bound is wrong (unsound): the simulation's consistency check may say so
-    c["growth_zero"] = _case(BASE + growth + 'r_p = "0"\nr_q = "0"\n', (0, 1, 3))
+    # wrong (unsound) growth bounds: the sampling of user bounds refutes them (exit 3); the
+    # partly negative one claims r = 0 where sign(p - 2) = 0
+    c["growth_partly_negative"] = _case(BASE + growth + 'r_p = "r_p*sign(p - 2)"\n', (3,))
+    c["growth_zero"] = _case(BASE + growth + 'r_p = "0"\nr_q = "0"\n', (3,))
     dyn = DYNAMIC
     c["guide_resolution_huge"] = _case(dyn.replace('clearance = 0.4',
                                                    'clearance = 0.4\nresolution = 1e6'), BAD)

@@ -1056,7 +1056,7 @@ def pairs_inside(boxes, Z, monitor=None) -> np.ndarray:
     plan = getattr(boxes, "tiles", None)
     for c0, c1 in (plan.ranges if plan is not None else [(0, N)]):
         _pairs_inside_kernel(*arrays, boxes.n_inputs, mon.delta, mon.lab, Z, c0, c1, good)
-        _release(boxes, boxes.lo, boxes.hi)
+        _release(boxes, arrays[0], arrays[1])
     return good[0] if plain else good
 
 

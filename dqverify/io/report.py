@@ -64,6 +64,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         "initial_cell": sol.initial_cell,
         "realizable": sol.realizable,
         "controller_check": sol.certificate,
+        "growth_check": getattr(sol, "growth_check", None),
         "timings": {k: round(v, 6) for k, v in sol.timings.items()},
         "peak_memory_mb": round(peak_memory_mb(), 1),
         "kernel_backend": sol.kernels.backend,

@@ -1,0 +1,141 @@
+"""Growth bounds given by the user are checked by sampling, not trusted.
+
+A ``kind = "map"`` or ``"ode"`` growth bound is the user's claim that every trajectory started
+in a cell stays within r(τ) of the centre's; every verdict on a uniform abstraction rests on
+it. Before synthesis, :func:`sample_growth` draws (cell, input) pairs of the abstraction
+(seeded, uniformly over the enabled pairs), integrates from the corners of each cell, the
+midpoints of its edges and random points inside it with a finer RK4 than the abstraction's
+(``refine`` × its substeps), and looks up the cell each point lands in: a point outside the
+pair's successor box is an escape, a counterexample to the abstraction
+(:class:`~dqverify.errors.SoundnessAlarm`, exit 3). It also reports how much of the claimed
+radius the samples use (the largest |x(τ) − x̄(τ)| / r per dimension) and, where the
+automatic interval bound exists, which of the two is tighter.
+
+Sampling can only refute a bound, never prove one (a bound that fails between samples
+passes); the automatic bound (``kind = "auto"``) is proven and is not sampled. The real
+dynamics are sampled without the disturbance (a subset of the behaviours, so no false alarm).
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+
+import numpy as np
+
+__all__ = ["sample_growth", "DEFAULT_PAIRS"]
+
+#: (cell, input) pairs sampled by default
+DEFAULT_PAIRS = 2000
+
+
+def _cell_points(n: int, rng, random_points: int) -> np.ndarray:
+    """Offsets in units of the cell width, in [-1/2, 1/2]^n: corners, edge midpoints, random."""
+    corners = np.array(list(itertools.product((-0.5, 0.5), repeat=n))) if n <= 8 else \
+        rng.choice((-0.5, 0.5), size=(256, n))
+    edges = []
+    if n <= 6:
+        for k in range(n):
+            for rest in itertools.product((-0.5, 0.5), repeat=n - 1):
+                e = list(rest)
+                e.insert(k, 0.0)
+                edges.append(e)
+    pts = [corners] + ([np.array(edges)] if edges else [])
+    if random_points:
+        pts.append(rng.random((random_points, n)) - 0.5)
+    return np.concatenate(pts)
+
+
+def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_PAIRS,
+                  random_points=4, refine=4, seed=0, compare_auto=True) -> dict:
+    """Sample the abstraction's boxes against the real dynamics (see the module docstring);
+    ``margin`` is the measurement margin z the boxes were widened by.
+
+    Returns ``{"pairs", "points", "escapes", "counterexample", "ratio", "auto", "seconds"}``:
+    ``escapes`` the number of sampled points outside their box, ``counterexample`` the first
+    (cell, input, point, landing, box) or None, ``ratio`` the largest observed deviation over
+    the claimed radius per dimension, ``auto`` a sentence comparing with the automatic bound
+    (None where it is not computed)."""
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    M, n, N = len(inputs), grid.n, grid.size
+    P = N * M
+    cand = np.unique(rng.integers(0, P, size=min(P, 8 * pairs)))
+    cand = cand[np.asarray(boxes.lo[cand, 0]) >= 0]
+    if len(cand) > pairs:
+        cand = np.sort(rng.choice(cand, size=pairs, replace=False))
+    if len(cand) == 0:
+        return {"pairs": 0, "points": 0, "escapes": 0, "counterexample": None,
+                "ratio": [0.0] * n, "auto": None, "seconds": round(time.perf_counter() - t0, 6)}
+    cells, js = cand // M, cand % M
+    offs = _cell_points(n, rng, random_points)
+    K = len(offs)
+    centres = grid.centres(cells)
+    X = (centres[:, None, :] + offs[None, :, :] * grid.eta).reshape(-1, n)
+    U = np.repeat(inputs[js], K, axis=0)
+    sub = max(1, int(problem.substeps) * int(refine))
+    with np.errstate(all="ignore"):
+        Y = kern.post(X, U, problem.tau, sub)
+        Yc = kern.post(centres, inputs[js], problem.tau, sub)
+    lo = np.asarray(boxes.lo[cand], np.int64)
+    hi = np.asarray(boxes.hi[cand], np.int64)
+    lo_r = np.repeat(lo, K, axis=0)
+    hi_r = np.repeat(hi, K, axis=0)
+    # the landing cell, as the abstraction computes cell coordinates (SCOTS's xtoi)
+    c = np.floor((Y - grid.first + grid.eta / 2.0) / grid.eta)
+    per = np.asarray(grid.periodic_mask, bool)
+    npts = grid.npts.astype(np.int64)
+    inside = np.isfinite(c).all(axis=1)
+    for k in range(n):
+        ck = np.where(np.isfinite(c[:, k]), c[:, k], 0).astype(np.int64)
+        if per[k]:
+            inside &= np.mod(ck - lo_r[:, k], npts[k]) <= hi_r[:, k] - lo_r[:, k]
+        else:
+            inside &= (ck >= lo_r[:, k]) & (ck <= hi_r[:, k])
+    bad = np.flatnonzero(~inside)
+    ce = None
+    if len(bad):
+        b = int(bad[0])
+        a = b // K
+        ce = {"cell": int(cells[a]), "input": inputs[js[a]].tolist(),
+              "point": X[b].tolist(), "landed": Y[b].tolist(),
+              "landed_cell": [None if not np.isfinite(v) else int(v) for v in c[b]],
+              "box": [lo[a].tolist(), hi[a].tolist()]}
+    dev = np.abs(Y.reshape(len(cand), K, n) - Yc[:, None, :]).max(axis=1)
+    ratio = [0.0] * n
+    claimed = None
+    if problem.growth_kind in ("map", "ode"):
+        r0 = grid.eta / 2.0 + np.asarray(margin, float)  # as the abstraction starts it
+        claimed = kern.radius(r0, centres, inputs[js], problem.tau, problem.substeps)
+        with np.errstate(all="ignore"):
+            q = np.where(claimed > 0, dev / claimed, np.where(dev > 0, np.inf, 0.0))
+        ratio = [float(np.nanmax(q[:, k])) for k in range(n)]
+    auto = None
+    if compare_auto and claimed is not None:
+        auto = _compare_auto(problem, grid, inputs, js, claimed)
+    return {"pairs": int(len(cand)), "points": int(len(X)), "escapes": int(len(bad)),
+            "counterexample": ce, "ratio": [round(v, 4) for v in ratio], "auto": auto,
+            "seconds": round(time.perf_counter() - t0, 6)}
+
+
+def _compare_auto(problem, grid, inputs, js, claimed) -> str | None:
+    """Which bound is tighter on the sampled pairs: the user's or the automatic interval one
+    (proven, for the whole state space). None where the automatic one cannot be computed."""
+    from ..errors import DQVerifyError
+    from ..systems.growth import auto_growth_table
+    try:
+        with np.errstate(all="ignore"):
+            tab = auto_growth_table(problem.system, grid.first, grid.last, inputs, problem.tau,
+                                    grid.eta / 2.0, w=problem.disturbance_radius)
+    except (DQVerifyError, ArithmeticError, ValueError):
+        return None
+    a = tab[js]
+    if not np.all(np.isfinite(a)):
+        return None
+    user_tighter = np.mean(np.all(claimed <= a, axis=1))
+    auto_tighter = np.mean(np.all(a <= claimed, axis=1))
+    verdict = ("the user's is tighter" if user_tighter > auto_tighter else
+               "the automatic one is tighter" if auto_tighter > user_tighter else "neither")
+    return (f"user bound <= automatic (proven) bound in every dimension on {user_tighter:.0%} "
+            f"of the sampled pairs, >= on {auto_tighter:.0%} ({verdict}; largest ratio "
+            f"user/automatic {float(np.max(claimed / np.maximum(a, 1e-300))):.3g})")
