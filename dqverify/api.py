@@ -249,9 +249,17 @@ class SolutionAPI:
 
     @property
     def verdict(self) -> str:
-        """``"holds"``, ``"unrealizable"`` or ``"inconclusive"`` (as ``dqverify verify``)."""
+        """``"holds"``, ``"unrealizable"`` or ``"inconclusive"`` (as ``dqverify verify``).
+
+        Without an initial state the verdict is the domain's: ``"holds"`` when the winning
+        domain is non-empty and the certificate check confirms it (the formula holds from every
+        state of the domain; nothing is simulated or model-checked from a start),
+        ``"unrealizable"`` when it is empty; ``"inconclusive"`` (exit 3) stays reserved for a
+        check that disagrees."""
         if self.realizable is None:
-            return "inconclusive"
+            if not self.certificate.get("holds", False):
+                return "inconclusive"
+            return "holds" if self.controller.domain_size > 0 else "unrealizable"
         if not self.realizable:
             return "unrealizable"
         tr = self.trajectory

@@ -1,9 +1,11 @@
 """Command line: ``dqverify verify SPEC [--out DIR]``, ``dqverify export SPEC --graph FILE``.
 
 Exit codes: 0 the specification holds from the initial state (and the
-simulation of the real dynamics confirms it); 1 unrealizable or violated;
-2 bad input or usage (also a problem beyond ``--max-memory``); 3 inconclusive
-(the independent simulation check disagrees with the synthesized guarantee) or an
+simulation of the real dynamics confirms it; without an initial state: the winning
+domain is non-empty and certified); 1 unrealizable or violated (without an initial
+state: the domain is empty); 2 bad input or usage (also a problem beyond
+``--max-memory`` even in tiles); 3 inconclusive (an independent check disagrees with the
+synthesized guarantee, or refutes a claim it rests on: a soundness alarm) or an
 internal error (a bug: rerun with ``--debug`` for the traceback); 130 interrupted.
 
 Spec files are untrusted input (docs/security.md): every failure to read, parse or
@@ -181,7 +183,7 @@ def _check(args) -> int:
                 print(f"  would run in {plan.n_tiles} tiles of at most "
                       f"{max(c1 - c0 for c0, c1 in plan.ranges):,} cells ({plan.reason})")
         finally:
-            if plan is not None:
+            if plan is not None and plan.spill is not None:
                 plan.spill.close()
     else:
         ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)

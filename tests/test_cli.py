@@ -163,3 +163,23 @@ def test_vehicle_closed_loop(vehicle_solution):
     p = vehicle_solution.problem
     assert not p.sets["obstacle"].contains(traj.states).any()
     assert p.sets["target"].contains(traj.states[-1:])[0]
+
+
+@pytest.mark.parametrize("safe,rc_expected", [("[[[1.15, 1.55], [5.45, 5.85]]]", 0),
+                                              ("[[[1.15, 1.1501], [5.45, 5.4501]]]", 1)])
+def test_spec_without_initial_state_is_judged_by_its_domain(tmp_path, capsys, safe, rc_expected):
+    """No initial state: exit 0 when the winning domain is non-empty (and certified), 1 when it
+    is empty; never 3, which is reserved for a check that disagrees."""
+    text = (SPECS / "dcdc_safety.toml").read_text()
+    assert "initial = [1.2, 5.6]\n" in text
+    text = text.replace("initial = [1.2, 5.6]\n", "").replace(
+        "boxes = [[[1.15, 1.55], [5.45, 5.85]]]", f"boxes = {safe}")
+    spec = tmp_path / "s.toml"
+    spec.write_text(text)
+    rc = main(["verify", str(spec), "--out", str(tmp_path / "o")])
+    out = capsys.readouterr().out
+    assert rc == rc_expected
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert rep["realizable"] is None and rep["verdict"] == ("holds" if rc == 0 else "unrealizable")
+    assert (rep["domain_size"] > 0) == (rc == 0)
+    assert "no initial state given: the verdict is the winning domain's" in out

@@ -538,3 +538,17 @@ def test_ambiguous_heading_windows_are_refused(vehicle_problem):
         build_dynamic(p.system, kern, [wide], np.array([0.2, 0.2, 2 * np.pi / 35]), 0.1, U,
                       p.tau, p.substeps, growth_kind=p.growth_kind, sets=p.sets,
                       heading_dim=2, cyclic=False)
+
+
+def test_response_formula_on_a_dynamic_abstraction_goes_through_the_automaton(tmp_path):
+    """G (a -> F b) conjuncts need successor boxes on the fixed-point route; on a dynamic
+    abstraction the formula is solved as a parity game on its automaton instead."""
+    src = (SPECS / "integrator_patrol_dynamic.toml").read_text()
+    old = 'formula = "G !hole & G F t1 & G F t2"'
+    assert old in src
+    spec = tmp_path / "s.toml"
+    spec.write_text(src.replace(old, 'formula = "G !hole & G (t1 -> F t2) & G F t1"'))
+    rc, rep = verify_spec(spec, tmp_path / "o")
+    assert rc == 0
+    assert rep["automaton"]["source"] == "translated"
+    assert rep["model_check"]["holds"] and rep["controller_check"]["holds"]

@@ -294,12 +294,16 @@ def _fuzz_case(doc_text: str, tmp: Path, verify_pairs=200_000):
     rc, err = run_cli(["verify", "s.toml", "--out", "o", "-q", "--max-memory", "2GB"], tmp)
     assert_clean(rc, err, (0, 1, 2, 3))
     rep = None
+    if rc == 3 and "soundness alarm" in err:
+        # a user growth bound refuted by sampling, before synthesis: no files are written
+        assert "[growth_bound] growth-bound sampling" in err, err[-2000:]
+        assert p.growth_kind in ("map", "ode"), err[-2000:]
+        return rc, None
     if rc != 2:
         rep = json.loads((tmp / "o" / "report.json").read_text())
     if rc == 3:  # inconclusive is a verdict with its reason in the report, not a crash
         sim = rep.get("simulation") or {}
-        assert sim.get("ok") is False or not rep["controller_check"]["holds"] \
-            or rep["realizable"] is None, rep
+        assert sim.get("ok") is False or not rep["controller_check"]["holds"], rep
     return rc, rep
 
 

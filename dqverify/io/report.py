@@ -152,7 +152,9 @@ def summary(rep: dict) -> str:
         f"({rep['goal_cells_in_domain']} goal) ({t.get('synthesis_s', 0):.3f} s)",
     ]
     if rep["realizable"] is None:
-        lines.append("  no initial state given: no verdict for a run")
+        lines.append("  no initial state given: the verdict is the winning domain's ("
+                     + ("non-empty: the formula holds from each of its states"
+                        if rep["domain_size"] else "empty: unrealizable") + ")")
     else:
         lines.append(f"  initial state {rep['initial']}: "
                      + ("in the winning domain" if rep["realizable"] else "NOT in the winning domain"))

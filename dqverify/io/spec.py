@@ -985,9 +985,15 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
                "tiled runs are available for the uniform abstraction only (a dynamic "
                "abstraction is small by construction)")
 
-    if akind == "dynamic" and task.responses:
-        v.fail("specification.formula", "response conjuncts G (a -> F b) are not available with "
-                                        "the dynamic abstraction yet (use kind = \"uniform\")")
+    if akind == "dynamic" and task.kind != "automaton" and task.responses:
+        # the response monitor's fixed points need successor boxes; on a dynamic abstraction
+        # the formula is solved through its parity automaton instead (explicit models)
+        from ..games.automata import translate
+        from ..games.formula import Task
+        try:
+            task = Task("automaton", automaton=translate(formula), source="translated")
+        except (UnsupportedFormula, ResourceLimit) as e:
+            v.fail("specification.formula", str(e))
     compare = ab.get("compare_bisimulation", False)
     if not isinstance(compare, bool):
         v.fail("abstraction.compare_bisimulation", f"expected true or false, got {_r(compare)}")

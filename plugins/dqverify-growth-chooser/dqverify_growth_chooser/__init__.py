@@ -1,12 +1,18 @@
-"""A region chooser that sizes each region from the local growth bound.
+"""A region chooser whose region *shape* comes from a growth bound.
 
-The paper's strategy keeps the shape of S_0 and scales it by μ. This chooser instead asks,
-for every new region, how far one sampling period can carry a cell's successor box:
-d = τ·max|f| + r(τ) over the region (the automatic growth bound of dqverify, a sound bound
-over the region box), and makes the region's half-width ``factor``·(d + ω) in each
-coordinate, so that the ω-contraction always leaves room for a full step — regions shrink
-where the dynamics is fast or uncertain and grow where it is slow. μ is kept at μ₀ (the
-lattice spacing does not change), so every region is covered by the same quantizer.
+The paper's strategy keeps the shape of S_0 and scales it by μ. This chooser instead sets the
+shape of S_0 from how far one sampling period can carry a cell: d = τ·sup|f| + r(τ), where
+sup|f| is an interval enclosure over the **whole state box** (not per region) and r(τ) the
+automatic growth bound over the whole state box, both maximised over the inputs; the
+region's half-width is ``factor``·(d + ω) in each coordinate (the heading window, if any,
+keeps the spec's S_0 size), so that the ω-contraction always leaves room for a full step.
+
+What it does *not* do (documented, not hidden): it computes that one shape once, so every
+region has the same size wherever the dynamics is fast or slow; and it keeps μ = μ₀ with
+Ω_in = Ω_out = 1 — the spec's ``omega_in`` / ``omega_out`` are ignored (a message says so when
+they differ from 1), so the lattice spacing never changes and every region is covered by
+the same quantizer. The regions then follow the paper's event rules (a)–(c) of Section IV-B
+like the default chooser's.
 """
 
 from dataclasses import dataclass
@@ -20,7 +26,8 @@ __all__ = ["GrowthChooser"]
 
 @dataclass
 class GrowthChooser(EventChooser):
-    """EventChooser whose S_0 shape comes from the growth bound (``factor`` x one step)."""
+    """EventChooser whose S_0 shape comes from one growth bound over the whole state box
+    (``factor`` x one step); μ fixed at μ₀ (see the module docstring)."""
 
     factor: float = 2.5
 
@@ -46,6 +53,11 @@ class GrowthChooser(EventChooser):
         if d["heading_dim"] is not None:  # the heading window keeps the spec's S_0 size
             h = d["heading_dim"]
             half[h] = (d["s0_upper"][h] - d["s0_lower"][h]) / 2
+        if d["omega_in"] != 1.0 or d["omega_out"] != 1.0:
+            import logging
+            logging.getLogger("dqverify").info(
+                "growth chooser: mu stays mu0 (omega_in = omega_out = 1); the spec's "
+                "omega_in = %g, omega_out = %g are not used", d["omega_in"], d["omega_out"])
         centre = (d["s0_lower"] + d["s0_upper"]) / 2
         return cls(centre - half, centre + half, d["omega"], mu0=d["mu0"], eta0=d["eta0"],
                    omega_in=1.0, omega_out=1.0, heading_dim=d["heading_dim"], close_loop=True)
