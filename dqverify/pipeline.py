@@ -247,11 +247,12 @@ def solve(problem) -> Solution:
 
 
 def check_user_growth(problem, grid, inputs, kern, boxes, semantics) -> dict | None:
-    """Sample a user-given growth bound (kind "map" or "ode") against the real dynamics
-    before synthesis (:mod:`dqverify.checks.growth_check`); a sampled point that leaves its
-    successor box stops the run (:class:`SoundnessAlarm`, exit 3). None where not sampled
-    (automatic bounds are proven; the bisimulation semantics claims no cover)."""
-    if problem.growth_kind not in ("map", "ode") or semantics != "refinement":
+    """Sample the growth bound against the real dynamics before synthesis
+    (:mod:`dqverify.checks.growth_check`): a user's (kind "map" or "ode") is a claim, the
+    automatic one a proof by interval arithmetic that the sampling double-checks; a sampled
+    point that leaves its successor box stops the run (:class:`SoundnessAlarm`, exit 3). None
+    in the bisimulation semantics (it claims no cover)."""
+    if problem.growth_kind not in ("map", "ode", "auto") or semantics != "refinement":
         return None
     from .checks.growth_check import sample_growth
     gc = sample_growth(problem, grid, inputs, kern, boxes, measurement_margin(problem, grid))
@@ -261,8 +262,11 @@ def check_user_growth(problem, grid, inputs, kern, boxes, semantics) -> dict | N
         log.info("growth bound against the automatic one: %s", gc["auto"])
     if gc["escapes"]:
         ce = gc["counterexample"]
+        whose = ("the growth bound is refuted" if problem.growth_kind != "auto" else
+                 "the automatic growth bound is refuted (a bug of dqverify's interval "
+                 "enclosures: please report it)")
         raise SoundnessAlarm(
-            f"the growth bound is refuted: {gc['escapes']} of {gc['points']} sampled points "
+            f"{whose}: {gc['escapes']} of {gc['points']} sampled points "
             f"({gc['pairs']} cells x inputs) leave their successor boxes; e.g. from "
             f"x = {_fmt(ce['point'])} in cell {ce['cell']} under u = {_fmt(ce['input'])} the "
             f"state lands at {_fmt(ce['landed'])} (cell coordinates {ce['landed_cell']}), "

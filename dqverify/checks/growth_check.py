@@ -12,8 +12,10 @@ radius the samples use (the largest |x(τ) − x̄(τ)| / r per dimension) and, 
 automatic interval bound exists, which of the two is tighter.
 
 Sampling can only refute a bound, never prove one (a bound that fails between samples
-passes); the automatic bound (``kind = "auto"``) is proven and is not sampled. The real
-dynamics are sampled without the disturbance (a subset of the behaviours, so no false alarm).
+passes). The automatic bound (``kind = "auto"``) is proven by interval arithmetic; it is
+sampled too, as a check of that machinery (no ratio or comparison is reported for it). The
+real dynamics are sampled without the disturbance (a subset of the behaviours, so no false
+alarm).
 """
 
 from __future__ import annotations
