@@ -1,7 +1,7 @@
 """User-given growth bounds are sampled before synthesis (dqverify.checks.growth_check).
 
 A bound that sampled trajectories leave stops the run with exit 3 and a counterexample; the
-shipped specs pass with no escape; automatic (proven) bounds are not sampled.
+shipped specs pass with no escape; automatic (proven) bounds are sampled too.
 """
 
 import json
@@ -75,7 +75,14 @@ def test_a_generous_bound_passes_and_uses_less_of_its_radius(tmp_path):
     assert gc["escapes"] == 0 and max(gc["ratio"][:2]) < 0.8
 
 
-def test_automatic_bounds_are_not_sampled(tmp_path):
+def test_automatic_bounds_are_sampled_too(tmp_path):
+    r = _verify(ROOT / "specs" / "integrator_ordering.toml", tmp_path / "o")
+    assert r.returncode == 0, r.stderr[-3000:]
+    gc = json.loads((tmp_path / "o" / "report.json").read_text())["growth_check"]
+    assert gc["escapes"] == 0 and gc["pairs"] == 2000 and gc["auto"] is None
+
+
+def test_dynamic_models_over_many_regions_are_not_sampled(tmp_path):
     r = _verify(ROOT / "specs" / "integrator_patrol_zoom.toml", tmp_path / "o")
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
