@@ -260,6 +260,10 @@ def check_user_growth(problem, grid, inputs, kern, boxes, semantics) -> dict | N
              gc["pairs"], gc["points"], gc["escapes"], gc["seconds"])
     if gc["auto"]:
         log.info("growth bound against the automatic one: %s", gc["auto"])
+    if gc["undefined"]:
+        log.warning("warning: f is not finite along %d of the %d sampled trajectories started "
+                    "in cells with transitions (outside its domain); the abstraction assumes f "
+                    "defined on the state space", gc["undefined"], gc["points"])
     if gc["escapes"]:
         ce = gc["counterexample"]
         whose = ("the growth bound is refuted" if problem.growth_kind != "auto" else

@@ -67,7 +67,7 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
     if len(cand) > pairs:
         cand = np.sort(rng.choice(cand, size=pairs, replace=False))
     if len(cand) == 0:
-        return {"pairs": 0, "points": 0, "escapes": 0, "counterexample": None,
+        return {"pairs": 0, "points": 0, "escapes": 0, "undefined": 0, "counterexample": None,
                 "ratio": [0.0] * n, "auto": None, "seconds": round(time.perf_counter() - t0, 6)}
     cells, js = cand // M, cand % M
     offs = _cell_points(n, rng, random_points)
@@ -94,7 +94,12 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
             inside &= np.mod(ck - lo_r[:, k], npts[k]) <= hi_r[:, k] - lo_r[:, k]
         else:
             inside &= (ck >= lo_r[:, k]) & (ck <= hi_r[:, k])
-    bad = np.flatnonzero(~inside)
+    finite = np.isfinite(Y).all(axis=1)
+    # a trajectory along which f is not finite (outside its domain: sqrt of a negative number,
+    # a pole) has no landing point; the model assumes f defined on the state space, so it is
+    # counted and reported apart, not as an escape
+    undefined = int(np.count_nonzero(~finite))
+    bad = np.flatnonzero(~inside & finite)
     ce = None
     if len(bad):
         b = int(bad[0])
@@ -103,7 +108,10 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
               "point": X[b].tolist(), "landed": Y[b].tolist(),
               "landed_cell": [None if not np.isfinite(v) else int(v) for v in c[b]],
               "box": [lo[a].tolist(), hi[a].tolist()]}
-    dev = np.abs(Y.reshape(len(cand), K, n) - Yc[:, None, :]).max(axis=1)
+    with np.errstate(all="ignore"):
+        dev = np.nanmax(np.where(np.isfinite(Y), np.abs(Y - np.repeat(Yc, K, axis=0)), np.nan)
+                        .reshape(len(cand), K, n), axis=1)
+        dev = np.where(np.isfinite(dev), dev, 0.0)
     ratio = [0.0] * n
     claimed = None
     if problem.growth_kind in ("map", "ode"):
@@ -116,7 +124,8 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
     if compare_auto and claimed is not None:
         auto = _compare_auto(problem, grid, inputs, js, claimed)
     return {"pairs": int(len(cand)), "points": int(len(X)), "escapes": int(len(bad)),
-            "counterexample": ce, "ratio": [round(v, 4) for v in ratio], "auto": auto,
+            "undefined": undefined, "counterexample": ce,
+            "ratio": [round(v, 4) for v in ratio], "auto": auto,
             "seconds": round(time.perf_counter() - t0, 6)}
 
 
