@@ -192,8 +192,7 @@ def test_vehicle_patrol_with_paper_parameters_is_reported_honestly(tmp_path, spe
     rc, rep = verify_spec(SPECS / spec, tmp_path)
     assert rep["abstraction"] == "dynamic" and rep["uniform_states"] == 91035
     assert rep["states_per_region"][0] == 80  # the paper's 80 abstract states in S_0
-    assert rep["realizable"] is (rc == 0)
-    assert rc in (0, 1)
+    assert rc == 1 and rep["realizable"] is False  # as docs/dynamic.md states: unrealizable
     if spec == "vehicle_patrol.toml":  # the paper's semantics, solved beside but not trusted
         b = rep["bisimulation"]
         assert b["certified"] is False and "κ" in b["why"] and b["states"] == rep["states"]
@@ -340,7 +339,7 @@ def test_choosers_by_name(tmp_path, chooser):
     assert rep["abstraction"] == "dynamic" and rep["regions"] >= 1
     if chooser == "uniform":
         assert rep["regions"] == 1
-    assert rc in (0, 1) and rep["controller_check"]["holds"]
+    assert rc == 0 and rep["controller_check"]["holds"]  # both choosers patrol the track
 
 
 def test_unknown_chooser_lists_installed(tmp_path, capsys):

@@ -11,7 +11,10 @@ pair's successor box is an escape, a counterexample to the abstraction
 radius the samples use (the largest |x(τ) − x̄(τ)| / r per dimension) and, where the
 automatic interval bound exists, which of the two is tighter.
 
-Sampling can only refute a bound, never prove one (a bound that fails between samples
+The deviations from the centre's trajectory are measured with the same fine integrator and
+added to the abstraction's nominal post: the check is about the growth bound, not about the
+RK4 error of the nominal post (an assumption of the method, covered only by the margin z as in
+SCOTS, reported as ``post_error``). Sampling can only refute a bound, never prove one (a bound that fails between samples
 passes). The automatic bound (``kind = "auto"``) is proven by interval arithmetic; it is
 sampled too, as a check of that machinery (no ratio or comparison is reported for it). The
 real dynamics are sampled without the disturbance (a subset of the behaviours, so no false
@@ -68,6 +71,7 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
         cand = np.sort(rng.choice(cand, size=pairs, replace=False))
     if len(cand) == 0:
         return {"pairs": 0, "points": 0, "escapes": 0, "undefined": 0, "counterexample": None,
+                "post_error": [0.0] * n,
                 "ratio": [0.0] * n, "auto": None, "seconds": round(time.perf_counter() - t0, 6)}
     cells, js = cand // M, cand % M
     offs = _cell_points(n, rng, random_points)
@@ -79,6 +83,14 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
     with np.errstate(all="ignore"):
         Y = kern.post(X, U, problem.tau, sub)
         Yc = kern.post(centres, inputs[js], problem.tau, sub)
+        Yn = kern.post(centres, inputs[js], problem.tau, int(problem.substeps))
+    # The claim under test is the growth bound's: |x(τ; x0) - x(τ; centre)| <= r(τ). The
+    # deviations are measured with one (fine) integrator and added to the abstraction's own
+    # nominal post, so the integration error of that post (an assumption of the method, covered
+    # only by the margin z as in SCOTS; reported as ``post_error``) does not count as an escape.
+    shift = np.where(np.isfinite(Yc) & np.isfinite(Yn), Yc - Yn, 0.0)
+    post_error = [float(v) for v in np.abs(shift).max(axis=0)]
+    Y = Y - np.repeat(shift, K, axis=0)
     lo = np.asarray(boxes.lo[cand], np.int64)
     hi = np.asarray(boxes.hi[cand], np.int64)
     lo_r = np.repeat(lo, K, axis=0)
@@ -105,11 +117,11 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
         b = int(bad[0])
         a = b // K
         ce = {"cell": int(cells[a]), "input": inputs[js[a]].tolist(),
-              "point": X[b].tolist(), "landed": Y[b].tolist(),
+              "point": X[b].tolist(), "landed": (Y[b] + shift[a]).tolist(),
               "landed_cell": [None if not np.isfinite(v) else int(v) for v in c[b]],
               "box": [lo[a].tolist(), hi[a].tolist()]}
     with np.errstate(all="ignore"):
-        dev = np.nanmax(np.where(np.isfinite(Y), np.abs(Y - np.repeat(Yc, K, axis=0)), np.nan)
+        dev = np.nanmax(np.where(np.isfinite(Y), np.abs(Y - np.repeat(Yn, K, axis=0)), np.nan)
                         .reshape(len(cand), K, n), axis=1)
         dev = np.where(np.isfinite(dev), dev, 0.0)
     ratio = [0.0] * n
@@ -124,7 +136,7 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
     if compare_auto and claimed is not None:
         auto = _compare_auto(problem, grid, inputs, js, claimed)
     return {"pairs": int(len(cand)), "points": int(len(X)), "escapes": int(len(bad)),
-            "undefined": undefined, "counterexample": ce,
+            "undefined": undefined, "counterexample": ce, "post_error": post_error,
             "ratio": [round(v, 4) for v in ratio], "auto": auto,
             "seconds": round(time.perf_counter() - t0, 6)}
 
