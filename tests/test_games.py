@@ -104,8 +104,9 @@ def make_labels_at(masks):
     return lambda cell: {k: bool(v[cell]) for k, v in masks.items()}
 
 
-@given(game(), st.sampled_from(FORMULAS))
-@settings(max_examples=120, deadline=None)
+@pytest.mark.parametrize("text", FORMULAS)  # every formula gets its own examples
+@given(data=game())
+@settings(max_examples=25, deadline=None)
 def test_synthesized_controllers_are_certified_and_model_checked(data, text):
     tb, masks = data
     task = classify(parse_formula(text, ATOMS))
@@ -115,8 +116,7 @@ def test_synthesized_controllers_are_certified_and_model_checked(data, text):
     if keep is not None and task.kind == "until":
         keep = keep | lab(task.goal)
     cert = certify(ctrl, tb, keep)
-    if task.kind != "persistence":
-        assert cert["holds"], cert
+    assert cert["holds"], cert  # for F G p: the invariant part (the model check does the rest)
     labels_at = make_labels_at(masks)
     for cell in np.flatnonzero(ctrl.domain):
         mc = model_check(ctrl, tb, task, lab, [cell])
