@@ -113,8 +113,18 @@ def handover_skip(mp):
     mp.setattr(pl, "_dynamic_model", faulty)
 
 
+def kappa_inflated(mp, factor=50.0):
+    """The proven δ-GAS rate κ inflated after its proof (Theorems 1–2 then pass too easily)."""
+    import dataclasses
+    import dqverify.stability.conditions as cd
+    certify = cd.certify
+    mp.setattr(cd, "certify", lambda *a, **k: dataclasses.replace(
+        certify(*a, **k), kappa=factor * certify(*a, **k).kappa))
+
+
 FAULTS = {f.__name__: f for f in (growth_shrunk, successor_dropped, rk4_coarser, losing_input,
-                                  optimistic_labels, enclosure_narrowed, handover_skip)}
+                                  optimistic_labels, enclosure_narrowed, handover_skip,
+                                  kappa_inflated)}
 
 
 def _vehicle_auto(tmp_path):
@@ -146,6 +156,8 @@ MATRIX = {
                           ("dcdc_safety", 3, "simulation of the real dynamics")],
     "handover_skip": [("integrator_patrol_dynamic", 3, "simulation of the real dynamics"),
                       ("integrator_patrol_zoom", 3, "simulation of the real dynamics")],
+    "kappa_inflated": [("dcdc_safety_bisim", 3, "certificate sampling"),
+                       ("contracting_reach_bisim", 3, "certificate sampling")],
     # not caught (a documented limit in docs/soundness.md): the observed outcome
     "rk4_coarser": [("vehicle_reach_avoid", 0, ""), ("dcdc_safety", 0, "")],
 }

@@ -40,6 +40,19 @@ def check_conditions_of(problem, regions=None, cert=None) -> dict:
     t0 = time.perf_counter()
     cert = certificate_of(problem) if cert is None else cert
     out = {"certificate": cert.to_dict()}
+    if cert.proven:  # re-checked at sampled points by independent formulas before any use
+        from ..checks.rate_check import sample_rate
+        from ..errors import SoundnessAlarm
+        chk = sample_rate(problem.system, cert, problem.state_lower, problem.state_upper,
+                          input_lattice(problem))
+        out["certificate"]["sampled_check"] = {k: chk[k] for k in ("points", "worst", "holds")}
+        if not chk["holds"]:
+            ce = chk["counterexample"]
+            raise SoundnessAlarm(
+                f"the proven rate κ = {cert.kappa:.6g} is refuted: at x = {ce['x']}, u = "
+                f"{ce['u']} the matrix measure of the {cert.metric} metric is "
+                f"{ce['measure']:.6g} > -κ ({chk['points']} sampled points)",
+                file=problem.file, key="conditions", check="certificate sampling")
     c = problem.conditions
     if c is not None and cert.proven:
         regs = regions or [(c["mu0"], c["eta0"])]
