@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hypothesis import event, given, settings
+from hypothesis import strategies as st
 
 from dqverify.games.formula import classify, parse_formula
 from dqverify.games.synthesize import synthesize
@@ -35,23 +36,42 @@ FORMULAS = [
     "G a & G F t1 & G F t2",
     "F G a",
     "G b & F G a",
+    "G !b & F G a",
     "G (a -> F t1)",
     "G !b & G F t2 & G (a -> F t1)",
 ]
+
+
+# box_games as asked for, and the same with narrower boxes (more games with a non-empty,
+# non-trivial winning domain: wide boxes and random masks mostly give empty domains)
+GAMES = st.one_of(box_games(max_cells=60, max_inputs=3),
+                  box_games(max_cells=60, max_inputs=3, max_width=2),
+                  box_games(max_cells=60, max_inputs=3, max_width=1))
+
+
+def _dense(masks):
+    """Masks with a dense ``a`` (a | b | t2) and a sparse ``b`` (b & t1 & t2): invariants
+    G a, G !b hold on most cells, so more games have something to win."""
+    m = dict(masks)
+    m["a"] = masks["a"] | masks["b"] | masks["t2"]
+    m["b"] = masks["b"] & masks["t1"] & masks["t2"]
+    return m
 
 
 def _size(N):
     return "<10" if N < 10 else "<30" if N < 30 else "<=60"
 
 
-def check_game(text, tb, masks):
+def check_game(text, tb, masks, report=True):
     task = classify(parse_formula(text, ATOMS))
     ctrl = synthesize(task, tb, masks, masks)
     N = tb.n_cells
     table = O.successor_table(tb)
     dom = O.domain_of(ctrl)
-    event(f"formula {text}")
-    event(f"{text}: cells {_size(N)}, domain {'empty' if not dom.any() else 'all' if dom.all() else 'part'}")
+    if report:
+        event(f"formula {text}")
+        event(f"cells {_size(N)}")
+        event(f"domain {'empty' if not dom.any() else 'all' if dom.all() else 'part'}")
     # soundness: every run from every winning cell (every initial memory winning there)
     g = O.closed_loop(tb, ctrl, np.flatnonzero(dom), all_initial=True, table=table)
     O.check_runs(g, task, masks, N)
@@ -66,8 +86,11 @@ def check_game(text, tb, masks):
 
 
 @pytest.mark.parametrize("text", FORMULAS)
-@given(data=box_games(max_cells=60, max_inputs=3))
+@given(data=GAMES, dense=st.booleans())
 @settings(max_examples=40, deadline=None)
-def test_synthesized_controllers_satisfy_formula_on_every_run(text, data):
+def test_synthesized_controllers_satisfy_formula_on_every_run(text, data, dense):
     tb, masks = data
+    if dense:
+        masks = _dense(masks)
+    event(f"masks {'dense' if dense else 'raw'}")
     check_game(text, tb, masks)

@@ -456,7 +456,8 @@ def _covers(key, wtab, cov, e, d, dix):
 
 @njit(cache=True, inline="always")
 def _owner(b, block, T):
-    """The thread that owns the slots of bucket b (blocks of ``block`` buckets, dealt round-robin)."""
+    """The thread that owns the slots of bucket b (blocks of ``block`` buckets, dealt
+    round-robin)."""
     return (b // block) % T
 
 
@@ -476,10 +477,93 @@ def _reach_init(cnt, pair_ok, order, key, wtab, p0):
                 cnt[q, e] = -1
 
 
+@njit(cache=True)
+def _reach_level_scan(t, strides, npts, per, M, delta, lab, domain, offsets, order, key, wtab, cov,
+                      rad, maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, cnt, frontier,
+                      nf, level, value, allowed, found, nfound):
+    """The share of thread t in :func:`_reach_level_par` (the slots it owns); returns
+    the new length of its ``found`` row."""
+    n = len(strides)
+    Q, N = value.shape
+    T = found.shape[0]
+    nb = len(offsets) - 1
+    cc = np.empty(n, dtype=np.int64)
+    sz = np.empty(n, dtype=np.int64)
+    d = np.zeros(n, dtype=np.int64)
+    contrib = np.empty((n, maxw.max()), dtype=np.int64)
+    own = np.empty(maxw[n - 1], dtype=np.int64)
+    k0 = nfound[t]
+    for f in range(nf):
+        node = frontier[f]
+        c = node % N
+        if not any_per and (c < b0 or c - reach_d >= b0 + nb):
+            continue  # no bucket of this part lies in c's scan
+        q2 = node // N
+        lc = lab[c]
+        tot = _scan_setup(c, strides, npts, per, maxw, cc, sz, contrib, own, T)
+        b = c
+        dix = 0
+        d[:] = 0
+        for s in range(tot):
+            if s > 0:
+                b, dix = _scan_next(d, sz, contrib, rad, b, dix)
+            lb = b - b0
+            if own[d[n - 1]] != t or lb < 0 or lb >= nb:
+                continue
+            a0 = offsets[lb]
+            # the two loops differ only in how slots are reached (the body is the same):
+            # a branch inside the slot loop costs about 8% on the aircraft, a helper call
+            # far more
+            if grouped:
+                ng = gcount[lb]
+                for gi in range(ng):
+                    g = glist[a0 + gi]
+                    if not _covers(key, wtab, cov, g, d, dix):
+                        continue
+                    end = glist[a0 + gi + 1] if gi + 1 < ng else offsets[lb + 1]
+                    for e in range(g, end):
+                        for q in range(Q):
+                            if delta[q, lc] != q2:
+                                continue
+                            cnt[q, e] -= 1
+                            if cnt[q, e] == 0:
+                                p = p0 + order[e]
+                                i = p // M
+                                if domain[q, i]:
+                                    vi = value[q, i]
+                                    if vi < 0:
+                                        value[q, i] = level + 1
+                                        found[t, k0] = q * N + i
+                                        k0 += 1
+                                        allowed[q, p] = True
+                                    elif vi == level + 1:
+                                        allowed[q, p] = True
+            else:
+                for e in range(a0, offsets[lb + 1]):
+                    if _covers(key, wtab, cov, e, d, dix):
+                        for q in range(Q):
+                            if delta[q, lc] != q2:
+                                continue
+                            cnt[q, e] -= 1
+                            if cnt[q, e] == 0:
+                                p = p0 + order[e]
+                                i = p // M
+                                if domain[q, i]:
+                                    vi = value[q, i]
+                                    if vi < 0:
+                                        value[q, i] = level + 1
+                                        found[t, k0] = q * N + i
+                                        k0 += 1
+                                        allowed[q, p] = True
+                                    elif vi == level + 1:
+                                        allowed[q, p] = True
+    return k0
+
+
 @njit(cache=True, parallel=True)
-def _reach_level(strides, npts, per, M, delta, lab, domain, offsets, order, key, wtab, cov, rad,
-                 maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, cnt, frontier, nf,
-                 level, value, allowed, found, nfound):
+def _reach_level_par(strides, npts, per, M, delta, lab, domain, offsets, order, key, wtab, cov,
+                     rad, maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, cnt, frontier,
+                     nf, level, value, allowed, found, nfound):
     """One breadth-first level of the attractor on the product abstraction × monitor, for the
     pairs of one part (all pairs, or one tile).
 
@@ -497,82 +581,32 @@ def _reach_level(strides, npts, per, M, delta, lab, domain, offsets, order, key,
     pair lies in one slot, so allowed has one writer too. Nothing depends on the number of
     threads or on how the pairs are split into parts.
     """
-    n = len(strides)
     Q, N = value.shape
     T = found.shape[0]
     nb = len(offsets) - 1
     for t in prange(T):
-        cc = np.empty(n, dtype=np.int64)
-        sz = np.empty(n, dtype=np.int64)
-        d = np.zeros(n, dtype=np.int64)
-        contrib = np.empty((n, maxw.max()), dtype=np.int64)
-        own = np.empty(maxw[n - 1], dtype=np.int64)
-        k0 = nfound[t]
-        for f in range(nf):
-            node = frontier[f]
-            c = node % N
-            if not any_per and (c < b0 or c - reach_d >= b0 + nb):
-                continue  # no bucket of this part lies in c's scan
-            q2 = node // N
-            lc = lab[c]
-            tot = _scan_setup(c, strides, npts, per, maxw, cc, sz, contrib, own, T)
-            b = c
-            dix = 0
-            d[:] = 0
-            for s in range(tot):
-                if s > 0:
-                    b, dix = _scan_next(d, sz, contrib, rad, b, dix)
-                lb = b - b0
-                if own[d[n - 1]] != t or lb < 0 or lb >= nb:
-                    continue
-                a0 = offsets[lb]
-                # the two loops differ only in how slots are reached (the body is the same):
-                # a branch inside the slot loop costs about 8% on the aircraft, a helper call
-                # far more
-                if grouped:
-                    ng = gcount[lb]
-                    for gi in range(ng):
-                        g = glist[a0 + gi]
-                        if not _covers(key, wtab, cov, g, d, dix):
-                            continue
-                        end = glist[a0 + gi + 1] if gi + 1 < ng else offsets[lb + 1]
-                        for e in range(g, end):
-                            for q in range(Q):
-                                if delta[q, lc] != q2:
-                                    continue
-                                cnt[q, e] -= 1
-                                if cnt[q, e] == 0:
-                                    p = p0 + order[e]
-                                    i = p // M
-                                    if domain[q, i]:
-                                        vi = value[q, i]
-                                        if vi < 0:
-                                            value[q, i] = level + 1
-                                            found[t, k0] = q * N + i
-                                            k0 += 1
-                                            allowed[q, p] = True
-                                        elif vi == level + 1:
-                                            allowed[q, p] = True
-                else:
-                    for e in range(a0, offsets[lb + 1]):
-                        if _covers(key, wtab, cov, e, d, dix):
-                            for q in range(Q):
-                                if delta[q, lc] != q2:
-                                    continue
-                                cnt[q, e] -= 1
-                                if cnt[q, e] == 0:
-                                    p = p0 + order[e]
-                                    i = p // M
-                                    if domain[q, i]:
-                                        vi = value[q, i]
-                                        if vi < 0:
-                                            value[q, i] = level + 1
-                                            found[t, k0] = q * N + i
-                                            k0 += 1
-                                            allowed[q, p] = True
-                                        elif vi == level + 1:
-                                            allowed[q, p] = True
-        nfound[t] = k0
+        nfound[t] = _reach_level_scan(t, strides, npts, per, M, delta, lab, domain, offsets, order,
+                                      key, wtab, cov, rad,
+            maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, cnt, frontier, nf, level,
+            value, allowed, found, nfound)
+    return _touched(frontier, nf, N, b0, nb, reach_d, any_per)
+
+
+@njit(cache=True)
+def _reach_level_seq(strides, npts, per, M, delta, lab, domain, offsets, order, key, wtab, cov,
+                     rad, maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, cnt, frontier,
+                     nf, level, value, allowed, found, nfound):
+    """:func:`_reach_level_par` with the threads' shares run one after the other (the
+    same writes in the same places), for small frontiers: there, waking the threads
+    costs more than the level, and on a loaded machine a barrier per level stalls."""
+    Q, N = value.shape
+    T = found.shape[0]
+    nb = len(offsets) - 1
+    for t in range(T):
+        nfound[t] = _reach_level_scan(t, strides, npts, per, M, delta, lab, domain, offsets, order,
+                                      key, wtab, cov, rad,
+            maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, cnt, frontier, nf, level,
+            value, allowed, found, nfound)
     return _touched(frontier, nf, N, b0, nb, reach_d, any_per)
 
 
@@ -635,75 +669,108 @@ def _safety_init(gct, offsets, order, b0, p0, block, M):
                         gct[t, q, i] += 1
 
 
-@njit(cache=True, parallel=True)
-def _safety_level(strides, npts, per, M, delta, lab, sure, offsets, order, key, wtab, cov, rad,
-                  maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, goodq, frontier, nf,
-                  alive, gct, found, nfound):
-    """One level of dead nodes of the greatest fixed point, for the pairs of one part (see
-    _reach_level): thread t alone clears the ``goodq`` bits of its slots and counts, in
-    ``gct[t, q, i]``, the good slots of cell i among its own; a thread whose count of i reaches
-    0 reports i, and :func:`_safety_merge` kills i when every thread's count is 0."""
+@njit(cache=True)
+def _safety_level_scan(t, strides, npts, per, M, delta, lab, sure, offsets, order, key, wtab, cov,
+                       rad, maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, goodq,
+                       frontier, nf, alive, gct, found, nfound):
+    """The share of thread t in :func:`_safety_level_par` (the slots it owns); returns
+    the new length of its ``found`` row."""
     n = len(strides)
     Q, N = alive.shape
     T = found.shape[0]
     nb = len(offsets) - 1
-    for t in prange(T):
-        cc = np.empty(n, dtype=np.int64)
-        sz = np.empty(n, dtype=np.int64)
-        d = np.zeros(n, dtype=np.int64)
-        contrib = np.empty((n, maxw.max()), dtype=np.int64)
-        own = np.empty(maxw[n - 1], dtype=np.int64)
-        k0 = nfound[t]
-        for f in range(nf):
-            node = frontier[f]
-            c = node % N
-            if not any_per and (c < b0 or c - reach_d >= b0 + nb):
+    cc = np.empty(n, dtype=np.int64)
+    sz = np.empty(n, dtype=np.int64)
+    d = np.zeros(n, dtype=np.int64)
+    contrib = np.empty((n, maxw.max()), dtype=np.int64)
+    own = np.empty(maxw[n - 1], dtype=np.int64)
+    k0 = nfound[t]
+    for f in range(nf):
+        node = frontier[f]
+        c = node % N
+        if not any_per and (c < b0 or c - reach_d >= b0 + nb):
+            continue
+        q2 = node // N
+        lc = lab[c]
+        tot = _scan_setup(c, strides, npts, per, maxw, cc, sz, contrib, own, T)
+        b = c
+        dix = 0
+        d[:] = 0
+        for s in range(tot):
+            if s > 0:
+                b, dix = _scan_next(d, sz, contrib, rad, b, dix)
+            lb = b - b0
+            if own[d[n - 1]] != t or lb < 0 or lb >= nb:
                 continue
-            q2 = node // N
-            lc = lab[c]
-            tot = _scan_setup(c, strides, npts, per, maxw, cc, sz, contrib, own, T)
-            b = c
-            dix = 0
-            d[:] = 0
-            for s in range(tot):
-                if s > 0:
-                    b, dix = _scan_next(d, sz, contrib, rad, b, dix)
-                lb = b - b0
-                if own[d[n - 1]] != t or lb < 0 or lb >= nb:
-                    continue
-                a0 = offsets[lb]
-                if grouped:  # as in _reach_level: two loops, one body
-                    ng = gcount[lb]
-                    for gi in range(ng):
-                        g = glist[a0 + gi]
-                        if not _covers(key, wtab, cov, g, d, dix):
-                            continue
-                        end = glist[a0 + gi + 1] if gi + 1 < ng else offsets[lb + 1]
-                        for e in range(g, end):
-                            for q in range(Q):
-                                if delta[q, lc] != q2 or not goodq[q, e]:
-                                    continue
-                                goodq[q, e] = False
-                                i = (p0 + order[e]) // M
-                                if alive[q, i] and not sure[q, i]:
-                                    gct[t, q, i] -= 1
-                                    if gct[t, q, i] == 0:
-                                        found[t, k0] = q * N + i
-                                        k0 += 1
-                else:
-                    for e in range(a0, offsets[lb + 1]):
-                        if _covers(key, wtab, cov, e, d, dix):
-                            for q in range(Q):
-                                if delta[q, lc] != q2 or not goodq[q, e]:
-                                    continue
-                                goodq[q, e] = False
-                                i = (p0 + order[e]) // M
-                                if alive[q, i] and not sure[q, i]:
-                                    gct[t, q, i] -= 1
-                                    if gct[t, q, i] == 0:
-                                        found[t, k0] = q * N + i
-                                        k0 += 1
-        nfound[t] = k0
+            a0 = offsets[lb]
+            if grouped:  # as in _reach_level: two loops, one body
+                ng = gcount[lb]
+                for gi in range(ng):
+                    g = glist[a0 + gi]
+                    if not _covers(key, wtab, cov, g, d, dix):
+                        continue
+                    end = glist[a0 + gi + 1] if gi + 1 < ng else offsets[lb + 1]
+                    for e in range(g, end):
+                        for q in range(Q):
+                            if delta[q, lc] != q2 or not goodq[q, e]:
+                                continue
+                            goodq[q, e] = False
+                            i = (p0 + order[e]) // M
+                            if alive[q, i] and not sure[q, i]:
+                                gct[t, q, i] -= 1
+                                if gct[t, q, i] == 0:
+                                    found[t, k0] = q * N + i
+                                    k0 += 1
+            else:
+                for e in range(a0, offsets[lb + 1]):
+                    if _covers(key, wtab, cov, e, d, dix):
+                        for q in range(Q):
+                            if delta[q, lc] != q2 or not goodq[q, e]:
+                                continue
+                            goodq[q, e] = False
+                            i = (p0 + order[e]) // M
+                            if alive[q, i] and not sure[q, i]:
+                                gct[t, q, i] -= 1
+                                if gct[t, q, i] == 0:
+                                    found[t, k0] = q * N + i
+                                    k0 += 1
+    return k0
+
+
+@njit(cache=True, parallel=True)
+def _safety_level_par(strides, npts, per, M, delta, lab, sure, offsets, order, key, wtab, cov, rad,
+                      maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, goodq, frontier, nf,
+                      alive, gct, found, nfound):
+    """One level of dead nodes of the greatest fixed point, for the pairs of one part (see
+    _reach_level): thread t alone clears the ``goodq`` bits of its slots and counts, in
+    ``gct[t, q, i]``, the good slots of cell i among its own; a thread whose count of i reaches
+    0 reports i, and :func:`_safety_merge` kills i when every thread's count is 0."""
+    Q, N = alive.shape
+    T = found.shape[0]
+    nb = len(offsets) - 1
+    for t in prange(T):
+        nfound[t] = _safety_level_scan(t, strides, npts, per, M, delta, lab, sure, offsets, order,
+                                       key, wtab, cov, rad, maxw,
+            glist, gcount, grouped, b0, p0, reach_d, any_per, goodq, frontier, nf, alive, gct,
+            found, nfound)
+    return _touched(frontier, nf, N, b0, nb, reach_d, any_per)
+
+
+@njit(cache=True)
+def _safety_level_seq(strides, npts, per, M, delta, lab, sure, offsets, order, key, wtab, cov, rad,
+                      maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, goodq, frontier, nf,
+                      alive, gct, found, nfound):
+    """:func:`_safety_level_par` with the threads' shares run one after the other (the
+    same writes in the same places), for small frontiers: there, waking the threads
+    costs more than the level, and on a loaded machine a barrier per level stalls."""
+    Q, N = alive.shape
+    T = found.shape[0]
+    nb = len(offsets) - 1
+    for t in range(T):
+        nfound[t] = _safety_level_scan(t, strides, npts, per, M, delta, lab, sure, offsets, order,
+                                       key, wtab, cov, rad, maxw,
+            glist, gcount, grouped, b0, p0, reach_d, any_per, goodq, frontier, nf, alive, gct,
+            found, nfound)
     return _touched(frontier, nf, N, b0, nb, reach_d, any_per)
 
 
@@ -922,7 +989,8 @@ def reach(boxes, target, *, domain=None, pair_ok=None, index=None, monitor=None)
     while nf > 0:
         nfound[:] = 0
         for part, cnt, rd in zip(parts, cnts, reach_ds):
-            if _reach_level(strides, npts, per, M, mon.delta, mon.lab, domain, part.offsets,
+            level_fn = _reach_level_par if nf >= PAR_MIN_FRONTIER else _reach_level_seq
+            if level_fn(strides, npts, per, M, mon.delta, mon.lab, domain, part.offsets,
                             part.order, part.key, part.wtab, part.cov, part.rad, part.maxw,
                             part.glist, part.gcount, part.grouped, part.b0, part.c0 * M, rd,
                             any_per, cnt, frontier, nf, level, value, allowed, found, nfound):
@@ -934,6 +1002,11 @@ def reach(boxes, target, *, domain=None, pair_ok=None, index=None, monitor=None)
     if plain:
         return ReachResult(value[0], choice[0], allowed[0])
     return ReachResult(value, choice, allowed)
+
+
+#: frontiers at least this long are processed on all threads; shorter ones on one (waking the
+#: threads costs more than the level, and on a loaded machine a barrier per level stalls)
+PAR_MIN_FRONTIER = 2048
 
 
 def _node_dtype(nodes: int):
@@ -984,7 +1057,8 @@ def reach_allowed(boxes, result: ReachResult, pair_ok=None) -> np.ndarray:
         # the kernel's: it honoured the pair_ok that reach() was given
         a = result.allowed if pair_ok is None else result.allowed & np.asarray(pair_ok, bool)
         return a.reshape(N, M)
-    pair_ok = np.ones(N * M, np.bool_) if pair_ok is None else np.ascontiguousarray(pair_ok, np.bool_)
+    pair_ok = (np.ones(N * M, np.bool_) if pair_ok is None
+               else np.ascontiguousarray(pair_ok, np.bool_))
     a = _reach_allowed_kernel(*model_arrays(boxes), M, result.value, pair_ok)
     return a.reshape(N, M)
 
@@ -1029,7 +1103,8 @@ def safety(boxes, safe, *, sure=None, index=None, monitor=None) -> SafetyResult:
     while nf > 0:
         nfound[:] = 0
         for part, goodq, rd in zip(parts, goods, reach_ds):
-            if _safety_level(strides, npts, per, M, mon.delta, mon.lab, sure, part.offsets,
+            level_fn = _safety_level_par if nf >= PAR_MIN_FRONTIER else _safety_level_seq
+            if level_fn(strides, npts, per, M, mon.delta, mon.lab, sure, part.offsets,
                              part.order, part.key, part.wtab, part.cov, part.rad, part.maxw,
                              part.glist, part.gcount, part.grouped, part.b0, part.c0 * M, rd,
                              any_per, goodq, frontier, nf, alive, gct, found, nfound):

@@ -346,7 +346,9 @@ def check_runs(g, task, masks, n_cells):
         return summary
     if kind == "reach_safe":
         goal = lab(task.goal)
-        core = _infinite_core(g, [n for n in everything if not goal[cell[n]]])
+        # the runs that have not visited the goal yet: from the starts through non-goal nodes
+        before = _reach(g, starts, lambda n: not goal[cell[n]])
+        core = _infinite_core(g, [n for n in before if not goal[cell[n]]])
         if core:
             _fail(g, f"a run never visits {task.goal}", min(core))
         return summary
@@ -401,77 +403,80 @@ def winning_cells(boxes, task, masks, table=None) -> np.ndarray:
         return P
 
     S = N << R  # state s = c * 2^R + P
-    cellof = [s >> R for s in range(S)]
-    pend = [s & ((1 << R) - 1) for s in range(S)]
-    actions = []
+    cellof = np.arange(S) >> R
+    pend = np.arange(S) & ((1 << R) - 1)
+    act_state, act_start, flat = [], [], []
     for s in range(S):
-        c, P = cellof[s], pend[s]
-        acts = []
+        c, P = int(cellof[s]), int(pend[s])
         for succ in table[c]:
             if succ is None:
                 continue
-            acts.append([(c2 << R) | upd(P, c2) for c2 in succ])
-        actions.append(acts)
+            act_state.append(s)
+            act_start.append(len(flat))
+            flat.extend((c2 << R) | upd(P, c2) for c2 in succ)
+    act_state = np.array(act_state, np.int64)
+    act_start = np.array(act_start, np.int64)
+    flat = np.array(flat, np.int64)
 
     def cpre(W):
-        return [any(all(W[t] for t in act) for act in actions[s]) for s in range(S)]
+        """States with an enabled input all of whose successors lie in W."""
+        out = np.zeros(S, bool)
+        if len(act_state):
+            good = np.logical_and.reduceat(W[flat], act_start)
+            out[act_state[good]] = True
+        return out
 
     def lfp(f):
-        W = [False] * S
+        W = np.zeros(S, bool)
         while True:
             W2 = f(W)
-            if W2 == W:
+            if np.array_equal(W2, W):
                 return W
             W = W2
 
     def gfp(f):
-        W = [True] * S
+        W = np.ones(S, bool)
         while True:
             W2 = f(W)
-            if W2 == W:
+            if np.array_equal(W2, W):
                 return W
             W = W2
 
-    stay_c = lab(task.stay)
-    stay = [bool(stay_c[cellof[s]]) for s in range(S)]
+    stay = lab(task.stay)[cellof]
     kind = task.kind
     if kind == "safety":
-        W = gfp(lambda W: [stay[s] and x for s, x in enumerate(cpre(W))])
+        W = gfp(lambda W: stay & cpre(W))
     elif kind in ("reach", "until"):
-        goal_c = lab(task.goal)
-        keep = stay if kind == "until" else [True] * S
-        W = lfp(lambda W: [bool(goal_c[cellof[s]]) or (keep[s] and x)
-                           for s, x in enumerate(cpre(W))])
+        goal = lab(task.goal)[cellof]
+        keep = stay if kind == "until" else np.ones(S, bool)
+        W = lfp(lambda W: goal | (keep & cpre(W)))
     elif kind == "reach_safe":
-        goal_c = lab(task.goal)
-        safe = gfp(lambda W: [stay[s] and x for s, x in enumerate(cpre(W))])
-        W = lfp(lambda W: [(bool(goal_c[cellof[s]]) and safe[s]) or (stay[s] and x)
-                           for s, x in enumerate(cpre(W))])
+        goal = lab(task.goal)[cellof]
+        safe = gfp(lambda W: stay & cpre(W))
+        W = lfp(lambda W: (goal & safe) | (stay & cpre(W)))
     elif kind == "recurrence":
-        buchi = [[bool(lab(q)[cellof[s]]) for s in range(S)] for q in task.targets]
-        buchi += [[not (pend[s] >> r) & 1 for s in range(S)] for r in range(R)]
+        buchi = [lab(q)[cellof] for q in task.targets]
+        buchi += [((pend >> r) & 1) == 0 for r in range(R)]
         if not buchi:
-            buchi = [[True] * S]
-        Z = [True] * S
+            buchi = [np.ones(S, bool)]
+        Z = np.ones(S, bool)
         while True:
             cz = cpre(Z)
-            Z2 = list(stay)
+            Z2 = stay.copy()
             for Bk in buchi:
-                Yk = lfp(lambda Y: [stay[s] and ((Bk[s] and cz[s]) or x)
-                                    for s, x in enumerate(cpre(Y))])
-                Z2 = [u and v for u, v in zip(Z2, Yk)]
-            if Z2 == Z:
+                hit = Bk & cz
+                Z2 &= lfp(lambda Y, hit=hit: stay & (hit | cpre(Y)))
+            if np.array_equal(Z2, Z):
                 break
             Z = Z2
         W = Z
     elif kind == "persistence":
-        r_c = lab(task.persist)
-        X = [False] * S
+        r = lab(task.persist)[cellof]
+        X = np.zeros(S, bool)
         while True:
             cx = cpre(X)
-            Y = gfp(lambda Y: [stay[s] and ((bool(r_c[cellof[s]]) and y) or cx[s])
-                               for s, y in enumerate(cpre(Y))])
-            if Y == X:
+            Y = gfp(lambda Y, cx=cx: stay & ((r & cpre(Y)) | cx))
+            if np.array_equal(Y, X):
                 break
             X = Y
         W = X
