@@ -94,3 +94,13 @@ def test_synthesized_controllers_satisfy_formula_on_every_run(text, data, dense)
         masks = _dense(masks)
     event(f"masks {'dense' if dense else 'raw'}")
     check_game(text, tb, masks)
+
+
+@given(data=box_games(max_cells=60, max_inputs=3))
+@settings(max_examples=40, deadline=None)
+def test_oracle_successors_match_the_boxes_own_enumeration(data):
+    """The oracle's itertools enumeration of a box agrees with TransitionBoxes.successors."""
+    tb, _ = data
+    M = tb.n_inputs
+    for p in range(tb.n_cells * M):
+        assert O.successors(tb, p) == sorted(int(c) for c in tb.successors(p // M, p % M))

@@ -62,6 +62,8 @@ def successors(boxes, p) -> list:
             raise ValueError(f"pair {p}: empty box in dimension {k} ({a}..{b})")
         per = k < len(periodic) and bool(periodic[k])
         if per:
+            if not 0 <= a < npts[k]:
+                raise ValueError(f"pair {p}: periodic lower corner {a} not in 0..{npts[k]-1}")
             if b - a + 1 > npts[k]:
                 raise ValueError(f"pair {p}: box wider than periodic dimension {k}")
             ranges.append([c % npts[k] for c in range(a, b + 1)])
@@ -299,9 +301,21 @@ class Violation(AssertionError):
     pass
 
 
-def _fail(g, why, n):
-    raise Violation(f"{why}: node (cell, memory) = {g.nodes[n]}, status {g.status[n]}, "
-                    f"path {g.path_to(n)}")
+def _fail(g, why, n, core=None):
+    msg = f"{why}: node (cell, memory) = {g.nodes[n]}, status {g.status[n]}, path {g.path_to(n)}"
+    if core:
+        msg += f", then the cycle {_cycle_in(g, n, core)}"
+    raise Violation(msg)
+
+
+def _cycle_in(g, n, core):
+    """A cycle inside ``core`` reached from ``n`` (every core node has a successor in it)."""
+    order, seen = [], {}
+    while n not in seen:
+        seen[n] = len(order)
+        order.append(n)
+        n = min(m for m in g.succ[n] if m in core)
+    return [g.nodes[m] for m in order[seen[n]:]]
 
 
 def check_runs(g, task, masks, n_cells):
@@ -329,7 +343,7 @@ def check_runs(g, task, masks, n_cells):
                 _fail(g, "goal cell reached outside the winning domain (runtime refuses it)", n)
         core = _infinite_core(g, pending)
         if core:
-            _fail(g, f"a run cycles forever without reaching {task.goal}", min(core))
+            _fail(g, f"a run cycles forever without reaching {task.goal}", min(core), core)
         summary["before_goal"] = len(pending)
         return summary
 
@@ -350,20 +364,20 @@ def check_runs(g, task, masks, n_cells):
         before = _reach(g, starts, lambda n: not goal[cell[n]])
         core = _infinite_core(g, [n for n in before if not goal[cell[n]]])
         if core:
-            _fail(g, f"a run never visits {task.goal}", min(core))
+            _fail(g, f"a run never visits {task.goal}", min(core), core)
         return summary
     if kind == "recurrence":
         for q in task.targets:
             qq = lab(q)
             core = _infinite_core(g, [n for n in everything if not qq[cell[n]]])
             if core:
-                _fail(g, f"a run visits {q} only finitely often", min(core))
+                _fail(g, f"a run visits {q} only finitely often", min(core), core)
         for a, b in task.responses:
             aa, bb = lab(a), lab(b)
             core = _infinite_core(g, [n for n in everything if not bb[cell[n]]])
             bad = [n for n in core if aa[cell[n]]]
             if bad:
-                _fail(g, f"a request {a} is never answered by {b}", min(bad))
+                _fail(g, f"a request {a} is never answered by {b}", min(bad), core)
         return summary
     if kind == "persistence":
         r = lab(task.persist)
@@ -371,7 +385,8 @@ def check_runs(g, task, masks, n_cells):
             if _on_cycle(g, comp, everything):
                 bad = [n for n in comp if not r[cell[n]]]
                 if bad:
-                    _fail(g, f"a run leaves {task.persist} infinitely often", min(bad))
+                    _fail(g, f"a run leaves {task.persist} infinitely often", min(bad),
+                          set(comp))
         return summary
     raise NotImplementedError(f"kind {kind!r} is not covered by this oracle")
 
