@@ -246,12 +246,18 @@ def solve(problem) -> Solution:
     return sol
 
 
+#: largest integration error of the nominal post (against a 4x finer RK4, at the sampled
+#: centres) accepted, as a fraction of the cell width (the shipped specs: below 1e-7)
+POST_ERROR_MAX = 0.01
+
+
 def check_user_growth(problem, grid, inputs, kern, boxes, semantics) -> dict | None:
     """Sample the growth bound against the real dynamics before synthesis
     (:mod:`dqverify.checks.growth_check`): a user's (kind "map" or "ode") is a claim, the
     automatic one a proof by interval arithmetic that the sampling double-checks; a sampled
     point that leaves its successor box stops the run (:class:`SoundnessAlarm`, exit 3). None
-    in the bisimulation semantics (it claims no cover)."""
+    in the bisimulation semantics (it claims no cover). The same samples measure the RK4
+    error of the nominal post: above ``POST_ERROR_MAX`` of a cell it is an alarm too."""
     if problem.growth_kind not in ("map", "ode", "auto") or semantics != "refinement":
         return None
     from .checks.growth_check import sample_growth
@@ -264,6 +270,16 @@ def check_user_growth(problem, grid, inputs, kern, boxes, semantics) -> dict | N
         log.warning("warning: f is not finite along %d of the %d sampled trajectories started "
                     "in cells with transitions (outside its domain); the abstraction assumes f "
                     "defined on the state space", gc["undefined"], gc["points"])
+    rel = [e / h for e, h in zip(gc["post_error"], grid.eta)]
+    if max(rel, default=0.0) > POST_ERROR_MAX:
+        k = int(np.argmax(rel))
+        raise SoundnessAlarm(
+            f"the abstraction's nominal posts (RK4, {problem.substeps} step(s) per period) "
+            f"differ from a {4 * problem.substeps}-step integration by up to "
+            f"{gc['post_error'][k]:.3g} in {problem.system.state_names[k]} ({rel[k]:.1%} of a "
+            f"cell): the successor boxes would rest on the integrator's error, which only the "
+            f"margin z covers; raise [sampling] substeps", file=problem.file,
+            key="sampling.substeps", check="integration error")
     if gc["escapes"]:
         ce = gc["counterexample"]
         whose = ("the growth bound is refuted" if problem.growth_kind != "auto" else

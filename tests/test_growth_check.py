@@ -136,3 +136,38 @@ formula = "G s"
             assert np.isclose(gc["ratio"][0], 1.0, atol=1e-6)  # corners use all of it
     assert escapes["0.5*exp(-tau)*r_x"] > 0
     assert escapes["exp(-tau)*r_x"] == 0 and escapes["2*r_x"] == 0
+
+
+def test_too_coarse_an_integrator_is_an_alarm(tmp_path):
+    """x' = -2x + u with one RK4 step per period of 0.5: the nominal posts are off by a quarter
+    of a cell (found by the spec fuzzer: the simulation then left the abstraction)."""
+    spec = tmp_path / "s.toml"
+    spec.write_text("""
+[system]
+states = ["x"]
+inputs = ["u"]
+[system.dynamics]
+x = "-2.0*x + 1.0*u"
+[sampling]
+tau = 0.5
+substeps = 1
+[state_space]
+lower = [-1.0]
+upper = [1.0]
+eta = [0.042553]
+[input_space]
+lower = [-1.0]
+upper = [1.0]
+eta = [1.0]
+[sets.goal]
+boxes = [[[-0.3, 0.3]]]
+[specification]
+formula = "F goal"
+initial = [-0.8]
+""")
+    r = _verify(spec, tmp_path / "o")
+    assert r.returncode == 3 and "[sampling.substeps] integration error" in r.stderr
+    assert "raise [sampling] substeps" in r.stderr
+    spec.write_text(spec.read_text().replace("substeps = 1", "substeps = 10"))
+    r = _verify(spec, tmp_path / "o2")
+    assert r.returncode == 0, r.stderr[-2000:]

@@ -295,9 +295,10 @@ def _fuzz_case(doc_text: str, tmp: Path, verify_pairs=200_000):
     assert_clean(rc, err, (0, 1, 2, 3))
     rep = None
     if rc == 3 and "soundness alarm" in err:
-        # a user growth bound refuted by sampling, before synthesis: no files are written
-        assert "[growth_bound] growth-bound sampling" in err, err[-2000:]
-        assert p.growth_kind in ("map", "ode"), err[-2000:]
+        # before synthesis, no files written: a user growth bound refuted by sampling, or
+        # nominal posts whose RK4 error is a sizeable part of a cell (too few substeps)
+        assert ("[growth_bound] growth-bound sampling" in err and p.growth_kind in ("map", "ode")) \
+            or "[sampling.substeps] integration error" in err, err[-2000:]
         return rc, None
     if rc != 2:
         rep = json.loads((tmp / "o" / "report.json").read_text())
@@ -337,7 +338,10 @@ _FUZZ = settings(deadline=None, suppress_health_check=list(HealthCheck),
 def test_fuzz_generated_specs(data, tmp_path_factory):
     doc = data.draw(spec_documents())
     rc0, rep0 = _fuzz_case(to_toml(doc), tmp_path_factory.mktemp("v"))
-    assert rc0 in (0, 1) or _only_between_samples(rep0, doc), "a generated spec is valid"
+    # valid: a verdict, an inter-sample violation (documented), or a pre-synthesis alarm of
+    # _fuzz_case's kinds (a generated spec may integrate too coarsely: substeps = 1)
+    assert rc0 in (0, 1) or _only_between_samples(rep0, doc) or (rc0 == 3 and rep0 is None), \
+        "a generated spec is valid"
     kind, path, text = data.draw(_mutation_strategy(doc))
     _fuzz_case(to_toml(mutated(doc, kind, path, text)), tmp_path_factory.mktemp("m"))
 
@@ -349,6 +353,9 @@ def test_harmless_mutations_keep_the_verdict(doc, tmp_path_factory):
     for what, text in harmless_variants(doc)[:2]:
         rc, rep = _fuzz_case(text, tmp_path_factory.mktemp("h"))
         assert rc == rc0, what
+        if rep0 is None:  # both stopped by the same pre-synthesis alarm, or bad input
+            assert rep is None, what
+            continue
         for k in ("realizable", "domain_size", "transitions", "states", "initial_cell"):
             assert rep[k] == rep0[k], (what, k)
 
