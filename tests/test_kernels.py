@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from dqverify.systems.expr import parse_expression
+from dqverify.systems.expr import FUNCTIONS, parse_expression
 from dqverify.systems.kernels import compile_kernels
 from dqverify.systems.control import ControlSystem
 
@@ -47,25 +47,32 @@ def test_casadi_backend_matches(vehicle_problem, monkeypatch):
     assert np.allclose(kc.post(X, U, 0.3, 10), kn.post(X, U, 0.3, 10), atol=1e-12, rtol=0)
 
 
-_FUNS = ["sin", "cos", "tanh", "atan", "exp"]
+# every function of the expression language, every arithmetic operator and comparison: the
+# generated numba code must compute what casadi computes, domain errors (NaN, ±inf) included
+_FUNS = sorted(name for name, (arity, _) in FUNCTIONS.items() if arity == 1)
+_FUNS2 = sorted(name for name, (arity, _) in FUNCTIONS.items() if arity == 2)
+_OPS = ["+", "-", "*", "/", "^"]
+_CMPS = ["<", "<=", ">", ">=", "==", "!="]
 
 
 @st.composite
 def small_expressions(draw, depth=3):
     if depth == 0 or draw(st.booleans()):
-        return draw(st.sampled_from(["x0", "x1", "u0", "0.5", "2", "-1.25"]))
-    kind = draw(st.sampled_from(["bin", "fun", "ifelse"]))
+        return draw(st.sampled_from(["x0", "x1", "u0", "0.5", "2", "-1.25", "0"]))
+    kind = draw(st.sampled_from(["bin", "fun", "fun2", "ifelse"]))
     a = draw(small_expressions(depth=depth - 1))
     if kind == "fun":
         return f"{draw(st.sampled_from(_FUNS))}({a})"
     b = draw(small_expressions(depth=depth - 1))
+    if kind == "fun2":
+        return f"{draw(st.sampled_from(_FUNS2))}({a}, {b})"
     if kind == "ifelse":
-        return f"if_else({a} < {b}, {a}, {b})"
-    return f"({a} {draw(st.sampled_from(['+', '-', '*']))} {b})"
+        return f"if_else({a} {draw(st.sampled_from(_CMPS))} {b}, {a}, {b})"
+    return f"({a} {draw(st.sampled_from(_OPS))} {b})"
 
 
 @given(small_expressions(), small_expressions())
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=60, deadline=None)
 def test_generated_kernel_equals_casadi(e0, e1):
     x = ca.SX.sym("x", 2)
     u = ca.SX.sym("u", 1)
@@ -74,11 +81,13 @@ def test_generated_kernel_equals_casadi(e0, e1):
     s = ControlSystem(x, u, f, ("x0", "x1"), ("u0",))
     k = compile_kernels(s)
     rng = np.random.default_rng(0)
-    X = rng.uniform(-1, 1, (50, 2))
-    U = rng.uniform(-1, 1, (50, 1))
+    X = np.vstack([rng.uniform(-1, 1, (50, 2)), [[0, 0], [1, -1], [-1, 1], [0.5, 0]]])
+    U = np.vstack([rng.uniform(-1, 1, (50, 1)), [[0], [1], [-1], [0]]])  # zeros, ±1: domain edges
     with np.errstate(all="ignore"):
         Y = k.rhs(X, U)
     Yc = s.evaluate(X, U)
     finite = np.isfinite(Yc)
-    assert np.array_equal(finite, np.isfinite(Y))
-    assert np.allclose(Y[finite], Yc[finite], rtol=1e-12, atol=1e-12)
+    assert np.array_equal(finite, np.isfinite(Y)), (e0, e1)
+    assert np.array_equal(np.isnan(Yc), np.isnan(Y)), (e0, e1)
+    assert np.array_equal(Y[np.isinf(Yc)], Yc[np.isinf(Yc)]), (e0, e1)  # the same infinities
+    assert np.allclose(Y[finite], Yc[finite], rtol=1e-12, atol=1e-12), (e0, e1)
