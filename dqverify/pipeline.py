@@ -230,7 +230,7 @@ def solve(problem) -> Solution:
     check_nonfinite(problem, boxes.nonfinite_pairs,
                     int((~boxes.excluded).sum()) * boxes.n_inputs)
     log.info("abstraction: %d transitions in %.3f s", boxes.n_transitions, timings["abstraction_s"])
-    growth_check = check_user_growth(problem, grid, inputs, kern, boxes, semantics)
+    growth_check = check_growth_sampling(problem, grid, inputs, kern, boxes, semantics)
 
     t = time.perf_counter()
     ctrl = synthesize(problem.task, boxes, inner, outer)
@@ -251,7 +251,7 @@ def solve(problem) -> Solution:
 POST_ERROR_MAX = 0.01
 
 
-def check_user_growth(problem, grid, inputs, kern, boxes, semantics) -> dict | None:
+def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics) -> dict | None:
     """Sample the growth bound against the real dynamics before synthesis
     (:mod:`dqverify.checks.growth_check`): a user's (kind "map" or "ode") is a claim, the
     automatic one a proof by interval arithmetic that the sampling double-checks; a sampled
@@ -614,7 +614,7 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
                                  problem.periodic)
         guard_uniform(problem, grid)
         boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics)
-        check_user_growth(problem, grid, inputs, kern, boxes, semantics)
+        check_growth_sampling(problem, grid, inputs, kern, boxes, semantics)
         return DynamicModel.whole_space(regions[0], grid, boxes, d["omega"], hd, period), \
             inner, outer
 
