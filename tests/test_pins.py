@@ -43,6 +43,7 @@ def test_vehicle_certificate_is_refused():
     ("integrator_patrol_zoom", 8833, 71289, 0),
     ("contracting_reach_log", 1521, 567009, 0),
     ("integrator_patrol_dynamic", 13431, 40401, 0),
+    ("vehicle_open_track", 69870, 714070, 0),  # the bicycle vehicle, sound semantics, 10.2x
 ])
 def test_dynamic_spec_sizes(tmp_path, spec, states, uniform, rc):
     if spec == "contracting_reach_log":
