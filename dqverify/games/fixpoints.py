@@ -29,6 +29,7 @@ the plain games. The results are checked independently by
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numba
@@ -477,12 +478,16 @@ def _reach_init(cnt, pair_ok, order, key, wtab, p0):
                 cnt[q, e] = -1
 
 
-@njit(cache=True)
-def _reach_level_scan(t, strides, npts, per, M, delta, lab, domain, offsets, order, key, wtab, cov,
-                      rad, maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, cnt, frontier,
-                      nf, level, value, allowed, found, nfound):
-    """The share of thread t in :func:`_reach_level_par` (the slots it owns); returns
-    the new length of its ``found`` row."""
+@njit(cache=True, inline="always")
+def _reach_level_scan(who, strides, npts, per, M, delta, lab, domain, offsets, order, key,
+                      wtab, cov, rad, maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, cnt,
+                      frontier, nf, level, value, allowed, found, nfound):
+    """The share of thread ``who`` in :func:`_reach_level_par` (the slots it owns), or with
+    ``who = -1`` every slot (:func:`_reach_level_seq`); returns the new length of its
+    ``found`` row. (One integer for both: numba does not inline a call of 32 arguments.)"""
+    w = np.int64(who)  # a prange index may be unsigned: one signed type for t
+    all_t = w < 0  # -1: every bucket, on this thread (found row 0)
+    t = w if w >= 0 else np.int64(0)
     n = len(strides)
     Q, N = value.shape
     T = found.shape[0]
@@ -508,7 +513,7 @@ def _reach_level_scan(t, strides, npts, per, M, delta, lab, domain, offsets, ord
             if s > 0:
                 b, dix = _scan_next(d, sz, contrib, rad, b, dix)
             lb = b - b0
-            if own[d[n - 1]] != t or lb < 0 or lb >= nb:
+            if (not all_t and own[d[n - 1]] != t) or lb < 0 or lb >= nb:
                 continue
             a0 = offsets[lb]
             # the two loops differ only in how slots are reached (the body is the same):
@@ -585,10 +590,9 @@ def _reach_level_par(strides, npts, per, M, delta, lab, domain, offsets, order, 
     T = found.shape[0]
     nb = len(offsets) - 1
     for t in prange(T):
-        nfound[t] = _reach_level_scan(t, strides, npts, per, M, delta, lab, domain, offsets, order,
-                                      key, wtab, cov, rad,
-            maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, cnt, frontier, nf, level,
-            value, allowed, found, nfound)
+        nfound[t] = _reach_level_scan(t, strides, npts, per, M, delta, lab, domain,
+                      offsets, order, key, wtab, cov, rad, maxw, glist, gcount, grouped, b0, p0,
+                      reach_d, any_per, cnt, frontier, nf, level, value, allowed, found, nfound)
     return _touched(frontier, nf, N, b0, nb, reach_d, any_per)
 
 
@@ -596,17 +600,15 @@ def _reach_level_par(strides, npts, per, M, delta, lab, domain, offsets, order, 
 def _reach_level_seq(strides, npts, per, M, delta, lab, domain, offsets, order, key, wtab, cov,
                      rad, maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, cnt, frontier,
                      nf, level, value, allowed, found, nfound):
-    """:func:`_reach_level_par` with the threads' shares run one after the other (the
-    same writes in the same places), for small frontiers: there, waking the threads
-    costs more than the level, and on a loaded machine a barrier per level stalls."""
+    """:func:`_reach_level_par` in one pass on the calling thread (every bucket, found row
+    0), for small frontiers: there, waking the threads costs more than the level, and on a
+    loaded machine a barrier per level stalls."""
     Q, N = value.shape
     T = found.shape[0]
     nb = len(offsets) - 1
-    for t in range(T):
-        nfound[t] = _reach_level_scan(t, strides, npts, per, M, delta, lab, domain, offsets, order,
-                                      key, wtab, cov, rad,
-            maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, cnt, frontier, nf, level,
-            value, allowed, found, nfound)
+    nfound[0] = _reach_level_scan(-1, strides, npts, per, M, delta, lab, domain, offsets,
+                order, key, wtab, cov, rad, maxw, glist, gcount, grouped, b0, p0, reach_d, any_per,
+                cnt, frontier, nf, level, value, allowed, found, nfound)
     return _touched(frontier, nf, N, b0, nb, reach_d, any_per)
 
 
@@ -669,12 +671,15 @@ def _safety_init(gct, offsets, order, b0, p0, block, M):
                         gct[t, q, i] += 1
 
 
-@njit(cache=True)
-def _safety_level_scan(t, strides, npts, per, M, delta, lab, sure, offsets, order, key, wtab, cov,
-                       rad, maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, goodq,
-                       frontier, nf, alive, gct, found, nfound):
-    """The share of thread t in :func:`_safety_level_par` (the slots it owns); returns
-    the new length of its ``found`` row."""
+@njit(cache=True, inline="always")
+def _safety_level_scan(who, strides, npts, per, M, delta, lab, sure, offsets, order, key,
+                       wtab, cov, rad, maxw, glist, gcount, grouped, b0, p0, reach_d, any_per,
+                       goodq, frontier, nf, alive, gct, found, nfound):
+    """The share of thread ``who`` in :func:`_safety_level_par`, or every slot with
+    ``who = -1`` (see :func:`_reach_level_scan`)."""
+    w = np.int64(who)  # a prange index may be unsigned: one signed type for t
+    all_t = w < 0  # -1: every bucket, on this thread (found row 0)
+    t = w if w >= 0 else np.int64(0)
     n = len(strides)
     Q, N = alive.shape
     T = found.shape[0]
@@ -700,7 +705,7 @@ def _safety_level_scan(t, strides, npts, per, M, delta, lab, sure, offsets, orde
             if s > 0:
                 b, dix = _scan_next(d, sz, contrib, rad, b, dix)
             lb = b - b0
-            if own[d[n - 1]] != t or lb < 0 or lb >= nb:
+            if (not all_t and own[d[n - 1]] != t) or lb < 0 or lb >= nb:
                 continue
             a0 = offsets[lb]
             if grouped:  # as in _reach_level: two loops, one body
@@ -717,8 +722,9 @@ def _safety_level_scan(t, strides, npts, per, M, delta, lab, sure, offsets, orde
                             goodq[q, e] = False
                             i = (p0 + order[e]) // M
                             if alive[q, i] and not sure[q, i]:
-                                gct[t, q, i] -= 1
-                                if gct[t, q, i] == 0:
+                                tw = own[d[n - 1]] if all_t else t  # the slot's owner
+                                gct[tw, q, i] -= 1
+                                if gct[tw, q, i] == 0 and (not all_t or _dead(gct, q, i)):
                                     found[t, k0] = q * N + i
                                     k0 += 1
             else:
@@ -730,8 +736,9 @@ def _safety_level_scan(t, strides, npts, per, M, delta, lab, sure, offsets, orde
                             goodq[q, e] = False
                             i = (p0 + order[e]) // M
                             if alive[q, i] and not sure[q, i]:
-                                gct[t, q, i] -= 1
-                                if gct[t, q, i] == 0:
+                                tw = own[d[n - 1]] if all_t else t  # the slot's owner
+                                gct[tw, q, i] -= 1
+                                if gct[tw, q, i] == 0 and (not all_t or _dead(gct, q, i)):
                                     found[t, k0] = q * N + i
                                     k0 += 1
     return k0
@@ -749,10 +756,9 @@ def _safety_level_par(strides, npts, per, M, delta, lab, sure, offsets, order, k
     T = found.shape[0]
     nb = len(offsets) - 1
     for t in prange(T):
-        nfound[t] = _safety_level_scan(t, strides, npts, per, M, delta, lab, sure, offsets, order,
-                                       key, wtab, cov, rad, maxw,
-            glist, gcount, grouped, b0, p0, reach_d, any_per, goodq, frontier, nf, alive, gct,
-            found, nfound)
+        nfound[t] = _safety_level_scan(t, strides, npts, per, M, delta, lab, sure,
+                      offsets, order, key, wtab, cov, rad, maxw, glist, gcount, grouped, b0, p0,
+                      reach_d, any_per, goodq, frontier, nf, alive, gct, found, nfound)
     return _touched(frontier, nf, N, b0, nb, reach_d, any_per)
 
 
@@ -760,18 +766,25 @@ def _safety_level_par(strides, npts, per, M, delta, lab, sure, offsets, order, k
 def _safety_level_seq(strides, npts, per, M, delta, lab, sure, offsets, order, key, wtab, cov, rad,
                       maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, goodq, frontier, nf,
                       alive, gct, found, nfound):
-    """:func:`_safety_level_par` with the threads' shares run one after the other (the
-    same writes in the same places), for small frontiers: there, waking the threads
-    costs more than the level, and on a loaded machine a barrier per level stalls."""
+    """:func:`_safety_level_par` in one pass on the calling thread (every bucket, found row
+    0; each live count decremented in its owner thread's row, so that the per-thread counts
+    stay those of :func:`_safety_init`), for small frontiers (see :func:`_reach_level_seq`)."""
     Q, N = alive.shape
     T = found.shape[0]
     nb = len(offsets) - 1
-    for t in range(T):
-        nfound[t] = _safety_level_scan(t, strides, npts, per, M, delta, lab, sure, offsets, order,
-                                       key, wtab, cov, rad, maxw,
-            glist, gcount, grouped, b0, p0, reach_d, any_per, goodq, frontier, nf, alive, gct,
-            found, nfound)
+    nfound[0] = _safety_level_scan(-1, strides, npts, per, M, delta, lab, sure, offsets,
+                order, key, wtab, cov, rad, maxw, glist, gcount, grouped, b0, p0, reach_d, any_per,
+                goodq, frontier, nf, alive, gct, found, nfound)
     return _touched(frontier, nf, N, b0, nb, reach_d, any_per)
+
+
+@njit(cache=True, inline="always")
+def _dead(gct, q, i):
+    """Every thread's count of live pairs of (q, i) is 0 (one pass reports a node once)."""
+    for u in range(gct.shape[0]):
+        if gct[u, q, i] != 0:
+            return False
+    return True
 
 
 @njit(cache=True)
@@ -986,14 +999,14 @@ def reach(boxes, target, *, domain=None, pair_ok=None, index=None, monitor=None)
     strides, npts, per = g.strides, g.npts, g.periodic_mask
     any_per = bool(per.any())
     reach_ds = [_reach_d(g, part) for part in parts]
+    choose = _LevelChooser(_reach_level_par, _reach_level_seq)
     while nf > 0:
         nfound[:] = 0
         for part, cnt, rd in zip(parts, cnts, reach_ds):
-            level_fn = _reach_level_par if nf >= PAR_MIN_FRONTIER else _reach_level_seq
-            if level_fn(strides, npts, per, M, mon.delta, mon.lab, domain, part.offsets,
-                            part.order, part.key, part.wtab, part.cov, part.rad, part.maxw,
-                            part.glist, part.gcount, part.grouped, part.b0, part.c0 * M, rd,
-                            any_per, cnt, frontier, nf, level, value, allowed, found, nfound):
+            if choose(nf, strides, npts, per, M, mon.delta, mon.lab, domain, part.offsets,
+                      part.order, part.key, part.wtab, part.cov, part.rad, part.maxw,
+                      part.glist, part.gcount, part.grouped, part.b0, part.c0 * M, rd,
+                      any_per, cnt, frontier, nf, level, value, allowed, found, nfound):
                 _release(boxes, cnt, part.offsets, part.order, part.key, part.glist,
                          part.gcount)
         nf = _merge(found, nfound, queued, frontier)
@@ -1004,9 +1017,44 @@ def reach(boxes, target, *, domain=None, pair_ok=None, index=None, monitor=None)
     return ReachResult(value, choice, allowed)
 
 
-#: frontiers at least this long are processed on all threads; shorter ones on one (waking the
-#: threads costs more than the level, and on a loaded machine a barrier per level stalls)
-PAR_MIN_FRONTIER = 2048
+#: frontiers shorter than this are always processed on one thread
+PAR_MIN_FRONTIER = 32
+
+
+class _LevelChooser:
+    """Picks, level by level, the parallel or the one-thread kernel of a fixed point by their
+    measured cost per frontier node, kept per size class (powers of 2 of the frontier length):
+    on a quiet machine the threads win from a few dozen nodes on; on a loaded one a barrier
+    per level can stall for a scheduler slice, and the one-thread pass wins. Both kernels make
+    the same writes, so the result does not depend on the choice. Every 32nd level of a class
+    tries the other kernel, so the estimates follow a changing load."""
+
+    def __init__(self, par, seq):
+        self.fns = (par, seq)
+        self.cost = {}  # (size class, 0 par / 1 seq) -> seconds per node (moving average)
+        self.count = {}
+
+    def __call__(self, nf, *args):
+        if nf < PAR_MIN_FRONTIER or numba.get_num_threads() < 2:
+            return self.fns[1](*args)
+        c = int(nf).bit_length()
+        k = self.count.get(c, 0)
+        self.count[c] = k + 1
+        cp, cs = self.cost.get((c, 0)), self.cost.get((c, 1))
+        if cp is None:
+            m = 0
+        elif cs is None:
+            m = 1
+        else:
+            m = 0 if cp <= cs else 1
+            if k % 32 == 31:
+                m = 1 - m
+        t0 = time.perf_counter()
+        r = self.fns[m](*args)
+        dt = (time.perf_counter() - t0) / nf
+        old = self.cost.get((c, m))
+        self.cost[(c, m)] = dt if old is None else 0.7 * old + 0.3 * dt
+        return r
 
 
 def _node_dtype(nodes: int):
@@ -1100,14 +1148,14 @@ def safety(boxes, safe, *, sure=None, index=None, monitor=None) -> SafetyResult:
     strides, npts, per = g.strides, g.npts, g.periodic_mask
     any_per = bool(per.any())
     reach_ds = [_reach_d(g, part) for part in parts]
+    choose = _LevelChooser(_safety_level_par, _safety_level_seq)
     while nf > 0:
         nfound[:] = 0
         for part, goodq, rd in zip(parts, goods, reach_ds):
-            level_fn = _safety_level_par if nf >= PAR_MIN_FRONTIER else _safety_level_seq
-            if level_fn(strides, npts, per, M, mon.delta, mon.lab, sure, part.offsets,
-                             part.order, part.key, part.wtab, part.cov, part.rad, part.maxw,
-                             part.glist, part.gcount, part.grouped, part.b0, part.c0 * M, rd,
-                             any_per, goodq, frontier, nf, alive, gct, found, nfound):
+            if choose(nf, strides, npts, per, M, mon.delta, mon.lab, sure, part.offsets,
+                      part.order, part.key, part.wtab, part.cov, part.rad, part.maxw,
+                      part.glist, part.gcount, part.grouped, part.b0, part.c0 * M, rd,
+                      any_per, goodq, frontier, nf, alive, gct, found, nfound):
                 _release(boxes, goodq, part.offsets, part.order, part.key, part.glist,
                          part.gcount)
         nf = _safety_merge(found, nfound, alive, gct, frontier)
