@@ -596,7 +596,7 @@ def _reach_level_par(strides, npts, per, M, delta, lab, domain, offsets, order, 
     return _touched(frontier, nf, N, b0, nb, reach_d, any_per)
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _reach_level_seq(strides, npts, per, M, delta, lab, domain, offsets, order, key, wtab, cov,
                      rad, maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, cnt, frontier,
                      nf, level, value, allowed, found, nfound):
@@ -606,9 +606,11 @@ def _reach_level_seq(strides, npts, per, M, delta, lab, domain, offsets, order, 
     Q, N = value.shape
     T = found.shape[0]
     nb = len(offsets) - 1
-    nfound[0] = _reach_level_scan(-1, strides, npts, per, M, delta, lab, domain, offsets,
-                order, key, wtab, cov, rad, maxw, glist, gcount, grouped, b0, p0, reach_d, any_per,
-                cnt, frontier, nf, level, value, allowed, found, nfound)
+    for _ in prange(1):  # one chunk: compiled as the parallel body, run by one thread
+        nfound[0] = _reach_level_scan(-1, strides, npts, per, M, delta, lab, domain, offsets,
+                                      order, key, wtab, cov, rad, maxw, glist, gcount, grouped, b0,
+                                      p0, reach_d, any_per, cnt, frontier, nf, level, value,
+                                      allowed, found, nfound)
     return _touched(frontier, nf, N, b0, nb, reach_d, any_per)
 
 
@@ -762,7 +764,7 @@ def _safety_level_par(strides, npts, per, M, delta, lab, sure, offsets, order, k
     return _touched(frontier, nf, N, b0, nb, reach_d, any_per)
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _safety_level_seq(strides, npts, per, M, delta, lab, sure, offsets, order, key, wtab, cov, rad,
                       maxw, glist, gcount, grouped, b0, p0, reach_d, any_per, goodq, frontier, nf,
                       alive, gct, found, nfound):
@@ -772,9 +774,11 @@ def _safety_level_seq(strides, npts, per, M, delta, lab, sure, offsets, order, k
     Q, N = alive.shape
     T = found.shape[0]
     nb = len(offsets) - 1
-    nfound[0] = _safety_level_scan(-1, strides, npts, per, M, delta, lab, sure, offsets,
-                order, key, wtab, cov, rad, maxw, glist, gcount, grouped, b0, p0, reach_d, any_per,
-                goodq, frontier, nf, alive, gct, found, nfound)
+    for _ in prange(1):  # one chunk: compiled as the parallel body, run by one thread
+        nfound[0] = _safety_level_scan(-1, strides, npts, per, M, delta, lab, sure, offsets, order,
+                                       key, wtab, cov, rad, maxw, glist, gcount, grouped, b0, p0,
+                                       reach_d, any_per, goodq, frontier, nf, alive, gct, found,
+                                       nfound)
     return _touched(frontier, nf, N, b0, nb, reach_d, any_per)
 
 
@@ -1035,8 +1039,10 @@ class _LevelChooser:
         self.count = {}
 
     def __call__(self, nf, *args):
-        if nf < PAR_MIN_FRONTIER or numba.get_num_threads() < 2:
+        if nf < PAR_MIN_FRONTIER:
             return self.fns[1](*args)
+        if numba.get_num_threads() < 2:  # one thread: no barrier to stall on, and the
+            return self.fns[0](*args)  # parallel kernel's outlined body is compiled tighter
         c = int(nf).bit_length()
         k = self.count.get(c, 0)
         self.count[c] = k + 1
