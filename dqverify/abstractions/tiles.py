@@ -29,7 +29,7 @@ import os
 import shutil
 import tempfile
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -63,7 +63,6 @@ class Spill:
     """A folder of memory-mapped arrays (removed by :meth:`close`)."""
 
     root: str = None
-    arrays: list = field(default_factory=list)
     _own: bool = False
 
     def __post_init__(self):
@@ -83,14 +82,12 @@ class Spill:
         a = np.lib.format.open_memmap(path, mode="w+", dtype=dtype, shape=tuple(shape))
         if fill is not None:
             a[...] = fill
-        self.arrays.append(path)
         return a
 
     def save(self, name: str, data: np.ndarray) -> np.ndarray:
         """``data`` written to the folder; returned memory-mapped read-only."""
         path = os.path.join(self.root, name + ".npy")
         np.save(path, np.ascontiguousarray(data))
-        self.arrays.append(path)
         return np.load(path, mmap_mode="r")
 
     def reopen(self, a: np.ndarray) -> np.ndarray:
@@ -100,9 +97,6 @@ class Spill:
         release(a)
         del a
         return np.load(path, mmap_mode="r")
-
-    def nbytes(self) -> int:
-        return sum(os.path.getsize(p) for p in self.arrays if os.path.exists(p))
 
     def close(self) -> None:
         if self._own:

@@ -53,7 +53,7 @@ class PredIndex:
     A slot's widths are one small integer ``key`` into the table ``wtab`` (boxes come in few
     shapes), 2 bytes per slot instead of 2n, and the table stays in cache.
 
-    An index covers the pairs of the cells ``c0 .. c1-1`` (all cells, or one tile of a tiled
+    An index covers the pairs of the cells from ``c0`` on (all cells, or one tile of a tiled
     abstraction): ``order`` holds pair ids relative to ``c0 * M`` and the buckets are those of
     the lower corners ``b0 .. b0 + len(offsets) - 2``."""
 
@@ -67,8 +67,7 @@ class PredIndex:
     glist: np.ndarray = None  # (E,) int32: bucket k's groups start at glist[offsets[k]:...]
     gcount: np.ndarray = None  # (nb,) int32: groups per bucket
     grouped: bool = False  # False: one width test per pair (glist, gcount unused)
-    c0: int = 0
-    c1: int = -1  # -1: all cells
+    c0: int = 0  # first cell whose pairs the index holds (its tile's; 0: all cells)
     b0: int = 0
 
 
@@ -320,8 +319,7 @@ def predecessor_index(boxes):
         return explicit_pred(boxes)
     plan = getattr(boxes, "tiles", None)
     if plan is None:
-        return PredIndex(**_bucket(boxes.lo, boxes.hi, boxes.grid.strides), c0=0,
-                         c1=boxes.n_cells)
+        return PredIndex(**_bucket(boxes.lo, boxes.hi, boxes.grid.strides), c0=0)
     from ..abstractions.tiles import release
     M, parts = boxes.n_inputs, []
     for t, (c0, c1) in enumerate(plan.ranges):
@@ -330,7 +328,7 @@ def predecessor_index(boxes):
         release(lo, hi)
         for name in ("offsets", "order", "key", "glist", "gcount"):
             a[name] = plan.spill.save(f"t{t}_{name}", a[name])
-        parts.append(PredIndex(**a, c0=c0, c1=c1))
+        parts.append(PredIndex(**a, c0=c0))
         release(*(a[k] for k in ("offsets", "order", "key", "glist", "gcount")))
     return TiledIndex(parts)
 
