@@ -26,7 +26,7 @@ import threading
 import time
 from pathlib import Path
 
-from .errors import DQVerifyError, SoundnessAlarm
+from .errors import DQVerifyError, InvalidSpec, SoundnessAlarm
 
 __all__ = ["main", "entry"]
 
@@ -65,6 +65,15 @@ def _positive_int(text):
     return v
 
 
+def _scheduler(text):
+    from .errors import InvalidSpec
+    from .resources import parse_scheduler
+    try:
+        return parse_scheduler(text, key=None)
+    except InvalidSpec as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def _common(p, spec=True):
     """Options every command that reads a spec has."""
     if spec:
@@ -95,6 +104,10 @@ def _parser():
     sub = p.add_subparsers(dest="command", required=True)
     v = sub.add_parser("verify", help="build, synthesize, model-check and simulate a spec file")
     _common(v)
+    v.add_argument("--scheduler", type=_scheduler, default=None, metavar="WHERE",
+                   help="run the tiles on dask.distributed: local (2 workers), local:N, or "
+                        "tcp://HOST:PORT of a running dask scheduler ([execution] scheduler; "
+                        "needs pip install \"dqverify[dask]\")")
     v.add_argument("--max-steps", type=_positive_int, default=None, metavar="N",
                    help="simulate at most N sampling periods (overrides [simulation] max_steps)")
     v.add_argument("--out", default=None, help="output folder (default: out/<spec name>)")
@@ -157,6 +170,11 @@ def _load(args):
     problem.spill_dir = getattr(args, "spill_dir", None)
     if getattr(args, "max_steps", None) is not None:
         problem.max_steps = args.max_steps
+    if getattr(args, "scheduler", None) is not None:  # overrides [execution] scheduler
+        if problem.kind != "uniform":
+            raise InvalidSpec("--scheduler: distributed runs are available for the uniform "
+                              "abstraction only", file=problem.file, key="abstraction.kind")
+        problem.scheduler = args.scheduler
     return problem
 
 

@@ -195,6 +195,8 @@ def guard_uniform(problem, grid, plan=None) -> None:
                           "product game needs the whole abstraction in memory): raise "
                           "--max-memory or remove [execution] tile_cells",
                           file=problem.file, key="specification.formula")
+    if problem.scheduler is not None:
+        return  # the tiles are spilled on the dask workers (the plan is redrawn for them)
     import shutil
     free = shutil.disk_usage(plan.spill.root).free
     if need > free:
@@ -222,10 +224,65 @@ def solve(problem) -> Solution:
     kern = _kernels(problem, timings)
 
     semantics, conditions = _choose_semantics(problem)
+    cluster = None
+    if problem.scheduler is not None:
+        cluster, plan = _start_cluster(problem, grid, plan)
+    try:
+        return _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan,
+                              cluster, timings, t_start)
+    finally:
+        if cluster is not None:
+            cluster.close()
+
+
+def _start_cluster(problem, grid, plan):
+    """The dask cluster of ``problem.scheduler`` and the tiles of the run on it (the plan's,
+    or one slab-aligned tile per worker)."""
+    from .abstractions.tiles import TilePlan, tile_ranges
+    from .distributed import Cluster
+    if not problem.spec_from_data:
+        raise InvalidSpec("a distributed run rebuilds the problem on each worker from the spec "
+                          "text: give the system in the spec's [system] table (not as a Python "
+                          "object)", file=problem.file, key="execution.scheduler")
+    if problem.task.kind == "automaton":
+        raise InvalidSpec("formulas solved through an automaton do not run distributed yet (the "
+                          "product game needs the whole abstraction in one process): remove "
+                          "--scheduler / [execution] scheduler", file=problem.file,
+                          key="specification.formula")
+    cluster = Cluster(problem.scheduler)
+    try:
+        W = len(cluster.workers)
+        if plan is None or plan.n_tiles < W:
+            slab = int(grid.strides[grid.n - 1])
+            per = -(-grid.size // W)
+            per = max(slab, -(-per // slab) * slab) if grid.size >= W * slab else max(1, per)
+            ranges = tile_ranges(grid.size, per)
+        else:
+            ranges = plan.ranges
+        if plan is not None and plan.spill is not None:
+            plan.spill.close()  # the tiles are spilled on the workers, not here
+        plan = TilePlan(ranges, None, 0 if plan is None else plan.budget,
+                        f"dask {cluster.name}")
+        log.info("dask: %d tiles of at most %d cells on %d workers (%s)", plan.n_tiles,
+                 max(c1 - c0 for c0, c1 in ranges), W, cluster.name)
+    except BaseException:
+        cluster.close()
+        raise
+    return cluster, plan
+
+
+def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, cluster, timings,
+                   t_start):
     t = time.perf_counter()
     with _enclosure_errors(problem):
-        boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics,
-                                                  tiles=plan)
+        if cluster is None:
+            boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics,
+                                                      tiles=plan)
+        else:
+            from .distributed import solve_remote
+            inner, outer, excluded = uniform_labels(problem, grid, semantics)
+            boxes = solve_remote(problem, grid, inputs, semantics, plan, cluster,
+                                 auto_table_of(problem, grid, inputs), excluded)
     timings["abstraction_s"] = time.perf_counter() - t
     check_nonfinite(problem, boxes.nonfinite_pairs,
                     int((~boxes.excluded).sum()) * boxes.n_inputs)
@@ -243,6 +300,14 @@ def solve(problem) -> Solution:
     sol.growth_check = growth_check
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
     _independent_checks(sol)
+    if cluster is not None:
+        r = boxes.remote
+        sol.execution = {"mode": "dask", "scheduler": cluster.name,
+                         "workers": len(cluster.workers), "tiles": plan.n_tiles,
+                         "fixed_point_levels": r.levels, "actor_calls": r.calls}
+        r.close()
+    elif plan is not None:
+        sol.execution = {"mode": "tiled", "tiles": plan.n_tiles}
     return sol
 
 
@@ -353,8 +418,9 @@ def measurement_margin(problem, grid) -> np.ndarray:
     return grid.eta / 1e10
 
 
-def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", tiles=None):
-    """The uniform abstraction of ``problem`` on ``grid``: (TransitionBoxes, inner, outer)."""
+def uniform_labels(problem, grid, semantics="refinement"):
+    """(inner, outer, excluded): the sound labels of the cells of ``grid`` for the sets of
+    ``problem``, and the cells given no transitions (SCOTS's avoid)."""
     if semantics == "bisimulation":
         # states are the cell centres q, related to x when ||x - q|| <= eps: a positive atom
         # must hold on the ball B(q, eps), a negated one must miss it
@@ -366,12 +432,26 @@ def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", til
     excluded = np.zeros(grid.size, dtype=bool)
     for name in problem.exclude:
         excluded |= outer[name]
-    auto_table = None
+    return inner, outer, excluded
+
+
+def auto_table_of(problem, grid, inputs):
+    """The automatic growth bound r(τ) per input (M, n), or None for the other kinds."""
+    if problem.growth_kind != "auto":
+        return None
     z = measurement_margin(problem, grid)
-    if problem.growth_kind == "auto":
-        auto_table = auto_growth_table(problem.system, grid.first, grid.last, inputs,
-                                       problem.tau, grid.eta / 2.0 + z,
-                                       w=problem.disturbance_radius)
+    return auto_growth_table(problem.system, grid.first, grid.last, inputs, problem.tau,
+                             grid.eta / 2.0 + z, w=problem.disturbance_radius)
+
+
+def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", tiles=None,
+                        auto_table=None):
+    """The uniform abstraction of ``problem`` on ``grid``: (TransitionBoxes, inner, outer);
+    ``auto_table`` (the automatic growth bound) is computed when not given."""
+    inner, outer, excluded = uniform_labels(problem, grid, semantics)
+    z = measurement_margin(problem, grid)
+    if auto_table is None:
+        auto_table = auto_table_of(problem, grid, inputs)
     growth = GrowthSpec(problem.growth_kind, problem.growth_depends_on_state)
     margin = z
     if semantics == "bisimulation":  # Δ₂(q, u) = Q(x(τ, q, u)): one successor per pair
@@ -431,7 +511,12 @@ def _independent_checks(sol) -> None:
     log.info("independent check of the controller (%s): %s", sol.certificate["method"],
              "holds" if sol.certificate["holds"] else "FAILED")
     if sol.realizable:
-        mc = model_check(sol.controller, model, task, lab, [sol.initial_cell])
+        ctrl = sol.controller
+        if getattr(model, "remote", None) is not None:  # the chosen pairs' boxes only
+            ctrl, model = model.remote.closed_loop_view(ctrl, model.grid, model.excluded)
+        mc = model_check(ctrl, model, task, lab, [sol.initial_cell])
+        if ctrl is not sol.controller and mc.get("counterexample"):
+            _real_inputs(mc["counterexample"], sol.controller)
         if getattr(model, "tiles", None) is not None:  # the pages of boxes it read
             from .abstractions.tiles import release
             release(model.lo, model.hi)
@@ -439,6 +524,16 @@ def _independent_checks(sol) -> None:
         log.info("model check of the closed loop: %d states, %d edges: %s (%.3f s)",
                  mc["states"], mc["edges"], "holds" if mc["holds"] else "VIOLATED",
                  mc["seconds"])
+
+
+def _real_inputs(cx, controller) -> None:
+    """A counterexample found on the closed-loop view of a distributed run names the chosen
+    inputs by memory state: name the controller's inputs instead."""
+    for part in ("prefix", "cycle"):
+        for step in cx.get(part) or ():
+            if step.get("input") is not None:
+                j = int(controller.choice[step["memory"], step["cell"]])
+                step["input"] = controller.inputs[j].tolist()
 
 
 _WARM = False

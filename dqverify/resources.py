@@ -23,7 +23,8 @@ import re
 from .errors import InvalidSpec, ResourceLimit
 
 __all__ = ["parse_size", "format_bytes", "available_memory", "memory_limit",
-           "pairs_estimate", "describe_pairs", "check_memory", "DEFAULT_FRACTION"]
+           "pairs_estimate", "describe_pairs", "check_memory", "DEFAULT_FRACTION",
+           "parse_scheduler"]
 
 #: default limit as a fraction of the available memory
 DEFAULT_FRACTION = 0.8
@@ -123,3 +124,31 @@ def check_memory(needed: int, what: str, max_memory=None, *, file=None,
 def describe_pairs(cells: int, inputs: int) -> str:
     """``10^12 cells × 2 inputs`` (for the guard's messages)."""
     return f"{_sci(cells)} cells × {_sci(inputs)} inputs"
+
+
+_LOCAL = re.compile(r"local(?::([0-9]{1,4}))?")
+_TCP = re.compile(r"(tcp|tls|inproc)://[A-Za-z0-9_.\-\[\]:]+")
+
+#: workers of ``--scheduler local`` without a count
+DEFAULT_LOCAL_WORKERS = 2
+
+
+def parse_scheduler(text, file=None, key="execution.scheduler"):
+    """``"local"``, ``"local:N"`` or ``"tcp://HOST:PORT"`` -> ("local", N) or ("address", text);
+    anything else is bad input (exit 2) naming ``key``."""
+    if not isinstance(text, str):
+        raise InvalidSpec(f"expected a string such as \"local:2\" or \"tcp://HOST:PORT\", got "
+                          f"{type(text).__name__}", file=file, key=key)
+    s = text.strip()
+    m = _LOCAL.fullmatch(s)
+    if m:
+        n = DEFAULT_LOCAL_WORKERS if m.group(1) is None else int(m.group(1))
+        if not 1 <= n <= 256:
+            raise InvalidSpec(f"expected between 1 and 256 local workers, got {n}", file=file,
+                              key=key)
+        return ("local", n)
+    if _TCP.fullmatch(s):
+        return ("address", s)
+    raise InvalidSpec(f"expected \"local\", \"local:N\" (N workers on this machine) or the "
+                      f"address of a running dask scheduler (\"tcp://HOST:PORT\"), got "
+                      f"{text[:80]!r}", file=file, key=key)

@@ -48,6 +48,9 @@ class ExplicitModel:
     def enabled(self) -> np.ndarray:
         return (np.diff(self.succ_off) > 0).reshape(self.n_cells, self.n_inputs)
 
+    def enabled_count(self) -> int:
+        return int(self.enabled().sum())
+
     def successors(self, i: int, j: int) -> np.ndarray:
         p = i * self.n_inputs + j
         return np.sort(self.succ[self.succ_off[p]:self.succ_off[p + 1]].astype(np.int64))

@@ -91,6 +91,10 @@ class TransitionBoxes:
         """(N, M) mask of enabled pairs."""
         return (self.lo[:, 0] >= 0).reshape(self.n_cells, self.n_inputs)
 
+    def enabled_count(self) -> int:
+        """The number of enabled pairs."""
+        return int(np.count_nonzero(self.lo[:, 0] >= 0))
+
     def successors(self, i: int, j: int) -> np.ndarray:
         """Cell ids of the successors of (i, j) (empty when disabled)."""
         p = i * self.n_inputs + j

@@ -105,13 +105,17 @@ def certify(controller, boxes, keep=None) -> dict:
             np.ascontiguousarray(goal, bool), keep, c.kind in ("reach", "until"),
             c.kind == "recurrence", np.ascontiguousarray(c.mode_of, np.int64),
             int(np.max(c.mode_of)) + 1)
-    arrays = model_arrays(boxes)
-    plan = getattr(boxes, "tiles", None)
-    for c0, c1 in (plan.ranges if plan is not None else [(0, N)]):
-        _check(*arrays, boxes.n_inputs, *args, c0, c1, bad)
-        if plan is not None:  # one tile's pages resident at a time
-            from ..abstractions.tiles import release
-            release(boxes.lo, boxes.hi)
+    remote = getattr(boxes, "remote", None)
+    if remote is not None:  # each dask worker checks the pairs of its cells
+        bad = remote.certify(args)
+    else:
+        arrays = model_arrays(boxes)
+        plan = getattr(boxes, "tiles", None)
+        for c0, c1 in (plan.ranges if plan is not None else [(0, N)]):
+            _check(*arrays, boxes.n_inputs, *args, c0, c1, bad)
+            if plan is not None:  # one tile's pages resident at a time
+                from ..abstractions.tiles import release
+                release(boxes.lo, boxes.hi)
     failed = np.argwhere(bad)
     method = {"safety": "closed-loop invariant", "reach": "ranking function",
               "until": "ranking function", "reach_safe": "ranking function, then invariant",

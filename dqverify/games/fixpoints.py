@@ -317,6 +317,8 @@ def predecessor_index(boxes):
     if _explicit(boxes):
         from ..abstractions.explicit import explicit_pred
         return explicit_pred(boxes)
+    if getattr(boxes, "remote", None) is not None:
+        return None  # each dask worker indexes its own tiles (dqverify.distributed)
     plan = getattr(boxes, "tiles", None)
     if plan is None:
         return PredIndex(**_bucket(boxes.lo, boxes.hi, boxes.grid.strides), c0=0)
@@ -976,47 +978,77 @@ def reach(boxes, target, *, domain=None, pair_ok=None, index=None, monitor=None)
         return ReachResult(v, c)
     mon = Monitor.trivial(N) if plain else monitor
     Q = mon.Q
-    parts = _parts(boxes, index)
-    g = boxes.grid
-    T = numba.get_num_threads()
     target, domain = _lift(target, Q, N), _lift(domain, Q, N)
-    pair_ok = _lift(pair_ok, Q, N * M)
-    value = np.full((Q, N), -1, dtype=np.int32)
-    value[target] = 0
-    allowed = np.zeros((Q, N * M), dtype=np.bool_)
-    queued = target.copy()
-    ndt = _node_dtype(Q * N)
-    frontier = np.flatnonzero(target.ravel()).astype(ndt)
-    nf = len(frontier)
-    frontier = np.concatenate([frontier, np.empty(Q * N - nf, ndt)])
-    found = np.empty((T, Q * N), dtype=ndt)
-    nfound = np.zeros(T, dtype=np.int64)
-    cnts = []
-    for part in parts:
-        cnt = _scratch(boxes, part, "cnt", (Q, len(part.order)), _counter_dtype(part.maxw))
-        _reach_init(cnt, pair_ok, part.order, part.key, part.wtab, part.c0 * M)
-        _release(boxes, cnt)
-        cnts.append(cnt)
-    level = 0
-    strides, npts, per = g.strides, g.npts, g.periodic_mask
-    any_per = bool(per.any())
-    reach_ds = [_reach_d(g, part) for part in parts]
-    choose = _LevelChooser(_reach_level_par, _reach_level_seq)
-    while nf > 0:
-        nfound[:] = 0
-        for part, cnt, rd in zip(parts, cnts, reach_ds):
-            if choose(nf, strides, npts, per, M, mon.delta, mon.lab, domain, part.offsets,
-                      part.order, part.key, part.wtab, part.cov, part.rad, part.maxw,
-                      part.glist, part.gcount, part.grouped, part.b0, part.c0 * M, rd,
-                      any_per, cnt, frontier, nf, level, value, allowed, found, nfound):
-                _release(boxes, cnt, part.offsets, part.order, part.key, part.glist,
-                         part.gcount)
-        nf = _merge(found, nfound, queued, frontier)
-        level += 1
+    remote = getattr(boxes, "remote", None)
+    if remote is not None:  # the tiles live on dask workers (dqverify.distributed)
+        value, allowed = remote.reach(target, domain, pair_ok, mon)
+    else:
+        sweep = ReachSweep(boxes, _parts(boxes, index), mon, target, domain, pair_ok)
+        queued = target.copy()
+        frontier = np.zeros(Q * N, sweep.found.dtype)
+        nf = first_frontier(target, frontier)
+        level = 0
+        while nf > 0:
+            sweep.level(frontier, nf, level)
+            nf = _merge(sweep.found, sweep.nfound, queued, frontier)
+            level += 1
+        value, allowed = sweep.value, sweep.allowed
     choice = _choose(value, allowed, M)
     if plain:
         return ReachResult(value[0], choice[0], allowed[0])
     return ReachResult(value, choice, allowed)
+
+
+def first_frontier(mask, frontier) -> int:
+    """The nodes of ``mask`` (Q, N) in id order into ``frontier``; returns their number."""
+    nodes = np.flatnonzero(mask.ravel())
+    frontier[:len(nodes)] = nodes
+    return len(nodes)
+
+
+class ReachSweep:
+    """The state of :func:`reach` on some parts of an abstraction (all of them in process, or
+    the tiles a dask worker holds, :mod:`dqverify.distributed`): counters, values and the
+    permissive bits of the parts' pairs, and the ``found`` rows of one level. ``level``
+    processes one breadth-first level of a frontier given from outside; the caller merges the
+    found nodes (:func:`_merge`) into the next frontier. Only the values of the parts' own
+    cells and the bits of their own pairs are written."""
+
+    def __init__(self, boxes, parts, mon, target, domain, pair_ok):
+        N, M = boxes.n_cells, boxes.n_inputs
+        Q = mon.Q
+        self.boxes, self.parts, self.mon, self.M = boxes, parts, mon, M
+        self.domain = _lift(domain, Q, N)
+        pair_ok = _lift(pair_ok, Q, N * M)
+        self.value = np.full((Q, N), -1, dtype=np.int32)
+        self.value[_lift(target, Q, N)] = 0
+        self.allowed = np.zeros((Q, N * M), dtype=np.bool_)
+        T = numba.get_num_threads()
+        ndt = _node_dtype(Q * N)
+        self.found = np.empty((T, Q * N), dtype=ndt)
+        self.nfound = np.zeros(T, dtype=np.int64)
+        self.cnts = []
+        for part in parts:
+            cnt = _scratch(boxes, part, "cnt", (Q, len(part.order)), _counter_dtype(part.maxw))
+            _reach_init(cnt, pair_ok, part.order, part.key, part.wtab, part.c0 * M)
+            _release(boxes, cnt)
+            self.cnts.append(cnt)
+        self.reach_ds = [_reach_d(boxes.grid, part) for part in parts]
+        self.choose = _LevelChooser(_reach_level_par, _reach_level_seq)
+
+    def level(self, frontier, nf, level) -> None:
+        g, M, mon, boxes = self.boxes.grid, self.M, self.mon, self.boxes
+        strides, npts, per = g.strides, g.npts, g.periodic_mask
+        any_per = bool(per.any())
+        self.nfound[:] = 0
+        for part, cnt, rd in zip(self.parts, self.cnts, self.reach_ds):
+            if self.choose(nf, strides, npts, per, M, mon.delta, mon.lab, self.domain,
+                           part.offsets, part.order, part.key, part.wtab, part.cov, part.rad,
+                           part.maxw, part.glist, part.gcount, part.grouped, part.b0,
+                           part.c0 * M, rd, any_per, cnt, frontier, nf, level, self.value,
+                           self.allowed, self.found, self.nfound):
+                _release(boxes, cnt, part.offsets, part.order, part.key, part.glist,
+                         part.gcount)
 
 
 #: frontiers shorter than this are always processed on one thread
@@ -1131,44 +1163,79 @@ def safety(boxes, safe, *, sure=None, index=None, monitor=None) -> SafetyResult:
         return SafetyResult(a, g)
     mon = Monitor.trivial(N) if plain else monitor
     Q = mon.Q
-    parts = _parts(boxes, index)
-    g = boxes.grid
-    T = numba.get_num_threads()
     sure = _lift(sure, Q, N, default=False)
-    alive = _lift(safe, Q, N) | sure
-    gct = np.zeros((T, Q, N), dtype=np.int32)
-    goods = []
-    for part in parts:
-        _safety_init(gct, part.offsets, part.order, part.b0, part.c0 * M, _block(g, part), M)
-        goodq = _scratch(boxes, part, "goodq", (Q, len(part.order)), np.bool_)
-        goodq[...] = True
-        _release(boxes, goodq, part.offsets, part.order)
-        goods.append(goodq)
-    ndt = _node_dtype(Q * N)
-    frontier = np.empty(Q * N, dtype=ndt)
-    nf = _safety_start(alive, sure, gct, frontier)
-    found = np.empty((T, Q * N), dtype=ndt)
-    nfound = np.zeros(T, dtype=np.int64)
-    strides, npts, per = g.strides, g.npts, g.periodic_mask
-    any_per = bool(per.any())
-    reach_ds = [_reach_d(g, part) for part in parts]
-    choose = _LevelChooser(_safety_level_par, _safety_level_seq)
-    while nf > 0:
-        nfound[:] = 0
-        for part, goodq, rd in zip(parts, goods, reach_ds):
-            if choose(nf, strides, npts, per, M, mon.delta, mon.lab, sure, part.offsets,
-                      part.order, part.key, part.wtab, part.cov, part.rad, part.maxw,
-                      part.glist, part.gcount, part.grouped, part.b0, part.c0 * M, rd,
-                      any_per, goodq, frontier, nf, alive, gct, found, nfound):
+    safe = _lift(safe, Q, N)
+    remote = getattr(boxes, "remote", None)
+    if remote is not None:  # the tiles live on dask workers (dqverify.distributed)
+        alive, good = remote.safety(safe, sure, mon)
+    else:
+        sweep = SafetySweep(boxes, _parts(boxes, index), mon, safe, sure)
+        frontier = np.empty(Q * N, dtype=sweep.found.dtype)
+        nf = sweep.start(frontier)
+        while nf > 0:
+            sweep.level(frontier, nf)
+            nf = sweep.merge(frontier)
+        sweep.gct = sweep.found = None
+        good = np.zeros((Q, N * M), dtype=np.bool_)
+        sweep.good(good)
+        alive = sweep.alive
+    return SafetyResult(alive[0], good[0]) if plain else SafetyResult(alive, good)
+
+
+class SafetySweep:
+    """The state of :func:`safety` on some parts of an abstraction (all in process, or a dask
+    worker's tiles): per-thread live-pair counts of the parts' cells, the good bits of their
+    slots, ``alive`` (exact for the parts' own cells) and one level's ``found`` rows.
+    ``start`` writes the first frontier (every node dead from the start), ``level`` clears the
+    pairs whose box meets a frontier node, ``merge`` kills the cells left without a live pair
+    and writes them, in id order, as the next frontier."""
+
+    def __init__(self, boxes, parts, mon, safe, sure):
+        N, M = boxes.n_cells, boxes.n_inputs
+        Q = mon.Q
+        self.boxes, self.parts, self.mon, self.M = boxes, parts, mon, M
+        self.sure = _lift(sure, Q, N, default=False)
+        self.alive = _lift(safe, Q, N) | self.sure
+        T = numba.get_num_threads()
+        self.gct = np.zeros((T, Q, N), dtype=np.int32)
+        self.goods = []
+        for part in parts:
+            _safety_init(self.gct, part.offsets, part.order, part.b0, part.c0 * M,
+                         _block(boxes.grid, part), M)
+            goodq = _scratch(boxes, part, "goodq", (Q, len(part.order)), np.bool_)
+            goodq[...] = True
+            _release(boxes, goodq, part.offsets, part.order)
+            self.goods.append(goodq)
+        self.found = np.empty((T, Q * N), dtype=_node_dtype(Q * N))
+        self.nfound = np.zeros(T, dtype=np.int64)
+        self.reach_ds = [_reach_d(boxes.grid, part) for part in parts]
+        self.choose = _LevelChooser(_safety_level_par, _safety_level_seq)
+
+    def start(self, frontier) -> int:
+        return _safety_start(self.alive, self.sure, self.gct, frontier)
+
+    def level(self, frontier, nf) -> None:
+        g, M, mon, boxes = self.boxes.grid, self.M, self.mon, self.boxes
+        strides, npts, per = g.strides, g.npts, g.periodic_mask
+        any_per = bool(per.any())
+        self.nfound[:] = 0
+        for part, goodq, rd in zip(self.parts, self.goods, self.reach_ds):
+            if self.choose(nf, strides, npts, per, M, mon.delta, mon.lab, self.sure,
+                           part.offsets, part.order, part.key, part.wtab, part.cov, part.rad,
+                           part.maxw, part.glist, part.gcount, part.grouped, part.b0,
+                           part.c0 * M, rd, any_per, goodq, frontier, nf, self.alive, self.gct,
+                           self.found, self.nfound):
                 _release(boxes, goodq, part.offsets, part.order, part.key, part.glist,
                          part.gcount)
-        nf = _safety_merge(found, nfound, alive, gct, frontier)
-    del gct, found
-    good = np.zeros((Q, N * M), dtype=np.bool_)
-    for part, goodq in zip(parts, goods):
-        _safety_good(good, goodq, part.order, alive, part.c0 * M, M)
-        _release(boxes, goodq, part.order)
-    return SafetyResult(alive[0], good[0]) if plain else SafetyResult(alive, good)
+
+    def merge(self, frontier) -> int:
+        return _safety_merge(self.found, self.nfound, self.alive, self.gct, frontier)
+
+    def good(self, good) -> None:
+        """good[q, p] for the parts' pairs: still good and the cell alive."""
+        for part, goodq in zip(self.parts, self.goods):
+            _safety_good(good, goodq, part.order, self.alive, part.c0 * self.M, self.M)
+            _release(self.boxes, goodq, part.order)
 
 
 def pairs_inside(boxes, Z, monitor=None) -> np.ndarray:
@@ -1178,13 +1245,22 @@ def pairs_inside(boxes, Z, monitor=None) -> np.ndarray:
     _explicit(boxes, monitor)  # no monitors on explicit models yet
     mon = Monitor.trivial(N) if plain else monitor
     Z = _lift(Z, mon.Q, N)
-    good = np.zeros((mon.Q, N * boxes.n_inputs), dtype=np.bool_)
+    remote = getattr(boxes, "remote", None)
+    if remote is not None:
+        good = remote.pairs_inside(Z, mon)
+    else:
+        good = np.zeros((mon.Q, N * boxes.n_inputs), dtype=np.bool_)
+        plan = getattr(boxes, "tiles", None)
+        pairs_inside_ranges(boxes, Z, mon, plan.ranges if plan is not None else [(0, N)], good)
+    return good[0] if plain else good
+
+
+def pairs_inside_ranges(boxes, Z, mon, ranges, good) -> None:
+    """:func:`pairs_inside` for the pairs of the cell ranges ``ranges`` (into ``good``)."""
     arrays = model_arrays(boxes)
-    plan = getattr(boxes, "tiles", None)
-    for c0, c1 in (plan.ranges if plan is not None else [(0, N)]):
+    for c0, c1 in ranges:
         _pairs_inside_kernel(*arrays, boxes.n_inputs, mon.delta, mon.lab, Z, c0, c1, good)
         _release(boxes, arrays[0], arrays[1])
-    return good[0] if plain else good
 
 
 # ------------------------------------------------------------ nested fixed points

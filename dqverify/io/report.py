@@ -46,7 +46,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         "states": int(sol.boxes.n_cells),
         "inputs": int(len(sol.inputs)),
         "excluded_cells": int(sol.boxes.excluded.sum()),
-        "enabled_pairs": int(sol.boxes.enabled().sum()),
+        "enabled_pairs": int(sol.boxes.enabled_count()),
         "measurement_error": (None if p.measurement_error is None
                               else [float(v) for v in p.measurement_error]),
         "disturbance": (None if p.disturbance is None else
@@ -68,6 +68,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         "timings": {k: round(v, 6) for k, v in sol.timings.items()},
         "peak_memory_mb": round(peak_memory_mb(), 1),
         "kernel_backend": sol.kernels.backend,
+        "execution": getattr(sol, "execution", None) or {"mode": "in-process"},
     }
     if p.task.kind == "automaton":
         a = p.task.automaton

@@ -106,6 +106,12 @@ class Problem:
     #: [execution] tile_cells: solve in tiles of this many cells (None: tiles only when the
     #: in-memory estimate exceeds max_memory; dqverify.abstractions.tiles)
     tile_cells: int | None = None
+    #: [execution] scheduler / --scheduler: ("local", N) or ("address", "tcp://...") to run
+    #: the tiles on a dask.distributed cluster (dqverify.distributed); None: in process
+    scheduler: tuple | None = None
+    #: whether ``raw`` alone defines the problem (False: a system object was given to
+    #: parse_spec), i.e. whether dask workers can rebuild it from the parsed TOML
+    spec_from_data: bool = True
     #: folder of the tiles' memory-mapped arrays (--spill-dir; None: a temporary folder)
     spill_dir: str | None = None
     #: SCOTS's measurement error bound z (n,), or None (z = η/10¹⁰ as SCOTS's default)
@@ -733,6 +739,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     """
     if not isinstance(data, dict):
         raise InvalidSpec(f"expected a table of tables, got {type(data).__name__}", file=file)
+    system_given = system
     if system is not None and not isinstance(system, ControlSystem):
         raise InvalidSpec(f"expected a ControlSystem, got {type(system).__name__}", file=file,
                           key="system")
@@ -968,7 +975,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
 
     # -- execution -----------------------------------------------------------
     exe = v.table(data, "execution", required=False)
-    v.keys(exe, "execution.", {"max_memory", "tile_cells"})
+    v.keys(exe, "execution.", {"max_memory", "tile_cells", "scheduler"})
     max_memory = None
     if "max_memory" in exe:
         from ..resources import parse_size
@@ -980,6 +987,16 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     if "tile_cells" in exe:
         tile_cells = v.number(exe, "tile_cells", "execution.tile_cells", positive=True,
                               integer=True)
+    scheduler = None
+    if "scheduler" in exe:
+        from ..resources import parse_scheduler
+        try:
+            scheduler = parse_scheduler(exe["scheduler"], file=None, key=None)
+        except InvalidSpec as e:
+            v.fail("execution.scheduler", str(e))
+        if akind != "uniform":
+            v.fail("execution.scheduler", "distributed runs are available for the uniform "
+                   "abstraction only")
     if (max_memory is not None or tile_cells is not None) and akind != "uniform":
         v.fail("execution.tile_cells" if tile_cells is not None else "execution.max_memory",
                "tiled runs are available for the uniform abstraction only (a dynamic "
@@ -1049,5 +1066,6 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         semantics=semantics, initial=initial, kind=akind, dynamic=dyn, max_steps=max_steps,
         compare_bisimulation=compare, measurement_error=meas, disturbance=disturbance,
         sim_substeps=sim_sub, max_memory=max_memory,
-        tile_cells=None if tile_cells is None else int(tile_cells),
+        tile_cells=None if tile_cells is None else int(tile_cells), scheduler=scheduler,
+        spec_from_data=system_given is None,
         sim_check_points=checks, description=str(data.get("description", "")), raw=data)

@@ -1,0 +1,453 @@
+"""Tiles on a dask.distributed cluster (``--scheduler``, ``[execution] scheduler``).
+
+A uniform run is split into tiles (contiguous cell ranges, :mod:`dqverify.abstractions.tiles`);
+each dask worker holds one :class:`TileWorker` actor that owns a contiguous block of tiles and
+keeps, on that worker, everything per (cell, input) pair of its cells:
+
+* the actor parses the spec from its text (the same safe parser as the command line: no code
+  is shipped), compiles the spec's kernels in its own process, and builds the successor boxes
+  of its tiles into memory-mapped files of its own spill folder; then it buckets them into its
+  predecessor indexes;
+* the fixed points run level by level (:class:`dqverify.games.fixpoints.ReachSweep`,
+  :class:`~dqverify.games.fixpoints.SafetySweep`, the very code of the in-process run): the
+  client sends each level's frontier (the nodes won or lost on the previous level, the only
+  "halo" a tile needs) to every actor, each actor processes the pairs of its tiles and returns
+  the nodes of its own cells that changed, and the client merges them into the next frontier.
+  A pair belongs to its cell's tile, so every write of a level is local to one actor, and the
+  result is the in-process one exactly (values, winning sets, permissive bits, controller
+  bytes; tested);
+* the nested games (recurrence, persistence, reach-and-stay, the response monitors) call the
+  same two fixed points and :func:`~dqverify.games.fixpoints.pairs_inside` (one call per actor);
+* the independent checks: the certificate check runs on the actors (each checks the pairs of
+  its cells against the controller's per-cell arrays), the growth-bound sampling fetches the
+  boxes of its 2,000 sampled pairs, and the closed-loop model check and the simulation read
+  the boxes of the controller's chosen pairs only (one per cell and memory state, gathered
+  once: :meth:`RemoteTiles.closed_loop_view`).
+
+What the client holds is per *cell* (values, winning sets, labels, controller) plus the
+per-pair tables the controller itself consists of (its permissive input sets); the successor
+boxes, indexes and counters never leave the workers.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import time
+
+import numpy as np
+
+from .abstractions.uniform import TransitionBoxes
+from .errors import DQVerifyError
+
+__all__ = ["Cluster", "RemoteBoxes", "RemoteTiles", "TileWorker", "solve_remote"]
+
+log = logging.getLogger("dqverify.distributed")
+
+def _import_distributed():
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise DQVerifyError("--scheduler needs dask.distributed: pip install \"dqverify[dask]\"") \
+            from None
+    return distributed
+
+
+class Cluster:
+    """A dask client: on a :class:`distributed.LocalCluster` of N worker processes (one thread
+    each; numba's threads work inside), or connected to a running scheduler."""
+
+    def __init__(self, scheduler, timeout=60):
+        kind, arg = scheduler
+        dist = _import_distributed()
+        # dask's own progress (INFO) would drown ours on stderr
+        logging.getLogger("distributed").setLevel(logging.WARNING)
+        self._cluster = None
+        t0 = time.perf_counter()
+        if kind == "local":
+            self._cluster = dist.LocalCluster(n_workers=arg, threads_per_worker=1,
+                                              processes=True, dashboard_address=None,
+                                              silence_logs=logging.ERROR)
+            self.client = dist.Client(self._cluster)
+            self.name = f"local:{arg}"
+        else:
+            try:
+                self.client = dist.Client(arg, timeout=timeout)
+            except (OSError, TimeoutError) as e:
+                raise DQVerifyError(f"cannot reach the dask scheduler at {arg}: {e}") from None
+            self.name = arg
+        workers = sorted(self.client.scheduler_info()["workers"])
+        if not workers:
+            self.client.wait_for_workers(1, timeout=timeout)
+            workers = sorted(self.client.scheduler_info()["workers"])
+        self.workers = workers
+        log.info("dask: %d workers on %s (%.1f s)", len(workers), self.name,
+                 time.perf_counter() - t0)
+
+    def close(self):
+        self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def assign(ranges, workers: int) -> list:
+    """Contiguous blocks of tiles, one per worker (at most ``workers``, none empty), as close
+    to equal in cells as the tiles allow."""
+    N = ranges[-1][1]
+    blocks, cur, k = [], [], 0
+    for r in ranges:
+        cur.append(r)
+        k_left = workers - len(blocks)
+        if k_left > 1 and r[1] >= N * (len(blocks) + 1) / workers:
+            blocks.append(cur)
+            cur = []
+    if cur:
+        blocks.append(cur)
+    return blocks
+
+
+class TileWorker:
+    """The actor of one dask worker: the tiles ``ranges`` (a contiguous block of cells) of the
+    spec ``data`` (its parsed TOML: plain tables, numbers and strings, validated again here), their successor boxes, indexes and the state of the current fixed point."""
+
+    def __init__(self, data, file, ranges, semantics, auto_table, spill_dir=None):
+        self.data, self.file, self.ranges = data, file, [tuple(r) for r in ranges]
+        self.semantics, self.auto_table, self.spill_dir = semantics, auto_table, spill_dir
+        self.c0, self.c1 = self.ranges[0][0], self.ranges[-1][1]
+        self.boxes = self.index = self.sweep = None
+
+    # ------------------------------------------------------------------ abstraction
+    def build(self) -> dict:
+        """Parse the spec, compile its kernels here, build and index the boxes of the tiles."""
+        from .abstractions.grid import UniformGrid
+        from .abstractions.tiles import Spill, TilePlan
+        from .games.fixpoints import predecessor_index
+        from .io.spec import parse_spec
+        from .pipeline import _kernels, input_lattice, uniform_abstraction
+        t0 = time.perf_counter()
+        p = parse_spec(self.data, self.file)
+        grid = UniformGrid.scots(p.state_lower, p.state_upper, p.state_eta, p.periodic)
+        inputs = input_lattice(p)
+        kern = _kernels(p, {})
+        t1 = time.perf_counter()
+        plan = TilePlan(self.ranges, Spill(self.spill_dir), 0, "dask worker")
+        self.boxes, _, _ = uniform_abstraction(p, grid, inputs, kern, self.semantics,
+                                               tiles=plan, auto_table=self.auto_table)
+        t2 = time.perf_counter()
+        self.index = predecessor_index(self.boxes)
+        M = self.boxes.n_inputs
+        lo = self.boxes.lo
+        enabled = sum(int(np.count_nonzero(lo[a * M:b * M, 0] >= 0)) for a, b in self.ranges)
+        return {"transitions": int(self.boxes.n_transitions),
+                "nonfinite_pairs": int(self.boxes.nonfinite_pairs), "enabled_pairs": enabled,
+                "kernels_s": t1 - t0, "abstraction_s": t2 - t1,
+                "index_s": time.perf_counter() - t2}
+
+    def rows(self, pairs):
+        """The boxes (lo, hi) of pairs of this worker's cells."""
+        pairs = np.asarray(pairs, np.int64)
+        return np.asarray(self.boxes.lo[pairs]), np.asarray(self.boxes.hi[pairs])
+
+    def _slice(self, a):
+        """This worker's pairs of a (Q, N*M) array."""
+        M = self.boxes.n_inputs
+        return np.ascontiguousarray(a[:, self.c0 * M:self.c1 * M])
+
+    def _full(self, part, Q):
+        """A (Q, N*M) array, zero outside this worker's pairs (untouched pages cost nothing)."""
+        M, N = self.boxes.n_inputs, self.boxes.n_cells
+        a = np.zeros((Q, N * M), np.bool_)
+        a[:, self.c0 * M:self.c1 * M] = part
+        return a
+
+    def _own(self, nodes, N):
+        c = nodes % N
+        return nodes[(c >= self.c0) & (c < self.c1)]
+
+    # ------------------------------------------------------------------ fixed points
+    def reach_start(self, target, domain, pair_ok, mon) -> None:
+        from .games.fixpoints import ReachSweep
+        Q = mon.Q
+        ok = None if pair_ok is None else self._full(pair_ok, Q)
+        self.sweep = ReachSweep(self.boxes, self.index.parts, mon, target, domain, ok)
+
+    def reach_level(self, frontier, level):
+        sw = self.sweep
+        sw.level(frontier, len(frontier), level)
+        return np.concatenate([sw.found[t, :sw.nfound[t]] for t in range(len(sw.nfound))])
+
+    def reach_finish(self):
+        allowed = self._slice(self.sweep.allowed)
+        self.sweep = None
+        return allowed
+
+    def safety_start(self, safe, sure, mon):
+        from .games.fixpoints import SafetySweep
+        sw = self.sweep = SafetySweep(self.boxes, self.index.parts, mon, safe, sure)
+        buf = np.empty(sw.found.shape[1], sw.found.dtype)
+        nf = sw.start(buf)
+        return self._own(buf[:nf], self.boxes.n_cells)
+
+    def safety_level(self, frontier):
+        sw = self.sweep
+        sw.level(frontier, len(frontier))
+        buf = np.empty(sw.found.shape[1], sw.found.dtype)
+        return buf[:sw.merge(buf)].copy()
+
+    def safety_finish(self):
+        sw = self.sweep
+        sw.gct = sw.found = None
+        good = np.zeros((sw.alive.shape[0], self.boxes.n_cells * self.boxes.n_inputs), np.bool_)
+        sw.good(good)
+        self.sweep = None
+        return self._slice(good)
+
+    def pairs_inside(self, Z, mon):
+        from .games.fixpoints import pairs_inside_ranges
+        good = np.zeros((mon.Q, self.boxes.n_cells * self.boxes.n_inputs), np.bool_)
+        pairs_inside_ranges(self.boxes, Z, mon, self.ranges, good)
+        return self._slice(good)
+
+    # ------------------------------------------------------------------ checks
+    def certify(self, args):
+        from .abstractions.succ import model_arrays
+        from .checks.certify import _check
+        K, N = args[0].shape
+        bad = np.zeros((K, N), np.bool_)
+        for a, b in self.ranges:
+            _check(*model_arrays(self.boxes), self.boxes.n_inputs, *args, a, b, bad)
+        return np.argwhere(bad)
+
+    def chosen_rows(self, choice):
+        """(K, cells, n) lo and hi of the pairs (i, choice[m, i]) of this worker's cells i (-1
+        rows where there is no choice)."""
+        M = self.boxes.n_inputs
+        ch = np.asarray(choice[:, self.c0:self.c1], np.int64)
+        cells = np.arange(self.c0, self.c1, dtype=np.int64)
+        pairs = np.where(ch >= 0, cells[None, :] * M + ch, 0)
+        lo = np.asarray(self.boxes.lo[pairs.ravel()]).reshape(ch.shape + (-1,))
+        hi = np.asarray(self.boxes.hi[pairs.ravel()]).reshape(ch.shape + (-1,))
+        lo[ch < 0] = -1
+        hi[ch < 0] = -1
+        return lo, hi
+
+    def close(self):
+        if self.boxes is not None and self.boxes.tiles is not None:
+            self.boxes.tiles.spill.close()
+        self.boxes = self.index = self.sweep = None
+
+
+class RemoteRows:
+    """``boxes.lo`` / ``boxes.hi`` of a remote abstraction: rows fetched from the actors that
+    own them (an int, an int array, or (rows, column)); after the closed-loop view is built,
+    the chosen pairs' rows are read from it without a round trip."""
+
+    def __init__(self, tiles, which):
+        self.tiles, self.which = tiles, which
+
+    def __getitem__(self, key):
+        col = None
+        if isinstance(key, tuple):
+            key, col = key
+        scalar = np.ndim(key) == 0
+        if isinstance(key, slice):
+            raise DQVerifyError("the whole abstraction is not gathered from the dask workers "
+                                "(this command needs it in process: run it without "
+                                "--scheduler)")
+        rows = self.tiles.rows(np.atleast_1d(np.asarray(key, np.int64)))[self.which]
+        if col is not None:
+            rows = rows[:, col]
+        return rows[0] if scalar else rows
+
+
+class RemoteTiles:
+    """The client's handle on the actors of a distributed abstraction (``boxes.remote``)."""
+
+    def __init__(self, cluster, actors, blocks, N, M):
+        self.cluster, self.actors, self.blocks, self.N, self.M = cluster, actors, blocks, N, M
+        self.starts = np.array([b[0][0] for b in blocks], np.int64)
+        self.view = None  # (choice, lo, hi) of the chosen pairs once gathered
+        self.levels = 0
+        self.calls = 0
+
+    def _all(self, method, *args):
+        futs = [getattr(a, method)(*args) for a in self.actors]
+        self.calls += len(futs)
+        return [f.result() for f in futs]
+
+    def _each(self, method, args_of):
+        futs = [getattr(a, method)(*args_of(k)) for k, a in enumerate(self.actors)]
+        self.calls += len(futs)
+        return [f.result() for f in futs]
+
+    def _pair_slice(self, a, k):
+        b = self.blocks[k]
+        return np.ascontiguousarray(a[:, b[0][0] * self.M:b[-1][1] * self.M])
+
+    def _assemble(self, parts, Q):
+        out = np.zeros((Q, self.N * self.M), np.bool_)
+        for b, part in zip(self.blocks, parts):
+            out[:, b[0][0] * self.M:b[-1][1] * self.M] = part
+        return out
+
+    def rows(self, pairs):
+        pairs = np.asarray(pairs, np.int64)
+        if self.view is not None:
+            got = self._from_view(pairs)
+            if got is not None:
+                return got
+        owner = np.searchsorted(self.starts, pairs // self.M, side="right") - 1
+        lo = hi = None
+        futs = []
+        for k in np.unique(owner):
+            sel = np.flatnonzero(owner == k)
+            futs.append((sel, self.actors[k].rows(pairs[sel])))
+        for sel, f in futs:
+            a, b = f.result()
+            if lo is None:
+                lo = np.empty((len(pairs), a.shape[1]), a.dtype)
+                hi = np.empty_like(lo)
+            lo[sel], hi[sel] = a, b
+        self.calls += len(futs)
+        return lo, hi
+
+    def _from_view(self, pairs):
+        choice, vlo, vhi = self.view
+        K = choice.shape[0]
+        cells, js = pairs // self.M, pairs % self.M
+        hit = choice[:, cells] == js[None, :]
+        if not hit.any(axis=0).all():
+            return None
+        m = np.argmax(hit, axis=0)
+        r = cells * K + m
+        return vlo[r], vhi[r]
+
+    # -------------------------------------------------------------- fixed points
+    def reach(self, target, domain, pair_ok, mon):
+        from .games.fixpoints import _merge, _node_dtype, first_frontier
+        Q, N = target.shape
+        ok = None if pair_ok is None else np.broadcast_to(np.asarray(pair_ok, bool),
+                                                          (Q, N * self.M))
+        self._each("reach_start", lambda k: (target, domain,
+                                             None if ok is None else self._pair_slice(ok, k),
+                                             mon))
+        ndt = _node_dtype(Q * N)
+        value = np.full((Q, N), -1, np.int32)
+        value[target] = 0
+        queued = target.copy()
+        frontier = np.zeros(Q * N, ndt)
+        nf = first_frontier(target, frontier)
+        level = 0
+        while nf > 0:
+            found = np.concatenate(self._all("reach_level", frontier[:nf].copy(), level)
+                                   ).astype(ndt)
+            nf = _merge(found[None, :], np.array([len(found)], np.int64), queued, frontier)
+            value.ravel()[frontier[:nf]] = level + 1
+            level += 1
+        self.levels += level
+        allowed = self._assemble(self._all("reach_finish"), Q)
+        return value, allowed
+
+    def safety(self, safe, sure, mon):
+        from .games.fixpoints import _node_dtype
+        Q, N = safe.shape
+        ndt = _node_dtype(Q * N)
+        dead = np.sort(np.concatenate(self._all("safety_start", safe, sure, mon)).astype(ndt))
+        alive = np.ones((Q, N), np.bool_)
+        alive.ravel()[dead] = False
+        frontier = dead
+        while len(frontier):
+            frontier = np.sort(np.concatenate(self._all("safety_level", frontier)).astype(ndt))
+            alive.ravel()[frontier] = False
+            self.levels += 1
+        good = self._assemble(self._all("safety_finish"), Q)
+        return alive, good
+
+    def pairs_inside(self, Z, mon):
+        return self._assemble(self._all("pairs_inside", Z, mon), Z.shape[0])
+
+    # -------------------------------------------------------------- checks
+    def certify(self, args):
+        K, N = args[0].shape
+        bad = np.zeros((K, N), np.bool_)
+        for rows in self._all("certify", args):
+            if len(rows):
+                bad[rows[:, 0], rows[:, 1]] = True
+        return bad
+
+    def closed_loop_view(self, controller, grid, excluded):
+        """(controller', boxes') for the closed-loop model check: boxes' holds, for each cell
+        i and memory m, the box of the chosen pair (i, choice[m, i]) as row i*K + m, and
+        controller' chooses "input" m in memory m; the closed loop of (controller', boxes')
+        is that of (controller, boxes) (its inputs are renamed only)."""
+        from .abstractions.uniform import TransitionBoxes
+        choice = np.ascontiguousarray(controller.choice, np.int32)
+        K, N = choice.shape
+        parts = self._all("chosen_rows", choice)
+        n = parts[0][0].shape[2]
+        lo = np.empty((N * K, n), parts[0][0].dtype)
+        hi = np.empty_like(lo)
+        lo3, hi3 = lo.reshape(N, K, n), hi.reshape(N, K, n)
+        for b, (a, c) in zip(self.blocks, parts):
+            s, e = b[0][0], b[-1][1]
+            lo3[s:e] = a.transpose(1, 0, 2)
+            hi3[s:e] = c.transpose(1, 0, 2)
+        self.view = (choice, lo, hi)
+        ctrl = copy.copy(controller)
+        ctrl.choice = np.where(choice >= 0, np.arange(K, dtype=np.int32)[:, None],
+                               np.int32(-1)).astype(np.int32)
+        boxes = TransitionBoxes(grid, np.zeros((K, 1)), lo, hi, excluded)
+        return ctrl, boxes
+
+    def close(self):
+        try:
+            self._all("close")
+        except Exception:  # the workers may be gone already
+            pass
+
+
+class RemoteBoxes(TransitionBoxes):
+    """A uniform abstraction whose successor boxes stay on dask workers: ``lo``/``hi`` are
+    :class:`RemoteRows`, ``remote`` the :class:`RemoteTiles` handle; the fixed points, checks
+    and pair samplers dispatch on ``remote``."""
+
+    remote: object = None
+    enabled_pairs: int = 0
+
+    def enabled(self):
+        raise DQVerifyError("the enabled pairs of a distributed abstraction stay on the dask "
+                            "workers (this needs the abstraction in process: run without "
+                            "--scheduler)")
+
+    def enabled_count(self) -> int:
+        return self.enabled_pairs
+
+
+def solve_remote(problem, grid, inputs, semantics, plan, cluster, auto_table, excluded):
+    """Build the tiles of ``plan`` on the workers of ``cluster``: a :class:`RemoteBoxes`
+    (``excluded``: the cells given no transitions, per cell, computed by the client)."""
+    blocks = assign(plan.ranges, len(cluster.workers))
+    client = cluster.client
+    futs = [client.submit(TileWorker, problem.raw, problem.file, b, semantics, auto_table,
+                          problem.spill_dir, actor=True, workers=[w], pure=False)
+            for b, w in zip(blocks, cluster.workers)]
+    actors = [f.result() for f in futs]
+    tiles = RemoteTiles(cluster, actors, blocks, grid.size, len(inputs))
+    t0 = time.perf_counter()
+    stats = tiles._all("build")
+    log.info("dask: %d actors built %d tiles in %.2f s (kernels %.2f s, boxes %.2f s, index "
+             "%.2f s, slowest worker)", len(actors), plan.n_tiles, time.perf_counter() - t0,
+             max(s["kernels_s"] for s in stats), max(s["abstraction_s"] for s in stats),
+             max(s["index_s"] for s in stats))
+    boxes = RemoteBoxes(grid, inputs, RemoteRows(tiles, 0), RemoteRows(tiles, 1), excluded,
+                        sum(s["transitions"] for s in stats),
+                        nonfinite_pairs=sum(s["nonfinite_pairs"] for s in stats))
+    boxes.remote = tiles
+    boxes.enabled_pairs = sum(s["enabled_pairs"] for s in stats)
+    return boxes
