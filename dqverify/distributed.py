@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import copy
 import logging
+import os
 import time
 
 import numpy as np
@@ -40,7 +41,8 @@ import numpy as np
 from .abstractions.uniform import TransitionBoxes
 from .errors import DQVerifyError
 
-__all__ = ["Cluster", "RemoteBoxes", "RemoteTiles", "TileWorker", "solve_remote"]
+__all__ = ["Cluster", "RemoteBoxes", "RemoteTiles", "TileWorker", "solve_remote",
+           "distribute_boxes"]
 
 log = logging.getLogger("dqverify.distributed")
 
@@ -57,7 +59,15 @@ class Cluster:
     """A dask client: on a :class:`distributed.LocalCluster` of N worker processes (one thread
     each; numba's threads work inside), or connected to a running scheduler."""
 
-    def __init__(self, scheduler, timeout=60):
+    def __init__(self, scheduler, timeout=60, client=None):
+        if client is not None:  # an existing client (tests, notebooks): not closed here
+            self._cluster, self.client, self._own = None, client, False
+            self.threads = None
+            self.name = str(client.scheduler.address)
+            self.workers = sorted(client.scheduler_info()["workers"])
+            return
+        self._own = True
+        self.threads = None  # numba threads per worker (None: the worker's default)
         kind, arg = scheduler
         dist = _import_distributed()
         # dask's own progress (INFO) would drown ours on stderr
@@ -65,14 +75,21 @@ class Cluster:
         self._cluster = None
         t0 = time.perf_counter()
         if kind == "local":
-            self._cluster = dist.LocalCluster(n_workers=arg, threads_per_worker=1,
-                                              processes=True, dashboard_address=None,
-                                              silence_logs=logging.ERROR)
-            self.client = dist.Client(self._cluster)
+            try:
+                self._cluster = dist.LocalCluster(n_workers=arg, threads_per_worker=1,
+                                                  processes=True, dashboard_address=None,
+                                                  silence_logs=logging.ERROR)
+            except Exception as e:  # e.g. a script without the __main__ guard (spawn)
+                raise DQVerifyError(f"cannot start a local dask cluster of {arg} workers: "
+                                    f"{type(e).__name__}: {e} (a Python script that starts one "
+                                    f"needs the `if __name__ == \"__main__\":` guard)") from None
+            self.client = dist.Client(self._cluster, direct_to_workers=True)
             self.name = f"local:{arg}"
+            self.threads = max(1, (os.cpu_count() or 1) // arg)
         else:
             try:
-                self.client = dist.Client(arg, timeout=timeout)
+                # actor calls go straight to the workers, not through the scheduler
+                self.client = dist.Client(arg, timeout=timeout, direct_to_workers=True)
             except (OSError, TimeoutError) as e:
                 raise DQVerifyError(f"cannot reach the dask scheduler at {arg}: {e}") from None
             self.name = arg
@@ -85,6 +102,8 @@ class Cluster:
                  time.perf_counter() - t0)
 
     def close(self):
+        if not self._own:
+            return
         self.client.close()
         if self._cluster is not None:
             self._cluster.close()
@@ -116,10 +135,16 @@ class TileWorker:
     """The actor of one dask worker: the tiles ``ranges`` (a contiguous block of cells) of the
     spec ``data`` (its parsed TOML: plain tables, numbers and strings, validated again here), their successor boxes, indexes and the state of the current fixed point."""
 
-    def __init__(self, data, file, ranges, semantics, auto_table, spill_dir=None):
+    def __init__(self, data, file, ranges, semantics, auto_table, spill_dir=None, boxes=None,
+                 threads=None):
+        if threads:  # workers sharing this machine: numba's threads split between them
+            import numba
+            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
         self.data, self.file, self.ranges = data, file, [tuple(r) for r in ranges]
         self.semantics, self.auto_table, self.spill_dir = semantics, auto_table, spill_dir
         self.c0, self.c1 = self.ranges[0][0], self.ranges[-1][1]
+        self.given = boxes  # an abstraction built elsewhere (distribute_boxes), else None
+        self.busy = 0.0
         self.boxes = self.index = self.sweep = None
 
     # ------------------------------------------------------------------ abstraction
@@ -131,12 +156,24 @@ class TileWorker:
         from .io.spec import parse_spec
         from .pipeline import _kernels, input_lattice, uniform_abstraction
         t0 = time.perf_counter()
+        if self.given is not None:
+            import dataclasses
+            self.boxes = dataclasses.replace(self.given, tiles=TilePlan(self.ranges, None, 0,
+                                                                        "given"))
+            self.given = None
+            self.index = predecessor_index(self.boxes)
+            M = self.boxes.n_inputs
+            enabled = int(np.count_nonzero(self.boxes.lo[self.c0 * M:self.c1 * M, 0] >= 0))
+            return {"transitions": -1, "nonfinite_pairs": 0, "enabled_pairs": enabled,
+                    "kernels_s": 0.0, "abstraction_s": 0.0, "index_s": time.perf_counter() - t0}
         p = parse_spec(self.data, self.file)
         grid = UniformGrid.scots(p.state_lower, p.state_upper, p.state_eta, p.periodic)
         inputs = input_lattice(p)
         kern = _kernels(p, {})
         t1 = time.perf_counter()
-        plan = TilePlan(self.ranges, Spill(self.spill_dir), 0, "dask worker")
+        # in this worker's memory; spilled to disk only into a folder the user names
+        plan = TilePlan(self.ranges, Spill(self.spill_dir) if self.spill_dir else None, 0,
+                        "dask worker")
         self.boxes, _, _ = uniform_abstraction(p, grid, inputs, kern, self.semantics,
                                                tiles=plan, auto_table=self.auto_table)
         t2 = time.perf_counter()
@@ -178,9 +215,16 @@ class TileWorker:
         self.sweep = ReachSweep(self.boxes, self.index.parts, mon, target, domain, ok)
 
     def reach_level(self, frontier, level):
+        t0 = time.perf_counter()
         sw = self.sweep
         sw.level(frontier, len(frontier), level)
-        return np.concatenate([sw.found[t, :sw.nfound[t]] for t in range(len(sw.nfound))])
+        out = np.concatenate([sw.found[t, :sw.nfound[t]] for t in range(len(sw.nfound))])
+        self.busy += time.perf_counter() - t0
+        return out
+
+    def busy_seconds(self) -> float:
+        """Seconds spent in the fixed-point levels (the rest of a level is communication)."""
+        return self.busy
 
     def reach_finish(self):
         allowed = self._slice(self.sweep.allowed)
@@ -195,10 +239,13 @@ class TileWorker:
         return self._own(buf[:nf], self.boxes.n_cells)
 
     def safety_level(self, frontier):
+        t0 = time.perf_counter()
         sw = self.sweep
         sw.level(frontier, len(frontier))
         buf = np.empty(sw.found.shape[1], sw.found.dtype)
-        return buf[:sw.merge(buf)].copy()
+        out = buf[:sw.merge(buf)].copy()
+        self.busy += time.perf_counter() - t0
+        return out
 
     def safety_finish(self):
         sw = self.sweep
@@ -238,7 +285,7 @@ class TileWorker:
         return lo, hi
 
     def close(self):
-        if self.boxes is not None and self.boxes.tiles is not None:
+        if self.boxes is not None and getattr(self.boxes.tiles, "spill", None) is not None:
             self.boxes.tiles.spill.close()
         self.boxes = self.index = self.sweep = None
 
@@ -435,7 +482,8 @@ def solve_remote(problem, grid, inputs, semantics, plan, cluster, auto_table, ex
     blocks = assign(plan.ranges, len(cluster.workers))
     client = cluster.client
     futs = [client.submit(TileWorker, problem.raw, problem.file, b, semantics, auto_table,
-                          problem.spill_dir, actor=True, workers=[w], pure=False)
+                          problem.spill_dir, None, cluster.threads, actor=True, workers=[w],
+                          pure=False)
             for b, w in zip(blocks, cluster.workers)]
     actors = [f.result() for f in futs]
     tiles = RemoteTiles(cluster, actors, blocks, grid.size, len(inputs))
@@ -451,3 +499,23 @@ def solve_remote(problem, grid, inputs, semantics, plan, cluster, auto_table, ex
     boxes.remote = tiles
     boxes.enabled_pairs = sum(s["enabled_pairs"] for s in stats)
     return boxes
+
+
+def distribute_boxes(boxes, cluster, ranges) -> RemoteBoxes:
+    """An abstraction built in this process, dealt to the workers of ``cluster`` by the cell
+    ranges ``ranges`` (each actor keeps its tiles' rows and indexes them): the fixed points
+    and checks on the result run as in a distributed spec run. Every worker receives the whole
+    arrays once, so this is for tests and small models; spec runs build the tiles on the
+    workers (:func:`solve_remote`)."""
+    blocks = assign(list(ranges), len(cluster.workers))
+    futs = [cluster.client.submit(TileWorker, None, None, b, None, None, None, boxes,
+                                  cluster.threads, actor=True, workers=[w], pure=False)
+            for b, w in zip(blocks, cluster.workers)]
+    actors = [f.result() for f in futs]
+    tiles = RemoteTiles(cluster, actors, blocks, boxes.n_cells, boxes.n_inputs)
+    stats = tiles._all("build")
+    rb = RemoteBoxes(boxes.grid, boxes.inputs, RemoteRows(tiles, 0), RemoteRows(tiles, 1),
+                     boxes.excluded, boxes.n_transitions, nonfinite_pairs=boxes.nonfinite_pairs)
+    rb.remote = tiles
+    rb.enabled_pairs = sum(s["enabled_pairs"] for s in stats)
+    return rb

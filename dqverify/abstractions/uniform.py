@@ -223,6 +223,12 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
         lo = np.empty((N * M, n), dtype=dt)
         hi = np.empty((N * M, n), dtype=dt)
         ranges = [(0, N)]
+    elif tiles.spill is None:  # some tiles, in memory (a dask worker's share): the rows of
+        # other cells are never written, and their zero pages are never made resident
+        from .tiles import release  # (a no-op on arrays in memory)
+        lo = np.zeros((N * M, n), dtype=dt)
+        hi = np.zeros((N * M, n), dtype=dt)
+        ranges = tiles.ranges
     else:
         from .tiles import release
         lo = tiles.spill.array("lo", (N * M, n), dt)
@@ -307,7 +313,7 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
         nonfinite += int(np.count_nonzero(a[:, 0] == -2))
         if tiles is not None:
             release(lo, hi)
-    if tiles is not None:  # read-only from here on
+    if tiles is not None and tiles.spill is not None:  # read-only from here on
         lo, hi = tiles.spill.reopen(lo), tiles.spill.reopen(hi)
     tb = TransitionBoxes(grid, inputs, lo, hi, excluded, T, nonfinite_pairs=nonfinite,
                          tiles=tiles)

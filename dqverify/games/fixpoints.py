@@ -328,8 +328,9 @@ def predecessor_index(boxes):
         lo, hi = boxes.lo[c0 * M:c1 * M], boxes.hi[c0 * M:c1 * M]
         a = _bucket(lo, hi, boxes.grid.strides)
         release(lo, hi)
-        for name in ("offsets", "order", "key", "glist", "gcount"):
-            a[name] = plan.spill.save(f"t{t}_{name}", a[name])
+        if plan.spill is not None:  # else the tiles' arrays stay in memory
+            for name in ("offsets", "order", "key", "glist", "gcount"):
+                a[name] = plan.spill.save(f"t{t}_{name}", a[name])
         parts.append(PredIndex(**a, c0=c0))
         release(*(a[k] for k in ("offsets", "order", "key", "glist", "gcount")))
     return TiledIndex(parts)
@@ -1106,7 +1107,7 @@ def _scratch(boxes, part, name, shape, dtype):
     """A work array of one part: in memory, or memory-mapped in the tiles' spill folder (made
     once per part, shape and dtype, and reused)."""
     plan = getattr(boxes, "tiles", None)
-    if plan is None:
+    if plan is None or plan.spill is None:
         return np.empty(shape, dtype=dtype)
     cache = part.__dict__.setdefault("_scratch", {})
     k = (name, tuple(shape), np.dtype(dtype).str)
