@@ -17,30 +17,37 @@ import dqverify.pipeline as pl  # noqa: E402
 from dqverify.io.report import peak_memory_mb  # noqa: E402
 from dqverify.io.spec import load_spec  # noqa: E402
 
-spec = sys.argv[1]
-if "--generic" in sys.argv:
-    def no_inv(*a, **k):
-        k["use_invariance"] = False
-        return build_uniform(*a, **k)
-    pl.build_uniform = no_inv
-p = load_spec(spec)
-extra = {}
-if p.kind == "dynamic" and "--uniform" in sys.argv:
-    d = p.dynamic
-    from dqverify.abstractions.dynamic import finest_spacing, region_lattice
-    regions = pl.regions_of(p)[1]  # only to know the finest cell of its regions (no build)
-    fine = finest_spacing(regions, [region_lattice(r, d["Lambda"], d["quantizer"])
-                                    for r in regions], d["Lambda"])
-    p = dataclasses.replace(p, kind="uniform", dynamic=None, state_eta=fine)
-if p.kind == "dynamic":
-    sol = pl.solve_dynamic(p)
-    extra = {"regions": len(sol.dm.regions)}
-else:
-    sol = pl.solve(p)
-t = sol.timings
-print(json.dumps({
-    "states": int(sol.boxes.n_cells), "transitions": int(sol.boxes.n_transitions),
-    "domain": sol.controller.domain_size, "realizable": sol.realizable,
-    "compile_s": t["compile_s"], "abstraction_s": t["abstraction_s"],
-    "synthesis_s": t["synthesis_s"], "total_s": t["abstraction_s"] + t["synthesis_s"],
-    "process_s": time.perf_counter() - t0, "peak_mb": peak_memory_mb(), **extra}))
+
+def main():
+    spec = sys.argv[1]
+    if "--generic" in sys.argv:
+        def no_inv(*a, **k):
+            k["use_invariance"] = False
+            return build_uniform(*a, **k)
+        pl.build_uniform = no_inv
+    p = load_spec(spec)
+    extra = {}
+    if p.kind == "dynamic" and "--uniform" in sys.argv:
+        d = p.dynamic
+        from dqverify.abstractions.dynamic import finest_spacing, region_lattice
+        regions = pl.regions_of(p)[1]  # only to know the finest cell of its regions (no build)
+        fine = finest_spacing(regions, [region_lattice(r, d["Lambda"], d["quantizer"])
+                                        for r in regions], d["Lambda"])
+        p = dataclasses.replace(p, kind="uniform", dynamic=None, state_eta=fine)
+    if p.kind == "dynamic":
+        sol = pl.solve_dynamic(p)
+        extra = {"regions": len(sol.dm.regions)}
+    else:
+        sol = pl.solve(p)
+    t = sol.timings
+    print(json.dumps({
+        "states": int(sol.boxes.n_cells), "transitions": int(sol.boxes.n_transitions),
+        "domain": sol.controller.domain_size, "realizable": sol.realizable,
+        "compile_s": t["compile_s"], "abstraction_s": t["abstraction_s"],
+        "synthesis_s": t["synthesis_s"], "total_s": t["abstraction_s"] + t["synthesis_s"],
+        "process_s": time.perf_counter() - t0, "peak_mb": peak_memory_mb(),
+        "execution": getattr(sol, "execution", None), **extra}))
+
+
+if __name__ == "__main__":  # (dask's local workers are spawned: they import this file)
+    main()

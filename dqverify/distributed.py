@@ -222,6 +222,11 @@ class TileWorker:
         self.busy += time.perf_counter() - t0
         return out
 
+    def peak_mb(self) -> float:
+        """Peak resident memory of this worker's process (MB)."""
+        from .io.report import peak_memory_mb
+        return peak_memory_mb()
+
     def busy_seconds(self) -> float:
         """Seconds spent in the fixed-point levels (the rest of a level is communication)."""
         return self.busy

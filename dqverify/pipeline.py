@@ -305,7 +305,8 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
         sol.execution = {"mode": "dask", "scheduler": cluster.name,
                          "workers": len(cluster.workers), "tiles": plan.n_tiles,
                          "fixed_point_levels": r.levels, "actor_calls": r.calls,
-                         "worker_level_seconds": [round(v, 3) for v in r._all("busy_seconds")]}
+                         "worker_level_seconds": [round(v, 3) for v in r._all("busy_seconds")],
+                         "worker_peak_memory_mb": [round(v, 1) for v in r._all("peak_mb")]}
         r.close()
     elif plan is not None:
         sol.execution = {"mode": "tiled", "tiles": plan.n_tiles}

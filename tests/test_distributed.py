@@ -162,8 +162,10 @@ def _same_run(tmp_path, spec, where, tag):
     return rb
 
 
-@pytest.mark.parametrize("spec", ["vehicle_reach_avoid.toml", "dcdc_recurrence.toml",
-                                  "unicycle_reach.toml", "contracting_reach_bisim.toml"])
+@pytest.mark.parametrize("spec", ["vehicle_reach_avoid.toml", "unicycle_reach.toml",
+                                  "contracting_reach_bisim.toml",
+                                  pytest.param("dcdc_recurrence.toml", marks=pytest.mark.slow),
+                                  pytest.param("dcdc_safety.toml", marks=pytest.mark.slow)])
 def test_reference_specs_on_a_local_cluster(tmp_path, spec):
     rep = _same_run(tmp_path, spec, "local:2", "local")
     assert rep["execution"]["scheduler"] == "local:2"
@@ -208,7 +210,9 @@ def scheduler_and_workers(tmp_path_factory):
                 p.kill()
 
 
-@pytest.mark.parametrize("spec", ["dcdc_safety.toml", "vehicle_patrol_uniform.toml"])
+@pytest.mark.parametrize("spec", ["dcdc_safety.toml",
+                                  pytest.param("vehicle_patrol_uniform.toml",
+                                               marks=pytest.mark.slow)])
 def test_reference_specs_on_scheduler_and_worker_processes(tmp_path, spec,
                                                            scheduler_and_workers):
     rep = _same_run(tmp_path, spec, scheduler_and_workers, "tcp")
