@@ -267,6 +267,11 @@ def _export(args) -> int:
         raise _BadUsage("export needs --graph FILE, --abstraction FILE and/or "
                         "--controller-c DIR")
     problem = _load(args)
+    if problem.scheduler is not None and (args.abstraction or args.graph):
+        # the graphs read the successor boxes, which a distributed run leaves on the workers
+        log.info("export: [execution] scheduler ignored (the graphs need the abstraction in "
+                 "this process)")
+        problem.scheduler = None
     sol = solve_dynamic(problem) if problem.kind == "dynamic" else solve(problem)
     if args.abstraction:
         G = abstraction_graph_of(sol)

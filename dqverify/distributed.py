@@ -4,9 +4,10 @@ A uniform run is split into tiles (contiguous cell ranges, :mod:`dqverify.abstra
 each dask worker holds one :class:`TileWorker` actor that owns a contiguous block of tiles and
 keeps, on that worker, everything per (cell, input) pair of its cells:
 
-* the actor parses the spec from its text (the same safe parser as the command line: no code
-  is shipped), compiles the spec's kernels in its own process, and builds the successor boxes
-  of its tiles into memory-mapped files of its own spill folder; then it buckets them into its
+* the actor receives the spec's parsed TOML (plain tables, numbers and strings, validated
+  again by the same parser as the command line: no code is shipped), compiles the spec's
+  kernels in its own process, and builds the successor boxes of its tiles in its own memory
+  (or memory-mapped files in ``--spill-dir`` on its machine); then it buckets them into its
   predecessor indexes;
 * the fixed points run level by level (:class:`dqverify.games.fixpoints.ReachSweep`,
   :class:`~dqverify.games.fixpoints.SafetySweep`, the very code of the in-process run): the
@@ -63,8 +64,9 @@ class Cluster:
         if client is not None:  # an existing client (tests, notebooks): not closed here
             self._cluster, self.client, self._own = None, client, False
             self.threads = None
+            self.handles = []
             self.name = str(client.scheduler.address)
-            self.workers = sorted(client.scheduler_info()["workers"])
+            self.workers = sorted(client.nthreads())
             return
         self._own = True
         self.threads = None  # numba threads per worker (None: the worker's default)
@@ -83,7 +85,11 @@ class Cluster:
                 raise DQVerifyError(f"cannot start a local dask cluster of {arg} workers: "
                                     f"{type(e).__name__}: {e} (a Python script that starts one "
                                     f"needs the `if __name__ == \"__main__\":` guard)") from None
-            self.client = dist.Client(self._cluster, direct_to_workers=True)
+            try:
+                self.client = dist.Client(self._cluster, direct_to_workers=True)
+            except Exception:
+                self._cluster.close()
+                raise
             self.name = f"local:{arg}"
             self.threads = max(1, (os.cpu_count() or 1) // arg)
         else:
@@ -93,15 +99,24 @@ class Cluster:
             except (OSError, TimeoutError) as e:
                 raise DQVerifyError(f"cannot reach the dask scheduler at {arg}: {e}") from None
             self.name = arg
-        workers = sorted(self.client.scheduler_info()["workers"])
-        if not workers:
-            self.client.wait_for_workers(1, timeout=timeout)
-            workers = sorted(self.client.scheduler_info()["workers"])
+        try:
+            workers = sorted(self.client.nthreads())  # (scheduler_info() lists at most 5)
+            if not workers:
+                self.client.wait_for_workers(1, timeout=timeout)
+                workers = sorted(self.client.nthreads())
+        except Exception as e:
+            self.close()
+            raise DQVerifyError(f"no dask worker joined the scheduler at {self.name} within "
+                                f"{timeout} s ({type(e).__name__})") from None
         self.workers = workers
+        self.handles = []  # RemoteTiles to close before the client
         log.info("dask: %d workers on %s (%.1f s)", len(workers), self.name,
                  time.perf_counter() - t0)
 
     def close(self):
+        for h in getattr(self, "handles", ()):
+            h.close()
+        self.handles = []
         if not self._own:
             return
         self.client.close()
@@ -131,25 +146,53 @@ def assign(ranges, workers: int) -> list:
     return blocks
 
 
+def fingerprint(problem, grid, inputs) -> tuple:
+    """What the workers' abstraction depends on, to check that a worker rebuilt the client's
+    problem: grid, inputs, sampling, growth bound, labels' sets and semantics' parameters."""
+    import hashlib
+    h = hashlib.sha256()
+    for a in (grid.npts, grid.first, grid.eta, np.asarray(grid.periodic_mask), inputs,
+              np.array([problem.tau, problem.substeps], np.float64)):
+        h.update(np.ascontiguousarray(a).tobytes())
+    dist = problem.disturbance
+    h.update(repr((problem.growth_kind, tuple(problem.growth_depends_on_state or ()),
+                   str(problem.growth_fn), str(problem.system.f), problem.exclude,
+                   None if problem.measurement_error is None
+                   else problem.measurement_error.tolist(),
+                   None if dist is None else [d.tolist() for d in dist],
+                   (problem.conditions or {}).get("epsilon"))).encode())
+    return h.hexdigest()
+
+
 class TileWorker:
     """The actor of one dask worker: the tiles ``ranges`` (a contiguous block of cells) of the
     spec ``data`` (its parsed TOML: plain tables, numbers and strings, validated again here), their successor boxes, indexes and the state of the current fixed point."""
 
     def __init__(self, data, file, ranges, semantics, auto_table, spill_dir=None, boxes=None,
-                 threads=None):
-        if threads:  # workers sharing this machine: numba's threads split between them
-            import numba
-            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+                 threads=None, expect=None, excluded=None):
+        self.threads = threads
         self.data, self.file, self.ranges = data, file, [tuple(r) for r in ranges]
         self.semantics, self.auto_table, self.spill_dir = semantics, auto_table, spill_dir
         self.c0, self.c1 = self.ranges[0][0], self.ranges[-1][1]
         self.given = boxes  # an abstraction built elsewhere (distribute_boxes), else None
         self.busy = 0.0
+        self.expect = expect  # the client's fingerprint of the problem
+        self.excluded = excluded  # the client's cells without transitions (its labels)
         self.boxes = self.index = self.sweep = None
+
+    def _set_threads(self):
+        """Workers sharing a machine split numba's threads between them. numba's setting is
+        per calling thread, and dask runs actor methods on its own thread: so each method
+        sets it."""
+        if self.threads:
+            import numba
+            numba.set_num_threads(max(1, min(int(self.threads),
+                                             numba.config.NUMBA_NUM_THREADS)))
 
     # ------------------------------------------------------------------ abstraction
     def build(self) -> dict:
         """Parse the spec, compile its kernels here, build and index the boxes of the tiles."""
+        self._set_threads()
         from .abstractions.grid import UniformGrid
         from .abstractions.tiles import Spill, TilePlan
         from .games.fixpoints import predecessor_index
@@ -169,13 +212,19 @@ class TileWorker:
         p = parse_spec(self.data, self.file)
         grid = UniformGrid.scots(p.state_lower, p.state_upper, p.state_eta, p.periodic)
         inputs = input_lattice(p)
+        if self.expect is not None and fingerprint(p, grid, inputs) != self.expect:
+            raise DQVerifyError("the problem rebuilt on a dask worker from the spec differs "
+                                "from the client's (was the Problem changed after it was "
+                                "parsed? a distributed run needs it as the spec says)")
         kern = _kernels(p, {})
         t1 = time.perf_counter()
         # in this worker's memory; spilled to disk only into a folder the user names
         plan = TilePlan(self.ranges, Spill(self.spill_dir) if self.spill_dir else None, 0,
                         "dask worker")
         self.boxes, _, _ = uniform_abstraction(p, grid, inputs, kern, self.semantics,
-                                               tiles=plan, auto_table=self.auto_table)
+                                               tiles=plan, auto_table=self.auto_table,
+                                               excluded=self.excluded)
+        self.excluded = None
         t2 = time.perf_counter()
         self.index = predecessor_index(self.boxes)
         M = self.boxes.n_inputs
@@ -209,12 +258,14 @@ class TileWorker:
 
     # ------------------------------------------------------------------ fixed points
     def reach_start(self, target, domain, pair_ok, mon) -> None:
+        self._set_threads()
         from .games.fixpoints import ReachSweep
         Q = mon.Q
         ok = None if pair_ok is None else self._full(pair_ok, Q)
         self.sweep = ReachSweep(self.boxes, self.index.parts, mon, target, domain, ok)
 
     def reach_level(self, frontier, level):
+        self._set_threads()
         t0 = time.perf_counter()
         sw = self.sweep
         sw.level(frontier, len(frontier), level)
@@ -237,6 +288,7 @@ class TileWorker:
         return allowed
 
     def safety_start(self, safe, sure, mon):
+        self._set_threads()
         from .games.fixpoints import SafetySweep
         sw = self.sweep = SafetySweep(self.boxes, self.index.parts, mon, safe, sure)
         buf = np.empty(sw.found.shape[1], sw.found.dtype)
@@ -244,6 +296,7 @@ class TileWorker:
         return self._own(buf[:nf], self.boxes.n_cells)
 
     def safety_level(self, frontier):
+        self._set_threads()
         t0 = time.perf_counter()
         sw = self.sweep
         sw.level(frontier, len(frontier))
@@ -253,6 +306,7 @@ class TileWorker:
         return out
 
     def safety_finish(self):
+        self._set_threads()
         sw = self.sweep
         sw.gct = sw.found = None
         good = np.zeros((sw.alive.shape[0], self.boxes.n_cells * self.boxes.n_inputs), np.bool_)
@@ -261,6 +315,7 @@ class TileWorker:
         return self._slice(good)
 
     def pairs_inside(self, Z, mon):
+        self._set_threads()
         from .games.fixpoints import pairs_inside_ranges
         good = np.zeros((mon.Q, self.boxes.n_cells * self.boxes.n_inputs), np.bool_)
         pairs_inside_ranges(self.boxes, Z, mon, self.ranges, good)
@@ -268,6 +323,7 @@ class TileWorker:
 
     # ------------------------------------------------------------------ checks
     def certify(self, args):
+        self._set_threads()
         from .abstractions.succ import model_arrays
         from .checks.certify import _check
         K, N = args[0].shape
@@ -329,14 +385,16 @@ class RemoteTiles:
         self.calls = 0
 
     def _all(self, method, *args):
-        futs = [getattr(a, method)(*args) for a in self.actors]
-        self.calls += len(futs)
-        return [f.result() for f in futs]
+        return self._each(method, lambda k: args)
 
     def _each(self, method, args_of):
-        futs = [getattr(a, method)(*args_of(k)) for k, a in enumerate(self.actors)]
-        self.calls += len(futs)
-        return [f.result() for f in futs]
+        try:
+            futs = [getattr(a, method)(*args_of(k)) for k, a in enumerate(self.actors)]
+            self.calls += len(futs)
+            return [f.result() for f in futs]
+        except (OSError, TimeoutError) as e:  # dask's comm errors: a worker is gone
+            raise DQVerifyError(f"a dask worker of {self.cluster.name} failed during "
+                                f"{method} ({type(e).__name__}: {e})") from None
 
     def _pair_slice(self, a, k):
         b = self.blocks[k]
@@ -355,6 +413,9 @@ class RemoteTiles:
             if got is not None:
                 return got
         owner = np.searchsorted(self.starts, pairs // self.M, side="right") - 1
+        if not self.actors:
+            raise DQVerifyError("the boxes of this distributed run stayed on its dask workers, "
+                                "which are gone: only the controller's chosen pairs were kept")
         lo = hi = None
         futs = []
         for k in np.unique(owner):
@@ -452,16 +513,20 @@ class RemoteTiles:
             hi3[s:e] = c.transpose(1, 0, 2)
         self.view = (choice, lo, hi)
         ctrl = copy.copy(controller)
+        # "input" m of memory m (renamed back in counterexamples: pipeline._real_inputs)
+        ctrl.inputs = np.zeros((K, np.atleast_2d(controller.inputs).shape[1]))
         ctrl.choice = np.where(choice >= 0, np.arange(K, dtype=np.int32)[:, None],
                                np.int32(-1)).astype(np.int32)
         boxes = TransitionBoxes(grid, np.zeros((K, 1)), lo, hi, excluded)
         return ctrl, boxes
 
     def close(self):
-        try:
-            self._all("close")
-        except Exception:  # the workers may be gone already
-            pass
+        if self.actors:
+            try:
+                self._all("close")
+            except Exception:  # the workers may be gone already
+                pass
+        self.actors = []
 
 
 class RemoteBoxes(TransitionBoxes):
@@ -486,12 +551,14 @@ def solve_remote(problem, grid, inputs, semantics, plan, cluster, auto_table, ex
     (``excluded``: the cells given no transitions, per cell, computed by the client)."""
     blocks = assign(plan.ranges, len(cluster.workers))
     client = cluster.client
+    expect = fingerprint(problem, grid, inputs)
     futs = [client.submit(TileWorker, problem.raw, problem.file, b, semantics, auto_table,
-                          problem.spill_dir, None, cluster.threads, actor=True, workers=[w],
-                          pure=False)
+                          problem.spill_dir, None, cluster.threads, expect, excluded,
+                          actor=True, workers=[w], pure=False)
             for b, w in zip(blocks, cluster.workers)]
     actors = [f.result() for f in futs]
     tiles = RemoteTiles(cluster, actors, blocks, grid.size, len(inputs))
+    cluster.handles.append(tiles)
     t0 = time.perf_counter()
     stats = tiles._all("build")
     log.info("dask: %d actors built %d tiles in %.2f s (kernels %.2f s, boxes %.2f s, index "
@@ -518,6 +585,7 @@ def distribute_boxes(boxes, cluster, ranges) -> RemoteBoxes:
             for b, w in zip(blocks, cluster.workers)]
     actors = [f.result() for f in futs]
     tiles = RemoteTiles(cluster, actors, blocks, boxes.n_cells, boxes.n_inputs)
+    cluster.handles.append(tiles)
     stats = tiles._all("build")
     rb = RemoteBoxes(boxes.grid, boxes.inputs, RemoteRows(tiles, 0), RemoteRows(tiles, 1),
                      boxes.excluded, boxes.n_transitions, nonfinite_pairs=boxes.nonfinite_pairs)

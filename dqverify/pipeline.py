@@ -447,10 +447,12 @@ def auto_table_of(problem, grid, inputs):
 
 
 def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", tiles=None,
-                        auto_table=None):
+                        auto_table=None, excluded=None):
     """The uniform abstraction of ``problem`` on ``grid``: (TransitionBoxes, inner, outer);
-    ``auto_table`` (the automatic growth bound) is computed when not given."""
-    inner, outer, excluded = uniform_labels(problem, grid, semantics)
+    ``auto_table`` (the automatic growth bound) and ``excluded`` (the cells given no
+    transitions) are computed when not given (a dask worker gets the client's)."""
+    inner, outer, excl = uniform_labels(problem, grid, semantics)
+    excluded = excl if excluded is None else excluded
     z = measurement_margin(problem, grid)
     if auto_table is None:
         auto_table = auto_table_of(problem, grid, inputs)

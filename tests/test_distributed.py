@@ -247,3 +247,16 @@ def test_dynamic_abstraction_is_refused_with_exit_2(tmp_path):
     r = _verify(ROOT / "specs" / "integrator_patrol_zoom.toml", tmp_path / "o", "--scheduler",
                 "local:1")
     assert r.returncode == 2 and "uniform abstraction only" in r.stderr
+
+
+def test_a_problem_changed_after_parsing_is_refused():
+    """Workers rebuild the problem from the spec's TOML: a Problem edited in Python afterwards
+    would be solved as the spec says, so the run stops instead (fingerprint check)."""
+    import dataclasses
+    from dqverify.errors import DQVerifyError
+    from dqverify.io.spec import load_spec
+    from dqverify.pipeline import solve
+    p = load_spec(ROOT / "specs" / "dcdc_safety.toml")
+    p = dataclasses.replace(p, state_eta=p.state_eta * 2, scheduler=("local", 1))
+    with pytest.raises(DQVerifyError, match="differs from the client"):
+        solve(p)

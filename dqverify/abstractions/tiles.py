@@ -117,10 +117,30 @@ class TilePlan:
     spill: Spill
     budget: int = 0  # bytes (0: tiles forced by tile_cells, no budget)
     reason: str = ""
+    #: bytes of tile data (memory-mapped index, counters, flags) that the fixed points may
+    #: leave resident before handing pages back (None: no limit, the OS reclaims page cache
+    #: as it needs; a budget plan sets it to the room its tiles were sized for)
+    resident: int | None = None
+
+    def __post_init__(self):
+        self._held = {}
 
     @property
     def n_tiles(self) -> int:
         return len(self.ranges)
+
+    def touch(self, *arrays) -> None:
+        """The fixed points read or wrote ``arrays`` (memory-mapped tile data): their pages
+        are handed back once the data touched since the last release exceed ``resident`` —
+        not after every level, which would fault the same pages back in on the next one
+        (a vehicle run in 8 tiles took 53 s of synthesis instead of 2.7 s that way)."""
+        if self.resident is None:
+            return
+        for a in arrays:
+            self._held[id(a)] = a
+        if sum(int(a.nbytes) for a in self._held.values()) > self.resident:
+            release(*self._held.values())
+            self._held.clear()
 
 
 #: bytes per (cell, input) pair that a tile keeps while it is processed: its successor boxes
@@ -161,4 +181,4 @@ def plan_tiles(grid, inputs: int, index_bytes: int, memory_states: int, budget: 
     cells = room // (2 * inputs * per_pair)
     cells = max(slab, (cells // slab) * slab) if cells >= slab else max(1, cells)
     return TilePlan(tile_ranges(N, cells), Spill(spill_dir), budget,
-                    f"in-memory estimate above the budget")
+                    "in-memory estimate above the budget", resident=int(room))

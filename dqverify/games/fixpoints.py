@@ -1117,9 +1117,10 @@ def _scratch(boxes, part, name, shape, dtype):
 
 
 def _release(boxes, *arrays):
-    if getattr(boxes, "tiles", None) is not None:
-        from ..abstractions.tiles import release
-        release(*arrays)
+    """Tile data touched by a fixed point: its pages go back under the plan's budget."""
+    plan = getattr(boxes, "tiles", None)
+    if plan is not None:
+        plan.touch(*arrays)
 
 
 def _counter_dtype(maxw):
@@ -1142,6 +1143,9 @@ def reach_allowed(boxes, result: ReachResult, pair_ok=None) -> np.ndarray:
         # the kernel's: it honoured the pair_ok that reach() was given
         a = result.allowed if pair_ok is None else result.allowed & np.asarray(pair_ok, bool)
         return a.reshape(N, M)
+    if getattr(boxes, "remote", None) is not None:
+        raise UnsupportedFormula("reach_allowed: the permissive table of a distributed run is "
+                                 "the one its reach returned (result.allowed)")
     pair_ok = (np.ones(N * M, np.bool_) if pair_ok is None
                else np.ascontiguousarray(pair_ok, np.bool_))
     a = _reach_allowed_kernel(*model_arrays(boxes), M, result.value, pair_ok)
