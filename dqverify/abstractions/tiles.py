@@ -139,8 +139,13 @@ class TilePlan:
         for a in arrays:
             self._held[id(a)] = a
         if sum(int(a.nbytes) for a in self._held.values()) > self.resident:
-            release(*self._held.values())
-            self._held.clear()
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand back the pages of every array touched since the last release (at the end of
+        a fixed point, so that the next stage starts from one tile's data)."""
+        release(*self._held.values())
+        self._held.clear()
 
 
 #: bytes per (cell, input) pair that a tile keeps while it is processed: its successor boxes

@@ -993,6 +993,7 @@ def reach(boxes, target, *, domain=None, pair_ok=None, index=None, monitor=None)
             sweep.level(frontier, nf, level)
             nf = _merge(sweep.found, sweep.nfound, queued, frontier)
             level += 1
+        _flush(boxes)
         value, allowed = sweep.value, sweep.allowed
     choice = _choose(value, allowed, M)
     if plain:
@@ -1116,6 +1117,12 @@ def _scratch(boxes, part, name, shape, dtype):
     return cache[k]
 
 
+def _flush(boxes):
+    plan = getattr(boxes, "tiles", None)
+    if plan is not None and plan.spill is not None:
+        plan.flush()
+
+
 def _release(boxes, *arrays):
     """Tile data touched by a fixed point: its pages go back under the plan's budget."""
     plan = getattr(boxes, "tiles", None)
@@ -1183,6 +1190,7 @@ def safety(boxes, safe, *, sure=None, index=None, monitor=None) -> SafetyResult:
         sweep.gct = sweep.found = None
         good = np.zeros((Q, N * M), dtype=np.bool_)
         sweep.good(good)
+        _flush(boxes)
         alive = sweep.alive
     return SafetyResult(alive[0], good[0]) if plain else SafetyResult(alive, good)
 
