@@ -181,7 +181,7 @@ def _load(args):
 def _check(args) -> int:
     """Validate a spec and print its sizes and the memory estimate (nothing is built)."""
     from .abstractions.grid import UniformGrid
-    from .pipeline import guard_uniform, tile_plan, uniform_estimate
+    from .pipeline import check_distributable, guard_uniform, tile_plan, uniform_estimate
     from .resources import format_bytes, memory_limit
     problem = _load(args)
     print(_clean(f"{problem.file}: well formed ({problem.name!r}: {problem.system.n} states, "
@@ -200,6 +200,12 @@ def _check(args) -> int:
             if plan is not None:
                 print(f"  would run in {plan.n_tiles} tiles of at most "
                       f"{max(c1 - c0 for c0, c1 in plan.ranges):,} cells ({plan.reason})")
+            if problem.scheduler is not None:
+                check_distributable(problem)
+                kind, where = problem.scheduler
+                print("  would run on dask.distributed: " +
+                      (f"a local cluster of {where} workers" if kind == "local" else where) +
+                      " (one actor per worker, at least one tile each)")
         finally:
             if plan is not None and plan.spill is not None:
                 plan.spill.close()

@@ -235,11 +235,10 @@ def solve(problem) -> Solution:
             cluster.close()
 
 
-def _start_cluster(problem, grid, plan):
-    """The dask cluster of ``problem.scheduler`` and the tiles of the run on it (the plan's,
-    or one slab-aligned tile per worker)."""
-    from .abstractions.tiles import TilePlan, tile_ranges
-    from .distributed import Cluster
+def check_distributable(problem) -> None:
+    """Refuse (exit 2) a distributed run that cannot be one: a system given as a Python object
+    (the workers rebuild the problem from the spec), or a formula solved through an
+    automaton."""
     if not problem.spec_from_data:
         raise InvalidSpec("a distributed run rebuilds the problem on each worker from the spec "
                           "text: give the system in the spec's [system] table (not as a Python "
@@ -249,6 +248,14 @@ def _start_cluster(problem, grid, plan):
                           "product game needs the whole abstraction in one process): remove "
                           "--scheduler / [execution] scheduler", file=problem.file,
                           key="specification.formula")
+
+
+def _start_cluster(problem, grid, plan):
+    """The dask cluster of ``problem.scheduler`` and the tiles of the run on it (the plan's,
+    or one slab-aligned tile per worker)."""
+    from .abstractions.tiles import TilePlan, tile_ranges
+    from .distributed import Cluster
+    check_distributable(problem)
     cluster = Cluster(problem.scheduler)
     try:
         W = len(cluster.workers)

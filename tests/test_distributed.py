@@ -260,3 +260,19 @@ def test_a_problem_changed_after_parsing_is_refused():
     p = dataclasses.replace(p, state_eta=p.state_eta * 2, scheduler=("local", 1))
     with pytest.raises(DQVerifyError, match="differs from the client"):
         solve(p)
+
+
+def test_check_says_where_it_would_run(tmp_path):
+    """``dqverify check`` starts no cluster: it says where the run would go, and refuses what
+    verify would refuse."""
+    spec = tmp_path / "s.toml"
+    spec.write_text((ROOT / "specs" / "dcdc_safety.toml").read_text()
+                    + '\n[execution]\nscheduler = "local:3"\n')
+    r = subprocess.run([sys.executable, "-m", "dqverify", "check", str(spec)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "a local cluster of 3 workers" in r.stdout
+    spec.write_text((ROOT / "specs" / "integrator_ordering.toml").read_text()
+                    + '\n[execution]\nscheduler = "local"\n')
+    r = subprocess.run([sys.executable, "-m", "dqverify", "check", str(spec)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "[specification.formula]" in r.stderr
