@@ -276,3 +276,21 @@ def test_check_says_where_it_would_run(tmp_path):
     r = subprocess.run([sys.executable, "-m", "dqverify", "check", str(spec)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "[specification.formula]" in r.stderr
+
+
+def test_api_solution_of_a_distributed_run(tmp_path):
+    """Through the Python API: the solution of a distributed run simulates from another state
+    (the controller's chosen pairs are kept) and refuses what needs the whole abstraction."""
+    import dataclasses
+    import dqverify as dq
+    from dqverify.errors import DQVerifyError
+    p = dq.load_spec(ROOT / "specs" / "contracting_reach_bisim.toml")
+    ref = dq.solve(p)
+    sol = dq.solve(dataclasses.replace(p, scheduler=("local", 2)))
+    assert sol.verdict == ref.verdict == "holds"
+    assert sol.report["execution"]["mode"] == "dask"
+    x0 = np.asarray(p.initial, float) * 0.5
+    a, b = ref.simulate(x0, steps=30), sol.simulate(x0, steps=30)
+    assert np.array_equal(a.states, b.states) and a.ok == b.ok
+    with pytest.raises(DQVerifyError):
+        sol.to_networkx()
