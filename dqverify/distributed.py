@@ -166,7 +166,8 @@ def fingerprint(problem, grid, inputs) -> tuple:
 
 class TileWorker:
     """The actor of one dask worker: the tiles ``ranges`` (a contiguous block of cells) of the
-    spec ``data`` (its parsed TOML: plain tables, numbers and strings, validated again here), their successor boxes, indexes and the state of the current fixed point."""
+    spec ``data`` (its parsed TOML: plain tables, numbers and strings, validated again here),
+    their successor boxes, indexes and the state of the current fixed point."""
 
     def __init__(self, data, file, ranges, semantics, auto_table, spill_dir=None, boxes=None,
                  threads=None, expect=None, excluded=None):
