@@ -194,22 +194,32 @@ class TileWorker:
     def build(self) -> dict:
         """Parse the spec, compile its kernels here, build and index the boxes of the tiles."""
         self._set_threads()
-        from .abstractions.grid import UniformGrid
-        from .abstractions.tiles import Spill, TilePlan
+        from .abstractions.tiles import TilePlan
         from .games.fixpoints import predecessor_index
-        from .io.spec import parse_spec
-        from .pipeline import _kernels, input_lattice, uniform_abstraction
-        t0 = time.perf_counter()
+        t0 = t1 = time.perf_counter()
         if self.given is not None:
             import dataclasses
             self.boxes = dataclasses.replace(self.given, tiles=TilePlan(self.ranges, None, 0,
                                                                         "given"))
             self.given = None
-            self.index = predecessor_index(self.boxes)
-            M = self.boxes.n_inputs
-            enabled = int(np.count_nonzero(self.boxes.lo[self.c0 * M:self.c1 * M, 0] >= 0))
-            return {"transitions": -1, "nonfinite_pairs": 0, "enabled_pairs": enabled,
-                    "kernels_s": 0.0, "abstraction_s": 0.0, "index_s": time.perf_counter() - t0}
+        else:
+            t1 = self._build_from_spec()
+        t2 = time.perf_counter()
+        self.index = predecessor_index(self.boxes)
+        M = self.boxes.n_inputs
+        enabled = int(np.count_nonzero(self.boxes.lo[self.c0 * M:self.c1 * M, 0] >= 0))
+        return {"transitions": int(self.boxes.n_transitions),
+                "nonfinite_pairs": int(self.boxes.nonfinite_pairs), "enabled_pairs": enabled,
+                "kernels_s": t1 - t0, "abstraction_s": t2 - t1,
+                "index_s": time.perf_counter() - t2}
+
+    def _build_from_spec(self) -> float:
+        """The boxes of this worker's tiles from the spec; returns when the kernels were
+        ready (the abstraction's start)."""
+        from .abstractions.grid import UniformGrid
+        from .abstractions.tiles import Spill, TilePlan
+        from .io.spec import parse_spec
+        from .pipeline import _kernels, input_lattice, uniform_abstraction
         p = parse_spec(self.data, self.file)
         grid = UniformGrid.scots(p.state_lower, p.state_upper, p.state_eta, p.periodic)
         inputs = input_lattice(p)
@@ -226,15 +236,7 @@ class TileWorker:
                                                tiles=plan, auto_table=self.auto_table,
                                                excluded=self.excluded)
         self.excluded = None
-        t2 = time.perf_counter()
-        self.index = predecessor_index(self.boxes)
-        M = self.boxes.n_inputs
-        lo = self.boxes.lo
-        enabled = sum(int(np.count_nonzero(lo[a * M:b * M, 0] >= 0)) for a, b in self.ranges)
-        return {"transitions": int(self.boxes.n_transitions),
-                "nonfinite_pairs": int(self.boxes.nonfinite_pairs), "enabled_pairs": enabled,
-                "kernels_s": t1 - t0, "abstraction_s": t2 - t1,
-                "index_s": time.perf_counter() - t2}
+        return t1
 
     def rows(self, pairs):
         """The boxes (lo, hi) of pairs of this worker's cells."""
@@ -547,31 +549,41 @@ class RemoteBoxes(TransitionBoxes):
         return self.enabled_pairs
 
 
-def solve_remote(problem, grid, inputs, semantics, plan, cluster, auto_table, excluded):
-    """Build the tiles of ``plan`` on the workers of ``cluster``: a :class:`RemoteBoxes`
-    (``excluded``: the cells given no transitions, per cell, computed by the client)."""
-    blocks = assign(plan.ranges, len(cluster.workers))
-    client = cluster.client
-    expect = fingerprint(problem, grid, inputs)
-    futs = [client.submit(TileWorker, problem.raw, problem.file, b, semantics, auto_table,
-                          problem.spill_dir, None, cluster.threads, expect, excluded,
-                          actor=True, workers=[w], pure=False)
+def _deal(cluster, ranges, args_of, grid, inputs):
+    """One :class:`TileWorker` per worker on the contiguous blocks of ``ranges``
+    (``args_of(block)``: its constructor arguments), built: the :class:`RemoteTiles` handle
+    (registered with the cluster, which closes it) and the actors' build statistics."""
+    blocks = assign(list(ranges), len(cluster.workers))
+    futs = [cluster.client.submit(TileWorker, *args_of(b), actor=True, workers=[w], pure=False)
             for b, w in zip(blocks, cluster.workers)]
     actors = [f.result() for f in futs]
     tiles = RemoteTiles(cluster, actors, blocks, grid.size, len(inputs))
     cluster.handles.append(tiles)
-    t0 = time.perf_counter()
-    stats = tiles._all("build")
-    log.info("dask: %d actors built %d tiles in %.2f s (kernels %.2f s, boxes %.2f s, index "
-             "%.2f s, slowest worker)", len(actors), plan.n_tiles, time.perf_counter() - t0,
-             max(s["kernels_s"] for s in stats), max(s["abstraction_s"] for s in stats),
-             max(s["index_s"] for s in stats))
+    return tiles, tiles._all("build")
+
+
+def _remote_boxes(grid, inputs, tiles, excluded, transitions, nonfinite, stats) -> RemoteBoxes:
     boxes = RemoteBoxes(grid, inputs, RemoteRows(tiles, 0), RemoteRows(tiles, 1), excluded,
-                        sum(s["transitions"] for s in stats),
-                        nonfinite_pairs=sum(s["nonfinite_pairs"] for s in stats))
+                        transitions, nonfinite_pairs=nonfinite)
     boxes.remote = tiles
     boxes.enabled_pairs = sum(s["enabled_pairs"] for s in stats)
     return boxes
+
+
+def solve_remote(problem, grid, inputs, semantics, plan, cluster, auto_table, excluded):
+    """Build the tiles of ``plan`` on the workers of ``cluster``: a :class:`RemoteBoxes`
+    (``excluded``: the cells given no transitions, per cell, computed by the client)."""
+    expect = fingerprint(problem, grid, inputs)
+    t0 = time.perf_counter()
+    tiles, stats = _deal(cluster, plan.ranges, lambda b: (
+        problem.raw, problem.file, b, semantics, auto_table, problem.spill_dir, None,
+        cluster.threads, expect, excluded), grid, inputs)
+    log.info("dask: %d actors built %d tiles in %.2f s (kernels %.2f s, boxes %.2f s, index "
+             "%.2f s, slowest worker)", len(tiles.actors), plan.n_tiles,
+             time.perf_counter() - t0, max(s["kernels_s"] for s in stats),
+             max(s["abstraction_s"] for s in stats), max(s["index_s"] for s in stats))
+    return _remote_boxes(grid, inputs, tiles, excluded, sum(s["transitions"] for s in stats),
+                         sum(s["nonfinite_pairs"] for s in stats), stats)
 
 
 def distribute_boxes(boxes, cluster, ranges) -> RemoteBoxes:
@@ -580,16 +592,7 @@ def distribute_boxes(boxes, cluster, ranges) -> RemoteBoxes:
     and checks on the result run as in a distributed spec run. Every worker receives the whole
     arrays once, so this is for tests and small models; spec runs build the tiles on the
     workers (:func:`solve_remote`)."""
-    blocks = assign(list(ranges), len(cluster.workers))
-    futs = [cluster.client.submit(TileWorker, None, None, b, None, None, None, boxes,
-                                  cluster.threads, actor=True, workers=[w], pure=False)
-            for b, w in zip(blocks, cluster.workers)]
-    actors = [f.result() for f in futs]
-    tiles = RemoteTiles(cluster, actors, blocks, boxes.n_cells, boxes.n_inputs)
-    cluster.handles.append(tiles)
-    stats = tiles._all("build")
-    rb = RemoteBoxes(boxes.grid, boxes.inputs, RemoteRows(tiles, 0), RemoteRows(tiles, 1),
-                     boxes.excluded, boxes.n_transitions, nonfinite_pairs=boxes.nonfinite_pairs)
-    rb.remote = tiles
-    rb.enabled_pairs = sum(s["enabled_pairs"] for s in stats)
-    return rb
+    tiles, stats = _deal(cluster, ranges, lambda b: (
+        None, None, b, None, None, None, boxes, cluster.threads), boxes.grid, boxes.inputs)
+    return _remote_boxes(boxes.grid, boxes.inputs, tiles, boxes.excluded, boxes.n_transitions,
+                         boxes.nonfinite_pairs, stats)
