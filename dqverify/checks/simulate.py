@@ -2,12 +2,20 @@
 
 This is the independent check on the concrete system: the state is
 integrated with RK4 at ``simulation.substeps`` steps per sampling period
-(finer than the abstraction's), the controller is queried only at sampling
-instants with the cell of the measured state, and the specification's state
-predicates are checked at ``check_points`` instants inside every period (not
-only at samples). Each sample is also checked against the abstraction: the
-new cell must be one of the abstract successors of (cell, input) — a direct
-test of the growth bound along the run.
+(finer than the abstraction's; at least ``check_points``), the controller is
+queried only at sampling instants with the cell of the measured state, and the
+part of the specification that must hold at all times is checked after **every**
+integration sub-step, not only at samples, on every route:
+
+- formulas solved by the fixed points: the predicate kept at every step
+  (``Task.stay``: the ``p`` of ``G p`` and of ``p U q``);
+- formulas solved through a parity automaton: the letters that decide the
+  formula false wherever they are read (:meth:`DPA.fatal_letters`; for
+  ``F ((A | B) & F T) & G !(O1 | O2)`` every letter with O1 or O2).
+
+Each sample is also checked against the abstraction: the new cell must be one
+of the abstract successors of (cell, input) — a direct test of the growth
+bound along the run.
 """
 
 from __future__ import annotations
@@ -45,6 +53,10 @@ class Trajectory:
     measured: np.ndarray | None = None
     #: (K, n) the disturbance d applied during each period (with a [system] disturbance), or None
     disturbance: np.ndarray | None = None
+    #: what was checked at every integration sub-step ("" when nothing must hold at all times)
+    checked_always: str = ""
+    #: integration sub-steps per period, each one checked
+    checks_per_period: int = 0
 
     @property
     def steps(self):
@@ -253,8 +265,8 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         tr = _GridTracker(solution)
     x, region, c = tr.start(np.asarray(p.initial if x0 is None else x0, dtype=float).copy())
     max_steps = p.max_steps if max_steps is None else max_steps
-    checks = p.sim_check_points
-    sub = max(1, p.sim_substeps // checks)
+    checks = max(p.sim_substeps, p.sim_check_points)  # every RK4 sub-step is checked
+    sub = 1
     h_tau = p.tau / checks
     stay = task.stay
     tnames = [str(t) for t in task.targets]
@@ -268,7 +280,7 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         return task.goal is not None and bool(sat(task.goal, pt)[0])
 
     dpa = ctrl.automaton
-    letters = []
+    letters, violations = [], []
     if dpa is not None:  # the automaton reads the letter of the real state at every sample
         aset = {a: p.sets[a] for a in dpa.atoms}
 
@@ -278,13 +290,22 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
                 X = solution.grid.wrap(X)  # periodic coordinates as the cells' labels read them
             inside = _points_in(aset, X)
             return dpa.letter({a: bool(inside[a][0]) for a in dpa.atoms})
+        fatal = dpa.fatal_letters()
+
+        def fatal_at(P):  # rows of P whose letter decides the formula false wherever read
+            X = tr.for_sets(np.atleast_2d(P))
+            if getattr(solution, "grid", None) is not None:
+                X = solution.grid.wrap(X)
+            return fatal[dpa.letters_of(_points_in(aset, X), len(X))]
         letters.append(letter_at(x))
         m = int(dpa.delta[dpa.initial, letters[0]]) if c >= 0 and ctrl.domain[c] else -1
         univ = dpa.verdicts() == 1
+        if fatal_at(x)[0]:
+            violations.append((0.0, x.tolist()))
     else:
         m = ctrl.initial_memory(c)
     states, inputs, cells, mems, times, regions = [x.copy()], [], [c], [m], [0.0], [region]
-    violations, visit_order = [], []
+    visit_order = []
     visits = {t: 0 for t in tnames}
     inside = [bool(sat(t, x)[0]) for t in task.targets]
     for t, here in zip(tnames, inside):
@@ -322,6 +343,9 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
             log.info("simulation: %d of at most %d periods", k, max_steps)
         if stay is not None:
             for q in np.flatnonzero(~sat(stay, P)):
+                violations.append((times[-1] + (q + 1) * h_tau, P[q].tolist()))
+        if dpa is not None:
+            for q in np.flatnonzero(fatal_at(P)):
                 violations.append((times[-1] + (q + 1) * h_tau, P[q].tolist()))
         x, region, c_new = tr.step(P[-1].copy(), region, c, j)
         if not tr.is_successor(c, j, c_new):
@@ -373,6 +397,12 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
                       np.array(cells), np.array(mems), reached, ok, violations, consistent,
                       reason, visits, visit_order, resp)
     traj.region = np.array(regions)
+    traj.checks_per_period = checks
+    if stay is not None:
+        traj.checked_always = str(stay)
+    elif dpa is not None and fatal.any():
+        traj.checked_always = (f"no letter that decides the formula false "
+                               f"({int(fatal.sum())} of the automaton's {dpa.n_letters})")
     if dpa is not None:
         traj.letters = np.array(letters, np.int64)
         traj.automaton = _automaton_verdict(dpa, traj)

@@ -115,6 +115,28 @@ class DPA:
                     stack.append(int(t))
         return seen
 
+    def fatal_letters(self) -> np.ndarray:
+        """Mask of the letters that decide the formula false wherever they are read: from every
+        reachable state that still accepts some word, reading the letter leads to a state that
+        accepts none. For a formula these are the valuations that violate its invariant part
+        (``G !(O1 | O2)``: every letter with O1 or O2); the closed-loop simulation checks them
+        between samples, where the automaton itself reads nothing (a point of the real flow
+        with such a letter violates every sampled word that would contain it)."""
+        v = self.verdicts()
+        live = self.reachable() & (v >= 0)
+        if not live.any():
+            return np.ones(self.n_letters, bool)
+        return np.all(v[self.delta[live]] < 0, axis=0)
+
+    def letters_of(self, inside: dict, rows: int) -> np.ndarray:
+        """Letter indices of ``rows`` points given ``{atom: bool array}`` (atoms missing from
+        the dict are false): the vector form of :meth:`letter`."""
+        out = np.zeros(rows, np.int64)
+        for k, a in enumerate(self.atoms):
+            if a in inside:
+                out |= np.asarray(inside[a], bool).astype(np.int64) << k
+        return out
+
     def verdicts(self) -> np.ndarray:
         """Per state: +1 when every word is accepted from it (a finite prefix reaching it
         decides the formula true), -1 when none is (decided false), 0 otherwise.

@@ -118,6 +118,9 @@ def build_report(sol, traj=None, files=None) -> dict:
             "abstraction_consistent": bool(traj.abstraction_consistent),
             "reason": traj.reason,
             "final_state": traj.states[-1].tolist(),
+            "between_samples": {"checked": traj.checked_always or "nothing (no part of the "
+                                "formula must hold at all times)",
+                                "substeps_per_period": int(traj.checks_per_period)},
         }
         if traj.disturbance is not None and len(traj.disturbance):
             D = traj.disturbance
@@ -177,9 +180,13 @@ def summary(rep: dict) -> str:
     sim = rep.get("simulation")
     if sim:
         verdict = (sim.get("automaton") or {}).get("verdict")
+        bs = sim.get("between_samples") or {}
+        bs_checked = not str(bs.get("checked", "nothing")).startswith("nothing")
         lines.append(f"  simulation of the real dynamics: {sim['steps']} steps, "
                      + ("goal reached, " if sim["reached_goal"] else "")
-                     + ("no violation" if sim["ok"] else f"FAILED ({sim['reason'] or 'violation'})")
+                     + (("no violation" + (f" (checked at {bs['substeps_per_period']} "
+                                           "sub-steps per period)" if bs_checked else ""))
+                        if sim["ok"] else f"FAILED ({sim['reason'] or 'violation'})")
                      + (f", formula {verdict} by the simulated prefix" if verdict else "")
                      + (f", visits {rep['visits']}" if rep.get("visits") else ""))
     lines.append(f"  total {t.get('total_s', 0):.3f} s (kernel compile/load {t.get('compile_s', 0):.3f} s), "

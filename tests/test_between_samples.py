@@ -1,0 +1,111 @@
+"""The closed-loop simulation checks what must hold at all times between samples, on every
+route (issue #26, item 3): the fixed points' ``stay`` predicate and, for formulas solved
+through a parity automaton, the letters that decide the formula false wherever they are read.
+
+Regression: Gol–Lazar–Belta's sequencing formula on the continuous-time double integrator
+(tests/data/glb_double_integrator.toml) went through the automaton route with "no violation"
+although the flow crosses O2 between samples; the fixed-point route of ``G !(O1 | O2) & F T``
+on the same system reported it.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dqverify.cli import main
+from dqverify.games.automata import translate
+from dqverify.games.formula import parse_formula
+
+DATA = Path(__file__).resolve().parent / "data"
+GLB = DATA / "glb_double_integrator.toml"
+
+O2 = np.array([[-5.0, 1.85], [-4.0, -3.0]])
+O1 = np.array([[-10.0, -5.0], [-10.0, -5.0]])
+
+
+def _inside(box, x):
+    return bool(np.all((box[:, 0] <= x) & (x <= box[:, 1])))
+
+
+def _exact_flow_hits(csv_path, points=101):
+    """Points of the exact double-integrator flow (x1' = x2, x2' = u, inputs held per period)
+    between the samples of the trajectory file that lie in O1 or O2: an oracle that shares no
+    code with the simulation."""
+    rows = np.genfromtxt(csv_path, delimiter=",", names=True, dtype=float)
+    hits = []
+    t = np.linspace(0.0, 1.0, points)
+    for r in rows[:-1]:
+        x1 = r["x1"] + r["x2"] * t + r["u"] * t * t / 2
+        x2 = r["x2"] + r["u"] * t
+        for a, b in zip(x1, x2):
+            if _inside(O1, np.array([a, b])) or _inside(O2, np.array([a, b])):
+                hits.append((a, b))
+    return hits
+
+
+def _run(spec, out, capsys):
+    rc = main(["verify", str(spec), "--out", str(out)])
+    cap = capsys.readouterr()
+    return rc, cap.out + cap.err, json.loads((out / "report.json").read_text())
+
+
+def test_automaton_route_checks_the_flow_between_samples(tmp_path, capsys):
+    rc, out, rep = _run(GLB, tmp_path / "o", capsys)
+    assert rep["task"] == "automaton"
+    # the exact flow of the run really enters an obstacle between samples ...
+    hits = _exact_flow_hits(tmp_path / "o" / "trajectory.csv")
+    assert hits, "the regression needs a run whose flow crosses an obstacle"
+    # ... and verify says so: exit 3, the summary's simulation line FAILED, the point listed
+    assert rc == 3, out[-2000:]
+    sim = rep["simulation"]
+    assert not sim["ok"] and sim["violations"]
+    assert "FAILED" in out.split("simulation of the real dynamics", 1)[1].splitlines()[0]
+    first = sim["violations"][0]
+    assert abs(first["t"] - round(first["t"])) > 1e-9  # between samples, not at one
+    x = np.array(first["state"])
+    assert _inside(O1, x) or _inside(O2, x)
+
+
+def test_fixed_point_route_on_the_same_system_agrees(tmp_path, capsys):
+    text = GLB.read_text().replace('formula = "F ((A | B) & F T) & G !(O1 | O2)"',
+                                   'formula = "G !(O1 | O2) & F T"')
+    spec = tmp_path / "glb_reach.toml"
+    spec.write_text(text)
+    rc, out, rep = _run(spec, tmp_path / "o", capsys)
+    assert rep["task"] == "reach_safe"
+    assert rc == 3, out[-2000:]
+    x = np.array(rep["simulation"]["violations"][0]["state"])
+    assert _inside(O1, x) or _inside(O2, x)
+
+
+def _fatal(formula, names):
+    dpa = translate(parse_formula(formula, names))
+    fatal = dpa.fatal_letters()
+    return {tuple(sorted(a for k, a in enumerate(dpa.atoms) if s >> k & 1))
+            for s in range(dpa.n_letters) if fatal[s]}, dpa
+
+
+def test_fatal_letters_are_the_invariant_part():
+    fatal, dpa = _fatal("F ((A | B) & F T) & G !(O1 | O2)", {"A", "B", "T", "O1", "O2"})
+    for s in range(dpa.n_letters):  # exactly the letters with O1 or O2
+        names = {a for k, a in enumerate(dpa.atoms) if s >> k & 1}
+        assert (tuple(sorted(names)) in fatal) == bool(names & {"O1", "O2"})
+
+
+@pytest.mark.parametrize("formula", ["!b U a", "F a & F b", "G F a", "G (a -> F b)",
+                                     "G !b | F a", "F G !b"])
+def test_no_letter_is_fatal_where_the_formula_can_recover(formula):
+    fatal, _ = _fatal(formula, {"a", "b"})
+    assert fatal == set()
+
+
+def test_letters_of_matches_letter():
+    dpa = translate(parse_formula("F a & G !b & G F c", {"a", "b", "c"}))
+    rng = np.random.default_rng(0)
+    inside = {a: rng.random(50) < 0.5 for a in dpa.atoms}
+    vec = dpa.letters_of(inside, 50)
+    one = [dpa.letter({a: bool(inside[a][i]) for a in dpa.atoms}) for i in range(50)]
+    assert vec.tolist() == one
+    assert dpa.letters_of({}, 3).tolist() == [0, 0, 0]
