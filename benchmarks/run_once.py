@@ -14,6 +14,7 @@ import time
 t0 = time.perf_counter()
 from dqverify.abstractions.uniform import build_uniform  # noqa: E402
 import dqverify.pipeline as pl  # noqa: E402
+import dqverify.symbolic as sy  # noqa: E402
 from dqverify.io.report import peak_memory_mb  # noqa: E402
 from dqverify.io.spec import load_spec  # noqa: E402
 
@@ -24,7 +25,7 @@ def main():
         def no_inv(*a, **k):
             k["use_invariance"] = False
             return build_uniform(*a, **k)
-        pl.build_uniform = no_inv
+        sy.build_uniform = no_inv
     p = load_spec(spec)
     extra = {}
     if p.kind == "dynamic" and "--uniform" in sys.argv:

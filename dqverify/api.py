@@ -16,19 +16,22 @@ Examples
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
-from pathlib import Path
 
 import casadi as ca
 
+from .checks.simulate import simulate as run_simulation
 from .errors import InvalidSpec
+from .io.spec import parse_spec, parse_spec_text
+from .pipeline import regions_of, solve_dynamic
+from .pipeline import solve as solve_uniform
+from .resources import parse_size
+from .solution import VERDICTS
+from .stability.conditions import certificate_of, check_conditions_of
+from .systems.control import ControlSystem
 
 __all__ = ["build_problem", "problem_from_toml", "solve", "conditions", "system_from_casadi",
-           "SolutionAPI", "VERDICTS"]
-
-#: verdict -> exit code of ``dqverify verify``
-VERDICTS = {"holds": 0, "unrealizable": 1, "inconclusive": 3}
+           "VERDICTS"]
 
 
 def problem_from_toml(text, file: str = "<toml>"):
@@ -46,7 +49,6 @@ def problem_from_toml(text, file: str = "<toml>"):
     InvalidSpec
         As for a spec file: the key and what was expected.
     """
-    from .io.spec import parse_spec_text
     return parse_spec_text(text, file=file)
 
 
@@ -65,7 +67,6 @@ def system_from_casadi(f, x=None, u=None, *, states=None, inputs=None, parameter
     parameters : dict, optional
         Values already substituted into ``f``, kept for the report.
     """
-    from .systems.control import ControlSystem
     if isinstance(f, ca.Function):
         F = f.expand() if f.is_a("MXFunction") else f
         if F.n_in() != 2 or F.n_out() < 1:
@@ -132,7 +133,6 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau, 
     InvalidSpec
         Naming the key, as for a spec file.
     """
-    from .io.spec import parse_spec
     doc = {"name": name, "description": description, "sampling": {"tau": tau, "substeps": substeps},
            "state_space": dict(state_space), "input_space": dict(input_space),
            "specification": {} if formula is None else {"formula": formula}}
@@ -186,10 +186,6 @@ def solve(problem, *, max_memory=None, max_steps=None, simulate=True):
         With ``verdict``, ``report``, ``controller``, ``abstraction``, ``trajectory`` and the
         methods ``simulate``, ``model_check``, ``plot``, ``to_networkx``, ``save``.
     """
-    from .checks.simulate import simulate as run_simulation
-    from .pipeline import solve as solve_uniform
-    from .pipeline import solve_dynamic
-    from .resources import parse_size
     t0 = time.perf_counter()
     changes = {}
     if max_memory is not None:
@@ -207,7 +203,6 @@ def solve(problem, *, max_memory=None, max_steps=None, simulate=True):
         sol.timings["simulation_s"] = time.perf_counter() - t
     cond = getattr(sol, "conditions", None)  # computed already when the semantics needed it
     if cond is None and "conditions" in problem.raw:  # explicit [conditions]: Theorems 1-2
-        from .stability.conditions import check_conditions_of
         cond = check_conditions_of(problem, None if not dynamic else
                                    [(r.mu, r.eta) for r in sol.dm.regions])
     if cond is not None:
@@ -227,130 +222,8 @@ def conditions(problem) -> dict:
         ``certificate`` (P, κ, proven, reason), ``theorem1``/``theorem2`` when a certificate
         exists and the problem has ``[conditions]``, ``bisimulation_certified``.
     """
-    from .stability.conditions import certificate_of, check_conditions_of
     regions = cert = None
     if problem.kind == "dynamic":
-        from .pipeline import regions_of
         cert = certificate_of(problem)
         regions = [(r.mu, r.eta) for r in regions_of(problem, cert=cert)[1]]
     return check_conditions_of(problem, regions, cert)
-
-
-class SolutionAPI:
-    """Methods shared by the uniform and dynamic solutions (mixed into both)."""
-
-    trajectory = None
-    condition_results = None
-
-    @property
-    def abstraction(self):
-        """The symbolic model: successor boxes (uniform) or the dynamic model."""
-        return getattr(self, "dm", None) or self.boxes
-
-    @property
-    def verdict(self) -> str:
-        """``"holds"``, ``"unrealizable"`` or ``"inconclusive"`` (as ``dqverify verify``).
-
-        Without an initial state the verdict is the domain's: ``"holds"`` when the winning
-        domain is non-empty and the certificate check confirms it (the formula holds from every
-        state of the domain; nothing is simulated or model-checked from a start),
-        ``"unrealizable"`` when it is empty; ``"inconclusive"`` (exit 3) stays reserved for a
-        check that disagrees."""
-        if self.realizable is None:
-            if not self.certificate.get("holds", False):
-                return "inconclusive"
-            return "holds" if self.controller.domain_size > 0 else "unrealizable"
-        if not self.realizable:
-            return "unrealizable"
-        tr = self.trajectory
-        if not self.certified or (tr is not None and not tr.ok):
-            return "inconclusive"
-        return "holds"
-
-    @property
-    def exit_code(self) -> int:
-        return VERDICTS[self.verdict]
-
-    def report_dict(self, files=None) -> dict:
-        from .io.report import build_report
-        rep = build_report(self, self.trajectory, files or {})
-        cond = self.condition_results
-        if cond is not None:
-            rep["certificate"] = cond["certificate"]
-            for k in ("theorem1", "theorem2"):
-                if k in cond:
-                    rep[k] = cond[k]
-            rep["bisimulation_certified"] = cond["bisimulation_certified"]
-        rep["verdict"] = self.verdict
-        return rep
-
-    @property
-    def report(self) -> dict:
-        """The dict ``report.json`` holds (without the ``files`` written by :meth:`save`)."""
-        return self.report_dict()
-
-    def simulate(self, x0=None, steps=None):
-        """The closed loop on the real dynamics from ``x0`` (default: the initial state) for at
-        most ``steps`` periods; a :class:`~dqverify.checks.simulate.Trajectory`."""
-        from .checks.simulate import simulate
-        return simulate(self, None if x0 is None else list(x0), steps)
-
-    def model_check(self) -> dict | None:
-        """The closed-loop model check from the initial state (strongly connected components of
-        the closed loop, a path independent of the synthesizer): ``holds``, ``states``,
-        ``edges``, a lasso ``counterexample`` when it fails; None when there is no initial
-        state in the domain."""
-        return self.closed_loop_check
-
-    def plot(self, file=None, dims=(0, 1)):
-        """A matplotlib figure of the sets, regions, guide path and trajectory (PNG to
-        ``file`` when given)."""
-        from .io.plot import plot_solution
-        return plot_solution(self, self.trajectory, file=file, dims=dims)
-
-    def to_networkx(self, limit=None):
-        """The abstraction as a networkx MultiDiGraph (small ones)."""
-        return self.abstraction.to_networkx(limit)
-
-    def save(self, out, *, plot=False) -> dict:
-        """Write ``report.json``, ``controller.npz``, ``trajectory.csv`` (when simulated),
-        ``regions.json`` (dynamic) and ``plot.png`` (``plot=True``) into the folder ``out``,
-        each atomically; returns the report written."""
-        from .checks.simulate import write_csv
-        from .io.files import write_atomic
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        p, traj = self.problem, self.trajectory
-        if traj is not None:
-            extra = {"memory": traj.memory.tolist()} if self.controller.n_memory > 1 else {}
-            if getattr(traj, "letters", None) is not None:  # automaton controllers
-                atoms = self.controller.automaton.atoms
-                extra = {"automaton_state": traj.memory.tolist(),
-                         "letter": ["+".join(a for k, a in enumerate(atoms) if (s >> k) & 1)
-                                    for s in traj.letters.tolist()]}
-            if getattr(self, "dm", None) is not None:
-                extra["region"] = traj.region.tolist()
-            if traj.measured is not None:  # what the controller saw (measurement error)
-                for k, s in enumerate(p.system.state_names):
-                    extra[f"measured_{s}"] = [repr(float(v)) for v in traj.measured[:, k]]
-            if traj.disturbance is not None:  # the disturbance held during each period
-                for k, s in enumerate(p.system.state_names):
-                    col = [repr(float(v)) for v in traj.disturbance[:, k]]
-                    extra[f"disturbance_{s}"] = col + [""] * (len(traj.times) - len(col))
-            write_csv(out / "trajectory.csv", traj, p.system.state_names,
-                      p.system.input_names, extra or None)
-        self.controller.save(out / "controller.npz")
-        files = {"controller": str(out / "controller.npz"), "report": str(out / "report.json")}
-        dm = getattr(self, "dm", None)
-        if dm is not None:
-            write_atomic(out / "regions.json", json.dumps(
-                {**dm.chain_dict(), "guide_path": self.path.tolist()}) + "\n")
-            files["regions"] = str(out / "regions.json")
-        if traj is not None:
-            files["trajectory"] = str(out / "trajectory.csv")
-        if plot:
-            self.plot(file=out / "plot.png")
-            files["plot"] = str(out / "plot.png")
-        rep = self.report_dict(files)
-        write_atomic(out / "report.json", json.dumps(rep, indent=2) + "\n")
-        return rep

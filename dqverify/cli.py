@@ -26,7 +26,17 @@ import threading
 import time
 from pathlib import Path
 
+from .abstractions.grid import UniformGrid
 from .errors import DQVerifyError, InvalidSpec, SoundnessAlarm
+from .games.automata import TranslationStats, translate
+from .games.formula import parse_formula
+from .io.ccode import write_c
+from .io.files import safe_name, write_atomic
+from .io.hoa import write_hoa
+from .io.report import summary
+from .io.spec import load_spec
+from .plugins import status
+from .resources import format_bytes, memory_limit, parse_scheduler, parse_size
 
 __all__ = ["main", "entry"]
 
@@ -47,8 +57,6 @@ def _clean(text: str, limit: int = 4000) -> str:
 
 
 def _size(text):
-    from .errors import InvalidSpec
-    from .resources import parse_size
     try:
         return parse_size(text)
     except InvalidSpec as e:
@@ -66,8 +74,6 @@ def _positive_int(text):
 
 
 def _scheduler(text):
-    from .errors import InvalidSpec
-    from .resources import parse_scheduler
     try:
         return parse_scheduler(text, key=None)
     except InvalidSpec as e:
@@ -150,7 +156,6 @@ def _parser():
 
 
 def _plugins() -> int:
-    from .plugins import status
     rows = [(i.group, i.name, i.distribution, i.version, st) for i, st in status()]
     widths = [max(len(r[k]) for r in rows + [("group", "name", "distribution", "version", "")])
               for k in range(4)]
@@ -163,7 +168,6 @@ def _plugins() -> int:
 
 def _load(args):
     """The spec of ``args`` with the command line's limits applied."""
-    from .io.spec import load_spec
     problem = load_spec(args.spec, max_bytes=args.max_spec_size)
     if args.max_memory is not None:  # the command line overrides [execution] max_memory
         problem.max_memory = args.max_memory
@@ -180,9 +184,8 @@ def _load(args):
 
 def _check(args) -> int:
     """Validate a spec and print its sizes and the memory estimate (nothing is built)."""
-    from .abstractions.grid import UniformGrid
-    from .pipeline import check_distributable, guard_uniform, tile_plan, uniform_estimate
-    from .resources import format_bytes, memory_limit
+    # deferred imports load numba and networkx (about 1 s): --help and spec errors answer first
+    from .pipeline import check_distributable, guard_uniform, tile_plan, uniform_estimate  # deferred: start-up (numba)
     problem = _load(args)
     print(_clean(f"{problem.file}: well formed ({problem.name!r}: {problem.system.n} states, "
                  f"{problem.system.m} inputs, formula {problem.formula_text!r}, task "
@@ -217,8 +220,8 @@ def _check(args) -> int:
 
 def _conditions(args) -> int:
     import numpy as np
-    from .api import conditions
 
+    from .api import conditions  # deferred: start-up (numba)
     problem = _load(args)
     for key in ("max_boxes", "max_depth"):
         if getattr(args, key, None) is not None:
@@ -266,9 +269,8 @@ def _conditions(args) -> int:
 
 
 def _export(args) -> int:
-    from .io.export import abstraction_graph_of, closed_loop_graph, write_graph
-    from .pipeline import solve, solve_dynamic
-
+    from .io.export import abstraction_graph_of, closed_loop_graph, write_graph  # deferred: start-up (numba)
+    from .pipeline import solve, solve_dynamic  # deferred: start-up (numba)
     if not args.graph and not args.abstraction and not args.controller_c:
         raise _BadUsage("export needs --graph FILE, --abstraction FILE and/or "
                         "--controller-c DIR")
@@ -285,7 +287,7 @@ def _export(args) -> int:
         print(f"abstraction: {G.number_of_nodes()} nodes, {G.number_of_edges()} edges -> "
               f"{args.abstraction}")
     if args.controller_c:
-        paths = sol.controller.to_c(args.controller_c, args.c_name)
+        paths = write_c(sol.controller, args.controller_c, args.c_name)
         print(f"controller: {', '.join(str(p) for p in paths)}")
     if args.graph:
         G = closed_loop_graph(sol)
@@ -297,10 +299,6 @@ def _export(args) -> int:
 
 def _automaton(args) -> int:
     """``dqverify automaton FORMULA``: the translation's sizes, and the HOA text."""
-    from .games.automata import TranslationStats, translate
-    from .games.formula import parse_formula
-    from .io.files import write_atomic
-    from .io.hoa import write_hoa
     atoms = None
     if args.atoms is not None:
         atoms = tuple(a.strip() for a in args.atoms.split(",") if a.strip())
@@ -334,10 +332,7 @@ def _automaton(args) -> int:
 
 
 def _verify(args) -> int:
-    from .api import solve
-    from .io.files import safe_name
-    from .io.report import summary
-
+    from .api import solve  # deferred: start-up (numba)
     problem = _load(args)
     if args.out:
         out = Path(args.out)

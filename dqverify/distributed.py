@@ -39,8 +39,24 @@ import time
 
 import numpy as np
 
+from .abstractions.grid import UniformGrid
+from .abstractions.succ import model_arrays
+from .abstractions.tiles import Spill, TilePlan
 from .abstractions.uniform import TransitionBoxes
+from .checks.certify import _check
 from .errors import DQVerifyError
+from .games.fixpoints import (
+    ReachSweep,
+    SafetySweep,
+    _merge,
+    _node_dtype,
+    first_frontier,
+    pairs_inside_ranges,
+    predecessor_index,
+)
+from .io.report import peak_memory_mb
+from .io.spec import parse_spec
+from .symbolic import input_lattice, problem_kernels, uniform_abstraction
 
 __all__ = ["Cluster", "RemoteBoxes", "RemoteTiles", "TileWorker", "solve_remote",
            "distribute_boxes"]
@@ -194,8 +210,6 @@ class TileWorker:
     def build(self) -> dict:
         """Parse the spec, compile its kernels here, build and index the boxes of the tiles."""
         self._set_threads()
-        from .abstractions.tiles import TilePlan
-        from .games.fixpoints import predecessor_index
         t0 = t1 = time.perf_counter()
         if self.given is not None:
             import dataclasses
@@ -216,10 +230,6 @@ class TileWorker:
     def _build_from_spec(self) -> float:
         """The boxes of this worker's tiles from the spec; returns when the kernels were
         ready (the abstraction's start)."""
-        from .abstractions.grid import UniformGrid
-        from .abstractions.tiles import Spill, TilePlan
-        from .io.spec import parse_spec
-        from .pipeline import _kernels, input_lattice, uniform_abstraction
         p = parse_spec(self.data, self.file)
         grid = UniformGrid.scots(p.state_lower, p.state_upper, p.state_eta, p.periodic)
         inputs = input_lattice(p)
@@ -227,7 +237,7 @@ class TileWorker:
             raise DQVerifyError("the problem rebuilt on a dask worker from the spec differs "
                                 "from the client's (was the Problem changed after it was "
                                 "parsed? a distributed run needs it as the spec says)")
-        kern = _kernels(p, {})
+        kern = problem_kernels(p, {})
         t1 = time.perf_counter()
         # in this worker's memory; spilled to disk only into a folder the user names
         plan = TilePlan(self.ranges, Spill(self.spill_dir) if self.spill_dir else None, 0,
@@ -262,7 +272,6 @@ class TileWorker:
     # ------------------------------------------------------------------ fixed points
     def reach_start(self, target, domain, pair_ok, mon) -> None:
         self._set_threads()
-        from .games.fixpoints import ReachSweep
         Q = mon.Q
         ok = None if pair_ok is None else self._full(pair_ok, Q)
         self.sweep = ReachSweep(self.boxes, self.index.parts, mon, target, domain, ok)
@@ -278,7 +287,6 @@ class TileWorker:
 
     def peak_mb(self) -> float:
         """Peak resident memory of this worker's process (MB)."""
-        from .io.report import peak_memory_mb
         return peak_memory_mb()
 
     def busy_seconds(self) -> float:
@@ -292,7 +300,6 @@ class TileWorker:
 
     def safety_start(self, safe, sure, mon):
         self._set_threads()
-        from .games.fixpoints import SafetySweep
         sw = self.sweep = SafetySweep(self.boxes, self.index.parts, mon, safe, sure)
         buf = np.empty(sw.found.shape[1], sw.found.dtype)
         nf = sw.start(buf)
@@ -319,7 +326,6 @@ class TileWorker:
 
     def pairs_inside(self, Z, mon):
         self._set_threads()
-        from .games.fixpoints import pairs_inside_ranges
         good = np.zeros((mon.Q, self.boxes.n_cells * self.boxes.n_inputs), np.bool_)
         pairs_inside_ranges(self.boxes, Z, mon, self.ranges, good)
         return self._slice(good)
@@ -327,8 +333,6 @@ class TileWorker:
     # ------------------------------------------------------------------ checks
     def certify(self, args):
         self._set_threads()
-        from .abstractions.succ import model_arrays
-        from .checks.certify import _check
         K, N = args[0].shape
         bad = np.zeros((K, N), np.bool_)
         for a, b in self.ranges:
@@ -446,7 +450,6 @@ class RemoteTiles:
 
     # -------------------------------------------------------------- fixed points
     def reach(self, target, domain, pair_ok, mon):
-        from .games.fixpoints import _merge, _node_dtype, first_frontier
         Q, N = target.shape
         ok = None if pair_ok is None else np.broadcast_to(np.asarray(pair_ok, bool),
                                                           (Q, N * self.M))
@@ -471,7 +474,6 @@ class RemoteTiles:
         return value, allowed
 
     def safety(self, safe, sure, mon):
-        from .games.fixpoints import _node_dtype
         Q, N = safe.shape
         ndt = _node_dtype(Q * N)
         dead = np.sort(np.concatenate(self._all("safety_start", safe, sure, mon)).astype(ndt))
@@ -502,7 +504,6 @@ class RemoteTiles:
         i and memory m, the box of the chosen pair (i, choice[m, i]) as row i*K + m, and
         controller' chooses "input" m in memory m; the closed loop of (controller', boxes')
         is that of (controller, boxes) (its inputs are renamed only)."""
-        from .abstractions.uniform import TransitionBoxes
         choice = np.ascontiguousarray(controller.choice, np.int32)
         K, N = choice.shape
         parts = self._all("chosen_rows", choice)

@@ -11,76 +11,55 @@ from __future__ import annotations
 import contextlib
 import logging
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import plugins
+from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
 from .abstractions.grid import UniformGrid
-from .api import SolutionAPI
-from .abstractions.uniform import GrowthSpec, TransitionBoxes, _index_dtype, build_uniform
+from .abstractions.guide import guide_path_of
+from .abstractions.quantizer import UniformQuantizer
+from .abstractions.tiles import TilePlan, fixed_bytes, plan_tiles, release, tile_ranges
+from .abstractions.uniform import _index_dtype
+from .checks.automaton_loop import check_formula, check_parity, closed_loop
 from .checks.certify import certify
+from .checks.growth_check import sample_growth
 from .checks.modelcheck import model_check
-from .errors import EnclosureError, InvalidSpec, ResourceLimit, SoundnessAlarm
-from .games.controller import Controller
-from .games.fixpoints import predecessor_index, reach, reach_allowed, safety
+from .checks.simulate import simulate
+from .distributed import Cluster, solve_remote
+from .errors import (
+    EnclosureError,
+    InvalidRegion,
+    InvalidSpec,
+    ResourceLimit,
+    SoundnessAlarm,
+)
 from .games.formula import label
 from .games.synthesize import synthesize
-from .resources import (check_memory, describe_pairs, format_bytes, memory_limit,
-                        pairs_estimate)
-from .systems.growth import auto_growth_affine, auto_growth_table
-from .systems.kernels import compile_kernels
+from .resources import (
+    check_memory,
+    describe_pairs,
+    format_bytes,
+    memory_limit,
+    pairs_estimate,
+)
+from .solution import DynamicSolution, Solution
+from .stability.conditions import certificate_of, check_conditions_of
+from .stability.lyapunov import theorem2
+from .symbolic import (
+    auto_table_of,
+    cell_masks,
+    input_lattice,
+    measurement_margin,
+    problem_kernels,
+    uniform_abstraction,
+    uniform_labels,
+)
+from .systems.growth import auto_growth_affine
 
-__all__ = ["Solution", "solve", "cell_masks"]
+__all__ = ["DynamicSolution", "Solution", "cell_masks", "input_lattice", "solve", "solve_dynamic"]
 
 log = logging.getLogger(__name__)
-
-
-class _Verdict(SolutionAPI):
-    """Verdict properties shared by uniform and dynamic solutions (they define initial_cell)."""
-
-    @property
-    def realizable(self):
-        c = self.initial_cell
-        if c is None:
-            return None
-        return bool(c >= 0 and self.controller.initial_memory(c) >= 0)
-
-    @property
-    def certified(self) -> bool:
-        """Both independent checks on the abstraction agree with synthesis."""
-        mc = self.closed_loop_check
-        return bool(self.certificate.get("holds", False)) and (mc is None or mc["holds"])
-
-
-@dataclass
-class Solution(_Verdict):
-    problem: object
-    grid: UniformGrid
-    inputs: np.ndarray
-    kernels: object
-    boxes: TransitionBoxes
-    controller: Controller
-    inner: dict
-    outer: dict
-    timings: dict = field(default_factory=dict)
-    certificate: dict = field(default_factory=dict)
-    closed_loop_check: dict | None = None  # the model check's result (see model_check())
-    semantics: str = "refinement"
-    conditions: dict | None = None
-
-    @property
-    def initial_cell(self):
-        p = self.problem
-        return None if p.initial is None else self.controller.cell(p.initial)
-
-
-
-def cell_masks(sets: dict, grid: UniformGrid, z=None):
-    """``inner`` and ``outer`` masks of every named set on ``grid`` (cells widened by the
-    measurement error ``z`` when given)."""
-    inner = {k: s.inner(grid, z) for k, s in sets.items()}
-    outer = {k: s.outer(grid, z) for k, s in sets.items()}
-    return inner, outer
 
 
 def _choose_semantics(problem, regions=None, cert=None):
@@ -90,8 +69,6 @@ def _choose_semantics(problem, regions=None, cert=None):
     otherwise the run stops (InvalidSpec, exit 2) naming the failed condition. ``auto``
     falls back to the refinement semantics.
     """
-    from .stability.conditions import check_conditions_of
-    from .errors import InvalidSpec
     if problem.semantics == "refinement":
         return "refinement", None
     cond = check_conditions_of(problem, regions, cert)
@@ -112,26 +89,6 @@ def _choose_semantics(problem, regions=None, cert=None):
                + (f", regions {t1['failing_regions'][:10]}" if t1["regions"] > 1 else "") + ")")
     raise InvalidSpec(f"semantics 'bisimulation' refused: {why}", file=problem.file,
                       key="abstraction.semantics")
-
-
-def _kernels(problem, timings):
-    """The problem's compiled kernels (loaded from the cache when possible), timed."""
-    t = time.perf_counter()
-    kern = compile_kernels(problem.system, problem.growth_kind, problem.growth_fn)
-    # warm up inside the spaces: f need not be defined elsewhere (SCOTS's aircraft: 1/v)
-    kern.warm_up(x=(problem.state_lower + problem.state_upper) / 2,
-                 u=(problem.input_lower + problem.input_upper) / 2)
-    _warm_static_kernels()
-    timings["compile_s"] = time.perf_counter() - t
-    return kern
-
-
-def input_lattice(problem) -> np.ndarray:
-    """The input values (M×m): the centres of the input grid, after the resource guard."""
-    ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
-    check_memory(pairs_estimate(1, ig.size, problem.system.n), f"{ig.size:.3g} inputs",
-                 problem.max_memory, file=problem.file, key="input_space.eta")
-    return ig.centres()
 
 
 def memory_states(task) -> int:
@@ -156,7 +113,6 @@ def tile_plan(problem, grid):
     """The tiling of a uniform run (:func:`dqverify.abstractions.tiles.plan_tiles`), or None
     where it runs in memory."""
     import numba
-    from .abstractions.tiles import plan_tiles
     ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
     budget = problem.max_memory
     if budget is None and problem.tile_cells is None:
@@ -180,7 +136,6 @@ def guard_uniform(problem, grid, plan=None) -> None:
         check_memory(need, describe_pairs(grid.size, inputs), problem.max_memory,
                      file=problem.file, key=key)
         return
-    from .abstractions.tiles import fixed_bytes
     import numba
     if not plan.ranges:
         fixed = fixed_bytes(grid.size, inputs, memory_states(problem.task),
@@ -221,7 +176,7 @@ def solve(problem) -> Solution:
         log.info("tiles: %d of at most %d cells, spilled to %s (%s)", plan.n_tiles,
                  max(c1 - c0 for c0, c1 in plan.ranges), plan.spill.root, plan.reason)
 
-    kern = _kernels(problem, timings)
+    kern = problem_kernels(problem, timings)
 
     semantics, conditions = _choose_semantics(problem)
     cluster = None
@@ -253,8 +208,6 @@ def check_distributable(problem) -> None:
 def _start_cluster(problem, grid, plan):
     """The dask cluster of ``problem.scheduler`` and the tiles of the run on it (the plan's,
     or one slab-aligned tile per worker)."""
-    from .abstractions.tiles import TilePlan, tile_ranges
-    from .distributed import Cluster
     check_distributable(problem)
     cluster = Cluster(problem.scheduler)
     try:
@@ -286,7 +239,6 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
             boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics,
                                                       tiles=plan)
         else:
-            from .distributed import solve_remote
             inner, outer, excluded = uniform_labels(problem, grid, semantics)
             boxes = solve_remote(problem, grid, inputs, semantics, plan, cluster,
                                  auto_table_of(problem, grid, inputs), excluded)
@@ -334,7 +286,6 @@ def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics) -> dict
     error of the nominal post: above ``POST_ERROR_MAX`` of a cell it is an alarm too."""
     if problem.growth_kind not in ("map", "ode", "auto") or semantics != "refinement":
         return None
-    from .checks.growth_check import sample_growth
     gc = sample_growth(problem, grid, inputs, kern, boxes, measurement_margin(problem, grid))
     log.info("growth bound sampled on %d pairs (%d points, finer RK4): %d escapes (%.3f s)",
              gc["pairs"], gc["points"], gc["escapes"], gc["seconds"])
@@ -419,66 +370,11 @@ def check_nonfinite(problem, nonfinite: int, candidates: int) -> None:
                 "claimed); non-finite: %s", nonfinite, candidates, where)
 
 
-def measurement_margin(problem, grid) -> np.ndarray:
-    """z of SCOTS's abstraction: the spec's measurement error, else η/10¹⁰ (SCOTS's default).
-    The growth bound starts from r₀ = η/2 + z and successor boxes are post ± (r + z)."""
-    if problem.measurement_error is not None:
-        return np.asarray(problem.measurement_error, dtype=np.float64)
-    return grid.eta / 1e10
-
-
-def uniform_labels(problem, grid, semantics="refinement"):
-    """(inner, outer, excluded): the sound labels of the cells of ``grid`` for the sets of
-    ``problem``, and the cells given no transitions (SCOTS's avoid)."""
-    if semantics == "bisimulation":
-        # states are the cell centres q, related to x when ||x - q|| <= eps: a positive atom
-        # must hold on the ball B(q, eps), a negated one must miss it
-        eps = problem.conditions["epsilon"]
-        inner = {k: s.within(grid, eps) for k, s in problem.sets.items()}
-        outer = {k: s.within(grid, -eps) for k, s in problem.sets.items()}
-    else:
-        inner, outer = cell_masks(problem.sets, grid, problem.measurement_error)
-    excluded = np.zeros(grid.size, dtype=bool)
-    for name in problem.exclude:
-        excluded |= outer[name]
-    return inner, outer, excluded
-
-
-def auto_table_of(problem, grid, inputs):
-    """The automatic growth bound r(τ) per input (M, n), or None for the other kinds."""
-    if problem.growth_kind != "auto":
-        return None
-    z = measurement_margin(problem, grid)
-    return auto_growth_table(problem.system, grid.first, grid.last, inputs, problem.tau,
-                             grid.eta / 2.0 + z, w=problem.disturbance_radius)
-
-
-def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", tiles=None,
-                        auto_table=None, excluded=None):
-    """The uniform abstraction of ``problem`` on ``grid``: (TransitionBoxes, inner, outer);
-    ``auto_table`` (the automatic growth bound) and ``excluded`` (the cells given no
-    transitions) are computed when not given (a dask worker gets the client's)."""
-    inner, outer, excl = uniform_labels(problem, grid, semantics)
-    excluded = excl if excluded is None else excluded
-    z = measurement_margin(problem, grid)
-    if auto_table is None:
-        auto_table = auto_table_of(problem, grid, inputs)
-    growth = GrowthSpec(problem.growth_kind, problem.growth_depends_on_state)
-    margin = z
-    if semantics == "bisimulation":  # Δ₂(q, u) = Q(x(τ, q, u)): one successor per pair
-        growth, margin = GrowthSpec("zero"), np.zeros(grid.n)
-    boxes = build_uniform(problem.system, kern, grid, inputs, problem.tau, problem.substeps,
-                          growth, excluded=excluded, auto_table=auto_table, margin=margin,
-                          tiles=tiles)
-    return boxes, inner, outer
-
-
 def _automaton_checks(sol) -> None:
     """Automaton controllers: the parity condition on every cycle of the closed loop (the
     certificate) and the LTL model check of the closed loop (:mod:`dqverify.checks.automaton_loop`),
     both from the initial cell (or from every cell of the domain when the spec has no initial
     state)."""
-    from .checks.automaton_loop import check_formula, check_parity, closed_loop
     ctrl, p = sol.controller, sol.problem
     c0 = sol.initial_cell
     if c0 is None:
@@ -529,7 +425,6 @@ def _independent_checks(sol) -> None:
         if ctrl is not sol.controller and mc.get("counterexample"):
             _real_inputs(mc["counterexample"], sol.controller)
         if getattr(model, "tiles", None) is not None:  # the pages of boxes it read
-            from .abstractions.tiles import release
             release(model.lo, model.hi)
         sol.closed_loop_check = mc
         log.info("model check of the closed loop: %d states, %d edges: %s (%.3f s)",
@@ -547,73 +442,14 @@ def _real_inputs(cx, controller) -> None:
                 step["input"] = controller.inputs[j].tolist()
 
 
-_WARM = False
-
-
-def _warm_static_kernels():
-    """Compile (or load from numba's cache) the package's own kernels once."""
-    global _WARM
-    if _WARM:
-        return
-    from .abstractions.sets import Box, NamedSet
-    from .abstractions.uniform import _box_kernel, _count_transitions
-    g = UniformGrid.scots([0.0], [1.0], [0.5])
-    lo = np.zeros((g.size, 1), dtype=np.int16)
-    hi = np.zeros((g.size, 1), dtype=np.int16)
-    tab = np.zeros((g.size, 1, 1))
-    _box_kernel(0, g.size, 1, g.strides, g.npts, g.periodic_mask, g.first, g.eta, g.eta / 1e10,
-                g.last,
-                np.zeros(1, bool), g.strides, 0, tab, tab, True, np.zeros(g.size, bool), lo, hi)
-    _count_transitions(lo, hi)
-    tb = TransitionBoxes(g, np.zeros((1, 1)), lo, hi, np.zeros(g.size, bool))
-    idx = predecessor_index(tb)
-    r = reach(tb, np.array([True, False, False]), index=idx)
-    reach_allowed(tb, r)
-    safety(tb, np.ones(g.size, bool), index=idx)
-    NamedSet("s", (Box((0.0,), (1.0,)),)).inner(g)
-    _WARM = True
-
-
 # ----------------------------------------------------------------- dynamic
-@dataclass
-class DynamicSolution(_Verdict):
-    """The dynamic abstraction of a problem and its controller (see :mod:`dqverify.abstractions.dynamic`)."""
-
-    problem: object
-    dm: object
-    inputs: np.ndarray
-    kernels: object
-    controller: Controller
-    inner: dict
-    outer: dict
-    path: np.ndarray
-    timings: dict = field(default_factory=dict)
-    certificate: dict = field(default_factory=dict)
-    closed_loop_check: dict | None = None  # the model check's result (see model_check())
-    semantics: str = "refinement"
-    conditions: dict | None = None
-    bisimulation: dict | None = None  # the uncertified comparison (compare_bisimulation)
-    grid = None
-
-    @property
-    def boxes(self):
-        return self.dm.model
-
-    @property
-    def initial_cell(self):
-        p = self.problem
-        return None if p.initial is None else self.dm.locate(p.initial, 0)
-
-
-
 def guide_path(problem, kernels=None) -> np.ndarray:
     """The guide path of a dynamic spec (:func:`dqverify.abstractions.guide.guide_path_of`);
     compiles the kernels when a kinodynamic guide needs them."""
-    from .abstractions.guide import guide_path_of
     if problem.dynamic["guide"]["kind"] != "kinodynamic":
         return guide_path_of(problem)
     if kernels is None:
-        kernels = _kernels(problem, {})
+        kernels = problem_kernels(problem, {})
     return guide_path_of(problem, kernels, input_lattice(problem))
 
 
@@ -628,11 +464,9 @@ def regions_of(problem, kernels=None, cert=None):
 
     With a proven certificate ``cert`` (bisimulation semantics) the chooser is capped at
     μ₀ Ω_out^k, k the net expansions condition (18) of Theorem 2 admits."""
-    from . import plugins
     d = problem.dynamic
     ch = plugins.load("dqverify.choosers", d["chooser"]).from_spec(problem)
     if cert is not None:
-        from .stability.lyapunov import theorem2
         c = problem.conditions
         if cert.kappa > 0 and c["omega_out"] > 1 and hasattr(ch, "mu_max"):
             t2 = theorem2(cert, c["epsilon"], problem.tau, c["Lambda"], c["mu0"], c["eta0"],
@@ -653,10 +487,9 @@ def solve_dynamic(problem) -> DynamicSolution:
     t_start = time.perf_counter()
     timings = {}
     inputs = input_lattice(problem)
-    kern = _kernels(problem, timings)
+    kern = problem_kernels(problem, timings)
     cert = None
     if problem.semantics != "refinement":
-        from .stability.conditions import certificate_of
         cert = certificate_of(problem)
     t = time.perf_counter()
     path, regions = regions_of(problem, kern, cert)
@@ -695,7 +528,6 @@ def _epsilon(problem) -> float:
 def _whole_space(problem, regions) -> bool:
     """One region, the state box, with the uniform quantizer's lattice equal to the spec's
     grid: the dynamic model is then the uniform abstraction itself."""
-    from .abstractions.quantizer import UniformQuantizer
     d = problem.dynamic
     return (len(regions) == 1 and isinstance(d["quantizer"], UniformQuantizer)
             and np.allclose(regions[0].lo, problem.state_lower)
@@ -709,8 +541,6 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
     A single region covering the state box on the spec's grid (the ``uniform`` chooser) is
     built by the uniform abstraction itself, so it reproduces it exactly (SCOTS's grid,
     periodic coordinates wrapped, successor boxes)."""
-    from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
-    from .errors import InvalidRegion, InvalidSpec
     d = problem.dynamic
     hd = d["heading_dim"]
     period = float(problem.state_upper[hd] - problem.state_lower[hd]) if hd is not None \
@@ -760,7 +590,6 @@ def _uncertified_bisimulation(problem, regions, kern, inputs, path) -> dict:
     """What the paper's bisimulation semantics (Δ₂(q, u) = Q_μ(x(τ, q, u)), sets eroded by ε)
     would give on the same regions, and why it is not certified: it is solved, but no
     controller of it is returned or trusted (Theorems 1–2 need a proven δ-GAS certificate)."""
-    from .stability.conditions import certificate_of
     t = time.perf_counter()
     eps = _epsilon(problem)
     dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, "bisimulation")
@@ -774,7 +603,6 @@ def _uncertified_bisimulation(problem, regions, kern, inputs, path) -> dict:
            "transitions": dm.model.n_transitions, "domain": int(ctrl.domain_size),
            "initial_in_domain": None if x0 is None else bool(x0 >= 0 and ctrl.domain[x0])}
     if out["initial_in_domain"]:  # run its controller on the real dynamics: what it would do
-        from .checks.simulate import simulate
         sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path)
         sol.semantics = "bisimulation"
         tr = simulate(sol)

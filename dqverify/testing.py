@@ -18,6 +18,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from .abstractions.dynamic import region_lattice
+from .abstractions.grid import RectilinearGrid, UniformGrid
+from .abstractions.quantizer import ZoomQuantizer, check_conditions
+from .abstractions.regions import check_chain
+from .abstractions.uniform import TransitionBoxes
+from .cli import main
+from .io.spec import load_spec
+from .pipeline import guide_path
+from .plugins import load
+from .systems.control import ControlSystem
+from .systems.expr import parse_expression
+from .systems.kernels import compile_kernels
+
 __all__ = ["boxes", "lattices", "quantizer_params", "small_systems", "small_games", "box_games",
            "ATOMS",
            "DynamicsContract", "QuantizerContract", "ChooserContract", "verify_spec"]
@@ -29,7 +42,6 @@ def verify_spec(spec, out, *flags):
     import json
     from pathlib import Path
 
-    from .cli import main
     rc = main(["verify", str(spec), "--out", str(out), "-q", *flags])
     return rc, json.loads((Path(out) / "report.json").read_text())
 
@@ -54,7 +66,6 @@ def lattices(n=None, max_points=6):
     :class:`~dqverify.abstractions.grid.RectilinearGrid` (random increasing edges, a point in each cell)."""
     from hypothesis import strategies as st
 
-    from .abstractions.grid import RectilinearGrid, UniformGrid
 
     @st.composite
     def lattice(draw):
@@ -90,11 +101,8 @@ def quantizer_params(n=None):
 def small_systems(max_states=3, max_inputs=2):
     """A :class:`~dqverify.systems.control.ControlSystem`: x_k' = a_k x_k + b_k sin(x_{k+1}) +
     c_k tanh(x_{k-1}) x_k + u_(k mod m), coefficients drawn (smooth, with cross terms)."""
-    from hypothesis import strategies as st
-
-    from .systems.expr import parse_expression
-    from .systems.control import ControlSystem
     import casadi as ca
+    from hypothesis import strategies as st
 
     @st.composite
     def system(draw):
@@ -133,13 +141,11 @@ class DynamicsContract:
     plugin: str = ""
 
     def _load(self):
-        from .plugins import load
         return load("dqverify.dynamics", self.plugin)
 
     def _system(self):
         import casadi as ca
 
-        from .systems.control import ControlSystem
         plug = self._load()
         x = ca.SX.sym("x", len(plug.states))
         u = ca.SX.sym("u", len(plug.inputs))
@@ -161,7 +167,6 @@ class DynamicsContract:
         assert s.f.shape == (s.n, 1)
 
     def test_finite_and_kernel_equals_casadi(self):
-        from .systems.kernels import compile_kernels
         s = self._system()
         rng = np.random.default_rng(0)
         X = rng.uniform(-1, 1, (64, s.n))
@@ -183,11 +188,9 @@ class QuantizerContract:
     params: dict = {}
 
     def _make(self):
-        from .plugins import load
         return load("dqverify.quantizers", self.plugin)(np.array([0.2, 0.5]), 8, **self.params)
 
     def test_conditions(self):
-        from .abstractions.quantizer import check_conditions
         check_conditions(self._make())
 
     def test_cells_match_the_quantizer(self):
@@ -212,7 +215,6 @@ class QuantizerContract:
                 f"q does not map the inside of coordinate {l}'s cells to their levels"
 
     def test_zoom_error_bound(self):
-        from .abstractions.quantizer import ZoomQuantizer
         q = self._make()
         for mu in (0.5, 1.0, 3.0):
             Z = ZoomQuantizer(q, mu)
@@ -231,23 +233,18 @@ class ChooserContract:
     spec = None
 
     def _regions(self):
-        from .pipeline import guide_path
-        from .plugins import load
-        from .io.spec import load_spec
         p = load_spec(self.spec)
         ch = load("dqverify.choosers", self.plugin).from_spec(p)
         regs = ch.choose(guide_path(p), [p.sets[n] for n in p.exclude])
         return p, ch, regs
 
     def test_regions_chain(self):
-        from .abstractions.regions import check_chain
         p, ch, regs = self._regions()
         assert len(regs) >= 1
         if hasattr(ch, "exits") and len(regs) > 1:
             check_chain(regs, ch.exits, p.dynamic["omega"])
 
     def test_lattices_cover_regions(self):
-        from .abstractions.dynamic import region_lattice
         p, _, regs = self._regions()
         rng = np.random.default_rng(0)
         for r in regs[:50]:
@@ -269,8 +266,6 @@ def box_games(max_cells=300, max_inputs=3, max_dims=3, max_width=4):
     from hypothesis import event
     from hypothesis import strategies as st
 
-    from .abstractions.grid import UniformGrid
-    from .abstractions.uniform import TransitionBoxes
 
     @st.composite
     def game(draw):

@@ -274,7 +274,7 @@ def test_input_reductions_are_sound_and_ordered(reduction):
 
 
 def _vehicle_step(problem):
-    from dqverify.pipeline import _kernels, input_lattice
+    from dqverify.symbolic import input_lattice, problem_kernels as _kernels
     kern = _kernels(problem, {})
     return kern, input_lattice(problem), lambda X, U: kern.post(X, U, problem.tau,
                                                                  problem.substeps)
@@ -383,7 +383,8 @@ def test_dynamic_model_to_networkx():
     from dqverify.io.spec import load_spec
     p = load_spec(SPECS / "integrator_patrol_dynamic.toml")
     dm = solve_dynamic(p).dm
-    G = dm.to_networkx(limit=10 ** 7)
+    from dqverify.io.export import model_graph
+    G = model_graph(dm, limit=10 ** 7)
     assert G.number_of_nodes() == dm.n_states
     assert G.number_of_edges() == dm.model.n_transitions
     s = int(np.flatnonzero(dm.model.enabled().any(axis=1))[0])

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import dqverify.pipeline as pl
+import dqverify.symbolic as sy
 from dqverify.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -26,29 +27,29 @@ def growth_shrunk(mp, factor=0.8):
     from dqverify.systems.kernels import Kernels
     radius = Kernels.radius
     mp.setattr(Kernels, "radius", lambda self, *a, **k: factor * radius(self, *a, **k))
-    table = pl.auto_growth_table
-    mp.setattr(pl, "auto_growth_table", lambda *a, **k: factor * table(*a, **k))
+    table = sy.auto_growth_table
+    mp.setattr(sy, "auto_growth_table", lambda *a, **k: factor * table(*a, **k))
 
 
 def successor_dropped(mp):
     """One layer of successor cells dropped from every box wider than one cell (dim 0)."""
-    build = pl.build_uniform
+    build = sy.build_uniform
 
     def faulty(*a, **k):
         tb = build(*a, **k)
         on = (tb.lo[:, 0] >= 0) & (tb.hi[:, 0] > tb.lo[:, 0])
         tb.hi[on, 0] -= 1
         return tb
-    mp.setattr(pl, "build_uniform", faulty)
+    mp.setattr(sy, "build_uniform", faulty)
 
 
 def rk4_coarser(mp):
     """The abstraction's posts integrated with one RK4 step instead of the spec's substeps."""
-    build = pl.build_uniform
+    build = sy.build_uniform
 
     def faulty(system, kernels, grid, inputs, tau, substeps, *a, **k):
         return build(system, kernels, grid, inputs, tau, 1, *a, **k)
-    mp.setattr(pl, "build_uniform", faulty)
+    mp.setattr(sy, "build_uniform", faulty)
 
 
 def losing_input(mp):
@@ -75,12 +76,12 @@ def losing_input(mp):
 def optimistic_labels(mp):
     """The labelling made optimistic: the outer cell masks (may intersect) used as the inner
     ones (surely inside) and the other way round."""
-    masks = pl.cell_masks
+    masks = sy.cell_masks
 
     def faulty(*a, **k):
         inner, outer = masks(*a, **k)
         return outer, inner
-    mp.setattr(pl, "cell_masks", faulty)
+    mp.setattr(sy, "cell_masks", faulty)
 
 
 def enclosure_narrowed(mp):

@@ -95,6 +95,7 @@ def test_sampling_detects_a_bound_that_is_exact_only_at_the_centre():
     from dqverify.checks.growth_check import sample_growth
     from dqverify.api import problem_from_toml
     import dqverify.pipeline as pl
+    import dqverify.symbolic as sy
     from dqverify.abstractions.grid import UniformGrid
 
     def problem(expr):
@@ -127,10 +128,10 @@ formula = "G s"
     for expr in ("0.5*exp(-tau)*r_x", "exp(-tau)*r_x", "2*r_x"):
         p = problem(expr)
         grid = UniformGrid.scots(p.state_lower, p.state_upper, p.state_eta, p.periodic)
-        inputs = pl.input_lattice(p)
-        kern = pl._kernels(p, {})
-        boxes, _, _ = pl.uniform_abstraction(p, grid, inputs, kern)
-        gc = sample_growth(p, grid, inputs, kern, boxes, pl.measurement_margin(p, grid))
+        inputs = sy.input_lattice(p)
+        kern = sy.problem_kernels(p, {})
+        boxes, _, _ = sy.uniform_abstraction(p, grid, inputs, kern)
+        gc = sample_growth(p, grid, inputs, kern, boxes, sy.measurement_margin(p, grid))
         escapes[expr] = gc["escapes"]
         if expr == "exp(-tau)*r_x":
             assert np.isclose(gc["ratio"][0], 1.0, atol=1e-6)  # corners use all of it

@@ -156,7 +156,8 @@ def _cc():
 
 @pytest.mark.skipif(_cc() is None, reason="no C compiler on this machine")
 def test_c_export_matches_python_runtime(solved, tmp_path):
-    paths = solved.controller.to_c(tmp_path, "dqv")
+    from dqverify.io.ccode import write_c
+    paths = write_c(solved.controller, tmp_path, "dqv")
     assert [p.name for p in paths] == ["dqv.h", "dqv.c"]
     (tmp_path / "main.c").write_text(DRIVER)
     exe = tmp_path / "ctrl"

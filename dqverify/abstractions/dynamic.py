@@ -46,6 +46,7 @@ from ..errors import InvalidRegion
 from .explicit import ExplicitModel, reduce_inputs
 from .grid import RectilinearGrid, UniformGrid
 from .quantizer import UniformQuantizer
+from .regions import Region
 
 __all__ = ["DynamicModel", "region_lattice", "build_dynamic", "eta_inputs", "finest_spacing"]
 
@@ -134,7 +135,6 @@ class DynamicModel:
     def whole_space(cls, region, grid, boxes, omega, heading_dim, period) -> "DynamicModel":
         """The model of one region covering the state box on ``grid``: the uniform abstraction
         ``boxes`` (a TransitionBoxes, periodic coordinates wrapped) as it is."""
-        from .regions import Region
         n = grid.n
         omega = np.broadcast_to(np.asarray(omega, float), (n,)).copy()
         # the region is the union of the grid's cells (SCOTS's cells reach η/2 beyond the box)
@@ -166,8 +166,6 @@ class DynamicModel:
     def from_chain_dict(cls, d: dict) -> "DynamicModel":
         """A model that locates and tracks states (:meth:`locate`, :meth:`track`) from
         :meth:`chain_dict`'s output; it has no transitions (``model`` is None)."""
-        from .grid import RectilinearGrid, UniformGrid
-        from .regions import Region
         regions = [Region(np.array(r["lo"], float), np.array(r["hi"], float), float(r["mu"]),
                           float(r["eta"]), int(r["index"]), tuple(r.get("events", ())))
                    for r in d["regions"]]
@@ -186,13 +184,6 @@ class DynamicModel:
                    d["heading_dim"], float(d.get("period", 2 * np.pi)), None,
                    np.empty((0, len(regions[0].lo))), np.empty(0, np.int64),
                    prev_region=None if prv is None else np.array(prv, np.int64))
-
-    def to_networkx(self, limit=None):
-        """T_{τ,μ̄,η̄}(Σ) as a networkx MultiDiGraph: node = state, with its point and region."""
-        G = self.model.to_networkx(self.centres, limit)
-        for s, r in enumerate(self.state_region.tolist()):
-            G.nodes[s]["region"] = r
-        return G
 
     def finest_spacing(self, Lambda) -> np.ndarray:
         """See :func:`finest_spacing`."""

@@ -58,12 +58,6 @@ class ExplicitModel:
     def nbytes(self) -> int:
         return self.succ_off.nbytes + self.succ.nbytes
 
-    def to_networkx(self, centres=None, limit=None):
-        """The model as a networkx MultiDiGraph (small models; see dqverify.io.export)."""
-        from ..io.export import ABSTRACTION_EDGE_LIMIT, abstraction_graph
-        return abstraction_graph(self, ABSTRACTION_EDGE_LIMIT if limit is None else limit,
-                                 centres=centres)
-
 
 @dataclass
 class ExplicitPred:

@@ -34,6 +34,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InvalidSpec
+from ..systems.interval import interval_eval
 
 __all__ = ["Box", "Constraint", "NamedSet", "TOUCH_MARGIN"]
 
@@ -69,7 +70,6 @@ class Constraint:
         evaluator rounded outward; a box where neither is proven is undecided, and so is one
         where the expression may be undefined or infinite at some point (NaN compares false,
         which the enclosure of the defined part does not see)."""
-        from ..systems.interval import interval_eval
         lo = np.atleast_2d(np.asarray(lo, np.float64))
         hi = np.atleast_2d(np.asarray(hi, np.float64))
         t = np.zeros(len(lo), dtype=bool)

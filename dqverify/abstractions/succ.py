@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .explicit import ExplicitModel
+
 __all__ = ["box_size", "box_cell", "pair_count", "pair_succ", "model_arrays", "fill_succ",
            "max_successors"]
 
@@ -56,7 +58,6 @@ def pair_succ(lo, hi, strides, npts, succ_off, succ, explicit, p, t):
 
 def model_arrays(model):
     """(lo, hi, strides, npts, succ_off, succ, explicit) for either representation."""
-    from .explicit import ExplicitModel
     if isinstance(model, ExplicitModel):
         z2 = np.zeros((1, 1), np.int16)
         z1 = np.ones(1, np.int64)

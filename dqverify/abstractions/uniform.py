@@ -45,6 +45,7 @@ import numpy as np
 from numba import njit, prange
 
 from .grid import UniformGrid
+from .tiles import release
 
 __all__ = ["TransitionBoxes", "GrowthSpec", "build_uniform"]
 
@@ -108,11 +109,6 @@ class TransitionBoxes:
 
     def nbytes(self) -> int:
         return self.lo.nbytes + self.hi.nbytes + self.excluded.nbytes
-
-    def to_networkx(self, limit=None):
-        """The abstraction as a networkx MultiDiGraph (small ones; see dqverify.io.export)."""
-        from ..io.export import ABSTRACTION_EDGE_LIMIT, abstraction_graph
-        return abstraction_graph(self, ABSTRACTION_EDGE_LIMIT if limit is None else limit)
 
 
 @njit(cache=True, parallel=True)
@@ -225,12 +221,10 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
         ranges = [(0, N)]
     elif tiles.spill is None:  # some tiles, in memory (a dask worker's share): the rows of
         # other cells are never written, and their zero pages are never made resident
-        from .tiles import release  # (a no-op on arrays in memory)
         lo = np.zeros((N * M, n), dtype=dt)
         hi = np.zeros((N * M, n), dtype=dt)
         ranges = tiles.ranges
     else:
-        from .tiles import release
         lo = tiles.spill.array("lo", (N * M, n), dt)
         hi = tiles.spill.array("hi", (N * M, n), dt)
         ranges = tiles.ranges

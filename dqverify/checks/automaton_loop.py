@@ -35,7 +35,8 @@ from numba.typed import Dict
 
 from ..abstractions.succ import fill_succ, max_successors, model_arrays
 from ..errors import ResourceLimit
-from .modelcheck import _bfs_path, _tarjan
+from .graphs import bfs_path, tarjan
+from .ltl_check import check_ltl
 
 __all__ = ["AutomatonLoop", "closed_loop", "check_parity", "check_formula", "MAX_LOOP_NODES"]
 
@@ -196,7 +197,7 @@ def _lasso(loop, mask, comp, members_mask, start_from):
     allm = np.ones(loop.n_nodes, bool)
     prefix = []
     for s in range(loop.n_init):
-        p = _bfs_path(loop.off, loop.tgt, s, v, allm)
+        p = bfs_path(loop.off, loop.tgt, s, v, allm)
         if len(p):
             prefix = p.tolist()[:-1]
             break
@@ -205,7 +206,7 @@ def _lasso(loop, mask, comp, members_mask, start_from):
     for e in range(loop.off[v], loop.off[v + 1]):
         w = int(loop.tgt[e])
         if inside[w] and mask[w]:
-            back = _bfs_path(loop.off, loop.tgt, w, v, inside & mask)
+            back = bfs_path(loop.off, loop.tgt, w, v, inside & mask)
             if len(back):
                 cyc = [v] + back.tolist()[:-1]
                 break
@@ -240,7 +241,7 @@ def check_parity(loop: AutomatonLoop, dpa) -> dict:
     pri = np.where(real, dpa.priority[np.maximum(loop.state, 0)], -1)
     for p in sorted(int(x) for x in np.unique(pri[real]) if x % 2 == 1):
         mask = (pri <= p) & real
-        comp, ncomp = _tarjan(loop.off, loop.tgt, mask)
+        comp, ncomp = tarjan(loop.off, loop.tgt, mask)
         src = np.repeat(np.arange(loop.n_nodes), np.diff(loop.off))
         inner = mask[src] & mask[loop.tgt] & (comp[src] == comp[loop.tgt])
         cyclic = np.zeros(ncomp, bool)
@@ -261,7 +262,6 @@ def check_parity(loop: AutomatonLoop, dpa) -> dict:
 
 def check_formula(loop: AutomatonLoop, formula, atoms) -> dict:
     """The closed loop against the LTL ``formula`` by :mod:`dqverify.checks.ltl_check`."""
-    from .ltl_check import check_ltl
     t0 = time.perf_counter()
     must = loop.letter.astype(np.int64).copy()
     may = must.copy()

@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..abstractions.succ import model_arrays, pair_count, pair_succ
+from ..abstractions.tiles import release
 
 __all__ = ["certify"]
 
@@ -114,7 +115,6 @@ def certify(controller, boxes, keep=None) -> dict:
         for c0, c1 in (plan.ranges if plan is not None else [(0, N)]):
             _check(*arrays, boxes.n_inputs, *args, c0, c1, bad)
             if plan is not None:  # one tile's pages resident at a time
-                from ..abstractions.tiles import release
                 release(boxes.lo, boxes.hi)
     failed = np.argwhere(bad)
     method = {"safety": "closed-loop invariant", "reach": "ranking function",

@@ -28,6 +28,9 @@ import time
 
 import numpy as np
 
+from ..errors import DQVerifyError
+from ..systems.growth import auto_growth_table
+
 __all__ = ["sample_growth", "DEFAULT_PAIRS"]
 
 #: (cell, input) pairs sampled by default
@@ -144,8 +147,6 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
 def _compare_auto(problem, grid, inputs, js, claimed) -> str | None:
     """Which bound is tighter on the sampled pairs: the user's or the automatic interval one
     (proven, for the whole state space). None where the automatic one cannot be computed."""
-    from ..errors import DQVerifyError
-    from ..systems.growth import auto_growth_table
     try:
         with np.errstate(all="ignore"):
             tab = auto_growth_table(problem.system, grid.first, grid.last, inputs, problem.tau,

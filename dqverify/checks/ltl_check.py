@@ -129,7 +129,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import FormulaError, InvalidSpec, ResourceLimit
-from .modelcheck import _tarjan as _tarjan_masked
+from .graphs import tarjan as _tarjan_masked
 from ..games.formula import (Always, And, Atom, Const, Eventually, Iff, Implies, Next, Not, Or,
                              Release, Until, parse_formula)
 

@@ -21,13 +21,18 @@ bound along the run.
 from __future__ import annotations
 
 import csv
+import io
 import logging
 import time
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from ..games.formula import holds_at
+from ..io.files import write_atomic
+from ..systems.control import ControlSystem
+from ..systems.kernels import compile_kernels
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +62,14 @@ class Trajectory:
     checked_always: str = ""
     #: integration sub-steps per period, each one checked
     checks_per_period: int = 0
+    #: (K+1,) the region of the dynamic model at each sample (0 on a uniform abstraction)
+    region: np.ndarray | None = None
+    #: automaton controllers: the letter read at each sample, and what the finite word says
+    #: about the formula (:func:`_automaton_verdict`)
+    letters: np.ndarray | None = None
+    automaton: dict | None = None
+    #: bisimulation semantics: the largest distance between the real and the abstract state
+    relation_max_distance: float | None = None
 
     @property
     def steps(self):
@@ -215,9 +228,6 @@ class _Disturbance:
     deviation δ = d − centre as extra inputs of a separately compiled trace kernel."""
 
     def __init__(self, problem, seed=1):
-        import casadi as ca
-        from ..systems.control import ControlSystem
-        from ..systems.kernels import compile_kernels
         lo, hi = problem.disturbance
         self.centre, self.w = (lo + hi) / 2.0, (hi - lo) / 2.0
         sys = problem.system
@@ -256,8 +266,8 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     dist = _Disturbance(p) if p.disturbance is not None else None
     ctrl = solution.controller
     task = p.task
-    bisim = getattr(solution, "semantics", "refinement") == "bisimulation"
-    if getattr(solution, "dm", None) is not None:
+    bisim = solution.semantics == "bisimulation"
+    if solution.grid is None:  # a dynamic model: regions, then their cells
         tr = _BisimRegionTracker(solution) if bisim else _RegionTracker(solution)
     elif bisim:
         tr = _BisimTracker(solution)
@@ -286,7 +296,7 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
 
         def letter_at(pt):
             X = tr.for_sets(np.atleast_2d(pt))
-            if getattr(solution, "grid", None) is not None:
+            if solution.grid is not None:
                 X = solution.grid.wrap(X)  # periodic coordinates as the cells' labels read them
             inside = _points_in(aset, X)
             return dpa.letter({a: bool(inside[a][0]) for a in dpa.atoms})
@@ -294,7 +304,7 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
 
         def fatal_at(P):  # rows of P whose letter decides the formula false wherever read
             X = tr.for_sets(np.atleast_2d(P))
-            if getattr(solution, "grid", None) is not None:
+            if solution.grid is not None:
                 X = solution.grid.wrap(X)
             return fatal[dpa.letters_of(_points_in(aset, X), len(X))]
         letters.append(letter_at(x))
@@ -446,8 +456,6 @@ def _automaton_verdict(dpa, traj) -> dict:
 def write_csv(path, traj: Trajectory, state_names, input_names, extra=None):
     """``t``, states, inputs (blank on the last row), one row per sampling instant; the
     rows are built in memory and written to ``path`` atomically."""
-    import io
-    from ..io.files import write_atomic
     fh = io.StringIO(newline="")
     w = csv.writer(fh)
     cols = ["t", *state_names, *input_names] + (list(extra) if extra else [])

@@ -31,8 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..abstractions.dynamic import DynamicModel
 from ..abstractions.grid import UniformGrid
+from ..abstractions.sets import Box, NamedSet
 from ..errors import DQVerifyError
+from ..io.files import save_npz
+from .dpa import DPA
 
 
 class OutOfDomain(DQVerifyError, ValueError):
@@ -303,12 +307,6 @@ class Controller:
         j = int(self.choice[m, c])
         return np.array(self.inputs[[j]] if j >= 0 else self.inputs[:0], dtype=np.float64)
 
-    def to_c(self, folder, name="dqv") -> list:
-        """Write the controller as self-contained C99 (``name``.h, ``name``.c): see
-        :func:`dqverify.io.ccode.write_c`."""
-        from ..io.ccode import write_c
-        return write_c(self, folder, name)
-
     # ------------------------------------------------------------------ I/O
     def save(self, path) -> None:
         meta = {"format": "dqverify-controller", "version": FORMAT_VERSION, "kind": self.kind,
@@ -345,7 +343,6 @@ class Controller:
             arrays["class_must"] = self.class_must.astype(np.int64)
             arrays["class_may"] = self.class_may.astype(np.int64)
             arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
-        from ..io.files import save_npz
         save_npz(path, arrays)  # atomic, and the same bytes for the same controller
 
     @classmethod
@@ -356,7 +353,6 @@ class Controller:
         if ctrl.grid is None:
             rp = Path(regions) if regions is not None else Path(path).with_name("regions.json")
             if rp.exists():
-                from ..abstractions.dynamic import DynamicModel
                 ctrl.chain = DynamicModel.from_chain_dict(json.loads(rp.read_text()))
         return ctrl
 
@@ -378,7 +374,6 @@ class Controller:
                 return np.unpackbits(z[name], axis=1, count=count).astype(bool)
             extra = {}
             if "automaton" in meta:
-                from .dpa import DPA
                 am = meta["automaton"]
                 extra = dict(
                     automaton=DPA(tuple(am["atoms"]), z["automaton_delta"],
@@ -415,7 +410,6 @@ def _boxes_of(sets, atoms) -> dict:
 
 
 def _sets_from(d: dict) -> dict:
-    from ..abstractions.sets import Box, NamedSet
     out = {}
     for name, boxes in d.items():
         bs = tuple(Box(tuple(-np.inf if v is None else v for v in lo),

@@ -36,8 +36,10 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from ..errors import UnsupportedFormula
+from ..abstractions.explicit import ExplicitModel, ex_reach, ex_safety, explicit_pred
 from ..abstractions.succ import model_arrays, pair_count, pair_succ
+from ..abstractions.tiles import release
+from ..errors import UnsupportedFormula
 
 __all__ = ["PredIndex", "predecessor_index", "reach", "safety", "reach_allowed", "pairs_inside",
            "recurrence", "persistence", "Monitor", "ReachResult", "SafetyResult",
@@ -302,7 +304,6 @@ def _bucket(lo, hi, strides):
 
 
 def _explicit(model, monitor=None):
-    from ..abstractions.explicit import ExplicitModel
     if isinstance(model, ExplicitModel):
         if monitor is not None:
             raise UnsupportedFormula("response formulas G (a -> F b) are not available with "
@@ -315,14 +316,12 @@ def predecessor_index(boxes):
     """Bucket the enabled pairs of ``boxes`` (a TransitionBoxes): a :class:`PredIndex`, or a
     :class:`TiledIndex` on a tiled abstraction; the inverse CSR of an explicit model."""
     if _explicit(boxes):
-        from ..abstractions.explicit import explicit_pred
         return explicit_pred(boxes)
     if getattr(boxes, "remote", None) is not None:
         return None  # each dask worker indexes its own tiles (dqverify.distributed)
     plan = getattr(boxes, "tiles", None)
     if plan is None:
         return PredIndex(**_bucket(boxes.lo, boxes.hi, boxes.grid.strides), c0=0)
-    from ..abstractions.tiles import release
     M, parts = boxes.n_inputs, []
     for t, (c0, c1) in enumerate(plan.ranges):
         lo, hi = boxes.lo[c0 * M:c1 * M], boxes.hi[c0 * M:c1 * M]
@@ -972,7 +971,6 @@ def reach(boxes, target, *, domain=None, pair_ok=None, index=None, monitor=None)
     N, M = boxes.n_cells, boxes.n_inputs
     plain = monitor is None
     if _explicit(boxes, monitor):
-        from ..abstractions.explicit import ex_reach
         idx = index or predecessor_index(boxes)
         v, c = ex_reach(boxes.succ_off, idx.pred_off, idx.pred, M, _lift(target, 1, N)[0],
                         _lift(domain, 1, N)[0], _lift(pair_ok, 1, N * M)[0])
@@ -1168,7 +1166,6 @@ def safety(boxes, safe, *, sure=None, index=None, monitor=None) -> SafetyResult:
     N, M = boxes.n_cells, boxes.n_inputs
     plain = monitor is None
     if _explicit(boxes, monitor):
-        from ..abstractions.explicit import ex_safety
         idx = index or predecessor_index(boxes)
         a, g = ex_safety(boxes.succ_off, idx.pred_off, idx.pred, M, _lift(safe, 1, N)[0].copy(),
                          _lift(sure, 1, N, default=False)[0].copy())

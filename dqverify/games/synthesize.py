@@ -9,13 +9,23 @@ on any model with the successor interface (uniform successor boxes or explicit C
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from ..abstractions.uniform import TransitionBoxes
 from .controller import Controller
-from .fixpoints import (Monitor, persistence, predecessor_index, reach, reach_allowed,
-                        recurrence, safety)
+from .fixpoints import (
+    Monitor,
+    persistence,
+    predecessor_index,
+    reach,
+    reach_allowed,
+    recurrence,
+    safety,
+)
 from .formula import Not, label
+from .product import ProductGame
 
 __all__ = ["synthesize", "response_monitor", "automaton_controller"]
 
@@ -151,8 +161,6 @@ def _recurrence_controller(task, boxes, lab, stay, idx) -> Controller:
 def automaton_controller(dpa, model, inner: dict, outer: dict) -> Controller:
     """The controller of the parity game on ``model`` × ``dpa`` (:mod:`dqverify.games.product`):
     memory = automaton state, moved by the letter of the measured state."""
-    import logging
-    from .product import ProductGame
     log = logging.getLogger("dqverify.games")
     log.info("automaton: %d states, %d atoms, priorities %s; building the product",
              dpa.n_states, len(dpa.atoms), sorted(set(int(p) for p in dpa.priority)))

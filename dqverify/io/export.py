@@ -14,11 +14,15 @@ from pathlib import Path
 import networkx as nx
 import numpy as np
 
-from ..errors import DQVerifyError
-from .files import atomic_path, write_atomic
+from ..abstractions.dynamic import DynamicModel
+from ..checks.automaton_loop import closed_loop as automaton_loop
 from ..checks.modelcheck import closed_loop, to_networkx
+from ..errors import DQVerifyError
+from ..games.formula import Not, label
+from .files import atomic_path, write_atomic
 
-__all__ = ["abstraction_graph", "closed_loop_graph", "write_graph", "ABSTRACTION_EDGE_LIMIT"]
+__all__ = ["abstraction_graph", "closed_loop_graph", "model_graph", "write_graph",
+           "ABSTRACTION_EDGE_LIMIT"]
 
 ABSTRACTION_EDGE_LIMIT = 200_000
 
@@ -44,6 +48,19 @@ def abstraction_graph(boxes, limit=ABSTRACTION_EDGE_LIMIT, centres=None) -> nx.M
     return G
 
 
+def model_graph(model, limit=None) -> nx.MultiDiGraph:
+    """A symbolic model as a MultiDiGraph: the uniform abstraction's successor boxes (or an
+    explicit model) with the cell centres, or the dynamic model T_{τ,μ̄,η̄}(Σ) with each
+    state's point and region (small models only: ``limit`` transitions)."""
+    limit = ABSTRACTION_EDGE_LIMIT if limit is None else limit
+    if isinstance(model, DynamicModel):
+        G = abstraction_graph(model.model, limit, centres=model.centres)
+        for s, r in enumerate(model.state_region.tolist()):
+            G.nodes[s]["region"] = r
+        return G
+    return abstraction_graph(model, limit)
+
+
 def closed_loop_graph(solution) -> nx.DiGraph:
     """The closed loop from the initial state of ``solution`` as a networkx DiGraph."""
     p = solution.problem
@@ -52,7 +69,6 @@ def closed_loop_graph(solution) -> nx.DiGraph:
     task = p.task
     if task.kind == "automaton":
         return _automaton_graph(solution)
-    from ..games.formula import Not, label
     N = solution.boxes.n_cells
 
     def lab(pred):
@@ -67,7 +83,6 @@ def closed_loop_graph(solution) -> nx.DiGraph:
 
 def _automaton_graph(solution) -> nx.DiGraph:
     """The closed loop of an automaton controller: nodes (cell, automaton state, letter)."""
-    from ..checks.automaton_loop import closed_loop as automaton_loop
     ctrl = solution.controller
     loop = automaton_loop(ctrl, solution.boxes, [solution.initial_cell])
     dm = getattr(solution, "dm", None)

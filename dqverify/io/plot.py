@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .files import atomic_path
+
 __all__ = ["plot_solution"]
 
 
@@ -88,7 +90,6 @@ def plot_solution(sol, traj=None, path=None, *, file=None, dims=(0, 1)):
     ax.set_title(title, fontsize=10)
     ax.legend(loc="upper right", fontsize=8)
     if file is not None:
-        from .files import atomic_path
         with atomic_path(file) as tmp:
             fig.savefig(tmp, dpi=130, bbox_inches="tight", format="png")
     plt.close(fig)

@@ -7,6 +7,8 @@ import sys
 
 import numpy as np
 
+from ..abstractions.grid import UniformGrid
+
 __all__ = ["peak_memory_mb", "build_report", "summary"]
 
 
@@ -39,7 +41,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         "file": p.file,
         "formula": str(p.formula),
         "task": p.task.kind,
-        "semantics": getattr(sol, "semantics", "refinement"),
+        "semantics": sol.semantics,
         "semantics_requested": p.semantics,
         "abstraction": p.kind,
         "growth_bound": p.growth_kind,
@@ -64,11 +66,11 @@ def build_report(sol, traj=None, files=None) -> dict:
         "initial_cell": sol.initial_cell,
         "realizable": sol.realizable,
         "controller_check": sol.certificate,
-        "growth_check": getattr(sol, "growth_check", None),
+        "growth_check": sol.growth_check,
         "timings": {k: round(v, 6) for k, v in sol.timings.items()},
         "peak_memory_mb": round(peak_memory_mb(), 1),
         "kernel_backend": sol.kernels.backend,
-        "execution": getattr(sol, "execution", None) or {"mode": "in-process"},
+        "execution": sol.execution or {"mode": "in-process"},
     }
     if p.task.kind == "automaton":
         a = p.task.automaton
@@ -82,7 +84,6 @@ def build_report(sol, traj=None, files=None) -> dict:
         rep["grid"] = {"npts": sol.grid.npts.tolist(), "first": sol.grid.first.tolist(),
                        "eta": sol.grid.eta.tolist(), "periodic": list(sol.grid.periodic)}
     else:
-        from ..abstractions.grid import UniformGrid
         dm = sol.dm
         mu_min = min(r.mu for r in dm.regions)
         fine = dm.finest_spacing(p.dynamic["Lambda"])
@@ -107,7 +108,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         rep["recurrence_set"] = int(ctrl.recurrence_set.sum())
     if hasattr(ctrl, "iterations"):
         rep["outer_iterations"] = int(ctrl.iterations)
-    if getattr(sol, "closed_loop_check", None):
+    if sol.closed_loop_check:
         rep["model_check"] = sol.closed_loop_check
     if traj is not None:
         rep["simulation"] = {
@@ -130,9 +131,9 @@ def build_report(sol, traj=None, files=None) -> dict:
                 "min": D.min(axis=0).tolist(), "max": D.max(axis=0).tolist()}
         if traj.responses:
             rep["simulation"]["responses"] = traj.responses
-        if getattr(traj, "automaton", None) is not None:
+        if traj.automaton is not None:
             rep["simulation"]["automaton"] = traj.automaton
-        if hasattr(traj, "relation_max_distance"):
+        if traj.relation_max_distance is not None:
             rep["simulation"]["relation_max_distance"] = traj.relation_max_distance
             rep["simulation"]["epsilon"] = p.conditions["epsilon"]
         if traj.visits:

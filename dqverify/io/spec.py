@@ -17,13 +17,26 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..errors import (ExpressionError, FormulaError, InvalidSpec, ResourceLimit,
-                     UnsupportedFormula)
-from ..systems.expr import free_names, parse_expression, top_comparison
-from ..games.formula import classify, parse_formula
 from ..abstractions.grid import UniformGrid
+from ..abstractions.quantizer import UniformQuantizer, check_conditions
 from ..abstractions.sets import Box, Constraint, NamedSet
+from ..errors import (
+    AutomatonError,
+    DQVerifyError,
+    ExpressionError,
+    FormulaError,
+    InvalidQuantizer,
+    InvalidSpec,
+    ResourceLimit,
+    UnsupportedFormula,
+)
+from ..games.automata import simplify, translate
+from ..games.formula import Task, atoms, classify, parse_formula
+from ..plugins import PluginError, available, load, missing_message
+from ..resources import parse_scheduler, parse_size
 from ..systems.control import ControlSystem
+from ..systems.expr import free_names, parse_expression, top_comparison
+from .hoa import read_hoa
 
 __all__ = ["Problem", "load_spec", "parse_spec", "parse_spec_text", "MAX_SPEC_BYTES", "LIMITS"]
 
@@ -137,12 +150,6 @@ class Problem:
     def from_file(cls, path) -> "Problem":
         """A problem from a spec file (:func:`load_spec`)."""
         return load_spec(path)
-
-    @classmethod
-    def build(cls, **kwargs) -> "Problem":
-        """A problem built in code: :func:`dqverify.api.build_problem`."""
-        from ..api import build_problem
-        return build_problem(**kwargs)
 
 
 class _V:
@@ -312,8 +319,6 @@ _GUIDE_KEYS = {"kind", "visit", "points", "clearance", "seed", "iterations", "re
 
 def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     """The [abstraction.dynamic] table: quantizer, regions, chooser and guide path."""
-    from ..abstractions.quantizer import UniformQuantizer
-    from ..errors import InvalidQuantizer
     d = v.table(ab, "dynamic", full="abstraction.dynamic")
     pre = "abstraction.dynamic."
     if n < 2:
@@ -362,7 +367,6 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
             out["input_reduction"] not in ("successors", "eta", "none"):
         v.fail(pre + "input_reduction", f"expected 'successors', 'eta' or 'none', got "
                                         f"{_r(out['input_reduction'])}")
-    from ..plugins import available, missing_message
     names = available("dqverify.choosers")
     if not isinstance(out["chooser"], str) or out["chooser"] not in names:
         v.fail(pre + "chooser", missing_message("dqverify.choosers", out["chooser"], names))
@@ -441,9 +445,6 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
 def _plugin_quantizer(v, d, pre, name, lam, M):
     """A ``dqverify.quantizers`` plugin built as Q(Lambda, M, **quantizer_params), checked
     against conditions (i)-(iii) and for the cells (``edges``) the lattices are made of."""
-    from ..errors import InvalidQuantizer
-    from ..plugins import PluginError, available, load, missing_message
-    from ..abstractions.quantizer import check_conditions
     if not isinstance(name, str) or name not in available("dqverify.quantizers"):
         v.fail(pre + "quantizer", missing_message("dqverify.quantizers", name,
                                                   available("dqverify.quantizers")))
@@ -547,8 +548,6 @@ def _parse_certificate_options(v, c, pre, n) -> dict:
 
 def _plugin_system(v, sysd):
     """A ControlSystem from a ``dqverify.dynamics`` plugin and [system.parameters]."""
-    from ..plugins import load
-    from ..errors import DQVerifyError
     name = sysd["plugin"]
     if not isinstance(name, str):
         v.fail("system.plugin", f"expected a plugin name, got {_r(name)}")
@@ -625,9 +624,6 @@ def _parse_formula(v, spec, sets, file):
     ``route = "automaton"`` uses the automaton for every formula; ``formula_automaton`` names a
     HOA file whose automaton is used instead of translating (the formula, when also given, is
     what the closed loop is model-checked against)."""
-    from ..errors import AutomatonError, ResourceLimit
-    from ..games.automata import translate
-    from ..games.formula import Task, atoms
     route = spec.get("route", "auto")
     if route not in ("auto", "automaton"):
         v.fail("specification.route", f"expected \"auto\" or \"automaton\", got {_r(route)}")
@@ -655,7 +651,6 @@ def _parse_formula(v, spec, sets, file):
         if len(raw) > MAX_HOA_BYTES:
             v.fail("specification.formula_automaton",
                    f"{str(path)!r} is larger than {MAX_HOA_BYTES} bytes")
-        from .hoa import read_hoa
         try:
             dpa = read_hoa(raw.decode("utf-8", errors="strict"), source=str(path),
                            names=set(sets))
@@ -664,7 +659,6 @@ def _parse_formula(v, spec, sets, file):
                                                       f"(byte {e.start})")
         except AutomatonError as e:
             v.fail("specification.formula_automaton", str(e))
-        from ..games.automata import simplify
         dpa = simplify(dpa)  # fewer states and priorities, the same language
         if formula is not None and not atoms(formula) <= set(dpa.atoms):
             v.fail("specification.formula_automaton",
@@ -978,7 +972,6 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     v.keys(exe, "execution.", {"max_memory", "tile_cells", "scheduler"})
     max_memory = None
     if "max_memory" in exe:
-        from ..resources import parse_size
         try:
             max_memory = parse_size(exe["max_memory"])
         except InvalidSpec as e:
@@ -989,7 +982,6 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
                               integer=True)
     scheduler = None
     if "scheduler" in exe:
-        from ..resources import parse_scheduler
         try:
             scheduler = parse_scheduler(exe["scheduler"], file=None, key=None)
         except InvalidSpec as e:
@@ -1005,8 +997,6 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     if akind == "dynamic" and task.kind != "automaton" and task.responses:
         # the response monitor's fixed points need successor boxes; on a dynamic abstraction
         # the formula is solved through its parity automaton instead (explicit models)
-        from ..games.automata import translate
-        from ..games.formula import Task
         try:
             task = Task("automaton", automaton=translate(formula), source="translated")
         except (UnsupportedFormula, ResourceLimit) as e:

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import time
 
-from ..errors import ResourceLimit
+from ..checks.rate_check import sample_rate
+from ..errors import ResourceLimit, SoundnessAlarm
+from ..symbolic import input_lattice
 from .lyapunov import DEFAULT_MAX_BOXES, DEFAULT_MAX_DEPTH, certify, theorem1, theorem2
-from ..pipeline import input_lattice
 
 __all__ = ["check_conditions_of", "certificate_of", "MAX_CERTIFICATE_INPUTS"]
 
@@ -41,8 +42,6 @@ def check_conditions_of(problem, regions=None, cert=None) -> dict:
     cert = certificate_of(problem) if cert is None else cert
     out = {"certificate": cert.to_dict()}
     if cert.proven:  # re-checked at sampled points by independent formulas before any use
-        from ..checks.rate_check import sample_rate
-        from ..errors import SoundnessAlarm
         chk = sample_rate(problem.system, cert, problem.state_lower, problem.state_upper,
                           input_lattice(problem))
         out["certificate"]["sampled_check"] = {k: chk[k] for k in ("points", "worst", "holds")}

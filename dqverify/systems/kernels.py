@@ -35,8 +35,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .codegen import scalar_function_source
 from ..errors import KernelError
+from .codegen import scalar_function_source
+from .control import rk4_expression
 
 __all__ = ["Kernels", "compile_kernels", "cache_dir"]
 
@@ -280,7 +281,6 @@ class Kernels:
         if self.gb_kind == "map":
             y = self._gb_fn(r, s.x, s.u)
         else:
-            from .control import rk4_expression
             y = rk4_expression(lambda rr, uu: self._gb_fn(rr, s.x, uu), r, s.u, tau, substeps)
         F = ca.Function("radius", [r, s.x, s.u], [y]).map(len(X))
         R = np.repeat(R0[None, :], len(X), axis=0)

@@ -1,0 +1,137 @@
+"""The symbolic model of a problem, built: its compiled kernels, the input lattice, the
+cells' sound labels and the uniform abstraction T_{τ,η}(Σ) in either semantics.
+
+Shared by the in-process pipeline (:mod:`dqverify.pipeline`), the dask workers
+(:mod:`dqverify.distributed`) and the conditions (:mod:`dqverify.stability.conditions`), so
+that each builds exactly the same model from the same Problem.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .abstractions.grid import UniformGrid
+from .abstractions.sets import Box, NamedSet
+from .abstractions.uniform import (
+    GrowthSpec,
+    TransitionBoxes,
+    _box_kernel,
+    _count_transitions,
+    build_uniform,
+)
+from .games.fixpoints import predecessor_index, reach, reach_allowed, safety
+from .resources import check_memory, pairs_estimate
+from .systems.growth import auto_growth_table
+from .systems.kernels import compile_kernels
+
+__all__ = ["auto_table_of", "cell_masks", "input_lattice", "measurement_margin",
+           "problem_kernels", "uniform_abstraction", "uniform_labels", "warm_static_kernels"]
+
+
+def cell_masks(sets: dict, grid: UniformGrid, z=None):
+    """``inner`` and ``outer`` masks of every named set on ``grid`` (cells widened by the
+    measurement error ``z`` when given)."""
+    inner = {k: s.inner(grid, z) for k, s in sets.items()}
+    outer = {k: s.outer(grid, z) for k, s in sets.items()}
+    return inner, outer
+
+
+def problem_kernels(problem, timings):
+    """The problem's compiled kernels (loaded from the cache when possible), timed."""
+    t = time.perf_counter()
+    kern = compile_kernels(problem.system, problem.growth_kind, problem.growth_fn)
+    # warm up inside the spaces: f need not be defined elsewhere (SCOTS's aircraft: 1/v)
+    kern.warm_up(x=(problem.state_lower + problem.state_upper) / 2,
+                 u=(problem.input_lower + problem.input_upper) / 2)
+    warm_static_kernels()
+    timings["compile_s"] = time.perf_counter() - t
+    return kern
+
+
+def input_lattice(problem) -> np.ndarray:
+    """The input values (M×m): the centres of the input grid, after the resource guard."""
+    ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
+    check_memory(pairs_estimate(1, ig.size, problem.system.n), f"{ig.size:.3g} inputs",
+                 problem.max_memory, file=problem.file, key="input_space.eta")
+    return ig.centres()
+
+
+def measurement_margin(problem, grid) -> np.ndarray:
+    """z of SCOTS's abstraction: the spec's measurement error, else η/10¹⁰ (SCOTS's default).
+    The growth bound starts from r₀ = η/2 + z and successor boxes are post ± (r + z)."""
+    if problem.measurement_error is not None:
+        return np.asarray(problem.measurement_error, dtype=np.float64)
+    return grid.eta / 1e10
+
+
+def uniform_labels(problem, grid, semantics="refinement"):
+    """(inner, outer, excluded): the sound labels of the cells of ``grid`` for the sets of
+    ``problem``, and the cells given no transitions (SCOTS's avoid)."""
+    if semantics == "bisimulation":
+        # states are the cell centres q, related to x when ||x - q|| <= eps: a positive atom
+        # must hold on the ball B(q, eps), a negated one must miss it
+        eps = problem.conditions["epsilon"]
+        inner = {k: s.within(grid, eps) for k, s in problem.sets.items()}
+        outer = {k: s.within(grid, -eps) for k, s in problem.sets.items()}
+    else:
+        inner, outer = cell_masks(problem.sets, grid, problem.measurement_error)
+    excluded = np.zeros(grid.size, dtype=bool)
+    for name in problem.exclude:
+        excluded |= outer[name]
+    return inner, outer, excluded
+
+
+def auto_table_of(problem, grid, inputs):
+    """The automatic growth bound r(τ) per input (M, n), or None for the other kinds."""
+    if problem.growth_kind != "auto":
+        return None
+    z = measurement_margin(problem, grid)
+    return auto_growth_table(problem.system, grid.first, grid.last, inputs, problem.tau,
+                             grid.eta / 2.0 + z, w=problem.disturbance_radius)
+
+
+def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", tiles=None,
+                        auto_table=None, excluded=None):
+    """The uniform abstraction of ``problem`` on ``grid``: (TransitionBoxes, inner, outer);
+    ``auto_table`` (the automatic growth bound) and ``excluded`` (the cells given no
+    transitions) are computed when not given (a dask worker gets the client's)."""
+    inner, outer, excl = uniform_labels(problem, grid, semantics)
+    excluded = excl if excluded is None else excluded
+    z = measurement_margin(problem, grid)
+    if auto_table is None:
+        auto_table = auto_table_of(problem, grid, inputs)
+    growth = GrowthSpec(problem.growth_kind, problem.growth_depends_on_state)
+    margin = z
+    if semantics == "bisimulation":  # Δ₂(q, u) = Q(x(τ, q, u)): one successor per pair
+        growth, margin = GrowthSpec("zero"), np.zeros(grid.n)
+    boxes = build_uniform(problem.system, kern, grid, inputs, problem.tau, problem.substeps,
+                          growth, excluded=excluded, auto_table=auto_table, margin=margin,
+                          tiles=tiles)
+    return boxes, inner, outer
+
+
+_WARM = False
+
+
+def warm_static_kernels():
+    """Compile (or load from numba's cache) the package's own kernels once."""
+    global _WARM
+    if _WARM:
+        return
+    g = UniformGrid.scots([0.0], [1.0], [0.5])
+    lo = np.zeros((g.size, 1), dtype=np.int16)
+    hi = np.zeros((g.size, 1), dtype=np.int16)
+    tab = np.zeros((g.size, 1, 1))
+    _box_kernel(0, g.size, 1, g.strides, g.npts, g.periodic_mask, g.first, g.eta, g.eta / 1e10,
+                g.last,
+                np.zeros(1, bool), g.strides, 0, tab, tab, True, np.zeros(g.size, bool), lo, hi)
+    _count_transitions(lo, hi)
+    tb = TransitionBoxes(g, np.zeros((1, 1)), lo, hi, np.zeros(g.size, bool))
+    idx = predecessor_index(tb)
+    r = reach(tb, np.array([True, False, False]), index=idx)
+    reach_allowed(tb, r)
+    safety(tb, np.ones(g.size, bool), index=idx)
+    NamedSet("s", (Box((0.0,), (1.0,)),)).inner(g)
+    _WARM = True
