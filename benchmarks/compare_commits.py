@@ -6,8 +6,9 @@ checks, the paths of the files written).
     python benchmarks/compare_commits.py [--base REV] [SPEC ...]
 
 ``--base`` defaults to ``HEAD``. The base is checked out with ``git worktree`` into a
-temporary folder and run from there (``PYTHONPATH``), so both sides use the same interpreter,
-packages and plugins. Prints one line per spec and exits 1 when any spec differs.
+temporary folder and the working tree copied beside it when the script starts (so the tree may
+be edited meanwhile); each side runs from its folder (``PYTHONPATH``), with the same
+interpreter, packages and plugins. Prints one line per spec and exits 1 when any spec differs.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -23,8 +25,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: report keys that measure the run rather than its result
-VOLATILE = {"timings", "peak_memory_mb", "files", "seconds", "wall_s", "worker_peaks_mb"}
+#: report keys that measure the run rather than its result (and "file", the spec's path)
+VOLATILE = {"timings", "peak_memory_mb", "files", "file", "seconds", "wall_s", "worker_peaks_mb"}
 
 
 def _clean(v):
@@ -79,11 +81,14 @@ def main(argv=None) -> int:
         base = Path(tmp) / "base"
         subprocess.run(["git", "worktree", "add", "--detach", str(base), args.base], cwd=ROOT,
                        check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        work = Path(tmp) / "work"
+        shutil.copytree(ROOT, work, ignore=shutil.ignore_patterns(
+            ".git", ".venv*", "out", "__pycache__", "*.egg-info", "build", ".hypothesis"))
         try:
             for spec in specs:
                 rel = spec.relative_to(ROOT) if spec.is_relative_to(ROOT) else spec
                 outs, codes, secs = [], [], []
-                for side, tree in (("base", base), ("work", ROOT)):
+                for side, tree in (("base", base), ("work", work)):
                     out = Path(tmp) / side / "out" / spec.stem
                     target = tree / rel if not rel.is_absolute() else rel
                     rc, s = _run(tree, target, out)

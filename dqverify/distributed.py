@@ -48,12 +48,12 @@ from .errors import DQVerifyError
 from .games.fixpoints import (
     ReachSweep,
     SafetySweep,
-    _merge,
-    _node_dtype,
     first_frontier,
     pairs_inside_ranges,
     predecessor_index,
 )
+from .games.fixpoints.kernels import _merge
+from .games.fixpoints.sweeps import _node_dtype
 from .io.report import peak_memory_mb
 from .io.spec import parse_spec
 from .symbolic import input_lattice, problem_kernels, uniform_abstraction

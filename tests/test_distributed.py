@@ -30,6 +30,9 @@ from dqverify.games.fixpoints import (Monitor, pairs_inside, reach, recurrence, 
                                       safety)
 from dqverify.testing import box_games  # noqa: E402
 
+#: every test here starts a dask cluster and solves on it (the e2e marker: docs/testing.md)
+pytestmark = pytest.mark.e2e
+
 ROOT = Path(__file__).resolve().parent.parent
 VOLATILE = ("timings", "peak_memory_mb", "execution", "seconds", "files")
 

@@ -30,3 +30,15 @@ def test_python_blocks_run(page, monkeypatch, capsys):
             exec(compile(code, f"{page.name}[block {k}]", "exec"), ns)  # noqa: S102 - our docs
         except Exception as e:  # pragma: no cover - the message names the block
             raise AssertionError(f"{page.name}, python block {k} failed: {e!r}") from e
+
+
+def test_ci_runs_the_readme_test_command():
+    """.ci/run calls the README's test command verbatim (the one that installs and passes the
+    full suite)."""
+    import re
+    blocks = re.findall(r"```sh\n(.*?)\n```", (ROOT / "README.md").read_text(), re.S)
+    tests = [b for b in blocks if "pytest" in b]
+    assert tests, "the README has no test command"
+    cmd = tests[0].split("&& ", 2)[-1]  # after the venv: pip install ... && python -m pytest ...
+    assert cmd in (ROOT / ".ci" / "run").read_text()
+    assert '-m "not slow"' in cmd  # the full suite: quick + e2e

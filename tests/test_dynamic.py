@@ -183,6 +183,7 @@ def test_plot_written(tmp_path):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("spec", ["vehicle_patrol.toml",
                                   pytest.param("vehicle_patrol_zoom.toml",
                                                marks=pytest.mark.slow)])
@@ -245,6 +246,7 @@ def test_dynamic_model_is_sound_on_samples():
                               np.concatenate([ns.within(g, 0.1) for g in dm.lattices]))
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("reduction", ["eta", "none"])
 def test_input_reductions_are_sound_and_ordered(reduction):
     """U₂ variants on the vehicle's dynamic model: the paper's η_i reduction keeps a subset of

@@ -17,6 +17,9 @@ import dqverify.pipeline as pl
 import dqverify.symbolic as sy
 from dqverify.cli import main
 
+#: every test here runs dqverify end to end on a spec (the e2e marker: docs/testing.md)
+pytestmark = pytest.mark.e2e
+
 ROOT = Path(__file__).resolve().parent.parent
 SPECS = ROOT / "specs"
 

@@ -44,6 +44,7 @@ def _dcdc_scaled(tmp_path, factor) -> Path:
     return p
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("make", [lambda t: _vehicle_scaled(t, 0.8),
                                   lambda t: _dcdc_scaled(t, 1.5)],
                          ids=["vehicle map x0.8", "dcdc ode rate x1.5"])
@@ -56,6 +57,7 @@ def test_an_unsound_user_bound_is_refuted_with_exit_3(tmp_path, make):
     assert not (tmp_path / "o" / "controller.npz").exists()  # nothing is claimed
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("spec", ["vehicle_reach_avoid", "dcdc_safety"])
 def test_shipped_user_bounds_pass_the_sampling(tmp_path, spec):
     r = _verify(ROOT / "specs" / f"{spec}.toml", tmp_path / "o")
@@ -75,6 +77,7 @@ def test_a_generous_bound_passes_and_uses_less_of_its_radius(tmp_path):
     assert gc["escapes"] == 0 and max(gc["ratio"][:2]) < 0.8
 
 
+@pytest.mark.e2e
 def test_automatic_bounds_are_sampled_too(tmp_path):
     r = _verify(ROOT / "specs" / "integrator_ordering.toml", tmp_path / "o")
     assert r.returncode == 0, r.stderr[-3000:]
@@ -89,6 +92,7 @@ def test_dynamic_models_over_many_regions_are_not_sampled(tmp_path):
     assert rep.get("growth_check") is None
 
 
+@pytest.mark.e2e
 def test_sampling_detects_a_bound_that_is_exact_only_at_the_centre():
     """dx/dt = -x: r(τ) = e^{-τ} r₀ is exact; claiming half of it must be refuted, the exact
     one (and more) not."""

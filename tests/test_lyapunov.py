@@ -54,6 +54,7 @@ def test_conditions_use_the_regions_verify_uses(capsys):
     assert res["bisimulation_certified"] and res["theorem1"]["margin_min"] > 0
 
 
+@pytest.mark.e2e
 def test_vehicle_refused(capsys):
     assert main(["conditions", str(SPECS / "vehicle_patrol.toml"), "-q"]) == 1
     out = capsys.readouterr().out
@@ -106,6 +107,7 @@ def test_dcdc_bisimulation_end_to_end(tmp_path):
     assert sim["ok"] and sim["relation_max_distance"] <= sim["epsilon"]
 
 
+@pytest.mark.e2e
 def test_bisimulation_refused_for_the_vehicle(tmp_path, capsys):
     text = (SPECS / "vehicle_reach_avoid.toml").read_text().replace(
         'semantics = "refinement"', 'semantics = "bisimulation"') + (

@@ -333,6 +333,7 @@ _FUZZ = settings(deadline=None, suppress_health_check=list(HealthCheck),
                  max_examples=int(os.environ.get("DQVERIFY_FUZZ_EXAMPLES", "60")))
 
 
+@pytest.mark.e2e
 @_FUZZ
 @given(data=st.data())
 def test_fuzz_generated_specs(data, tmp_path_factory):
@@ -346,6 +347,7 @@ def test_fuzz_generated_specs(data, tmp_path_factory):
     _fuzz_case(to_toml(mutated(doc, kind, path, text)), tmp_path_factory.mktemp("m"))
 
 
+@pytest.mark.e2e
 @settings(deadline=None, suppress_health_check=list(HealthCheck), max_examples=8)
 @given(doc=spec_documents())
 def test_harmless_mutations_keep_the_verdict(doc, tmp_path_factory):

@@ -67,6 +67,7 @@ def brute_reach(succ, N, M, target, domain):
         v = w
 
 
+@pytest.mark.e2e
 @settings(max_examples=60, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(data=st.data())
@@ -116,6 +117,7 @@ def _with_execution(src: Path, dst: Path, lines: str) -> Path:
     return dst
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("spec,cells", [("vehicle_reach_avoid", 9000),
                                         ("dcdc_safety", 70000),
                                         ("dcdc_recurrence", 5000),
@@ -135,6 +137,7 @@ def test_tiled_spec_gives_the_same_controller_bytes(tmp_path, spec, cells):
         assert ra.get(k) == rb.get(k), k
 
 
+@pytest.mark.e2e
 def test_budget_below_the_estimate_runs_tiled(tmp_path):
     src = ROOT / "specs" / "vehicle_reach_avoid.toml"
     a = _verify(src, tmp_path / "mem")
@@ -169,6 +172,7 @@ def test_automaton_route_is_not_tiled(tmp_path):
     assert r.returncode == 2 and "do not run tiled" in r.stderr
 
 
+@pytest.mark.e2e
 def test_spill_folder_is_removed(tmp_path):
     spill = tmp_path / "spill"
     spec = _with_execution(ROOT / "specs" / "dcdc_recurrence.toml", tmp_path / "s.toml",

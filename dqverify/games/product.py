@@ -54,8 +54,15 @@ from numba import njit, prange
 from ..abstractions.succ import fill_succ, max_successors, model_arrays
 from ..errors import ResourceLimit, UnsupportedFormula
 from .dpa import DPA
-from .fixpoints import (PredIndex, _covers, _offset_code, _pred_bucket, _pred_setup,
-                        global_buckets, predecessor_index)
+from .fixpoints.index import (
+    PredIndex,
+    _covers,
+    _offset_code,
+    _pred_bucket,
+    _pred_setup,
+    global_buckets,
+    predecessor_index,
+)
 
 __all__ = ["ProductGame", "ProductResult", "letter_classes", "solve_product",
            "MAX_PRIORITIES"]
@@ -185,10 +192,7 @@ def _slot_mask(slot_pair, enabled, M, post):
 
 
 @njit(cache=True)
-def _attract(player, closed, lo, hi, strides, npts, per, succ_off, succ, explicit, M,
-             b_off, key, wtab, cov, rad, maxw, glist, gcount, grouped, p_off, p_pred, slot_pair, pair_slot, cls, T_off,
-             T, I_off, I,
-             Gpost, Gpair, Gpre, Apost, Apair, Apre, choice, buf):
+def _attract(player, closed, model, index, letters, G, A, choice, buf):
     """Grow (Apost, Apair, Apre) — initially the target, inside G — to ``player``'s attractor
     inside the sub-game G. For player 0 (the controller) ``choice[q, c]`` receives the input
     that made post node (c, q) join (a well-founded order: the pair joined before it).
@@ -199,7 +203,19 @@ def _attract(player, closed, lo, hi, strides, npts, per, succ_off, succ, explici
 
     ``closed``: every environment node of G has all its successors in G (the full game and
     the environment-trap complements of environment attractors); the controller's counters
-    then start at the successor counts without enumerating them."""
+    then start at the successor counts without enumerating them.
+
+    The arrays travel as tuples (numba unpacks them at compile time): ``model`` = (lo, hi,
+    strides, npts, per, succ_off, succ, explicit, M); ``index`` = (b_off, key, wtab, cov, rad,
+    maxw, glist, gcount, grouped, p_off, p_pred, slot_pair, pair_slot): the predecessor index
+    and the slots; ``letters`` = (cls, T_off, T, I_off, I): the letter classes; ``G`` and ``A``
+    = (post, pair, pre) masks of the sub-game and of the growing attractor."""
+    lo, hi, strides, npts, per, succ_off, succ, explicit, M = model
+    (b_off, key, wtab, cov, rad, maxw, glist, gcount, grouped, p_off, p_pred, slot_pair,
+     pair_slot) = index
+    cls, T_off, T, I_off, I = letters
+    Gpost, Gpair, Gpre = G
+    Apost, Apair, Apre = A
     Q, N = Gpost.shape
     S = Gpair.shape[1]
     n = lo.shape[1]
@@ -431,10 +447,11 @@ class ProductGame:
     def attract(self, player, G: _Sub, target: _Sub, choice) -> _Sub:
         lo, hi, strides, npts, succ_off, succ, explicit = self.arrays
         A = _Sub(target.post & G.post, target.pair & G.pair, target.pre & G.pre)
-        a, b, c = _attract(player, G.closed, lo, hi, strides, npts, self.per, succ_off, succ, explicit,
-                           self.M, *self.bucket, *self.pred, self.slot_pair, self.pair_slot,
-                           self.cls, self.T_off, self.T, self.I_off, self.I, G.post, G.pair,
-                           G.pre, A.post.copy(), A.pair.copy(), A.pre.copy(), choice, self.buf)
+        model = (lo, hi, strides, npts, self.per, succ_off, succ, explicit, self.M)
+        index = (*self.bucket, *self.pred, self.slot_pair, self.pair_slot)
+        letters = (self.cls, self.T_off, self.T, self.I_off, self.I)
+        a, b, c = _attract(player, G.closed, model, index, letters, (G.post, G.pair, G.pre),
+                           (A.post.copy(), A.pair.copy(), A.pre.copy()), choice, self.buf)
         self.n_attractors += 1
         return _Sub(a, b, c)
 
