@@ -336,7 +336,7 @@ class TileWorker:
         K, N = args[0].shape
         bad = np.zeros((K, N), np.bool_)
         for a, b in self.ranges:
-            _check(*model_arrays(self.boxes), self.boxes.n_inputs, *args, a, b, bad)
+            _check(model_arrays(self.boxes), self.boxes.n_inputs, args, a, b, bad)
         return np.argwhere(bad)
 
     def chosen_rows(self, choice):

@@ -124,9 +124,9 @@ def warm_static_kernels():
     lo = np.zeros((g.size, 1), dtype=np.int16)
     hi = np.zeros((g.size, 1), dtype=np.int16)
     tab = np.zeros((g.size, 1, 1))
-    _box_kernel(0, g.size, 1, g.strides, g.npts, g.periodic_mask, g.first, g.eta, g.eta / 1e10,
-                g.last,
-                np.zeros(1, bool), g.strides, 0, tab, tab, True, np.zeros(g.size, bool), lo, hi)
+    _box_kernel(0, g.size, 1, (g.strides, g.npts, g.periodic_mask, g.first, g.eta, g.eta / 1e10,
+                               g.last, np.zeros(1, bool)),
+                (g.strides, 0, tab, tab, True), np.zeros(g.size, bool), lo, hi)
     _count_transitions(lo, hi)
     tb = TransitionBoxes(g, np.zeros((1, 1)), lo, hi, np.zeros(g.size, bool))
     idx = predecessor_index(tb)

@@ -380,29 +380,30 @@ def _cells(Hl, Hh, shift, r, hdim, Slo, Shi, E, eoff, npts, lo_, hi_):
 
 
 @njit(cache=True, parallel=True)
-def _dyn_pairs(post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts, offsets,
-               nxt, prv, hdim, period, excluded, Xlo, Xhi, count_only, counts, succ_off, succ):
+def _dyn_pairs(geo, count_only, counts, succ_off, succ):
     """Successor ids of every (state, input) pair by the rule of the module docstring.
 
     B is split into B ∩ S_i^ω (stays in region i), the part of B \\ S_i^ω inside S_{i+1}
     (moves on) and the rest, which must lie in S_{i−1} (moves back); each part is replaced by
     its box hull, clipped to its region, and the lattice cells meeting it are the successors.
     A part of B outside S_i^ω ∪ S_{i+1} ∪ S_{i−1}, or outside the state space [Xlo, Xhi],
-    disables the input.
+    disables the input. ``geo`` = (post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff,
+    npts, offsets, nxt, prv, hdim, period, excluded, Xlo, Xhi): the posts and radii, the
+    regions, their ω-contractions and lattices, the chain and the state space.
 
     Two passes, parallel over states: ``count_only`` writes each pair's number of successors
     to ``counts``; the second pass writes them to ``succ`` from the offsets ``succ_off``."""
+    state_region = geo[3]
     S = state_region.shape[0]
     for s in prange(S):
-        _state_pairs(s, post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts,
-                     offsets, nxt, prv, hdim, period, excluded, Xlo, Xhi, count_only, counts,
-                     succ_off, succ)
+        _state_pairs(s, geo, count_only, counts, succ_off, succ)
 
 
 @njit(cache=True)
-def _state_pairs(s, post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts, offsets,
-                 nxt, prv, hdim, period, excluded, Xlo, Xhi, count_only, counts, succ_off, succ):
+def _state_pairs(s, geo, count_only, counts, succ_off, succ):
     """The pairs of state s (see :func:`_dyn_pairs`); scratch arrays are its own."""
+    (post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts, offsets, nxt, prv, hdim,
+     period, excluded, Xlo, Xhi) = geo
     n = post.shape[2]
     lo_ = np.empty((3, n), np.int64)
     hi_ = np.empty((3, n), np.int64)
@@ -607,11 +608,11 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     args = (post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts, offsets, nxt,
             prv, hdim, float(period), excluded, Xlo, Xhi)
     counts = np.empty(S * M, np.int64)
-    _dyn_pairs(*args, True, counts, np.zeros(1, np.int64), np.zeros(1, np.int32))
+    _dyn_pairs(args, True, counts, np.zeros(1, np.int64), np.zeros(1, np.int32))
     succ_off = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     T = int(succ_off[-1])
     succ = np.empty(T, np.int32)
-    _dyn_pairs(*args, False, counts, succ_off, succ)
+    _dyn_pairs(args, False, counts, succ_off, succ)
     model = ExplicitModel(S, np.asarray(inputs, float), succ_off, succ, excluded)
     pairs_before = int((np.diff(succ_off) > 0).sum())
     if input_reduction == "successors":

@@ -112,8 +112,9 @@ class TransitionBoxes:
 
 
 @njit(cache=True, parallel=True)
-def _box_kernel(c0, c1, M, strides, npts, per, first, eta, z, upper, add_centre,
-                red_strides, red_base, post_tab, rad_tab, rad_cellwise, excluded, lo, hi):
+def _box_kernel(c0, c1, M, grid, posts, excluded, lo, hi):
+    strides, npts, per, first, eta, z, upper, add_centre = grid
+    red_strides, red_base, post_tab, rad_tab, rad_cellwise = posts
     n = len(npts)
     for i in prange(c0, c1):
         ridx = 0
@@ -275,9 +276,9 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
         add_centre = np.array([k in inv for k in range(n)])
         post_tab, rad_tab = np.ascontiguousarray(post_tab), np.ascontiguousarray(rad_tab)
         for c0, c1 in ranges:
-            _box_kernel(c0, c1, M, strides, grid.npts, grid.periodic_mask, grid.first, grid.eta,
-                        z, upper, add_centre, red_strides, 0, post_tab, rad_tab, rad_cellwise,
-                        excluded, lo, hi)
+            _box_kernel(c0, c1, M, (strides, grid.npts, grid.periodic_mask, grid.first, grid.eta,
+                                    z, upper, add_centre),
+                        (red_strides, 0, post_tab, rad_tab, rad_cellwise), excluded, lo, hi)
             if tiles is not None:
                 release(lo, hi)
         log.info("posts: %d classes x %d inputs (invariant dims %s)", Nr, M, sorted(inv))
@@ -293,9 +294,9 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
             else:
                 XX = np.repeat(grid.centres(np.arange(c0, c1)), M, axis=0)
                 rad_tab = radius_rows(XX, np.tile(inputs, (c1 - c0, 1))).reshape(c1 - c0, M, n)
-            _box_kernel(c0, c1, M, strides, grid.npts, grid.periodic_mask, grid.first, grid.eta, z,
-                        upper, add_centre,
-                        strides, c0, post_tab, np.ascontiguousarray(rad_tab), rad_cellwise,
+            _box_kernel(c0, c1, M, (strides, grid.npts, grid.periodic_mask, grid.first, grid.eta,
+                                    z, upper, add_centre),
+                        (strides, c0, post_tab, np.ascontiguousarray(rad_tab), rad_cellwise),
                         excluded, lo, hi)
             if tiles is not None:
                 release(lo, hi)

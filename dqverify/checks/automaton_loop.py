@@ -45,8 +45,8 @@ MAX_LOOP_NODES = 50_000_000
 
 
 @njit(cache=True)
-def _build(lo, hi, strides, npts, succ_off, succ, explicit, M, N, delta, q0, winning, choice,
-           cls, l_off, l_let, init_cells, max_nodes, width):
+def _build(model, M, N, delta, q0, winning, choice, cls, l_off, l_let, init_cells, max_nodes, width):
+    lo, hi, strides, npts, succ_off, succ, explicit = model
     Q, L = delta.shape
     ids = Dict.empty(key_type=types.int64, value_type=types.int64)
     cell = np.empty(1024, np.int64)
@@ -152,7 +152,7 @@ def closed_loop(ctrl, model, initial_cells) -> AutomatonLoop:
     l_off, l_let = _class_letters(ctrl)
     width = max_successors(model)
     off, tgt, cell, state, letter, n_init, overflow = _build(
-        *arrays, model.n_inputs, model.n_cells, ctrl.automaton.delta.astype(np.int64),
+        arrays, model.n_inputs, model.n_cells, ctrl.automaton.delta.astype(np.int64),
         ctrl.automaton.initial, ctrl.winning, ctrl.choice, ctrl.cell_class.astype(np.int64),
         l_off, l_let, np.asarray(initial_cells, np.int64), MAX_LOOP_NODES, width)
     if overflow:

@@ -36,9 +36,10 @@ __all__ = ["certify"]
 
 
 @njit(cache=True, parallel=True)
-def _check(lo, hi, strides, npts, succ_off, succ, explicit, M, winning, choice, nxt, value,
-           ranked, goal, keep, terminal_ok, cyclic, mode_of, n_modes, c0, c1, bad):
+def _check(model, M, ctrl, c0, c1, bad):
     """bad[m, i] for the cells c0 .. c1-1 (a tile, or all)."""
+    lo, hi, strides, npts, succ_off, succ, explicit = model
+    winning, choice, nxt, value, ranked, goal, keep, terminal_ok, cyclic, mode_of, n_modes = ctrl
     K, N = winning.shape
     for i in prange(c0, c1):
         for m in range(K):
@@ -113,7 +114,7 @@ def certify(controller, boxes, keep=None) -> dict:
         arrays = model_arrays(boxes)
         plan = getattr(boxes, "tiles", None)
         for c0, c1 in (plan.ranges if plan is not None else [(0, N)]):
-            _check(*arrays, boxes.n_inputs, *args, c0, c1, bad)
+            _check(arrays, boxes.n_inputs, args, c0, c1, bad)
             if plan is not None:  # one tile's pages resident at a time
                 release(boxes.lo, boxes.hi)
     failed = np.argwhere(bad)

@@ -724,8 +724,10 @@ def _product_initial(must, may, initial, Q, pos, neg, d_init, table, index, dens
 # (head, n, ne, status, need): status 0 done, 1 grow for ``need`` more nodes/edges,
 # 2 more than ``max_edges`` edges.
 @njit(cache=True)
-def _chunk_dense(succ_off, succ, must, may, Q, pos, neg, d_off, d_succ, index, nodes, parent,
-                 off, tgt, head, n, ne, max_edges):
+def _chunk_dense(graph, nba, index, out, head, n, ne, max_edges):
+    succ_off, succ, must, may, Q = graph
+    pos, neg, d_off, d_succ = nba
+    nodes, parent, off, tgt = out
     ncap = len(nodes)
     ecap = len(tgt)
     while head < n:
@@ -761,8 +763,10 @@ def _chunk_dense(succ_off, succ, must, may, Q, pos, neg, d_off, d_succ, index, n
 
 
 @njit(cache=True)
-def _chunk_hash(succ_off, succ, must, may, Q, pos, neg, d_off, d_succ, table, nodes, parent,
-                off, tgt, head, n, ne, max_edges):
+def _chunk_hash(graph, nba, table, out, head, n, ne, max_edges):
+    succ_off, succ, must, may, Q = graph
+    pos, neg, d_off, d_succ = nba
+    nodes, parent, off, tgt = out
     ncap = len(nodes)
     ecap = len(tgt)
     hcap = len(table) // 2
@@ -834,12 +838,12 @@ def _product(succ_off, succ, must, may, initial, nba, max_edges):
     while True:
         if dense:
             head, n, ne, status, need = _chunk_dense(
-                succ_off, succ, must, may, Q, nba.pos, nba.neg, nba.succ_off, nba.succ, index,
-                nodes, parent, off, tgt, head, n, ne, max_edges)
+                (succ_off, succ, must, may, Q), (nba.pos, nba.neg, nba.succ_off, nba.succ), index,
+                (nodes, parent, off, tgt), head, n, ne, max_edges)
         else:
             head, n, ne, status, need = _chunk_hash(
-                succ_off, succ, must, may, Q, nba.pos, nba.neg, nba.succ_off, nba.succ, table,
-                nodes, parent, off, tgt, head, n, ne, max_edges)
+                (succ_off, succ, must, may, Q), (nba.pos, nba.neg, nba.succ_off, nba.succ), table,
+                (nodes, parent, off, tgt), head, n, ne, max_edges)
         if status == 0:
             break
         if status == 2:

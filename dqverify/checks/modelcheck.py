@@ -70,8 +70,8 @@ def _monitor(f, c, goal, A, B):
 
 
 @njit(cache=True)
-def _build(lo, hi, strides, npts, succ_off, succ, explicit, M, N, K, choice, nxt, goal, A, B,
-           init, max_nodes):
+def _build(model, M, N, K, choice, nxt, goal, A, B, init, max_nodes):
+    lo, hi, strides, npts, succ_off, succ, explicit = model
     space = (2 ** (1 + A.shape[0])) * K * N
     local = np.full(space, -1, dtype=np.int32)  # node ids < max_nodes < 2^31
     cap = min(space, max_nodes, max(1 << 16, len(init)))  # grown by doubling (reachable part)
@@ -204,7 +204,7 @@ def closed_loop(controller, boxes, initial_cells, goal=None, responses=None,
         f = _monitor(0, int(cell), goal_arr, A, B)
         init.append((f * K + m) * N + int(cell))
     nodes, off, tgt, dead, overflow = _build(
-        *model_arrays(boxes), boxes.n_inputs, N, K,
+        model_arrays(boxes), boxes.n_inputs, N, K,
         np.ascontiguousarray(c.choice, np.int32), np.ascontiguousarray(c.next_memory, np.int64),
         goal_arr, A, B, np.array(init, dtype=np.int64), max_nodes)
     if overflow:

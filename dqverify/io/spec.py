@@ -725,26 +725,60 @@ def parse_spec_text(text, file: str = "<spec>") -> Problem:
     return parse_spec(data, file=file)
 
 
-def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = None) -> Problem:
-    """Validate a spec given as a dict (the parsed TOML).
+@dataclass
+class _System:
+    """What the [system] table gives: the (nominal) system, the expression environment, the
+    names and the disturbance box."""
 
-    ``system`` replaces the ``[system]`` table's states, inputs and dynamics by a system built
-    in code (:func:`dqverify.api.system_from_casadi`); everything else is validated as usual.
-    """
-    if not isinstance(data, dict):
-        raise InvalidSpec(f"expected a table of tables, got {type(data).__name__}", file=file)
-    system_given = system
-    if system is not None and not isinstance(system, ControlSystem):
-        raise InvalidSpec(f"expected a ControlSystem, got {type(system).__name__}", file=file,
-                          key="system")
-    v = _V(file)
-    v.keys(data, "", _TOP_KEYS, (() if system is not None else ("system",))
-           + ("sampling", "state_space", "input_space", "specification"))
-    name = data.get("name", Path(file).stem)
-    if not isinstance(name, str):
-        v.fail("name", f"expected a string, got {_r(name)}")
+    system: ControlSystem
+    env: dict
+    states: tuple
+    inputs: tuple
+    disturbance: tuple | None
 
-    # -- system ------------------------------------------------------------
+
+@dataclass
+class _Space:
+    lower: np.ndarray
+    upper: np.ndarray
+    eta: np.ndarray
+    periodic: tuple
+
+
+@dataclass
+class _Growth:
+    kind: str
+    fn: object
+    depends_on_state: tuple
+
+
+@dataclass
+class _Abstraction:
+    kind: str
+    dynamic: dict | None
+    semantics: str
+    exclude: list
+    compare: object  # checked (a bool) in _cross_check, after the formula's route
+
+
+@dataclass
+class _Simulation:
+    max_steps: int
+    substeps: int
+    check_points: int
+
+
+@dataclass
+class _Execution:
+    max_memory: int | None
+    tile_cells: int | None
+    scheduler: tuple | None
+
+
+def _parse_system(v, data, system) -> _System:
+    """[system]: states, inputs, parameters, definitions and dynamics (or a plugin, or a
+    system built in code), the size limits, and the disturbance (the nominal system is f at
+    the disturbance box's centre)."""
     sysd = v.table(data, "system", required=system is None)
     if system is not None:
         return_sys = system
@@ -758,45 +792,17 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
            () if return_sys else ("states", "inputs", "dynamics"))
     if return_sys:
         system = return_sys
-        states, inputs, n, m = system.state_names, system.input_names, system.n, system.m
+        states, inputs = system.state_names, system.input_names
         x, u = system.x, system.u
         env = {s: x[k] for k, s in enumerate(states)}
         env.update({s: u[k] for k, s in enumerate(inputs)})
         env.update(system.parameters)
     else:
-        system = None
         states = v.names(sysd, "states", "system.states")
         inputs = v.names(sysd, "inputs", "system.inputs")
         v.at_most(len(states), "states", "system.states", "states")
         v.at_most(len(inputs), "inputs", "system.inputs", "inputs")
-    if system is None:
-        if set(states) & set(inputs):
-            v.fail("system.inputs",
-                   f"names shared with the states: {sorted(set(states) & set(inputs))}")
-        n, m = len(states), len(inputs)
-        x = ca.SX.sym("x", n)
-        u = ca.SX.sym("u", m)
-        env = {s: x[k] for k, s in enumerate(states)}
-        env.update({s: u[k] for k, s in enumerate(inputs)})
-        params = {}
-        pd = v.table(sysd, "parameters", required=False, full="system.parameters")
-        for k, val in pd.items():
-            full = f"system.parameters.{k}"
-            if not _IDENT.match(k) or k in _RESERVED or k in env:
-                v.fail(full, "parameter names must be identifiers distinct from states, inputs and "
-                             f"the reserved names {', '.join(sorted(_RESERVED))}")
-            params[k] = v.number(pd, k, full)
-            env[k] = params[k]
-        dd = v.table(sysd, "definitions", required=False, full="system.definitions")
-        for k, text in dd.items():
-            full = f"system.definitions.{k}"
-            if not _IDENT.match(k) or k in _RESERVED or k in env:
-                v.fail(full, "definition names must be new identifiers")
-            env[k] = v.expr(text, full, env)
-        dyn = v.table(sysd, "dynamics", full="system.dynamics")
-        v.keys(dyn, "system.dynamics.", set(states), states)
-        f = ca.vertcat(*[v.expr(dyn[s], f"system.dynamics.{s}", env) for s in states])
-        system = ControlSystem(x, u, f, states, inputs, params)
+        system, env = _system_from_table(v, sysd, states, inputs)
     v.at_most(system.n, "states", "system", "states")  # also for plugins and systems in code
     v.at_most(system.m, "inputs", "system", "inputs")
     _check_size(v, system.rhs_function(), "system.dynamics")
@@ -805,77 +811,117 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         centre = (disturbance[0] + disturbance[1]) / 2.0
         system = ControlSystem(system.x, system.u, system.f + ca.DM(centre), system.state_names,
                                system.input_names, system.parameters)
+    return _System(system, env, tuple(states), tuple(inputs), disturbance)
 
-    # -- sampling ------------------------------------------------------------
+
+def _system_from_table(v, sysd, states, inputs):
+    """The system of a [system] table's expressions, and the environment of its names."""
+    if set(states) & set(inputs):
+        v.fail("system.inputs",
+               f"names shared with the states: {sorted(set(states) & set(inputs))}")
+    n, m = len(states), len(inputs)
+    x = ca.SX.sym("x", n)
+    u = ca.SX.sym("u", m)
+    env = {s: x[k] for k, s in enumerate(states)}
+    env.update({s: u[k] for k, s in enumerate(inputs)})
+    params = {}
+    pd = v.table(sysd, "parameters", required=False, full="system.parameters")
+    for k, val in pd.items():
+        full = f"system.parameters.{k}"
+        if not _IDENT.match(k) or k in _RESERVED or k in env:
+            v.fail(full, "parameter names must be identifiers distinct from states, inputs and "
+                         f"the reserved names {', '.join(sorted(_RESERVED))}")
+        params[k] = v.number(pd, k, full)
+        env[k] = params[k]
+    dd = v.table(sysd, "definitions", required=False, full="system.definitions")
+    for k, text in dd.items():
+        full = f"system.definitions.{k}"
+        if not _IDENT.match(k) or k in _RESERVED or k in env:
+            v.fail(full, "definition names must be new identifiers")
+        env[k] = v.expr(text, full, env)
+    dyn = v.table(sysd, "dynamics", full="system.dynamics")
+    v.keys(dyn, "system.dynamics.", set(states), states)
+    f = ca.vertcat(*[v.expr(dyn[s], f"system.dynamics.{s}", env) for s in states])
+    return ControlSystem(x, u, f, states, inputs, params), env
+
+
+def _parse_sampling(v, data) -> tuple:
+    """[sampling]: (τ, RK4 substeps per period)."""
     samp = v.table(data, "sampling")
     v.keys(samp, "sampling.", {"tau", "substeps"}, ("tau",))
     tau = v.number(samp, "tau", "sampling.tau", positive=True)
     substeps = v.number(samp, "substeps", "sampling.substeps", positive=True, integer=True,
                         default=10)
     v.at_most(substeps, "substeps", "sampling.substeps", "substeps")
+    return tau, substeps
 
-    # -- spaces --------------------------------------------------------------
-    def space(key, dim, allow_periodic=False):
-        d = v.table(data, key)
-        v.keys(d, f"{key}.", {"lower", "upper", "eta"} | ({"periodic"} if allow_periodic else set()),
-               ("lower", "upper", "eta"))
-        lo = v.vector(d, "lower", f"{key}.lower", dim)
-        hi = v.vector(d, "upper", f"{key}.upper", dim)
-        eta = v.vector(d, "eta", f"{key}.eta", dim, positive=True)
-        for k in range(dim):
-            if lo[k] > hi[k]:
-                v.fail(f"{key}.lower[{k}]", f"lower bound {lo[k]} exceeds upper bound {hi[k]}")
-        per = d.get("periodic", [False] * dim)
-        if not isinstance(per, list) or len(per) != dim or not all(isinstance(b, bool) for b in per):
-            v.fail(f"{key}.periodic", f"expected a list of {dim} booleans, got {_r(per)}")
-        try:
-            UniformGrid.scots(lo, hi, eta, per)
-        except InvalidSpec as e:
-            v.fail(key, f"no usable grid: {e}")
-        return lo, hi, eta, tuple(per)
 
-    slo, shi, seta, periodic = space("state_space", n, allow_periodic=True)
-    ilo, ihi, ieta, _ = space("input_space", m)
-    _check_periodic(v, system, data, periodic)
+def _parse_space(v, data, key, dim, allow_periodic=False) -> _Space:
+    """[state_space] or [input_space]: bounds, spacing (a usable grid), periodic axes."""
+    d = v.table(data, key)
+    v.keys(d, f"{key}.", {"lower", "upper", "eta"} | ({"periodic"} if allow_periodic else set()),
+           ("lower", "upper", "eta"))
+    lo = v.vector(d, "lower", f"{key}.lower", dim)
+    hi = v.vector(d, "upper", f"{key}.upper", dim)
+    eta = v.vector(d, "eta", f"{key}.eta", dim, positive=True)
+    for k in range(dim):
+        if lo[k] > hi[k]:
+            v.fail(f"{key}.lower[{k}]", f"lower bound {lo[k]} exceeds upper bound {hi[k]}")
+    per = d.get("periodic", [False] * dim)
+    if not isinstance(per, list) or len(per) != dim or not all(isinstance(b, bool) for b in per):
+        v.fail(f"{key}.periodic", f"expected a list of {dim} booleans, got {_r(per)}")
+    try:
+        UniformGrid.scots(lo, hi, eta, per)
+    except InvalidSpec as e:
+        v.fail(key, f"no usable grid: {e}")
+    return _Space(lo, hi, eta, tuple(per))
 
-    # -- growth bound --------------------------------------------------------
+
+def _parse_growth(v, data, sy: _System, tau) -> _Growth:
+    """[growth_bound]: "auto", or the user's map / ODE in r (with the disturbance's radius
+    added to an ODE)."""
+    n = sy.system.n
     gbd = v.table(data, "growth_bound", required=False) or {"kind": "auto"}
     v.keys(gbd, "growth_bound.", {"kind", "expressions"}, ("kind",))
     kind = gbd["kind"]
     if kind not in ("auto", "map", "ode"):
         v.fail("growth_bound.kind", f"expected one of 'auto', 'map', 'ode', got {_r(kind)}")
-    gfn, gdep = None, tuple([False] * n)
-    if kind in ("map", "ode"):
-        exprs = v.table(gbd, "expressions", full="growth_bound.expressions")
-        rnames = [f"r_{s}" for s in states]
-        v.keys(exprs, "growth_bound.expressions.", set(rnames))
-        r = ca.SX.sym("r", n)
-        genv = dict(env)
-        genv.update({rn: r[k] for k, rn in enumerate(rnames)})
-        genv["tau"] = tau
-        rows = []
-        for k, rn in enumerate(rnames):
-            if rn in exprs:
-                rows.append(v.expr(exprs[rn], f"growth_bound.expressions.{rn}", genv))
-            else:  # map: unchanged; ode: zero derivative
-                rows.append(r[k] if kind == "map" else ca.SX(0))
-        if disturbance is not None:
-            if kind == "map":
-                v.fail("system.disturbance", "a disturbance needs growth_bound kind 'auto' or "
-                                             "'ode' (a 'map' gives r(τ) in closed form and "
-                                             "cannot account for it)")
-            w = (disturbance[1] - disturbance[0]) / 2.0  # dr/dt = (the user's) + w
-            rows = [row + float(w[k]) for k, row in enumerate(rows)]
-        g = ca.vertcat(*rows)
-        gfn = ca.Function("growth", [r, x, u], [g], ["r", "x", "u"], ["g"])
-        _check_size(v, gfn, "growth_bound.expressions")
-        gdep = tuple(bool(b) for b in ca.which_depends(g, x, 1, False))
+    if kind not in ("map", "ode"):
+        return _Growth(kind, None, tuple([False] * n))
+    exprs = v.table(gbd, "expressions", full="growth_bound.expressions")
+    rnames = [f"r_{s}" for s in sy.states]
+    v.keys(exprs, "growth_bound.expressions.", set(rnames))
+    r = ca.SX.sym("r", n)
+    genv = dict(sy.env)
+    genv.update({rn: r[k] for k, rn in enumerate(rnames)})
+    genv["tau"] = tau
+    rows = []
+    for k, rn in enumerate(rnames):
+        if rn in exprs:
+            rows.append(v.expr(exprs[rn], f"growth_bound.expressions.{rn}", genv))
+        else:  # map: unchanged; ode: zero derivative
+            rows.append(r[k] if kind == "map" else ca.SX(0))
+    if sy.disturbance is not None:
+        if kind == "map":
+            v.fail("system.disturbance", "a disturbance needs growth_bound kind 'auto' or "
+                                         "'ode' (a 'map' gives r(τ) in closed form and "
+                                         "cannot account for it)")
+        w = (sy.disturbance[1] - sy.disturbance[0]) / 2.0  # dr/dt = (the user's) + w
+        rows = [row + float(w[k]) for k, row in enumerate(rows)]
+    g = ca.vertcat(*rows)
+    x, u = sy.system.x, sy.system.u
+    gfn = ca.Function("growth", [r, x, u], [g], ["r", "x", "u"], ["g"])
+    _check_size(v, gfn, "growth_bound.expressions")
+    return _Growth(kind, gfn, tuple(bool(b) for b in ca.which_depends(g, x, 1, False)))
 
-    # -- sets ----------------------------------------------------------------
+
+def _parse_sets(v, data, sy: _System, periodic) -> dict:
+    """[sets.*]: boxes (±inf and "any" allowed) and ``where`` constraints, within the limits."""
+    n = sy.system.n
     sets = {}
     sd = v.table(data, "sets", required=False)
     v.at_most(len(sd), "sets", "sets", "sets")
-    n_boxes = n_constraints = 0
+    counts = {"boxes": 0, "constraints": 0}
     for sname, body in sd.items():
         full = f"sets.{sname}"
         if not _IDENT.match(sname) or sname in _RESERVED:
@@ -886,39 +932,49 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         if "boxes" not in body and "where" not in body:
             v.fail(full, "expected 'boxes' (a list of boxes), 'where' (a list of constraints) "
                          "or both")
-        where = _parse_where(v, body, full, system, env, periodic) if "where" in body else ()
-        n_constraints += len(where)
-        v.at_most(n_constraints, "constraints", f"{full}.where", "constraints in all sets")
-        bl = body.get("boxes", [["any"] * n])
-        if not isinstance(bl, list) or not bl:
-            v.fail(f"{full}.boxes", "expected a non-empty list of boxes, each a list of "
-                                   f"{n} entries [lo, hi] or \"any\"")
-        boxes = []
-        n_boxes += len(bl)
-        v.at_most(n_boxes, "boxes", f"{full}.boxes", "boxes in all sets")
-        for bi, b in enumerate(bl):
-            bk = f"{full}.boxes[{bi}]"
-            if not isinstance(b, list) or len(b) != n:
-                v.fail(bk, f"expected {n} entries ([lo, hi] or \"any\"), got {_r(b)}")
-            lo, hi = [], []
-            for k, iv in enumerate(b):
-                if iv == "any":
-                    lo.append(-math.inf)
-                    hi.append(math.inf)
-                    continue
-                if (not isinstance(iv, list) or len(iv) != 2
-                        or any(isinstance(t, bool) or not isinstance(t, (int, float))
-                               or math.isnan(t) for t in iv)):
-                    v.fail(f"{bk}[{k}]", f"expected [lo, hi] (numbers, ±inf allowed) or \"any\", "
-                                         f"got {_r(iv)}")
-                if iv[0] > iv[1]:
-                    v.fail(f"{bk}[{k}]", f"lower {iv[0]} exceeds upper {iv[1]}")
-                lo.append(float(iv[0]))
-                hi.append(float(iv[1]))
-            boxes.append(Box(tuple(lo), tuple(hi)))
-        sets[sname] = NamedSet(sname, tuple(boxes), where)
+        where = (_parse_where(v, body, full, sy.system, sy.env, periodic) if "where" in body
+                 else ())
+        counts["constraints"] += len(where)
+        v.at_most(counts["constraints"], "constraints", f"{full}.where", "constraints in all sets")
+        sets[sname] = NamedSet(sname, _parse_boxes(v, body, full, n, counts), where)
+    return sets
 
-    # -- specification -------------------------------------------------------
+
+def _parse_boxes(v, body, full, n, counts) -> tuple:
+    """The boxes of one set (default: the whole space)."""
+    bl = body.get("boxes", [["any"] * n])
+    if not isinstance(bl, list) or not bl:
+        v.fail(f"{full}.boxes", "expected a non-empty list of boxes, each a list of "
+                               f"{n} entries [lo, hi] or \"any\"")
+    boxes = []
+    counts["boxes"] += len(bl)
+    v.at_most(counts["boxes"], "boxes", f"{full}.boxes", "boxes in all sets")
+    for bi, b in enumerate(bl):
+        bk = f"{full}.boxes[{bi}]"
+        if not isinstance(b, list) or len(b) != n:
+            v.fail(bk, f"expected {n} entries ([lo, hi] or \"any\"), got {_r(b)}")
+        lo, hi = [], []
+        for k, iv in enumerate(b):
+            if iv == "any":
+                lo.append(-math.inf)
+                hi.append(math.inf)
+                continue
+            if (not isinstance(iv, list) or len(iv) != 2
+                    or any(isinstance(t, bool) or not isinstance(t, (int, float))
+                           or math.isnan(t) for t in iv)):
+                v.fail(f"{bk}[{k}]", f"expected [lo, hi] (numbers, ±inf allowed) or \"any\", "
+                                     f"got {_r(iv)}")
+            if iv[0] > iv[1]:
+                v.fail(f"{bk}[{k}]", f"lower {iv[0]} exceeds upper {iv[1]}")
+            lo.append(float(iv[0]))
+            hi.append(float(iv[1]))
+        boxes.append(Box(tuple(lo), tuple(hi)))
+    return tuple(boxes)
+
+
+def _parse_specification(v, data, sets, file, sy: _System, space: _Space):
+    """[specification]: (formula AST, Task, formula text, initial state or None)."""
+    n = sy.system.n
     spec = v.table(data, "specification")
     v.keys(spec, "specification.", {"formula", "initial", "route", "formula_automaton"})
     formula, task, ftext = _parse_formula(v, spec, sets, file)
@@ -926,19 +982,25 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     if "initial" in spec:
         initial = v.vector(spec, "initial", "specification.initial", n)
         for k in range(n):
-            if not periodic[k] and not slo[k] <= initial[k] <= shi[k]:
+            if not space.periodic[k] and not space.lower[k] <= initial[k] <= space.upper[k]:
                 v.fail(f"specification.initial[{k}]",
-                       f"{initial[k]} lies outside the state space [{slo[k]}, {shi[k]}] "
-                       f"({states[k]})")
+                       f"{initial[k]} lies outside the state space [{space.lower[k]}, "
+                       f"{space.upper[k]}] ({sy.states[k]})")
+    return formula, task, ftext, initial
 
-    # -- abstraction ---------------------------------------------------------
+
+def _parse_abstraction(v, data, n, sets, space: _Space, initial) -> _Abstraction:
+    """[abstraction]: kind (and the dynamic table), semantics, excluded sets (the initial
+    state outside them), the bisimulation comparison and the measurement error (its own
+    checks; the cross-table ones are in :func:`_cross_check`)."""
     ab = v.table(data, "abstraction", required=False)
     v.keys(ab, "abstraction.", {"semantics", "exclude", "kind", "dynamic",
                                 "compare_bisimulation", "measurement_error"})
     akind = ab.get("kind", "uniform")
     if akind not in ("uniform", "dynamic"):
         v.fail("abstraction.kind", f"expected 'uniform' or 'dynamic', got {_r(akind)}")
-    dyn = _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic) if akind == "dynamic" else None
+    dyn = (_parse_dynamic(v, ab, n, sets, space.lower, space.upper, space.eta, space.periodic)
+           if akind == "dynamic" else None)
     semantics = ab.get("semantics", "refinement")
     if semantics not in ("refinement", "bisimulation", "auto"):
         v.fail("abstraction.semantics", f"expected 'refinement', 'bisimulation' or 'auto', "
@@ -953,8 +1015,11 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
             if sets[e].contains(initial[None])[0]:
                 v.fail("specification.initial", f"{initial.tolist()} lies in the excluded set "
                                                 f"{e!r} ([abstraction] exclude)")
+    return _Abstraction(akind, dyn, semantics, exclude, ab.get("compare_bisimulation", False))
 
-    # -- simulation ----------------------------------------------------------
+
+def _parse_simulation(v, data, substeps) -> _Simulation:
+    """[simulation]: periods, RK4 substeps and check points per period."""
     sim = v.table(data, "simulation", required=False)
     v.keys(sim, "simulation.", {"max_steps", "substeps", "check_points"})
     max_steps = v.number(sim, "max_steps", "simulation.max_steps", positive=True, integer=True,
@@ -966,8 +1031,11 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     v.at_most(max_steps, "max_steps", "simulation.max_steps", "steps")
     v.at_most(sim_sub, "substeps", "simulation.substeps", "substeps")
     v.at_most(checks, "check_points", "simulation.check_points", "check points")
+    return _Simulation(max_steps, sim_sub, checks)
 
-    # -- execution -----------------------------------------------------------
+
+def _parse_execution(v, data, akind) -> _Execution:
+    """[execution]: the memory budget, the tile size and the dask scheduler (uniform only)."""
     exe = v.table(data, "execution", required=False)
     v.keys(exe, "execution.", {"max_memory", "tile_cells", "scheduler"})
     max_memory = None
@@ -993,7 +1061,16 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         v.fail("execution.tile_cells" if tile_cells is not None else "execution.max_memory",
                "tiled runs are available for the uniform abstraction only (a dynamic "
                "abstraction is small by construction)")
+    return _Execution(max_memory, None if tile_cells is None else int(tile_cells), scheduler)
 
+
+def _cross_check(v, data, sy: _System, space: _Space, ab: _Abstraction, formula, task):
+    """The checks that need several tables: the route of response formulas on a dynamic
+    abstraction, the bisimulation comparison, the semantics against the quantizer, the
+    disturbance and the measurement error, automaton formulas. Returns (task, conditions,
+    measurement error)."""
+    n = sy.system.n
+    akind, dyn, semantics = ab.kind, ab.dynamic, ab.semantics
     if akind == "dynamic" and task.kind != "automaton" and task.responses:
         # the response monitor's fixed points need successor boxes; on a dynamic abstraction
         # the formula is solved through its parity automaton instead (explicit models)
@@ -1001,7 +1078,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
             task = Task("automaton", automaton=translate(formula), source="translated")
         except (UnsupportedFormula, ResourceLimit) as e:
             v.fail("specification.formula", str(e))
-    compare = ab.get("compare_bisimulation", False)
+    compare = ab.compare
     if not isinstance(compare, bool):
         v.fail("abstraction.compare_bisimulation", f"expected true or false, got {_r(compare)}")
     if compare and (akind != "dynamic" or semantics != "refinement"):
@@ -1012,26 +1089,14 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         v.fail("abstraction.semantics", f"{_r(semantics)} is checked (Theorems 1-2) for the "
                                         "uniform quantizer only; use \"refinement\" with "
                                         f"quantizer {_r(dyn['quantizer_name'])}")
-    conditions = _parse_conditions(v, data, n, seta, dyn)
-    meas = None
-    if disturbance is not None and (semantics != "refinement" or compare):
+    conditions = _parse_conditions(v, data, n, space.eta, dyn)
+    if sy.disturbance is not None and (semantics != "refinement" or compare):
         v.fail("abstraction.semantics" if semantics != "refinement"
                else "abstraction.compare_bisimulation",
                "a [system] disturbance needs the refinement semantics (Theorems 1-2 are "
                "proved for systems without disturbances)")
-    if "measurement_error" in ab:
-        meas = v.vector(ab, "measurement_error", "abstraction.measurement_error", n)
-        if np.any(meas < 0):
-            v.fail("abstraction.measurement_error", "expected non-negative bounds |x - x̃| <= z")
-        if akind != "uniform" or semantics != "refinement":
-            v.fail("abstraction.measurement_error", "measurement errors are supported for the "
-                                                    "uniform abstraction in the refinement "
-                                                    "semantics (SCOTS's)")
-        for k in range(n):
-            if periodic[k] and meas[k] > 0:
-                v.fail(f"abstraction.measurement_error[{k}]",
-                       "a measurement error on a periodic coordinate is not supported yet (the "
-                       "labels of cells widened across the period's edge would need to wrap)")
+    meas = _parse_measurement(v, data.get("abstraction") or {}, n, akind, semantics,
+                              space.periodic)
     if task.kind == "automaton":
         if semantics != "refinement":
             v.fail("abstraction.semantics", "formulas solved through an automaton need the "
@@ -1046,16 +1111,71 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         if conditions is None:
             v.fail("abstraction.semantics", f"{_r(semantics)} needs a [conditions] table "
                                             "(epsilon, eta0, ...) for Theorems 1-2")
+    return task, conditions, meas
+
+
+def _parse_measurement(v, ab, n, akind, semantics, periodic):
+    """[abstraction] measurement_error: SCOTS's z (uniform, refinement, not periodic)."""
+    if "measurement_error" not in ab:
+        return None
+    meas = v.vector(ab, "measurement_error", "abstraction.measurement_error", n)
+    if np.any(meas < 0):
+        v.fail("abstraction.measurement_error", "expected non-negative bounds |x - x̃| <= z")
+    if akind != "uniform" or semantics != "refinement":
+        v.fail("abstraction.measurement_error", "measurement errors are supported for the "
+                                                "uniform abstraction in the refinement "
+                                                "semantics (SCOTS's)")
+    for k in range(n):
+        if periodic[k] and meas[k] > 0:
+            v.fail(f"abstraction.measurement_error[{k}]",
+                   "a measurement error on a periodic coordinate is not supported yet (the "
+                   "labels of cells widened across the period's edge would need to wrap)")
+    return meas
+
+
+def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = None) -> Problem:
+    """Validate a spec given as a dict (the parsed TOML).
+
+    ``system`` replaces the ``[system]`` table's states, inputs and dynamics by a system built
+    in code (:func:`dqverify.api.system_from_casadi`); everything else is validated as usual.
+    One function per table, in the order of the checks, then :func:`_cross_check` for what
+    needs several tables.
+    """
+    if not isinstance(data, dict):
+        raise InvalidSpec(f"expected a table of tables, got {type(data).__name__}", file=file)
+    if system is not None and not isinstance(system, ControlSystem):
+        raise InvalidSpec(f"expected a ControlSystem, got {type(system).__name__}", file=file,
+                          key="system")
+    v = _V(file)
+    v.keys(data, "", _TOP_KEYS, (() if system is not None else ("system",))
+           + ("sampling", "state_space", "input_space", "specification"))
+    name = data.get("name", Path(file).stem)
+    if not isinstance(name, str):
+        v.fail("name", f"expected a string, got {_r(name)}")
+    sy = _parse_system(v, data, system)
+    n = sy.system.n
+    tau, substeps = _parse_sampling(v, data)
+    state = _parse_space(v, data, "state_space", n, allow_periodic=True)
+    inp = _parse_space(v, data, "input_space", sy.system.m)
+    _check_periodic(v, sy.system, data, state.periodic)
+    growth = _parse_growth(v, data, sy, tau)
+    sets = _parse_sets(v, data, sy, state.periodic)
+    formula, task, ftext, initial = _parse_specification(v, data, sets, file, sy, state)
+    ab = _parse_abstraction(v, data, n, sets, state, initial)
+    sim = _parse_simulation(v, data, substeps)
+    exe = _parse_execution(v, data, ab.kind)
+    task, conditions, meas = _cross_check(v, data, sy, state, ab, formula, task)
     return Problem(
         conditions=conditions,
-        name=name, file=file, system=system, tau=tau, substeps=substeps,
-        state_lower=slo, state_upper=shi, state_eta=seta, periodic=periodic,
-        input_lower=ilo, input_upper=ihi, input_eta=ieta,
-        growth_kind=kind, growth_fn=gfn, growth_depends_on_state=gdep,
-        sets=sets, formula=formula, formula_text=ftext, task=task, exclude=tuple(exclude),
-        semantics=semantics, initial=initial, kind=akind, dynamic=dyn, max_steps=max_steps,
-        compare_bisimulation=compare, measurement_error=meas, disturbance=disturbance,
-        sim_substeps=sim_sub, max_memory=max_memory,
-        tile_cells=None if tile_cells is None else int(tile_cells), scheduler=scheduler,
-        spec_from_data=system_given is None,
-        sim_check_points=checks, description=str(data.get("description", "")), raw=data)
+        name=name, file=file, system=sy.system, tau=tau, substeps=substeps,
+        state_lower=state.lower, state_upper=state.upper, state_eta=state.eta,
+        periodic=state.periodic, input_lower=inp.lower, input_upper=inp.upper,
+        input_eta=inp.eta, growth_kind=growth.kind, growth_fn=growth.fn,
+        growth_depends_on_state=growth.depends_on_state, sets=sets, formula=formula,
+        formula_text=ftext, task=task, exclude=tuple(ab.exclude), semantics=ab.semantics,
+        initial=initial, kind=ab.kind, dynamic=ab.dynamic, max_steps=sim.max_steps,
+        compare_bisimulation=ab.compare, measurement_error=meas, disturbance=sy.disturbance,
+        sim_substeps=sim.substeps, max_memory=exe.max_memory, tile_cells=exe.tile_cells,
+        scheduler=exe.scheduler, spec_from_data=system is None,
+        sim_check_points=sim.check_points, description=str(data.get("description", "")),
+        raw=data)

@@ -163,7 +163,7 @@ def _reach_level_seq(game, part, work):
     0), for small frontiers: there, waking the threads costs more than the level, and on a
     loaded machine a barrier per level stalls."""
     any_per, value = game[3], work[4]
-    frontier, nf, found, nfound = work[1], work[2], work[6], work[7]
+    frontier, nf, nfound = work[1], work[2], work[7]
     offsets, b0, reach_d = part[0], part[10], part[12]
     Q, N = value.shape
     nb = len(offsets) - 1
