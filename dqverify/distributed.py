@@ -33,18 +33,20 @@ boxes, indexes and counters never leave the workers.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import logging
 import os
 import time
 
 import numpy as np
 
+from .abstractions.backend import Backend
 from .abstractions.grid import UniformGrid
 from .abstractions.succ import model_arrays
 from .abstractions.tiles import Spill, TilePlan
 from .abstractions.uniform import TransitionBoxes
 from .checks.certify import _check
-from .errors import DQVerifyError
+from .errors import DQVerifyError, UnsupportedFormula
 from .games.fixpoints import (
     ReachSweep,
     SafetySweep,
@@ -212,9 +214,8 @@ class TileWorker:
         self._set_threads()
         t0 = t1 = time.perf_counter()
         if self.given is not None:
-            import dataclasses
-            self.boxes = dataclasses.replace(self.given, tiles=TilePlan(self.ranges, None, 0,
-                                                                        "given"))
+            self.boxes = dataclasses.replace(self.given, backend=None,
+                                             tiles=TilePlan(self.ranges, None, 0, "given"))
             self.given = None
         else:
             t1 = self._build_from_spec()
@@ -533,13 +534,50 @@ class RemoteTiles:
         self.actors = []
 
 
+class DaskBackend(Backend):
+    """The back-end of a distributed abstraction (:mod:`dqverify.abstractions.backend`): the
+    fixed points, the certificate and the closed-loop view run on the workers through the
+    :class:`RemoteTiles` handle; there is no index in process (each worker indexes its tiles)."""
+
+    name = "dask"
+
+    def __init__(self, tiles: "RemoteTiles"):
+        self.tiles = tiles
+
+    def index(self, local, boxes):
+        return None  # each dask worker indexes its own tiles
+
+    def reach(self, local, boxes, index, mon, target, domain, pair_ok):
+        return self.tiles.reach(target, domain, pair_ok, mon)
+
+    def safety(self, local, boxes, index, mon, safe, sure):
+        return self.tiles.safety(safe, sure, mon)
+
+    def pairs_inside(self, local, boxes, mon, Z):
+        return self.tiles.pairs_inside(Z, mon)
+
+    def reach_allowed(self, local, boxes, value, pair_ok):
+        raise UnsupportedFormula("reach_allowed: the permissive table of a distributed run is "
+                                 "the one its reach returned (result.allowed)")
+
+    def certify(self, local, boxes, args):
+        return self.tiles.certify(args)
+
+    def closed_loop_view(self, controller, model):
+        return self.tiles.closed_loop_view(controller, model.grid, model.excluded)
+
+
+@dataclasses.dataclass
 class RemoteBoxes(TransitionBoxes):
     """A uniform abstraction whose successor boxes stay on dask workers: ``lo``/``hi`` are
-    :class:`RemoteRows`, ``remote`` the :class:`RemoteTiles` handle; the fixed points, checks
-    and pair samplers dispatch on ``remote``."""
+    :class:`RemoteRows`, ``backend`` a :class:`DaskBackend` over the :class:`RemoteTiles`
+    handle."""
 
-    remote: object = None
     enabled_pairs: int = 0
+
+    @property
+    def remote(self) -> "RemoteTiles":
+        return self.backend.tiles
 
     def enabled(self):
         raise DQVerifyError("the enabled pairs of a distributed abstraction stay on the dask "
@@ -564,11 +602,9 @@ def _deal(cluster, ranges, args_of, grid, inputs):
 
 
 def _remote_boxes(grid, inputs, tiles, excluded, transitions, nonfinite, stats) -> RemoteBoxes:
-    boxes = RemoteBoxes(grid, inputs, RemoteRows(tiles, 0), RemoteRows(tiles, 1), excluded,
-                        transitions, nonfinite_pairs=nonfinite)
-    boxes.remote = tiles
-    boxes.enabled_pairs = sum(s["enabled_pairs"] for s in stats)
-    return boxes
+    return RemoteBoxes(grid, inputs, RemoteRows(tiles, 0), RemoteRows(tiles, 1), excluded,
+                       transitions, nonfinite_pairs=nonfinite, backend=DaskBackend(tiles),
+                       enabled_pairs=sum(s["enabled_pairs"] for s in stats))
 
 
 def solve_remote(problem, grid, inputs, semantics, plan, cluster, auto_table, excluded):

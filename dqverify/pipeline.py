@@ -260,7 +260,7 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
     _independent_checks(sol)
     if cluster is not None:
-        r = boxes.remote
+        r = boxes.backend.tiles  # the RemoteTiles handle of the DaskBackend
         sol.execution = {"mode": "dask", "scheduler": cluster.name,
                          "workers": len(cluster.workers), "tiles": plan.n_tiles,
                          "fixed_point_levels": r.levels, "actor_calls": r.calls,
@@ -419,12 +419,11 @@ def _independent_checks(sol) -> None:
              "holds" if sol.certificate["holds"] else "FAILED")
     if sol.realizable:
         ctrl = sol.controller
-        if getattr(model, "remote", None) is not None:  # the chosen pairs' boxes only
-            ctrl, model = model.remote.closed_loop_view(ctrl, model.grid, model.excluded)
+        ctrl, model = model.backend.closed_loop_view(ctrl, model)  # remote: the chosen pairs
         mc = model_check(ctrl, model, task, lab, [sol.initial_cell])
         if ctrl is not sol.controller and mc.get("counterexample"):
             _real_inputs(mc["counterexample"], sol.controller)
-        if getattr(model, "tiles", None) is not None:  # the pages of boxes it read
+        if model.backend.tile_ranges() is not None:  # the pages of boxes it read
             release(model.lo, model.hi)
         sol.closed_loop_check = mc
         log.info("model check of the closed loop: %d states, %d edges: %s (%.3f s)",

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .backend import Backend, InMemory
+
 __all__ = ["ExplicitModel", "ExplicitPred", "explicit_pred"]
 
 
@@ -36,6 +38,8 @@ class ExplicitModel:
     excluded: np.ndarray
     grid: object = None
     timings: dict = field(default_factory=dict)
+    #: explicit models are held in memory (:mod:`dqverify.abstractions.backend`)
+    backend: Backend = field(default_factory=InMemory)
 
     @property
     def n_inputs(self) -> int:

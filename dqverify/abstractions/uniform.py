@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit, prange
 
+from .backend import Backend, InMemory, Tiled
 from .grid import UniformGrid
 from .tiles import release
 
@@ -79,6 +80,13 @@ class TransitionBoxes:
     nonfinite_pairs: int = 0
     #: a :class:`~dqverify.abstractions.tiles.TilePlan` when lo/hi are memory-mapped tiles
     tiles: object = None
+    #: where the boxes live and the fixed points run (:mod:`dqverify.abstractions.backend`):
+    #: given by a remote builder, else :class:`Tiled` with ``tiles``, :class:`InMemory` without
+    backend: Backend | None = None
+
+    def __post_init__(self):
+        if self.backend is None:
+            self.backend = Tiled(self.tiles) if self.tiles is not None else InMemory()
 
     @property
     def n_cells(self) -> int:

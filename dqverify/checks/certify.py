@@ -88,6 +88,19 @@ def _check(model, M, ctrl, c0, c1, bad):
     return bad
 
 
+def _certify_local(boxes, args):
+    """bad[m, i] over every cell in process, one tile's pages resident at a time."""
+    K, N = args[0].shape
+    bad = np.zeros((K, N), dtype=np.bool_)
+    arrays = model_arrays(boxes)
+    tiled = boxes.backend.tile_ranges() is not None
+    for c0, c1 in boxes.backend.cell_ranges(N):
+        _check(arrays, boxes.n_inputs, args, c0, c1, bad)
+        if tiled:
+            release(boxes.lo, boxes.hi)
+    return bad
+
+
 def certify(controller, boxes, keep=None) -> dict:
     """Check ``controller`` on ``boxes``; returns ``{"holds", "checked", "failed", "method"}``.
 
@@ -100,23 +113,13 @@ def certify(controller, boxes, keep=None) -> dict:
     value = c.value if c.value is not None else np.full((K, N), -1, np.int32)
     ranked = c.ranked if c.ranked is not None else np.zeros(K, bool)
     goal = c.goal if c.goal is not None else np.zeros((K, N), bool)
-    bad = np.zeros((K, N), dtype=np.bool_)
     args = (np.ascontiguousarray(c.winning), np.ascontiguousarray(c.choice, np.int32),
             np.ascontiguousarray(c.next_memory, np.int16),
             np.ascontiguousarray(value, np.int32), np.ascontiguousarray(ranked, bool),
             np.ascontiguousarray(goal, bool), keep, c.kind in ("reach", "until"),
             c.kind == "recurrence", np.ascontiguousarray(c.mode_of, np.int64),
             int(np.max(c.mode_of)) + 1)
-    remote = getattr(boxes, "remote", None)
-    if remote is not None:  # each dask worker checks the pairs of its cells
-        bad = remote.certify(args)
-    else:
-        arrays = model_arrays(boxes)
-        plan = getattr(boxes, "tiles", None)
-        for c0, c1 in (plan.ranges if plan is not None else [(0, N)]):
-            _check(arrays, boxes.n_inputs, args, c0, c1, bad)
-            if plan is not None:  # one tile's pages resident at a time
-                release(boxes.lo, boxes.hi)
+    bad = boxes.backend.certify(_certify_local, boxes, args)  # remote: on the workers
     failed = np.argwhere(bad)
     method = {"safety": "closed-loop invariant", "reach": "ranking function",
               "until": "ranking function", "reach_safe": "ranking function, then invariant",

@@ -286,21 +286,24 @@ def predecessor_index(boxes):
     :class:`TiledIndex` on a tiled abstraction; the inverse CSR of an explicit model."""
     if _explicit(boxes):
         return explicit_pred(boxes)
-    if getattr(boxes, "remote", None) is not None:
-        return None  # each dask worker indexes its own tiles (dqverify.distributed)
-    plan = getattr(boxes, "tiles", None)
-    if plan is None:
+    return boxes.backend.index(_index_local, boxes)  # a remote back-end indexes on its workers
+
+
+def _index_local(boxes):
+    """The index in process: one :class:`PredIndex`, or one per tile of a tiled back-end
+    (its arrays kept in the back-end's storage)."""
+    ranges = boxes.backend.tile_ranges()
+    if ranges is None:
         return PredIndex(**_bucket(boxes.lo, boxes.hi, boxes.grid.strides), c0=0)
     M, parts = boxes.n_inputs, []
-    for t, (c0, c1) in enumerate(plan.ranges):
+    for t, (c0, c1) in enumerate(ranges):
         lo, hi = boxes.lo[c0 * M:c1 * M], boxes.hi[c0 * M:c1 * M]
         a = _bucket(lo, hi, boxes.grid.strides)
         release(lo, hi)
-        if plan.spill is not None:  # else the tiles' arrays stay in memory
-            for name in ("offsets", "order", "key", "glist", "gcount"):
-                a[name] = plan.spill.save(f"t{t}_{name}", a[name])
+        for name in ("offsets", "order", "key", "glist", "gcount"):
+            a[name] = boxes.backend.keep(f"t{t}_{name}", a[name])
         parts.append(PredIndex(**a, c0=c0))
-        release(*(a[k] for k in ("offsets", "order", "key", "glist", "gcount")))
+        boxes.backend.touch(*(a[k] for k in ("offsets", "order", "key", "glist", "gcount")))
     return TiledIndex(parts)
 
 

@@ -9,7 +9,6 @@ import numpy as np
 
 from ...abstractions.explicit import ex_reach, ex_safety
 from ...abstractions.succ import model_arrays
-from ...errors import UnsupportedFormula
 from .index import _explicit, _parts, predecessor_index
 from .kernels import _choose, _merge, _pairs_inside_kernel, _reach_allowed_kernel
 from .sweeps import (
@@ -74,25 +73,28 @@ def reach(boxes, target, *, domain=None, pair_ok=None, index=None, monitor=None)
     mon = Monitor.trivial(N) if plain else monitor
     Q = mon.Q
     target, domain = _lift(target, Q, N), _lift(domain, Q, N)
-    remote = getattr(boxes, "remote", None)
-    if remote is not None:  # the tiles live on dask workers (dqverify.distributed)
-        value, allowed = remote.reach(target, domain, pair_ok, mon)
-    else:
-        sweep = ReachSweep(boxes, _parts(boxes, index), mon, target, domain, pair_ok)
-        queued = target.copy()
-        frontier = np.zeros(Q * N, sweep.found.dtype)
-        nf = first_frontier(target, frontier)
-        level = 0
-        while nf > 0:
-            sweep.level(frontier, nf, level)
-            nf = _merge(sweep.found, sweep.nfound, queued, frontier)
-            level += 1
-        _flush(boxes)
-        value, allowed = sweep.value, sweep.allowed
+    value, allowed = boxes.backend.reach(_reach_local, boxes, index, mon, target, domain,
+                                         pair_ok)
     choice = _choose(value, allowed, M)
     if plain:
         return ReachResult(value[0], choice[0], allowed[0])
     return ReachResult(value, choice, allowed)
+
+
+def _reach_local(boxes, index, mon, target, domain, pair_ok):
+    """The attractor in process, level by level over the index's parts: (value, allowed)."""
+    Q, N = target.shape
+    sweep = ReachSweep(boxes, _parts(boxes, index), mon, target, domain, pair_ok)
+    queued = target.copy()
+    frontier = np.zeros(Q * N, sweep.found.dtype)
+    nf = first_frontier(target, frontier)
+    level = 0
+    while nf > 0:
+        sweep.level(frontier, nf, level)
+        nf = _merge(sweep.found, sweep.nfound, queued, frontier)
+        level += 1
+    _flush(boxes)
+    return sweep.value, sweep.allowed
 
 
 def reach_allowed(boxes, result: ReachResult, pair_ok=None) -> np.ndarray:
@@ -102,13 +104,14 @@ def reach_allowed(boxes, result: ReachResult, pair_ok=None) -> np.ndarray:
         # the kernel's: it honoured the pair_ok that reach() was given
         a = result.allowed if pair_ok is None else result.allowed & np.asarray(pair_ok, bool)
         return a.reshape(N, M)
-    if getattr(boxes, "remote", None) is not None:
-        raise UnsupportedFormula("reach_allowed: the permissive table of a distributed run is "
-                                 "the one its reach returned (result.allowed)")
     pair_ok = (np.ones(N * M, np.bool_) if pair_ok is None
                else np.ascontiguousarray(pair_ok, np.bool_))
-    a = _reach_allowed_kernel(*model_arrays(boxes), M, result.value, pair_ok)
+    a = boxes.backend.reach_allowed(_reach_allowed_local, boxes, result.value, pair_ok)
     return a.reshape(N, M)
+
+
+def _reach_allowed_local(boxes, value, pair_ok):
+    return _reach_allowed_kernel(*model_arrays(boxes), boxes.n_inputs, value, pair_ok)
 
 
 def safety(boxes, safe, *, sure=None, index=None, monitor=None) -> SafetyResult:
@@ -128,22 +131,24 @@ def safety(boxes, safe, *, sure=None, index=None, monitor=None) -> SafetyResult:
     Q = mon.Q
     sure = _lift(sure, Q, N, default=False)
     safe = _lift(safe, Q, N)
-    remote = getattr(boxes, "remote", None)
-    if remote is not None:  # the tiles live on dask workers (dqverify.distributed)
-        alive, good = remote.safety(safe, sure, mon)
-    else:
-        sweep = SafetySweep(boxes, _parts(boxes, index), mon, safe, sure)
-        frontier = np.empty(Q * N, dtype=sweep.found.dtype)
-        nf = sweep.start(frontier)
-        while nf > 0:
-            sweep.level(frontier, nf)
-            nf = sweep.merge(frontier)
-        sweep.gct = sweep.found = None
-        good = np.zeros((Q, N * M), dtype=np.bool_)
-        sweep.good(good)
-        _flush(boxes)
-        alive = sweep.alive
+    alive, good = boxes.backend.safety(_safety_local, boxes, index, mon, safe, sure)
     return SafetyResult(alive[0], good[0]) if plain else SafetyResult(alive, good)
+
+
+def _safety_local(boxes, index, mon, safe, sure):
+    """The greatest fixed point in process over the index's parts: (alive, good)."""
+    Q, N = safe.shape
+    sweep = SafetySweep(boxes, _parts(boxes, index), mon, safe, sure)
+    frontier = np.empty(Q * N, dtype=sweep.found.dtype)
+    nf = sweep.start(frontier)
+    while nf > 0:
+        sweep.level(frontier, nf)
+        nf = sweep.merge(frontier)
+    sweep.gct = sweep.found = None
+    good = np.zeros((Q, N * boxes.n_inputs), dtype=np.bool_)
+    sweep.good(good)
+    _flush(boxes)
+    return sweep.alive, good
 
 
 def pairs_inside(boxes, Z, monitor=None) -> np.ndarray:
@@ -153,14 +158,14 @@ def pairs_inside(boxes, Z, monitor=None) -> np.ndarray:
     _explicit(boxes, monitor)  # no monitors on explicit models yet
     mon = Monitor.trivial(N) if plain else monitor
     Z = _lift(Z, mon.Q, N)
-    remote = getattr(boxes, "remote", None)
-    if remote is not None:
-        good = remote.pairs_inside(Z, mon)
-    else:
-        good = np.zeros((mon.Q, N * boxes.n_inputs), dtype=np.bool_)
-        plan = getattr(boxes, "tiles", None)
-        pairs_inside_ranges(boxes, Z, mon, plan.ranges if plan is not None else [(0, N)], good)
+    good = boxes.backend.pairs_inside(_pairs_inside_local, boxes, mon, Z)
     return good[0] if plain else good
+
+
+def _pairs_inside_local(boxes, mon, Z):
+    good = np.zeros((mon.Q, boxes.n_cells * boxes.n_inputs), dtype=np.bool_)
+    pairs_inside_ranges(boxes, Z, mon, boxes.backend.cell_ranges(boxes.n_cells), good)
+    return good
 
 
 def pairs_inside_ranges(boxes, Z, mon, ranges, good) -> None:

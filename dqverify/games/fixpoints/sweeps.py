@@ -173,29 +173,18 @@ def _reach_d(grid, part) -> int:
 
 
 def _scratch(boxes, part, name, shape, dtype):
-    """A work array of one part: in memory, or memory-mapped in the tiles' spill folder (made
-    once per part, shape and dtype, and reused)."""
-    plan = getattr(boxes, "tiles", None)
-    if plan is None or plan.spill is None:
-        return np.empty(shape, dtype=dtype)
-    cache = part.__dict__.setdefault("_scratch", {})
-    k = (name, tuple(shape), np.dtype(dtype).str)
-    if k not in cache:
-        cache[k] = plan.spill.array(f"t{part.c0}_{name}_{len(cache)}", shape, dtype)
-    return cache[k]
+    """A work array of one part, from the abstraction's back-end (in memory, or a spilled tile
+    made once per part, shape and dtype and reused)."""
+    return boxes.backend.scratch((part.c0, name), shape, dtype)
 
 
 def _flush(boxes):
-    plan = getattr(boxes, "tiles", None)
-    if plan is not None and plan.spill is not None:
-        plan.flush()
+    boxes.backend.flush()
 
 
 def _release(boxes, *arrays):
-    """Tile data touched by a fixed point: its pages go back under the plan's budget."""
-    plan = getattr(boxes, "tiles", None)
-    if plan is not None:
-        plan.touch(*arrays)
+    """Tile data touched by a fixed point: its pages go back under the back-end's budget."""
+    boxes.backend.touch(*arrays)
 
 
 def _counter_dtype(maxw):
