@@ -201,7 +201,7 @@ def solve(problem, *, max_memory=None, max_steps=None, simulate=True):
         t = time.perf_counter()
         sol.trajectory = run_simulation(sol)
         sol.timings["simulation_s"] = time.perf_counter() - t
-    cond = getattr(sol, "conditions", None)  # computed already when the semantics needed it
+    cond = sol.conditions  # computed already when the semantics needed it
     if cond is None and "conditions" in problem.raw:  # explicit [conditions]: Theorems 1-2
         cond = check_conditions_of(problem, None if not dynamic else
                                    [(r.mu, r.eta) for r in sol.dm.regions])

@@ -50,6 +50,15 @@ class SolutionBase:
         mc = self.closed_loop_check
         return bool(self.certificate.get("holds", False)) and (mc is None or mc["holds"])
 
+    #: the dynamic model T_{τ,μ̄,η̄}(Σ) with its regions, or None (uniform)
+    dynamic_model = None
+    #: the guide path of a dynamic abstraction (K×2), or None
+    guide_path = None
+
+    def centres(self) -> np.ndarray:
+        """The points of the abstract states (N×n): the cell centres of the grid."""
+        return self.grid.centres()
+
     def _trajectory_columns(self, traj) -> dict:
         return {}
 
@@ -233,6 +242,18 @@ class DynamicSolution(SolutionBase):
     def initial_cell(self):
         p = self.problem
         return None if p.initial is None else self.dm.locate(p.initial, 0)
+
+    @property
+    def dynamic_model(self):
+        return self.dm
+
+    @property
+    def guide_path(self):
+        return self.path
+
+    def centres(self) -> np.ndarray:
+        """The points of the abstract states: the region lattices' points."""
+        return self.dm.centres
 
     def _trajectory_columns(self, traj) -> dict:
         return {"region": traj.region.tolist()}

@@ -81,6 +81,7 @@ def _true_reach(f_fn, x0, u, tau, ds, sub=200):
     return np.array(out)
 
 
+@pytest.mark.e2e
 def test_auto_growth_bound_covers_disturbed_trajectories():
     """For each input, points of a cell driven by disturbances in the box (vertex sequences
     and random ones) stay within the nominal post ± r(τ) of the auto growth bound."""
@@ -194,6 +195,7 @@ def test_disturbance_errors(dist, extra, key, needle, tmp_path, capsys):
     assert f"[{key}]" in err and needle in err, err
 
 
+@pytest.mark.e2e
 def test_dynamic_abstraction_with_disturbance():
     """The dynamic abstraction's local auto growth bounds take the disturbance too: on the same
     regions, larger successor boxes enable fewer pairs and win fewer states than without (the

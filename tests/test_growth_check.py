@@ -85,6 +85,7 @@ def test_automatic_bounds_are_sampled_too(tmp_path):
     assert gc["escapes"] == 0 and gc["pairs"] == 2000 and gc["auto"] is None
 
 
+@pytest.mark.e2e
 def test_dynamic_models_over_many_regions_are_not_sampled(tmp_path):
     r = _verify(ROOT / "specs" / "integrator_patrol_zoom.toml", tmp_path / "o")
     assert r.returncode == 0, r.stderr[-3000:]

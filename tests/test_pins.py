@@ -32,6 +32,7 @@ def test_dcdc_conditions_figures():
     assert r["bisimulation_certified"] is True
 
 
+@pytest.mark.e2e
 def test_vehicle_certificate_is_refused():
     r = dq.conditions(dq.load_spec(SPECS / "vehicle_patrol.toml"))
     assert r["certificate"]["proven"] is False and r["bisimulation_certified"] is False
@@ -39,6 +40,7 @@ def test_vehicle_certificate_is_refused():
     assert ce["x"] == [5.0, 5.0, 0.0] and round(ce["measure"], 2) == 0.53
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("spec,states,uniform,rc", [
     ("integrator_patrol_zoom", 8833, 71289, 0),
     ("contracting_reach_log", 1521, 567009, 0),

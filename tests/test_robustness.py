@@ -509,6 +509,7 @@ def test_unraisable_keyboard_interrupt_is_quiet():
     assert seen == [other]
 
 
+@pytest.mark.e2e
 def test_determinism_across_thread_counts(tmp_path):
     """Two runs, NUMBA_NUM_THREADS = 1 and 2: identical report (timings and memory aside)
     and byte-identical controller files."""
@@ -533,6 +534,7 @@ def test_determinism_across_thread_counts(tmp_path):
     assert ctrls[0] == ctrls[1]
 
 
+@pytest.mark.e2e
 def test_ctrl_c_inside_compiled_kernels(tmp_path):
     """SIGINT at several moments of a run dominated by numba kernels (the DC-DC converter at
     η = 2·10⁻⁴: 4·10⁶ cells): always exit 130 (or 0 if the run had already ended), never the

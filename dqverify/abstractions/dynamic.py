@@ -130,6 +130,11 @@ class DynamicModel:
     prev_region: np.ndarray | None = None  # (L,), -1 for S_0
     timings: dict = field(default_factory=dict)
     _bounds: tuple | None = field(default=None, repr=False)
+    #: enabled pairs before the input reduction U₂, pairs disabled for a non-finite post, and
+    #: the pairs of the cells not excluded (what the input reduction starts from)
+    pairs_before_u2: int | None = None
+    nonfinite_pairs: int = 0
+    candidate_pairs: int | None = None
 
     @classmethod
     def whole_space(cls, region, grid, boxes, omega, heading_dim, period) -> "DynamicModel":
@@ -504,6 +509,45 @@ def _state_pairs(s, geo, count_only, counts, succ_off, succ):
             counts[p] = total
 
 
+def _radii(kernels, growth_kind, auto_tables, growth_state, centres, offsets, r0, inputs, tau,
+           substeps) -> np.ndarray:
+    """r(τ) of every (state, input) pair (S, M, n): the automatic bound per region on the hull
+    of its cells' centres (each cell its own r0), or the user's map/ODE at the region's widest
+    r0 (growth bounds are monotone in r0)."""
+    S, n = centres.shape
+    M, L = len(inputs), len(offsets) - 1
+    rad = np.empty((S, M, n))
+    if growth_kind == "auto":
+        for i in range(L):  # local growth bounds: one per region, on the hull of its cells'
+            a, b = offsets[i], offsets[i + 1]  # centres (covering cells reach beyond S_i)
+            Phi, g = auto_tables(centres[a:b].min(axis=0), centres[a:b].max(axis=0),
+                                 r0[a:b].max(axis=0))
+            rad[a:b] = np.einsum("jkl,sl->sjk", Phi, r0[a:b]) + g[None]  # each cell its r0
+        return rad
+    for i in range(L):  # r0 differs per region (its lattice spacing); growth bounds are
+        a, b = offsets[i], offsets[i + 1]  # monotone in r0: take the region's widest
+        r0i = r0[a:b].max(axis=0)
+        if growth_state is not None and not np.any(growth_state):  # r(τ) reads no state:
+            rad[a:b] = kernels.radius(r0i, np.zeros((M, n)), inputs, tau, substeps)[None]
+        else:
+            rad[a:b] = kernels.radius(r0i, np.repeat(centres[a:b], M, axis=0),
+                                      np.tile(inputs, (b - a, 1)), tau,
+                                      substeps).reshape(b - a, M, n)
+    return rad
+
+
+def _check_heading(Slo, Shi, rad, z, hdim, period) -> None:
+    """A successor box B is compared with each region in one shift of the heading (the one
+    nearest B's centre), while the tracker shifts each point on its own; the two agree when a
+    window's half-width plus half of B's heading width stays below half a period."""
+    hw = float(np.max(Shi[:, hdim] - Slo[:, hdim])) / 2
+    wb = float(np.nanmax(rad[:, :, hdim] + z[:, None, hdim], initial=0.0))
+    if hw + wb >= period / 2:
+        raise InvalidRegion(f"heading windows of half-width {hw:.4g} with successor boxes "
+                            f"{2 * wb:.4g} wide in the heading reach half a period "
+                            f"({period / 2:.4g}): the regions' headings are ambiguous")
+
+
 def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps, *,
                   growth_kind, sets, exclude=(), heading_dim=None, period=2 * np.pi,
                   auto_tables=None, cyclic=True, close_to=None,
@@ -566,39 +610,15 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
         post = np.where(keep[:, :, None], post, np.nan)
     r0 = half + z
     if deterministic:  # bisimulation semantics: Δ₂(q, u) = Q_{μ}(x(τ, q, u)), one successor
-        rad = np.zeros((S, M, n))
-        z = np.zeros_like(z)
-    elif growth_kind == "auto":
-        rad = np.empty((S, M, n))
-        for i in range(L):  # local growth bounds: one per region, on the hull of its cells'
-            a, b = offsets[i], offsets[i + 1]  # centres (covering cells reach beyond S_i)
-            Phi, g = auto_tables(centres[a:b].min(axis=0), centres[a:b].max(axis=0),
-                                 r0[a:b].max(axis=0))
-            rad[a:b] = np.einsum("jkl,sl->sjk", Phi, r0[a:b]) + g[None]  # each cell its r0
+        rad, z = np.zeros((S, M, n)), np.zeros_like(z)
     else:
-        rad = np.empty((S, M, n))
-        for i in range(L):  # r0 differs per region (its lattice spacing); growth bounds are
-            a, b = offsets[i], offsets[i + 1]  # monotone in r0: take the region's widest
-            r0i = r0[a:b].max(axis=0)
-            if growth_state is not None and not np.any(growth_state):  # r(τ) reads no state:
-                rad[a:b] = kernels.radius(r0i, np.zeros((M, n)), inputs, tau, substeps)[None]
-            else:
-                rad[a:b] = kernels.radius(r0i, np.repeat(centres[a:b], M, axis=0),
-                                          np.tile(inputs, (b - a, 1)), tau,
-                                          substeps).reshape(b - a, M, n)
+        rad = _radii(kernels, growth_kind, auto_tables, growth_state, centres, offsets, r0,
+                     inputs, tau, substeps)
     nonfinite = int(np.count_nonzero(~(finite_post & (np.isfinite(rad) & (rad >= 0)).all(axis=2))
                                      & ~excluded[:, None]))
     hdim = -1 if heading_dim is None else int(heading_dim)
     if hdim >= 0:
-        # a successor box B is compared with each region in one shift of the heading (the one
-        # nearest B's centre), while the tracker shifts each point on its own; the two agree
-        # when a window's half-width plus half of B's heading width stays below half a period
-        hw = float(np.max(Shi[:, hdim] - Slo[:, hdim])) / 2
-        wb = float(np.nanmax(rad[:, :, hdim] + z[:, None, hdim], initial=0.0))
-        if hw + wb >= period / 2:
-            raise InvalidRegion(f"heading windows of half-width {hw:.4g} with successor boxes "
-                                f"{2 * wb:.4g} wide in the heading reach half a period "
-                                f"({period / 2:.4g}): the regions' headings are ambiguous")
+        _check_heading(Slo, Shi, rad, z, hdim, period)
     prv = np.array([-1] + list(range(L - 1)), np.int64)
     Xlo, Xhi = np.full(n, -np.inf), np.full(n, np.inf)
     if bounds is not None:

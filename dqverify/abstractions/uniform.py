@@ -223,23 +223,7 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
     z = grid.eta / 1e10 if margin is None else np.asarray(margin, dtype=np.float64)
     r0 = grid.eta / 2.0 + z
     excluded = np.zeros(N, dtype=bool) if excluded is None else np.asarray(excluded, bool)
-    dt = _index_dtype(grid)
-    if tiles is None:
-        lo = np.empty((N * M, n), dtype=dt)
-        hi = np.empty((N * M, n), dtype=dt)
-        ranges = [(0, N)]
-    elif tiles.spill is None:  # some tiles, in memory (a dask worker's share): the rows of
-        # other cells are never written, and their zero pages are never made resident
-        lo = np.zeros((N * M, n), dtype=dt)
-        hi = np.zeros((N * M, n), dtype=dt)
-        ranges = tiles.ranges
-    else:
-        lo = tiles.spill.array("lo", (N * M, n), dt)
-        hi = tiles.spill.array("hi", (N * M, n), dt)
-        ranges = tiles.ranges
-    strides = grid.strides
-    upper = grid.last
-
+    lo, hi, ranges = _box_arrays(grid, M, tiles)
     gb_state = np.zeros(n, bool) if growth.kind in ("auto", "zero") else np.array(
         growth.depends_on_state or [True] * n, bool)
     inv = set(system.translation_invariant_dims()) if use_invariance else set()
@@ -260,55 +244,12 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
         rad_const = radius_rows(X1, inputs).reshape(1, M, n)
     else:
         rad_const = None
-
+    job = _BoxJob(grid, inputs, tau, substeps, kernels, z, excluded, lo, hi, ranges,
+                  tiles is not None, rad_cellwise, rad_const, radius_rows)
     if inv:
-        # one post per class of cells that differ only in invariant coordinates
-        keep = [k for k in range(n) if k not in inv]
-        red_strides = np.zeros(n, dtype=np.int64)
-        s = 1
-        for k in keep:
-            red_strides[k] = s
-            s *= int(grid.npts[k])
-        Nr = s
-        rid = np.arange(Nr)
-        Xr = np.zeros((Nr, n))
-        rest = rid.copy()
-        for k in reversed(keep):
-            c = rest // red_strides[k]
-            rest = rest - c * red_strides[k]
-            Xr[:, k] = grid.first[k] + c * grid.eta[k]
-        XX = np.repeat(Xr, M, axis=0)
-        UU = np.tile(inputs, (Nr, 1))
-        post_tab = kernels.post(XX, UU, tau, substeps).reshape(Nr, M, n)
-        rad_tab = rad_const if rad_const is not None else radius_rows(XX, UU).reshape(Nr, M, n)
-        add_centre = np.array([k in inv for k in range(n)])
-        post_tab, rad_tab = np.ascontiguousarray(post_tab), np.ascontiguousarray(rad_tab)
-        for c0, c1 in ranges:
-            _box_kernel(c0, c1, M, (strides, grid.npts, grid.periodic_mask, grid.first, grid.eta,
-                                    z, upper, add_centre),
-                        (red_strides, 0, post_tab, rad_tab, rad_cellwise), excluded, lo, hi)
-            if tiles is not None:
-                release(lo, hi)
-        log.info("posts: %d classes x %d inputs (invariant dims %s)", Nr, M, sorted(inv))
+        _boxes_by_class(job, inv)
     else:
-        cells_per_chunk = max(1, chunk_pairs // M)
-        add_centre = np.zeros(n, dtype=bool)
-        chunks = [(a, min(t1, a + cells_per_chunk)) for t0, t1 in ranges
-                  for a in range(t0, t1, cells_per_chunk)]
-        for c0, c1 in chunks:
-            post_tab = kernels.post_cells(grid, c0, c1, inputs, tau, substeps)
-            if rad_const is not None:
-                rad_tab = rad_const
-            else:
-                XX = np.repeat(grid.centres(np.arange(c0, c1)), M, axis=0)
-                rad_tab = radius_rows(XX, np.tile(inputs, (c1 - c0, 1))).reshape(c1 - c0, M, n)
-            _box_kernel(c0, c1, M, (strides, grid.npts, grid.periodic_mask, grid.first, grid.eta,
-                                    z, upper, add_centre),
-                        (strides, c0, post_tab, np.ascontiguousarray(rad_tab), rad_cellwise),
-                        excluded, lo, hi)
-            if tiles is not None:
-                release(lo, hi)
-            log.debug("abstraction: cells %d..%d of %d", c0, c1, N)
+        _boxes_by_chunk(job, chunk_pairs)
     T = nonfinite = 0
     for c0, c1 in ranges:  # one tile at a time (the whole grid in memory)
         a, b = lo[c0 * M:c1 * M], hi[c0 * M:c1 * M]
@@ -322,3 +263,95 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
                          tiles=tiles)
     tb.timings["abstraction_s"] = time.perf_counter() - t0
     return tb
+
+
+def _box_arrays(grid, M, tiles):
+    """(lo, hi, cell ranges) to write the boxes into: in memory, or a plan's tiles."""
+    n, N, dt = grid.n, grid.size, _index_dtype(grid)
+    if tiles is None:
+        return np.empty((N * M, n), dtype=dt), np.empty((N * M, n), dtype=dt), [(0, N)]
+    if tiles.spill is None:  # some tiles, in memory (a dask worker's share): the rows of
+        # other cells are never written, and their zero pages are never made resident
+        return np.zeros((N * M, n), dtype=dt), np.zeros((N * M, n), dtype=dt), tiles.ranges
+    return (tiles.spill.array("lo", (N * M, n), dt), tiles.spill.array("hi", (N * M, n), dt),
+            tiles.ranges)
+
+
+@dataclass
+class _BoxJob:
+    """What the two ways of filling the boxes share (:func:`build_uniform`)."""
+
+    grid: UniformGrid
+    inputs: np.ndarray
+    tau: float
+    substeps: int
+    kernels: object
+    z: np.ndarray
+    excluded: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    ranges: list
+    tiled: bool
+    rad_cellwise: bool
+    rad_const: np.ndarray | None
+    radius_rows: object
+
+    def kernel_grid(self, add_centre) -> tuple:
+        g = self.grid
+        return (g.strides, g.npts, g.periodic_mask, g.first, g.eta, self.z, g.last, add_centre)
+
+
+def _boxes_by_class(job: _BoxJob, inv) -> None:
+    """Translation invariance: one post per class of cells that differ only in invariant
+    coordinates, the cell's centre added back in those."""
+    grid, inputs, M, n = job.grid, job.inputs, len(job.inputs), job.grid.n
+    keep = [k for k in range(n) if k not in inv]
+    red_strides = np.zeros(n, dtype=np.int64)
+    s = 1
+    for k in keep:
+        red_strides[k] = s
+        s *= int(grid.npts[k])
+    Nr = s
+    rid = np.arange(Nr)
+    Xr = np.zeros((Nr, n))
+    rest = rid.copy()
+    for k in reversed(keep):
+        c = rest // red_strides[k]
+        rest = rest - c * red_strides[k]
+        Xr[:, k] = grid.first[k] + c * grid.eta[k]
+    XX = np.repeat(Xr, M, axis=0)
+    UU = np.tile(inputs, (Nr, 1))
+    post_tab = job.kernels.post(XX, UU, job.tau, job.substeps).reshape(Nr, M, n)
+    rad_tab = (job.rad_const if job.rad_const is not None
+               else job.radius_rows(XX, UU).reshape(Nr, M, n))
+    add_centre = np.array([k in inv for k in range(n)])
+    post_tab, rad_tab = np.ascontiguousarray(post_tab), np.ascontiguousarray(rad_tab)
+    for c0, c1 in job.ranges:
+        _box_kernel(c0, c1, M, job.kernel_grid(add_centre),
+                    (red_strides, 0, post_tab, rad_tab, job.rad_cellwise), job.excluded,
+                    job.lo, job.hi)
+        if job.tiled:
+            release(job.lo, job.hi)
+    log.info("posts: %d classes x %d inputs (invariant dims %s)", Nr, M, sorted(inv))
+
+
+def _boxes_by_chunk(job: _BoxJob, chunk_pairs) -> None:
+    """No invariance: the posts of every cell, a chunk of cells at a time."""
+    grid, inputs, M, n = job.grid, job.inputs, len(job.inputs), job.grid.n
+    cells_per_chunk = max(1, chunk_pairs // M)
+    add_centre = np.zeros(n, dtype=bool)
+    chunks = [(a, min(t1, a + cells_per_chunk)) for t0, t1 in job.ranges
+              for a in range(t0, t1, cells_per_chunk)]
+    for c0, c1 in chunks:
+        post_tab = job.kernels.post_cells(grid, c0, c1, inputs, job.tau, job.substeps)
+        if job.rad_const is not None:
+            rad_tab = job.rad_const
+        else:
+            XX = np.repeat(grid.centres(np.arange(c0, c1)), M, axis=0)
+            rad_tab = job.radius_rows(XX, np.tile(inputs, (c1 - c0, 1))).reshape(c1 - c0, M, n)
+        _box_kernel(c0, c1, M, job.kernel_grid(add_centre),
+                    (grid.strides, c0, post_tab, np.ascontiguousarray(rad_tab), job.rad_cellwise),
+                    job.excluded, job.lo, job.hi)
+        if job.tiled:
+            release(job.lo, job.hi)
+        log.debug("abstraction: cells %d..%d of %d", c0, c1, grid.size)

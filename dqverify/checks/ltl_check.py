@@ -494,25 +494,10 @@ def _check_atoms(atoms):
     return atoms
 
 
-def negation_buchi(formula, atoms, *, max_states=MAX_NBA_STATES) -> Buchi:
-    """Büchi automaton accepting exactly the words (over letters of ``atoms``) that
-    violate ``formula`` (an AST of :mod:`dqverify.games.formula` or its text).
-
-    Construction: NNF of ``!formula``, GPVW tableau with one generalized Büchi set per
-    ``U`` subformula, counter degeneralization, removal of states that accept nothing
-    (see the module docstring).  Raises :class:`~dqverify.errors.ResourceLimit` past
-    ``max_states`` states and :class:`~dqverify.errors.FormulaError` for atoms not in
-    ``atoms``.
-    """
-    atoms = _check_atoms(atoms)
-    if isinstance(formula, str):
-        formula = parse_formula(formula, atoms)
-    table = _Table(atoms)
-    root = _to_nnf(formula, table, {a: k for k, a in enumerate(atoms)}, False)
-    ubit = _closure_untils(table, root)
+def _tableau(table, root, ubit, max_states):
+    """The tableau (a generalized Büchi automaton) from the initial expansion of ``root``:
+    (nodes, initial nodes, successors)."""
     full = (1 << len(ubit)) - 1
-
-    # ---- tableau (generalized Büchi automaton), built from the initial expansion
     gnodes, gid, cache = [], {}, {}
 
     def expansion(S):
@@ -535,9 +520,13 @@ def negation_buchi(formula, atoms, *, max_states=MAX_NBA_STATES) -> Buchi:
     gsucc = []
     while len(gsucc) < len(gnodes):
         gsucc.append(expansion(gnodes[len(gsucc)][2]))
+    return gnodes, ginit, gsucc
 
-    # ---- acceptance sets per SCC of the tableau: an accepting run ends in one SCC C, and
-    # there only the sets F_u that do not contain all of C matter (equal ones merged)
+
+def _scc_acceptance(gnodes, gsucc, ubit):
+    """Acceptance sets per SCC of the tableau: an accepting run ends in one SCC C, and there
+    only the sets F_u that do not contain all of C matter (equal ones merged). Returns (SCC of
+    each node, per SCC its sets or None if acyclic, the largest number of sets)."""
     T = nx.DiGraph()
     T.add_nodes_from(range(len(gnodes)))
     T.add_edges_from((n, n2) for n, ss in enumerate(gsucc) for n2 in ss)
@@ -557,8 +546,12 @@ def negation_buchi(formula, atoms, *, max_states=MAX_NBA_STATES) -> Buchi:
                 sets.append(inside)
         relevant.append(sets)
     m = max((len(r) for r in relevant if r is not None), default=0)
+    return scc_of, relevant, m
 
-    # ---- degeneralization with a counter (reset to 0 when the run changes SCC)
+
+def _degeneralize(ginit, gsucc, scc_of, relevant, max_states):
+    """Degeneralization with a counter (reset to 0 when the run changes SCC): (states as
+    (node, counter), successors, accepting flags, initial states)."""
     sid, states, succs, accepting = {}, [], [], []
 
     def state(n, i):
@@ -585,10 +578,14 @@ def negation_buchi(formula, atoms, *, max_states=MAX_NBA_STATES) -> Buchi:
             i2 = 0 if acc else j
         accepting.append(acc)
         succs.append([state(n2, i2 if scc_of[n2] == scc_of[n] else 0) for n2 in gsucc[n]])
+    return states, succs, accepting, init
 
-    # ---- keep the states from which an accepting cycle is reachable
+
+def _live_states(succs, accepting, init):
+    """The states from which an accepting cycle is reachable, renumbered in BFS order from
+    the initial ones: (old ids in new order, old -> new)."""
     G = nx.DiGraph()
-    G.add_nodes_from(range(len(states)))
+    G.add_nodes_from(range(len(succs)))
     G.add_edges_from((q, q2) for q, ss in enumerate(succs) for q2 in ss)
     good = set()
     for comp in nx.strongly_connected_components(G):
@@ -617,6 +614,29 @@ def negation_buchi(formula, atoms, *, max_states=MAX_NBA_STATES) -> Buchi:
                 new[q2] = len(order)
                 order.append(q2)
                 dq.append(q2)
+    return order, new
+
+
+def negation_buchi(formula, atoms, *, max_states=MAX_NBA_STATES) -> Buchi:
+    """Büchi automaton accepting exactly the words (over letters of ``atoms``) that
+    violate ``formula`` (an AST of :mod:`dqverify.games.formula` or its text).
+
+    Construction: NNF of ``!formula``, GPVW tableau with one generalized Büchi set per
+    ``U`` subformula, counter degeneralization, removal of states that accept nothing
+    (see the module docstring).  Raises :class:`~dqverify.errors.ResourceLimit` past
+    ``max_states`` states and :class:`~dqverify.errors.FormulaError` for atoms not in
+    ``atoms``.
+    """
+    atoms = _check_atoms(atoms)
+    if isinstance(formula, str):
+        formula = parse_formula(formula, atoms)
+    table = _Table(atoms)
+    root = _to_nnf(formula, table, {a: k for k, a in enumerate(atoms)}, False)
+    ubit = _closure_untils(table, root)
+    gnodes, ginit, gsucc = _tableau(table, root, ubit, max_states)
+    scc_of, relevant, m = _scc_acceptance(gnodes, gsucc, ubit)
+    states, succs, accepting, init = _degeneralize(ginit, gsucc, scc_of, relevant, max_states)
+    order, new = _live_states(succs, accepting, init)
     off = np.zeros(len(order) + 1, np.int64)
     flat = []
     for k, q in enumerate(order):
@@ -966,6 +986,73 @@ def _array(x, name, V=None):
     return a
 
 
+def _graph_arrays(succ_off, succ, must, may, initial, atoms):
+    """The graph's arrays, checked: CSR offsets and successors, must ⊆ may letters within the
+    atoms, initial nodes in range."""
+    succ_off = _array(succ_off, "succ_off")
+    if len(succ_off) < 1 or succ_off[0] != 0 or np.any(np.diff(succ_off) < 0):
+        raise InvalidSpec("succ_off must start at 0 and not decrease (CSR offsets)")
+    V = len(succ_off) - 1
+    succ = _array(succ, "succ")
+    if len(succ) != succ_off[-1]:
+        raise InvalidSpec(f"succ has {len(succ)} entries, succ_off ends at {succ_off[-1]}")
+    if len(succ) and (succ.min() < 0 or succ.max() >= V):
+        raise InvalidSpec(f"successor ids must lie in 0..{V - 1}")
+    must = _array(must, "must", V)
+    may = _array(may, "may", V)
+    if np.any(must & ~may):
+        raise InvalidSpec("must must be a subset of may at every node")
+    if V and (np.any(may < 0) or np.any(may >> len(atoms))):
+        raise InvalidSpec(f"letters have bits beyond the {len(atoms)} atoms")
+    initial = _array(initial, "initial")
+    if len(initial) and (initial.min() < 0 or initial.max() >= V):
+        raise InvalidSpec(f"initial node ids must lie in 0..{V - 1}")
+    return succ_off, succ, must, may, initial
+
+
+def _accepting_cycle_numba(off, tgt, acc, depth):
+    """(s, the cycle through s) for the accepting product node s in a non-trivial SCC that
+    is shallowest in the BFS tree, or None: numba SCCs."""
+    comp, ncomp = _tarjan(off, tgt)
+    cyc = _nontrivial(off, tgt, comp, ncomp)
+    cand = acc & cyc[comp]
+    if not cand.any():
+        return None
+    s = int(np.flatnonzero(cand)[np.argmin(depth[cand])])
+    return s, _cycle(off, tgt, comp, s).tolist()
+
+
+def _accepting_cycle_networkx(off, tgt, acc, depth):
+    """As :func:`_accepting_cycle_numba` with networkx's SCCs and shortest paths (small
+    products): the same node s (smallest depth, then id)."""
+    n = len(off) - 1
+    G = nx.DiGraph()
+    G.add_nodes_from(range(n))
+    src = np.repeat(np.arange(n), np.diff(off))
+    G.add_edges_from(zip(src.tolist(), tgt.tolist()))
+    best, best_comp = None, None
+    for members in nx.strongly_connected_components(G):
+        v = next(iter(members))
+        if len(members) == 1 and not G.has_edge(v, v):
+            continue
+        ms = np.fromiter(members, np.int64, len(members))
+        ms = ms[acc[ms]]
+        if len(ms) == 0:
+            continue
+        m = ms[np.lexsort((ms, depth[ms]))[0]]
+        if best is None or (depth[m], m) < (depth[best], best):
+            best, best_comp = int(m), members
+    if best is None:
+        return None
+    s = best
+    if G.has_edge(s, s):
+        return s, [s]
+    sub = G.subgraph(best_comp)
+    paths = nx.single_source_shortest_path(sub, s)
+    u = min(sub.predecessors(s), key=lambda p: (len(paths[p]), p))
+    return s, paths[u]
+
+
 def check_ltl(formula, atoms, succ_off, succ, must, may, initial, *, backend="auto",
               max_nba_states=MAX_NBA_STATES, max_product_edges=MAX_PRODUCT_EDGES) -> LTLCheck:
     """Does every word of every infinite path of the graph from ``initial`` satisfy
@@ -985,24 +1072,9 @@ def check_ltl(formula, atoms, succ_off, succ, must, may, initial, *, backend="au
         nba = formula
     else:
         nba = negation_buchi(formula, atoms, max_states=max_nba_states)
-    succ_off = _array(succ_off, "succ_off")
-    if len(succ_off) < 1 or succ_off[0] != 0 or np.any(np.diff(succ_off) < 0):
-        raise InvalidSpec("succ_off must start at 0 and not decrease (CSR offsets)")
+    succ_off, succ, must, may, initial = _graph_arrays(succ_off, succ, must, may, initial,
+                                                       atoms)
     V = len(succ_off) - 1
-    succ = _array(succ, "succ")
-    if len(succ) != succ_off[-1]:
-        raise InvalidSpec(f"succ has {len(succ)} entries, succ_off ends at {succ_off[-1]}")
-    if len(succ) and (succ.min() < 0 or succ.max() >= V):
-        raise InvalidSpec(f"successor ids must lie in 0..{V - 1}")
-    must = _array(must, "must", V)
-    may = _array(may, "may", V)
-    if np.any(must & ~may):
-        raise InvalidSpec("must must be a subset of may at every node")
-    if V and (np.any(may < 0) or np.any(may >> len(atoms))):
-        raise InvalidSpec(f"letters have bits beyond the {len(atoms)} atoms")
-    initial = _array(initial, "initial")
-    if len(initial) and (initial.min() < 0 or initial.max() >= V):
-        raise InvalidSpec(f"initial node ids must lie in 0..{V - 1}")
     Q = nba.n_states
     out = LTLCheck(holds=True, nba_states=Q)
 
@@ -1039,43 +1111,12 @@ def check_ltl(formula, atoms, succ_off, succ, must, may, initial, *, backend="au
     gnode, qstate = keys // Q, keys % Q
     acc = nba.accepting[qstate]
 
-    if backend == "numba":
-        comp, ncomp = _tarjan(off, tgt)
-        cyc = _nontrivial(off, tgt, comp, ncomp)
-        cand = acc & cyc[comp]
-        if not cand.any():
-            return out
-        depth = _depth(parent)
-        s = int(np.flatnonzero(cand)[np.argmin(depth[cand])])
-        loop = _cycle(off, tgt, comp, s).tolist()
-    else:
-        G = nx.DiGraph()
-        G.add_nodes_from(range(n))
-        src = np.repeat(np.arange(n), np.diff(off))
-        G.add_edges_from(zip(src.tolist(), tgt.tolist()))
-        best, best_comp = None, None
-        depth = _depth(parent)
-        for members in nx.strongly_connected_components(G):
-            v = next(iter(members))
-            if len(members) == 1 and not G.has_edge(v, v):
-                continue
-            ms = np.fromiter(members, np.int64, len(members))
-            ms = ms[acc[ms]]
-            if len(ms) == 0:
-                continue
-            m = ms[np.lexsort((ms, depth[ms]))[0]]
-            if best is None or (depth[m], m) < (depth[best], best):
-                best, best_comp = int(m), members
-        if best is None:
-            return out
-        s = best
-        if G.has_edge(s, s):
-            loop = [s]
-        else:
-            sub = G.subgraph(best_comp)
-            paths = nx.single_source_shortest_path(sub, s)
-            u = min(sub.predecessors(s), key=lambda p: (len(paths[p]), p))
-            loop = paths[u]
+    depth = _depth(parent)
+    found = (_accepting_cycle_numba(off, tgt, acc, depth) if backend == "numba"
+             else _accepting_cycle_networkx(off, tgt, acc, depth))
+    if found is None:
+        return out
+    s, loop = found
     pre = []
     v = int(parent[s])
     while v != -1:

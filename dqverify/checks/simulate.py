@@ -249,6 +249,65 @@ class _Disturbance:
         return self.kernels.trace(x, np.concatenate([u, delta]), tau, sub, checks)
 
 
+def _tracker_of(solution):
+    """The abstract state's tracker: grid cells or regions, beside Δ₂ in the bisimulation
+    semantics."""
+    bisim = solution.semantics == "bisimulation"
+    if solution.grid is None:  # a dynamic model: regions, then their cells
+        return _BisimRegionTracker(solution) if bisim else _RegionTracker(solution)
+    return _BisimTracker(solution) if bisim else _GridTracker(solution)
+
+
+class _Reader:
+    """The formula's predicates read on real states (rows of X): the sets' memberships, the
+    automaton's letters, and what must hold at all times (``violations_in``)."""
+
+    def __init__(self, solution, tr):
+        self.p, self.tr, self.grid = solution.problem, tr, solution.grid
+        self.task = self.p.task
+        self.dpa = solution.controller.automaton
+        if self.dpa is not None:
+            self.aset = {a: self.p.sets[a] for a in self.dpa.atoms}
+            self.fatal = self.dpa.fatal_letters()
+
+    def sat(self, pred, X):
+        X = np.atleast_2d(X)  # (a constant predicate gives one bool: broadcast it to the rows)
+        v = holds_at(pred, _points_in(self.p.sets, self.tr.for_sets(X)))
+        return np.broadcast_to(np.asarray(v, bool), (len(X),))
+
+    def goal_here(self, pt) -> bool:
+        return self.task.goal is not None and bool(self.sat(self.task.goal, pt)[0])
+
+    def _atoms(self, P):
+        X = self.tr.for_sets(np.atleast_2d(P))
+        if self.grid is not None:
+            X = self.grid.wrap(X)  # periodic coordinates as the cells' labels read them
+        return _points_in(self.aset, X)
+
+    def letter_at(self, pt) -> int:
+        """The automaton's letter of one real state (it reads one at every sample)."""
+        inside = self._atoms(pt)
+        return self.dpa.letter({a: bool(inside[a][0]) for a in self.dpa.atoms})
+
+    def violations_in(self, P) -> np.ndarray:
+        """Rows of P where what must hold at all times fails: the ``stay`` predicate, or a
+        letter that decides the formula false wherever it is read."""
+        bad = np.zeros(len(np.atleast_2d(P)), bool)
+        if self.task.stay is not None:
+            bad |= ~self.sat(self.task.stay, P)
+        if self.dpa is not None:
+            bad |= self.fatal[self.dpa.letters_of(self._atoms(P), len(bad))]
+        return bad
+
+    def checked_always(self) -> str:
+        if self.task.stay is not None:
+            return str(self.task.stay)
+        if self.dpa is not None and self.fatal.any():
+            return (f"no letter that decides the formula false "
+                    f"({int(self.fatal.sum())} of the automaton's {self.dpa.n_letters})")
+        return ""
+
+
 def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     """Simulate the closed loop from ``x0`` (default: the spec's initial state).
 
@@ -260,74 +319,34 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     (stay while the state is in the region's ω-contraction, else move on) and
     recorded in ``traj.region``. With a ``[system] disturbance`` the real dynamics get a
     seeded disturbance in its box, held per period (:class:`_Disturbance`), recorded in
-    ``traj.disturbance``.
+    ``traj.disturbance``. What must hold at all times is checked after every RK4 sub-step
+    (:class:`_Reader`).
     """
     p = solution.problem
     dist = _Disturbance(p) if p.disturbance is not None else None
-    ctrl = solution.controller
-    task = p.task
-    bisim = solution.semantics == "bisimulation"
-    if solution.grid is None:  # a dynamic model: regions, then their cells
-        tr = _BisimRegionTracker(solution) if bisim else _RegionTracker(solution)
-    elif bisim:
-        tr = _BisimTracker(solution)
-    else:
-        tr = _GridTracker(solution)
+    ctrl, task = solution.controller, p.task
+    tr = _tracker_of(solution)
+    rd = _Reader(solution, tr)
+    dpa = rd.dpa
     x, region, c = tr.start(np.asarray(p.initial if x0 is None else x0, dtype=float).copy())
     max_steps = p.max_steps if max_steps is None else max_steps
     checks = max(p.sim_substeps, p.sim_check_points)  # every RK4 sub-step is checked
-    sub = 1
     h_tau = p.tau / checks
-    stay = task.stay
-    tnames = [str(t) for t in task.targets]
-
-    def sat(pred, X):
-        X = np.atleast_2d(X)  # (a constant predicate gives one bool: broadcast it to the rows)
-        v = holds_at(pred, _points_in(p.sets, tr.for_sets(X)))
-        return np.broadcast_to(np.asarray(v, bool), (len(X),))
-
-    def goal_here(pt):
-        return task.goal is not None and bool(sat(task.goal, pt)[0])
-
-    dpa = ctrl.automaton
     letters, violations = [], []
     if dpa is not None:  # the automaton reads the letter of the real state at every sample
-        aset = {a: p.sets[a] for a in dpa.atoms}
-
-        def letter_at(pt):
-            X = tr.for_sets(np.atleast_2d(pt))
-            if solution.grid is not None:
-                X = solution.grid.wrap(X)  # periodic coordinates as the cells' labels read them
-            inside = _points_in(aset, X)
-            return dpa.letter({a: bool(inside[a][0]) for a in dpa.atoms})
-        fatal = dpa.fatal_letters()
-
-        def fatal_at(P):  # rows of P whose letter decides the formula false wherever read
-            X = tr.for_sets(np.atleast_2d(P))
-            if solution.grid is not None:
-                X = solution.grid.wrap(X)
-            return fatal[dpa.letters_of(_points_in(aset, X), len(X))]
-        letters.append(letter_at(x))
+        letters.append(rd.letter_at(x))
         m = int(dpa.delta[dpa.initial, letters[0]]) if c >= 0 and ctrl.domain[c] else -1
         univ = dpa.verdicts() == 1
-        if fatal_at(x)[0]:
-            violations.append((0.0, x.tolist()))
     else:
         m = ctrl.initial_memory(c)
+    if rd.violations_in(x)[0] and not (task.stay is not None and rd.goal_here(x)):
+        violations.append((0.0, x.tolist()))
     states, inputs, cells, mems, times, regions = [x.copy()], [], [c], [m], [0.0], [region]
-    visit_order = []
-    visits = {t: 0 for t in tnames}
-    inside = [bool(sat(t, x)[0]) for t in task.targets]
-    for t, here in zip(tnames, inside):
-        if here:
-            visits[t] += 1
-            visit_order.append(t)
+    visits = _Visits(task, rd, x)
     consistent, reached, reason = True, False, ""
     last_log = time.perf_counter()
-    if stay is not None and not sat(stay, x)[0] and not goal_here(x):
-        violations.append((0.0, x.tolist()))
     for k in range(max_steps):
-        if task.goal is not None and goal_here(x):
+        if task.goal is not None and rd.goal_here(x):
             reached = True
             if task.kind in ("reach", "until"):
                 break
@@ -342,8 +361,8 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
             reason = "no input at the current cell"
             break
         u = solution.inputs[j]
-        P = (dist.trace(x, u, p.tau, sub, checks) if dist is not None
-             else solution.kernels.trace(x, u, p.tau, sub, checks))
+        P = (dist.trace(x, u, p.tau, 1, checks) if dist is not None
+             else solution.kernels.trace(x, u, p.tau, 1, checks))
         if not np.isfinite(P).all():
             reason = (f"the simulated state became non-finite (inf/NaN) in period {k + 1} "
                       f"(t = {times[-1]:g}..{times[-1] + p.tau:g}) under input {u.tolist()}")
@@ -351,24 +370,15 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         if k and k % 1000 == 0 and time.perf_counter() - last_log > 2.0:
             last_log = time.perf_counter()
             log.info("simulation: %d of at most %d periods", k, max_steps)
-        if stay is not None:
-            for q in np.flatnonzero(~sat(stay, P)):
-                violations.append((times[-1] + (q + 1) * h_tau, P[q].tolist()))
-        if dpa is not None:
-            for q in np.flatnonzero(fatal_at(P)):
-                violations.append((times[-1] + (q + 1) * h_tau, P[q].tolist()))
+        violations += _violations_of(rd, P, times[-1], h_tau, task.stay is not None,
+                                     dpa is not None)
         x, region, c_new = tr.step(P[-1].copy(), region, c, j)
         if not tr.is_successor(c, j, c_new):
             consistent = False
         if dpa is not None:
-            letters.append(letter_at(x))
+            letters.append(rd.letter_at(x))
             m_next = int(dpa.delta[m, letters[-1]])
-        for i, tp in enumerate(task.targets):
-            now = bool(sat(tp, x)[0])
-            if now and not inside[i]:
-                visits[tnames[i]] += 1
-                visit_order.append(tnames[i])
-            inside[i] = now
+        visits.update(x)
         inputs.append(u.copy())
         states.append(x.copy())
         times.append((k + 1) * p.tau)
@@ -377,22 +387,77 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         c, m = c_new, m_next
         mems.append(m)
     else:
-        if task.goal is not None and goal_here(x):
+        if task.goal is not None and rd.goal_here(x):
             reached = True
     if task.goal is not None and not reached and not reason:
-        reason = f"goal not reached within {max_steps} steps"
-        m0 = ctrl.initial_memory(cells[0]) if cells[0] >= 0 else -1
-        bound = int(ctrl.value[m0, cells[0]]) if ctrl.value is not None and m0 >= 0 else -1
-        if bound > max_steps:  # the run was cut short, not refuted
-            reason += (f" (the controller guarantees it within {bound} steps from the initial "
-                       "cell: raise max_steps or --max-steps)")
+        reason = _unreached(ctrl, cells[0], max_steps)
     if not consistent and not reason:
         reason = "a sample left the abstract successors of (cell, input)"
-    ok = not violations and not reason
     S = np.array(states)
+    traj = Trajectory(np.array(times), S, np.array(inputs).reshape(-1, p.system.m),
+                      np.array(cells), np.array(mems), reached, not violations and not reason,
+                      violations, consistent, reason, visits.counts, visits.order,
+                      _responses(task, rd, S))
+    traj.region = np.array(regions)
+    traj.checks_per_period = checks
+    traj.checked_always = rd.checked_always()
+    if dpa is not None:
+        traj.letters = np.array(letters, np.int64)
+    _finish(traj, solution, tr, dist, dpa, len(states), len(inputs))
+    return traj
+
+
+def _violations_of(rd, P, t0, h_tau, stay, automaton) -> list:
+    """(time, point) of the sub-steps of one period where what must hold at all times fails
+    (the stay predicate's violations first, then the automaton's, as they were listed)."""
+    out = []
+    if stay:
+        out += [(t0 + (q + 1) * h_tau, P[q].tolist())
+                for q in np.flatnonzero(~rd.sat(rd.task.stay, P))]
+    if automaton:
+        out += [(t0 + (q + 1) * h_tau, P[q].tolist())
+                for q in np.flatnonzero(rd.fatal[rd.dpa.letters_of(rd._atoms(P), len(P))])]
+    return out
+
+
+class _Visits:
+    """Entries into each target set of a patrol (``visits``), in order (``visit_order``)."""
+
+    def __init__(self, task, rd, x):
+        self.task, self.rd = task, rd
+        self.names = [str(t) for t in task.targets]
+        self.counts = {t: 0 for t in self.names}
+        self.order = []
+        self.inside = [bool(rd.sat(t, x)[0]) for t in task.targets]
+        for t, here in zip(self.names, self.inside):
+            if here:
+                self.counts[t] += 1
+                self.order.append(t)
+
+    def update(self, x) -> None:
+        for i, tp in enumerate(self.task.targets):
+            now = bool(self.rd.sat(tp, x)[0])
+            if now and not self.inside[i]:
+                self.counts[self.names[i]] += 1
+                self.order.append(self.names[i])
+            self.inside[i] = now
+
+
+def _unreached(ctrl, cell0, max_steps) -> str:
+    reason = f"goal not reached within {max_steps} steps"
+    m0 = ctrl.initial_memory(cell0) if cell0 >= 0 else -1
+    bound = int(ctrl.value[m0, cell0]) if ctrl.value is not None and m0 >= 0 else -1
+    if bound > max_steps:  # the run was cut short, not refuted
+        reason += (f" (the controller guarantees it within {bound} steps from the initial "
+                   "cell: raise max_steps or --max-steps)")
+    return reason
+
+
+def _responses(task, rd, S) -> dict:
+    """G (a -> F b) at the samples of the real run: requests served, longest wait, pending."""
     resp = {}
-    for a, b in task.responses:  # G (a -> F b) at the samples of the real run
-        A, B = sat(a, S), sat(b, S)
+    for a, b in task.responses:
+        A, B = rd.sat(a, S), rd.sat(b, S)
         waits, start = [], None
         for k in range(len(S)):
             if A[k] and start is None:
@@ -403,35 +468,29 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         resp[f"{a} -> F {b}"] = {"requests_served": len(waits),
                                  "max_wait_steps": max(waits) if waits else 0,
                                  "pending_at_end": start is not None}
-    traj = Trajectory(np.array(times), S, np.array(inputs).reshape(-1, p.system.m),
-                      np.array(cells), np.array(mems), reached, ok, violations, consistent,
-                      reason, visits, visit_order, resp)
-    traj.region = np.array(regions)
-    traj.checks_per_period = checks
-    if stay is not None:
-        traj.checked_always = str(stay)
-    elif dpa is not None and fatal.any():
-        traj.checked_always = (f"no letter that decides the formula false "
-                               f"({int(fatal.sum())} of the automaton's {dpa.n_letters})")
+    return resp
+
+
+def _finish(traj, solution, tr, dist, dpa, n_states, n_inputs) -> None:
+    """The automaton's verdict on the finite word, what the controller measured, the
+    disturbance applied and the bisimulation distance, into ``traj``."""
     if dpa is not None:
-        traj.letters = np.array(letters, np.int64)
         traj.automaton = _automaton_verdict(dpa, traj)
         if traj.automaton["verdict"] == "violated" and not traj.reason:
             traj.reason = (f"the formula is violated by the simulated prefix (automaton state "
                            f"{traj.automaton['violated_at_state']} at step "
                            f"{traj.automaton['violated_at_step']} accepts no continuation)")
             traj.ok = False
-    if getattr(tr, "z", None) is not None:
-        traj.measured = np.array(tr.measured[:len(states)])
+    if isinstance(tr, _GridTracker) and tr.z is not None:  # what the controller measured
+        traj.measured = np.array(tr.measured[:n_states])
     if dist is not None:
-        traj.disturbance = np.array(dist.applied[:len(inputs)]).reshape(-1, p.system.n)
+        traj.disturbance = np.array(dist.applied[:n_inputs]).reshape(-1, solution.problem.system.n)
     if isinstance(tr, (_BisimTracker, _BisimRegionTracker)):
         traj.relation_max_distance = tr.max_distance
         eps = solution.problem.conditions["epsilon"]
         if tr.max_distance > eps and not traj.reason:
             traj.reason = f"the real state left the ε-relation ({tr.max_distance:.4g} > {eps})"
             traj.ok = False
-    return traj
 
 
 def _automaton_verdict(dpa, traj) -> dict:

@@ -26,7 +26,7 @@ written by :meth:`Controller.save` is described in
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -101,6 +101,17 @@ class Controller:
     class_must: np.ndarray | None = None  # (C,) int bitmask: atoms surely true on the class
     class_may: np.ndarray | None = None  # (C,) int bitmask: atoms possibly true
     sets: dict | None = None  # name -> NamedSet, to decide letters on boundary cells
+    #: a dynamic model's controller: the regions that locate and track states
+    #: (:meth:`DynamicModel.from_chain_dict`), and the heading range's lower end
+    chain: object = None
+    heading_lower: float | None = None
+    #: what synthesis reports: outer iterations of nested games, the product game's sizes
+    iterations: int | None = None
+    product_stats: dict | None = None
+    #: the runtime's state (:meth:`reset`)
+    _memory: object = field(default=None, init=False, repr=False)
+    _region: object = field(default=None, init=False, repr=False)
+    done: bool = field(default=False, init=False, repr=False)
 
     def __post_init__(self):
         if self.initial is None:
@@ -154,18 +165,18 @@ class Controller:
     @property
     def region(self):
         """The region the runtime tracks (dynamic models; None before the first step)."""
-        return getattr(self, "_region", None)
+        return self._region
 
     @property
     def memory(self):
         """The current memory value (None before the first step of a run)."""
-        return getattr(self, "_memory", None)
+        return self._memory
 
     def _cell_of(self, x, commit=False) -> int:
         """The abstract state of ``x``: its grid cell, or on a dynamic model its state in the
         region the choosing rule tracks (S_0 at the start of a run; ``commit`` moves the
         tracked region)."""
-        chain = getattr(self, "chain", None)
+        chain = self.chain
         if self.grid is None and chain is None:
             raise OutOfDomain("this controller acts on the states of a dynamic model: load it "
                               "with its regions (Controller.load(path, regions='regions.json'))")
@@ -212,12 +223,12 @@ class Controller:
         space's own range, as the simulation does."""
         if self.grid is not None:
             return self.grid.wrap(X)
-        chain = getattr(self, "chain", None)
+        chain = self.chain
         if chain is None or chain.heading_dim is None:
             return X
         X = X.copy()
         h = chain.heading_dim
-        lo = getattr(self, "heading_lower", None)
+        lo = self.heading_lower
         if lo is None:  # the usual heading range [-period/2, period/2)
             lo = -chain.period / 2
         X[:, h] = lo + np.mod(X[:, h] - lo, chain.period)
@@ -335,7 +346,7 @@ class Controller:
             a = self.automaton
             meta["automaton"] = {"atoms": list(a.atoms), "initial": a.initial,
                                  "sets": _boxes_of(self.sets, a.atoms),
-                                 "heading_lower": getattr(self, "heading_lower", None)}
+                                 "heading_lower": self.heading_lower}
             arrays["automaton_delta"] = a.delta.astype(np.int32)
             arrays["automaton_priority"] = a.priority.astype(np.int32)
             arrays["start_winning"] = np.packbits(self.start_winning)

@@ -171,7 +171,7 @@ def automaton_controller(dpa, model, inner: dict, outer: dict) -> Controller:
     res = game.solve()
     Q, N = res.win_post.shape
     names = tuple(f"q{q} (priority {int(dpa.priority[q])})" for q in range(Q))
-    ctrl = Controller(grid=getattr(model, "grid", None), inputs=model.inputs, kind="automaton",
+    ctrl = Controller(grid=model.grid, inputs=model.inputs, kind="automaton",
                       winning=res.win_post, choice=res.choice,
                       next_memory=np.full((Q, N), -1, np.int16), memory_names=names,
                       initial=np.zeros(Q, bool), automaton=dpa,

@@ -77,16 +77,14 @@ def closed_loop_graph(solution) -> nx.DiGraph:
     resp = [(~lab(Not(a)), lab(b)) for a, b in task.responses]
     cl = closed_loop(solution.controller, solution.boxes, [solution.initial_cell], goal=goal,
                      responses=resp)
-    dm = getattr(solution, "dm", None)
-    return to_networkx(cl, solution.grid.centres() if dm is None else dm.centres)
+    return to_networkx(cl, solution.centres())
 
 
 def _automaton_graph(solution) -> nx.DiGraph:
     """The closed loop of an automaton controller: nodes (cell, automaton state, letter)."""
     ctrl = solution.controller
     loop = automaton_loop(ctrl, solution.boxes, [solution.initial_cell])
-    dm = getattr(solution, "dm", None)
-    centres = solution.grid.centres() if dm is None else dm.centres
+    centres = solution.centres()
     atoms = ctrl.automaton.atoms
     G = nx.DiGraph()
     for v in range(loop.n_nodes):
@@ -120,7 +118,7 @@ def _dot(G, path):
 
 def abstraction_graph_of(solution):
     """The abstraction of a (uniform or dynamic) solution as a networkx graph."""
-    dm = getattr(solution, "dm", None)
+    dm = solution.dynamic_model
     return abstraction_graph(solution.boxes, centres=None if dm is None else dm.centres)
 
 

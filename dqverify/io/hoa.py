@@ -506,6 +506,24 @@ class _Parser:
 
     # ------------------------------------------------------------------ header
     def parse(self, text):
+        """The automaton of HOA ``text`` (str or UTF-8 bytes): the header item by item, in the
+        order the checks need (acc-name before Acceptance names an unsupported condition),
+        then the body."""
+        text = self._decode(text)
+        self.toks = toks = self.tokenize(text)
+        items, by, body_start = self._header_items(toks)
+        self._item_hoa(items)
+        self._item_states(by)
+        self._item_ap(by)
+        self._item_aliases(by)
+        self._item_start(by, items)
+        self._item_acceptance(by, items)
+        self._other_items(items)
+        self.parse_body(body_start)
+        return self.build()
+
+    def _decode(self, text):
+        """UTF-8 text within the size limit."""
         if isinstance(text, (bytes, bytearray, memoryview)):
             raw = bytes(text)
             if len(raw) > MAX_TEXT:
@@ -522,7 +540,11 @@ class _Parser:
         if len(text) > MAX_TEXT:
             raise self.err(f"the HOA text has {len(text)} characters; expected at most "
                            f"{MAX_TEXT}")
-        self.toks = toks = self.tokenize(text)
+        return text
+
+    def _header_items(self, toks):
+        """The header split into items [token, first, end) (each name at most once, but
+        Start, Alias and properties), grouped by name, and where the body starts."""
         first = toks[0]
         if first.kind != "hdr" or first.value != "HOA":
             raise self.err(f"found {first.describe()}; expected `HOA: v1` at the start",
@@ -563,8 +585,10 @@ class _Parser:
             by.setdefault(it[0].value, []).append(it)
         if items[0][0].value != "HOA" or len(by["HOA"]) != 1:
             raise self.err("expected `HOA: v1` first and once", items[0][0].line)
+        return items, by, body_start
 
-        # HOA:
+    def _item_hoa(self, items):
+        """`HOA: v1`."""
         hdr, lo, hi = items[0]
         self.set_range(lo, hi)
         v = self.expect("id", "the format version v1 after `HOA:`")
@@ -573,7 +597,8 @@ class _Parser:
                            v.line)
         self.end_item("HOA")
 
-        # States:
+    def _item_states(self, by):
+        """`States:` (optional): the declared number of states."""
         self.n_decl = None
         self.states_line = None
         if "States" in by:
@@ -588,7 +613,8 @@ class _Parser:
                                n.line)
             self.n_decl = n.value
 
-        # AP:
+    def _item_ap(self, by):
+        """`AP:` (optional): the atomic propositions (set names) and the letter masks."""
         self.atoms = ()
         self.ap_line = 1
         if "AP" in by:
@@ -632,7 +658,8 @@ class _Parser:
             self.litmask[str(k)] = m
             self.litmask["!" + str(k)] = self.full ^ m
 
-        # Alias:
+    def _item_aliases(self, by):
+        """`Alias:` items: @name -> letter mask."""
         self.aliases = {}
         for hdr, lo, hi in by.get("Alias", []):
             self.set_range(lo, hi)
@@ -644,7 +671,8 @@ class _Parser:
             self.end_item("Alias")
             self.aliases[a.value] = mask
 
-        # Start:
+    def _item_start(self, by, items):
+        """`Start:`: exactly one initial state."""
         starts = by.get("Start", [])
         if not starts:
             raise self.err("the header has no `Start:` item; expected exactly one initial "
@@ -666,7 +694,9 @@ class _Parser:
         self.start = s.value
         self.mentioned = {s.value: s.line}
 
-        # acc-name: (read first: named in the message of an unsupported condition)
+    def _item_acceptance(self, by, items):
+        """`acc-name:` (read first: named in the message of an unsupported condition) and
+        `Acceptance:`, recognised as a parity condition."""
         accname = None
         if "acc-name" in by:
             hdr, lo, hi = by["acc-name"][0]
@@ -699,7 +729,9 @@ class _Parser:
         if accname is not None:
             self.check_acc_name(*accname)
 
-        # the others
+    def _other_items(self, items):
+        """The other header items: name, tool, properties and lower-case items are skipped;
+        upper-case ones are refused."""
         for hdr, lo, hi in items[1:]:
             nm = hdr.value
             self.set_range(lo, hi)
@@ -727,9 +759,6 @@ class _Parser:
                                "the meaning of the automaton); expected States, Start, AP, "
                                "Alias, Acceptance, acc-name, properties, tool, name or "
                                "lower-case items", hdr.line)
-
-        self.parse_body(body_start)
-        return self.build()
 
     def end_item(self, name, more=None):
         t = self.peek()

@@ -65,7 +65,7 @@ def plot_solution(sol, traj=None, path=None, *, file=None, dims=(0, 1)):
             ax.annotate(name, ((max(bx.lo[a], lo[a]) + min(bx.hi[a], hi[a])) / 2,
                                (max(bx.lo[b], lo[b]) + min(bx.hi[b], hi[b])) / 2),
                         ha="center", va="center", fontsize=9)
-    dm = getattr(sol, "dm", None)
+    dm = sol.dynamic_model
     if dm is not None:
         mus = np.array([r.mu for r in dm.regions])
         spread = mus.max() - mus.min()
@@ -77,7 +77,7 @@ def plot_solution(sol, traj=None, path=None, *, file=None, dims=(0, 1)):
                                    fill=False, edgecolor=cmap(norm(r.mu)), linewidth=0.6))
         sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
         fig.colorbar(sm, ax=ax, shrink=0.7, label="μ of the region")
-    path = getattr(sol, "path", None) if path is None else path
+    path = sol.guide_path if path is None else path
     if path is not None:
         ax.plot(path[:, 0], path[:, 1], color="tab:green", linewidth=1.2, label="guide path")
     if traj is not None and len(traj.states):

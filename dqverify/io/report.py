@@ -54,8 +54,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         "disturbance": (None if p.disturbance is None else
                         {"lower": p.disturbance[0].tolist(), "upper": p.disturbance[1].tolist(),
                          "radius_in_growth_bound": p.disturbance_radius.tolist()}),
-        "nonfinite_pairs": int(getattr(sol.dm, "nonfinite_pairs", 0) if sol.grid is None
-                               else getattr(sol.boxes, "nonfinite_pairs", 0)),
+        "nonfinite_pairs": int((sol.dm if sol.grid is None else sol.boxes).nonfinite_pairs),
         "transitions": int(sol.boxes.n_transitions),
         "domain_size": domain,
         "goal_cells_in_domain": goal_in,
@@ -77,7 +76,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         rep["automaton"] = {"source": p.task.source, "atoms": list(a.atoms),
                             "states": a.n_states,
                             "priorities": sorted(set(int(x) for x in a.priority)),
-                            "product": getattr(ctrl, "product_stats", None)}
+                            "product": ctrl.product_stats}
         if p.formula is None:
             rep["formula"] = None
     if sol.grid is not None:
@@ -93,7 +92,8 @@ def build_report(sol, traj=None, files=None) -> dict:
         rep["uniform_states"] = int(uni)
         rep["reduction"] = round(uni / max(1, dm.n_states), 3)
         rep["mu_range"] = [mu_min, max(r.mu for r in dm.regions)]
-        rep["enabled_pairs_before_U2"] = int(getattr(dm, "pairs_before_u2", rep["enabled_pairs"]))
+        rep["enabled_pairs_before_U2"] = int(rep["enabled_pairs"] if dm.pairs_before_u2 is None
+                                             else dm.pairs_before_u2)
         rep["guide_path_length"] = round(float(np.linalg.norm(np.diff(sol.path[:, :2], axis=0),
                                                               axis=1).sum()), 3)
         if sol.semantics == "bisimulation":
@@ -106,7 +106,7 @@ def build_report(sol, traj=None, files=None) -> dict:
                                    "bisimulation semantics beside it)")
     if ctrl.kind == "recurrence":
         rep["recurrence_set"] = int(ctrl.recurrence_set.sum())
-    if hasattr(ctrl, "iterations"):
+    if ctrl.iterations is not None:
         rep["outer_iterations"] = int(ctrl.iterations)
     if sol.closed_loop_check:
         rep["model_check"] = sol.closed_loop_check

@@ -328,26 +328,7 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     lam = v.vector(d, "Lambda", pre + "Lambda", n, positive=True)
     mu0 = v.number(d, "mu0", pre + "mu0", positive=True, default=1.0)
     span = np.maximum(np.abs(slo), np.abs(shi)) + 2 * seta
-    qname = d.get("quantizer", "uniform")
-    if qname == "uniform":
-        levels = float(np.max(span / (lam * mu0)))
-        if not levels < 2.0 ** 40:
-            v.fail(pre + "Lambda", f"Lambda·mu0 = {(lam * mu0).tolist()} is too fine for the state "
-                                   f"space (about {levels:.3g} quantizer levels)")
-        M = v.number(d, "M", pre + "M", positive=True, integer=True,
-                     default=int(np.ceil(levels)) + 2)
-        if "quantizer_params" in d:
-            v.fail(pre + "quantizer_params", "the uniform quantizer takes no parameters")
-        try:
-            q = UniformQuantizer(lam, M)
-        except InvalidQuantizer as e:
-            v.fail(pre + "Lambda", str(e))
-    else:
-        if "M" not in d:
-            v.fail(pre + "M", f"quantizer {_r(qname)}: expected M, the number of levels on each "
-                              "side of 0")
-        M = v.number(d, "M", pre + "M", positive=True, integer=True)
-        q = _plugin_quantizer(v, d, pre, qname, lam, M)
+    q, qname, M = _parse_quantizer(v, d, pre, lam, mu0, span)
     om = d["omega"]
     omega = (v.vector(d, "omega", pre + "omega", n, positive=True) if isinstance(om, list)
              else np.full(n, v.number(d, "omega", pre + "omega", positive=True)))
@@ -384,6 +365,38 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     if hd is not None and not periodic[hd]:
         v.fail(pre + "heading_dim", f"the heading coordinate {hd} must be declared periodic")
     out["heading_dim"] = hd
+    out["guide"] = _parse_guide(v, d, pre, n, sets, slo, shi)
+    return out
+
+
+def _parse_quantizer(v, d, pre, lam, mu0, span):
+    """The static quantizer q of [abstraction.dynamic]: (q, its name, M levels per side)."""
+    qname = d.get("quantizer", "uniform")
+    if qname == "uniform":
+        levels = float(np.max(span / (lam * mu0)))
+        if not levels < 2.0 ** 40:
+            v.fail(pre + "Lambda", f"Lambda·mu0 = {(lam * mu0).tolist()} is too fine for the state "
+                                   f"space (about {levels:.3g} quantizer levels)")
+        M = v.number(d, "M", pre + "M", positive=True, integer=True,
+                     default=int(np.ceil(levels)) + 2)
+        if "quantizer_params" in d:
+            v.fail(pre + "quantizer_params", "the uniform quantizer takes no parameters")
+        try:
+            q = UniformQuantizer(lam, M)
+        except InvalidQuantizer as e:
+            v.fail(pre + "Lambda", str(e))
+    else:
+        if "M" not in d:
+            v.fail(pre + "M", f"quantizer {_r(qname)}: expected M, the number of levels on each "
+                              "side of 0")
+        M = v.number(d, "M", pre + "M", positive=True, integer=True)
+        q = _plugin_quantizer(v, d, pre, qname, lam, M)
+    return q, qname, M
+
+
+def _parse_guide(v, d, pre, n, sets, slo, shi) -> dict:
+    """[abstraction.dynamic.guide]: the kind, its budget and resolution, and the sets to visit
+    (or the waypoints)."""
     g = v.table(d, "guide", full=pre + "guide")
     gp = pre + "guide."
     v.keys(g, gp, _GUIDE_KEYS, ("kind",))
@@ -438,8 +451,7 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
                                          f"{s!r}, which must be bounded and lie in the state "
                                          f"space in coordinate {k} (got [{b.lo[k]}, {b.hi[k]}])")
         guide["visit"] = list(vis)
-    out["guide"] = guide
-    return out
+    return guide
 
 
 def _plugin_quantizer(v, d, pre, name, lam, M):
