@@ -78,26 +78,29 @@ def _target(mod, node, is_pkg, name=None):
     return t
 
 
+def _edges_of(mod, src, is_pkg):
+    """(importer, imported, line, in a function, source line) for every import statement of
+    the package's own modules in the source ``src`` of module ``mod``."""
+    out = []
+    lines = src.splitlines()
+
+    def visit(node, in_fn):
+        for child in ast.iter_child_nodes(node):
+            fn = in_fn or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
+            if isinstance(child, (ast.Import, ast.ImportFrom)):
+                for a in child.names:
+                    t = _target(mod, child, is_pkg, a.name)
+                    if t is not None and t != mod:
+                        out.append((mod, t, child.lineno, in_fn, lines[child.lineno - 1]))
+            visit(child, fn)
+    visit(ast.parse(src), False)
+    return out
+
+
 def _edges():
-    """(importer, imported, line, in a function, source line) for every import statement."""
     out = []
     for mod, f in MODULES.items():
-        src = f.read_text()
-        lines = src.splitlines()
-        tree = ast.parse(src)
-        is_pkg = f.name == "__init__.py"
-
-        def visit(node, in_fn):
-            for child in ast.iter_child_nodes(node):
-                fn = in_fn or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef,
-                                                 ast.Lambda))
-                if isinstance(child, (ast.Import, ast.ImportFrom)):
-                    for a in child.names:
-                        t = _target(mod, child, is_pkg, a.name)
-                        if t is not None and t != mod:
-                            out.append((mod, t, child.lineno, in_fn, lines[child.lineno - 1]))
-                visit(child, fn)
-        visit(tree, False)
+        out += _edges_of(mod, f.read_text(), f.name == "__init__.py")
     return out
 
 
@@ -132,21 +135,30 @@ def test_function_level_imports_say_why():
 
 
 @pytest.mark.parametrize("src,expect", [
-    ("def f():\n    from .pipeline import solve\n", ["dqverify.pipeline"]),
-    ("import dqverify.api as a\n", ["dqverify.api"]),
-    ("from . import api\n", ["dqverify.api"]),
+    ("def f():\n    from .pipeline import solve\n", [("dqverify.pipeline", True)]),
+    ("import dqverify.api as a\n", [("dqverify.api", False)]),
+    ("from . import api\n", [("dqverify.api", False)]),
+    ("class C:\n    def m(self):\n        from .io.spec import load_spec\n",
+     [("dqverify.io.spec", True)]),
+    ("import numpy as np\n", []),
 ])
-def test_the_walker_sees_function_level_and_package_imports(tmp_path, src, expect):
-    """The walker itself: a function-level import is an edge, and so are both import forms."""
-    tree = ast.parse(src)
-    found = []
-    for node in ast.walk(tree):
-        if isinstance(node, (ast.Import, ast.ImportFrom)):
-            for a in node.names:
-                t = _target("dqverify.games.formula" if "from ." in src and "api" in src
-                            and "pipeline" not in src else "dqverify.cli", node,
-                            False, a.name)
-                found.append(t)
-    if src.startswith("from . import"):
-        found = [_target("dqverify.cli", ast.parse(src).body[0], False, "api")]
-    assert found == expect
+def test_the_walker_sees_every_import_form(src, expect):
+    """The walker itself, on sources it did not read: function-level imports are edges (and
+    marked so), and so are both import forms; other packages are not."""
+    got = [(t, in_fn) for _, t, _, in_fn, _ in _edges_of("dqverify.cli", src, False)]
+    assert got == expect
+
+
+def test_an_upward_import_and_a_cycle_would_be_caught():
+    """The checks fire: an import of the pipeline from games (upward) and a function-level
+    import closing a cycle are reported."""
+    up = _edges_of("dqverify.games.formula", "def f():\n    from ..pipeline import solve\n",
+                   False)
+    assert [(a, b) for a, b, *_ in up if layer_of(b) > layer_of(a)] == \
+        [("dqverify.games.formula", "dqverify.pipeline")]
+    g = nx.DiGraph()
+    g.add_edges_from((a, b) for a, b, *_ in EDGES)
+    g.add_edges_from((a, b) for a, b, *_ in _edges_of(
+        "dqverify.systems.expr", "def f():\n    from ..games import formula\n", False))
+    assert any(len(c) > 1 for c in nx.strongly_connected_components(g)) or \
+        not nx.has_path(g, "dqverify.games.formula", "dqverify.systems.expr")
