@@ -91,3 +91,25 @@ def test_generated_kernel_equals_casadi(e0, e1):
     assert np.array_equal(np.isnan(Yc), np.isnan(Y)), (e0, e1)
     assert np.array_equal(Y[np.isinf(Yc)], Yc[np.isinf(Yc)]), (e0, e1)  # the same infinities
     assert np.allclose(Y[finite], Yc[finite], rtol=1e-12, atol=1e-12), (e0, e1)
+
+
+@pytest.mark.parametrize("expr", ["max(acos((x0 + x0)), x0)", "max(x0, acos((x0 + x0)))",
+                                  "min(log(x1), x0)", "min(x0, log(x1))",
+                                  "min(log(x0), log(x1))"])
+def test_min_max_ignore_a_nan_operand_as_casadi(expr):
+    """casadi's fmin/fmax are C's (a NaN operand is ignored); the generated kernel must agree,
+    in either argument position (Python's min/max keep a NaN only in first place). Found by
+    test_generated_kernel_equals_casadi: max(acos(2 x0), x0)."""
+    x = ca.SX.sym("x", 2)
+    u = ca.SX.sym("u", 1)
+    env = {"x0": x[0], "x1": x[1], "u0": u[0]}
+    s = ControlSystem(x, u, ca.vertcat(parse_expression(expr, env), x[0]), ("x0", "x1"),
+                      ("u0",))
+    X = np.random.default_rng(1).uniform(-1, 1, (64, 2))
+    U = np.zeros((64, 1))
+    with np.errstate(all="ignore"):
+        Y = compile_kernels(s).rhs(X, U)
+    Yc = s.evaluate(X, U)
+    assert np.array_equal(np.isnan(Y), np.isnan(Yc))
+    ok = np.isfinite(Yc)
+    assert np.allclose(Y[ok], Yc[ok], rtol=1e-12, atol=1e-12)

@@ -37,8 +37,10 @@ _BINARY = {
     ca.OP_FMOD: "math.fmod({0}, {1})",
     ca.OP_COPYSIGN: "math.copysign({0}, {1})",
     ca.OP_IF_ELSE_ZERO: "({1} if {0} != 0.0 else 0.0)",
-    ca.OP_FMIN: "min({0}, {1})",
-    ca.OP_FMAX: "max({0}, {1})",
+    # casadi's fmin/fmax are C's: a NaN operand is ignored (Python's min/max would keep a
+    # NaN in first place and drop one in second place)
+    ca.OP_FMIN: "({1} if {0} != {0} else ({0} if {1} != {1} else min({0}, {1})))",
+    ca.OP_FMAX: "({1} if {0} != {0} else ({0} if {1} != {1} else max({0}, {1})))",
     ca.OP_ATAN2: "math.atan2({0}, {1})",
     ca.OP_HYPOT: "math.hypot({0}, {1})",
 }
