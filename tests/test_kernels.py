@@ -72,7 +72,7 @@ def small_expressions(draw, depth=3):
 
 
 @given(small_expressions(), small_expressions())
-@settings(max_examples=60, deadline=None)
+@settings(deadline=None)  # the profile's examples (dev 40, ci 60): each one compiles a kernel
 def test_generated_kernel_equals_casadi(e0, e1):
     x = ca.SX.sym("x", 2)
     u = ca.SX.sym("u", 1)
