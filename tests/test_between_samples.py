@@ -109,3 +109,32 @@ def test_letters_of_matches_letter():
     one = [dpa.letter({a: bool(inside[a][i]) for a in dpa.atoms}) for i in range(50)]
     assert vec.tolist() == one
     assert dpa.letters_of({}, 3).tolist() == [0, 0, 0]
+
+
+def test_clearance_to_the_avoided_sets(tmp_path, capsys):
+    """report.json's simulation.clearance: the run's smallest distance, over every sub-step,
+    to each set the formula avoids at all times. The GLB run enters O2 (0); the response
+    example keeps more than the 0.5 margin its exclusion proves."""
+    _, _, rep = _run(GLB, tmp_path / "g", capsys)
+    cl = rep["simulation"]["clearance"]
+    assert set(cl) == {"O1", "O2"} and cl["O2"] == 0.0 and cl["O1"] > 0
+    _, _, rep = _run(Path(__file__).resolve().parent.parent / "specs" /
+                     "integrator_response.toml", tmp_path / "r", capsys)
+    assert set(rep["simulation"]["clearance"]) == {"o"}
+    assert rep["simulation"]["clearance"]["o"] > 0.5
+
+
+def test_distance_to_a_union_of_boxes_against_sampling():
+    from dqverify.abstractions.sets import Box, NamedSet
+    s = NamedSet("s", (Box((0.0, 0.0), (1.0, 2.0)), Box((3.0, -1.0), (4.0, 0.0))))
+    rng = np.random.default_rng(3)
+    X = rng.uniform(-2, 6, (200, 2))
+    # brute force: the nearest of a fine sample of each box's boundary and interior
+    g = np.linspace(0, 1, 401)
+    pts = np.vstack([np.column_stack([a + (b - a) * u, c + (d - c) * v])
+                     for (a, c), (b, d) in (((0, 0), (1, 2)), ((3, -1), (4, 0)))
+                     for u, v in ((g, np.zeros_like(g)), (g, np.ones_like(g)),
+                                  (np.zeros_like(g), g), (np.ones_like(g), g))])
+    brute = np.min(np.linalg.norm(X[:, None, :] - pts[None], axis=2), axis=1)
+    brute[s.contains(X)] = 0.0
+    assert np.allclose(s.distance(X), brute, atol=6e-3)

@@ -141,6 +141,18 @@ class NamedSet:
     boxes: tuple
     where: tuple = ()
 
+    def distance(self, x) -> np.ndarray | None:
+        """Euclidean distance of each row of ``x`` to the union of the boxes (0 inside), or
+        None for a set with ``where`` constraints (no closed form)."""
+        if self.where:
+            return None
+        x = np.atleast_2d(np.asarray(x, np.float64))
+        out = np.full(len(x), np.inf)
+        for b in self.boxes:
+            gap = np.maximum(np.maximum(np.array(b.lo) - x, x - np.array(b.hi)), 0.0)
+            out = np.minimum(out, np.sqrt((gap * gap).sum(axis=1)))
+        return out
+
     def contains(self, x) -> np.ndarray:
         x = np.atleast_2d(x)
         out = np.zeros(len(x), dtype=bool)

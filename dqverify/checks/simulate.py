@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import logging
 import time
 from dataclasses import dataclass, field
@@ -29,7 +30,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..games.formula import holds_at
+from ..games.formula import atoms, holds_at
 from ..io.files import write_atomic
 from ..systems.control import ControlSystem
 from ..systems.kernels import compile_kernels
@@ -62,6 +63,9 @@ class Trajectory:
     checked_always: str = ""
     #: integration sub-steps per period, each one checked
     checks_per_period: int = 0
+    #: the smallest Euclidean distance of the run, at every sub-step, to each set the formula
+    #: avoids at all times (None for a set with ``where`` constraints); see :class:`_Reader`
+    clearance: dict = field(default_factory=dict)
     #: (K+1,) the region of the dynamic model at each sample (0 on a uniform abstraction)
     region: np.ndarray | None = None
     #: automaton controllers: the letter read at each sample, and what the finite word says
@@ -299,6 +303,27 @@ class _Reader:
             bad |= self.fatal[self.dpa.letters_of(self._atoms(P), len(bad))]
         return bad
 
+    def avoided(self) -> list:
+        """The sets the formula avoids at all times: an atom whose truth alone makes what
+        must hold fail (every valuation with it violates ``stay``; every letter with it is
+        fatal to the automaton)."""
+        names = []
+        if self.task.stay is not None:
+            ats = sorted(atoms(self.task.stay))
+            for a in ats:
+                others = [b for b in ats if b != a]
+                vals = [dict(zip(others, bits)) for bits in itertools.product(
+                    (False, True), repeat=len(others))] if len(others) <= 10 else []
+                if vals and not any(bool(holds_at(self.task.stay, {**v, a: True}))
+                                    for v in vals):
+                    names.append(a)
+        elif self.dpa is not None:
+            s = np.arange(self.dpa.n_letters)
+            for k, a in enumerate(self.dpa.atoms):
+                if self.fatal[(s >> k) & 1 == 1].all():
+                    names.append(a)
+        return [a for a in names if a in self.p.sets]
+
     def checked_always(self) -> str:
         if self.task.stay is not None:
             return str(self.task.stay)
@@ -343,6 +368,7 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         violations.append((0.0, x.tolist()))
     states, inputs, cells, mems, times, regions = [x.copy()], [], [c], [m], [0.0], [region]
     visits = _Visits(task, rd, x)
+    clear = _Clearance(p.sets, rd.avoided(), tr, x)
     consistent, reached, reason = True, False, ""
     last_log = time.perf_counter()
     for k in range(max_steps):
@@ -372,6 +398,7 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
             log.info("simulation: %d of at most %d periods", k, max_steps)
         violations += _violations_of(rd, P, times[-1], h_tau, task.stay is not None,
                                      dpa is not None)
+        clear.update(P)
         x, region, c_new = tr.step(P[-1].copy(), region, c, j)
         if not tr.is_successor(c, j, c_new):
             consistent = False
@@ -401,6 +428,7 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     traj.region = np.array(regions)
     traj.checks_per_period = checks
     traj.checked_always = rd.checked_always()
+    traj.clearance = clear.result()
     if dpa is not None:
         traj.letters = np.array(letters, np.int64)
     _finish(traj, solution, tr, dist, dpa, len(states), len(inputs))
@@ -418,6 +446,25 @@ def _violations_of(rd, P, t0, h_tau, stay, automaton) -> list:
         out += [(t0 + (q + 1) * h_tau, P[q].tolist())
                 for q in np.flatnonzero(rd.fatal[rd.dpa.letters_of(rd._atoms(P), len(P))])]
     return out
+
+
+class _Clearance:
+    """The smallest distance of the run's sub-steps to each avoided set (0 when it entered)."""
+
+    def __init__(self, sets, names, tr, x):
+        self.sets, self.tr = sets, tr
+        self.best = {a: np.inf for a in names}
+        self.update(x)
+
+    def update(self, P) -> None:
+        X = self.tr.for_sets(np.atleast_2d(P))
+        for a in self.best:
+            d = self.sets[a].distance(X)
+            self.best[a] = None if d is None or self.best[a] is None else \
+                min(self.best[a], float(d.min()))
+
+    def result(self) -> dict:
+        return {a: (None if v is None else round(v, 9)) for a, v in self.best.items()}
 
 
 class _Visits:

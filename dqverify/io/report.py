@@ -122,6 +122,7 @@ def build_report(sol, traj=None, files=None) -> dict:
             "between_samples": {"checked": traj.checked_always or "nothing (no part of the "
                                 "formula must hold at all times)",
                                 "substeps_per_period": int(traj.checks_per_period)},
+            "clearance": traj.clearance,
         }
         if traj.disturbance is not None and len(traj.disturbance):
             D = traj.disturbance
