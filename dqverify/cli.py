@@ -26,17 +26,13 @@ import threading
 import time
 from pathlib import Path
 
-from .abstractions.grid import UniformGrid
 from .errors import DQVerifyError, InvalidSpec, SoundnessAlarm
-from .games.automata import TranslationStats, translate
-from .games.formula import parse_formula
-from .io.ccode import write_c
-from .io.files import safe_name, write_atomic
-from .io.hoa import write_hoa
-from .io.report import summary
-from .io.spec import load_spec
 from .plugins import status
 from .resources import format_bytes, memory_limit, parse_scheduler, parse_size
+
+# The stages are imported inside the commands that need them ("# deferred: start-up"): numpy,
+# casadi, numba and networkx take from 0.15 s to about 1 s to load, and `dqverify --help` or a
+# usage error answers in a few hundredths of a second without them.
 
 __all__ = ["main", "entry"]
 
@@ -168,6 +164,7 @@ def _plugins() -> int:
 
 def _load(args):
     """The spec of ``args`` with the command line's limits applied."""
+    from .io.spec import load_spec  # deferred: start-up (numpy, casadi)
     problem = load_spec(args.spec, max_bytes=args.max_spec_size)
     if args.max_memory is not None:  # the command line overrides [execution] max_memory
         problem.max_memory = args.max_memory
@@ -184,6 +181,7 @@ def _load(args):
 
 def _check(args) -> int:
     """Validate a spec and print its sizes and the memory estimate (nothing is built)."""
+    from .abstractions.grid import UniformGrid  # deferred: start-up (numpy, casadi)
     # deferred imports load numba and networkx (about 1 s): --help and spec errors answer first
     from .pipeline import check_distributable, guard_uniform, tile_plan, uniform_estimate  # deferred: start-up (numba)
     problem = _load(args)
@@ -269,6 +267,7 @@ def _conditions(args) -> int:
 
 
 def _export(args) -> int:
+    from .io.ccode import write_c  # deferred: start-up (numpy, casadi)
     from .io.export import abstraction_graph_of, closed_loop_graph, write_graph  # deferred: start-up (numba)
     from .pipeline import solve, solve_dynamic  # deferred: start-up (numba)
     if not args.graph and not args.abstraction and not args.controller_c:
@@ -299,6 +298,10 @@ def _export(args) -> int:
 
 def _automaton(args) -> int:
     """``dqverify automaton FORMULA``: the translation's sizes, and the HOA text."""
+    from .games.automata import TranslationStats, translate  # deferred: start-up (numpy, casadi)
+    from .games.formula import parse_formula  # deferred: start-up (numpy, casadi)
+    from .io.files import write_atomic  # deferred: start-up (numpy, casadi)
+    from .io.hoa import write_hoa  # deferred: start-up (numpy, casadi)
     atoms = None
     if args.atoms is not None:
         atoms = tuple(a.strip() for a in args.atoms.split(",") if a.strip())
@@ -332,6 +335,8 @@ def _automaton(args) -> int:
 
 
 def _verify(args) -> int:
+    from .io.files import safe_name  # deferred: start-up (numpy, casadi)
+    from .io.report import summary  # deferred: start-up (numpy, casadi)
     from .api import solve  # deferred: start-up (numba)
     problem = _load(args)
     if args.out:

@@ -283,10 +283,20 @@ class _Reader:
         return self.task.goal is not None and bool(self.sat(self.task.goal, pt)[0])
 
     def _atoms(self, P):
+        return _points_in(self.aset, self.automaton_points(P))
+
+    def automaton_points(self, P):
+        """Rows of P as the automaton's letters read them: in the sets' range, periodic
+        coordinates wrapped as the cells' labels read them."""
         X = self.tr.for_sets(np.atleast_2d(P))
-        if self.grid is not None:
-            X = self.grid.wrap(X)  # periodic coordinates as the cells' labels read them
-        return _points_in(self.aset, X)
+        return self.grid.wrap(X) if self.grid is not None else X
+
+    def always_points(self, P):
+        """Rows of P as the check of what must hold at all times reads them (the automaton's
+        wrapping on the automaton route, the sets' range for the stay predicate)."""
+        if self.dpa is not None:
+            return self.automaton_points(P)
+        return self.tr.for_sets(np.atleast_2d(P))
 
     def letter_at(self, pt) -> int:
         """The automaton's letter of one real state (it reads one at every sample)."""
@@ -368,7 +378,7 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         violations.append((0.0, x.tolist()))
     states, inputs, cells, mems, times, regions = [x.copy()], [], [c], [m], [0.0], [region]
     visits = _Visits(task, rd, x)
-    clear = _Clearance(p.sets, rd.avoided(), tr, x)
+    clear = _Clearance(p.sets, rd.avoided(), rd, x)
     consistent, reached, reason = True, False, ""
     last_log = time.perf_counter()
     for k in range(max_steps):
@@ -451,13 +461,13 @@ def _violations_of(rd, P, t0, h_tau, stay, automaton) -> list:
 class _Clearance:
     """The smallest distance of the run's sub-steps to each avoided set (0 when it entered)."""
 
-    def __init__(self, sets, names, tr, x):
-        self.sets, self.tr = sets, tr
+    def __init__(self, sets, names, rd, x):
+        self.sets, self.rd = sets, rd
         self.best = {a: np.inf for a in names}
         self.update(x)
 
     def update(self, P) -> None:
-        X = self.tr.for_sets(np.atleast_2d(P))
+        X = self.rd.always_points(P)  # the points the violation check reads
         for a in self.best:
             d = self.sets[a].distance(X)
             self.best[a] = None if d is None or self.best[a] is None else \

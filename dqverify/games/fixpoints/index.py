@@ -303,7 +303,7 @@ def _index_local(boxes):
         for name in ("offsets", "order", "key", "glist", "gcount"):
             a[name] = boxes.backend.keep(f"t{t}_{name}", a[name])
         parts.append(PredIndex(**a, c0=c0))
-        boxes.backend.touch(*(a[k] for k in ("offsets", "order", "key", "glist", "gcount")))
+        release(*(a[k] for k in ("offsets", "order", "key", "glist", "gcount")))
     return TiledIndex(parts)
 
 
