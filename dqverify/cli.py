@@ -17,6 +17,7 @@ validate one is a :class:`~dqverify.errors.DQVerifyError` printed as
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import os
@@ -221,9 +222,10 @@ def _conditions(args) -> int:
 
     from .api import conditions  # deferred: start-up (numba)
     problem = _load(args)
-    for key in ("max_boxes", "max_depth"):
-        if getattr(args, key, None) is not None:
-            problem.conditions = dict(problem.conditions or {}, **{key: getattr(args, key)})
+    budget = {key: getattr(args, key) for key in ("max_boxes", "max_depth")
+              if getattr(args, key, None) is not None}
+    if budget:  # the proof's budget: --max-boxes / --max-depth override [conditions]
+        problem.certificate_options = dataclasses.replace(problem.certificate_options, **budget)
     # for a dynamic spec, on the regions the bisimulation semantics would use: with the
     # certificate, the chooser keeps μ within the net expansions Theorem 2 admits (as verify)
     res = conditions(problem)

@@ -178,7 +178,7 @@ def fingerprint(problem, grid, inputs) -> tuple:
                    None if problem.measurement_error is None
                    else problem.measurement_error.tolist(),
                    None if dist is None else [d.tolist() for d in dist],
-                   (problem.conditions or {}).get("epsilon"))).encode())
+                   None if problem.conditions is None else problem.conditions.epsilon)).encode())
     return h.hexdigest()
 
 

@@ -467,11 +467,11 @@ def regions_of(problem, kernels=None, cert=None):
     ch = plugins.load("dqverify.choosers", d["chooser"]).from_spec(problem)
     if cert is not None:
         c = problem.conditions
-        if cert.kappa > 0 and c["omega_out"] > 1 and hasattr(ch, "mu_max"):
-            t2 = theorem2(cert, c["epsilon"], problem.tau, c["Lambda"], c["mu0"], c["eta0"],
-                          c["omega_in"], c["omega_out"])
+        if cert.kappa > 0 and c.omega_out > 1 and hasattr(ch, "mu_max"):
+            t2 = theorem2(cert, c.epsilon, problem.tau, c.Lambda, c.mu0, c.eta0, c.omega_in,
+                          c.omega_out)
             if t2["max_expansions"] is not None and t2["max_expansions"] >= 0:
-                ch.mu_max = c["mu0"] * c["omega_out"] ** t2["max_expansions"]  # stay in (18)
+                ch.mu_max = c.mu0 * c.omega_out ** t2["max_expansions"]  # stay in (18)
     path = guide_path(problem, kernels)
     obstacles = [problem.sets[n] for n in problem.exclude]
     safe_sets = [problem.sets[n] for n in d["guide"].get("visit", [])]
@@ -521,7 +521,7 @@ def solve_dynamic(problem) -> DynamicSolution:
 def _epsilon(problem) -> float:
     """The precision ε of the bisimulation semantics: [conditions]'s, else the dynamic one."""
     return (problem.dynamic["epsilon"] if problem.conditions is None
-            else problem.conditions["epsilon"])
+            else problem.conditions.epsilon)
 
 
 def _whole_space(problem, regions) -> bool:

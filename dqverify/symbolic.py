@@ -72,7 +72,7 @@ def uniform_labels(problem, grid, semantics="refinement"):
     if semantics == "bisimulation":
         # states are the cell centres q, related to x when ||x - q|| <= eps: a positive atom
         # must hold on the ball B(q, eps), a negated one must miss it
-        eps = problem.conditions["epsilon"]
+        eps = problem.conditions.epsilon
         inner = {k: s.within(grid, eps) for k, s in problem.sets.items()}
         outer = {k: s.within(grid, -eps) for k, s in problem.sets.items()}
     else:

@@ -137,7 +137,7 @@ def contracting():
 def test_successors_stay_epsilon_related(contracting, data):
     """Theorem 1 on samples: ||x - q|| <= eps and the same input keep x' and q' eps-related."""
     sol = contracting
-    eps = sol.problem.conditions["epsilon"]
+    eps = sol.problem.conditions.epsilon
     g = sol.grid
     i = data.draw(st.integers(0, g.size - 1))
     q = g.centres([i])[0]
@@ -176,3 +176,15 @@ def test_dynamic_bisimulation_within_theorem2(tmp_path):
     assert rep["transitions"] <= rep["enabled_pairs"]  # deterministic
     sim = rep["simulation"]
     assert sim["ok"] and sim["reached_goal"] and sim["relation_max_distance"] <= 0.2
+
+
+def test_budget_options_on_a_spec_without_conditions(capsys):
+    """`dqverify conditions SPEC --max-boxes N` on a spec without [conditions]: the budget goes
+    to the certificate's options (it used to make a partial [conditions] dict and end in an
+    internal error, KeyError 'epsilon')."""
+    rc = main(["conditions", str(SPECS / "integrator_ordering.toml"), "--max-boxes", "100",
+               "-q"])
+    out = capsys.readouterr()
+    assert rc == 1, out.err[-2000:]  # x' = u is not contracting: no certificate
+    assert "internal error" not in out.out + out.err
+    assert "198 boxes" in out.out or "boxes" in out.out

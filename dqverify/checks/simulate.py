@@ -544,7 +544,7 @@ def _finish(traj, solution, tr, dist, dpa, n_states, n_inputs) -> None:
         traj.disturbance = np.array(dist.applied[:n_inputs]).reshape(-1, solution.problem.system.n)
     if isinstance(tr, (_BisimTracker, _BisimRegionTracker)):
         traj.relation_max_distance = tr.max_distance
-        eps = solution.problem.conditions["epsilon"]
+        eps = solution.problem.conditions.epsilon
         if tr.max_distance > eps and not traj.reason:
             traj.reason = f"the real state left the ε-relation ({tr.max_distance:.4g} > {eps})"
             traj.ok = False

@@ -136,7 +136,7 @@ def build_report(sol, traj=None, files=None) -> dict:
             rep["simulation"]["automaton"] = traj.automaton
         if traj.relation_max_distance is not None:
             rep["simulation"]["relation_max_distance"] = traj.relation_max_distance
-            rep["simulation"]["epsilon"] = p.conditions["epsilon"]
+            rep["simulation"]["epsilon"] = p.conditions.epsilon
         if traj.visits:
             rep["visits"] = traj.visits
             rep["simulation"]["visit_order"] = traj.visit_order[:100]

@@ -34,11 +34,12 @@ from ..games.automata import simplify, translate
 from ..games.formula import Task, atoms, classify, parse_formula
 from ..plugins import PluginError, available, load, missing_message
 from ..resources import parse_scheduler, parse_size
+from ..stability.lyapunov import DEFAULT_MAX_BOXES, DEFAULT_MAX_DEPTH
 from ..systems.control import ControlSystem
 from ..systems.expr import free_names, parse_expression, top_comparison
 from .hoa import read_hoa
 
-__all__ = ["Problem", "load_spec", "parse_spec", "parse_spec_text", "MAX_SPEC_BYTES", "LIMITS"]
+__all__ = ["CertificateOptions", "Conditions", "Problem", "load_spec", "parse_spec", "parse_spec_text", "MAX_SPEC_BYTES", "LIMITS"]
 
 #: default largest spec file read (bytes); ``load_spec(max_bytes=...)``, ``--max-spec-size``
 MAX_SPEC_BYTES = 1 << 20
@@ -78,6 +79,33 @@ _TOP_KEYS = {"name", "description", "system", "sampling", "state_space", "input_
              "execution"}
 
 
+@dataclass(frozen=True, eq=False)
+class Conditions:
+    """The quantities of Theorems 1-2 ([conditions], or the dynamic table's values): the
+    precision ε, the quantizer's error bound Λ (per coordinate), μ₀, η₀, Ω_in and Ω_out."""
+
+    epsilon: float
+    Lambda: np.ndarray
+    mu0: float = 1.0
+    eta0: float = 1.0
+    omega_in: float = 1.0
+    omega_out: float = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class CertificateOptions:
+    """How the δ-GAS certificate is searched and proven ([conditions] keys): the metric
+    ("auto", "quadratic", "weighted_inf"), a user metric P or weights (checked by the proof,
+    never trusted), the rate κ the proof must establish, and the proof's budget."""
+
+    metric: str = "auto"
+    P: np.ndarray | None = None
+    weights: np.ndarray | None = None
+    kappa: float | None = None
+    max_boxes: int = DEFAULT_MAX_BOXES
+    max_depth: int = DEFAULT_MAX_DEPTH
+
+
 @dataclass
 class Problem:
     """Everything a run needs, validated."""
@@ -106,7 +134,10 @@ class Problem:
     initial: np.ndarray | None = None
     kind: str = "uniform"
     dynamic: dict | None = None
-    conditions: dict | None = None
+    #: Theorems 1-2's quantities, or None (no [conditions] and no dynamic table)
+    conditions: Conditions | None = None
+    #: the δ-GAS certificate's search and proof options (``dqverify conditions --max-boxes``)
+    certificate_options: CertificateOptions = field(default_factory=CertificateOptions)
     compare_bisimulation: bool = False
     max_steps: int = 1000
     sim_substeps: int = 10
@@ -485,12 +516,13 @@ def _plugin_quantizer(v, d, pre, name, lam, M):
 
 
 def _parse_conditions(v, data, n, seta, dyn):
-    """The [conditions] table (Theorems 1-2), defaulting to [abstraction.dynamic]'s values."""
+    """The [conditions] table: (Theorems 1-2's :class:`Conditions`, defaulting to
+    [abstraction.dynamic]'s values, or None; the :class:`CertificateOptions`)."""
     if "conditions" not in data:
         if dyn is None:
-            return None
-        return {"epsilon": dyn["epsilon"], "Lambda": dyn["Lambda"], "mu0": dyn["mu0"],
-                "eta0": dyn["eta0"], "omega_in": dyn["omega_in"], "omega_out": dyn["omega_out"]}
+            return None, CertificateOptions()
+        return Conditions(dyn["epsilon"], dyn["Lambda"], dyn["mu0"], dyn["eta0"],
+                          dyn["omega_in"], dyn["omega_out"]), CertificateOptions()
     c = v.table(data, "conditions")
     pre = "conditions."
     v.keys(c, pre, {"epsilon", "Lambda", "mu0", "eta0", "omega_in", "omega_out", "metric", "P",
@@ -507,8 +539,7 @@ def _parse_conditions(v, data, n, seta, dyn):
         v.fail(pre + "omega_in", f"expected a number in (0, 1], got {out['omega_in']}")
     if not out["omega_out"] >= 1:
         v.fail(pre + "omega_out", f"expected a number >= 1, got {out['omega_out']}")
-    out.update(_parse_certificate_options(v, c, pre, n))
-    return out
+    return Conditions(**out), CertificateOptions(**_parse_certificate_options(v, c, pre, n))
 
 
 def _parse_certificate_options(v, c, pre, n) -> dict:
@@ -1080,7 +1111,7 @@ def _cross_check(v, data, sy: _System, space: _Space, ab: _Abstraction, formula,
     """The checks that need several tables: the route of response formulas on a dynamic
     abstraction, the bisimulation comparison, the semantics against the quantizer, the
     disturbance and the measurement error, automaton formulas. Returns (task, conditions,
-    measurement error)."""
+    certificate options, measurement error)."""
     n = sy.system.n
     akind, dyn, semantics = ab.kind, ab.dynamic, ab.semantics
     if akind == "dynamic" and task.kind != "automaton" and task.responses:
@@ -1101,7 +1132,7 @@ def _cross_check(v, data, sy: _System, space: _Space, ab: _Abstraction, formula,
         v.fail("abstraction.semantics", f"{_r(semantics)} is checked (Theorems 1-2) for the "
                                         "uniform quantizer only; use \"refinement\" with "
                                         f"quantizer {_r(dyn['quantizer_name'])}")
-    conditions = _parse_conditions(v, data, n, space.eta, dyn)
+    conditions, cert_options = _parse_conditions(v, data, n, space.eta, dyn)
     if sy.disturbance is not None and (semantics != "refinement" or compare):
         v.fail("abstraction.semantics" if semantics != "refinement"
                else "abstraction.compare_bisimulation",
@@ -1123,7 +1154,7 @@ def _cross_check(v, data, sy: _System, space: _Space, ab: _Abstraction, formula,
         if conditions is None:
             v.fail("abstraction.semantics", f"{_r(semantics)} needs a [conditions] table "
                                             "(epsilon, eta0, ...) for Theorems 1-2")
-    return task, conditions, meas
+    return task, conditions, cert_options, meas
 
 
 def _parse_measurement(v, ab, n, akind, semantics, periodic):
@@ -1176,9 +1207,9 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     ab = _parse_abstraction(v, data, n, sets, state, initial)
     sim = _parse_simulation(v, data, substeps)
     exe = _parse_execution(v, data, ab.kind)
-    task, conditions, meas = _cross_check(v, data, sy, state, ab, formula, task)
+    task, conditions, cert_options, meas = _cross_check(v, data, sy, state, ab, formula, task)
     return Problem(
-        conditions=conditions,
+        conditions=conditions, certificate_options=cert_options,
         name=name, file=file, system=sy.system, tau=tau, substeps=substeps,
         state_lower=state.lower, state_upper=state.upper, state_eta=state.eta,
         periodic=state.periodic, input_lower=inp.lower, input_upper=inp.upper,

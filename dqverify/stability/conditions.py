@@ -13,7 +13,7 @@ import time
 from ..checks.rate_check import sample_rate
 from ..errors import ResourceLimit, SoundnessAlarm
 from ..symbolic import input_lattice
-from .lyapunov import DEFAULT_MAX_BOXES, DEFAULT_MAX_DEPTH, certify, theorem1, theorem2
+from .lyapunov import certify, theorem1, theorem2
 
 __all__ = ["check_conditions_of", "certificate_of", "MAX_CERTIFICATE_INPUTS"]
 
@@ -28,11 +28,10 @@ def certificate_of(problem):
         raise ResourceLimit(f"the δ-GAS certificate is searched and proven input by input: "
                             f"{len(U):,} inputs is more than {MAX_CERTIFICATE_INPUTS:,}; coarsen "
                             "the input grid", file=problem.file, key="input_space.eta")
-    c = problem.conditions or {}
+    o = problem.certificate_options
     return certify(problem.system, problem.state_lower, problem.state_upper, U, tau=problem.tau,
-                   metric=c.get("metric", "auto"), P=c.get("P"), weights=c.get("weights"),
-                   kappa=c.get("kappa"), max_boxes=c.get("max_boxes", DEFAULT_MAX_BOXES),
-                   max_depth=c.get("max_depth", DEFAULT_MAX_DEPTH))
+                   metric=o.metric, P=o.P, weights=o.weights, kappa=o.kappa,
+                   max_boxes=o.max_boxes, max_depth=o.max_depth)
 
 
 def check_conditions_of(problem, regions=None, cert=None) -> dict:
@@ -54,16 +53,16 @@ def check_conditions_of(problem, regions=None, cert=None) -> dict:
                 file=problem.file, key="conditions", check="certificate sampling")
     c = problem.conditions
     if c is not None and cert.proven:
-        regs = regions or [(c["mu0"], c["eta0"])]
-        out["theorem1"] = theorem1(cert, c["epsilon"], problem.tau, c["Lambda"], regs)
-        out["theorem2"] = theorem2(cert, c["epsilon"], problem.tau, c["Lambda"], c["mu0"],
-                                   c["eta0"], c["omega_in"], c["omega_out"])
-        out["epsilon"] = c["epsilon"]
+        regs = regions or [(c.mu0, c.eta0)]
+        out["theorem1"] = theorem1(cert, c.epsilon, problem.tau, c.Lambda, regs)
+        out["theorem2"] = theorem2(cert, c.epsilon, problem.tau, c.Lambda, c.mu0, c.eta0,
+                                   c.omega_in, c.omega_out)
+        out["epsilon"] = c.epsilon
     elif c is not None:
         why = f"not checked: no proven δ-GAS certificate ({cert.reason})"
         out["theorem1"] = {"checked": False, "holds": False, "reason": why}
         out["theorem2"] = {"checked": False, "holds": False, "reason": why}
-        out["epsilon"] = c["epsilon"]
+        out["epsilon"] = c.epsilon
     out["seconds"] = round(time.perf_counter() - t0, 6)
     out["bisimulation_certified"] = bool(cert.proven and out.get("theorem1", {}).get("holds"))
     return out
