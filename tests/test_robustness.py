@@ -323,6 +323,22 @@ def _only_between_samples(rep, doc) -> bool:
         rep["controller_check"]["holds"] and (rep.get("model_check") or {}).get("holds", True)
 
 
+def _only_integration_error(rep, doc) -> bool:
+    """The documented limit of the RK4 post (docs/soundness.md, assumptions): the abstraction
+    integrates more coarsely than the simulation, and a real sample lands outside the abstract
+    successors of its (cell, input) — caught by the simulation (exit 3, "a sample left the
+    abstract successors"), never a "holds". The spec fuzzer found one: x' = -x + u/2,
+    τ = 0.25 with one RK4 step, G safe."""
+    if rep is None:
+        return False
+    sim = rep.get("simulation") or {}
+    coarser = doc["sampling"].get("substeps", 10) < sim.get("between_samples", {}).get(
+        "substeps_per_period", 0)
+    return (coarser and not sim.get("violations") and not sim.get("abstraction_consistent", True)
+            and sim.get("reason") == "a sample left the abstract successors of (cell, input)"
+            and rep["verdict"] == "inconclusive")
+
+
 def _mutation_strategy(doc):
     ps = paths(doc)
     return st.tuples(st.sampled_from(MUTATIONS), st.sampled_from(ps),
@@ -341,8 +357,8 @@ def test_fuzz_generated_specs(data, tmp_path_factory):
     rc0, rep0 = _fuzz_case(to_toml(doc), tmp_path_factory.mktemp("v"))
     # valid: a verdict, an inter-sample violation (documented), or a pre-synthesis alarm of
     # _fuzz_case's kinds (a generated spec may integrate too coarsely: substeps = 1)
-    assert rc0 in (0, 1) or _only_between_samples(rep0, doc) or (rc0 == 3 and rep0 is None), \
-        "a generated spec is valid"
+    assert rc0 in (0, 1) or _only_between_samples(rep0, doc) or (rc0 == 3 and rep0 is None) \
+        or (rc0 == 3 and _only_integration_error(rep0, doc)), "a generated spec is valid"
     kind, path, text = data.draw(_mutation_strategy(doc))
     _fuzz_case(to_toml(mutated(doc, kind, path, text)), tmp_path_factory.mktemp("m"))
 
