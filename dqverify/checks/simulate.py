@@ -304,8 +304,9 @@ class _Reader:
         return self.dpa.letter({a: bool(inside[a][0]) for a in self.dpa.atoms})
 
     def violations_in(self, P) -> np.ndarray:
-        """Rows of P where what must hold at all times fails: the ``stay`` predicate, or a
-        letter that decides the formula false wherever it is read."""
+        """Rows of P where what must hold at all times fails: the ``stay`` predicate (fixed
+        points), or a letter that decides the formula false wherever it is read (automaton
+        route; its tasks have no ``stay``)."""
         bad = np.zeros(len(np.atleast_2d(P)), bool)
         if self.task.stay is not None:
             bad |= ~self.sat(self.task.stay, P)
@@ -406,8 +407,8 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         if k and k % 1000 == 0 and time.perf_counter() - last_log > 2.0:
             last_log = time.perf_counter()
             log.info("simulation: %d of at most %d periods", k, max_steps)
-        violations += _violations_of(rd, P, times[-1], h_tau, task.stay is not None,
-                                     dpa is not None)
+        violations += [(times[-1] + (q + 1) * h_tau, P[q].tolist())
+                       for q in np.flatnonzero(rd.violations_in(P))]
         clear.update(P)
         x, region, c_new = tr.step(P[-1].copy(), region, c, j)
         if not tr.is_successor(c, j, c_new):
@@ -443,19 +444,6 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         traj.letters = np.array(letters, np.int64)
     _finish(traj, solution, tr, dist, dpa, len(states), len(inputs))
     return traj
-
-
-def _violations_of(rd, P, t0, h_tau, stay, automaton) -> list:
-    """(time, point) of the sub-steps of one period where what must hold at all times fails
-    (the stay predicate's violations first, then the automaton's, as they were listed)."""
-    out = []
-    if stay:
-        out += [(t0 + (q + 1) * h_tau, P[q].tolist())
-                for q in np.flatnonzero(~rd.sat(rd.task.stay, P))]
-    if automaton:
-        out += [(t0 + (q + 1) * h_tau, P[q].tolist())
-                for q in np.flatnonzero(rd.fatal[rd.dpa.letters_of(rd._atoms(P), len(P))])]
-    return out
 
 
 class _Clearance:
