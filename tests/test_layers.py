@@ -156,9 +156,13 @@ def test_an_upward_import_and_a_cycle_would_be_caught():
                    False)
     assert [(a, b) for a, b, *_ in up if layer_of(b) > layer_of(a)] == \
         [("dqverify.games.formula", "dqverify.pipeline")]
+    # systems.expr imports errors; errors importing systems.expr inside a function closes a cycle
+    assert ("dqverify.systems.expr", "dqverify.errors") in {(a, b) for a, b, *_ in EDGES}
     g = nx.DiGraph()
     g.add_edges_from((a, b) for a, b, *_ in EDGES)
-    g.add_edges_from((a, b) for a, b, *_ in _edges_of(
-        "dqverify.systems.expr", "def f():\n    from ..games import formula\n", False))
-    assert any(len(c) > 1 for c in nx.strongly_connected_components(g)) or \
-        not nx.has_path(g, "dqverify.games.formula", "dqverify.systems.expr")
+    back = _edges_of("dqverify.errors", "def f():\n    from .systems import expr\n", False)
+    assert [(a, b, fn) for a, b, _, fn, _ in back] == \
+        [("dqverify.errors", "dqverify.systems.expr", True)]
+    g.add_edges_from((a, b) for a, b, *_ in back)
+    cycles = [c for c in nx.strongly_connected_components(g) if len(c) > 1]
+    assert cycles == [{"dqverify.errors", "dqverify.systems.expr"}]
