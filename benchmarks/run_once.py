@@ -32,8 +32,8 @@ def main():
         d = p.dynamic
         from dqverify.abstractions.dynamic import finest_spacing, region_lattice
         regions = pl.regions_of(p)[1]  # only to know the finest cell of its regions (no build)
-        fine = finest_spacing(regions, [region_lattice(r, d["Lambda"], d["quantizer"])
-                                        for r in regions], d["Lambda"])
+        fine = finest_spacing(regions, [region_lattice(r, d.Lambda, d.quantizer)
+                                        for r in regions], d.Lambda)
         p = dataclasses.replace(p, kind="uniform", dynamic=None, state_eta=fine)
     if p.kind == "dynamic":
         sol = pl.solve_dynamic(p)

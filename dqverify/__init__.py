@@ -30,7 +30,7 @@ __version__ = "0.2.0"
 
 _EXPORTS = {
     "load_spec": ("dqverify.io.spec", "load_spec"),
-    "Problem": ("dqverify.io.spec", "Problem"),
+    "Problem": ("dqverify.problem", "Problem"),
     "problem_from_toml": ("dqverify.api", "problem_from_toml"),
     "build_problem": ("dqverify.api", "build_problem"),
     "system_from_casadi": ("dqverify.api", "system_from_casadi"),

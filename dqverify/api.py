@@ -27,7 +27,7 @@ from .pipeline import regions_of, solve_dynamic
 from .pipeline import solve as solve_uniform
 from .resources import parse_size
 from .solution import VERDICTS
-from .stability.conditions import certificate_of, check_conditions_of
+from .stability.conditions import ConditionsResult, certificate_of, check_conditions_of
 from .systems.control import ControlSystem
 
 __all__ = ["build_problem", "problem_from_toml", "solve", "conditions", "system_from_casadi",
@@ -35,7 +35,7 @@ __all__ = ["build_problem", "problem_from_toml", "solve", "conditions", "system_
 
 
 def problem_from_toml(text, file: str = "<toml>"):
-    """A :class:`~dqverify.io.spec.Problem` from TOML text (``str`` or UTF-8 ``bytes``).
+    """A :class:`~dqverify.problem.Problem` from TOML text (``str`` or UTF-8 ``bytes``).
 
     Parameters
     ----------
@@ -206,21 +206,23 @@ def solve(problem, *, max_memory=None, max_steps=None, simulate=True):
         cond = check_conditions_of(problem, None if not dynamic else
                                    [(r.mu, r.eta) for r in sol.dm.regions])
     if cond is not None:
-        sol.timings["conditions_s"] = cond["seconds"]
+        sol.timings["conditions_s"] = cond.seconds
     sol.condition_results = cond
     sol.timings["wall_s"] = time.perf_counter() - t0
     return sol
 
 
-def conditions(problem) -> dict:
+def conditions(problem) -> ConditionsResult:
     """The δ-GAS certificate and Theorems 1–2 of ``problem`` (what ``dqverify conditions``
     prints), without building the abstraction.
 
     Returns
     -------
-    dict
-        ``certificate`` (P, κ, proven, reason), ``theorem1``/``theorem2`` when a certificate
-        exists and the problem has ``[conditions]``, ``bisimulation_certified``.
+    ConditionsResult
+        ``certificate`` (a :class:`~dqverify.stability.lyapunov.Certificate`: P or weights,
+        κ, proven, reason), ``theorem1``/``theorem2`` when the problem has conditions,
+        ``bisimulation_certified``; ``to_dict()`` is what ``dqverify conditions --json``
+        prints.
     """
     regions = cert = None
     if problem.kind == "dynamic":

@@ -104,6 +104,9 @@ class _Parser(argparse.ArgumentParser):
 def _parser():
     p = _Parser(prog="dqverify", description="Symbolic abstractions with dynamic quantization "
                                              "and correct-by-construction controllers.")
+    # every option a command reads, defined for all (a command without it leaves the default)
+    p.set_defaults(spec=None, spill_dir=None, max_steps=None, scheduler=None, max_boxes=None,
+                   max_depth=None, quiet=False, debug=False)
     sub = p.add_subparsers(dest="command", required=True)
     v = sub.add_parser("verify", help="build, synthesize, model-check and simulate a spec file")
     _common(v)
@@ -169,10 +172,10 @@ def _load(args):
     problem = load_spec(args.spec, max_bytes=args.max_spec_size)
     if args.max_memory is not None:  # the command line overrides [execution] max_memory
         problem.max_memory = args.max_memory
-    problem.spill_dir = getattr(args, "spill_dir", None)
-    if getattr(args, "max_steps", None) is not None:
+    problem.spill_dir = args.spill_dir
+    if args.max_steps is not None:
         problem.max_steps = args.max_steps
-    if getattr(args, "scheduler", None) is not None:  # overrides [execution] scheduler
+    if args.scheduler is not None:  # overrides [execution] scheduler
         if problem.kind != "uniform":
             raise InvalidSpec("--scheduler: distributed runs are available for the uniform "
                               "abstraction only", file=problem.file, key="abstraction.kind")
@@ -222,50 +225,51 @@ def _conditions(args) -> int:
 
     from .api import conditions  # deferred: start-up (numba)
     problem = _load(args)
-    budget = {key: getattr(args, key) for key in ("max_boxes", "max_depth")
-              if getattr(args, key, None) is not None}
+    budget = {key: value for key, value in (("max_boxes", args.max_boxes),
+                                             ("max_depth", args.max_depth))
+              if value is not None}
     if budget:  # the proof's budget: --max-boxes / --max-depth override [conditions]
         problem.certificate_options = dataclasses.replace(problem.certificate_options, **budget)
     # for a dynamic spec, on the regions the bisimulation semantics would use: with the
     # certificate, the chooser keeps μ within the net expansions Theorem 2 admits (as verify)
     res = conditions(problem)
     if args.json:
-        print(json.dumps(res, indent=2))
-        return EXIT_HOLDS if res["bisimulation_certified"] else EXIT_VIOLATED
-    cert = res["certificate"]
-    if cert["metric"] == "weighted_inf":
+        print(json.dumps(res.to_dict(), indent=2))
+        return EXIT_HOLDS if res.bisimulation_certified else EXIT_VIOLATED
+    cert = res.certificate
+    if cert.metric == "weighted_inf":
         print(f"{problem.name}: δ-GAS certificate ‖D (x1-x2)‖∞, D = diag(weights) "
-              f"({cert['source']})")
-        shown = f"weights = {np.round(cert['weights'], 6).tolist()}"
+              f"({cert.source})")
+        shown = f"weights = {np.round(cert.weights, 6).tolist()}"
     else:
-        print(f"{problem.name}: δ-GAS certificate V = (x1-x2)' P (x1-x2) ({cert['source']})")
-        shown = f"P = {np.round(cert['P'], 6).tolist()}"
-    if cert["kappa"] > 0:
-        print(f"  {shown}, κ = {cert['kappa']:.6g} (sampled optimum "
-              f"{cert['sampled_kappa']:.6g}), gain {cert['gain']:.6g}")
-    print(f"  proven: {cert['proven']} ({cert['reason']}; {cert['boxes_checked']} boxes, "
-          f"{cert['rounds']} round(s))")
-    if cert["counterexample"]:
-        print(f"  counterexample: {cert['counterexample']}")
-    t1, t2 = res.get("theorem1"), res.get("theorem2")
-    if t1 and not t1.get("checked", True):
-        print(f"  Theorem 1 (eq. 12): {t1['reason']}")
-        print(f"  Theorem 2 (eq. 18): not checked: no proven δ-GAS certificate")
+        print(f"{problem.name}: δ-GAS certificate V = (x1-x2)' P (x1-x2) ({cert.source})")
+        shown = f"P = {np.round(cert.P, 6).tolist()}"
+    if cert.kappa > 0:
+        print(f"  {shown}, κ = {cert.kappa:.6g} (sampled optimum "
+              f"{cert.sampled_kappa:.6g}), gain {cert.gain:.6g}")
+    print(f"  proven: {cert.proven} ({cert.reason}; {cert.boxes_checked} boxes, "
+          f"{cert.rounds} round(s))")
+    if cert.counterexample:
+        print(f"  counterexample: {cert.counterexample}")
+    t1, t2 = res.theorem1, res.theorem2
+    if t1 is not None and not t1.checked:
+        print(f"  Theorem 1 (eq. 12): {t1.reason}")
+        print("  Theorem 2 (eq. 18): not checked: no proven δ-GAS certificate")
     else:
-        if t1:
-            print(f"  Theorem 1 (eq. 12), ε = {res['epsilon']}: β(ε,τ) = {t1['beta']:.6g}, "
-                  f"smallest margin {t1['margin_min']:.3g} ({t1['quantity']}, region "
-                  f"{t1['worst_region']} of {t1['regions']}): "
-                  + ("holds" if t1["holds"] else f"FAILS (regions {t1['failing_regions'][:10]})"))
-        if t2:
-            me = t2["max_expansions"]
+        if t1 is not None:
+            print(f"  Theorem 1 (eq. 12), ε = {res.epsilon}: β(ε,τ) = {t1.beta:.6g}, "
+                  f"smallest margin {t1.margin_min:.3g} ({t1.quantity}, region "
+                  f"{t1.worst_region} of {t1.regions}): "
+                  + ("holds" if t1.holds else f"FAILS (regions {t1.failing_regions[:10]})"))
+        if t2 is not None:
+            me = t2.max_expansions
             print("  Theorem 2 (eq. 18): " + (
-                f"fails for the initial region (margin {t2['margin']:.4g} = {t2['quantity']})"
+                f"fails for the initial region (margin {t2.margin:.4g} = {t2.quantity})"
                 if me == -1 else "any number of net expansions" if me is None else
                 f"at most {me} net expansions (Ω_out)"))
-    print("  bisimulation semantics: " + ("certified" if res["bisimulation_certified"]
+    print("  bisimulation semantics: " + ("certified" if res.bisimulation_certified
                                            else "NOT certified"))
-    return EXIT_HOLDS if res["bisimulation_certified"] else EXIT_VIOLATED
+    return EXIT_HOLDS if res.bisimulation_certified else EXIT_VIOLATED
 
 
 def _export(args) -> int:
@@ -302,7 +306,7 @@ def _automaton(args) -> int:
     """``dqverify automaton FORMULA``: the translation's sizes, and the HOA text."""
     from .games.automata import TranslationStats, translate  # deferred: start-up (numpy, casadi)
     from .games.formula import parse_formula  # deferred: start-up (numpy, casadi)
-    from .io.files import write_atomic  # deferred: start-up (numpy, casadi)
+    from .io.files import reason, write_atomic  # deferred: start-up (numpy, casadi)
     from .io.hoa import write_hoa  # deferred: start-up (numpy, casadi)
     atoms = None
     if args.atoms is not None:
@@ -320,7 +324,7 @@ def _automaton(args) -> int:
         try:
             write_atomic(args.out, text)
         except (OSError, ValueError) as e:
-            raise _BadUsage(f"cannot write {args.out}: {getattr(e, 'strerror', None) or e}")
+            raise _BadUsage(f"cannot write {args.out}: {reason(e)}")
     if args.hoa:
         sys.stdout.write(text)
     else:
@@ -337,7 +341,7 @@ def _automaton(args) -> int:
 
 
 def _verify(args) -> int:
-    from .io.files import safe_name  # deferred: start-up (numpy, casadi)
+    from .io.files import reason, safe_name  # deferred: start-up (numpy, casadi)
     from .io.report import summary  # deferred: start-up (numpy, casadi)
     from .api import solve  # deferred: start-up (numba)
     problem = _load(args)
@@ -352,7 +356,7 @@ def _verify(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except (OSError, ValueError) as e:
         raise _BadUsage(f"cannot create the output folder {out}: "
-                        f"{getattr(e, 'strerror', None) or e}")
+                        f"{reason(e)}")
     sol = solve(problem)
     rep = sol.save(out, plot=args.plot)
     if args.json:
@@ -372,7 +376,9 @@ def _verify(args) -> int:
 
 
 class _BadUsage(Exception):
-    pass
+    """A command line that cannot be carried out (exit 2)."""
+
+    file = None
 
 
 def _internal(e: BaseException, debug: bool) -> int:
@@ -388,10 +394,10 @@ def _internal(e: BaseException, debug: bool) -> int:
 def main(argv=None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     args = _parser().parse_args(argv)
-    if not getattr(args, "quiet", False):
+    if not args.quiet:
         logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                             format="dqverify: %(message)s")
-    debug = getattr(args, "debug", False)
+    debug = args.debug
     commands = {"verify": _verify, "export": _export, "conditions": _conditions,
                 "check": _check, "automaton": _automaton, "plugins": lambda a: _plugins()}
     import numpy as np
@@ -405,8 +411,8 @@ def main(argv=None) -> int:
         return EXIT_INCONCLUSIVE
     except (DQVerifyError, _BadUsage) as e:
         msg = str(e)
-        spec = getattr(args, "spec", None)
-        if spec is not None and getattr(e, "file", None) is None and not msg.startswith(spec):
+        spec = args.spec
+        if spec is not None and e.file is None and not msg.startswith(spec):
             msg = f"{spec}: {msg}"  # every error names the file it is about
         print(f"dqverify: error: {_clean(msg)}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -354,8 +354,9 @@ class TileWorker:
         return lo, hi
 
     def close(self):
-        if self.boxes is not None and getattr(self.boxes.tiles, "spill", None) is not None:
-            self.boxes.tiles.spill.close()
+        plan = None if self.boxes is None else self.boxes.tiles
+        if plan is not None and plan.spill is not None:
+            plan.spill.close()
         self.boxes = self.index = self.sweep = None
 
 

@@ -21,7 +21,10 @@ __all__ = [
 
 
 class DQVerifyError(Exception):
-    """Root of every exception raised by dqverify."""
+    """Root of every exception raised by dqverify. ``file`` names the file an error is about
+    (None when it is about none)."""
+
+    file = None
 
 
 class InvalidSpec(DQVerifyError, ValueError):

@@ -8,6 +8,7 @@ dynamics. Stage timings are measured here; long stages log progress
 
 from __future__ import annotations
 
+import dataclasses
 import contextlib
 import logging
 import time
@@ -24,6 +25,7 @@ from .abstractions.uniform import _index_dtype
 from .checks.automaton_loop import check_formula, check_parity, closed_loop
 from .checks.certify import certify
 from .checks.growth_check import sample_growth
+from .checks.results import ControllerCheck, GrowthCheck
 from .checks.modelcheck import model_check
 from .checks.simulate import simulate
 from .distributed import Cluster, solve_remote
@@ -72,21 +74,21 @@ def _choose_semantics(problem, regions=None, cert=None):
     if problem.semantics == "refinement":
         return "refinement", None
     cond = check_conditions_of(problem, regions, cert)
-    if cond["bisimulation_certified"]:
+    if cond.bisimulation_certified:
         return "bisimulation", cond
     if problem.semantics == "auto":
         log.info("semantics 'auto': the bisimulation conditions fail; using refinement")
         return "refinement", cond
-    cert = cond["certificate"]
-    if not cert["proven"]:
-        why = f"no proven δ-GAS certificate ({cert['reason']}; best κ = {cert['kappa']:.4g})"
-    elif "theorem1" not in cond:
+    cert = cond.certificate
+    if not cert.proven:
+        why = f"no proven δ-GAS certificate ({cert.reason}; best κ = {cert.kappa:.4g})"
+    elif cond.theorem1 is None:
         why = "no [conditions] table"
     else:
-        t1 = cond["theorem1"]
-        why = (f"Theorem 1 fails: margin {t1['margin_min']:.4g} of {t1['quantity']} "
-               f"(β(ε,τ) = {t1['beta']:.4g}, ε = {cond['epsilon']}"
-               + (f", regions {t1['failing_regions'][:10]}" if t1["regions"] > 1 else "") + ")")
+        t1 = cond.theorem1
+        why = (f"Theorem 1 fails: margin {t1.margin_min:.4g} of {t1.quantity} "
+               f"(β(ε,τ) = {t1.beta:.4g}, ε = {cond.epsilon}"
+               + (f", regions {t1.failing_regions[:10]}" if t1.regions > 1 else "") + ")")
     raise InvalidSpec(f"semantics 'bisimulation' refused: {why}", file=problem.file,
                       key="abstraction.semantics")
 
@@ -277,7 +279,7 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
 POST_ERROR_MAX = 0.01
 
 
-def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics) -> dict | None:
+def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics) -> GrowthCheck | None:
     """Sample the growth bound against the real dynamics before synthesis
     (:mod:`dqverify.checks.growth_check`): a user's (kind "map" or "ode") is a claim, the
     automatic one a proof by interval arithmetic that the sampling double-checks; a sampled
@@ -288,31 +290,31 @@ def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics) -> dict
         return None
     gc = sample_growth(problem, grid, inputs, kern, boxes, measurement_margin(problem, grid))
     log.info("growth bound sampled on %d pairs (%d points, finer RK4): %d escapes (%.3f s)",
-             gc["pairs"], gc["points"], gc["escapes"], gc["seconds"])
-    if gc["auto"]:
-        log.info("growth bound against the automatic one: %s", gc["auto"])
-    if gc["undefined"]:
+             gc.pairs, gc.points, gc.escapes, gc.seconds)
+    if gc.auto:
+        log.info("growth bound against the automatic one: %s", gc.auto)
+    if gc.undefined:
         log.warning("warning: f is not finite along %d of the %d sampled trajectories started "
                     "in cells with transitions (outside its domain); the abstraction assumes f "
-                    "defined on the state space", gc["undefined"], gc["points"])
-    rel = [e / h for e, h in zip(gc["post_error"], grid.eta)]
+                    "defined on the state space", gc.undefined, gc.points)
+    rel = [e / h for e, h in zip(gc.post_error, grid.eta)]
     if max(rel, default=0.0) > POST_ERROR_MAX:
         k = int(np.argmax(rel))
         raise SoundnessAlarm(
             f"the abstraction's nominal posts (RK4, {problem.substeps} step(s) per period) "
             f"differ from a {4 * problem.substeps}-step integration by up to "
-            f"{gc['post_error'][k]:.3g} in {problem.system.state_names[k]} ({rel[k]:.1%} of a "
+            f"{gc.post_error[k]:.3g} in {problem.system.state_names[k]} ({rel[k]:.1%} of a "
             f"cell): the successor boxes would rest on the integrator's error, which only the "
             f"margin z covers; raise [sampling] substeps", file=problem.file,
             key="sampling.substeps", check="integration error")
-    if gc["escapes"]:
-        ce = gc["counterexample"]
+    if gc.escapes:
+        ce = gc.counterexample
         whose = ("the growth bound is refuted" if problem.growth_kind != "auto" else
                  "the automatic growth bound is refuted (a bug of dqverify's interval "
                  "enclosures: please report it)")
         raise SoundnessAlarm(
-            f"{whose}: {gc['escapes']} of {gc['points']} sampled points "
-            f"({gc['pairs']} cells x inputs) leave their successor boxes; e.g. from "
+            f"{whose}: {gc.escapes} of {gc.points} sampled points "
+            f"({gc.pairs} cells x inputs) leave their successor boxes; e.g. from "
             f"x = {_fmt(ce['point'])} in cell {ce['cell']} under u = {_fmt(ce['input'])} the "
             f"state lands at {_fmt(ce['landed'])} (cell coordinates {ce['landed_cell']}), "
             f"outside the box {ce['box'][0]}..{ce['box'][1]}: the bound must cover every "
@@ -383,20 +385,20 @@ def _automaton_checks(sol) -> None:
         cells = np.array([c0] if c0 >= 0 and ctrl.domain[c0] else [], np.int64)
     sol.closed_loop_check = None
     if not len(cells):
-        sol.certificate = {"method": "parity condition on every cycle of the closed loop",
-                           "holds": True, "states": 0, "edges": 0, "seconds": 0.0,
-                           "note": "no initial state in the winning domain: nothing to check"}
+        sol.certificate = ControllerCheck(
+            holds=True, method="parity condition on every cycle of the closed loop", states=0,
+            edges=0, note="no initial state in the winning domain: nothing to check")
         return
     loop = closed_loop(ctrl, sol.boxes, cells)
     sol.certificate = check_parity(loop, ctrl.automaton)
-    log.info("independent check of the controller (%s): %s", sol.certificate["method"],
-             "holds" if sol.certificate["holds"] else "FAILED")
+    log.info("independent check of the controller (%s): %s", sol.certificate.method,
+             "holds" if sol.certificate.holds else "FAILED")
     if p.formula is not None:
         mc = check_formula(loop, p.formula, ctrl.automaton.atoms)
         sol.closed_loop_check = mc
         log.info("model check of the closed loop: %d states, %d edges: %s (%.3f s)",
-                 mc["states"], mc["edges"], "holds" if mc["holds"] else "VIOLATED",
-                 mc["seconds"])
+                 mc.states, mc.edges, "holds" if mc.holds else "VIOLATED",
+                 mc.seconds)
 
 
 def _independent_checks(sol) -> None:
@@ -413,22 +415,22 @@ def _independent_checks(sol) -> None:
     keep = None if task.stay is None else lab(task.stay)
     if keep is not None and task.kind == "until":
         keep = keep | lab(task.goal)  # p U q: p is needed only before q
-    sol.certificate = certify(sol.controller, model, keep)
-    sol.certificate["seconds"] = round(time.perf_counter() - t, 6)
-    log.info("independent check of the controller (%s): %s", sol.certificate["method"],
-             "holds" if sol.certificate["holds"] else "FAILED")
+    sol.certificate = dataclasses.replace(certify(sol.controller, model, keep),
+                                          seconds=round(time.perf_counter() - t, 6))
+    log.info("independent check of the controller (%s): %s", sol.certificate.method,
+             "holds" if sol.certificate.holds else "FAILED")
     if sol.realizable:
         ctrl = sol.controller
         ctrl, model = model.backend.closed_loop_view(ctrl, model)  # remote: the chosen pairs
         mc = model_check(ctrl, model, task, lab, [sol.initial_cell])
-        if ctrl is not sol.controller and mc.get("counterexample"):
-            _real_inputs(mc["counterexample"], sol.controller)
+        if ctrl is not sol.controller and mc.counterexample:
+            _real_inputs(mc.counterexample, sol.controller)
         if model.backend.tile_ranges() is not None:  # the pages of boxes it read
             release(model.lo, model.hi)
         sol.closed_loop_check = mc
         log.info("model check of the closed loop: %d states, %d edges: %s (%.3f s)",
-                 mc["states"], mc["edges"], "holds" if mc["holds"] else "VIOLATED",
-                 mc["seconds"])
+                 mc.states, mc.edges, "holds" if mc.holds else "VIOLATED",
+                 mc.seconds)
 
 
 def _real_inputs(cx, controller) -> None:
@@ -445,7 +447,7 @@ def _real_inputs(cx, controller) -> None:
 def guide_path(problem, kernels=None) -> np.ndarray:
     """The guide path of a dynamic spec (:func:`dqverify.abstractions.guide.guide_path_of`);
     compiles the kernels when a kinodynamic guide needs them."""
-    if problem.dynamic["guide"]["kind"] != "kinodynamic":
+    if problem.dynamic.guide.kind != "kinodynamic":
         return guide_path_of(problem)
     if kernels is None:
         kernels = problem_kernels(problem, {})
@@ -464,17 +466,18 @@ def regions_of(problem, kernels=None, cert=None):
     With a proven certificate ``cert`` (bisimulation semantics) the chooser is capped at
     μ₀ Ω_out^k, k the net expansions condition (18) of Theorem 2 admits."""
     d = problem.dynamic
-    ch = plugins.load("dqverify.choosers", d["chooser"]).from_spec(problem)
     if cert is not None:
         c = problem.conditions
-        if cert.kappa > 0 and c.omega_out > 1 and hasattr(ch, "mu_max"):
+        if cert.kappa > 0 and c.omega_out > 1:
             t2 = theorem2(cert, c.epsilon, problem.tau, c.Lambda, c.mu0, c.eta0, c.omega_in,
                           c.omega_out)
-            if t2["max_expansions"] is not None and t2["max_expansions"] >= 0:
-                ch.mu_max = c.mu0 * c.omega_out ** t2["max_expansions"]  # stay in (18)
+            if t2.max_expansions is not None and t2.max_expansions >= 0:  # stay in (18)
+                d = dataclasses.replace(d, mu_max=c.mu0 * c.omega_out ** t2.max_expansions)
+                problem = dataclasses.replace(problem, dynamic=d)
+    ch = plugins.load("dqverify.choosers", d.chooser).from_spec(problem)
     path = guide_path(problem, kernels)
     obstacles = [problem.sets[n] for n in problem.exclude]
-    safe_sets = [problem.sets[n] for n in d["guide"].get("visit", [])]
+    safe_sets = [problem.sets[n] for n in d.guide.visit]
     regions = ch.choose(path, obstacles, safe_sets)
     log.info("guide path of length %.2f: %d regions", float(np.linalg.norm(
         np.diff(path[:, :2], axis=0), axis=1).sum()), len(regions))
@@ -520,7 +523,7 @@ def solve_dynamic(problem) -> DynamicSolution:
 
 def _epsilon(problem) -> float:
     """The precision ε of the bisimulation semantics: [conditions]'s, else the dynamic one."""
-    return (problem.dynamic["epsilon"] if problem.conditions is None
+    return (problem.dynamic.epsilon if problem.conditions is None
             else problem.conditions.epsilon)
 
 
@@ -528,10 +531,10 @@ def _whole_space(problem, regions) -> bool:
     """One region, the state box, with the uniform quantizer's lattice equal to the spec's
     grid: the dynamic model is then the uniform abstraction itself."""
     d = problem.dynamic
-    return (len(regions) == 1 and isinstance(d["quantizer"], UniformQuantizer)
+    return (len(regions) == 1 and isinstance(d.quantizer, UniformQuantizer)
             and np.allclose(regions[0].lo, problem.state_lower)
             and np.allclose(regions[0].hi, problem.state_upper)
-            and np.allclose(d["Lambda"] * regions[0].mu, problem.state_eta))
+            and np.allclose(d.Lambda * regions[0].mu, problem.state_eta))
 
 
 def _dynamic_model(problem, regions, kern, inputs, semantics):
@@ -541,7 +544,7 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
     built by the uniform abstraction itself, so it reproduces it exactly (SCOTS's grid,
     periodic coordinates wrapped, successor boxes)."""
     d = problem.dynamic
-    hd = d["heading_dim"]
+    hd = d.heading_dim
     period = float(problem.state_upper[hd] - problem.state_lower[hd]) if hd is not None \
         else 2 * np.pi
     if _whole_space(problem, regions):
@@ -550,7 +553,7 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
         guard_uniform(problem, grid)
         boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics)
         check_growth_sampling(problem, grid, inputs, kern, boxes, semantics)
-        return DynamicModel.whole_space(regions[0], grid, boxes, d["omega"], hd, period), \
+        return DynamicModel.whole_space(regions[0], grid, boxes, d.omega, hd, period), \
             inner, outer
 
     def auto(lo, hi, r0):  # local growth bound of one region: (Φ, g), r(τ) = Φ r + g
@@ -559,7 +562,7 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
     try:
         cells = 0
         for r in regions:  # a zoomed quantizer must cover its region without saturating
-            cells += region_lattice(r, d["Lambda"], d["quantizer"]).size
+            cells += region_lattice(r, d.Lambda, d.quantizer).size
     except InvalidRegion as e:
         raise InvalidSpec(str(e), file=problem.file, key="abstraction.dynamic.quantizer") \
             from None
@@ -567,13 +570,13 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
                                 memory_states(problem.task)),
                  f"{describe_pairs(cells, len(inputs))} in {len(regions)} regions",
                  problem.max_memory, file=problem.file, key="abstraction.dynamic.Lambda")
-    dm = build_dynamic(problem.system, kern, regions, d["Lambda"], d["omega"], inputs,
+    dm = build_dynamic(problem.system, kern, regions, d.Lambda, d.omega, inputs,
                        problem.tau, problem.substeps, growth_kind=problem.growth_kind,
                        sets=problem.sets, exclude=problem.exclude, heading_dim=hd,
                        period=period, auto_tables=auto,
                        deterministic=semantics == "bisimulation",
-                       bounds=_bounds(problem), quantizer=d["quantizer"],
-                       input_reduction=d["input_reduction"],
+                       bounds=_bounds(problem), quantizer=d.quantizer,
+                       input_reduction=d.input_reduction,
                        growth_state=problem.growth_depends_on_state or None)
     if semantics == "bisimulation":  # sets eroded / dilated by ε, as for uniform grids
         eps = _epsilon(problem)

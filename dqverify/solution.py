@@ -17,12 +17,14 @@ import numpy as np
 
 from .abstractions.grid import UniformGrid
 from .abstractions.uniform import TransitionBoxes
+from .checks.results import ControllerCheck, GrowthCheck, ModelCheck
 from .checks.simulate import Trajectory, simulate, write_csv
 from .games.controller import Controller
 from .io.export import model_graph
 from .io.files import write_atomic
 from .io.plot import plot_solution
 from .io.report import build_report
+from .stability.conditions import ConditionsResult
 
 __all__ = ["DynamicSolution", "Solution", "SolutionBase", "VERDICTS"]
 
@@ -48,7 +50,8 @@ class SolutionBase:
     def certified(self) -> bool:
         """Both independent checks on the abstraction agree with synthesis."""
         mc = self.closed_loop_check
-        return bool(self.certificate.get("holds", False)) and (mc is None or mc["holds"])
+        cc = self.certificate
+        return cc is not None and cc.holds and (mc is None or mc.holds)
 
     #: the dynamic model T_{τ,μ̄,η̄}(Σ) with its regions, or None (uniform)
     dynamic_model = None
@@ -75,7 +78,7 @@ class SolutionBase:
         ``"unrealizable"`` when it is empty; ``"inconclusive"`` (exit 3) stays reserved for a
         check that disagrees."""
         if self.realizable is None:
-            if not self.certificate.get("holds", False):
+            if self.certificate is None or not self.certificate.holds:
                 return "inconclusive"
             return "holds" if self.controller.domain_size > 0 else "unrealizable"
         if not self.realizable:
@@ -91,8 +94,8 @@ class SolutionBase:
 
     def report_dict(self, files=None) -> dict:
         rep = build_report(self, self.trajectory, files or {})
-        cond = self.condition_results
-        if cond is not None:
+        if self.condition_results is not None:
+            cond = self.condition_results.to_dict()
             rep["certificate"] = cond["certificate"]
             for k in ("theorem1", "theorem2"):
                 if k in cond:
@@ -111,7 +114,7 @@ class SolutionBase:
         most ``steps`` periods; a :class:`~dqverify.checks.simulate.Trajectory`."""
         return simulate(self, None if x0 is None else list(x0), steps)
 
-    def model_check(self) -> dict | None:
+    def model_check(self) -> ModelCheck | None:
         """The closed-loop model check from the initial state (strongly connected components of
         the closed loop, a path independent of the synthesizer): ``holds``, ``states``,
         ``edges``, a lasso ``counterexample`` when it fails; None when there is no initial
@@ -177,20 +180,20 @@ class Solution(SolutionBase):
     inner: dict
     outer: dict
     timings: dict = field(default_factory=dict)
-    certificate: dict = field(default_factory=dict)
+    certificate: ControllerCheck | None = None
     #: the model check's result (see :meth:`model_check`)
-    closed_loop_check: dict | None = None
+    closed_loop_check: ModelCheck | None = None
     semantics: str = "refinement"
     #: the δ-GAS certificate and Theorems 1-2 when the semantics needed them
-    conditions: dict | None = None
+    conditions: ConditionsResult | None = None
     #: the growth-bound sampling check (:func:`dqverify.pipeline.check_growth_sampling`)
-    growth_check: dict | None = None
+    growth_check: GrowthCheck | None = None
     #: how the run was executed: ``{"mode": "tiled" | "dask", ...}``; None in process
     execution: dict | None = None
     #: the closed loop on the real dynamics (:func:`dqverify.api.solve`)
     trajectory: Trajectory | None = None
     #: Theorems 1-2 of an explicit ``[conditions]`` table (:func:`dqverify.api.solve`)
-    condition_results: dict | None = None
+    condition_results: ConditionsResult | None = None
 
     @property
     def abstraction(self):
@@ -217,16 +220,16 @@ class DynamicSolution(SolutionBase):
     outer: dict
     path: np.ndarray
     timings: dict = field(default_factory=dict)
-    certificate: dict = field(default_factory=dict)
-    closed_loop_check: dict | None = None
+    certificate: ControllerCheck | None = None
+    closed_loop_check: ModelCheck | None = None
     semantics: str = "refinement"
-    conditions: dict | None = None
+    conditions: ConditionsResult | None = None
     #: the uncertified comparison (``compare_bisimulation``)
     bisimulation: dict | None = None
-    growth_check: dict | None = None
+    growth_check: GrowthCheck | None = None
     execution: dict | None = None
     trajectory: Trajectory | None = None
-    condition_results: dict | None = None
+    condition_results: ConditionsResult | None = None
     grid = None
 
     @property

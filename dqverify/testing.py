@@ -242,13 +242,13 @@ class ChooserContract:
         p, ch, regs = self._regions()
         assert len(regs) >= 1
         if hasattr(ch, "exits") and len(regs) > 1:
-            check_chain(regs, ch.exits, p.dynamic["omega"])
+            check_chain(regs, ch.exits, p.dynamic.omega)
 
     def test_lattices_cover_regions(self):
         p, _, regs = self._regions()
         rng = np.random.default_rng(0)
         for r in regs[:50]:
-            g = region_lattice(r, p.dynamic["Lambda"])
+            g = region_lattice(r, p.dynamic.Lambda)
             X = r.lo + rng.random((64, len(r.lo))) * (r.hi - r.lo)
             assert np.all(g.locate(X) >= 0)
 

@@ -85,7 +85,7 @@ def _true_reach(f_fn, x0, u, tau, ds, sub=200):
 def test_auto_growth_bound_covers_disturbed_trajectories():
     """For each input, points of a cell driven by disturbances in the box (vertex sequences
     and random ones) stay within the nominal post ± r(τ) of the auto growth bound."""
-    p = dq.Problem.from_toml(textwrap.dedent(NONLINEAR))
+    p = dq.problem_from_toml(textwrap.dedent(NONLINEAR))
     lo, hi = p.disturbance
     centre = (lo + hi) / 2
     eta = p.state_eta
@@ -119,8 +119,8 @@ def test_disturbance_grows_boxes_and_shrinks_domain():
     """The same problem with a disturbance: every successor box contains the undisturbed
     one's (the box is symmetric, so the nominal posts are the same and the radius grows), so
     enabled pairs and the winning domain only shrink."""
-    plain = dq.solve(dq.Problem.from_toml(BASE))
-    dist = dq.solve(dq.Problem.from_toml(_with(SMALL)))
+    plain = dq.solve(dq.problem_from_toml(BASE))
+    dist = dq.solve(dq.problem_from_toml(_with(SMALL)))
     assert dist.report["enabled_pairs"] <= plain.report["enabled_pairs"]
     assert dist.report["domain_size"] <= plain.report["domain_size"]
     lo0, hi0 = plain.boxes.lo.astype(int), plain.boxes.hi.astype(int)
@@ -136,7 +136,7 @@ def test_ode_growth_bound_adds_the_radius():
     spec = Path(__file__).parents[1] / "specs" / "dcdc_safety.toml"
     text = spec.read_text().replace('inputs = ["u"]\n', 'inputs = ["u"]\n[system.disturbance]\n'
                                     'lower = [-0.001, 0.0]\nupper = [0.001, 0.004]\n')
-    p = dq.Problem.from_toml(text)
+    p = dq.problem_from_toml(text)
     p0 = load_spec(spec)
     r = np.array([1e-3, 2e-3])
     x = np.array([1.3, 5.6])
@@ -206,8 +206,8 @@ def test_dynamic_abstraction_with_disturbance():
     disturbed = text.replace("[system.dynamics]", "[system.disturbance]\nlower = [-0.01, -0.01]\n"
                              "upper = [0.01, 0.01]\n\n[system.dynamics]", 1)
     assert disturbed != text
-    plain = dq.solve(dq.Problem.from_toml(text), simulate=False)
-    sol = dq.solve(dq.Problem.from_toml(disturbed))
+    plain = dq.solve(dq.problem_from_toml(text), simulate=False)
+    sol = dq.solve(dq.problem_from_toml(disturbed))
     assert sol.report["regions"] == plain.report["regions"]
     assert sol.report["enabled_pairs"] < plain.report["enabled_pairs"]
     assert sol.report["domain_size"] <= plain.report["domain_size"]

@@ -256,10 +256,10 @@ def test_input_reductions_are_sound_and_ordered(reduction):
     from dqverify.abstractions.dynamic import eta_inputs
     from dqverify.io.spec import load_spec
     p = load_spec(SPECS / "vehicle_patrol.toml")
-    p = dataclasses.replace(p, dynamic={**p.dynamic, "input_reduction": reduction},
+    p = dataclasses.replace(p, dynamic=dataclasses.replace(p.dynamic, input_reduction=reduction),
                             compare_bisimulation=False)
     sol = solve_dynamic(p)
-    full = dataclasses.replace(p, dynamic={**p.dynamic, "input_reduction": "none"})
+    full = dataclasses.replace(p, dynamic=dataclasses.replace(p.dynamic, input_reduction="none"))
     ref = solve_dynamic(full).dm.model if reduction != "none" else sol.dm.model
     got = sol.dm.model.enabled()
     assert np.all(ref.enabled()[got])  # a subset of the enabled pairs
@@ -437,7 +437,7 @@ def test_log_quantized_model_is_sound_on_samples():
     assert isinstance(g, RectilinearGrid) and g.size == 39 * 39
     w = np.diff(g.edges(0))
     assert w.max() / w.min() > 50  # really non-uniform
-    assert sol.realizable and sol.model_check()["holds"]
+    assert sol.realizable and sol.model_check().holds
     assert _check_samples(sol.dm, sol.kernels, sol.inputs, p.tau, n_states=200) > 300
 
 
@@ -478,7 +478,7 @@ def test_uniform_chooser_reproduces_the_uniform_abstraction_exactly():
     from dqverify.pipeline import solve, solve_dynamic
     from dqverify.io.spec import load_spec
     p = load_spec(SPECS / "integrator_patrol_dynamic.toml")
-    p = dataclasses.replace(p, dynamic={**p.dynamic, "chooser": "uniform"}, max_steps=200)
+    p = dataclasses.replace(p, dynamic=dataclasses.replace(p.dynamic, chooser="uniform"), max_steps=200)
     dyn = solve_dynamic(p)
     uni = solve(dataclasses.replace(p, kind="uniform", dynamic=None))
     assert dyn.dm.n_states == uni.grid.size == 201 * 201
@@ -487,7 +487,7 @@ def test_uniform_chooser_reproduces_the_uniform_abstraction_exactly():
     assert np.array_equal(a.lo[:, 0] >= 0, on) and a.n_transitions == b.n_transitions
     assert np.array_equal(a.lo[on], b.lo[on]) and np.array_equal(a.hi[on], b.hi[on])
     assert np.array_equal(dyn.controller.domain, uni.controller.domain)
-    assert dyn.realizable and dyn.model_check()["holds"]
+    assert dyn.realizable and dyn.model_check().holds
 
 
 @given(st.lists(st.floats(0, 10), min_size=4, max_size=4))

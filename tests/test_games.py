@@ -116,11 +116,11 @@ def test_synthesized_controllers_are_certified_and_model_checked(data, text):
     if keep is not None and task.kind == "until":
         keep = keep | lab(task.goal)
     cert = certify(ctrl, tb, keep)
-    assert cert["holds"], cert  # for F G p: the invariant part (the model check does the rest)
+    assert cert.holds, cert  # for F G p: the invariant part (the model check does the rest)
     labels_at = make_labels_at(masks)
     for cell in np.flatnonzero(ctrl.domain):
         mc = model_check(ctrl, tb, task, lab, [cell])
-        assert mc["holds"], (text, cell, mc)
+        assert mc.holds, (text, cell, mc)
         assert brute_force_runs_ok(loop_of(ctrl, tb, cell, task, lab), task, labels_at)
 
 
@@ -189,10 +189,10 @@ def test_model_checker_agrees_with_lasso_enumeration(data, text, seed):
         mc = model_check(cand, tb, task, lab, [cell], backend="networkx")
         mc2 = model_check(cand, tb, task, lab, [cell], backend="csr")
         bf = brute_force_runs_ok(loop_of(cand, tb, cell, task, lab), task, labels_at)
-        assert mc["holds"] == bf == mc2["holds"], (text, cell, mc, mc2)
-        if not mc["holds"]:
-            assert "counterexample" in mc and "counterexample" in mc2
-            for cx in (mc["counterexample"], mc2["counterexample"]):
+        assert mc.holds == bf == mc2.holds, (text, cell, mc, mc2)
+        if not mc.holds:
+            assert mc.counterexample is not None and mc2.counterexample is not None
+            for cx in (mc.counterexample, mc2.counterexample):
                 if "cycle" in cx:
                     assert cx["cycle"][0]["cell"] == cx["cycle"][-1]["cell"]
 
@@ -208,8 +208,8 @@ def test_counterexample_is_a_lasso():
     bad = Controller(g, tb.inputs, "recurrence", np.ones((1, 3), bool),
                      np.zeros((1, 3), np.int32), np.zeros((1, 3), np.int16))
     mc = model_check(bad, tb, task, labeller(masks, 3), [0])
-    assert not mc["holds"]
-    cx = mc["counterexample"]
+    assert not mc.holds
+    cx = mc.counterexample
     assert [s["cell"] for s in cx["cycle"]][0] == [s["cell"] for s in cx["cycle"]][-1]
     assert {s["cell"] for s in cx["cycle"]} <= {0, 1}
     assert cx["prefix"][0]["cell"] == 0

@@ -137,9 +137,9 @@ formula = "G s"
         kern = sy.problem_kernels(p, {})
         boxes, _, _ = sy.uniform_abstraction(p, grid, inputs, kern)
         gc = sample_growth(p, grid, inputs, kern, boxes, sy.measurement_margin(p, grid))
-        escapes[expr] = gc["escapes"]
+        escapes[expr] = gc.escapes
         if expr == "exp(-tau)*r_x":
-            assert np.isclose(gc["ratio"][0], 1.0, atol=1e-6)  # corners use all of it
+            assert np.isclose(gc.ratio[0], 1.0, atol=1e-6)  # corners use all of it
     assert escapes["0.5*exp(-tau)*r_x"] > 0
     assert escapes["exp(-tau)*r_x"] == 0 and escapes["2*r_x"] == 0
 

@@ -23,6 +23,7 @@ LAYERS = [
     ("checks", ["dqverify.checks"]),
     ("symbolic", ["dqverify.symbolic"]),
     ("stability", ["dqverify.stability"]),
+    ("problem", ["dqverify.problem"]),
     ("io", ["dqverify.io"]),
     ("solution", ["dqverify.solution"]),
     ("distributed", ["dqverify.distributed"]),

@@ -78,13 +78,13 @@ def test_linear_contraction_proven_exactly():
     assert cert.proven and 1.99 < cert.kappa <= 2.0
     assert cert.beta(1.0, 0.1) == pytest.approx(np.exp(-cert.kappa * 0.1))
     t1 = theorem1(cert, 0.5, 0.1, [0.01], [(1.0, 0.1), (3.0, 0.1)])
-    assert t1["holds"] and t1["regions"] == 2
+    assert t1.holds and t1.regions == 2
     t1b = theorem1(cert, 0.5, 0.1, [0.01], [(1000.0, 0.1)])
-    assert not t1b["holds"] and t1b["failing_regions"] == [0]
+    assert not t1b.holds and t1b.failing_regions == [0]
     t2 = theorem2(cert, 0.5, 0.1, [0.01], 1.0, 0.1, 0.5, 2.0)
     base = 0.01 * 0.1 + 0.01 * 0.5
-    assert base * 2 ** t2["max_expansions"] <= 0.5 - cert.beta(0.5, 0.1) < base * 2 ** (
-        t2["max_expansions"] + 1)
+    assert base * 2 ** t2.max_expansions <= 0.5 - cert.beta(0.5, 0.1) < base * 2 ** (
+        t2.max_expansions + 1)
 
 
 def test_bad_conditions_table(tmp_path, capsys):

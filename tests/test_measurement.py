@@ -33,7 +33,7 @@ WITH_Z = AUTO_Z + '[growth_bound]\nkind = "map"\n[growth_bound.expressions]\nr_p
 
 
 def test_boxes_follow_scots_rule_with_z():
-    p = dq.Problem.from_toml(WITH_Z)
+    p = dq.problem_from_toml(WITH_Z)
     sol = dq.solve(p, simulate=False)
     b, g = sol.boxes, sol.grid
     z = np.array(Z)
@@ -60,8 +60,8 @@ def test_boxes_follow_scots_rule_with_z():
 
 
 def test_labels_widen_by_z():
-    p0 = dq.Problem.from_toml(BASE)
-    p1 = dq.Problem.from_toml(WITH_Z.replace(str(Z), "[0.25, 0.25]"))
+    p0 = dq.problem_from_toml(BASE)
+    p1 = dq.problem_from_toml(WITH_Z.replace(str(Z), "[0.25, 0.25]"))
     s0, s1 = dq.solve(p0, simulate=False), dq.solve(p1, simulate=False)
     for name in ("goal", "wall"):
         assert (s1.inner[name] <= s0.inner[name]).all()     # fewer cells surely inside

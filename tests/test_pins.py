@@ -21,7 +21,7 @@ SPECS = Path(__file__).resolve().parent.parent / "specs"
 
 
 def test_dcdc_conditions_figures():
-    r = dq.conditions(dq.load_spec(SPECS / "dcdc_safety.toml"))
+    r = dq.conditions(dq.load_spec(SPECS / "dcdc_safety.toml")).to_dict()
     c = r["certificate"]
     assert c["proven"] and c["metric"] == "quadratic"
     assert np.allclose(c["P"], np.eye(2))
@@ -35,6 +35,8 @@ def test_dcdc_conditions_figures():
 @pytest.mark.e2e
 def test_vehicle_certificate_is_refused():
     r = dq.conditions(dq.load_spec(SPECS / "vehicle_patrol.toml"))
+    assert r.certificate.proven is False and r.bisimulation_certified is False
+    r = r.to_dict()  # the JSON form `dqverify conditions --json` prints
     assert r["certificate"]["proven"] is False and r["bisimulation_certified"] is False
     ce = r["certificate"]["counterexample"]  # README: measure 0.53 >= 0 at x = (5, 5, 0)
     assert ce["x"] == [5.0, 5.0, 0.0] and round(ce["measure"], 2) == 0.53

@@ -125,8 +125,8 @@ def test_automaton_strategies_pass_both_checks(small, text):
     if not len(cells):
         pytest.skip("nothing won")
     loop = closed_loop(ctrl, small.boxes, cells)
-    assert check_parity(loop, dpa)["holds"]
-    assert check_formula(loop, parse_formula(text), dpa.atoms)["holds"]
+    assert check_parity(loop, dpa).holds
+    assert check_formula(loop, parse_formula(text), dpa.atoms).holds
 
 
 def test_checks_catch_a_wrong_controller(small):
@@ -137,10 +137,10 @@ def test_checks_catch_a_wrong_controller(small):
     cells = np.flatnonzero(ctrl.domain)
     loop = closed_loop(ctrl, small.boxes, cells)
     bad = check_formula(loop, parse_formula("G !b"), dpa.atoms)
-    assert not bad["holds"] and bad["cycle"] is not None
+    assert not bad.holds and bad.cycle is not None
     ctrl.choice[:] = 0  # always the first input: goes left and stays at the border
     loop = closed_loop(ctrl, small.boxes, cells)
-    assert not check_parity(loop, dpa)["holds"]
+    assert not check_parity(loop, dpa).holds
 
 
 SHAPES = ["G !c", "F b", "!c U b", "G !c & F b", "F G b", "G F a", "G !c & G F a & G F b",
@@ -252,7 +252,7 @@ def test_hoa_automaton_in_a_spec(tmp_path):
         formula_automaton=str(wrong))
     ws = dqverify.solve(w, simulate=False)
     assert ws.realizable and not ws.certified
-    assert not ws.closed_loop_check["holds"]
+    assert not ws.closed_loop_check.holds
 
 
 from hypothesis import given, settings, strategies as st  # noqa: E402
@@ -290,8 +290,8 @@ def test_random_explicit_models(seed, N, M, text):
     cells = np.flatnonzero(ctrl.domain)
     if len(cells):
         loop = closed_loop(ctrl, model, cells)
-        assert check_parity(loop, dpa)["holds"]
-        assert check_formula(loop, parse_formula(text), dpa.atoms)["holds"]
+        assert check_parity(loop, dpa).holds
+        assert check_formula(loop, parse_formula(text), dpa.atoms).holds
 
 
 def _cube(formula, route):

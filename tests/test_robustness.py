@@ -289,7 +289,7 @@ def _fuzz_case(doc_text: str, tmp: Path, verify_pairs=200_000):
              * UniformGrid.scots(p.input_lower, p.input_upper, p.input_eta).size)
     if p.kind == "uniform" and pairs > verify_pairs:
         return rc, None
-    if p.kind == "dynamic" and p.dynamic["guide"]["kind"] == "kinodynamic":
+    if p.kind == "dynamic" and p.dynamic.guide.kind == "kinodynamic":
         return rc, None  # the hybrid-A* guide alone takes minutes on the vehicle (with progress)
     rc, err = run_cli(["verify", "s.toml", "--out", "o", "-q", "--max-memory", "2GB"], tmp)
     assert_clean(rc, err, (0, 1, 2, 3))
@@ -574,7 +574,7 @@ def test_simulation_stops_on_a_nonfinite_state(monkeypatch):
     """The real dynamics blowing up (here: a patched integrator returning NaN) ends the
     simulation with a message, not a crash or a silent "holds"."""
     import dqverify as dq
-    sol = dq.solve(dq.Problem.from_toml(BASE), simulate=False)
+    sol = dq.solve(dq.problem_from_toml(BASE), simulate=False)
     real = sol.kernels.trace
 
     def blows_up(x, u, tau, sub, points):

@@ -60,7 +60,7 @@ max_steps = 300
 @pytest.fixture(scope="module", params=["reach_safe", "patrol", "heading"])
 def solved(request):
     text = {"reach_safe": BASE, "patrol": PATROL, "heading": HEADING}[request.param]
-    sol = dq.solve(dq.Problem.from_toml(text))
+    sol = dq.solve(dq.problem_from_toml(text))
     assert sol.verdict == "holds", sol.report
     return sol
 

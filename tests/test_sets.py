@@ -32,7 +32,7 @@ def _problem(where, boxes=None, text=BASE):
     if boxes is not None:
         body += f"boxes = {boxes}\n"
     body += "where = [" + ", ".join(f'"{w}"' for w in where) + "]"
-    return dq.Problem.from_toml(text.replace(GOAL, body))
+    return dq.problem_from_toml(text.replace(GOAL, body))
 
 
 def _grid(p):

@@ -118,21 +118,21 @@ def test_certificate_rejects_corrupted_controllers(data):
     masks = {"t": target, "s": safe, "d": domain}
     ctrl = synthesize(classify(parse_formula("d U t")), tb, masks, masks)
     keep = domain | target
-    assert certify(ctrl, tb, keep)["holds"]
+    assert certify(ctrl, tb, keep).holds
     cand = np.flatnonzero(ctrl.winning[0] & ~target)
     if len(cand):  # claim value 0 at a cell that is no goal
         bad = ctrl.value.copy()
         bad[0, cand[0]] = 0
         ctrl.value, good = bad, ctrl.value
-        assert not certify(ctrl, tb, keep)["holds"]
+        assert not certify(ctrl, tb, keep).holds
         ctrl.value = good
         ch = ctrl.choice.copy()  # or drop its input
         ctrl.choice[0, cand[0]] = -1
-        assert not certify(ctrl, tb, keep)["holds"]
+        assert not certify(ctrl, tb, keep).holds
         ctrl.choice = ch
     sc = synthesize(classify(parse_formula("G s")), tb, masks, masks)
-    assert certify(sc, tb, safe)["holds"]
+    assert certify(sc, tb, safe).holds
     lost = np.flatnonzero(~sc.winning[0])
     if len(lost):  # a cell that cannot be kept safe, claimed winning
         sc.winning[0, lost[0]] = True
-        assert not certify(sc, tb, safe)["holds"]
+        assert not certify(sc, tb, safe).holds

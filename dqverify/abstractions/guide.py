@@ -363,29 +363,29 @@ def _kinodynamic_path(problem, kernels, inputs) -> np.ndarray:
     """A closed trajectory of the sampled system (hybrid A*, :func:`guide.kinodynamic`): from
     the initial state through the ``visit`` sets and back to the initial position with the
     initial heading (within ``heading_tolerance``). Full states, K×n."""
-    d, g = problem.dynamic, problem.dynamic["guide"]
+    d, g = problem.dynamic, problem.dynamic.guide
     obstacles = [[[b.lo[0], b.hi[0]], [b.lo[1], b.hi[1]]]
                  for name in problem.exclude for b in problem.sets[name].boxes]
-    hd = d["heading_dim"]
+    hd = d.heading_dim
     x0 = np.asarray(problem.initial, float)
 
     def step(X, U):
         return kernels.post(X, U, problem.tau, problem.substeps)
-    kw = dict(clearance=g["clearance"], resolution=g["resolution"], heading_dim=hd,
-              reverse_cost=g["reverse_cost"], max_expansions=g["max_expansions"])
+    kw = dict(clearance=g.clearance, resolution=g.resolution, heading_dim=hd,
+              reverse_cost=g.reverse_cost, max_expansions=g.max_expansions)
     legs, x = [x0[None]], x0
-    for name in g["visit"]:
+    for name in g.visit:
         b = problem.sets[name].boxes[0]
         lo, hi = np.array(b.lo[:2], float), np.array(b.hi[:2], float)
-        m = np.minimum(g["resolution"], (hi - lo) / 4)  # end well inside the target
+        m = np.minimum(g.resolution, (hi - lo) / 4)  # end well inside the target
         leg = kinodynamic(x, lo + m, hi - m, problem.state_lower, problem.state_upper,
                           obstacles, step, inputs, **kw)
         legs.append(leg[1:])
         x = leg[-1]
-    tol = g["resolution"]
+    tol = g.resolution
     back = kinodynamic(x, x0[:2] - tol, x0[:2] + tol, problem.state_lower, problem.state_upper,
                        obstacles, step, inputs, goal_heading=None if hd is None else x0[hd],
-                       heading_tolerance=g["heading_tolerance"], **kw)
+                       heading_tolerance=g.heading_tolerance, **kw)
     legs.append(back[1:])
     return np.vstack(legs)
 
@@ -395,16 +395,16 @@ def guide_path_of(problem, kernels=None, inputs=None) -> np.ndarray:
     and back to the initial position (a closed loop), or a closed trajectory of the system
     (``kinodynamic``: needs the compiled ``kernels`` and the input values ``inputs``)."""
     d = problem.dynamic
-    g = d["guide"]
-    if g["kind"] == "waypoints":
-        return g["points"]
-    if g["kind"] == "kinodynamic":
+    g = d.guide
+    if g.kind == "waypoints":
+        return g.points
+    if g.kind == "kinodynamic":
         if kernels is None or inputs is None:
             raise ValueError("a kinodynamic guide needs the kernels and the input values")
         return _kinodynamic_path(problem, kernels, inputs)
     start = np.asarray(problem.initial, float)[:2]
     stops = [start]
-    for name in g["visit"]:
+    for name in g.visit:
         b = problem.sets[name].boxes[0]
         stops.append(np.array([(b.lo[k] + b.hi[k]) / 2 for k in range(2)]))
     stops.append(start)
@@ -413,11 +413,11 @@ def guide_path_of(problem, kernels=None, inputs=None) -> np.ndarray:
     lo, hi = problem.state_lower[:2], problem.state_upper[:2]
     parts = []
     for k, (a, b) in enumerate(zip(stops[:-1], stops[1:])):
-        if g["kind"] == "astar":
-            seg = astar(a, b, lo, hi, obstacles, clearance=g["clearance"],
-                        resolution=g["resolution"])
+        if g.kind == "astar":
+            seg = astar(a, b, lo, hi, obstacles, clearance=g.clearance,
+                        resolution=g.resolution)
         else:
-            seg = rrt_star(a, b, lo, hi, obstacles, clearance=g["clearance"],
-                           seed=g["seed"] + k, iterations=g["iterations"])
+            seg = rrt_star(a, b, lo, hi, obstacles, clearance=g.clearance,
+                           seed=g.seed + k, iterations=g.iterations)
         parts.append(seg if not parts else seg[1:])
     return np.vstack(parts)

@@ -171,9 +171,9 @@ class EventChooser:
     def from_spec(cls, problem, **extra):
         """The chooser of a spec's ``[abstraction.dynamic]`` table."""
         d = problem.dynamic
-        return cls(d["s0_lower"], d["s0_upper"], d["omega"], mu0=d["mu0"], eta0=d["eta0"],
-                   omega_in=d["omega_in"], omega_out=d["omega_out"],
-                   heading_dim=d["heading_dim"], close_loop=True, **extra)
+        return cls(d.s0_lower, d.s0_upper, d.omega, mu0=d.mu0, eta0=d.eta0,
+                   omega_in=d.omega_in, omega_out=d.omega_out, mu_max=d.mu_max,
+                   heading_dim=d.heading_dim, close_loop=True, **extra)
 
     def choose(self, path, obstacles=(), safe_sets=()) -> list:
         """Regions covering ``path``, S_0 first: a polyline in the path coordinates
@@ -245,8 +245,8 @@ class Remark1Chooser(EventChooser):
     @classmethod
     def from_spec(cls, problem):
         d = problem.dynamic
-        levels = int(round(np.min((d["s0_upper"] - d["s0_lower"]) / 2 / (d["Lambda"] * d["mu0"]))))
-        return EventChooser.from_spec.__func__(cls, problem, Lambda=d["Lambda"],
+        levels = int(round(np.min((d.s0_upper - d.s0_lower) / 2 / (d.Lambda * d.mu0))))
+        return EventChooser.from_spec.__func__(cls, problem, Lambda=d.Lambda,
                                                 M=max(1, levels - 1))
 
     def choose(self, path, obstacles=(), safe_sets=()) -> list:
@@ -270,7 +270,7 @@ class UniformChooser:
     @classmethod
     def from_spec(cls, problem):
         d = problem.dynamic
-        return cls(problem.state_lower, problem.state_upper, d["mu0"], d["eta0"])
+        return cls(problem.state_lower, problem.state_upper, d.mu0, d.eta0)
 
     def choose(self, path=None, obstacles=(), safe_sets=()) -> list:
         r = Region(np.asarray(self.lo, float), np.asarray(self.hi, float), self.mu0, self.eta0, 0)

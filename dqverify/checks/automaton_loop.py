@@ -37,6 +37,7 @@ from ..abstractions.succ import fill_succ, max_successors, model_arrays
 from ..errors import ResourceLimit
 from .graphs import bfs_path, tarjan
 from .ltl_check import check_ltl
+from .results import ControllerCheck, ModelCheck
 
 __all__ = ["AutomatonLoop", "closed_loop", "check_parity", "check_formula", "MAX_LOOP_NODES"]
 
@@ -114,7 +115,8 @@ def _build(model, M, N, delta, q0, winning, choice, cls, l_off, l_let, init_cell
 class AutomatonLoop:
     """The reachable closed loop: CSR ``off``/``tgt``; per node its ``cell``, automaton
     ``state`` and ``letter``; nodes ``0..n_init-1`` are the initial ones; ``dead`` marks the
-    nodes where the controller has no winning input."""
+    nodes where the controller has no winning input; ``any_node`` is the node "anything from
+    here" (runs that reach it are accepted whatever follows), or -1."""
 
     off: np.ndarray
     tgt: np.ndarray
@@ -124,6 +126,7 @@ class AutomatonLoop:
     n_init: int
     dead: np.ndarray
     seconds: float
+    any_node: int = -1
 
     @property
     def n_nodes(self) -> int:
@@ -184,10 +187,8 @@ def closed_loop(ctrl, model, initial_cells) -> AutomatonLoop:
         state = np.append(state, -1)
         letter = np.append(letter, -1)
         dead = np.append(dead, False)
-    loop = AutomatonLoop(off, tgt, cell, state, letter, int(n_init), dead,
-                         time.perf_counter() - t0)
-    loop.any_node = any_node
-    return loop
+    return AutomatonLoop(off, tgt, cell, state, letter, int(n_init), dead,
+                         time.perf_counter() - t0, any_node)
 
 
 def _lasso(loop, mask, comp, members_mask, start_from):
@@ -225,18 +226,19 @@ def _describe(loop, nodes, atoms):
     return out
 
 
-def check_parity(loop: AutomatonLoop, dpa) -> dict:
+def check_parity(loop: AutomatonLoop, dpa) -> ControllerCheck:
     """Every cycle of the closed loop has an even largest priority, and no dead end is
     reachable (the certificate of an automaton controller)."""
     t0 = time.perf_counter()
-    res = {"method": "parity condition on every cycle of the closed loop (SCCs per odd "
-                     "priority)", "states": loop.n_nodes, "edges": loop.n_edges}
+
+    def result(holds, seconds, **why):
+        return ControllerCheck(holds=holds, method="parity condition on every cycle of the "
+                               "closed loop (SCCs per odd priority)", states=loop.n_nodes,
+                               edges=loop.n_edges, seconds=round(seconds, 6), **why)
     if loop.dead.any():
         v = int(np.flatnonzero(loop.dead)[0])
-        res.update(holds=False, why="a reachable node has no winning input",
-                   at=_describe(loop, [v], dpa.atoms))
-        res["seconds"] = round(time.perf_counter() - t0, 6)
-        return res
+        return result(False, time.perf_counter() - t0, why="a reachable node has no winning "
+                      "input", at=_describe(loop, [v], dpa.atoms))
     real = loop.state >= 0  # the "anything from here" node: runs there are accepted
     pri = np.where(real, dpa.priority[np.maximum(loop.state, 0)], -1)
     for p in sorted(int(x) for x in np.unique(pri[real]) if x % 2 == 1):
@@ -250,35 +252,29 @@ def check_parity(loop: AutomatonLoop, dpa) -> dict:
         bad &= cyclic[np.maximum(comp, 0)]
         if bad.any():
             prefix, cyc = _lasso(loop, mask, comp, bad, 0)
-            res.update(holds=False, why=f"a cycle whose largest automaton priority is {p} "
-                                        "(odd)", prefix=_describe(loop, prefix, dpa.atoms),
-                       cycle=_describe(loop, cyc, dpa.atoms))
-            res["seconds"] = round(time.perf_counter() - t0, 6)
-            return res
-    res["holds"] = True
-    res["seconds"] = round(time.perf_counter() - t0 + loop.seconds, 6)
-    return res
+            return result(False, time.perf_counter() - t0,
+                          why=f"a cycle whose largest automaton priority is {p} (odd)",
+                          prefix=_describe(loop, prefix, dpa.atoms),
+                          cycle=_describe(loop, cyc, dpa.atoms))
+    return result(True, time.perf_counter() - t0 + loop.seconds)
 
 
-def check_formula(loop: AutomatonLoop, formula, atoms) -> dict:
+def check_formula(loop: AutomatonLoop, formula, atoms) -> ModelCheck:
     """The closed loop against the LTL ``formula`` by :mod:`dqverify.checks.ltl_check`."""
     t0 = time.perf_counter()
     must = loop.letter.astype(np.int64).copy()
     may = must.copy()
-    anyv = getattr(loop, "any_node", -1)
+    anyv = loop.any_node
     if anyv >= 0:  # every continuation: every letter, forever
         must[anyv] = 0
         may[anyv] = (1 << len(atoms)) - 1
     r = check_ltl(formula, tuple(atoms), loop.off, loop.tgt, must, may,
                   np.arange(loop.n_init))
-    res = {"method": "LTL model check: the negation as a Büchi automaton, product with the "
-                     "closed loop, SCC emptiness", "states": loop.n_nodes,
-           "edges": loop.n_edges, "holds": bool(r.holds), "buchi_states": r.nba_states,
-           "product_states": r.product_nodes, "product_edges": r.product_edges,
-           "backend": r.backend}
-    if not r.holds:
-        res["why"] = r.why
-        res["prefix"] = _describe(loop, r.prefix, atoms)
-        res["cycle"] = _describe(loop, r.cycle, atoms)
-    res["seconds"] = round(time.perf_counter() - t0, 6)
-    return res
+    why = {} if r.holds else {"why": r.why, "prefix": _describe(loop, r.prefix, atoms),
+                              "cycle": _describe(loop, r.cycle, atoms)}
+    return ModelCheck(holds=bool(r.holds), states=loop.n_nodes, edges=loop.n_edges,
+                      backend=r.backend, method="LTL model check: the negation as a Büchi "
+                      "automaton, product with the closed loop, SCC emptiness",
+                      buchi_states=r.nba_states, product_states=r.product_nodes,
+                      product_edges=r.product_edges, seconds=round(time.perf_counter() - t0, 6),
+                      **why)

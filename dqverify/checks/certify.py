@@ -31,6 +31,7 @@ from numba import njit, prange
 
 from ..abstractions.succ import model_arrays, pair_count, pair_succ
 from ..abstractions.tiles import release
+from .results import ControllerCheck
 
 __all__ = ["certify"]
 
@@ -101,8 +102,9 @@ def _certify_local(boxes, args):
     return bad
 
 
-def certify(controller, boxes, keep=None) -> dict:
-    """Check ``controller`` on ``boxes``; returns ``{"holds", "checked", "failed", "method"}``.
+def certify(controller, boxes, keep=None) -> ControllerCheck:
+    """Check ``controller`` on ``boxes``: a :class:`~dqverify.checks.results.ControllerCheck`
+    (``holds``, ``checked``, the first ``failed`` pairs, ``method``).
 
     ``keep`` (N bools) is the predicate every winning cell must satisfy
     (callers exempt the goal cells of ``p U q``).
@@ -125,5 +127,6 @@ def certify(controller, boxes, keep=None) -> dict:
               "until": "ranking function", "reach_safe": "ranking function, then invariant",
               "recurrence": "cyclic ranking functions (one per target)",
               "persistence": "closed-loop invariant (F G part: see model_check)"}[c.kind]
-    return {"holds": bool(len(failed) == 0), "checked": int(c.winning.sum()),
-            "failed": [[int(m), int(i)] for m, i in failed[:20]], "method": method}
+    return ControllerCheck(holds=bool(len(failed) == 0), method=method,
+                           checked=int(c.winning.sum()),
+                           failed=[[int(m), int(i)] for m, i in failed[:20]])

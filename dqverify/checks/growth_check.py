@@ -30,6 +30,7 @@ import numpy as np
 
 from ..errors import DQVerifyError
 from ..systems.growth import auto_growth_table
+from .results import GrowthCheck
 
 __all__ = ["sample_growth", "DEFAULT_PAIRS"]
 
@@ -55,12 +56,11 @@ def _cell_points(n: int, rng, random_points: int) -> np.ndarray:
 
 
 def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_PAIRS,
-                  random_points=4, refine=4, seed=0, compare_auto=True) -> dict:
+                  random_points=4, refine=4, seed=0, compare_auto=True) -> GrowthCheck:
     """Sample the abstraction's boxes against the real dynamics (see the module docstring);
     ``margin`` is the measurement margin z the boxes were widened by.
 
-    Returns ``{"pairs", "points", "escapes", "counterexample", "ratio", "auto", "seconds"}``:
-    ``escapes`` the number of sampled points outside their box, ``counterexample`` the first
+    Returns a :class:`~dqverify.checks.results.GrowthCheck`: ``escapes`` the number of sampled points outside their box, ``counterexample`` the first
     (cell, input, point, landing, box) or None, ``ratio`` the largest observed deviation over
     the claimed radius per dimension, ``auto`` a sentence comparing with the automatic bound
     (None where it is not computed)."""
@@ -73,9 +73,9 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
     if len(cand) > pairs:
         cand = np.sort(rng.choice(cand, size=pairs, replace=False))
     if len(cand) == 0:
-        return {"pairs": 0, "points": 0, "escapes": 0, "undefined": 0, "counterexample": None,
-                "post_error": [0.0] * n,
-                "ratio": [0.0] * n, "auto": None, "seconds": round(time.perf_counter() - t0, 6)}
+        return GrowthCheck(pairs=0, points=0, escapes=0, undefined=0, counterexample=None,
+                           post_error=[0.0] * n, ratio=[0.0] * n, auto=None,
+                           seconds=round(time.perf_counter() - t0, 6))
     cells, js = cand // M, cand % M
     offs = _cell_points(n, rng, random_points)
     K = len(offs)
@@ -138,10 +138,10 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
     auto = None
     if compare_auto and claimed is not None:
         auto = _compare_auto(problem, grid, inputs, js, claimed)
-    return {"pairs": int(len(cand)), "points": int(len(X)), "escapes": int(len(bad)),
-            "undefined": undefined, "counterexample": ce, "post_error": post_error,
-            "ratio": [round(v, 4) for v in ratio], "auto": auto,
-            "seconds": round(time.perf_counter() - t0, 6)}
+    return GrowthCheck(pairs=int(len(cand)), points=int(len(X)), escapes=int(len(bad)),
+                       undefined=undefined, counterexample=ce, post_error=post_error,
+                       ratio=[round(v, 4) for v in ratio], auto=auto,
+                       seconds=round(time.perf_counter() - t0, 6))
 
 
 def _compare_auto(problem, grid, inputs, js, claimed) -> str | None:

@@ -41,6 +41,7 @@ from ..abstractions.succ import model_arrays, pair_count, pair_succ
 from ..errors import DQVerifyError
 from ..games.formula import Not
 from .graphs import bfs_path, tarjan
+from .results import ModelCheck
 
 __all__ = ["ClosedLoop", "closed_loop", "model_check", "to_networkx", "NX_EDGE_LIMIT"]
 
@@ -328,13 +329,13 @@ def _describe(cl, controller, path):
 
 
 def model_check(controller, boxes, task, labels, initial_cells, *, backend="auto",
-                max_nodes=20_000_000) -> dict:
+                max_nodes=20_000_000) -> ModelCheck:
     """Check that every run of the closed loop from ``initial_cells`` satisfies ``task``.
 
     ``labels(pred) -> N bools`` gives the cells of a state predicate (the
     same sound labelling as synthesis). ``backend``: "auto", "networkx" or
-    "csr". Returns ``holds``, ``states``, ``edges``, ``seconds``,
-    ``backend`` and, on violation, ``counterexample``.
+    "csr". Returns a :class:`~dqverify.checks.results.ModelCheck` (``holds``, ``states``,
+    ``edges``, ``seconds``, ``backend`` and, on violation, ``counterexample``).
     """
     t0 = time.perf_counter()
     kind = task.kind
@@ -348,7 +349,6 @@ def model_check(controller, boxes, task, labels, initial_cells, *, backend="auto
         backend = "networkx" if cl.n_edges <= NX_EDGE_LIMIT else "csr"
     be = _NXBackend(cl) if backend == "networkx" else _CSRBackend(cl)
     allnodes = np.ones(cl.n_nodes, bool)
-    verdict = {"holds": True, "states": cl.n_nodes, "edges": cl.n_edges, "backend": be.name}
 
     def path_to(v):
         for s in cl.init.tolist():
@@ -365,14 +365,14 @@ def model_check(controller, boxes, task, labels, initial_cells, *, backend="auto
         return prefix, [v] + be.path(w, v, members)
 
     def result(why=None, prefix=None, cycle=None):
+        cx = None
         if why is not None:
-            verdict["holds"] = False
             cx = {"reason": why, "prefix": _describe(cl, controller, prefix or [])}
             if cycle is not None:
                 cx["cycle"] = _describe(cl, controller, cycle)
-            verdict["counterexample"] = cx
-        verdict["seconds"] = round(time.perf_counter() - t0, 6)
-        return verdict
+        return ModelCheck(holds=why is None, states=cl.n_nodes, edges=cl.n_edges,
+                          backend=be.name, counterexample=cx,
+                          seconds=round(time.perf_counter() - t0, 6))
 
     cells = cl.cells
     before = cl.flag == 0

@@ -54,7 +54,8 @@ from ..errors import ResourceLimit, UnsupportedFormula
 from . import formula as F
 from .dpa import DPA, MAX_ATOMS, MAX_STATES
 
-__all__ = ["translate", "TranslationStats", "MAX_TABLEAU_STATES", "MAX_SAFRA_STATES"]
+__all__ = ["translate", "task_of", "TranslationStats", "MAX_TABLEAU_STATES",
+           "MAX_SAFRA_STATES"]
 
 #: most TGBA states of the tableau
 MAX_TABLEAU_STATES = 20_000
@@ -751,3 +752,17 @@ def translate(formula, atoms=None, *, stats=None) -> DPA:
     st.priorities = int(len(np.unique(p)))
     st.seconds = time.perf_counter() - t0
     return DPA(atoms, d, p, q0)
+
+
+def task_of(formula, route: str = "auto") -> "F.Task":
+    """The task that solves ``formula``: for ``route`` "auto" the fixed shapes of
+    :func:`~dqverify.games.formula.classify` by their fixed points, every other formula — and every formula for ``route`` "automaton" — through its
+    deterministic parity automaton. Raises UnsupportedFormula or ResourceLimit (the
+    translation's bounds)."""
+    if route == "auto":
+        try:
+            return F.classify(formula)
+        except UnsupportedFormula:
+            pass
+    return F.Task("automaton", automaton=translate(formula), source="translated")
+

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_path", "write_atomic", "save_npz", "safe_name", "MAX_NAME"]
+__all__ = ["atomic_path", "write_atomic", "save_npz", "safe_name", "reason", "MAX_NAME"]
 
 #: longest output folder name derived from a spec name
 MAX_NAME = 80
@@ -52,6 +52,11 @@ def atomic_path(path):
             os.unlink(tmp)
         raise
 
+
+
+def reason(e: Exception) -> str:
+    """Why a file operation failed: the OS's words (``strerror``) when it gives them."""
+    return (e.strerror if isinstance(e, OSError) else None) or str(e)
 
 def write_atomic(path, data) -> None:
     """Write ``data`` (str: UTF-8, or bytes) to ``path`` atomically."""

@@ -64,8 +64,8 @@ def build_report(sol, traj=None, files=None) -> dict:
         "initial": None if p.initial is None else [float(v) for v in p.initial],
         "initial_cell": sol.initial_cell,
         "realizable": sol.realizable,
-        "controller_check": sol.certificate,
-        "growth_check": sol.growth_check,
+        "controller_check": sol.certificate.to_dict(),
+        "growth_check": None if sol.growth_check is None else sol.growth_check.to_dict(),
         "timings": {k: round(v, 6) for k, v in sol.timings.items()},
         "peak_memory_mb": round(peak_memory_mb(), 1),
         "kernel_backend": sol.kernels.backend,
@@ -85,7 +85,7 @@ def build_report(sol, traj=None, files=None) -> dict:
     else:
         dm = sol.dm
         mu_min = min(r.mu for r in dm.regions)
-        fine = dm.finest_spacing(p.dynamic["Lambda"])
+        fine = dm.finest_spacing(p.dynamic.Lambda)
         uni = UniformGrid.scots(p.state_lower, p.state_upper, fine, p.periodic).size
         rep["regions"] = len(dm.regions)
         rep["states_per_region"] = dm.states_per_region()
@@ -108,8 +108,8 @@ def build_report(sol, traj=None, files=None) -> dict:
         rep["recurrence_set"] = int(ctrl.recurrence_set.sum())
     if ctrl.iterations is not None:
         rep["outer_iterations"] = int(ctrl.iterations)
-    if sol.closed_loop_check:
-        rep["model_check"] = sol.closed_loop_check
+    if sol.closed_loop_check is not None:
+        rep["model_check"] = sol.closed_loop_check.to_dict()
     if traj is not None:
         rep["simulation"] = {
             "steps": int(traj.steps),

@@ -11,10 +11,9 @@ import math
 import re
 import reprlib
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
 from ..abstractions.grid import UniformGrid
@@ -30,16 +29,18 @@ from ..errors import (
     ResourceLimit,
     UnsupportedFormula,
 )
-from ..games.automata import simplify, translate
-from ..games.formula import Task, atoms, classify, parse_formula
+from ..games.automata import simplify, task_of
+from ..games.formula import Task, atoms, parse_formula
 from ..plugins import PluginError, available, load, missing_message
+from ..problem import CertificateOptions, Conditions, DynamicOptions, GuideOptions, Problem
 from ..resources import parse_scheduler, parse_size
-from ..stability.lyapunov import DEFAULT_MAX_BOXES, DEFAULT_MAX_DEPTH
-from ..systems.control import ControlSystem
-from ..systems.expr import free_names, parse_expression, top_comparison
+from ..systems.control import ControlSystem, symbols
+from ..systems.expr import depends_on, folded_away, parse_expression, top_comparison
+from ..systems.growth import growth_function, radius_symbols
+from .files import reason
 from .hoa import read_hoa
 
-__all__ = ["CertificateOptions", "Conditions", "Problem", "load_spec", "parse_spec", "parse_spec_text", "MAX_SPEC_BYTES", "LIMITS"]
+__all__ = ["load_spec", "parse_spec", "parse_spec_text", "MAX_SPEC_BYTES", "LIMITS"]
 
 #: default largest spec file read (bytes); ``load_spec(max_bytes=...)``, ``--max-spec-size``
 MAX_SPEC_BYTES = 1 << 20
@@ -77,110 +78,6 @@ _RESERVED = {"X", "F", "G", "U", "R", "true", "false", "pi", "e", "tau"}
 _TOP_KEYS = {"name", "description", "system", "sampling", "state_space", "input_space",
              "growth_bound", "sets", "specification", "abstraction", "simulation", "conditions",
              "execution"}
-
-
-@dataclass(frozen=True, eq=False)
-class Conditions:
-    """The quantities of Theorems 1-2 ([conditions], or the dynamic table's values): the
-    precision ε, the quantizer's error bound Λ (per coordinate), μ₀, η₀, Ω_in and Ω_out."""
-
-    epsilon: float
-    Lambda: np.ndarray
-    mu0: float = 1.0
-    eta0: float = 1.0
-    omega_in: float = 1.0
-    omega_out: float = 1.0
-
-
-@dataclass(frozen=True, eq=False)
-class CertificateOptions:
-    """How the δ-GAS certificate is searched and proven ([conditions] keys): the metric
-    ("auto", "quadratic", "weighted_inf"), a user metric P or weights (checked by the proof,
-    never trusted), the rate κ the proof must establish, and the proof's budget."""
-
-    metric: str = "auto"
-    P: np.ndarray | None = None
-    weights: np.ndarray | None = None
-    kappa: float | None = None
-    max_boxes: int = DEFAULT_MAX_BOXES
-    max_depth: int = DEFAULT_MAX_DEPTH
-
-
-@dataclass
-class Problem:
-    """Everything a run needs, validated."""
-
-    name: str
-    file: str
-    system: ControlSystem
-    tau: float
-    substeps: int
-    state_lower: np.ndarray
-    state_upper: np.ndarray
-    state_eta: np.ndarray
-    periodic: tuple
-    input_lower: np.ndarray
-    input_upper: np.ndarray
-    input_eta: np.ndarray
-    growth_kind: str
-    growth_fn: object  # casadi Function (r, x, u) or None
-    growth_depends_on_state: tuple
-    sets: dict
-    formula: object
-    formula_text: str
-    task: object
-    exclude: tuple = ()
-    semantics: str = "refinement"
-    initial: np.ndarray | None = None
-    kind: str = "uniform"
-    dynamic: dict | None = None
-    #: Theorems 1-2's quantities, or None (no [conditions] and no dynamic table)
-    conditions: Conditions | None = None
-    #: the δ-GAS certificate's search and proof options (``dqverify conditions --max-boxes``)
-    certificate_options: CertificateOptions = field(default_factory=CertificateOptions)
-    compare_bisimulation: bool = False
-    max_steps: int = 1000
-    sim_substeps: int = 10
-    sim_check_points: int = 10
-    description: str = ""
-    raw: dict = field(default_factory=dict, repr=False)
-    #: memory limit of the resource guard in bytes (None: a fraction of the available
-    #: memory; see dqverify.resources)
-    max_memory: int | None = None
-    #: [execution] tile_cells: solve in tiles of this many cells (None: tiles only when the
-    #: in-memory estimate exceeds max_memory; dqverify.abstractions.tiles)
-    tile_cells: int | None = None
-    #: [execution] scheduler / --scheduler: ("local", N) or ("address", "tcp://...") to run
-    #: the tiles on a dask.distributed cluster (dqverify.distributed); None: in process
-    scheduler: tuple | None = None
-    #: whether ``raw`` alone defines the problem (False: a system object was given to
-    #: parse_spec), i.e. whether dask workers can rebuild it from the parsed TOML
-    spec_from_data: bool = True
-    #: folder of the tiles' memory-mapped arrays (--spill-dir; None: a temporary folder)
-    spill_dir: str | None = None
-    #: SCOTS's measurement error bound z (n,), or None (z = η/10¹⁰ as SCOTS's default)
-    measurement_error: np.ndarray | None = None
-    #: bounds (lower, upper) of an additive disturbance d on dx/dt, or None. ``system`` is
-    #: then the *nominal* system f + (lower + upper)/2 and the growth bounds add the radius
-    #: w = (upper − lower)/2 (docs/soundness.md)
-    disturbance: tuple | None = None
-
-    @property
-    def disturbance_radius(self) -> np.ndarray | None:
-        """w = (upper − lower)/2 of the disturbance, or None."""
-        if self.disturbance is None:
-            return None
-        return (self.disturbance[1] - self.disturbance[0]) / 2.0
-
-    @classmethod
-    def from_toml(cls, text, file: str = "<toml>") -> "Problem":
-        """A problem from TOML text, validated as a spec file (see :func:`parse_spec_text`)."""
-        return parse_spec_text(text, file=file)
-
-    @classmethod
-    def from_file(cls, path) -> "Problem":
-        """A problem from a spec file (:func:`load_spec`)."""
-        return load_spec(path)
 
 
 class _V:
@@ -293,21 +190,6 @@ def _parse_disturbance(v, sysd, n):
     return np.asarray(lo, np.float64), np.asarray(hi, np.float64)
 
 
-def _folded_away(text, e, env, system) -> list:
-    """State names the text of a constraint depends on (directly or through definitions) that
-    casadi's simplification removed from its expression: such a constraint no longer says
-    what was written (NaN where it is undefined compares false; the folded form may be true)."""
-    states = set(system.state_names)
-    wanted = set()
-    for name in free_names(text):
-        val = env.get(name)
-        if isinstance(val, ca.SX):
-            wanted |= {sx.name() for sx in ca.symvar(val)}
-    have = {sx.name() for sx in ca.symvar(e)}
-    sym = {system.x[k].name(): system.state_names[k] for k in range(system.n)}
-    return sorted(sym[nm] for nm in wanted - have if nm in sym and sym[nm] in states)
-
-
 def _parse_where(v, body, full, system, env, periodic):
     """A set's ``where``: a list of comparisons over the states (and parameters)."""
     key = f"{full}.where"
@@ -317,19 +199,17 @@ def _parse_where(v, body, full, system, env, periodic):
     out = []
     for k, text in enumerate(wl):
         e = v.expr(text, f"{key}[{k}]", env)
-        if not isinstance(e, ca.SX):
-            e = ca.SX(e)
-        if system.m and ca.depends_on(e, system.u):
+        if depends_on(e, system.u):
             v.fail(f"{key}[{k}]", "a set constraint may use the states and parameters, "
                                   f"not the inputs {', '.join(system.input_names)}")
-        lost = _folded_away(text, e, env, system)
+        lost = folded_away(text, e, env, system.x, system.state_names)
         if lost:
             v.fail(f"{key}[{k}]", f"casadi simplified the constraint so that it no longer depends "
                                   f"on {', '.join(lost)} (e.g. sqrt(p - 1) >= 0 becomes true, "
                                   "although it is undefined for p < 1): write it without the "
                                   "identity, e.g. p >= 1")
         per = [system.state_names[d] for d in range(system.n) if periodic[d]
-               and ca.depends_on(e, system.x[d])]
+               and depends_on(e, system.x[d])]
         if per:
             v.fail(f"{key}[{k}]", f"a set constraint may not depend on the periodic coordinate "
                                   f"{', '.join(per)} (its cells wrap around; use boxes for it)")
@@ -397,7 +277,7 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
         v.fail(pre + "heading_dim", f"the heading coordinate {hd} must be declared periodic")
     out["heading_dim"] = hd
     out["guide"] = _parse_guide(v, d, pre, n, sets, slo, shi)
-    return out
+    return DynamicOptions(**out)
 
 
 def _parse_quantizer(v, d, pre, lam, mu0, span):
@@ -425,7 +305,7 @@ def _parse_quantizer(v, d, pre, lam, mu0, span):
     return q, qname, M
 
 
-def _parse_guide(v, d, pre, n, sets, slo, shi) -> dict:
+def _parse_guide(v, d, pre, n, sets, slo, shi) -> GuideOptions:
     """[abstraction.dynamic.guide]: the kind, its budget and resolution, and the sets to visit
     (or the waypoints)."""
     g = v.table(d, "guide", full=pre + "guide")
@@ -481,8 +361,8 @@ def _parse_guide(v, d, pre, n, sets, slo, shi) -> dict:
                     v.fail(gp + "visit", f"the guide aims at the centre of the first box of "
                                          f"{s!r}, which must be bounded and lie in the state "
                                          f"space in coordinate {k} (got [{b.lo[k]}, {b.hi[k]}])")
-        guide["visit"] = list(vis)
-    return guide
+        guide["visit"] = tuple(vis)
+    return GuideOptions(**guide)
 
 
 def _plugin_quantizer(v, d, pre, name, lam, M):
@@ -521,15 +401,15 @@ def _parse_conditions(v, data, n, seta, dyn):
     if "conditions" not in data:
         if dyn is None:
             return None, CertificateOptions()
-        return Conditions(dyn["epsilon"], dyn["Lambda"], dyn["mu0"], dyn["eta0"],
-                          dyn["omega_in"], dyn["omega_out"]), CertificateOptions()
+        return Conditions(dyn.epsilon, dyn.Lambda, dyn.mu0, dyn.eta0, dyn.omega_in,
+                          dyn.omega_out), CertificateOptions()
     c = v.table(data, "conditions")
     pre = "conditions."
     v.keys(c, pre, {"epsilon", "Lambda", "mu0", "eta0", "omega_in", "omega_out", "metric", "P",
                     "weights", "kappa", "max_boxes", "max_depth"}, ("epsilon", "eta0"))
     out = {"epsilon": v.number(c, "epsilon", pre + "epsilon", positive=True),
            "Lambda": (v.vector(c, "Lambda", pre + "Lambda", n, positive=True) if "Lambda" in c
-                      else (dyn["Lambda"] if dyn else seta.copy())),
+                      else (dyn.Lambda if dyn else seta.copy())),
            "mu0": v.number(c, "mu0", pre + "mu0", positive=True, default=1.0),
            "eta0": v.number(c, "eta0", pre + "eta0", positive=True),
            "omega_in": v.number(c, "omega_in", pre + "omega_in", positive=True, default=1.0),
@@ -610,18 +490,10 @@ def _plugin_system(v, sysd):
             v.fail(f"system.parameters.{k}", f"unknown parameter of plugin {_r(name)} (it has: "
                                              f"{', '.join(sorted(params)) or 'none'})")
         params[k] = v.number(pd, k, f"system.parameters.{k}")
-    states, inputs = tuple(plug.states), tuple(plug.inputs)
-    x = ca.SX.sym("x", len(states))
-    u = ca.SX.sym("u", len(inputs))
     try:
-        out = plug.rhs(x, u, params)
-        f = ca.vertcat(*[ca.SX(e) for e in out]) if isinstance(out, (list, tuple)) else ca.SX(out)
-    except Exception as e:
-        v.fail("system.plugin", f"plugin {_r(name)}: rhs(x, u, p) failed: {type(e).__name__}: {e}")
-    if f.shape != (len(states), 1):
-        v.fail("system.plugin", f"plugin {_r(name)}: rhs must give {len(states)} expressions, "
-                                f"got shape {f.shape}")
-    return ControlSystem(x, u, f, states, inputs, params)
+        return ControlSystem.from_rhs(plug.rhs, tuple(plug.states), tuple(plug.inputs), params)
+    except TypeError as e:
+        v.fail("system.plugin", f"plugin {_r(name)}: {e}")
 
 
 def _check_size(v, fn, key):
@@ -690,7 +562,7 @@ def _parse_formula(v, spec, sets, file):
                 raw = fh.read(MAX_HOA_BYTES + 1)
         except (OSError, ValueError) as e:
             v.fail("specification.formula_automaton",
-                   f"cannot read {str(path)!r}: {getattr(e, 'strerror', None) or e}")
+                   f"cannot read {str(path)!r}: {reason(e)}")
         if len(raw) > MAX_HOA_BYTES:
             v.fail("specification.formula_automaton",
                    f"{str(path)!r} is larger than {MAX_HOA_BYTES} bytes")
@@ -708,17 +580,10 @@ def _parse_formula(v, spec, sets, file):
                    f"the automaton's atoms {list(dpa.atoms)} miss the formula's "
                    f"{sorted(atoms(formula) - set(dpa.atoms))}")
         return formula, Task("automaton", automaton=dpa, source=str(path)), ftext
-    if route == "auto":
-        try:
-            task = classify(formula)
-        except UnsupportedFormula:
-            task = None
-    if task is None:
-        try:
-            dpa = translate(formula)
-        except (UnsupportedFormula, ResourceLimit) as e:
-            v.fail("specification.formula", str(e))
-        task = Task("automaton", automaton=dpa, source="translated")
+    try:
+        task = task_of(formula, route)
+    except (UnsupportedFormula, ResourceLimit) as e:
+        v.fail("specification.formula", str(e))
     return formula, task, ftext
 
 
@@ -836,10 +701,7 @@ def _parse_system(v, data, system) -> _System:
     if return_sys:
         system = return_sys
         states, inputs = system.state_names, system.input_names
-        x, u = system.x, system.u
-        env = {s: x[k] for k, s in enumerate(states)}
-        env.update({s: u[k] for k, s in enumerate(inputs)})
-        env.update(system.parameters)
+        env = system.environment()
     else:
         states = v.names(sysd, "states", "system.states")
         inputs = v.names(sysd, "inputs", "system.inputs")
@@ -851,9 +713,7 @@ def _parse_system(v, data, system) -> _System:
     _check_size(v, system.rhs_function(), "system.dynamics")
     disturbance = _parse_disturbance(v, sysd, system.n)
     if disturbance is not None:  # the nominal system: f at the disturbance box's centre
-        centre = (disturbance[0] + disturbance[1]) / 2.0
-        system = ControlSystem(system.x, system.u, system.f + ca.DM(centre), system.state_names,
-                               system.input_names, system.parameters)
+        system = system.shifted((disturbance[0] + disturbance[1]) / 2.0)
     return _System(system, env, tuple(states), tuple(inputs), disturbance)
 
 
@@ -862,11 +722,7 @@ def _system_from_table(v, sysd, states, inputs):
     if set(states) & set(inputs):
         v.fail("system.inputs",
                f"names shared with the states: {sorted(set(states) & set(inputs))}")
-    n, m = len(states), len(inputs)
-    x = ca.SX.sym("x", n)
-    u = ca.SX.sym("u", m)
-    env = {s: x[k] for k, s in enumerate(states)}
-    env.update({s: u[k] for k, s in enumerate(inputs)})
+    x, u, env = symbols(states, inputs)
     params = {}
     pd = v.table(sysd, "parameters", required=False, full="system.parameters")
     for k, val in pd.items():
@@ -884,8 +740,8 @@ def _system_from_table(v, sysd, states, inputs):
         env[k] = v.expr(text, full, env)
     dyn = v.table(sysd, "dynamics", full="system.dynamics")
     v.keys(dyn, "system.dynamics.", set(states), states)
-    f = ca.vertcat(*[v.expr(dyn[s], f"system.dynamics.{s}", env) for s in states])
-    return ControlSystem(x, u, f, states, inputs, params), env
+    rows = [v.expr(dyn[s], f"system.dynamics.{s}", env) for s in states]
+    return ControlSystem.from_rows(x, u, rows, states, inputs, params), env
 
 
 def _parse_sampling(v, data) -> tuple:
@@ -934,28 +790,22 @@ def _parse_growth(v, data, sy: _System, tau) -> _Growth:
     exprs = v.table(gbd, "expressions", full="growth_bound.expressions")
     rnames = [f"r_{s}" for s in sy.states]
     v.keys(exprs, "growth_bound.expressions.", set(rnames))
-    r = ca.SX.sym("r", n)
+    r = radius_symbols(n)
     genv = dict(sy.env)
     genv.update({rn: r[k] for k, rn in enumerate(rnames)})
     genv["tau"] = tau
-    rows = []
-    for k, rn in enumerate(rnames):
-        if rn in exprs:
-            rows.append(v.expr(exprs[rn], f"growth_bound.expressions.{rn}", genv))
-        else:  # map: unchanged; ode: zero derivative
-            rows.append(r[k] if kind == "map" else ca.SX(0))
+    rows = [v.expr(exprs[rn], f"growth_bound.expressions.{rn}", genv) if rn in exprs else None
+            for rn in rnames]  # a row not given: unchanged (map), zero derivative (ode)
+    w = None
     if sy.disturbance is not None:
         if kind == "map":
             v.fail("system.disturbance", "a disturbance needs growth_bound kind 'auto' or "
                                          "'ode' (a 'map' gives r(τ) in closed form and "
                                          "cannot account for it)")
         w = (sy.disturbance[1] - sy.disturbance[0]) / 2.0  # dr/dt = (the user's) + w
-        rows = [row + float(w[k]) for k, row in enumerate(rows)]
-    g = ca.vertcat(*rows)
-    x, u = sy.system.x, sy.system.u
-    gfn = ca.Function("growth", [r, x, u], [g], ["r", "x", "u"], ["g"])
+    gfn, depends = growth_function(kind, r, sy.system.x, sy.system.u, rows, w)
     _check_size(v, gfn, "growth_bound.expressions")
-    return _Growth(kind, gfn, tuple(bool(b) for b in ca.which_depends(g, x, 1, False)))
+    return _Growth(kind, gfn, depends)
 
 
 def _parse_sets(v, data, sy: _System, periodic) -> dict:
@@ -1118,7 +968,7 @@ def _cross_check(v, data, sy: _System, space: _Space, ab: _Abstraction, formula,
         # the response monitor's fixed points need successor boxes; on a dynamic abstraction
         # the formula is solved through its parity automaton instead (explicit models)
         try:
-            task = Task("automaton", automaton=translate(formula), source="translated")
+            task = task_of(formula, "automaton")
         except (UnsupportedFormula, ResourceLimit) as e:
             v.fail("specification.formula", str(e))
     compare = ab.compare
@@ -1128,10 +978,10 @@ def _cross_check(v, data, sy: _System, space: _Space, ab: _Abstraction, formula,
         v.fail("abstraction.compare_bisimulation", "only with kind = \"dynamic\" and "
                                                    "semantics = \"refinement\" (it solves the "
                                                    "uncertified bisimulation semantics beside)")
-    if semantics != "refinement" and dyn is not None and dyn["quantizer_name"] != "uniform":
+    if semantics != "refinement" and dyn is not None and dyn.quantizer_name != "uniform":
         v.fail("abstraction.semantics", f"{_r(semantics)} is checked (Theorems 1-2) for the "
                                         "uniform quantizer only; use \"refinement\" with "
-                                        f"quantizer {_r(dyn['quantizer_name'])}")
+                                        f"quantizer {_r(dyn.quantizer_name)}")
     conditions, cert_options = _parse_conditions(v, data, n, space.eta, dyn)
     if sy.disturbance is not None and (semantics != "refinement" or compare):
         v.fail("abstraction.semantics" if semantics != "refinement"

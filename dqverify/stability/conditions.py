@@ -9,13 +9,41 @@ number of net expansions condition (18) admits.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 from ..checks.rate_check import sample_rate
 from ..errors import ResourceLimit, SoundnessAlarm
 from ..symbolic import input_lattice
-from .lyapunov import certify, theorem1, theorem2
+from .lyapunov import Certificate, Theorem1Check, Theorem2Check, certify, theorem1, theorem2
 
-__all__ = ["check_conditions_of", "certificate_of", "MAX_CERTIFICATE_INPUTS"]
+__all__ = ["ConditionsResult", "check_conditions_of", "certificate_of",
+           "MAX_CERTIFICATE_INPUTS"]
+
+
+@dataclass(frozen=True)
+class ConditionsResult:
+    """The δ-GAS ``certificate`` (with its independent ``sampled_check`` when proven) and,
+    for a problem with conditions, Theorems 1-2 at precision ``epsilon``;
+    ``bisimulation_certified`` when the certificate is proven and Theorem 1 holds."""
+
+    certificate: Certificate
+    sampled_check: dict | None
+    theorem1: Theorem1Check | None
+    theorem2: Theorem2Check | None
+    epsilon: float | None
+    seconds: float
+    bisimulation_certified: bool
+
+    def to_dict(self) -> dict:
+        cert = self.certificate.to_dict()
+        if self.sampled_check is not None:
+            cert["sampled_check"] = self.sampled_check
+        out = {"certificate": cert}
+        if self.theorem1 is not None:
+            out.update(theorem1=self.theorem1.to_dict(), theorem2=self.theorem2.to_dict(),
+                       epsilon=self.epsilon)
+        out.update(seconds=self.seconds, bisimulation_certified=self.bisimulation_certified)
+        return out
 
 #: most input values the certificate search and proof take (each is checked on its own)
 MAX_CERTIFICATE_INPUTS = 10_000
@@ -34,16 +62,16 @@ def certificate_of(problem):
                    max_boxes=o.max_boxes, max_depth=o.max_depth)
 
 
-def check_conditions_of(problem, regions=None, cert=None) -> dict:
+def check_conditions_of(problem, regions=None, cert=None) -> ConditionsResult:
     """Certificate and theorem margins of ``problem`` (regions: list of (mu_i, eta_i));
     ``cert`` reuses a certificate already found and proven."""
     t0 = time.perf_counter()
     cert = certificate_of(problem) if cert is None else cert
-    out = {"certificate": cert.to_dict()}
+    sampled = t1 = t2 = eps = None
     if cert.proven:  # re-checked at sampled points by independent formulas before any use
         chk = sample_rate(problem.system, cert, problem.state_lower, problem.state_upper,
                           input_lattice(problem))
-        out["certificate"]["sampled_check"] = {k: chk[k] for k in ("points", "worst", "holds")}
+        sampled = {k: chk[k] for k in ("points", "worst", "holds")}
         if not chk["holds"]:
             ce = chk["counterexample"]
             raise SoundnessAlarm(
@@ -54,15 +82,14 @@ def check_conditions_of(problem, regions=None, cert=None) -> dict:
     c = problem.conditions
     if c is not None and cert.proven:
         regs = regions or [(c.mu0, c.eta0)]
-        out["theorem1"] = theorem1(cert, c.epsilon, problem.tau, c.Lambda, regs)
-        out["theorem2"] = theorem2(cert, c.epsilon, problem.tau, c.Lambda, c.mu0, c.eta0,
-                                   c.omega_in, c.omega_out)
-        out["epsilon"] = c.epsilon
+        t1 = theorem1(cert, c.epsilon, problem.tau, c.Lambda, regs)
+        t2 = theorem2(cert, c.epsilon, problem.tau, c.Lambda, c.mu0, c.eta0, c.omega_in,
+                      c.omega_out)
+        eps = c.epsilon
     elif c is not None:
         why = f"not checked: no proven δ-GAS certificate ({cert.reason})"
-        out["theorem1"] = {"checked": False, "holds": False, "reason": why}
-        out["theorem2"] = {"checked": False, "holds": False, "reason": why}
-        out["epsilon"] = c.epsilon
-    out["seconds"] = round(time.perf_counter() - t0, 6)
-    out["bisimulation_certified"] = bool(cert.proven and out.get("theorem1", {}).get("holds"))
-    return out
+        t1 = Theorem1Check(checked=False, holds=False, reason=why)
+        t2 = Theorem2Check(checked=False, holds=False, reason=why)
+        eps = c.epsilon
+    return ConditionsResult(cert, sampled, t1, t2, eps, round(time.perf_counter() - t0, 6),
+                            bool(cert.proven and t1 is not None and t1.holds))

@@ -45,9 +45,10 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..checks.results import Record, optional
 from ..systems.interval import interval_eval
 
-__all__ = ["Certificate", "find_certificate", "prove_certificate", "measure_bound",
+__all__ = ["Certificate", "Theorem1Check", "Theorem2Check", "find_certificate", "prove_certificate", "measure_bound",
            "theorem1", "theorem2", "lyapunov_equation", "certify", "Quadratic", "WeightedInf",
            "best_rate", "DEFAULT_MAX_BOXES", "DEFAULT_MAX_DEPTH"]
 
@@ -305,7 +306,50 @@ def prove_certificate(system, cert: Certificate, lo, hi, U, *, max_boxes=20000,
     return cert
 
 
-def theorem1(cert: Certificate, epsilon, tau, Lambda, regions) -> dict:
+@dataclass(frozen=True)
+class Theorem1Check(Record):
+    """Condition (12) of Theorem 1 over the regions: whether it was ``checked`` (not without a
+    proven certificate: then ``reason``), whether it ``holds``, β(ε, τ), the smallest margin
+    (``quantity``) and its region, the failing regions (first 50) and their number."""
+
+    checked: bool
+    holds: bool
+    reason: str | None = optional()
+    beta: float | None = optional()
+    margin_min: float | None = optional()
+    worst_region: int | None = optional()
+    failing_regions: list | None = optional()
+    regions: int | None = optional()
+    quantity: str | None = optional()
+
+
+@dataclass(frozen=True)
+class Theorem2Check(Record):
+    """Condition (18) of Theorem 2: whether it was ``checked`` (else ``reason``) and
+    ``holds``, β(ε, τ), the ``margin`` of the first region and the largest number of net
+    expansions it admits (``max_expansions``: None unbounded, -1 none)."""
+
+    checked: bool
+    holds: bool
+    reason: str | None = None
+    beta: float | None = None
+    margin: float | None = None
+    max_expansions: int | None = None
+    omega_in: float | None = None
+    quantity: str | None = None
+
+    def to_dict(self) -> dict:
+        if not self.checked:
+            return {"checked": False, "holds": self.holds, "reason": self.reason}
+        out = {"checked": True, "holds": self.holds, "beta": self.beta, "margin": self.margin,
+               "max_expansions": self.max_expansions}
+        if self.omega_in is not None:
+            out["omega_in"] = self.omega_in
+        out["quantity"] = self.quantity
+        return out
+
+
+def theorem1(cert: Certificate, epsilon, tau, Lambda, regions) -> Theorem1Check:
     """Condition (12) per region: β(ε, τ) + ‖Λ‖η_i + ‖Λ‖μ_i/2 ≤ ε, with margins.
 
     ``regions``: iterable of (mu_i, eta_i).
@@ -315,13 +359,14 @@ def theorem1(cert: Certificate, epsilon, tau, Lambda, regions) -> dict:
     margins = [epsilon - (b + L * eta + L * mu / 2) for mu, eta in regions]
     failing = [i for i, m in enumerate(margins) if m < 0]
     k = int(np.argmin(margins))
-    return {"checked": True, "holds": bool(cert.proven and not failing), "beta": b,
-            "margin_min": min(margins), "worst_region": k,
-            "failing_regions": failing[:50], "regions": len(margins),
-            "quantity": "ε − (β(ε,τ) + ‖Λ‖η_i + ‖Λ‖μ_i/2)"}
+    return Theorem1Check(checked=True, holds=bool(cert.proven and not failing), beta=b,
+                         margin_min=min(margins), worst_region=k,
+                         failing_regions=failing[:50], regions=len(margins),
+                         quantity="ε − (β(ε,τ) + ‖Λ‖η_i + ‖Λ‖μ_i/2)")
 
 
-def theorem2(cert: Certificate, epsilon, tau, Lambda, mu0, eta0, omega_in, omega_out) -> dict:
+def theorem2(cert: Certificate, epsilon, tau, Lambda, mu0, eta0, omega_in,
+             omega_out) -> Theorem2Check:
     """Condition (18): the largest number of net expansions it admits (None: unbounded)."""
     L = float(np.linalg.norm(np.asarray(Lambda, float)))
     b = cert.beta(epsilon, tau)
@@ -329,14 +374,14 @@ def theorem2(cert: Certificate, epsilon, tau, Lambda, mu0, eta0, omega_in, omega
     room = epsilon - b
     q = "ε − β(ε,τ) − (‖Λ‖η₀ + ‖Λ‖μ₀/2)"
     if room < base:
-        return {"checked": True, "holds": False, "beta": b, "margin": room - base,
-                "max_expansions": -1, "quantity": q}
+        return Theorem2Check(True, False, beta=b, margin=room - base, max_expansions=-1,
+                             quantity=q)
     if omega_out <= 1:
-        return {"checked": True, "holds": bool(cert.proven), "beta": b, "margin": room - base,
-                "max_expansions": None, "quantity": q}
+        return Theorem2Check(True, bool(cert.proven), beta=b, margin=room - base,
+                             max_expansions=None, quantity=q)
     k = int(math.floor(math.log(room / base) / math.log(omega_out) + 1e-12))
-    return {"checked": True, "holds": bool(cert.proven), "beta": b, "margin": room - base,
-            "max_expansions": k, "omega_in": omega_in, "quantity": q}
+    return Theorem2Check(True, bool(cert.proven), beta=b, margin=room - base, max_expansions=k,
+                         omega_in=omega_in, quantity=q)
 
 
 # ------------------------------------------------------------------ metrics and CEGIS

@@ -20,7 +20,17 @@ import numpy as np
 
 from ..errors import InvalidSpec
 
-__all__ = ["ControlSystem", "rk4_expression"]
+__all__ = ["ControlSystem", "rk4_expression", "symbols"]
+
+
+def symbols(states, inputs) -> tuple:
+    """(x, u, env): the column symbols of a system with these state and input names, and the
+    environment name → symbol its expressions are read in."""
+    x = ca.SX.sym("x", len(states))
+    u = ca.SX.sym("u", len(inputs))
+    env = {s: x[k] for k, s in enumerate(states)}
+    env.update({s: u[k] for k, s in enumerate(inputs)})
+    return x, u, env
 
 
 def rk4_expression(rhs, x, u, tau: float, substeps: int):
@@ -72,6 +82,42 @@ class ControlSystem:
         stray = [s.name() for s in free if s.name() not in allowed]
         if stray:
             raise InvalidSpec(f"f depends on symbols that are neither states nor inputs: {stray}")
+
+    @classmethod
+    def from_rhs(cls, rhs, states, inputs, parameters) -> "ControlSystem":
+        """The system of ``rhs(x, u, parameters)`` (a ``dqverify.dynamics`` plugin's, a list of
+        n SX expressions or an SX column). Raises TypeError when ``rhs`` fails or gives the
+        wrong shape, with the reason."""
+        x, u, _ = symbols(states, inputs)
+        try:
+            out = rhs(x, u, parameters)
+            f = (ca.vertcat(*[ca.SX(e) for e in out]) if isinstance(out, (list, tuple))
+                 else ca.SX(out))
+        except Exception as e:  # third-party code: its failure is the reason
+            raise TypeError(f"rhs(x, u, p) failed: {type(e).__name__}: {e}") from None
+        if f.shape != (len(states), 1):
+            raise TypeError(f"rhs must give {len(states)} expressions, got shape {f.shape}")
+        return cls(x, u, f, tuple(states), tuple(inputs), dict(parameters))
+
+    @classmethod
+    def from_rows(cls, x, u, rows, states, inputs, parameters) -> "ControlSystem":
+        """The system dx_k/dt = rows[k], the rows written in the symbols ``x``, ``u`` of
+        :func:`symbols`."""
+        return cls(x, u, ca.vertcat(*[ca.SX(e) for e in rows]), tuple(states), tuple(inputs),
+                   dict(parameters))
+
+    def environment(self) -> dict:
+        """Name → symbol (states, inputs) or value (parameters): what the spec's other
+        expressions (sets, growth bounds) are read in."""
+        env = {s: self.x[k] for k, s in enumerate(self.state_names)}
+        env.update({s: self.u[k] for k, s in enumerate(self.input_names)})
+        env.update(self.parameters)
+        return env
+
+    def shifted(self, offset) -> "ControlSystem":
+        """The system f + offset (the nominal system of a disturbance box: its centre)."""
+        return ControlSystem(self.x, self.u, self.f + ca.DM(np.asarray(offset, float)),
+                             self.state_names, self.input_names, self.parameters)
 
     @property
     def n(self) -> int:

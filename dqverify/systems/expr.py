@@ -36,6 +36,7 @@ import casadi as ca
 from ..errors import ExpressionError
 
 __all__ = ["FUNCTIONS", "CONSTANTS", "MAX_TOKENS", "MAX_NESTING", "parse_expression",
+           "folded_away", "depends_on",
            "free_names"]
 
 #: most tokens in one expression (a right-hand side of a few hundred terms is ~2,000)
@@ -319,3 +320,24 @@ def free_names(text: str) -> set[str]:
                 and t.text not in CONSTANTS:
             out.add(t.text)
     return out
+
+
+def depends_on(e, symbols) -> bool:
+    """Whether the expression ``e`` (SX or a number) depends on any of ``symbols`` (SX)."""
+    return bool(symbols.numel()) and bool(ca.depends_on(ca.SX(e), symbols))
+
+
+def folded_away(text: str, e, env: dict, x, state_names) -> list:
+    """State names the ``text`` of an expression depends on (directly or through definitions
+    in ``env``) that casadi's simplification removed from its expression ``e``: such a
+    constraint no longer says what was written (NaN where it is undefined compares false; the
+    folded form may be true). ``x`` is the state column named by ``state_names``."""
+    wanted = set()
+    for name in free_names(text):
+        val = env.get(name)
+        if isinstance(val, ca.SX):
+            wanted |= {sx.name() for sx in ca.symvar(val)}
+    have = {sx.name() for sx in ca.symvar(ca.SX(e))}
+    sym = {x[k].name(): state_names[k] for k in range(len(state_names))}
+    return sorted(sym[nm] for nm in wanted - have if nm in sym)
+

@@ -50,7 +50,27 @@ from ..errors import EnclosureError
 from .interval import interval_eval
 
 __all__ = ["expm", "metzler_bound", "a_priori_enclosure", "auto_growth_table",
-           "auto_growth_matrices", "auto_growth_affine"]
+           "auto_growth_matrices", "auto_growth_affine", "growth_function", "radius_symbols"]
+
+
+def radius_symbols(n: int) -> ca.SX:
+    """The column r (n) a user's growth bound is written in."""
+    return ca.SX.sym("r", n)
+
+
+def growth_function(kind, r, x, u, rows, w=None) -> tuple:
+    """A user's growth bound as (casadi Function growth(r, x, u), the states it depends on).
+
+    ``rows[k]`` is the expression of coordinate k, or None: unchanged for a ``kind`` "map"
+    (r_k), a zero derivative for "ode". ``w`` (n) is a disturbance radius added to an ODE's
+    derivative (dr/dt = the user's + w)."""
+    g = [(r[k] if kind == "map" else ca.SX(0)) if e is None else ca.SX(e)
+         for k, e in enumerate(rows)]
+    if w is not None:
+        g = [e + float(w[k]) for k, e in enumerate(g)]
+    g = ca.vertcat(*g)
+    fn = ca.Function("growth", [r, x, u], [g], ["r", "x", "u"], ["g"])
+    return fn, tuple(bool(b) for b in ca.which_depends(g, x, 1, False))
 
 
 def expm(A: np.ndarray) -> np.ndarray:

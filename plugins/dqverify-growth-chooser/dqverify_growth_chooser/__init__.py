@@ -40,7 +40,7 @@ class GrowthChooser(EventChooser):
         d = problem.dynamic
         lo, hi = problem.state_lower, problem.state_upper
         U = input_lattice(problem)
-        step = np.asarray(d["Lambda"], float) * d["mu0"]
+        step = np.asarray(d.Lambda, float) * d.mu0
         r = auto_growth_table(problem.system, lo, hi, U, problem.tau, step / 2).max(axis=0)
         f_fn = problem.system.rhs_function()
         speed = np.zeros(problem.system.n)
@@ -48,16 +48,16 @@ class GrowthChooser(EventChooser):
             F = interval_eval(f_fn, [(lo[None], hi[None]), (u[None], u[None])])[0]
             speed = np.maximum(speed, np.maximum(np.abs(F.lo[0]), np.abs(F.hi[0])))
         reach = problem.tau * speed + r
-        omega = np.broadcast_to(np.asarray(d["omega"], float), reach.shape)
+        omega = np.broadcast_to(np.asarray(d.omega, float), reach.shape)
         half = cls.__dataclass_fields__["factor"].default * (reach + omega)
-        if d["heading_dim"] is not None:  # the heading window keeps the spec's S_0 size
-            h = d["heading_dim"]
-            half[h] = (d["s0_upper"][h] - d["s0_lower"][h]) / 2
-        if d["omega_in"] != 1.0 or d["omega_out"] != 1.0:
+        if d.heading_dim is not None:  # the heading window keeps the spec's S_0 size
+            h = d.heading_dim
+            half[h] = (d.s0_upper[h] - d.s0_lower[h]) / 2
+        if d.omega_in != 1.0 or d.omega_out != 1.0:
             import logging
             logging.getLogger("dqverify").info(
                 "growth chooser: mu stays mu0 (omega_in = omega_out = 1); the spec's "
-                "omega_in = %g, omega_out = %g are not used", d["omega_in"], d["omega_out"])
-        centre = (d["s0_lower"] + d["s0_upper"]) / 2
-        return cls(centre - half, centre + half, d["omega"], mu0=d["mu0"], eta0=d["eta0"],
-                   omega_in=1.0, omega_out=1.0, heading_dim=d["heading_dim"], close_loop=True)
+                "omega_in = %g, omega_out = %g are not used", d.omega_in, d.omega_out)
+        centre = (d.s0_lower + d.s0_upper) / 2
+        return cls(centre - half, centre + half, d.omega, mu0=d.mu0, eta0=d.eta0,
+                   omega_in=1.0, omega_out=1.0, heading_dim=d.heading_dim, close_loop=True)
