@@ -25,7 +25,7 @@ from .abstractions.uniform import _index_dtype
 from .checks.automaton_loop import check_formula, check_parity, closed_loop
 from .checks.certify import certify
 from .checks.growth_check import sample_growth
-from .checks.results import ControllerCheck, GrowthCheck
+from .checks.results import BisimulationComparison, ControllerCheck, Execution, GrowthCheck
 from .checks.modelcheck import model_check
 from .checks.simulate import simulate
 from .distributed import Cluster, solve_remote
@@ -256,21 +256,20 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     log.info("synthesis (%s): domain %d cells in %.3f s", problem.task.kind, ctrl.domain_size,
              timings["synthesis_s"])
     timings["total_s"] = time.perf_counter() - t_start
-    sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings)
-    sol.semantics, sol.conditions = semantics, conditions
-    sol.growth_check = growth_check
+    sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings,
+                   semantics=semantics, conditions=conditions, growth_check=growth_check)
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
     _independent_checks(sol)
     if cluster is not None:
         r = boxes.backend.tiles  # the RemoteTiles handle of the DaskBackend
-        sol.execution = {"mode": "dask", "scheduler": cluster.name,
-                         "workers": len(cluster.workers), "tiles": plan.n_tiles,
-                         "fixed_point_levels": r.levels, "actor_calls": r.calls,
-                         "worker_level_seconds": [round(v, 3) for v in r._all("busy_seconds")],
-                         "worker_peak_memory_mb": [round(v, 1) for v in r._all("peak_mb")]}
+        sol.execution = Execution(
+            "dask", scheduler=cluster.name, workers=len(cluster.workers), tiles=plan.n_tiles,
+            fixed_point_levels=r.levels, actor_calls=r.calls,
+            worker_level_seconds=[round(v, 3) for v in r._all("busy_seconds")],
+            worker_peak_memory_mb=[round(v, 1) for v in r._all("peak_mb")])
         r.close()
     elif plan is not None:
-        sol.execution = {"mode": "tiled", "tiles": plan.n_tiles}
+        sol.execution = Execution("tiled", tiles=plan.n_tiles)
     return sol
 
 
@@ -512,8 +511,8 @@ def solve_dynamic(problem) -> DynamicSolution:
     log.info("synthesis (%s) on the dynamic model: domain %d states in %.3f s",
              problem.task.kind, ctrl.domain_size, timings["synthesis_s"])
     timings["total_s"] = time.perf_counter() - t_start
-    sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings)
-    sol.semantics, sol.conditions = semantics, conditions
+    sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings,
+                          semantics=semantics, conditions=conditions)
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
     _independent_checks(sol)
     if problem.compare_bisimulation:
@@ -588,7 +587,7 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
     return dm, inner, outer
 
 
-def _uncertified_bisimulation(problem, regions, kern, inputs, path) -> dict:
+def _uncertified_bisimulation(problem, regions, kern, inputs, path) -> BisimulationComparison:
     """What the paper's bisimulation semantics (Δ₂(q, u) = Q_μ(x(τ, q, u)), sets eroded by ε)
     would give on the same regions, and why it is not certified: it is solved, but no
     controller of it is returned or trusted (Theorems 1–2 need a proven δ-GAS certificate)."""
@@ -601,18 +600,17 @@ def _uncertified_bisimulation(problem, regions, kern, inputs, path) -> dict:
     why = (f"no proven δ-GAS certificate (best κ = {cert.kappa:.3g}: {cert.reason})"
            if not (cert.proven and cert.kappa > 0) else
            "refinement semantics requested (run `dqverify conditions` for Theorems 1–2)")
-    out = {"certified": False, "why": why, "epsilon": eps, "states": dm.n_states,
-           "transitions": dm.model.n_transitions, "domain": int(ctrl.domain_size),
-           "initial_in_domain": None if x0 is None else bool(x0 >= 0 and ctrl.domain[x0])}
-    if out["initial_in_domain"]:  # run its controller on the real dynamics: what it would do
-        sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path)
-        sol.semantics = "bisimulation"
+    inside = None if x0 is None else bool(x0 >= 0 and ctrl.domain[x0])
+    sim = None
+    if inside:  # run its controller on the real dynamics: what it would do
+        sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path,
+                              semantics="bisimulation")
         tr = simulate(sol)
         bad = tr.violations[0] if tr.violations else None
-        out["simulation"] = {"steps": tr.steps, "ok": tr.ok, "visits": tr.visits,
-                             "violations": len(tr.violations), "reason": tr.reason,
-                             "first_violation": bad}
-    out["seconds"] = round(time.perf_counter() - t, 3)
+        sim = {"steps": tr.steps, "ok": tr.ok, "visits": tr.visits,
+               "violations": len(tr.violations), "reason": tr.reason, "first_violation": bad}
     log.info("bisimulation semantics (uncertified): domain %d of %d states, initial state %s",
-             out["domain"], dm.n_states, "in" if out["initial_in_domain"] else "not in")
-    return out
+             ctrl.domain_size, dm.n_states, "in" if inside else "not in")
+    return BisimulationComparison(False, why, eps, dm.n_states, dm.model.n_transitions,
+                                  int(ctrl.domain_size), inside, sim,
+                                  round(time.perf_counter() - t, 3))

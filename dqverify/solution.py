@@ -17,7 +17,8 @@ import numpy as np
 
 from .abstractions.grid import UniformGrid
 from .abstractions.uniform import TransitionBoxes
-from .checks.results import ControllerCheck, GrowthCheck, ModelCheck
+from .checks.results import (BisimulationComparison, ControllerCheck, Execution, GrowthCheck,
+                             ModelCheck)
 from .checks.simulate import Trajectory, simulate, write_csv
 from .games.controller import Controller
 from .io.export import model_graph
@@ -188,8 +189,8 @@ class Solution(SolutionBase):
     conditions: ConditionsResult | None = None
     #: the growth-bound sampling check (:func:`dqverify.pipeline.check_growth_sampling`)
     growth_check: GrowthCheck | None = None
-    #: how the run was executed: ``{"mode": "tiled" | "dask", ...}``; None in process
-    execution: dict | None = None
+    #: how the run was executed (in process, tiled, dask)
+    execution: Execution = field(default_factory=Execution)
     #: the closed loop on the real dynamics (:func:`dqverify.api.solve`)
     trajectory: Trajectory | None = None
     #: Theorems 1-2 of an explicit ``[conditions]`` table (:func:`dqverify.api.solve`)
@@ -225,9 +226,9 @@ class DynamicSolution(SolutionBase):
     semantics: str = "refinement"
     conditions: ConditionsResult | None = None
     #: the uncertified comparison (``compare_bisimulation``)
-    bisimulation: dict | None = None
+    bisimulation: BisimulationComparison | None = None
     growth_check: GrowthCheck | None = None
-    execution: dict | None = None
+    execution: Execution = field(default_factory=Execution)
     trajectory: Trajectory | None = None
     condition_results: ConditionsResult | None = None
     grid = None

@@ -113,3 +113,30 @@ def test_min_max_ignore_a_nan_operand_as_casadi(expr):
     assert np.array_equal(np.isnan(Y), np.isnan(Yc))
     ok = np.isfinite(Yc)
     assert np.allclose(Y[ok], Yc[ok], rtol=1e-12, atol=1e-12)
+
+
+def test_disabled_rows_do_not_depend_on_old_memory(dcdc_problem, monkeypatch):
+    """The successor boxes are written into np.empty arrays: every entry of a disabled pair's
+    row is written too (lo = [flag, 0, ...], hi = 0), so the arrays are the same whatever the
+    memory held before. Shown with np.empty poisoned (found when a session fixture's boxes
+    differed from a rebuild after an earlier run had dirtied the heap)."""
+    import dqverify.symbolic as sy
+    import dqverify.abstractions.uniform as uniform
+    from dqverify.abstractions.grid import UniformGrid
+    p = dcdc_problem
+    grid = UniformGrid.scots(p.state_lower, p.state_upper, p.state_eta * 8, p.periodic)
+    inputs = sy.input_lattice(p)
+    kern = sy.problem_kernels(p, {})
+    clean, _, _ = sy.uniform_abstraction(p, grid, inputs, kern)
+    real_empty = np.empty
+
+    def poisoned(shape, dtype=float, **kw):
+        a = real_empty(shape, dtype=dtype, **kw)
+        a.fill(77)
+        return a
+    monkeypatch.setattr(uniform.np, "empty", poisoned)  # numpy's, for the call below
+    dirty, _, _ = sy.uniform_abstraction(p, grid, inputs, kern)
+    off = clean.lo[:, 0] < 0
+    assert off.any() and (~off).any()
+    assert np.array_equal(clean.lo, dirty.lo) and np.array_equal(clean.hi, dirty.hi)
+    assert not dirty.lo[off, 1:].any() and not dirty.hi[off].any()

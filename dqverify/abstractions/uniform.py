@@ -119,6 +119,18 @@ class TransitionBoxes:
         return self.lo.nbytes + self.hi.nbytes + self.excluded.nbytes
 
 
+@njit(cache=True, inline="always")
+def _disabled(lo, hi, p, flag):
+    """Row p of a disabled pair: ``flag`` (-1, or -2 where the post is not finite) in lo[p, 0]
+    and zeros elsewhere — every entry written, so the arrays do not depend on what the memory
+    held before (the rows of np.empty)."""
+    lo[p, 0] = flag
+    hi[p, 0] = 0
+    for k in range(1, lo.shape[1]):
+        lo[p, k] = 0
+        hi[p, k] = 0
+
+
 @njit(cache=True, parallel=True)
 def _box_kernel(c0, c1, M, grid, posts, excluded, lo, hi):
     strides, npts, per, first, eta, z, upper, add_centre = grid
@@ -133,7 +145,7 @@ def _box_kernel(c0, c1, M, grid, posts, excluded, lo, hi):
         for j in range(M):
             p = i * M + j
             if excluded[i]:
-                lo[p, 0] = -1
+                _disabled(lo, hi, p, -1)
                 continue
             ok = True
             nonfinite = False
@@ -170,7 +182,7 @@ def _box_kernel(c0, c1, M, grid, posts, excluded, lo, hi):
                 lo[p, k] = int((left - first[k] + eta[k] / 2.0) / eta[k])
                 hi[p, k] = int((right - first[k] + eta[k] / 2.0) / eta[k])
             if not ok:
-                lo[p, 0] = -2 if nonfinite else -1
+                _disabled(lo, hi, p, -2 if nonfinite else -1)
 
 
 @njit(cache=True, parallel=True)

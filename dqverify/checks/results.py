@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-__all__ = ["ControllerCheck", "GrowthCheck", "ModelCheck", "Record", "optional"]
+__all__ = ["BisimulationComparison", "ControllerCheck", "Execution", "GrowthCheck", "ModelCheck", "Record", "optional"]
 
 
 def optional(default=None):
@@ -111,3 +111,38 @@ class GrowthCheck(Record):
     ratio: list
     auto: str | None
     seconds: float
+
+
+@dataclass(frozen=True)
+class Execution(Record):
+    """How a run was executed: ``mode`` "in-process", "tiled" (``tiles``) or "dask" (the
+    ``scheduler``, its ``workers``, the tiles, the fixed-point levels and actor calls the client
+    drove, and per worker the seconds inside the levels and the peak memory)."""
+
+    mode: str = "in-process"
+    scheduler: str | None = optional()
+    workers: int | None = optional()
+    tiles: int | None = optional()
+    fixed_point_levels: int | None = optional()
+    actor_calls: int | None = optional()
+    worker_level_seconds: list | None = optional()
+    worker_peak_memory_mb: list | None = optional()
+
+
+@dataclass(frozen=True)
+class BisimulationComparison(Record):
+    """What the paper's bisimulation semantics gives on the same regions when it is not
+    certified (``compare_bisimulation``): never ``certified``, ``why``, its precision, size and
+    winning domain, whether the initial state is in it and, when it is, what its controller does
+    on the real dynamics (``simulation``: steps, ok, visits, violations, the first one)."""
+
+    certified: bool
+    why: str
+    epsilon: float
+    states: int
+    transitions: int
+    domain: int
+    initial_in_domain: bool | None
+    simulation: dict | None = optional()
+    seconds: float = 0.0
+

@@ -69,7 +69,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         "timings": {k: round(v, 6) for k, v in sol.timings.items()},
         "peak_memory_mb": round(peak_memory_mb(), 1),
         "kernel_backend": sol.kernels.backend,
-        "execution": sol.execution or {"mode": "in-process"},
+        "execution": sol.execution.to_dict(),
     }
     if p.task.kind == "automaton":
         a = p.task.automaton
@@ -99,7 +99,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         if sol.semantics == "bisimulation":
             rep["bisimulation"] = "used: certified by a proven δ-GAS certificate and Theorems 1-2"
         elif sol.bisimulation is not None:
-            rep["bisimulation"] = sol.bisimulation
+            rep["bisimulation"] = sol.bisimulation.to_dict()
         else:
             rep["bisimulation"] = ("not built: refinement semantics used (set [abstraction] "
                                    "compare_bisimulation = true to solve the uncertified "
