@@ -481,10 +481,16 @@ def test_interrupted_write_leaves_previous_file(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
 
 
+def _default_sigint():
+    # a shell without job control starts background jobs with SIGINT ignored, and Python then
+    # leaves it ignored (as nohup wants): the Ctrl-C tests give the child the terminal's default
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _cli(args, cwd, env=None, **kw):
     return subprocess.Popen([sys.executable, "-m", "dqverify", *args], cwd=cwd,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env, **kw)
+                            env=env, preexec_fn=_default_sigint, **kw)
 
 
 def test_ctrl_c_exits_130_promptly(tmp_path):
