@@ -52,7 +52,8 @@ def problem_from_toml(text, file: str = "<toml>"):
     return parse_spec_text(text, file=file)
 
 
-def system_from_casadi(f, x=None, u=None, *, states=None, inputs=None, parameters=None):
+def system_from_casadi(f, x=None, u=None, *, states=None, inputs=None, parameters=None,
+                       discrete=False):
     """A :class:`~dqverify.systems.control.ControlSystem` from casadi objects.
 
     Parameters
@@ -66,6 +67,8 @@ def system_from_casadi(f, x=None, u=None, *, states=None, inputs=None, parameter
         Names (default ``x0, x1, ...`` and ``u0, ...``).
     parameters : dict, optional
         Values already substituted into ``f``, kept for the report.
+    discrete : bool, optional
+        ``f`` is the map x⁺ of a discrete-time system (default: the vector field dx/dt).
     """
     if isinstance(f, ca.Function):
         F = f.expand() if f.is_a("MXFunction") else f
@@ -86,14 +89,15 @@ def system_from_casadi(f, x=None, u=None, *, states=None, inputs=None, parameter
     n, m = x.numel(), u.numel()
     states = tuple(states) if states is not None else tuple(f"x{k}" for k in range(n))
     inputs = tuple(inputs) if inputs is not None else tuple(f"u{k}" for k in range(m))
-    return ControlSystem(ca.SX(x), ca.SX(u), expr, states, inputs, dict(parameters or {}))
+    return ControlSystem(ca.SX(x), ca.SX(u), expr, states, inputs, dict(parameters or {}),
+                         bool(discrete))
 
 
-def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau, substeps=10,
-                  state_space, input_space, sets=None, formula, initial=None, name="problem",
-                  parameters=None, definitions=None, growth_bound=None, abstraction=None,
-                  simulation=None, conditions=None, description="", disturbance=None,
-                  route=None, formula_automaton=None):
+def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau=None,
+                  substeps=None, state_space, input_space, sets=None, formula, initial=None,
+                  name="problem", parameters=None, definitions=None, growth_bound=None,
+                  abstraction=None, simulation=None, conditions=None, description="",
+                  disturbance=None, route=None, formula_automaton=None, time=None):
     """A problem built in code, validated exactly as a spec file.
 
     Parameters
@@ -104,7 +108,10 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau, 
     system : ControlSystem or casadi.Function, optional
         A system built with casadi (see :func:`system_from_casadi`) instead of expression text.
     tau, substeps : float, int
-        Sampling period and RK4 substeps.
+        Sampling period and RK4 substeps (default 10); for a discrete-time system the length
+        of a step (default 1) and nothing (1).
+    time : str, optional
+        ``"continuous"`` (default: ``dynamics`` gives dx/dt) or ``"discrete"`` (x⁺).
     state_space, input_space : dict
         ``{"lower": [...], "upper": [...], "eta": [...]}`` (``"periodic"`` for states).
     sets : dict, optional
@@ -133,9 +140,12 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau, 
     InvalidSpec
         Naming the key, as for a spec file.
     """
-    doc = {"name": name, "description": description, "sampling": {"tau": tau, "substeps": substeps},
-           "state_space": dict(state_space), "input_space": dict(input_space),
+    sampling = {k: v for k, v in (("tau", tau), ("substeps", substeps)) if v is not None}
+    doc = {"name": name, "description": description, "state_space": dict(state_space),
+           "input_space": dict(input_space),
            "specification": {} if formula is None else {"formula": formula}}
+    if sampling or time != "discrete":
+        doc["sampling"] = sampling
     if route is not None:
         doc["specification"]["route"] = route
     if formula_automaton is not None:
@@ -154,6 +164,8 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau, 
         if definitions:
             sysd["definitions"] = dict(definitions)
         doc["system"] = sysd
+    if time is not None:
+        doc["system"]["time"] = time
     if disturbance is not None:
         doc["system"]["disturbance"] = dict(disturbance)
     if sets:

@@ -288,8 +288,9 @@ def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics) -> Grow
     if problem.growth_kind not in ("map", "ode", "auto") or semantics != "refinement":
         return None
     gc = sample_growth(problem, grid, inputs, kern, boxes, measurement_margin(problem, grid))
-    log.info("growth bound sampled on %d pairs (%d points, finer RK4): %d escapes (%.3f s)",
-             gc.pairs, gc.points, gc.escapes, gc.seconds)
+    log.info("growth bound sampled on %d pairs (%d points, %s): %d escapes (%.3f s)",
+             gc.pairs, gc.points, "the map" if problem.system.discrete else "finer RK4",
+             gc.escapes, gc.seconds)
     if gc.auto:
         log.info("growth bound against the automatic one: %s", gc.auto)
     if gc.undefined:

@@ -32,7 +32,6 @@ import numpy as np
 
 from ..games.formula import atoms, holds_at
 from ..io.files import write_atomic
-from ..systems.control import ControlSystem
 from ..systems.kernels import compile_kernels
 
 log = logging.getLogger(__name__)
@@ -236,9 +235,7 @@ class _Disturbance:
         self.centre, self.w = (lo + hi) / 2.0, (hi - lo) / 2.0
         sys = problem.system
         d = ca.SX.sym("d", sys.n)
-        aug = ControlSystem(sys.x, ca.vertcat(sys.u, d), sys.f + d, sys.state_names,
-                            tuple(sys.input_names) + tuple(f"d_{s}" for s in sys.state_names),
-                            sys.parameters)
+        aug = sys.with_inputs(d, [f"d_{s}" for s in sys.state_names])
         self.kernels = compile_kernels(aug, "none")
         self.rng = np.random.default_rng(seed)
         self.applied = []

@@ -44,6 +44,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         "semantics": sol.semantics,
         "semantics_requested": p.semantics,
         "abstraction": p.kind,
+        "time": "discrete" if p.system.discrete else "continuous",
         "growth_bound": p.growth_kind,
         "states": int(sol.boxes.n_cells),
         "inputs": int(len(sol.inputs)),
@@ -119,8 +120,10 @@ def build_report(sol, traj=None, files=None) -> dict:
             "abstraction_consistent": bool(traj.abstraction_consistent),
             "reason": traj.reason,
             "final_state": traj.states[-1].tolist(),
-            "between_samples": {"checked": traj.checked_always or "nothing (no part of the "
-                                "formula must hold at all times)",
+            "between_samples": {"checked": (
+                "nothing: a discrete-time system has no motion between two steps (every step "
+                "is checked)" if p.system.discrete else traj.checked_always
+                or "nothing (no part of the formula must hold at all times)"),
                                 "substeps_per_period": int(traj.checks_per_period)},
             "clearance": traj.clearance,
         }
@@ -187,7 +190,9 @@ def summary(rep: dict) -> str:
         lines.append(f"  simulation of the real dynamics: {sim['steps']} steps, "
                      + ("goal reached, " if sim["reached_goal"] else "")
                      + (("no violation" + (f" (checked at {bs['substeps_per_period']} "
-                                           "sub-steps per period)" if bs_checked else ""))
+                                           "sub-steps per period)" if bs_checked else
+                                           " (discrete time: at every step)"
+                                           if rep.get("time") == "discrete" else ""))
                         if sim["ok"] else f"FAILED ({sim['reason'] or 'violation'})")
                      + (f", formula {verdict} by the simulated prefix" if verdict else "")
                      + (f", visits {rep['visits']}" if rep.get("visits") else ""))

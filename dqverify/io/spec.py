@@ -7,6 +7,7 @@ documented in ``docs/spec-format.md``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import reprlib
@@ -34,6 +35,7 @@ from ..games.formula import Task, atoms, parse_formula
 from ..plugins import PluginError, available, load, missing_message
 from ..problem import CertificateOptions, Conditions, DynamicOptions, GuideOptions, Problem
 from ..resources import parse_scheduler, parse_size
+from ..stability.conditions import MAP_CERTIFICATE_MISSING
 from ..systems.control import ControlSystem, symbols
 from ..systems.expr import depends_on, folded_away, parse_expression, top_comparison
 from ..systems.growth import growth_function, radius_symbols
@@ -506,7 +508,8 @@ def _check_size(v, fn, key):
 
 
 def _check_periodic(v, system, data, periodic):
-    """f must repeat with the period of each periodic dimension (sampled check)."""
+    """f must repeat with the period of each periodic dimension (sampled check); for a map
+    x⁺ = f(x, u) the periodic coordinates of x⁺ are compared modulo their periods."""
     if not any(periodic):
         return
     ss = data["state_space"]
@@ -516,11 +519,16 @@ def _check_periodic(v, system, data, periodic):
     X = lo + rng.random((256, system.n)) * (hi - lo)
     U = il + rng.random((256, system.m)) * (ih - il)
     f0 = system.evaluate(X, U)
+    period = np.where(periodic, hi - lo, np.inf)
     for k in np.flatnonzero(periodic):
         X2 = X.copy()
         X2[:, k] += hi[k] - lo[k]
         f1 = system.evaluate(X2, U)
-        err = np.nanmax(np.abs(f1 - f0) / (1 + np.abs(f0)))
+        d = f1 - f0
+        if system.discrete:  # x⁺ on the circle: a whole period apart is the same point
+            wrap = np.isfinite(period)
+            d[:, wrap] -= period[wrap] * np.round(d[:, wrap] / period[wrap])
+        err = np.nanmax(np.abs(d) / (1 + np.abs(f0)))
         if not err <= 1e-9:
             v.fail("state_space.periodic", f"dimension {k} ({system.state_names[k]}) is declared "
                                             f"periodic but f changes by {err:.3g} (relative) under a "
@@ -695,9 +703,12 @@ def _parse_system(v, data, system) -> _System:
     else:
         return_sys = None
     v.keys(sysd, "system.", {"states", "inputs", "parameters", "definitions", "dynamics",
-                             "disturbance"}
+                             "disturbance", "time"}
            | ({"plugin"} if return_sys else set()),
            () if return_sys else ("states", "inputs", "dynamics"))
+    discrete = _parse_time(v, sysd, system)
+    if return_sys is not None and return_sys.discrete != discrete:  # a plugin's rhs is the map
+        return_sys = dataclasses.replace(return_sys, discrete=discrete)
     if return_sys:
         system = return_sys
         states, inputs = system.state_names, system.input_names
@@ -707,7 +718,7 @@ def _parse_system(v, data, system) -> _System:
         inputs = v.names(sysd, "inputs", "system.inputs")
         v.at_most(len(states), "states", "system.states", "states")
         v.at_most(len(inputs), "inputs", "system.inputs", "inputs")
-        system, env = _system_from_table(v, sysd, states, inputs)
+        system, env = _system_from_table(v, sysd, states, inputs, discrete)
     v.at_most(system.n, "states", "system", "states")  # also for plugins and systems in code
     v.at_most(system.m, "inputs", "system", "inputs")
     _check_size(v, system.rhs_function(), "system.dynamics")
@@ -717,7 +728,21 @@ def _parse_system(v, data, system) -> _System:
     return _System(system, env, tuple(states), tuple(inputs), disturbance)
 
 
-def _system_from_table(v, sysd, states, inputs):
+def _parse_time(v, sysd, system) -> bool:
+    """[system] time: "continuous" (dx/dt = f, the default) or "discrete" (x⁺ = f); a system
+    built in code says it itself (the key must then agree)."""
+    time = sysd.get("time", None)
+    if time is not None and time not in ("continuous", "discrete"):
+        v.fail("system.time", f"expected \"continuous\" or \"discrete\", got {_r(time)}")
+    if system is not None:
+        if time is not None and (time == "discrete") != system.discrete:
+            v.fail("system.time", f"the system given in code is "
+                                  f"{'discrete' if system.discrete else 'continuous'}-time")
+        return system.discrete
+    return time == "discrete"
+
+
+def _system_from_table(v, sysd, states, inputs, discrete=False):
     """The system of a [system] table's expressions, and the environment of its names."""
     if set(states) & set(inputs):
         v.fail("system.inputs",
@@ -741,16 +766,21 @@ def _system_from_table(v, sysd, states, inputs):
     dyn = v.table(sysd, "dynamics", full="system.dynamics")
     v.keys(dyn, "system.dynamics.", set(states), states)
     rows = [v.expr(dyn[s], f"system.dynamics.{s}", env) for s in states]
-    return ControlSystem.from_rows(x, u, rows, states, inputs, params), env
+    return ControlSystem.from_rows(x, u, rows, states, inputs, params, discrete), env
 
 
-def _parse_sampling(v, data) -> tuple:
-    """[sampling]: (τ, RK4 substeps per period)."""
-    samp = v.table(data, "sampling")
-    v.keys(samp, "sampling.", {"tau", "substeps"}, ("tau",))
-    tau = v.number(samp, "tau", "sampling.tau", positive=True)
+def _parse_sampling(v, data, discrete=False) -> tuple:
+    """[sampling]: (τ, RK4 substeps per period). A discrete-time system needs no table: τ is
+    then the length of one step (default 1, for the report's times) and nothing is
+    integrated (substeps 1)."""
+    samp = v.table(data, "sampling", required=not discrete)
+    v.keys(samp, "sampling.", {"tau", "substeps"}, () if discrete else ("tau",))
+    tau = v.number(samp, "tau", "sampling.tau", positive=True, default=1.0 if discrete else None)
     substeps = v.number(samp, "substeps", "sampling.substeps", positive=True, integer=True,
-                        default=10)
+                        default=1 if discrete else 10)
+    if discrete and substeps != 1:
+        v.fail("sampling.substeps", f"a discrete-time system (system.time = \"discrete\") is "
+                                    f"not integrated: expected 1 or no substeps, got {substeps}")
     v.at_most(substeps, "substeps", "sampling.substeps", "substeps")
     return tau, substeps
 
@@ -785,6 +815,10 @@ def _parse_growth(v, data, sy: _System, tau) -> _Growth:
     kind = gbd["kind"]
     if kind not in ("auto", "map", "ode"):
         v.fail("growth_bound.kind", f"expected one of 'auto', 'map', 'ode', got {_r(kind)}")
+    if kind == "ode" and sy.system.discrete:
+        v.fail("growth_bound.kind", "a discrete-time system has no flow to integrate: use "
+                                    "'auto' (from the map's Jacobian) or 'map' (r⁺ in closed "
+                                    "form)")
     if kind not in ("map", "ode"):
         return _Growth(kind, None, tuple([False] * n))
     exprs = v.table(gbd, "expressions", full="growth_bound.expressions")
@@ -911,12 +945,17 @@ def _parse_abstraction(v, data, n, sets, space: _Space, initial) -> _Abstraction
     return _Abstraction(akind, dyn, semantics, exclude, ab.get("compare_bisimulation", False))
 
 
-def _parse_simulation(v, data, substeps) -> _Simulation:
-    """[simulation]: periods, RK4 substeps and check points per period."""
+def _parse_simulation(v, data, substeps, discrete=False) -> _Simulation:
+    """[simulation]: periods, RK4 substeps and check points per period (a discrete-time system
+    has neither: it is simulated step by step)."""
     sim = v.table(data, "simulation", required=False)
-    v.keys(sim, "simulation.", {"max_steps", "substeps", "check_points"})
+    v.keys(sim, "simulation.", {"max_steps"} if discrete else
+           {"max_steps", "substeps", "check_points"})
     max_steps = v.number(sim, "max_steps", "simulation.max_steps", positive=True, integer=True,
                          default=1000)
+    if discrete:
+        v.at_most(max_steps, "max_steps", "simulation.max_steps", "steps")
+        return _Simulation(max_steps, 1, 1)
     sim_sub = v.number(sim, "substeps", "simulation.substeps", positive=True, integer=True,
                        default=max(substeps, 10))
     checks = v.number(sim, "check_points", "simulation.check_points", positive=True,
@@ -982,6 +1021,12 @@ def _cross_check(v, data, sy: _System, space: _Space, ab: _Abstraction, formula,
         v.fail("abstraction.semantics", f"{_r(semantics)} is checked (Theorems 1-2) for the "
                                         "uniform quantizer only; use \"refinement\" with "
                                         f"quantizer {_r(dyn.quantizer_name)}")
+    if sy.system.discrete and (semantics != "refinement" or compare or "conditions" in data):
+        key = ("conditions" if "conditions" in data and semantics == "refinement" and not compare
+               else "abstraction.compare_bisimulation" if compare and semantics == "refinement"
+               else "abstraction.semantics")
+        v.fail(key, f"{MAP_CERTIFICATE_MISSING}: use semantics = \"refinement\" (growth "
+                    "bounds), which is sound for maps")
     conditions, cert_options = _parse_conditions(v, data, n, space.eta, dyn)
     if sy.disturbance is not None and (semantics != "refinement" or compare):
         v.fail("abstraction.semantics" if semantics != "refinement"
@@ -1040,14 +1085,20 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         raise InvalidSpec(f"expected a ControlSystem, got {type(system).__name__}", file=file,
                           key="system")
     v = _V(file)
+    sysd = data.get("system")
+    if isinstance(sysd, dict) and system is None:  # it decides which tables are required
+        _parse_time(v, sysd, None)
+    discrete = ((system is not None and system.discrete)
+                or (isinstance(sysd, dict) and sysd.get("time") == "discrete"))
     v.keys(data, "", _TOP_KEYS, (() if system is not None else ("system",))
-           + ("sampling", "state_space", "input_space", "specification"))
+           + (() if discrete else ("sampling",))
+           + ("state_space", "input_space", "specification"))
     name = data.get("name", Path(file).stem)
     if not isinstance(name, str):
         v.fail("name", f"expected a string, got {_r(name)}")
     sy = _parse_system(v, data, system)
     n = sy.system.n
-    tau, substeps = _parse_sampling(v, data)
+    tau, substeps = _parse_sampling(v, data, sy.system.discrete)
     state = _parse_space(v, data, "state_space", n, allow_periodic=True)
     inp = _parse_space(v, data, "input_space", sy.system.m)
     _check_periodic(v, sy.system, data, state.periodic)
@@ -1055,7 +1106,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     sets = _parse_sets(v, data, sy, state.periodic)
     formula, task, ftext, initial = _parse_specification(v, data, sets, file, sy, state)
     ab = _parse_abstraction(v, data, n, sets, state, initial)
-    sim = _parse_simulation(v, data, substeps)
+    sim = _parse_simulation(v, data, substeps, sy.system.discrete)
     exe = _parse_execution(v, data, ab.kind)
     task, conditions, cert_options, meas = _cross_check(v, data, sy, state, ab, formula, task)
     return Problem(

@@ -51,17 +51,22 @@ def rk4_expression(rhs, x, u, tau: float, substeps: int):
 
 @dataclass(frozen=True, eq=False)
 class ControlSystem:
-    """A continuous-time control system dx/dt = f(x, u).
+    """A continuous-time control system dx/dt = f(x, u), or (``discrete``) a discrete-time
+    one x⁺ = f(x, u).
 
     Attributes
     ----------
     x, u : casadi.SX
         Column symbols of the state (n) and the input (m).
     f : casadi.SX
-        Column of n expressions in ``x`` and ``u`` (parameters substituted).
+        Column of n expressions in ``x`` and ``u`` (parameters substituted): the vector
+        field, or the map x⁺ of one step.
     state_names, input_names : tuple[str, ...]
     parameters : dict[str, float]
         The parameter values substituted into ``f`` (kept for reports).
+    discrete : bool
+        ``f`` is a difference equation: the post of one sampling period is f itself (no
+        integration), and there is no motion between two steps.
     """
 
     x: ca.SX
@@ -70,6 +75,7 @@ class ControlSystem:
     state_names: tuple
     input_names: tuple
     parameters: dict = field(default_factory=dict)
+    discrete: bool = False
 
     def __post_init__(self):
         n, m = self.x.numel(), self.u.numel()
@@ -84,7 +90,7 @@ class ControlSystem:
             raise InvalidSpec(f"f depends on symbols that are neither states nor inputs: {stray}")
 
     @classmethod
-    def from_rhs(cls, rhs, states, inputs, parameters) -> "ControlSystem":
+    def from_rhs(cls, rhs, states, inputs, parameters, discrete=False) -> "ControlSystem":
         """The system of ``rhs(x, u, parameters)`` (a ``dqverify.dynamics`` plugin's, a list of
         n SX expressions or an SX column). Raises TypeError when ``rhs`` fails or gives the
         wrong shape, with the reason."""
@@ -97,14 +103,15 @@ class ControlSystem:
             raise TypeError(f"rhs(x, u, p) failed: {type(e).__name__}: {e}") from None
         if f.shape != (len(states), 1):
             raise TypeError(f"rhs must give {len(states)} expressions, got shape {f.shape}")
-        return cls(x, u, f, tuple(states), tuple(inputs), dict(parameters))
+        return cls(x, u, f, tuple(states), tuple(inputs), dict(parameters), discrete)
 
     @classmethod
-    def from_rows(cls, x, u, rows, states, inputs, parameters) -> "ControlSystem":
-        """The system dx_k/dt = rows[k], the rows written in the symbols ``x``, ``u`` of
-        :func:`symbols`."""
+    def from_rows(cls, x, u, rows, states, inputs, parameters,
+                  discrete=False) -> "ControlSystem":
+        """The system dx_k/dt = rows[k] (x_k⁺ = rows[k] when ``discrete``), the rows written in
+        the symbols ``x``, ``u`` of :func:`symbols`."""
         return cls(x, u, ca.vertcat(*[ca.SX(e) for e in rows]), tuple(states), tuple(inputs),
-                   dict(parameters))
+                   dict(parameters), discrete)
 
     def environment(self) -> dict:
         """Name → symbol (states, inputs) or value (parameters): what the spec's other
@@ -117,7 +124,15 @@ class ControlSystem:
     def shifted(self, offset) -> "ControlSystem":
         """The system f + offset (the nominal system of a disturbance box: its centre)."""
         return ControlSystem(self.x, self.u, self.f + ca.DM(np.asarray(offset, float)),
-                             self.state_names, self.input_names, self.parameters)
+                             self.state_names, self.input_names, self.parameters,
+                             self.discrete)
+
+    def with_inputs(self, extra, names) -> "ControlSystem":
+        """f + extra, ``extra`` (n) written in new input symbols appended to u and named
+        ``names`` (the simulation's disturbance deviation δ)."""
+        return ControlSystem(self.x, ca.vertcat(self.u, extra), self.f + extra,
+                             self.state_names, tuple(self.input_names) + tuple(names),
+                             self.parameters, self.discrete)
 
     @property
     def n(self) -> int:
@@ -141,8 +156,10 @@ class ControlSystem:
         return ca.Function("J", [self.x, self.u], [ca.reshape(J, -1, 1)], ["x", "u"], ["J"])
 
     def post_function(self, tau: float, substeps: int) -> ca.Function:
-        """casadi Function of the sampled post x(τ, x, u) (fixed-step RK4)."""
-        y = rk4_expression(self.rhs, self.x, self.u, tau, substeps)
+        """casadi Function of the sampled post x(τ, x, u) (fixed-step RK4); f itself for a
+        discrete-time system."""
+        y = (self.f if self.discrete else
+             rk4_expression(self.rhs, self.x, self.u, tau, substeps))
         return ca.Function("post", [self.x, self.u], [y], ["x", "u"], ["y"])
 
     def translation_invariant_dims(self) -> tuple:
@@ -151,8 +168,14 @@ class ControlSystem:
         For such k the flow commutes with translations along e_k:
         x(τ, x + s e_k, u) = x(τ, x, u) + s e_k, exactly for the true flow and
         for every Runge–Kutta scheme (their stages never read x_k). The
-        abstraction uses this to compute one post per class of cells.
+        abstraction uses this to compute one post per class of cells. For a map it is the
+        k with f(x, u) − x independent of x_k (then f(x + s e_k, u) = f(x, u) + s e_k).
         """
+        if self.discrete:  # ∂(f − x)/∂x_k ≡ 0: the Jacobian's column k is e_k, entry by entry
+            J = ca.jacobian(self.f, self.x)
+            return tuple(k for k in range(self.n)
+                         if all(ca.SX(J[i, k] - (1.0 if i == k else 0.0)).is_zero()
+                                for i in range(self.n)))
         dep = ca.which_depends(self.f, self.x, 1, False)
         return tuple(k for k in range(self.n) if not dep[k])
 

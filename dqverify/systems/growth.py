@@ -34,6 +34,12 @@ Three kinds, chosen in the spec file's ``[growth_bound]`` table:
     Regions of a dynamic abstraction pass their own box for X, which gives
     local (tighter) bounds.
 
+For a discrete-time system x⁺ = f(x, u) (``[system] time = "discrete"``) ``map`` gives r⁺
+as for SCOTS, ``ode`` has no meaning (there is no flow), and ``auto`` is r⁺ = |J| r with |J|
+the entrywise bound of an interval enclosure of the Jacobian over the state space
+(:func:`map_growth_affine`; the mean-value theorem; exact for linear maps). The post is f
+itself, with no integration error.
+
 In all three kinds the nominal post x(τ, x̄, u) is the RK4 approximation;
 as in SCOTS, its integration error is covered only by the measurement margin
 z = η/10¹⁰ unless the spec adds a larger ``margin``.
@@ -50,7 +56,8 @@ from ..errors import EnclosureError
 from .interval import interval_eval
 
 __all__ = ["expm", "metzler_bound", "a_priori_enclosure", "auto_growth_table",
-           "auto_growth_matrices", "auto_growth_affine", "growth_function", "radius_symbols"]
+           "auto_growth_matrices", "auto_growth_affine", "growth_function", "map_growth_affine",
+           "radius_symbols"]
 
 
 def radius_symbols(n: int) -> ca.SX:
@@ -191,6 +198,8 @@ def auto_growth_affine(system, lo, hi, U, tau, r0, w=None) -> tuple:
     of the augmented matrix [[L, w], [0, 0]] τ, inflated by a relative 10⁻⁹ (rounding).
     """
     U = np.atleast_2d(np.asarray(U, float))
+    if system.discrete:
+        return map_growth_affine(system, lo, hi, U, r0, w)
     f_fn = system.rhs_function()
     J_fn = system.jacobian_function()
     r0 = np.asarray(r0, float)
@@ -212,3 +221,32 @@ def auto_growth_affine(system, lo, hi, U, tau, r0, w=None) -> tuple:
         E = expm(A * tau) * (1.0 + 1e-9)
         Phi[j], g[j] = E[:n, :n], np.maximum(E[:n, n], 0.0)
     return Phi, g
+
+
+def map_growth_affine(system, lo, hi, U, r0, w=None) -> tuple:
+    """(Φ, g) of a discrete-time system x⁺ = f(x, u) (+ d, |d| ≤ w): r⁺ = Φ_u r + g_u for every
+    cell of radius r ≤ r0 whose centre lies in [lo, hi].
+
+    For x in the cell [x̄ − r, x̄ + r] the mean-value theorem along the segment from x̄ to x
+    (inside the cell, which is convex) gives |f_i(x, u) − f_i(x̄, u)| ≤ Σ_j sup|∂f_i/∂x_j| r_j,
+    the sup over the cell; it is bounded by the interval enclosure of the Jacobian over
+    [lo − r0, hi + r0] × {u}: Φ_u = |J|, rounded up by a relative 10⁻⁹, and g_u = w. For a
+    linear map (J = A constant) Φ r = |A| r is the exact box hull of A times the cell.
+    """
+    U = np.atleast_2d(np.asarray(U, float))
+    r0 = np.asarray(r0, float)
+    n = system.n
+    D_lo = np.broadcast_to(np.asarray(lo, float) - r0, (len(U), n)).copy()
+    D_hi = np.broadcast_to(np.asarray(hi, float) + r0, (len(U), n)).copy()
+    Jv = interval_eval(system.jacobian_function(), [(D_lo, D_hi), (U, U)])[0]
+    # casadi reshape(J, -1, 1) is column-major: element k + n*l = J[k, l]
+    Jlo = Jv.lo.reshape(len(U), n, n).transpose(0, 2, 1)
+    Jhi = Jv.hi.reshape(len(U), n, n).transpose(0, 2, 1)
+    Phi = np.maximum(np.abs(Jlo), np.abs(Jhi)) * (1.0 + 1e-9)
+    if not np.all(np.isfinite(Phi)):
+        bad = np.argwhere(~np.isfinite(Phi))[0]
+        raise EnclosureError(f"the Jacobian entry ({bad[1]},{bad[2]}) of the map is unbounded "
+                             f"for input row {bad[0]} on the state space")
+    g = np.zeros((len(U), n)) if w is None else np.tile(np.asarray(w, float), (len(U), 1))
+    return Phi, g
+

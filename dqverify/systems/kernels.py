@@ -10,7 +10,8 @@ the pairs whose post or growth bound is not finite — see :mod:`dqverify.abstra
 ``rhs(x.., u..)``
     f, straight-line code from the casadi instruction list;
 ``rk4(x.., u.., h, nsub)``
-    ``nsub`` classical RK4 steps of length ``h`` (SCOTS's arithmetic order);
+    ``nsub`` classical RK4 steps of length ``h`` (SCOTS's arithmetic order); for a
+    discrete-time system one step of the map f (``h`` and ``nsub`` unused);
 ``post_batch(X, U, h, nsub, out)``
     the post for P (state, input) rows, parallel over rows;
 ``radius_batch(R0, X, U, out)``
@@ -108,7 +109,12 @@ def _module_source(system, gb_kind, gb_fn):
     parts = [_HEADER]
     parts.append("@njit(cache=True, inline='always', error_model='numpy')\n"
                  + scalar_function_source(system.rhs_function(), "rhs", [xs, us]))
-    parts.append(_rk4_source(n, m, "rk4", "rhs", "x", us))
+    if system.discrete:  # one step of the map is the post of a period: nothing to integrate
+        xa = ", ".join(xs + us)
+        parts.append("@njit(cache=True, inline='always', error_model='numpy')\n"
+                     f"def rk4({xa}, h, nsub):\n    return rhs({xa})\n")
+    else:
+        parts.append(_rk4_source(n, m, "rk4", "rhs", "x", us))
     row_x = ", ".join(f"X[p, {k}]" for k in range(n))
     row_u = ", ".join(f"U[p, {k}]" for k in range(m))
     store = "\n".join(f"        out[p, {k}] = y[{k}]" for k in range(n))
@@ -239,8 +245,12 @@ class Kernels:
         """States at ``points`` equally spaced instants of (0, τ] from x under u.
 
         Each of the ``points`` pieces takes ``substeps`` RK4 steps. Returns
-        an array (points, n); the last row is x(τ).
+        an array (points, n); the last row is x(τ). A discrete-time system has one point per
+        step (there is nothing between two steps).
         """
+        if self.system.discrete and points != 1:
+            raise KernelError(f"a discrete-time system has no states between two steps "
+                              f"(asked for {points} points of a step)")
         x = np.ascontiguousarray(x, dtype=np.float64)
         u = np.ascontiguousarray(u, dtype=np.float64)
         h = tau / points / float(substeps)

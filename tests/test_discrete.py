@@ -1,0 +1,171 @@
+"""Discrete-time systems x⁺ = f(x, u) (``[system] time = "discrete"``, docs/spec-format.md).
+
+The Gol–Lazar–Belta example is checked against its problem statement with an oracle that
+shares no code with dqverify: the map x⁺ = [1 1; 0 1] x + [0.5; 1] u stepped in plain Python
+from the trajectory's own states and inputs, the sets tested with comparisons.
+"""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import dqverify as dq
+from dqverify.cli import main
+
+from conftest import SPECS
+
+GLB = SPECS / "glb_discrete.toml"
+
+#: the problem statement (Dionysos.jl's example): sets as [lo, hi] per coordinate
+A_SET = [(-6.0, -5.0), (1.0, 2.0)]
+B_SET = [(-5.0, -4.0), (-3.0, -2.0)]
+T_SET = [(-0.5, 0.5), (-0.5, 0.5)]
+O1 = [(-10.0, -5.0), (-10.0, -5.0)]
+O2 = [(-5.0, 1.85), (-4.0, -3.0)]
+X_BOX = [(-10.0, 1.85), (-10.0, 2.0)]
+
+
+def _inside(x, box):
+    return all(lo <= v <= hi for v, (lo, hi) in zip(x, box))
+
+
+def _glb_map(x, u):
+    return (x[0] + x[1] + 0.5 * u, x[1] + u)
+
+
+def test_glb_discrete_verifies_and_its_trajectory_is_the_map(tmp_path):
+    out = tmp_path / "o"
+    assert main(["verify", str(GLB), "--out", str(out), "-q"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["time"] == "discrete" and rep["task"] == "automaton"
+    assert rep["simulation"]["between_samples"]["substeps_per_period"] == 1
+    rows = list(csv.DictReader(open(out / "trajectory.csv")))
+    X = [(float(r["x1"]), float(r["x2"])) for r in rows]
+    U = [float(r["u"]) for r in rows[:-1]]
+    assert len(X) > 10
+    for k, u in enumerate(U):  # every row is one step of the map from the previous one
+        assert -2.0 <= u <= 2.0
+        want = _glb_map(X[k], u)
+        assert abs(want[0] - X[k + 1][0]) <= 1e-12 and abs(want[1] - X[k + 1][1]) <= 1e-12
+    for x in X:
+        assert _inside(x, X_BOX) and not _inside(x, O1) and not _inside(x, O2)
+    first = next(i for i, x in enumerate(X) if _inside(x, A_SET) or _inside(x, B_SET))
+    assert any(_inside(x, T_SET) for x in X[first:])  # (A | B), then T
+
+
+def test_discrete_spec_errors(tmp_path):
+    text = GLB.read_text()
+    cases = [
+        (text.replace('time = "discrete"', 'time = "hybrid"'), "[system.time]"),
+        (text + "\n[sampling]\ntau = 1.0\nsubsteps = 4\n", "[sampling.substeps]"),
+        (text.replace("max_steps = 200", "max_steps = 200\ncheck_points = 4"),
+         "[simulation.check_points]"),
+        (text.replace('kind = "auto"', 'kind = "ode"\n[growth_bound.expressions]\n'
+                                       'r_x1 = "r_x1"'), "[growth_bound.kind]"),
+    ]
+    for body, key in cases:
+        with pytest.raises(dq.InvalidSpec) as e:
+            dq.problem_from_toml(body)
+        assert key in str(e.value)
+    cont = text.replace('time = "discrete"\n', "")  # an ODE needs its sampling period
+    with pytest.raises(dq.InvalidSpec, match=r"\[sampling\] missing required key"):
+        dq.problem_from_toml(cont)
+
+
+def test_discrete_post_is_the_map_and_invariance_uses_f_minus_x():
+    p = dq.load_spec(GLB)
+    assert p.system.discrete and p.tau == 1.0 and p.substeps == 1
+    # f − x = (x2 + u/2, u) depends on x2 only: the posts commute with shifts along x1
+    assert p.system.translation_invariant_dims() == (0,)
+    from dqverify.symbolic import problem_kernels
+    k = problem_kernels(p, {})
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-10, 2, (500, 2))
+    U = rng.uniform(-2, 2, (500, 1))
+    Y = k.post(X, U, p.tau, p.substeps)
+    want = np.column_stack([X[:, 0] + X[:, 1] + 0.5 * U[:, 0], X[:, 1] + U[:, 0]])
+    assert np.max(np.abs(Y - want)) <= 1e-12
+    with pytest.raises(dq.DQVerifyError, match="no states between two steps"):
+        k.trace(X[0], U[0], 1.0, 1, 4)
+
+
+def test_map_growth_bound_is_abs_A_for_a_linear_map():
+    """auto for x⁺ = A x + B u is r⁺ = |A| r (the exact box hull), up to the 1e-9 rounding."""
+    from dqverify.systems.growth import auto_growth_affine
+    p = dq.load_spec(GLB)
+    Phi, g = auto_growth_affine(p.system, p.state_lower, p.state_upper,
+                                np.array([[0.0], [1.5]]), p.tau, p.state_eta / 2)
+    assert np.allclose(Phi, [[[1, 1], [0, 1]]] * 2, rtol=2e-9) and np.all(Phi >= [[1, 1], [0, 1]])
+    assert not g.any()
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_map_growth_bound_covers_a_nonlinear_map(seed):
+    """x⁺ = (x1 + u1 cos x3, x2 + u1 sin x3, x3 + u2): every point of a cell lands in the box
+    f(x̄, u) ± Φ r of the automatic bound (sampled, cells and inputs drawn by hypothesis)."""
+    from dqverify.systems.growth import auto_growth_affine
+    p = dq.load_spec(SPECS / "unicycle_discrete.toml")
+    rng = np.random.default_rng(seed)
+    r = p.state_eta / 2
+    U = rng.uniform(-1, 1, (3, 2))
+    Phi, g = auto_growth_affine(p.system, p.state_lower, p.state_upper, U, p.tau, r)
+    c = rng.uniform(p.state_lower, p.state_upper)
+
+    def f(x, u):
+        return np.column_stack([x[:, 0] + u[0] * np.cos(x[:, 2]),
+                                x[:, 1] + u[0] * np.sin(x[:, 2]), x[:, 2] + u[1]])
+    for j, u in enumerate(U):
+        pts = c + rng.uniform(-1, 1, (400, 3)) * r
+        dev = np.abs(f(pts, u) - f(c[None], u))
+        assert np.all(dev <= Phi[j] @ r + g[j] + 1e-12)
+
+
+def test_build_problem_discrete():
+    p = dq.build_problem(time="discrete", states=["x"], inputs=["u"],
+                         dynamics={"x": "0.5*x + u"},
+                         state_space={"lower": [-1], "upper": [1], "eta": [0.05]},
+                         input_space={"lower": [-0.2], "upper": [0.2], "eta": [0.1]},
+                         sets={"goal": [[[-0.1, 0.1]]]}, formula="F goal", initial=[0.9])
+    sol = dq.solve(p)
+    assert p.system.discrete and sol.verdict == "holds"
+    xs = sol.trajectory.states[:, 0]
+    us = sol.trajectory.inputs[:, 0]
+    assert np.allclose(xs[1:], 0.5 * xs[:-1] + us, atol=1e-15)
+
+
+def test_no_bisimulation_semantics_for_maps_yet(capsys):
+    """The certificate machinery is the continuous-time one (matrix measures of f): a map's
+    spec asking for it is refused by name, and `dqverify conditions` says why (exit 2)."""
+    text = GLB.read_text()
+    for body, key in [(text.replace("[abstraction]", '[abstraction]\nsemantics = "auto"'),
+                       "[abstraction.semantics]"),
+                      (text + "\n[conditions]\nepsilon = 0.5\neta0 = 0.25\n", "[conditions]")]:
+        with pytest.raises(dq.InvalidSpec, match="not yet") as e:
+            dq.problem_from_toml(body)
+        assert key in str(e.value)
+    assert main(["conditions", str(GLB), "-q"]) == 2
+    assert "[system.time]" in capsys.readouterr().err
+
+
+def test_dionysos_unicycle_bound_misses_images_the_automatic_one_covers():
+    """Dionysos's discrete unicycle example over-approximates a cell's image by
+    f(x̄, u) ± (u1 r3, u1 r3, 0) (its growthbound_map). Two points of one cell (r = (0.05,
+    0.05, 0.1)) map farther apart than that box; the automatic bound r⁺ = |J| r covers them."""
+    from dqverify.systems.growth import auto_growth_affine
+
+    def f(x, u):
+        return np.array([x[0] + u[0] * np.cos(x[2]), x[1] + u[0] * np.sin(x[2]), x[2] + u[1]])
+    r = np.array([0.05, 0.05, 0.1])
+    u = np.array([0.8, 0.2])
+    centre = np.array([0.0, 0.0, -np.pi / 2])
+    corner = centre + np.array([0.05, 0.0, 0.1])
+    dev = np.abs(f(corner, u) - f(centre, u))
+    dionysos = np.array([u[0] * r[2], u[0] * r[2], 0.0])
+    assert dev[0] > dionysos[0] and dev[2] > dionysos[2]  # outside its box
+    p = dq.load_spec(SPECS / "unicycle_discrete.toml")
+    Phi, g = auto_growth_affine(p.system, p.state_lower, p.state_upper, u[None], p.tau, r)
+    assert np.all(dev <= Phi[0] @ r + g[0])
