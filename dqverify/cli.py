@@ -183,9 +183,24 @@ def _load(args):
     return problem
 
 
+def _outside_notes(problem, grid) -> list:
+    """Where the state cells stick out of [state_space]: a cell centred on (or near) a bound
+    reaches up to η/2 beyond it, and a closed loop may go there while it stays in its cells."""
+    lo, hi = grid.hull()
+    out = []
+    for k, name in enumerate(problem.system.state_names):
+        a, b = float(lo[k]), float(hi[k])
+        lk, hk = float(problem.state_lower[k]), float(problem.state_upper[k])
+        tol = 1e-9 * float(grid.eta[k])
+        if not grid.periodic[k] and (a < lk - tol or b > hk + tol):
+            out.append(f"  note: the cells of {name} cover [{a:g}, {b:g}], beyond the state "
+                       f"space [{lk:g}, {hk:g}]: a closed loop may reach there (up to eta/2 "
+                       f"outside); origin = \"cells\" tiles the state space exactly instead")
+    return out
+
+
 def _check(args) -> int:
     """Validate a spec and print its sizes and the memory estimate (nothing is built)."""
-    from .abstractions.grid import UniformGrid  # deferred: start-up (numpy, casadi)
     # deferred imports load numba and networkx (about 1 s): --help and spec errors answer first
     from .pipeline import check_distributable, guard_uniform, tile_plan, uniform_estimate  # deferred: start-up (numba)
     problem = _load(args)
@@ -193,8 +208,9 @@ def _check(args) -> int:
                  f"{problem.system.m} inputs, formula {problem.formula_text!r}, task "
                  f"{problem.task.kind}, abstraction {problem.kind})"))
     if problem.kind == "uniform":
-        grid = UniformGrid.scots(problem.state_lower, problem.state_upper, problem.state_eta,
-                                 problem.periodic)
+        grid = problem.state_grid()
+        for line in _outside_notes(problem, grid):
+            print(_clean(line))
         need, inputs = uniform_estimate(problem, grid)
         limit, source = memory_limit(problem.max_memory)
         print(f"  {grid.size:,} cells x {inputs:,} inputs: about {format_bytes(need)} "
@@ -215,7 +231,7 @@ def _check(args) -> int:
             if plan is not None and plan.spill is not None:
                 plan.spill.close()
     else:
-        ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
+        ig = problem.input_grid()
         print(f"  {ig.size:,} inputs; the regions (and so the size) follow the guide path")
     return EXIT_HOLDS
 

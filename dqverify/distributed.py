@@ -41,7 +41,6 @@ import time
 import numpy as np
 
 from .abstractions.backend import Backend
-from .abstractions.grid import UniformGrid
 from .abstractions.succ import model_arrays
 from .abstractions.tiles import Spill, TilePlan
 from .abstractions.uniform import TransitionBoxes
@@ -232,7 +231,7 @@ class TileWorker:
         """The boxes of this worker's tiles from the spec; returns when the kernels were
         ready (the abstraction's start)."""
         p = parse_spec(self.data, self.file)
-        grid = UniformGrid.scots(p.state_lower, p.state_upper, p.state_eta, p.periodic)
+        grid = p.state_grid()
         inputs = input_lattice(p)
         if self.expect is not None and fingerprint(p, grid, inputs) != self.expect:
             raise DQVerifyError("the problem rebuilt on a dask worker from the spec differs "

@@ -17,7 +17,6 @@ import numpy as np
 
 from . import plugins
 from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
-from .abstractions.grid import UniformGrid
 from .abstractions.guide import guide_path_of
 from .abstractions.quantizer import UniformQuantizer
 from .abstractions.tiles import TilePlan, fixed_bytes, plan_tiles, release, tile_ranges
@@ -105,7 +104,7 @@ def memory_states(task) -> int:
 def uniform_estimate(problem, grid) -> tuple:
     """(bytes, inputs) of the uniform abstraction of ``problem`` on ``grid`` and its synthesis
     (:func:`dqverify.resources.pairs_estimate`)."""
-    ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
+    ig = problem.input_grid()
     need = pairs_estimate(grid.size, ig.size, grid.n, np.dtype(_index_dtype(grid)).itemsize,
                           memory_states(problem.task))
     return need, ig.size
@@ -115,7 +114,7 @@ def tile_plan(problem, grid):
     """The tiling of a uniform run (:func:`dqverify.abstractions.tiles.plan_tiles`), or None
     where it runs in memory."""
     import numba
-    ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
+    ig = problem.input_grid()
     budget = problem.max_memory
     if budget is None and problem.tile_cells is None:
         need, _ = uniform_estimate(problem, grid)
@@ -168,8 +167,7 @@ def solve(problem) -> Solution:
     """Build the uniform abstraction of ``problem`` and synthesize its controller."""
     t_start = time.perf_counter()
     timings = {}
-    grid = UniformGrid.scots(problem.state_lower, problem.state_upper, problem.state_eta,
-                             problem.periodic)
+    grid = problem.state_grid()
     plan = tile_plan(problem, grid)
     guard_uniform(problem, grid, plan)
     inputs = input_lattice(problem)
@@ -548,8 +546,7 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
     period = float(problem.state_upper[hd] - problem.state_lower[hd]) if hd is not None \
         else 2 * np.pi
     if _whole_space(problem, regions):
-        grid = UniformGrid.scots(problem.state_lower, problem.state_upper, problem.state_eta,
-                                 problem.periodic)
+        grid = problem.state_grid()
         guard_uniform(problem, grid)
         boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics)
         check_growth_sampling(problem, grid, inputs, kern, boxes, semantics)

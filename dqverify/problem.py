@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .abstractions.grid import UniformGrid
 from .stability.lyapunov import DEFAULT_MAX_BOXES, DEFAULT_MAX_DEPTH
 from .systems.control import ControlSystem
 
@@ -165,6 +166,22 @@ class Problem:
     #: then the *nominal* system f + (lower + upper)/2 and the growth bounds add the radius
     #: w = (upper − lower)/2 (docs/soundness.md)
     disturbance: tuple | None = None
+    #: where the state / input lattice is anchored: points origin + kη (``[state_space]
+    #: origin``), or None for SCOTS's multiples of η
+    state_origin: np.ndarray | None = None
+    input_origin: np.ndarray | None = None
+    #: what the parser warned about (the default anchoring dropping lattice points, ...)
+    warnings: tuple = ()
+
+    def state_grid(self) -> UniformGrid:
+        """The uniform grid of the state space (its anchoring, its periodic coordinates)."""
+        return UniformGrid.lattice(self.state_lower, self.state_upper, self.state_eta,
+                                   self.periodic, self.state_origin)
+
+    def input_grid(self) -> UniformGrid:
+        """The input lattice's grid: its centres are the inputs the abstraction offers."""
+        return UniformGrid.lattice(self.input_lower, self.input_upper, self.input_eta, None,
+                                   self.input_origin)
 
     @property
     def disturbance_radius(self) -> np.ndarray | None:

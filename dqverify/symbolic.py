@@ -52,7 +52,7 @@ def problem_kernels(problem, timings):
 
 def input_lattice(problem) -> np.ndarray:
     """The input values (M×m): the centres of the input grid, after the resource guard."""
-    ig = UniformGrid.scots(problem.input_lower, problem.input_upper, problem.input_eta)
+    ig = problem.input_grid()
     check_memory(pairs_estimate(1, ig.size, problem.system.n), f"{ig.size:.3g} inputs",
                  problem.max_memory, file=problem.file, key="input_space.eta")
     return ig.centres()

@@ -53,6 +53,18 @@ def _coords(ids, strides, npts) -> np.ndarray:
     return np.stack([(ids // s) % m for s, m in zip(strides, npts)], axis=-1)
 
 
+def _periodic_tiles(lb, ub, eta, k) -> tuple:
+    """(first centre, cells) of a periodic dimension: tiled from its lower bound (centres
+    lb + η/2 + kη), exactly: (ub − lb)/η must be an integer."""
+    period = ub - lb
+    cells = llround(period / eta)
+    if cells < 1 or abs(cells * eta - period) > 1e-9 * max(1.0, period):
+        raise InvalidSpec(
+            f"periodic dimension {k}: cells of width {eta} do not tile the period "
+            f"{period} ({period / eta:.6g} cells); choose eta = period/N")
+    return lb + eta / 2.0, cells
+
+
 @dataclass(frozen=True, eq=False)
 class UniformGrid:
     """A uniform grid: ``first`` (n,), ``eta`` (n,), ``npts`` (n,) int."""
@@ -112,18 +124,44 @@ class UniformGrid:
                 raise InvalidSpec(f"dimension {k}: no grid point lies in [{lb[k]}, {ub[k]}]")
         per = tuple(bool(b) for b in (periodic if periodic is not None else [False] * len(lb)))
         for k, pk in enumerate(per):
-            if not pk:
-                continue
-            # a periodic dimension is tiled from its lower bound: centres lb + eta/2 + k*eta
-            period = ub[k] - lb[k]
-            cells = llround(period / eta[k])
-            if cells < 1 or abs(cells * eta[k] - period) > 1e-9 * max(1.0, period):
-                raise InvalidSpec(
-                    f"periodic dimension {k}: cells of width {eta[k]} do not tile the period "
-                    f"{period} ({period / eta[k]:.6g} cells); choose eta = period/N")
-            npts[k] = cells
-            first[k] = lb[k] + eta[k] / 2.0
+            if pk:
+                first[k], npts[k] = _periodic_tiles(lb[k], ub[k], eta[k], k)
         return cls(first, eta.copy(), npts, per)
+
+    @classmethod
+    def lattice(cls, lb, ub, eta, periodic=None, origin=None) -> "UniformGrid":
+        """The grid of spacing eta whose points are origin + kη inside [lb, ub] (up to a relative
+        10⁻⁹ of η at the bounds); ``origin`` None is SCOTS's anchoring (:meth:`scots`: the
+        multiples of η), a periodic dimension is tiled from its lower bound whatever the
+        origin."""
+        if origin is None:
+            return cls.scots(lb, ub, eta, periodic)
+        lb, ub, eta = (np.asarray(v, dtype=np.float64).ravel() for v in (lb, ub, eta))
+        origin = np.asarray(origin, dtype=np.float64).ravel()
+        per = tuple(bool(b) for b in (periodic if periodic is not None else [False] * len(lb)))
+        first, npts = np.empty_like(lb), np.empty(len(lb), dtype=np.int64)
+        for k in range(len(lb)):
+            if not eta[k] > 0 or lb[k] > ub[k]:
+                raise InvalidSpec(f"dimension {k}: expected eta > 0 and lower <= upper")
+            if per[k]:
+                first[k], npts[k] = _periodic_tiles(lb[k], ub[k], eta[k], k)
+                continue
+            if not abs(lb[k] - origin[k]) / eta[k] + abs(ub[k] - origin[k]) / eta[k] \
+                    < MAX_POINTS_PER_DIM:
+                raise InvalidSpec(f"dimension {k}: eta = {eta[k]:g} gives no usable grid on "
+                                  f"[{lb[k]:g}, {ub[k]:g}]")
+            i0 = math.ceil((lb[k] - origin[k]) / eta[k] - 1e-9)
+            i1 = math.floor((ub[k] - origin[k]) / eta[k] + 1e-9)
+            if i1 < i0:
+                raise InvalidSpec(f"dimension {k}: no point origin + k*eta = {origin[k]:g} + "
+                                  f"k*{eta[k]:g} lies in [{lb[k]}, {ub[k]}]")
+            first[k] = origin[k] + i0 * eta[k]
+            npts[k] = i1 - i0 + 1
+        return cls(first, eta.copy(), npts, per)
+
+    def hull(self) -> tuple:
+        """(lo, hi): the box the cells cover (the outer cells' faces)."""
+        return self.first - self.eta / 2.0, self.last + self.eta / 2.0
 
     @property
     def n(self) -> int:

@@ -45,6 +45,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         "semantics_requested": p.semantics,
         "abstraction": p.kind,
         "time": "discrete" if p.system.discrete else "continuous",
+        "warnings": list(p.warnings),
         "growth_bound": p.growth_kind,
         "states": int(sol.boxes.n_cells),
         "inputs": int(len(sol.inputs)),
@@ -81,8 +82,10 @@ def build_report(sol, traj=None, files=None) -> dict:
         if p.formula is None:
             rep["formula"] = None
     if sol.grid is not None:
+        hull = sol.grid.hull()
         rep["grid"] = {"npts": sol.grid.npts.tolist(), "first": sol.grid.first.tolist(),
-                       "eta": sol.grid.eta.tolist(), "periodic": list(sol.grid.periodic)}
+                       "eta": sol.grid.eta.tolist(), "periodic": list(sol.grid.periodic),
+                       "cells_cover": [hull[0].tolist(), hull[1].tolist()]}
     else:
         dm = sol.dm
         mu_min = min(r.mu for r in dm.regions)

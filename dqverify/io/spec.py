@@ -8,6 +8,7 @@ documented in ``docs/spec-format.md``.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import re
 import reprlib
@@ -41,6 +42,8 @@ from ..systems.expr import depends_on, folded_away, parse_expression, top_compar
 from ..systems.growth import growth_function, radius_symbols
 from .files import reason
 from .hoa import read_hoa
+
+log = logging.getLogger(__name__)
 
 __all__ = ["load_spec", "parse_spec", "parse_spec_text", "MAX_SPEC_BYTES", "LIMITS"]
 
@@ -659,6 +662,8 @@ class _Space:
     upper: np.ndarray
     eta: np.ndarray
     periodic: tuple
+    origin: np.ndarray | None = None
+    warnings: tuple = ()
 
 
 @dataclass
@@ -788,8 +793,8 @@ def _parse_sampling(v, data, discrete=False) -> tuple:
 def _parse_space(v, data, key, dim, allow_periodic=False) -> _Space:
     """[state_space] or [input_space]: bounds, spacing (a usable grid), periodic axes."""
     d = v.table(data, key)
-    v.keys(d, f"{key}.", {"lower", "upper", "eta"} | ({"periodic"} if allow_periodic else set()),
-           ("lower", "upper", "eta"))
+    v.keys(d, f"{key}.", {"lower", "upper", "eta", "origin"}
+           | ({"periodic"} if allow_periodic else set()), ("lower", "upper", "eta"))
     lo = v.vector(d, "lower", f"{key}.lower", dim)
     hi = v.vector(d, "upper", f"{key}.upper", dim)
     eta = v.vector(d, "eta", f"{key}.eta", dim, positive=True)
@@ -799,11 +804,60 @@ def _parse_space(v, data, key, dim, allow_periodic=False) -> _Space:
     per = d.get("periodic", [False] * dim)
     if not isinstance(per, list) or len(per) != dim or not all(isinstance(b, bool) for b in per):
         v.fail(f"{key}.periodic", f"expected a list of {dim} booleans, got {_r(per)}")
+    default = None
+    if d.get("origin", "zero") == "zero":
+        try:
+            default = UniformGrid.scots(lo, hi, eta, per)
+        except InvalidSpec as e:
+            v.fail(key, f"no usable grid: {e}")
+    origin, notes = _parse_origin(v, d, key, lo, hi, eta, per, default)
+    return _Space(lo, hi, eta, tuple(per), origin, notes)
+
+
+def _parse_origin(v, d, key, lo, hi, eta, per, default) -> tuple:
+    """``origin``: where the lattice is anchored — "zero" (SCOTS v0.2: the multiples of η, the
+    default), "lower" (the lower bounds), "cells" (cells that tile [lower, upper] exactly:
+    points lower + η/2 + kη, (upper − lower)/η an integer) or a list of numbers (points
+    origin + kη). Returns
+    (origin or None, warnings): without the key, a warning names each coordinate where the
+    multiples of η drop a point that the lattice from the lower bound keeps inside
+    [lower, upper]."""
+    n = len(lo)
+    if "origin" not in d:
+        low = UniformGrid.lattice(lo, hi, eta, per, lo)
+        notes = []
+        for k in np.flatnonzero(low.npts > default.npts):
+            pts = lambda g: f"{g.npts[k]} ({g.first[k]:g}, ..., {g.last[k]:g})"  # noqa: E731
+            notes.append(f"[{key}] coordinate {k}: the lattice of multiples of eta = {eta[k]:g} "
+                         f"has {pts(default)} points in [{lo[k]:g}, {hi[k]:g}], the one from "
+                         f"the lower bound {pts(low)}: write origin = \"lower\" to use it, or "
+                         f"origin = \"zero\" to keep SCOTS's anchoring without this warning")
+        return None, tuple(notes)
+    o = d["origin"]
+    if o == "zero":
+        return None, ()
+    if o == "lower":
+        origin = lo.copy()
+    elif o == "cells":
+        cells = (hi - lo) / eta
+        bad = [k for k in range(n) if not per[k] and (
+            cells[k] < 1 or abs(cells[k] - round(cells[k])) > 1e-9 * max(1.0, cells[k]))]
+        if bad:
+            k = bad[0]
+            v.fail(f"{key}.origin", f"\"cells\" tiles [lower, upper] with cells of width eta: "
+                                    f"(upper - lower)/eta must be a positive integer, got "
+                                    f"{cells[k]:.6g} in coordinate {k}")
+        origin = lo + eta / 2.0
+    else:
+        if not isinstance(o, list):
+            v.fail(f"{key}.origin", f"expected \"zero\", \"lower\", \"cells\" or a list of "
+                                    f"{n} numbers, got {_r(o)}")
+        origin = v.vector(d, "origin", f"{key}.origin", n)
     try:
-        UniformGrid.scots(lo, hi, eta, per)
+        UniformGrid.lattice(lo, hi, eta, per, origin)
     except InvalidSpec as e:
         v.fail(key, f"no usable grid: {e}")
-    return _Space(lo, hi, eta, tuple(per))
+    return origin, ()
 
 
 def _parse_growth(v, data, sy: _System, tau) -> _Growth:
@@ -1071,6 +1125,13 @@ def _parse_measurement(v, ab, n, akind, semantics, periodic):
     return meas
 
 
+def _warned(notes) -> tuple:
+    """Log each warning of the spec (stderr, also with -q) and keep them for report.json."""
+    for w in notes:
+        log.warning("warning: %s", w)
+    return tuple(notes)
+
+
 def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = None) -> Problem:
     """Validate a spec given as a dict (the parsed TOML).
 
@@ -1122,4 +1183,5 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         sim_substeps=sim.substeps, max_memory=exe.max_memory, tile_cells=exe.tile_cells,
         scheduler=exe.scheduler, spec_from_data=system is None,
         sim_check_points=sim.check_points, description=str(data.get("description", "")),
-        raw=data)
+        state_origin=state.origin, input_origin=inp.origin,
+        warnings=_warned(state.warnings + inp.warnings), raw=data)
