@@ -51,6 +51,7 @@ from .symbolic import (
     auto_table_of,
     cell_masks,
     input_lattice,
+    input_restriction,
     measurement_margin,
     problem_kernels,
     uniform_abstraction,
@@ -231,6 +232,22 @@ def _start_cluster(problem, grid, plan):
     return cluster, plan
 
 
+def _restrict_inputs(problem, boxes, inner, outer, inputs, plan, cluster) -> int | None:
+    """The formula's invariants over input atoms: each cell keeps the inputs with which they
+    hold at every point of it (:func:`dqverify.symbolic.input_restriction`); the others are
+    disabled in the boxes. Returns the pairs disabled, or None without invariants."""
+    if not problem.input_invariants:
+        return None
+    if plan is not None or cluster is not None:
+        raise InvalidSpec("input sets in the formula are solved in memory only (yet): the "
+                          "problem would run in tiles or on dask; raise --max-memory",
+                          file=problem.file, key="specification.formula")
+    off = boxes.restrict(input_restriction(problem, inner, outer, inputs))
+    log.info("input invariants %s: %d (cell, input) pairs disabled",
+             ", ".join(str(f) for f in problem.input_invariants), off)
+    return off
+
+
 def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, cluster, timings,
                    t_start):
     t = time.perf_counter()
@@ -247,6 +264,7 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
                     int((~boxes.excluded).sum()) * boxes.n_inputs)
     log.info("abstraction: %d transitions in %.3f s", boxes.n_transitions, timings["abstraction_s"])
     growth_check = check_growth_sampling(problem, grid, inputs, kern, boxes, semantics)
+    restricted = _restrict_inputs(problem, boxes, inner, outer, inputs, plan, cluster)
 
     t = time.perf_counter()
     ctrl = synthesize(problem.task, boxes, inner, outer)
@@ -255,7 +273,8 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
              timings["synthesis_s"])
     timings["total_s"] = time.perf_counter() - t_start
     sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings,
-                   semantics=semantics, conditions=conditions, growth_check=growth_check)
+                   semantics=semantics, conditions=conditions, growth_check=growth_check,
+                   inputs_restricted=restricted)
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
     _independent_checks(sol)
     if cluster is not None:

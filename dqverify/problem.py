@@ -172,6 +172,11 @@ class Problem:
     input_origin: np.ndarray | None = None
     #: what the parser warned about (the default anchoring dropping lattice points, ...)
     warnings: tuple = ()
+    #: the sets over the inputs (name → InputSet), atoms of the formula's invariants
+    input_sets: dict = field(default_factory=dict)
+    #: the invariants ψ(x, u) of the formula's G (...) conjuncts over input atoms, enforced by
+    #: restricting each cell's inputs (``formula`` is then the state formula)
+    input_invariants: tuple = ()
 
     def state_grid(self) -> UniformGrid:
         """The uniform grid of the state space (its anchoring, its periodic coordinates)."""

@@ -189,6 +189,8 @@ class Solution(SolutionBase):
     conditions: ConditionsResult | None = None
     #: the growth-bound sampling check (:func:`dqverify.pipeline.check_growth_sampling`)
     growth_check: GrowthCheck | None = None
+    #: (cell, input) pairs the formula's invariants over input atoms disabled, or None
+    inputs_restricted: int | None = None
     #: how the run was executed (in process, tiled, dask)
     execution: Execution = field(default_factory=Execution)
     #: the closed loop on the real dynamics (:func:`dqverify.api.solve`)

@@ -22,11 +22,12 @@ from .abstractions.uniform import (
     build_uniform,
 )
 from .games.fixpoints import predecessor_index, reach, reach_allowed, safety
+from .games.formula import label
 from .resources import check_memory, pairs_estimate
 from .systems.growth import auto_growth_table
 from .systems.kernels import compile_kernels
 
-__all__ = ["auto_table_of", "cell_masks", "input_lattice", "measurement_margin",
+__all__ = ["auto_table_of", "cell_masks", "input_lattice", "input_restriction", "measurement_margin",
            "problem_kernels", "uniform_abstraction", "uniform_labels", "warm_static_kernels"]
 
 
@@ -110,6 +111,29 @@ def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", til
                           growth, excluded=excluded, auto_table=auto_table, margin=margin,
                           tiles=tiles)
     return boxes, inner, outer
+
+
+def input_restriction(problem, inner, outer, inputs) -> np.ndarray | None:
+    """(N, M) bools: the pairs (cell, input) at which every invariant ψ of the formula's input
+    atoms (``problem.input_invariants``) holds at every point of the cell — the state atoms by
+    the sound labels (``inner``/``outer``), the input atoms exactly at the input. None without
+    invariants. One labelling per distinct valuation of the input atoms, not per input."""
+    if not problem.input_invariants:
+        return None
+    names = sorted(problem.input_sets)
+    N = len(next(iter(inner.values()))) if inner else problem.state_grid().size
+    vals = np.stack([problem.input_sets[a].contains(inputs) for a in names], axis=1)
+    keys, which = np.unique(vals, axis=0, return_inverse=True)
+    allowed = np.empty((N, len(inputs)), bool)
+    for k, key in enumerate(keys):
+        inn, out = dict(inner), dict(outer)
+        for a, v in zip(names, key):
+            inn[a] = out[a] = np.full(N, bool(v))
+        col = np.ones(N, bool)
+        for psi in problem.input_invariants:
+            col &= label(psi, inn, out, N)
+        allowed[:, which.ravel() == k] = col[:, None]
+    return allowed
 
 
 _WARM = False

@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import InvalidSpec
 from ..systems.interval import interval_eval
 
-__all__ = ["Box", "Constraint", "NamedSet", "TOUCH_MARGIN"]
+__all__ = ["Box", "Constraint", "InputSet", "NamedSet", "TOUCH_MARGIN"]
 
 TOUCH_MARGIN = 1e-10
 #: boxes per interval evaluation of a constraint (bounds the temporary arrays)
@@ -130,6 +130,23 @@ class Box:
     def contains(self, x) -> np.ndarray:
         x = np.atleast_2d(x)
         return np.all((x >= np.array(self.lo)) & (x <= np.array(self.hi)), axis=1)
+
+
+@dataclass(frozen=True)
+class InputSet:
+    """A union of :class:`Box` es over the inputs (``[sets.NAME] inputs = [...]``): an input
+    atom, true at a step when the input applied there lies in it. Inputs are lattice points,
+    so its value at each input is exact (no inner/outer labels)."""
+
+    name: str
+    boxes: tuple
+
+    def contains(self, U) -> np.ndarray:
+        U = np.atleast_2d(np.asarray(U, np.float64))
+        out = np.zeros(len(U), dtype=bool)
+        for b in self.boxes:
+            out |= b.contains(U)
+        return out
 
 
 @dataclass(frozen=True)

@@ -118,6 +118,17 @@ class TransitionBoxes:
     def nbytes(self) -> int:
         return self.lo.nbytes + self.hi.nbytes + self.excluded.nbytes
 
+    def restrict(self, allowed) -> int:
+        """Disable the pairs where ``allowed`` (N×M bools) is False (the inputs an invariant
+        over input atoms forbids at a cell): their rows become [-1, 0, ...] / 0 and the
+        transition count is recounted. In-memory boxes only. Returns the pairs disabled."""
+        off = np.flatnonzero(~np.asarray(allowed, bool).ravel() & (self.lo[:, 0] >= 0))
+        self.lo[off] = 0
+        self.hi[off] = 0
+        self.lo[off, 0] = -1
+        self.n_transitions = int(_count_transitions(self.lo, self.hi))
+        return int(len(off))
+
 
 @njit(cache=True, inline="always")
 def _disabled(lo, hi, p, flag):

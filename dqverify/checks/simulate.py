@@ -311,6 +311,16 @@ class _Reader:
             bad |= self.fatal[self.dpa.letters_of(self._atoms(P), len(bad))]
         return bad
 
+    def invariants_hold(self, x, u) -> bool:
+        """The formula's invariants over input atoms at the real state x and the applied input
+        u: the state atoms by the sets' exact membership, the input atoms by the input sets."""
+        if not self.p.input_invariants:
+            return True
+        inside = _points_in(self.p.sets, self.tr.for_sets(np.atleast_2d(x)))
+        for a, s in self.p.input_sets.items():
+            inside[a] = s.contains(u)
+        return all(bool(np.all(holds_at(f, inside))) for f in self.p.input_invariants)
+
     def avoided(self) -> list:
         """The sets the formula avoids at all times: an atom whose truth alone makes what
         must hold fail (every valuation with it violates ``stay``; every letter with it is
@@ -395,6 +405,8 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
             reason = "no input at the current cell"
             break
         u = solution.inputs[j]
+        if not rd.invariants_hold(x, u):  # the input chosen here breaks G (...) over inputs
+            violations.append((times[-1], x.tolist()))
         P = (dist.trace(x, u, p.tau, 1, checks) if dist is not None
              else solution.kernels.trace(x, u, p.tau, 1, checks))
         if not np.isfinite(P).all():

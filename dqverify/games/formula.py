@@ -37,8 +37,8 @@ from ..errors import FormulaError, UnsupportedFormula
 
 __all__ = ["Atom", "Const", "Not", "And", "Or", "Implies", "Iff", "Next", "Eventually",
            "Always", "Until", "Release", "parse_formula", "classify", "label", "Task",
-           "SUPPORTED", "is_state_predicate", "atoms", "MAX_TOKENS", "MAX_NESTING",
-           "MAX_DEPTH"]
+           "SUPPORTED", "is_state_predicate", "atoms", "input_invariants", "weaken",
+           "MAX_TOKENS", "MAX_NESTING", "MAX_DEPTH"]
 
 #: most tokens in one formula
 MAX_TOKENS = 10_000
@@ -452,6 +452,67 @@ def classify(f) -> Task:
     if stay is not None:
         return Task("safety", stay, None)
     raise _unsupported(f)
+
+
+# ---------------------------------------------------------------- input atoms
+def weaken(pred, names, positive=True):
+    """``pred`` with every literal of an atom in ``names`` replaced by true (negations pushed
+    to the atoms first), constants folded: a state predicate implied by ``pred`` whatever the
+    values of those atoms."""
+    if isinstance(pred, Const):
+        return Const(pred.value if positive else not pred.value)
+    if isinstance(pred, Atom):
+        if pred.name in names:
+            return Const(True)
+        return pred if positive else Not(pred)
+    if isinstance(pred, Not):
+        return weaken(pred.arg, names, not positive)
+    if isinstance(pred, Implies):
+        return weaken(Or(Not(pred.left), pred.right), names, positive)
+    if isinstance(pred, Iff):
+        e = Or(And(pred.left, pred.right), And(Not(pred.left), Not(pred.right)))
+        return weaken(e, names, positive)
+    if isinstance(pred, (And, Or)):
+        a, b = weaken(pred.left, names, positive), weaken(pred.right, names, positive)
+        conj = isinstance(pred, And) == positive  # De Morgan under a negation
+        for x, y in ((a, b), (b, a)):
+            if isinstance(x, Const):
+                return y if x.value == conj else x
+        return And(a, b) if conj else Or(a, b)
+    raise UnsupportedFormula(f"{pred} is not a state predicate")
+
+
+def input_invariants(f, input_names) -> tuple:
+    """(state formula, invariants) of a formula over state and input atoms.
+
+    An input atom may appear only in a top-level conjunct G ψ with ψ a boolean combination of
+    atoms: ψ(x_k, u_k) must hold at every step, and the game enforces it by offering a cell
+    only the inputs with which ψ holds at every point of the cell. The invariants are these
+    ψ; the state formula replaces each G ψ by G ψ', ψ' = :func:`weaken` (ψ): the part of the
+    invariant the real state must satisfy at all times (checked between samples by the
+    simulation). ψ' is implied by ψ under the sound labelling too (labels are monotone in the
+    literals), so a cell where ψ' fails has no allowed input anyway: the state formula removes
+    nothing the restriction keeps. Raises UnsupportedFormula for any other use of an input
+    atom."""
+    names = set(input_names)
+    if not names & atoms(f):
+        return f, ()
+    keep, inv = [], []
+    for c in _conjuncts(f):
+        if not names & atoms(c):
+            keep.append(c)
+            continue
+        if not (isinstance(c, Always) and is_state_predicate(c.arg)):
+            raise UnsupportedFormula(
+                f"the input sets {sorted(names & atoms(c))} may appear only in a conjunct "
+                f"G (...) of atoms (an invariant the controller keeps by its choice of input), "
+                f"not in {c}")
+        inv.append(c.arg)
+        keep.append(Always(weaken(c.arg, names)))  # G true too: the run goes on forever
+    out = keep[0]
+    for c in keep[1:]:
+        out = And(out, c)
+    return out, tuple(inv)
 
 
 # ---------------------------------------------------------------- labelling

@@ -39,7 +39,7 @@ def build_report(sol, traj=None, files=None) -> dict:
     rep = {
         "spec": p.name,
         "file": p.file,
-        "formula": str(p.formula),
+        "formula": str(p.formula) if not p.input_invariants else p.formula_text,
         "task": p.task.kind,
         "semantics": sol.semantics,
         "semantics_requested": p.semantics,
@@ -68,6 +68,10 @@ def build_report(sol, traj=None, files=None) -> dict:
         "realizable": sol.realizable,
         "controller_check": sol.certificate.to_dict(),
         "growth_check": None if sol.growth_check is None else sol.growth_check.to_dict(),
+        "input_invariants": ({"invariants": [str(f) for f in p.input_invariants],
+                              "state_formula": str(p.formula),
+                              "pairs_disabled": sol.inputs_restricted}
+                             if p.input_invariants else None),
         "timings": {k: round(v, 6) for k, v in sol.timings.items()},
         "peak_memory_mb": round(peak_memory_mb(), 1),
         "kernel_backend": sol.kernels.backend,

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..abstractions.grid import UniformGrid
 from ..abstractions.quantizer import UniformQuantizer, check_conditions
-from ..abstractions.sets import Box, Constraint, NamedSet
+from ..abstractions.sets import Box, Constraint, InputSet, NamedSet
 from ..errors import (
     AutomatonError,
     DQVerifyError,
@@ -32,7 +32,7 @@ from ..errors import (
     UnsupportedFormula,
 )
 from ..games.automata import simplify, task_of
-from ..games.formula import Task, atoms, parse_formula
+from ..games.formula import Task, atoms, input_invariants, parse_formula
 from ..plugins import PluginError, available, load, missing_message
 from ..problem import CertificateOptions, Conditions, DynamicOptions, GuideOptions, Problem
 from ..resources import parse_scheduler, parse_size
@@ -542,26 +542,35 @@ def _check_periodic(v, system, data, periodic):
 MAX_HOA_BYTES = 10_000_000
 
 
-def _parse_formula(v, spec, sets, file):
-    """(formula AST or None, Task, formula text) of the [specification] table.
+def _parse_formula(v, spec, sets, file, input_sets=None):
+    """(state formula AST or None, Task, formula text, input invariants) of the
+    [specification] table.
 
     ``route = "auto"`` (default) solves the fixed shapes of :func:`classify` by their fixed
     points and every other formula through its deterministic parity automaton;
     ``route = "automaton"`` uses the automaton for every formula; ``formula_automaton`` names a
     HOA file whose automaton is used instead of translating (the formula, when also given, is
-    what the closed loop is model-checked against)."""
+    what the closed loop is model-checked against). Input sets (``input_sets``) may appear in
+    G (...) conjuncts only (:func:`~dqverify.games.formula.input_invariants`): they become
+    invariants the game enforces by restricting each cell's inputs, and the formula solved is
+    the state formula."""
+    input_sets = input_sets or {}
     route = spec.get("route", "auto")
     if route not in ("auto", "automaton"):
         v.fail("specification.route", f"expected \"auto\" or \"automaton\", got {_r(route)}")
     if "formula" not in spec and "formula_automaton" not in spec:
         v.fail("specification", "expected a formula (or a formula_automaton file)")
-    formula, ftext, task = None, "", None
+    formula, ftext, task, inv = None, "", None, ()
     if "formula" in spec:
         ftext = spec["formula"]
         try:
-            formula = parse_formula(ftext, sets.keys())
-        except FormulaError as e:
+            formula = parse_formula(ftext, set(sets) | set(input_sets))
+            formula, inv = input_invariants(formula, input_sets)
+        except (FormulaError, UnsupportedFormula) as e:
             v.fail("specification.formula", str(e))
+    if inv and "formula_automaton" in spec:
+        v.fail("specification.formula_automaton", "input sets in the formula are not "
+                                                   "available with an automaton file")
     if "formula_automaton" in spec:
         hp = spec["formula_automaton"]
         if not isinstance(hp, str) or not hp:
@@ -590,12 +599,12 @@ def _parse_formula(v, spec, sets, file):
             v.fail("specification.formula_automaton",
                    f"the automaton's atoms {list(dpa.atoms)} miss the formula's "
                    f"{sorted(atoms(formula) - set(dpa.atoms))}")
-        return formula, Task("automaton", automaton=dpa, source=str(path)), ftext
+        return formula, Task("automaton", automaton=dpa, source=str(path)), ftext, ()
     try:
         task = task_of(formula, route)
     except (UnsupportedFormula, ResourceLimit) as e:
         v.fail("specification.formula", str(e))
-    return formula, task, ftext
+    return formula, task, ftext, inv
 
 
 def load_spec(path, *, max_bytes: int | None = None) -> Problem:
@@ -896,10 +905,12 @@ def _parse_growth(v, data, sy: _System, tau) -> _Growth:
     return _Growth(kind, gfn, depends)
 
 
-def _parse_sets(v, data, sy: _System, periodic) -> dict:
-    """[sets.*]: boxes (±inf and "any" allowed) and ``where`` constraints, within the limits."""
+def _parse_sets(v, data, sy: _System, periodic) -> tuple:
+    """[sets.*]: boxes (±inf and "any" allowed) and ``where`` constraints, within the limits;
+    a set with ``inputs`` is a box union over the inputs instead (an input atom). Returns
+    (state sets, input sets)."""
     n = sy.system.n
-    sets = {}
+    sets, input_sets = {}, {}
     sd = v.table(data, "sets", required=False)
     v.at_most(len(sd), "sets", "sets", "sets")
     counts = {"boxes": 0, "constraints": 0}
@@ -909,7 +920,14 @@ def _parse_sets(v, data, sy: _System, periodic) -> dict:
             v.fail(full, f"set names must be identifiers, not one of {', '.join(sorted(_RESERVED))}")
         if not isinstance(body, dict):
             v.fail(full, "expected a table with key 'boxes' and/or 'where'")
-        v.keys(body, f"{full}.", {"boxes", "where"})
+        v.keys(body, f"{full}.", {"boxes", "where", "inputs"})
+        if "inputs" in body:  # a set of inputs: its boxes are over the input coordinates
+            if "boxes" in body or "where" in body:
+                v.fail(f"{full}.inputs", "a set is over the states (boxes, where) or over the "
+                                         "inputs (inputs), not both")
+            input_sets[sname] = InputSet(sname, _parse_boxes(v, body, full, sy.system.m,
+                                                             counts, "inputs"))
+            continue
         if "boxes" not in body and "where" not in body:
             v.fail(full, "expected 'boxes' (a list of boxes), 'where' (a list of constraints) "
                          "or both")
@@ -918,20 +936,20 @@ def _parse_sets(v, data, sy: _System, periodic) -> dict:
         counts["constraints"] += len(where)
         v.at_most(counts["constraints"], "constraints", f"{full}.where", "constraints in all sets")
         sets[sname] = NamedSet(sname, _parse_boxes(v, body, full, n, counts), where)
-    return sets
+    return sets, input_sets
 
 
-def _parse_boxes(v, body, full, n, counts) -> tuple:
-    """The boxes of one set (default: the whole space)."""
-    bl = body.get("boxes", [["any"] * n])
+def _parse_boxes(v, body, full, n, counts, key="boxes") -> tuple:
+    """The boxes of one set (default: the whole space); ``key`` "inputs" for an input set."""
+    bl = body.get(key, [["any"] * n])
     if not isinstance(bl, list) or not bl:
-        v.fail(f"{full}.boxes", "expected a non-empty list of boxes, each a list of "
-                               f"{n} entries [lo, hi] or \"any\"")
+        v.fail(f"{full}.{key}", "expected a non-empty list of boxes, each a list of "
+                                f"{n} entries [lo, hi] or \"any\"")
     boxes = []
     counts["boxes"] += len(bl)
-    v.at_most(counts["boxes"], "boxes", f"{full}.boxes", "boxes in all sets")
+    v.at_most(counts["boxes"], "boxes", f"{full}.{key}", "boxes in all sets")
     for bi, b in enumerate(bl):
-        bk = f"{full}.boxes[{bi}]"
+        bk = f"{full}.{key}[{bi}]"
         if not isinstance(b, list) or len(b) != n:
             v.fail(bk, f"expected {n} entries ([lo, hi] or \"any\"), got {_r(b)}")
         lo, hi = [], []
@@ -953,12 +971,13 @@ def _parse_boxes(v, body, full, n, counts) -> tuple:
     return tuple(boxes)
 
 
-def _parse_specification(v, data, sets, file, sy: _System, space: _Space):
-    """[specification]: (formula AST, Task, formula text, initial state or None)."""
+def _parse_specification(v, data, sets, file, sy: _System, space: _Space, input_sets=None):
+    """[specification]: (state formula AST, Task, formula text, initial state or None, input
+    invariants)."""
     n = sy.system.n
     spec = v.table(data, "specification")
     v.keys(spec, "specification.", {"formula", "initial", "route", "formula_automaton"})
-    formula, task, ftext = _parse_formula(v, spec, sets, file)
+    formula, task, ftext, inv = _parse_formula(v, spec, sets, file, input_sets)
     initial = None
     if "initial" in spec:
         initial = v.vector(spec, "initial", "specification.initial", n)
@@ -967,7 +986,7 @@ def _parse_specification(v, data, sets, file, sy: _System, space: _Space):
                 v.fail(f"specification.initial[{k}]",
                        f"{initial[k]} lies outside the state space [{space.lower[k]}, "
                        f"{space.upper[k]}] ({sy.states[k]})")
-    return formula, task, ftext, initial
+    return formula, task, ftext, initial, inv
 
 
 def _parse_abstraction(v, data, n, sets, space: _Space, initial) -> _Abstraction:
@@ -1050,7 +1069,8 @@ def _parse_execution(v, data, akind) -> _Execution:
     return _Execution(max_memory, None if tile_cells is None else int(tile_cells), scheduler)
 
 
-def _cross_check(v, data, sy: _System, space: _Space, ab: _Abstraction, formula, task):
+def _cross_check(v, data, sy: _System, space: _Space, ab: _Abstraction, formula, task,
+                 inputs_used=False):
     """The checks that need several tables: the route of response formulas on a dynamic
     abstraction, the bisimulation comparison, the semantics against the quantizer, the
     disturbance and the measurement error, automaton formulas. Returns (task, conditions,
@@ -1075,6 +1095,9 @@ def _cross_check(v, data, sy: _System, space: _Space, ab: _Abstraction, formula,
         v.fail("abstraction.semantics", f"{_r(semantics)} is checked (Theorems 1-2) for the "
                                         "uniform quantizer only; use \"refinement\" with "
                                         f"quantizer {_r(dyn.quantizer_name)}")
+    if inputs_used and (akind != "uniform" or semantics != "refinement"):
+        v.fail("specification.formula", "input sets in the formula are available for the "
+                                        "uniform abstraction in the refinement semantics (yet)")
     if sy.system.discrete and (semantics != "refinement" or compare or "conditions" in data):
         key = ("conditions" if "conditions" in data and semantics == "refinement" and not compare
                else "abstraction.compare_bisimulation" if compare and semantics == "refinement"
@@ -1164,12 +1187,14 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     inp = _parse_space(v, data, "input_space", sy.system.m)
     _check_periodic(v, sy.system, data, state.periodic)
     growth = _parse_growth(v, data, sy, tau)
-    sets = _parse_sets(v, data, sy, state.periodic)
-    formula, task, ftext, initial = _parse_specification(v, data, sets, file, sy, state)
+    sets, input_sets = _parse_sets(v, data, sy, state.periodic)
+    formula, task, ftext, initial, inv = _parse_specification(v, data, sets, file, sy, state,
+                                                              input_sets)
     ab = _parse_abstraction(v, data, n, sets, state, initial)
     sim = _parse_simulation(v, data, substeps, sy.system.discrete)
     exe = _parse_execution(v, data, ab.kind)
-    task, conditions, cert_options, meas = _cross_check(v, data, sy, state, ab, formula, task)
+    task, conditions, cert_options, meas = _cross_check(v, data, sy, state, ab, formula, task,
+                                                        bool(inv))
     return Problem(
         conditions=conditions, certificate_options=cert_options,
         name=name, file=file, system=sy.system, tau=tau, substeps=substeps,
@@ -1183,5 +1208,6 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         sim_substeps=sim.substeps, max_memory=exe.max_memory, tile_cells=exe.tile_cells,
         scheduler=exe.scheduler, spec_from_data=system is None,
         sim_check_points=sim.check_points, description=str(data.get("description", "")),
-        state_origin=state.origin, input_origin=inp.origin,
+        state_origin=state.origin, input_origin=inp.origin, input_sets=input_sets,
+        input_invariants=inv,
         warnings=_warned(state.warnings + inp.warnings), raw=data)
