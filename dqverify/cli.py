@@ -254,7 +254,7 @@ def _conditions(args) -> int:
         return EXIT_HOLDS if res.bisimulation_certified else EXIT_VIOLATED
     cert = res.certificate
     if cert.metric == "weighted_inf":
-        print(f"{problem.name}: δ-GAS certificate ‖D (x1-x2)‖∞, D = diag(weights) "
+        print(f"{problem.name}: δ-GAS certificate max_i |x1_i - x2_i| / weights_i "
               f"({cert.source})")
         shown = f"weights = {np.round(cert.weights, 6).tolist()}"
     else:

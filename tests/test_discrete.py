@@ -137,18 +137,78 @@ def test_build_problem_discrete():
     assert np.allclose(xs[1:], 0.5 * xs[:-1] + us, atol=1e-15)
 
 
-def test_no_bisimulation_semantics_for_maps_yet(capsys):
-    """The certificate machinery is the continuous-time one (matrix measures of f): a map's
-    spec asking for it is refused by name, and `dqverify conditions` says why (exit 2)."""
-    text = GLB.read_text()
-    for body, key in [(text.replace("[abstraction]", '[abstraction]\nsemantics = "auto"'),
-                       "[abstraction.semantics]"),
-                      (text + "\n[conditions]\nepsilon = 0.5\neta0 = 0.25\n", "[conditions]")]:
-        with pytest.raises(dq.InvalidSpec, match="not yet") as e:
-            dq.problem_from_toml(body)
-        assert key in str(e.value)
-    assert main(["conditions", str(GLB), "-q"]) == 2
-    assert "[system.time]" in capsys.readouterr().err
+CONTRACTING_MAP = """
+name = "contracting_map"
+[system]
+time = "discrete"
+states = ["x1", "x2"]
+inputs = ["u"]
+[system.dynamics]
+x1 = "0.5*x1 + 0.1*sin(x2) + 0.2*u"
+x2 = "0.6*x2 + 0.05*x1*x1 + 0.3*u"
+[state_space]
+lower = [-1.0, -1.0]
+upper = [1.0, 1.0]
+eta = [0.02, 0.02]
+[input_space]
+lower = [-1.0]
+upper = [1.0]
+eta = [0.5]
+origin = "lower"
+[sets.goal]
+boxes = [[[0.3, 0.6], [0.3, 0.7]]]
+[specification]
+formula = "F goal"
+initial = [-0.8, -0.8]
+[abstraction]
+semantics = "bisimulation"
+[conditions]
+epsilon = 0.1
+eta0 = 0.02
+"""
+
+
+def test_map_certificate_and_bisimulation(tmp_path):
+    """A contracting map: the certificate is the contraction of one step (κ = −ln ρ/τ, ρ the
+    induced norm of the Jacobian), proven by interval enclosures; Theorem 1 holds and the
+    bisimulation semantics verifies, its trajectory ε-related to the abstract states. The
+    independent oracle: the spectral norm of J = [[0.5, 0.1 cos x2], [0.1 x1, 0.6]] over the
+    box, by brute force on a fine grid, bounds ρ from below."""
+    p = dq.problem_from_toml(CONTRACTING_MAP)
+    res = dq.conditions(p)
+    assert res.certificate.proven and res.bisimulation_certified
+    rho = np.exp(-res.certificate.kappa * p.tau)
+    worst = 0.0
+    for a in np.linspace(-1, 1, 41):
+        for b in np.linspace(-1, 1, 41):
+            J = np.array([[0.5, 0.1 * np.cos(b)], [0.1 * a, 0.6]])
+            worst = max(worst, np.linalg.norm(J, 2))
+    assert worst <= rho <= worst * 1.01  # sound (at least the true worst), and tight
+    spec = tmp_path / "m.toml"
+    spec.write_text(CONTRACTING_MAP)
+    out = tmp_path / "o"
+    assert main(["verify", str(spec), "--out", str(out), "-q"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["semantics"] == "bisimulation" and rep["theorem1"]["holds"]
+    assert rep["simulation"]["relation_max_distance"] <= 0.1
+
+
+def test_sampled_check_refutes_a_false_map_rate():
+    """The sampled re-check of a map certificate (its own formulas: Cholesky, singular values)
+    refutes a rate larger than the map's contraction (the alarm shown to fire)."""
+    from dqverify.checks.rate_check import sample_rate
+    from dqverify.stability.lyapunov import Certificate
+    p = dq.problem_from_toml(CONTRACTING_MAP)
+    good = dq.conditions(p).certificate
+    lo, hi = p.state_lower, p.state_upper
+    U = np.array([[-1.0], [0.0], [1.0]])
+    assert sample_rate(p.system, good, lo, hi, U, tau=p.tau)["holds"]
+    bad = Certificate(good.P, good.kappa * 1.2, proven=True)
+    chk = sample_rate(p.system, bad, lo, hi, U, tau=p.tau)
+    assert not chk["holds"] and chk["counterexample"] is not None
+    inf = Certificate(None, good.kappa * 1.5, proven=True, metric="weighted_inf",
+                      weights=np.ones(2))
+    assert not sample_rate(p.system, inf, lo, hi, U, tau=p.tau)["holds"]
 
 
 def test_dionysos_unicycle_bound_misses_images_the_automatic_one_covers():
@@ -169,3 +229,20 @@ def test_dionysos_unicycle_bound_misses_images_the_automatic_one_covers():
     p = dq.load_spec(SPECS / "unicycle_discrete.toml")
     Phi, g = auto_growth_affine(p.system, p.state_lower, p.state_upper, u[None], p.tau, r)
     assert np.all(dev <= Phi[0] @ r + g[0])
+
+
+def test_translation_shortcut_is_exact_for_a_map():
+    """The posts of a map computed once per class of cells (along the coordinates with
+    ∂(f − x)/∂x_k ≡ 0) equal the posts of every cell computed one by one."""
+    import dqverify.symbolic as sy
+    from dqverify.abstractions.uniform import GrowthSpec, build_uniform
+    p = dq.load_spec(GLB)
+    g, U = p.state_grid(), sy.input_lattice(p)
+    k = sy.problem_kernels(p, {})
+    fast, _, _ = sy.uniform_abstraction(p, g, U, k)
+    full = build_uniform(p.system, k, g, U, p.tau, p.substeps,
+                         GrowthSpec(p.growth_kind, p.growth_depends_on_state),
+                         excluded=fast.excluded, auto_table=sy.auto_table_of(p, g, U),
+                         margin=sy.measurement_margin(p, g), use_invariance=False)
+    assert np.array_equal(fast.lo, full.lo) and np.array_equal(fast.hi, full.hi)
+    assert fast.n_transitions == full.n_transitions == 1060713

@@ -36,7 +36,6 @@ from ..games.formula import Task, atoms, input_invariants, parse_formula
 from ..plugins import PluginError, available, load, missing_message
 from ..problem import CertificateOptions, Conditions, DynamicOptions, GuideOptions, Problem
 from ..resources import parse_scheduler, parse_size
-from ..stability.conditions import MAP_CERTIFICATE_MISSING
 from ..systems.control import ControlSystem, symbols
 from ..systems.expr import depends_on, folded_away, parse_expression, top_comparison
 from ..systems.growth import growth_function, radius_symbols
@@ -1098,12 +1097,6 @@ def _cross_check(v, data, sy: _System, space: _Space, ab: _Abstraction, formula,
     if inputs_used and (akind != "uniform" or semantics != "refinement"):
         v.fail("specification.formula", "input sets in the formula are available for the "
                                         "uniform abstraction in the refinement semantics (yet)")
-    if sy.system.discrete and (semantics != "refinement" or compare or "conditions" in data):
-        key = ("conditions" if "conditions" in data and semantics == "refinement" and not compare
-               else "abstraction.compare_bisimulation" if compare and semantics == "refinement"
-               else "abstraction.semantics")
-        v.fail(key, f"{MAP_CERTIFICATE_MISSING}: use semantics = \"refinement\" (growth "
-                    "bounds), which is sound for maps")
     conditions, cert_options = _parse_conditions(v, data, n, space.eta, dyn)
     if sy.disturbance is not None and (semantics != "refinement" or compare):
         v.fail("abstraction.semantics" if semantics != "refinement"

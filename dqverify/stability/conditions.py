@@ -12,12 +12,12 @@ import time
 from dataclasses import dataclass
 
 from ..checks.rate_check import sample_rate
-from ..errors import InvalidSpec, ResourceLimit, SoundnessAlarm
+from ..errors import ResourceLimit, SoundnessAlarm
 from ..symbolic import input_lattice
 from .lyapunov import Certificate, Theorem1Check, Theorem2Check, certify, theorem1, theorem2
 
 __all__ = ["ConditionsResult", "check_conditions_of", "certificate_of",
-           "MAP_CERTIFICATE_MISSING", "MAX_CERTIFICATE_INPUTS"]
+           "MAX_CERTIFICATE_INPUTS"]
 
 
 @dataclass(frozen=True)
@@ -45,19 +45,12 @@ class ConditionsResult:
         out.update(seconds=self.seconds, bisimulation_certified=self.bisimulation_certified)
         return out
 
-#: why a discrete-time system has no certificate (nor bisimulation semantics) yet
-MAP_CERTIFICATE_MISSING = ("the δ-GAS certificate and Theorems 1-2 are implemented for "
-                           "continuous-time systems (matrix measures of the vector field); for "
-                           "a discrete-time system (a contraction of the map) they are not yet")
-
 #: most input values the certificate search and proof take (each is checked on its own)
 MAX_CERTIFICATE_INPUTS = 10_000
 
 
 def certificate_of(problem):
     """The δ-GAS certificate of ``problem``'s system on its state box (found, then proven)."""
-    if problem.system.discrete:
-        raise InvalidSpec(MAP_CERTIFICATE_MISSING, file=problem.file, key="system.time")
     U = input_lattice(problem)
     if len(U) > MAX_CERTIFICATE_INPUTS:
         raise ResourceLimit(f"the δ-GAS certificate is searched and proven input by input: "
@@ -77,7 +70,7 @@ def check_conditions_of(problem, regions=None, cert=None) -> ConditionsResult:
     sampled = t1 = t2 = eps = None
     if cert.proven:  # re-checked at sampled points by independent formulas before any use
         chk = sample_rate(problem.system, cert, problem.state_lower, problem.state_upper,
-                          input_lattice(problem))
+                          input_lattice(problem), tau=problem.tau)
         sampled = {k: chk[k] for k in ("points", "worst", "holds")}
         if not chk["holds"]:
             ce = chk["counterexample"]

@@ -60,7 +60,8 @@ DEFAULT_MAX_DEPTH = 30
 @dataclass
 class Certificate:
     """A contraction certificate: the metric (``"quadratic"``: V = (x₁−x₂)ᵀP(x₁−x₂);
-    ``"weighted_inf"``: ‖D(x₁−x₂)‖∞ with D = diag(``weights``)) and the rate κ.
+    ``"weighted_inf"``: ‖D⁻¹(x₁−x₂)‖∞ = max_i |x₁ᵢ − x₂ᵢ| / d_i with d = ``weights``, whose
+    measure is max_i (J_ii + Σ_{j≠i} |J_ij| d_j / d_i)) and the rate κ.
 
     ``kappa`` is the rate the interval proof established (``proven``) or, when nothing was
     proven, the best rate found; ``sampled_kappa`` the rate on the samples for the same
@@ -409,13 +410,27 @@ class Quadratic:
         err = 1e-9 * (1 + np.abs(A).max(axis=(1, 2)) + spread)
         return lam + spread + err
 
+    def norm_point(self, Js) -> np.ndarray:
+        """‖T J T⁻¹‖₂ (the factor of V^{1/2} in one step of a map with Jacobian J)."""
+        return np.linalg.norm(self.T @ Js @ self.Ti, 2, axis=(1, 2))
+
+    def norm_bound(self, Jlo, Jhi) -> np.ndarray:
+        """Upper bounds of ‖T J T⁻¹‖₂ over [Jlo_k, Jhi_k]: ‖T Jc T⁻¹‖₂ + ‖|T| ΔJ |T⁻¹|‖₂ (the
+        triangle inequality, and the spectral norm is monotone on nonnegative matrices)."""
+        Jc = (Jlo + Jhi) / 2
+        dJ = (Jhi - Jlo) / 2 + np.abs(Jc) * 1e-15
+        A = self.T @ Jc @ self.Ti
+        spread = np.linalg.norm(np.abs(self.T) @ dJ @ np.abs(self.Ti), 2, axis=(1, 2))
+        base = np.linalg.norm(A, 2, axis=(1, 2))
+        return base + spread + 1e-9 * (1 + np.abs(A).max(axis=(1, 2)) + spread)
+
     def certificate(self, kappa, **kw) -> Certificate:
         return Certificate(self.P, kappa, metric="quadratic", **kw)
 
 
 class WeightedInf:
-    """The weighted ∞-norm ‖D x‖∞, D = diag(d): μ(J) = max_i (J_ii + Σ_{j≠i} |J_ij| d_j/d_i)
-    (the matrix measure of D J D⁻¹ for ‖·‖∞). Over an interval matrix the bound takes the
+    """The weighted ∞-norm ‖D⁻¹ x‖∞ = max_i |x_i| / d_i, D = diag(d):
+    μ(J) = max_i (J_ii + Σ_{j≠i} |J_ij| d_j/d_i) (the matrix measure of D⁻¹ J D for ‖·‖∞). Over an interval matrix the bound takes the
     upper end of each diagonal entry and the largest magnitude of each off-diagonal one, which
     is exact for the enclosure; the sum is rounded up by a relative margin."""
 
@@ -439,17 +454,48 @@ class WeightedInf:
         err = 1e-12 * (1 + np.abs(diag) + off) * len(self.d)
         return (tot + err).max(axis=1)
 
+    def norm_point(self, Js) -> np.ndarray:
+        """‖D J D⁻¹‖∞ = max_i Σ_j |J_ij| d_j/d_i."""
+        return (np.abs(Js) * self.R).sum(axis=2).max(axis=1)
+
+    def norm_bound(self, Jlo, Jhi) -> np.ndarray:
+        mag = np.maximum(np.abs(Jlo), np.abs(Jhi))
+        tot = (mag * self.R).sum(axis=2)
+        return (tot * (1 + 1e-12 * len(self.d)) + 1e-300).max(axis=1)
+
     def certificate(self, kappa, **kw) -> Certificate:
         return Certificate(None, kappa, metric="weighted_inf", weights=self.d, **kw)
 
 
-def perron_weights(Js) -> np.ndarray | None:
+class MapMetric:
+    """The contraction of a map x⁺ = f(x, u) in a base metric (:class:`Quadratic` or
+    :class:`WeightedInf`): along the segment between two states in a convex X,
+    ‖T(f(x₁) − f(x₂))‖ ≤ sup ‖T J T⁻¹‖ ‖T(x₁ − x₂)‖, so one step of length τ contracts by the
+    induced norm ρ and the rate is κ = −ln(ρ)/τ (β(r, t) = G e^{−κt} r at t = kτ). ``point``
+    and ``bound`` return −κ like the matrix measures of the flow metrics."""
+
+    def __init__(self, base, tau):
+        self.base, self.tau, self.name = base, float(tau), base.name
+
+    def point(self, Js) -> np.ndarray:
+        return np.log(np.maximum(self.base.norm_point(Js), 1e-300)) / self.tau
+
+    def bound(self, Jlo, Jhi) -> np.ndarray:
+        return np.log(np.maximum(self.base.norm_bound(Jlo, Jhi), 1e-300)) / self.tau
+
+    def certificate(self, kappa, **kw) -> Certificate:
+        return self.base.certificate(kappa, **kw)
+
+
+def perron_weights(Js, absolute=False) -> np.ndarray | None:
     """Weights d for :class:`WeightedInf` from the samples: the Metzler majorant M (diagonal
     J_ii, off-diagonal |J_ij|, largest over the samples) and d its right Perron vector, with
-    which max_i (M d)_i / d_i is M's spectral abscissa, the best any weights give for M."""
+    which max_i (M d)_i / d_i is M's spectral abscissa, the best any weights give for M.
+    ``absolute`` (maps): M = max |J| entrywise, whose Perron root bounds the induced norm."""
     n = Js.shape[1]
     M = np.abs(Js).max(axis=0)
-    M[np.diag_indices(n)] = np.diagonal(Js, axis1=1, axis2=2).max(axis=0)
+    if not absolute:
+        M[np.diag_indices(n)] = np.diagonal(Js, axis1=1, axis2=2).max(axis=0)
     shift = np.abs(M).max() + 1.0
     w, V = np.linalg.eig(M + shift * np.eye(n))  # nonnegative matrix: Perron root is real, largest
     k = int(np.argmax(w.real))
@@ -560,6 +606,29 @@ def best_rate(system, metric, lo, hi, U, *, max_boxes=DEFAULT_MAX_BOXES,
             "boxes": evaluated, "stop": reason}
 
 
+def _map_candidates(Js, tau):
+    """Quadratic metrics for a map from the samples: P = I, solutions of the discrete Lyapunov
+    equation Aᵀ P A − P = −I for the mean and the worst sampled Jacobian (when stable), and the
+    Perron diagonal scalings of |J|."""
+    n = Js.shape[1]
+    cands = [np.eye(n)]
+    worst = Js[np.argmax(Quadratic(np.eye(n)).norm_point(Js))]
+    for A in [Js.mean(axis=0), worst]:
+        if np.max(np.abs(np.linalg.eigvals(A))) < 1:
+            K = np.eye(n * n) - np.kron(A.T, A.T)
+            try:
+                P = np.linalg.solve(K, np.eye(n).ravel()).reshape(n, n)
+                P = (P + P.T) / 2
+                if np.all(np.linalg.eigvalsh(P) > 0):
+                    cands.append(P / np.trace(P))
+            except np.linalg.LinAlgError:
+                pass
+    d = perron_weights(Js, absolute=True)
+    if d is not None:
+        cands += [np.diag(d ** -2) / np.sum(d ** -2), np.diag(d ** 2) / np.sum(d ** 2)]
+    return cands
+
+
 def _quadratic_candidates(Js, tau, refine=True):
     """Quadratic metrics from the samples: P = I, Lyapunov solutions of the mean and the worst
     sampled Jacobian, Perron diagonal scalings, a diagonal pattern search and (``refine``) the
@@ -667,11 +736,14 @@ def certify(system, lo, hi, U, *, tau=None, metric="auto", P=None, weights=None,
             metrics.append(WeightedInf(weights))
         else:
             if metric in ("auto", "quadratic"):
-                metrics += [Quadratic(c) for c in _quadratic_candidates(Js, tau)]
+                metrics += [Quadratic(c) for c in (_map_candidates(Js, tau) if system.discrete
+                                                    else _quadratic_candidates(Js, tau))]
             if metric in ("auto", "weighted_inf"):
-                d = perron_weights(Js)
+                d = perron_weights(Js, absolute=system.discrete)
                 metrics += [WeightedInf(d)] if d is not None else []
                 metrics.append(WeightedInf(np.ones(n)))
+        if system.discrete:  # the induced norm of one step, not the matrix measure of a flow
+            metrics = [MapMetric(m, 1.0 if tau is None else tau) for m in metrics]
         # prove only the most promising candidate of each kind (by the sampled rate)
         chosen = {}
         for m in metrics:
