@@ -173,7 +173,8 @@ def fingerprint(problem, grid, inputs) -> tuple:
         h.update(np.ascontiguousarray(a).tobytes())
     dist = problem.disturbance
     h.update(repr((problem.growth_kind, tuple(problem.growth_depends_on_state or ()),
-                   str(problem.growth_fn), str(problem.system.f), problem.exclude,
+                   str(problem.growth_fn), str(problem.system.f), problem.system.discrete,
+                   problem.exclude,
                    None if problem.measurement_error is None
                    else problem.measurement_error.tolist(),
                    None if dist is None else [d.tolist() for d in dist],

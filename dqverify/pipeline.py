@@ -350,10 +350,11 @@ def _enclosure_errors(problem):
     try:
         yield
     except EnclosureError as e:
-        hint = ("is f finite and bounded on the state space for every input, and the "
-                "disturbance bounded reasonably?" if problem.disturbance is not None else
-                "is f finite and bounded on the state space for every input?")
-        raise InvalidSpec(f"the automatic growth bound cannot be computed: {e} ({hint})",
+        hint = ("" if "jumps in the state" in str(e) else
+                " (is f finite and bounded on the state space for every input, and the "
+                "disturbance bounded reasonably?)" if problem.disturbance is not None else
+                " (is f finite and bounded on the state space for every input?)")
+        raise InvalidSpec(f"the automatic growth bound cannot be computed: {e}{hint}",
                           file=problem.file, key="growth_bound") from None
 
 

@@ -246,3 +246,23 @@ def test_translation_shortcut_is_exact_for_a_map():
                          margin=sy.measurement_margin(p, g), use_invariance=False)
     assert np.array_equal(fast.lo, full.lo) and np.array_equal(fast.hi, full.hi)
     assert fast.n_transitions == full.n_transitions == 1060713
+
+
+def test_a_map_that_jumps_in_the_state_is_refused():
+    """casadi differentiates floor, sign and if_else as 0 (or branch by branch): the mean-value
+    bound |J| r would miss the jump. Found by review: x⁺ = 0.5x + 1.5·[0.05 < x < 0.051]
+    verified G safe although x = 0.0505 of the winning cell steps out of safe. Such a map is
+    refused for the automatic bound, and gets no translation shortcut."""
+    base = GLB.read_text()
+    for expr, op in [('x1 + x2 + 0.5*u + 1.5*if_else(x1 > 0.05, 1, 0)', "if_else"),
+                     ('x1 + x2 + 0.5*u - 10*floor(x1/4)', "floor"),
+                     ('x1 + sign(x2) + 0.5*u', "sign")]:
+        p = dq.problem_from_toml(base.replace('x1 = "x1 + x2 + 0.5*u"', f'x1 = "{expr}"'))
+        assert op in p.system.jumps()
+        assert p.system.translation_invariant_dims() == ()
+        with pytest.raises(dq.InvalidSpec, match="jumps in the state through") as e:
+            dq.solve(p, simulate=False)
+        assert "[growth_bound]" in str(e.value)
+    # a switch on the input is no jump in the state
+    sw = dq.problem_from_toml(base.replace('x2 = "x2 + u"', 'x2 = "x2 + if_else(u > 0, u, 2*u)"'))
+    assert sw.system.jumps() == []

@@ -166,3 +166,21 @@ def test_omegathreads_vehicle3d_keeps_slow_inputs(tmp_path):
     rep = json.loads((out / "report.json").read_text())
     assert rep["input_invariants"]["invariants"] == ["!avoids & slow"]
     assert rep["model_check"]["holds"] and last_t1.size
+
+
+def test_bound_inputs_belong_to_their_set_on_both_routes():
+    """Lattice points are computed in floating point (−0.9 + 7·0.2 = 0.5000000000000001): an
+    input the user wrote on a bound of an input set belongs to it, for the positive literal
+    and for the negative one (found by review: a negated input atom let such a point count as
+    outside the set, so it was offered where the formula forbids it)."""
+    text = _toy("G (near -> !fast) & F goal").replace(
+        "lower = [-1.0]\nupper = [1.0]\neta = [0.5]", "lower = [-0.9]\nupper = [0.9]\neta = [0.2]"
+    ).replace('[sets.slow]\ninputs = [[[-0.5, 0.5]]]', '[sets.fast]\ninputs = [[[0.1, 0.5]]]')
+    p = dq.problem_from_toml(text)
+    U = p.input_grid().centres()[:, 0]
+    k = int(np.argmin(np.abs(U - 0.5)))
+    assert U[k] > 0.5 and U[k] - 0.5 < 1e-12  # the rounding of the lattice
+    assert p.input_sets["fast"].contains(U[k:k + 1])[0]
+    sol = dq.solve(p, simulate=False)
+    near = int(sol.grid.locate(np.array([[4.0]]))[0])
+    assert not sol.boxes.enabled()[near, k]  # 0.5 is fast: not offered near

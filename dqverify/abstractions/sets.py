@@ -135,17 +135,22 @@ class Box:
 @dataclass(frozen=True)
 class InputSet:
     """A union of :class:`Box` es over the inputs (``[sets.NAME] inputs = [...]``): an input
-    atom, true at a step when the input applied there lies in it. Inputs are lattice points,
-    so its value at each input is exact (no inner/outer labels)."""
+    atom, true at a step when the input applied there lies in it. Inputs are lattice points
+    computed as origin + kη in floating point (−0.9 + 7·0.2 = 0.5000000000000001): membership
+    is read at the lattice's resolution, the boxes grown by ``tol`` (10⁻⁹ η per coordinate), so
+    the points the user wrote on a bound belong to the set on both routes — the game's
+    restriction and the simulation's check read the same membership."""
 
     name: str
     boxes: tuple
+    tol: tuple = ()
 
     def contains(self, U) -> np.ndarray:
         U = np.atleast_2d(np.asarray(U, np.float64))
+        tol = np.asarray(self.tol, np.float64) if self.tol else 0.0
         out = np.zeros(len(U), dtype=bool)
         for b in self.boxes:
-            out |= b.contains(U)
+            out |= np.all((U >= np.array(b.lo) - tol) & (U <= np.array(b.hi) + tol), axis=1)
         return out
 
 

@@ -373,7 +373,8 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     dpa = rd.dpa
     x, region, c = tr.start(np.asarray(p.initial if x0 is None else x0, dtype=float).copy())
     max_steps = p.max_steps if max_steps is None else max_steps
-    checks = max(p.sim_substeps, p.sim_check_points)  # every RK4 sub-step is checked
+    # every RK4 sub-step is checked; a map has nothing between two steps
+    checks = 1 if p.system.discrete else max(p.sim_substeps, p.sim_check_points)
     h_tau = p.tau / checks
     letters, violations = [], []
     if dpa is not None:  # the automaton reads the letter of the real state at every sample

@@ -904,7 +904,7 @@ def _parse_growth(v, data, sy: _System, tau) -> _Growth:
     return _Growth(kind, gfn, depends)
 
 
-def _parse_sets(v, data, sy: _System, periodic) -> tuple:
+def _parse_sets(v, data, sy: _System, periodic, input_eta=None) -> tuple:
     """[sets.*]: boxes (±inf and "any" allowed) and ``where`` constraints, within the limits;
     a set with ``inputs`` is a box union over the inputs instead (an input atom). Returns
     (state sets, input sets)."""
@@ -924,8 +924,9 @@ def _parse_sets(v, data, sy: _System, periodic) -> tuple:
             if "boxes" in body or "where" in body:
                 v.fail(f"{full}.inputs", "a set is over the states (boxes, where) or over the "
                                          "inputs (inputs), not both")
+            tol = tuple(1e-9 * float(e) for e in input_eta) if input_eta is not None else ()
             input_sets[sname] = InputSet(sname, _parse_boxes(v, body, full, sy.system.m,
-                                                             counts, "inputs"))
+                                                             counts, "inputs"), tol)
             continue
         if "boxes" not in body and "where" not in body:
             v.fail(full, "expected 'boxes' (a list of boxes), 'where' (a list of constraints) "
@@ -1180,7 +1181,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     inp = _parse_space(v, data, "input_space", sy.system.m)
     _check_periodic(v, sy.system, data, state.periodic)
     growth = _parse_growth(v, data, sy, tau)
-    sets, input_sets = _parse_sets(v, data, sy, state.periodic)
+    sets, input_sets = _parse_sets(v, data, sy, state.periodic, inp.eta)
     formula, task, ftext, initial, inv = _parse_specification(v, data, sets, file, sy, state,
                                                               input_sets)
     ab = _parse_abstraction(v, data, n, sets, state, initial)

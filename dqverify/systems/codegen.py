@@ -88,6 +88,37 @@ def instructions(fn: ca.Function):
     return out
 
 
+#: operations whose result jumps (or whose derivative casadi gives as 0 across a jump)
+JUMPS = {ca.OP_FLOOR: "floor", ca.OP_CEIL: "ceil", ca.OP_SIGN: "sign", ca.OP_LT: "<",
+         ca.OP_LE: "<=", ca.OP_EQ: "==", ca.OP_NE: "!=", ca.OP_NOT: "!", ca.OP_AND: "and",
+         ca.OP_OR: "or", ca.OP_FMOD: "fmod", ca.OP_COPYSIGN: "copysign",
+         ca.OP_IF_ELSE_ZERO: "if_else"}
+
+
+def jumps_in(fn: ca.Function, arg: int = 0) -> list:
+    """The discontinuous operations of an SX Function whose operands depend on its input
+    ``arg`` (a forward pass over the instruction list): where the function may jump in that
+    input, so that a Jacobian (casadi differentiates them as 0 or branch by branch) bounds
+    nothing. Returns their names, in order, without repeats."""
+    dep, found = {}, []
+    for op, o, i, _ in instructions(fn):
+        if op == ca.OP_INPUT:
+            dep[o[0]] = i[0] == arg
+            continue
+        if op == ca.OP_OUTPUT:
+            continue
+        d = any(dep.get(w, False) for w in i)
+        if op == ca.OP_IF_ELSE_ZERO:
+            d_cond = dep.get(i[0], False)
+            if d_cond and JUMPS[op] not in found:
+                found.append(JUMPS[op])
+        elif d and op in JUMPS and JUMPS[op] not in found:
+            found.append(JUMPS[op])
+        for w in o:
+            dep[w] = d
+    return found
+
+
 def _const(v: float) -> str:
     r = repr(float(v))
     if r in ("inf", "-inf", "nan"):

@@ -19,6 +19,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InvalidSpec
+from .codegen import jumps_in
 
 __all__ = ["ControlSystem", "rk4_expression", "symbols"]
 
@@ -121,6 +122,11 @@ class ControlSystem:
         env.update(self.parameters)
         return env
 
+    def jumps(self) -> list:
+        """The discontinuous operations (floor, sign, comparisons, if_else on a condition, ...)
+        through which f depends on the state (:func:`dqverify.systems.codegen.jumps_in`)."""
+        return jumps_in(self.rhs_function(), 0)
+
     def shifted(self, offset) -> "ControlSystem":
         """The system f + offset (the nominal system of a disturbance box: its centre)."""
         return ControlSystem(self.x, self.u, self.f + ca.DM(np.asarray(offset, float)),
@@ -172,6 +178,8 @@ class ControlSystem:
         k with f(x, u) − x independent of x_k (then f(x + s e_k, u) = f(x, u) + s e_k).
         """
         if self.discrete:  # ∂(f − x)/∂x_k ≡ 0: the Jacobian's column k is e_k, entry by entry
+            if self.jumps():  # a jump in x has a zero derivative in casadi: no shortcut
+                return ()
             J = ca.jacobian(self.f, self.x)
             return tuple(k for k in range(self.n)
                          if all(ca.SX(J[i, k] - (1.0 if i == k else 0.0)).is_zero()

@@ -236,6 +236,11 @@ def map_growth_affine(system, lo, hi, U, r0, w=None) -> tuple:
     U = np.atleast_2d(np.asarray(U, float))
     r0 = np.asarray(r0, float)
     n = system.n
+    jumps = system.jumps()
+    if jumps:  # casadi differentiates them as 0 (or branch by branch): |J| would miss the jump
+        raise EnclosureError(f"the map jumps in the state through {', '.join(jumps)}: the "
+                             "mean-value bound r+ = |J| r does not hold across a jump; write a "
+                             "'map' growth bound that covers it, or a continuous f")
     D_lo = np.broadcast_to(np.asarray(lo, float) - r0, (len(U), n)).copy()
     D_hi = np.broadcast_to(np.asarray(hi, float) + r0, (len(U), n)).copy()
     Jv = interval_eval(system.jacobian_function(), [(D_lo, D_hi), (U, U)])[0]
