@@ -192,10 +192,15 @@ def _outside_notes(problem, grid) -> list:
         a, b = float(lo[k]), float(hi[k])
         lk, hk = float(problem.state_lower[k]), float(problem.state_upper[k])
         tol = 1e-9 * float(grid.eta[k])
-        if not grid.periodic[k] and (a < lk - tol or b > hk + tol):
+        if grid.periodic[k]:
+            continue
+        if a < lk - tol or b > hk + tol:
             out.append(f"  note: the cells of {name} cover [{a:g}, {b:g}], beyond the state "
                        f"space [{lk:g}, {hk:g}]: a closed loop may reach there (up to eta/2 "
                        f"outside); origin = \"cells\" tiles the state space exactly instead")
+        if a > lk + tol or b < hk - tol:
+            out.append(f"  note: the cells of {name} cover [{a:g}, {b:g}], not all of the state "
+                       f"space [{lk:g}, {hk:g}]: states outside the cells get no controller")
     return out
 
 

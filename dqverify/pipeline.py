@@ -497,6 +497,11 @@ def regions_of(problem, kernels=None, cert=None):
     obstacles = [problem.sets[n] for n in problem.exclude]
     safe_sets = [problem.sets[n] for n in d.guide.visit]
     regions = ch.choose(path, obstacles, safe_sets)
+    top = max((r.mu for r in regions), default=0.0)
+    if top > d.mu_max * (1 + 1e-12):  # a chooser that ignores the cap of Theorem 2
+        raise InvalidSpec(f"chooser {d.chooser!r} chose μ = {top:g} above the cap "
+                          f"μ_max = {d.mu_max:g} it was given (problem.dynamic.mu_max)",
+                          file=problem.file, key="abstraction.dynamic.chooser")
     log.info("guide path of length %.2f: %d regions", float(np.linalg.norm(
         np.diff(path[:, :2], axis=0), axis=1).sum()), len(regions))
     return path, regions

@@ -134,3 +134,22 @@ def test_a_shift_by_exactly_one_cell_gives_three_successors():
     assert successors(1.0, 1.0) == 3      # u = η: the whole cell and both neighbours
     assert successors(1.25, 1.0) == 2     # η does not divide the shift: two cells
     assert successors(1.0, 0.5) == 2
+
+
+def test_an_initial_state_outside_every_cell_is_refused(tmp_path, capsys):
+    """Found by review: with origin = [0.9] and eta 1 the cells cover [0.4, 10.4]; an initial
+    state at 0.2 was in no cell and the verdict read "unrealizable". It is now refused by
+    name, and `check` notes the uncovered part of the state space."""
+    text = BASE.format(state_extra="origin = [0.9]", input_extra='origin = "lower"').replace(
+        "initial = [1.0]", "initial = [0.2]")
+    with pytest.raises(dq.InvalidSpec, match=r"\[specification\.initial\[0\]\] 0\.2 lies in no "
+                                             r"cell of the grid: its cells cover \[0\.4, 10\.4\]"):
+        dq.problem_from_toml(text)
+    spec = tmp_path / "s.toml"
+    spec.write_text(text.replace("initial = [0.2]", "initial = [1.0]"))
+    assert main(["check", str(spec)]) == 0
+    assert "not all of the state space [0, 10]" in capsys.readouterr().out
+    with pytest.raises(dq.InvalidSpec, match=r"\[state_space\.origin\[0\]\] coordinate 0 is "
+                                             "periodic"):
+        dq.problem_from_toml(BASE.format(state_extra="origin = [0.5]\nperiodic = [true]",
+                                         input_extra=""))

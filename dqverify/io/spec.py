@@ -861,6 +861,11 @@ def _parse_origin(v, d, key, lo, hi, eta, per, default) -> tuple:
             v.fail(f"{key}.origin", f"expected \"zero\", \"lower\", \"cells\" or a list of "
                                     f"{n} numbers, got {_r(o)}")
         origin = v.vector(d, "origin", f"{key}.origin", n)
+        for k in range(n):
+            if per[k] and origin[k] != lo[k]:
+                v.fail(f"{key}.origin[{k}]", f"coordinate {k} is periodic: its cells tile "
+                                             f"[lower, upper) from the lower bound; write "
+                                             f"{lo[k]:g} (or \"lower\")")
     try:
         UniformGrid.lattice(lo, hi, eta, per, origin)
     except InvalidSpec as e:
@@ -1070,13 +1075,22 @@ def _parse_execution(v, data, akind) -> _Execution:
 
 
 def _cross_check(v, data, sy: _System, space: _Space, ab: _Abstraction, formula, task,
-                 inputs_used=False):
+                 inputs_used=False, initial=None):
     """The checks that need several tables: the route of response formulas on a dynamic
     abstraction, the bisimulation comparison, the semantics against the quantizer, the
     disturbance and the measurement error, automaton formulas. Returns (task, conditions,
     certificate options, measurement error)."""
     n = sy.system.n
     akind, dyn, semantics = ab.kind, ab.dynamic, ab.semantics
+    if akind == "uniform" and initial is not None:  # it must lie in a cell of the grid
+        lo, hi = UniformGrid.lattice(space.lower, space.upper, space.eta, space.periodic,
+                                     space.origin).hull()
+        for k in range(n):
+            if not space.periodic[k] and not lo[k] <= initial[k] <= hi[k]:
+                v.fail(f"specification.initial[{k}]",
+                       f"{initial[k]} lies in no cell of the grid: its cells cover "
+                       f"[{lo[k]:g}, {hi[k]:g}] in {sy.states[k]} (the lattice's origin and eta "
+                       "leave the rest of the state space uncovered)")
     if akind == "dynamic" and task.kind != "automaton" and task.responses:
         # the response monitor's fixed points need successor boxes; on a dynamic abstraction
         # the formula is solved through its parity automaton instead (explicit models)
@@ -1188,7 +1202,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     sim = _parse_simulation(v, data, substeps, sy.system.discrete)
     exe = _parse_execution(v, data, ab.kind)
     task, conditions, cert_options, meas = _cross_check(v, data, sy, state, ab, formula, task,
-                                                        bool(inv))
+                                                        bool(inv), initial)
     return Problem(
         conditions=conditions, certificate_options=cert_options,
         name=name, file=file, system=sy.system, tau=tau, substeps=substeps,
@@ -1203,5 +1217,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         scheduler=exe.scheduler, spec_from_data=system is None,
         sim_check_points=sim.check_points, description=str(data.get("description", "")),
         state_origin=state.origin, input_origin=inp.origin, input_sets=input_sets,
-        input_invariants=inv,
-        warnings=_warned(state.warnings + inp.warnings), raw=data)
+        input_invariants=inv, raw=data,
+        # a dynamic abstraction lays its own lattices (multiples of Λμ): the state grid's
+        # anchoring concerns it only through the "uniform" chooser
+        warnings=_warned((state.warnings if ab.kind == "uniform" else ()) + inp.warnings))
