@@ -266,3 +266,26 @@ def test_a_map_that_jumps_in_the_state_is_refused():
     # a switch on the input is no jump in the state
     sw = dq.problem_from_toml(base.replace('x2 = "x2 + u"', 'x2 = "x2 + if_else(u > 0, u, 2*u)"'))
     assert sw.system.jumps() == []
+
+
+@pytest.mark.e2e
+def test_dionysos_unicycle_verifies_and_its_trajectory_is_the_map(tmp_path):
+    """Dionysos's discrete unicycle with its published sets: the start reaches the target box
+    while every state stays in X = {x1² − x2² ≤ 4, 4 x2² − x1² ≤ 16}; each row of
+    trajectory.csv is one step of the published map from the previous row (the heading modulo
+    2π), with an input in the published U = [−1, 1]²."""
+    out = tmp_path / "o"
+    assert main(["verify", str(SPECS / "unicycle_discrete.toml"), "--out", str(out), "-q"]) == 0
+    rows = list(csv.DictReader(open(out / "trajectory.csv")))
+    X = np.array([[float(r[k]) for k in ("x1", "x2", "x3")] for r in rows])
+    U = np.array([[float(r["u1"]), float(r["u2"])] for r in rows[:-1]])
+    assert np.all(np.abs(U) <= 1.0)
+    for k, (a, b) in enumerate(U):
+        x = X[k]
+        want = np.array([x[0] + a * np.cos(x[2]), x[1] + a * np.sin(x[2]), x[2] + b])
+        d = X[k + 1] - want
+        d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
+        assert np.max(np.abs(d)) <= 1e-9, (k, d)
+    assert np.all(X[:, 0] ** 2 - X[:, 1] ** 2 <= 4) and np.all(4 * X[:, 1] ** 2 - X[:, 0] ** 2 <= 16)
+    goal = np.array([np.sqrt(32) / 3, np.sqrt(20) / 3])
+    assert np.all(np.abs(X[-1, :2] - goal) <= 0.1)
