@@ -7,6 +7,7 @@ from the trajectory's own states and inputs, the sets tested with comparisons.
 
 import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -289,3 +290,32 @@ def test_dionysos_unicycle_verifies_and_its_trajectory_is_the_map(tmp_path):
     assert np.all(X[:, 0] ** 2 - X[:, 1] ** 2 <= 4) and np.all(4 * X[:, 1] ** 2 - X[:, 0] ** 2 <= 16)
     goal = np.array([np.sqrt(32) / 3, np.sqrt(20) / 3])
     assert np.all(np.abs(X[-1, :2] - goal) <= 0.1)
+
+
+def test_dynamic_abstraction_of_a_map(tmp_path):
+    """The zoom quantizer's regions over a map: the patrol verifies, and every row of the
+    trajectory is one step of x⁺ = x + 0.5 u that never enters the hole."""
+    spec = Path(__file__).parent / "data" / "integrator_patrol_dynamic_discrete.toml"
+    out = tmp_path / "o"
+    assert main(["verify", str(spec), "--out", str(out), "-q"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["abstraction"] == "dynamic" and rep["time"] == "discrete"
+    rows = list(csv.DictReader(open(out / "trajectory.csv")))
+    X = np.array([[float(r["p"]), float(r["q"])] for r in rows])
+    U = np.array([[float(r["a"]), float(r["b"])] for r in rows[:-1]])
+    assert np.allclose(X[1:], X[:-1] + 0.5 * U, atol=1e-12)
+    hole = np.all((X >= 1.5) & (X <= 18.5), axis=1)
+    assert not hole.any() and rep["visits"]["t1"] >= 2 and rep["visits"]["t2"] >= 2
+
+
+def test_user_map_growth_bound_for_a_map():
+    """kind = "map" gives r⁺ in closed form, as for SCOTS: |A| r written by hand gives the same
+    abstraction as the automatic bound (which is |A| r up to its 1e-9 rounding)."""
+    text = GLB.read_text().replace('[growth_bound]\nkind = "auto"', '[growth_bound]\nkind = "map"\n'
+                                   '[growth_bound.expressions]\nr_x1 = "r_x1 + r_x2"\n'
+                                   'r_x2 = "r_x2"')
+    user = dq.solve(dq.problem_from_toml(text), simulate=False)
+    auto = dq.solve(dq.load_spec(GLB), simulate=False)
+    assert user.boxes.n_transitions == auto.boxes.n_transitions
+    assert user.controller.domain_size == auto.controller.domain_size
+    assert user.growth_check.escapes == 0
