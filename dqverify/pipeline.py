@@ -42,6 +42,7 @@ from .resources import (
     describe_pairs,
     format_bytes,
     memory_limit,
+    LIBRARY_BASELINE,
     pairs_estimate,
 )
 from .solution import DynamicSolution, Solution
@@ -102,12 +103,25 @@ def memory_states(task) -> int:
     return 1
 
 
+#: the product game's bytes per (automaton state, pair) at most: its pair flags and ids (bool and
+#: int32 per state and pair), the attractors' copies of the flags, and the closed loop's model
+#: check; measured 7.3 (vehicle3d_slow) and 14.5 (vehicle_sequence) by benchmarks/memory_guard.py
+PRODUCT_BYTES_PER_PAIR = 16
+
+
 def uniform_estimate(problem, grid) -> tuple:
-    """(bytes, inputs) of the uniform abstraction of ``problem`` on ``grid`` and its synthesis
-    (:func:`dqverify.resources.pairs_estimate`)."""
+    """(bytes, inputs) of a uniform run of ``problem`` on ``grid``: the libraries' baseline
+    (:data:`dqverify.resources.LIBRARY_BASELINE`), the abstraction and synthesis arrays
+    (:func:`dqverify.resources.pairs_estimate`) and, for a formula solved through its
+    automaton of Q states, the product game's per-(automaton state, pair) arrays bounded by
+    :data:`PRODUCT_BYTES_PER_PAIR` bytes each (docs/performance.md, "The memory guard")."""
     ig = problem.input_grid()
-    need = pairs_estimate(grid.size, ig.size, grid.n, np.dtype(_index_dtype(grid)).itemsize,
-                          memory_states(problem.task))
+    need = LIBRARY_BASELINE + pairs_estimate(grid.size, ig.size, grid.n,
+                                             np.dtype(_index_dtype(grid)).itemsize,
+                                             memory_states(problem.task))
+    if problem.task.kind == "automaton":
+        Q = problem.task.automaton.n_states
+        need += (Q * PRODUCT_BYTES_PER_PAIR + 8) * grid.size * ig.size
     return need, ig.size
 
 

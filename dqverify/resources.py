@@ -23,7 +23,7 @@ import re
 from .errors import InvalidSpec, ResourceLimit
 
 __all__ = ["parse_size", "format_bytes", "available_memory", "memory_limit",
-           "pairs_estimate", "describe_pairs", "check_memory", "DEFAULT_FRACTION",
+           "pairs_estimate", "describe_pairs", "LIBRARY_BASELINE", "check_memory", "DEFAULT_FRACTION",
            "parse_scheduler"]
 
 #: default limit as a fraction of the available memory
@@ -86,6 +86,12 @@ def memory_limit(max_memory=None) -> tuple[int, str]:
         return int(max_memory), "--max-memory"
     return int(DEFAULT_FRACTION * available_memory()), \
         f"{DEFAULT_FRACTION:.0%} of the available memory; raise it with --max-memory"
+
+
+#: resident memory of the process before any array of the problem: the interpreter, numpy,
+#: casadi, numba (with the compiled kernels) and networkx, as measured by
+#: benchmarks/memory_guard.py on the smallest specs (189-208 MB peak; 220 MB leaves room)
+LIBRARY_BASELINE = 220 * 2 ** 20
 
 
 def pairs_estimate(cells: int, inputs: int, n: int, index_bytes: int = 2,

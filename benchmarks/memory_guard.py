@@ -1,0 +1,52 @@
+"""The memory guard's estimate against the measured peak, spec by spec.
+
+    python benchmarks/memory_guard.py [SPEC ...]
+
+For each uniform spec (default: every uniform spec of specs/) the estimate ``dqverify check``
+prints (``pipeline.uniform_estimate``) is compared with the peak resident memory of a
+``dqverify verify`` run in a fresh subprocess (``report.json``'s ``peak_memory_mb``, the
+process's ru_maxrss). Prints one line per spec: estimate, peak, estimate/peak and
+estimate − peak. The issue's target: peak ≤ estimate ≤ 1.3 × peak, or + 150 MB where the
+libraries' own baseline dominates.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def main(argv=None) -> int:
+    import dqverify as dq
+    from dqverify.pipeline import uniform_estimate
+    specs = [Path(a) for a in (argv or [])] or sorted((ROOT / "specs").glob("*.toml"))
+    print(f"{'spec':28s} {'estimate MB':>12s} {'peak MB':>9s} {'est/peak':>9s} {'est-peak':>9s}")
+    bad = 0
+    for spec in specs:
+        p = dq.load_spec(spec)
+        if p.kind != "uniform" or p.scheduler is not None or p.tile_cells is not None:
+            continue
+        need, _ = uniform_estimate(p, p.state_grid())
+        with tempfile.TemporaryDirectory() as out:
+            r = subprocess.run([sys.executable, "-m", "dqverify", "verify", str(spec), "--out",
+                                out, "-q"], capture_output=True, text=True)
+            rep = Path(out) / "report.json"
+            if not rep.exists():
+                print(f"{spec.stem:28s} (no report: exit {r.returncode})")
+                continue
+            peak = json.loads(rep.read_text())["peak_memory_mb"] * 2 ** 20
+        est_mb, peak_mb = need / 2 ** 20, peak / 2 ** 20
+        ok = peak <= need <= max(1.3 * peak, peak + 150 * 2 ** 20)
+        bad += not ok
+        print(f"{spec.stem:28s} {est_mb:12.0f} {peak_mb:9.0f} {need / peak:9.2f} "
+              f"{est_mb - peak_mb:9.0f}  {'ok' if ok else 'OUT OF BAND'}")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

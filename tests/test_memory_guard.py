@@ -1,0 +1,32 @@
+"""The memory guard's estimate against the measured peak of real runs (subprocesses).
+
+A guard that under-estimates lets a budget be exceeded; the issue's band (#24): peak ≤ estimate
+≤ 1.3 × peak, or peak + 150 MB where the libraries' baseline dominates. benchmarks/
+memory_guard.py prints the whole table (docs/performance.md, "The memory guard").
+"""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+import dqverify as dq
+from dqverify.pipeline import uniform_estimate
+
+from conftest import SPECS
+
+MB = 2 ** 20
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("name", ["dcdc_safety", "vehicle_reach_avoid", "vehicle_sequence",
+                                  "glb_discrete"])
+def test_estimate_bounds_the_peak(tmp_path, name):
+    p = dq.load_spec(SPECS / f"{name}.toml")
+    need, _ = uniform_estimate(p, p.state_grid())
+    r = subprocess.run([sys.executable, "-m", "dqverify", "verify", str(SPECS / f"{name}.toml"),
+                        "--out", str(tmp_path / "o"), "-q"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    peak = json.loads((tmp_path / "o" / "report.json").read_text())["peak_memory_mb"] * MB
+    assert peak <= need <= max(1.3 * peak, peak + 150 * MB), (name, need / MB, peak / MB)
