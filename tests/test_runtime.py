@@ -222,3 +222,17 @@ def test_dynamic_runtime_tracks_regions(dynamic_solved, tmp_path):
     ctrl.reset()
     with pytest.raises(OutOfDomain, match="outside region"):
         ctrl.step([19.5, 19.5])  # far from S_0
+
+
+def test_packed_bits_decode_as_the_format_document_says(solved, tmp_path):
+    """docs/controller-format.md: cell i of row k is bit 7 - i % 8 of byte i // 8 (numpy's
+    packbits order). A reader written from that sentence alone gets the winning domain."""
+    sol = solved
+    path = tmp_path / "c.npz"
+    sol.controller.save(path)
+    z = np.load(path)
+    K, N = sol.controller.winning.shape
+    packed = z["winning"]
+    i = np.arange(N)
+    decoded = (packed[:, i // 8] >> (7 - i % 8)) & 1
+    assert np.array_equal(decoded.astype(bool), sol.controller.winning)
