@@ -194,6 +194,9 @@ def _outside_notes(problem, grid) -> list:
         tol = 1e-9 * float(grid.eta[k])
         if grid.periodic[k]:
             continue
+        if grid.npts[k] == 1:
+            out.append(f"  note: {name} has a single grid point (eta {float(grid.eta[k]):g} on "
+                       f"[{lk:g}, {hk:g}]): the abstraction cannot tell its values apart")
         if a < lk - tol or b > hk + tol:
             out.append(f"  note: the cells of {name} cover [{a:g}, {b:g}], beyond the state "
                        f"space [{lk:g}, {hk:g}]: a closed loop may reach there (up to eta/2 "

@@ -23,6 +23,7 @@ from .abstractions.tiles import TilePlan, fixed_bytes, plan_tiles, release, tile
 from .abstractions.uniform import _index_dtype
 from .checks.automaton_loop import check_formula, check_parity, closed_loop
 from .checks.certify import certify
+from .checks.diagnose import diagnose
 from .checks.growth_check import sample_growth
 from .checks.results import BisimulationComparison, ControllerCheck, Execution, GrowthCheck
 from .checks.modelcheck import model_check
@@ -291,6 +292,8 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
                    inputs_restricted=restricted)
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
     _independent_checks(sol)
+    if sol.realizable is False and cluster is None and plan is None:  # why, from facts
+        sol.diagnosis = diagnose(problem, boxes, inner, outer, sol.initial_cell)
     if cluster is not None:
         r = boxes.backend.tiles  # the RemoteTiles handle of the DaskBackend
         sol.execution = Execution(

@@ -191,6 +191,8 @@ class Solution(SolutionBase):
     growth_check: GrowthCheck | None = None
     #: (cell, input) pairs the formula's invariants over input atoms disabled, or None
     inputs_restricted: int | None = None
+    #: why the initial state is not in the winning domain (:func:`dqverify.checks.diagnose`)
+    diagnosis: tuple = ()
     #: how the run was executed (in process, tiled, dask)
     execution: Execution = field(default_factory=Execution)
     #: the closed loop on the real dynamics (:func:`dqverify.api.solve`)
@@ -233,6 +235,7 @@ class DynamicSolution(SolutionBase):
     execution: Execution = field(default_factory=Execution)
     trajectory: Trajectory | None = None
     condition_results: ConditionsResult | None = None
+    diagnosis: tuple = ()
     grid = None
 
     @property

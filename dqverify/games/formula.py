@@ -37,7 +37,7 @@ from ..errors import FormulaError, UnsupportedFormula
 
 __all__ = ["Atom", "Const", "Not", "And", "Or", "Implies", "Iff", "Next", "Eventually",
            "Always", "Until", "Release", "parse_formula", "classify", "label", "Task",
-           "SUPPORTED", "is_state_predicate", "atoms", "input_invariants", "weaken",
+           "SUPPORTED", "is_state_predicate", "atoms", "conjuncts", "input_invariants", "weaken",
            "MAX_TOKENS", "MAX_NESTING", "MAX_DEPTH"]
 
 #: most tokens in one formula
@@ -345,6 +345,11 @@ def _conjuncts(f):
     if isinstance(f, And):
         return _conjuncts(f.left) + _conjuncts(f.right)
     return [f]
+
+
+def conjuncts(f) -> list:
+    """The top-level conjuncts of ``f``, left to right."""
+    return _conjuncts(f)
 
 
 SUPPORTED = (

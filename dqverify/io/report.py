@@ -66,6 +66,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         "initial": None if p.initial is None else [float(v) for v in p.initial],
         "initial_cell": sol.initial_cell,
         "realizable": sol.realizable,
+        "diagnosis": list(sol.diagnosis),
         "controller_check": sol.certificate.to_dict(),
         "growth_check": None if sol.growth_check is None else sol.growth_check.to_dict(),
         "input_invariants": ({"invariants": [str(f) for f in p.input_invariants],
@@ -174,6 +175,7 @@ def summary(rep: dict) -> str:
     else:
         lines.append(f"  initial state {rep['initial']}: "
                      + ("in the winning domain" if rep["realizable"] else "NOT in the winning domain"))
+        lines += [f"    why: {d}" for d in rep.get("diagnosis") or ()]
     cc = rep.get("controller_check") or {}
     if cc:
         n = cc.get("checked", cc.get("states", 0))

@@ -1,0 +1,89 @@
+"""Why a uniform problem is unrealizable: facts the tool computes, not guesses.
+
+When the initial state is not in the winning domain, :func:`diagnose` says, in order:
+
+* where the initial state is: outside every cell, in an excluded cell, or in a cell whose inputs
+  are all disabled (every post leaves the grid, or is not finite);
+* which conjunct of the formula alone already excludes the start: each top-level conjunct that
+  is one of the fixed shapes (``G p``, ``F q``, ``G F q``, ...) is solved on its own on the
+  same abstraction, and a conjunct whose own domain is empty or misses the initial cell is
+  named with its domain size;
+* whether the initial cell can make progress at all: when every enabled input keeps the cell
+  among its own successors, no reach or recurrence goal can be forced from it in one step
+  (the state moves less than a cell per period, or the growth bound covers the cell), which
+  a finer grid in the slow coordinates or a longer sampling period changes;
+* coordinates with a single grid point (an eta as wide as the state space).
+
+Every line is a fact about this abstraction; none is a proof that no controller exists for the
+real system (the abstraction is conservative).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import UnsupportedFormula
+from ..games.formula import classify, conjuncts
+from ..games.synthesize import synthesize
+
+__all__ = ["diagnose"]
+
+
+def _conjunct_lines(problem, boxes, inner, outer, c0) -> list:
+    conj = conjuncts(problem.formula) if problem.formula is not None else []
+    if len(conj) < 2:
+        return []
+    out = []
+    for c in conj:
+        try:
+            task = classify(c)
+        except UnsupportedFormula:
+            continue
+        ctrl = synthesize(task, boxes, inner, outer)
+        size = ctrl.domain_size
+        if size == 0:
+            out.append(f"the conjunct {c} alone has an empty winning domain")
+        elif not ctrl.domain[c0]:
+            out.append(f"the conjunct {c} alone already excludes the initial cell (its domain: "
+                       f"{size:,} cells)")
+    return out
+
+
+def _progress_line(boxes, c0) -> list:
+    M = boxes.n_inputs
+    rows = np.arange(c0 * M, (c0 + 1) * M)
+    lo, hi = np.asarray(boxes.lo[rows]), np.asarray(boxes.hi[rows])
+    on = lo[:, 0] >= 0
+    if not on.any():
+        return ["every input at the initial cell is disabled (its posts leave the grid or are "
+                "not finite)"]
+    coords = boxes.grid.coords(np.array([c0]))[0]
+    npts = boxes.grid.npts
+    inside = np.ones(M, bool)
+    for k in range(boxes.grid.n):  # the cell's own coordinate within [lo, hi] (wrapping)
+        width = (hi[:, k].astype(np.int64) - lo[:, k]) % npts[k]
+        inside &= ((coords[k] - lo[:, k].astype(np.int64)) % npts[k]) <= width
+    if np.all(inside[on]):
+        return [f"every enabled input ({int(on.sum())} of {M}) keeps the initial cell among its "
+                "own successors: no goal can be forced from it, the state moves less than a "
+                "cell per period or the growth bound covers the cell (a finer eta in the slow "
+                "coordinates, or a longer tau, changes that)"]
+    return []
+
+
+def diagnose(problem, boxes, inner, outer, initial_cell) -> tuple:
+    """Facts about why the initial state is not in the winning domain (see the module
+    docstring); an empty tuple when there is no initial state."""
+    if problem.initial is None:
+        return ()
+    g = boxes.grid
+    out = [f"coordinate {problem.system.state_names[k]} has a single grid point (eta "
+           f"{g.eta[k]:g} on [{problem.state_lower[k]:g}, {problem.state_upper[k]:g}])"
+           for k in range(g.n) if g.npts[k] == 1 and not g.periodic[k]]
+    if initial_cell is None or initial_cell < 0:
+        return tuple(out + ["the initial state lies in no cell of the grid"])
+    if boxes.excluded[initial_cell]:
+        return tuple(out + ["the initial state's cell touches an excluded set"])
+    out += _progress_line(boxes, initial_cell)
+    out += _conjunct_lines(problem, boxes, inner, outer, initial_cell)
+    return tuple(out)
