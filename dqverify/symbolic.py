@@ -27,8 +27,9 @@ from .resources import check_memory, pairs_estimate
 from .systems.growth import auto_growth_table
 from .systems.kernels import compile_kernels
 
-__all__ = ["auto_table_of", "cell_masks", "input_lattice", "input_restriction", "measurement_margin",
-           "problem_kernels", "uniform_abstraction", "uniform_labels", "warm_static_kernels"]
+__all__ = ["auto_table_of", "cell_masks", "input_lattice", "input_restriction",
+           "measurement_margin", "problem_kernels", "uniform_abstraction", "uniform_labels",
+           "warm_static_kernels"]
 
 
 def cell_masks(sets: dict, grid: UniformGrid, z=None):
@@ -116,7 +117,8 @@ def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", til
 def input_restriction(problem, inner, outer, inputs) -> np.ndarray | None:
     """(N, M) bools: the pairs (cell, input) at which every invariant ψ of the formula's input
     atoms (``problem.input_invariants``) holds at every point of the cell — the state atoms by
-    the sound labels (``inner``/``outer``), the input atoms exactly at the input. None without
+    the sound labels (``inner``/``outer``), the input atoms at the input (at the lattice's
+    resolution, :class:`~dqverify.abstractions.sets.InputSet`). None without
     invariants. One labelling per distinct valuation of the input atoms, not per input."""
     if not problem.input_invariants:
         return None
