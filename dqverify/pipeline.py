@@ -60,6 +60,7 @@ from .symbolic import (
     uniform_labels,
 )
 from .systems.growth import auto_growth_affine
+from .systems.kernels import compile_seconds
 
 __all__ = ["DynamicSolution", "Solution", "cell_masks", "input_lattice", "solve", "solve_dynamic"]
 
@@ -263,9 +264,18 @@ def _restrict_inputs(problem, boxes, inner, outer, inputs, plan, cluster) -> int
     return off
 
 
+def _stage(timings, key, t, c) -> None:
+    """timings[key]: the stage's wall time since ``t`` less the numba compilation that happened
+    inside it (since ``compile_seconds()`` read ``c``), which goes to timings["compile_s"]:
+    a first run's compilation is counted as compilation, never as synthesis."""
+    comp = compile_seconds() - c
+    timings[key] = time.perf_counter() - t - comp
+    timings["compile_s"] = timings.get("compile_s", 0.0) + comp
+
+
 def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, cluster, timings,
                    t_start):
-    t = time.perf_counter()
+    t, c = time.perf_counter(), compile_seconds()
     with _enclosure_errors(problem):
         if cluster is None:
             boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics,
@@ -274,16 +284,16 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
             inner, outer, excluded = uniform_labels(problem, grid, semantics)
             boxes = solve_remote(problem, grid, inputs, semantics, plan, cluster,
                                  auto_table_of(problem, grid, inputs), excluded)
-    timings["abstraction_s"] = time.perf_counter() - t
+    _stage(timings, "abstraction_s", t, c)
     check_nonfinite(problem, boxes.nonfinite_pairs,
                     int((~boxes.excluded).sum()) * boxes.n_inputs)
     log.info("abstraction: %d transitions in %.3f s", boxes.n_transitions, timings["abstraction_s"])
     growth_check = check_growth_sampling(problem, grid, inputs, kern, boxes, semantics)
     restricted = _restrict_inputs(problem, boxes, inner, outer, inputs, plan, cluster)
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), compile_seconds()
     ctrl = synthesize(problem.task, boxes, inner, outer)
-    timings["synthesis_s"] = time.perf_counter() - t
+    _stage(timings, "synthesis_s", t, c)
     log.info("synthesis (%s): domain %d cells in %.3f s", problem.task.kind, ctrl.domain_size,
              timings["synthesis_s"])
     timings["total_s"] = time.perf_counter() - t_start
@@ -537,18 +547,18 @@ def solve_dynamic(problem) -> DynamicSolution:
     path, regions = regions_of(problem, kern, cert)
     timings["regions_s"] = time.perf_counter() - t
     semantics, conditions = _choose_semantics(problem, [(r.mu, r.eta) for r in regions], cert)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), compile_seconds()
 
     with _enclosure_errors(problem):
         dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, semantics)
-    timings["abstraction_s"] = time.perf_counter() - t
+    _stage(timings, "abstraction_s", t, c)
     check_nonfinite(problem, dm.nonfinite_pairs, dm.candidate_pairs)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), compile_seconds()
     ctrl = synthesize(problem.task, dm.model, inner, outer)
     ctrl.chain = dm  # the runtime locates states in the regions the choosing rule tracks
     if dm.heading_dim is not None:  # letters of automaton controllers: the sets' heading range
         ctrl.heading_lower = float(problem.state_lower[dm.heading_dim])
-    timings["synthesis_s"] = time.perf_counter() - t
+    _stage(timings, "synthesis_s", t, c)
     log.info("synthesis (%s) on the dynamic model: domain %d states in %.3f s",
              problem.task.kind, ctrl.domain_size, timings["synthesis_s"])
     timings["total_s"] = time.perf_counter() - t_start

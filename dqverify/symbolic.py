@@ -8,6 +8,8 @@ that each builds exactly the same model from the same Problem.
 
 from __future__ import annotations
 
+import logging
+import threading
 import time
 
 import numpy as np
@@ -25,7 +27,9 @@ from .games.fixpoints import predecessor_index, reach, reach_allowed, safety
 from .games.formula import label
 from .resources import check_memory, pairs_estimate
 from .systems.growth import auto_growth_table
-from .systems.kernels import compile_kernels
+from .systems.kernels import compile_kernels, compile_seconds
+
+log = logging.getLogger(__name__)
 
 __all__ = ["auto_table_of", "cell_masks", "input_lattice", "input_restriction",
            "measurement_margin", "problem_kernels", "uniform_abstraction", "uniform_labels",
@@ -41,14 +45,25 @@ def cell_masks(sets: dict, grid: UniformGrid, z=None):
 
 
 def problem_kernels(problem, timings):
-    """The problem's compiled kernels (loaded from the cache when possible), timed."""
+    """The problem's compiled kernels (loaded from the cache when possible), timed. A load that
+    takes more than two seconds is a compilation: it says so on the log, once."""
     t = time.perf_counter()
-    kern = compile_kernels(problem.system, problem.growth_kind, problem.growth_fn)
-    # warm up inside the spaces: f need not be defined elsewhere (SCOTS's aircraft: 1/v)
-    kern.warm_up(x=(problem.state_lower + problem.state_upper) / 2,
-                 u=(problem.input_lower + problem.input_upper) / 2)
-    warm_static_kernels()
-    timings["compile_s"] = time.perf_counter() - t
+    compile_seconds()  # start the clock of numba's compilations before the first one
+    note = threading.Timer(2.0, log.info, ("compiling the kernels of this system and "
+                                           "dqverify's own with numba (the first run on this "
+                                           "machine takes about a minute; later runs load "
+                                           "them from the cache)",))
+    note.daemon = True
+    note.start()
+    try:
+        kern = compile_kernels(problem.system, problem.growth_kind, problem.growth_fn)
+        # warm up inside the spaces: f need not be defined elsewhere (SCOTS's aircraft: 1/v)
+        kern.warm_up(x=(problem.state_lower + problem.state_upper) / 2,
+                     u=(problem.input_lower + problem.input_upper) / 2)
+        warm_static_kernels()
+    finally:
+        note.cancel()
+    timings["compile_s"] = timings.get("compile_s", 0.0) + time.perf_counter() - t
     return kern
 
 

@@ -40,7 +40,7 @@ from ..errors import KernelError
 from .codegen import scalar_function_source
 from .control import rk4_expression
 
-__all__ = ["Kernels", "compile_kernels", "cache_dir"]
+__all__ = ["Kernels", "compile_kernels", "compile_seconds", "cache_dir"]
 
 log = logging.getLogger(__name__)
 
@@ -191,6 +191,37 @@ def _load_module(source: str):
     sys.modules[modname] = mod
     spec.loader.exec_module(mod)
     return mod
+
+
+class _CompileClock:
+    """Seconds numba has spent compiling in this process: a listener of its "numba:compile"
+    events (outermost ones only: nested compilations are not counted twice)."""
+
+    def __init__(self):
+        self.listener = None
+        try:
+            from numba.core import event
+        except ImportError:  # casadi back-end: nothing is compiled by numba
+            return
+        self.listener = event.TimingListener()
+        event.register("numba:compile", self.listener)
+
+    def seconds(self) -> float:
+        lst = self.listener
+        return float(lst.duration) if lst is not None and lst.done else 0.0
+
+
+_CLOCK = None
+
+
+def compile_seconds() -> float:
+    """Seconds spent compiling numba kernels in this process so far (the problem's and the
+    package's own, wherever it happened: :func:`dqverify.pipeline` counts them as compilation,
+    not as the stage that triggered them)."""
+    global _CLOCK
+    if _CLOCK is None:
+        _CLOCK = _CompileClock()
+    return _CLOCK.seconds()
 
 
 def _numba_available():

@@ -1,0 +1,48 @@
+"""A first run says it compiles, and compilation is counted as compilation (issue #27)."""
+
+import logging
+import time
+
+import dqverify.pipeline as pipeline
+import dqverify.symbolic as symbolic
+from dqverify.systems.kernels import compile_seconds
+
+from conftest import SPECS
+
+
+def test_stage_time_excludes_the_compilation_inside_it(monkeypatch):
+    clock = iter([10.0, 13.5])  # 3.5 s of numba compilation happen inside the stage
+    monkeypatch.setattr(pipeline, "compile_seconds", lambda: next(clock))
+    timings = {"compile_s": 1.0}
+    t0 = time.perf_counter() - 4.0  # the stage took 4 s of wall time
+    c0 = pipeline.compile_seconds()
+    pipeline._stage(timings, "synthesis_s", t0, c0)
+    assert 0.4 < timings["synthesis_s"] < 0.7
+    assert timings["compile_s"] == 4.5
+
+
+def test_a_slow_kernel_load_says_it_compiles(monkeypatch, caplog):
+    import dqverify as dq
+    p = dq.load_spec(SPECS / "dcdc_safety.toml")
+    real = symbolic.compile_kernels
+
+    def slow(*a, **k):
+        time.sleep(2.3)
+        return real(*a, **k)
+    monkeypatch.setattr(symbolic, "compile_kernels", slow)
+    with caplog.at_level(logging.INFO, logger="dqverify.symbolic"):
+        timings = {}
+        symbolic.problem_kernels(p, timings)
+    assert any("compiling the kernels" in r.getMessage() for r in caplog.records)
+    assert timings["compile_s"] >= 2.3
+    assert compile_seconds() >= 0.0
+
+
+def test_a_fast_load_says_nothing(caplog):
+    import dqverify as dq
+    p = dq.load_spec(SPECS / "dcdc_safety.toml")
+    symbolic.problem_kernels(p, {})  # warm
+    with caplog.at_level(logging.INFO, logger="dqverify.symbolic"):
+        symbolic.problem_kernels(p, {})
+        time.sleep(2.2)
+    assert not any("compiling" in r.getMessage() for r in caplog.records)
