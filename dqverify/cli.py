@@ -27,6 +27,7 @@ import threading
 import time
 from pathlib import Path
 
+from . import __version__
 from .errors import DQVerifyError, InvalidSpec, SoundnessAlarm
 from .plugins import status
 from .resources import format_bytes, memory_limit, parse_scheduler, parse_size
@@ -104,6 +105,7 @@ class _Parser(argparse.ArgumentParser):
 def _parser():
     p = _Parser(prog="dqverify", description="Symbolic abstractions with dynamic quantization "
                                              "and correct-by-construction controllers.")
+    p.add_argument("--version", action="version", version=f"dqverify {__version__}")
     # every option a command reads, defined for all (a command without it leaves the default)
     p.set_defaults(spec=None, spill_dir=None, max_steps=None, scheduler=None, max_boxes=None,
                    max_depth=None, quiet=False, debug=False)

@@ -46,3 +46,12 @@ def test_a_fast_load_says_nothing(caplog):
         symbolic.problem_kernels(p, {})
         time.sleep(2.2)
     assert not any("compiling" in r.getMessage() for r in caplog.records)
+
+
+def test_version(capsys):
+    import pytest
+    import dqverify as dq
+    from dqverify.cli import main
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == f"dqverify {dq.__version__}"
