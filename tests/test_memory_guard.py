@@ -23,10 +23,15 @@ MB = 2 ** 20
 @pytest.mark.parametrize("name", ["dcdc_safety", "vehicle_reach_avoid", "vehicle_sequence",
                                   "glb_discrete"])
 def test_estimate_bounds_the_peak(tmp_path, name):
+    """With warm kernel caches: the first run on a machine also holds numba/LLVM's compiler
+    (a peak of about 790 MB measured on a fresh CI environment, whatever the spec), which the
+    estimate does not count (docs/performance.md)."""
     p = dq.load_spec(SPECS / f"{name}.toml")
     need, _ = uniform_estimate(p, p.state_grid())
-    r = subprocess.run([sys.executable, "-m", "dqverify", "verify", str(SPECS / f"{name}.toml"),
-                        "--out", str(tmp_path / "o"), "-q"], capture_output=True, text=True)
+    cmd = [sys.executable, "-m", "dqverify", "verify", str(SPECS / f"{name}.toml"), "--out",
+           str(tmp_path / "o"), "-q"]
+    subprocess.run(cmd, capture_output=True, text=True)  # warm the caches (compilation)
+    r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     peak = json.loads((tmp_path / "o" / "report.json").read_text())["peak_memory_mb"] * MB
     assert peak <= need <= max(1.3 * peak, peak + 150 * MB), (name, need / MB, peak / MB)
