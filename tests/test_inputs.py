@@ -184,3 +184,40 @@ def test_bound_inputs_belong_to_their_set_on_both_routes():
     sol = dq.solve(p, simulate=False)
     near = int(sol.grid.locate(np.array([[4.0]]))[0])
     assert not sol.boxes.enabled()[near, k]  # 0.5 is fast: not offered near
+
+
+def test_c_export_offers_only_slow_inputs_near(tmp_path):
+    """The C export of the toy's controller (its tables, compiled): at states in [3, 5] every
+    input it gives is slow."""
+    import shutil
+    import subprocess
+    cc = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if cc is None:
+        pytest.skip("no C compiler on this machine")
+    from dqverify.io.ccode import write_c
+    sol = dq.solve(dq.problem_from_toml(_toy()), simulate=False)
+    write_c(sol.controller, tmp_path, "dqv")
+    (tmp_path / "main.c").write_text(r"""
+#include <stdio.h>
+#include "dqv.h"
+int main(void) {
+  dqv_state s; double x[DQV_N], u[DQV_NU];
+  while (scanf("%lf", &x[0]) == 1) {
+    dqv_reset(&s);
+    int r = dqv_step(&s, x, u);
+    printf("%d %.17g\n", r, r == DQV_OK ? u[0] : 0.0);
+  }
+  return 0;
+}
+""")
+    exe = tmp_path / "ctrl"
+    r = subprocess.run([cc, "-std=c99", "-O2", "-o", str(exe), "main.c", "dqv.c", "-lm"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    xs = np.linspace(3.05, 4.95, 39)
+    r = subprocess.run([str(exe)], input="\n".join(repr(float(x)) for x in xs) + "\n",
+                       capture_output=True, text=True, timeout=60)
+    rows = [line.split() for line in r.stdout.strip().split("\n")]
+    assert len(rows) == len(xs)
+    ok = [abs(float(u)) for code, u in rows if code == "0"]
+    assert ok and max(ok) <= 0.5 + 1e-12
