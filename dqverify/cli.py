@@ -214,16 +214,19 @@ def _check(args) -> int:
     # deferred imports load numba and networkx (about 1 s): --help and spec errors answer first
     from .pipeline import check_distributable, guard_uniform, tile_plan, uniform_estimate  # deferred: start-up (numba)
     problem = _load(args)
-    print(_clean(f"{problem.file}: well formed ({problem.name!r}: {problem.system.n} states, "
-                 f"{problem.system.m} inputs, formula {problem.formula_text!r}, task "
-                 f"{problem.task.kind}, abstraction {problem.kind})"))
+    n, m = problem.system.n, problem.system.m
+    print(_clean(f"{problem.file}: well formed ({problem.name!r}: {n} state "
+                 f"variable{'s' * (n != 1)}, {m} input variable{'s' * (m != 1)}, formula "
+                 f"{problem.formula_text!r}, task {problem.task.kind}, abstraction "
+                 f"{problem.kind})"))
     if problem.kind == "uniform":
         grid = problem.state_grid()
         for line in _outside_notes(problem, grid):
             print(_clean(line))
         need, inputs = uniform_estimate(problem, grid)
         limit, source = memory_limit(problem.max_memory)
-        print(f"  {grid.size:,} cells x {inputs:,} inputs: about {format_bytes(need)} "
+        print(f"  {grid.size:,} cells x {inputs:,} input value{'s' * (inputs != 1)}: about "
+              f"{format_bytes(need)} "
               f"(limit {format_bytes(limit)}, {source})")
         plan = tile_plan(problem, grid)
         try:

@@ -171,7 +171,8 @@ def summary(rep: dict) -> str:
     if rep["realizable"] is None:
         lines.append("  no initial state given: the verdict is the winning domain's ("
                      + ("non-empty: the formula holds from each of its states"
-                        if rep["domain_size"] else "empty: unrealizable") + ")")
+                        if rep["domain_size"] else "empty: unrealizable")
+                     + "); nothing simulated or model-checked from a start")
     else:
         lines.append(f"  initial state {rep['initial']}: "
                      + ("in the winning domain" if rep["realizable"] else "NOT in the winning domain"))
