@@ -20,6 +20,8 @@ real system (the abstraction is conservative).
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from ..errors import UnsupportedFormula
@@ -28,11 +30,14 @@ from ..games.synthesize import synthesize
 
 __all__ = ["diagnose"]
 
+log = logging.getLogger(__name__)
+
 
 def _conjunct_lines(problem, boxes, inner, outer, c0) -> list:
     conj = conjuncts(problem.formula) if problem.formula is not None else []
     if len(conj) < 2:
         return []
+    log.info("unrealizable: solving the %d conjuncts of the formula alone to say why", len(conj))
     out = []
     for c in conj:
         try:
