@@ -35,3 +35,16 @@ def test_estimate_bounds_the_peak(tmp_path, name):
     assert r.returncode == 0, r.stderr[-2000:]
     peak = json.loads((tmp_path / "o" / "report.json").read_text())["peak_memory_mb"] * MB
     assert peak <= need <= max(1.3 * peak, peak + 150 * MB), (name, need / MB, peak / MB)
+
+
+def test_peak_is_the_programs_own_not_its_parents(tmp_path):
+    """ru_maxrss survives exec: a child of a 700 MB process reported 700 MB as its peak (the
+    memory-guard test failed in CI's 780 MB pytest workers). The report reads VmHWM."""
+    import numpy as np
+    big = np.ones(700 * MB // 8)  # resident in this process
+    r = subprocess.run([sys.executable, "-m", "dqverify", "verify",
+                        str(SPECS / "dcdc_safety.toml"), "--out", str(tmp_path / "o"), "-q"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and big.sum() > 0
+    peak = json.loads((tmp_path / "o" / "report.json").read_text())["peak_memory_mb"]
+    assert peak < 600, peak
