@@ -8,7 +8,7 @@ prints (``pipeline.uniform_estimate``) is compared with the peak resident memory
 process's ru_maxrss). Prints one line per spec: estimate, peak, estimate/peak and
 estimate − peak. The issue's target: peak ≤ estimate ≤ 1.3 × peak, or + 150 MB where the
 libraries' own baseline dominates. Run it with warm kernel caches (after any verify run on this
-machine): a first run also holds numba/LLVM's compiler, about 790 MB whatever the spec.
+machine): a first run also holds numba/LLVM's compiler (dcdc_safety: 504 MB cold, 241 MB warm).
 """
 
 from __future__ import annotations

@@ -24,8 +24,8 @@ MB = 2 ** 20
                                   "glb_discrete"])
 def test_estimate_bounds_the_peak(tmp_path, name):
     """With warm kernel caches: the first run on a machine also holds numba/LLVM's compiler
-    (a peak of about 790 MB measured on a fresh CI environment, whatever the spec), which the
-    estimate does not count (docs/performance.md)."""
+    (dcdc_safety: 504 MB with empty caches, 241 MB warm), which the estimate does not count
+    (docs/performance.md)."""
     p = dq.load_spec(SPECS / f"{name}.toml")
     need, _ = uniform_estimate(p, p.state_grid())
     cmd = [sys.executable, "-m", "dqverify", "verify", str(SPECS / f"{name}.toml"), "--out",
