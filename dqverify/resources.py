@@ -90,8 +90,9 @@ def memory_limit(max_memory=None) -> tuple[int, str]:
 
 #: resident memory of the process before any array of the problem: the interpreter, numpy,
 #: casadi, numba (with the compiled kernels) and networkx, as measured by
-#: benchmarks/memory_guard.py on the smallest specs (189-208 MB peak; 220 MB leaves room)
-LIBRARY_BASELINE = 220 * 2 ** 20
+#: benchmarks/memory_guard.py on the smallest specs (189-208 MB peak here, 259-296 MB in a fresh
+#: CI environment with the same package versions)
+LIBRARY_BASELINE = 280 * 2 ** 20
 
 
 def pairs_estimate(cells: int, inputs: int, n: int, index_bytes: int = 2,
