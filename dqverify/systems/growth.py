@@ -150,16 +150,22 @@ def a_priori_enclosure(f_fn: ca.Function, lo, hi, u, tau, *, max_iter=50, max_pi
             k *= 2
 
 
+def _jacobian_bounds(J_fn: ca.Function, n: int, Dlo, Dhi, U) -> tuple:
+    """(Jlo, Jhi), each (M, n, n): an outward-rounded interval enclosure of the Jacobian over
+    [Dlo_j, Dhi_j] × {U_j} per input row j."""
+    Jv = interval_eval(J_fn, [(Dlo, Dhi), (U, U)])[0]
+    # casadi reshape(J, -1, 1) is column-major: element k + n*l = J[k, l]
+    return (Jv.lo.reshape(len(U), n, n).transpose(0, 2, 1),
+            Jv.hi.reshape(len(U), n, n).transpose(0, 2, 1))
+
+
 def metzler_bound(J_fn: ca.Function, n: int, Dlo, Dhi, U) -> np.ndarray:
     """L[j] (M×n×n): Metzler majorants of ∂f/∂x over D = [Dlo, Dhi] per input row.
 
     ``Dlo``/``Dhi`` are (M, n): one domain per input.
     """
     U = np.atleast_2d(np.asarray(U, float))
-    Jv = interval_eval(J_fn, [(Dlo, Dhi), (U, U)])[0]
-    # casadi reshape(J, -1, 1) is column-major: element k + n*l = J[k, l]
-    Jlo = Jv.lo.reshape(len(U), n, n).transpose(0, 2, 1)
-    Jhi = Jv.hi.reshape(len(U), n, n).transpose(0, 2, 1)
+    Jlo, Jhi = _jacobian_bounds(J_fn, n, Dlo, Dhi, U)
     L = np.maximum(np.abs(Jlo), np.abs(Jhi))
     diag = np.arange(n)
     L[:, diag, diag] = Jhi[:, diag, diag]
@@ -243,10 +249,7 @@ def map_growth_affine(system, lo, hi, U, r0, w=None) -> tuple:
                              "'map' growth bound that covers it, or a continuous f")
     D_lo = np.broadcast_to(np.asarray(lo, float) - r0, (len(U), n)).copy()
     D_hi = np.broadcast_to(np.asarray(hi, float) + r0, (len(U), n)).copy()
-    Jv = interval_eval(system.jacobian_function(), [(D_lo, D_hi), (U, U)])[0]
-    # casadi reshape(J, -1, 1) is column-major: element k + n*l = J[k, l]
-    Jlo = Jv.lo.reshape(len(U), n, n).transpose(0, 2, 1)
-    Jhi = Jv.hi.reshape(len(U), n, n).transpose(0, 2, 1)
+    Jlo, Jhi = _jacobian_bounds(system.jacobian_function(), n, D_lo, D_hi, U)
     Phi = np.maximum(np.abs(Jlo), np.abs(Jhi)) * (1.0 + 1e-9)
     if not np.all(np.isfinite(Phi)):
         bad = np.argwhere(~np.isfinite(Phi))[0]
