@@ -3,9 +3,9 @@
     python benchmarks/memory_guard.py [SPEC ...]
 
 For each uniform spec (default: every uniform spec of specs/) the estimate ``dqverify check``
-prints (``pipeline.uniform_estimate``) is compared with the peak resident memory of a
+prints for the run it would make (``pipeline.run_estimate``: stored boxes or block tables) is compared with the peak resident memory of a
 ``dqverify verify`` run in a fresh subprocess (``report.json``'s ``peak_memory_mb``, the
-process's ru_maxrss). Prints one line per spec: estimate, peak, estimate/peak and
+process's VmHWM). Prints one line per spec: estimate, peak, estimate/peak and
 estimate − peak. The issue's target: peak ≤ estimate ≤ 1.3 × peak, or + 150 MB where the
 libraries' own baseline dominates. Run it with warm kernel caches (after any verify run on this
 machine): a first run also holds numba/LLVM's compiler (dcdc_safety: 504 MB cold, 241 MB warm).
@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def main(argv=None) -> int:
     import dqverify as dq
-    from dqverify.pipeline import uniform_estimate
+    from dqverify.pipeline import run_estimate
     specs = [Path(a) for a in (argv or [])] or sorted((ROOT / "specs").glob("*.toml"))
     print(f"{'spec':28s} {'estimate MB':>12s} {'peak MB':>9s} {'est/peak':>9s} {'est-peak':>9s}")
     bad = 0
@@ -32,7 +32,7 @@ def main(argv=None) -> int:
         p = dq.load_spec(spec)
         if p.kind != "uniform" or p.scheduler is not None or p.tile_cells is not None:
             continue
-        need, _ = uniform_estimate(p, p.state_grid())
+        need, rep, _ = run_estimate(p, p.state_grid())
         with tempfile.TemporaryDirectory() as out:
             r = subprocess.run([sys.executable, "-m", "dqverify", "verify", str(spec), "--out",
                                 out, "-q"], capture_output=True, text=True)
@@ -44,7 +44,7 @@ def main(argv=None) -> int:
         est_mb, peak_mb = need / 2 ** 20, peak / 2 ** 20
         ok = peak <= need <= max(1.3 * peak, peak + 150 * 2 ** 20)
         bad += not ok
-        print(f"{spec.stem:28s} {est_mb:12.0f} {peak_mb:9.0f} {need / peak:9.2f} "
+        print(f"{spec.stem + (' (factored)' if rep == 'factored' else ''):28s} {est_mb:12.0f} {peak_mb:9.0f} {need / peak:9.2f} "
               f"{est_mb - peak_mb:9.0f}  {'ok' if ok else 'OUT OF BAND'}")
     return 1 if bad else 0
 

@@ -30,7 +30,7 @@ from pathlib import Path
 from . import __version__
 from .errors import DQVerifyError, InvalidSpec, SoundnessAlarm
 from .plugins import status
-from .resources import format_bytes, memory_limit, parse_scheduler, parse_size
+from .resources import check_memory, format_bytes, memory_limit, parse_scheduler, parse_size
 
 # The stages are imported inside the commands that need them ("# deferred: start-up"): numpy,
 # casadi, numba and networkx take from 0.15 s to about 1 s to load, and `dqverify --help` or a
@@ -212,7 +212,8 @@ def _outside_notes(problem, grid) -> list:
 def _check(args) -> int:
     """Validate a spec and print its sizes and the memory estimate (nothing is built)."""
     # deferred imports load numba and networkx (about 1 s): --help and spec errors answer first
-    from .pipeline import check_distributable, guard_uniform, tile_plan, uniform_estimate  # deferred: start-up (numba)
+    from .pipeline import (  # deferred: start-up (numba)
+        check_distributable, guard_uniform, run_estimate, tile_plan, uniform_estimate)
     problem = _load(args)
     n, m = problem.system.n, problem.system.m
     print(_clean(f"{problem.file}: well formed ({problem.name!r}: {n} state "
@@ -226,8 +227,16 @@ def _check(args) -> int:
         need, inputs = uniform_estimate(problem, grid)
         limit, source = memory_limit(problem.max_memory)
         print(f"  {grid.size:,} cells x {inputs:,} input value{'s' * (inputs != 1)}: about "
-              f"{format_bytes(need)} "
+              f"{format_bytes(need)} as stored boxes "
               f"(limit {format_bytes(limit)}, {source})")
+        est, rep, blocks = run_estimate(problem, grid)
+        if rep == "factored":
+            names = problem.system.state_names
+            print(f"  would run factored: {len(blocks)} independent blocks ("
+                  + "; ".join(", ".join(names[k] for k in d) for d, _ in blocks)
+                  + f"), boxes assembled on the fly: about {format_bytes(est)}")
+            check_memory(est, "the factored run", problem.max_memory, file=problem.file)
+            return EXIT_HOLDS
         plan = tile_plan(problem, grid)
         try:
             guard_uniform(problem, grid, plan)

@@ -20,10 +20,11 @@ from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
 from .abstractions.guide import guide_path_of
 from .abstractions.quantizer import UniformQuantizer
 from .abstractions.tiles import TilePlan, fixed_bytes, plan_tiles, release, tile_ranges
-from .abstractions.uniform import _index_dtype
+from .abstractions.factored import FactoredBoxes
+from .abstractions.uniform import _index_dtype, chosen_boxes
 from .checks.automaton_loop import check_formula, check_parity, closed_loop
 from .checks.certify import certify
-from .checks.diagnose import diagnose
+from .checks.diagnose import diagnose, diagnose_safety_automaton
 from .checks.growth_check import sample_growth
 from .checks.results import BisimulationComparison, ControllerCheck, Execution, GrowthCheck
 from .checks.modelcheck import model_check
@@ -180,11 +181,85 @@ def guard_uniform(problem, grid, plan=None) -> None:
                             key=key)
 
 
+#: bytes per cell of the factored route besides the per-state arrays: the cells' letter
+#: classes and labels and their temporaries (np.unique over 64-bit keys), measured on
+#: quadrotor4d (docs/performance.md, "Decoupled systems")
+FACTORED_BYTES_PER_CELL = 64
+#: bytes per (automaton state, cell) of the factored route: the fixed point's live flags and
+#: witnesses, the controller's inputs and winning flags, and the checks' boxes of the chosen
+#: pairs (2 × n coordinates each, counted apart)
+FACTORED_BYTES_PER_NODE = 12
+
+
+def factored_route(problem, grid) -> tuple:
+    """(blocks, "") where ``problem`` can run on a factored abstraction
+    (:mod:`dqverify.abstractions.factored`, :mod:`dqverify.games.onthefly`), else (None, why
+    not)."""
+    from .abstractions.factored import decoupled_blocks
+    from .games.onthefly import is_safety_automaton
+    task = problem.task
+    if task.kind != "automaton" or not is_safety_automaton(task.automaton):
+        return None, ("a factored abstraction solves formulas whose automaton is a safety "
+                      "automaton (every state that can still accept has an even priority): "
+                      "this one is not")
+    if problem.semantics != "bisimulation" and problem.growth_kind != "auto":
+        return None, ("a factored abstraction needs the automatic growth bound ([growth_bound] "
+                      f'kind = "auto"), not kind {problem.growth_kind!r}')
+    if problem.input_invariants:
+        return None, "input sets in the formula are solved on stored boxes only"
+    if problem.scheduler is not None or problem.tile_cells is not None:
+        return None, "a factored abstraction runs in one process, untiled"
+    blocks, why = decoupled_blocks(problem.system)
+    if blocks is None:
+        return None, why
+    return blocks, ""
+
+
+def factored_estimate(problem, grid) -> int:
+    """Bytes of a factored run: the libraries' baseline, the per-cell and per-(automaton
+    state, cell) arrays (:data:`FACTORED_BYTES_PER_CELL`, :data:`FACTORED_BYTES_PER_NODE`) and
+    the boxes of the chosen pairs the independent checks recompute."""
+    Q, N, n = problem.task.automaton.n_states, grid.size, grid.n
+    idx = np.dtype(_index_dtype(grid)).itemsize
+    return int(LIBRARY_BASELINE + FACTORED_BYTES_PER_CELL * N
+               + (FACTORED_BYTES_PER_NODE + 2 * n * idx) * Q * N)
+
+
+def representation_of(problem, grid) -> tuple:
+    """("boxes" | "factored", blocks): the representation a uniform run uses. "auto" takes the
+    factored one wherever the problem allows it (:func:`factored_route`): the same winning
+    region as the parity route on stored boxes, at a fraction of the time and memory
+    (quadrotor4d at η = (0.25, 0.2): 1.6 s and 247 MB against 14 s and 1.75 GB);
+    "factored" asked for where it is not allowed is bad input."""
+    if problem.representation == "boxes" or problem.kind != "uniform":
+        return "boxes", None
+    blocks, why = factored_route(problem, grid)
+    if blocks is None:
+        if problem.representation == "factored":
+            raise InvalidSpec(f"no factored abstraction: {why}", file=problem.file,
+                              key="execution.representation")
+        return "boxes", None
+    return "factored", blocks
+
+
+def run_estimate(problem, grid) -> tuple:
+    """(bytes, representation, blocks) of the run ``problem`` would make: the factored
+    estimate (:func:`factored_estimate`) where :func:`representation_of` picks block tables,
+    else the stored boxes' (:func:`uniform_estimate`). What ``dqverify check`` prints."""
+    rep, blocks = representation_of(problem, grid)
+    if rep == "factored":
+        return factored_estimate(problem, grid), rep, blocks
+    return uniform_estimate(problem, grid)[0], rep, None
+
+
 def solve(problem) -> Solution:
     """Build the uniform abstraction of ``problem`` and synthesize its controller."""
     t_start = time.perf_counter()
     timings = {}
     grid = problem.state_grid()
+    rep, blocks = representation_of(problem, grid)
+    if rep == "factored":
+        return _solve_factored(problem, grid, blocks, timings, t_start)
     plan = tile_plan(problem, grid)
     guard_uniform(problem, grid, plan)
     inputs = input_lattice(problem)
@@ -205,6 +280,54 @@ def solve(problem) -> Solution:
     finally:
         if cluster is not None:
             cluster.close()
+
+
+def _solve_factored(problem, grid, blocks, timings, t_start) -> Solution:
+    """A uniform run on block tables (:func:`representation_of`): no box is stored per pair."""
+    from .abstractions.factored import build_factored
+    check_memory(factored_estimate(problem, grid),
+                 f"{describe_pairs(grid.size, problem.input_grid().size)} as "
+                 f"{len(blocks)} block tables", problem.max_memory, file=problem.file)
+    inputs = input_lattice(problem)
+    log.info("grid %s = %d cells, %d inputs: factored into %d blocks (%s)",
+             "x".join(map(str, grid.npts)), grid.size, len(inputs), len(blocks),
+             "; ".join("(" + ", ".join(problem.system.state_names[k] for k in d) + ")"
+                       for d, _ in blocks))
+    kern = problem_kernels(problem, timings)
+    semantics, conditions = _choose_semantics(problem)
+    t, c = time.perf_counter(), compile_seconds()
+    inner, outer, excluded = uniform_labels(problem, grid, semantics)
+    bisim = semantics == "bisimulation"
+    try:
+        with _enclosure_errors(problem):
+            boxes = build_factored(
+                problem.system, kern, grid, inputs, problem.tau, problem.substeps,
+                "zero" if bisim else "auto", blocks, excluded=excluded,
+                auto_table=None if bisim else auto_table_of(problem, grid, inputs),
+                margin=np.zeros(grid.n) if bisim else measurement_margin(problem, grid))
+    except ValueError as e:
+        raise InvalidSpec(f"no factored abstraction: {e}", file=problem.file,
+                          key="input_space") from None
+    _stage(timings, "abstraction_s", t, c)
+    check_nonfinite(problem, boxes.nonfinite_pairs,
+                    int((~boxes.excluded).sum()) * boxes.n_inputs)
+    log.info("abstraction: %d block tables (%s bytes), %d transitions in %.3f s",
+             len(blocks), f"{boxes.nbytes():,}", boxes.n_transitions, timings["abstraction_s"])
+    growth_check = check_growth_sampling(problem, grid, inputs, kern, boxes, semantics)
+    t, c = time.perf_counter(), compile_seconds()
+    ctrl = synthesize(problem.task, boxes, inner, outer)
+    _stage(timings, "synthesis_s", t, c)
+    log.info("synthesis (%s, safety automaton on the fly): domain %d cells in %.3f s",
+             problem.task.kind, ctrl.domain_size, timings["synthesis_s"])
+    timings["total_s"] = time.perf_counter() - t_start
+    sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings,
+                   semantics=semantics, conditions=conditions, growth_check=growth_check)
+    sol.controller.sets = sol.problem.sets
+    sol.execution = Execution("factored", blocks=len(blocks))
+    _automaton_checks(sol)
+    if sol.realizable is False:  # why, from the winning nodes
+        sol.diagnosis = diagnose_safety_automaton(problem, boxes, ctrl, sol.initial_cell)
+    return sol
 
 
 def check_distributable(problem) -> None:
@@ -434,7 +557,10 @@ def _automaton_checks(sol) -> None:
             holds=True, method="parity condition on every cycle of the closed loop", states=0,
             edges=0, note="no initial state in the winning domain: nothing to check")
         return
-    loop = closed_loop(ctrl, sol.boxes, cells)
+    model, view = sol.boxes, ctrl
+    if isinstance(model, FactoredBoxes):  # the chosen pairs' boxes, from the whole system
+        model, view = _chosen_model(sol)
+    loop = closed_loop(view, model, cells)
     sol.certificate = check_parity(loop, ctrl.automaton)
     log.info("independent check of the controller (%s): %s", sol.certificate.method,
              "holds" if sol.certificate.holds else "FAILED")
@@ -444,6 +570,26 @@ def _automaton_checks(sol) -> None:
         log.info("model check of the closed loop: %d states, %d edges: %s (%.3f s)",
                  mc.states, mc.edges, "holds" if mc.holds else "VIOLATED",
                  mc.seconds)
+
+
+def _chosen_model(sol):
+    """(boxes, controller view) for the checks of a factored run: the boxes of the pairs the
+    controller uses recomputed with the full system's post at every cell centre
+    (:func:`dqverify.abstractions.uniform.chosen_boxes`, no block table read), slot q of a
+    cell holding its input of automaton state q."""
+    p, ctrl, g = sol.problem, sol.controller, sol.grid
+    bisim = sol.semantics == "bisimulation"
+    radius = (np.zeros((len(sol.inputs), g.n)) if bisim
+              else auto_table_of(p, g, sol.inputs))
+    t = time.perf_counter()
+    model = chosen_boxes(sol.kernels, g, sol.inputs, ctrl.choice, p.tau, p.substeps, radius,
+                         excluded=sol.boxes.excluded,
+                         margin=np.zeros(g.n) if bisim else measurement_margin(p, g))
+    Q = ctrl.choice.shape[0]
+    slot = np.where(ctrl.choice >= 0, np.arange(Q, dtype=np.int32)[:, None], -1)
+    log.info("checks: the boxes of the %d chosen pairs recomputed from the whole system "
+             "(%.3f s)", int((ctrl.choice >= 0).sum()), time.perf_counter() - t)
+    return model, dataclasses.replace(ctrl, choice=slot.astype(np.int32))
 
 
 def _independent_checks(sol) -> None:

@@ -158,6 +158,11 @@ class Problem:
     #: whether ``raw`` alone defines the problem (False: a system object was given to
     #: parse_spec), i.e. whether dask workers can rebuild it from the parsed TOML
     spec_from_data: bool = True
+    #: [execution] representation: how a uniform abstraction's boxes are kept — "boxes"
+    #: (stored per pair), "factored" (block tables of a decoupled system, assembled on the
+    #: fly: dqverify.abstractions.factored), or "auto" (factored wherever the problem allows
+    #: it: a decoupled system, the automatic growth bound, a safety automaton)
+    representation: str = "auto"
     #: folder of the tiles' memory-mapped arrays (--spill-dir; None: a temporary folder)
     spill_dir: str | None = None
     #: SCOTS's measurement error bound z (n,), or None (z = η/10¹⁰ as SCOTS's default)

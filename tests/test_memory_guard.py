@@ -12,7 +12,7 @@ import sys
 import pytest
 
 import dqverify as dq
-from dqverify.pipeline import uniform_estimate
+from dqverify.pipeline import run_estimate
 
 from conftest import SPECS
 
@@ -21,15 +21,16 @@ MB = 2 ** 20
 
 @pytest.mark.e2e
 @pytest.mark.parametrize("name", ["dcdc_safety", "vehicle_reach_avoid", "vehicle_sequence",
-                                  "glb_discrete"])
+                                  "glb_discrete", "quadrotor4d"])
 def test_estimate_bounds_the_peak(tmp_path, name):
     """With warm kernel caches: the first run on a machine also holds numba/LLVM's compiler
     (dcdc_safety: 504 MB with empty caches, 241 MB warm), which the estimate does not count
     (docs/performance.md)."""
     p = dq.load_spec(SPECS / f"{name}.toml")
-    need, _ = uniform_estimate(p, p.state_grid())
+    need, rep, _ = run_estimate(p, p.state_grid())
+    assert rep == ("factored" if name == "quadrotor4d" else "boxes")
     cmd = [sys.executable, "-m", "dqverify", "verify", str(SPECS / f"{name}.toml"), "--out",
-           str(tmp_path / "o"), "-q"]
+           str(tmp_path / "o"), "-q"] + (["--max-memory", "12GB"] if rep == "factored" else [])
     subprocess.run(cmd, capture_output=True, text=True)  # warm the caches (compilation)
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]

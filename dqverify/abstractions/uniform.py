@@ -48,7 +48,7 @@ from .backend import Backend, InMemory, Tiled
 from .grid import UniformGrid
 from .tiles import release
 
-__all__ = ["TransitionBoxes", "GrowthSpec", "build_uniform"]
+__all__ = ["TransitionBoxes", "GrowthSpec", "build_uniform", "chosen_boxes", "dim_box"]
 
 log = logging.getLogger(__name__)
 
@@ -118,6 +118,20 @@ class TransitionBoxes:
     def nbytes(self) -> int:
         return self.lo.nbytes + self.hi.nbytes + self.excluded.nbytes
 
+    def box(self, i: int, j: int):
+        """(lo, hi) coordinates (n,) of pair (i, j), or None where it is disabled."""
+        p = i * self.n_inputs + j
+        if self.lo[p, 0] < 0:
+            return None
+        return np.asarray(self.lo[p], np.int64), np.asarray(self.hi[p], np.int64)
+
+    def rows_of(self, pairs) -> tuple:
+        """(lo, hi) rows of the pairs ``pairs`` (ids i·M + j), as stored: the protocol the
+        sampling checks read boxes through (:class:`~dqverify.abstractions.factored.
+        FactoredBoxes` assembles them)."""
+        pairs = np.asarray(pairs, np.int64)
+        return np.asarray(self.lo[pairs]), np.asarray(self.hi[pairs])
+
     def restrict(self, allowed) -> int:
         """Disable the pairs where ``allowed`` (N×M bools) is False (the inputs an invariant
         over input atoms forbids at a cell): their rows become [-1, 0, ...] / 0 and the
@@ -142,6 +156,35 @@ def _disabled(lo, hi, p, flag):
         hi[p, k] = 0
 
 
+@njit(cache=True, inline="always")
+def dim_box(y, rr, zk, perk, firstk, etak, upperk, nptsk):
+    """The successor coordinates [a, b] of one dimension of one pair from its post ``y`` and
+    radius ``rr``: (0, a, b), or (-1, 0, 0) where the box leaves the space, (-2, 0, 0) where
+    the post or radius is not finite (or the radius negative). Shared by the stored boxes
+    (:func:`_box_kernel`) and the block tables of a decoupled system
+    (:mod:`dqverify.abstractions.factored`), so both write the same coordinates."""
+    left = y - rr - zk
+    right = y + rr + zk
+    if not (np.isfinite(left) and np.isfinite(right) and rr >= 0.0):
+        # a negative radius is no growth bound (a user's map can give one)
+        return -2, 0, 0
+    if perk:
+        fa = np.floor((left - firstk + etak / 2.0) / etak)
+        fb = np.floor((right - firstk + etak / 2.0) / etak)
+        if fb - fa + 1.0 >= nptsk or abs(fa) > 4.0e15 or abs(fb) > 4.0e15:
+            # the whole circle (also where the coordinate is too large for an exact
+            # integer: covering every cell is the sound answer)
+            return 0, 0, nptsk - 1
+        a = int(fa)
+        w = int(fb) - a + 1
+        a = a % nptsk
+        return 0, a, a + w - 1
+    if not (left > firstk - etak / 2.0 and right < upperk + etak / 2.0):
+        return -1, 0, 0
+    return (0, int((left - firstk + etak / 2.0) / etak),
+            int((right - firstk + etak / 2.0) / etak))
+
+
 @njit(cache=True, parallel=True)
 def _box_kernel(c0, c1, M, grid, posts, excluded, lo, hi):
     strides, npts, per, first, eta, z, upper, add_centre = grid
@@ -158,42 +201,19 @@ def _box_kernel(c0, c1, M, grid, posts, excluded, lo, hi):
             if excluded[i]:
                 _disabled(lo, hi, p, -1)
                 continue
-            ok = True
-            nonfinite = False
+            status = 0
             for k in range(n):
                 y = post_tab[ridx, j, k]
                 if add_centre[k]:
                     y += first[k] + ((i // strides[k]) % npts[k]) * eta[k]
-                rr = rad_tab[ri, j, k]
-                left = y - rr - z[k]
-                right = y + rr + z[k]
-                if not (np.isfinite(left) and np.isfinite(right) and rr >= 0.0):
-                    # a negative radius is no growth bound (a user's map can give one)
-                    ok = False
-                    nonfinite = True
+                status, a, b = dim_box(y, rad_tab[ri, j, k], z[k], per[k], first[k], eta[k],
+                                       upper[k], npts[k])
+                if status != 0:
                     break
-                if per[k]:
-                    fa = np.floor((left - first[k] + eta[k] / 2.0) / eta[k])
-                    fb = np.floor((right - first[k] + eta[k] / 2.0) / eta[k])
-                    if fb - fa + 1.0 >= npts[k] or abs(fa) > 4.0e15 or abs(fb) > 4.0e15:
-                        # the whole circle (also where the coordinate is too large for an
-                        # exact integer: covering every cell is the sound answer)
-                        lo[p, k] = 0
-                        hi[p, k] = npts[k] - 1
-                    else:
-                        a = int(fa)
-                        w = int(fb) - a + 1
-                        a = a % npts[k]
-                        lo[p, k] = a
-                        hi[p, k] = a + w - 1
-                    continue
-                if not (left > first[k] - eta[k] / 2.0 and right < upper[k] + eta[k] / 2.0):
-                    ok = False
-                    break
-                lo[p, k] = int((left - first[k] + eta[k] / 2.0) / eta[k])
-                hi[p, k] = int((right - first[k] + eta[k] / 2.0) / eta[k])
-            if not ok:
-                _disabled(lo, hi, p, -2 if nonfinite else -1)
+                lo[p, k] = a
+                hi[p, k] = b
+            if status != 0:
+                _disabled(lo, hi, p, status)
 
 
 @njit(cache=True, parallel=True)
@@ -378,3 +398,43 @@ def _boxes_by_chunk(job: _BoxJob, chunk_pairs) -> None:
         if job.tiled:
             release(job.lo, job.hi)
         log.debug("abstraction: cells %d..%d of %d", c0, c1, grid.size)
+
+
+def chosen_boxes(kernels, grid: UniformGrid, inputs, choice, tau: float, substeps: int,
+                 radius, *, excluded=None, margin=None, chunk_cells=1 << 16) -> TransitionBoxes:
+    """The stored boxes of the pairs a controller uses, computed from the full system: slot q
+    of cell c holds the pair (c, ``choice[q, c]``) (disabled where the choice is −1), so the
+    result is a :class:`TransitionBoxes` with one "input" per row of ``choice`` (its
+    ``inputs`` are NaN: a slot is no single input value). ``radius`` (M, n) is the growth
+    bound per input (the automatic one, or zeros).
+
+    This is the independent path of a factored abstraction's checks: the posts are those of
+    the whole system at every cell centre (no block tables), the coordinates written by the
+    same rule as :func:`build_uniform`."""
+    choice = np.asarray(choice)
+    K, N = choice.shape
+    n = grid.n
+    inputs = np.ascontiguousarray(np.atleast_2d(inputs), dtype=np.float64)
+    z = grid.eta / 1e10 if margin is None else np.asarray(margin, dtype=np.float64)
+    excluded = np.zeros(N, bool) if excluded is None else np.asarray(excluded, bool)
+    dt = _index_dtype(grid)
+    lo = np.zeros((N * K, n), dt)
+    hi = np.zeros((N * K, n), dt)
+    radius = np.asarray(radius, dtype=np.float64)
+    gtuple = (grid.strides, grid.npts, grid.periodic_mask, grid.first, grid.eta, z, grid.last,
+              np.zeros(n, bool))
+    for c0 in range(0, N, chunk_cells):
+        c1 = min(N, c0 + chunk_cells)
+        ch = choice[:, c0:c1].T  # (cells, K)
+        js = np.where(ch >= 0, ch, 0).ravel()
+        X = np.repeat(grid.centres(np.arange(c0, c1)), K, axis=0)
+        post = kernels.post(X, inputs[js], tau, substeps).reshape(c1 - c0, K, n)
+        rad = radius[js].reshape(c1 - c0, K, n)
+        _box_kernel(c0, c1, K, gtuple, (grid.strides, c0, np.ascontiguousarray(post),
+                                        np.ascontiguousarray(rad), True), excluded, lo, hi)
+        off = c0 * K + np.flatnonzero(ch.ravel() < 0)
+        lo[off] = 0
+        hi[off] = 0
+        lo[off, 0] = -1
+    T = int(_count_transitions(lo, hi))
+    return TransitionBoxes(grid, np.full((K, inputs.shape[1]), np.nan), lo, hi, excluded, T)

@@ -28,7 +28,7 @@ from ..errors import UnsupportedFormula
 from ..games.formula import classify, conjuncts
 from ..games.synthesize import synthesize
 
-__all__ = ["diagnose"]
+__all__ = ["diagnose", "diagnose_safety_automaton"]
 
 log = logging.getLogger(__name__)
 
@@ -91,4 +91,47 @@ def diagnose(problem, boxes, inner, outer, initial_cell) -> tuple:
         return tuple(out + ["the initial state's cell touches an excluded set"])
     out += _progress_line(boxes, initial_cell)
     out += _conjunct_lines(problem, boxes, inner, outer, initial_cell)
+    return tuple(out)
+
+
+def diagnose_safety_automaton(problem, boxes, ctrl, initial_cell) -> tuple:
+    """Why the initial state is lost in a safety game solved on the fly (a factored run,
+    :mod:`dqverify.games.onthefly`): which letters of the initial cell the formula rejects at
+    once, and for the automaton states the other letters lead to, how many inputs leave the
+    state space and how many reach cells lost to the game. Facts about the abstraction read
+    off the controller's winning nodes, no game solved again."""
+    if problem.initial is None:
+        return ()
+    c0 = initial_cell
+    if c0 is None or c0 < 0:
+        return ("the initial state lies in no cell of the grid",)
+    if boxes.excluded[c0]:
+        return ("the initial state's cell touches an excluded set",)
+    dpa = ctrl.automaton
+    atoms = dpa.atoms
+    cl = ctrl.cell_class[c0]
+    must, may = int(ctrl.class_must[cl]), int(ctrl.class_may[cl])
+    verdict = dpa.verdicts()
+    out = []
+
+    def name(s):
+        on = [a for k, a in enumerate(atoms) if s >> k & 1]
+        return "{" + ", ".join(on) + "}"
+    letters = [s for s in range(dpa.n_letters) if (s & must) == must and (s & ~may) == 0]
+    bad = [s for s in letters if verdict[dpa.delta[dpa.initial, s]] == -1]
+    if bad:
+        out.append("the formula is violated at the first sample wherever the initial state's "
+                   "cell has the letter " + " or ".join(name(s) for s in bad[:4])
+                   + (" (the cell touches those sets, so the abstraction allows these letters "
+                      "there: a finer grid at their boundaries tells them apart)"
+                      if len(letters) > 1 else ""))
+    M = boxes.n_inputs
+    for t in sorted({int(dpa.delta[dpa.initial, s]) for s in letters} - {
+            int(dpa.delta[dpa.initial, s]) for s in bad}):
+        if ctrl.winning[t, c0] or verdict[t] == 1:
+            continue
+        off = sum(boxes.box(c0, j) is None for j in range(M))
+        out.append(f"in automaton state q{t} no input keeps the run safe from the initial cell: "
+                   f"{off} of {M} inputs leave the state space, the other {M - off} reach "
+                   "cells from which the environment forces a violation")
     return tuple(out)

@@ -69,9 +69,12 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
     M, n, N = len(inputs), grid.n, grid.size
     P = N * M
     cand = np.unique(rng.integers(0, P, size=min(P, 8 * pairs)))
-    cand = cand[np.asarray(boxes.lo[cand, 0]) >= 0]
+    lo_c, hi_c = boxes.rows_of(cand)
+    on = np.asarray(lo_c[:, 0]) >= 0
+    cand, lo_c, hi_c = cand[on], lo_c[on], hi_c[on]
     if len(cand) > pairs:
-        cand = np.sort(rng.choice(cand, size=pairs, replace=False))
+        pick = np.sort(rng.choice(len(cand), size=pairs, replace=False))
+        cand, lo_c, hi_c = cand[pick], lo_c[pick], hi_c[pick]
     if len(cand) == 0:
         return GrowthCheck(pairs=0, points=0, escapes=0, undefined=0, counterexample=None,
                            post_error=[0.0] * n, ratio=[0.0] * n, auto=None,
@@ -94,8 +97,8 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
     shift = np.where(np.isfinite(Yc) & np.isfinite(Yn), Yc - Yn, 0.0)
     post_error = [float(v) for v in np.abs(shift).max(axis=0)]
     Y = Y - np.repeat(shift, K, axis=0)
-    lo = np.asarray(boxes.lo[cand], np.int64)
-    hi = np.asarray(boxes.hi[cand], np.int64)
+    lo = np.asarray(lo_c, np.int64)
+    hi = np.asarray(hi_c, np.int64)
     lo_r = np.repeat(lo, K, axis=0)
     hi_r = np.repeat(hi, K, axis=0)
     # the landing cell, as the abstraction computes cell coordinates (SCOTS's xtoi)

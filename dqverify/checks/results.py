@@ -115,11 +115,13 @@ class GrowthCheck(Record):
 
 @dataclass(frozen=True)
 class Execution(Record):
-    """How a run was executed: ``mode`` "in-process", "tiled" (``tiles``) or "dask" (the
-    ``scheduler``, its ``workers``, the tiles, the fixed-point levels and actor calls the client
-    drove, and per worker the seconds inside the levels and the peak memory)."""
+    """How a run was executed: ``mode`` "in-process", "tiled" (``tiles``), "factored" (the
+    boxes as ``blocks`` block tables, assembled on the fly) or "dask" (the ``scheduler``, its
+    ``workers``, the tiles, the fixed-point levels and actor calls the client drove, and per
+    worker the seconds inside the levels and the peak memory)."""
 
     mode: str = "in-process"
+    blocks: int | None = optional()
     scheduler: str | None = optional()
     workers: int | None = optional()
     tiles: int | None = optional()

@@ -123,8 +123,8 @@ class _GridTracker:
 
     def is_successor(self, state, j, new):
         pair = state * len(self.sol.inputs) + j
-        b = self.sol.boxes
-        return new >= 0 and _in_box(self.grid, b.lo[pair], b.hi[pair], new)
+        lo, hi = self.sol.boxes.rows_of([pair])
+        return new >= 0 and _in_box(self.grid, lo[0], hi[0], new)
 
 
 class _BisimTracker(_GridTracker):

@@ -13,7 +13,9 @@ import logging
 
 import numpy as np
 
+from ..abstractions.factored import FactoredBoxes
 from ..abstractions.uniform import TransitionBoxes
+from ..errors import UnsupportedFormula
 from .controller import Controller
 from .fixpoints import (
     Monitor,
@@ -25,6 +27,7 @@ from .fixpoints import (
     safety,
 )
 from .formula import Not, label
+from .onthefly import solve_safety_product
 from .product import ProductGame
 
 __all__ = ["synthesize", "response_monitor", "automaton_controller"]
@@ -39,6 +42,9 @@ def synthesize(task, boxes: TransitionBoxes, inner: dict, outer: dict) -> Contro
     """Solve the game of ``task`` (a :class:`dqverify.games.formula.Task`) on ``boxes``."""
     if task.kind == "automaton":
         return automaton_controller(task.automaton, boxes, inner, outer)
+    if isinstance(boxes, FactoredBoxes):
+        raise UnsupportedFormula(f"a factored abstraction solves formulas through a safety "
+                                 f"automaton only, not the fixed shape {task.kind!r}")
     N, M = boxes.n_cells, boxes.n_inputs
     idx = predecessor_index(boxes)
     grid, inputs = boxes.grid, boxes.inputs
@@ -164,18 +170,22 @@ def automaton_controller(dpa, model, inner: dict, outer: dict) -> Controller:
     log = logging.getLogger("dqverify.games")
     log.info("automaton: %d states, %d atoms, priorities %s; building the product",
              dpa.n_states, len(dpa.atoms), sorted(set(int(p) for p in dpa.priority)))
-    game = ProductGame(model, dpa, inner, outer)
-    log.info("product: %d post, %d pre nodes, %d pairs (%.3f s); solving the parity game",
-             int(game.full.post.sum()), int(game.full.pre.sum()), int(game.full.pair.sum()),
-             game.build_s)
-    res = game.solve()
+    if isinstance(model, FactoredBoxes):  # no per-pair arrays: the safety game on the fly
+        res, cls, must, may = solve_safety_product(model, dpa, inner, outer)
+    else:
+        game = ProductGame(model, dpa, inner, outer)
+        log.info("product: %d post, %d pre nodes, %d pairs (%.3f s); solving the parity game",
+                 int(game.full.post.sum()), int(game.full.pre.sum()),
+                 int(game.full.pair.sum()), game.build_s)
+        res = game.solve()
+        cls, must, may = game.cls, game.must, game.may
     Q, N = res.win_post.shape
     names = tuple(f"q{q} (priority {int(dpa.priority[q])})" for q in range(Q))
     ctrl = Controller(grid=model.grid, inputs=model.inputs, kind="automaton",
                       winning=res.win_post, choice=res.choice,
                       next_memory=np.full((Q, N), -1, np.int16), memory_names=names,
                       initial=np.zeros(Q, bool), automaton=dpa,
-                      start_winning=res.win_pre[dpa.initial].copy(), cell_class=game.cls,
-                      class_must=game.must, class_may=game.may)
+                      start_winning=res.win_pre[dpa.initial].copy(), cell_class=cls,
+                      class_must=must, class_may=may)
     ctrl.product_stats = res.stats
     return ctrl

@@ -199,9 +199,11 @@ def summary(rep: dict) -> str:
     au = rep.get("automaton")
     if au:
         pr = au.get("product") or {}
+        how = (f"a safety game solved on the fly in {pr['sweeps']} sweeps" if "sweeps" in pr
+               else f"{pr.get('attractors', 0)} attractors")
         lines.append(f"  automaton ({au['source']}): {au['states']} states, priorities "
                      f"{au['priorities']}; product {pr.get('product_post_nodes', 0)} nodes, "
-                     f"{pr.get('attractors', 0)} attractors")
+                     f"{how}")
     sim = rep.get("simulation")
     if sim:
         verdict = (sim.get("automaton") or {}).get("verdict")

@@ -48,6 +48,8 @@ __all__ = ["load_spec", "parse_spec", "parse_spec_text", "MAX_SPEC_BYTES", "LIMI
 
 #: default largest spec file read (bytes); ``load_spec(max_bytes=...)``, ``--max-spec-size``
 MAX_SPEC_BYTES = 1 << 20
+#: values of [execution] representation (Problem.representation)
+REPRESENTATIONS = ("auto", "boxes", "factored")
 
 #: bounds on sizes and counts that keep every stage's cost finite (key -> largest value);
 #: each is checked with an error naming the key (docs/security.md)
@@ -702,6 +704,7 @@ class _Execution:
     max_memory: int | None
     tile_cells: int | None
     scheduler: tuple | None
+    representation: str = "auto"
 
 
 def _parse_system(v, data, system) -> _System:
@@ -1047,7 +1050,16 @@ def _parse_simulation(v, data, substeps, discrete=False) -> _Simulation:
 def _parse_execution(v, data, akind) -> _Execution:
     """[execution]: the memory budget, the tile size and the dask scheduler (uniform only)."""
     exe = v.table(data, "execution", required=False)
-    v.keys(exe, "execution.", {"max_memory", "tile_cells", "scheduler"})
+    v.keys(exe, "execution.", {"max_memory", "tile_cells", "scheduler", "representation"})
+    representation = "auto"
+    if "representation" in exe:
+        representation = exe["representation"]
+        if representation not in REPRESENTATIONS:
+            v.fail("execution.representation", f"expected one of {', '.join(REPRESENTATIONS)}"
+                   f", got {representation!r}")
+        if representation != "auto" and akind != "uniform":
+            v.fail("execution.representation", "the representation of the boxes is chosen "
+                   "for the uniform abstraction only")
     max_memory = None
     if "max_memory" in exe:
         try:
@@ -1071,7 +1083,8 @@ def _parse_execution(v, data, akind) -> _Execution:
         v.fail("execution.tile_cells" if tile_cells is not None else "execution.max_memory",
                "tiled runs are available for the uniform abstraction only (a dynamic "
                "abstraction is small by construction)")
-    return _Execution(max_memory, None if tile_cells is None else int(tile_cells), scheduler)
+    return _Execution(max_memory, None if tile_cells is None else int(tile_cells), scheduler,
+                      representation)
 
 
 def _cross_check(v, data, sy: _System, space: _Space, ab: _Abstraction, formula, task,
@@ -1215,6 +1228,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
         compare_bisimulation=ab.compare, measurement_error=meas, disturbance=sy.disturbance,
         sim_substeps=sim.substeps, max_memory=exe.max_memory, tile_cells=exe.tile_cells,
         scheduler=exe.scheduler, spec_from_data=system is None,
+        representation=exe.representation,
         sim_check_points=sim.check_points, description=str(data.get("description", "")),
         state_origin=state.origin, input_origin=inp.origin, input_sets=input_sets,
         input_invariants=inv, raw=data,

@@ -1,0 +1,220 @@
+"""Safety games on the product with a safety automaton, with successor boxes assembled on the fly.
+
+Where it applies
+----------------
+A deterministic parity automaton is a *safety automaton* when every state from which some word
+is still accepted has an even priority: a run is then accepting iff it never enters a state
+from which no word is accepted (the rejecting states R, ``DPA.verdicts() == -1``). OmegaThreads'
+quadrotor formula is one (its automaton: 4 states, one rejecting sink). On the product of an
+abstraction with such an automaton the parity game of :mod:`dqverify.games.product` is a safety
+game — the controller keeps the automaton out of R — and its winning region is the greatest
+fixed point
+
+    W(q, c) = q ∉ R  ∧  ∃ j enabled at c: ∀ c′ ∈ box(c, j): ∀ t ∈ δ(q, letters(c′)): W(t, c′)
+
+over post nodes (c, q) (the product's layers, :mod:`dqverify.games.product`: the environment
+picks the letter of c′ among those the cell allows, so the next automaton state is any of
+δ(q, σ′)). States where the automaton accepts every continuation are won outright (no input,
+``choice`` −1), as in the parity route.
+
+How it is computed
+------------------
+Nothing is stored per (cell, input) pair: no boxes, no predecessor index, no counters. Each post
+node keeps a *witness* input; a sweep over the cells re-checks the witness of every live node
+(its box assembled from the block tables of :mod:`dqverify.abstractions.factored`, or read
+from stored boxes) and searches the other inputs only where the witness broke; a node without
+a good input dies. Sweeps repeat until one changes nothing. Updates are in place (a later cell
+of a sweep sees the deaths of an earlier one): every value a node reads is a superset of the
+greatest fixed point, so each update keeps the iterate above it, and the final iterate, being a
+fixed point, is the greatest one. Threads race only on writes of False (monotone). The cost of
+a sweep is one box check per live node where nothing changed; memory is O(Q·N) bytes.
+
+The winning region is unique; the witnesses found depend on the order of the deaths, so the
+controller's input at each won node is chosen afterwards, deterministically: the smallest
+input index whose box stays in the winning region.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+from numba import njit, prange
+
+from ..abstractions.factored import FactoredBoxes, _row_bases, factored_box, single_block
+from .dpa import DPA
+from .product import ProductResult, _tables, class_letters, letter_classes
+
+__all__ = ["is_safety_automaton", "solve_safety_product"]
+
+log = logging.getLogger(__name__)
+
+
+def is_safety_automaton(dpa: DPA) -> bool:
+    """Every state from which some word is accepted has an even priority."""
+    v = dpa.verdicts()
+    return bool(np.all((v == -1) | (dpa.priority % 2 == 0)))
+
+
+@njit(cache=True, inline="always")
+def _box_ok(tabs, rb, j, q, alive, cls, T_off, T, Q, lo, hi, cur):
+    """The pair (c, j) (row bases ``rb`` of c) is enabled and every successor c′ has every
+    next state t ∈ δ(q, letters(c′)) alive."""
+    if not factored_box(j, tabs, rb, lo, hi):
+        return False
+    strides, npts = tabs[0], tabs[1]
+    n = len(strides)
+    for k in range(n):
+        cur[k] = lo[k]
+    while True:
+        c2 = 0
+        for k in range(n):
+            v = cur[k]
+            if v >= npts[k]:
+                v -= npts[k]
+            c2 += v * strides[k]
+        r = cls[c2] * Q + q
+        for y in range(T_off[r], T_off[r + 1]):
+            if not alive[T[y], c2]:
+                return False
+        k = 0  # odometer, first coordinate fastest
+        while k < n:
+            cur[k] += 1
+            if cur[k] <= hi[k]:
+                break
+            cur[k] = lo[k]
+            k += 1
+        if k == n:
+            return True
+
+
+@njit(cache=True, parallel=True)
+def _sweep(tabs, excluded, M, active, sure, alive, witness, cls, T_off, T):
+    """One sweep over the cells (module docstring); returns the nodes killed."""
+    Q, N = alive.shape
+    n = len(tabs[0])
+    B = len(tabs[3])
+    killed = np.zeros(N, np.int64)
+    for c in prange(N):
+        rb = np.empty(B, np.int64)
+        lo = np.empty(n, np.int64)
+        hi = np.empty(n, np.int64)
+        cur = np.empty(n, np.int64)
+        based = False
+        for q in range(Q):
+            if not active[q] or not alive[q, c] or sure[q]:
+                continue
+            if excluded[c]:
+                alive[q, c] = False
+                killed[c] += 1
+                continue
+            if not based:
+                _row_bases(c, tabs, rb)
+                based = True
+            w = witness[q, c]
+            if w >= 0 and _box_ok(tabs, rb, w, q, alive, cls, T_off, T, Q, lo, hi, cur):
+                continue
+            found = -1
+            for j in range(M):
+                if j != w and _box_ok(tabs, rb, j, q, alive, cls, T_off, T, Q, lo, hi, cur):
+                    found = j
+                    break
+            witness[q, c] = found
+            if found < 0:
+                alive[q, c] = False
+                killed[c] += 1
+    return killed.sum()
+
+
+@njit(cache=True, parallel=True)
+def _choose(tabs, M, active, sure, alive, cls, T_off, T, choice):
+    """choice[q, c]: the smallest input whose box stays in the fixed point (−1 elsewhere)."""
+    Q, N = alive.shape
+    n = len(tabs[0])
+    B = len(tabs[3])
+    for c in prange(N):
+        rb = np.empty(B, np.int64)
+        lo = np.empty(n, np.int64)
+        hi = np.empty(n, np.int64)
+        cur = np.empty(n, np.int64)
+        _row_bases(c, tabs, rb)
+        for q in range(Q):
+            choice[q, c] = -1
+            if not active[q] or sure[q] or not alive[q, c]:
+                continue
+            for j in range(M):
+                if _box_ok(tabs, rb, j, q, alive, cls, T_off, T, Q, lo, hi, cur):
+                    choice[q, c] = j
+                    break
+
+
+@njit(cache=True, parallel=True)
+def _pre_won(alive, cls, T_off, T, win_pre):
+    """win_pre[q, c]: every state the letters of c lead q to is won."""
+    Q, N = alive.shape
+    for c in prange(N):
+        for q in range(Q):
+            r = cls[c] * Q + q
+            ok = True
+            for y in range(T_off[r], T_off[r + 1]):
+                if not alive[T[y], c]:
+                    ok = False
+                    break
+            win_pre[q, c] = ok
+
+
+def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict, *,
+                         progress=None) -> tuple:
+    """Solve the game of ``model`` × ``dpa`` for a safety automaton (module docstring):
+    ``model`` is a :class:`~dqverify.abstractions.factored.FactoredBoxes` or stored
+    :class:`~dqverify.abstractions.uniform.TransitionBoxes`. Returns (ProductResult, cls,
+    must, may): the winning pre and post nodes, the controller's inputs and the letter
+    classes of the cells (what :func:`dqverify.games.synthesize.automaton_controller`
+    stores)."""
+    if not is_safety_automaton(dpa):
+        raise ValueError("not a safety automaton")
+    t0 = time.perf_counter()
+    N, M, Q = model.n_cells, model.n_inputs, dpa.n_states
+    cls, must, may = letter_classes(dpa.atoms, inner, outer, N)
+    letters = class_letters(must, may, dpa.n_letters)
+    T_off, T, _, _ = _tables(dpa, letters)
+    tabs = model.tables() if isinstance(model, FactoredBoxes) else single_block(model)
+    verdict = dpa.verdicts()
+    rejecting = verdict == -1
+    sure = verdict == 1
+    # the states post nodes can have: reached from the initial state by one letter or more
+    reach = np.zeros(Q, bool)
+    frontier = np.unique(dpa.delta[dpa.initial])
+    while len(frontier):
+        reach[frontier] = True
+        nxt = np.unique(dpa.delta[frontier])
+        frontier = nxt[~reach[nxt]]
+    active = reach & ~rejecting
+    alive = np.zeros((Q, N), bool)
+    alive[active] = True
+    alive[sure] = True
+    witness = np.full((Q, N), -1, np.int32 if M > 32000 else np.int16)
+    sweeps = 0
+    while True:
+        killed = int(_sweep(tabs, model.excluded, M, active, sure, alive, witness, cls,
+                            T_off, T))
+        sweeps += 1
+        msg = (f"safety automaton: sweep {sweeps}: {killed:,} nodes lost, "
+               f"{int(alive[active & ~sure].sum()):,} live")
+        log.info(msg)
+        if progress is not None:
+            progress(sweeps, killed)
+        if killed == 0:
+            break
+    del witness
+    choice = np.full((Q, N), -1, np.int32)
+    _choose(tabs, M, active, sure, alive, cls, T_off, T, choice)
+    win_pre = np.zeros((Q, N), bool)
+    _pre_won(alive, cls, T_off, T, win_pre)
+    win_post = alive & (active | sure)[:, None]
+    stats = {"automaton_states": Q, "letter_classes": len(letters),
+             "product_post_nodes": int(active.sum()) * N, "sweeps": sweeps,
+             "route": "safety automaton, boxes on the fly",
+             "solve_s": round(time.perf_counter() - t0, 6)}
+    return ProductResult(win_pre, win_post, choice, stats), cls, must, may

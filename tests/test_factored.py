@@ -1,0 +1,240 @@
+"""Factored abstractions of decoupled systems and the safety game solved on the fly (#24).
+
+The block tables must give, pair by pair, the boxes the stored abstraction writes; the sweep
+solver must give the parity route's winning region; and the checks of a factored run must
+fire on a wrong table (they recompute the chosen pairs from the whole system).
+"""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+import dqverify as dq
+from dqverify.abstractions.factored import build_factored, decoupled_blocks
+from dqverify.abstractions.uniform import chosen_boxes
+from dqverify.checks.automaton_loop import check_parity, closed_loop
+from dqverify.cli import main
+from dqverify.games.onthefly import is_safety_automaton, solve_safety_product
+from dqverify.games.synthesize import automaton_controller
+from dqverify.pipeline import factored_route, representation_of, run_estimate
+from dqverify.symbolic import (auto_table_of, input_lattice, problem_kernels,
+                               uniform_abstraction)
+
+from conftest import SPECS
+
+COARSE = ("eta = [0.1, 0.1, 0.1, 0.1]", "eta = [0.5, 0.3, 0.5, 0.3]")
+MEDIUM = ("eta = [0.1, 0.1, 0.1, 0.1]", "eta = [0.25, 0.2, 0.25, 0.2]")
+
+#: a decoupled 3-D system with a periodic heading, a nonlinear coordinate and an excluded
+#: obstacle
+MIXED = """
+name = "mixed"
+[system]
+states = ["x", "h", "y"]
+inputs = ["a", "b"]
+[system.dynamics]
+x = "a"
+h = "b - 0.1*sin(h)"
+y = "-0.5*y + 0.2*sin(3*y) + 0.1*a"
+[sampling]
+tau = 0.4
+[state_space]
+lower = [0, -3.141592653589793, -0.4]
+upper = [4, 3.141592653589793, 1]
+eta = [0.25, 0.3926990816987241, 0.1]
+periodic = [false, true, false]
+[input_space]
+lower = [-1, -1]
+upper = [1, 1]
+eta = [0.5, 0.5]
+[growth_bound]
+kind = "auto"
+[sets.safe]
+boxes = [[[0.3, 3.7], "any", [-0.4, 1]]]
+[sets.obstacle]
+boxes = [[[1.8, 2.2], [-0.5, 0.5], [-0.4, 1]]]
+[sets.left]
+boxes = [[[0, 2], "any", "any"]]
+[specification]
+formula = "{formula}"
+[abstraction]
+exclude = ["obstacle"]
+"""
+
+
+def _quadrotor(coarse=True, extra=""):
+    txt = (SPECS / "quadrotor4d.toml").read_text()
+    if coarse:
+        txt = txt.replace(*COARSE)
+    return dq.problem_from_toml(txt + extra)
+
+
+def _stored_and_factored(p):
+    g = p.state_grid()
+    inputs = input_lattice(p)
+    kern = problem_kernels(p, {})
+    boxes, inner, outer = uniform_abstraction(p, g, inputs, kern)
+    blocks, why = decoupled_blocks(p.system)
+    assert blocks is not None, why
+    fb = build_factored(p.system, kern, g, inputs, p.tau, p.substeps, "auto", blocks,
+                        excluded=boxes.excluded, auto_table=auto_table_of(p, g, inputs))
+    return boxes, fb, inner, outer, kern
+
+
+def test_blocks_from_the_jacobian():
+    blocks, why = decoupled_blocks(_quadrotor().system)
+    assert blocks == (((0, 1), (0,)), ((2, 3), (1,))) and why == ""
+    vehicle = dq.load_spec(SPECS / "vehicle_sequence.toml")
+    blocks, why = decoupled_blocks(vehicle.system)
+    assert blocks is None and "x1, x2, x3" in why
+
+
+@pytest.mark.parametrize("which", ["quadrotor", "mixed"])
+def test_factored_rows_are_the_stored_boxes(which):
+    p = _quadrotor() if which == "quadrotor" else dq.problem_from_toml(
+        MIXED.format(formula="G safe"))
+    boxes, fb, *_ = _stored_and_factored(p)
+    lo, hi = fb.rows(0, fb.n_cells)
+    assert np.array_equal(lo, boxes.lo) and np.array_equal(hi, boxes.hi)
+    assert fb.n_transitions == boxes.n_transitions
+    assert fb.enabled_count() == boxes.enabled_count()
+    assert fb.nonfinite_pairs == boxes.nonfinite_pairs
+    if which == "mixed":
+        assert boxes.excluded.any() and len(fb.blocks) == 2
+        assert (lo[:, 1] > hi[:, 1] - fb.grid.npts[1]).all()  # boxes wrap the heading
+    pairs = np.random.default_rng(1).integers(0, fb.n_cells * fb.n_inputs, 500)
+    a, b = fb.rows_of(pairs)
+    assert np.array_equal(a, boxes.lo[pairs]) and np.array_equal(b, boxes.hi[pairs])
+    for p_ in pairs[:20]:
+        i, j = divmod(int(p_), fb.n_inputs)
+        assert np.array_equal(fb.successors(i, j), boxes.successors(i, j))
+
+
+@pytest.mark.parametrize("formula", [
+    "G safe",
+    "(left -> G (safe & left)) & (!left -> G safe)",
+    "G safe & (X X !left)",
+    "safe & X G (left | safe)",
+])
+def test_sweeps_give_the_parity_route_winning_region(formula):
+    p = dq.problem_from_toml(MIXED.format(formula=formula))
+    dpa = p.task.automaton if p.task.kind == "automaton" else None
+    if dpa is None:  # a fixed shape: give the same formula to the automaton route
+        from dqverify.games.automata import translate
+        dpa = translate(p.formula, tuple(sorted(p.sets)))
+    assert is_safety_automaton(dpa)
+    boxes, fb, inner, outer, _ = _stored_and_factored(p)
+    ctrl = automaton_controller(dpa, boxes, inner, outer)
+    for model in (boxes, fb):
+        res, cls, must, may = solve_safety_product(model, dpa, inner, outer)
+        assert np.array_equal(res.win_pre[dpa.initial], ctrl.start_winning)
+        assert (~ctrl.winning | res.win_post).all()  # the parity route's nodes are reachable
+        won = res.win_post & (res.choice >= 0)
+        q, c = np.nonzero(won)
+        for k in np.random.default_rng(0).choice(len(q), min(200, len(q)), replace=False):
+            succ = boxes.successors(int(c[k]), int(res.choice[q[k], c[k]]))
+            assert len(succ)  # an enabled input whose successors stay won
+            for s in succ:
+                cl = cls[s]
+                lets = [x for x in range(dpa.n_letters)
+                        if (x & must[cl]) == must[cl] and (x & ~may[cl]) == 0]
+                assert all(res.win_post[dpa.delta[q[k], x], s] or dpa.verdicts()[
+                    dpa.delta[q[k], x]] == 1 for x in lets)
+
+
+def test_non_safety_automata_are_refused():
+    p = dq.problem_from_toml(MIXED.format(formula="F (left & F (safe & !left))"))
+    assert factored_route(p, p.state_grid())[0] is None
+    dpa = p.task.automaton
+    assert not is_safety_automaton(dpa)
+    with pytest.raises(ValueError, match="safety automaton"):
+        solve_safety_product(None, dpa, {}, {})
+
+
+def test_a_wrong_table_is_caught_by_the_recomputed_boxes():
+    """Boxes shrunk to one cell make the game easy; the closed loop built from the boxes the
+    whole system gives the chosen pairs finds the controller's way out."""
+    p = _quadrotor()
+    boxes, fb, inner, outer, kern = _stored_and_factored(p)
+    for blk in fb.blocks:  # the fault: every block box is its lower corner
+        on = blk.lo[:, blk.dims[0]] >= 0
+        blk.hi[on] = blk.lo[on]
+    dpa = p.task.automaton
+    ctrl = automaton_controller(dpa, fb, inner, outer)
+    good = automaton_controller(dpa, boxes, inner, outer)
+    assert ctrl.start_winning.sum() > good.start_winning.sum()  # the fault matters
+    g, inputs = p.state_grid(), input_lattice(p)
+    model = chosen_boxes(kern, g, inputs, ctrl.choice, p.tau, p.substeps,
+                         auto_table_of(p, g, inputs), excluded=boxes.excluded)
+    Q = ctrl.choice.shape[0]
+    view = dataclasses.replace(ctrl, choice=np.where(ctrl.choice >= 0, np.arange(
+        Q, dtype=np.int32)[:, None], -1).astype(np.int32))
+    cells = np.flatnonzero(ctrl.start_winning & ~good.start_winning)[:50]
+    assert not check_parity(closed_loop(view, model, cells), dpa).holds
+    # the faithful tables pass the same check
+    _, fb2, *_ = _stored_and_factored(p)
+    ok = automaton_controller(dpa, fb2, inner, outer)
+    model = chosen_boxes(kern, g, inputs, ok.choice, p.tau, p.substeps,
+                         auto_table_of(p, g, inputs), excluded=boxes.excluded)
+    view = dataclasses.replace(ok, choice=np.where(ok.choice >= 0, np.arange(
+        Q, dtype=np.int32)[:, None], -1).astype(np.int32))
+    assert check_parity(closed_loop(view, model, np.flatnonzero(ok.start_winning)[:50]),
+                        dpa).holds
+
+
+def test_representation_choice():
+    p = _quadrotor()
+    g = p.state_grid()
+    assert representation_of(p, g)[0] == "factored"  # wherever it applies
+    stored = _quadrotor(extra='\n[execution]\nrepresentation = "boxes"\n')
+    assert representation_of(stored, g)[0] == "boxes"
+    other = dq.problem_from_toml(MIXED.format(formula="F (left & F (safe & !left))"))
+    assert representation_of(other, other.state_grid())[0] == "boxes"
+    full = _quadrotor(coarse=False)
+    need, rep, blocks = run_estimate(full, full.state_grid())
+    assert rep == "factored" and len(blocks) == 2 and need < 1.5 * 2 ** 30
+
+
+def test_bad_representation_values(tmp_path, capsys):
+    base = (SPECS / "quadrotor4d.toml").read_text().replace(*COARSE)
+    for extra, words in [('representation = "tables"', "expected one of auto, boxes, factored"),
+                         ("representation = 3", "expected one of")]:
+        f = tmp_path / "s.toml"
+        f.write_text(base + "\n[execution]\n" + extra + "\n")
+        assert main(["check", str(f)]) == 2
+        err = capsys.readouterr().err
+        assert "execution.representation" in err and words in err
+    vehicle = (SPECS / "vehicle_sequence.toml").read_text()
+    f = tmp_path / "v.toml"
+    f.write_text(vehicle + '\n[execution]\nrepresentation = "factored"\n')
+    assert main(["verify", str(f), "--out", str(tmp_path / "o"), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "execution.representation" in err and "no factored abstraction" in err
+
+
+def _run(tmp_path, name, extra=""):
+    f = tmp_path / f"{name}.toml"
+    f.write_text((SPECS / "quadrotor4d.toml").read_text().replace(*MEDIUM) + extra)
+    assert main(["verify", str(f), "--out", str(tmp_path / name), "-q"]) == 0
+    return json.loads((tmp_path / name / "report.json").read_text())
+
+
+def test_factored_run_end_to_end(tmp_path):
+    rep = _run(tmp_path, "f")
+    assert rep["execution"] == {"mode": "factored", "blocks": 2}
+    assert rep["controller_check"]["holds"] and rep["model_check"]["holds"]
+    assert rep["growth_check"]["escapes"] == 0 and rep["growth_check"]["pairs"] > 0
+    assert rep["automaton"]["product"]["sweeps"] >= 1
+    assert rep["simulation"]["ok"] and rep["simulation"]["abstraction_consistent"]
+
+
+@pytest.mark.e2e
+def test_factored_and_stored_runs_agree(tmp_path):
+    """The same verdict, domain and abstraction sizes as the parity route on stored boxes."""
+    rep = _run(tmp_path, "f")
+    ref = _run(tmp_path, "b", '\n[execution]\nrepresentation = "boxes"\n')
+    assert ref["execution"]["mode"] == "in-process"
+    for key in ("domain_size", "verdict", "transitions", "enabled_pairs", "states"):
+        assert rep[key] == ref[key], key
