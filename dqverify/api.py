@@ -97,7 +97,8 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau=N
                   substeps=None, state_space, input_space, sets=None, formula, initial=None,
                   name="problem", parameters=None, definitions=None, growth_bound=None,
                   abstraction=None, simulation=None, conditions=None, description="",
-                  disturbance=None, route=None, formula_automaton=None, time=None):
+                  disturbance=None, route=None, formula_automaton=None, time=None,
+                  execution=None):
     """A problem built in code, validated exactly as a spec file.
 
     Parameters
@@ -128,8 +129,10 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau=N
         A HOA file with the automaton to play against (docs/spec-format.md).
     initial : list of float, optional
         The initial state (needed for a verdict).
-    growth_bound, abstraction, simulation, conditions : dict, optional
-        The tables of the same names (``docs/spec-format.md``).
+    growth_bound, abstraction, simulation, conditions, execution : dict, optional
+        The tables of the same names (``docs/spec-format.md``); e.g. ``execution=
+        {"representation": "boxes"}`` keeps stored boxes where a factored abstraction would
+        be used.
 
     Returns
     -------
@@ -171,7 +174,8 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau=N
     if sets:
         doc["sets"] = {k: (v if isinstance(v, dict) else {"boxes": v}) for k, v in sets.items()}
     for key, val in (("growth_bound", growth_bound), ("abstraction", abstraction),
-                     ("simulation", simulation), ("conditions", conditions)):
+                     ("simulation", simulation), ("conditions", conditions),
+                     ("execution", execution)):
         if val is not None:
             doc[key] = val
     return parse_spec(doc, file=f"<{name}>", system=prebuilt)

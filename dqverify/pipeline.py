@@ -20,7 +20,7 @@ from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
 from .abstractions.guide import guide_path_of
 from .abstractions.quantizer import UniformQuantizer
 from .abstractions.tiles import TilePlan, fixed_bytes, plan_tiles, release, tile_ranges
-from .abstractions.factored import FactoredBoxes
+from .abstractions.factored import FactoredBoxes, build_factored, decoupled_blocks
 from .abstractions.uniform import _index_dtype, chosen_boxes
 from .checks.automaton_loop import check_formula, check_parity, closed_loop
 from .checks.certify import certify
@@ -38,6 +38,7 @@ from .errors import (
     SoundnessAlarm,
 )
 from .games.formula import label
+from .games.onthefly import is_safety_automaton
 from .games.synthesize import synthesize
 from .resources import (
     check_memory,
@@ -195,8 +196,6 @@ def factored_route(problem, grid) -> tuple:
     """(blocks, "") where ``problem`` can run on a factored abstraction
     (:mod:`dqverify.abstractions.factored`, :mod:`dqverify.games.onthefly`), else (None, why
     not)."""
-    from .abstractions.factored import decoupled_blocks
-    from .games.onthefly import is_safety_automaton
     task = problem.task
     if task.kind != "automaton" or not is_safety_automaton(task.automaton):
         return None, ("a factored abstraction solves formulas whose automaton is a safety "
@@ -284,7 +283,6 @@ def solve(problem) -> Solution:
 
 def _solve_factored(problem, grid, blocks, timings, t_start) -> Solution:
     """A uniform run on block tables (:func:`representation_of`): no box is stored per pair."""
-    from .abstractions.factored import build_factored
     check_memory(factored_estimate(problem, grid),
                  f"{describe_pairs(grid.size, problem.input_grid().size)} as "
                  f"{len(blocks)} block tables", problem.max_memory, file=problem.file)

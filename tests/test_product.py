@@ -82,7 +82,8 @@ def explicit_game(model, dpa, inner, outer):
     return win[:Q * N].reshape(Q, N), win[Q * N:2 * Q * N].reshape(Q, N)
 
 
-def integrator(formula, route="automaton", sets=None, n=10, initial=(1.0, 1.0), kind=None):
+def integrator(formula, route="automaton", sets=None, n=10, initial=(1.0, 1.0), kind=None,
+               representation="boxes"):
     sets = sets or {"a": [[[0, 3], [0, 3]]], "b": [[[7, 10], [7, 10]]],
                     "c": [[[4, 6], [4, 6]]], "d": [[[0, 3], [7, 10]]]}
     ab = {"kind": kind} if kind else None
@@ -91,7 +92,8 @@ def integrator(formula, route="automaton", sets=None, n=10, initial=(1.0, 1.0), 
         substeps=2, state_space={"lower": [0, 0], "upper": [n, n], "eta": [0.5, 0.5]},
         input_space={"lower": [-1, -1], "upper": [1, 1], "eta": [0.5, 0.5]}, sets=sets,
         formula=formula, initial=list(initial), growth_bound={"kind": "auto"}, route=route,
-        simulation={"max_steps": 60}, abstraction=ab)
+        simulation={"max_steps": 60}, abstraction=ab,
+        execution=None if kind == "dynamic" else {"representation": representation})
 
 
 FORMULAS = ["G F a & G F b & G !c", "F (a & F (b & F d))", "!b U a & F b",
