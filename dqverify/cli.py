@@ -213,7 +213,8 @@ def _check(args) -> int:
     """Validate a spec and print its sizes and the memory estimate (nothing is built)."""
     # deferred imports load numba and networkx (about 1 s): --help and spec errors answer first
     from .pipeline import (  # deferred: start-up (numba)
-        check_distributable, guard_uniform, run_estimate, tile_plan, uniform_estimate)
+        check_distributable, factored_route, guard_uniform, run_estimate, tile_plan,
+        uniform_estimate)
     problem = _load(args)
     n, m = problem.system.n, problem.system.m
     print(_clean(f"{problem.file}: well formed ({problem.name!r}: {n} state "
@@ -237,6 +238,9 @@ def _check(args) -> int:
                   + f"), boxes assembled on the fly: about {format_bytes(est)}")
             check_memory(est, "the factored run", problem.max_memory, file=problem.file)
             return EXIT_HOLDS
+        if need > limit and problem.representation != "boxes":
+            print(_clean(f"  no factored run (block tables, the game on the fly): "
+                         f"{factored_route(problem, grid)[1]}"))
         plan = tile_plan(problem, grid)
         try:
             guard_uniform(problem, grid, plan)

@@ -197,7 +197,10 @@ def factored_route(problem, grid) -> tuple:
     (:mod:`dqverify.abstractions.factored`, :mod:`dqverify.games.onthefly`), else (None, why
     not)."""
     task = problem.task
-    if task.kind != "automaton" or not is_safety_automaton(task.automaton):
+    if task.kind != "automaton":
+        return None, (f"the formula is the fixed shape {task.kind!r}; a factored abstraction "
+                      "solves formulas whose automaton is a safety automaton only (yet)")
+    if not is_safety_automaton(task.automaton):
         return None, ("a factored abstraction solves formulas whose automaton is a safety "
                       "automaton (every state that can still accept has an even priority): "
                       "this one is not")
