@@ -27,8 +27,10 @@ DEFAULT = ["specs/vehicle_reach_avoid.toml", "specs/dcdc_safety.toml",
 
 
 def _once(tree: Path, spec: str) -> dict:
+    """One run of ``spec`` with the package of ``tree``; the measuring script is the working
+    tree's for both sides (a base's own script may predate fixes to it)."""
     env = dict(os.environ, PYTHONPATH=str(tree))
-    out = subprocess.run([sys.executable, str(tree / "benchmarks" / "run_once.py"),
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "run_once.py"),
                           str(tree / spec)], cwd=tree, env=env, check=True,
                          capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])

@@ -47,7 +47,7 @@ def main():
         "compile_s": t["compile_s"], "abstraction_s": t["abstraction_s"],
         "synthesis_s": t["synthesis_s"], "total_s": t["abstraction_s"] + t["synthesis_s"],
         "process_s": time.perf_counter() - t0, "peak_mb": peak_memory_mb(),
-        "execution": getattr(sol, "execution", None), **extra}))
+        "execution": sol.execution.to_dict(), **extra}))
 
 
 if __name__ == "__main__":  # (dask's local workers are spawned: they import this file)

@@ -113,15 +113,32 @@ def memory_states(task) -> int:
 PRODUCT_BYTES_PER_PAIR = 16
 
 
+#: bytes per cell of the factored route besides the per-state arrays: the cells' letter
+#: classes and labels and their temporaries (np.unique over 64-bit keys), measured on
+#: quadrotor4d (docs/performance.md, "Decoupled systems")
+FACTORED_BYTES_PER_CELL = 64
+#: bytes per (automaton state, cell) of the sweeps: the live flags of two sweeps and the
+#: witnesses, the controller's inputs and winning flags (a factored run adds the checks' boxes
+#: of the chosen pairs, 2 × n coordinates each, counted apart)
+FACTORED_BYTES_PER_NODE = 13
+
+
 def uniform_estimate(problem, grid) -> tuple:
     """(bytes, inputs) of a uniform run of ``problem`` on ``grid``: the libraries' baseline
     (:data:`dqverify.resources.LIBRARY_BASELINE`), the abstraction and synthesis arrays
     (:func:`dqverify.resources.pairs_estimate`) and, for a formula solved through its
     automaton of Q states, the product game's per-(automaton state, pair) arrays bounded by
-    :data:`PRODUCT_BYTES_PER_PAIR` bytes each (docs/performance.md, "The memory guard")."""
+    :data:`PRODUCT_BYTES_PER_PAIR` bytes each (docs/performance.md, "The memory guard"). A
+    safety automaton is solved by sweeps (:mod:`dqverify.games.onthefly`): the stored boxes
+    and the per-cell and per-(automaton state, cell) arrays only."""
     ig = problem.input_grid()
-    need = LIBRARY_BASELINE + pairs_estimate(grid.size, ig.size, grid.n,
-                                             np.dtype(_index_dtype(grid)).itemsize,
+    idx = np.dtype(_index_dtype(grid)).itemsize
+    if problem.task.kind == "automaton" and is_safety_automaton(problem.task.automaton):
+        Q, N = problem.task.automaton.n_states, grid.size
+        need = (LIBRARY_BASELINE + 2 * grid.n * idx * N * ig.size
+                + FACTORED_BYTES_PER_CELL * N + FACTORED_BYTES_PER_NODE * Q * N)
+        return need, ig.size
+    need = LIBRARY_BASELINE + pairs_estimate(grid.size, ig.size, grid.n, idx,
                                              memory_states(problem.task))
     if problem.task.kind == "automaton":
         Q = problem.task.automaton.n_states
@@ -165,9 +182,10 @@ def guard_uniform(problem, grid, plan=None) -> None:
                             f", besides about 350 MB for the libraries); limit "
                             f"{format_bytes(plan.budget)} (--max-memory)", file=problem.file,
                             key=key)
-    if problem.task.kind == "automaton":
-        raise InvalidSpec("formulas solved through an automaton do not run tiled yet (the "
-                          "product game needs the whole abstraction in memory): raise "
+    if problem.task.kind == "automaton" and not is_safety_automaton(problem.task.automaton):
+        raise InvalidSpec("formulas solved through a parity automaton do not run tiled yet "
+                          "(the product game needs the whole abstraction in memory; safety "
+                          "automata do: their game is solved by sweeps over the tiles): raise "
                           "--max-memory or remove [execution] tile_cells",
                           file=problem.file, key="specification.formula")
     if problem.scheduler is not None:
@@ -180,16 +198,6 @@ def guard_uniform(problem, grid, plan=None) -> None:
                             f"{format_bytes(need)} of disk in {plan.spill.root}; "
                             f"{format_bytes(free)} free (--spill-dir)", file=problem.file,
                             key=key)
-
-
-#: bytes per cell of the factored route besides the per-state arrays: the cells' letter
-#: classes and labels and their temporaries (np.unique over 64-bit keys), measured on
-#: quadrotor4d (docs/performance.md, "Decoupled systems")
-FACTORED_BYTES_PER_CELL = 64
-#: bytes per (automaton state, cell) of the factored route: the fixed point's live flags and
-#: witnesses, the controller's inputs and winning flags, and the checks' boxes of the chosen
-#: pairs (2 × n coordinates each, counted apart)
-FACTORED_BYTES_PER_NODE = 12
 
 
 def factored_route(problem, grid) -> tuple:

@@ -238,3 +238,33 @@ def test_factored_and_stored_runs_agree(tmp_path):
     assert ref["execution"]["mode"] == "in-process"
     for key in ("domain_size", "verdict", "transitions", "enabled_pairs", "states"):
         assert rep[key] == ref[key], key
+
+
+def _dcdc_safety(tmp_path, name, extra=""):
+    """SCOTS's DC-DC converter (a coupled system: stored boxes) under a safety formula that is
+    no fixed shape: its automaton is a safety automaton, solved by sweeps."""
+    txt = (SPECS / "dcdc_safety.toml").read_text()
+    spec = txt.replace('formula = "G safe"', 'formula = "G safe & (low -> X G !low)"').replace(
+        "[specification]", "[sets.low]\nboxes = [[[1.15, 1.2], [5.45, 5.85]]]\n\n"
+        "[specification]") + extra
+    f = tmp_path / f"{name}.toml"
+    f.write_text(spec)
+    return f
+
+
+def test_safety_automaton_in_tiles_is_the_in_memory_run(tmp_path):
+    mem = _dcdc_safety(tmp_path, "mem")
+    til = _dcdc_safety(tmp_path, "til", "\n[execution]\ntile_cells = 100000\n")
+    p = dq.load_spec(mem)
+    assert p.task.kind == "automaton" and is_safety_automaton(p.task.automaton)
+    assert representation_of(p, p.state_grid())[0] == "boxes"  # the DC-DC is coupled
+    for f in (mem, til):
+        assert main(["verify", str(f), "--out", str(tmp_path / f.stem), "-q"]) == 0
+    a = json.loads((tmp_path / "mem" / "report.json").read_text())
+    b = json.loads((tmp_path / "til" / "report.json").read_text())
+    assert a["execution"]["mode"] == "in-process" and b["execution"]["mode"] == "tiled"
+    assert b["execution"]["tiles"] > 1
+    assert a["automaton"]["product"]["sweeps"] == b["automaton"]["product"]["sweeps"]
+    assert a["domain_size"] == b["domain_size"] and a["verdict"] == b["verdict"]
+    assert ((tmp_path / "mem" / "controller.npz").read_bytes()
+            == (tmp_path / "til" / "controller.npz").read_bytes())

@@ -23,15 +23,16 @@ Nothing is stored per (cell, input) pair: no boxes, no predecessor index, no cou
 node keeps a *witness* input; a sweep over the cells re-checks the witness of every live node
 (its box assembled from the block tables of :mod:`dqverify.abstractions.factored`, or read
 from stored boxes) and searches the other inputs only where the witness broke; a node without
-a good input dies. Sweeps repeat until one changes nothing. Updates are in place (a later cell
-of a sweep sees the deaths of an earlier one): every value a node reads is a superset of the
-greatest fixed point, so each update keeps the iterate above it, and the final iterate, being a
-fixed point, is the greatest one. Threads race only on writes of False (monotone). The cost of
-a sweep is one box check per live node where nothing changed; memory is O(Q·N) bytes.
+a good input dies. Sweeps repeat until one changes nothing. A sweep reads the live set of the
+previous one and writes its deaths into a copy (Kleene iteration from the top: the iterates
+decrease and contain the greatest fixed point, and the first one a sweep leaves unchanged is
+it). Reading only the previous sweep makes every sweep, and so the whole run, independent of
+the threads and of the tiles the cells are visited in: in memory and in tiles the same
+controller, byte for byte. The cost of a sweep is one box check per live node where nothing
+changed; memory is O(Q·N) bytes.
 
-The winning region is unique; the witnesses found depend on the order of the deaths, so the
-controller's input at each won node is chosen afterwards, deterministically: the smallest
-input index whose box stays in the winning region.
+The controller's input at each won node is chosen afterwards: the smallest input index whose
+box stays in the winning region.
 """
 
 from __future__ import annotations
@@ -90,13 +91,14 @@ def _box_ok(tabs, rb, j, q, alive, cls, T_off, T, Q, lo, hi, cur):
 
 
 @njit(cache=True, parallel=True)
-def _sweep(tabs, excluded, M, active, sure, alive, witness, cls, T_off, T):
-    """One sweep over the cells (module docstring); returns the nodes killed."""
+def _sweep(tabs, excluded, M, active, sure, alive, nxt, witness, cls, T_off, T, c0, c1):
+    """One sweep over the cells c0..c1-1 (module docstring): reads ``alive``, writes the
+    deaths into ``nxt``; returns the nodes killed."""
     Q, N = alive.shape
     n = len(tabs[0])
     B = len(tabs[3])
-    killed = np.zeros(N, np.int64)
-    for c in prange(N):
+    killed = np.zeros(c1 - c0, np.int64)
+    for c in prange(c0, c1):
         rb = np.empty(B, np.int64)
         lo = np.empty(n, np.int64)
         hi = np.empty(n, np.int64)
@@ -106,8 +108,8 @@ def _sweep(tabs, excluded, M, active, sure, alive, witness, cls, T_off, T):
             if not active[q] or not alive[q, c] or sure[q]:
                 continue
             if excluded[c]:
-                alive[q, c] = False
-                killed[c] += 1
+                nxt[q, c] = False
+                killed[c - c0] += 1
                 continue
             if not based:
                 _row_bases(c, tabs, rb)
@@ -122,18 +124,19 @@ def _sweep(tabs, excluded, M, active, sure, alive, witness, cls, T_off, T):
                     break
             witness[q, c] = found
             if found < 0:
-                alive[q, c] = False
-                killed[c] += 1
+                nxt[q, c] = False
+                killed[c - c0] += 1
     return killed.sum()
 
 
 @njit(cache=True, parallel=True)
-def _choose(tabs, M, active, sure, alive, cls, T_off, T, choice):
-    """choice[q, c]: the smallest input whose box stays in the fixed point (−1 elsewhere)."""
+def _choose(tabs, M, active, sure, alive, cls, T_off, T, choice, c0, c1):
+    """choice[q, c] for the cells c0..c1-1: the smallest input whose box stays in the fixed
+    point (−1 elsewhere)."""
     Q, N = alive.shape
     n = len(tabs[0])
     B = len(tabs[3])
-    for c in prange(N):
+    for c in prange(c0, c1):
         rb = np.empty(B, np.int64)
         lo = np.empty(n, np.int64)
         hi = np.empty(n, np.int64)
@@ -168,7 +171,9 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict, *,
                          progress=None) -> tuple:
     """Solve the game of ``model`` × ``dpa`` for a safety automaton (module docstring):
     ``model`` is a :class:`~dqverify.abstractions.factored.FactoredBoxes` or stored
-    :class:`~dqverify.abstractions.uniform.TransitionBoxes`. Returns (ProductResult, cls,
+    :class:`~dqverify.abstractions.uniform.TransitionBoxes`, in memory or in tiles (the sweeps
+    visit the back-end's cell ranges one after the other and hand each tile's pages back:
+    the same arithmetic in the same order, so the same result). Returns (ProductResult, cls,
     must, may): the winning pre and post nodes, the controller's inputs and the letter
     classes of the cells (what :func:`dqverify.games.synthesize.automaton_controller`
     stores)."""
@@ -179,7 +184,13 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict, *,
     cls, must, may = letter_classes(dpa.atoms, inner, outer, N)
     letters = class_letters(must, may, dpa.n_letters)
     T_off, T, _, _ = _tables(dpa, letters)
-    tabs = model.tables() if isinstance(model, FactoredBoxes) else single_block(model)
+    factored = isinstance(model, FactoredBoxes)
+    tabs = model.tables() if factored else single_block(model)
+    ranges = [(0, N)] if factored else model.backend.cell_ranges(N)
+
+    def handed_back():  # a tile's pages of stored boxes (nothing in memory or factored)
+        if not factored:
+            model.backend.touch(model.lo, model.hi)
     verdict = dpa.verdicts()
     rejecting = verdict == -1
     sure = verdict == 1
@@ -195,10 +206,15 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict, *,
     alive[active] = True
     alive[sure] = True
     witness = np.full((Q, N), -1, np.int32 if M > 32000 else np.int16)
+    nxt = alive.copy()
     sweeps = 0
     while True:
-        killed = int(_sweep(tabs, model.excluded, M, active, sure, alive, witness, cls,
-                            T_off, T))
+        killed = 0
+        for c0, c1 in ranges:
+            killed += int(_sweep(tabs, model.excluded, M, active, sure, alive, nxt, witness,
+                                 cls, T_off, T, c0, c1))
+            handed_back()
+        alive[...] = nxt
         sweeps += 1
         msg = (f"safety automaton: sweep {sweeps}: {killed:,} nodes lost, "
                f"{int(alive[active & ~sure].sum()):,} live")
@@ -207,9 +223,13 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict, *,
             progress(sweeps, killed)
         if killed == 0:
             break
-    del witness
+    del witness, nxt
     choice = np.full((Q, N), -1, np.int32)
-    _choose(tabs, M, active, sure, alive, cls, T_off, T, choice)
+    for c0, c1 in ranges:
+        _choose(tabs, M, active, sure, alive, cls, T_off, T, choice, c0, c1)
+        handed_back()
+    if not factored:
+        model.backend.flush()
     win_pre = np.zeros((Q, N), bool)
     _pre_won(alive, cls, T_off, T, win_pre)
     win_post = alive & (active | sure)[:, None]

@@ -27,7 +27,7 @@ from .fixpoints import (
     safety,
 )
 from .formula import Not, label
-from .onthefly import solve_safety_product
+from .onthefly import is_safety_automaton, solve_safety_product
 from .product import ProductGame
 
 __all__ = ["synthesize", "response_monitor", "automaton_controller"]
@@ -170,8 +170,11 @@ def automaton_controller(dpa, model, inner: dict, outer: dict) -> Controller:
     log = logging.getLogger("dqverify.games")
     log.info("automaton: %d states, %d atoms, priorities %s; building the product",
              dpa.n_states, len(dpa.atoms), sorted(set(int(p) for p in dpa.priority)))
-    if isinstance(model, FactoredBoxes):  # no per-pair arrays: the safety game on the fly
+    if isinstance(model, (FactoredBoxes, TransitionBoxes)) and is_safety_automaton(dpa):
+        # a safety game: sweeps, nothing per (automaton state, pair), in memory or in tiles
         res, cls, must, may = solve_safety_product(model, dpa, inner, outer)
+    elif isinstance(model, FactoredBoxes):
+        raise UnsupportedFormula("a factored abstraction solves safety automata only")
     else:
         game = ProductGame(model, dpa, inner, outer)
         log.info("product: %d post, %d pre nodes, %d pairs (%.3f s); solving the parity game",
