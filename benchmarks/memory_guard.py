@@ -1,13 +1,16 @@
 """The memory guard's estimate against the measured peak, spec by spec.
 
-    python benchmarks/memory_guard.py [SPEC ...]
+    python benchmarks/memory_guard.py [--budget F] [SPEC ...]
 
 For each uniform spec (default: every uniform spec of specs/) the estimate ``dqverify check``
 prints for the run it would make (``pipeline.run_estimate``: stored boxes or block tables) is compared with the peak resident memory of a
 ``dqverify verify`` run in a fresh subprocess (``report.json``'s ``peak_memory_mb``, the
 process's VmHWM). Prints one line per spec: estimate, peak, estimate/peak and
 estimate − peak. The issue's target: peak ≤ estimate ≤ 1.3 × peak, or + 150 MB where the
-libraries' own baseline dominates. Run it with warm kernel caches (after any verify run on this
+libraries' own baseline dominates. With ``--budget F`` each spec runs under ``--max-memory`` =
+F × its in-memory estimate instead (tiles where the stored route does not fit): the line then
+compares the peak with that budget, which a tiled run must stay under. Run it with warm kernel
+caches (after any verify run on this
 machine): a first run also holds numba/LLVM's compiler (dcdc_safety: 504 MB cold, 241 MB warm).
 """
 
@@ -23,9 +26,15 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def main(argv=None) -> int:
+    import argparse
+
     import dqverify as dq
     from dqverify.pipeline import run_estimate
-    specs = [Path(a) for a in (argv or [])] or sorted((ROOT / "specs").glob("*.toml"))
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--budget", type=float, default=None)
+    ap.add_argument("specs", nargs="*")
+    args = ap.parse_args(argv)
+    specs = [Path(a) for a in args.specs] or sorted((ROOT / "specs").glob("*.toml"))
     print(f"{'spec':28s} {'estimate MB':>12s} {'peak MB':>9s} {'est/peak':>9s} {'est-peak':>9s}")
     bad = 0
     for spec in specs:
@@ -33,15 +42,26 @@ def main(argv=None) -> int:
         if p.kind != "uniform" or p.scheduler is not None or p.tile_cells is not None:
             continue
         need, rep, _ = run_estimate(p, p.state_grid())
+        extra = []
+        if args.budget is not None:
+            need = int(args.budget * need)
+            extra = ["--max-memory", str(need)]
         with tempfile.TemporaryDirectory() as out:
             r = subprocess.run([sys.executable, "-m", "dqverify", "verify", str(spec), "--out",
-                                out, "-q"], capture_output=True, text=True)
+                                out, "-q"] + extra, capture_output=True, text=True)
             rep = Path(out) / "report.json"
             if not rep.exists():
                 print(f"{spec.stem:28s} (no report: exit {r.returncode})")
                 continue
-            peak = json.loads(rep.read_text())["peak_memory_mb"] * 2 ** 20
+            report = json.loads(rep.read_text())
+            peak = report["peak_memory_mb"] * 2 ** 20
         est_mb, peak_mb = need / 2 ** 20, peak / 2 ** 20
+        if args.budget is not None:  # under a budget: the peak must stay below it
+            ok = peak <= need
+            print(f"{spec.stem:28s} budget {est_mb:8.0f} MB  peak {peak_mb:8.0f} MB  "
+                  f"{report['execution']['mode']:10s} {'ok' if ok else 'OVER BUDGET'}")
+            bad += not ok
+            continue
         ok = peak <= need <= max(1.3 * peak, peak + 150 * 2 ** 20)
         bad += not ok
         print(f"{spec.stem + (' (factored)' if rep == 'factored' else ''):28s} {est_mb:12.0f} {peak_mb:9.0f} {need / peak:9.2f} "
