@@ -21,7 +21,7 @@ from .abstractions.guide import guide_path_of
 from .abstractions.quantizer import UniformQuantizer
 from .abstractions.tiles import TilePlan, fixed_bytes, plan_tiles, release, tile_ranges
 from .abstractions.factored import FactoredBoxes, build_factored, decoupled_blocks
-from .abstractions.uniform import _index_dtype, chosen_boxes
+from .abstractions.uniform import _index_dtype
 from .checks.automaton_loop import check_formula, check_parity, closed_loop
 from .checks.certify import certify
 from .checks.diagnose import diagnose, diagnose_safety_automaton
@@ -53,6 +53,7 @@ from .stability.conditions import certificate_of, check_conditions_of
 from .stability.lyapunov import theorem2
 from .symbolic import (
     auto_table_of,
+    chosen_model,
     cell_masks,
     input_lattice,
     input_restriction,
@@ -568,7 +569,8 @@ def _automaton_checks(sol) -> None:
         return
     model, view = sol.boxes, ctrl
     if isinstance(model, FactoredBoxes):  # the chosen pairs' boxes, from the whole system
-        model, view = _chosen_model(sol)
+        model, view = chosen_model(sol.problem, sol.grid, sol.inputs, sol.kernels, ctrl,
+                                   sol.boxes.excluded, sol.semantics)
     loop = closed_loop(view, model, cells)
     sol.certificate = check_parity(loop, ctrl.automaton)
     log.info("independent check of the controller (%s): %s", sol.certificate.method,
@@ -579,26 +581,6 @@ def _automaton_checks(sol) -> None:
         log.info("model check of the closed loop: %d states, %d edges: %s (%.3f s)",
                  mc.states, mc.edges, "holds" if mc.holds else "VIOLATED",
                  mc.seconds)
-
-
-def _chosen_model(sol):
-    """(boxes, controller view) for the checks of a factored run: the boxes of the pairs the
-    controller uses recomputed with the full system's post at every cell centre
-    (:func:`dqverify.abstractions.uniform.chosen_boxes`, no block table read), slot q of a
-    cell holding its input of automaton state q."""
-    p, ctrl, g = sol.problem, sol.controller, sol.grid
-    bisim = sol.semantics == "bisimulation"
-    radius = (np.zeros((len(sol.inputs), g.n)) if bisim
-              else auto_table_of(p, g, sol.inputs))
-    t = time.perf_counter()
-    model = chosen_boxes(sol.kernels, g, sol.inputs, ctrl.choice, p.tau, p.substeps, radius,
-                         excluded=sol.boxes.excluded,
-                         margin=np.zeros(g.n) if bisim else measurement_margin(p, g))
-    Q = ctrl.choice.shape[0]
-    slot = np.where(ctrl.choice >= 0, np.arange(Q, dtype=np.int32)[:, None], -1)
-    log.info("checks: the boxes of the %d chosen pairs recomputed from the whole system "
-             "(%.3f s)", int((ctrl.choice >= 0).sum()), time.perf_counter() - t)
-    return model, dataclasses.replace(ctrl, choice=slot.astype(np.int32))
 
 
 def _independent_checks(sol) -> None:

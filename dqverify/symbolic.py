@@ -8,6 +8,7 @@ that each builds exactly the same model from the same Problem.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -22,6 +23,7 @@ from .abstractions.uniform import (
     _box_kernel,
     _count_transitions,
     build_uniform,
+    chosen_boxes,
 )
 from .games.fixpoints import predecessor_index, reach, reach_allowed, safety
 from .games.formula import label
@@ -31,7 +33,7 @@ from .systems.kernels import compile_kernels, compile_seconds
 
 log = logging.getLogger(__name__)
 
-__all__ = ["auto_table_of", "cell_masks", "input_lattice", "input_restriction",
+__all__ = ["auto_table_of", "cell_masks", "chosen_model", "input_lattice", "input_restriction",
            "measurement_margin", "problem_kernels", "uniform_abstraction", "uniform_labels",
            "warm_static_kernels"]
 
@@ -127,6 +129,25 @@ def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", til
                           growth, excluded=excluded, auto_table=auto_table, margin=margin,
                           tiles=tiles)
     return boxes, inner, outer
+
+
+def chosen_model(problem, grid, inputs, kernels, ctrl, excluded, semantics="refinement"):
+    """(boxes, controller view) for checking an automaton controller of a factored run: the
+    boxes of the pairs it uses recomputed with the whole system's post at every cell centre
+    (:func:`dqverify.abstractions.uniform.chosen_boxes`, no block table read), slot q of a cell
+    holding its input of automaton state q; the view's ``choice`` names the slots."""
+    bisim = semantics == "bisimulation"
+    radius = (np.zeros((len(inputs), grid.n)) if bisim
+              else auto_table_of(problem, grid, inputs))
+    t = time.perf_counter()
+    model = chosen_boxes(kernels, grid, inputs, ctrl.choice, problem.tau, problem.substeps,
+                         radius, excluded=excluded,
+                         margin=np.zeros(grid.n) if bisim else measurement_margin(problem, grid))
+    Q = ctrl.choice.shape[0]
+    slot = np.where(ctrl.choice >= 0, np.arange(Q, dtype=np.int32)[:, None], -1)
+    log.info("checks: the boxes of the %d chosen pairs recomputed from the whole system "
+             "(%.3f s)", int((ctrl.choice >= 0).sum()), time.perf_counter() - t)
+    return model, dataclasses.replace(ctrl, choice=slot.astype(np.int32))
 
 
 def input_restriction(problem, inner, outer, inputs) -> np.ndarray | None:

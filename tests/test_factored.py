@@ -100,6 +100,7 @@ def test_factored_rows_are_the_stored_boxes(which):
     assert np.array_equal(lo, boxes.lo) and np.array_equal(hi, boxes.hi)
     assert fb.n_transitions == boxes.n_transitions
     assert fb.enabled_count() == boxes.enabled_count()
+    assert np.array_equal(fb.enabled(), boxes.enabled())
     assert fb.nonfinite_pairs == boxes.nonfinite_pairs
     if which == "mixed":
         assert boxes.excluded.any() and len(fb.blocks) == 2
@@ -268,3 +269,17 @@ def test_safety_automaton_in_tiles_is_the_in_memory_run(tmp_path):
     assert a["domain_size"] == b["domain_size"] and a["verdict"] == b["verdict"]
     assert ((tmp_path / "mem" / "controller.npz").read_bytes()
             == (tmp_path / "til" / "controller.npz").read_bytes())
+
+
+def test_exports_of_a_factored_run(tmp_path):
+    """The closed loop of a factored run exports (its boxes recomputed from the whole
+    system); the abstraction graph of a large one is refused with a message, not a crash."""
+    from dqverify.errors import DQVerifyError
+    from dqverify.io.export import abstraction_graph_of, closed_loop_graph
+    txt = (SPECS / "quadrotor4d.toml").read_text().replace(*MEDIUM)
+    sol = dq.solve(dq.problem_from_toml(txt), simulate=False)
+    assert sol.execution.mode == "factored" and sol.realizable
+    G = closed_loop_graph(sol)
+    assert G.number_of_nodes() > 0 and G.number_of_edges() > 0
+    with pytest.raises(DQVerifyError, match="transitions"):
+        abstraction_graph_of(sol)

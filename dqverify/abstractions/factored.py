@@ -192,12 +192,8 @@ class FactoredBoxes:
         """The stored form (lo, hi) of the pairs of cells c0..c1-1 (rows (c1-c0)·M × n,
         disabled rows [-1 or -2, 0, …]) — what :func:`~dqverify.abstractions.uniform.
         build_uniform` writes for them."""
-        dt = _index_dtype(self.grid)
-        M, n = self.n_inputs, self.grid.n
-        lo = np.zeros(((c1 - c0) * M, n), dt)
-        hi = np.zeros(((c1 - c0) * M, n), dt)
-        _rows_kernel(c0, c1, M, self.tables(), self.excluded, lo, hi)
-        return lo, hi
+        M = self.n_inputs
+        return self.rows_of(np.arange(c0 * M, c1 * M, dtype=np.int64))
 
     def rows_of(self, pairs) -> tuple:
         """(lo, hi) rows of the pairs ``pairs`` (ids i·M + j), as the stored form writes them
@@ -208,6 +204,11 @@ class FactoredBoxes:
         hi = np.zeros((len(pairs), self.grid.n), dt)
         _pairs_kernel(pairs, self.n_inputs, self.tables(), self.excluded, lo, hi)
         return lo, hi
+
+    def enabled(self) -> np.ndarray:
+        """(N, M) mask of enabled pairs (assembled: N·M bytes, for exports of small models)."""
+        lo, _ = self.rows_of(np.arange(self.n_cells * self.n_inputs, dtype=np.int64))
+        return (lo[:, 0] >= 0).reshape(self.n_cells, self.n_inputs)
 
     def enabled_count(self) -> int:
         """The number of enabled pairs."""
@@ -275,27 +276,8 @@ def _flag(j, tabs, rb):
 
 
 @njit(cache=True)
-def _rows_kernel(c0, c1, M, tabs, excluded, lo, hi):
-    n = lo.shape[1]
-    rb = np.empty(len(tabs[3]), np.int64)
-    a = np.empty(n, np.int64)
-    b = np.empty(n, np.int64)
-    for c in range(c0, c1):
-        _row_bases(c, tabs, rb)
-        for j in range(M):
-            p = (c - c0) * M + j
-            if excluded[c]:
-                lo[p, 0] = -1
-            elif factored_box(j, tabs, rb, a, b):
-                for k in range(n):
-                    lo[p, k] = a[k]
-                    hi[p, k] = b[k]
-            else:
-                lo[p, 0] = _flag(j, tabs, rb)
-
-
-@njit(cache=True)
 def _pairs_kernel(pairs, M, tabs, excluded, lo, hi):
+    """lo/hi rows of the pairs ``pairs`` in the stored form (disabled: the mark in column 0)."""
     n = lo.shape[1]
     rb = np.empty(len(tabs[3]), np.int64)
     a = np.empty(n, np.int64)

@@ -15,10 +15,12 @@ import networkx as nx
 import numpy as np
 
 from ..abstractions.dynamic import DynamicModel
+from ..abstractions.factored import FactoredBoxes
 from ..checks.automaton_loop import closed_loop as automaton_loop
 from ..checks.modelcheck import closed_loop, to_networkx
 from ..errors import DQVerifyError
 from ..games.formula import Not, label
+from ..symbolic import chosen_model
 from .files import atomic_path, write_atomic
 
 __all__ = ["abstraction_graph", "closed_loop_graph", "model_graph", "write_graph",
@@ -83,7 +85,11 @@ def closed_loop_graph(solution) -> nx.DiGraph:
 def _automaton_graph(solution) -> nx.DiGraph:
     """The closed loop of an automaton controller: nodes (cell, automaton state, letter)."""
     ctrl = solution.controller
-    loop = automaton_loop(ctrl, solution.boxes, [solution.initial_cell])
+    model, view = solution.boxes, ctrl
+    if isinstance(model, FactoredBoxes):  # the chosen pairs' boxes, from the whole system
+        model, view = chosen_model(solution.problem, solution.grid, solution.inputs,
+                                   solution.kernels, ctrl, model.excluded, solution.semantics)
+    loop = automaton_loop(view, model, [solution.initial_cell])
     centres = solution.centres()
     atoms = ctrl.automaton.atoms
     G = nx.DiGraph()
