@@ -64,6 +64,39 @@ exclude = ["obstacle"]
 """
 
 
+#: three blocks: an input no coordinate reads (it joins the first), a constant coordinate
+#: (a block without inputs) and a disturbance
+ODD = """
+name = "odd"
+[system]
+states = ["a", "b", "c"]
+inputs = ["u", "v", "w"]
+[system.dynamics]
+a = "u - 0.2*a"
+b = "0"
+c = "-c + 0.5*v*c"
+[system.disturbance]
+lower = [-0.01, 0, -0.02]
+upper = [0.01, 0, 0.02]
+[sampling]
+tau = 0.5
+[state_space]
+lower = [-1, -1, -1]
+upper = [1, 1, 1]
+eta = [0.2, 0.5, 0.25]
+[input_space]
+lower = [-1, -1, -1]
+upper = [1, 1, 1]
+eta = [0.5, 1, 1]
+[growth_bound]
+kind = "auto"
+[sets.s]
+boxes = [[[-0.8, 0.8], "any", [-0.9, 0.9]]]
+[specification]
+formula = "G s"
+"""
+
+
 def _quadrotor(coarse=True, extra=""):
     txt = (SPECS / "quadrotor4d.toml").read_text()
     if coarse:
@@ -86,15 +119,17 @@ def _stored_and_factored(p):
 def test_blocks_from_the_jacobian():
     blocks, why = decoupled_blocks(_quadrotor().system)
     assert blocks == (((0, 1), (0,)), ((2, 3), (1,))) and why == ""
+    blocks, _ = decoupled_blocks(dq.problem_from_toml(ODD).system)
+    assert blocks == (((0,), (0, 2)), ((1,), ()), ((2,), (1,)))
     vehicle = dq.load_spec(SPECS / "vehicle_sequence.toml")
     blocks, why = decoupled_blocks(vehicle.system)
     assert blocks is None and "x1, x2, x3" in why
 
 
-@pytest.mark.parametrize("which", ["quadrotor", "mixed"])
+@pytest.mark.parametrize("which", ["quadrotor", "mixed", "odd"])
 def test_factored_rows_are_the_stored_boxes(which):
-    p = _quadrotor() if which == "quadrotor" else dq.problem_from_toml(
-        MIXED.format(formula="G safe"))
+    p = {"quadrotor": _quadrotor, "mixed": lambda: dq.problem_from_toml(
+        MIXED.format(formula="G safe")), "odd": lambda: dq.problem_from_toml(ODD)}[which]()
     boxes, fb, *_ = _stored_and_factored(p)
     lo, hi = fb.rows(0, fb.n_cells)
     assert np.array_equal(lo, boxes.lo) and np.array_equal(hi, boxes.hi)
