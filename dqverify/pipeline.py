@@ -213,7 +213,10 @@ def factored_route(problem, grid) -> tuple:
         return None, ("a factored abstraction solves formulas whose automaton is a safety "
                       "automaton (every state that can still accept has an even priority): "
                       "this one is not")
-    if problem.semantics != "bisimulation" and problem.growth_kind != "auto":
+    if problem.semantics != "refinement":
+        return None, ("a factored abstraction is built in the refinement semantics only (yet), "
+                      f"not {problem.semantics!r}")
+    if problem.growth_kind != "auto":
         return None, ("a factored abstraction needs the automatic growth bound ([growth_bound] "
                       f'kind = "auto"), not kind {problem.growth_kind!r}')
     if problem.input_invariants:
@@ -307,14 +310,12 @@ def _solve_factored(problem, grid, blocks, timings, t_start) -> Solution:
     semantics, conditions = _choose_semantics(problem)
     t, c = time.perf_counter(), compile_seconds()
     inner, outer, excluded = uniform_labels(problem, grid, semantics)
-    bisim = semantics == "bisimulation"
     try:
         with _enclosure_errors(problem):
             boxes = build_factored(
-                problem.system, kern, grid, inputs, problem.tau, problem.substeps,
-                "zero" if bisim else "auto", blocks, excluded=excluded,
-                auto_table=None if bisim else auto_table_of(problem, grid, inputs),
-                margin=np.zeros(grid.n) if bisim else measurement_margin(problem, grid))
+                problem.system, kern, grid, inputs, problem.tau, problem.substeps, "auto",
+                blocks, excluded=excluded, auto_table=auto_table_of(problem, grid, inputs),
+                margin=measurement_margin(problem, grid))
     except ValueError as e:
         raise InvalidSpec(f"no factored abstraction: {e}", file=problem.file,
                           key="input_space") from None

@@ -21,10 +21,10 @@ first cell's centre, the first input): the coordinates of D_b of that post are t
 post that shares c_{D_b} and u_{U_b}. The radius of a block's coordinate under u_{U_b} is the
 largest radius the full bound gives that coordinate over all inputs with the same u_{U_b}
 (equal in exact arithmetic; the largest where rounding differs), so every factored box contains
-the stored box of the same pair — equal to it on the shipped examples
-(``tests/test_factored.py`` compares them pair by pair). Only the automatic growth bound
-(``kind = "auto"``) and the bisimulation semantics' zero radius are factored: a user's growth
-expressions are not analysed for their couplings.
+the stored box of the same pair — equal to it on the tested systems (``tests/test_factored.py``
+compares them pair by pair). Only the automatic growth bound (``kind = "auto"``) and the zero
+radius are factored: a user's growth expressions are not analysed for their couplings. The
+pipeline builds block tables in the refinement semantics only.
 
 The boxes are never stored per pair: the fixed points of :mod:`dqverify.games.onthefly`
 assemble them inside their loops from the block tables (:func:`factored_box`), a few integer
