@@ -24,7 +24,7 @@ from .abstractions.factored import FactoredBoxes, build_factored, decoupled_bloc
 from .abstractions.uniform import _index_dtype
 from .checks.automaton_loop import check_formula, check_parity, closed_loop
 from .checks.certify import certify
-from .checks.diagnose import diagnose, diagnose_safety_automaton
+from .checks.diagnose import diagnose, diagnose_reach, diagnose_safety_automaton
 from .checks.growth_check import sample_growth
 from .checks.results import BisimulationComparison, ControllerCheck, Execution, GrowthCheck
 from .checks.modelcheck import model_check
@@ -206,10 +206,11 @@ def factored_route(problem, grid) -> tuple:
     (:mod:`dqverify.abstractions.factored`, :mod:`dqverify.games.onthefly`), else (None, why
     not)."""
     task = problem.task
-    if task.kind != "automaton":
+    if task.kind != "automaton" and task.kind not in ("reach", "until"):
         return None, (f"the formula is the fixed shape {task.kind!r}; a factored abstraction "
-                      "solves formulas whose automaton is a safety automaton only (yet)")
-    if not is_safety_automaton(task.automaton):
+                      "solves reach (F q), until (p U q) and formulas whose automaton is a "
+                      "safety automaton only (yet)")
+    if task.kind == "automaton" and not is_safety_automaton(task.automaton):
         return None, ("a factored abstraction solves formulas whose automaton is a safety "
                       "automaton (every state that can still accept has an even priority): "
                       "this one is not")
@@ -233,7 +234,8 @@ def factored_estimate(problem, grid) -> int:
     """Bytes of a factored run: the libraries' baseline, the per-cell and per-(automaton
     state, cell) arrays (:data:`FACTORED_BYTES_PER_CELL`, :data:`FACTORED_BYTES_PER_NODE`) and
     the boxes of the chosen pairs the independent checks recompute."""
-    Q, N, n = problem.task.automaton.n_states, grid.size, grid.n
+    Q = problem.task.automaton.n_states if problem.task.kind == "automaton" else 1
+    N, n = grid.size, grid.n
     idx = np.dtype(_index_dtype(grid)).itemsize
     return int(LIBRARY_BASELINE + FACTORED_BYTES_PER_CELL * N
                + (FACTORED_BYTES_PER_NODE + 2 * n * idx) * Q * N)
@@ -328,16 +330,18 @@ def _solve_factored(problem, grid, blocks, timings, t_start) -> Solution:
     t, c = time.perf_counter(), compile_seconds()
     ctrl = synthesize(problem.task, boxes, inner, outer)
     _stage(timings, "synthesis_s", t, c)
-    log.info("synthesis (%s, safety automaton on the fly): domain %d cells in %.3f s",
+    log.info("synthesis (%s, on the fly): domain %d cells in %.3f s",
              problem.task.kind, ctrl.domain_size, timings["synthesis_s"])
     timings["total_s"] = time.perf_counter() - t_start
     sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings,
                    semantics=semantics, conditions=conditions, growth_check=growth_check)
     sol.controller.sets = sol.problem.sets
     sol.execution = Execution("factored", blocks=len(blocks))
-    _automaton_checks(sol)
-    if sol.realizable is False:  # why, from the winning nodes
+    _independent_checks(sol)
+    if sol.realizable is False and problem.task.kind == "automaton":  # why, from the nodes
         sol.diagnosis = diagnose_safety_automaton(problem, boxes, ctrl, sol.initial_cell)
+    elif sol.realizable is False:
+        sol.diagnosis = diagnose_reach(problem, boxes, ctrl, sol.initial_cell)
     return sol
 
 
@@ -592,18 +596,21 @@ def _independent_checks(sol) -> None:
     t = time.perf_counter()
     task, model = sol.problem.task, sol.boxes
     N = model.n_cells
+    ctrl = sol.controller
+    if isinstance(model, FactoredBoxes):  # the chosen pairs' boxes, from the whole system
+        model, ctrl = chosen_model(sol.problem, sol.grid, sol.inputs, sol.kernels, ctrl,
+                                   model.excluded, sol.semantics)
 
     def lab(pred):
         return label(pred, sol.inner, sol.outer, N)
     keep = None if task.stay is None else lab(task.stay)
     if keep is not None and task.kind == "until":
         keep = keep | lab(task.goal)  # p U q: p is needed only before q
-    sol.certificate = dataclasses.replace(certify(sol.controller, model, keep),
+    sol.certificate = dataclasses.replace(certify(ctrl, model, keep),
                                           seconds=round(time.perf_counter() - t, 6))
     log.info("independent check of the controller (%s): %s", sol.certificate.method,
              "holds" if sol.certificate.holds else "FAILED")
     if sol.realizable:
-        ctrl = sol.controller
         ctrl, model = model.backend.closed_loop_view(ctrl, model)  # remote: the chosen pairs
         mc = model_check(ctrl, model, task, lab, [sol.initial_cell])
         if ctrl is not sol.controller and mc.counterexample:

@@ -318,3 +318,39 @@ def test_exports_of_a_factored_run(tmp_path):
     assert G.number_of_nodes() > 0 and G.number_of_edges() > 0
     with pytest.raises(DQVerifyError, match="transitions"):
         abstraction_graph_of(sol)
+
+
+@pytest.mark.parametrize("which,formula", [("mixed", "F left"), ("mixed", "safe U left"),
+                                           ("quadrotor", "F p2"), ("quadrotor", "p1 U p2")])
+def test_reach_on_the_fly_is_the_worklist_reach(which, formula):
+    """Reach and until on block tables: the stored boxes' winning region and values, and a
+    ranking the whole system's recomputed boxes confirm."""
+    from dqverify.games.synthesize import synthesize
+    if which == "mixed":
+        p = dq.problem_from_toml(MIXED.format(formula=formula))
+    else:
+        txt = (SPECS / "quadrotor4d.toml").read_text().replace(*COARSE)
+        txt = txt.replace(txt.split("formula = ")[1].split("\n")[0], f'"{formula}"')
+        p = dq.problem_from_toml(txt)
+    assert p.task.kind in ("reach", "until")
+    boxes, fb, inner, outer, _ = _stored_and_factored(p)
+    ref = synthesize(p.task, boxes, inner, outer)
+    got = synthesize(p.task, fb, inner, outer)
+    assert np.array_equal(got.winning, ref.winning) and got.domain_size > 0
+    assert np.array_equal(got.value, ref.value)
+    for c in np.flatnonzero(got.winning[0] & (got.value[0] > 0))[:300]:
+        succ = boxes.successors(int(c), int(got.choice[0, c]))
+        assert len(succ) and (got.value[0, succ] >= 0).all()
+        assert (got.value[0, succ] < got.value[0, c]).all()
+
+
+def test_factored_reach_run(tmp_path):
+    f = tmp_path / "r.toml"
+    txt = (SPECS / "quadrotor4d.toml").read_text().replace(*MEDIUM)
+    f.write_text(txt.replace(txt.split("formula = ")[1].split("\n")[0], '"F p2"').replace(
+        "initial = [2.5, 0.0, 2.5, 0.0]", "initial = [4.25, -1.2, 2.5, 0.0]"))
+    code = main(["verify", str(f), "--out", str(tmp_path / "o"), "-q"])
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert rep["execution"]["mode"] == "factored" and rep["task"] == "reach"
+    assert code == 0 and rep["controller_check"]["holds"] and rep["model_check"]["holds"]
+    assert rep["simulation"]["ok"] and rep["simulation"]["reached_goal"]

@@ -26,9 +26,9 @@ compares them pair by pair). Only the automatic growth bound (``kind = "auto"``)
 radius are factored: a user's growth expressions are not analysed for their couplings. The
 pipeline builds block tables in the refinement semantics only.
 
-The boxes are never stored per pair: the fixed points of :mod:`dqverify.games.onthefly`
-assemble them inside their loops from the block tables (:func:`factored_box`), a few integer
-reads per pair.
+The boxes are never stored per pair: the fixed points of :mod:`dqverify.games.onthefly` (safety
+automata, reach and until) assemble them inside their loops from the block tables
+(:func:`factored_box`), a few integer reads per pair.
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ from ..errors import UnsupportedFormula
 from ..games.formula import classify, conjuncts
 from ..games.synthesize import synthesize
 
-__all__ = ["diagnose", "diagnose_safety_automaton"]
+__all__ = ["diagnose", "diagnose_reach", "diagnose_safety_automaton"]
 
 log = logging.getLogger(__name__)
 
@@ -134,4 +134,26 @@ def diagnose_safety_automaton(problem, boxes, ctrl, initial_cell) -> tuple:
         out.append(f"in automaton state q{t} no input keeps the run safe from the initial cell: "
                    f"{off} of {M} inputs leave the state space, the other {M - off} reach "
                    "cells from which the environment forces a violation")
+    return tuple(out)
+
+
+def diagnose_reach(problem, boxes, ctrl, initial_cell) -> tuple:
+    """Why the initial state is lost in a reachability game solved on the fly (a factored
+    run): where it is, and how far the backward reach of the target got."""
+    if problem.initial is None:
+        return ()
+    c0 = initial_cell
+    if c0 is None or c0 < 0:
+        return ("the initial state lies in no cell of the grid",)
+    if boxes.excluded[c0]:
+        return ("the initial state's cell touches an excluded set",)
+    goal = ctrl.goal[0]
+    won = int(ctrl.winning[0].sum())
+    M = boxes.n_inputs
+    off = sum(boxes.box(c0, j) is None for j in range(M))
+    out = [f"the target's backward reach stopped after {ctrl.iterations} levels at {won:,} "
+           f"cells ({int(goal.sum()):,} of them in the target) without the initial cell"]
+    if off == M:
+        out.append("every input at the initial cell is disabled (its successor boxes leave "
+                   "the state space)")
     return tuple(out)

@@ -47,7 +47,7 @@ from ..abstractions.factored import FactoredBoxes, _row_bases, factored_box, sin
 from .dpa import DPA
 from .product import ProductResult, _tables, class_letters, letter_classes
 
-__all__ = ["is_safety_automaton", "solve_safety_product"]
+__all__ = ["is_safety_automaton", "solve_safety_product", "reach_on_the_fly"]
 
 log = logging.getLogger(__name__)
 
@@ -238,3 +238,91 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict, *,
              "route": "safety automaton, boxes on the fly",
              "solve_s": round(time.perf_counter() - t0, 6)}
     return ProductResult(win_pre, win_post, choice, stats), cls, must, may
+
+
+@njit(cache=True, inline="always")
+def _box_below(tabs, rb, j, value, k, lo, hi, cur):
+    """The pair (c, j) is enabled and every successor has a value in [0, k)."""
+    if not factored_box(j, tabs, rb, lo, hi):
+        return False
+    strides, npts = tabs[0], tabs[1]
+    n = len(strides)
+    for d in range(n):
+        cur[d] = lo[d]
+    while True:
+        c2 = 0
+        for d in range(n):
+            v = cur[d]
+            if v >= npts[d]:
+                v -= npts[d]
+            c2 += v * strides[d]
+        v2 = value[c2]
+        if v2 < 0 or v2 >= k:
+            return False
+        d = 0
+        while d < n:
+            cur[d] += 1
+            if cur[d] <= hi[d]:
+                break
+            cur[d] = lo[d]
+            d += 1
+        if d == n:
+            return True
+
+
+@njit(cache=True, parallel=True)
+def _reach_sweep(tabs, excluded, M, stay, value, choice, k, c0, c1):
+    """Level k of the least fixed point over the cells c0..c1-1: a cell of ``stay`` not yet
+    won joins with the smallest input whose successors all have values below k (cells joining
+    in this sweep have value k, so what a sweep reads is the previous sweeps' result whatever
+    the threads do). Returns the cells joined."""
+    n = len(tabs[0])
+    B = len(tabs[3])
+    joined = np.zeros(c1 - c0, np.int64)
+    for c in prange(c0, c1):
+        if value[c] >= 0 or not stay[c] or excluded[c]:
+            continue
+        rb = np.empty(B, np.int64)
+        lo = np.empty(n, np.int64)
+        hi = np.empty(n, np.int64)
+        cur = np.empty(n, np.int64)
+        _row_bases(c, tabs, rb)
+        for j in range(M):
+            if _box_below(tabs, rb, j, value, k, lo, hi, cur):
+                value[c] = k
+                choice[c] = j
+                joined[c - c0] = 1
+                break
+    return joined.sum()
+
+
+def reach_on_the_fly(model, goal, stay=None) -> tuple:
+    """The reachability game (``F goal``, or ``stay U goal``) on ``model`` (block tables or
+    stored boxes) by sweeps, nothing stored per pair: (value, choice, sweeps). ``value[c]`` is
+    the level at which c was won (0 on the goal, −1 where the goal cannot be forced): a ranking
+    that decreases strictly along the controller's input ``choice[c]`` (−1 on the goal and
+    outside), the smallest input index whose successors all have smaller values."""
+    N, M = model.n_cells, model.n_inputs
+    factored = isinstance(model, FactoredBoxes)
+    tabs = model.tables() if factored else single_block(model)
+    ranges = [(0, N)] if factored else model.backend.cell_ranges(N)
+    goal = np.asarray(goal, bool)
+    stay = np.ones(N, bool) if stay is None else np.asarray(stay, bool)
+    value = np.where(goal, 0, -1).astype(np.int32)
+    choice = np.full(N, -1, np.int32)
+    k = 0
+    while True:
+        k += 1
+        joined = 0
+        for c0, c1 in ranges:
+            joined += int(_reach_sweep(tabs, model.excluded, M, stay, value, choice, k, c0,
+                                       c1))
+            if not factored:
+                model.backend.touch(model.lo, model.hi)
+        log.info("reach on the fly: level %d: %s cells joined, %s won", k, f"{joined:,}",
+                 f"{int((value >= 0).sum()):,}")
+        if joined == 0:
+            break
+    if not factored:
+        model.backend.flush()
+    return value, choice, k

@@ -27,7 +27,7 @@ from .fixpoints import (
     safety,
 )
 from .formula import Not, label
-from .onthefly import is_safety_automaton, solve_safety_product
+from .onthefly import is_safety_automaton, reach_on_the_fly, solve_safety_product
 from .product import ProductGame
 
 __all__ = ["synthesize", "response_monitor", "automaton_controller"]
@@ -43,8 +43,7 @@ def synthesize(task, boxes: TransitionBoxes, inner: dict, outer: dict) -> Contro
     if task.kind == "automaton":
         return automaton_controller(task.automaton, boxes, inner, outer)
     if isinstance(boxes, FactoredBoxes):
-        raise UnsupportedFormula(f"a factored abstraction solves formulas through a safety "
-                                 f"automaton only, not the fixed shape {task.kind!r}")
+        return _factored_controller(task, boxes, inner, outer)
     N, M = boxes.n_cells, boxes.n_inputs
     idx = predecessor_index(boxes)
     grid, inputs = boxes.grid, boxes.inputs
@@ -87,6 +86,25 @@ def synthesize(task, boxes: TransitionBoxes, inner: dict, outer: dict) -> Contro
         ctrl.iterations = res.iterations
         return ctrl
     raise AssertionError(f"unknown task kind {task.kind}")
+
+
+def _factored_controller(task, boxes, inner, outer) -> Controller:
+    """Reach and until on block tables (:func:`dqverify.games.onthefly.reach_on_the_fly`): the
+    same winning region and values as the stored boxes' worklist; no permissive table (it
+    would take a bit per pair)."""
+    if task.kind not in ("reach", "until"):
+        raise UnsupportedFormula(f"a factored abstraction solves reach, until and safety "
+                                 f"automata only, not the fixed shape {task.kind!r}")
+    N = boxes.n_cells
+    lab = lambda pred: label(pred, inner, outer, N)  # noqa: E731
+    goal = lab(task.goal)
+    stay = None if task.stay is None else lab(task.stay)
+    value, choice, levels = reach_on_the_fly(boxes, goal, stay)
+    ctrl = Controller(boxes.grid, boxes.inputs, task.kind, (value >= 0)[None], choice[None],
+                      np.zeros((1, N), np.int16), value[None], np.array([True]), goal[None],
+                      ("reach",))
+    ctrl.iterations = levels
+    return ctrl
 
 
 def response_monitor(responses, lab, N) -> Monitor:
@@ -174,7 +192,8 @@ def automaton_controller(dpa, model, inner: dict, outer: dict) -> Controller:
         # a safety game: sweeps, nothing per (automaton state, pair), in memory or in tiles
         res, cls, must, may = solve_safety_product(model, dpa, inner, outer)
     elif isinstance(model, FactoredBoxes):
-        raise UnsupportedFormula("a factored abstraction solves safety automata only")
+        raise UnsupportedFormula("a factored abstraction solves safety automata (and reach, "
+                                 "until) only, not this parity automaton")
     else:
         game = ProductGame(model, dpa, inner, outer)
         log.info("product: %d post, %d pre nodes, %d pairs (%.3f s); solving the parity game",
