@@ -242,11 +242,13 @@ def factored_estimate(problem, grid) -> int:
 
 
 def representation_of(problem, grid) -> tuple:
-    """("boxes" | "factored", blocks): the representation a uniform run uses. "auto" takes the
-    factored one wherever the problem allows it (:func:`factored_route`): the same winning
-    region as the parity route on stored boxes, at a fraction of the time and memory
-    (quadrotor4d at η = (0.25, 0.2): 1.6 s and 247 MB against 14 s and 1.75 GB);
-    "factored" asked for where it is not allowed is bad input."""
+    """("boxes" | "factored", blocks): the representation a uniform run uses. Where the problem
+    allows block tables (:func:`factored_route`), "auto" takes them for a safety automaton
+    (the same winning region as the parity route on stored boxes at a fraction of the time and
+    memory: quadrotor4d at η = (0.25, 0.2), 1.6 s and 247 MB against 14 s and 1.75 GB), and
+    for reach and until where the stored boxes exceed the memory limit (in memory the
+    worklist also gives the permissive table). "factored" asked for where it is not allowed
+    is bad input."""
     if problem.representation == "boxes" or problem.kind != "uniform":
         return "boxes", None
     blocks, why = factored_route(problem, grid)
@@ -255,7 +257,11 @@ def representation_of(problem, grid) -> tuple:
             raise InvalidSpec(f"no factored abstraction: {why}", file=problem.file,
                               key="execution.representation")
         return "boxes", None
-    return "factored", blocks
+    if problem.representation == "factored" or problem.task.kind == "automaton":
+        return "factored", blocks
+    need, _ = uniform_estimate(problem, grid)
+    limit, _ = memory_limit(problem.max_memory)
+    return ("factored", blocks) if need > limit else ("boxes", None)
 
 
 def run_estimate(problem, grid) -> tuple:

@@ -160,8 +160,9 @@ class Problem:
     spec_from_data: bool = True
     #: [execution] representation: how a uniform abstraction's boxes are kept — "boxes"
     #: (stored per pair), "factored" (block tables of a decoupled system, assembled on the
-    #: fly: dqverify.abstractions.factored), or "auto" (factored wherever the problem allows
-    #: it: a decoupled system, the automatic growth bound, a safety automaton)
+    #: fly: dqverify.abstractions.factored), or "auto" (factored where the problem allows it —
+    #: a decoupled system, the automatic growth bound — for a safety automaton always, for
+    #: reach and until where the stored boxes exceed the memory limit)
     representation: str = "auto"
     #: folder of the tiles' memory-mapped arrays (--spill-dir; None: a temporary folder)
     spill_dir: str | None = None

@@ -349,8 +349,21 @@ def test_factored_reach_run(tmp_path):
     txt = (SPECS / "quadrotor4d.toml").read_text().replace(*MEDIUM)
     f.write_text(txt.replace(txt.split("formula = ")[1].split("\n")[0], '"F p2"').replace(
         "initial = [2.5, 0.0, 2.5, 0.0]", "initial = [4.25, -1.2, 2.5, 0.0]"))
-    code = main(["verify", str(f), "--out", str(tmp_path / "o"), "-q"])
+    code = main(["verify", str(f), "--out", str(tmp_path / "o"), "-q",
+                 "--max-memory", "500MB"])  # the stored boxes (963 MB) do not fit
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
     assert rep["execution"]["mode"] == "factored" and rep["task"] == "reach"
     assert code == 0 and rep["controller_check"]["holds"] and rep["model_check"]["holds"]
     assert rep["simulation"]["ok"] and rep["simulation"]["reached_goal"]
+
+
+def test_auto_keeps_stored_boxes_for_a_reach_that_fits():
+    txt = (SPECS / "quadrotor4d.toml").read_text().replace(*COARSE)
+    txt = txt.replace(txt.split("formula = ")[1].split("\n")[0], '"F p2"')
+    p = dq.problem_from_toml(txt)
+    g = p.state_grid()
+    assert representation_of(p, g)[0] == "boxes"  # fits: the worklist and its permissive table
+    small = dq.problem_from_toml(txt + '\n[execution]\nmax_memory = "300MB"\n')
+    assert representation_of(small, g)[0] == "factored"
+    forced = dq.problem_from_toml(txt + '\n[execution]\nrepresentation = "factored"\n')
+    assert representation_of(forced, g)[0] == "factored"
