@@ -199,8 +199,8 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict, *,
     frontier = np.unique(dpa.delta[dpa.initial])
     while len(frontier):
         reach[frontier] = True
-        nxt = np.unique(dpa.delta[frontier])
-        frontier = nxt[~reach[nxt]]
+        step = np.unique(dpa.delta[frontier])
+        frontier = step[~reach[step]]
     active = reach & ~rejecting
     alive = np.zeros((Q, N), bool)
     alive[active] = True
