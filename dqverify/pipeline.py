@@ -20,11 +20,11 @@ from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
 from .abstractions.guide import guide_path_of
 from .abstractions.quantizer import UniformQuantizer
 from .abstractions.tiles import TilePlan, fixed_bytes, plan_tiles, release, tile_ranges
-from .abstractions.factored import FactoredBoxes, build_factored, decoupled_blocks
+from .abstractions.factored import FactoredBoxes, decoupled_blocks
 from .abstractions.uniform import _index_dtype
 from .checks.automaton_loop import check_formula, check_parity, closed_loop
 from .checks.certify import certify
-from .checks.diagnose import diagnose, diagnose_reach, diagnose_safety_automaton
+from .checks.diagnose import diagnose, diagnose_on_the_fly
 from .checks.growth_check import sample_growth
 from .checks.results import BisimulationComparison, ControllerCheck, Execution, GrowthCheck
 from .checks.modelcheck import model_check
@@ -54,6 +54,7 @@ from .stability.lyapunov import theorem2
 from .symbolic import (
     auto_table_of,
     chosen_model,
+    factored_abstraction,
     cell_masks,
     input_lattice,
     input_restriction,
@@ -124,6 +125,12 @@ FACTORED_BYTES_PER_CELL = 64
 FACTORED_BYTES_PER_NODE = 13
 
 
+def _sweep_bytes(Q: int, N: int) -> int:
+    """The arrays of the sweeps (:mod:`dqverify.games.onthefly`) over Q automaton states
+    (1 for reach) and N cells."""
+    return FACTORED_BYTES_PER_CELL * N + FACTORED_BYTES_PER_NODE * Q * N
+
+
 def uniform_estimate(problem, grid) -> tuple:
     """(bytes, inputs) of a uniform run of ``problem`` on ``grid``: the libraries' baseline
     (:data:`dqverify.resources.LIBRARY_BASELINE`), the abstraction and synthesis arrays
@@ -135,9 +142,8 @@ def uniform_estimate(problem, grid) -> tuple:
     ig = problem.input_grid()
     idx = np.dtype(_index_dtype(grid)).itemsize
     if problem.task.kind == "automaton" and is_safety_automaton(problem.task.automaton):
-        Q, N = problem.task.automaton.n_states, grid.size
-        need = (LIBRARY_BASELINE + 2 * grid.n * idx * N * ig.size
-                + FACTORED_BYTES_PER_CELL * N + FACTORED_BYTES_PER_NODE * Q * N)
+        need = (LIBRARY_BASELINE + 2 * grid.n * idx * grid.size * ig.size
+                + _sweep_bytes(problem.task.automaton.n_states, grid.size))
         return need, ig.size
     need = LIBRARY_BASELINE + pairs_estimate(grid.size, ig.size, grid.n, idx,
                                              memory_states(problem.task))
@@ -237,8 +243,7 @@ def factored_estimate(problem, grid) -> int:
     Q = problem.task.automaton.n_states if problem.task.kind == "automaton" else 1
     N, n = grid.size, grid.n
     idx = np.dtype(_index_dtype(grid)).itemsize
-    return int(LIBRARY_BASELINE + FACTORED_BYTES_PER_CELL * N
-               + (FACTORED_BYTES_PER_NODE + 2 * n * idx) * Q * N)
+    return int(LIBRARY_BASELINE + _sweep_bytes(Q, N) + 2 * n * idx * Q * N)
 
 
 def representation_of(problem, grid) -> tuple:
@@ -279,13 +284,21 @@ def solve(problem) -> Solution:
     t_start = time.perf_counter()
     timings = {}
     grid = problem.state_grid()
-    rep, blocks = representation_of(problem, grid)
-    if rep == "factored":
-        return _solve_factored(problem, grid, blocks, timings, t_start)
-    plan = tile_plan(problem, grid)
-    guard_uniform(problem, grid, plan)
+    _, blocks = representation_of(problem, grid)  # blocks: the run is factored
+    plan = None
+    if blocks is None:
+        plan = tile_plan(problem, grid)
+        guard_uniform(problem, grid, plan)
+    else:
+        check_memory(factored_estimate(problem, grid),
+                     f"{describe_pairs(grid.size, problem.input_grid().size)} as "
+                     f"{len(blocks)} block tables", problem.max_memory, file=problem.file)
     inputs = input_lattice(problem)
-    log.info("grid %s = %d cells, %d inputs", "x".join(map(str, grid.npts)), grid.size, len(inputs))
+    log.info("grid %s = %d cells, %d inputs%s", "x".join(map(str, grid.npts)), grid.size,
+             len(inputs), "" if blocks is None else (
+                 f": factored into {len(blocks)} blocks (" + "; ".join(
+                     "(" + ", ".join(problem.system.state_names[k] for k in d) + ")"
+                     for d, _ in blocks) + ")"))
     if plan is not None:
         log.info("tiles: %d of at most %d cells, spilled to %s (%s)", plan.n_tiles,
                  max(c1 - c0 for c0, c1 in plan.ranges), plan.spill.root, plan.reason)
@@ -298,57 +311,10 @@ def solve(problem) -> Solution:
         cluster, plan = _start_cluster(problem, grid, plan)
     try:
         return _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan,
-                              cluster, timings, t_start)
+                              cluster, timings, t_start, blocks)
     finally:
         if cluster is not None:
             cluster.close()
-
-
-def _solve_factored(problem, grid, blocks, timings, t_start) -> Solution:
-    """A uniform run on block tables (:func:`representation_of`): no box is stored per pair."""
-    check_memory(factored_estimate(problem, grid),
-                 f"{describe_pairs(grid.size, problem.input_grid().size)} as "
-                 f"{len(blocks)} block tables", problem.max_memory, file=problem.file)
-    inputs = input_lattice(problem)
-    log.info("grid %s = %d cells, %d inputs: factored into %d blocks (%s)",
-             "x".join(map(str, grid.npts)), grid.size, len(inputs), len(blocks),
-             "; ".join("(" + ", ".join(problem.system.state_names[k] for k in d) + ")"
-                       for d, _ in blocks))
-    kern = problem_kernels(problem, timings)
-    semantics, conditions = _choose_semantics(problem)
-    t, c = time.perf_counter(), compile_seconds()
-    inner, outer, excluded = uniform_labels(problem, grid, semantics)
-    try:
-        with _enclosure_errors(problem):
-            boxes = build_factored(
-                problem.system, kern, grid, inputs, problem.tau, problem.substeps, "auto",
-                blocks, excluded=excluded, auto_table=auto_table_of(problem, grid, inputs),
-                margin=measurement_margin(problem, grid))
-    except ValueError as e:
-        raise InvalidSpec(f"no factored abstraction: {e}", file=problem.file,
-                          key="input_space") from None
-    _stage(timings, "abstraction_s", t, c)
-    check_nonfinite(problem, boxes.nonfinite_pairs,
-                    int((~boxes.excluded).sum()) * boxes.n_inputs)
-    log.info("abstraction: %d block tables (%s bytes), %d transitions in %.3f s",
-             len(blocks), f"{boxes.nbytes():,}", boxes.n_transitions, timings["abstraction_s"])
-    growth_check = check_growth_sampling(problem, grid, inputs, kern, boxes, semantics)
-    t, c = time.perf_counter(), compile_seconds()
-    ctrl = synthesize(problem.task, boxes, inner, outer)
-    _stage(timings, "synthesis_s", t, c)
-    log.info("synthesis (%s, on the fly): domain %d cells in %.3f s",
-             problem.task.kind, ctrl.domain_size, timings["synthesis_s"])
-    timings["total_s"] = time.perf_counter() - t_start
-    sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings,
-                   semantics=semantics, conditions=conditions, growth_check=growth_check)
-    sol.controller.sets = sol.problem.sets
-    sol.execution = Execution("factored", blocks=len(blocks))
-    _independent_checks(sol)
-    if sol.realizable is False and problem.task.kind == "automaton":  # why, from the nodes
-        sol.diagnosis = diagnose_safety_automaton(problem, boxes, ctrl, sol.initial_cell)
-    elif sol.realizable is False:
-        sol.diagnosis = diagnose_reach(problem, boxes, ctrl, sol.initial_cell)
-    return sol
 
 
 def check_distributable(problem) -> None:
@@ -418,10 +384,16 @@ def _stage(timings, key, t, c) -> None:
 
 
 def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, cluster, timings,
-                   t_start):
+                   t_start, blocks=None):
+    """Abstraction, synthesis and checks of a uniform run: stored boxes (in memory, in the
+    tiles of ``plan``, or on the dask ``cluster``) or, with ``blocks``, block tables whose
+    games are solved on the fly."""
     t, c = time.perf_counter(), compile_seconds()
     with _enclosure_errors(problem):
-        if cluster is None:
+        if blocks is not None:
+            boxes, inner, outer = factored_abstraction(problem, grid, inputs, kern, blocks,
+                                                       semantics)
+        elif cluster is None:
             boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics,
                                                       tiles=plan)
         else:
@@ -431,15 +403,17 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     _stage(timings, "abstraction_s", t, c)
     check_nonfinite(problem, boxes.nonfinite_pairs,
                     int((~boxes.excluded).sum()) * boxes.n_inputs)
-    log.info("abstraction: %d transitions in %.3f s", boxes.n_transitions, timings["abstraction_s"])
+    log.info("abstraction: %d transitions in %.3f s%s", boxes.n_transitions,
+             timings["abstraction_s"], "" if blocks is None else
+             f" ({len(blocks)} block tables, {boxes.nbytes():,} bytes)")
     growth_check = check_growth_sampling(problem, grid, inputs, kern, boxes, semantics)
     restricted = _restrict_inputs(problem, boxes, inner, outer, inputs, plan, cluster)
 
     t, c = time.perf_counter(), compile_seconds()
     ctrl = synthesize(problem.task, boxes, inner, outer)
     _stage(timings, "synthesis_s", t, c)
-    log.info("synthesis (%s): domain %d cells in %.3f s", problem.task.kind, ctrl.domain_size,
-             timings["synthesis_s"])
+    log.info("synthesis (%s%s): domain %d cells in %.3f s", problem.task.kind,
+             "" if blocks is None else ", on the fly", ctrl.domain_size, timings["synthesis_s"])
     timings["total_s"] = time.perf_counter() - t_start
     sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings,
                    semantics=semantics, conditions=conditions, growth_check=growth_check,
@@ -447,7 +421,9 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
     _independent_checks(sol)
     if sol.realizable is False and cluster is None and plan is None:  # why, from facts
-        sol.diagnosis = diagnose(problem, boxes, inner, outer, sol.initial_cell)
+        sol.diagnosis = (diagnose(problem, boxes, inner, outer, sol.initial_cell)
+                         if blocks is None else
+                         diagnose_on_the_fly(problem, boxes, ctrl, sol.initial_cell))
     if cluster is not None:
         r = boxes.backend.tiles  # the RemoteTiles handle of the DaskBackend
         sol.execution = Execution(
@@ -458,6 +434,8 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
         r.close()
     elif plan is not None:
         sol.execution = Execution("tiled", tiles=plan.n_tiles)
+    elif blocks is not None:
+        sol.execution = Execution("factored", blocks=len(blocks))
     return sol
 
 

@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+from .abstractions.factored import build_factored
 from .abstractions.grid import UniformGrid
 from .abstractions.sets import Box, NamedSet
 from .abstractions.uniform import (
@@ -25,6 +26,7 @@ from .abstractions.uniform import (
     build_uniform,
     chosen_boxes,
 )
+from .errors import InvalidSpec
 from .games.fixpoints import predecessor_index, reach, reach_allowed, safety
 from .games.formula import label
 from .resources import check_memory, pairs_estimate
@@ -33,7 +35,8 @@ from .systems.kernels import compile_kernels, compile_seconds
 
 log = logging.getLogger(__name__)
 
-__all__ = ["auto_table_of", "cell_masks", "chosen_model", "input_lattice", "input_restriction",
+__all__ = ["auto_table_of", "cell_masks", "chosen_model", "factored_abstraction", "input_lattice",
+           "input_restriction",
            "measurement_margin", "problem_kernels", "uniform_abstraction", "uniform_labels",
            "warm_static_kernels"]
 
@@ -148,6 +151,22 @@ def chosen_model(problem, grid, inputs, kernels, ctrl, excluded, semantics="refi
     log.info("checks: the boxes of the %d chosen pairs recomputed from the whole system "
              "(%.3f s)", int((ctrl.choice >= 0).sum()), time.perf_counter() - t)
     return model, dataclasses.replace(ctrl, choice=slot.astype(np.int32))
+
+
+def factored_abstraction(problem, grid, inputs, kern, blocks, semantics="refinement"):
+    """The abstraction of ``problem`` on ``grid`` as block tables of the decoupled ``blocks``
+    (:func:`dqverify.abstractions.factored.build_factored`, the automatic growth bound):
+    (FactoredBoxes, inner, outer). An input lattice that is no full product is bad input."""
+    inner, outer, excluded = uniform_labels(problem, grid, semantics)
+    try:
+        boxes = build_factored(problem.system, kern, grid, inputs, problem.tau,
+                               problem.substeps, "auto", blocks, excluded=excluded,
+                               auto_table=auto_table_of(problem, grid, inputs),
+                               margin=measurement_margin(problem, grid))
+    except ValueError as e:
+        raise InvalidSpec(f"no factored abstraction: {e}", file=problem.file,
+                          key="input_space") from None
+    return boxes, inner, outer
 
 
 def input_restriction(problem, inner, outer, inputs) -> np.ndarray | None:

@@ -15,7 +15,7 @@ from numba import njit
 from .explicit import ExplicitModel
 
 __all__ = ["box_size", "box_cell", "pair_count", "pair_succ", "model_arrays", "fill_succ",
-           "max_successors"]
+           "max_successors", "cursor_cell", "cursor_advance"]
 
 
 @njit(cache=True, inline="always")
@@ -68,6 +68,31 @@ def model_arrays(model):
 
 
 @njit(cache=True, inline="always")
+def cursor_cell(cur, strides, npts):
+    """Flat id of the cell at the box cursor ``cur`` (a coordinate past ``npts`` wrapped
+    once: boxes are never wider than a periodic dimension)."""
+    c = 0
+    for k in range(len(cur)):
+        v = cur[k]
+        if v >= npts[k]:
+            v -= npts[k]
+        c += v * strides[k]
+    return c
+
+
+@njit(cache=True, inline="always")
+def cursor_advance(cur, lo, hi):
+    """Move the cursor to the box's next cell, first coordinate fastest (an odometer with no
+    division per cell); False after the last one."""
+    for k in range(len(cur)):
+        cur[k] += 1
+        if cur[k] <= hi[k]:
+            return True
+        cur[k] = lo[k]
+    return False
+
+
+@njit(cache=True, inline="always")
 def fill_succ(lo, hi, strides, npts, succ_off, succ, explicit, p, buf, cur):
     """Write the successors of pair p into ``buf`` and return their count (0: disabled).
 
@@ -83,26 +108,14 @@ def fill_succ(lo, hi, strides, npts, succ_off, succ, explicit, p, buf, cur):
         return m
     if lo[p, 0] < 0:
         return 0
-    n = lo.shape[1]
+    lp, hp = lo[p], hi[p]
     tot = 1
-    for k in range(n):
-        tot *= hi[p, k] - lo[p, k] + 1
-        cur[k] = lo[p, k]
+    for k in range(len(lp)):
+        tot *= hp[k] - lp[k] + 1
+        cur[k] = lp[k]
     for t in range(tot):
-        c = 0
-        for k in range(n):
-            v = cur[k]
-            if v >= npts[k]:
-                v -= npts[k]
-            c += v * strides[k]
-        buf[t] = c
-        k = 0
-        while k < n:
-            cur[k] += 1
-            if cur[k] <= hi[p, k]:
-                break
-            cur[k] = lo[p, k]
-            k += 1
+        buf[t] = cursor_cell(cur, strides, npts)
+        cursor_advance(cur, lp, hp)
     return tot
 
 

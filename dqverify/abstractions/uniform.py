@@ -432,9 +432,6 @@ def chosen_boxes(kernels, grid: UniformGrid, inputs, choice, tau: float, substep
         rad = radius[js].reshape(c1 - c0, K, n)
         _box_kernel(c0, c1, K, gtuple, (grid.strides, c0, np.ascontiguousarray(post),
                                         np.ascontiguousarray(rad), True), excluded, lo, hi)
-        off = c0 * K + np.flatnonzero(ch.ravel() < 0)
-        lo[off] = 0
-        hi[off] = 0
-        lo[off, 0] = -1
-    T = int(_count_transitions(lo, hi))
-    return TransitionBoxes(grid, np.full((K, inputs.shape[1]), np.nan), lo, hi, excluded, T)
+    tb = TransitionBoxes(grid, np.full((K, inputs.shape[1]), np.nan), lo, hi, excluded)
+    tb.restrict(choice.T >= 0)  # the slots without a choice: disabled, transitions counted
+    return tb

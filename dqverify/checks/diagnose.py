@@ -28,7 +28,7 @@ from ..errors import UnsupportedFormula
 from ..games.formula import classify, conjuncts
 from ..games.synthesize import synthesize
 
-__all__ = ["diagnose", "diagnose_reach", "diagnose_safety_automaton"]
+__all__ = ["diagnose", "diagnose_on_the_fly"]
 
 log = logging.getLogger(__name__)
 
@@ -85,38 +85,55 @@ def diagnose(problem, boxes, inner, outer, initial_cell) -> tuple:
     out = [f"coordinate {problem.system.state_names[k]} has a single grid point (eta "
            f"{g.eta[k]:g} on [{problem.state_lower[k]:g}, {problem.state_upper[k]:g}])"
            for k in range(g.n) if g.npts[k] == 1 and not g.periodic[k]]
-    if initial_cell is None or initial_cell < 0:
-        return tuple(out + ["the initial state lies in no cell of the grid"])
-    if boxes.excluded[initial_cell]:
-        return tuple(out + ["the initial state's cell touches an excluded set"])
+    where = _start_line(boxes, initial_cell)
+    if where:
+        return tuple(out + [where])
     out += _progress_line(boxes, initial_cell)
     out += _conjunct_lines(problem, boxes, inner, outer, initial_cell)
     return tuple(out)
 
 
-def diagnose_safety_automaton(problem, boxes, ctrl, initial_cell) -> tuple:
-    """Why the initial state is lost in a safety game solved on the fly (a factored run,
-    :mod:`dqverify.games.onthefly`): which letters of the initial cell the formula rejects at
-    once, and for the automaton states the other letters lead to, how many inputs leave the
-    state space and how many reach cells lost to the game. Facts about the abstraction read
-    off the controller's winning nodes, no game solved again."""
+def _start_line(boxes, c0) -> str | None:
+    """A start in no cell or in an excluded one, or None."""
+    if c0 is None or c0 < 0:
+        return "the initial state lies in no cell of the grid"
+    if boxes.excluded[c0]:
+        return "the initial state's cell touches an excluded set"
+    return None
+
+
+def diagnose_on_the_fly(problem, boxes, ctrl, initial_cell) -> tuple:
+    """Why the initial state is lost in a game solved on the fly (a factored run,
+    :mod:`dqverify.games.onthefly`), read off the controller's winning nodes, no game solved
+    again: for a safety automaton, which letters of the initial cell the formula rejects at
+    once and, for the automaton states the other letters lead to, how many inputs leave the
+    state space and how many reach lost cells; for reach and until, how far the target's
+    backward reach got."""
     if problem.initial is None:
         return ()
     c0 = initial_cell
-    if c0 is None or c0 < 0:
-        return ("the initial state lies in no cell of the grid",)
-    if boxes.excluded[c0]:
-        return ("the initial state's cell touches an excluded set",)
+    where = _start_line(boxes, c0)
+    if where:
+        return (where,)
+    M = boxes.n_inputs
+    lo, _ = boxes.rows_of(np.arange(c0 * M, (c0 + 1) * M, dtype=np.int64))
+    off = int(np.count_nonzero(lo[:, 0] < 0))  # inputs whose boxes leave the space
+    if ctrl.kind != "automaton":
+        out = [f"the target's backward reach stopped after {ctrl.iterations} levels at "
+               f"{int(ctrl.winning[0].sum()):,} cells ({int(ctrl.goal[0].sum()):,} of them in "
+               "the target) without the initial cell"]
+        if off == M:
+            out.append("every input at the initial cell is disabled (its successor boxes "
+                       "leave the state space)")
+        return tuple(out)
     dpa = ctrl.automaton
-    atoms = dpa.atoms
     cl = ctrl.cell_class[c0]
     must, may = int(ctrl.class_must[cl]), int(ctrl.class_may[cl])
     verdict = dpa.verdicts()
     out = []
 
     def name(s):
-        on = [a for k, a in enumerate(atoms) if s >> k & 1]
-        return "{" + ", ".join(on) + "}"
+        return "{" + ", ".join(a for k, a in enumerate(dpa.atoms) if s >> k & 1) + "}"
     letters = [s for s in range(dpa.n_letters) if (s & must) == must and (s & ~may) == 0]
     bad = [s for s in letters if verdict[dpa.delta[dpa.initial, s]] == -1]
     if bad:
@@ -125,35 +142,11 @@ def diagnose_safety_automaton(problem, boxes, ctrl, initial_cell) -> tuple:
                    + (" (the cell touches those sets, so the abstraction allows these letters "
                       "there: a finer grid at their boundaries tells them apart)"
                       if len(letters) > 1 else ""))
-    M = boxes.n_inputs
     for t in sorted({int(dpa.delta[dpa.initial, s]) for s in letters} - {
             int(dpa.delta[dpa.initial, s]) for s in bad}):
         if ctrl.winning[t, c0] or verdict[t] == 1:
             continue
-        off = sum(boxes.box(c0, j) is None for j in range(M))
         out.append(f"in automaton state q{t} no input keeps the run safe from the initial cell: "
                    f"{off} of {M} inputs leave the state space, the other {M - off} reach "
                    "cells from which the environment forces a violation")
-    return tuple(out)
-
-
-def diagnose_reach(problem, boxes, ctrl, initial_cell) -> tuple:
-    """Why the initial state is lost in a reachability game solved on the fly (a factored
-    run): where it is, and how far the backward reach of the target got."""
-    if problem.initial is None:
-        return ()
-    c0 = initial_cell
-    if c0 is None or c0 < 0:
-        return ("the initial state lies in no cell of the grid",)
-    if boxes.excluded[c0]:
-        return ("the initial state's cell touches an excluded set",)
-    goal = ctrl.goal[0]
-    won = int(ctrl.winning[0].sum())
-    M = boxes.n_inputs
-    off = sum(boxes.box(c0, j) is None for j in range(M))
-    out = [f"the target's backward reach stopped after {ctrl.iterations} levels at {won:,} "
-           f"cells ({int(goal.sum()):,} of them in the target) without the initial cell"]
-    if off == M:
-        out.append("every input at the initial cell is disabled (its successor boxes leave "
-                   "the state space)")
     return tuple(out)

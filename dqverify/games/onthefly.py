@@ -44,6 +44,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..abstractions.factored import FactoredBoxes, _row_bases, factored_box, single_block
+from ..abstractions.succ import cursor_advance, cursor_cell
 from .dpa import DPA
 from .product import ProductResult, _tables, class_letters, letter_classes
 
@@ -64,29 +65,14 @@ def _box_ok(tabs, rb, j, q, alive, cls, T_off, T, Q, lo, hi, cur):
     next state t ∈ δ(q, letters(c′)) alive."""
     if not factored_box(j, tabs, rb, lo, hi):
         return False
-    strides, npts = tabs[0], tabs[1]
-    n = len(strides)
-    for k in range(n):
-        cur[k] = lo[k]
+    cur[:] = lo
     while True:
-        c2 = 0
-        for k in range(n):
-            v = cur[k]
-            if v >= npts[k]:
-                v -= npts[k]
-            c2 += v * strides[k]
+        c2 = cursor_cell(cur, tabs[0], tabs[1])
         r = cls[c2] * Q + q
         for y in range(T_off[r], T_off[r + 1]):
             if not alive[T[y], c2]:
                 return False
-        k = 0  # odometer, first coordinate fastest
-        while k < n:
-            cur[k] += 1
-            if cur[k] <= hi[k]:
-                break
-            cur[k] = lo[k]
-            k += 1
-        if k == n:
+        if not cursor_advance(cur, lo, hi):
             return True
 
 
@@ -167,8 +153,17 @@ def _pre_won(alive, cls, T_off, T, win_pre):
             win_pre[q, c] = ok
 
 
-def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict, *,
-                         progress=None) -> tuple:
+def _source(model) -> tuple:
+    """(tables, cell ranges, hand_back, finish) of a model the sweeps read: block tables in one
+    piece, or stored boxes by their back-end's cell ranges, each tile's pages handed back
+    after it is read and every page at the end."""
+    if isinstance(model, FactoredBoxes):
+        return model.tables(), [(0, model.n_cells)], lambda: None, lambda: None
+    return (single_block(model), model.backend.cell_ranges(model.n_cells),
+            lambda: model.backend.touch(model.lo, model.hi), model.backend.flush)
+
+
+def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
     """Solve the game of ``model`` × ``dpa`` for a safety automaton (module docstring):
     ``model`` is a :class:`~dqverify.abstractions.factored.FactoredBoxes` or stored
     :class:`~dqverify.abstractions.uniform.TransitionBoxes`, in memory or in tiles (the sweeps
@@ -184,13 +179,7 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict, *,
     cls, must, may = letter_classes(dpa.atoms, inner, outer, N)
     letters = class_letters(must, may, dpa.n_letters)
     T_off, T, _, _ = _tables(dpa, letters)
-    factored = isinstance(model, FactoredBoxes)
-    tabs = model.tables() if factored else single_block(model)
-    ranges = [(0, N)] if factored else model.backend.cell_ranges(N)
-
-    def handed_back():  # a tile's pages of stored boxes (nothing in memory or factored)
-        if not factored:
-            model.backend.touch(model.lo, model.hi)
+    tabs, ranges, handed_back, finish = _source(model)
     verdict = dpa.verdicts()
     rejecting = verdict == -1
     sure = verdict == 1
@@ -219,8 +208,6 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict, *,
         msg = (f"safety automaton: sweep {sweeps}: {killed:,} nodes lost, "
                f"{int(alive[active & ~sure].sum()):,} live")
         log.info(msg)
-        if progress is not None:
-            progress(sweeps, killed)
         if killed == 0:
             break
     del witness, nxt
@@ -228,8 +215,7 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict, *,
     for c0, c1 in ranges:
         _choose(tabs, M, active, sure, alive, cls, T_off, T, choice, c0, c1)
         handed_back()
-    if not factored:
-        model.backend.flush()
+    finish()
     win_pre = np.zeros((Q, N), bool)
     _pre_won(alive, cls, T_off, T, win_pre)
     win_post = alive & (active | sure)[:, None]
@@ -245,28 +231,12 @@ def _box_below(tabs, rb, j, value, k, lo, hi, cur):
     """The pair (c, j) is enabled and every successor has a value in [0, k)."""
     if not factored_box(j, tabs, rb, lo, hi):
         return False
-    strides, npts = tabs[0], tabs[1]
-    n = len(strides)
-    for d in range(n):
-        cur[d] = lo[d]
+    cur[:] = lo
     while True:
-        c2 = 0
-        for d in range(n):
-            v = cur[d]
-            if v >= npts[d]:
-                v -= npts[d]
-            c2 += v * strides[d]
-        v2 = value[c2]
-        if v2 < 0 or v2 >= k:
+        v = value[cursor_cell(cur, tabs[0], tabs[1])]
+        if v < 0 or v >= k:
             return False
-        d = 0
-        while d < n:
-            cur[d] += 1
-            if cur[d] <= hi[d]:
-                break
-            cur[d] = lo[d]
-            d += 1
-        if d == n:
+        if not cursor_advance(cur, lo, hi):
             return True
 
 
@@ -303,9 +273,7 @@ def reach_on_the_fly(model, goal, stay=None) -> tuple:
     that decreases strictly along the controller's input ``choice[c]`` (−1 on the goal and
     outside), the smallest input index whose successors all have smaller values."""
     N, M = model.n_cells, model.n_inputs
-    factored = isinstance(model, FactoredBoxes)
-    tabs = model.tables() if factored else single_block(model)
-    ranges = [(0, N)] if factored else model.backend.cell_ranges(N)
+    tabs, ranges, handed_back, finish = _source(model)
     goal = np.asarray(goal, bool)
     stay = np.ones(N, bool) if stay is None else np.asarray(stay, bool)
     value = np.where(goal, 0, -1).astype(np.int32)
@@ -317,12 +285,10 @@ def reach_on_the_fly(model, goal, stay=None) -> tuple:
         for c0, c1 in ranges:
             joined += int(_reach_sweep(tabs, model.excluded, M, stay, value, choice, k, c0,
                                        c1))
-            if not factored:
-                model.backend.touch(model.lo, model.hi)
+            handed_back()
         log.info("reach on the fly: level %d: %s cells joined, %s won", k, f"{joined:,}",
                  f"{int((value >= 0).sum()):,}")
         if joined == 0:
             break
-    if not factored:
-        model.backend.flush()
+    finish()
     return value, choice, k
