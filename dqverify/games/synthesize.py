@@ -186,9 +186,11 @@ def automaton_controller(dpa, model, inner: dict, outer: dict) -> Controller:
     """The controller of the parity game on ``model`` × ``dpa`` (:mod:`dqverify.games.product`):
     memory = automaton state, moved by the letter of the measured state."""
     log = logging.getLogger("dqverify.games")
-    log.info("automaton: %d states, %d atoms, priorities %s; building the product",
-             dpa.n_states, len(dpa.atoms), sorted(set(int(p) for p in dpa.priority)))
-    if isinstance(model, (FactoredBoxes, TransitionBoxes)) and is_safety_automaton(dpa):
+    sweeps = isinstance(model, (FactoredBoxes, TransitionBoxes)) and is_safety_automaton(dpa)
+    log.info("automaton: %d states, %d atoms, priorities %s; %s", dpa.n_states,
+             len(dpa.atoms), sorted(set(int(p) for p in dpa.priority)),
+             "a safety automaton: solved by sweeps" if sweeps else "building the product")
+    if sweeps:
         # a safety game: sweeps, nothing per (automaton state, pair), in memory or in tiles
         res, cls, must, may = solve_safety_product(model, dpa, inner, outer)
     elif isinstance(model, FactoredBoxes):
