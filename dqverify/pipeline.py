@@ -38,7 +38,7 @@ from .errors import (
     SoundnessAlarm,
 )
 from .games.formula import label
-from .games.onthefly import is_safety_automaton
+from .games.onthefly import MAX_SWEEP_PRIORITIES, is_safety_automaton, sweep_priorities
 from .games.synthesize import synthesize
 from .resources import (
     check_memory,
@@ -125,30 +125,50 @@ FACTORED_BYTES_PER_CELL = 64
 FACTORED_BYTES_PER_NODE = 13
 
 
-def _sweep_bytes(Q: int, N: int) -> int:
+#: bytes per (automaton state, cell) and recursion frame of Zielonka's sweeps: the frame's
+#: sub-game, removed-attractor, top, attractor and winning masks (one byte each)
+PARITY_BYTES_PER_NODE_FRAME = 10
+
+
+def _sweep_bytes(Q: int, N: int, dpa=None) -> int:
     """The arrays of the sweeps (:mod:`dqverify.games.onthefly`) over Q automaton states
-    (1 for reach) and N cells."""
-    return FACTORED_BYTES_PER_CELL * N + FACTORED_BYTES_PER_NODE * Q * N
+    (1 for reach) and N cells; for a parity automaton ``dpa`` that is not a safety automaton,
+    also the masks of each of Zielonka's recursion frames (one per priority, and the
+    outermost)."""
+    need = FACTORED_BYTES_PER_CELL * N + FACTORED_BYTES_PER_NODE * Q * N
+    if dpa is not None and not is_safety_automaton(dpa):
+        need += PARITY_BYTES_PER_NODE_FRAME * (sweep_priorities(dpa) + 1) * Q * N
+    return need
+
+
+def _by_sweeps(task) -> bool:
+    """The automaton of ``task`` is solved by sweeps on boxes (:mod:`dqverify.games.onthefly`):
+    a safety automaton, or a parity automaton with few enough priorities."""
+    return (task.kind == "automaton"
+            and sweep_priorities(task.automaton) <= MAX_SWEEP_PRIORITIES)
 
 
 def uniform_estimate(problem, grid) -> tuple:
     """(bytes, inputs) of a uniform run of ``problem`` on ``grid``: the libraries' baseline
     (:data:`dqverify.resources.LIBRARY_BASELINE`), the abstraction and synthesis arrays
-    (:func:`dqverify.resources.pairs_estimate`) and, for a formula solved through its
-    automaton of Q states, the product game's per-(automaton state, pair) arrays bounded by
-    :data:`PRODUCT_BYTES_PER_PAIR` bytes each (docs/performance.md, "The memory guard"). A
-    safety automaton is solved by sweeps (:mod:`dqverify.games.onthefly`): the stored boxes
-    and the per-cell and per-(automaton state, cell) arrays only."""
+    (:func:`dqverify.resources.pairs_estimate`). A formula solved through its automaton of Q
+    states is solved by sweeps (:mod:`dqverify.games.onthefly`): the stored boxes and the
+    per-cell and per-(automaton state, cell) arrays only (:func:`_sweep_bytes`); past
+    :data:`~dqverify.games.onthefly.MAX_SWEEP_PRIORITIES` priorities, on the product game,
+    whose per-(automaton state, pair) arrays are bounded by :data:`PRODUCT_BYTES_PER_PAIR`
+    bytes each (docs/performance.md, "The memory guard")."""
     ig = problem.input_grid()
     idx = np.dtype(_index_dtype(grid)).itemsize
-    if problem.task.kind == "automaton" and is_safety_automaton(problem.task.automaton):
+    task = problem.task
+    if _by_sweeps(task):
+        dpa = task.automaton
         need = (LIBRARY_BASELINE + 2 * grid.n * idx * grid.size * ig.size
-                + _sweep_bytes(problem.task.automaton.n_states, grid.size))
+                + _sweep_bytes(dpa.n_states, grid.size, dpa))
         return need, ig.size
     need = LIBRARY_BASELINE + pairs_estimate(grid.size, ig.size, grid.n, idx,
-                                             memory_states(problem.task))
-    if problem.task.kind == "automaton":
-        Q = problem.task.automaton.n_states
+                                             memory_states(task))
+    if task.kind == "automaton":
+        Q = task.automaton.n_states
         need += (Q * PRODUCT_BYTES_PER_PAIR + 8) * grid.size * ig.size
     return need, ig.size
 
@@ -189,11 +209,11 @@ def guard_uniform(problem, grid, plan=None) -> None:
                             f", besides about 350 MB for the libraries); limit "
                             f"{format_bytes(plan.budget)} (--max-memory)", file=problem.file,
                             key=key)
-    if problem.task.kind == "automaton" and not is_safety_automaton(problem.task.automaton):
-        raise InvalidSpec("formulas solved through a parity automaton do not run tiled yet "
-                          "(the product game needs the whole abstraction in memory; safety "
-                          "automata do: their game is solved by sweeps over the tiles): raise "
-                          "--max-memory or remove [execution] tile_cells",
+    if problem.task.kind == "automaton" and not _by_sweeps(problem.task):
+        raise InvalidSpec(f"the automaton has {sweep_priorities(problem.task.automaton)} "
+                          f"priorities: its game is solved on the product in memory, which "
+                          f"does not run tiled; tiles take at most {MAX_SWEEP_PRIORITIES} "
+                          f"(raise --max-memory or remove [execution] tile_cells)",
                           file=problem.file, key="specification.formula")
     if problem.scheduler is not None:
         return  # the tiles are spilled on the dask workers (the plan is redrawn for them)
@@ -214,12 +234,11 @@ def factored_route(problem, grid) -> tuple:
     task = problem.task
     if task.kind != "automaton" and task.kind not in ("reach", "until"):
         return None, (f"the formula is the fixed shape {task.kind!r}; a factored abstraction "
-                      "solves reach (F q), until (p U q) and formulas whose automaton is a "
-                      "safety automaton only (yet)")
-    if task.kind == "automaton" and not is_safety_automaton(task.automaton):
-        return None, ("a factored abstraction solves formulas whose automaton is a safety "
-                      "automaton (every state that can still accept has an even priority): "
-                      "this one is not")
+                      "solves reach (F q), until (p U q) and formulas solved through their "
+                      "automaton ([specification] route = \"automaton\")")
+    if task.kind == "automaton" and not _by_sweeps(task):
+        return None, (f"the automaton has {sweep_priorities(task.automaton)} priorities; a "
+                      f"factored abstraction solves at most {MAX_SWEEP_PRIORITIES}")
     if problem.semantics != "refinement":
         return None, ("a factored abstraction is built in the refinement semantics only (yet), "
                       f"not {problem.semantics!r}")
@@ -240,10 +259,11 @@ def factored_estimate(problem, grid) -> int:
     """Bytes of a factored run: the libraries' baseline, the per-cell and per-(automaton
     state, cell) arrays (:data:`FACTORED_BYTES_PER_CELL`, :data:`FACTORED_BYTES_PER_NODE`) and
     the boxes of the chosen pairs the independent checks recompute."""
-    Q = problem.task.automaton.n_states if problem.task.kind == "automaton" else 1
+    dpa = problem.task.automaton if problem.task.kind == "automaton" else None
+    Q = 1 if dpa is None else dpa.n_states
     N, n = grid.size, grid.n
     idx = np.dtype(_index_dtype(grid)).itemsize
-    return int(LIBRARY_BASELINE + _sweep_bytes(Q, N) + 2 * n * idx * Q * N)
+    return int(LIBRARY_BASELINE + _sweep_bytes(Q, N, dpa) + 2 * n * idx * Q * N)
 
 
 def representation_of(problem, grid) -> tuple:

@@ -180,9 +180,10 @@ def test_sweeps_give_the_parity_route_winning_region(formula):
                     dpa.delta[q[k], x]] == 1 for x in lets)
 
 
-def test_non_safety_automata_are_refused():
+def test_the_safety_sweeps_refuse_other_automata():
+    """Other automata go to Zielonka's sweeps (tests/test_parity_sweeps.py)."""
     p = dq.problem_from_toml(MIXED.format(formula="F (left & F (safe & !left))"))
-    assert factored_route(p, p.state_grid())[0] is None
+    assert factored_route(p, p.state_grid())[0] is not None
     dpa = p.task.automaton
     assert not is_safety_automaton(dpa)
     with pytest.raises(ValueError, match="safety automaton"):
@@ -227,7 +228,9 @@ def test_representation_choice():
     stored = _quadrotor(extra='\n[execution]\nrepresentation = "boxes"\n')
     assert representation_of(stored, g)[0] == "boxes"
     other = dq.problem_from_toml(MIXED.format(formula="F (left & F (safe & !left))"))
-    assert representation_of(other, other.state_grid())[0] == "boxes"
+    assert representation_of(other, other.state_grid())[0] == "factored"
+    fixed = dq.problem_from_toml(MIXED.format(formula="G safe & F left"))  # a fixed shape
+    assert representation_of(fixed, fixed.state_grid())[0] == "boxes"
     full = _quadrotor(coarse=False)
     need, rep, blocks = run_estimate(full, full.state_grid())
     assert rep == "factored" and len(blocks) == 2 and need < 1.5 * 2 ** 30

@@ -165,11 +165,17 @@ def test_bad_execution_keys_are_refused(tmp_path, lines, key):
     assert r.returncode == 2 and f"[{key}]" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_automaton_route_is_not_tiled(tmp_path):
+def test_automaton_past_the_sweeps_priorities_is_not_tiled(tmp_path, monkeypatch, capsys):
+    """Automata are solved in tiles by sweeps (tests/test_parity_sweeps.py); one with more
+    priorities than the sweeps take needs the product in memory, and tiles refuse it."""
+    import dqverify.pipeline as pl
+    from dqverify.cli import main
+    monkeypatch.setattr(pl, "MAX_SWEEP_PRIORITIES", 2)  # integrator_recharge has 3
     spec = _with_execution(ROOT / "specs" / "integrator_recharge.toml", tmp_path / "s.toml",
                            "tile_cells = 1000")
-    r = _verify(spec, tmp_path / "o")
-    assert r.returncode == 2 and "do not run tiled" in r.stderr
+    assert main(["verify", str(spec), "--out", str(tmp_path / "o"), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "does not run tiled" in err and "[specification.formula]" in err
 
 
 @pytest.mark.e2e

@@ -50,9 +50,15 @@ def _build(model, M, N, delta, q0, winning, choice, cls, l_off, l_let, init_cell
     lo, hi, strides, npts, succ_off, succ, explicit = model
     Q, L = delta.shape
     ids = Dict.empty(key_type=types.int64, value_type=types.int64)
-    cell = np.empty(1024, np.int64)
-    state = np.empty(1024, np.int64)
-    letter = np.empty(1024, np.int64)
+    # room for every initial node (a cell gives one per letter of its class), then doubled
+    # as needed
+    per = 1
+    for k in range(len(l_off) - 1):
+        per = max(per, l_off[k + 1] - l_off[k])
+    size = max(1024, len(init_cells) * per)
+    cell = np.empty(size, np.int64)
+    state = np.empty(size, np.int64)
+    letter = np.empty(size, np.int64)
     n = 0
     for c in init_cells:
         k = cls[c]

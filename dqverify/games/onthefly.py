@@ -46,9 +46,11 @@ from numba import njit, prange
 from ..abstractions.factored import FactoredBoxes, _row_bases, factored_box, single_block
 from ..abstractions.succ import cursor_advance, cursor_cell
 from .dpa import DPA
+from .parity import compress_priorities
 from .product import ProductResult, _tables, class_letters, letter_classes
 
-__all__ = ["is_safety_automaton", "solve_safety_product", "reach_on_the_fly"]
+__all__ = ["is_safety_automaton", "solve_safety_product", "reach_on_the_fly",
+           "solve_parity_product", "sweep_priorities", "MAX_SWEEP_PRIORITIES"]
 
 log = logging.getLogger(__name__)
 
@@ -292,3 +294,385 @@ def reach_on_the_fly(model, goal, stay=None) -> tuple:
             break
     finish()
     return value, choice, k
+
+
+# ---------------------------------------------------------------------------- parity games
+#
+# Zielonka's algorithm on the product of boxes and a deterministic parity automaton, with
+# every attractor computed by sweeps and nothing stored per (automaton state, pair).
+#
+# The game. Post nodes v = (q, c) belong to the controller, who picks an input j; the
+# environment then picks a cell c′ of box(c, j) and a state t ∈ δ(q, letters(c′)), and the
+# play is at post node (t, c′) (the pre and pair layers of :mod:`dqverify.games.product`
+# folded into the environment's move). Priorities are the automaton's, max-even.
+#
+# Sub-games without pair masks. Zielonka removes attractors from the game: what is left after
+# removing an attractor of player i is a trap for i. A pair (v, j) is an environment node:
+# when the environment's attractor is removed, a pair with a successor inside it goes with it
+# (the environment can move there), while its post node may stay (another input avoids it);
+# when the controller's attractor is removed, every pair of a removed post node goes with it
+# and the others keep their remaining successors. So the pairs of a sub-game G are exactly
+# the enabled pairs of G's post nodes none of whose successors lies in D, the union of the
+# environment attractors removed on the way down to G, and the environment picks among the
+# successors in G. One more (Q, N) mask per frame, D, stands for the Q × pairs masks of the
+# stored product.
+#
+# The attractors, level by level. Level k adds the nodes that can be forced into the level
+# k − 1 set in one step, reading only that set (so the result does not depend on threads or
+# tiles); the controller's input at a node joining its attractor is the smallest input whose
+# successors in G all lie in the previous level's set — a choice that depends only on the
+# levels, so the same controller, byte for byte, in memory and in tiles. A node can only join
+# at level k if one of its successors joined at level k − 1: a level re-examines only the
+# cells within the offset range of the boxes of the cells that just joined (a dilation of
+# that mask by the smallest and largest offset from a cell to its boxes).
+
+#: most distinct (compressed) priorities the sweeps solve (their recursion depth)
+MAX_SWEEP_PRIORITIES = 64
+
+
+@njit(cache=True, inline="always")
+def _pair_good(tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi, cur):
+    """The controller's test: (c, j) is enabled, no successor post node lies in D and every
+    one in G lies in A."""
+    if not factored_box(j, tabs, rb, lo, hi):
+        return False
+    cur[:] = lo
+    while True:
+        c2 = cursor_cell(cur, tabs[0], tabs[1])
+        r = cls[c2] * Q + q
+        for y in range(T_off[r], T_off[r + 1]):
+            t = T[y]
+            if D[t, c2] or (G[t, c2] and not A[t, c2]):
+                return False
+        if not cursor_advance(cur, lo, hi):
+            return True
+
+
+@njit(cache=True, inline="always")
+def _pair_escapes(tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi, cur):
+    """The environment's test: (c, j) is a pair of the sub-game (enabled, no successor in D)
+    none of whose successors in G lies in A — the controller can avoid A through it."""
+    if not factored_box(j, tabs, rb, lo, hi):
+        return False
+    cur[:] = lo
+    while True:
+        c2 = cursor_cell(cur, tabs[0], tabs[1])
+        r = cls[c2] * Q + q
+        for y in range(T_off[r], T_off[r + 1]):
+            t = T[y]
+            if D[t, c2] or A[t, c2]:
+                return False
+        if not cursor_advance(cur, lo, hi):
+            return True
+
+
+@njit(cache=True, parallel=True)
+def _attract_level(tabs, excluded, M, player, G, D, A, cand, cls, T_off, T, choice, new,
+                   c0, c1):
+    """One level of ``player``'s attractor over the candidate cells of c0..c1-1: marks in
+    ``new`` the nodes of G \\ A forced into A in one step (the controller's input into
+    ``choice``); returns their number. Reads A, writes only ``new`` and ``choice``."""
+    Q, N = G.shape
+    n = len(tabs[0])
+    B = len(tabs[3])
+    joined = np.zeros(c1 - c0, np.int64)
+    for c in prange(c0, c1):
+        if not cand[c]:
+            continue
+        rb = np.empty(B, np.int64)
+        lo = np.empty(n, np.int64)
+        hi = np.empty(n, np.int64)
+        cur = np.empty(n, np.int64)
+        based = False
+        for q in range(Q):
+            if not G[q, c] or A[q, c]:
+                continue
+            if not based:
+                _row_bases(c, tabs, rb)
+                based = True
+            if player == 0:
+                if excluded[c]:
+                    continue
+                for j in range(M):
+                    if _pair_good(tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi, cur):
+                        new[q, c] = True
+                        choice[q, c] = j
+                        joined[c - c0] += 1
+                        break
+            else:
+                forced = True
+                if not excluded[c]:
+                    for j in range(M):
+                        if _pair_escapes(tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi,
+                                         cur):
+                            forced = False
+                            break
+                if forced:
+                    new[q, c] = True
+                    joined[c - c0] += 1
+    return joined.sum()
+
+
+@njit(cache=True, inline="always")
+def _pair_in_game(tabs, rb, j, q, D, cls, T_off, T, Q, lo, hi, cur):
+    """(c, j) is a pair of a sub-game whose removed environment attractors are D: enabled,
+    and no successor post node lies in D."""
+    if not factored_box(j, tabs, rb, lo, hi):
+        return False
+    cur[:] = lo
+    while True:
+        c2 = cursor_cell(cur, tabs[0], tabs[1])
+        r = cls[c2] * Q + q
+        for y in range(T_off[r], T_off[r + 1]):
+            if D[T[y], c2]:
+                return False
+        if not cursor_advance(cur, lo, hi):
+            return True
+
+
+@njit(cache=True, parallel=True)
+def _stay_choice(tabs, excluded, M, D, nodes, cls, T_off, T, choice, c0, c1):
+    """choice[q, c] for the ``nodes`` of cells c0..c1-1: the smallest input that is a pair of
+    the sub-game (the environment then stays in it)."""
+    Q, N = D.shape
+    n = len(tabs[0])
+    B = len(tabs[3])
+    for c in prange(c0, c1):
+        if excluded[c]:
+            continue
+        rb = np.empty(B, np.int64)
+        lo = np.empty(n, np.int64)
+        hi = np.empty(n, np.int64)
+        cur = np.empty(n, np.int64)
+        based = False
+        for q in range(Q):
+            if not nodes[q, c]:
+                continue
+            if not based:
+                _row_bases(c, tabs, rb)
+                based = True
+            for j in range(M):
+                if _pair_in_game(tabs, rb, j, q, D, cls, T_off, T, Q, lo, hi, cur):
+                    choice[q, c] = j
+                    break
+
+
+@njit(cache=True, parallel=True)
+def _offset_range(tabs, M, per, c0, c1, chunks, live):
+    """Per dimension the smallest and largest offset from a cell to the boxes of its enabled
+    pairs, over the cells c0..c1-1 (periodic coordinates taken to the nearest image): every
+    successor c′ of a cell c has omin ≤ c′ − c ≤ omax coordinate-wise (omin > omax: no
+    enabled pair); ``live[c]``: c has an enabled pair."""
+    strides, npts = tabs[0], tabs[1]
+    n = len(strides)
+    B = len(tabs[3])
+    big = 1 << 40
+    lo_t = np.full((chunks, n), big, np.int64)
+    hi_t = np.full((chunks, n), -big, np.int64)
+    size = (c1 - c0 + chunks - 1) // chunks
+    for t in prange(chunks):
+        rb = np.empty(B, np.int64)
+        lo = np.empty(n, np.int64)
+        hi = np.empty(n, np.int64)
+        for c in range(c0 + t * size, min(c1, c0 + (t + 1) * size)):
+            _row_bases(c, tabs, rb)
+            for j in range(M):
+                if not factored_box(j, tabs, rb, lo, hi):
+                    continue
+                live[c] = True
+                for k in range(n):
+                    x = (c // strides[k]) % npts[k]
+                    o = lo[k] - x
+                    if per[k]:
+                        if o > npts[k] // 2:
+                            o -= npts[k]
+                        elif o < -(npts[k] // 2):
+                            o += npts[k]
+                    if o < lo_t[t, k]:
+                        lo_t[t, k] = o
+                    if o + hi[k] - lo[k] > hi_t[t, k]:
+                        hi_t[t, k] = o + hi[k] - lo[k]
+    omin = np.full(n, big, np.int64)
+    omax = np.full(n, -big, np.int64)
+    for t in range(chunks):
+        for k in range(n):
+            omin[k] = min(omin[k], lo_t[t, k])
+            omax[k] = max(omax[k], hi_t[t, k])
+    return omin, omax
+
+
+def _window_any(arr, axis, a, b, periodic):
+    """out[..., i, ...] = any(arr[..., i + s, ...] for a ≤ s ≤ b) along ``axis`` (indices
+    wrapped where ``periodic``, else clipped to the axis)."""
+    n = arr.shape[axis]
+    w = b - a + 1
+    if w <= 0:
+        return np.zeros_like(arr)
+    if periodic and w >= n:
+        return np.broadcast_to(arr.any(axis=axis, keepdims=True), arr.shape).copy()
+    if periodic:
+        ext = np.take(arr, np.arange(a, n + b) % n, axis=axis)
+        start, stop = np.arange(n), np.arange(n) + w
+    else:
+        ext = arr
+        i = np.arange(n)
+        start, stop = np.clip(i + a, 0, n), np.clip(i + b + 1, 0, n)
+    shape = list(ext.shape)
+    shape[axis] = 1
+    cs = np.concatenate([np.zeros(shape, np.int32), np.cumsum(ext, axis=axis,
+                                                               dtype=np.int32)], axis=axis)
+    return (np.take(cs, stop, axis=axis) - np.take(cs, start, axis=axis)) > 0
+
+
+class _SweepParity:
+    """The state of :func:`solve_parity_product` (the comment above): the model's tables, the
+    automaton's letter tables and the offset range of the boxes."""
+
+    def __init__(self, model, dpa: DPA, inner: dict, outer: dict):
+        import numba
+        self.N, self.M, self.Q = model.n_cells, model.n_inputs, dpa.n_states
+        self.dpa = dpa
+        self.cls, self.must, self.may = letter_classes(dpa.atoms, inner, outer, self.N)
+        self.letters = class_letters(self.must, self.may, dpa.n_letters)
+        self.T_off, self.T, _, _ = _tables(dpa, self.letters)
+        self.tabs, self.ranges, self.handed_back, self.finish = _source(model)
+        self.excluded = model.excluded
+        g = model.grid
+        self.per = np.asarray(g.periodic_mask, bool)
+        self.strides = np.asarray(g.strides, np.int64)
+        self.npts = np.asarray(g.npts, np.int64)
+        n = g.n
+        self.omin = np.full(n, 1 << 40, np.int64)
+        self.omax = np.full(n, -(1 << 40), np.int64)
+        self.live = np.zeros(self.N, bool)
+        chunks = 4 * numba.get_num_threads()
+        for c0, c1 in self.ranges:
+            a, b = _offset_range(self.tabs, self.M, self.per, c0, c1, chunks, self.live)
+            self.omin, self.omax = np.minimum(self.omin, a), np.maximum(self.omax, b)
+            self.handed_back()
+        self.priority = compress_priorities(dpa.priority)
+        self.attractors = 0
+        self.levels = 0
+
+    def dilate(self, cells: np.ndarray) -> np.ndarray:
+        """The cells some of whose boxes may contain a cell of ``cells`` (a superset)."""
+        if self.omin[0] > self.omax[0]:
+            return np.zeros(self.N, bool)
+        order = np.argsort(-self.strides, kind="stable")  # slowest dimension first
+        arr = cells.reshape(tuple(int(x) for x in self.npts[order]))
+        for ax, k in enumerate(order):
+            arr = _window_any(arr, ax, int(self.omin[k]), int(self.omax[k]),
+                              bool(self.per[k]))
+        return arr.reshape(-1)
+
+    def attract(self, player: int, G, D, X, choice):
+        """``player``'s attractor of X inside the sub-game (G, D), level by level; the
+        controller's inputs go to ``choice`` at the nodes that join."""
+        A = X & G
+        new = np.zeros_like(A)
+        cand = self.dilate(A.any(axis=0))
+        levels = 0
+        while True:
+            joined = 0
+            for c0, c1 in self.ranges:
+                joined += int(_attract_level(self.tabs, self.excluded, self.M, player, G, D, A,
+                                             cand, self.cls, self.T_off, self.T, choice, new,
+                                             c0, c1))
+                self.handed_back()
+            if joined == 0:
+                break
+            levels += 1
+            A |= new
+            cand = self.dilate(new.any(axis=0))
+            new[...] = False
+        self.attractors += 1
+        self.levels += levels
+        log.info("parity on the fly: attractor %d (%s): %d levels, %s nodes", self.attractors,
+                 "controller" if player == 0 else "environment", levels, f"{int(A.sum()):,}")
+        return A
+
+    def zielonka(self, G, D, choice, depth: int):
+        """The controller's winning region of the sub-game (G, D) (Zielonka's loop form, as in
+        :mod:`dqverify.games.parity`); its strategy goes to ``choice``."""
+        W0 = np.zeros_like(G)
+        while G.any():
+            qs = np.flatnonzero(G.any(axis=1))
+            d = int(self.priority[qs].max())
+            i = d % 2
+            top = G & (self.priority == d)[:, None]
+            A = self.attract(i, G, D, top, choice)
+            sub_G = G & ~A
+            sub_D = D | A if i == 1 else D
+            sub_W0 = self.zielonka(sub_G, sub_D, choice, depth + 1) if sub_G.any() else sub_G
+            opp = sub_W0 if i == 1 else sub_G & ~sub_W0
+            if not opp.any():
+                if i == 0:  # the top nodes: any input of the sub-game keeps the play in G
+                    for c0, c1 in self.ranges:
+                        _stay_choice(self.tabs, self.excluded, self.M, D, top, self.cls,
+                                     self.T_off, self.T, choice, c0, c1)
+                        self.handed_back()
+                    W0 |= G
+                return W0
+            B = self.attract(1 - i, G, D, opp, choice)
+            if i == 1:
+                W0 |= B
+            else:
+                D = D | B
+            G = G & ~B
+        return W0
+
+    def solve(self) -> ProductResult:
+        t0 = time.perf_counter()
+        Q, N = self.Q, self.N
+        dpa = self.dpa
+        verdict = dpa.verdicts()
+        reach = np.zeros(Q, bool)  # the states of post nodes: one letter or more read
+        frontier = np.unique(dpa.delta[dpa.initial])
+        while len(frontier):
+            reach[frontier] = True
+            step = np.unique(dpa.delta[frontier])
+            frontier = step[~reach[step]]
+        V = np.zeros((Q, N), bool)
+        V[reach] = True
+        choice = np.full((Q, N), -1, np.int32)
+        none = np.zeros((Q, N), bool)
+        sure = V & (verdict == 1)[:, None]
+        won = self.attract(0, V, none, sure, choice) if sure.any() else none.copy()
+        choice[sure] = -1
+        G = V & ~won
+        # lost outright: automaton states that accept nothing, cells without an enabled input
+        dead = G & ((verdict == -1)[:, None] | (self.excluded | ~self.live)[None, :])
+        lost = self.attract(1, G, none, dead, choice)
+        G &= ~lost
+        W0 = self.zielonka(G, lost, choice, 0) | won if G.any() else won
+        self.finish()
+        choice[~W0] = -1
+        win_pre = np.zeros((Q, N), bool)
+        _pre_won(W0, self.cls, self.T_off, self.T, win_pre)
+        stats = {"automaton_states": Q, "letter_classes": len(self.letters),
+                 "product_post_nodes": int(V.sum()),
+                 "priorities": int(len(np.unique(self.priority[reach]))),
+                 "attractors": self.attractors, "levels": self.levels,
+                 "route": "parity automaton, boxes on the fly",
+                 "solve_s": round(time.perf_counter() - t0, 6)}
+        return ProductResult(win_pre, W0, choice, stats)
+
+
+def sweep_priorities(dpa: DPA) -> int:
+    """The number of distinct priorities Zielonka's sweeps recurse over (after merging runs
+    of one parity, :func:`~dqverify.games.parity.compress_priorities`); at most
+    :data:`MAX_SWEEP_PRIORITIES` are solved."""
+    return int(len(np.unique(compress_priorities(dpa.priority))))
+
+
+def solve_parity_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
+    """Solve the parity game of ``model`` × ``dpa`` (any deterministic parity automaton) by
+    Zielonka's algorithm with attractors computed by sweeps (the comment above this
+    section): ``model`` is a :class:`~dqverify.abstractions.factored.FactoredBoxes` or stored
+    :class:`~dqverify.abstractions.uniform.TransitionBoxes`, in memory or in tiles, and the
+    result is the same byte for byte. Memory: a few (Q, N) masks per priority, nothing per
+    pair. Returns (ProductResult, cls, must, may) like :func:`solve_safety_product`."""
+    if sweep_priorities(dpa) > MAX_SWEEP_PRIORITIES:
+        raise ValueError(f"more than {MAX_SWEEP_PRIORITIES} priorities")
+    game = _SweepParity(model, dpa, inner, outer)
+    return game.solve(), game.cls, game.must, game.may

@@ -27,7 +27,14 @@ from .fixpoints import (
     safety,
 )
 from .formula import Not, label
-from .onthefly import is_safety_automaton, reach_on_the_fly, solve_safety_product
+from .onthefly import (
+    MAX_SWEEP_PRIORITIES,
+    is_safety_automaton,
+    reach_on_the_fly,
+    solve_parity_product,
+    solve_safety_product,
+    sweep_priorities,
+)
 from .product import ProductGame
 
 __all__ = ["synthesize", "response_monitor", "automaton_controller"]
@@ -186,16 +193,23 @@ def automaton_controller(dpa, model, inner: dict, outer: dict) -> Controller:
     """The controller of the parity game on ``model`` × ``dpa`` (:mod:`dqverify.games.product`):
     memory = automaton state, moved by the letter of the measured state."""
     log = logging.getLogger("dqverify.games")
-    sweeps = isinstance(model, (FactoredBoxes, TransitionBoxes)) and is_safety_automaton(dpa)
+    boxes = isinstance(model, (FactoredBoxes, TransitionBoxes))
+    safety = boxes and is_safety_automaton(dpa)
+    sweeps = boxes and sweep_priorities(dpa) <= MAX_SWEEP_PRIORITIES
     log.info("automaton: %d states, %d atoms, priorities %s; %s", dpa.n_states,
              len(dpa.atoms), sorted(set(int(p) for p in dpa.priority)),
-             "a safety automaton: solved by sweeps" if sweeps else "building the product")
-    if sweeps:
+             "a safety automaton: solved by sweeps" if safety else
+             "Zielonka's algorithm with attractors by sweeps" if sweeps else
+             "building the product")
+    if safety:
         # a safety game: sweeps, nothing per (automaton state, pair), in memory or in tiles
         res, cls, must, may = solve_safety_product(model, dpa, inner, outer)
+    elif sweeps:
+        res, cls, must, may = solve_parity_product(model, dpa, inner, outer)
     elif isinstance(model, FactoredBoxes):
-        raise UnsupportedFormula("a factored abstraction solves safety automata (and reach, "
-                                 "until) only, not this parity automaton")
+        raise UnsupportedFormula(f"the automaton has {sweep_priorities(dpa)} priorities; a "
+                                 f"factored abstraction solves at most "
+                                 f"{MAX_SWEEP_PRIORITIES}")
     else:
         game = ProductGame(model, dpa, inner, outer)
         log.info("product: %d post, %d pre nodes, %d pairs (%.3f s); solving the parity game",

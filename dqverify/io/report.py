@@ -200,7 +200,8 @@ def summary(rep: dict) -> str:
     if au:
         pr = au.get("product") or {}
         how = (f"a safety game solved on the fly in {pr['sweeps']} sweeps" if "sweeps" in pr
-               else f"{pr.get('attractors', 0)} attractors")
+               else f"Zielonka on the fly: {pr['attractors']} attractors, {pr['levels']} "
+               f"levels" if "levels" in pr else f"{pr.get('attractors', 0)} attractors")
         lines.append(f"  automaton ({au['source']}): {au['states']} states, priorities "
                      f"{au['priorities']}; product {pr.get('product_post_nodes', 0)} nodes, "
                      f"{how}")
