@@ -36,7 +36,9 @@ from .errors import (
     InvalidSpec,
     ResourceLimit,
     SoundnessAlarm,
+    UnsupportedFormula,
 )
+from .games.automata import task_of
 from .games.formula import label
 from .games.onthefly import MAX_SWEEP_PRIORITIES, is_safety_automaton, sweep_priorities
 from .games.synthesize import synthesize
@@ -227,15 +229,31 @@ def guard_uniform(problem, grid, plan=None) -> None:
                             key=key)
 
 
+def factored_task(problem):
+    """The task a factored run solves: reach and until by their levels, a formula solved
+    through its automaton as it is, and every other fixed shape through its automaton
+    (translated here: the sweeps solve any parity automaton, the other fixed points need
+    stored boxes); None where the formula cannot be translated (an automaton file gives no
+    fixed shape, so only a formula can be)."""
+    task = problem.task
+    if task.kind == "automaton" or task.kind in ("reach", "until"):
+        return task
+    if problem.formula is None:
+        return None
+    try:
+        return task_of(problem.formula, "automaton")
+    except (UnsupportedFormula, ResourceLimit):
+        return None
+
+
 def factored_route(problem, grid) -> tuple:
     """(blocks, "") where ``problem`` can run on a factored abstraction
     (:mod:`dqverify.abstractions.factored`, :mod:`dqverify.games.onthefly`), else (None, why
     not)."""
-    task = problem.task
-    if task.kind != "automaton" and task.kind not in ("reach", "until"):
-        return None, (f"the formula is the fixed shape {task.kind!r}; a factored abstraction "
-                      "solves reach (F q), until (p U q) and formulas solved through their "
-                      "automaton ([specification] route = \"automaton\")")
+    task = factored_task(problem)
+    if task is None:
+        return None, (f"the fixed shape {problem.task.kind!r} has no automaton here (its "
+                      "translation exceeds the translator's bounds)")
     if task.kind == "automaton" and not _by_sweeps(task):
         return None, (f"the automaton has {sweep_priorities(task.automaton)} priorities; a "
                       f"factored abstraction solves at most {MAX_SWEEP_PRIORITIES}")
@@ -259,7 +277,8 @@ def factored_estimate(problem, grid) -> int:
     """Bytes of a factored run: the libraries' baseline, the per-cell and per-(automaton
     state, cell) arrays (:data:`FACTORED_BYTES_PER_CELL`, :data:`FACTORED_BYTES_PER_NODE`) and
     the boxes of the chosen pairs the independent checks recompute."""
-    dpa = problem.task.automaton if problem.task.kind == "automaton" else None
+    task = factored_task(problem)
+    dpa = task.automaton if task.kind == "automaton" else None
     Q = 1 if dpa is None else dpa.n_states
     N, n = grid.size, grid.n
     idx = np.dtype(_index_dtype(grid)).itemsize
@@ -284,6 +303,11 @@ def representation_of(problem, grid) -> tuple:
         return "boxes", None
     if problem.representation == "factored" or problem.task.kind == "automaton":
         return "factored", blocks
+    if problem.task.kind not in ("reach", "until"):  # their fixed points need stored boxes
+        need, _ = uniform_estimate(problem, grid)
+        limit, _ = memory_limit(problem.max_memory)
+        return ("factored", blocks) if need > limit and problem.tile_cells is None else (
+            "boxes", None)
     need, _ = uniform_estimate(problem, grid)
     limit, _ = memory_limit(problem.max_memory)
     return ("factored", blocks) if need > limit else ("boxes", None)
@@ -306,6 +330,11 @@ def solve(problem) -> Solution:
     grid = problem.state_grid()
     _, blocks = representation_of(problem, grid)  # blocks: the run is factored
     plan = None
+    task = factored_task(problem) if blocks is not None else problem.task
+    if task is not problem.task:
+        log.info("the fixed shape %r is solved through its parity automaton on the block "
+                 "tables", problem.task.kind)
+        problem = dataclasses.replace(problem, task=task)
     if blocks is None:
         plan = tile_plan(problem, grid)
         guard_uniform(problem, grid, plan)

@@ -218,3 +218,22 @@ def test_closed_loop_with_many_start_cells():
     per_class = np.array([(((s & m) == m) & ((s & ~y) == 0)).sum() for m, y in zip(must, may)])
     assert loop.n_init == per_class[cls[start]].sum()  # one node per (cell, letter)
     assert check_parity(loop, dpa).holds
+
+
+def test_fixed_shapes_on_block_tables_go_through_their_automaton():
+    """On block tables a fixed shape other than reach/until is solved through its automaton
+    by the sweeps: the domain of the stored boxes' fixed point, and a verified controller."""
+    from test_factored import MEDIUM
+    base = (SPECS / "quadrotor4d.toml").read_text().replace(*MEDIUM)
+    start = base.index('formula = "')
+    base = base[:start] + 'formula = "F G p2"' + base[base.index("\n", start):]
+    runs = {}
+    for rep in ("factored", "boxes"):
+        p = dq.problem_from_toml(base + f'\n[execution]\nrepresentation = "{rep}"\n')
+        assert p.task.kind == "persistence"
+        runs[rep] = dq.solve(p)
+    fac, box = runs["factored"], runs["boxes"]
+    assert fac.controller.kind == "automaton" and box.controller.kind == "persistence"
+    assert fac.execution.mode == "factored"
+    assert fac.controller.domain_size == box.controller.domain_size > 10000
+    assert fac.certificate.holds and box.certificate.holds

@@ -129,7 +129,20 @@ def max_successors(model, index=None) -> int:
         return max(int(np.diff(succ_off).max(initial=0)), 1)
     if index is not None:
         return max(int(np.prod(index.maxw)), 1)
-    on = lo[:, 0] >= 0
-    if not on.any():
-        return 1
-    return int(np.prod((hi[on].astype(np.int64) - lo[on] + 1).max(axis=0)))
+    return max(int(np.prod(_max_widths(lo, hi))), 1)
+
+
+@njit(cache=True)
+def _max_widths(lo, hi):
+    """The widest extent per dimension over the enabled pairs (1 where none is), in one pass
+    and without the temporaries of a numpy expression (8 bytes per coordinate and pair)."""
+    n = lo.shape[1]
+    w = np.ones(n, np.int64)
+    for p in range(lo.shape[0]):
+        if lo[p, 0] < 0:
+            continue
+        for k in range(n):
+            x = hi[p, k] - lo[p, k] + 1
+            if x > w[k]:
+                w[k] = x
+    return w
