@@ -55,12 +55,13 @@ from .games.fixpoints import (
 )
 from .games.fixpoints.kernels import _merge
 from .games.fixpoints.sweeps import _node_dtype
+from .games.onthefly import LocalCells
 from .io.report import peak_memory_mb
 from .io.spec import parse_spec
 from .symbolic import input_lattice, problem_kernels, uniform_abstraction
 
-__all__ = ["Cluster", "RemoteBoxes", "RemoteTiles", "TileWorker", "solve_remote",
-           "distribute_boxes"]
+__all__ = ["Cluster", "RemoteBoxes", "RemoteCells", "RemoteTiles", "TileWorker",
+           "solve_remote", "distribute_boxes"]
 
 log = logging.getLogger("dqverify.distributed")
 
@@ -198,6 +199,7 @@ class TileWorker:
         self.expect = expect  # the client's fingerprint of the problem
         self.excluded = excluded  # the client's cells without transitions (its labels)
         self.boxes = self.index = self.sweep = None
+        self.cells = self.new = self.choice = None
 
     def _set_threads(self):
         """Workers sharing a machine split numba's threads between them. numba's setting is
@@ -352,6 +354,76 @@ class TileWorker:
         lo[ch < 0] = -1
         hi[ch < 0] = -1
         return lo, hi
+
+    # ------------------------------------------------------------------ sweeps
+    # The sweeps of games.onthefly (automaton formulas): this worker runs their kernels over
+    # its own cells against its copy of the client's (automaton state, cell) masks, returns
+    # what changed on its cells, and is told what changed elsewhere (RemoteCells).
+    def _codes(self, mask):
+        """Flat node ids q·N + c of the True entries of ``mask`` on this worker's cells."""
+        q, c = np.nonzero(mask[:, self.c0:self.c1])
+        return q.astype(np.int64) * self.boxes.n_cells + self.c0 + c
+
+    def sweep_open(self, letters):
+        self.cells = LocalCells(self.boxes, letters, self.ranges)
+
+    def sweep_offset_range(self, per):
+        self._set_threads()
+        omin, omax, live = self.cells.offset_range(np.asarray(per, bool))
+        return omin, omax, live[self.c0:self.c1]
+
+    def sweep_safety_begin(self, active, sure, alive):
+        self.cells.safety_begin(active, sure, np.array(alive, np.bool_))
+
+    def sweep_safety_sweep(self):
+        self._set_threads()
+        t0 = time.perf_counter()
+        before = self.cells.alive[:, self.c0:self.c1].copy()
+        self.cells.safety_sweep()
+        lost = before & ~self.cells.alive[:, self.c0:self.c1]
+        q, c = np.nonzero(lost)
+        self.busy += time.perf_counter() - t0
+        return q.astype(np.int64) * self.boxes.n_cells + self.c0 + c
+
+    def sweep_safety_kill(self, codes):
+        self.cells.alive.ravel()[codes] = False
+        self.cells.nxt.ravel()[codes] = False
+
+    def sweep_safety_choose(self):
+        self._set_threads()
+        choice = np.full(self.cells.alive.shape, -1, np.int32)
+        self.cells.safety_choose(choice)
+        return choice[:, self.c0:self.c1]
+
+    def sweep_attract_begin(self, player, G, D, A):
+        self.cells.attract_begin(player, G, D, np.array(A, np.bool_))
+        self.new = np.zeros(A.shape, np.bool_)
+        self.choice = np.full(A.shape, -1, np.int32)
+
+    def sweep_attract_level(self, cand):
+        self._set_threads()
+        t0 = time.perf_counter()
+        self.cells.attract_level(cand, self.choice, self.new)
+        codes = self._codes(self.new)
+        ch = self.choice.ravel()[codes]
+        self.new[:, self.c0:self.c1] = False
+        self.busy += time.perf_counter() - t0
+        return codes, ch
+
+    def sweep_attract_add(self, codes):
+        self.cells.A.ravel()[codes] = True
+
+    def sweep_stay_choice(self, D, nodes):
+        self._set_threads()
+        choice = np.full(D.shape, -1, np.int32)
+        self.cells.stay_choice(D, nodes, choice)
+        codes = self._codes(choice >= 0)
+        return codes, choice.ravel()[codes]
+
+    def sweep_finish(self):
+        if getattr(self, "cells", None) is not None:
+            self.cells.finish()
+        self.cells = self.new = self.choice = None
 
     def close(self):
         plan = None if self.boxes is None else self.boxes.tiles
@@ -535,6 +607,73 @@ class RemoteTiles:
         self.actors = []
 
 
+class RemoteCells:
+    """The sweeps' calls of :class:`~dqverify.games.onthefly.LocalCells`, answered by the
+    dask workers that hold the boxes: each runs the kernels over its own cells and returns
+    what changed there; the client merges and tells the others. Per level: the candidate
+    cells (one byte per cell) out, the nodes that changed (ids) back and out again. The
+    masks of a sub-game go out once per attractor."""
+
+    def __init__(self, tiles: "RemoteTiles", model, letters):
+        self.tiles, self.N = tiles, model.n_cells
+        self.codes = np.zeros(0, np.int64)
+        tiles._all("sweep_open", letters)
+
+    def _spans(self):
+        return [(b[0][0], b[-1][1]) for b in self.tiles.blocks]
+
+    def _scatter(self, parts, choice=None, new=None) -> int:
+        codes = np.concatenate([p[0] for p in parts]).astype(np.int64)
+        if new is not None:
+            new.ravel()[codes] = True
+        if choice is not None:
+            choice.ravel()[codes] = np.concatenate([p[1] for p in parts])
+        self.codes = codes
+        return len(codes)
+
+    def offset_range(self, per) -> tuple:
+        parts = self.tiles._all("sweep_offset_range", per)
+        omin = np.min([p[0] for p in parts], axis=0)
+        omax = np.max([p[1] for p in parts], axis=0)
+        live = np.zeros(self.N, bool)
+        for (s, e), p in zip(self._spans(), parts):
+            live[s:e] = p[2]
+        return omin, omax, live
+
+    def safety_begin(self, active, sure, alive) -> None:
+        self.alive = alive
+        self.tiles._all("sweep_safety_begin", active, sure, alive)
+
+    def safety_sweep(self) -> int:
+        codes = np.concatenate(self.tiles._all("sweep_safety_sweep")).astype(np.int64)
+        self.alive.ravel()[codes] = False
+        self.tiles._all("sweep_safety_kill", codes)
+        self.tiles.levels += 1
+        return len(codes)
+
+    def safety_choose(self, choice) -> None:
+        for (s, e), part in zip(self._spans(), self.tiles._all("sweep_safety_choose")):
+            choice[:, s:e] = part
+
+    def attract_begin(self, player, G, D, A) -> None:
+        self.A = A
+        self.tiles._all("sweep_attract_begin", player, G, D, A)
+
+    def attract_level(self, cand, choice, new) -> int:
+        self.tiles.levels += 1
+        return self._scatter(self.tiles._all("sweep_attract_level", cand), choice, new)
+
+    def attract_add(self, new) -> None:
+        self.A |= new
+        self.tiles._all("sweep_attract_add", self.codes)
+
+    def stay_choice(self, D, nodes, choice) -> None:
+        self._scatter(self.tiles._all("sweep_stay_choice", D, nodes), choice)
+
+    def finish(self) -> None:
+        self.tiles._all("sweep_finish")
+
+
 class DaskBackend(Backend):
     """The back-end of a distributed abstraction (:mod:`dqverify.abstractions.backend`): the
     fixed points, the certificate and the closed-loop view run on the workers through the
@@ -563,6 +702,9 @@ class DaskBackend(Backend):
 
     def certify(self, local, boxes, args):
         return self.tiles.certify(args)
+
+    def sweep_cells(self, local, model, letters):
+        return RemoteCells(self.tiles, model, letters)
 
     def closed_loop_view(self, controller, model):
         return self.tiles.closed_loop_view(controller, model.grid, model.excluded)

@@ -374,11 +374,12 @@ def check_distributable(problem) -> None:
         raise InvalidSpec("a distributed run rebuilds the problem on each worker from the spec "
                           "text: give the system in the spec's [system] table (not as a Python "
                           "object)", file=problem.file, key="execution.scheduler")
-    if problem.task.kind == "automaton":
-        raise InvalidSpec("formulas solved through an automaton do not run distributed yet (the "
-                          "product game needs the whole abstraction in one process): remove "
-                          "--scheduler / [execution] scheduler", file=problem.file,
-                          key="specification.formula")
+    if problem.task.kind == "automaton" and not _by_sweeps(problem.task):
+        raise InvalidSpec(f"the automaton has {sweep_priorities(problem.task.automaton)} "
+                          f"priorities: its game is solved on the product in one process, "
+                          f"which does not run distributed; dask runs take at most "
+                          f"{MAX_SWEEP_PRIORITIES} (remove --scheduler / [execution] "
+                          f"scheduler)", file=problem.file, key="specification.formula")
 
 
 def _start_cluster(problem, grid, plan):
@@ -609,6 +610,8 @@ def _automaton_checks(sol) -> None:
     if isinstance(model, FactoredBoxes):  # the chosen pairs' boxes, from the whole system
         model, view = chosen_model(sol.problem, sol.grid, sol.inputs, sol.kernels, ctrl,
                                    sol.boxes.excluded, sol.semantics)
+    else:  # in process the boxes themselves; from dask workers the chosen pairs' boxes
+        view, model = model.backend.closed_loop_view(ctrl, model)
     loop = closed_loop(view, model, cells)
     sol.certificate = check_parity(loop, ctrl.automaton)
     log.info("independent check of the controller (%s): %s", sol.certificate.method,

@@ -34,7 +34,7 @@ from dqverify.testing import box_games  # noqa: E402
 pytestmark = pytest.mark.e2e
 
 ROOT = Path(__file__).resolve().parent.parent
-VOLATILE = ("timings", "peak_memory_mb", "execution", "seconds", "files")
+VOLATILE = ("timings", "peak_memory_mb", "execution", "seconds", "files", "solve_s", "build_s")
 
 
 @pytest.fixture(scope="module")
@@ -239,11 +239,26 @@ def test_bad_scheduler_key_exits_2(tmp_path, value):
     assert "[execution.scheduler]" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_automaton_route_is_refused_with_exit_2(tmp_path):
-    r = _verify(ROOT / "specs" / "integrator_ordering.toml", tmp_path / "o", "--scheduler",
-                "local:1")
-    assert r.returncode == 2
-    assert "[specification.formula]" in r.stderr and "distributed" in r.stderr
+@pytest.mark.parametrize("spec", ["integrator_ordering.toml", "glb_discrete.toml"])
+def test_automaton_specs_on_a_local_cluster(tmp_path, spec):
+    """Formulas solved through their automaton (Zielonka by sweeps, the boxes on the workers):
+    the in-process report and controller bytes."""
+    rep = _same_run(tmp_path, spec, "local:2", "local")
+    assert rep["automaton"]["product"]["route"] == "parity automaton, boxes on the fly"
+    assert rep["controller_check"]["holds"] and rep["model_check"]["holds"]
+
+
+def test_automaton_past_the_sweeps_priorities_is_refused(tmp_path, monkeypatch, capsys):
+    import dqverify.pipeline as pl
+    from dqverify.cli import main
+    monkeypatch.setattr(pl, "MAX_SWEEP_PRIORITIES", 1)  # integrator_ordering has 2
+    spec = tmp_path / "s.toml"
+    spec.write_text((ROOT / "specs" / "integrator_ordering.toml").read_text()
+                    + '\n[execution]\nrepresentation = "boxes"\n')
+    assert main(["verify", str(spec), "--out", str(tmp_path / "o"), "-q", "--scheduler",
+                 "local:1"]) == 2
+    err = capsys.readouterr().err
+    assert "[specification.formula]" in err and "distributed" in err
 
 
 def test_dynamic_abstraction_is_refused_with_exit_2(tmp_path):
@@ -297,3 +312,36 @@ def test_api_solution_of_a_distributed_run(tmp_path):
     assert np.array_equal(a.states, b.states) and a.ok == b.ok
     with pytest.raises(DQVerifyError):
         sol.to_networkx()
+
+
+def test_automaton_sweeps_on_actors_equal_in_process(cluster):
+    """Zielonka's sweeps and the safety automaton's sweeps with the boxes on the actors (random
+    tile ranges): the in-process winning regions and controllers, entry for entry."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_parity_sweeps import _random_game
+    from dqverify.games.dpa import DPA
+    from dqverify.games.onthefly import (is_safety_automaton, solve_parity_product,
+                                         solve_safety_product)
+    for seed in range(8):
+        tb, dpa, inner, outer = _random_game(seed, periodic=seed % 2 == 1)
+        rng = np.random.default_rng(seed)
+        N = tb.n_cells
+        cuts = sorted(set(int(x) for x in rng.integers(1, N, 3)))
+        edges = [0] + cuts + [N]
+        rb = distribute_boxes(tb, cluster, list(zip(edges, edges[1:])))
+        try:
+            a, *_ = solve_parity_product(tb, dpa, inner, outer)
+            b, *_ = solve_parity_product(rb, dpa, inner, outer)
+            assert np.array_equal(a.win_post, b.win_post) and np.array_equal(a.choice, b.choice)
+            assert a.stats["levels"] == b.stats["levels"]
+            # a safety automaton: a rejecting sink (priority 1) and even states elsewhere
+            Q = dpa.n_states + 1
+            delta = np.vstack([np.where(rng.random(dpa.delta.shape) < 0.3, Q - 1, dpa.delta),
+                               np.full((1, 4), Q - 1)])
+            safe = DPA(("a", "b"), delta, np.array([0] * (Q - 1) + [1]))
+            assert is_safety_automaton(safe)
+            a, *_ = solve_safety_product(tb, safe, inner, outer)
+            b, *_ = solve_safety_product(rb, safe, inner, outer)
+            assert np.array_equal(a.win_post, b.win_post) and np.array_equal(a.choice, b.choice)
+        finally:
+            rb.remote.close()

@@ -4,8 +4,8 @@ fixed points that read them run.
 One protocol, :class:`Backend`, chosen once when the abstraction is built (the pipeline's
 memory plan and ``--scheduler`` decide; :class:`~dqverify.abstractions.uniform.TransitionBoxes`
 keeps it in its declared ``backend`` field). The fixed points (:mod:`dqverify.games.fixpoints`),
-the certificate check (:mod:`dqverify.checks.certify`) and the product game ask it, and know no
-back-end by name:
+the certificate check (:mod:`dqverify.checks.certify`), the sweeps of
+:mod:`dqverify.games.onthefly` and the product game ask it, and know no back-end by name:
 
 - :class:`InMemory` — every array in process memory (the default);
 - :class:`Tiled` — the boxes and the index in tiles, memory-mapped in a spill folder under a
@@ -75,6 +75,12 @@ class Backend:
 
     def certify(self, local, *args):
         return local(*args)
+
+    def sweep_cells(self, local, model, letters):
+        """Where the sweeps of :mod:`dqverify.games.onthefly` run their kernels: ``local``
+        (:class:`~dqverify.games.onthefly.LocalCells`) over the cell ranges in process; the
+        workers that hold the boxes for a remote back-end."""
+        return local(model, letters)
 
     def closed_loop_view(self, controller, model):
         """The (controller, model) the closed-loop model check reads: the model itself in

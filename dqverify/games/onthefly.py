@@ -40,6 +40,7 @@ from __future__ import annotations
 import logging
 import time
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -50,7 +51,8 @@ from .parity import compress_priorities
 from .product import ProductResult, _tables, class_letters, letter_classes
 
 __all__ = ["is_safety_automaton", "solve_safety_product", "reach_on_the_fly",
-           "solve_parity_product", "sweep_priorities", "MAX_SWEEP_PRIORITIES"]
+           "solve_parity_product", "sweep_priorities", "MAX_SWEEP_PRIORITIES", "LocalCells",
+           "sweep_cells"]
 
 log = logging.getLogger(__name__)
 
@@ -165,6 +167,85 @@ def _source(model) -> tuple:
             lambda: model.backend.touch(model.lo, model.hi), model.backend.flush)
 
 
+class LocalCells:
+    """The sweep kernels over the cells of ``model`` in this process: its back-end's cell
+    ranges (or ``ranges``, a dask worker's own), each tile's pages handed back after it is
+    read. The games below drive it through a few calls on (automaton state, cell) masks they
+    own; :class:`dqverify.distributed.RemoteCells` answers the same calls from the dask
+    workers that hold the boxes (the back-end's ``sweep_cells`` picks one)."""
+
+    def __init__(self, model, letters, ranges=None):
+        self.tabs, own, self.handed_back, self.finish = _source(model)
+        self.ranges = own if ranges is None else [tuple(r) for r in ranges]
+        self.excluded, self.M = model.excluded, model.n_inputs
+        self.cls, self.T_off, self.T = letters
+
+    def _run(self, kernel, *args) -> int:
+        total = 0
+        for c0, c1 in self.ranges:
+            out = kernel(self.tabs, *args, c0, c1)
+            total += 0 if out is None else int(out)
+            self.handed_back()
+        return total
+
+    def offset_range(self, per) -> tuple:
+        """(omin, omax, live) over these cells (:func:`_offset_range`)."""
+        n = len(self.tabs[0])
+        omin = np.full(n, 1 << 40, np.int64)
+        omax = np.full(n, -(1 << 40), np.int64)
+        live = np.zeros(len(self.excluded), bool)
+        for c0, c1 in self.ranges:
+            a, b = _offset_range(self.tabs, self.M, per, c0, c1, 4 * numba.get_num_threads(),
+                                 live)
+            omin, omax = np.minimum(omin, a), np.maximum(omax, b)
+            self.handed_back()
+        return omin, omax, live
+
+    # ---------------------------------------------------------------- safety automata
+    def safety_begin(self, active, sure, alive) -> None:
+        Q, N = alive.shape
+        self.active, self.sure, self.alive = active, sure, alive
+        self.nxt = alive.copy()
+        self.witness = np.full((Q, N), -1, np.int32 if self.M > 32000 else np.int16)
+
+    def safety_sweep(self) -> int:
+        """One sweep; ``alive`` becomes its result. Returns the nodes lost."""
+        killed = self._run(_sweep, self.excluded, self.M, self.active, self.sure, self.alive,
+                           self.nxt, self.witness, self.cls, self.T_off, self.T)
+        self.alive[...] = self.nxt
+        return killed
+
+    def safety_choose(self, choice) -> None:
+        self.witness = self.nxt = None
+        self._run(_choose, self.M, self.active, self.sure, self.alive, self.cls, self.T_off,
+                  self.T, choice)
+
+    # ---------------------------------------------------------------- attractors
+    def attract_begin(self, player, G, D, A) -> None:
+        self.player, self.G, self.D, self.A = player, G, D, A
+
+    def attract_level(self, cand, choice, new) -> int:
+        """One level: the nodes forced into A go to ``new`` (the controller's inputs to
+        ``choice``); returns their number."""
+        return self._run(_attract_level, self.excluded, self.M, self.player, self.G, self.D,
+                         self.A, cand, self.cls, self.T_off, self.T, choice, new)
+
+    def attract_add(self, new) -> None:
+        self.A |= new
+
+    def stay_choice(self, D, nodes, choice) -> None:
+        self._run(_stay_choice, self.excluded, self.M, D, nodes, self.cls, self.T_off, self.T,
+                  choice)
+
+
+def sweep_cells(model, letters):
+    """The :class:`LocalCells` of ``model``, or its back-end's remote twin."""
+    backend = getattr(model, "backend", None)
+    if backend is None:
+        return LocalCells(model, letters)
+    return backend.sweep_cells(LocalCells, model, letters)
+
+
 def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
     """Solve the game of ``model`` × ``dpa`` for a safety automaton (module docstring):
     ``model`` is a :class:`~dqverify.abstractions.factored.FactoredBoxes` or stored
@@ -181,7 +262,7 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
     cls, must, may = letter_classes(dpa.atoms, inner, outer, N)
     letters = class_letters(must, may, dpa.n_letters)
     T_off, T, _, _ = _tables(dpa, letters)
-    tabs, ranges, handed_back, finish = _source(model)
+    cells = sweep_cells(model, (cls, T_off, T))
     verdict = dpa.verdicts()
     rejecting = verdict == -1
     sure = verdict == 1
@@ -196,28 +277,19 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
     alive = np.zeros((Q, N), bool)
     alive[active] = True
     alive[sure] = True
-    witness = np.full((Q, N), -1, np.int32 if M > 32000 else np.int16)
-    nxt = alive.copy()
+    cells.safety_begin(active, sure, alive)
     sweeps = 0
     while True:
-        killed = 0
-        for c0, c1 in ranges:
-            killed += int(_sweep(tabs, model.excluded, M, active, sure, alive, nxt, witness,
-                                 cls, T_off, T, c0, c1))
-            handed_back()
-        alive[...] = nxt
+        killed = cells.safety_sweep()
         sweeps += 1
         msg = (f"safety automaton: sweep {sweeps}: {killed:,} nodes lost, "
                f"{int(alive[active & ~sure].sum()):,} live")
         log.info(msg)
         if killed == 0:
             break
-    del witness, nxt
     choice = np.full((Q, N), -1, np.int32)
-    for c0, c1 in ranges:
-        _choose(tabs, M, active, sure, alive, cls, T_off, T, choice, c0, c1)
-        handed_back()
-    finish()
+    cells.safety_choose(choice)
+    cells.finish()
     win_pre = np.zeros((Q, N), bool)
     _pre_won(alive, cls, T_off, T, win_pre)
     win_post = alive & (active | sure)[:, None]
@@ -529,27 +601,18 @@ class _SweepParity:
     automaton's letter tables and the offset range of the boxes."""
 
     def __init__(self, model, dpa: DPA, inner: dict, outer: dict):
-        import numba
         self.N, self.M, self.Q = model.n_cells, model.n_inputs, dpa.n_states
         self.dpa = dpa
         self.cls, self.must, self.may = letter_classes(dpa.atoms, inner, outer, self.N)
         self.letters = class_letters(self.must, self.may, dpa.n_letters)
         self.T_off, self.T, _, _ = _tables(dpa, self.letters)
-        self.tabs, self.ranges, self.handed_back, self.finish = _source(model)
+        self.cells = sweep_cells(model, (self.cls, self.T_off, self.T))
         self.excluded = model.excluded
         g = model.grid
         self.per = np.asarray(g.periodic_mask, bool)
         self.strides = np.asarray(g.strides, np.int64)
         self.npts = np.asarray(g.npts, np.int64)
-        n = g.n
-        self.omin = np.full(n, 1 << 40, np.int64)
-        self.omax = np.full(n, -(1 << 40), np.int64)
-        self.live = np.zeros(self.N, bool)
-        chunks = 4 * numba.get_num_threads()
-        for c0, c1 in self.ranges:
-            a, b = _offset_range(self.tabs, self.M, self.per, c0, c1, chunks, self.live)
-            self.omin, self.omax = np.minimum(self.omin, a), np.maximum(self.omax, b)
-            self.handed_back()
+        self.omin, self.omax, self.live = self.cells.offset_range(self.per)
         self.priority = compress_priorities(dpa.priority)
         self.attractors = 0
         self.levels = 0
@@ -572,17 +635,13 @@ class _SweepParity:
         new = np.zeros_like(A)
         cand = self.dilate(A.any(axis=0))
         levels = 0
+        self.cells.attract_begin(player, G, D, A)
         while True:
-            joined = 0
-            for c0, c1 in self.ranges:
-                joined += int(_attract_level(self.tabs, self.excluded, self.M, player, G, D, A,
-                                             cand, self.cls, self.T_off, self.T, choice, new,
-                                             c0, c1))
-                self.handed_back()
+            joined = self.cells.attract_level(cand, choice, new)
             if joined == 0:
                 break
             levels += 1
-            A |= new
+            self.cells.attract_add(new)  # A |= new, wherever the boxes are
             cand = self.dilate(new.any(axis=0))
             new[...] = False
         self.attractors += 1
@@ -607,10 +666,7 @@ class _SweepParity:
             opp = sub_W0 if i == 1 else sub_G & ~sub_W0
             if not opp.any():
                 if i == 0:  # the top nodes: any input of the sub-game keeps the play in G
-                    for c0, c1 in self.ranges:
-                        _stay_choice(self.tabs, self.excluded, self.M, D, top, self.cls,
-                                     self.T_off, self.T, choice, c0, c1)
-                        self.handed_back()
+                    self.cells.stay_choice(D, top, choice)
                     W0 |= G
                 return W0
             B = self.attract(1 - i, G, D, opp, choice)
@@ -645,7 +701,7 @@ class _SweepParity:
         lost = self.attract(1, G, none, dead, choice)
         G &= ~lost
         W0 = self.zielonka(G, lost, choice, 0) | won if G.any() else won
-        self.finish()
+        self.cells.finish()
         choice[~W0] = -1
         win_pre = np.zeros((Q, N), bool)
         _pre_won(W0, self.cls, self.T_off, self.T, win_pre)
