@@ -546,15 +546,17 @@ def _offset_range(tabs, M, per, c0, c1, chunks, live):
         rb = np.empty(B, np.int64)
         lo = np.empty(n, np.int64)
         hi = np.empty(n, np.int64)
+        x = np.empty(n, np.int64)
         for c in range(c0 + t * size, min(c1, c0 + (t + 1) * size)):
             _row_bases(c, tabs, rb)
+            for k in range(n):
+                x[k] = (c // strides[k]) % npts[k]
             for j in range(M):
                 if not factored_box(j, tabs, rb, lo, hi):
                     continue
                 live[c] = True
                 for k in range(n):
-                    x = (c // strides[k]) % npts[k]
-                    o = lo[k] - x
+                    o = lo[k] - x[k]
                     if per[k]:
                         if o > npts[k] // 2:
                             o -= npts[k]
