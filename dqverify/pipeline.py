@@ -287,12 +287,13 @@ def factored_estimate(problem, grid) -> int:
 
 def representation_of(problem, grid) -> tuple:
     """("boxes" | "factored", blocks): the representation a uniform run uses. Where the problem
-    allows block tables (:func:`factored_route`), "auto" takes them for a safety automaton
-    (the same winning region as the parity route on stored boxes at a fraction of the time and
-    memory: quadrotor4d at η = (0.25, 0.2), 1.6 s and 247 MB against 14 s and 1.75 GB), and
-    for reach and until where the stored boxes exceed the memory limit (in memory the
-    worklist also gives the permissive table). "factored" asked for where it is not allowed
-    is bad input."""
+    allows block tables (:func:`factored_route`), "auto" takes them for a formula solved
+    through its automaton (the same winning region as on stored boxes at a fraction of the
+    time and memory: quadrotor4d at η = (0.25, 0.2), 1.6 s and 247 MB against 14 s and
+    1.75 GB), and for the fixed shapes where the stored boxes exceed the memory limit (in
+    memory their fixed points also give the permissive table; on block tables the shapes
+    other than reach and until go through their automaton). "factored" asked for where it is
+    not allowed is bad input."""
     if problem.representation == "boxes" or problem.kind != "uniform":
         return "boxes", None
     blocks, why = factored_route(problem, grid)
@@ -303,11 +304,6 @@ def representation_of(problem, grid) -> tuple:
         return "boxes", None
     if problem.representation == "factored" or problem.task.kind == "automaton":
         return "factored", blocks
-    if problem.task.kind not in ("reach", "until"):  # their fixed points need stored boxes
-        need, _ = uniform_estimate(problem, grid)
-        limit, _ = memory_limit(problem.max_memory)
-        return ("factored", blocks) if need > limit and problem.tile_cells is None else (
-            "boxes", None)
     need, _ = uniform_estimate(problem, grid)
     limit, _ = memory_limit(problem.max_memory)
     return ("factored", blocks) if need > limit else ("boxes", None)

@@ -400,6 +400,8 @@ def reach_on_the_fly(model, goal, stay=None) -> tuple:
 
 #: most distinct (compressed) priorities the sweeps solve (their recursion depth)
 MAX_SWEEP_PRIORITIES = 64
+#: an attractor running longer than this logs its levels at this interval
+PROGRESS_SECONDS = 10.0
 
 
 @njit(cache=True, inline="always")
@@ -614,7 +616,12 @@ class _SweepParity:
         self.per = np.asarray(g.periodic_mask, bool)
         self.strides = np.asarray(g.strides, np.int64)
         self.npts = np.asarray(g.npts, np.int64)
+        t0 = time.perf_counter()
         self.omin, self.omax, self.live = self.cells.offset_range(self.per)
+        log.info("parity on the fly: offsets of the boxes from their cells %s..%s, %s cells "
+                 "with an enabled input (%.1f s, one pass over the pairs)",
+                 self.omin.tolist(), self.omax.tolist(), f"{int(self.live.sum()):,}",
+                 time.perf_counter() - t0)
         self.priority = compress_priorities(dpa.priority)
         self.attractors = 0
         self.levels = 0
@@ -638,6 +645,8 @@ class _SweepParity:
         cand = self.dilate(A.any(axis=0))
         levels = 0
         self.cells.attract_begin(player, G, D, A)
+        who = "controller" if player == 0 else "environment"
+        shown = time.perf_counter()
         while True:
             joined = self.cells.attract_level(cand, choice, new)
             if joined == 0:
@@ -646,10 +655,15 @@ class _SweepParity:
             self.cells.attract_add(new)  # A |= new, wherever the boxes are
             cand = self.dilate(new.any(axis=0))
             new[...] = False
+            if time.perf_counter() - shown > PROGRESS_SECONDS:  # long work shows progress
+                shown = time.perf_counter()
+                log.info("parity on the fly: attractor %d (%s): level %d, %s nodes joined, "
+                         "%s cells to look at next", self.attractors + 1, who, levels,
+                         f"{joined:,}", f"{int(cand.sum()):,}")
         self.attractors += 1
         self.levels += levels
         log.info("parity on the fly: attractor %d (%s): %d levels, %s nodes", self.attractors,
-                 "controller" if player == 0 else "environment", levels, f"{int(A.sum()):,}")
+                 who, levels, f"{int(A.sum()):,}")
         return A
 
     def zielonka(self, G, D, choice, depth: int):
