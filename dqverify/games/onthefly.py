@@ -704,8 +704,16 @@ class _SweepParity:
             reach[frontier] = True
             step = np.unique(dpa.delta[frontier])
             frontier = step[~reach[step]]
-        V = np.zeros((Q, N), bool)
-        V[reach] = True
+        # the post nodes a run can be at: (t, c) with t = δ(p, σ) for a state p the automaton
+        # can be in before reading c (the initial state or a post state) and a letter σ of c;
+        # closed under successors (t is a post state), so the game on them is the same game
+        before = reach.copy()
+        before[dpa.initial] = True
+        post_of = np.zeros((len(self.letters), Q), bool)
+        for k, lets in enumerate(self.letters):
+            if len(lets):
+                post_of[k, np.unique(dpa.delta[np.flatnonzero(before)][:, lets])] = True
+        V = np.ascontiguousarray((post_of & reach[None, :]).T[:, self.cls])
         choice = np.full((Q, N), -1, np.int32)
         none = np.zeros((Q, N), bool)
         sure = V & (verdict == 1)[:, None]
