@@ -237,3 +237,21 @@ def test_fixed_shapes_on_block_tables_go_through_their_automaton():
     assert fac.execution.mode == "factored"
     assert fac.controller.domain_size == box.controller.domain_size > 10000
     assert fac.certificate.holds and box.certificate.holds
+
+
+@pytest.mark.parametrize("which", ["mixed", "odd"])
+def test_block_tables_offsets_and_live_cells(which):
+    """On block tables the offset range is read off the tables (a superset of the pairs'
+    range) and the live cells by enabled checks: the stored boxes' pass must fall inside the
+    one and equal the other."""
+    from test_factored import ODD
+    from dqverify.games.onthefly import LocalCells
+    p = dq.problem_from_toml(MIXED.format(formula="F left") if which == "mixed" else ODD)
+    boxes, fb, *_ = _stored_and_factored(p)
+    letters = (np.zeros(boxes.n_cells, np.int32), np.zeros(2, np.int64),
+               np.zeros(1, np.int32))
+    per = np.asarray(boxes.grid.periodic_mask, bool)
+    a0, a1, live_a = LocalCells(boxes, letters).offset_range(per)
+    b0, b1, live_b = LocalCells(fb, letters).offset_range(per)
+    assert (b0 <= a0).all() and (b1 >= a1).all()
+    assert np.array_equal(live_a, live_b) and live_a.any()

@@ -167,6 +167,57 @@ def _source(model) -> tuple:
             lambda: model.backend.touch(model.lo, model.hi), model.backend.flush)
 
 
+@njit(cache=True)
+def _block_offsets(tabs, per):
+    """The offset range of :func:`_offset_range` read off block tables: per coordinate, over
+    the enabled rows of its block's table (a superset of the rows enabled pairs combine, so
+    a wider range, never a narrower one), in one pass over the tables instead of the pairs."""
+    strides, npts, bstride, row0, Mb, jb, block_of, first, LO, HI = tabs
+    n = len(strides)
+    B = len(row0)
+    big = 1 << 40
+    omin = np.full(n, big, np.int64)
+    omax = np.full(n, -big, np.int64)
+    for b in range(B):
+        end = row0[b + 1] if b + 1 < B else LO.shape[0]
+        for r in range(row0[b], end):
+            if LO[r, first[b]] < 0:
+                continue
+            cb = (r - row0[b]) // Mb[b]
+            for k in range(n):
+                if block_of[k] != b:
+                    continue
+                x = (cb // bstride[b, k]) % npts[k]
+                o = LO[r, k] - x
+                if per[k]:
+                    if o > npts[k] // 2:
+                        o -= npts[k]
+                    elif o < -(npts[k] // 2):
+                        o += npts[k]
+                omin[k] = min(omin[k], o)
+                omax[k] = max(omax[k], o + HI[r, k] - LO[r, k])
+    return omin, omax
+
+
+@njit(cache=True, parallel=True)
+def _block_live(tabs, M, live, c0, c1):
+    """live[c] for the cells c0..c1-1 of block tables: some input is enabled in every block."""
+    strides, npts, bstride, row0, Mb, jb, block_of, first, LO, HI = tabs
+    B = len(row0)
+    for c in prange(c0, c1):
+        rb = np.empty(B, np.int64)
+        _row_bases(c, tabs, rb)
+        for j in range(M):
+            ok = True
+            for b in range(B):
+                if LO[rb[b] + jb[b, j], first[b]] < 0:
+                    ok = False
+                    break
+            if ok:
+                live[c] = True
+                break
+
+
 class LocalCells:
     """The sweep kernels over the cells of ``model`` in this process: its back-end's cell
     ranges (or ``ranges``, a dask worker's own), each tile's pages handed back after it is
@@ -179,6 +230,7 @@ class LocalCells:
         self.ranges = own if ranges is None else [tuple(r) for r in ranges]
         self.excluded, self.M = model.excluded, model.n_inputs
         self.cls, self.T_off, self.T = letters
+        self.blocks = isinstance(model, FactoredBoxes)
 
     def _run(self, kernel, *args) -> int:
         total = 0
@@ -189,17 +241,22 @@ class LocalCells:
         return total
 
     def offset_range(self, per) -> tuple:
-        """(omin, omax, live) over these cells (:func:`_offset_range`)."""
+        """(omin, omax, live) over these cells (:func:`_offset_range`; on block tables
+        :func:`_block_offsets` and :func:`_block_live`); excluded cells are not live."""
         n = len(self.tabs[0])
         omin = np.full(n, 1 << 40, np.int64)
         omax = np.full(n, -(1 << 40), np.int64)
         live = np.zeros(len(self.excluded), bool)
+        if self.blocks:  # from the tables, and the live cells by enabled checks only
+            omin, omax = _block_offsets(self.tabs, per)
+            self._run(_block_live, self.M, live)
+            return omin, omax, live & ~self.excluded
         for c0, c1 in self.ranges:
             a, b = _offset_range(self.tabs, self.M, per, c0, c1, 4 * numba.get_num_threads(),
                                  live)
             omin, omax = np.minimum(omin, a), np.maximum(omax, b)
             self.handed_back()
-        return omin, omax, live
+        return omin, omax, live & ~self.excluded
 
     # ---------------------------------------------------------------- safety automata
     def safety_begin(self, active, sure, alive) -> None:
