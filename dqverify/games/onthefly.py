@@ -303,6 +303,31 @@ def sweep_cells(model, letters):
     return backend.sweep_cells(LocalCells, model, letters)
 
 
+def _post_states(dpa: DPA) -> np.ndarray:
+    """The states post nodes can have: reached from the initial state by one letter or more."""
+    reach = np.zeros(dpa.n_states, bool)
+    frontier = np.unique(dpa.delta[dpa.initial])
+    while len(frontier):
+        reach[frontier] = True
+        step = np.unique(dpa.delta[frontier])
+        frontier = step[~reach[step]]
+    return reach
+
+
+def _post_nodes(dpa: DPA, letters, cls, reach) -> np.ndarray:
+    """(Q, N): the post nodes a run can be at, (t, c) with t = δ(p, σ) for a state p the
+    automaton can be in before reading c (the initial state or a post state, ``reach``) and a
+    letter σ of c. The set is closed under successors (t is a post state), so the game on it
+    is the same game; on an obstacle only the rejecting state is left, and so on."""
+    before = reach.copy()
+    before[dpa.initial] = True
+    post_of = np.zeros((len(letters), dpa.n_states), bool)
+    for k, lets in enumerate(letters):
+        if len(lets):
+            post_of[k, np.unique(dpa.delta[np.flatnonzero(before)][:, lets])] = True
+    return np.ascontiguousarray((post_of & reach[None, :]).T[:, cls])
+
+
 def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
     """Solve the game of ``model`` × ``dpa`` for a safety automaton (module docstring):
     ``model`` is a :class:`~dqverify.abstractions.factored.FactoredBoxes` or stored
@@ -323,17 +348,10 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
     verdict = dpa.verdicts()
     rejecting = verdict == -1
     sure = verdict == 1
-    # the states post nodes can have: reached from the initial state by one letter or more
-    reach = np.zeros(Q, bool)
-    frontier = np.unique(dpa.delta[dpa.initial])
-    while len(frontier):
-        reach[frontier] = True
-        step = np.unique(dpa.delta[frontier])
-        frontier = step[~reach[step]]
+    reach = _post_states(dpa)
     active = reach & ~rejecting
-    alive = np.zeros((Q, N), bool)
-    alive[active] = True
-    alive[sure] = True
+    # live at first: the post nodes a run can be at whose state is not rejecting
+    alive = _post_nodes(dpa, letters, cls, reach) & ~rejecting[:, None]
     cells.safety_begin(active, sure, alive)
     sweeps = 0
     while True:
@@ -755,22 +773,8 @@ class _SweepParity:
         Q, N = self.Q, self.N
         dpa = self.dpa
         verdict = dpa.verdicts()
-        reach = np.zeros(Q, bool)  # the states of post nodes: one letter or more read
-        frontier = np.unique(dpa.delta[dpa.initial])
-        while len(frontier):
-            reach[frontier] = True
-            step = np.unique(dpa.delta[frontier])
-            frontier = step[~reach[step]]
-        # the post nodes a run can be at: (t, c) with t = δ(p, σ) for a state p the automaton
-        # can be in before reading c (the initial state or a post state) and a letter σ of c;
-        # closed under successors (t is a post state), so the game on them is the same game
-        before = reach.copy()
-        before[dpa.initial] = True
-        post_of = np.zeros((len(self.letters), Q), bool)
-        for k, lets in enumerate(self.letters):
-            if len(lets):
-                post_of[k, np.unique(dpa.delta[np.flatnonzero(before)][:, lets])] = True
-        V = np.ascontiguousarray((post_of & reach[None, :]).T[:, self.cls])
+        reach = _post_states(dpa)
+        V = _post_nodes(dpa, self.letters, self.cls, reach)
         choice = np.full((Q, N), -1, np.int32)
         none = np.zeros((Q, N), bool)
         sure = V & (verdict == 1)[:, None]
