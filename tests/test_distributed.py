@@ -293,7 +293,12 @@ def test_check_says_where_it_would_run(tmp_path):
                     + '\n[execution]\nscheduler = "local"\n')
     r = subprocess.run([sys.executable, "-m", "dqverify", "check", str(spec)],
                        capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "[specification.formula]" in r.stderr
+    assert r.returncode == 0 and "a local cluster of 2 workers" in r.stdout  # by sweeps
+    spec.write_text((ROOT / "specs" / "integrator_patrol_zoom.toml").read_text()
+                    + '\n[execution]\nscheduler = "local"\n')
+    r = subprocess.run([sys.executable, "-m", "dqverify", "check", str(spec)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "[execution.scheduler]" in r.stderr
 
 
 def test_api_solution_of_a_distributed_run(tmp_path):
