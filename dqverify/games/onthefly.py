@@ -352,6 +352,7 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
     active = reach & ~rejecting
     # live at first: the post nodes a run can be at whose state is not rejecting
     alive = _post_nodes(dpa, letters, cls, reach) & ~rejecting[:, None]
+    nodes = int(alive.sum())
     cells.safety_begin(active, sure, alive)
     sweeps = 0
     while True:
@@ -369,7 +370,7 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
     _pre_won(alive, cls, T_off, T, win_pre)
     win_post = alive & (active | sure)[:, None]
     stats = {"automaton_states": Q, "letter_classes": len(letters),
-             "product_post_nodes": int(active.sum()) * N, "sweeps": sweeps,
+             "product_post_nodes": nodes, "sweeps": sweeps,
              "route": "safety automaton, boxes on the fly",
              "solve_s": round(time.perf_counter() - t0, 6)}
     return ProductResult(win_pre, win_post, choice, stats), cls, must, may
