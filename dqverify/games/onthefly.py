@@ -340,7 +340,7 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
     if not is_safety_automaton(dpa):
         raise ValueError("not a safety automaton")
     t0 = time.perf_counter()
-    N, M, Q = model.n_cells, model.n_inputs, dpa.n_states
+    N, Q = model.n_cells, dpa.n_states
     cls, must, may = letter_classes(dpa.atoms, inner, outer, N)
     letters = class_letters(must, may, dpa.n_letters)
     T_off, T, _, _ = _tables(dpa, letters)
@@ -480,10 +480,16 @@ MAX_SWEEP_PRIORITIES = 64
 PROGRESS_SECONDS = 10.0
 
 
+#: what a successor post node must avoid in :func:`_pair_avoids`
+_GOOD, _ESCAPES, _IN_GAME = 0, 1, 2
+
+
 @njit(cache=True, inline="always")
-def _pair_good(tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi, cur):
-    """The controller's test: (c, j) is enabled, no successor post node lies in D and every
-    one in G lies in A."""
+def _pair_avoids(mode, tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi, cur):
+    """(c, j) is enabled and none of its successor post nodes (t, c′) lies in D (a pair of
+    the sub-game), nor, by ``mode``: ``_GOOD`` (the controller's test) in G outside A, so
+    every one in G lies in A; ``_ESCAPES`` (the environment's) in A, so the controller avoids
+    A through it; ``_IN_GAME``: nothing more."""
     if not factored_box(j, tabs, rb, lo, hi):
         return False
     cur[:] = lo
@@ -492,25 +498,11 @@ def _pair_good(tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi, cur):
         r = cls[c2] * Q + q
         for y in range(T_off[r], T_off[r + 1]):
             t = T[y]
-            if D[t, c2] or (G[t, c2] and not A[t, c2]):
+            if D[t, c2]:
                 return False
-        if not cursor_advance(cur, lo, hi):
-            return True
-
-
-@njit(cache=True, inline="always")
-def _pair_escapes(tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi, cur):
-    """The environment's test: (c, j) is a pair of the sub-game (enabled, no successor in D)
-    none of whose successors in G lies in A — the controller can avoid A through it."""
-    if not factored_box(j, tabs, rb, lo, hi):
-        return False
-    cur[:] = lo
-    while True:
-        c2 = cursor_cell(cur, tabs[0], tabs[1])
-        r = cls[c2] * Q + q
-        for y in range(T_off[r], T_off[r + 1]):
-            t = T[y]
-            if D[t, c2] or A[t, c2]:
+            if mode == _GOOD and G[t, c2] and not A[t, c2]:
+                return False
+            if mode == _ESCAPES and A[t, c2]:
                 return False
         if not cursor_advance(cur, lo, hi):
             return True
@@ -544,7 +536,8 @@ def _attract_level(tabs, excluded, M, player, G, D, A, cand, cls, T_off, T, choi
                 if excluded[c]:
                     continue
                 for j in range(M):
-                    if _pair_good(tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi, cur):
+                    if _pair_avoids(_GOOD, tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi,
+                                    cur):
                         new[q, c] = True
                         choice[q, c] = j
                         joined[c - c0] += 1
@@ -553,31 +546,14 @@ def _attract_level(tabs, excluded, M, player, G, D, A, cand, cls, T_off, T, choi
                 forced = True
                 if not excluded[c]:
                     for j in range(M):
-                        if _pair_escapes(tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi,
-                                         cur):
+                        if _pair_avoids(_ESCAPES, tabs, rb, j, q, G, D, A, cls, T_off, T, Q,
+                                        lo, hi, cur):
                             forced = False
                             break
                 if forced:
                     new[q, c] = True
                     joined[c - c0] += 1
     return joined.sum()
-
-
-@njit(cache=True, inline="always")
-def _pair_in_game(tabs, rb, j, q, D, cls, T_off, T, Q, lo, hi, cur):
-    """(c, j) is a pair of a sub-game whose removed environment attractors are D: enabled,
-    and no successor post node lies in D."""
-    if not factored_box(j, tabs, rb, lo, hi):
-        return False
-    cur[:] = lo
-    while True:
-        c2 = cursor_cell(cur, tabs[0], tabs[1])
-        r = cls[c2] * Q + q
-        for y in range(T_off[r], T_off[r + 1]):
-            if D[T[y], c2]:
-                return False
-        if not cursor_advance(cur, lo, hi):
-            return True
 
 
 @njit(cache=True, parallel=True)
@@ -602,7 +578,8 @@ def _stay_choice(tabs, excluded, M, D, nodes, cls, T_off, T, choice, c0, c1):
                 _row_bases(c, tabs, rb)
                 based = True
             for j in range(M):
-                if _pair_in_game(tabs, rb, j, q, D, cls, T_off, T, Q, lo, hi, cur):
+                if _pair_avoids(_IN_GAME, tabs, rb, j, q, D, D, D, cls, T_off, T, Q, lo, hi,
+                                cur):
                     choice[q, c] = j
                     break
 
