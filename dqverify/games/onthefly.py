@@ -63,10 +63,16 @@ def is_safety_automaton(dpa: DPA) -> bool:
     return bool(np.all((v == -1) | (dpa.priority % 2 == 0)))
 
 
+#: what a successor post node must avoid in :func:`_pair_avoids`
+_GOOD, _ESCAPES, _IN_GAME, _INSIDE = 0, 1, 2, 3
+
+
 @njit(cache=True, inline="always")
-def _box_ok(tabs, rb, j, q, alive, cls, T_off, T, Q, lo, hi, cur):
-    """The pair (c, j) (row bases ``rb`` of c) is enabled and every successor c′ has every
-    next state t ∈ δ(q, letters(c′)) alive."""
+def _pair_avoids(mode, tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi, cur):
+    """(c, j) is enabled and none of its successor post nodes (t, c′) lies in D (a pair of
+    the sub-game), nor, by ``mode``: ``_GOOD`` (the controller's test) in G outside A, so
+    every one in G lies in A; ``_ESCAPES`` (the environment's) in A, so the controller avoids
+    A through it; ``_IN_GAME``: nothing more."""
     if not factored_box(j, tabs, rb, lo, hi):
         return False
     cur[:] = lo
@@ -74,7 +80,16 @@ def _box_ok(tabs, rb, j, q, alive, cls, T_off, T, Q, lo, hi, cur):
         c2 = cursor_cell(cur, tabs[0], tabs[1])
         r = cls[c2] * Q + q
         for y in range(T_off[r], T_off[r + 1]):
-            if not alive[T[y], c2]:
+            t = T[y]
+            if mode == _INSIDE:
+                if not A[t, c2]:
+                    return False
+                continue
+            if D[t, c2]:
+                return False
+            if mode == _GOOD and G[t, c2] and not A[t, c2]:
+                return False
+            if mode == _ESCAPES and A[t, c2]:
                 return False
         if not cursor_advance(cur, lo, hi):
             return True
@@ -105,11 +120,13 @@ def _sweep(tabs, excluded, M, active, sure, alive, nxt, witness, cls, T_off, T, 
                 _row_bases(c, tabs, rb)
                 based = True
             w = witness[q, c]
-            if w >= 0 and _box_ok(tabs, rb, w, q, alive, cls, T_off, T, Q, lo, hi, cur):
+            if w >= 0 and _pair_avoids(_INSIDE, tabs, rb, w, q, alive, alive, alive, cls,
+                                       T_off, T, Q, lo, hi, cur):
                 continue
             found = -1
             for j in range(M):
-                if j != w and _box_ok(tabs, rb, j, q, alive, cls, T_off, T, Q, lo, hi, cur):
+                if j != w and _pair_avoids(_INSIDE, tabs, rb, j, q, alive, alive, alive, cls,
+                                           T_off, T, Q, lo, hi, cur):
                     found = j
                     break
             witness[q, c] = found
@@ -137,7 +154,8 @@ def _choose(tabs, M, active, sure, alive, cls, T_off, T, choice, c0, c1):
             if not active[q] or sure[q] or not alive[q, c]:
                 continue
             for j in range(M):
-                if _box_ok(tabs, rb, j, q, alive, cls, T_off, T, Q, lo, hi, cur):
+                if _pair_avoids(_INSIDE, tabs, rb, j, q, alive, alive, alive, cls, T_off, T,
+                                Q, lo, hi, cur):
                     choice[q, c] = j
                     break
 
@@ -478,34 +496,6 @@ def reach_on_the_fly(model, goal, stay=None) -> tuple:
 MAX_SWEEP_PRIORITIES = 64
 #: an attractor running longer than this logs its levels at this interval
 PROGRESS_SECONDS = 10.0
-
-
-#: what a successor post node must avoid in :func:`_pair_avoids`
-_GOOD, _ESCAPES, _IN_GAME = 0, 1, 2
-
-
-@njit(cache=True, inline="always")
-def _pair_avoids(mode, tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi, cur):
-    """(c, j) is enabled and none of its successor post nodes (t, c′) lies in D (a pair of
-    the sub-game), nor, by ``mode``: ``_GOOD`` (the controller's test) in G outside A, so
-    every one in G lies in A; ``_ESCAPES`` (the environment's) in A, so the controller avoids
-    A through it; ``_IN_GAME``: nothing more."""
-    if not factored_box(j, tabs, rb, lo, hi):
-        return False
-    cur[:] = lo
-    while True:
-        c2 = cursor_cell(cur, tabs[0], tabs[1])
-        r = cls[c2] * Q + q
-        for y in range(T_off[r], T_off[r + 1]):
-            t = T[y]
-            if D[t, c2]:
-                return False
-            if mode == _GOOD and G[t, c2] and not A[t, c2]:
-                return False
-            if mode == _ESCAPES and A[t, c2]:
-                return False
-        if not cursor_advance(cur, lo, hi):
-            return True
 
 
 @njit(cache=True, parallel=True)
