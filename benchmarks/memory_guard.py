@@ -5,8 +5,11 @@
 For each uniform spec (default: every uniform spec of specs/) the estimate ``dqverify check``
 prints for the run it would make (``pipeline.run_estimate``: stored boxes or block tables) is compared with the peak resident memory of a
 ``dqverify verify`` run in a fresh subprocess (``report.json``'s ``peak_memory_mb``, the
-process's VmHWM). Prints one line per spec: estimate, peak, estimate/peak and
-estimate − peak. The issue's target: peak ≤ estimate ≤ 1.3 × peak, or + 150 MB where the
+process's VmHWM). Prints one line per spec: the estimate before the abstraction (``check``'s),
+the run's own estimate after it (``execution.memory_estimate_mb`` of report.json: the
+resident memory then plus the synthesis arrays counted from the boxes; in memory on stored
+boxes only), the peak, and each estimate over the peak. The band is checked on the later
+estimate where the run gives one. The issue's target: peak ≤ estimate ≤ 1.3 × peak, or + 150 MB where the
 libraries' own baseline dominates. With ``--budget F`` each spec runs under ``--max-memory`` =
 F × its in-memory estimate instead (tiles where the stored route does not fit): the line then
 compares the peak with that budget, which a tiled run must stay under. Run it with warm kernel
@@ -35,7 +38,8 @@ def main(argv=None) -> int:
     ap.add_argument("specs", nargs="*")
     args = ap.parse_args(argv)
     specs = [Path(a) for a in args.specs] or sorted((ROOT / "specs").glob("*.toml"))
-    print(f"{'spec':28s} {'estimate MB':>12s} {'peak MB':>9s} {'est/peak':>9s} {'est-peak':>9s}")
+    print(f"{'spec':28s} {'before MB':>10s} {'after MB':>9s} {'peak MB':>9s} {'before/pk':>9s} "
+          f"{'after/pk':>9s} {'after-pk':>9s}")
     bad = 0
     for spec in specs:
         p = dq.load_spec(spec)
@@ -62,10 +66,13 @@ def main(argv=None) -> int:
                   f"{report['execution']['mode']:10s} {'ok' if ok else 'OVER BUDGET'}")
             bad += not ok
             continue
-        ok = peak <= need <= max(1.3 * peak, peak + 150 * 2 ** 20)
+        after_mb = report["execution"].get("memory_estimate_mb") or est_mb
+        after = after_mb * 2 ** 20
+        ok = peak <= need and peak <= after <= max(1.3 * peak, peak + 150 * 2 ** 20)
         bad += not ok
-        print(f"{spec.stem + (' (factored)' if rep == 'factored' else ''):28s} {est_mb:12.0f} {peak_mb:9.0f} {need / peak:9.2f} "
-              f"{est_mb - peak_mb:9.0f}  {'ok' if ok else 'OUT OF BAND'}")
+        name = spec.stem + (" (factored)" if rep == "factored" else "")
+        print(f"{name:28s} {est_mb:10.0f} {after_mb:9.0f} {peak_mb:9.0f} {need / peak:9.2f} "
+              f"{after / peak:9.2f} {after_mb - peak_mb:9.0f}  {'ok' if ok else 'OUT OF BAND'}")
     return 1 if bad else 0
 
 

@@ -227,9 +227,10 @@ def _check(args) -> int:
             print(_clean(line))
         need, inputs = uniform_estimate(problem, grid)
         limit, source = memory_limit(problem.max_memory)
-        print(f"  {grid.size:,} cells x {inputs:,} input value{'s' * (inputs != 1)}: about "
-              f"{format_bytes(need)} as stored boxes "
-              f"(limit {format_bytes(limit)}, {source})")
+        print(f"  {grid.size:,} cells x {inputs:,} input value{'s' * (inputs != 1)}: at most "
+              f"{format_bytes(need)} as stored boxes, every pair counted as enabled (limit "
+              f"{format_bytes(limit)}, {source}; a run in memory counts again once the "
+              f"boxes exist)")
         est, rep, blocks = run_estimate(problem, grid)
         if rep == "factored":
             names = problem.system.state_names

@@ -42,6 +42,8 @@ from .games.automata import task_of
 from .games.formula import label
 from .games.onthefly import MAX_SWEEP_PRIORITIES, is_safety_automaton, sweep_priorities
 from .games.synthesize import synthesize
+from .games.fixpoints import predecessor_index
+from .games.fixpoints.memory import synthesis_bytes
 from .resources import (
     check_memory,
     describe_pairs,
@@ -49,6 +51,7 @@ from .resources import (
     memory_limit,
     LIBRARY_BASELINE,
     pairs_estimate,
+    resident_memory,
 )
 from .solution import DynamicSolution, Solution
 from .stability.conditions import certificate_of, check_conditions_of
@@ -456,7 +459,13 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     restricted = _restrict_inputs(problem, boxes, inner, outer, inputs, plan, cluster)
 
     t, c = time.perf_counter(), compile_seconds()
-    ctrl = synthesize(problem.task, boxes, inner, outer)
+    memory, index = None, None
+    if plan is None and cluster is None and blocks is None:  # stored boxes in memory
+        if problem.task.kind != "automaton":
+            index = predecessor_index(boxes)
+        memory = _guard_synthesis(problem, grid, boxes, index)
+    ctrl = synthesize(problem.task, boxes, inner, outer, index=index)
+    del index
     _stage(timings, "synthesis_s", t, c)
     log.info("synthesis (%s%s): domain %d cells in %.3f s", problem.task.kind,
              "" if blocks is None else ", on the fly", ctrl.domain_size, timings["synthesis_s"])
@@ -482,7 +491,57 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
         sol.execution = Execution("tiled", tiles=plan.n_tiles)
     elif blocks is not None:
         sol.execution = Execution("factored", blocks=len(blocks))
+    elif memory is not None:
+        sol.execution = Execution(memory_bound_mb=round(memory[0] / MB, 1),
+                                  memory_estimate_mb=round(memory[1] / MB, 1))
     return sol
+
+
+MB = 2 ** 20
+
+
+#: what the run allocates after the synthesis besides the closed loop it model-checks: the
+#: modules imported late (the checks, the simulation, the report) and their small arrays
+#: (benchmarks/memory_guard.py: at most 18 MB past the synthesis's estimate on the specs)
+CHECKS_ALLOWANCE = 48 * MB
+
+
+def synthesis_estimate(problem, boxes, index=None) -> int:
+    """The memory of the rest of a run on in-memory stored ``boxes``, counted once they (and,
+    for the fixed shapes, their predecessor ``index``) exist: the resident memory now (the
+    libraries, the boxes, the labels, the index) plus the arrays the game will allocate
+    (:func:`dqverify.games.fixpoints.memory.synthesis_bytes` for the fixed shapes,
+    :func:`_sweep_bytes` for automata solved by sweeps, :data:`PRODUCT_BYTES_PER_PAIR` per
+    (automaton state, pair) on the product) and :data:`CHECKS_ALLOWANCE`. Where the resident
+    memory cannot be read: the bound before the abstraction."""
+    task, N, P = problem.task, boxes.n_cells, boxes.n_cells * boxes.n_inputs
+    now = resident_memory()
+    if now is None:
+        return uniform_estimate(problem, boxes.grid)[0]
+    now += CHECKS_ALLOWANCE
+    if task.kind == "automaton":
+        dpa = task.automaton
+        if _by_sweeps(task):
+            return now + _sweep_bytes(dpa.n_states, N, dpa)
+        return now + (dpa.n_states * PRODUCT_BYTES_PER_PAIR + 8) * P
+    Q, modes = 1, 1
+    if task.kind == "recurrence":
+        Q, modes = 2 ** len(task.responses), len(task.targets) + len(task.responses)
+    return now + synthesis_bytes(index, P, task.kind, N, monitor_states=Q, modes=modes)
+
+
+def _guard_synthesis(problem, grid, boxes, index) -> tuple:
+    """The guard's second look, between the abstraction (and the predecessor index) and the
+    synthesis: (bound before the abstraction, estimate now); refuses (exit 2) a synthesis that
+    would exceed the limit."""
+    bound = uniform_estimate(problem, grid)[0]
+    need = synthesis_estimate(problem, boxes, index)
+    log.info("memory: about %s with the synthesis (estimated before the abstraction: %s)",
+             format_bytes(need), format_bytes(bound))
+    check_memory(need, f"the synthesis on {describe_pairs(grid.size, boxes.n_inputs)} "
+                 f"({boxes.enabled_count():,} enabled pairs)", problem.max_memory,
+                 file=problem.file)
+    return bound, need
 
 
 #: largest integration error of the nominal post (against a 4x finer RK4, at the sampled

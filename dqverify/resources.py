@@ -23,8 +23,8 @@ import re
 from .errors import InvalidSpec, ResourceLimit
 
 __all__ = ["parse_size", "format_bytes", "available_memory", "memory_limit",
-           "pairs_estimate", "describe_pairs", "LIBRARY_BASELINE", "check_memory", "DEFAULT_FRACTION",
-           "parse_scheduler"]
+           "pairs_estimate", "resident_memory", "describe_pairs", "LIBRARY_BASELINE",
+           "check_memory", "DEFAULT_FRACTION", "parse_scheduler"]
 
 #: default limit as a fraction of the available memory
 DEFAULT_FRACTION = 0.8
@@ -93,6 +93,18 @@ def memory_limit(max_memory=None) -> tuple[int, str]:
 #: benchmarks/memory_guard.py on the smallest specs (189-208 MB peak here, 259-296 MB in a fresh
 #: CI environment with the same package versions)
 LIBRARY_BASELINE = 280 * 2 ** 20
+
+
+def resident_memory() -> int | None:
+    """Bytes resident in this process now (Linux ``VmRSS``); None where it cannot be read."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
 
 
 def pairs_estimate(cells: int, inputs: int, n: int, index_bytes: int = 2,

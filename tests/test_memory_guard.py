@@ -34,7 +34,13 @@ def test_estimate_bounds_the_peak(tmp_path, name):
     subprocess.run(cmd, capture_output=True, text=True)  # warm the caches (compilation)
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
-    peak = json.loads((tmp_path / "o" / "report.json").read_text())["peak_memory_mb"] * MB
+    report = json.loads((tmp_path / "o" / "report.json").read_text())
+    peak = report["peak_memory_mb"] * MB
+    assert peak <= need, (name, need / MB, peak / MB)  # the bound before the abstraction
+    ex = report["execution"]
+    if rep == "boxes":  # the run's own estimate after the abstraction
+        assert ex["memory_bound_mb"] == round(need / MB, 1)
+        need = ex["memory_estimate_mb"] * MB
     assert peak <= need <= max(1.3 * peak, peak + 150 * MB), (name, need / MB, peak / MB)
 
 
@@ -49,3 +55,92 @@ def test_peak_is_the_programs_own_not_its_parents(tmp_path):
     assert r.returncode == 0 and big.sum() > 0
     peak = json.loads((tmp_path / "o" / "report.json").read_text())["peak_memory_mb"]
     assert peak < 600, peak
+
+
+# ------------------------------------------------------ the estimate after the abstraction
+import tracemalloc  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from dqverify.abstractions.grid import UniformGrid  # noqa: E402
+from dqverify.abstractions.uniform import TransitionBoxes  # noqa: E402
+from dqverify.games.fixpoints import predecessor_index  # noqa: E402
+from dqverify.games.fixpoints.memory import synthesis_bytes  # noqa: E402
+from dqverify.games.formula import classify, parse_formula  # noqa: E402
+from dqverify.games.synthesize import synthesize  # noqa: E402
+
+SHAPES = {"F t": "reach", "d U t": "until", "G s": "safety", "G s & F t": "reach_safe",
+          "G F t & G F d": "recurrence", "G (d -> F t) & G F t": "recurrence",
+          "F G s": "persistence"}
+
+
+def _boxes(seed, npts=(24, 20, 18), M=6, width=3):
+    """Random boxes of at most ``width`` cells per dimension on a 3-D grid, a tenth of the
+    pairs disabled, and random sets t, s, d."""
+    rng = np.random.default_rng(seed)
+    n = len(npts)
+    g = UniformGrid(np.zeros(n), np.ones(n), np.array(npts), (False,) * n)
+    N = g.size
+    lo = np.empty((N * M, n), np.int16)
+    hi = np.empty((N * M, n), np.int16)
+    for k in range(n):
+        lo[:, k] = rng.integers(0, npts[k] - width + 1, N * M)
+        hi[:, k] = lo[:, k] + rng.integers(0, width, N * M)
+    lo[rng.random(N * M) < 0.1, 0] = -1
+    tb = TransitionBoxes(g, np.zeros((M, 1)), lo, hi, np.zeros(N, bool))
+    masks = {"t": rng.random(N) < 0.05, "s": rng.random(N) < 0.97, "d": rng.random(N) < 0.9}
+    return tb, masks
+
+
+def _allocated(formula, tb, masks, idx):
+    """Peak bytes numpy allocates while ``formula`` is synthesized (tracemalloc sees numpy's
+    buffers; arrays made inside numba kernels are not traced). A first call loads the kernels
+    (whose loading allocates too), untraced."""
+    task = classify(parse_formula(formula))
+    synthesize(task, tb, masks, masks, index=idx)
+    tracemalloc.start()
+    try:
+        synthesize(task, tb, masks, masks, index=idx)
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+@pytest.mark.parametrize("config", [{}, {"npts": (300,), "M": 3, "width": 8},
+                                    {"npts": (10, 10, 10, 8), "M": 12, "width": 2}])
+@pytest.mark.parametrize("formula", list(SHAPES))
+def test_synthesis_layout_bounds_what_numpy_allocates(formula, config):
+    """The guard's count after the abstraction (games.fixpoints.memory) against the allocations
+    tracemalloc sees during the synthesis of each fixed shape."""
+    tb, masks = _boxes(7, **config)
+    task = classify(parse_formula(formula))
+    assert task.kind == SHAPES[formula]
+    idx = predecessor_index(tb)
+    Q = 2 ** len(task.responses) if task.kind == "recurrence" else 1
+    modes = len(task.targets) + len(task.responses) if task.kind == "recurrence" else 1
+    need = synthesis_bytes(idx, tb.n_cells * tb.n_inputs, task.kind, tb.n_cells,
+                           monitor_states=Q, modes=modes)
+    got = _allocated(formula, tb, masks, idx)
+    assert got <= need, (formula, got, need)
+
+
+def test_synthesis_layout_fires_on_a_wrong_shape():
+    """Fault injection: counted as a plain safety game, a response recurrence's allocations
+    (two monitor states, three attractors kept) exceed the count."""
+    tb, masks = _boxes(2, npts=(60, 50, 40))
+    idx = predecessor_index(tb)
+    formula = "G (d -> F t) & G F t"
+    got = _allocated(formula, tb, masks, idx)
+    assert got > synthesis_bytes(idx, tb.n_cells * tb.n_inputs, "safety", tb.n_cells)
+
+
+def test_second_guard_refuses_before_the_synthesis(tmp_path, monkeypatch):
+    """The guard's look after the abstraction refuses (exit 2, naming the enabled pairs) a
+    synthesis its count puts above the limit, although the bound before the abstraction
+    passed."""
+    import dqverify.pipeline as pl
+    from dqverify.cli import main
+    monkeypatch.setattr(pl, "synthesis_bytes", lambda *a, **k: 10 ** 13)
+    rc = main(["verify", str(SPECS / "dcdc_safety.toml"), "--out", str(tmp_path / "o"), "-q",
+               "--max-memory", "20GB"])
+    assert rc == 2

@@ -118,7 +118,10 @@ class Execution(Record):
     """How a run was executed: ``mode`` "in-process", "tiled" (``tiles``), "factored" (the
     boxes as ``blocks`` block tables, assembled on the fly) or "dask" (the ``scheduler``, its
     ``workers``, the tiles, the fixed-point levels and actor calls the client drove, and per
-    worker the seconds inside the levels and the peak memory)."""
+    worker the seconds inside the levels and the peak memory). In memory on stored boxes, the
+    memory guard's two figures: ``memory_bound_mb``, its bound before the abstraction (what
+    ``dqverify check`` prints), and ``memory_estimate_mb``, the resident memory after the
+    abstraction plus the synthesis arrays counted from the boxes."""
 
     mode: str = "in-process"
     blocks: int | None = optional()
@@ -129,6 +132,8 @@ class Execution(Record):
     actor_calls: int | None = optional()
     worker_level_seconds: list | None = optional()
     worker_peak_memory_mb: list | None = optional()
+    memory_bound_mb: float | None = optional()
+    memory_estimate_mb: float | None = optional()
 
 
 @dataclass(frozen=True)

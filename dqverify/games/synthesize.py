@@ -45,14 +45,16 @@ def _first(mask2d):
     return np.where(mask2d.any(axis=1), np.argmax(mask2d, axis=1), -1).astype(np.int32)
 
 
-def synthesize(task, boxes: TransitionBoxes, inner: dict, outer: dict) -> Controller:
-    """Solve the game of ``task`` (a :class:`dqverify.games.formula.Task`) on ``boxes``."""
+def synthesize(task, boxes: TransitionBoxes, inner: dict, outer: dict, *,
+               index=None) -> Controller:
+    """Solve the game of ``task`` (a :class:`dqverify.games.formula.Task`) on ``boxes``;
+    ``index``: their predecessor index where the caller built it already (the fixed shapes)."""
     if task.kind == "automaton":
         return automaton_controller(task.automaton, boxes, inner, outer)
     if isinstance(boxes, FactoredBoxes):
         return _factored_controller(task, boxes, inner, outer)
     N, M = boxes.n_cells, boxes.n_inputs
-    idx = predecessor_index(boxes)
+    idx = index if index is not None else predecessor_index(boxes)
     grid, inputs = boxes.grid, boxes.inputs
     lab = lambda pred: label(pred, inner, outer, N)  # noqa: E731
     stay = None if task.stay is None else lab(task.stay)
