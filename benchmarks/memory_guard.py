@@ -2,7 +2,7 @@
 
     python benchmarks/memory_guard.py [--budget F] [SPEC ...]
 
-For each uniform spec (default: every uniform spec of specs/) the estimate ``dqverify check``
+For each spec (default: every spec of specs/) the estimate ``dqverify check``
 prints for the run it would make (``pipeline.run_estimate``: stored boxes or block tables) is compared with the peak resident memory of a
 ``dqverify verify`` run in a fresh subprocess (``report.json``'s ``peak_memory_mb``, the
 process's VmHWM). Prints one line per spec: the estimate before the abstraction (``check``'s),
@@ -43,9 +43,14 @@ def main(argv=None) -> int:
     bad = 0
     for spec in specs:
         p = dq.load_spec(spec)
-        if p.kind != "uniform" or p.scheduler is not None or p.tile_cells is not None:
+        if p.scheduler is not None or p.tile_cells is not None:
             continue
-        need, rep, _ = run_estimate(p, p.state_grid())
+        if p.kind == "uniform":
+            need, rep, _ = run_estimate(p, p.state_grid())
+        elif args.budget is not None:
+            continue
+        else:  # dynamic: only the run's own estimate (the transitions are unknown before)
+            need, rep = None, "dynamic"
         extra = []
         if args.budget is not None:
             need = int(args.budget * need)
@@ -59,7 +64,17 @@ def main(argv=None) -> int:
                 continue
             report = json.loads(rep.read_text())
             peak = report["peak_memory_mb"] * 2 ** 20
-        est_mb, peak_mb = need / 2 ** 20, peak / 2 ** 20
+        peak_mb = peak / 2 ** 20
+        if need is None:
+            after_mb = report["execution"]["memory_estimate_mb"]
+            after = after_mb * 2 ** 20
+            ok = peak <= after <= max(1.3 * peak, peak + 150 * 2 ** 20)
+            bad += not ok
+            print(f"{spec.stem + ' (dynamic)':28s} {'-':>10s} {after_mb:9.0f} {peak_mb:9.0f} "
+                  f"{'-':>9s} {after / peak:9.2f} {after_mb - peak_mb:9.0f}  "
+                  f"{'ok' if ok else 'OUT OF BAND'}")
+            continue
+        est_mb = need / 2 ** 20
         if args.budget is not None:  # under a budget: the peak must stay below it
             ok = peak <= need
             print(f"{spec.stem:28s} budget {est_mb:8.0f} MB  peak {peak_mb:8.0f} MB  "

@@ -20,6 +20,7 @@ from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
 from .abstractions.guide import guide_path_of
 from .abstractions.quantizer import UniformQuantizer
 from .abstractions.tiles import TilePlan, fixed_bytes, plan_tiles, release, tile_ranges
+from .abstractions.explicit import ExplicitModel
 from .abstractions.factored import FactoredBoxes, decoupled_blocks
 from .abstractions.uniform import _index_dtype
 from .checks.automaton_loop import check_formula, check_parity, closed_loop
@@ -43,7 +44,7 @@ from .games.formula import label
 from .games.onthefly import MAX_SWEEP_PRIORITIES, is_safety_automaton, sweep_priorities
 from .games.synthesize import synthesize
 from .games.fixpoints import predecessor_index
-from .games.fixpoints.memory import synthesis_bytes
+from .games.fixpoints.memory import explicit_synthesis_bytes, synthesis_bytes
 from .resources import (
     check_memory,
     describe_pairs,
@@ -51,6 +52,7 @@ from .resources import (
     memory_limit,
     LIBRARY_BASELINE,
     pairs_estimate,
+    peak_memory,
     resident_memory,
 )
 from .solution import DynamicSolution, Solution
@@ -512,22 +514,54 @@ def synthesis_estimate(problem, boxes, index=None) -> int:
     libraries, the boxes, the labels, the index) plus the arrays the game will allocate
     (:func:`dqverify.games.fixpoints.memory.synthesis_bytes` for the fixed shapes,
     :func:`_sweep_bytes` for automata solved by sweeps, :data:`PRODUCT_BYTES_PER_PAIR` per
-    (automaton state, pair) on the product) and :data:`CHECKS_ALLOWANCE`. Where the resident
-    memory cannot be read: the bound before the abstraction."""
+    (automaton state, pair) on the product), never below the peak so far (the abstraction's
+    own), and :data:`CHECKS_ALLOWANCE`. Where the resident memory cannot be read: the bound
+    before the abstraction."""
     task, N, P = problem.task, boxes.n_cells, boxes.n_cells * boxes.n_inputs
     now = resident_memory()
     if now is None:
         return uniform_estimate(problem, boxes.grid)[0]
-    now += CHECKS_ALLOWANCE
     if task.kind == "automaton":
         dpa = task.automaton
-        if _by_sweeps(task):
-            return now + _sweep_bytes(dpa.n_states, N, dpa)
-        return now + (dpa.n_states * PRODUCT_BYTES_PER_PAIR + 8) * P
-    Q, modes = 1, 1
-    if task.kind == "recurrence":
-        Q, modes = 2 ** len(task.responses), len(task.targets) + len(task.responses)
-    return now + synthesis_bytes(index, P, task.kind, N, monitor_states=Q, modes=modes)
+        work = (_sweep_bytes(dpa.n_states, N, dpa) if _by_sweeps(task)
+                else (dpa.n_states * PRODUCT_BYTES_PER_PAIR + 8) * P)
+    else:
+        Q, modes = 1, 1
+        if task.kind == "recurrence":
+            Q, modes = 2 ** len(task.responses), len(task.targets) + len(task.responses)
+        work = synthesis_bytes(index, P, task.kind, N, monitor_states=Q, modes=modes)
+    return max(now + work, peak_memory()) + CHECKS_ALLOWANCE
+
+
+def _guard_explicit_synthesis(problem, model) -> tuple:
+    """The guard's look after a dynamic abstraction: (estimate, the predecessor index where it
+    built one). The resident memory (the explicit model's CSR rows included) plus the
+    synthesis arrays (:func:`dqverify.games.fixpoints.memory.explicit_synthesis_bytes`, or the
+    product game's per (automaton state, pair)), never below the peak so far (the assembly of
+    the rows can take more than what stays), plus :data:`CHECKS_ALLOWANCE`; a one-region model
+    over the whole space has boxes (:func:`synthesis_estimate`). Refuses (exit 2) above the
+    limit. Before the abstraction only the regions' lattices are known, not the
+    transitions."""
+    task, P = problem.task, model.n_cells * model.n_inputs
+    if not isinstance(model, ExplicitModel):  # one region over the whole space: boxes
+        index = predecessor_index(model) if task.kind != "automaton" else None
+        need = synthesis_estimate(problem, model, index)
+    else:
+        index = None
+        now = resident_memory()
+        now = (LIBRARY_BASELINE + model.nbytes()) if now is None else now
+        if task.kind == "automaton":
+            work = (task.automaton.n_states * PRODUCT_BYTES_PER_PAIR + 8) * P
+        else:
+            modes = len(task.targets) if task.kind == "recurrence" else 1
+            work = explicit_synthesis_bytes(model, task.kind, modes=modes)
+        # the abstraction's own peak (its CSR assembly) may lie above what stays
+        need = max(now + work, peak_memory()) + CHECKS_ALLOWANCE
+    log.info("memory: about %s with the synthesis", format_bytes(need))
+    check_memory(need, f"the synthesis on {model.n_cells:,} states × {model.n_inputs:,} inputs "
+                 f"({model.n_transitions:,} transitions)", problem.max_memory,
+                 file=problem.file, key="abstraction.dynamic.Lambda")
+    return need, index
 
 
 def _guard_synthesis(problem, grid, boxes, index) -> tuple:
@@ -790,7 +824,9 @@ def solve_dynamic(problem) -> DynamicSolution:
     _stage(timings, "abstraction_s", t, c)
     check_nonfinite(problem, dm.nonfinite_pairs, dm.candidate_pairs)
     t, c = time.perf_counter(), compile_seconds()
-    ctrl = synthesize(problem.task, dm.model, inner, outer)
+    memory, index = _guard_explicit_synthesis(problem, dm.model)
+    ctrl = synthesize(problem.task, dm.model, inner, outer, index=index)
+    del index
     ctrl.chain = dm  # the runtime locates states in the regions the choosing rule tracks
     if dm.heading_dim is not None:  # letters of automaton controllers: the sets' heading range
         ctrl.heading_lower = float(problem.state_lower[dm.heading_dim])
@@ -801,6 +837,7 @@ def solve_dynamic(problem) -> DynamicSolution:
     sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings,
                           semantics=semantics, conditions=conditions)
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
+    sol.execution = Execution(memory_estimate_mb=round(memory / MB, 1))
     _independent_checks(sol)
     if problem.compare_bisimulation:
         sol.bisimulation = _uncertified_bisimulation(problem, regions, kern, inputs, path)

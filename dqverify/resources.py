@@ -19,11 +19,13 @@ from __future__ import annotations
 import math
 import os
 import re
+import resource
+import sys
 
 from .errors import InvalidSpec, ResourceLimit
 
 __all__ = ["parse_size", "format_bytes", "available_memory", "memory_limit",
-           "pairs_estimate", "resident_memory", "describe_pairs", "LIBRARY_BASELINE",
+           "pairs_estimate", "peak_memory", "resident_memory", "describe_pairs", "LIBRARY_BASELINE",
            "check_memory", "DEFAULT_FRACTION", "parse_scheduler"]
 
 #: default limit as a fraction of the available memory
@@ -93,6 +95,22 @@ def memory_limit(max_memory=None) -> tuple[int, str]:
 #: benchmarks/memory_guard.py on the smallest specs (189-208 MB peak here, 259-296 MB in a fresh
 #: CI environment with the same package versions)
 LIBRARY_BASELINE = 280 * 2 ** 20
+
+
+def peak_memory() -> int:
+    """Peak resident bytes of this process: the high-water mark of its address space (Linux
+    ``VmHWM``), else ``ru_maxrss``. ``ru_maxrss`` survives ``exec``: a dqverify started by a
+    large process (a pytest worker of 780 MB) reported that parent's size as its own peak,
+    whatever it solved; ``VmHWM`` starts anew with the program."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return r if sys.platform == "darwin" else r * 1024
 
 
 def resident_memory() -> int | None:

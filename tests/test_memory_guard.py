@@ -21,13 +21,17 @@ MB = 2 ** 20
 
 @pytest.mark.e2e
 @pytest.mark.parametrize("name", ["dcdc_safety", "vehicle_reach_avoid", "vehicle_sequence",
-                                  "glb_discrete", "quadrotor4d"])
+                                  "glb_discrete", "quadrotor4d", "vehicle_open_track"])
 def test_estimate_bounds_the_peak(tmp_path, name):
     """With warm kernel caches: the first run on a machine also holds numba/LLVM's compiler
     (dcdc_safety: 504 MB with empty caches, 241 MB warm), which the estimate does not count
-    (docs/performance.md)."""
+    (docs/performance.md). A dynamic spec (vehicle_open_track, whose peak is the assembly of
+    its rows) has only the run's own estimate."""
     p = dq.load_spec(SPECS / f"{name}.toml")
-    need, rep, _ = run_estimate(p, p.state_grid())
+    if p.kind == "uniform":
+        need, rep, _ = run_estimate(p, p.state_grid())
+    else:
+        need, rep = None, "dynamic"
     assert rep == ("factored" if name == "quadrotor4d" else "boxes")
     cmd = [sys.executable, "-m", "dqverify", "verify", str(SPECS / f"{name}.toml"), "--out",
            str(tmp_path / "o"), "-q"] + (["--max-memory", "12GB"] if rep == "factored" else [])
@@ -36,9 +40,12 @@ def test_estimate_bounds_the_peak(tmp_path, name):
     assert r.returncode == 0, r.stderr[-2000:]
     report = json.loads((tmp_path / "o" / "report.json").read_text())
     peak = report["peak_memory_mb"] * MB
-    assert peak <= need, (name, need / MB, peak / MB)  # the bound before the abstraction
     ex = report["execution"]
-    if rep == "boxes":  # the run's own estimate after the abstraction
+    if need is not None:  # the bound before the abstraction
+        assert peak <= need, (name, need / MB, peak / MB)
+    if rep == "dynamic":
+        need = ex["memory_estimate_mb"] * MB
+    elif rep == "boxes":  # the run's own estimate after the abstraction
         assert ex["memory_bound_mb"] == round(need / MB, 1)
         need = ex["memory_estimate_mb"] * MB
     assert peak <= need <= max(1.3 * peak, peak + 150 * MB), (name, need / MB, peak / MB)
@@ -144,3 +151,30 @@ def test_second_guard_refuses_before_the_synthesis(tmp_path, monkeypatch):
     rc = main(["verify", str(SPECS / "dcdc_safety.toml"), "--out", str(tmp_path / "o"), "-q",
                "--max-memory", "20GB"])
     assert rc == 2
+
+
+def _explicit(seed, N=3000, M=5, succ=6):
+    """A random explicit model (CSR rows, up to ``succ`` successors per pair, a tenth of the
+    pairs disabled) and random sets."""
+    from dqverify.abstractions.explicit import ExplicitModel
+    rng = np.random.default_rng(seed)
+    P = N * M
+    counts = rng.integers(1, succ + 1, P)
+    counts[rng.random(P) < 0.1] = 0
+    off = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    rows = rng.integers(0, N, int(off[-1])).astype(np.int32)
+    model = ExplicitModel(N, np.zeros((M, 1)), off, rows, np.zeros(N, bool))
+    masks = {"t": rng.random(N) < 0.05, "s": rng.random(N) < 0.97, "d": rng.random(N) < 0.9}
+    return model, masks
+
+
+@pytest.mark.parametrize("formula", [f for f in SHAPES if "->" not in f])
+def test_explicit_layout_bounds_what_numpy_allocates(formula):
+    """The dynamic route's count (explicit models: the inverse CSR, int32 counters per pair)
+    against tracemalloc during each fixed shape (no response monitors on explicit models)."""
+    from dqverify.games.fixpoints.memory import explicit_synthesis_bytes
+    model, masks = _explicit(3)
+    task = classify(parse_formula(formula))
+    modes = len(task.targets) if task.kind == "recurrence" else 1
+    got = _allocated(formula, model, masks, None)
+    assert got <= explicit_synthesis_bytes(model, task.kind, modes=modes), formula

@@ -2,30 +2,17 @@
 
 from __future__ import annotations
 
-import resource
-import sys
-
 import numpy as np
 
 from ..abstractions.grid import UniformGrid
+from ..resources import peak_memory
 
 __all__ = ["peak_memory_mb", "build_report", "summary"]
 
 
 def peak_memory_mb() -> float:
-    """Peak resident memory of this process in MB: the high-water mark of its address space
-    (Linux ``VmHWM``), else ``ru_maxrss``. ``ru_maxrss`` survives ``exec``: a dqverify started
-    by a large process (a pytest worker of 780 MB) reported that parent's size as its own peak,
-    whatever it solved; ``VmHWM`` starts anew with the program."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024.0  # kB
-    except OSError:
-        pass
-    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return r / (1024.0 * 1024.0) if sys.platform == "darwin" else r / 1024.0
+    """Peak resident memory of this process in MB (:func:`dqverify.resources.peak_memory`)."""
+    return peak_memory() / 2 ** 20
 
 
 def _bound(v):

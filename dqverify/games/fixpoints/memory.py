@@ -57,3 +57,29 @@ def synthesis_bytes(index, pairs: int, kind: str, cells: int, *, monitor_states:
 
 #: the Python objects and small arrays of a synthesis, whatever its size
 SMALL_OBJECTS = 2 ** 20
+
+
+def explicit_synthesis_bytes(model, kind: str, *, modes: int = 1) -> int:
+    """:func:`synthesis_bytes` for an explicit model (CSR successor rows, a dynamic
+    abstraction): the inverse CSR of its transitions (a pair id per transition, an offset per
+    state), int32 counters per pair for an attractor, good flags per pair for a safety game;
+    explicit models take no response monitor."""
+    P, N, T = len(model.succ_off) - 1, model.n_cells, len(model.succ)
+    pred = 4 * T + 16 * (N + 1)  # pair ids, offsets and the fill cursors
+    reach = 4 * P + P + 16 * N  # counters, the permissive bits, value, choice, queue
+    safety = 2 * P + 12 * N  # good flags (and their copy), the live counts, the queue
+    controller = 12 * max(modes, 2) * N + 8 * N
+    if kind in ("reach", "until"):
+        work = reach
+    elif kind == "safety":
+        work = safety
+    elif kind == "reach_safe":
+        work = max(safety, P + reach + P)
+    elif kind == "persistence":
+        work = reach + safety
+    elif kind == "recurrence":
+        work = max(safety, P + modes * (P + 8 * N) + reach)
+        controller += 48 * N
+    else:
+        raise ValueError(f"no layout for the fixed shape {kind!r}")
+    return pred + work + controller + SMALL_OBJECTS
