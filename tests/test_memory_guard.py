@@ -32,7 +32,7 @@ def test_estimate_bounds_the_peak(tmp_path, name):
         need, rep, _ = run_estimate(p, p.state_grid())
     else:
         need, rep = None, "dynamic"
-    assert rep == ("factored" if name == "quadrotor4d" else "boxes")
+    assert rep == {"quadrotor4d": "factored", "vehicle_open_track": "dynamic"}.get(name, "boxes")
     cmd = [sys.executable, "-m", "dqverify", "verify", str(SPECS / f"{name}.toml"), "--out",
            str(tmp_path / "o"), "-q"] + (["--max-memory", "12GB"] if rep == "factored" else [])
     subprocess.run(cmd, capture_output=True, text=True)  # warm the caches (compilation)
