@@ -19,6 +19,13 @@ from . import plugins
 from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
 from .abstractions.guide import guide_path_of
 from .abstractions.quantizer import UniformQuantizer
+from .abstractions.refinement import (
+    GROWTH,
+    RefinementRound,
+    broken_regions,
+    enlarge,
+    win_fractions,
+)
 from .abstractions.tiles import TilePlan, fixed_bytes, plan_tiles, release, tile_ranges
 from .abstractions.explicit import ExplicitModel
 from .abstractions.factored import FactoredBoxes, decoupled_blocks
@@ -817,8 +824,50 @@ def solve_dynamic(problem) -> DynamicSolution:
     path, regions = regions_of(problem, kern, cert)
     timings["regions_s"] = time.perf_counter() - t
     semantics, conditions = _choose_semantics(problem, [(r.mu, r.eta) for r in regions], cert)
-    t, c = time.perf_counter(), compile_seconds()
+    rounds = []
+    while True:
+        t_round = time.perf_counter()
+        dm, inner, outer, ctrl, memory = _solve_chain(problem, regions, kern, inputs, semantics,
+                                                      timings)
+        x0 = None if problem.initial is None else dm.locate(problem.initial, 0)
+        won = x0 is not None and x0 >= 0 and ctrl.initial_memory(x0) >= 0
+        broken = ()
+        if (not won and x0 is not None and semantics == "refinement" and len(regions) > 1
+                and len(rounds) < problem.dynamic.refine):
+            broken = tuple(broken_regions(win_fractions(dm.offsets, ctrl.domain),
+                                          dm.next_region))
+        rounds.append(RefinementRound(len(rounds), len(regions), dm.n_states,
+                                      int(ctrl.domain_size), bool(won), broken,
+                                      GROWTH if broken else 1.0))
+        if not broken:
+            break
+        log.info("refinement round %d: the initial state is not won (domain %d of %d states); "
+                 "the chain breaks at regions %s: enlarged x%.3g", len(rounds) - 1,
+                 ctrl.domain_size, dm.n_states, _ranges(broken), GROWTH)
+        regions = enlarge(regions, broken, heading_dim=dm.heading_dim, period=dm.period)
+        timings["refinement_s"] = (timings.get("refinement_s", 0.0)
+                                   + time.perf_counter() - t_round)
+    if len(rounds) > 1:
+        log.info("refinement: %d round%s of the chain, the initial state %s", len(rounds) - 1,
+                 "s" * (len(rounds) != 2),
+                 "won" if rounds[-1].initial_won else
+                 f"still not won (refine = {problem.dynamic.refine} rounds spent)")
+    timings["total_s"] = time.perf_counter() - t_start
+    sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings,
+                          semantics=semantics, conditions=conditions,
+                          refinement=tuple(rounds) if len(rounds) > 1 else ())
+    sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
+    sol.execution = Execution(memory_estimate_mb=round(memory / MB, 1))
+    _independent_checks(sol)
+    if problem.compare_bisimulation:
+        sol.bisimulation = _uncertified_bisimulation(problem, regions, kern, inputs, path)
+    return sol
 
+
+def _solve_chain(problem, regions, kern, inputs, semantics, timings) -> tuple:
+    """One dynamic model over ``regions`` and its controller: (dm, inner, outer, controller,
+    the memory guard's estimate)."""
+    t, c = time.perf_counter(), compile_seconds()
     with _enclosure_errors(problem):
         dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, semantics)
     _stage(timings, "abstraction_s", t, c)
@@ -833,15 +882,20 @@ def solve_dynamic(problem) -> DynamicSolution:
     _stage(timings, "synthesis_s", t, c)
     log.info("synthesis (%s) on the dynamic model: domain %d states in %.3f s",
              problem.task.kind, ctrl.domain_size, timings["synthesis_s"])
-    timings["total_s"] = time.perf_counter() - t_start
-    sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings,
-                          semantics=semantics, conditions=conditions)
-    sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
-    sol.execution = Execution(memory_estimate_mb=round(memory / MB, 1))
-    _independent_checks(sol)
-    if problem.compare_bisimulation:
-        sol.bisimulation = _uncertified_bisimulation(problem, regions, kern, inputs, path)
-    return sol
+    return dm, inner, outer, ctrl, memory
+
+
+def _ranges(ids) -> str:
+    """``1-3, 7`` for [1, 2, 3, 7]."""
+    out, ids = [], sorted(ids)
+    k = 0
+    while k < len(ids):
+        j = k
+        while j + 1 < len(ids) and ids[j + 1] == ids[j] + 1:
+            j += 1
+        out.append(str(ids[k]) if j == k else f"{ids[k]}-{ids[j]}")
+        k = j + 1
+    return ", ".join(out)
 
 
 def _epsilon(problem) -> float:

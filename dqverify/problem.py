@@ -54,7 +54,9 @@ class DynamicOptions:
     1-2 when there is no [conditions] table; ``chooser`` the region chooser (a
     ``dqverify.choosers`` plugin); ``input_reduction`` "successors", "eta" or "none";
     ``heading_dim`` the periodic heading coordinate or None; ``guide`` the guide path; ``mu_max``
-    the cap on μ the chooser keeps."""
+    the cap on μ the chooser keeps; ``refine`` the rounds of counterexample-guided refinement
+    of the chain when the initial state is not won (:mod:`dqverify.abstractions.refinement`;
+    0: the chooser's chain as it is)."""
 
     quantizer: object
     quantizer_name: str
@@ -75,6 +77,7 @@ class DynamicOptions:
     #: the largest μ a region may have: unbounded, or μ₀ Ω_out^k in the bisimulation
     #: semantics (k the net expansions Theorem 2 admits; set by the pipeline)
     mu_max: float = float("inf")
+    refine: int = 0
 
 
 @dataclass(frozen=True, eq=False)

@@ -231,6 +231,9 @@ class DynamicSolution(SolutionBase):
     conditions: ConditionsResult | None = None
     #: the uncertified comparison (``compare_bisimulation``)
     bisimulation: BisimulationComparison | None = None
+    #: the rounds of the chain's refinement (:class:`dqverify.abstractions.refinement.
+    #: RefinementRound`), empty when the first chain was kept
+    refinement: tuple = ()
     growth_check: GrowthCheck | None = None
     execution: Execution = field(default_factory=Execution)
     trajectory: Trajectory | None = None

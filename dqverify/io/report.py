@@ -102,6 +102,7 @@ def build_report(sol, traj=None, files=None) -> dict:
                                              else dm.pairs_before_u2)
         rep["guide_path_length"] = round(float(np.linalg.norm(np.diff(sol.path[:, :2], axis=0),
                                                               axis=1).sum()), 3)
+        rep["refinement"] = [r.to_dict() for r in sol.refinement]
         if sol.semantics == "bisimulation":
             rep["bisimulation"] = "used: certified by a proven δ-GAS certificate and Theorems 1-2"
         elif sol.bisimulation is not None:
@@ -153,13 +154,23 @@ def build_report(sol, traj=None, files=None) -> dict:
     return rep
 
 
+def _refinement_line(rounds) -> str:
+    """``  refinement: 3 rounds (domain 50594 -> 116583 states), the initial state won``."""
+    doms = " -> ".join(str(r["domain"]) for r in rounds)
+    grown = sum(len(r["enlarged"]) for r in rounds)
+    return (f"  refinement of the region chain: {len(rounds) - 1} round"
+            f"{'s' * (len(rounds) != 2)} ({grown} region enlargements; domain {doms} states), "
+            f"the initial state {'won' if rounds[-1]['initial_won'] else 'still not won'}")
+
+
 def summary(rep: dict) -> str:
     t = rep["timings"]
     lines = [
         f"{rep['spec']}: {rep['formula']}  [{rep['task']}, {rep['semantics']} semantics]",
     ] + ([f"  dynamic quantization: {rep['regions']} regions, {rep['states']} states against "
           f"{rep['uniform_states']} uniform (reduction x{rep['reduction']})"]
-         if "regions" in rep else []) + [
+         if "regions" in rep else []) + ([_refinement_line(rep["refinement"])]
+                                         if rep.get("refinement") else []) + [
         f"  abstraction: {rep['states']} states x {rep['inputs']} inputs, "
         f"{rep['transitions']} transitions ({t.get('abstraction_s', 0):.3f} s)",
         f"  synthesis:   winning domain {rep['domain_size']} states "

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..abstractions.grid import UniformGrid
 from ..abstractions.quantizer import UniformQuantizer, check_conditions
+from ..abstractions.refinement import DEFAULT_ROUNDS
 from ..abstractions.sets import Box, Constraint, InputSet, NamedSet
 from ..errors import (
     AutomatonError,
@@ -229,7 +230,7 @@ def _parse_where(v, body, full, system, env, periodic):
 
 _DYN_KEYS = {"chooser", "Lambda", "M", "mu0", "eta0", "omega", "omega_in", "omega_out",
              "s0_lower", "s0_upper", "heading_dim", "epsilon", "guide", "quantizer",
-             "quantizer_params", "input_reduction"}
+             "quantizer_params", "input_reduction", "refine"}
 _GUIDE_KEYS = {"kind", "visit", "points", "clearance", "seed", "iterations", "resolution",
                "reverse_cost", "heading_tolerance", "max_expansions"}
 
@@ -260,7 +261,11 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
         "epsilon": v.number(d, "epsilon", pre + "epsilon", positive=True, default=1.0),
         "chooser": d.get("chooser", "event"),
         "input_reduction": d.get("input_reduction", "successors"),
+        "refine": int(v.number(d, "refine", pre + "refine", integer=True,
+                               default=DEFAULT_ROUNDS)),
     }
+    if out["refine"] < 0:
+        v.fail(pre + "refine", f"expected a number of rounds >= 0, got {out['refine']}")
     if not isinstance(out["input_reduction"], str) or \
             out["input_reduction"] not in ("successors", "eta", "none"):
         v.fail(pre + "input_reduction", f"expected 'successors', 'eta' or 'none', got "
