@@ -61,7 +61,8 @@ def win_fractions(offsets, domain) -> np.ndarray:
     ``offsets`` (L+1,) the first state of each region."""
     offsets = np.asarray(offsets, np.int64)
     counts = np.diff(offsets)
-    won = np.add.reduceat(np.asarray(domain, np.int64), offsets[:-1]) if len(domain) else 0
+    c = np.concatenate([[0], np.cumsum(np.asarray(domain, np.int64))])
+    won = c[offsets[1:]] - c[offsets[:-1]]
     return np.where(counts > 0, won / np.maximum(counts, 1), 0.0)
 
 

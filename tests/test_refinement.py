@@ -1,0 +1,131 @@
+"""Counterexample-guided refinement of the region chain (dqverify.abstractions.refinement):
+where the chain breaks, that enlarging keeps the choosing rules, a broken chain repaired on a
+small integrator patrol, and a problem no chain can win, where the loop stops at its budget."""
+import json
+import re
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import dqverify as dq
+from dqverify.abstractions.refinement import broken_regions, enlarge, win_fractions
+from dqverify.abstractions.regions import EventChooser, check_chain
+from dqverify.cli import main
+
+from conftest import SPECS
+from test_dynamic import _check_samples
+
+
+def test_win_fractions_per_region():
+    dom = np.array([1, 1, 0, 0, 0, 1, 0, 0], bool)
+    assert np.allclose(win_fractions([0, 2, 5, 5, 8], dom), [1.0, 0.0, 0.0, 1 / 3])
+    assert np.allclose(win_fractions([0, 3, 8, 8], dom), [2 / 3, 0.2, 0.0])  # empty last
+
+
+def test_broken_regions_both_ends_of_a_winning_stretch():
+    """A closed chain 0 -> 1 -> ... -> 5 -> 0 whose regions 2-3 win: the backward winning set
+    stops before 2 (regions 1, 0, 5 within three steps back) and the stretch cannot go on
+    after 3 (regions 4, 5, 0)."""
+    f = [0.0, 0.1, 0.9, 0.8, 0.2, 0.0]
+    nxt = [1, 2, 3, 4, 5, 0]
+    assert broken_regions(f, nxt) == [0, 1, 4, 5]
+    assert broken_regions(f, nxt, reach=1) == [1, 4]
+    assert broken_regions([0.0] * 4, [1, 2, 3, 0]) == [0, 1, 2, 3]  # nothing wins: all
+    assert broken_regions([1.0] * 3, [1, 2, 0]) == []
+    # an open chain (the last region keeps its states): only the regions before the stretch
+    assert broken_regions([0.0, 0.0, 0.7, 0.9], [1, 2, 3, 3]) == [0, 1]
+
+
+@given(st.lists(st.tuples(st.floats(1, 9), st.floats(1, 9)), min_size=2, max_size=5),
+       st.booleans(), st.data())
+@settings(max_examples=40, deadline=None)
+def test_enlarged_chains_keep_the_choosing_rules(points, heading, data):
+    """Enlarging any regions about their centre keeps every rule check_chain verifies (exit
+    points in the next region's ω-contraction, inside their own region, regions meeting)."""
+    path = np.array(points)
+    if np.any(np.linalg.norm(np.diff(path, axis=0), axis=1) < 1e-3):
+        return
+    lo = np.array([path[0][0] - 0.5, path[0][1] - 0.5] + ([-0.6] if heading else []))
+    hi = lo + np.array([1.0, 1.0] + ([1.2] if heading else []))
+    ch = EventChooser(lo, hi, 0.1, heading_dim=2 if heading else None, step=0.02)
+    regs = ch.choose(path)
+    pick = data.draw(st.lists(st.integers(0, len(regs) - 1), unique=True))
+    grown = enlarge(regs, pick, data.draw(st.floats(1.0, 2.0)),
+                    heading_dim=2 if heading else None)
+    check_chain(grown, ch.exits, 0.1)
+    for i in pick:
+        assert np.all(grown[i].lo <= regs[i].lo + 1e-12)
+        assert np.all(grown[i].hi >= regs[i].hi - 1e-12)
+        if heading:
+            assert grown[i].hi[2] - grown[i].lo[2] <= max(np.pi, regs[i].hi[2] - regs[i].lo[2])
+        assert grown[i].mu == regs[i].mu and grown[i].index == regs[i].index
+
+
+def _patrol(tmp_path, **keys):
+    """integrator_patrol_dynamic.toml on a 6 x 6 square track, with ``keys`` of
+    [abstraction.dynamic] replaced or added."""
+    t = (SPECS / "integrator_patrol_dynamic.toml").read_text()
+    for old, new in (("upper = [20, 20]", "upper = [6, 6]"),
+                     ("[[[1.5, 18.5], [1.5, 18.5]]]", "[[[1.5, 4.5], [1.5, 4.5]]]"),
+                     ("[[[19.0, 20.0], [0.0, 1.0]]]", "[[[5.0, 6.0], [0.0, 1.0]]]"),
+                     ("[[[0.0, 1.0], [19.0, 20.0]]]", "[[[0.0, 1.0], [5.0, 6.0]]]"),
+                     ("max_steps = 1200", "max_steps = 400")):
+        assert old in t
+        t = t.replace(old, new)
+    for k, v in keys.items():
+        if re.search(rf"^{k} = ", t, flags=re.M):
+            t = re.sub(rf"^{k} = .*$", f"{k} = {v}", t, flags=re.M)
+        else:
+            t = t.replace("[abstraction.dynamic]\n", f"[abstraction.dynamic]\n{k} = {v}\n")
+    f = tmp_path / "patrol.toml"
+    f.write_text(t)
+    return f
+
+
+def test_a_broken_chain_is_repaired(tmp_path):
+    """With ω = 0.25 in regions 0.6 wide the chooser's chain wins nothing; the loop enlarges
+    the regions until the patrol is won, and the controller of the last model passes the
+    independent checks, the simulation and the dynamic models' sampling check."""
+    spec = _patrol(tmp_path, omega=0.25, s0_upper="[0.6, 0.6]", refine=0)
+    first = dq.solve(dq.load_spec(spec))
+    assert first.verdict == "unrealizable" and first.refinement == ()
+    spec = _patrol(tmp_path, omega=0.25, s0_upper="[0.6, 0.6]", refine=3)
+    sol = dq.solve(dq.load_spec(spec))
+    rounds = sol.refinement
+    assert len(rounds) >= 2 and not rounds[0].initial_won and rounds[-1].initial_won
+    assert rounds[0].domain == first.controller.domain_size
+    assert all(r.enlarged for r in rounds[:-1]) and rounds[-1].enlarged == ()
+    assert rounds[-1].states > rounds[0].states
+    assert sol.verdict == "holds" and sol.certified and sol.trajectory.ok
+    assert _check_samples(sol.dm, sol.kernels, sol.inputs, sol.problem.tau) > 100
+    rep = sol.report_dict()
+    assert [r["domain"] for r in rep["refinement"]] == [r.domain for r in rounds]
+
+
+def test_unrealizable_at_any_precision_stops_at_the_budget(tmp_path, capsys):
+    """An input q' in [-0.05, 0.05] (the lattice keeps -0.05): q never grows, so t2 (the top
+    corner) is out of reach whatever the regions. The loop spends its rounds, says so, and the
+    run ends unrealizable (exit 1) with every round in report.json."""
+    spec = _patrol(tmp_path, refine=2)
+    t = spec.read_text()
+    old = "lower = [-0.5, -0.5]\nupper = [0.5, 0.5]"
+    assert old in t
+    spec.write_text(t.replace(old, "lower = [-0.5, -0.05]\nupper = [0.5, 0.05]"))
+    rc = main(["verify", str(spec), "--out", str(tmp_path / "o")])
+    out = capsys.readouterr()
+    assert rc == 1
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert len(rep["refinement"]) == 3 and not any(r["initial_won"] for r in rep["refinement"])
+    assert rep["refinement"][-1]["enlarged"] == []
+    assert "refinement of the region chain: 2 rounds" in out.out and "still not won" in out.out
+
+
+@pytest.mark.parametrize("value, fragment", [("-1", "expected a number of rounds >= 0"),
+                                             ("1.5", "expected an integer"),
+                                             ('"many"', "expected a number")])
+def test_refine_key_errors(tmp_path, capsys, value, fragment):
+    spec = _patrol(tmp_path, refine=value)
+    assert main(["check", str(spec)]) == 2
+    err = capsys.readouterr().err
+    assert "abstraction.dynamic.refine" in err and fragment in err
