@@ -827,8 +827,21 @@ def solve_dynamic(problem) -> DynamicSolution:
     rounds = []
     while True:
         t_round = time.perf_counter()
-        dm, inner, outer, ctrl, memory = _solve_chain(problem, regions, kern, inputs, semantics,
-                                                      timings)
+        try:
+            dm, inner, outer, ctrl, memory = _solve_chain(problem, regions, kern, inputs,
+                                                          semantics, timings)
+        except (InvalidRegion, InvalidSpec) as e:  # the spec itself passed in round 0
+            if not rounds:
+                raise
+            # the enlarged regions cannot be built (e.g. a heading window too wide for the
+            # successor boxes): the last model that was built and solved stands
+            log.info("refinement stopped: the enlarged regions are refused (%s); the last "
+                     "model is kept", e)
+            rounds[-1] = dataclasses.replace(rounds[-1], enlarged=(), growth=1.0,
+                                             stopped=f"the enlarged regions are refused: {e}")
+            dm, inner, outer, ctrl, memory = last
+            break
+        last = (dm, inner, outer, ctrl, memory)
         x0 = None if problem.initial is None else dm.locate(problem.initial, 0)
         won = x0 is not None and x0 >= 0 and ctrl.initial_memory(x0) >= 0
         broken = ()
@@ -855,7 +868,8 @@ def solve_dynamic(problem) -> DynamicSolution:
     timings["total_s"] = time.perf_counter() - t_start
     sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings,
                           semantics=semantics, conditions=conditions,
-                          refinement=tuple(rounds) if len(rounds) > 1 else ())
+                          refinement=tuple(rounds) if len(rounds) > 1 or rounds[-1].stopped
+                          else ())
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
     sol.execution = Execution(memory_estimate_mb=round(memory / MB, 1))
     _independent_checks(sol)

@@ -129,3 +129,25 @@ def test_refine_key_errors(tmp_path, capsys, value, fragment):
     assert main(["check", str(spec)]) == 2
     err = capsys.readouterr().err
     assert "abstraction.dynamic.refine" in err and fragment in err
+
+
+def test_refused_enlargement_keeps_the_last_model(tmp_path, monkeypatch):
+    """Enlarged regions that cannot be built (here: refused on the second build) end the loop
+    with the last model that was built and solved, its round no longer claiming a change."""
+    import dqverify.pipeline as pl
+    from dqverify.errors import InvalidRegion
+    real, calls = pl._solve_chain, []
+
+    def solve_chain(*args):
+        calls.append(1)
+        if len(calls) > 1:
+            raise InvalidRegion("heading windows too wide (injected)")
+        return real(*args)
+
+    monkeypatch.setattr(pl, "_solve_chain", solve_chain)
+    sol = dq.solve(dq.load_spec(_patrol(tmp_path, omega=0.25, s0_upper="[0.6, 0.6]",
+                                        refine=3)))
+    assert len(calls) == 2 and sol.verdict == "unrealizable"
+    assert len(sol.refinement) == 1 and sol.refinement[0].enlarged == ()
+    assert "refused" in sol.refinement[0].stopped
+    assert "refused" in sol.report_dict()["refinement"][0]["stopped"]

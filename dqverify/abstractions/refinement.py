@@ -45,7 +45,9 @@ REACH = 3
 class RefinementRound(Record):
     """One round of the refinement loop: the model it solved (``states``, ``domain``, whether
     the initial state is won) and, when the round did not succeed, what the next one changes
-    (``enlarged``: region indices, each ``growth`` times wider about its centre)."""
+    (``enlarged``: region indices, each ``growth`` times wider about its centre); ``stopped``:
+    why the loop ended after this round without using its budget (the enlarged regions could
+    not be built), or empty."""
 
     round: int
     regions: int
@@ -54,6 +56,7 @@ class RefinementRound(Record):
     initial_won: bool
     enlarged: tuple = ()
     growth: float = 1.0
+    stopped: str = ""
 
 
 def win_fractions(offsets, domain) -> np.ndarray:

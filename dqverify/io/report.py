@@ -160,7 +160,8 @@ def _refinement_line(rounds) -> str:
     grown = sum(len(r["enlarged"]) for r in rounds)
     return (f"  refinement of the region chain: {len(rounds) - 1} round"
             f"{'s' * (len(rounds) != 2)} ({grown} region enlargements; domain {doms} states), "
-            f"the initial state {'won' if rounds[-1]['initial_won'] else 'still not won'}")
+            f"the initial state {'won' if rounds[-1]['initial_won'] else 'still not won'}"
+            + (f"; stopped: {rounds[-1]['stopped']}" if rounds[-1].get("stopped") else ""))
 
 
 def summary(rep: dict) -> str:
