@@ -33,7 +33,7 @@ from .abstractions.uniform import _index_dtype
 from .checks.automaton_loop import check_formula, check_parity, closed_loop
 from .checks.certify import certify
 from .checks.diagnose import diagnose, diagnose_on_the_fly
-from .checks.growth_check import sample_growth
+from .checks.growth_check import sample_dynamic, sample_growth
 from .checks.results import BisimulationComparison, ControllerCheck, Execution, GrowthCheck
 from .checks.modelcheck import model_check
 from .checks.simulate import simulate
@@ -609,16 +609,7 @@ def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics) -> Grow
         log.warning("warning: f is not finite along %d of the %d sampled trajectories started "
                     "in cells with transitions (outside its domain); the abstraction assumes f "
                     "defined on the state space", gc.undefined, gc.points)
-    rel = [e / h for e, h in zip(gc.post_error, grid.eta)]
-    if max(rel, default=0.0) > POST_ERROR_MAX:
-        k = int(np.argmax(rel))
-        raise SoundnessAlarm(
-            f"the abstraction's nominal posts (RK4, {problem.substeps} step(s) per period) "
-            f"differ from a {4 * problem.substeps}-step integration by up to "
-            f"{gc.post_error[k]:.3g} in {problem.system.state_names[k]} ({rel[k]:.1%} of a "
-            f"cell): the successor boxes would rest on the integrator's error, which only the "
-            f"margin z covers; raise [sampling] substeps", file=problem.file,
-            key="sampling.substeps", check="integration error")
+    _post_error_alarm(problem, gc, grid.eta)
     if gc.escapes:
         ce = gc.counterexample
         whose = ("the growth bound is refuted" if problem.growth_kind != "auto" else
@@ -630,6 +621,50 @@ def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics) -> Grow
             f"x = {_fmt(ce['point'])} in cell {ce['cell']} under u = {_fmt(ce['input'])} the "
             f"state lands at {_fmt(ce['landed'])} (cell coordinates {ce['landed_cell']}), "
             f"outside the box {ce['box'][0]}..{ce['box'][1]}: the bound must cover every "
+            f"trajectory started in the cell", file=problem.file, key="growth_bound",
+            check="growth-bound sampling")
+    return gc
+
+
+def _post_error_alarm(problem, gc, eta) -> None:
+    """The nominal posts' RK4 error over the cell width ``eta``: above ``POST_ERROR_MAX`` the
+    boxes would rest on the integrator's error (:class:`SoundnessAlarm`, exit 3)."""
+    rel = [e / h for e, h in zip(gc.post_error, eta)]
+    if max(rel, default=0.0) > POST_ERROR_MAX:
+        k = int(np.argmax(rel))
+        raise SoundnessAlarm(
+            f"the abstraction's nominal posts (RK4, {problem.substeps} step(s) per period) "
+            f"differ from a {4 * problem.substeps}-step integration by up to "
+            f"{gc.post_error[k]:.3g} in {problem.system.state_names[k]} ({rel[k]:.1%} of a "
+            f"cell): the successor boxes would rest on the integrator's error, which only the "
+            f"margin z covers; raise [sampling] substeps", file=problem.file,
+            key="sampling.substeps", check="integration error")
+
+
+def check_dynamic_sampling(problem, dm, inputs, kern, semantics) -> GrowthCheck | None:
+    """:func:`check_growth_sampling` for a dynamic model over a chain of regions
+    (:func:`dqverify.checks.growth_check.sample_dynamic`: pairs drawn in every region, landing
+    points tracked by the choosing rule into a successor state): a point that lands outside the
+    pair's successors stops the run (:class:`SoundnessAlarm`, exit 3)."""
+    if problem.growth_kind not in ("map", "ode", "auto") or semantics != "refinement":
+        return None
+    gc = sample_dynamic(problem, dm, inputs, kern)
+    log.info("growth bound sampled on %d pairs in %d regions (%d points, %s): %d escapes "
+             "(%.3f s)", gc.pairs, len(dm.regions), gc.points,
+             "the map" if problem.system.discrete else "finer RK4", gc.escapes, gc.seconds)
+    _post_error_alarm(problem, gc, dm.finest_spacing(problem.dynamic.Lambda))
+    if gc.escapes:
+        ce = gc.counterexample
+        whose = ("the growth bound is refuted" if problem.growth_kind != "auto" else
+                 "the automatic growth bound is refuted (a bug of dqverify's interval "
+                 "enclosures: please report it)")
+        raise SoundnessAlarm(
+            f"{whose} on the dynamic model: {gc.escapes} of {gc.points} sampled points "
+            f"({gc.pairs} states x inputs in {len(dm.regions)} regions) land outside their "
+            f"successors; e.g. from x = {_fmt(ce['point'])} (state {ce['cell']}, region "
+            f"{ce['region']}) under u = {_fmt(ce['input'])} the state lands at "
+            f"{_fmt(ce['landed'])}, tracked into region {ce['landed_region']} (state "
+            f"{ce['landed_cell']}), which is not a successor: the bound must cover every "
             f"trajectory started in the cell", file=problem.file, key="growth_bound",
             check="growth-bound sampling")
     return gc
@@ -828,8 +863,8 @@ def solve_dynamic(problem) -> DynamicSolution:
     while True:
         t_round = time.perf_counter()
         try:
-            dm, inner, outer, ctrl, memory = _solve_chain(problem, regions, kern, inputs,
-                                                          semantics, timings)
+            dm, inner, outer, ctrl, memory, growth = _solve_chain(problem, regions, kern,
+                                                                  inputs, semantics, timings)
         except (InvalidRegion, InvalidSpec) as e:  # the spec itself passed in round 0
             if not rounds:
                 raise
@@ -839,9 +874,9 @@ def solve_dynamic(problem) -> DynamicSolution:
                      "model is kept", e)
             rounds[-1] = dataclasses.replace(rounds[-1], enlarged=(), growth=1.0,
                                              stopped=f"the enlarged regions are refused: {e}")
-            dm, inner, outer, ctrl, memory = last
+            dm, inner, outer, ctrl, memory, growth = last
             break
-        last = (dm, inner, outer, ctrl, memory)
+        last = (dm, inner, outer, ctrl, memory, growth)
         x0 = None if problem.initial is None else dm.locate(problem.initial, 0)
         won = x0 is not None and x0 >= 0 and ctrl.initial_memory(x0) >= 0
         broken = ()
@@ -867,7 +902,7 @@ def solve_dynamic(problem) -> DynamicSolution:
                  f"still not won (refine = {problem.dynamic.refine} rounds spent)")
     timings["total_s"] = time.perf_counter() - t_start
     sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings,
-                          semantics=semantics, conditions=conditions,
+                          semantics=semantics, conditions=conditions, growth_check=growth,
                           refinement=tuple(rounds) if len(rounds) > 1 or rounds[-1].stopped
                           else ())
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
@@ -880,12 +915,14 @@ def solve_dynamic(problem) -> DynamicSolution:
 
 def _solve_chain(problem, regions, kern, inputs, semantics, timings) -> tuple:
     """One dynamic model over ``regions`` and its controller: (dm, inner, outer, controller,
-    the memory guard's estimate)."""
+    the memory guard's estimate, the growth-bound sampling of the model or None)."""
     t, c = time.perf_counter(), compile_seconds()
     with _enclosure_errors(problem):
         dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, semantics)
     _stage(timings, "abstraction_s", t, c)
     check_nonfinite(problem, dm.nonfinite_pairs, dm.candidate_pairs)
+    growth = (check_dynamic_sampling(problem, dm, inputs, kern, semantics)
+              if isinstance(dm.model, ExplicitModel) else None)  # one region: sampled as boxes
     t, c = time.perf_counter(), compile_seconds()
     memory, index = _guard_explicit_synthesis(problem, dm.model)
     ctrl = synthesize(problem.task, dm.model, inner, outer, index=index)
@@ -896,7 +933,7 @@ def _solve_chain(problem, regions, kern, inputs, semantics, timings) -> tuple:
     _stage(timings, "synthesis_s", t, c)
     log.info("synthesis (%s) on the dynamic model: domain %d states in %.3f s",
              problem.task.kind, ctrl.domain_size, timings["synthesis_s"])
-    return dm, inner, outer, ctrl, memory
+    return dm, inner, outer, ctrl, memory, growth
 
 
 def _ranges(ids) -> str:

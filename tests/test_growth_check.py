@@ -86,11 +86,30 @@ def test_automatic_bounds_are_sampled_too(tmp_path):
 
 
 @pytest.mark.e2e
-def test_dynamic_models_over_many_regions_are_not_sampled(tmp_path):
+def test_dynamic_models_are_sampled_in_every_region(tmp_path):
+    """A dynamic model over a chain of regions (integrator_patrol_zoom: μ from 0.8 to 2.1) is
+    sampled too: pairs drawn in every region, landing points tracked into successors."""
     r = _verify(ROOT / "specs" / "integrator_patrol_zoom.toml", tmp_path / "o")
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
-    assert rep.get("growth_check") is None
+    gc = rep["growth_check"]
+    assert gc["escapes"] == 0 and gc["pairs"] >= 2 * rep["regions"] and gc["points"] > gc["pairs"]
+
+
+def test_an_unsound_bound_on_a_dynamic_model_is_refuted(tmp_path):
+    """Fault injection: the integrator patrol's dynamic model with a user map bound of half
+    the true growth (r(τ) = r0/2): sampled points land outside their successors, exit 3,
+    naming the region."""
+    text = (ROOT / "specs" / "integrator_patrol_dynamic.toml").read_text()
+    old = '[growth_bound]\nkind = "auto"\n'
+    assert old in text
+    text = text.replace(old, '[growth_bound]\nkind = "map"\n\n[growth_bound.expressions]\n'
+                             'r_p = "0.5*r_p"\nr_q = "0.5*r_q"\n')
+    spec = tmp_path / "bad.toml"
+    spec.write_text(text)
+    r = _verify(spec, tmp_path / "o")
+    assert r.returncode == 3, r.stderr[-3000:]
+    assert "on the dynamic model" in r.stderr and "tracked into region" in r.stderr
 
 
 @pytest.mark.e2e

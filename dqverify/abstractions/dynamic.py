@@ -372,14 +372,19 @@ def _cells(Hl, Hh, shift, r, hdim, Slo, Shi, E, eoff, npts, lo_, hi_):
     """Index box of region r's lattice cells meeting the hull (given in the frame of B).
 
     Cell j of axis k is the closed interval [e_j, e_{j+1}] of the edges E[eoff[r, k]:]: the
-    cells meeting [a, b] are those with e_{j+1} >= a and e_j <= b (touching included)."""
+    cells meeting [a, b] are those with e_{j+1} >= a and e_j <= b (touching included), with
+    [a, b] widened by a billionth of a cell: an edge and a bound that are the same number
+    computed two ways (k·Λμ against a region's bound minus ω) can differ in the last bit, and
+    a point on the bound is located in the cell beyond it (found by the sampling of dynamic
+    models: integrator_patrol_zoom, x = 0.85 on the ω-contraction's edge)."""
     for k in range(len(Hl)):
-        a = Hl[k] + (shift if k == hdim else 0.0)
-        b = Hh[k] + (shift if k == hdim else 0.0)
-        a = max(a, Slo[r, k])
-        b = min(b, Shi[r, k])
         m = npts[r, k]
         e = E[eoff[r, k]:eoff[r, k] + m + 1]
+        tol = 1e-9 * (e[m] - e[0]) / m
+        a = Hl[k] + (shift if k == hdim else 0.0) - tol
+        b = Hh[k] + (shift if k == hdim else 0.0) + tol
+        a = max(a, Slo[r, k])
+        b = min(b, Shi[r, k])
         lo_[k] = np.searchsorted(e[1:], a, side="left")
         hi_[k] = min(np.searchsorted(e[:-1], b, side="right") - 1, m - 1)
 

@@ -32,7 +32,7 @@ from ..errors import DQVerifyError
 from ..systems.growth import auto_growth_table
 from .results import GrowthCheck
 
-__all__ = ["sample_growth", "DEFAULT_PAIRS"]
+__all__ = ["sample_growth", "sample_dynamic", "DEFAULT_PAIRS"]
 
 #: (cell, input) pairs sampled by default
 DEFAULT_PAIRS = 2000
@@ -166,3 +166,117 @@ def _compare_auto(problem, grid, inputs, js, claimed) -> str | None:
     return (f"user bound <= automatic (proven) bound in every dimension on {user_tighter:.0%} "
             f"of the sampled pairs, >= on {auto_tighter:.0%} ({verdict}; largest ratio "
             f"user/automatic {float(np.max(claimed / np.maximum(a, 1e-300))):.3g})")
+
+
+def sample_dynamic(problem, dm, inputs, kern, *, pairs=DEFAULT_PAIRS, random_points=4,
+                   refine=4, seed=0) -> GrowthCheck:
+    """:func:`sample_growth` for a dynamic model (explicit successor lists over a chain of
+    regions, :class:`~dqverify.abstractions.dynamic.DynamicModel`): the pairs are drawn in every
+    region (``pairs`` spread evenly over the regions, uniformly among each region's enabled
+    pairs), the points of each state's cell that lie in its region are integrated with the
+    finer RK4, the choosing rule tracks each landing point into a region (stay while in
+    S_i^ω, else the next region if it holds the point, else the previous one) and the cell
+    it lands in must be one of the pair's successors. As for boxes, the deviations from the
+    centre's fine trajectory are added to the nominal post, so the RK4 error of the nominal
+    post is reported (``post_error``) and not counted as an escape. No radius is claimed per
+    pair here (the successor lists are the claim): ``ratio`` is empty."""
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    m = dm.model
+    S, M = m.n_cells, m.n_inputs
+    L = len(dm.regions)
+    n = dm.centres.shape[1]
+    enabled = np.diff(m.succ_off) > 0
+    per = max(2, -(-pairs // max(L, 1)))
+    cand = []
+    for i in range(L):  # a loop over regions, not cells: a few hundred at most
+        p = np.flatnonzero(enabled[dm.offsets[i] * M:dm.offsets[i + 1] * M]) + dm.offsets[i] * M
+        if len(p):
+            cand.append(np.sort(rng.choice(p, size=min(per, len(p)), replace=False)))
+    if not cand:
+        return GrowthCheck(pairs=0, points=0, escapes=0, undefined=0, counterexample=None,
+                           post_error=[0.0] * n, ratio=[], auto=None,
+                           seconds=round(time.perf_counter() - t0, 6))
+    cand = np.concatenate(cand)
+    states, js = cand // M, cand % M
+    reg = dm.state_region[states]
+    clo, chi = dm.cell_bounds()
+    clo, chi = clo[states], chi[states]
+    centres = dm.centres[states]
+    # a state's cell is half-open, as the lattices locate points: a point on a cell's upper
+    # edge belongs to the next cell, so the upper corners and edges are taken just inside
+    offs = np.minimum(_cell_points(n, rng, random_points), 0.5 - 1e-7)
+    K = len(offs)
+    X = ((clo + chi)[:, None, :] / 2.0 + offs[None, :, :] * (chi - clo)[:, None, :]).reshape(-1, n)
+    own = np.repeat(reg, K)
+    Rlo = np.array([r.lo for r in dm.regions])
+    Rhi = np.array([r.hi for r in dm.regions])
+    keep = _in_box(_aligned(dm, X, own), Rlo[own], Rhi[own])  # x ∈ cell ∩ S_i
+    pair_of = np.repeat(np.arange(len(cand)), K)[keep]
+    X, own = X[keep], own[keep]
+    U = inputs[js[pair_of]]
+    sub = max(1, int(problem.substeps) * int(refine))
+    with np.errstate(all="ignore"):
+        Y = kern.post(X, U, problem.tau, sub)
+        Yc = kern.post(centres, inputs[js], problem.tau, sub)
+        Yn = kern.post(centres, inputs[js], problem.tau, int(problem.substeps))
+    shift = np.where(np.isfinite(Yc) & np.isfinite(Yn), Yc - Yn, 0.0)
+    post_error = [float(v) for v in np.abs(shift).max(axis=0)]
+    Y = Y - shift[pair_of]
+    finite = np.isfinite(Y).all(axis=1)
+    undefined = int(np.count_nonzero(~finite))
+    Y = np.where(finite[:, None], Y, 0.0)
+    # the choosing rule (DynamicModel.track), vectorised
+    w = np.broadcast_to(np.asarray(dm.omega, float), (n,))
+    stay = _in_box(_aligned(dm, Y, own), Rlo[own] + w, Rhi[own] - w)
+    nxt = dm.next_region[own]
+    prv = (np.full(len(own), -1, np.int64) if dm.prev_region is None
+           else dm.prev_region[own])
+    in_next = _in_box(_aligned(dm, Y, nxt), Rlo[nxt], Rhi[nxt])
+    pv = np.maximum(prv, 0)
+    in_prev = (prv >= 0) & _in_box(_aligned(dm, Y, pv), Rlo[pv], Rhi[pv])
+    to = np.where(stay, own, np.where(in_next | ~in_prev, nxt, pv))
+    Ya = _aligned(dm, Y, to)
+    landed = np.full(len(Y), -1, np.int64)
+    inside = _in_box(Ya, Rlo[to], Rhi[to])
+    for r in np.unique(to[inside]):  # one lattice lookup per region
+        sel = np.flatnonzero(inside & (to == r))
+        c = dm.lattices[r].locate(Ya[sel])
+        landed[sel] = np.where(c >= 0, dm.offsets[r] + c, -1)
+    # membership of (pair, landed state) in the pair's successor list
+    start = m.succ_off[cand]
+    lens = m.succ_off[cand + 1] - start
+    idx = np.repeat(start - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens) \
+        + np.arange(int(lens.sum()))
+    keys = np.sort(np.repeat(cand.astype(np.int64), lens) * S + m.succ[idx].astype(np.int64))
+    probe = cand[pair_of].astype(np.int64) * S + landed
+    pos = np.minimum(np.searchsorted(keys, probe), len(keys) - 1)
+    ok = (landed >= 0) & (keys[pos] == probe)
+    bad = np.flatnonzero(~ok & finite)
+    ce = None
+    if len(bad):
+        b = int(bad[0])
+        a = int(pair_of[b])
+        ce = {"cell": int(states[a]), "region": int(reg[a]), "input": inputs[js[a]].tolist(),
+              "point": X[b].tolist(), "landed": (Y[b] + shift[a]).tolist(),
+              "landed_region": int(to[b]), "landed_cell": int(landed[b]),
+              "cell_box": [clo[a].tolist(), chi[a].tolist()]}
+    return GrowthCheck(pairs=int(len(cand)), points=int(len(X)), escapes=int(len(bad)),
+                       undefined=undefined, counterexample=ce, post_error=post_error, ratio=[],
+                       auto=None, seconds=round(time.perf_counter() - t0, 6))
+
+
+def _aligned(dm, X, regions) -> np.ndarray:
+    """X with each heading shifted by a multiple of the period towards its region's centre
+    (:meth:`DynamicModel.align`, vectorised)."""
+    if dm.heading_dim is None:
+        return X
+    h = dm.heading_dim
+    c = np.array([r.centre[h] for r in dm.regions])[regions]
+    Xa = X.copy()
+    Xa[:, h] += dm.period * np.round((c - X[:, h]) / dm.period)
+    return Xa
+
+
+def _in_box(X, lo, hi) -> np.ndarray:
+    return np.all((X >= lo) & (X <= hi), axis=1)
