@@ -21,9 +21,9 @@ from .abstractions.guide import guide_path_of
 from .abstractions.quantizer import UniformQuantizer
 from .abstractions.refinement import (
     GROWTH,
+    ZOOM,
+    ChainRefinement,
     RefinementRound,
-    broken_regions,
-    enlarge,
     win_fractions,
 )
 from .abstractions.tiles import TilePlan, fixed_bytes, plan_tiles, release, tile_ranges
@@ -859,42 +859,8 @@ def solve_dynamic(problem) -> DynamicSolution:
     path, regions = regions_of(problem, kern, cert)
     timings["regions_s"] = time.perf_counter() - t
     semantics, conditions = _choose_semantics(problem, [(r.mu, r.eta) for r in regions], cert)
-    rounds = []
-    while True:
-        t_round = time.perf_counter()
-        try:
-            dm, inner, outer, ctrl, memory, growth = _solve_chain(problem, regions, kern,
-                                                                  inputs, semantics, timings)
-        except (InvalidRegion, InvalidSpec) as e:  # the spec itself passed in round 0
-            if not rounds:
-                raise
-            # the enlarged regions cannot be built (e.g. a heading window too wide for the
-            # successor boxes): the last model that was built and solved stands
-            log.info("refinement stopped: the enlarged regions are refused (%s); the last "
-                     "model is kept", e)
-            rounds[-1] = dataclasses.replace(rounds[-1], enlarged=(), growth=1.0,
-                                             stopped=f"the enlarged regions are refused: {e}")
-            dm, inner, outer, ctrl, memory, growth = last
-            break
-        last = (dm, inner, outer, ctrl, memory, growth)
-        x0 = None if problem.initial is None else dm.locate(problem.initial, 0)
-        won = x0 is not None and x0 >= 0 and ctrl.initial_memory(x0) >= 0
-        broken = ()
-        if (not won and x0 is not None and semantics == "refinement" and len(regions) > 1
-                and len(rounds) < problem.dynamic.refine):
-            broken = tuple(broken_regions(win_fractions(dm.offsets, ctrl.domain),
-                                          dm.next_region))
-        rounds.append(RefinementRound(len(rounds), len(regions), dm.n_states,
-                                      int(ctrl.domain_size), bool(won), broken,
-                                      GROWTH if broken else 1.0))
-        if not broken:
-            break
-        log.info("refinement round %d: the initial state is not won (domain %d of %d states); "
-                 "the chain breaks at regions %s: enlarged x%.3g", len(rounds) - 1,
-                 ctrl.domain_size, dm.n_states, _ranges(broken), GROWTH)
-        regions = enlarge(regions, broken, heading_dim=dm.heading_dim, period=dm.period)
-        timings["refinement_s"] = (timings.get("refinement_s", 0.0)
-                                   + time.perf_counter() - t_round)
+    dm, inner, outer, ctrl, memory, growth, rounds = _refine_chain(
+        problem, regions, kern, inputs, semantics, timings)
     if len(rounds) > 1:
         log.info("refinement: %d round%s of the chain, the initial state %s", len(rounds) - 1,
                  "s" * (len(rounds) != 2),
@@ -909,8 +875,56 @@ def solve_dynamic(problem) -> DynamicSolution:
     sol.execution = Execution(memory_estimate_mb=round(memory / MB, 1))
     _independent_checks(sol)
     if problem.compare_bisimulation:
-        sol.bisimulation = _uncertified_bisimulation(problem, regions, kern, inputs, path)
+        sol.bisimulation = _uncertified_bisimulation(problem, dm.regions, kern, inputs, path)
     return sol
+
+
+def _refine_chain(problem, regions, kern, inputs, semantics, timings) -> tuple:
+    """Solve the chain ``regions``; while the initial state is not won and rounds are left
+    (``[abstraction.dynamic] refine``), change the regions where the chain breaks
+    (:class:`dqverify.abstractions.refinement.ChainRefinement`) and solve again. Returns the
+    last model's (dm, inner, outer, controller, memory estimate, growth check) and the rounds
+    (:class:`~dqverify.abstractions.refinement.RefinementRound`)."""
+    rounds, loop, last = [], None, None
+    while True:
+        t_round = time.perf_counter()
+        try:
+            res = _solve_chain(problem, regions, kern, inputs, semantics, timings)
+        except (InvalidRegion, InvalidSpec) as e:  # the spec itself passed in round 0
+            if not rounds:
+                raise
+            # the changed regions cannot be built (e.g. a heading window too wide for the
+            # successor boxes): the last model that was built and solved stands
+            log.info("refinement stopped: the changed regions are refused (%s); the last "
+                     "model is kept", e)
+            rounds[-1] = dataclasses.replace(rounds[-1], changed=(), move="", growth=1.0,
+                                             zoom=1.0, stopped=f"the changed regions are "
+                                                               f"refused: {e}")
+            return (*last, rounds)
+        last = res
+        dm, ctrl = res[0], res[3]
+        x0 = None if problem.initial is None else dm.locate(problem.initial, 0)
+        won = x0 is not None and x0 >= 0 and ctrl.initial_memory(x0) >= 0
+        r = RefinementRound(len(rounds), len(regions), dm.n_states, int(ctrl.domain_size),
+                            bool(won))
+        if (won or x0 is None or semantics != "refinement" or len(regions) < 2
+                or len(rounds) >= problem.dynamic.refine):
+            rounds.append(r)
+            return (*res, rounds)
+        if loop is None:
+            loop = ChainRefinement(dm.heading_dim, dm.period)
+        loop.record(regions, ctrl.domain_size, win_fractions(dm.offsets, ctrl.domain),
+                    dm.next_region)
+        regions, base, move, changed = loop.next()
+        rounds.append(dataclasses.replace(r, changed=changed, move=move, base=base,
+                                          growth=GROWTH if move == "enlarge" else 1.0,
+                                          zoom=ZOOM if move == "finer" else 1.0))
+        log.info("refinement round %d: the initial state is not won (domain %d of %d states); "
+                 "from round %d's chain, regions %s: %s", len(rounds) - 1, ctrl.domain_size,
+                 dm.n_states, base, _ranges(changed),
+                 f"enlarged x{GROWTH:.3g}" if move == "enlarge" else f"mu x{ZOOM:g}")
+        timings["refinement_s"] = (timings.get("refinement_s", 0.0)
+                                   + time.perf_counter() - t_round)
 
 
 def _solve_chain(problem, regions, kern, inputs, semantics, timings) -> tuple:

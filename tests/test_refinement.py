@@ -95,7 +95,7 @@ def test_a_broken_chain_is_repaired(tmp_path):
     rounds = sol.refinement
     assert len(rounds) >= 2 and not rounds[0].initial_won and rounds[-1].initial_won
     assert rounds[0].domain == first.controller.domain_size
-    assert all(r.enlarged for r in rounds[:-1]) and rounds[-1].enlarged == ()
+    assert all(r.changed for r in rounds[:-1]) and rounds[-1].changed == ()
     assert rounds[-1].states > rounds[0].states
     assert sol.verdict == "holds" and sol.certified and sol.trajectory.ok
     assert _check_samples(sol.dm, sol.kernels, sol.inputs, sol.problem.tau) > 100
@@ -117,7 +117,7 @@ def test_unrealizable_at_any_precision_stops_at_the_budget(tmp_path, capsys):
     assert rc == 1
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
     assert len(rep["refinement"]) == 3 and not any(r["initial_won"] for r in rep["refinement"])
-    assert rep["refinement"][-1]["enlarged"] == []
+    assert rep["refinement"][-1]["changed"] == []
     assert "refinement of the region chain: 2 rounds" in out.out and "still not won" in out.out
 
 
@@ -148,6 +148,42 @@ def test_refused_enlargement_keeps_the_last_model(tmp_path, monkeypatch):
     sol = dq.solve(dq.load_spec(_patrol(tmp_path, omega=0.25, s0_upper="[0.6, 0.6]",
                                         refine=3)))
     assert len(calls) == 2 and sol.verdict == "unrealizable"
-    assert len(sol.refinement) == 1 and sol.refinement[0].enlarged == ()
+    assert len(sol.refinement) == 1 and sol.refinement[0].changed == ()
     assert "refused" in sol.refinement[0].stopped
     assert "refused" in sol.report_dict()["refinement"][0]["stopped"]
+
+
+def test_a_move_that_does_not_grow_the_domain_is_undone():
+    """ChainRefinement (patience 2 here): enlarging goes on from each round; after two rounds
+    that win no more than round 0, round 3 starts again from round 0's chain with the other
+    move (finer μ); a move that helps is kept and goes on from its round; with both moves tried
+    from a base, the last round becomes the base."""
+    from dqverify.abstractions.refinement import ChainRefinement
+    from dqverify.abstractions.regions import Region
+    regs = [Region(np.array([float(i), 0.0]), np.array([i + 1.0, 1.0]), 1.0, 0.5, i)
+            for i in range(4)]
+    nxt = [1, 2, 3, 0]
+    f0 = [0.0, 0.0, 0.9, 0.0]
+    loop = ChainRefinement(patience=2)
+    loop.record(regs, 10, f0, nxt)
+    r1, start, move, changed = loop.next()
+    assert (start, move) == (0, "enlarge") and changed == (0, 1, 3)
+    assert r1[0].hi[0] - r1[0].lo[0] > 1.0 and r1[2] is regs[2]
+    loop.record(r1, 10, f0, nxt)  # no growth, patience left: enlarge again, from round 1
+    r2, start, move, _ = loop.next()
+    assert (start, move) == (1, "enlarge") and r2[0].hi[0] - r2[0].lo[0] > r1[0].hi[0] - r1[0].lo[0]
+    loop.record(r2, 10, f0, nxt)  # two rounds without growth: undo to round 0, finer
+    r3, start, move, _ = loop.next()
+    assert (start, move) == (0, "finer") and r3[0].mu == 0.5 and r3[0].hi[0] == regs[0].hi[0]
+    loop.record(r3, 25, [0.0, 0.6, 0.9, 0.0], nxt)  # it helped: go on from round 3
+    r4, start, move, changed = loop.next()
+    assert (start, move) == (3, "finer") and changed == (0, 3) and r4[0].mu == 0.25
+    loop.record(r4, 25, [0.0, 0.6, 0.9, 0.0], nxt)
+    loop.next()
+    loop.record(r4, 20, [0.0, 0.6, 0.9, 0.0], nxt)  # patience spent: enlarge from round 3
+    _, start, move, _ = loop.next()
+    assert (start, move) == (3, "enlarge")
+    for _ in range(2):  # and when enlarging from round 3 does not help either: last is base
+        loop.record(r4, 20, [0.0, 0.6, 0.9, 0.0], nxt)
+        _, start, move, _ = loop.next()
+    assert (start, move) == (7, "enlarge")

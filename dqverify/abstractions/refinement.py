@@ -7,8 +7,11 @@ broken somewhere: winning flows backwards along the chain (a state of S_i wins b
 S_i, to winning states of S_i or of the region it hands over to), so along the chain the
 regions' winning fractions show where the backward winning set stops growing (the regions
 just before a winning stretch) and where a winning stretch cannot go on (the regions just after
-it). :func:`broken_regions` finds them; :func:`enlarge` makes those regions larger, about their
-centre, and the pipeline rebuilds the model and solves again.
+it). :func:`broken_regions` finds them. Two moves change them: :func:`enlarge` makes them
+larger about their centre, :func:`finer` halves their μ (a finer lattice in the same box).
+:class:`ChainRefinement` picks the move (enlarging first, repeated while the winning domain
+grows; after three rounds without growth they are undone and the finer μ is tried), and the
+pipeline rebuilds the model and solves again.
 
 Soundness is unchanged: every round builds its model by :func:`dqverify.abstractions.dynamic.
 build_dynamic` from the regions as they are, so it is a feedback refinement of the sampled
@@ -16,7 +19,7 @@ system like any other dynamic model, and the controller that is returned passes 
 independent checks. Enlarging a region about its centre keeps the choosing rules of the chain
 (:func:`dqverify.abstractions.regions.check_chain`): an exit point in S_{i+1}^ω stays in the
 larger region's ω-contraction, an exit point in S_i stays in S_i, and regions that met still
-meet.
+meet; a finer μ leaves the boxes as they are.
 """
 
 from __future__ import annotations
@@ -28,13 +31,17 @@ import numpy as np
 from ..checks.results import Record
 from .regions import Region
 
-__all__ = ["RefinementRound", "win_fractions", "broken_regions", "enlarge",
-           "DEFAULT_ROUNDS", "GROWTH", "WINNING"]
+__all__ = ["RefinementRound", "ChainRefinement", "win_fractions", "broken_regions", "enlarge",
+           "finer", "DEFAULT_ROUNDS", "GROWTH", "ZOOM", "WINNING"]
 
 #: rounds of refinement when a dynamic spec does not say (``refine``)
 DEFAULT_ROUNDS = 3
 #: each round multiplies the width of a broken region by this, in every coordinate
 GROWTH = 4.0 / 3.0
+#: the other move: a broken region's μ is multiplied by this (its cells Λμ finer, its box kept)
+ZOOM = 0.5
+#: rounds of a move that do not grow the winning domain before it is undone
+PATIENCE = 3
 #: a region "wins" when at least this fraction of its states is in the winning domain
 WINNING = 0.5
 #: regions before a winning stretch and after it that a round changes
@@ -44,18 +51,23 @@ REACH = 3
 @dataclass(frozen=True)
 class RefinementRound(Record):
     """One round of the refinement loop: the model it solved (``states``, ``domain``, whether
-    the initial state is won) and, when the round did not succeed, what the next one changes
-    (``enlarged``: region indices, each ``growth`` times wider about its centre); ``stopped``:
-    why the loop ended after this round without using its budget (the enlarged regions could
-    not be built), or empty."""
+    the initial state is won) and, when the round did not succeed, what the next one changes:
+    the ``changed`` regions of round ``base``'s chain (the last round's, or the round a move
+    that did not help is undone to), by ``move`` "enlarge" (each ``growth``
+    times wider about its centre) or "finer" (its μ times ``zoom``); ``stopped``: why the loop
+    ended after this round without using its budget (the changed regions could not be built),
+    or empty."""
 
     round: int
     regions: int
     states: int
     domain: int
     initial_won: bool
-    enlarged: tuple = ()
+    changed: tuple = ()
+    move: str = ""
     growth: float = 1.0
+    zoom: float = 1.0
+    base: int = 0
     stopped: str = ""
 
 
@@ -99,6 +111,66 @@ def broken_regions(fractions, next_region, *, reach: int = REACH,
             out.update(front)
             front = [int(p) for q in front for p in prev[q] if not win[p] and p not in out]
     return sorted(out)
+
+
+class ChainRefinement:
+    """The loop's memory: each round's regions and domain, and which move was tried from which
+    round. A move is repeated on its own result (cumulatively) while the winning domain grows;
+    after ``patience`` rounds of a move that did not grow it beyond its base's, those rounds
+    are undone (the next round starts again from the base) and the other move is tried. When
+    both were tried from a base, the last round becomes the base. The broken regions are those
+    of the round the move is applied to."""
+
+    MOVES = ("enlarge", "finer")
+
+    def __init__(self, heading_dim=None, period: float = 2 * np.pi, patience: int = PATIENCE):
+        self.heading_dim, self.period, self.patience = heading_dim, period, patience
+        self.regions, self.domains, self.breaks = [], [], []
+        self.base, self.move, self.since = 0, "enlarge", 0
+        self.tried = {}
+
+    def record(self, regions, domain: int, fractions, next_region) -> None:
+        """The round just solved: its regions, domain size and per-region win fractions."""
+        self.regions.append(list(regions))
+        self.domains.append(int(domain))
+        self.breaks.append(broken_regions(fractions, next_region))
+
+    def next(self) -> tuple:
+        """(the next round's regions, the round they are changed from, the move, the changed
+        region indices) after a round that did not win."""
+        r = len(self.domains) - 1
+        start = r  # by default the move goes on from the last round
+        if r > 0:
+            if self.domains[r] > self.domains[self.base]:
+                self.base, self.since = r, 0  # the move helped: go on from here with it
+            else:
+                self.since += 1
+                if self.since >= self.patience:
+                    self.tried.setdefault(self.base, set()).add(self.move)
+                    left = [m for m in self.MOVES if m not in self.tried[self.base]]
+                    if left:  # undo the rounds since the base, try the other move there
+                        self.move, start = left[0], self.base
+                    else:
+                        self.base, self.move = r, "enlarge"
+                    self.since = 0
+        changed = tuple(self.breaks[start])
+        base = self.regions[start]
+        if self.move == "enlarge":
+            new = enlarge(base, changed, heading_dim=self.heading_dim, period=self.period)
+        else:
+            new = finer(base, changed)
+        return new, start, self.move, changed
+
+
+def finer(regions, indices, zoom: float = ZOOM) -> list:
+    """``regions`` with those of ``indices`` zoomed in: μ multiplied by ``zoom`` (a lattice of
+    cells Λμ that many times finer per coordinate), the box, η, index and events kept. The
+    chain's rules are about the boxes only, so they hold as before."""
+    out = list(regions)
+    for i in indices:
+        r = regions[i]
+        out[i] = Region(r.lo, r.hi, r.mu * zoom, r.eta, r.index, r.events)
+    return out
 
 
 def enlarge(regions, indices, growth: float = GROWTH, *, heading_dim=None,

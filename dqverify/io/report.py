@@ -157,9 +157,11 @@ def build_report(sol, traj=None, files=None) -> dict:
 def _refinement_line(rounds) -> str:
     """``  refinement: 3 rounds (domain 50594 -> 116583 states), the initial state won``."""
     doms = " -> ".join(str(r["domain"]) for r in rounds)
-    grown = sum(len(r["enlarged"]) for r in rounds)
+    moves = [f"{len(r['changed'])} {'enlarged' if r['move'] == 'enlarge' else 'finer'}"
+             for r in rounds if r["changed"]]
     return (f"  refinement of the region chain: {len(rounds) - 1} round"
-            f"{'s' * (len(rounds) != 2)} ({grown} region enlargements; domain {doms} states), "
+            f"{'s' * (len(rounds) != 2)} (regions changed: {', '.join(moves) or 'none'}; "
+            f"domain {doms} states), "
             f"the initial state {'won' if rounds[-1]['initial_won'] else 'still not won'}"
             + (f"; stopped: {rounds[-1]['stopped']}" if rounds[-1].get("stopped") else ""))
 
