@@ -24,11 +24,10 @@ meet; a finer μ leaves the boxes as they are.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..checks.results import Record
 from .regions import Region
 
 __all__ = ["RefinementRound", "ChainRefinement", "win_fractions", "broken_regions", "enlarge",
@@ -49,7 +48,7 @@ REACH = 3
 
 
 @dataclass(frozen=True)
-class RefinementRound(Record):
+class RefinementRound:
     """One round of the refinement loop: the model it solved (``states``, ``domain``, whether
     the initial state is won) and, when the round did not succeed, what the next one changes:
     the ``changed`` regions of round ``base``'s chain (the last round's, or the round a move
@@ -69,6 +68,12 @@ class RefinementRound(Record):
     zoom: float = 1.0
     base: int = 0
     stopped: str = ""
+
+    def to_dict(self) -> dict:
+        """JSON-ready (report.json's ``refinement`` entries)."""
+        d = asdict(self)
+        d["changed"] = [int(i) for i in self.changed]
+        return d
 
 
 def win_fractions(offsets, domain) -> np.ndarray:
