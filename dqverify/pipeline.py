@@ -605,18 +605,11 @@ def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics) -> Grow
              gc.escapes, gc.seconds)
     if gc.auto:
         log.info("growth bound against the automatic one: %s", gc.auto)
-    if gc.undefined:
-        log.warning("warning: f is not finite along %d of the %d sampled trajectories started "
-                    "in cells with transitions (outside its domain); the abstraction assumes f "
-                    "defined on the state space", gc.undefined, gc.points)
     _post_error_alarm(problem, gc, grid.eta)
     if gc.escapes:
         ce = gc.counterexample
-        whose = ("the growth bound is refuted" if problem.growth_kind != "auto" else
-                 "the automatic growth bound is refuted (a bug of dqverify's interval "
-                 "enclosures: please report it)")
         raise SoundnessAlarm(
-            f"{whose}: {gc.escapes} of {gc.points} sampled points "
+            f"{_refuted(problem)}: {gc.escapes} of {gc.points} sampled points "
             f"({gc.pairs} cells x inputs) leave their successor boxes; e.g. from "
             f"x = {_fmt(ce['point'])} in cell {ce['cell']} under u = {_fmt(ce['input'])} the "
             f"state lands at {_fmt(ce['landed'])} (cell coordinates {ce['landed_cell']}), "
@@ -626,9 +619,20 @@ def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics) -> Grow
     return gc
 
 
+def _refuted(problem) -> str:
+    return ("the growth bound is refuted" if problem.growth_kind != "auto" else
+            "the automatic growth bound is refuted (a bug of dqverify's interval enclosures: "
+            "please report it)")
+
+
 def _post_error_alarm(problem, gc, eta) -> None:
     """The nominal posts' RK4 error over the cell width ``eta``: above ``POST_ERROR_MAX`` the
-    boxes would rest on the integrator's error (:class:`SoundnessAlarm`, exit 3)."""
+    boxes would rest on the integrator's error (:class:`SoundnessAlarm`, exit 3); and the
+    warning when f is not finite along some sampled trajectories."""
+    if gc.undefined:
+        log.warning("warning: f is not finite along %d of the %d sampled trajectories started "
+                    "in cells with transitions (outside its domain); the abstraction assumes f "
+                    "defined on the state space", gc.undefined, gc.points)
     rel = [e / h for e, h in zip(gc.post_error, eta)]
     if max(rel, default=0.0) > POST_ERROR_MAX:
         k = int(np.argmax(rel))
@@ -655,11 +659,8 @@ def check_dynamic_sampling(problem, dm, inputs, kern, semantics) -> GrowthCheck 
     _post_error_alarm(problem, gc, dm.finest_spacing(problem.dynamic.Lambda))
     if gc.escapes:
         ce = gc.counterexample
-        whose = ("the growth bound is refuted" if problem.growth_kind != "auto" else
-                 "the automatic growth bound is refuted (a bug of dqverify's interval "
-                 "enclosures: please report it)")
         raise SoundnessAlarm(
-            f"{whose} on the dynamic model: {gc.escapes} of {gc.points} sampled points "
+            f"{_refuted(problem)} on the dynamic model: {gc.escapes} of {gc.points} sampled points "
             f"({gc.pairs} states x inputs in {len(dm.regions)} regions) land outside their "
             f"successors; e.g. from x = {_fmt(ce['point'])} (state {ce['cell']}, region "
             f"{ce['region']}) under u = {_fmt(ce['input'])} the state lands at "

@@ -85,18 +85,8 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
     centres = grid.centres(cells)
     X = (centres[:, None, :] + offs[None, :, :] * grid.eta).reshape(-1, n)
     U = np.repeat(inputs[js], K, axis=0)
-    sub = max(1, int(problem.substeps) * int(refine))
-    with np.errstate(all="ignore"):
-        Y = kern.post(X, U, problem.tau, sub)
-        Yc = kern.post(centres, inputs[js], problem.tau, sub)
-        Yn = kern.post(centres, inputs[js], problem.tau, int(problem.substeps))
-    # The claim under test is the growth bound's: |x(τ; x0) - x(τ; centre)| <= r(τ). The
-    # deviations are measured with one (fine) integrator and added to the abstraction's own
-    # nominal post, so the integration error of that post (an assumption of the method, covered
-    # only by the margin z as in SCOTS; reported as ``post_error``) does not count as an escape.
-    shift = np.where(np.isfinite(Yc) & np.isfinite(Yn), Yc - Yn, 0.0)
-    post_error = [float(v) for v in np.abs(shift).max(axis=0)]
-    Y = Y - np.repeat(shift, K, axis=0)
+    Y, shift, Yn, post_error = _fine_posts(problem, kern, X, U, centres, inputs[js], refine,
+                                           np.repeat(np.arange(len(cand)), K))
     lo = np.asarray(lo_c, np.int64)
     hi = np.asarray(hi_c, np.int64)
     lo_r = np.repeat(lo, K, axis=0)
@@ -145,6 +135,24 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
                        undefined=undefined, counterexample=ce, post_error=post_error,
                        ratio=[round(v, 4) for v in ratio], auto=auto,
                        seconds=round(time.perf_counter() - t0, 6))
+
+
+def _fine_posts(problem, kern, X, U, centres, Uc, refine, pair_of) -> tuple:
+    """The sampled points' posts, measured as the abstraction would see them: (Y, shift, the
+    centres' nominal posts, post_error). The claim under test is the growth bound's:
+    |x(τ; x0) − x(τ; centre)| ≤ r(τ). The deviations are measured with one (fine) integrator
+    (``refine`` × the substeps) and added to the abstraction's own nominal post (point k of
+    pair ``pair_of[k]``), so the integration error of that post (an assumption of the method,
+    covered only by the margin z as in SCOTS; reported as ``post_error``) does not count as an
+    escape."""
+    sub = max(1, int(problem.substeps) * int(refine))
+    with np.errstate(all="ignore"):
+        Y = kern.post(X, U, problem.tau, sub)
+        Yc = kern.post(centres, Uc, problem.tau, sub)
+        Yn = kern.post(centres, Uc, problem.tau, int(problem.substeps))
+    shift = np.where(np.isfinite(Yc) & np.isfinite(Yn), Yc - Yn, 0.0)
+    post_error = [float(v) for v in np.abs(shift).max(axis=0)]
+    return Y - shift[pair_of], shift, Yn, post_error
 
 
 def _compare_auto(problem, grid, inputs, js, claimed) -> str | None:
@@ -215,14 +223,8 @@ def sample_dynamic(problem, dm, inputs, kern, *, pairs=DEFAULT_PAIRS, random_poi
     pair_of = np.repeat(np.arange(len(cand)), K)[keep]
     X, own = X[keep], own[keep]
     U = inputs[js[pair_of]]
-    sub = max(1, int(problem.substeps) * int(refine))
-    with np.errstate(all="ignore"):
-        Y = kern.post(X, U, problem.tau, sub)
-        Yc = kern.post(centres, inputs[js], problem.tau, sub)
-        Yn = kern.post(centres, inputs[js], problem.tau, int(problem.substeps))
-    shift = np.where(np.isfinite(Yc) & np.isfinite(Yn), Yc - Yn, 0.0)
-    post_error = [float(v) for v in np.abs(shift).max(axis=0)]
-    Y = Y - shift[pair_of]
+    Y, shift, _, post_error = _fine_posts(problem, kern, X, U, centres, inputs[js], refine,
+                                          pair_of)
     finite = np.isfinite(Y).all(axis=1)
     undefined = int(np.count_nonzero(~finite))
     Y = np.where(finite[:, None], Y, 0.0)
