@@ -19,6 +19,7 @@ from . import plugins
 from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
 from .abstractions.guide import guide_path_of
 from .abstractions.quantizer import UniformQuantizer
+from .abstractions.regions import first_region
 from .abstractions.refinement import (
     GROWTH,
     ZOOM,
@@ -832,6 +833,9 @@ def regions_of(problem, kernels=None, cert=None):
             if t2.max_expansions is not None and t2.max_expansions >= 0:  # stay in (18)
                 d = dataclasses.replace(d, mu_max=c.mu0 * c.omega_out ** t2.max_expansions)
                 problem = dataclasses.replace(problem, dynamic=d)
+    if d.s0_lower is None:  # S_0 left out: sized from the dynamics at the initial state
+        problem = _with_first_region(problem, kernels)
+        d = problem.dynamic
     ch = plugins.load("dqverify.choosers", d.chooser).from_spec(problem)
     path = guide_path(problem, kernels)
     obstacles = [problem.sets[n] for n in problem.exclude]
@@ -845,6 +849,40 @@ def regions_of(problem, kernels=None, cert=None):
     log.info("guide path of length %.2f: %d regions", float(np.linalg.norm(
         np.diff(path[:, :2], axis=0), axis=1).sum()), len(regions))
     return path, regions
+
+
+def _with_first_region(problem, kernels):
+    """``problem`` with an automatic S_0 (:func:`dqverify.abstractions.regions.first_region`):
+    the posts of the initial state and of its cell's corners under every input."""
+    d = problem.dynamic
+    if problem.initial is None:
+        raise InvalidSpec("S_0 is sized at the initial state when s0_lower/s0_upper are left "
+                          "out, and the spec gives none: add [specification] initial, or S_0",
+                          file=problem.file, key="abstraction.dynamic.s0_lower")
+    if kernels is None:
+        kernels = problem_kernels(problem, {})
+    x0 = np.asarray(problem.initial, float)
+    U = input_lattice(problem)
+    n, M = len(x0), len(U)
+    half = np.asarray(d.Lambda, float) * d.mu0 / 2.0
+    corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * n, indexing="ij")).reshape(n, -1).T
+    C = len(corners)
+    X = np.vstack([np.repeat(x0[None], M, 0),
+                   np.repeat(x0[None] + corners * half, M, 0)])
+    UU = np.vstack([U, np.tile(U, (C, 1))])
+    Y = kernels.post(X, UU, problem.tau, problem.substeps)
+    Y0, Yc = Y[:M], Y[M:].reshape(C, M, n)  # rows: x0 under each input, then corner by corner
+    move = np.nanmax(np.abs(Y0 - x0), axis=0)
+    spread = np.nanmax(np.abs(Yc - Y0[None]), axis=(0, 1))
+    hd = d.heading_dim
+    period = (float(problem.state_upper[hd] - problem.state_lower[hd]) if hd is not None
+              else 2 * np.pi)
+    lo, hi = first_region(x0, d.Lambda, d.mu0, d.omega, move, spread, heading_dim=hd,
+                          period=period)
+    log.info("S_0 sized at the initial state: %s .. %s (moves up to %s per period, corners "
+             "spread %s)", _fmt(lo), _fmt(hi), _fmt(move), _fmt(spread))
+    return dataclasses.replace(problem, dynamic=dataclasses.replace(d, s0_lower=lo,
+                                                                    s0_upper=hi))
 
 
 def solve_dynamic(problem) -> DynamicSolution:

@@ -187,3 +187,44 @@ def test_a_move_that_does_not_grow_the_domain_is_undone():
         loop.record(r4, 20, [0.0, 0.6, 0.9, 0.0], nxt)
         _, start, move, _ = loop.next()
     assert (start, move) == (7, "enlarge")
+
+
+# ------------------------------------------------------------ S_0 sized automatically
+def test_first_region_properties():
+    """The automatic S_0: around x0, at least 2.5 ω and the growth's reach wide (whole cells),
+    a heading window at most a quarter of the period on each side."""
+    from dqverify.abstractions.regions import first_region
+    lam, mu0, w = np.array([0.2, 0.2, 0.18]), 0.5, 0.1
+    x0 = np.array([1.0, 2.0, 0.3])
+    lo, hi = first_region(x0, lam, mu0, w, [0.3, 0.2, 3.0], [0.05, 0.05, 0.05],
+                          heading_dim=2, period=2 * np.pi)
+    half = (hi - lo) / 2
+    assert np.allclose((lo + hi) / 2, x0)
+    assert np.all(half[:2] >= 1.5 * (w + np.array([0.3, 0.2]) + 0.05 + lam[:2] * mu0 / 2) - 1e-12)
+    assert np.allclose(half[:2] / (lam[:2] * mu0), np.round(half[:2] / (lam[:2] * mu0)))
+    assert half[2] == pytest.approx(np.pi / 2)  # capped
+    lo, hi = first_region(np.zeros(2), [1.0, 1.0], 1.0, 0.4, [0, 0], [0, 0])
+    assert np.all((hi - lo) / 2 >= 2.5 * 0.4)
+
+
+def _without_s0(tmp_path, drop=("s0_lower", "s0_upper")):
+    spec = _patrol(tmp_path)
+    spec.write_text("".join(line for line in spec.read_text().splitlines(keepends=True)
+                            if not any(line.startswith(k + " =") for k in drop)))
+    return spec
+
+
+def test_a_spec_without_s0_is_sized_and_verified(tmp_path):
+    """The integrator patrol with S_0 left out: S_0 is sized at the initial state from the
+    posts, and the patrol is verified (checked, simulated)."""
+    sol = dq.solve(dq.load_spec(_without_s0(tmp_path)))
+    r0 = sol.dm.regions[0]
+    assert r0.in_contraction(np.array(sol.problem.initial), sol.dm.omega)[0]
+    assert np.all((r0.hi - r0.lo) / 2 >= 2.5 * sol.dm.omega - 1e-12)
+    assert sol.verdict == "holds" and sol.certified and sol.trajectory.ok
+
+
+def test_one_bound_of_s0_alone_is_refused(tmp_path, capsys):
+    assert main(["check", str(_without_s0(tmp_path, drop=("s0_upper",)))]) == 2
+    err = capsys.readouterr().err
+    assert "abstraction.dynamic.s0_upper" in err and "or neither" in err

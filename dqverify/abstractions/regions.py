@@ -333,3 +333,33 @@ def _walk_states(X, step, angle_step, heading_dim=None):
     frac = np.concatenate([np.arange(m) / m for m in k])
     out = X[seg] + (X[seg + 1] - X[seg]) * frac[:, None]
     return np.vstack([out, X[-1:]])
+
+
+#: the automatic S_0 (:func:`first_region`) is this many times the least half-width
+FIRST_REGION_SAFETY = 1.5
+
+
+def first_region(x0, Lambda, mu0, omega, displacement, spread, *, heading_dim=None,
+                 period: float = 2 * np.pi) -> tuple:
+    """(lo, hi) of an automatic S_0 around the initial state ``x0``, for specs that leave
+    ``s0_lower``/``s0_upper`` out.
+
+    ``displacement`` (n,): the largest move of x0 in one period over the inputs;
+    ``spread`` (n,): the largest distance between the posts of x0's cell's corners (cells
+    Λμ₀ wide) and x0's own. A successor box of a cell near the centre then reaches at most
+    displacement + spread + Λμ₀/2 from it, so the half-width ω + that keeps the boxes of the
+    cells near the centre inside the region, with the ω-contraction around them: the
+    coarsest region the growth allows. It is taken ``FIRST_REGION_SAFETY`` times larger, at
+    least 2.5 ω (below that the chooser's floor on μ would exceed μ₀), rounded up to whole
+    cells, and a heading window at most a quarter of the period on each side. The refinement
+    loop (:mod:`.refinement`) changes it if the chain it starts does not win."""
+    x0 = np.asarray(x0, float)
+    step = np.asarray(Lambda, float) * mu0
+    w = np.broadcast_to(np.asarray(omega, float), x0.shape)
+    h = FIRST_REGION_SAFETY * (w + np.asarray(displacement, float) + np.asarray(spread, float)
+                               + step / 2.0)
+    h = np.maximum(h, 2.5 * w)
+    h = np.ceil(h / step - 1e-9) * step
+    if heading_dim is not None:
+        h[heading_dim] = min(h[heading_dim], period / 4.0)
+    return x0 - h, x0 + h

@@ -242,7 +242,7 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
     if n < 2:
         v.fail("abstraction.kind", "the dynamic abstraction plans its guide path in the first two "
                                    "state coordinates: it needs at least 2 states")
-    v.keys(d, pre, _DYN_KEYS, ("Lambda", "omega", "s0_lower", "s0_upper", "guide"))
+    v.keys(d, pre, _DYN_KEYS, ("Lambda", "omega", "guide"))
     lam = v.vector(d, "Lambda", pre + "Lambda", n, positive=True)
     mu0 = v.number(d, "mu0", pre + "mu0", positive=True, default=1.0)
     span = np.maximum(np.abs(slo), np.abs(shi)) + 2 * seta
@@ -256,8 +256,10 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
         "eta0": v.number(d, "eta0", pre + "eta0", positive=True, default=1.0),
         "omega_in": v.number(d, "omega_in", pre + "omega_in", positive=True, default=1.0),
         "omega_out": v.number(d, "omega_out", pre + "omega_out", positive=True, default=1.0),
-        "s0_lower": v.vector(d, "s0_lower", pre + "s0_lower", n),
-        "s0_upper": v.vector(d, "s0_upper", pre + "s0_upper", n),
+        # S_0 may be left out (both bounds): the pipeline sizes it (abstractions.refinement.
+        # first_region)
+        "s0_lower": v.vector(d, "s0_lower", pre + "s0_lower", n) if "s0_lower" in d else None,
+        "s0_upper": v.vector(d, "s0_upper", pre + "s0_upper", n) if "s0_upper" in d else None,
         "epsilon": v.number(d, "epsilon", pre + "epsilon", positive=True, default=1.0),
         "chooser": d.get("chooser", "event"),
         "input_reduction": d.get("input_reduction", "successors"),
@@ -277,9 +279,13 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
         v.fail(pre + "omega_in", f"expected a number in (0, 1], got {out['omega_in']}")
     if not out["omega_out"] >= 1:
         v.fail(pre + "omega_out", f"expected a number >= 1, got {out['omega_out']}")
-    if np.any(out["s0_lower"] >= out["s0_upper"]):
+    if (out["s0_lower"] is None) != (out["s0_upper"] is None):
+        which = "s0_upper" if out["s0_upper"] is None else "s0_lower"
+        v.fail(pre + which, "give both bounds of S_0 (s0_lower and s0_upper), or neither (then "
+                            "S_0 is sized from the dynamics at the initial state)")
+    if out["s0_lower"] is not None and np.any(out["s0_lower"] >= out["s0_upper"]):
         v.fail(pre + "s0_lower", "each lower bound of S_0 must be below its upper bound")
-    if np.any(2 * omega >= out["s0_upper"] - out["s0_lower"]):
+    if out["s0_lower"] is not None and np.any(2 * omega >= out["s0_upper"] - out["s0_lower"]):
         v.fail(pre + "omega", "the ω-contraction of S_0 is empty (2ω >= its width)")
     hd = d.get("heading_dim")
     if hd is not None and (isinstance(hd, bool) or not isinstance(hd, int) or not 0 <= hd < n):
