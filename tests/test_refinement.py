@@ -228,3 +228,22 @@ def test_one_bound_of_s0_alone_is_refused(tmp_path, capsys):
     assert main(["check", str(_without_s0(tmp_path, drop=("s0_upper",)))]) == 2
     err = capsys.readouterr().err
     assert "abstraction.dynamic.s0_upper" in err and "or neither" in err
+
+
+@pytest.mark.e2e
+def test_the_open_track_at_side_20_is_repaired(tmp_path):
+    """The bicycle vehicle's open track at side 20 (benchmarks/bench_open_track.py's scaling
+    of specs/vehicle_open_track.toml): the chooser's chain leaves the start outside a domain
+    of 50,594 states; one round enlarges the regions at both turns and the patrol is
+    verified, the closed loop re-simulated on the real vehicle."""
+    import sys
+    sys.path.insert(0, str(SPECS.parent / "benchmarks"))
+    from bench_open_track import scaled_spec
+    spec = tmp_path / "side20.toml"
+    spec.write_text(scaled_spec(20.0))
+    sol = dq.solve(dq.load_spec(spec))
+    rounds = sol.refinement
+    assert len(rounds) == 2 and rounds[0].domain == 50594 and rounds[0].move == "enlarge"
+    assert set(rounds[0].changed) == {18, 19, 20, 41, 42, 43}
+    assert sol.verdict == "holds" and sol.certified and sol.trajectory.ok
+    assert sol.dm.n_states < sol.report_dict()["uniform_states"] / 10
