@@ -334,7 +334,7 @@ def run_estimate(problem, grid) -> tuple:
 
 def solve(problem) -> Solution:
     """Build the uniform abstraction of ``problem`` and synthesize its controller."""
-    t_start = time.perf_counter()
+    t_start, peak0 = time.perf_counter(), peak_memory()
     timings = {}
     grid = problem.state_grid()
     _, blocks = representation_of(problem, grid)  # blocks: the run is factored
@@ -369,7 +369,7 @@ def solve(problem) -> Solution:
         cluster, plan = _start_cluster(problem, grid, plan)
     try:
         return _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan,
-                              cluster, timings, t_start, blocks)
+                              cluster, timings, t_start, blocks, peak0)
     finally:
         if cluster is not None:
             cluster.close()
@@ -443,7 +443,7 @@ def _stage(timings, key, t, c) -> None:
 
 
 def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, cluster, timings,
-                   t_start, blocks=None):
+                   t_start, blocks=None, peak0: int = 0):
     """Abstraction, synthesis and checks of a uniform run: stored boxes (in memory, in the
     tiles of ``plan``, or on the dask ``cluster``) or, with ``blocks``, block tables whose
     games are solved on the fly."""
@@ -473,7 +473,7 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     if plan is None and cluster is None and blocks is None:  # stored boxes in memory
         if problem.task.kind != "automaton":
             index = predecessor_index(boxes)
-        memory = _guard_synthesis(problem, grid, boxes, index)
+        memory = _guard_synthesis(problem, grid, boxes, index, peak0)
     ctrl = synthesize(problem.task, boxes, inner, outer, index=index)
     del index
     _stage(timings, "synthesis_s", t, c)
@@ -516,15 +516,23 @@ MB = 2 ** 20
 CHECKS_ALLOWANCE = 48 * MB
 
 
-def synthesis_estimate(problem, boxes, index=None) -> int:
+def _peak_since(peak0: int) -> int:
+    """The process's peak resident memory if this run raised it above ``peak0`` (the peak
+    when the run started), else 0: a run inside a larger process (a notebook, a pytest worker)
+    must not count what the process did before it."""
+    peak = peak_memory()
+    return peak if peak > peak0 else 0
+
+
+def synthesis_estimate(problem, boxes, index=None, peak0: int = 0) -> int:
     """The memory of the rest of a run on in-memory stored ``boxes``, counted once they (and,
     for the fixed shapes, their predecessor ``index``) exist: the resident memory now (the
     libraries, the boxes, the labels, the index) plus the arrays the game will allocate
     (:func:`dqverify.games.fixpoints.memory.synthesis_bytes` for the fixed shapes,
     :func:`_sweep_bytes` for automata solved by sweeps, :data:`PRODUCT_BYTES_PER_PAIR` per
-    (automaton state, pair) on the product), never below the peak so far (the abstraction's
-    own), and :data:`CHECKS_ALLOWANCE`. Where the resident memory cannot be read: the bound
-    before the abstraction."""
+    (automaton state, pair) on the product), never below this run's peak so far (the
+    abstraction's, :func:`_peak_since`), and :data:`CHECKS_ALLOWANCE`. Where the resident
+    memory cannot be read: the bound before the abstraction."""
     task, N, P = problem.task, boxes.n_cells, boxes.n_cells * boxes.n_inputs
     now = resident_memory()
     if now is None:
@@ -538,22 +546,22 @@ def synthesis_estimate(problem, boxes, index=None) -> int:
         if task.kind == "recurrence":
             Q, modes = 2 ** len(task.responses), len(task.targets) + len(task.responses)
         work = synthesis_bytes(index, P, task.kind, N, monitor_states=Q, modes=modes)
-    return max(now + work, peak_memory()) + CHECKS_ALLOWANCE
+    return max(now + work, _peak_since(peak0)) + CHECKS_ALLOWANCE
 
 
-def _guard_explicit_synthesis(problem, model) -> tuple:
+def _guard_explicit_synthesis(problem, model, peak0: int = 0) -> tuple:
     """The guard's look after a dynamic abstraction: (estimate, the predecessor index where it
     built one). The resident memory (the explicit model's CSR rows included) plus the
     synthesis arrays (:func:`dqverify.games.fixpoints.memory.explicit_synthesis_bytes`, or the
-    product game's per (automaton state, pair)), never below the peak so far (the assembly of
-    the rows can take more than what stays), plus :data:`CHECKS_ALLOWANCE`; a one-region model
-    over the whole space has boxes (:func:`synthesis_estimate`). Refuses (exit 2) above the
-    limit. Before the abstraction only the regions' lattices are known, not the
-    transitions."""
+    product game's per (automaton state, pair)), never below this run's peak so far (the
+    assembly of the rows can take more than what stays), plus :data:`CHECKS_ALLOWANCE`; a
+    one-region model over the whole space has boxes (:func:`synthesis_estimate`). Refuses
+    (exit 2) above the limit. Before the abstraction only the regions' lattices are known,
+    not the transitions."""
     task, P = problem.task, model.n_cells * model.n_inputs
     if not isinstance(model, ExplicitModel):  # one region over the whole space: boxes
         index = predecessor_index(model) if task.kind != "automaton" else None
-        need = synthesis_estimate(problem, model, index)
+        need = synthesis_estimate(problem, model, index, peak0)
     else:
         index = None
         now = resident_memory()
@@ -564,7 +572,7 @@ def _guard_explicit_synthesis(problem, model) -> tuple:
             modes = len(task.targets) if task.kind == "recurrence" else 1
             work = explicit_synthesis_bytes(model, task.kind, modes=modes)
         # the abstraction's own peak (its CSR assembly) may lie above what stays
-        need = max(now + work, peak_memory()) + CHECKS_ALLOWANCE
+        need = max(now + work, _peak_since(peak0)) + CHECKS_ALLOWANCE
     log.info("memory: about %s with the synthesis", format_bytes(need))
     check_memory(need, f"the synthesis on {model.n_cells:,} states × {model.n_inputs:,} inputs "
                  f"({model.n_transitions:,} transitions)", problem.max_memory,
@@ -572,12 +580,12 @@ def _guard_explicit_synthesis(problem, model) -> tuple:
     return need, index
 
 
-def _guard_synthesis(problem, grid, boxes, index) -> tuple:
+def _guard_synthesis(problem, grid, boxes, index, peak0: int = 0) -> tuple:
     """The guard's second look, between the abstraction (and the predecessor index) and the
     synthesis: (bound before the abstraction, estimate now); refuses (exit 2) a synthesis that
     would exceed the limit."""
     bound = uniform_estimate(problem, grid)[0]
-    need = synthesis_estimate(problem, boxes, index)
+    need = synthesis_estimate(problem, boxes, index, peak0)
     log.info("memory: about %s with the synthesis (estimated before the abstraction: %s)",
              format_bytes(need), format_bytes(bound))
     check_memory(need, f"the synthesis on {describe_pairs(grid.size, boxes.n_inputs)} "
@@ -660,14 +668,18 @@ def check_dynamic_sampling(problem, dm, inputs, kern, semantics) -> GrowthCheck 
     _post_error_alarm(problem, gc, dm.finest_spacing(problem.dynamic.Lambda))
     if gc.escapes:
         ce = gc.counterexample
+        who = ("the growth bound, or the model's split of the successor boxes between the "
+               "regions" if problem.growth_kind != "auto" else "a bug of dqverify's interval "
+               "enclosures or of the model's split of the successor boxes between the regions: "
+               "please report it")
         raise SoundnessAlarm(
-            f"{_refuted(problem)} on the dynamic model: {gc.escapes} of {gc.points} sampled points "
+            f"the dynamic model is refuted: {gc.escapes} of {gc.points} sampled points "
             f"({gc.pairs} states x inputs in {len(dm.regions)} regions) land outside their "
             f"successors; e.g. from x = {_fmt(ce['point'])} (state {ce['cell']}, region "
             f"{ce['region']}) under u = {_fmt(ce['input'])} the state lands at "
             f"{_fmt(ce['landed'])}, tracked into region {ce['landed_region']} (state "
-            f"{ce['landed_cell']}), which is not a successor: the bound must cover every "
-            f"trajectory started in the cell", file=problem.file, key="growth_bound",
+            f"{ce['landed_cell']}), which is not a successor ({who})", file=problem.file,
+            key="growth_bound",
             check="growth-bound sampling")
     return gc
 
@@ -887,7 +899,7 @@ def _with_first_region(problem, kernels):
 
 def solve_dynamic(problem) -> DynamicSolution:
     """Regions along the guide path, the dynamic abstraction, synthesis and both checks."""
-    t_start = time.perf_counter()
+    t_start, peak0 = time.perf_counter(), peak_memory()
     timings = {}
     inputs = input_lattice(problem)
     kern = problem_kernels(problem, timings)
@@ -899,7 +911,7 @@ def solve_dynamic(problem) -> DynamicSolution:
     timings["regions_s"] = time.perf_counter() - t
     semantics, conditions = _choose_semantics(problem, [(r.mu, r.eta) for r in regions], cert)
     dm, inner, outer, ctrl, memory, growth, rounds = _refine_chain(
-        problem, regions, kern, inputs, semantics, timings)
+        problem, regions, kern, inputs, semantics, timings, peak0)
     if len(rounds) > 1:
         log.info("refinement: %d round%s of the chain, the initial state %s", len(rounds) - 1,
                  "s" * (len(rounds) != 2),
@@ -918,7 +930,7 @@ def solve_dynamic(problem) -> DynamicSolution:
     return sol
 
 
-def _refine_chain(problem, regions, kern, inputs, semantics, timings) -> tuple:
+def _refine_chain(problem, regions, kern, inputs, semantics, timings, peak0: int = 0) -> tuple:
     """Solve the chain ``regions``; while the initial state is not won and rounds are left
     (``[abstraction.dynamic] refine``), change the regions where the chain breaks
     (:class:`dqverify.abstractions.refinement.ChainRefinement`) and solve again. Returns the
@@ -928,7 +940,7 @@ def _refine_chain(problem, regions, kern, inputs, semantics, timings) -> tuple:
     while True:
         t_round = time.perf_counter()
         try:
-            res = _solve_chain(problem, regions, kern, inputs, semantics, timings)
+            res = _solve_chain(problem, regions, kern, inputs, semantics, timings, peak0)
         except (InvalidRegion, InvalidSpec) as e:  # the spec itself passed in round 0
             if not rounds:
                 raise
@@ -966,7 +978,7 @@ def _refine_chain(problem, regions, kern, inputs, semantics, timings) -> tuple:
                                    + time.perf_counter() - t_round)
 
 
-def _solve_chain(problem, regions, kern, inputs, semantics, timings) -> tuple:
+def _solve_chain(problem, regions, kern, inputs, semantics, timings, peak0: int = 0) -> tuple:
     """One dynamic model over ``regions`` and its controller: (dm, inner, outer, controller,
     the memory guard's estimate, the growth-bound sampling of the model or None)."""
     t, c = time.perf_counter(), compile_seconds()
@@ -977,7 +989,7 @@ def _solve_chain(problem, regions, kern, inputs, semantics, timings) -> tuple:
     growth = (check_dynamic_sampling(problem, dm, inputs, kern, semantics)
               if isinstance(dm.model, ExplicitModel) else None)  # one region: sampled as boxes
     t, c = time.perf_counter(), compile_seconds()
-    memory, index = _guard_explicit_synthesis(problem, dm.model)
+    memory, index = _guard_explicit_synthesis(problem, dm.model, peak0)
     ctrl = synthesize(problem.task, dm.model, inner, outer, index=index)
     del index
     ctrl.chain = dm  # the runtime locates states in the regions the choosing rule tracks

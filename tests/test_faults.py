@@ -61,8 +61,8 @@ def losing_input(mp):
     import dqverify.pipeline as p2
     synth = p2.synthesize
 
-    def faulty(task, boxes, inner, outer):
-        c = synth(task, boxes, inner, outer)
+    def faulty(task, boxes, inner, outer, **kw):
+        c = synth(task, boxes, inner, outer, **kw)
         M = boxes.n_inputs
         for m in range(c.choice.shape[0]):
             cells = np.flatnonzero((c.choice[m] >= 0) & c.winning[m])[::4]
@@ -158,8 +158,10 @@ MATRIX = {
                            ("unicycle_reach", 3, "automatic growth bound is refuted")],
     "optimistic_labels": [("vehicle_reach_avoid", 3, "simulation of the real dynamics"),
                           ("dcdc_safety", 3, "simulation of the real dynamics")],
-    "handover_skip": [("integrator_patrol_dynamic", 3, "simulation of the real dynamics"),
-                      ("integrator_patrol_zoom", 3, "simulation of the real dynamics")],
+    # caught by the sampling of the dynamic model, before any synthesis (it used to be the
+    # simulation that caught it)
+    "handover_skip": [("integrator_patrol_dynamic", 3, "land outside their successors"),
+                      ("integrator_patrol_zoom", 3, "land outside their successors")],
     "kappa_inflated": [("dcdc_safety_bisim", 3, "certificate sampling"),
                        ("contracting_reach_bisim", 3, "certificate sampling")],
     # not caught (a documented limit in docs/soundness.md): the observed outcome

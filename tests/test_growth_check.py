@@ -109,7 +109,7 @@ def test_an_unsound_bound_on_a_dynamic_model_is_refuted(tmp_path):
     spec.write_text(text)
     r = _verify(spec, tmp_path / "o")
     assert r.returncode == 3, r.stderr[-3000:]
-    assert "on the dynamic model" in r.stderr and "tracked into region" in r.stderr
+    assert "dynamic model is refuted" in r.stderr and "tracked into region" in r.stderr
 
 
 @pytest.mark.e2e

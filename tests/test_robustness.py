@@ -533,7 +533,7 @@ def test_unraisable_keyboard_interrupt_is_quiet():
 
 @pytest.mark.e2e
 def test_determinism_across_thread_counts(tmp_path):
-    """Two runs, NUMBA_NUM_THREADS = 1 and 2: identical report (timings and memory aside)
+    """Two runs, NUMBA_NUM_THREADS = 1 and 2: identical report (timings and memory figures aside)
     and byte-identical controller files."""
     spec = SPECS / "integrator_patrol_dynamic.toml"
     reps, ctrls = [], []
@@ -547,8 +547,8 @@ def test_determinism_across_thread_counts(tmp_path):
         for k in ("timings", "peak_memory_mb", "files"):
             rep.pop(k, None)
         for sec in rep.values():
-            if isinstance(sec, dict):
-                for k in ("seconds", "timings"):
+            if isinstance(sec, dict):  # and the memory guard's figures (resident memory)
+                for k in ("seconds", "timings", "memory_estimate_mb", "memory_bound_mb"):
                     sec.pop(k, None)
         reps.append(rep)
         ctrls.append((out / "controller.npz").read_bytes())
