@@ -822,6 +822,9 @@ def guide_path(problem, kernels=None) -> np.ndarray:
         return guide_path_of(problem)
     if kernels is None:
         kernels = problem_kernels(problem, {})
+    if not np.all(np.isfinite(problem.initial)):
+        raise InvalidSpec("S_0 cannot be sized at a non-finite initial state",
+                          file=problem.file, key="specification.initial")
     return guide_path_of(problem, kernels, input_lattice(problem))
 
 
@@ -865,7 +868,8 @@ def regions_of(problem, kernels=None, cert=None):
 
 def _with_first_region(problem, kernels):
     """``problem`` with an automatic S_0 (:func:`dqverify.abstractions.regions.first_region`):
-    the posts of the initial state and of its cell's corners under every input."""
+    the posts of the initial state and of the corners of a cell Λμ₀ wide centred on it, under
+    every input."""
     d = problem.dynamic
     if problem.initial is None:
         raise InvalidSpec("S_0 is sized at the initial state when s0_lower/s0_upper are left "
@@ -873,6 +877,9 @@ def _with_first_region(problem, kernels):
                           file=problem.file, key="abstraction.dynamic.s0_lower")
     if kernels is None:
         kernels = problem_kernels(problem, {})
+    if not np.all(np.isfinite(problem.initial)):
+        raise InvalidSpec("S_0 cannot be sized at a non-finite initial state",
+                          file=problem.file, key="specification.initial")
     x0 = np.asarray(problem.initial, float)
     U = input_lattice(problem)
     n, M = len(x0), len(U)
@@ -884,8 +891,12 @@ def _with_first_region(problem, kernels):
     UU = np.vstack([U, np.tile(U, (C, 1))])
     Y = kernels.post(X, UU, problem.tau, problem.substeps)
     Y0, Yc = Y[:M], Y[M:].reshape(C, M, n)  # rows: x0 under each input, then corner by corner
-    move = np.nanmax(np.abs(Y0 - x0), axis=0)
-    spread = np.nanmax(np.abs(Yc - Y0[None]), axis=(0, 1))
+    if not (np.isfinite(Y0).all() and np.isfinite(Yc).all()):
+        raise InvalidSpec("S_0 is sized from the posts of the initial state's cell, and f is "
+                          "not finite there for some input: give s0_lower and s0_upper",
+                          file=problem.file, key="abstraction.dynamic.s0_lower")
+    move = np.abs(Y0 - x0).max(axis=0)
+    spread = np.abs(Yc - Y0[None]).max(axis=(0, 1))
     hd = d.heading_dim
     period = (float(problem.state_upper[hd] - problem.state_lower[hd]) if hd is not None
               else 2 * np.pi)
@@ -942,7 +953,7 @@ def _refine_chain(problem, regions, kern, inputs, semantics, timings, peak0: int
         try:
             res = _solve_chain(problem, regions, kern, inputs, semantics, timings, peak0)
         except (InvalidRegion, InvalidSpec) as e:  # the spec itself passed in round 0
-            if not rounds:
+            if not rounds or isinstance(e, ResourceLimit):  # over the memory limit: exit 2
                 raise
             # the changed regions cannot be built (e.g. a heading window too wide for the
             # successor boxes): the last model that was built and solved stands

@@ -77,7 +77,7 @@ class DynamicOptions:
     #: the largest μ a region may have: unbounded, or μ₀ Ω_out^k in the bisimulation
     #: semantics (k the net expansions Theorem 2 admits; set by the pipeline)
     mu_max: float = float("inf")
-    refine: int = 0
+    refine: int = 3  # abstractions.refinement.DEFAULT_ROUNDS (tests/test_refinement.py)
 
 
 @dataclass(frozen=True, eq=False)

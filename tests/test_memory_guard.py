@@ -100,9 +100,9 @@ def _boxes(seed, npts=(24, 20, 18), M=6, width=3):
 
 
 def _allocated(formula, tb, masks, idx):
-    """Peak bytes numpy allocates while ``formula`` is synthesized (tracemalloc sees numpy's
-    buffers; arrays made inside numba kernels are not traced). A first call loads the kernels
-    (whose loading allocates too), untraced."""
+    """Peak bytes allocated while ``formula`` is synthesized (tracemalloc sees numpy's
+    buffers, and the arrays numba kernels make too). A first call loads the kernels (whose
+    loading allocates too), untraced."""
     task = classify(parse_formula(formula))
     synthesize(task, tb, masks, masks, index=idx)
     tracemalloc.start()

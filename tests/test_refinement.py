@@ -247,3 +247,42 @@ def test_the_open_track_at_side_20_is_repaired(tmp_path):
     assert set(rounds[0].changed) == {18, 19, 20, 41, 42, 43}
     assert sol.verdict == "holds" and sol.certified and sol.trajectory.ok
     assert sol.dm.n_states < sol.report_dict()["uniform_states"] / 10
+
+
+def test_no_broken_region_changes_the_initial_states_region():
+    """Every region mostly won but the initial state's cell not: the move changes the initial
+    state's region instead of rebuilding the same chain (found in review)."""
+    from dqverify.abstractions.refinement import ChainRefinement
+    from dqverify.abstractions.regions import Region
+    regs = [Region(np.array([float(i), 0.0]), np.array([i + 1.0, 1.0]), 1.0, 0.5, i)
+            for i in range(4)]
+    loop = ChainRefinement()
+    loop.record(regs, 30, [0.6, 0.9, 0.9, 0.9], [1, 2, 3, 0])
+    new, _, move, changed = loop.next()
+    assert changed == (0,) and move == "enlarge" and new[0] is not regs[0]
+    assert all(new[i] is regs[i] for i in (1, 2, 3))
+
+
+def test_python_and_spec_defaults_of_refine_agree():
+    from dqverify.abstractions.refinement import DEFAULT_ROUNDS
+    from dqverify.problem import DynamicOptions
+    import dataclasses
+    f = {x.name: x for x in dataclasses.fields(DynamicOptions)}
+    assert f["refine"].default == DEFAULT_ROUNDS
+
+
+def test_a_memory_refusal_in_a_later_round_is_exit_2(tmp_path, monkeypatch):
+    """Over the memory limit in round 2 is a refusal (exit 2), not the end of the loop."""
+    import dqverify.pipeline as pl
+    from dqverify.errors import ResourceLimit
+    real, calls = pl._solve_chain, []
+
+    def solve_chain(*args):
+        calls.append(1)
+        if len(calls) > 1:
+            raise ResourceLimit("needs about 99 GB (injected)")
+        return real(*args)
+
+    monkeypatch.setattr(pl, "_solve_chain", solve_chain)
+    spec = _patrol(tmp_path, omega=0.25, s0_upper="[0.6, 0.6]", refine=3)
+    assert main(["verify", str(spec), "--out", str(tmp_path / "o")]) == 2

@@ -124,12 +124,15 @@ class ChainRefinement:
     after ``patience`` rounds of a move that did not grow it beyond its base's, those rounds
     are undone (the next round starts again from the base) and the other move is tried. When
     both were tried from a base, the last round becomes the base. The broken regions are those
-    of the round the move is applied to."""
+    of the round the move is applied to; when no region is broken (every region mostly won,
+    the initial state's cell not) the move changes the initial state's region."""
 
     MOVES = ("enlarge", "finer")
 
-    def __init__(self, heading_dim=None, period: float = 2 * np.pi, patience: int = PATIENCE):
+    def __init__(self, heading_dim=None, period: float = 2 * np.pi, patience: int = PATIENCE,
+                 initial_region: int = 0):
         self.heading_dim, self.period, self.patience = heading_dim, period, patience
+        self.initial_region = initial_region
         self.regions, self.domains, self.breaks = [], [], []
         self.base, self.move, self.since = 0, "enlarge", 0
         self.tried = {}
@@ -159,6 +162,8 @@ class ChainRefinement:
                         self.base, self.move = r, "enlarge"
                     self.since = 0
         changed = tuple(self.breaks[start])
+        if not changed:  # every region mostly won, the initial state's cell not: its region
+            changed = (self.initial_region,)
         base = self.regions[start]
         if self.move == "enlarge":
             new = enlarge(base, changed, heading_dim=self.heading_dim, period=self.period)

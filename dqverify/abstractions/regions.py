@@ -345,8 +345,8 @@ def first_region(x0, Lambda, mu0, omega, displacement, spread, *, heading_dim=No
     ``s0_lower``/``s0_upper`` out.
 
     ``displacement`` (n,): the largest move of x0 in one period over the inputs;
-    ``spread`` (n,): the largest distance between the posts of x0's cell's corners (cells
-    Λμ₀ wide) and x0's own. A successor box of a cell near the centre then reaches at most
+    ``spread`` (n,): the largest distance between the posts of the corners of a cell Λμ₀ wide
+    centred on x0 and x0's own. A successor box of a cell near the centre then reaches at most
     displacement + spread + Λμ₀/2 from it, so the half-width ω + that keeps the boxes of the
     cells near the centre inside the region, with the ω-contraction around them: the
     coarsest region the growth allows. It is taken ``FIRST_REGION_SAFETY`` times larger, at
