@@ -183,9 +183,14 @@ def uniform_estimate(problem, grid) -> tuple:
     need = LIBRARY_BASELINE + pairs_estimate(grid.size, ig.size, grid.n, idx,
                                              memory_states(task))
     if task.kind == "automaton":
-        Q = task.automaton.n_states
-        need += (Q * PRODUCT_BYTES_PER_PAIR + 8) * grid.size * ig.size
+        need += _product_bytes(task.automaton.n_states, grid.size * ig.size)
     return need, ig.size
+
+
+def _product_bytes(Q: int, pairs: int) -> int:
+    """The product game's arrays over Q automaton states and ``pairs`` (state, input) pairs:
+    at most :data:`PRODUCT_BYTES_PER_PAIR` per (automaton state, pair), and 8 per pair."""
+    return (Q * PRODUCT_BYTES_PER_PAIR + 8) * pairs
 
 
 def tile_plan(problem, grid):
@@ -524,55 +529,53 @@ def _peak_since(peak0: int) -> int:
     return peak if peak > peak0 else 0
 
 
-def synthesis_estimate(problem, boxes, index=None, peak0: int = 0) -> int:
-    """The memory of the rest of a run on in-memory stored ``boxes``, counted once they (and,
-    for the fixed shapes, their predecessor ``index``) exist: the resident memory now (the
-    libraries, the boxes, the labels, the index) plus the arrays the game will allocate
-    (:func:`dqverify.games.fixpoints.memory.synthesis_bytes` for the fixed shapes,
-    :func:`_sweep_bytes` for automata solved by sweeps, :data:`PRODUCT_BYTES_PER_PAIR` per
-    (automaton state, pair) on the product), never below this run's peak so far (the
-    abstraction's, :func:`_peak_since`), and :data:`CHECKS_ALLOWANCE`. Where the resident
-    memory cannot be read: the bound before the abstraction."""
-    task, N, P = problem.task, boxes.n_cells, boxes.n_cells * boxes.n_inputs
+def synthesis_estimate(problem, model, index=None, peak0: int = 0) -> int:
+    """The memory of the rest of a run on an in-memory ``model``, counted once it (and, for the
+    fixed shapes on stored boxes, its predecessor ``index``) exists: the resident memory now
+    (the libraries, the model, the labels, the index) plus the arrays the game will allocate
+    (:func:`_game_bytes`), never below this run's peak so far (the abstraction's, which for
+    a dynamic model's assembly of its rows can lie above what stays; :func:`_peak_since`),
+    and :data:`CHECKS_ALLOWANCE`. Where the resident memory cannot be read: the bound before
+    the abstraction (stored boxes), or the libraries' baseline and the rows (explicit)."""
     now = resident_memory()
     if now is None:
-        return uniform_estimate(problem, boxes.grid)[0]
+        if not isinstance(model, ExplicitModel):
+            return uniform_estimate(problem, model.grid)[0]
+        now = LIBRARY_BASELINE + model.nbytes()
+    return max(now + _game_bytes(problem.task, model, index), _peak_since(peak0)) \
+        + CHECKS_ALLOWANCE
+
+
+def _game_bytes(task, model, index) -> int:
+    """The arrays the game of ``task`` allocates on ``model``:
+    :func:`dqverify.games.fixpoints.memory.synthesis_bytes` (fixed shapes on stored boxes) or
+    :func:`~dqverify.games.fixpoints.memory.explicit_synthesis_bytes` (explicit models),
+    :func:`_sweep_bytes` for automata solved by sweeps (boxes), :func:`_product_bytes` on the
+    product game."""
+    N, P = model.n_cells, model.n_cells * model.n_inputs
+    explicit = isinstance(model, ExplicitModel)
     if task.kind == "automaton":
         dpa = task.automaton
-        work = (_sweep_bytes(dpa.n_states, N, dpa) if _by_sweeps(task)
-                else (dpa.n_states * PRODUCT_BYTES_PER_PAIR + 8) * P)
-    else:
-        Q, modes = 1, 1
-        if task.kind == "recurrence":
-            Q, modes = 2 ** len(task.responses), len(task.targets) + len(task.responses)
-        work = synthesis_bytes(index, P, task.kind, N, monitor_states=Q, modes=modes)
-    return max(now + work, _peak_since(peak0)) + CHECKS_ALLOWANCE
+        if _by_sweeps(task) and not explicit:
+            return _sweep_bytes(dpa.n_states, N, dpa)
+        return _product_bytes(dpa.n_states, P)
+    Q, modes = 1, 1
+    if task.kind == "recurrence":  # a monitor state per set of pending responses
+        Q, modes = 2 ** len(task.responses), len(task.targets) + len(task.responses)
+    if explicit:
+        return explicit_synthesis_bytes(model, task.kind, modes=modes)
+    return synthesis_bytes(index, P, task.kind, N, monitor_states=Q, modes=modes)
 
 
 def _guard_explicit_synthesis(problem, model, peak0: int = 0) -> tuple:
-    """The guard's look after a dynamic abstraction: (estimate, the predecessor index where it
-    built one). The resident memory (the explicit model's CSR rows included) plus the
-    synthesis arrays (:func:`dqverify.games.fixpoints.memory.explicit_synthesis_bytes`, or the
-    product game's per (automaton state, pair)), never below this run's peak so far (the
-    assembly of the rows can take more than what stays), plus :data:`CHECKS_ALLOWANCE`; a
-    one-region model over the whole space has boxes (:func:`synthesis_estimate`). Refuses
-    (exit 2) above the limit. Before the abstraction only the regions' lattices are known,
-    not the transitions."""
-    task, P = problem.task, model.n_cells * model.n_inputs
-    if not isinstance(model, ExplicitModel):  # one region over the whole space: boxes
-        index = predecessor_index(model) if task.kind != "automaton" else None
-        need = synthesis_estimate(problem, model, index, peak0)
-    else:
-        index = None
-        now = resident_memory()
-        now = (LIBRARY_BASELINE + model.nbytes()) if now is None else now
-        if task.kind == "automaton":
-            work = (task.automaton.n_states * PRODUCT_BYTES_PER_PAIR + 8) * P
-        else:
-            modes = len(task.targets) if task.kind == "recurrence" else 1
-            work = explicit_synthesis_bytes(model, task.kind, modes=modes)
-        # the abstraction's own peak (its CSR assembly) may lie above what stays
-        need = max(now + work, _peak_since(peak0)) + CHECKS_ALLOWANCE
+    """The guard's look after a dynamic abstraction (:func:`synthesis_estimate`): (estimate,
+    the predecessor index where it built one, for a one-region model over the whole space,
+    which has boxes). Refuses (exit 2) above the limit. Before the abstraction only the
+    regions' lattices are known, not the transitions."""
+    index = None
+    if not isinstance(model, ExplicitModel) and problem.task.kind != "automaton":
+        index = predecessor_index(model)
+    need = synthesis_estimate(problem, model, index, peak0)
     log.info("memory: about %s with the synthesis", format_bytes(need))
     check_memory(need, f"the synthesis on {model.n_cells:,} states × {model.n_inputs:,} inputs "
                  f"({model.n_transitions:,} transitions)", problem.max_memory,
@@ -822,9 +825,6 @@ def guide_path(problem, kernels=None) -> np.ndarray:
         return guide_path_of(problem)
     if kernels is None:
         kernels = problem_kernels(problem, {})
-    if not np.all(np.isfinite(problem.initial)):
-        raise InvalidSpec("S_0 cannot be sized at a non-finite initial state",
-                          file=problem.file, key="specification.initial")
     return guide_path_of(problem, kernels, input_lattice(problem))
 
 
@@ -875,11 +875,11 @@ def _with_first_region(problem, kernels):
         raise InvalidSpec("S_0 is sized at the initial state when s0_lower/s0_upper are left "
                           "out, and the spec gives none: add [specification] initial, or S_0",
                           file=problem.file, key="abstraction.dynamic.s0_lower")
-    if kernels is None:
-        kernels = problem_kernels(problem, {})
     if not np.all(np.isfinite(problem.initial)):
         raise InvalidSpec("S_0 cannot be sized at a non-finite initial state",
                           file=problem.file, key="specification.initial")
+    if kernels is None:
+        kernels = problem_kernels(problem, {})
     x0 = np.asarray(problem.initial, float)
     U = input_lattice(problem)
     n, M = len(x0), len(U)

@@ -102,23 +102,25 @@ def peak_memory() -> int:
     ``VmHWM``), else ``ru_maxrss``. ``ru_maxrss`` survives ``exec``: a dqverify started by a
     large process (a pytest worker of 780 MB) reported that parent's size as its own peak,
     whatever it solved; ``VmHWM`` starts anew with the program."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
+    hwm = _status_bytes("VmHWM")
+    if hwm is not None:
+        return hwm
     r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return r if sys.platform == "darwin" else r * 1024
 
 
 def resident_memory() -> int | None:
     """Bytes resident in this process now (Linux ``VmRSS``); None where it cannot be read."""
+    return _status_bytes("VmRSS")
+
+
+def _status_bytes(field: str) -> int | None:
+    """A memory line of ``/proc/self/status`` (in kB there) in bytes; None where it cannot be
+    read (not Linux)."""
     try:
         with open("/proc/self/status") as fh:
             for line in fh:
-                if line.startswith("VmRSS:"):
+                if line.startswith(field + ":"):
                     return int(line.split()[1]) * 1024
     except OSError:
         pass

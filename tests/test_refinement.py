@@ -131,20 +131,28 @@ def test_refine_key_errors(tmp_path, capsys, value, fragment):
     assert "abstraction.dynamic.refine" in err and fragment in err
 
 
-def test_refused_enlargement_keeps_the_last_model(tmp_path, monkeypatch):
-    """Enlarged regions that cannot be built (here: refused on the second build) end the loop
-    with the last model that was built and solved, its round no longer claiming a change."""
+def _second_build_raises(monkeypatch, error) -> list:
+    """From the second model of the loop on, building raises ``error``; returns the list
+    of build calls."""
     import dqverify.pipeline as pl
-    from dqverify.errors import InvalidRegion
     real, calls = pl._solve_chain, []
 
     def solve_chain(*args):
         calls.append(1)
         if len(calls) > 1:
-            raise InvalidRegion("heading windows too wide (injected)")
+            raise error
         return real(*args)
 
     monkeypatch.setattr(pl, "_solve_chain", solve_chain)
+    return calls
+
+
+def test_refused_enlargement_keeps_the_last_model(tmp_path, monkeypatch):
+    """Enlarged regions that cannot be built (here: refused on the second build) end the loop
+    with the last model that was built and solved, its round no longer claiming a change."""
+    from dqverify.errors import InvalidRegion
+    calls = _second_build_raises(monkeypatch, InvalidRegion("heading windows too wide "
+                                                            "(injected)"))
     sol = dq.solve(dq.load_spec(_patrol(tmp_path, omega=0.25, s0_upper="[0.6, 0.6]",
                                         refine=3)))
     assert len(calls) == 2 and sol.verdict == "unrealizable"
@@ -273,16 +281,7 @@ def test_python_and_spec_defaults_of_refine_agree():
 
 def test_a_memory_refusal_in_a_later_round_is_exit_2(tmp_path, monkeypatch):
     """Over the memory limit in round 2 is a refusal (exit 2), not the end of the loop."""
-    import dqverify.pipeline as pl
     from dqverify.errors import ResourceLimit
-    real, calls = pl._solve_chain, []
-
-    def solve_chain(*args):
-        calls.append(1)
-        if len(calls) > 1:
-            raise ResourceLimit("needs about 99 GB (injected)")
-        return real(*args)
-
-    monkeypatch.setattr(pl, "_solve_chain", solve_chain)
+    calls = _second_build_raises(monkeypatch, ResourceLimit("needs about 99 GB (injected)"))
     spec = _patrol(tmp_path, omega=0.25, s0_upper="[0.6, 0.6]", refine=3)
-    assert main(["verify", str(spec), "--out", str(tmp_path / "o")]) == 2
+    assert main(["verify", str(spec), "--out", str(tmp_path / "o")]) == 2 and len(calls) == 2

@@ -256,7 +256,7 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
         "eta0": v.number(d, "eta0", pre + "eta0", positive=True, default=1.0),
         "omega_in": v.number(d, "omega_in", pre + "omega_in", positive=True, default=1.0),
         "omega_out": v.number(d, "omega_out", pre + "omega_out", positive=True, default=1.0),
-        # S_0 may be left out (both bounds): the pipeline sizes it (abstractions.refinement.
+        # S_0 may be left out (both bounds): the pipeline sizes it (abstractions.regions.
         # first_region)
         "s0_lower": v.vector(d, "s0_lower", pre + "s0_lower", n) if "s0_lower" in d else None,
         "s0_upper": v.vector(d, "s0_upper", pre + "s0_upper", n) if "s0_upper" in d else None,

@@ -37,7 +37,14 @@ def synthesis_bytes(index, pairs: int, kind: str, cells: int, *, monitor_states:
     cells_ = Q * N * (4 + 4 + 1 + nd + T * nd + 2)  # value, choice, queued, frontier, found, masks
     reach = Q * E * cb + Q * P + cells_
     safety = Q * E + Q * P + Q * N * (2 + 4 * T + nd + T * nd)  # goodq, good, alive, gct, ...
-    # the controller's arrays and the monitor's label classes
+    return _shape_bytes(kind, reach, safety, P, N, Q, modes)
+
+
+def _shape_bytes(kind, reach, safety, P, N, Q=1, modes=1) -> int:
+    """The fixed shape ``kind`` from the bytes of one attractor (``reach``) and one safety game
+    (``safety``) at their largest: which of them are alive together, the permissive bits kept
+    between them, and the controller's arrays (per memory state and cell) and the monitor's
+    label classes (per cell)."""
     controller = 12 * max(Q * modes, 2) * N + 8 * N
     if kind in ("reach", "until"):
         work = reach
@@ -68,18 +75,4 @@ def explicit_synthesis_bytes(model, kind: str, *, modes: int = 1) -> int:
     pred = 4 * T + 16 * (N + 1)  # pair ids, offsets and the fill cursors
     reach = 4 * P + P + 16 * N  # counters, the permissive bits, value, choice, queue
     safety = 2 * P + 12 * N  # good flags (and their copy), the live counts, the queue
-    controller = 12 * max(modes, 2) * N + 8 * N
-    if kind in ("reach", "until"):
-        work = reach
-    elif kind == "safety":
-        work = safety
-    elif kind == "reach_safe":
-        work = max(safety, P + reach + P)
-    elif kind == "persistence":
-        work = reach + safety
-    elif kind == "recurrence":
-        work = max(safety, P + modes * (P + 8 * N) + reach)
-        controller += 48 * N
-    else:
-        raise ValueError(f"no layout for the fixed shape {kind!r}")
-    return pred + work + controller + SMALL_OBJECTS
+    return pred + _shape_bytes(kind, reach, safety, P, N, modes=modes)
