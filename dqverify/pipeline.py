@@ -1079,7 +1079,7 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
                        period=period, auto_tables=auto,
                        deterministic=semantics == "bisimulation",
                        bounds=_bounds(problem), quantizer=d.quantizer,
-                       input_reduction=d.input_reduction,
+                       input_reduction=d.input_reduction, cyclic=d.guide.closed,
                        growth_state=problem.growth_depends_on_state or None)
     if semantics == "bisimulation":  # sets eroded / dilated by ε, as for uniform grids
         eps = _epsilon(problem)

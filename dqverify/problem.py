@@ -28,7 +28,10 @@ class GuideOptions:
     sets the path visits in order (the planners), ``points`` the K×2 waypoints ("waypoints").
     ``clearance`` is kept from the obstacles, ``resolution`` is the planners' grid step (and
     the kinodynamic goal tolerance), ``seed``/``iterations`` drive RRT*, ``reverse_cost``,
-    ``heading_tolerance`` and ``max_expansions`` the kinodynamic search."""
+    ``heading_tolerance`` and ``max_expansions`` the kinodynamic search. ``closed``: the path
+    returns to the start and the region chain is a loop (the last region hands over to S_1);
+    False: the path ends at the last ``visit`` set and the chain is open, so a run comes back
+    through the back handovers S_i → S_{i−1}."""
 
     kind: str
     visit: tuple = ()
@@ -40,6 +43,7 @@ class GuideOptions:
     reverse_cost: float = 1.0
     heading_tolerance: float = 0.2
     max_expansions: int = 200_000
+    closed: bool = True
 
 
 @dataclass(frozen=True, eq=False)

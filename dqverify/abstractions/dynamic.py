@@ -70,6 +70,19 @@ def region_lattice(region, Lambda, quantizer=None):
     # the upper cell: keep both cells at an edge (one extra state at worst)
     kmax = np.floor(region.hi / step + 0.5 + 1e-9)
     count = kmax - kmin + 1
+    if region.wrap >= 0:  # the whole period, tiled from the window's lower bound: it wraps
+        w = region.wrap
+        cells = (region.hi[w] - region.lo[w]) / step[w]
+        if abs(cells - round(cells)) > 1e-6:
+            raise InvalidRegion(f"region {region.index} spans the period of coordinate {w} "
+                                f"({region.hi[w] - region.lo[w]:.6g}), which its cells "
+                                f"(Lambda·μ = {step[w]:.6g}) do not tile: choose Lambda and μ so "
+                                "that a whole number of cells makes the period")
+        count[w] = round(cells)
+        npts = count.astype(np.int64)
+        first = kmin * step
+        first[w] = region.lo[w] + step[w] / 2.0
+        return UniformGrid(first, step, npts, tuple(k == w for k in range(len(step))))
     if not np.all(count < 2.0 ** 40):
         raise InvalidRegion(f"region {region.index} would have about {float(np.prod(count)):.3g} "
                             f"lattice points (step Lambda·μ = {step.tolist()}): too fine")
@@ -80,6 +93,10 @@ def region_lattice(region, Lambda, quantizer=None):
 
 
 def _rectilinear_lattice(region, q) -> RectilinearGrid:
+    if region.wrap >= 0:
+        raise InvalidRegion(f"region {region.index} spans the whole period of coordinate "
+                            f"{region.wrap}, which needs the uniform quantizer (its cells must "
+                            "tile the period)")
     pts, edges = [], []
     for k in range(len(region.lo)):
         v = region.mu * np.asarray(q.levels(k), float)
@@ -172,7 +189,8 @@ class DynamicModel:
         """A model that locates and tracks states (:meth:`locate`, :meth:`track`) from
         :meth:`chain_dict`'s output; it has no transitions (``model`` is None)."""
         regions = [Region(np.array(r["lo"], float), np.array(r["hi"], float), float(r["mu"]),
-                          float(r["eta"]), int(r["index"]), tuple(r.get("events", ())))
+                          float(r["eta"]), int(r["index"]), tuple(r.get("events", ())),
+                          int(r.get("wrap", -1)))
                    for r in d["regions"]]
         lat = []
         for g in d["lattices"]:
@@ -368,7 +386,7 @@ def _grow_hull(Hl, Hh, have, Pl, Ph, Al, Ah):
 
 
 @njit(cache=True)
-def _cells(Hl, Hh, shift, r, hdim, Slo, Shi, E, eoff, npts, lo_, hi_):
+def _cells(Hl, Hh, shift, r, hdim, Slo, Shi, E, eoff, npts, wrap, lo_, hi_):
     """Index box of region r's lattice cells meeting the hull (given in the frame of B).
 
     Cell j of axis k is the closed interval [e_j, e_{j+1}] of the edges E[eoff[r, k]:]: the
@@ -376,13 +394,25 @@ def _cells(Hl, Hh, shift, r, hdim, Slo, Shi, E, eoff, npts, lo_, hi_):
     [a, b] widened by a billionth of a cell: an edge and a bound that are the same number
     computed two ways (k·Λμ against a region's bound minus ω) can differ in the last bit, and
     a point on the bound is located in the cell beyond it (found by the sampling of dynamic
-    models: integrator_patrol_zoom, x = 0.85 on the ω-contraction's edge)."""
+    models: integrator_patrol_zoom, x = 0.85 on the ω-contraction's edge).
+
+    In the heading of a region that spans its period (``wrap[r]``) the cells repeat with the
+    period: the index range may reach below 0 or beyond the last cell, and the caller takes
+    it modulo the number of cells (all of them when the range is a period or more)."""
     for k in range(len(Hl)):
         m = npts[r, k]
         e = E[eoff[r, k]:eoff[r, k] + m + 1]
         tol = 1e-9 * (e[m] - e[0]) / m
         a = Hl[k] + (shift if k == hdim else 0.0) - tol
         b = Hh[k] + (shift if k == hdim else 0.0) + tol
+        if k == hdim and wrap[r]:
+            w = (e[m] - e[0]) / m  # cell j = [e_0 + j w, e_0 + (j+1) w], j modulo m
+            lo_[k] = np.int64(np.floor((a - e[0]) / w))
+            hi_[k] = np.int64(np.floor((b - e[0]) / w))
+            if hi_[k] - lo_[k] + 1 >= m:
+                lo_[k] = 0
+                hi_[k] = m - 1
+            continue
         a = max(a, Slo[r, k])
         b = min(b, Shi[r, k])
         lo_[k] = np.searchsorted(e[1:], a, side="left")
@@ -398,8 +428,10 @@ def _dyn_pairs(geo, count_only, counts, succ_off, succ):
     its box hull, clipped to its region, and the lattice cells meeting it are the successors.
     A part of B outside S_i^ω ∪ S_{i+1} ∪ S_{i−1}, or outside the state space [Xlo, Xhi],
     disables the input. ``geo`` = (post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff,
-    npts, offsets, nxt, prv, hdim, period, excluded, Xlo, Xhi): the posts and radii, the
-    regions, their ω-contractions and lattices, the chain and the state space.
+    npts, offsets, nxt, prv, hdim, period, excluded, Xlo, Xhi, wrap): the posts and radii, the
+    regions, their ω-contractions and lattices, the chain, the state space, and which regions
+    span the heading's period (their bounds there are given ±4 periods wide, so that every
+    box lies inside them in the heading, and their cells wrap).
 
     Two passes, parallel over states: ``count_only`` writes each pair's number of successors
     to ``counts``; the second pass writes them to ``succ`` from the offsets ``succ_off``."""
@@ -413,7 +445,7 @@ def _dyn_pairs(geo, count_only, counts, succ_off, succ):
 def _state_pairs(s, geo, count_only, counts, succ_off, succ):
     """The pairs of state s (see :func:`_dyn_pairs`); scratch arrays are its own."""
     (post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts, offsets, nxt, prv, hdim,
-     period, excluded, Xlo, Xhi) = geo
+     period, excluded, Xlo, Xhi, wrap) = geo
     n = post.shape[2]
     lo_ = np.empty((3, n), np.int64)
     hi_ = np.empty((3, n), np.int64)
@@ -493,7 +525,7 @@ def _state_pairs(s, geo, count_only, counts, succ_off, succ):
             if not have[part]:
                 continue
             r = reg[part]
-            _cells(Hl[part], Hh[part], sh[part], r, hdim, Slo, Shi, E, eoff, npts,
+            _cells(Hl[part], Hh[part], sh[part], r, hdim, Slo, Shi, E, eoff, npts, wrap,
                    lo_[part], hi_[part])
             tot = 1
             for k in range(n):
@@ -505,7 +537,10 @@ def _state_pairs(s, geo, count_only, counts, succ_off, succ):
                     stride = 1
                     for k in range(n):
                         w = hi_[part, k] - lo_[part, k] + 1
-                        c += (lo_[part, k] + rem % w) * stride
+                        idx = lo_[part, k] + rem % w
+                        if k == hdim and wrap[r]:
+                            idx = ((idx % npts[r, k]) + npts[r, k]) % npts[r, k]
+                        c += idx * stride
                         rem //= w
                         stride *= npts[r, k]
                     succ[total + t] = offsets[r] + c
@@ -545,7 +580,11 @@ def _check_heading(Slo, Shi, rad, z, hdim, period) -> None:
     """A successor box B is compared with each region in one shift of the heading (the one
     nearest B's centre), while the tracker shifts each point on its own; the two agree when a
     window's half-width plus half of B's heading width stays below half a period."""
-    hw = float(np.max(Shi[:, hdim] - Slo[:, hdim])) / 2
+    width = Shi[:, hdim] - Slo[:, hdim]
+    width = width[width < period * (1 - 1e-9)]  # a region spanning the period wraps
+    if not len(width):
+        return
+    hw = float(np.max(width)) / 2
     wb = float(np.nanmax(rad[:, :, hdim] + z[:, None, hdim], initial=0.0))
     if hw + wb >= period / 2:
         raise InvalidRegion(f"heading windows of half-width {hw:.4g} with successor boxes "
@@ -600,7 +639,8 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     # a closed guide path ends where it started: the last region (≈ S_0) hands over to S_1,
     # which lies ahead of S_0 along the path (a handover needs room beyond S_i^ω)
     last = (min(1, L - 1) if close_to is None else int(close_to)) if cyclic else L - 1
-    nxt = np.array([i + 1 for i in range(L - 1)] + [last], np.int64)
+    nxt = np.array([i + 1 for i in range(L - 1)] + [last], np.int64)  # an open chain's last
+    # region is its own next: the way back is the back handovers (S_{i-1})
     bounds_lo, bounds_hi = _cell_bounds(lat)
     excluded = np.zeros(S, bool)
     for name in exclude:
@@ -630,8 +670,17 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
         Xlo[:], Xhi[:] = bounds
         if hdim >= 0:
             Xlo[hdim], Xhi[hdim] = -np.inf, np.inf
+    wrap = np.array([r.wrap >= 0 for r in regions], np.bool_)
+    if wrap.any():
+        if hdim < 0 or any(r.wrap not in (-1, hdim) for r in regions):
+            raise InvalidRegion("a region spans the period of a coordinate that is not the "
+                                "heading")
+        Slo, Shi, Clo, Chi = Slo.copy(), Shi.copy(), Clo.copy(), Chi.copy()
+        c = (Slo[wrap, hdim] + Shi[wrap, hdim]) / 2.0  # every box lies inside in the heading
+        for A, sign in ((Slo, -1.0), (Shi, 1.0), (Clo, -1.0), (Chi, 1.0)):
+            A[wrap, hdim] = c + sign * 4.0 * period
     args = (post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts, offsets, nxt,
-            prv, hdim, float(period), excluded, Xlo, Xhi)
+            prv, hdim, float(period), excluded, Xlo, Xhi, wrap)
     counts = np.empty(S * M, np.int64)
     _dyn_pairs(args, True, counts, np.zeros(1, np.int64), np.zeros(1, np.int32))
     succ_off = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)

@@ -382,6 +382,8 @@ def _kinodynamic_path(problem, kernels, inputs) -> np.ndarray:
                           obstacles, step, inputs, **kw)
         legs.append(leg[1:])
         x = leg[-1]
+    if not g.closed:  # an open chain: the way back is the back handovers
+        return np.vstack(legs)
     tol = g.resolution
     back = kinodynamic(x, x0[:2] - tol, x0[:2] + tol, problem.state_lower, problem.state_upper,
                        obstacles, step, inputs, goal_heading=None if hd is None else x0[hd],
@@ -393,7 +395,8 @@ def _kinodynamic_path(problem, kernels, inputs) -> np.ndarray:
 def guide_path_of(problem, kernels=None, inputs=None) -> np.ndarray:
     """The guide path of a dynamic spec: waypoints, or A*/RRT* through the ``visit`` sets
     and back to the initial position (a closed loop), or a closed trajectory of the system
-    (``kinodynamic``: needs the compiled ``kernels`` and the input values ``inputs``)."""
+    (``kinodynamic``: needs the compiled ``kernels`` and the input values ``inputs``). With
+    ``closed = false`` the planned paths end at the last ``visit`` set."""
     d = problem.dynamic
     g = d.guide
     if g.kind == "waypoints":
@@ -407,7 +410,8 @@ def guide_path_of(problem, kernels=None, inputs=None) -> np.ndarray:
     for name in g.visit:
         b = problem.sets[name].boxes[0]
         stops.append(np.array([(b.lo[k] + b.hi[k]) / 2 for k in range(2)]))
-    stops.append(start)
+    if g.closed:
+        stops.append(start)
     obstacles = [[[b.lo[0], b.hi[0]], [b.lo[1], b.hi[1]]]
                  for name in problem.exclude for b in problem.sets[name].boxes]
     lo, hi = problem.state_lower[:2], problem.state_upper[:2]

@@ -179,14 +179,15 @@ def finer(regions, indices, zoom: float = ZOOM) -> list:
     out = list(regions)
     for i in indices:
         r = regions[i]
-        out[i] = Region(r.lo, r.hi, r.mu * zoom, r.eta, r.index, r.events)
+        out[i] = Region(r.lo, r.hi, r.mu * zoom, r.eta, r.index, r.events, r.wrap)
     return out
 
 
 def enlarge(regions, indices, growth: float = GROWTH, *, heading_dim=None,
             period: float = 2 * np.pi) -> list:
     """``regions`` with those of ``indices`` ``growth`` times wider about their centre (μ, η,
-    index and events kept); a heading window is not widened beyond half a turn."""
+    index and events kept); a heading window is not widened beyond half a turn, and one that
+    spans the whole period (:attr:`Region.wrap`) stays as it is."""
     out = list(regions)
     for i in indices:
         r = regions[i]
@@ -194,5 +195,7 @@ def enlarge(regions, indices, growth: float = GROWTH, *, heading_dim=None,
         if heading_dim is not None:
             half[heading_dim] = min(half[heading_dim],
                                     max(period / 4.0, (r.hi - r.lo)[heading_dim] / 2.0))
-        out[i] = Region(c - half, c + half, r.mu, r.eta, r.index, r.events)
+        if r.wrap >= 0:
+            half[r.wrap] = (r.hi - r.lo)[r.wrap] / 2.0
+        out[i] = Region(c - half, c + half, r.mu, r.eta, r.index, r.events, r.wrap)
     return out

@@ -43,7 +43,12 @@ __all__ = ["Region", "contraction", "event_a", "event_b", "event_c", "update_mu"
 
 @dataclass(frozen=True, eq=False)
 class Region:
-    """A chosen region: the box [lo, hi], μ_i, η_i and its index in the sequence."""
+    """A chosen region: the box [lo, hi], μ_i, η_i and its index in the sequence.
+
+    ``wrap`` is the periodic coordinate (the heading) in which the region spans the whole
+    period, or -1: there [lo, hi] is one period, the region's lattice wraps around, and every
+    value of that coordinate lies in the region and in its ω-contraction (a state never leaves
+    the region by turning). Such a region lets a vehicle turn round inside it."""
 
     lo: np.ndarray
     hi: np.ndarray
@@ -51,34 +56,50 @@ class Region:
     eta: float
     index: int = 0
     events: tuple = (0, 0, 0)  # (a, b, c) when the region was chosen
+    wrap: int = -1
 
     @property
     def centre(self):
         return (self.lo + self.hi) / 2.0
 
+    def _free(self, inside) -> np.ndarray:
+        if self.wrap >= 0:
+            inside[:, self.wrap] = True
+        return np.all(inside, axis=1)
+
     def contains(self, X) -> np.ndarray:
         X = np.atleast_2d(X)
-        return np.all((X >= self.lo) & (X <= self.hi), axis=1)
+        return self._free((X >= self.lo) & (X <= self.hi))
 
     def contraction(self, omega) -> tuple:
-        """(lo, hi) of S^ω (lo > hi in some coordinate when it is empty)."""
+        """(lo, hi) of S^ω (lo > hi in some coordinate when it is empty; in the ``wrap``
+        coordinate S^ω is the whole period, whatever these bounds say)."""
         return contraction(self.lo, self.hi, omega)
 
     def in_contraction(self, X, omega) -> np.ndarray:
         lo, hi = self.contraction(omega)
         X = np.atleast_2d(X)
-        return np.all((X >= lo) & (X <= hi), axis=1)
+        return self._free((X >= lo) & (X <= hi))
 
     def meets(self, boxes) -> bool:
         """Does the region intersect one of ``boxes`` (a NamedSet's boxes)?"""
         for b in boxes:
-            if np.all(np.maximum(self.lo, np.array(b.lo)) <= np.minimum(self.hi, np.array(b.hi))):
+            if _meet(self.lo, self.hi, np.array(b.lo), np.array(b.hi), self.wrap):
                 return True
         return False
 
     def to_dict(self) -> dict:
         return {"index": self.index, "lo": self.lo.tolist(), "hi": self.hi.tolist(),
-                "mu": self.mu, "eta": self.eta, "events": list(self.events)}
+                "mu": self.mu, "eta": self.eta, "events": list(self.events), "wrap": self.wrap}
+
+
+def _meet(alo, ahi, blo, bhi, wrap=-1) -> bool:
+    """Do the boxes [alo, ahi] and [blo, bhi] intersect (any value of coordinate ``wrap``
+    meets a region that spans its whole period)?"""
+    ok = np.maximum(alo, blo) <= np.minimum(ahi, bhi)
+    if wrap >= 0:
+        ok[wrap] = True
+    return bool(np.all(ok))
 
 
 def contraction(lo, hi, omega):
@@ -126,7 +147,7 @@ def check_chain(regions, exits, omega) -> None:
         if not b.in_contraction(x, omega)[0]:
             raise InvalidRegion(f"the exit point of region {i} is not in the ω-contraction of "
                                 f"region {i + 1}")
-        if not np.all(np.maximum(a.lo, b.lo) <= np.minimum(a.hi, b.hi)):
+        if not _meet(a.lo, a.hi, b.lo, b.hi, max(a.wrap, b.wrap)):
             raise InvalidRegion(f"regions {i} and {i + 1} do not intersect")
 
 
@@ -148,6 +169,9 @@ class EventChooser:
         this angle (in place), so consecutive regions overlap in heading too
     close_loop : the path ends where it starts; the heading then turns back to
         S_0's (modulo 2π) so that the last region can hand over to S_0
+    period : the period of the heading coordinate. An S_0 whose heading window is one
+        whole period makes every region span it (:attr:`Region.wrap`): the regions then
+        follow the path in position only and keep S_0's heading window whatever μ is
     mu_max : μ is never expanded beyond this (the bisimulation semantics sets it to
         μ_0 Ω_out^k with k the largest number of net expansions condition (18) admits)
     """
@@ -165,15 +189,19 @@ class EventChooser:
     angle_step: float = 0.02
     close_loop: bool = False
     mu_max: float = float("inf")
+    period: float = 2 * np.pi
     exits: list = field(default_factory=list, repr=False)
 
     @classmethod
     def from_spec(cls, problem, **extra):
         """The chooser of a spec's ``[abstraction.dynamic]`` table."""
         d = problem.dynamic
+        hd = d.heading_dim
+        period = 2 * np.pi if hd is None else float(problem.state_upper[hd]
+                                                       - problem.state_lower[hd])
         return cls(d.s0_lower, d.s0_upper, d.omega, mu0=d.mu0, eta0=d.eta0,
                    omega_in=d.omega_in, omega_out=d.omega_out, mu_max=d.mu_max,
-                   heading_dim=d.heading_dim, close_loop=True, **extra)
+                   heading_dim=hd, close_loop=d.guide.closed, period=period, **extra)
 
     def choose(self, path, obstacles=(), safe_sets=()) -> list:
         """Regions covering ``path``, S_0 first: a polyline in the path coordinates
@@ -186,21 +214,30 @@ class EventChooser:
         if np.any(w >= half0):
             raise InvalidRegion("ω must be smaller than the half-widths of S_0 "
                                 "(the ω-contraction would be empty)")
-        h0 = None if self.heading_dim is None else float(
-            (s0_lo[self.heading_dim] + s0_hi[self.heading_dim]) / 2)
+        hd = self.heading_dim
+        h0 = None if hd is None else float((s0_lo[hd] + s0_hi[hd]) / 2)
+        wrap = -1
+        if hd is not None and s0_hi[hd] - s0_lo[hd] >= self.period * (1 - 1e-9):
+            if s0_hi[hd] - s0_lo[hd] > self.period * (1 + 1e-9):
+                raise InvalidRegion(f"the heading window of S_0 ({s0_hi[hd] - s0_lo[hd]:.6g}) is "
+                                    f"wider than the period {self.period:.6g}")
+            wrap = hd  # every region spans the heading's period: it follows the path in
+            # position only
         path = np.asarray(path, float)
         if path.shape[1] == len(s0_lo):  # a trajectory of full states (kinodynamic guide)
-            X = _walk_states(path, self.step, self.angle_step, self.heading_dim)
+            X = _walk_states(path, self.step, self.angle_step, hd)
         else:
             pts, heads = _walk(path, self.step, self.angle_step, h0, close=self.close_loop)
             X = np.repeat(((s0_lo + s0_hi) / 2.0)[None], len(pts), axis=0)
             X[:, list(self.path_dims)] = pts
-            if self.heading_dim is not None:
-                X[:, self.heading_dim] = heads
+            if hd is not None:
+                X[:, hd] = heads
+        if wrap >= 0:
+            X[:, hd] = h0
         mu_floor = self.mu0 * float(np.max(2.5 * w / half0))
-        first = Region(s0_lo, s0_hi, self.mu0, self.eta0, 0)
+        first = Region(s0_lo, s0_hi, self.mu0, self.eta0, 0, wrap=wrap)
         first = Region(s0_lo, s0_hi, self.mu0, self.eta0, 0,
-                       (0, event_b(first, obstacles), event_c(first, safe_sets)))
+                       (0, event_b(first, obstacles), event_c(first, safe_sets)), wrap)
         regions, self.exits = [first], []
         cur = first
         for k in range(len(X)):
@@ -221,10 +258,12 @@ class EventChooser:
                 k2 += 1
             centre = x + np.clip(X[min(k2 + 1, len(X) - 1)] - x, -room, room)
             lo, hi = centre - half, centre + half
+            if wrap >= 0:  # the whole period, whatever μ
+                lo[hd], hi[hd] = s0_lo[hd], s0_hi[hd]
             eta = self.eta0 * mu / self.mu0
-            reg = Region(lo, hi, mu, eta, len(regions))
+            reg = Region(lo, hi, mu, eta, len(regions), wrap=wrap)
             reg = Region(lo, hi, mu, eta, len(regions),
-                         (1, event_b(reg, obstacles), event_c(reg, safe_sets)))
+                         (1, event_b(reg, obstacles), event_c(reg, safe_sets)), wrap)
             if not (cur.contains(x)[0] and reg.in_contraction(x, wk)[0]):
                 raise InvalidRegion(f"cannot place region {len(regions)} so that the exit point "
                                     "is in its ω-contraction (walk the path in smaller steps)")

@@ -219,6 +219,9 @@ def sample_dynamic(problem, dm, inputs, kern, *, pairs=DEFAULT_PAIRS, random_poi
     own = np.repeat(reg, K)
     Rlo = np.array([r.lo for r in dm.regions])
     Rhi = np.array([r.hi for r in dm.regions])
+    for i, r in enumerate(dm.regions):  # a region that spans the heading's period holds
+        if r.wrap >= 0:  # every heading (Region.wrap)
+            Rlo[i, r.wrap], Rhi[i, r.wrap] = -np.inf, np.inf
     keep = _in_box(_aligned(dm, X, own), Rlo[own], Rhi[own])  # x ∈ cell ∩ S_i
     pair_of = np.repeat(np.arange(len(cand)), K)[keep]
     X, own = X[keep], own[keep]

@@ -232,7 +232,7 @@ _DYN_KEYS = {"chooser", "Lambda", "M", "mu0", "eta0", "omega", "omega_in", "omeg
              "s0_lower", "s0_upper", "heading_dim", "epsilon", "guide", "quantizer",
              "quantizer_params", "input_reduction", "refine"}
 _GUIDE_KEYS = {"kind", "visit", "points", "clearance", "seed", "iterations", "resolution",
-               "reverse_cost", "heading_tolerance", "max_expansions"}
+               "reverse_cost", "heading_tolerance", "max_expansions", "closed"}
 
 
 def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
@@ -292,6 +292,12 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
         v.fail(pre + "heading_dim", f"expected a state index in 0..{n - 1}, got {_r(hd)}")
     if hd is not None and not periodic[hd]:
         v.fail(pre + "heading_dim", f"the heading coordinate {hd} must be declared periodic")
+    if hd is not None and out["s0_lower"] is not None:
+        period = float(shi[hd] - slo[hd])
+        if out["s0_upper"][hd] - out["s0_lower"][hd] > period * (1 + 1e-9):
+            v.fail(pre + "s0_upper", f"the heading window of S_0 is wider than the heading's "
+                                     f"period {period:g} (one whole period makes every region "
+                                     "span it)")
     out["heading_dim"] = hd
     out["guide"] = _parse_guide(v, d, pre, n, sets, slo, shi)
     return DynamicOptions(**out)
@@ -352,6 +358,10 @@ def _parse_guide(v, d, pre, n, sets, slo, shi) -> GuideOptions:
     v.at_most(guide["max_expansions"], "max_expansions", gp + "max_expansions", "expansions")
     if guide["reverse_cost"] < 0:
         v.fail(gp + "reverse_cost", f"expected a number >= 0, got {guide['reverse_cost']}")
+    closed = g.get("closed", True)
+    if not isinstance(closed, bool):
+        v.fail(gp + "closed", f"expected true or false, got {_r(closed)}")
+    guide["closed"] = closed
     if gk == "waypoints":
         pts = g.get("points")
         if (not isinstance(pts, list) or len(pts) < 2
