@@ -19,7 +19,7 @@ from . import plugins
 from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
 from .abstractions.guide import guide_path_of
 from .abstractions.quantizer import UniformQuantizer
-from .abstractions.regions import first_region
+from .abstractions.regions import AUTO_MU, coarsest_mu, first_region
 from .abstractions.refinement import (
     GROWTH,
     ZOOM,
@@ -851,6 +851,9 @@ def regions_of(problem, kernels=None, cert=None):
     if d.s0_lower is None:  # S_0 left out: sized from the dynamics at the initial state
         problem = _with_first_region(problem, kernels)
         d = problem.dynamic
+    if d.mu0_auto:
+        problem = _with_auto_mu0(problem, kernels)
+        d = problem.dynamic
     ch = plugins.load("dqverify.choosers", d.chooser).from_spec(problem)
     path = guide_path(problem, kernels)
     obstacles = [problem.sets[n] for n in problem.exclude]
@@ -864,6 +867,49 @@ def regions_of(problem, kernels=None, cert=None):
     log.info("guide path of length %.2f: %d regions", float(np.linalg.norm(
         np.diff(path[:, :2], axis=0), axis=1).sum()), len(regions))
     return path, regions
+
+
+def _with_auto_mu0(problem, kernels):
+    """``problem`` with ``mu0 = "auto"`` chosen (:func:`dqverify.abstractions.regions.
+    coarsest_mu`): the coarsest μ₀ whose successor boxes of the cell at S_0's centre, under
+    every input, fit in S_0^ω (the growth bound of the spec, at that cell). A left-out S_0 is
+    sized for μ₀ = 1 first."""
+    d = problem.dynamic
+    if kernels is None:
+        kernels = problem_kernels(problem, {})
+    U = input_lattice(problem)
+    lo0, hi0 = np.asarray(d.s0_lower, float), np.asarray(d.s0_upper, float)
+    c = (lo0 + hi0) / 2.0
+    X = np.repeat(c[None], len(U), 0)
+    post = kernels.post(X, U, problem.tau, problem.substeps)
+
+    def boxes(mu):
+        r0 = np.asarray(d.Lambda, float) * mu / 2.0
+        if problem.growth_kind == "auto":
+            Phi, g = auto_growth_affine(problem.system, c - r0, c + r0, U, problem.tau, r0,
+                                        w=problem.disturbance_radius)
+            rad = np.einsum("jkl,l->jk", Phi, r0) + g
+        else:
+            rad = kernels.radius(r0, X, U, problem.tau, problem.substeps)
+        rad = np.where(rad >= 0, rad, np.nan)  # no bound: the box is not known
+        return post - rad, post + rad
+    hd = d.heading_dim
+    wrap = -1
+    if hd is not None and hi0[hd] - lo0[hd] >= (problem.state_upper[hd]
+                                                 - problem.state_lower[hd]) * (1 - 1e-9):
+        wrap = hd
+    got = coarsest_mu(lo0, hi0, d.omega, boxes, wrap=wrap)
+    if got is None:
+        raise InvalidSpec(f"mu0 = \"auto\": for no μ₀ from {AUTO_MU[0]:g} down to "
+                          f"{AUTO_MU[-1]:g} do the successor boxes of the cell at S_0's centre "
+                          "fit in S_0's ω-contraction under every input: S_0 is too small for "
+                          "one period's move (give a larger S_0, or mu0)",
+                          file=problem.file, key="abstraction.dynamic.mu0")
+    mu, over = got
+    log.info("mu0 chosen: %g (the coarsest whose successor boxes at S_0's centre fit in "
+             "S_0^ω%s)", mu, "" if over is None else
+             f"; at {2 * mu:g} they reach {_fmt(over)} beyond it")
+    return dataclasses.replace(problem, dynamic=dataclasses.replace(d, mu0=mu, mu0_auto=False))
 
 
 def _with_first_region(problem, kernels):

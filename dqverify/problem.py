@@ -82,6 +82,9 @@ class DynamicOptions:
     #: semantics (k the net expansions Theorem 2 admits; set by the pipeline)
     mu_max: float = float("inf")
     refine: int = 3  # abstractions.refinement.DEFAULT_ROUNDS (tests/test_refinement.py)
+    #: ``mu0 = "auto"``: the pipeline chooses μ₀ (``mu0`` is 1 until then;
+    #: :data:`dqverify.abstractions.regions.AUTO_MU`)
+    mu0_auto: bool = False
 
 
 @dataclass(frozen=True, eq=False)

@@ -2,6 +2,7 @@
 where the chain breaks, that enlarging keeps the choosing rules, a broken chain repaired on a
 small integrator patrol, and a problem no chain can win, where the loop stops at its budget."""
 import json
+import logging
 import re
 
 import numpy as np
@@ -285,3 +286,58 @@ def test_a_memory_refusal_in_a_later_round_is_exit_2(tmp_path, monkeypatch):
     calls = _second_build_raises(monkeypatch, ResourceLimit("needs about 99 GB (injected)"))
     spec = _patrol(tmp_path, omega=0.25, s0_upper="[0.6, 0.6]", refine=3)
     assert main(["verify", str(spec), "--out", str(tmp_path / "o")]) == 2 and len(calls) == 2
+
+
+def test_coarsest_mu_fits_the_contraction():
+    """mu0 = "auto": the coarsest candidate whose boxes fit in S_0^ω; the heading of a region
+    spanning its period always fits; None when nothing fits."""
+    from dqverify.abstractions.regions import coarsest_mu
+    lo, hi = np.array([0.0, 0.0, -1.0]), np.array([2.0, 2.0, 1.0])  # S^ω = [0.2, 1.8]^2 x ±0.8
+
+    def boxes(mu):  # moves of ±0.5 in x, boxes reaching 0.05 + 0.2 μ (heading 0.3 + 0.2 μ)
+        c = np.array([[1.5, 1.0, 0.0], [0.5, 1.0, 0.0]])
+        r = np.array([0.05, 0.05, 0.3]) + 0.2 * mu
+        return c - r, c + r
+    mu, over = coarsest_mu(lo, hi, 0.2, boxes, candidates=(4.0, 2.0, 1.0, 0.5))
+    assert mu == 1.0 and np.allclose(over, [0.15, 0.0, 0.0])  # at 2: 1.5 + 0.45 > 1.8
+    assert coarsest_mu(lo, hi, 0.2, boxes, candidates=(4.0, 2.0)) is None
+    wide = lambda mu: (boxes(mu)[0] - [0, 0, 5], boxes(mu)[1] + [0, 0, 5])  # noqa: E731
+    assert coarsest_mu(lo, hi, 0.2, wide, candidates=(1.0,)) is None
+    assert coarsest_mu(lo, hi, 0.2, wide, wrap=2, candidates=(1.0,))[0] == 1.0
+
+
+@pytest.mark.parametrize("extra, fragment", [
+    ('semantics = "bisimulation"', "refinement semantics only"),
+    ('quantizer = "log"', "needs the uniform quantizer"),
+])
+def test_auto_mu0_errors(tmp_path, capsys, extra, fragment):
+    spec = _patrol(tmp_path, mu0='"auto"')
+    t = spec.read_text()
+    if extra.startswith("semantics"):
+        t = t.replace('semantics = "refinement"', extra)
+    else:
+        t = t.replace("[abstraction.dynamic]\n", f"[abstraction.dynamic]\n{extra}\n")
+    spec.write_text(t)
+    assert main(["check", str(spec)]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and "mu0" in err
+
+
+@pytest.mark.e2e
+def test_auto_mu0_finds_the_hand_tuned_open_track(tmp_path, caplog):
+    """specs/vehicle_open_track.toml with mu0 = "auto" instead of its hand-picked 0.5: μ₀ = 1
+    is the coarsest whose boxes fit in S_0^ω, that chain wins nothing, and the loop halves μ
+    everywhere (after three enlargements that do not help): the model is the hand-tuned one,
+    69,870 states, verified and re-simulated."""
+    t = (SPECS / "vehicle_open_track.toml").read_text()
+    assert re.search(r"^mu0 = 0.5$", t, flags=re.M)
+    t = re.sub(r"^mu0 = 0.5$", 'mu0 = "auto"\nrefine = 4', t, flags=re.M)
+    spec = tmp_path / "track.toml"
+    spec.write_text(t)
+    with caplog.at_level(logging.INFO, logger="dqverify"):
+        sol = dq.solve(dq.load_spec(spec))
+    assert "mu0 chosen: 1 " in caplog.text
+    rounds = sol.refinement
+    assert [r.move for r in rounds[:-1]] == ["enlarge"] * 3 + ["finer"]
+    assert sol.dm.n_states == 69870 and all(r.mu == 0.5 for r in sol.dm.regions)
+    assert sol.verdict == "holds" and sol.certified and sol.trajectory.ok

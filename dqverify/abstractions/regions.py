@@ -374,6 +374,33 @@ def _walk_states(X, step, angle_step, heading_dim=None):
     return np.vstack([out, X[-1:]])
 
 
+#: the zooms ``mu0 = "auto"`` tries, coarsest first (:func:`coarsest_mu`)
+AUTO_MU = tuple(2.0 ** k for k in range(3, -6, -1))  # 8, 4, ..., 1/32
+
+
+def coarsest_mu(s0_lo, s0_hi, omega, boxes, *, wrap=-1, candidates=AUTO_MU):
+    """``mu0 = "auto"``: the coarsest μ₀ of ``candidates`` whose successor boxes fit in
+    S_0^ω, the starting point of the refinement loop (which makes cells finer where the chain
+    breaks). ``boxes(mu)`` gives the successor boxes (lo, hi), each (M, n), of the cell Λμ wide
+    at S_0's centre under every input; the heading of an S_0 that spans its period (``wrap``)
+    always fits. Returns (μ₀, how far the boxes of that μ₀ reach beyond S_0^ω per coordinate
+    at the next coarser candidate, or None when the coarsest fits), or None when no candidate
+    fits."""
+    clo, chi = contraction(np.asarray(s0_lo, float), np.asarray(s0_hi, float), omega)
+    over = None
+    for mu in candidates:
+        lo, hi = boxes(mu)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            continue
+        out = np.maximum(np.max(clo - lo, axis=0), np.max(hi - chi, axis=0))
+        if wrap >= 0:
+            out[wrap] = -np.inf
+        if np.all(out <= 0):
+            return mu, over
+        over = np.maximum(out, 0.0)
+    return None
+
+
 #: the automatic S_0 (:func:`first_region`) is this many times the least half-width
 FIRST_REGION_SAFETY = 1.5
 

@@ -21,6 +21,7 @@ import numpy as np
 from ..abstractions.grid import UniformGrid
 from ..abstractions.quantizer import UniformQuantizer, check_conditions
 from ..abstractions.refinement import DEFAULT_ROUNDS
+from ..abstractions.regions import AUTO_MU
 from ..abstractions.sets import Box, Constraint, InputSet, NamedSet
 from ..errors import (
     AutomatonError,
@@ -244,14 +245,19 @@ def _parse_dynamic(v, ab, n, sets, slo, shi, seta, periodic):
                                    "state coordinates: it needs at least 2 states")
     v.keys(d, pre, _DYN_KEYS, ("Lambda", "omega", "guide"))
     lam = v.vector(d, "Lambda", pre + "Lambda", n, positive=True)
-    mu0 = v.number(d, "mu0", pre + "mu0", positive=True, default=1.0)
+    mu0_auto = d.get("mu0") == "auto"  # chosen by the pipeline (regions.AUTO_MU)
+    if mu0_auto and d.get("quantizer", "uniform") != "uniform":
+        v.fail(pre + "mu0", "mu0 = \"auto\" needs the uniform quantizer")
+    mu0 = min(AUTO_MU) if mu0_auto else v.number(d, "mu0", pre + "mu0", positive=True,
+                                                 default=1.0)
     span = np.maximum(np.abs(slo), np.abs(shi)) + 2 * seta
     q, qname, M = _parse_quantizer(v, d, pre, lam, mu0, span)
     om = d["omega"]
     omega = (v.vector(d, "omega", pre + "omega", n, positive=True) if isinstance(om, list)
              else np.full(n, v.number(d, "omega", pre + "omega", positive=True)))
     out = {
-        "quantizer": q, "quantizer_name": qname, "Lambda": lam, "M": M, "mu0": mu0,
+        "quantizer": q, "quantizer_name": qname, "Lambda": lam, "M": M,
+        "mu0": 1.0 if mu0_auto else mu0, "mu0_auto": mu0_auto,
         "omega": omega,
         "eta0": v.number(d, "eta0", pre + "eta0", positive=True, default=1.0),
         "omega_in": v.number(d, "omega_in", pre + "omega_in", positive=True, default=1.0),
@@ -1139,6 +1145,9 @@ def _cross_check(v, data, sy: _System, space: _Space, ab: _Abstraction, formula,
         v.fail("abstraction.compare_bisimulation", "only with kind = \"dynamic\" and "
                                                    "semantics = \"refinement\" (it solves the "
                                                    "uncertified bisimulation semantics beside)")
+    if semantics != "refinement" and dyn is not None and dyn.mu0_auto:
+        v.fail("abstraction.dynamic.mu0", "mu0 = \"auto\" is chosen in the refinement semantics "
+                                          "only (Theorems 1-2 are checked for a given μ₀)")
     if semantics != "refinement" and dyn is not None and dyn.quantizer_name != "uniform":
         v.fail("abstraction.semantics", f"{_r(semantics)} is checked (Theorems 1-2) for the "
                                         "uniform quantizer only; use \"refinement\" with "
