@@ -997,7 +997,8 @@ def _refine_chain(problem, regions, kern, inputs, semantics, timings, peak0: int
     while True:
         t_round = time.perf_counter()
         try:
-            res = _solve_chain(problem, regions, kern, inputs, semantics, timings, peak0)
+            res = _solve_chain(problem, regions, kern, inputs, semantics, timings, peak0,
+                               reuse=None if last is None else last[0])
         except (InvalidRegion, InvalidSpec) as e:  # the spec itself passed in round 0
             if not rounds or isinstance(e, ResourceLimit):  # over the memory limit: exit 2
                 raise
@@ -1035,12 +1036,15 @@ def _refine_chain(problem, regions, kern, inputs, semantics, timings, peak0: int
                                    + time.perf_counter() - t_round)
 
 
-def _solve_chain(problem, regions, kern, inputs, semantics, timings, peak0: int = 0) -> tuple:
+def _solve_chain(problem, regions, kern, inputs, semantics, timings, peak0: int = 0, *,
+                 reuse=None) -> tuple:
     """One dynamic model over ``regions`` and its controller: (dm, inner, outer, controller,
-    the memory guard's estimate, the growth-bound sampling of the model or None)."""
+    the memory guard's estimate, the growth-bound sampling of the model or None). ``reuse``:
+    the previous round's model, whose rows of unchanged regions are taken over
+    (:func:`dqverify.abstractions.dynamic.build_dynamic`)."""
     t, c = time.perf_counter(), compile_seconds()
     with _enclosure_errors(problem):
-        dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, semantics)
+        dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, semantics, reuse)
     _stage(timings, "abstraction_s", t, c)
     check_nonfinite(problem, dm.nonfinite_pairs, dm.candidate_pairs)
     growth = (check_dynamic_sampling(problem, dm, inputs, kern, semantics)
@@ -1087,7 +1091,7 @@ def _whole_space(problem, regions) -> bool:
             and np.allclose(d.Lambda * regions[0].mu, problem.state_eta))
 
 
-def _dynamic_model(problem, regions, kern, inputs, semantics):
+def _dynamic_model(problem, regions, kern, inputs, semantics, reuse=None):
     """The dynamic model over ``regions`` and its labels: (DynamicModel, inner, outer).
 
     A single region covering the state box on the spec's grid (the ``uniform`` chooser) is
@@ -1126,7 +1130,8 @@ def _dynamic_model(problem, regions, kern, inputs, semantics):
                        deterministic=semantics == "bisimulation",
                        bounds=_bounds(problem), quantizer=d.quantizer,
                        input_reduction=d.input_reduction, cyclic=d.guide.closed,
-                       growth_state=problem.growth_depends_on_state or None)
+                       growth_state=problem.growth_depends_on_state or None,
+                       reuse=reuse if semantics == "refinement" else None)
     if semantics == "bisimulation":  # sets eroded / dilated by ε, as for uniform grids
         eps = _epsilon(problem)
         inner = {k: dm.label_within(s, eps) for k, s in problem.sets.items()}

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import dqverify as dq
-from dqverify.abstractions.refinement import broken_regions, enlarge, win_fractions
+from dqverify.abstractions.refinement import broken_regions, enlarge, finer, win_fractions
 from dqverify.abstractions.regions import EventChooser, check_chain
 from dqverify.cli import main
 
@@ -138,11 +138,11 @@ def _second_build_raises(monkeypatch, error) -> list:
     import dqverify.pipeline as pl
     real, calls = pl._solve_chain, []
 
-    def solve_chain(*args):
+    def solve_chain(*args, **kw):
         calls.append(1)
         if len(calls) > 1:
             raise error
-        return real(*args)
+        return real(*args, **kw)
 
     monkeypatch.setattr(pl, "_solve_chain", solve_chain)
     return calls
@@ -341,3 +341,64 @@ def test_auto_mu0_finds_the_hand_tuned_open_track(tmp_path, caplog):
     assert [r.move for r in rounds[:-1]] == ["enlarge"] * 3 + ["finer"]
     assert sol.dm.n_states == 69870 and all(r.mu == 0.5 for r in sol.dm.regions)
     assert sol.verdict == "holds" and sol.certified and sol.trajectory.ok
+
+
+def _models(spec, change, monkey=None):
+    """(from scratch, reusing the first chain's model) over the chain ``change(regions)``."""
+    from dqverify.pipeline import _dynamic_model, input_lattice, problem_kernels, regions_of
+    p = dq.load_spec(spec)
+    kern = problem_kernels(p, {})
+    U = input_lattice(p)
+    _, regions = regions_of(p, kern)
+    first = _dynamic_model(p, regions, kern, U, "refinement")[0]
+    new = change(regions)
+    scratch = _dynamic_model(p, new, kern, U, "refinement")[0]
+    reused = _dynamic_model(p, new, kern, U, "refinement", reuse=first)[0]
+    return scratch, reused
+
+
+def _same(a, b) -> bool:
+    return (np.array_equal(a.model.succ_off, b.model.succ_off)
+            and np.array_equal(a.model.succ, b.model.succ)
+            and np.array_equal(a.model.excluded, b.model.excluded)
+            and a.pairs_before_u2 == b.pairs_before_u2
+            and np.array_equal(a.region_pairs, b.region_pairs))
+
+
+@pytest.mark.parametrize("change", [
+    lambda r: enlarge(r, [3]),
+    lambda r: enlarge(r, [0, 7, 8, len(r) - 1]),
+    lambda r: finer(r, [5]),
+    lambda r: finer(enlarge(r, [2]), [len(r) - 1]),
+    lambda r: list(r),
+], ids=["enlarge-one", "enlarge-ends", "finer-one", "both", "none"])
+def test_a_rebuild_reuses_the_rows_of_unchanged_regions(tmp_path, change):
+    """A round rebuilds only the regions whose own or neighbouring regions changed; the
+    model is the one built from scratch, array for array (ids moved to the new offsets)."""
+    scratch, reused = _models(_patrol(tmp_path), change)
+    assert _same(scratch, reused)
+
+
+def test_a_rebuild_of_turning_regions_on_an_open_chain_reuses_rows(tmp_path):
+    from test_turning_regions import SPEC
+    spec = tmp_path / "turn.toml"
+    spec.write_text(SPEC)
+    scratch, reused = _models(spec, lambda r: enlarge(r, [1]))
+    assert _same(scratch, reused)
+
+
+def test_reusing_a_row_whose_neighbour_changed_is_caught(tmp_path, monkeypatch):
+    """Fault injection: reusing the rows of every unchanged region, also those next to a
+    changed one (whose handovers changed), gives another model than the scratch build."""
+    import dqverify.abstractions.dynamic as D
+    real = D._reusable
+
+    def careless(reuse, regions, nxt, prv):
+        ok = real(reuse, regions, nxt, prv)
+        if reuse is None:
+            return ok
+        return np.array([np.array_equal(a.lo, b.lo) and np.array_equal(a.hi, b.hi)
+                         and a.mu == b.mu for a, b in zip(reuse.regions, regions)])
+    monkeypatch.setattr(D, "_reusable", careless)
+    scratch, reused = _models(_patrol(tmp_path), lambda r: enlarge(r, [3]))
+    assert not _same(scratch, reused)

@@ -152,6 +152,9 @@ class DynamicModel:
     pairs_before_u2: int | None = None
     nonfinite_pairs: int = 0
     candidate_pairs: int | None = None
+    #: per region, its enabled pairs before U₂ (what a rebuild that reuses the region's rows
+    #: adds to ``pairs_before_u2``)
+    region_pairs: np.ndarray | None = None
 
     @classmethod
     def whole_space(cls, region, grid, boxes, omega, heading_dim, period) -> "DynamicModel":
@@ -420,7 +423,7 @@ def _cells(Hl, Hh, shift, r, hdim, Slo, Shi, E, eoff, npts, wrap, lo_, hi_):
 
 
 @njit(cache=True, parallel=True)
-def _dyn_pairs(geo, count_only, counts, succ_off, succ):
+def _dyn_pairs(geo, states, count_only, counts, succ_off, succ):
     """Successor ids of every (state, input) pair by the rule of the module docstring.
 
     B is split into B ∩ S_i^ω (stays in region i), the part of B \\ S_i^ω inside S_{i+1}
@@ -433,12 +436,11 @@ def _dyn_pairs(geo, count_only, counts, succ_off, succ):
     span the heading's period (their bounds there are given ±4 periods wide, so that every
     box lies inside them in the heading, and their cells wrap).
 
-    Two passes, parallel over states: ``count_only`` writes each pair's number of successors
-    to ``counts``; the second pass writes them to ``succ`` from the offsets ``succ_off``."""
-    state_region = geo[3]
-    S = state_region.shape[0]
-    for s in prange(S):
-        _state_pairs(s, geo, count_only, counts, succ_off, succ)
+    Two passes, parallel over the ``states`` to compute: ``count_only`` writes each pair's
+    number of successors to ``counts``; the second pass writes them to ``succ`` from the
+    offsets ``succ_off``."""
+    for t in prange(len(states)):
+        _state_pairs(states[t], geo, count_only, counts, succ_off, succ)
 
 
 @njit(cache=True)
@@ -596,7 +598,8 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
                   growth_kind, sets, exclude=(), heading_dim=None, period=2 * np.pi,
                   auto_tables=None, cyclic=True, close_to=None,
                   deterministic=False, bounds=None, quantizer=None,
-                  input_reduction="successors", growth_state=None) -> DynamicModel:
+                  input_reduction="successors", growth_state=None,
+                  reuse=None) -> DynamicModel:
     """Build the dynamic symbolic model over ``regions`` (see the module docstring).
 
     ``bounds``: the state space (lo, hi); successors leaving it disable the input, as on
@@ -615,6 +618,14 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     ``auto_tables``: for ``growth_kind == "auto"`` a function (lo, hi, r0) -> (Φ, g), (M, n, n)
     and (M, n), with r(τ) = Φ_u r + g_u for cells of half-width r ≤ r0 inside [lo, hi] (g is
     the disturbance's share, 0 without one).
+
+    ``reuse``: a model this function built before over a chain of as many regions, with the
+    same arguments but ``regions`` (a round of the refinement loop). A state's successor row
+    depends only on its own region, the two it may hand over to (S_{i+1}, S_{i−1}) and the
+    arguments, so the rows of every region whose three regions are unchanged are taken from
+    ``reuse`` as they are, their ids moved to the new offsets, and only the other regions'
+    states go through the pair kernel (``tests/test_refinement.py`` checks the result
+    against a model built from scratch, array for array).
     """
     t0 = time.perf_counter()
     L = len(regions)
@@ -681,22 +692,56 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
             A[wrap, hdim] = c + sign * 4.0 * period
     args = (post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts, offsets, nxt,
             prv, hdim, float(period), excluded, Xlo, Xhi, wrap)
-    counts = np.empty(S * M, np.int64)
-    _dyn_pairs(args, True, counts, np.zeros(1, np.int64), np.zeros(1, np.int32))
+    clean = _reusable(reuse, regions, nxt, prv)  # regions whose rows are taken from reuse
+    todo = np.flatnonzero(~clean[state_region]).astype(np.int64)
+    counts = np.zeros(S * M, np.int64)
+    _dyn_pairs(args, todo, True, counts, np.zeros(1, np.int64), np.zeros(1, np.int32))
+    old = None if reuse is None else reuse.model
+    for i in np.flatnonzero(clean):  # the reused rows' lengths (after U₂, which is per state
+        a, b = offsets[i] * M, offsets[i + 1] * M  # and leaves reduced rows as they are)
+        oa, ob = reuse.offsets[i] * M, reuse.offsets[i + 1] * M
+        counts[a:b] = np.diff(old.succ_off[oa:ob + 1])
     succ_off = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     T = int(succ_off[-1])
     succ = np.empty(T, np.int32)
-    _dyn_pairs(args, False, counts, succ_off, succ)
+    _dyn_pairs(args, todo, False, counts, succ_off, succ)
+    per_state = (np.diff(succ_off) > 0).reshape(S, M).sum(axis=1)
+    region_pairs = np.bincount(state_region, weights=per_state, minlength=L).astype(np.int64)
+    for i in np.flatnonzero(clean):
+        a, b = offsets[i] * M, offsets[i + 1] * M
+        oa, ob = reuse.offsets[i] * M, reuse.offsets[i + 1] * M
+        ids = old.succ[old.succ_off[oa]:old.succ_off[ob]].astype(np.int64)
+        r = np.searchsorted(reuse.offsets, ids, side="right") - 1  # their old regions
+        succ[succ_off[a]:succ_off[b]] = ids - reuse.offsets[r] + offsets[r]
+        region_pairs[i] = reuse.region_pairs[i]
     model = ExplicitModel(S, np.asarray(inputs, float), succ_off, succ, excluded)
-    pairs_before = int((np.diff(succ_off) > 0).sum())
+    pairs_before = int(region_pairs.sum())
     if input_reduction == "successors":
         model = reduce_inputs(model)  # U₂: one input per distinct successor set
     dm = DynamicModel(regions, lat, offsets, nxt, omega, heading_dim, float(period), model,
                       centres, state_region, prev_region=prv, _bounds=(bounds_lo, bounds_hi))
     dm.timings["abstraction_s"] = time.perf_counter() - t0
     dm.pairs_before_u2 = pairs_before
+    dm.region_pairs = region_pairs
     dm.nonfinite_pairs = nonfinite
     dm.candidate_pairs = int((~excluded).sum()) * M
-    log.info("dynamic abstraction: %d regions, %d states, %d transitions (%.3f s)", L, S, T,
-             dm.timings["abstraction_s"])
+    log.info("dynamic abstraction: %d regions, %d states, %d transitions (%.3f s%s)", L, S, T,
+             dm.timings["abstraction_s"], f"; the rows of {int(clean.sum())} unchanged regions "
+             "reused" if clean.any() else "")
     return dm
+
+
+def _reusable(reuse, regions, nxt, prv) -> np.ndarray:
+    """Per region of the new chain: are its rows those of ``reuse`` (itself and the regions
+    it may hand over to unchanged: the same box, μ, η and wrap)?"""
+    L = len(regions)
+    if reuse is None or len(reuse.regions) != L or reuse.region_pairs is None \
+            or reuse.model is None:
+        return np.zeros(L, bool)
+    same = np.array([a.mu == b.mu and a.eta == b.eta and a.wrap == b.wrap
+                     and np.array_equal(a.lo, b.lo) and np.array_equal(a.hi, b.hi)
+                     for a, b in zip(reuse.regions, regions)], bool)
+    if not (np.array_equal(reuse.next_region, nxt) and reuse.prev_region is not None
+            and np.array_equal(reuse.prev_region, prv)):
+        return np.zeros(L, bool)
+    return same & same[nxt] & np.where(prv >= 0, same[np.maximum(prv, 0)], True)
