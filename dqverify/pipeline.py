@@ -18,6 +18,7 @@ import numpy as np
 from . import plugins
 from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
 from .abstractions.guide import guide_path_of
+from .abstractions.pipes import disable_unsafe_pairs
 from .abstractions.quantizer import UniformQuantizer
 from .abstractions.regions import AUTO_MU, coarsest_mu, first_region
 from .abstractions.refinement import (
@@ -438,6 +439,21 @@ def _restrict_inputs(problem, boxes, inner, outer, inputs, plan, cluster) -> int
     return off
 
 
+def _always_avoid(problem, boxes, inner, outer) -> np.ndarray:
+    """The cells a flow pipe must not meet: the excluded ones and those where what must hold
+    at all times may fail (the task's ``stay``; for ``p U q`` the pipe may also be in q,
+    where the obligation ends)."""
+    N = boxes.n_cells
+    bad = np.asarray(boxes.excluded, bool).copy()
+    task = problem.task
+    if task.stay is not None:
+        ok = label(task.stay, inner, outer, N)
+        if task.kind == "until" and task.goal is not None:
+            ok = ok | label(task.goal, inner, outer, N)
+        bad |= ~ok
+    return bad
+
+
 def _stage(timings, key, t, c) -> None:
     """timings[key]: the stage's wall time since ``t`` less the numba compilation that happened
     inside it (since ``compile_seconds()`` read ``c``), which goes to timings["compile_s"]:
@@ -467,6 +483,21 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     _stage(timings, "abstraction_s", t, c)
     check_nonfinite(problem, boxes.nonfinite_pairs,
                     int((~boxes.excluded).sum()) * boxes.n_inputs)
+    pipes = None
+    if problem.between_samples == "proven" and not problem.system.discrete:
+        if plan is not None or cluster is not None or blocks is not None:
+            raise InvalidSpec("between_samples = \"proven\" is built for stored boxes in memory "
+                              "(yet), not for tiles, dask or block tables: raise the memory "
+                              "limit, or use \"sampled\"", file=problem.file,
+                              key="specification.between_samples")
+        t, c = time.perf_counter(), compile_seconds()
+        with _enclosure_errors(problem):
+            pipes = disable_unsafe_pairs(problem, grid, boxes, kern,
+                                         _always_avoid(problem, boxes, inner, outer))
+        _stage(timings, "pipes_s", t, c)
+        log.info("flow pipes (%d pieces per period): %d of %d enabled pairs may leave what must "
+                 "hold at all times between samples, disabled (%.3f s)", pipes.pieces,
+                 pipes.disabled, pipes.pairs, timings["pipes_s"])
     log.info("abstraction: %d transitions in %.3f s%s", boxes.n_transitions,
              timings["abstraction_s"], "" if blocks is None else
              f" ({len(blocks)} block tables, {boxes.nbytes():,} bytes)")
@@ -487,7 +518,7 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     timings["total_s"] = time.perf_counter() - t_start
     sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings,
                    semantics=semantics, conditions=conditions, growth_check=growth_check,
-                   inputs_restricted=restricted)
+                   inputs_restricted=restricted, pipes=pipes)
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
     _independent_checks(sol)
     if sol.realizable is False and cluster is None and plan is None:  # why, from facts

@@ -154,6 +154,11 @@ class Problem:
     max_steps: int = 1000
     sim_substeps: int = 10
     sim_check_points: int = 10
+    #: ``[specification] between_samples``: "sampled" (the verdict is about the sampling
+    #: instants; between them the simulation checks) or "proven" (flow pipes,
+    #: :mod:`dqverify.abstractions.pipes`: what must hold at all times is proven between
+    #: samples too)
+    between_samples: str = "sampled"
     description: str = ""
     raw: dict = field(default_factory=dict, repr=False)
     #: memory limit of the resource guard in bytes (None: a fraction of the available

@@ -18,7 +18,7 @@ import numpy as np
 from .abstractions.grid import UniformGrid
 from .abstractions.uniform import TransitionBoxes
 from .checks.results import (BisimulationComparison, ControllerCheck, Execution, GrowthCheck,
-                             ModelCheck)
+                             ModelCheck, PipeCheck)
 from .checks.simulate import Trajectory, simulate, write_csv
 from .games.controller import Controller
 from .io.export import model_graph
@@ -191,6 +191,8 @@ class Solution(SolutionBase):
     growth_check: GrowthCheck | None = None
     #: (cell, input) pairs the formula's invariants over input atoms disabled, or None
     inputs_restricted: int | None = None
+    #: the flow pipes of ``between_samples = "proven"`` (None: the guarantee is "sampled")
+    pipes: PipeCheck | None = None
     #: why the initial state is not in the winning domain (:func:`dqverify.checks.diagnose`)
     diagnosis: tuple = ()
     #: how the run was executed (in process, tiled, dask)

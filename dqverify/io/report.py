@@ -66,6 +66,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         "diagnosis": list(sol.diagnosis),
         "controller_check": sol.certificate.to_dict(),
         "growth_check": None if sol.growth_check is None else sol.growth_check.to_dict(),
+        "between_samples": _between_samples(sol),
         "input_invariants": ({"invariants": [str(f) for f in p.input_invariants],
                               "state_formula": str(p.formula),
                               "pairs_disabled": sol.inputs_restricted}
@@ -154,6 +155,30 @@ def build_report(sol, traj=None, files=None) -> dict:
     return rep
 
 
+def _between_samples(sol) -> dict:
+    """Which guarantee the verdict carries between sampling instants."""
+    p = sol.problem
+    if p.system.discrete:
+        return {"guarantee": "discrete time: nothing between steps"}
+    pipes = getattr(sol, "pipes", None)
+    if pipes is not None:
+        return pipes.to_dict()
+    return {"guarantee": "sampled",
+            "note": "the verdict is about the sampling instants; between them the simulation "
+                    "checks every sub-step"}
+
+
+def _between_line(bs) -> str:
+    if bs.get("guarantee") == "proven":
+        return (f"  between samples: proven by flow pipes ({bs['pieces']} pieces per period, "
+                f"looseness {bs['looseness_cells']:.3g} cells; {bs['disabled']} of {bs['pairs']} "
+                f"pairs disabled, {bs['seconds']:.3f} s)")
+    if bs.get("guarantee") == "sampled":
+        return ("  between samples: not proven (\"sampled\": the verdict is about the sampling "
+                "instants, the simulation checks between them)")
+    return ""
+
+
 def _refinement_line(rounds) -> str:
     """``  refinement: 3 rounds (domain 50594 -> 116583 states), the initial state won``."""
     doms = " -> ".join(str(r["domain"]) for r in rounds)
@@ -176,6 +201,8 @@ def summary(rep: dict) -> str:
                                          if rep.get("refinement") else []) + [
         f"  abstraction: {rep['states']} states x {rep['inputs']} inputs, "
         f"{rep['transitions']} transitions ({t.get('abstraction_s', 0):.3f} s)",
+    ] + ([_between_line(rep["between_samples"])]
+         if _between_line(rep.get("between_samples") or {}) else []) + [
         f"  synthesis:   winning domain {rep['domain_size']} states "
         f"({rep['goal_cells_in_domain']} goal) ({t.get('synthesis_s', 0):.3f} s)",
     ]

@@ -1011,7 +1011,8 @@ def _parse_specification(v, data, sets, file, sy: _System, space: _Space, input_
     invariants)."""
     n = sy.system.n
     spec = v.table(data, "specification")
-    v.keys(spec, "specification.", {"formula", "initial", "route", "formula_automaton"})
+    v.keys(spec, "specification.", {"formula", "initial", "route", "formula_automaton",
+                                    "between_samples"})
     formula, task, ftext, inv = _parse_formula(v, spec, sets, file, input_sets)
     initial = None
     if "initial" in spec:
@@ -1022,6 +1023,28 @@ def _parse_specification(v, data, sets, file, sy: _System, space: _Space, input_
                        f"{initial[k]} lies outside the state space [{space.lower[k]}, "
                        f"{space.upper[k]}] ({sy.states[k]})")
     return formula, task, ftext, initial, inv
+
+
+def _parse_between(v, data, task, ab, disturbed) -> str:
+    """[specification] between_samples: "sampled" (default) or "proven" (flow pipes on stored
+    uniform boxes, fixed-point formulas, refinement semantics)."""
+    key = "specification.between_samples"
+    b = (data.get("specification") or {}).get("between_samples", "sampled")
+    if b not in ("proven", "sampled"):
+        v.fail(key, f"expected \"proven\" or \"sampled\", got {_r(b)}")
+    if b == "proven":
+        if ab.kind != "uniform":
+            v.fail(key, "\"proven\" is built for the uniform abstraction (yet); a dynamic "
+                        "abstraction's guarantee is \"sampled\"")
+        if ab.semantics != "refinement":
+            v.fail(key, "\"proven\" is built for the refinement semantics (yet)")
+        if disturbed:
+            v.fail(key, "\"proven\" is built for systems without a disturbance (yet)")
+        if task.kind == "automaton":
+            v.fail(key, "\"proven\" is built for the formulas solved by fixed points (yet): "
+                        "through an automaton, the letters read between samples are not "
+                        "accounted for; use \"sampled\" (the simulation checks every sub-step)")
+    return b
 
 
 def _parse_abstraction(v, data, n, sets, space: _Space, initial) -> _Abstraction:
@@ -1246,7 +1269,9 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     exe = _parse_execution(v, data, ab.kind)
     task, conditions, cert_options, meas = _cross_check(v, data, sy, state, ab, formula, task,
                                                         bool(inv), initial)
+    between = _parse_between(v, data, task, ab, sy.disturbance is not None)
     return Problem(
+        between_samples=between,
         conditions=conditions, certificate_options=cert_options,
         name=name, file=file, system=sy.system, tau=tau, substeps=substeps,
         state_lower=state.lower, state_upper=state.upper, state_eta=state.eta,

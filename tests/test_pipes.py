@@ -1,0 +1,207 @@
+"""Flow pipes (``between_samples = "proven"``, dqverify.abstractions.pipes): finely integrated
+trajectories stay in their pipes at every sub-step, a narrowed pipe is caught, the cell test
+agrees with brute force (periodic coordinates included), and a thin wall that a fast system
+jumps over between samples is crossed under "sampled" and routed around under "proven"."""
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import dqverify as dq
+import dqverify.abstractions.pipes as pipes
+from dqverify.abstractions.grid import UniformGrid
+from dqverify.cli import main
+from dqverify.pipeline import input_lattice, problem_kernels
+from dqverify.systems.growth import auto_growth_affine
+
+CONTRACTING = """
+name = "contracting"
+[system]
+states = ["x1", "x2"]
+inputs = ["u1", "u2"]
+[system.dynamics]
+x1 = "-x1 + 0.5*sin(x2) + u1"
+x2 = "-2*x2 + 0.3*cos(x1) + u2"
+[sampling]
+tau = 0.5
+substeps = 5
+[state_space]
+lower = [-2, -2]
+upper = [2, 2]
+eta = [0.2, 0.2]
+[input_space]
+lower = [-1, -1]
+upper = [1, 1]
+eta = [0.5, 0.5]
+[growth_bound]
+kind = "auto"
+[sets.block]
+boxes = [[[-0.4, 0.4], [-2.0, -0.1]]]
+[specification]
+formula = "G !block"
+"""
+
+WALL = """
+name = "thin_wall"
+[system]
+states = ["x", "y"]
+inputs = ["a", "b"]
+[system.dynamics]
+x = "a"
+y = "b"
+[sampling]
+tau = 1.0
+substeps = 4
+[state_space]
+lower = [-2, -2]
+upper = [2, 2]
+eta = [0.1, 0.1]
+[input_space]
+lower = [-1, -1]
+upper = [1, 1]
+eta = [0.25, 0.25]
+[growth_bound]
+kind = "auto"
+[sets.wall]
+boxes = [[[-0.05, 0.05], [-2.0, 1.0]]]
+[sets.target]
+boxes = [[[1.0, 1.5], [-1.5, -1.0]]]
+[specification]
+formula = "G !wall & F target"
+initial = [-1.2, -1.2]
+between_samples = "proven"
+[abstraction]
+exclude = ["wall"]
+[simulation]
+max_steps = 60
+substeps = 50
+"""
+
+
+def _problem(tmp_path, text, name="p.toml"):
+    f = tmp_path / name
+    f.write_text(text)
+    return dq.load_spec(f), f
+
+
+def _escapes(p, kern, grid, U, cells, js, starts, k, growth, fine=40) -> int:
+    """Sub-steps (``fine`` RK4 steps per piece, all pairs at once) of trajectories from
+    ``starts`` (one per pair, inside its cell) that lie outside their piece's box."""
+    lo, hi, ok, _ = pipes.flow_pipes(p, kern, grid.centres(cells), grid.eta / 2, U, js, k,
+                                     growth)
+    h = p.tau / (k * fine)
+    x, Uc = starts.copy(), U[js]
+    bad = 0
+    for s in range(k * fine + 1):
+        q = min(s // fine, k - 1)  # a piece's end point belongs to it and to the next
+        qs = [q] + ([s // fine - 1] if s % fine == 0 and s else [])
+        for qq in qs:
+            inside = np.all((lo[:, qq] - 1e-12 <= x) & (x <= hi[:, qq] + 1e-12), axis=1)
+            bad += int(np.count_nonzero(ok & ~inside))
+        x = kern.post(x, Uc, h, 1)
+    return bad
+
+
+@pytest.fixture(scope="module")
+def contracting(tmp_path_factory):
+    p, _ = _problem(tmp_path_factory.mktemp("pipes"), CONTRACTING)
+    kern = problem_kernels(p, {})
+    grid, U = p.state_grid(), input_lattice(p)
+    top = grid.first + (grid.npts - 1) * grid.eta
+    k = pipes.pieces_for(p.system.rhs_function(), grid.first - grid.eta / 2,
+                         top + grid.eta / 2, U, p.tau, grid.eta)
+    growth = [None] + [auto_growth_affine(p.system, grid.first, top, U, q * p.tau / k,
+                                          grid.eta / 2) for q in range(1, k)]
+    return p, kern, grid, U, k, growth
+
+
+@given(st.data())
+@settings(max_examples=15, deadline=None)
+def test_trajectories_stay_in_their_pipes_at_every_substep(contracting, data):
+    """Random cells, inputs and start points of a nonlinear system, integrated 40 sub-steps a
+    piece: every sub-step lies in its piece's box."""
+    p, kern, grid, U, k, growth = contracting
+    cells = np.array(data.draw(st.lists(st.integers(0, grid.size - 1), min_size=3, max_size=8)))
+    js = np.array([data.draw(st.integers(0, len(U) - 1)) for _ in cells])
+    frac = np.array([[data.draw(st.floats(-0.5, 0.5)) for _ in range(2)] for _ in cells])
+    starts = grid.centres(cells) + frac * grid.eta
+    assert _escapes(p, kern, grid, U, cells, js, starts, k, growth) == 0
+
+
+def test_a_narrowed_pipe_is_caught(contracting, monkeypatch):
+    """Fault injection: pieces that do not widen beyond their start boxes (only the boxes at
+    t_q) miss the states in between: the containment check above finds them."""
+    p, kern, grid, U, k, growth = contracting
+    monkeypatch.setattr(pipes, "_enclose", lambda f, lo, hi, U, h, max_iter=50:
+                        (lo.copy(), hi.copy(), np.ones(len(lo), bool)))
+    rng = np.random.default_rng(3)
+    cells = rng.integers(0, grid.size, 6)
+    js = rng.integers(0, len(U), 6)
+    starts = grid.centres(cells) + rng.uniform(-0.5, 0.5, (6, 2)) * grid.eta
+    assert _escapes(p, kern, grid, U, cells, js, starts, k, growth) > 0
+
+
+@given(st.data())
+@settings(max_examples=40, deadline=None)
+def test_the_cell_test_agrees_with_brute_force(data):
+    """_touches on a grid with a periodic coordinate: a box meets a marked cell (closed cells,
+    wrapping around the period) or leaves the non-periodic range as a test of every cell says
+    (every meeting found; a box within rounding of a cell's edge may count as meeting it)."""
+    grid = UniformGrid(np.array([0.05, -np.pi + np.pi / 8]), np.array([0.1, np.pi / 4]),
+                       np.array([6, 8], np.int64), (False, True))
+    mask = np.array(data.draw(st.lists(st.booleans(), min_size=grid.size, max_size=grid.size)))
+    sat = pipes._summed(mask, grid.npts)
+    B = data.draw(st.integers(1, 6))
+    lo = np.array([[data.draw(st.floats(-0.1, 0.65)), data.draw(st.floats(-5, 5))]
+                   for _ in range(B)])
+    width = np.array([[data.draw(st.floats(0, 0.3)), data.draw(st.floats(0, 7))]
+                      for _ in range(B)])
+    hi = lo + width
+    got = pipes._touches(grid, sat, lo, hi)
+    C = grid.centres()
+
+    def brute(b, tol):
+        if lo[b, 0] < tol or hi[b, 0] > 0.6 - tol:  # loose: near the range's end counts
+            return True
+        for c in np.flatnonzero(mask):
+            x_ok = lo[b, 0] <= C[c, 0] + 0.05 + tol and hi[b, 0] >= C[c, 0] - 0.05 - tol
+            for s in range(-3, 4):  # the cell's copies around the circle
+                a = C[c, 1] - np.pi / 8 + 2 * np.pi * s
+                if x_ok and lo[b, 1] <= a + np.pi / 4 + tol and hi[b, 1] >= a - tol:
+                    return True
+        return False
+    for b in range(B):  # sound: every meeting is found; and only meetings up to rounding
+        assert (not brute(b, 0.0) or got[b]) and (not got[b] or brute(b, 1e-9)), b
+
+
+@pytest.mark.e2e
+def test_a_thin_wall_is_jumped_under_sampled_and_routed_around_under_proven(tmp_path):
+    """A single integrator moving up to 1 per period and a wall 0.1 wide: under "sampled" the
+    controller jumps it between samples and the simulation reports the crossing (exit 3);
+    under "proven" the pipes disable those pairs, the controller goes round the wall's end,
+    and the simulation finds nothing at any sub-step."""
+    _, f = _problem(tmp_path, WALL)
+    assert main(["verify", str(f), "--out", str(tmp_path / "proven")]) == 0
+    rep = json.loads((tmp_path / "proven" / "report.json").read_text())
+    bs = rep["between_samples"]
+    assert bs["guarantee"] == "proven" and bs["disabled"] > 0 and bs["looseness_cells"] <= 1.0
+    assert rep["simulation"]["ok"]
+    g = tmp_path / "sampled.toml"
+    g.write_text(WALL.replace('between_samples = "proven"', 'between_samples = "sampled"'))
+    assert main(["verify", str(g), "--out", str(tmp_path / "sampled")]) == 3
+    rep = json.loads((tmp_path / "sampled" / "report.json").read_text())
+    assert rep["between_samples"]["guarantee"] == "sampled" and not rep["simulation"]["ok"]
+
+
+@pytest.mark.parametrize("edit, fragment", [
+    (('between_samples = "proven"', 'between_samples = "always"'), 'expected "proven"'),
+    (('formula = "G !wall & F target"', 'formula = "F (target & F !wall) & G !wall"'),
+     "through an automaton"),
+])
+def test_between_samples_errors(tmp_path, capsys, edit, fragment):
+    f = tmp_path / "p.toml"
+    f.write_text(WALL.replace(*edit))
+    assert main(["check", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and "between_samples" in err
