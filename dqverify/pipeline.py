@@ -49,7 +49,7 @@ from .errors import (
     UnsupportedFormula,
 )
 from .games.automata import task_of
-from .games.formula import label
+from .games.formula import always_holds, label
 from .games.onthefly import MAX_SWEEP_PRIORITIES, is_safety_automaton, sweep_priorities
 from .games.synthesize import synthesize
 from .games.fixpoints import predecessor_index
@@ -439,21 +439,6 @@ def _restrict_inputs(problem, boxes, inner, outer, inputs, plan, cluster) -> int
     return off
 
 
-def _always_avoid(problem, boxes, inner, outer) -> np.ndarray:
-    """The cells a flow pipe must not meet: the excluded ones and those where what must hold
-    at all times may fail (the task's ``stay``; for ``p U q`` the pipe may also be in q,
-    where the obligation ends)."""
-    N = boxes.n_cells
-    bad = np.asarray(boxes.excluded, bool).copy()
-    task = problem.task
-    if task.stay is not None:
-        ok = label(task.stay, inner, outer, N)
-        if task.kind == "until" and task.goal is not None:
-            ok = ok | label(task.goal, inner, outer, N)
-        bad |= ~ok
-    return bad
-
-
 def _stage(timings, key, t, c) -> None:
     """timings[key]: the stage's wall time since ``t`` less the numba compilation that happened
     inside it (since ``compile_seconds()`` read ``c``), which goes to timings["compile_s"]:
@@ -492,8 +477,9 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
                               key="specification.between_samples")
         t, c = time.perf_counter(), compile_seconds()
         with _enclosure_errors(problem):
-            pipes = disable_unsafe_pairs(problem, grid, boxes, kern,
-                                         _always_avoid(problem, boxes, inner, outer))
+            pipes = disable_unsafe_pairs(problem, grid, boxes, kern, always_holds(
+                problem.task, problem.sets, grid.periodic, problem.state_lower,
+                problem.state_upper))
         _stage(timings, "pipes_s", t, c)
         log.info("flow pipes (%d pieces per period): %d of %d enabled pairs may leave what must "
                  "hold at all times between samples, disabled (%.3f s)", pipes.pieces,

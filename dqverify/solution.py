@@ -18,7 +18,8 @@ import numpy as np
 from .abstractions.grid import UniformGrid
 from .abstractions.uniform import TransitionBoxes
 from .checks.results import (BisimulationComparison, ControllerCheck, Execution, GrowthCheck,
-                             ModelCheck, PipeCheck)
+                             ModelCheck)
+from .abstractions.pipes import PipeCheck
 from .checks.simulate import Trajectory, simulate, write_csv
 from .games.controller import Controller
 from .io.export import model_graph

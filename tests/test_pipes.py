@@ -1,7 +1,8 @@
 """Flow pipes (``between_samples = "proven"``, dqverify.abstractions.pipes): finely integrated
-trajectories stay in their pipes at every sub-step, a narrowed pipe is caught, the cell test
-agrees with brute force (periodic coordinates included), and a thin wall that a fast system
-jumps over between samples is crossed under "sampled" and routed around under "proven"."""
+trajectories stay in their pipes at every sub-step, a narrowed pipe is caught, what must hold
+at all times is decided on the sets' geometry (periodic headings included), and a thin wall
+that a fast system jumps over between samples is crossed under "sampled" and routed around
+under "proven"."""
 import json
 
 import numpy as np
@@ -10,8 +11,8 @@ from hypothesis import given, settings, strategies as st
 
 import dqverify as dq
 import dqverify.abstractions.pipes as pipes
-from dqverify.abstractions.grid import UniformGrid
 from dqverify.cli import main
+from dqverify.games.formula import always_holds
 from dqverify.pipeline import input_lattice, problem_kernels
 from dqverify.systems.growth import auto_growth_affine
 
@@ -142,37 +143,61 @@ def test_a_narrowed_pipe_is_caught(contracting, monkeypatch):
     assert _escapes(p, kern, grid, U, cells, js, starts, k, growth) > 0
 
 
-@given(st.data())
-@settings(max_examples=40, deadline=None)
-def test_the_cell_test_agrees_with_brute_force(data):
-    """_touches on a grid with a periodic coordinate: a box meets a marked cell (closed cells,
-    wrapping around the period) or leaves the non-periodic range as a test of every cell says
-    (every meeting found; a box within rounding of a cell's edge may count as meeting it)."""
-    grid = UniformGrid(np.array([0.05, -np.pi + np.pi / 8]), np.array([0.1, np.pi / 4]),
-                       np.array([6, 8], np.int64), (False, True))
-    mask = np.array(data.draw(st.lists(st.booleans(), min_size=grid.size, max_size=grid.size)))
-    sat = pipes._summed(mask, grid.npts)
-    B = data.draw(st.integers(1, 6))
-    lo = np.array([[data.draw(st.floats(-0.1, 0.65)), data.draw(st.floats(-5, 5))]
-                   for _ in range(B)])
-    width = np.array([[data.draw(st.floats(0, 0.3)), data.draw(st.floats(0, 7))]
-                      for _ in range(B)])
-    hi = lo + width
-    got = pipes._touches(grid, sat, lo, hi)
-    C = grid.centres()
+HEADING = """
+name = "heading"
+[system]
+states = ["x", "h"]
+inputs = ["u"]
+[system.dynamics]
+x = "cos(h)"
+h = "u"
+[sampling]
+tau = 0.5
+[state_space]
+lower = [0, -3.141592653589793]
+upper = [2, 3.141592653589793]
+eta = [0.1, 0.19634954084936207]
+periodic = [false, true]
+[input_space]
+lower = [-1]
+upper = [1]
+eta = [0.5]
+[growth_bound]
+kind = "auto"
+[sets.blk]
+boxes = [[[0.5, 1.0], [2.5, 3.1]]]
+[sets.goal]
+boxes = [[[1.5, 2.0], "any"]]
+[specification]
+formula = "!blk U goal"
+"""
 
-    def brute(b, tol):
-        if lo[b, 0] < tol or hi[b, 0] > 0.6 - tol:  # loose: near the range's end counts
-            return True
-        for c in np.flatnonzero(mask):
-            x_ok = lo[b, 0] <= C[c, 0] + 0.05 + tol and hi[b, 0] >= C[c, 0] - 0.05 - tol
-            for s in range(-3, 4):  # the cell's copies around the circle
-                a = C[c, 1] - np.pi / 8 + 2 * np.pi * s
-                if x_ok and lo[b, 1] <= a + np.pi / 4 + tol and hi[b, 1] >= a - tol:
-                    return True
-        return False
-    for b in range(B):  # sound: every meeting is found; and only meetings up to rounding
-        assert (not brute(b, 0.0) or got[b]) and (not got[b] or brute(b, 1e-9)), b
+
+@pytest.fixture(scope="module")
+def heading(tmp_path_factory):
+    p, _ = _problem(tmp_path_factory.mktemp("h"), HEADING)
+    return always_holds(p.task, p.sets, p.periodic, p.state_lower, p.state_upper)
+
+
+@given(st.data())
+@settings(max_examples=60, deadline=None)
+def test_what_must_hold_is_decided_on_the_sets_geometry(heading, data):
+    """always_holds on boxes of a periodic heading (unwrapped, possibly a period wide): a box
+    said to hold has no point in the block (checked on a grid of its points, headings wrapped)
+    outside the goal (p U q), and a box clear of the block in x holds."""
+    lo = np.array([[data.draw(st.floats(0.0, 1.9)), data.draw(st.floats(-8.0, 8.0))]])
+    hi = lo + np.array([[data.draw(st.floats(0.0, 0.6)), data.draw(st.floats(0.0, 7.0))]])
+    got = bool(heading(lo, hi)[0])
+    xs = np.linspace(lo[0, 0], hi[0, 0], 9)
+    hs = np.linspace(lo[0, 1], hi[0, 1], 41)
+    wrapped = (hs + np.pi) % (2 * np.pi) - np.pi
+    in_blk = ((xs[:, None] >= 0.5) & (xs[:, None] <= 1.0)
+              & (wrapped[None] >= 2.5) & (wrapped[None] <= 3.1))
+    in_goal = np.broadcast_to((xs[:, None] >= 1.5) & (xs[:, None] <= 2.0), in_blk.shape)
+    if got:
+        assert not np.any(in_blk & ~in_goal)
+    if hi[0, 0] < 0.5 - 1e-6 or lo[0, 0] > 1.0 + 1e-6:
+        assert got
 
 
 @pytest.mark.e2e

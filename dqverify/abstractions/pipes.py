@@ -12,12 +12,14 @@ u, the period is cut into k pieces [t_q, t_{q+1}] (t_q = qτ/k). Two facts make 
   (:func:`dqverify.systems.growth.auto_growth_affine`). It is sound at every t, whatever
   growth bound the spec uses for τ;
 * every trajectory from B_q stays, over [t_q, t_{q+1}], in the a priori enclosure D_q ⊇ B_q
-  with B_q ⊕ (τ/k)·[−F, F] ⊆ D_q, F ⊇ |f(D_q, u)|, by outward-rounded interval evaluation
-  of f (:func:`_enclose`, the batched form of the automatic growth bound's enclosure step).
+  with B_q + [0, τ/k]·F ⊆ D_q, F ⊇ f(D_q, u), by outward-rounded interval evaluation of f
+  (:func:`_enclose`, a batched and directed form of the automatic growth bound's enclosure
+  step).
 
 So the pipe ∪_q D_q contains x(t) for every start in the cell and every t ∈ [0, τ]. A pair
-whose pipe meets a cell that may violate what must hold at all times (the formula's ``stay``,
-with the goal for ``p U q``) or an excluded cell, or leaves the state space, is disabled. A
+whose pipe may leave what must hold at all times (the formula's ``stay``, with the goal for
+``p U q``, decided on the sets' own geometry by :func:`dqverify.games.formula.always_holds`)
+is disabled. A
 pair whose enclosure does not settle is disabled too (no claim is made for it). Disabling
 pairs only removes choices, so the model stays a feedback refinement of the sampled system,
 and now also one whose every enabled pair keeps the trajectory safe between samples.
@@ -29,9 +31,10 @@ cells.
 from __future__ import annotations
 
 import time
+from dataclasses import asdict, dataclass
+
 import numpy as np
 
-from ..checks.results import PipeCheck
 from ..systems.growth import auto_growth_affine
 from ..systems.interval import interval_eval
 
@@ -41,6 +44,26 @@ __all__ = ["PipeCheck", "MAX_PIECES", "pieces_for", "flow_pipes", "disable_unsaf
 MAX_PIECES = 64
 #: pairs per batch of the pipe computation (bounds the temporaries)
 BATCH = 1 << 16
+
+
+@dataclass(frozen=True)
+class PipeCheck:
+    """What the flow pipes proved (report.json ``between_samples``): ``pieces`` per period,
+    the enabled ``pairs`` examined, those ``disabled`` (their pipe may leave what must hold
+    at all times), those among them whose enclosure did not settle (``unsettled``), the
+    largest widening of a piece beyond its start box (``looseness_cells``, in cells), and
+    the time."""
+
+    pieces: int
+    pairs: int
+    disabled: int
+    unsettled: int
+    looseness_cells: float
+    seconds: float
+    guarantee: str = "proven"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
 
 
 def _speed(f_fn, lo, hi, U) -> np.ndarray:
@@ -61,9 +84,11 @@ def pieces_for(f_fn, lo, hi, U, tau, eta) -> int:
 
 
 def _enclose(f_fn, lo, hi, U, h, max_iter=50) -> tuple:
-    """(Dlo, Dhi, settled): per row, a box D ⊇ [lo, hi] with [lo, hi] ⊕ h·[−F, F] ⊆ D and
-    F ⊇ |f(D, u)| (every trajectory from [lo, hi] stays in D for a time h), for the rows that
-    settle within ``max_iter`` rounds."""
+    """(Dlo, Dhi, settled): per row, a box D ⊇ [lo, hi] with [lo, hi] + [0, h]·F ⊆ D and
+    F ⊇ f(D, u) (interval hull, outward rounded): then every trajectory from [lo, hi] stays in
+    D for a time h (Picard–Lindelöf: x(t) − x₀ = ∫ f lies in t·F while x stays in D), for
+    the rows that settle within ``max_iter`` rounds. Only the directions f can take widen D,
+    so a moving system's piece reaches ahead of its start box, not behind it."""
     Dlo, Dhi = lo.copy(), hi.copy()
     settled = np.zeros(len(lo), bool)
     live = np.arange(len(lo))
@@ -71,18 +96,18 @@ def _enclose(f_fn, lo, hi, U, h, max_iter=50) -> tuple:
         if not len(live):
             break
         F = interval_eval(f_fn, [(Dlo[live], Dhi[live]), (U[live], U[live])])[0]
-        speed = np.maximum(np.abs(F.lo), np.abs(F.hi))
-        finite = np.all(np.isfinite(speed), axis=1)
-        speed = np.where(finite[:, None], speed, 0.0)
-        need_lo = np.nextafter(np.nextafter(lo[live] - h * speed, -np.inf), -np.inf)
-        need_hi = np.nextafter(np.nextafter(hi[live] + h * speed, np.inf), np.inf)
+        finite = np.all(np.isfinite(F.lo) & np.isfinite(F.hi), axis=1)
+        down = np.where(finite[:, None], np.minimum(F.lo, 0.0), 0.0)  # x(t) ∈ x₀ + [0, h]·F
+        up = np.where(finite[:, None], np.maximum(F.hi, 0.0), 0.0)
+        need_lo = np.nextafter(np.nextafter(lo[live] + h * down, -np.inf), -np.inf)
+        need_hi = np.nextafter(np.nextafter(hi[live] + h * up, np.inf), np.inf)
         ok = finite & np.all(need_lo >= Dlo[live], axis=1) & np.all(need_hi <= Dhi[live], axis=1)
         settled[live[ok]] = True
-        grow = 0.1 * h * speed + 1e-12 * (1 + np.abs(hi[live] - lo[live]))
+        tiny = 1e-12 * (1 + np.abs(hi[live] - lo[live]))  # slack only where f may point
         keep = finite & ~ok
         rows = live[keep]
-        Dlo[rows] = np.minimum(Dlo[rows], need_lo[keep] - grow[keep])
-        Dhi[rows] = np.maximum(Dhi[rows], need_hi[keep] + grow[keep])
+        Dlo[rows] = np.minimum(Dlo[rows], need_lo[keep] + 0.1 * h * down[keep] - tiny[keep])
+        Dhi[rows] = np.maximum(Dhi[rows], need_hi[keep] + 0.1 * h * up[keep] + tiny[keep])
         live = rows
     return Dlo, Dhi, settled
 
@@ -119,96 +144,52 @@ def flow_pipes(problem, kern, centres, r0, U, pair_input, pieces, growth) -> tup
     return lo, hi, settled, widen
 
 
-def _box_has(sat, lo, hi) -> np.ndarray:
-    """Per row, whether the index box [lo, hi] (inclusive, inside the grid) holds a marked
-    cell: inclusion–exclusion on the summed-area table ``sat`` (shape npts + 1)."""
-    n = lo.shape[1]
-    total = np.zeros(len(lo), np.int64)
-    for corner in range(1 << n):
-        idx, sign = [], 1
-        for k in range(n):
-            if corner >> k & 1:
-                idx.append(lo[:, k])
-                sign = -sign
-            else:
-                idx.append(hi[:, k] + 1)
-        total += sign * sat[tuple(idx)]
-    return total > 0
-
-
-def _summed(mask, npts) -> np.ndarray:
-    a = mask.reshape(tuple(int(m) for m in npts[::-1])).T.astype(np.int64)  # axis k = coord k
-    for k in range(a.ndim):
-        a = np.cumsum(a, axis=k)
-    return np.pad(a, [(1, 0)] * a.ndim)
-
-
-def _touches(grid, sat, lo, hi) -> np.ndarray:
-    """Per row of boxes (B, n): does the box meet a marked cell, or leave the grid (in a
-    coordinate that is not periodic)? Cells are closed: a box touching one meets it."""
-    e0 = grid.first - grid.eta / 2.0
-    jlo = np.ceil((lo - e0) / grid.eta).astype(np.int64) - 1
-    jhi = np.floor((hi - e0) / grid.eta).astype(np.int64)
-    npts = np.asarray(grid.npts, np.int64)
-    per = np.asarray(grid.periodic, bool)
-    bad = np.zeros(len(lo), bool)
-    for k in np.flatnonzero(~per):
-        bad |= (lo[:, k] < e0[k]) | (hi[:, k] > e0[k] + npts[k] * grid.eta[k])
-    jlo = np.where(per, jlo, np.maximum(jlo, 0))
-    jhi = np.where(per, jhi, np.minimum(jhi, npts - 1))
-    parts = [(jlo, jhi, np.arange(len(lo)))]  # split periodic ranges that wrap
-    for k in np.flatnonzero(per):
-        nxt = []
-        for a, b, rows in parts:
-            full = b[:, k] - a[:, k] + 1 >= npts[k]
-            a, b = a.copy(), b.copy()
-            a[full, k], b[full, k] = 0, npts[k] - 1
-            a0 = np.where(full, 0, np.mod(a[:, k], npts[k]))
-            b0 = np.where(full, npts[k] - 1, a0 + (b[:, k] - a[:, k]))
-            wraps = b0 >= npts[k]
-            a1, b1 = a.copy(), b.copy()
-            a1[:, k], b1[:, k] = a0, np.minimum(b0, npts[k] - 1)
-            nxt.append((a1, b1, rows))
-            if wraps.any():
-                a2, b2 = a[wraps].copy(), b[wraps].copy()
-                a2[:, k], b2[:, k] = 0, b0[wraps] - npts[k]
-                nxt.append((a2, b2, rows[wraps]))
-        parts = nxt
-    for a, b, rows in parts:
-        bad[rows] |= _box_has(sat, a, b)
-    return bad
-
-
-def disable_unsafe_pairs(problem, grid, boxes, kern, avoid) -> PipeCheck:
-    """Disable (in place) every enabled pair of the stored ``boxes`` whose flow pipe meets a
-    cell of ``avoid`` (the cells that may violate what must hold at all times, and the
-    excluded ones) or leaves the state space; returns the :class:`PipeCheck`."""
+def disable_unsafe_pairs(problem, grid, boxes, kern, holds) -> PipeCheck:
+    """Disable (in place) every enabled pair of the stored ``boxes`` whose flow pipe may leave
+    what must hold at all times: ``holds(lo, hi)`` says per box whether it surely holds there
+    (:func:`dqverify.games.formula.always_holds`; None: nothing must). Returns the
+    :class:`PipeCheck`. The
+    state space itself is not part of it: at samples it is where the model is defined (a post
+    outside it disables the pair, as before), and between samples only the formula's sets
+    count. f does not read the translation-invariant coordinates (the vehicle's
+    position), so the pipes of cells that differ only there are translates: one pipe is
+    computed per class (input, other coordinates) and moved, widened by a billionth of a cell
+    for the rounding of the move."""
     t0 = time.perf_counter()
     U = np.asarray(boxes.inputs, float)
     M = len(U)
     r0 = grid.eta / 2.0
     f_fn = problem.system.rhs_function()
-    lo_s, hi_s = grid.first - r0, grid.first + (grid.npts - 1) * grid.eta + r0
-    k = pieces_for(f_fn, lo_s, hi_s, U, problem.tau, grid.eta)
-    growth = [None] + [auto_growth_affine(problem.system, grid.first, grid.first
-                                          + (grid.npts - 1) * grid.eta, U, q * problem.tau / k,
-                                          r0) for q in range(1, k)]
-    sat = _summed(np.asarray(avoid, bool), grid.npts)
+    top = grid.first + (grid.npts - 1) * grid.eta
+    k = pieces_for(f_fn, grid.first - r0, top + r0, U, problem.tau, grid.eta)
+    growth = [None] + [auto_growth_affine(problem.system, grid.first, top, U,
+                                          q * problem.tau / k, r0) for q in range(1, k)]
     pairs = np.flatnonzero(boxes.lo[:, 0] >= 0)
+    cells, js = pairs // M, pairs % M
+    C = grid.centres(cells)
+    inv = np.zeros(grid.n, bool)
+    inv[list(problem.system.translation_invariant_dims())] = True
+    key = js.astype(np.int64)  # class: the input and the cell's other coordinates
+    coords = grid.coords(cells)
+    for d in np.flatnonzero(~inv):
+        key = key * int(grid.npts[d]) + coords[:, d]
+    _, first, cls = np.unique(key, return_index=True, return_inverse=True)
+    cls = cls.ravel()
+    rep = C[first].copy()  # one representative per class
+    rlo, rhi, rok, rwiden = flow_pipes(problem, kern, rep, r0, U, js[first], k, growth)
+    loose = float(np.max(rwiden[rok] / grid.eta)) if rok.any() else 0.0
+    margin = grid.eta * 1e-9
     allowed = np.ones((grid.size, M), bool)
-    unsettled = 0
-    loose = 0.0
+    n = grid.n
     for a in range(0, len(pairs), BATCH):
-        p = pairs[a:a + BATCH]
-        cells, js = p // M, p % M
-        C = grid.centres(cells)
-        lo, hi, ok, widen = flow_pipes(problem, kern, C, r0, U, js, k, growth)
-        P, _, n = lo.shape
-        bad = ~ok | _touches(grid, sat, lo.reshape(-1, n), hi.reshape(-1, n)).reshape(P, k).any(1)
-        if ok.any():
-            loose = max(loose, float(np.max(widen[ok] / grid.eta)))
-        allowed.ravel()[p[bad]] = False
-        unsettled += int((~ok).sum())
+        sel = slice(a, a + BATCH)
+        c = cls[sel]
+        move = np.where(inv, C[sel] - rep[c], 0.0)[:, None, :]  # (B, 1, n)
+        lo = (rlo[c] + move - margin).reshape(-1, n)
+        hi = (rhi[c] + move + margin).reshape(-1, n)
+        bad = np.zeros(len(lo), bool) if holds is None else ~holds(lo, hi)
+        bad = bad.reshape(-1, k).any(axis=1) | ~rok[c]
+        allowed.ravel()[pairs[sel][bad]] = False
     disabled = boxes.restrict(allowed) if not allowed.all() else 0
-    return PipeCheck(k, int(len(pairs)), disabled, unsettled, round(loose, 4),
+    return PipeCheck(k, int(len(pairs)), disabled, int((~rok[cls]).sum()), round(loose, 4),
                      round(time.perf_counter() - t0, 4))

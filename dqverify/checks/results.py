@@ -114,23 +114,6 @@ class GrowthCheck(Record):
 
 
 @dataclass(frozen=True)
-class PipeCheck(Record):
-    """What the flow pipes proved (``between_samples = "proven"``,
-    :mod:`dqverify.abstractions.pipes`): ``pieces`` per period, the enabled ``pairs``
-    examined, those ``disabled`` (their pipe may touch what must hold at all times, or leaves
-    the space), those among them whose enclosure did not settle (``unsettled``), the largest
-    widening of a piece beyond its start box (``looseness_cells``, in cells), and the time."""
-
-    pieces: int
-    pairs: int
-    disabled: int
-    unsettled: int
-    looseness_cells: float
-    seconds: float
-    guarantee: str = "proven"
-
-
-@dataclass(frozen=True)
 class Execution(Record):
     """How a run was executed: ``mode`` "in-process", "tiled" (``tiles``), "factored" (the
     boxes as ``blocks`` block tables, assembled on the fly) or "dask" (the ``scheduler``, its

@@ -38,7 +38,7 @@ from ..errors import FormulaError, UnsupportedFormula
 __all__ = ["Atom", "Const", "Not", "And", "Or", "Implies", "Iff", "Next", "Eventually",
            "Always", "Until", "Release", "parse_formula", "classify", "label", "Task",
            "SUPPORTED", "is_state_predicate", "atoms", "conjuncts", "input_invariants", "weaken",
-           "MAX_TOKENS", "MAX_NESTING", "MAX_DEPTH"]
+           "MAX_TOKENS", "MAX_NESTING", "MAX_DEPTH", "always_holds"]
 
 #: most tokens in one formula
 MAX_TOKENS = 10_000
@@ -573,3 +573,48 @@ def holds_at(pred, point_in: dict):
     if isinstance(pred, Iff):
         return np.equal(holds_at(pred.left, point_in), holds_at(pred.right, point_in))
     raise UnsupportedFormula(f"{pred} is not a state predicate")
+
+
+class _Lazy(dict):
+    """A mapping that computes a set's mask on first use."""
+
+    def __init__(self, make):
+        super().__init__()
+        self.make = make
+
+    def __missing__(self, name):
+        self[name] = v = self.make(name)
+        return v
+
+
+def always_holds(task, sets, periodic, lower, upper):
+    """``holds(lo, hi)``: per box (rows of lo/hi), whether what must hold at all times surely
+    holds at every point of it: the task's ``stay`` (for ``p U q``: p or q, since the
+    obligation ends in q), decided on the sets' own boxes and ``where`` constraints
+    (:meth:`~dqverify.abstractions.sets.NamedSet.inner_cells`, ``outer_cells``), not on grid
+    cells. A box is first brought into the state space's range in the periodic coordinates
+    (one that straddles the end of the range is widened to the whole period). None when
+    nothing must hold at all times."""
+    if task.stay is None:
+        return None
+    preds = [task.stay] + ([task.goal] if task.kind == "until" and task.goal is not None
+                           else [])
+    per = np.flatnonzero(np.asarray(periodic, bool))
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+
+    def holds(lo, hi):
+        lo, hi = np.array(lo, float, copy=True), np.array(hi, float, copy=True)
+        for k in per:
+            P = upper[k] - lower[k]
+            shift = np.floor((lo[:, k] - lower[k]) / P) * P
+            lo[:, k] -= shift
+            hi[:, k] -= shift
+            wide = hi[:, k] > upper[k]
+            lo[wide, k], hi[wide, k] = lower[k], upper[k]
+        inner = _Lazy(lambda nm: sets[nm].inner_cells(lo, hi))  # only the masks the
+        outer = _Lazy(lambda nm: sets[nm].outer_cells(lo, hi))  # predicate reads
+        ok = label(preds[0], inner, outer, len(lo))
+        for f in preds[1:]:
+            ok = ok | label(f, inner, outer, len(lo))
+        return ok
+    return holds
