@@ -18,7 +18,7 @@ import numpy as np
 from . import plugins
 from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
 from .abstractions.guide import guide_path_of
-from .abstractions.pipes import disable_unsafe_pairs
+from .abstractions.pipes import disable_unsafe_pairs, keep_safe_pairs
 from .abstractions.quantizer import UniformQuantizer
 from .abstractions.regions import AUTO_MU, coarsest_mu, first_region
 from .abstractions.refinement import (
@@ -994,6 +994,7 @@ def solve_dynamic(problem) -> DynamicSolution:
     timings["total_s"] = time.perf_counter() - t_start
     sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings,
                           semantics=semantics, conditions=conditions, growth_check=growth,
+                          pipes=dm.pipes,
                           refinement=tuple(rounds) if len(rounds) > 1 or rounds[-1].stopped
                           else ())
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
@@ -1063,6 +1064,10 @@ def _solve_chain(problem, regions, kern, inputs, semantics, timings, peak0: int 
     with _enclosure_errors(problem):
         dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, semantics, reuse)
     _stage(timings, "abstraction_s", t, c)
+    if dm.pipes is not None:
+        log.info("flow pipes (%d pieces per period): %d of %d enabled pairs may leave what must "
+                 "hold at all times between samples, disabled (%.3f s)", dm.pipes.pieces,
+                 dm.pipes.disabled, dm.pipes.pairs, dm.pipes.seconds)
     check_nonfinite(problem, dm.nonfinite_pairs, dm.candidate_pairs)
     growth = (check_dynamic_sampling(problem, dm, inputs, kern, semantics)
               if isinstance(dm.model, ExplicitModel) else None)  # one region: sampled as boxes
@@ -1118,13 +1123,19 @@ def _dynamic_model(problem, regions, kern, inputs, semantics, reuse=None):
     hd = d.heading_dim
     period = float(problem.state_upper[hd] - problem.state_lower[hd]) if hd is not None \
         else 2 * np.pi
+    proven = (problem.between_samples == "proven" and not problem.system.discrete
+              and semantics == "refinement")
+    holds = (always_holds(problem.task, problem.sets, problem.periodic, problem.state_lower,
+                          problem.state_upper) if proven else None)
     if _whole_space(problem, regions):
         grid = problem.state_grid()
         guard_uniform(problem, grid)
         boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics)
+        pipes = disable_unsafe_pairs(problem, grid, boxes, kern, holds) if proven else None
         check_growth_sampling(problem, grid, inputs, kern, boxes, semantics)
-        return DynamicModel.whole_space(regions[0], grid, boxes, d.omega, hd, period), \
-            inner, outer
+        dm = DynamicModel.whole_space(regions[0], grid, boxes, d.omega, hd, period)
+        dm.pipes = pipes
+        return dm, inner, outer
 
     def auto(lo, hi, r0):  # local growth bound of one region: (Φ, g), r(τ) = Φ r + g
         return auto_growth_affine(problem.system, lo, hi, inputs, problem.tau, r0,
@@ -1148,7 +1159,10 @@ def _dynamic_model(problem, regions, kern, inputs, semantics, reuse=None):
                        bounds=_bounds(problem), quantizer=d.quantizer,
                        input_reduction=d.input_reduction, cyclic=d.guide.closed,
                        growth_state=problem.growth_depends_on_state or None,
-                       reuse=reuse if semantics == "refinement" else None)
+                       reuse=reuse if semantics == "refinement" else None,
+                       pair_filter=None if not proven else
+                       lambda model, centres, half: keep_safe_pairs(
+                           problem, model, centres, half, kern, holds, d.Lambda))
     if semantics == "bisimulation":  # sets eroded / dilated by ε, as for uniform grids
         eps = _epsilon(problem)
         inner = {k: dm.label_within(s, eps) for k, s in problem.sets.items()}

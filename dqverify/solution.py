@@ -234,6 +234,8 @@ class DynamicSolution(SolutionBase):
     conditions: ConditionsResult | None = None
     #: the uncertified comparison (``compare_bisimulation``)
     bisimulation: BisimulationComparison | None = None
+    #: the flow pipes of ``between_samples = "proven"`` (None: the guarantee is "sampled")
+    pipes: PipeCheck | None = None
     #: the rounds of the chain's refinement (:class:`dqverify.abstractions.refinement.
     #: RefinementRound`), empty when the first chain was kept
     refinement: tuple = ()

@@ -230,3 +230,43 @@ def test_between_samples_errors(tmp_path, capsys, edit, fragment):
     assert main(["check", str(f)]) == 2
     err = capsys.readouterr().err
     assert fragment in err and "between_samples" in err
+
+
+def _proven(spec):
+    t = spec.read_text()
+    t = t.replace("[specification]\n", '[specification]\nbetween_samples = "proven"\n')
+    spec.write_text(t)
+    return spec
+
+
+def test_a_dynamic_abstraction_under_proven(tmp_path):
+    """The integrator patrol around a hole on a dynamic abstraction: pairs whose pipe may
+    touch the hole are disabled before U₂ in every region, the patrol is verified, and an
+    independent fine integration of random pairs kept by the model never enters the hole
+    at any sub-step."""
+    from test_refinement import _patrol
+    sol = dq.solve(dq.load_spec(_proven(_patrol(tmp_path))))
+    assert sol.verdict == "holds" and sol.pipes is not None and sol.pipes.pairs > 0
+    assert sol.report_dict()["between_samples"]["guarantee"] == "proven"
+    dm, m = sol.dm, sol.dm.model
+    hole = sol.problem.sets["hole"].boxes[0]
+    rng = np.random.default_rng(5)
+    pairs = np.flatnonzero(np.diff(m.succ_off) > 0)
+    pick = rng.choice(pairs, 300, replace=False)
+    s, j = pick // m.n_inputs, pick % m.n_inputs
+    half = np.concatenate([g.half_widths() for g in dm.lattices])[s]
+    x = dm.centres[s] + rng.uniform(-1, 1, (300, 2)) * half
+    U = np.asarray(m.inputs, float)[j]
+    for _ in range(40):
+        x = sol.kernels.post(x, U, sol.problem.tau / 40, 1)
+        inside = np.all((np.array(hole.lo) < x) & (x < np.array(hole.hi)), axis=1)
+        assert not inside.any()
+
+
+def test_a_rebuild_under_proven_equals_a_scratch_build(tmp_path):
+    """The refinement loop's row reuse with pipes: the pipes disable pairs before U₂, per
+    pair, so reused rows are those a scratch build filters again (array for array)."""
+    from test_refinement import _models, _patrol, _same
+    from dqverify.abstractions.refinement import enlarge
+    scratch, reused = _models(_proven(_patrol(tmp_path)), lambda r: enlarge(r, [3]))
+    assert scratch.pipes is not None and _same(scratch, reused)

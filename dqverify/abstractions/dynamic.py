@@ -155,6 +155,8 @@ class DynamicModel:
     #: per region, its enabled pairs before U₂ (what a rebuild that reuses the region's rows
     #: adds to ``pairs_before_u2``)
     region_pairs: np.ndarray | None = None
+    #: the flow pipes' record (``between_samples = "proven"``), or None
+    pipes: object = None
 
     @classmethod
     def whole_space(cls, region, grid, boxes, omega, heading_dim, period) -> "DynamicModel":
@@ -599,7 +601,7 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
                   auto_tables=None, cyclic=True, close_to=None,
                   deterministic=False, bounds=None, quantizer=None,
                   input_reduction="successors", growth_state=None,
-                  reuse=None) -> DynamicModel:
+                  reuse=None, pair_filter=None) -> DynamicModel:
     """Build the dynamic symbolic model over ``regions`` (see the module docstring).
 
     ``bounds``: the state space (lo, hi); successors leaving it disable the input, as on
@@ -626,6 +628,10 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     ``reuse`` as they are, their ids moved to the new offsets, and only the other regions'
     states go through the pair kernel (``tests/test_refinement.py`` checks the result
     against a model built from scratch, array for array).
+
+    ``pair_filter(model, centres, half)`` -> (model, record): disables pairs before U₂
+    (``between_samples = "proven"``: :func:`dqverify.abstractions.pipes.keep_safe_pairs`);
+    the record goes to ``DynamicModel.pipes``.
     """
     t0 = time.perf_counter()
     L = len(regions)
@@ -716,6 +722,9 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
         region_pairs[i] = reuse.region_pairs[i]
     model = ExplicitModel(S, np.asarray(inputs, float), succ_off, succ, excluded)
     pairs_before = int(region_pairs.sum())
+    pipes = None
+    if pair_filter is not None:  # before U₂: a kept input must be one whose pipe is safe
+        model, pipes = pair_filter(model, centres, half)
     if input_reduction == "successors":
         model = reduce_inputs(model)  # U₂: one input per distinct successor set
     dm = DynamicModel(regions, lat, offsets, nxt, omega, heading_dim, float(period), model,
@@ -723,6 +732,7 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     dm.timings["abstraction_s"] = time.perf_counter() - t0
     dm.pairs_before_u2 = pairs_before
     dm.region_pairs = region_pairs
+    dm.pipes = pipes
     dm.nonfinite_pairs = nonfinite
     dm.candidate_pairs = int((~excluded).sum()) * M
     log.info("dynamic abstraction: %d regions, %d states, %d transitions (%.3f s%s)", L, S, T,

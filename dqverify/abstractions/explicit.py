@@ -199,15 +199,21 @@ def _dedup_kernel(succ_off, succ, M):
     return keep
 
 
+def keep_pairs(model: ExplicitModel, keep) -> ExplicitModel:
+    """``model`` with only the pairs where ``keep`` (N·M bools) holds enabled: the others'
+    rows become empty (fewer choices, the same successors for the rest)."""
+    keep = np.asarray(keep, bool)
+    deg = np.diff(model.succ_off) * keep
+    off = np.concatenate([[0], np.cumsum(deg)]).astype(np.int64)
+    mask = np.repeat(keep, np.diff(model.succ_off))
+    return ExplicitModel(model.n_cells, model.inputs, off, model.succ[mask].copy(),
+                         model.excluded, model.grid, dict(model.timings))
+
+
 def reduce_inputs(model: ExplicitModel) -> ExplicitModel:
     """U₂ of Section IV-C: per state, one input for each distinct successor set.
 
     Inputs with the same successors are interchangeable in every game, so the winning sets
     are unchanged; transitions and pairs shrink.
     """
-    keep = _dedup_kernel(model.succ_off, model.succ, model.n_inputs)
-    deg = np.diff(model.succ_off) * keep
-    off = np.concatenate([[0], np.cumsum(deg)]).astype(np.int64)
-    mask = np.repeat(keep, np.diff(model.succ_off))
-    return ExplicitModel(model.n_cells, model.inputs, off, model.succ[mask].copy(),
-                         model.excluded, model.grid, dict(model.timings))
+    return keep_pairs(model, _dedup_kernel(model.succ_off, model.succ, model.n_inputs))

@@ -38,7 +38,8 @@ import numpy as np
 from ..systems.growth import auto_growth_affine
 from ..systems.interval import interval_eval
 
-__all__ = ["PipeCheck", "MAX_PIECES", "pieces_for", "flow_pipes", "disable_unsafe_pairs"]
+__all__ = ["PipeCheck", "MAX_PIECES", "pieces_for", "flow_pipes", "unsafe_pairs",
+           "disable_unsafe_pairs", "keep_safe_pairs"]
 
 #: the most pieces a period is cut into
 MAX_PIECES = 64
@@ -116,8 +117,10 @@ def flow_pipes(problem, kern, centres, r0, U, pair_input, pieces, growth) -> tup
     """The pipes of the pairs (centre, input) as k boxes each: (lo, hi), each (P, k, n),
     ``settled`` (P,) and the widening of the pieces beyond their start boxes (P, n, the
     largest over the pieces). ``growth[q]`` = (Φ, g) of the automatic bound at t_q for every
-    input; ``pair_input`` indexes U. ``r0`` (n,) is the cells' half-width."""
+    input, valid for cells up to the widest ``r0``; ``pair_input`` indexes U. ``r0``: the
+    cells' half-widths, (n,) or per pair (P, n)."""
     P, n = centres.shape
+    r0 = np.broadcast_to(np.asarray(r0, float), (P, n))
     k = pieces
     h = problem.tau / k
     f_fn = problem.system.rhs_function()
@@ -130,12 +133,12 @@ def flow_pipes(problem, kern, centres, r0, U, pair_input, pieces, growth) -> tup
     for q in range(k):
         t = q * h
         if q == 0:
-            x, r = centres, np.broadcast_to(r0, (P, n))
+            x, r = centres, r0
         else:
             sub = max(1, int(np.ceil(problem.substeps * q / k)))
             x = kern.post(centres, Uc, t, sub)
             Phi, g = growth[q]
-            r = np.einsum("pkl,l->pk", Phi[pair_input], r0) + g[pair_input]
+            r = np.einsum("pkl,pl->pk", Phi[pair_input], r0) + g[pair_input]
         Blo, Bhi = x - r - z, x + r + z
         Dlo, Dhi, ok = _enclose(f_fn, Blo, Bhi, Uc, h)
         lo[:, q], hi[:, q] = Dlo, Dhi
@@ -144,52 +147,109 @@ def flow_pipes(problem, kern, centres, r0, U, pair_input, pieces, growth) -> tup
     return lo, hi, settled, widen
 
 
-def disable_unsafe_pairs(problem, grid, boxes, kern, holds) -> PipeCheck:
-    """Disable (in place) every enabled pair of the stored ``boxes`` whose flow pipe may leave
-    what must hold at all times: ``holds(lo, hi)`` says per box whether it surely holds there
-    (:func:`dqverify.games.formula.always_holds`; None: nothing must). Returns the
-    :class:`PipeCheck`. The
-    state space itself is not part of it: at samples it is where the model is defined (a post
-    outside it disables the pair, as before), and between samples only the formula's sets
-    count. f does not read the translation-invariant coordinates (the vehicle's
-    position), so the pipes of cells that differ only there are translates: one pipe is
-    computed per class (input, other coordinates) and moved, widened by a billionth of a cell
-    for the rounding of the move."""
+def unsafe_pairs(problem, kern, U, centres, r0, js, cls, lo_space, hi_space, eta,
+                 holds) -> tuple:
+    """Per pair (the centre (P, n) and half-widths ``r0`` (P, n) of its cell, its input index
+    ``js`` (P,)) whether its flow pipe may leave what must hold at all times (``holds(lo, hi)``
+    per box, :func:`dqverify.games.formula.always_holds`; None: nothing must). ``cls`` (P,):
+    pairs of one class have the same input, the same half-widths and the same coordinates
+    where f reads the state, so their pipes are translates: one pipe is computed per class and
+    moved, widened by a billionth of a cell for the rounding of the move. ``[lo_space,
+    hi_space]`` holds every centre; ``eta`` is the cell size the looseness is counted in.
+    Returns (bad (P,), :class:`PipeCheck` without the disabled count)."""
     t0 = time.perf_counter()
-    U = np.asarray(boxes.inputs, float)
-    M = len(U)
-    r0 = grid.eta / 2.0
     f_fn = problem.system.rhs_function()
-    top = grid.first + (grid.npts - 1) * grid.eta
-    k = pieces_for(f_fn, grid.first - r0, top + r0, U, problem.tau, grid.eta)
-    growth = [None] + [auto_growth_affine(problem.system, grid.first, top, U,
-                                          q * problem.tau / k, r0) for q in range(1, k)]
-    pairs = np.flatnonzero(boxes.lo[:, 0] >= 0)
-    cells, js = pairs // M, pairs % M
-    C = grid.centres(cells)
-    inv = np.zeros(grid.n, bool)
-    inv[list(problem.system.translation_invariant_dims())] = True
-    key = js.astype(np.int64)  # class: the input and the cell's other coordinates
-    coords = grid.coords(cells)
-    for d in np.flatnonzero(~inv):
-        key = key * int(grid.npts[d]) + coords[:, d]
-    _, first, cls = np.unique(key, return_index=True, return_inverse=True)
+    n = centres.shape[1]
+    top_r0 = r0.max(axis=0) if len(r0) else np.asarray(eta, float) / 2
+    k = pieces_for(f_fn, lo_space - top_r0, hi_space + top_r0, U, problem.tau, eta)
+    growth = [None] + [auto_growth_affine(problem.system, lo_space, hi_space, U,
+                                          q * problem.tau / k, top_r0) for q in range(1, k)]
+    _, first, cls = np.unique(cls, return_index=True, return_inverse=True)
     cls = cls.ravel()
-    rep = C[first].copy()  # one representative per class
-    rlo, rhi, rok, rwiden = flow_pipes(problem, kern, rep, r0, U, js[first], k, growth)
-    loose = float(np.max(rwiden[rok] / grid.eta)) if rok.any() else 0.0
-    margin = grid.eta * 1e-9
-    allowed = np.ones((grid.size, M), bool)
-    n = grid.n
-    for a in range(0, len(pairs), BATCH):
+    rep = centres[first]  # one representative per class
+    rlo, rhi, rok, rwiden = flow_pipes(problem, kern, rep, r0[first], U, js[first], k, growth)
+    loose = float(np.max(rwiden[rok] / eta)) if rok.any() else 0.0
+    inv = np.zeros(n, bool)
+    inv[list(problem.system.translation_invariant_dims())] = True
+    bad = np.zeros(len(js), bool)
+    for a in range(0, len(js), BATCH):
         sel = slice(a, a + BATCH)
         c = cls[sel]
-        move = np.where(inv, C[sel] - rep[c], 0.0)[:, None, :]  # (B, 1, n)
+        margin = (r0[sel] * 2e-9)[:, None, :]
+        move = np.where(inv, centres[sel] - rep[c], 0.0)[:, None, :]  # (B, 1, n)
         lo = (rlo[c] + move - margin).reshape(-1, n)
         hi = (rhi[c] + move + margin).reshape(-1, n)
-        bad = np.zeros(len(lo), bool) if holds is None else ~holds(lo, hi)
-        bad = bad.reshape(-1, k).any(axis=1) | ~rok[c]
-        allowed.ravel()[pairs[sel][bad]] = False
+        b = np.zeros(len(lo), bool) if holds is None else ~holds(lo, hi)
+        bad[sel] = b.reshape(-1, k).any(axis=1) | ~rok[c]
+    check = PipeCheck(k, int(len(js)), 0, int((~rok[cls]).sum()), round(loose, 4),
+                      round(time.perf_counter() - t0, 4))
+    return bad, check
+
+
+def _class_key(js, coords, npts, inv) -> np.ndarray:
+    """An integer per pair: its input and its cell's integer coordinates where f reads the
+    state (``coords`` (P, n), ``npts`` per coordinate)."""
+    key = np.asarray(js, np.int64)
+    for d in np.flatnonzero(~inv):
+        key = key * int(npts[d]) + np.asarray(coords[:, d], np.int64)
+    return key
+
+
+def _half_widths(problem, grid_half) -> np.ndarray:
+    """The half-widths a pipe starts from: the cell's, widened by a measurement error z
+    (``[abstraction] measurement_error``: the state is anywhere within z of its cell), as the
+    abstraction widens them."""
+    if problem.measurement_error is None:
+        return grid_half
+    return grid_half + np.asarray(problem.measurement_error, float)
+
+
+def disable_unsafe_pairs(problem, grid, boxes, kern, holds) -> PipeCheck:
+    """Disable (in place) every enabled pair of the stored uniform ``boxes`` whose flow pipe
+    may leave what must hold at all times (:func:`unsafe_pairs`); returns the
+    :class:`PipeCheck`.
+
+    The state space itself is not part of it: at samples it is where the model is defined (a
+    post outside it disables the pair, as before), and between samples only the formula's sets
+    count."""
+    U = np.asarray(boxes.inputs, float)
+    M = len(U)
+    pairs = np.flatnonzero(boxes.lo[:, 0] >= 0)
+    cells, js = pairs // M, pairs % M
+    inv = np.zeros(grid.n, bool)
+    inv[list(problem.system.translation_invariant_dims())] = True
+    r0 = _half_widths(problem, grid.eta / 2.0)
+    top = grid.first + (grid.npts - 1) * grid.eta
+    bad, check = unsafe_pairs(problem, kern, U, grid.centres(cells),
+                              np.broadcast_to(r0, (len(pairs), grid.n)), js,
+                              _class_key(js, grid.coords(cells), grid.npts, inv), grid.first,
+                              top, grid.eta, holds)
+    allowed = np.ones((grid.size, M), bool)
+    allowed.ravel()[pairs[bad]] = False
     disabled = boxes.restrict(allowed) if not allowed.all() else 0
-    return PipeCheck(k, int(len(pairs)), disabled, int((~rok[cls]).sum()), round(loose, 4),
-                     round(time.perf_counter() - t0, 4))
+    return PipeCheck(check.pieces, check.pairs, disabled, check.unsettled,
+                     check.looseness_cells, check.seconds)
+
+
+def keep_safe_pairs(problem, model, centres, half, kern, holds, eta) -> tuple:
+    """The explicit ``model`` (the rows of a dynamic abstraction, before U₂ picks one input per
+    successor set, since pipes differ per input) with every pair whose flow pipe may leave
+    what must hold at all times disabled: (the model, the :class:`PipeCheck`). ``centres``
+    and ``half`` (S, n): each state's cell, from its own region's lattice (its μ)."""
+    from .explicit import keep_pairs
+    M = model.n_inputs
+    pairs = np.flatnonzero(np.diff(model.succ_off) > 0)
+    states, js = pairs // M, pairs % M
+    r0 = _half_widths(problem, half)[states]
+    inv = np.zeros(centres.shape[1], bool)
+    inv[list(problem.system.translation_invariant_dims())] = True
+    rows = np.column_stack([js, r0, centres[states][:, ~inv]])
+    _, key = np.unique(rows, axis=0, return_inverse=True)
+    bad, check = unsafe_pairs(problem, kern, np.asarray(model.inputs, float), centres[states],
+                              r0, js, key.ravel(), centres.min(axis=0), centres.max(axis=0),
+                              eta, holds)
+    keep = np.ones(model.n_cells * M, bool)
+    keep[pairs[bad]] = False
+    out = keep_pairs(model, keep) if bad.any() else model
+    return out, PipeCheck(check.pieces, check.pairs, int(bad.sum()), check.unsettled,
+                          check.looseness_cells, check.seconds)

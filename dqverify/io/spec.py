@@ -1033,9 +1033,6 @@ def _parse_between(v, data, task, ab, disturbed) -> str:
     if b not in ("proven", "sampled"):
         v.fail(key, f"expected \"proven\" or \"sampled\", got {_r(b)}")
     if b == "proven":
-        if ab.kind != "uniform":
-            v.fail(key, "\"proven\" is built for the uniform abstraction (yet); a dynamic "
-                        "abstraction's guarantee is \"sampled\"")
         if ab.semantics != "refinement":
             v.fail(key, "\"proven\" is built for the refinement semantics (yet)")
         if disturbed:
