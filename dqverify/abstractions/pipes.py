@@ -37,6 +37,7 @@ import numpy as np
 
 from ..systems.growth import auto_growth_affine
 from ..systems.interval import interval_eval
+from .explicit import keep_pairs
 
 __all__ = ["PipeCheck", "MAX_PIECES", "pieces_for", "flow_pipes", "unsafe_pairs",
            "disable_unsafe_pairs", "keep_safe_pairs"]
@@ -236,7 +237,6 @@ def keep_safe_pairs(problem, model, centres, half, kern, holds, eta) -> tuple:
     successor set, since pipes differ per input) with every pair whose flow pipe may leave
     what must hold at all times disabled: (the model, the :class:`PipeCheck`). ``centres``
     and ``half`` (S, n): each state's cell, from its own region's lattice (its μ)."""
-    from .explicit import keep_pairs
     M = model.n_inputs
     pairs = np.flatnonzero(np.diff(model.succ_off) > 0)
     states, js = pairs // M, pairs % M
