@@ -1027,7 +1027,8 @@ def _parse_specification(v, data, sets, file, sy: _System, space: _Space, input_
 
 def _parse_between(v, data, task, ab, disturbed) -> str:
     """[specification] between_samples: "sampled" (default) or "proven" (flow pipes on stored
-    uniform boxes, fixed-point formulas, refinement semantics)."""
+    uniform boxes and dynamic models, fixed-point formulas, refinement semantics; tiles, dask
+    and block tables are refused by the pipeline, which knows where the boxes live)."""
     key = "specification.between_samples"
     b = (data.get("specification") or {}).get("between_samples", "sampled")
     if b not in ("proven", "sampled"):
