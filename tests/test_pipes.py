@@ -223,6 +223,9 @@ def test_a_thin_wall_is_jumped_under_sampled_and_routed_around_under_proven(tmp_
     (('between_samples = "proven"', 'between_samples = "always"'), 'expected "proven"'),
     (('formula = "G !wall & F target"', 'formula = "F (target & F !wall) & G !wall"'),
      "through an automaton"),
+    (('formula = "G !wall & F target"', 'formula = "F G target"'), "F G p"),
+    (('formula = "G !wall & F target"', 'formula = "G !wall & G (target -> F wall)"'),
+     "G (a -> F b)"),
 ])
 def test_between_samples_errors(tmp_path, capsys, edit, fragment):
     f = tmp_path / "p.toml"

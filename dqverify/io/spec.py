@@ -1042,6 +1042,11 @@ def _parse_between(v, data, task, ab, disturbed) -> str:
             v.fail(key, "\"proven\" is built for the formulas solved by fixed points (yet): "
                         "through an automaton, the letters read between samples are not "
                         "accounted for; use \"sampled\" (the simulation checks every sub-step)")
+        if task.kind == "persistence" or task.responses:
+            v.fail(key, "\"proven\" covers what must hold at all times (G p, the p of p U q); "
+                        "F G p and G (a -> F b) also read the sets between samples (p from some "
+                        "time on, a whenever it occurs), which the pipes do not check yet; use "
+                        "\"sampled\"")
     return b
 
 
