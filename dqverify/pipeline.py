@@ -439,6 +439,12 @@ def _restrict_inputs(problem, boxes, inner, outer, inputs, plan, cluster) -> int
     return off
 
 
+def _log_pipes(pipes) -> None:
+    log.info("flow pipes (%d pieces per period): %d of %d enabled pairs may leave what must "
+             "hold at all times between samples, disabled (%.3f s)", pipes.pieces,
+             pipes.disabled, pipes.pairs, pipes.seconds)
+
+
 def _stage(timings, key, t, c) -> None:
     """timings[key]: the stage's wall time since ``t`` less the numba compilation that happened
     inside it (since ``compile_seconds()`` read ``c``), which goes to timings["compile_s"]:
@@ -481,9 +487,7 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
                 problem.task, problem.sets, grid.periodic, problem.state_lower,
                 problem.state_upper))
         _stage(timings, "pipes_s", t, c)
-        log.info("flow pipes (%d pieces per period): %d of %d enabled pairs may leave what must "
-                 "hold at all times between samples, disabled (%.3f s)", pipes.pieces,
-                 pipes.disabled, pipes.pairs, timings["pipes_s"])
+        _log_pipes(pipes)
     log.info("abstraction: %d transitions in %.3f s%s", boxes.n_transitions,
              timings["abstraction_s"], "" if blocks is None else
              f" ({len(blocks)} block tables, {boxes.nbytes():,} bytes)")
@@ -1065,9 +1069,7 @@ def _solve_chain(problem, regions, kern, inputs, semantics, timings, peak0: int 
         dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, semantics, reuse)
     _stage(timings, "abstraction_s", t, c)
     if dm.pipes is not None:
-        log.info("flow pipes (%d pieces per period): %d of %d enabled pairs may leave what must "
-                 "hold at all times between samples, disabled (%.3f s)", dm.pipes.pieces,
-                 dm.pipes.disabled, dm.pipes.pairs, dm.pipes.seconds)
+        _log_pipes(dm.pipes)
     check_nonfinite(problem, dm.nonfinite_pairs, dm.candidate_pairs)
     growth = (check_dynamic_sampling(problem, dm, inputs, kern, semantics)
               if isinstance(dm.model, ExplicitModel) else None)  # one region: sampled as boxes

@@ -31,7 +31,7 @@ cells.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -228,8 +228,7 @@ def disable_unsafe_pairs(problem, grid, boxes, kern, holds) -> PipeCheck:
     allowed = np.ones((grid.size, M), bool)
     allowed.ravel()[pairs[bad]] = False
     disabled = boxes.restrict(allowed) if not allowed.all() else 0
-    return PipeCheck(check.pieces, check.pairs, disabled, check.unsettled,
-                     check.looseness_cells, check.seconds)
+    return replace(check, disabled=disabled)
 
 
 def keep_safe_pairs(problem, model, centres, half, kern, holds, eta) -> tuple:
@@ -251,5 +250,4 @@ def keep_safe_pairs(problem, model, centres, half, kern, holds, eta) -> tuple:
     keep = np.ones(model.n_cells * M, bool)
     keep[pairs[bad]] = False
     out = keep_pairs(model, keep) if bad.any() else model
-    return out, PipeCheck(check.pieces, check.pairs, int(bad.sum()), check.unsettled,
-                          check.looseness_cells, check.seconds)
+    return out, replace(check, disabled=int(bad.sum()))
