@@ -49,7 +49,7 @@ from .errors import (
     UnsupportedFormula,
 )
 from .games.automata import task_of
-from .games.formula import always_holds, label
+from .games.formula import always_holds, between_samples_obligation, label
 from .games.onthefly import MAX_SWEEP_PRIORITIES, is_safety_automaton, sweep_priorities
 from .games.synthesize import synthesize
 from .games.fixpoints import predecessor_index
@@ -439,6 +439,14 @@ def _restrict_inputs(problem, boxes, inner, outer, inputs, plan, cluster) -> int
     return off
 
 
+def _always(problem):
+    """``holds(lo, hi)`` of what must hold at all times between samples (the spec parser has
+    refused the formulas for which there is none, :func:`between_samples_obligation`)."""
+    preds, _ = between_samples_obligation(problem.task, problem.formula)
+    return always_holds(preds, problem.sets, problem.periodic, problem.state_lower,
+                        problem.state_upper)
+
+
 def _log_pipes(pipes) -> None:
     log.info("flow pipes (%d pieces per period): %d of %d enabled pairs may leave what must "
              "hold at all times between samples, disabled (%.3f s)", pipes.pieces,
@@ -483,9 +491,7 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
                               key="specification.between_samples")
         t, c = time.perf_counter(), compile_seconds()
         with _enclosure_errors(problem):
-            pipes = disable_unsafe_pairs(problem, grid, boxes, kern, always_holds(
-                problem.task, problem.sets, grid.periodic, problem.state_lower,
-                problem.state_upper))
+            pipes = disable_unsafe_pairs(problem, grid, boxes, kern, _always(problem))
         _stage(timings, "pipes_s", t, c)
         _log_pipes(pipes)
     log.info("abstraction: %d transitions in %.3f s%s", boxes.n_transitions,
@@ -1127,8 +1133,7 @@ def _dynamic_model(problem, regions, kern, inputs, semantics, reuse=None):
         else 2 * np.pi
     proven = (problem.between_samples == "proven" and not problem.system.discrete
               and semantics == "refinement")
-    holds = (always_holds(problem.task, problem.sets, problem.periodic, problem.state_lower,
-                          problem.state_upper) if proven else None)
+    holds = _always(problem) if proven else None
     if _whole_space(problem, regions):
         grid = problem.state_grid()
         guard_uniform(problem, grid)

@@ -13,10 +13,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dqverify.cli import main
-from dqverify.games.automata import translate
-from dqverify.games.formula import parse_formula
+from dqverify.games.automata import task_of, translate
+from dqverify.games.formula import (
+    Always,
+    And,
+    Atom,
+    Eventually,
+    Implies,
+    Not,
+    Or,
+    between_samples_obligation,
+    parse_formula,
+)
 
 DATA = Path(__file__).resolve().parent / "data"
 GLB = DATA / "glb_double_integrator.toml"
@@ -138,3 +150,110 @@ def test_distance_to_a_union_of_boxes_against_sampling():
     brute = np.min(np.linalg.norm(X[:, None, :] - pts[None], axis=2), axis=1)
     brute[s.contains(X)] = 0.0
     assert np.allclose(s.distance(X), brute, atol=6e-3)
+
+
+def _glb_proven(tmp_path, initial):
+    text = GLB.read_text().replace('initial = [1.0, -6.0]',
+                                   f'initial = {initial}\nbetween_samples = "proven"')
+    spec = tmp_path / "glb_proven.toml"
+    spec.write_text(text)
+    return spec
+
+
+def test_automaton_route_under_proven_refuses_the_crossing(tmp_path, capsys):
+    """Under ``between_samples = "proven"`` the automaton route disables every pair whose flow
+    pipe may touch O1 or O2 (the formula's G conjunct): from (1, −6) the car cannot brake
+    across the band x2 ∈ [−4, −3] without the flow entering O2, so the initial state is not
+    winning (exit 1, not a verdict with a crossing); from (−3, −1) it is, and the exact flow
+    of the run stays out of both obstacles at every one of 101 points per period."""
+    rc, out, rep = _run(_glb_proven(tmp_path, "[1.0, -6.0]"), tmp_path / "a", capsys)
+    assert rep["task"] == "automaton"
+    assert rep["between_samples"]["guarantee"] == "proven", rep["between_samples"]
+    assert rep["between_samples"]["disabled"] > 0
+    assert rc == 1, out[-2000:]
+    rc, out, rep = _run(_glb_proven(tmp_path, "[-3.0, -1.0]"), tmp_path / "b", capsys)
+    assert rc == 0, out[-2000:]
+    assert "proven by flow pipes" in out
+    assert not _exact_flow_hits(tmp_path / "b" / "trajectory.csv")
+
+
+# ------------------------------------------------------ the letters between samples (theory)
+NAMES = ("a", "b", "c")
+
+
+def _holds(f, word, loop, i=0):
+    """Truth of the F/G/&/|/! formula ``f`` at position i of the lasso word
+    ``word[:loop] (word[loop:])^ω`` (a list of dicts name → bool): positions reachable from i
+    are i.. and, from the loop on, the whole loop. Written from the LTL semantics alone."""
+    n = len(word)
+    ahead = list(range(i, n)) + (list(range(loop, i)) if i >= loop else [])
+    if isinstance(f, Atom):
+        return word[i][f.name]
+    if isinstance(f, Not):
+        return not _holds(f.arg, word, loop, i)
+    if isinstance(f, And):
+        return _holds(f.left, word, loop, i) and _holds(f.right, word, loop, i)
+    if isinstance(f, Or):
+        return _holds(f.left, word, loop, i) or _holds(f.right, word, loop, i)
+    if isinstance(f, Implies):
+        return not _holds(f.left, word, loop, i) or _holds(f.right, word, loop, i)
+    if isinstance(f, Eventually):
+        return any(_holds(f.arg, word, loop, j) for j in ahead)
+    if isinstance(f, Always):
+        return all(_holds(f.arg, word, loop, j) for j in ahead)
+    raise AssertionError(f)
+
+
+_lit = st.sampled_from(NAMES).flatmap(lambda a: st.sampled_from([Atom(a), Not(Atom(a))]))
+_pred = st.recursive(_lit, lambda s: st.builds(And, s, s) | st.builds(Or, s, s), max_leaves=3)
+_E = st.recursive(_pred, lambda s: (st.builds(And, s, s) | st.builds(Or, s, s)
+                                    | st.builds(Eventually, s)
+                                    | st.builds(lambda g: Always(Eventually(g)), s)),
+                  max_leaves=5)
+_fragment = st.builds(lambda p, e: And(Always(p), e), _pred, _E) | _E
+
+
+@st.composite
+def _dense(draw):
+    """A dense lasso word (m points per sampling period) and its sampled word (every m-th
+    letter): both lengths multiples of m, so sampling a lasso gives a lasso."""
+    m = draw(st.integers(1, 4))
+    pre, per = draw(st.integers(0, 3)), draw(st.integers(1, 3))
+    letters = st.fixed_dictionaries({a: st.booleans() for a in NAMES})
+    word = draw(st.lists(letters, min_size=(pre + per) * m, max_size=(pre + per) * m))
+    return word, pre * m, word[::m], pre
+
+
+@settings(max_examples=300, deadline=None)
+@given(_fragment, _dense())
+def test_truth_at_samples_carries_to_all_times(f, dense):
+    """The theorem behind ``between_samples_obligation``: for a formula it accepts, a signal
+    whose sampled word satisfies it and which satisfies the obligation at every dense point
+    satisfies it at every dense point's time 0 — on random formulas of the fragment and random
+    dense lasso words (a brute-force semantics written here)."""
+    word, loop, sampled, sloop = dense
+    task = task_of(f, "automaton")
+    preds, why = between_samples_obligation(task, f)
+    assert why is None, (str(f), why)
+    if not _holds(f, sampled, sloop):
+        return
+    if preds and not all(any(_holds(p, word, loop, i) for p in preds)
+                         for i in range(len(word))):
+        return  # the pipes would have disabled such a run
+    assert _holds(f, word, loop), (str(f), word, loop)
+
+
+@pytest.mark.parametrize("text", ["F G a", "G (a -> F b)", "G (!c | F a)", "(F a -> G !c)"])
+def test_the_refused_formulas_really_need_it(text):
+    """Each refused shape has a dense word that satisfies it at samples, keeps the obligation,
+    and still fails it: the refusals are not timid (sampled every 2nd point, a dense letter
+    that differs between samples)."""
+    f = parse_formula(text, set(NAMES))
+    assert between_samples_obligation(task_of(f, "automaton"), f)[1] is not None
+    def w(a, b, c):
+        return {"a": a, "b": b, "c": c}
+    word = {"F G a": [w(1, 0, 0), w(0, 0, 0)],            # a only at samples
+            "G (a -> F b)": [w(0, 0, 0), w(1, 0, 0)],     # a between samples, never b
+            "G (!c | F a)": [w(0, 0, 0), w(0, 0, 1)],     # c between samples, never a
+            "(F a -> G !c)": [w(1, 0, 0), w(1, 0, 1)]}[text]  # c between samples
+    assert _holds(f, word[::2], 0) and not _holds(f, word, 0)

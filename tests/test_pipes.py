@@ -12,7 +12,7 @@ from hypothesis import given, settings, strategies as st
 import dqverify as dq
 import dqverify.abstractions.pipes as pipes
 from dqverify.cli import main
-from dqverify.games.formula import always_holds
+from dqverify.games.formula import always_holds, between_samples_obligation
 from dqverify.pipeline import input_lattice, problem_kernels
 from dqverify.systems.growth import auto_growth_affine
 
@@ -176,7 +176,8 @@ formula = "!blk U goal"
 @pytest.fixture(scope="module")
 def heading(tmp_path_factory):
     p, _ = _problem(tmp_path_factory.mktemp("h"), HEADING)
-    return always_holds(p.task, p.sets, p.periodic, p.state_lower, p.state_upper)
+    return always_holds(between_samples_obligation(p.task, p.formula)[0], p.sets, p.periodic,
+                        p.state_lower, p.state_upper)
 
 
 @given(st.data())
@@ -221,8 +222,10 @@ def test_a_thin_wall_is_jumped_under_sampled_and_routed_around_under_proven(tmp_
 
 @pytest.mark.parametrize("edit, fragment", [
     (('between_samples = "proven"', 'between_samples = "always"'), 'expected "proven"'),
-    (('formula = "G !wall & F target"', 'formula = "F (target & F !wall) & G !wall"'),
-     "through an automaton"),
+    (('formula = "G !wall & F target"', 'formula = "F (target & X target) & G !wall"'),
+     "reads letters between samples"),
+    (('formula = "G !wall & F target"', 'formula = "(!wall U target) & G F target"'),
+     "reads letters between samples"),
     (('formula = "G !wall & F target"', 'formula = "F G target"'), "F G p"),
     (('formula = "G !wall & F target"', 'formula = "G !wall & G (target -> F wall)"'),
      "G (a -> F b)"),

@@ -38,7 +38,8 @@ from ..errors import FormulaError, UnsupportedFormula
 __all__ = ["Atom", "Const", "Not", "And", "Or", "Implies", "Iff", "Next", "Eventually",
            "Always", "Until", "Release", "parse_formula", "classify", "label", "Task",
            "SUPPORTED", "is_state_predicate", "atoms", "conjuncts", "input_invariants", "weaken",
-           "MAX_TOKENS", "MAX_NESTING", "MAX_DEPTH", "always_holds"]
+           "MAX_TOKENS", "MAX_NESTING", "MAX_DEPTH", "always_holds",
+           "between_samples_obligation"]
 
 #: most tokens in one formula
 MAX_TOKENS = 10_000
@@ -587,18 +588,129 @@ class _Lazy(dict):
         return v
 
 
-def always_holds(task, sets, periodic, lower, upper):
+def _nnf(f, neg=False):
+    """``f`` (negated when ``neg``) in negation normal form: negations on atoms only, over
+    ∧, ∨, X, F, G, U, R (→ and ↔ expanded)."""
+    if isinstance(f, Const):
+        return Const(f.value != neg)
+    if isinstance(f, Atom):
+        return Not(f) if neg else f
+    if isinstance(f, Not):
+        return _nnf(f.arg, not neg)
+    if isinstance(f, (And, Or)):
+        a, b = _nnf(f.left, neg), _nnf(f.right, neg)
+        return (Or if isinstance(f, And) == neg else And)(a, b)
+    if isinstance(f, Implies):
+        return _nnf(Or(Not(f.left), f.right), neg)
+    if isinstance(f, Iff):
+        return _nnf(Or(And(f.left, f.right), And(Not(f.left), Not(f.right))), neg)
+    if isinstance(f, Next):
+        return Next(_nnf(f.arg, neg))
+    if isinstance(f, (Eventually, Always)):
+        flip = isinstance(f, Eventually) == neg
+        return (Always if flip else Eventually)(_nnf(f.arg, neg))
+    a, b = _nnf(f.left, neg), _nnf(f.right, neg)  # Until, Release
+    return (Release if isinstance(f, Until) == neg else Until)(a, b)
+
+
+def _carried_at(f):
+    """The first subformula of the NNF ``f`` (None: none) that stops its truth on the sampled
+    word at a sample k from carrying to the continuous-time signal at kτ (class E of
+    :func:`between_samples_obligation`)."""
+    if is_state_predicate(f):
+        return None
+    if isinstance(f, (And, Or)):
+        return _carried_at(f.left) or _carried_at(f.right)
+    if isinstance(f, Eventually):
+        return _carried_at(f.arg)
+    if isinstance(f, Always):
+        return _carried_over(f.arg)
+    return f
+
+
+def _carried_over(f):
+    """As :func:`_carried_at`, for class A: truth at sample k carries to every t in
+    ((k−1)τ, kτ]."""
+    if isinstance(f, Const):
+        return None
+    if isinstance(f, (And, Or)):
+        return _carried_over(f.left) or _carried_over(f.right)
+    if isinstance(f, Eventually):
+        return _carried_at(f.arg)
+    if isinstance(f, Always):
+        return _carried_over(f.arg)
+    return f
+
+
+def between_samples_obligation(task, formula) -> tuple:
+    """(preds, why) for ``between_samples = "proven"``: the state predicates of which one
+    must hold at every instant (``preds``, read as a disjunction; () when nothing must), such
+    that a run whose sampled word satisfies the formula and whose flow stays in ``preds``
+    between samples satisfies the formula in continuous time; ``why`` (a sentence) when the
+    formula is outside what that argument covers (``preds`` is then None).
+
+    Fixed points: the ``stay`` of G p, p ∨ q for p U q (the obligation ends in q). F G p and
+    response conjuncts read a state predicate from some time on or whenever another one
+    occurs, which pipes over all times do not decide: refused.
+
+    Through an automaton, the formula in negation normal form is split into top-level
+    conjuncts G p (p a state predicate, also the state-predicate conjuncts of a G (ψ₁ ∧ …)):
+    their conjunction is ``preds``; every other conjunct must be in class E, built from
+
+        E ::= p | E ∧ E | E ∨ E | F E | G A        A ::= true | false | A ∧ A | A ∨ A | F E | G A
+
+    (docs/soundness.md, "Letters between samples"): truth of an E formula at sample k carries
+    to time kτ, of an A formula to every time in ((k−1)τ, kτ], by induction (a witness at a
+    sample j ≥ k is a witness at jτ ≥ t). X, U and R, and a state predicate under G beside a
+    temporal one, are outside: refused. An automaton read from a file has no formula: refused.
+    """
+    if task.kind != "automaton":
+        if task.kind == "persistence" or task.responses:
+            return None, ("F G p and G (a -> F b) read the sets between samples (p from some "
+                          "time on, a whenever it occurs), which the pipes do not check yet")
+        if task.stay is None:
+            return (), None
+        return ((task.stay, task.goal) if task.kind == "until" and task.goal is not None
+                else (task.stay,)), None
+    if formula is None or task.source != "translated":
+        return None, ("the automaton comes from a file: the letters its formula reads between "
+                      "samples are not known")
+    stays = []
+    for c in _conjuncts(_nnf(formula)):
+        if isinstance(c, Always):
+            rest = []
+            for d in _conjuncts(c.arg):
+                (stays if is_state_predicate(d) else rest).append(d)
+            bad = next((b for b in map(_carried_over, rest) if b is not None), None)
+        else:
+            bad = _carried_at(c)
+        if bad is not None:
+            what = (f"the state predicate {str(bad)!r} must hold over stretches of time that "
+                    f"are not all time (under G beside a temporal operator, in F G or in a "
+                    f"response), which the pipes do not decide" if is_state_predicate(bad) else
+                    f"{str(bad)!r} reads letters between samples (X, U and R), which the pipes "
+                    f"do not decide")
+            return None, (f"{what}; proven are the G p conjuncts, and the rest must be built "
+                          f"from F, G, & and | over state predicates")
+    if not stays:
+        return (), None
+    stay = stays[0]
+    for s in stays[1:]:
+        stay = And(stay, s)
+    return (stay,), None
+
+
+def always_holds(preds, sets, periodic, lower, upper):
     """``holds(lo, hi)``: per box (rows of lo/hi), whether what must hold at all times surely
-    holds at every point of it: the task's ``stay`` (for ``p U q``: p or q, since the
-    obligation ends in q), decided on the sets' own boxes and ``where`` constraints
+    holds at every point of it: one of ``preds`` (:func:`between_samples_obligation`),
+    decided on the sets' own boxes and ``where`` constraints
     (:meth:`~dqverify.abstractions.sets.NamedSet.inner_cells`, ``outer_cells``), not on grid
     cells. A box is first brought into the state space's range in the periodic coordinates
     (one that straddles the end of the range is widened to the whole period). None when
     nothing must hold at all times."""
-    if task.stay is None:
+    if not preds:
         return None
-    preds = [task.stay] + ([task.goal] if task.kind == "until" and task.goal is not None
-                           else [])
+    preds = list(preds)
     per = np.flatnonzero(np.asarray(periodic, bool))
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
 

@@ -34,7 +34,8 @@ from ..errors import (
     UnsupportedFormula,
 )
 from ..games.automata import simplify, task_of
-from ..games.formula import Task, atoms, input_invariants, parse_formula
+from ..games.formula import (Task, atoms, between_samples_obligation, input_invariants,
+                             parse_formula)
 from ..plugins import PluginError, available, load, missing_message
 from ..problem import CertificateOptions, Conditions, DynamicOptions, GuideOptions, Problem
 from ..resources import parse_scheduler, parse_size
@@ -1025,9 +1026,10 @@ def _parse_specification(v, data, sets, file, sy: _System, space: _Space, input_
     return formula, task, ftext, initial, inv
 
 
-def _parse_between(v, data, task, ab, disturbed) -> str:
+def _parse_between(v, data, task, formula, ab, disturbed) -> str:
     """[specification] between_samples: "sampled" (default) or "proven" (flow pipes on stored
-    uniform boxes and dynamic models, fixed-point formulas, refinement semantics; tiles, dask
+    uniform boxes and dynamic models, formulas whose truth at samples carries to all times
+    (:func:`~dqverify.games.formula.between_samples_obligation`), refinement semantics; tiles, dask
     and block tables are refused by the pipeline, which knows where the boxes live)."""
     key = "specification.between_samples"
     b = (data.get("specification") or {}).get("between_samples", "sampled")
@@ -1038,15 +1040,10 @@ def _parse_between(v, data, task, ab, disturbed) -> str:
             v.fail(key, "\"proven\" is built for the refinement semantics (yet)")
         if disturbed:
             v.fail(key, "\"proven\" is built for systems without a disturbance (yet)")
-        if task.kind == "automaton":
-            v.fail(key, "\"proven\" is built for the formulas solved by fixed points (yet): "
-                        "through an automaton, the letters read between samples are not "
-                        "accounted for; use \"sampled\" (the simulation checks every sub-step)")
-        if task.kind == "persistence" or task.responses:
-            v.fail(key, "\"proven\" covers what must hold at all times (G p, the p of p U q); "
-                        "F G p and G (a -> F b) also read the sets between samples (p from some "
-                        "time on, a whenever it occurs), which the pipes do not check yet; use "
-                        "\"sampled\"")
+        _, why = between_samples_obligation(task, formula)
+        if why is not None:
+            v.fail(key, f"\"proven\" cannot be shown for this formula: {why}; use \"sampled\" "
+                        f"(the simulation still checks every sub-step)")
     return b
 
 
@@ -1272,7 +1269,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     exe = _parse_execution(v, data, ab.kind)
     task, conditions, cert_options, meas = _cross_check(v, data, sy, state, ab, formula, task,
                                                         bool(inv), initial)
-    between = _parse_between(v, data, task, ab, sy.disturbance is not None)
+    between = _parse_between(v, data, task, formula, ab, sy.disturbance is not None)
     return Problem(
         between_samples=between,
         conditions=conditions, certificate_options=cert_options,
