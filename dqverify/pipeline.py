@@ -75,6 +75,7 @@ from .symbolic import (
     input_lattice,
     input_restriction,
     measurement_margin,
+    post_error_of,
     problem_kernels,
     uniform_abstraction,
     uniform_labels,
@@ -447,6 +448,61 @@ def _always(problem):
                         problem.state_upper)
 
 
+def _pipes_apply(problem, plan, cluster, blocks) -> tuple:
+    """(the flow pipes run, why not under the default): ``between_samples = "proven"`` on
+    stored boxes in memory. On tiles, dask or block tables the pipes are not built (yet): the
+    spec's own "proven" is bad input; the default falls back to "sampled", with a warning and
+    the reason in the report."""
+    if problem.between_samples != "proven" or problem.system.discrete:
+        return False, ""
+    where = ("tiles" if plan is not None else "dask" if cluster is not None else
+             "block tables" if blocks is not None else None)
+    if where is None:
+        return True, ""
+    if problem.between_rule != "default":
+        raise InvalidSpec("between_samples = \"proven\" is built for stored boxes in memory "
+                          "(yet), not for tiles, dask or block tables: raise the memory "
+                          "limit, or use \"sampled\"", file=problem.file,
+                          key="specification.between_samples")
+    why = (f"default \"proven\" fell back to \"sampled\": the flow pipes are built for stored "
+           f"boxes in memory (yet), and this run uses {where}")
+    log.warning("warning: %s", why)
+    return False, why
+
+
+def _pipes_or_fallback(problem, build):
+    """``build()`` (the flow pipes), or None under the default ``between_samples`` when their
+    enclosures cannot be found (f not finite or unbounded somewhere on the state space): the
+    run is then "sampled", with a warning. The spec's own "proven" makes that bad input."""
+    try:
+        return build()
+    except EnclosureError as e:
+        if problem.between_rule != "default":
+            raise InvalidSpec(f"between_samples = \"proven\": the flow pipes cannot be "
+                              f"enclosed: {e} (is f finite and bounded on the state space?); "
+                              f"use \"sampled\"", file=problem.file,
+                              key="specification.between_samples") from None
+        log.warning("warning: default between_samples = \"proven\" falls back to \"sampled\": "
+                    "the flow pipes cannot be enclosed (%s)", e)
+        return None
+
+
+def _post_error(problem, lo, hi, inputs, semantics, timings):
+    """The proven error bound of the nominal posts (``post = "validated"``) for centres in
+    [lo, hi], or None (``"rk4"``, the bisimulation semantics' exact posts, a map); logged and
+    timed as the stage ``post_s``."""
+    if semantics != "refinement" or problem.system.discrete:
+        return None
+    t = time.perf_counter()
+    pe = post_error_of(problem, lo, hi, inputs)
+    if pe is not None:
+        timings["post_s"] = time.perf_counter() - t
+        log.info("validated post: the RK4 error is at most %s (proven, %d round%s, %.3f s)",
+                 ", ".join(f"{v:.3g}" for v in pe.bound), pe.rounds, "s" * (pe.rounds != 1),
+                 pe.seconds)
+    return pe
+
+
 def _log_pipes(pipes) -> None:
     log.info("flow pipes (%d pieces per period): %d of %d enabled pairs may leave what must "
              "hold at all times between samples, disabled (%.3f s)", pipes.pieces,
@@ -467,14 +523,16 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     """Abstraction, synthesis and checks of a uniform run: stored boxes (in memory, in the
     tiles of ``plan``, or on the dask ``cluster``) or, with ``blocks``, block tables whose
     games are solved on the fly."""
+    proven, fallback = _pipes_apply(problem, plan, cluster, blocks)
+    post = _post_error(problem, grid.first, grid.last, inputs, semantics, timings)
     t, c = time.perf_counter(), compile_seconds()
     with _enclosure_errors(problem):
         if blocks is not None:
             boxes, inner, outer = factored_abstraction(problem, grid, inputs, kern, blocks,
-                                                       semantics)
+                                                       semantics, post_error=post)
         elif cluster is None:
             boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics,
-                                                      tiles=plan)
+                                                      tiles=plan, post_error=post)
         else:
             inner, outer, excluded = uniform_labels(problem, grid, semantics)
             boxes = solve_remote(problem, grid, inputs, semantics, plan, cluster,
@@ -483,21 +541,17 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     check_nonfinite(problem, boxes.nonfinite_pairs,
                     int((~boxes.excluded).sum()) * boxes.n_inputs)
     pipes = None
-    if problem.between_samples == "proven" and not problem.system.discrete:
-        if plan is not None or cluster is not None or blocks is not None:
-            raise InvalidSpec("between_samples = \"proven\" is built for stored boxes in memory "
-                              "(yet), not for tiles, dask or block tables: raise the memory "
-                              "limit, or use \"sampled\"", file=problem.file,
-                              key="specification.between_samples")
+    if proven:
         t, c = time.perf_counter(), compile_seconds()
-        with _enclosure_errors(problem):
-            pipes = disable_unsafe_pairs(problem, grid, boxes, kern, _always(problem))
+        pipes = _pipes_or_fallback(problem, lambda: disable_unsafe_pairs(
+            problem, grid, boxes, kern, _always(problem), post))
         _stage(timings, "pipes_s", t, c)
-        _log_pipes(pipes)
+        if pipes is not None:
+            _log_pipes(pipes)
     log.info("abstraction: %d transitions in %.3f s%s", boxes.n_transitions,
              timings["abstraction_s"], "" if blocks is None else
              f" ({len(blocks)} block tables, {boxes.nbytes():,} bytes)")
-    growth_check = check_growth_sampling(problem, grid, inputs, kern, boxes, semantics)
+    growth_check = check_growth_sampling(problem, grid, inputs, kern, boxes, semantics, post)
     restricted = _restrict_inputs(problem, boxes, inner, outer, inputs, plan, cluster)
 
     t, c = time.perf_counter(), compile_seconds()
@@ -514,7 +568,8 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     timings["total_s"] = time.perf_counter() - t_start
     sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings,
                    semantics=semantics, conditions=conditions, growth_check=growth_check,
-                   inputs_restricted=restricted, pipes=pipes)
+                   inputs_restricted=restricted, pipes=pipes, post=post,
+                   between_fallback=fallback)
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
     _independent_checks(sol)
     if sol.realizable is False and cluster is None and plan is None:  # why, from facts
@@ -629,13 +684,15 @@ def _guard_synthesis(problem, grid, boxes, index, peak0: int = 0) -> tuple:
 POST_ERROR_MAX = 0.01
 
 
-def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics) -> GrowthCheck | None:
+def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics,
+                          post=None) -> GrowthCheck | None:
     """Sample the growth bound against the real dynamics before synthesis
     (:mod:`dqverify.checks.growth_check`): a user's (kind "map" or "ode") is a claim, the
     automatic one a proof by interval arithmetic that the sampling double-checks; a sampled
     point that leaves its successor box stops the run (:class:`SoundnessAlarm`, exit 3). None
     in the bisimulation semantics (it claims no cover). The same samples measure the RK4
-    error of the nominal post: above ``POST_ERROR_MAX`` of a cell it is an alarm too."""
+    error of the nominal post (:func:`_post_error_alarm`; ``post`` its proven bound or
+    None)."""
     if problem.growth_kind not in ("map", "ode", "auto") or semantics != "refinement":
         return None
     gc = sample_growth(problem, grid, inputs, kern, boxes, measurement_margin(problem, grid))
@@ -644,7 +701,7 @@ def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics) -> Grow
              gc.escapes, gc.seconds)
     if gc.auto:
         log.info("growth bound against the automatic one: %s", gc.auto)
-    _post_error_alarm(problem, gc, grid.eta)
+    _post_error_alarm(problem, gc, grid.eta, post, inputs, measurement_margin(problem, grid))
     if gc.escapes:
         ce = gc.counterexample
         raise SoundnessAlarm(
@@ -664,14 +721,31 @@ def _refuted(problem) -> str:
             "please report it)")
 
 
-def _post_error_alarm(problem, gc, eta) -> None:
-    """The nominal posts' RK4 error over the cell width ``eta``: above ``POST_ERROR_MAX`` the
-    boxes would rest on the integrator's error (:class:`SoundnessAlarm`, exit 3); and the
-    warning when f is not finite along some sampled trajectories."""
+def _post_error_alarm(problem, gc, eta, post=None, inputs=None, z=None) -> None:
+    """The nominal posts' RK4 error as the samples measure it (against a 4× finer RK4).
+    Under ``post = "validated"`` (``post``, the proven bound) the measured difference must lie
+    within the two proven bounds (the nominal's and the finer RK4's, computed here) and the
+    rounding margin 2z: beyond them the bound is refuted (:class:`SoundnessAlarm`, exit 3, a
+    bug). Under ``"rk4"``, above ``POST_ERROR_MAX`` of the cell width ``eta`` the boxes would
+    rest on the integrator's error (exit 3). And the warning when f is not finite along some
+    sampled trajectories."""
     if gc.undefined:
         log.warning("warning: f is not finite along %d of the %d sampled trajectories started "
                     "in cells with transitions (outside its domain); the abstraction assumes f "
                     "defined on the state space", gc.undefined, gc.points)
+    if post is not None:
+        fine = post_error_of(problem, post.lo, post.hi, inputs, 4 * post.substeps)
+        allowed = post.bound + fine.bound + 2.0 * np.asarray(z, float)
+        over = np.asarray(gc.post_error, float) > allowed
+        if over.any():
+            k = int(np.argmax(over))
+            raise SoundnessAlarm(
+                f"the proven RK4 error bound is refuted (a bug of dqverify's validated post: "
+                f"please report it): the nominal posts differ from a {4 * post.substeps}-step "
+                f"integration by {gc.post_error[k]:.3g} in {problem.system.state_names[k]}, "
+                f"beyond the bounds {post.bound[k]:.3g} + {fine.bound[k]:.3g} and the rounding "
+                f"margin", file=problem.file, key="abstraction.post", check="integration error")
+        return
     rel = [e / h for e, h in zip(gc.post_error, eta)]
     if max(rel, default=0.0) > POST_ERROR_MAX:
         k = int(np.argmax(rel))
@@ -695,7 +769,8 @@ def check_dynamic_sampling(problem, dm, inputs, kern, semantics) -> GrowthCheck 
     log.info("growth bound sampled on %d pairs in %d regions (%d points, %s): %d escapes "
              "(%.3f s)", gc.pairs, len(dm.regions), gc.points,
              "the map" if problem.system.discrete else "finer RK4", gc.escapes, gc.seconds)
-    _post_error_alarm(problem, gc, dm.finest_spacing(problem.dynamic.Lambda))
+    spacing = dm.finest_spacing(problem.dynamic.Lambda)
+    _post_error_alarm(problem, gc, spacing, dm.post, inputs, np.asarray(spacing) / 1e10)
     if gc.escapes:
         ce = gc.counterexample
         who = ("the growth bound, or the model's split of the successor boxes between the "
@@ -784,7 +859,7 @@ def _automaton_checks(sol) -> None:
     model, view = sol.boxes, ctrl
     if isinstance(model, FactoredBoxes):  # the chosen pairs' boxes, from the whole system
         model, view = chosen_model(sol.problem, sol.grid, sol.inputs, sol.kernels, ctrl,
-                                   sol.boxes.excluded, sol.semantics)
+                                   sol.boxes.excluded, sol.semantics, sol.post)
     else:  # in process the boxes themselves; from dask workers the chosen pairs' boxes
         view, model = model.backend.closed_loop_view(ctrl, model)
     loop = closed_loop(view, model, cells)
@@ -810,7 +885,7 @@ def _independent_checks(sol) -> None:
     ctrl = sol.controller
     if isinstance(model, FactoredBoxes):  # the chosen pairs' boxes, from the whole system
         model, ctrl = chosen_model(sol.problem, sol.grid, sol.inputs, sol.kernels, ctrl,
-                                   model.excluded, sol.semantics)
+                                   model.excluded, sol.semantics, sol.post)
 
     def lab(pred):
         return label(pred, sol.inner, sol.outer, N)
@@ -1004,7 +1079,7 @@ def solve_dynamic(problem) -> DynamicSolution:
     timings["total_s"] = time.perf_counter() - t_start
     sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings,
                           semantics=semantics, conditions=conditions, growth_check=growth,
-                          pipes=dm.pipes,
+                          pipes=dm.pipes, post=dm.post,
                           refinement=tuple(rounds) if len(rounds) > 1 or rounds[-1].stopped
                           else ())
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
@@ -1137,12 +1212,20 @@ def _dynamic_model(problem, regions, kern, inputs, semantics, reuse=None):
     if _whole_space(problem, regions):
         grid = problem.state_grid()
         guard_uniform(problem, grid)
-        boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics)
-        pipes = disable_unsafe_pairs(problem, grid, boxes, kern, holds) if proven else None
-        check_growth_sampling(problem, grid, inputs, kern, boxes, semantics)
+        post = _post_error(problem, grid.first, grid.last, inputs, semantics, {})
+        boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics,
+                                                  post_error=post)
+        pipes = (_pipes_or_fallback(problem, lambda: disable_unsafe_pairs(
+            problem, grid, boxes, kern, holds, post)) if proven else None)
+        check_growth_sampling(problem, grid, inputs, kern, boxes, semantics, post)
         dm = DynamicModel.whole_space(regions[0], grid, boxes, d.omega, hd, period)
-        dm.pipes = pipes
+        dm.pipes, dm.post = pipes, post
         return dm, inner, outer
+    # every centre of every region lies in the hull of the state box and the regions (a
+    # region that grows past the state box in a refinement round widens it)
+    post = _post_error(problem, np.minimum(problem.state_lower, [r.lo for r in regions]).min(0),
+                       np.maximum(problem.state_upper, [r.hi for r in regions]).max(0), inputs,
+                       semantics, {})
 
     def auto(lo, hi, r0):  # local growth bound of one region: (Φ, g), r(τ) = Φ r + g
         return auto_growth_affine(problem.system, lo, hi, inputs, problem.tau, r0,
@@ -1167,9 +1250,12 @@ def _dynamic_model(problem, regions, kern, inputs, semantics, reuse=None):
                        input_reduction=d.input_reduction, cyclic=d.guide.closed,
                        growth_state=problem.growth_depends_on_state or None,
                        reuse=reuse if semantics == "refinement" else None,
+                       post_error=post,
                        pair_filter=None if not proven else
-                       lambda model, centres, half: keep_safe_pairs(
-                           problem, model, centres, half, kern, holds, d.Lambda))
+                       lambda model, centres, half: _pipes_or_fallback(
+                           problem, lambda: keep_safe_pairs(problem, model, centres, half, kern,
+                                                            holds, d.Lambda, post))
+                       or (model, None))
     if semantics == "bisimulation":  # sets eroded / dilated by ε, as for uniform grids
         eps = _epsilon(problem)
         inner = {k: dm.label_within(s, eps) for k, s in problem.sets.items()}

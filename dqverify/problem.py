@@ -159,6 +159,16 @@ class Problem:
     #: :mod:`dqverify.abstractions.pipes`: what must hold at all times is proven between
     #: samples too)
     between_samples: str = "sampled"
+    #: why ``between_samples`` is what it is (the spec's key, or the default's rule)
+    between_rule: str = ""
+    #: ``[abstraction] post``: "validated" (the RK4 post's integration error is bounded and
+    #: added to every successor box, :mod:`dqverify.systems.validated`) or "rk4" (covered only
+    #: by the margin z, as in SCOTS); ``post_rule`` says why (the spec, or the default's rule)
+    post: str = "rk4"
+    post_rule: str = ""
+    #: the spec names ``post`` (a bound that cannot be proven is then bad input; under the
+    #: default the post falls back to "rk4", logged and reported)
+    post_explicit: bool = False
     description: str = ""
     raw: dict = field(default_factory=dict, repr=False)
     #: memory limit of the resource guard in bytes (None: a fraction of the available

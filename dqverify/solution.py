@@ -20,6 +20,7 @@ from .abstractions.uniform import TransitionBoxes
 from .checks.results import (BisimulationComparison, ControllerCheck, Execution, GrowthCheck,
                              ModelCheck)
 from .abstractions.pipes import PipeCheck
+from .systems.validated import PostError
 from .checks.simulate import Trajectory, simulate, write_csv
 from .games.controller import Controller
 from .io.export import model_graph
@@ -194,6 +195,12 @@ class Solution(SolutionBase):
     inputs_restricted: int | None = None
     #: the flow pipes of ``between_samples = "proven"`` (None: the guarantee is "sampled")
     pipes: PipeCheck | None = None
+    #: the proven error bound of the nominal posts (``[abstraction] post = "validated"``), or
+    #: None (RK4 trusted, as in SCOTS)
+    post: PostError | None = None
+    #: why the default ``between_samples = "proven"`` was not applied on this run ("": it was,
+    #: or the spec decided)
+    between_fallback: str = ""
     #: why the initial state is not in the winning domain (:func:`dqverify.checks.diagnose`)
     diagnosis: tuple = ()
     #: how the run was executed (in process, tiled, dask)
@@ -236,6 +243,9 @@ class DynamicSolution(SolutionBase):
     bisimulation: BisimulationComparison | None = None
     #: the flow pipes of ``between_samples = "proven"`` (None: the guarantee is "sampled")
     pipes: PipeCheck | None = None
+    #: the proven error bound of the nominal posts (``[abstraction] post = "validated"``), or
+    #: None (RK4 trusted, as in SCOTS)
+    post: PostError | None = None
     #: the rounds of the chain's refinement (:class:`dqverify.abstractions.refinement.
     #: RefinementRound`), empty when the first chain was kept
     refinement: tuple = ()

@@ -26,19 +26,19 @@ from .abstractions.uniform import (
     build_uniform,
     chosen_boxes,
 )
-from .errors import InvalidSpec
+from .errors import EnclosureError, InvalidSpec
 from .games.fixpoints import predecessor_index, reach, reach_allowed, safety
 from .games.formula import label
 from .resources import check_memory, pairs_estimate
 from .systems.growth import auto_growth_table
 from .systems.kernels import compile_kernels, compile_seconds
+from .systems.validated import PostError, rk4_error
 
 log = logging.getLogger(__name__)
 
 __all__ = ["auto_table_of", "cell_masks", "chosen_model", "factored_abstraction", "input_lattice",
-           "input_restriction",
-           "measurement_margin", "problem_kernels", "uniform_abstraction", "uniform_labels",
-           "warm_static_kernels"]
+           "input_restriction", "measurement_margin", "post_error_of", "problem_kernels",
+           "uniform_abstraction", "uniform_labels", "warm_static_kernels"]
 
 
 def cell_masks(sets: dict, grid: UniformGrid, z=None):
@@ -88,6 +88,31 @@ def measurement_margin(problem, grid) -> np.ndarray:
     return grid.eta / 1e10
 
 
+def post_error_of(problem, lo, hi, inputs, substeps=None) -> PostError | None:
+    """The proven RK4 error bound of ``[abstraction] post = "validated"`` for centres in the
+    box [lo, hi] (:func:`dqverify.systems.validated.rk4_error`), None under "rk4". A bound
+    that cannot be proven (f or a fifth derivative unbounded on the enclosures, e.g. an f
+    that is not finite everywhere) is bad input naming the key when the spec asks for
+    "validated"; under the default the post falls back to RK4 trusted, with a warning (the
+    report then says "rk4" and why)."""
+    if problem.post != "validated":
+        return None
+    try:
+        return rk4_error(problem.system, lo, hi, inputs, problem.tau,
+                         problem.substeps if substeps is None else substeps)
+    except EnclosureError as e:
+        if problem.post_explicit:
+            raise InvalidSpec(str(e), file=problem.file, key="abstraction.post") from None
+        log.warning("warning: no proven RK4 error bound (%s); the post's error is covered by "
+                    "the margin z only, as under post = \"rk4\"", e)
+        return None
+
+
+def _error_bound(post_error, n) -> np.ndarray:
+    """(n,): what the successor boxes are widened by for the post's integration error."""
+    return np.zeros(n) if post_error is None else post_error.bound
+
+
 def uniform_labels(problem, grid, semantics="refinement"):
     """(inner, outer, excluded): the sound labels of the cells of ``grid`` for the sets of
     ``problem``, and the cells given no transitions (SCOTS's avoid)."""
@@ -115,10 +140,11 @@ def auto_table_of(problem, grid, inputs):
 
 
 def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", tiles=None,
-                        auto_table=None, excluded=None):
+                        auto_table=None, excluded=None, post_error=None):
     """The uniform abstraction of ``problem`` on ``grid``: (TransitionBoxes, inner, outer);
-    ``auto_table`` (the automatic growth bound) and ``excluded`` (the cells given no
-    transitions) are computed when not given (a dask worker gets the client's)."""
+    ``auto_table`` (the automatic growth bound), ``excluded`` (the cells given no
+    transitions) and ``post_error`` (:func:`post_error_of`) are computed when not given (a
+    dask worker gets the client's tables and bounds the post's error itself)."""
     inner, outer, excl = uniform_labels(problem, grid, semantics)
     excluded = excl if excluded is None else excluded
     z = measurement_margin(problem, grid)
@@ -126,15 +152,21 @@ def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", til
         auto_table = auto_table_of(problem, grid, inputs)
     growth = GrowthSpec(problem.growth_kind, problem.growth_depends_on_state)
     margin = z
+    err = np.zeros(grid.n)
     if semantics == "bisimulation":  # Δ₂(q, u) = Q(x(τ, q, u)): one successor per pair
         growth, margin = GrowthSpec("zero"), np.zeros(grid.n)
+    else:
+        if post_error is None:
+            post_error = post_error_of(problem, grid.first, grid.last, inputs)
+        err = _error_bound(post_error, grid.n)
     boxes = build_uniform(problem.system, kern, grid, inputs, problem.tau, problem.substeps,
                           growth, excluded=excluded, auto_table=auto_table, margin=margin,
-                          tiles=tiles)
+                          tiles=tiles, post_error=err)
     return boxes, inner, outer
 
 
-def chosen_model(problem, grid, inputs, kernels, ctrl, excluded, semantics="refinement"):
+def chosen_model(problem, grid, inputs, kernels, ctrl, excluded, semantics="refinement",
+                 post_error=None):
     """(boxes, controller view) for checking an automaton controller of a factored run: the
     boxes of the pairs it uses recomputed with the whole system's post at every cell centre
     (:func:`dqverify.abstractions.uniform.chosen_boxes`, no block table read), slot q of a cell
@@ -145,7 +177,8 @@ def chosen_model(problem, grid, inputs, kernels, ctrl, excluded, semantics="refi
     t = time.perf_counter()
     model = chosen_boxes(kernels, grid, inputs, ctrl.choice, problem.tau, problem.substeps,
                          radius, excluded=excluded,
-                         margin=np.zeros(grid.n) if bisim else measurement_margin(problem, grid))
+                         margin=np.zeros(grid.n) if bisim else
+                         measurement_margin(problem, grid) + _error_bound(post_error, grid.n))
     Q = ctrl.choice.shape[0]
     slot = np.where(ctrl.choice >= 0, np.arange(Q, dtype=np.int32)[:, None], -1)
     log.info("checks: the boxes of the %d chosen pairs recomputed from the whole system "
@@ -153,7 +186,8 @@ def chosen_model(problem, grid, inputs, kernels, ctrl, excluded, semantics="refi
     return model, dataclasses.replace(ctrl, choice=slot.astype(np.int32))
 
 
-def factored_abstraction(problem, grid, inputs, kern, blocks, semantics="refinement"):
+def factored_abstraction(problem, grid, inputs, kern, blocks, semantics="refinement",
+                         post_error=None):
     """The abstraction of ``problem`` on ``grid`` as block tables of the decoupled ``blocks``
     (:func:`dqverify.abstractions.factored.build_factored`, the automatic growth bound):
     (FactoredBoxes, inner, outer). An input lattice that is no full product is bad input."""
@@ -162,7 +196,8 @@ def factored_abstraction(problem, grid, inputs, kern, blocks, semantics="refinem
         boxes = build_factored(problem.system, kern, grid, inputs, problem.tau,
                                problem.substeps, "auto", blocks, excluded=excluded,
                                auto_table=auto_table_of(problem, grid, inputs),
-                               margin=measurement_margin(problem, grid))
+                               margin=measurement_margin(problem, grid)
+                               + _error_bound(post_error, grid.n))
     except ValueError as e:
         raise InvalidSpec(f"no factored abstraction: {e}", file=problem.file,
                           key="input_space") from None

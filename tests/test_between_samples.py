@@ -153,8 +153,8 @@ def test_distance_to_a_union_of_boxes_against_sampling():
 
 
 def _glb_proven(tmp_path, initial):
-    text = GLB.read_text().replace('initial = [1.0, -6.0]',
-                                   f'initial = {initial}\nbetween_samples = "proven"')
+    text = GLB.read_text().replace('initial = [1.0, -6.0]', f'initial = {initial}').replace(
+        'between_samples = "sampled"', 'between_samples = "proven"')
     spec = tmp_path / "glb_proven.toml"
     spec.write_text(text)
     return spec

@@ -118,9 +118,12 @@ def test_auto_growth_bound_covers_disturbed_trajectories():
 def test_disturbance_grows_boxes_and_shrinks_domain():
     """The same problem with a disturbance: every successor box contains the undisturbed
     one's (the box is symmetric, so the nominal posts are the same and the radius grows), so
-    enabled pairs and the winning domain only shrink."""
-    plain = dq.solve(dq.problem_from_toml(BASE))
-    dist = dq.solve(dq.problem_from_toml(_with(SMALL)))
+    enabled pairs and the winning domain only shrink. Both "sampled" (the disturbed one has no
+    flow pipes yet, so the plain one must not have them either)."""
+    def sampled(t):
+        return t.replace("[specification]\n", '[specification]\nbetween_samples = "sampled"\n')
+    plain = dq.solve(dq.problem_from_toml(sampled(BASE)))
+    dist = dq.solve(dq.problem_from_toml(sampled(_with(SMALL))))
     assert dist.report["enabled_pairs"] <= plain.report["enabled_pairs"]
     assert dist.report["domain_size"] <= plain.report["domain_size"]
     lo0, hi0 = plain.boxes.lo.astype(int), plain.boxes.hi.astype(int)
@@ -151,9 +154,11 @@ def test_ode_growth_bound_adds_the_radius():
 
 def test_verify_simulates_with_disturbance(tmp_path):
     """verify exits 0; report.json records the box and the applied range; trajectory.csv
-    carries the disturbance of each period, inside the box, with vertices among them."""
+    carries the disturbance of each period, inside the box, with vertices among them. (From
+    (2.5, 0): under the validated post the RK4 error, 3e-6 in q, moves 38 box edges that sat on
+    cell boundaries, and (0.3, 0) is no longer won; under post = "rk4" it is.)"""
     f = tmp_path / "s.toml"
-    f.write_text(_with(SMALL))
+    f.write_text(_with(SMALL).replace("initial = [0.3, 0.0]", "initial = [2.5, 0.0]"))
     assert main(["verify", str(f), "--out", str(tmp_path / "o")]) == 0
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
     assert rep["disturbance"]["lower"] == [-0.02, -0.05]

@@ -4,6 +4,7 @@ A bound that sampled trajectories leave stops the run with exit 3 and a countere
 shipped specs pass with no escape; automatic (proven) bounds are sampled too.
 """
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -11,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from dqverify.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -163,11 +166,7 @@ formula = "G s"
     assert escapes["exp(-tau)*r_x"] == 0 and escapes["2*r_x"] == 0
 
 
-def test_too_coarse_an_integrator_is_an_alarm(tmp_path):
-    """x' = -2x + u with one RK4 step per period of 0.5: the nominal posts are off by a quarter
-    of a cell (found by the spec fuzzer: the simulation then left the abstraction)."""
-    spec = tmp_path / "s.toml"
-    spec.write_text("""
+COARSE = """
 [system]
 states = ["x"]
 inputs = ["u"]
@@ -189,10 +188,49 @@ boxes = [[[-0.3, 0.3]]]
 [specification]
 formula = "F goal"
 initial = [-0.8]
-""")
+"""
+
+
+def test_too_coarse_an_integrator_is_an_alarm(tmp_path):
+    """x' = -2x + u with one RK4 step per period of 0.5: the nominal posts are off by a quarter
+    of a cell (found by the spec fuzzer: the simulation then left the abstraction). Under
+    post = "rk4" (the error trusted to z) that is an alarm."""
+    spec = tmp_path / "s.toml"
+    spec.write_text(COARSE + '[abstraction]\npost = "rk4"\n')
     r = _verify(spec, tmp_path / "o")
     assert r.returncode == 3 and "[sampling.substeps] integration error" in r.stderr
     assert "raise [sampling] substeps" in r.stderr
     spec.write_text(spec.read_text().replace("substeps = 1", "substeps = 10"))
     r = _verify(spec, tmp_path / "o2")
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_a_coarse_integrator_is_covered_by_the_validated_post(tmp_path):
+    """The same spec under the default post = "validated": the RK4 error (a quarter of a cell)
+    is bounded and added to every box, so nothing rests on it: no alarm, and the bound covers
+    the error the growth check measures against a 4x finer RK4 (the report's figures)."""
+    spec = tmp_path / "s.toml"
+    spec.write_text(COARSE)
+    r = _verify(spec, tmp_path / "o")
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert rep["post"]["method"] == "validated", rep["post"]
+    assert r.returncode in (0, 1), r.stderr[-2000:]
+    bound = rep["post"]["error_bound"][0]
+    measured = rep["growth_check"]["post_error"][0]
+    assert 0.1 * 0.042553 < measured <= bound, (measured, bound)
+    assert "post: validated RK4" in r.stdout
+
+
+def test_a_narrowed_error_bound_is_caught(tmp_path, monkeypatch):
+    """Fault injection: a proven error bound scaled down 1000 times no longer covers what the
+    growth check measures: the soundness alarm fires (exit 3, [abstraction.post])."""
+    from dqverify.systems import validated
+    real = validated.rk4_error
+
+    def narrowed(*a, **k):
+        pe = real(*a, **k)
+        return dataclasses.replace(pe, at_tau=pe.at_tau / 1000, any_time=pe.any_time / 1000)
+    monkeypatch.setattr("dqverify.symbolic.rk4_error", narrowed)
+    spec = tmp_path / "s.toml"
+    spec.write_text(COARSE)
+    assert main(["verify", str(spec), "--out", str(tmp_path / "o")]) == 3

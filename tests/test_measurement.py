@@ -33,18 +33,22 @@ WITH_Z = AUTO_Z + '[growth_bound]\nkind = "map"\n[growth_bound.expressions]\nr_p
 
 
 def test_boxes_follow_scots_rule_with_z():
-    p = dq.problem_from_toml(WITH_Z)
+    """Every enabled box is SCOTS's, widened by the proven RK4 error when the post is
+    validated (the flow pipes, which disable pairs, are off: "sampled")."""
+    p = dq.problem_from_toml(WITH_Z.replace(
+        "[specification]\n", '[specification]\nbetween_samples = "sampled"\n'))
     sol = dq.solve(p, simulate=False)
     b, g = sol.boxes, sol.grid
     z = np.array(Z)
     r = g.eta / 2 + z  # the map r(τ) = r₀
+    e = sol.post.bound if sol.post is not None else 0.0  # the proven RK4 error (validated)
     F = p.system.post_function(p.tau, p.substeps)
     rng = np.random.default_rng(0)
     checked = 0
     for i in rng.choice(g.size, 60, replace=False):
         for j in range(b.n_inputs):
             y = np.asarray(F(g.centres([i])[0], sol.inputs[j])).ravel()
-            left, right = y - r - z, y + r + z
+            left, right = y - r - z - e, y + r + z + e
             pair = i * b.n_inputs + j
             if b.excluded[i]:
                 assert b.lo[pair, 0] < 0

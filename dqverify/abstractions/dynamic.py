@@ -157,6 +157,9 @@ class DynamicModel:
     region_pairs: np.ndarray | None = None
     #: the flow pipes' record (``between_samples = "proven"``), or None
     pipes: object = None
+    #: the proven post error bound the radii were widened by (``post_error`` of
+    #: build_dynamic, a PostError), or None
+    post: object = None
 
     @classmethod
     def whole_space(cls, region, grid, boxes, omega, heading_dim, period) -> "DynamicModel":
@@ -601,7 +604,7 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
                   auto_tables=None, cyclic=True, close_to=None,
                   deterministic=False, bounds=None, quantizer=None,
                   input_reduction="successors", growth_state=None,
-                  reuse=None, pair_filter=None) -> DynamicModel:
+                  reuse=None, pair_filter=None, post_error=None) -> DynamicModel:
     """Build the dynamic symbolic model over ``regions`` (see the module docstring).
 
     ``bounds``: the state space (lo, hi); successors leaving it disable the input, as on
@@ -616,6 +619,10 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     successor set (winning sets unchanged), ``"eta"`` the paper's one input per point of the
     [S_i]_{η_i} lattice that the posts round to (:func:`eta_inputs`; fewer choices, so still
     sound in the refinement semantics), ``"none"`` keeps the spec's input lattice.
+
+    ``post_error``: a proven bound on the nominal posts' integration error
+    (a :class:`dqverify.systems.validated.PostError` for every centre of the regions, or None),
+    its ``bound`` added to every radius (not to r₀); kept as ``DynamicModel.post``.
 
     ``auto_tables``: for ``growth_kind == "auto"`` a function (lo, hi, r0) -> (Φ, g), (M, n, n)
     and (M, n), with r(τ) = Φ_u r + g_u for cells of half-width r ≤ r0 inside [lo, hi] (g is
@@ -676,6 +683,8 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     else:
         rad = _radii(kernels, growth_kind, auto_tables, growth_state, centres, offsets, r0,
                      inputs, tau, substeps)
+        if post_error is not None:
+            rad = rad + post_error.bound
     nonfinite = int(np.count_nonzero(~(finite_post & (np.isfinite(rad) & (rad >= 0)).all(axis=2))
                                      & ~excluded[:, None]))
     hdim = -1 if heading_dim is None else int(heading_dim)
@@ -698,6 +707,10 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
             A[wrap, hdim] = c + sign * 4.0 * period
     args = (post, rad, z, state_region, M, Slo, Shi, Clo, Chi, E, eoff, npts, offsets, nxt,
             prv, hdim, float(period), excluded, Xlo, Xhi, wrap)
+    if reuse is not None and not np.array_equal(
+            np.zeros(n) if reuse.post is None else reuse.post.bound,
+            np.zeros(n) if post_error is None or deterministic else post_error.bound):
+        reuse = None  # rows widened by another error bound are not these rows
     clean = _reusable(reuse, regions, nxt, prv)  # regions whose rows are taken from reuse
     todo = np.flatnonzero(~clean[state_region]).astype(np.int64)
     counts = np.zeros(S * M, np.int64)
@@ -733,6 +746,7 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     dm.pairs_before_u2 = pairs_before
     dm.region_pairs = region_pairs
     dm.pipes = pipes
+    dm.post = None if deterministic else post_error
     dm.nonfinite_pairs = nonfinite
     dm.candidate_pairs = int((~excluded).sum()) * M
     log.info("dynamic abstraction: %d regions, %d states, %d transitions (%.3f s%s)", L, S, T,

@@ -5,8 +5,10 @@ speaks of the sampled system: its successor box covers the states at τ, and not
 about the states in between. A flow pipe covers them too. For a cell X = c ± r₀ and an input
 u, the period is cut into k pieces [t_q, t_{q+1}] (t_q = qτ/k). Two facts make the pipe:
 
-* at t_q every state of the cell lies in B_q = x(t_q; c, u) ± (r(t_q) + z): the nominal post
-  of the centre at t_q (RK4, as every post of the tool, with the same z) and the automatic
+* at t_q every state of the cell lies in B_q = x(t_q; c, u) ± (r(t_q) + e + z): the nominal
+  post of the centre at t_q (RK4, as every post of the tool, with the same z; e the proven
+  bound on its error under ``post = "validated"``, :mod:`dqverify.systems.validated`, at
+  every time up to τ, else 0 and the error trusted to z) and the automatic
   growth bound r(t) = Φ_u(t) r₀ + g_u(t). That bound comes from a Metzler bound of the
   Jacobian on an a priori enclosure of the state space's reach over [0, t_q]
   (:func:`dqverify.systems.growth.auto_growth_affine`). It is sound at every t, whatever
@@ -114,12 +116,14 @@ def _enclose(f_fn, lo, hi, U, h, max_iter=50) -> tuple:
     return Dlo, Dhi, settled
 
 
-def flow_pipes(problem, kern, centres, r0, U, pair_input, pieces, growth) -> tuple:
+def flow_pipes(problem, kern, centres, r0, U, pair_input, pieces, growth,
+               post_error=None) -> tuple:
     """The pipes of the pairs (centre, input) as k boxes each: (lo, hi), each (P, k, n),
     ``settled`` (P,) and the widening of the pieces beyond their start boxes (P, n, the
     largest over the pieces). ``growth[q]`` = (Φ, g) of the automatic bound at t_q for every
     input, valid for cells up to the widest ``r0``; ``pair_input`` indexes U. ``r0``: the
-    cells' half-widths, (n,) or per pair (P, n)."""
+    cells' half-widths, (n,) or per pair (P, n). ``post_error``: the proven error bound of
+    the nominal posts at every time up to τ, per input (M, n), or None (RK4 trusted)."""
     P, n = centres.shape
     r0 = np.broadcast_to(np.asarray(r0, float), (P, n))
     k = pieces
@@ -130,7 +134,9 @@ def flow_pipes(problem, kern, centres, r0, U, pair_input, pieces, growth) -> tup
     hi = np.empty((P, k, n))
     settled = np.ones(P, bool)
     widen = np.zeros((P, n))
-    z = r0 * 2e-10  # the tool's allowance for the post's integration error (as for τ)
+    z = r0 * 2e-10  # the tool's margin for the rounding of the post (as for τ)
+    if post_error is not None:
+        z = z + np.asarray(post_error, float)[pair_input]
     for q in range(k):
         t = q * h
         if q == 0:
@@ -149,14 +155,15 @@ def flow_pipes(problem, kern, centres, r0, U, pair_input, pieces, growth) -> tup
 
 
 def unsafe_pairs(problem, kern, U, centres, r0, js, cls, lo_space, hi_space, eta,
-                 holds) -> tuple:
+                 holds, post_error=None) -> tuple:
     """Per pair (the centre (P, n) and half-widths ``r0`` (P, n) of its cell, its input index
     ``js`` (P,)) whether its flow pipe may leave what must hold at all times (``holds(lo, hi)``
     per box, :func:`dqverify.games.formula.always_holds`; None: nothing must). ``cls`` (P,):
     pairs of one class have the same input, the same half-widths and the same coordinates
     where f reads the state, so their pipes are translates: one pipe is computed per class and
     moved, widened by a billionth of a cell for the rounding of the move. ``[lo_space,
-    hi_space]`` holds every centre; ``eta`` is the cell size the looseness is counted in.
+    hi_space]`` holds every centre; ``eta`` is the cell size the looseness is counted in;
+    ``post_error`` (M, n) as for :func:`flow_pipes`.
     Returns (bad (P,), :class:`PipeCheck` without the disabled count)."""
     t0 = time.perf_counter()
     f_fn = problem.system.rhs_function()
@@ -168,7 +175,8 @@ def unsafe_pairs(problem, kern, U, centres, r0, js, cls, lo_space, hi_space, eta
     _, first, cls = np.unique(cls, return_index=True, return_inverse=True)
     cls = cls.ravel()
     rep = centres[first]  # one representative per class
-    rlo, rhi, rok, rwiden = flow_pipes(problem, kern, rep, r0[first], U, js[first], k, growth)
+    rlo, rhi, rok, rwiden = flow_pipes(problem, kern, rep, r0[first], U, js[first], k, growth,
+                                       post_error)
     loose = float(np.max(rwiden[rok] / eta)) if rok.any() else 0.0
     inv = np.zeros(n, bool)
     inv[list(problem.system.translation_invariant_dims())] = True
@@ -205,7 +213,7 @@ def _half_widths(problem, grid_half) -> np.ndarray:
     return grid_half + np.asarray(problem.measurement_error, float)
 
 
-def disable_unsafe_pairs(problem, grid, boxes, kern, holds) -> PipeCheck:
+def disable_unsafe_pairs(problem, grid, boxes, kern, holds, post_error=None) -> PipeCheck:
     """Disable (in place) every enabled pair of the stored uniform ``boxes`` whose flow pipe
     may leave what must hold at all times (:func:`unsafe_pairs`); returns the
     :class:`PipeCheck`.
@@ -224,14 +232,15 @@ def disable_unsafe_pairs(problem, grid, boxes, kern, holds) -> PipeCheck:
     bad, check = unsafe_pairs(problem, kern, U, grid.centres(cells),
                               np.broadcast_to(r0, (len(pairs), grid.n)), js,
                               _class_key(js, grid.coords(cells), grid.npts, inv), grid.first,
-                              top, grid.eta, holds)
+                              top, grid.eta, holds,
+                              None if post_error is None else post_error.any_time)
     allowed = np.ones((grid.size, M), bool)
     allowed.ravel()[pairs[bad]] = False
     disabled = boxes.restrict(allowed) if not allowed.all() else 0
     return replace(check, disabled=disabled)
 
 
-def keep_safe_pairs(problem, model, centres, half, kern, holds, eta) -> tuple:
+def keep_safe_pairs(problem, model, centres, half, kern, holds, eta, post_error=None) -> tuple:
     """The explicit ``model`` (the rows of a dynamic abstraction, before U₂ picks one input per
     successor set, since pipes differ per input) with every pair whose flow pipe may leave
     what must hold at all times disabled: (the model, the :class:`PipeCheck`). ``centres``
@@ -246,7 +255,8 @@ def keep_safe_pairs(problem, model, centres, half, kern, holds, eta) -> tuple:
     _, key = np.unique(rows, axis=0, return_inverse=True)
     bad, check = unsafe_pairs(problem, kern, np.asarray(model.inputs, float), centres[states],
                               r0, js, key.ravel(), centres.min(axis=0), centres.max(axis=0),
-                              eta, holds)
+                              eta, holds,
+                              None if post_error is None else post_error.any_time)
     keep = np.ones(model.n_cells * M, bool)
     keep[pairs[bad]] = False
     out = keep_pairs(model, keep) if bad.any() else model

@@ -234,7 +234,7 @@ def _index_dtype(grid):
 
 def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: float,
                   substeps: int, growth: GrowthSpec, *, excluded=None, auto_table=None,
-                  margin=None, use_invariance=True, chunk_pairs=1 << 20,
+                  margin=None, use_invariance=True, chunk_pairs=1 << 20, post_error=None,
                   tiles=None) -> TransitionBoxes:
     """Compute the successor boxes of every (cell, input) pair.
 
@@ -255,6 +255,9 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
         Measurement margin z (default η/10¹⁰ as SCOTS).
     use_invariance : bool
         Use translation invariance of f when present (exact; see module doc).
+    post_error : ndarray (n,), optional
+        A proven bound on the nominal post's integration error
+        (:mod:`dqverify.systems.validated`), added to every successor box (not to r₀).
     tiles : TilePlan, optional
         Build into memory-mapped arrays of the plan's spill folder, one tile of cells at a
         time, handing each tile's pages back when it is written
@@ -287,7 +290,8 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
         rad_const = radius_rows(X1, inputs).reshape(1, M, n)
     else:
         rad_const = None
-    job = _BoxJob(grid, inputs, tau, substeps, kernels, z, excluded, lo, hi, ranges,
+    zb = z if post_error is None else z + np.asarray(post_error, dtype=np.float64)
+    job = _BoxJob(grid, inputs, tau, substeps, kernels, zb, excluded, lo, hi, ranges,
                   tiles is not None, rad_cellwise, rad_const, radius_rows)
     if inv:
         _boxes_by_class(job, inv)

@@ -88,7 +88,8 @@ def _automaton_graph(solution) -> nx.DiGraph:
     model, view = solution.boxes, ctrl
     if isinstance(model, FactoredBoxes):  # the chosen pairs' boxes, from the whole system
         model, view = chosen_model(solution.problem, solution.grid, solution.inputs,
-                                   solution.kernels, ctrl, model.excluded, solution.semantics)
+                                   solution.kernels, ctrl, model.excluded, solution.semantics,
+                                   solution.post)
     loop = automaton_loop(view, model, [solution.initial_cell])
     centres = solution.centres()
     atoms = ctrl.automaton.atoms

@@ -67,6 +67,7 @@ def build_report(sol, traj=None, files=None) -> dict:
         "controller_check": sol.certificate.to_dict(),
         "growth_check": None if sol.growth_check is None else sol.growth_check.to_dict(),
         "between_samples": _between_samples(sol),
+        "post": _post(sol),
         "input_invariants": ({"invariants": [str(f) for f in p.input_invariants],
                               "state_formula": str(p.formula),
                               "pairs_disabled": sol.inputs_restricted}
@@ -162,10 +163,45 @@ def _between_samples(sol) -> dict:
         return {"guarantee": "discrete time: nothing between steps"}
     pipes = getattr(sol, "pipes", None)
     if pipes is not None:
-        return pipes.to_dict()
-    return {"guarantee": "sampled",
+        return {**pipes.to_dict(), "rule": p.between_rule}
+    rule = getattr(sol, "between_fallback", "") or p.between_rule
+    if p.between_samples == "proven" and rule == "default":  # the pipes could not be enclosed
+        rule = ("default \"proven\" fell back to \"sampled\": the flow pipes could not be "
+                "enclosed (f not finite or unbounded on the state space; see the log)")
+    return {"guarantee": "sampled", "rule": rule,
             "note": "the verdict is about the sampling instants; between them the simulation "
                     "checks every sub-step"}
+
+
+def _post(sol) -> dict:
+    """How the nominal post's integration error is accounted for (``[abstraction] post``)."""
+    p = sol.problem
+    if p.system.discrete:
+        return {"method": "map", "note": "the post is f itself: no integration"}
+    if sol.semantics == "bisimulation":
+        return {"method": "rk4", "note": "bisimulation semantics: Δ₂(q, u) = Q(x(τ, q, u)), "
+                                         "the RK4 post, no cover claimed", "rule": p.post_rule}
+    pe = getattr(sol, "post", None)
+    if pe is not None:
+        eta = p.state_eta if sol.grid is not None else None
+        return {**pe.to_dict(eta), "rule": p.post_rule}
+    rule = p.post_rule
+    if p.post == "validated":  # the default's bound could not be proven (logged)
+        rule = ("default \"validated\" fell back to \"rk4\": no error bound could be proven "
+                "on this state space (f or its fifth derivatives unbounded; see the log)")
+    return {"method": "rk4", "rule": rule,
+            "note": "the RK4 error is covered by the margin z only (as in SCOTS), not proven"}
+
+
+def _post_line(po) -> str:
+    if po.get("method") == "validated":
+        cells = (f" = {po['error_bound_cells']:.2g} cells"
+                 if po.get("error_bound_cells") is not None else "")
+        return (f"  post: validated RK4, error at most {max(po['error_bound']):.3g}{cells} "
+                f"(proven, added to every successor box; {po['seconds']:.3f} s)")
+    if po.get("method") == "rk4":
+        return "  post: RK4, its error covered by the margin z only (not proven; post = \"rk4\")"
+    return ""
 
 
 def _between_line(bs) -> str:
@@ -174,8 +210,10 @@ def _between_line(bs) -> str:
                 f"looseness {bs['looseness_cells']:.3g} cells; {bs['disabled']} of {bs['pairs']} "
                 f"pairs disabled, {bs['seconds']:.3f} s)")
     if bs.get("guarantee") == "sampled":
+        rule = bs.get("rule") or ""
         return ("  between samples: not proven (\"sampled\": the verdict is about the sampling "
-                "instants, the simulation checks between them)")
+                "instants, the simulation checks between them"
+                + (f"; {rule}" if rule.startswith("default") else "") + ")")
     return ""
 
 
@@ -201,7 +239,8 @@ def summary(rep: dict) -> str:
                                          if rep.get("refinement") else []) + [
         f"  abstraction: {rep['states']} states x {rep['inputs']} inputs, "
         f"{rep['transitions']} transitions ({t.get('abstraction_s', 0):.3f} s)",
-    ] + ([_between_line(rep["between_samples"])]
+    ] + ([_post_line(rep["post"])] if _post_line(rep.get("post") or {}) else []) + (
+        [_between_line(rep["between_samples"])]
          if _between_line(rep.get("between_samples") or {}) else []) + [
         f"  synthesis:   winning domain {rep['domain_size']} states "
         f"({rep['goal_cells_in_domain']} goal) ({t.get('synthesis_s', 0):.3f} s)",

@@ -40,6 +40,7 @@ from ..plugins import PluginError, available, load, missing_message
 from ..problem import CertificateOptions, Conditions, DynamicOptions, GuideOptions, Problem
 from ..resources import parse_scheduler, parse_size
 from ..systems.control import ControlSystem, symbols
+from ..systems.codegen import KINKS, jumps_in
 from ..systems.expr import depends_on, folded_away, parse_expression, top_comparison
 from ..systems.growth import growth_function, radius_symbols
 from .files import reason
@@ -1026,25 +1027,37 @@ def _parse_specification(v, data, sets, file, sy: _System, space: _Space, input_
     return formula, task, ftext, initial, inv
 
 
-def _parse_between(v, data, task, formula, ab, disturbed) -> str:
-    """[specification] between_samples: "sampled" (default) or "proven" (flow pipes on stored
-    uniform boxes and dynamic models, formulas whose truth at samples carries to all times
-    (:func:`~dqverify.games.formula.between_samples_obligation`), refinement semantics; tiles, dask
-    and block tables are refused by the pipeline, which knows where the boxes live)."""
+def _parse_between(v, data, task, formula, ab, disturbed, discrete) -> tuple:
+    """[specification] between_samples: ("proven" | "sampled", the rule that decided).
+    "proven" (flow pipes) needs stored uniform boxes or a dynamic model, a formula whose truth
+    at samples carries to all times (:func:`~dqverify.games.formula.between_samples_obligation`),
+    the refinement semantics and no disturbance. It is the default where those hold (tiles,
+    dask and block tables are decided by the pipeline, which knows where the boxes live);
+    elsewhere the default is "sampled", and the rule says why. Asked for where it cannot
+    hold, it is bad input naming the key."""
     key = "specification.between_samples"
-    b = (data.get("specification") or {}).get("between_samples", "sampled")
+    spec = data.get("specification") or {}
+    why = None
+    if ab.semantics != "refinement":
+        why = "\"proven\" is built for the refinement semantics (yet)"
+    elif disturbed:
+        why = "\"proven\" is built for systems without a disturbance (yet)"
+    else:
+        _, w = between_samples_obligation(task, formula)
+        if w is not None:
+            why = f"\"proven\" cannot be shown for this formula: {w}"
+    if "between_samples" not in spec:
+        if discrete:
+            return "sampled", "a discrete-time system: nothing happens between steps"
+        if why is not None:
+            return "sampled", f"default: {why}"
+        return "proven", "default"
+    b = spec["between_samples"]
     if b not in ("proven", "sampled"):
         v.fail(key, f"expected \"proven\" or \"sampled\", got {_r(b)}")
-    if b == "proven":
-        if ab.semantics != "refinement":
-            v.fail(key, "\"proven\" is built for the refinement semantics (yet)")
-        if disturbed:
-            v.fail(key, "\"proven\" is built for systems without a disturbance (yet)")
-        _, why = between_samples_obligation(task, formula)
-        if why is not None:
-            v.fail(key, f"\"proven\" cannot be shown for this formula: {why}; use \"sampled\" "
-                        f"(the simulation still checks every sub-step)")
-    return b
+    if b == "proven" and why is not None:
+        v.fail(key, f"{why}; use \"sampled\" (the simulation still checks every sub-step)")
+    return b, "the spec's [specification] between_samples"
 
 
 def _parse_abstraction(v, data, n, sets, space: _Space, initial) -> _Abstraction:
@@ -1053,7 +1066,7 @@ def _parse_abstraction(v, data, n, sets, space: _Space, initial) -> _Abstraction
     checks; the cross-table ones are in :func:`_cross_check`)."""
     ab = v.table(data, "abstraction", required=False)
     v.keys(ab, "abstraction.", {"semantics", "exclude", "kind", "dynamic",
-                                "compare_bisimulation", "measurement_error"})
+                                "compare_bisimulation", "measurement_error", "post"})
     akind = ab.get("kind", "uniform")
     if akind not in ("uniform", "dynamic"):
         v.fail("abstraction.kind", f"expected 'uniform' or 'dynamic', got {_r(akind)}")
@@ -1074,6 +1087,27 @@ def _parse_abstraction(v, data, n, sets, space: _Space, initial) -> _Abstraction
                 v.fail("specification.initial", f"{initial.tolist()} lies in the excluded set "
                                                 f"{e!r} ([abstraction] exclude)")
     return _Abstraction(akind, dyn, semantics, exclude, ab.get("compare_bisimulation", False))
+
+
+def _parse_post(v, data, system) -> tuple:
+    """[abstraction] post: ("validated" | "rk4", the rule that decided). The default is
+    "validated" (a proven bound on the RK4 error, at the cost of one table per input) where f
+    is smooth in the state, else "rk4" (the bound needs fifth derivatives)."""
+    key = "abstraction.post"
+    ab = data.get("abstraction") or {}
+    kinks = [] if system.discrete else jumps_in(system.rhs_function(), 0, KINKS)
+    if "post" not in ab:
+        if kinks:
+            return "rk4", (f"default: f is not smooth in the state ({', '.join(kinks)}), so "
+                           f"the RK4 error is covered by the margin z only")
+        return "validated", "default: f is smooth, the RK4 error is bounded and proven"
+    b = ab["post"]
+    if b not in ("validated", "rk4"):
+        v.fail(key, f"expected \"validated\" or \"rk4\", got {_r(b)}")
+    if b == "validated" and kinks:
+        v.fail(key, f"\"validated\" needs f five times differentiable in the state; it has "
+                    f"{', '.join(kinks)}: use \"rk4\"")
+    return b, "the spec's [abstraction] post"
 
 
 def _parse_simulation(v, data, substeps, discrete=False) -> _Simulation:
@@ -1269,9 +1303,12 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     exe = _parse_execution(v, data, ab.kind)
     task, conditions, cert_options, meas = _cross_check(v, data, sy, state, ab, formula, task,
                                                         bool(inv), initial)
-    between = _parse_between(v, data, task, formula, ab, sy.disturbance is not None)
+    between, between_rule = _parse_between(v, data, task, formula, ab,
+                                           sy.disturbance is not None, sy.system.discrete)
+    post, post_rule = _parse_post(v, data, sy.system)
     return Problem(
-        between_samples=between,
+        between_samples=between, between_rule=between_rule, post=post, post_rule=post_rule,
+        post_explicit="post" in (data.get("abstraction") or {}),
         conditions=conditions, certificate_options=cert_options,
         name=name, file=file, system=sy.system, tau=tau, substeps=substeps,
         state_lower=state.lower, state_upper=state.upper, state_eta=state.eta,

@@ -95,11 +95,18 @@ JUMPS = {ca.OP_FLOOR: "floor", ca.OP_CEIL: "ceil", ca.OP_SIGN: "sign", ca.OP_LT:
          ca.OP_IF_ELSE_ZERO: "if_else"}
 
 
-def jumps_in(fn: ca.Function, arg: int = 0) -> list:
+#: operations with a kink (a jump in some derivative) besides the jumps: a Taylor bound over them
+#: needs derivatives that casadi's (sign, branch by branch) do not give
+KINKS = {**JUMPS, ca.OP_FABS: "fabs", ca.OP_FMIN: "fmin", ca.OP_FMAX: "fmax"}
+
+
+def jumps_in(fn: ca.Function, arg: int = 0, ops=None) -> list:
     """The discontinuous operations of an SX Function whose operands depend on its input
     ``arg`` (a forward pass over the instruction list): where the function may jump in that
     input, so that a Jacobian (casadi differentiates them as 0 or branch by branch) bounds
-    nothing. Returns their names, in order, without repeats."""
+    nothing. Returns their names, in order, without repeats. ``ops`` (default :data:`JUMPS`):
+    the operations looked for (:data:`KINKS` for the non-smooth ones)."""
+    ops = JUMPS if ops is None else ops
     dep, found = {}, []
     for op, o, i, _ in instructions(fn):
         if op == ca.OP_INPUT:
@@ -110,10 +117,10 @@ def jumps_in(fn: ca.Function, arg: int = 0) -> list:
         d = any(dep.get(w, False) for w in i)
         if op == ca.OP_IF_ELSE_ZERO:
             d_cond = dep.get(i[0], False)
-            if d_cond and JUMPS[op] not in found:
-                found.append(JUMPS[op])
-        elif d and op in JUMPS and JUMPS[op] not in found:
-            found.append(JUMPS[op])
+            if d_cond and ops[op] not in found:
+                found.append(ops[op])
+        elif d and op in ops and ops[op] not in found:
+            found.append(ops[op])
         for w in o:
             dep[w] = d
     return found
