@@ -15,8 +15,8 @@ u, the period is cut into k pieces [t_q, t_{q+1}] (t_q = qτ/k). Two facts make 
   growth bound the spec uses for τ;
 * every trajectory from B_q stays, over [t_q, t_{q+1}], in the a priori enclosure D_q ⊇ B_q
   with B_q + [0, τ/k]·F ⊆ D_q, F ⊇ f(D_q, u), by outward-rounded interval evaluation of f
-  (:func:`_enclose`, a batched and directed form of the automatic growth bound's enclosure
-  step).
+  (:func:`~dqverify.systems.growth.directed_enclosure`, a batched and directed form of the
+  automatic growth bound's enclosure step).
 
 So the pipe ∪_q D_q contains x(t) for every start in the cell and every t ∈ [0, τ]. A pair
 whose pipe may leave what must hold at all times (the formula's ``stay``, with the goal for
@@ -37,7 +37,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from ..systems.growth import auto_growth_affine
+from ..systems.growth import auto_growth_affine, directed_enclosure as _enclose
 from ..systems.interval import interval_eval
 from .explicit import keep_pairs
 
@@ -85,35 +85,6 @@ def pieces_for(f_fn, lo, hi, U, tau, eta) -> int:
         return MAX_PIECES
     need = float(np.max(tau * sp.max(axis=0) / (np.asarray(eta, float) / 2.0)))
     return int(min(MAX_PIECES, max(1, np.ceil(need))))
-
-
-def _enclose(f_fn, lo, hi, U, h, max_iter=50) -> tuple:
-    """(Dlo, Dhi, settled): per row, a box D ⊇ [lo, hi] with [lo, hi] + [0, h]·F ⊆ D and
-    F ⊇ f(D, u) (interval hull, outward rounded): then every trajectory from [lo, hi] stays in
-    D for a time h (Picard–Lindelöf: x(t) − x₀ = ∫ f lies in t·F while x stays in D), for
-    the rows that settle within ``max_iter`` rounds. Only the directions f can take widen D,
-    so a moving system's piece reaches ahead of its start box, not behind it."""
-    Dlo, Dhi = lo.copy(), hi.copy()
-    settled = np.zeros(len(lo), bool)
-    live = np.arange(len(lo))
-    for _ in range(max_iter):
-        if not len(live):
-            break
-        F = interval_eval(f_fn, [(Dlo[live], Dhi[live]), (U[live], U[live])])[0]
-        finite = np.all(np.isfinite(F.lo) & np.isfinite(F.hi), axis=1)
-        down = np.where(finite[:, None], np.minimum(F.lo, 0.0), 0.0)  # x(t) ∈ x₀ + [0, h]·F
-        up = np.where(finite[:, None], np.maximum(F.hi, 0.0), 0.0)
-        need_lo = np.nextafter(np.nextafter(lo[live] + h * down, -np.inf), -np.inf)
-        need_hi = np.nextafter(np.nextafter(hi[live] + h * up, np.inf), np.inf)
-        ok = finite & np.all(need_lo >= Dlo[live], axis=1) & np.all(need_hi <= Dhi[live], axis=1)
-        settled[live[ok]] = True
-        tiny = 1e-12 * (1 + np.abs(hi[live] - lo[live]))  # slack only where f may point
-        keep = finite & ~ok
-        rows = live[keep]
-        Dlo[rows] = np.minimum(Dlo[rows], need_lo[keep] + 0.1 * h * down[keep] - tiny[keep])
-        Dhi[rows] = np.maximum(Dhi[rows], need_hi[keep] + 0.1 * h * up[keep] + tiny[keep])
-        live = rows
-    return Dlo, Dhi, settled
 
 
 def flow_pipes(problem, kern, centres, r0, U, pair_input, pieces, growth,

@@ -56,7 +56,8 @@ from ..errors import EnclosureError
 from .interval import interval_eval
 
 __all__ = ["expm", "metzler_bound", "a_priori_enclosure", "auto_growth_table",
-           "auto_growth_matrices", "auto_growth_affine", "growth_function", "map_growth_affine",
+           "auto_growth_matrices", "auto_growth_affine", "directed_enclosure", "growth_function",
+           "map_growth_affine",
            "radius_symbols"]
 
 
@@ -148,6 +149,35 @@ def a_priori_enclosure(f_fn: ca.Function, lo, hi, u, tau, *, max_iter=50, max_pi
             if k >= max_pieces:
                 raise
             k *= 2
+
+
+def directed_enclosure(f_fn, lo, hi, U, h, max_iter=50) -> tuple:
+    """(Dlo, Dhi, settled): per row, a box D ⊇ [lo, hi] with [lo, hi] + [0, h]·F ⊆ D and
+    F ⊇ f(D, u) (interval hull, outward rounded): then every trajectory from [lo, hi] stays in
+    D for a time h (Picard–Lindelöf: x(t) − x₀ = ∫ f lies in t·F while x stays in D), for
+    the rows that settle within ``max_iter`` rounds. Only the directions f can take widen D,
+    so a moving system's piece reaches ahead of its start box, not behind it."""
+    Dlo, Dhi = lo.copy(), hi.copy()
+    settled = np.zeros(len(lo), bool)
+    live = np.arange(len(lo))
+    for _ in range(max_iter):
+        if not len(live):
+            break
+        F = interval_eval(f_fn, [(Dlo[live], Dhi[live]), (U[live], U[live])])[0]
+        finite = np.all(np.isfinite(F.lo) & np.isfinite(F.hi), axis=1)
+        down = np.where(finite[:, None], np.minimum(F.lo, 0.0), 0.0)  # x(t) ∈ x₀ + [0, h]·F
+        up = np.where(finite[:, None], np.maximum(F.hi, 0.0), 0.0)
+        need_lo = np.nextafter(np.nextafter(lo[live] + h * down, -np.inf), -np.inf)
+        need_hi = np.nextafter(np.nextafter(hi[live] + h * up, np.inf), np.inf)
+        ok = finite & np.all(need_lo >= Dlo[live], axis=1) & np.all(need_hi <= Dhi[live], axis=1)
+        settled[live[ok]] = True
+        tiny = 1e-12 * (1 + np.abs(hi[live] - lo[live]))  # slack only where f may point
+        keep = finite & ~ok
+        rows = live[keep]
+        Dlo[rows] = np.minimum(Dlo[rows], need_lo[keep] + 0.1 * h * down[keep] - tiny[keep])
+        Dhi[rows] = np.maximum(Dhi[rows], need_hi[keep] + 0.1 * h * up[keep] + tiny[keep])
+        live = rows
+    return Dlo, Dhi, settled
 
 
 def _jacobian_bounds(J_fn: ca.Function, n: int, Dlo, Dhi, U) -> tuple:

@@ -46,7 +46,7 @@ import numpy as np
 
 from ..errors import EnclosureError
 from .codegen import KINKS, jumps_in
-from .growth import a_priori_enclosure, expm, metzler_bound
+from .growth import a_priori_enclosure, directed_enclosure, expm, metzler_bound
 from .interval import interval_eval
 
 __all__ = ["PostError", "rk4_error", "derivative_functions"]
@@ -110,10 +110,14 @@ def derivative_functions(system) -> tuple:
 
 
 def _enclosures(f_fn, lo, hi, U, t) -> tuple:
-    """Per input row: the a priori enclosure of the flow from [lo_j, hi_j] over [0, t]."""
-    Dlo, Dhi = np.empty_like(lo), np.empty_like(hi)
-    for j, u in enumerate(U):
-        Dlo[j], Dhi[j] = a_priori_enclosure(f_fn, lo[j], hi[j], u, t)
+    """Per input row: an a priori enclosure of the flow from [lo_j, hi_j] over [0, t]: the
+    batched directed one (:func:`~dqverify.systems.growth.directed_enclosure`, all rows at
+    once), and for the rows it does not settle, :func:`a_priori_enclosure` (which cuts [0, t]
+    into pieces)."""
+    Dlo, Dhi, ok = directed_enclosure(f_fn, np.ascontiguousarray(lo, dtype=float),
+                                      np.ascontiguousarray(hi, dtype=float), U, t)
+    for j in np.flatnonzero(~ok):
+        Dlo[j], Dhi[j] = a_priori_enclosure(f_fn, lo[j], hi[j], U[j], t)
     return Dlo, Dhi
 
 
