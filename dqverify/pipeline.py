@@ -147,6 +147,20 @@ FACTORED_BYTES_PER_NODE = 13
 PARITY_BYTES_PER_NODE_FRAME = 10
 
 
+#: bytes per (cell, input) pair, besides 16 per state coordinate, of the flow pipes' per-pair
+#: arrays (pair ids, inputs, the centres, integer coordinates and class keys;
+#: :func:`dqverify.abstractions.pipes.disable_unsafe_pairs`), measured on vehicle_sequence
+#: (benchmarks/memory_guard.py)
+PIPE_BYTES_PER_PAIR = 16
+
+
+def _pipe_bytes(problem, pairs: int, n: int) -> int:
+    """The flow pipes' per-pair arrays under ``between_samples = "proven"`` (0 otherwise)."""
+    if problem.between_samples != "proven" or problem.system.discrete:
+        return 0
+    return (PIPE_BYTES_PER_PAIR + 16 * n) * pairs
+
+
 def _sweep_bytes(Q: int, N: int, dpa=None) -> int:
     """The arrays of the sweeps (:mod:`dqverify.games.onthefly`) over Q automaton states
     (1 for reach) and N cells; for a parity automaton ``dpa`` that is not a safety automaton,
@@ -180,10 +194,12 @@ def uniform_estimate(problem, grid) -> tuple:
     if _by_sweeps(task):
         dpa = task.automaton
         need = (LIBRARY_BASELINE + 2 * grid.n * idx * grid.size * ig.size
-                + _sweep_bytes(dpa.n_states, grid.size, dpa))
+                + _sweep_bytes(dpa.n_states, grid.size, dpa)
+                + _pipe_bytes(problem, grid.size * ig.size, grid.n))
         return need, ig.size
     need = LIBRARY_BASELINE + pairs_estimate(grid.size, ig.size, grid.n, idx,
                                              memory_states(task))
+    need += _pipe_bytes(problem, grid.size * ig.size, grid.n)
     if task.kind == "automaton":
         need += _product_bytes(task.automaton.n_states, grid.size * ig.size)
     return need, ig.size

@@ -150,9 +150,23 @@ def _strip(d):
     return d
 
 
+def _sampled(spec, tmp_path, tag):
+    """The spec under between_samples = "sampled": the flow pipes are built for stored boxes
+    in memory only, so a dask run falls back to "sampled" and the in-memory run must too for
+    the two to be compared."""
+    text = (ROOT / "specs" / spec).read_text()
+    if "between_samples" not in text:
+        text = text.replace("[specification]\n", '[specification]\nbetween_samples = "sampled"\n',
+                            1)
+    out = tmp_path / f"{tag}_{spec}"
+    out.write_text(text)
+    return out
+
+
 def _same_run(tmp_path, spec, where, tag):
-    a = _verify(ROOT / "specs" / spec, tmp_path / f"{tag}_mem")
-    b = _verify(ROOT / "specs" / spec, tmp_path / f"{tag}_dask", "--scheduler", where)
+    src = _sampled(spec, tmp_path, tag)
+    a = _verify(src, tmp_path / f"{tag}_mem")
+    b = _verify(src, tmp_path / f"{tag}_dask", "--scheduler", where)
     assert a.returncode == b.returncode, b.stderr[-2000:]
     ra = json.loads((tmp_path / f"{tag}_mem" / "report.json").read_text())
     rb = json.loads((tmp_path / f"{tag}_dask" / "report.json").read_text())

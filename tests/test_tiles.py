@@ -124,6 +124,12 @@ def _with_execution(src: Path, dst: Path, lines: str) -> Path:
                                         ("vehicle_patrol_uniform", 20000)])
 def test_tiled_spec_gives_the_same_controller_bytes(tmp_path, spec, cells):
     src = ROOT / "specs" / f"{spec}.toml"
+    text = src.read_text()
+    if "between_samples" not in text:  # tiles fall back to "sampled": compare like with like
+        text = text.replace("[specification]\n", '[specification]\nbetween_samples = "sampled"\n',
+                            1)
+    src = tmp_path / f"{spec}.toml"
+    src.write_text(text)
     a = _verify(src, tmp_path / "mem")
     b = _verify(_with_execution(src, tmp_path / "t.toml", f"tile_cells = {cells}"),
                 tmp_path / "tiled")

@@ -46,7 +46,8 @@ __all__ = ["PipeCheck", "MAX_PIECES", "pieces_for", "flow_pipes", "unsafe_pairs"
 
 #: the most pieces a period is cut into
 MAX_PIECES = 64
-#: pairs per batch of the pipe computation (bounds the temporaries)
+#: pairs per batch of the pipe computation at 4 pieces in 3 dimensions (bounds the
+#: temporaries: the batch shrinks with pieces × dimensions)
 BATCH = 1 << 16
 
 
@@ -152,8 +153,9 @@ def unsafe_pairs(problem, kern, U, centres, r0, js, cls, lo_space, hi_space, eta
     inv = np.zeros(n, bool)
     inv[list(problem.system.translation_invariant_dims())] = True
     bad = np.zeros(len(js), bool)
-    for a in range(0, len(js), BATCH):
-        sel = slice(a, a + BATCH)
+    step = max(1024, BATCH * 4 // (k * n))  # about 2 M coordinates per temporary (16 MB)
+    for a in range(0, len(js), step):
+        sel = slice(a, a + step)
         c = cls[sel]
         margin = (r0[sel] * 2e-9)[:, None, :]
         move = np.where(inv, centres[sel] - rep[c], 0.0)[:, None, :]  # (B, 1, n)
