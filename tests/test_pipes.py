@@ -5,6 +5,7 @@ that a fast system jumps over between samples is crossed under "sampled" and rou
 under "proven"."""
 import json
 
+import casadi as ca
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -15,6 +16,7 @@ from dqverify.cli import main
 from dqverify.games.formula import always_holds, between_samples_obligation
 from dqverify.pipeline import input_lattice, problem_kernels
 from dqverify.systems.growth import auto_growth_affine
+from dqverify.systems.kernels import compile_kernels
 
 CONTRACTING = """
 name = "contracting"
@@ -86,9 +88,10 @@ def _problem(tmp_path, text, name="p.toml"):
     return dq.load_spec(f), f
 
 
-def _escapes(p, kern, grid, U, cells, js, starts, k, growth, fine=40) -> int:
+def _escapes(p, kern, grid, U, cells, js, starts, k, growth, fine=40, step=None) -> int:
     """Sub-steps (``fine`` RK4 steps per piece, all pairs at once) of trajectories from
-    ``starts`` (one per pair, inside its cell) that lie outside their piece's box."""
+    ``starts`` (one per pair, inside its cell) that lie outside their piece's box. ``step(x,
+    u, h)``: one step of the real dynamics (default: the kernel's RK4 of the nominal f)."""
     lo, hi, ok, _ = pipes.flow_pipes(p, kern, grid.centres(cells), grid.eta / 2, U, js, k,
                                      growth)
     h = p.tau / (k * fine)
@@ -100,7 +103,7 @@ def _escapes(p, kern, grid, U, cells, js, starts, k, growth, fine=40) -> int:
         for qq in qs:
             inside = np.all((lo[:, qq] - 1e-12 <= x) & (x <= hi[:, qq] + 1e-12), axis=1)
             bad += int(np.count_nonzero(ok & ~inside))
-        x = kern.post(x, Uc, h, 1)
+        x = kern.post(x, Uc, h, 1) if step is None else step(x, Uc, h)
     return bad
 
 
@@ -276,3 +279,83 @@ def test_a_rebuild_under_proven_equals_a_scratch_build(tmp_path):
     from dqverify.abstractions.refinement import enlarge
     scratch, reused = _models(_proven(_patrol(tmp_path)), lambda r: enlarge(r, [3]))
     assert scratch.pipes is not None and _same(scratch, reused)
+
+
+DISTURBED = CONTRACTING.replace('x2 = "-2*x2 + 0.3*cos(x1) + u2"\n',
+                                'x2 = "-2*x2 + 0.3*cos(x1) + u2"\n[system.disturbance]\n'
+                                'lower = [-0.05, -0.1]\nupper = [0.15, 0.1]\n')
+
+
+@pytest.fixture(scope="module")
+def disturbed(tmp_path_factory):
+    p, _ = _problem(tmp_path_factory.mktemp("pipes_d"), DISTURBED)
+    kern = problem_kernels(p, {})
+    grid, U = p.state_grid(), input_lattice(p)
+    top = grid.first + (grid.npts - 1) * grid.eta
+    w = p.disturbance_radius
+    k = pipes.pieces_for(p.system.rhs_function(), grid.first - grid.eta / 2,
+                         top + grid.eta / 2, U, p.tau, grid.eta, w)
+    growth = [None] + [auto_growth_affine(p.system, grid.first, top, U, q * p.tau / k,
+                                          grid.eta / 2, w=w) for q in range(1, k)]
+    return p, kern, grid, U, k, growth
+
+
+_KD = {}
+
+
+def _vertex_runs(p, kern, grid, U, n_pairs, seed):
+    """Pairs spread over the grid, starts at random corners of their cells, and one-step
+    dynamics with a disturbance held at a random vertex of the box per trajectory (the
+    extreme drift: a fresh value per sub-step averages out and would test nothing),
+    integrated as f + d by RK4 (d an extra input of a compiled kernel)."""
+    if "kd" not in _KD:
+        d = ca.SX.sym("d", p.system.n)
+        _KD["kd"] = compile_kernels(p.system.with_inputs(d, ["d1", "d2"]))
+    kd = _KD["kd"]
+    rng = np.random.default_rng(seed)
+    cells = rng.choice(grid.size, size=n_pairs, replace=False)
+    js = rng.integers(0, len(U), n_pairs)
+    sg = rng.choice([-1.0, 1.0], size=(n_pairs, grid.n))
+    starts = grid.centres(cells) + 0.5 * rng.choice([-1.0, 1.0], size=sg.shape) * grid.eta
+    w = p.disturbance_radius
+
+    def step(x, u, h):  # one RK4 step of f + d, d held at the trajectory's vertex
+        return kd.post(x, np.hstack([u, sg * w]), h, 1)
+    return cells, js, starts, step
+
+
+@given(st.integers(0, 2 ** 31))
+@settings(max_examples=10, deadline=None)
+def test_disturbed_trajectories_stay_in_their_pipes(disturbed, seed):
+    """With a ``[system] disturbance`` box: 200 trajectories from cell corners, each under a
+    deviation held at a vertex of the box, stay in their pipes at every sub-step."""
+    p, kern, grid, U, k, growth = disturbed
+    cells, js, starts, step = _vertex_runs(p, kern, grid, U, 200, seed)
+    assert _escapes(p, kern, grid, U, cells, js, starts, k, growth, step=step) == 0
+
+
+def test_pipes_without_the_disturbance_are_caught(disturbed, monkeypatch):
+    """Fault injection: pipes whose pieces and growth bounds leave the disturbance out are
+    escaped by those trajectories."""
+    p, kern, grid, U, _, _ = disturbed
+    top = grid.first + (grid.npts - 1) * grid.eta
+    k = pipes.pieces_for(p.system.rhs_function(), grid.first - grid.eta / 2,
+                         top + grid.eta / 2, U, p.tau, grid.eta)
+    growth = [None] + [auto_growth_affine(p.system, grid.first, top, U, q * p.tau / k,
+                                          grid.eta / 2) for q in range(1, k)]
+    real = pipes._enclose
+    monkeypatch.setattr(pipes, "_enclose", lambda f, lo, hi, U, h, w=None: real(f, lo, hi, U, h))
+    cells, js, starts, step = _vertex_runs(p, kern, grid, U, 200, 0)
+    assert _escapes(p, kern, grid, U, cells, js, starts, k, growth, step=step) > 0
+
+
+def test_a_disturbed_spec_is_proven(tmp_path, capsys):
+    """A disturbed system under the default: the pipes are built ("proven", with the
+    disturbance in every piece), and the run is verified."""
+    text = DISTURBED.replace('formula = "G !block"', 'formula = "G !block"\ninitial = [1.0, 1.0]')
+    f = tmp_path / "d.toml"
+    f.write_text(text)
+    assert main(["verify", str(f), "--out", str(tmp_path / "o")]) == 0, capsys.readouterr().err
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert rep["between_samples"]["guarantee"] == "proven", rep["between_samples"]
+    assert rep["simulation"]["ok"]

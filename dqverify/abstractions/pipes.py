@@ -9,12 +9,14 @@ u, the period is cut into k pieces [t_q, t_{q+1}] (t_q = qτ/k). Two facts make 
   post of the centre at t_q (RK4, as every post of the tool, with the same z; e the proven
   bound on its error under ``post = "validated"``, :mod:`dqverify.systems.validated`, at
   every time up to τ, else 0 and the error trusted to z) and the automatic
-  growth bound r(t) = Φ_u(t) r₀ + g_u(t). That bound comes from a Metzler bound of the
+  growth bound r(t) = Φ_u(t) r₀ + g_u(t) (g the share of a ``[system] disturbance`` of radius
+  w, held or not over the period: the comparison lemma covers any measurable d with |d| ≤ w).
+  That bound comes from a Metzler bound of the
   Jacobian on an a priori enclosure of the state space's reach over [0, t_q]
   (:func:`dqverify.systems.growth.auto_growth_affine`). It is sound at every t, whatever
   growth bound the spec uses for τ;
 * every trajectory from B_q stays, over [t_q, t_{q+1}], in the a priori enclosure D_q ⊇ B_q
-  with B_q + [0, τ/k]·F ⊆ D_q, F ⊇ f(D_q, u), by outward-rounded interval evaluation of f
+  with B_q + [0, τ/k]·F ⊆ D_q, F ⊇ f(D_q, u) ± w, by outward-rounded interval evaluation of f
   (:func:`~dqverify.systems.growth.directed_enclosure`, a batched and directed form of the
   automatic growth bound's enclosure step).
 
@@ -78,10 +80,13 @@ def _speed(f_fn, lo, hi, U) -> np.ndarray:
     return np.maximum(np.abs(F.lo), np.abs(F.hi))
 
 
-def pieces_for(f_fn, lo, hi, U, tau, eta) -> int:
+def pieces_for(f_fn, lo, hi, U, tau, eta, w=None) -> int:
     """The pieces of [0, τ] for which a piece widens a box by at most half a cell, from a bound
-    of |f| over the state space (at least 1, at most :data:`MAX_PIECES`)."""
+    of |f| (+ the disturbance radius ``w``) over the state space (at least 1, at most
+    :data:`MAX_PIECES`)."""
     sp = _speed(f_fn, np.asarray(lo, float), np.asarray(hi, float), np.atleast_2d(U))
+    if w is not None:
+        sp = sp + np.asarray(w, float)
     if not np.all(np.isfinite(sp)):
         return MAX_PIECES
     need = float(np.max(tau * sp.max(axis=0) / (np.asarray(eta, float) / 2.0)))
@@ -119,7 +124,7 @@ def flow_pipes(problem, kern, centres, r0, U, pair_input, pieces, growth,
             Phi, g = growth[q]
             r = np.einsum("pkl,pl->pk", Phi[pair_input], r0) + g[pair_input]
         Blo, Bhi = x - r - z, x + r + z
-        Dlo, Dhi, ok = _enclose(f_fn, Blo, Bhi, Uc, h)
+        Dlo, Dhi, ok = _enclose(f_fn, Blo, Bhi, Uc, h, w=problem.disturbance_radius)
         lo[:, q], hi[:, q] = Dlo, Dhi
         settled &= ok & np.all(np.isfinite(x), axis=1)
         widen = np.maximum(widen, np.maximum(Blo - Dlo, Dhi - Bhi))
@@ -141,9 +146,11 @@ def unsafe_pairs(problem, kern, U, centres, r0, js, cls, lo_space, hi_space, eta
     f_fn = problem.system.rhs_function()
     n = centres.shape[1]
     top_r0 = r0.max(axis=0) if len(r0) else np.asarray(eta, float) / 2
-    k = pieces_for(f_fn, lo_space - top_r0, hi_space + top_r0, U, problem.tau, eta)
+    w = problem.disturbance_radius
+    k = pieces_for(f_fn, lo_space - top_r0, hi_space + top_r0, U, problem.tau, eta, w)
     growth = [None] + [auto_growth_affine(problem.system, lo_space, hi_space, U,
-                                          q * problem.tau / k, top_r0) for q in range(1, k)]
+                                          q * problem.tau / k, top_r0, w=w)
+                       for q in range(1, k)]
     _, first, cls = np.unique(cls, return_index=True, return_inverse=True)
     cls = cls.ravel()
     rep = centres[first]  # one representative per class

@@ -1027,11 +1027,11 @@ def _parse_specification(v, data, sets, file, sy: _System, space: _Space, input_
     return formula, task, ftext, initial, inv
 
 
-def _parse_between(v, data, task, formula, ab, disturbed, discrete) -> tuple:
+def _parse_between(v, data, task, formula, ab, discrete) -> tuple:
     """[specification] between_samples: ("proven" | "sampled", the rule that decided).
     "proven" (flow pipes) needs stored uniform boxes or a dynamic model, a formula whose truth
     at samples carries to all times (:func:`~dqverify.games.formula.between_samples_obligation`),
-    the refinement semantics and no disturbance. It is the default where those hold (tiles,
+    and the refinement semantics. It is the default where those hold (tiles,
     dask and block tables are decided by the pipeline, which knows where the boxes live);
     elsewhere the default is "sampled", and the rule says why. Asked for where it cannot
     hold, it is bad input naming the key."""
@@ -1040,8 +1040,6 @@ def _parse_between(v, data, task, formula, ab, disturbed, discrete) -> tuple:
     why = None
     if ab.semantics != "refinement":
         why = "\"proven\" is built for the refinement semantics (yet)"
-    elif disturbed:
-        why = "\"proven\" is built for systems without a disturbance (yet)"
     else:
         _, w = between_samples_obligation(task, formula)
         if w is not None:
@@ -1303,8 +1301,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     exe = _parse_execution(v, data, ab.kind)
     task, conditions, cert_options, meas = _cross_check(v, data, sy, state, ab, formula, task,
                                                         bool(inv), initial)
-    between, between_rule = _parse_between(v, data, task, formula, ab,
-                                           sy.disturbance is not None, sy.system.discrete)
+    between, between_rule = _parse_between(v, data, task, formula, ab, sy.system.discrete)
     post, post_rule = _parse_post(v, data, sy.system)
     return Problem(
         between_samples=between, between_rule=between_rule, post=post, post_rule=post_rule,

@@ -151,12 +151,13 @@ def a_priori_enclosure(f_fn: ca.Function, lo, hi, u, tau, *, max_iter=50, max_pi
             k *= 2
 
 
-def directed_enclosure(f_fn, lo, hi, U, h, max_iter=50) -> tuple:
+def directed_enclosure(f_fn, lo, hi, U, h, max_iter=50, w=None) -> tuple:
     """(Dlo, Dhi, settled): per row, a box D ⊇ [lo, hi] with [lo, hi] + [0, h]·F ⊆ D and
     F ⊇ f(D, u) (interval hull, outward rounded): then every trajectory from [lo, hi] stays in
     D for a time h (Picard–Lindelöf: x(t) − x₀ = ∫ f lies in t·F while x stays in D), for
     the rows that settle within ``max_iter`` rounds. Only the directions f can take widen D,
-    so a moving system's piece reaches ahead of its start box, not behind it."""
+    so a moving system's piece reaches ahead of its start box, not behind it. ``w`` (n): the
+    radius of an additive disturbance around the nominal f (F widened by ±w), or None."""
     Dlo, Dhi = lo.copy(), hi.copy()
     settled = np.zeros(len(lo), bool)
     live = np.arange(len(lo))
@@ -165,8 +166,9 @@ def directed_enclosure(f_fn, lo, hi, U, h, max_iter=50) -> tuple:
             break
         F = interval_eval(f_fn, [(Dlo[live], Dhi[live]), (U[live], U[live])])[0]
         finite = np.all(np.isfinite(F.lo) & np.isfinite(F.hi), axis=1)
-        down = np.where(finite[:, None], np.minimum(F.lo, 0.0), 0.0)  # x(t) ∈ x₀ + [0, h]·F
-        up = np.where(finite[:, None], np.maximum(F.hi, 0.0), 0.0)
+        wv = 0.0 if w is None else np.asarray(w, float)
+        down = np.where(finite[:, None], np.minimum(F.lo - wv, 0.0), 0.0)  # x(t) ∈ x₀ + [0, h]·F
+        up = np.where(finite[:, None], np.maximum(F.hi + wv, 0.0), 0.0)
         need_lo = np.nextafter(np.nextafter(lo[live] + h * down, -np.inf), -np.inf)
         need_hi = np.nextafter(np.nextafter(hi[live] + h * up, np.inf), np.inf)
         ok = finite & np.all(need_lo >= Dlo[live], axis=1) & np.all(need_hi <= Dhi[live], axis=1)
