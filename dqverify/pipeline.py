@@ -18,7 +18,7 @@ import numpy as np
 from . import plugins
 from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
 from .abstractions.guide import guide_path_of
-from .abstractions.pipes import disable_unsafe_pairs, keep_safe_pairs
+from .abstractions.pipes import DEFAULT_BUDGET, PipeBudget, disable_unsafe_pairs, keep_safe_pairs
 from .abstractions.quantizer import UniformQuantizer
 from .abstractions.regions import AUTO_MU, coarsest_mu, first_region
 from .abstractions.refinement import (
@@ -486,12 +486,30 @@ def _pipes_apply(problem, plan, cluster, blocks) -> tuple:
     return False, why
 
 
+def _pipe_half(problem, n, semantics):
+    """The half-widths the flow pipes start from: the cells' (None) in the refinement
+    semantics; in the bisimulation semantics ε per coordinate, a box around the centre q that
+    holds every state x with ‖x − q‖ ≤ ε (in any p-norm), the states related to q."""
+    return None if semantics != "bisimulation" else np.full(n, _epsilon(problem))
+
+
+def _budget(problem):
+    """The pipes' budget: :data:`DEFAULT_BUDGET` pieces under the default, none when the spec
+    asks for "proven"."""
+    return DEFAULT_BUDGET if problem.between_rule == "default" else None
+
+
 def _pipes_or_fallback(problem, build):
     """``build()`` (the flow pipes), or None under the default ``between_samples`` when their
-    enclosures cannot be found (f not finite or unbounded somewhere on the state space): the
-    run is then "sampled", with a warning. The spec's own "proven" makes that bad input."""
+    enclosures cannot be found (f not finite or unbounded somewhere on the state space) or
+    they exceed the default's budget (:class:`PipeBudget`): the run is then "sampled", with a
+    warning. The spec's own "proven" makes an enclosure failure bad input."""
     try:
         return build()
+    except PipeBudget as e:
+        log.warning("warning: default between_samples = \"proven\" falls back to \"sampled\": "
+                    "%s", e)
+        return None
     except EnclosureError as e:
         if problem.between_rule != "default":
             raise InvalidSpec(f"between_samples = \"proven\": the flow pipes cannot be "
@@ -560,7 +578,8 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     if proven:
         t, c = time.perf_counter(), compile_seconds()
         pipes = _pipes_or_fallback(problem, lambda: disable_unsafe_pairs(
-            problem, grid, boxes, kern, _always(problem), post))
+            problem, grid, boxes, kern, _always(problem), post,
+            _pipe_half(problem, grid.n, semantics), _budget(problem)))
         _stage(timings, "pipes_s", t, c)
         if pipes is not None:
             _log_pipes(pipes)
@@ -1222,8 +1241,7 @@ def _dynamic_model(problem, regions, kern, inputs, semantics, reuse=None):
     hd = d.heading_dim
     period = float(problem.state_upper[hd] - problem.state_lower[hd]) if hd is not None \
         else 2 * np.pi
-    proven = (problem.between_samples == "proven" and not problem.system.discrete
-              and semantics == "refinement")
+    proven = problem.between_samples == "proven" and not problem.system.discrete
     holds = _always(problem) if proven else None
     if _whole_space(problem, regions):
         grid = problem.state_grid()
@@ -1232,7 +1250,9 @@ def _dynamic_model(problem, regions, kern, inputs, semantics, reuse=None):
         boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics,
                                                   post_error=post)
         pipes = (_pipes_or_fallback(problem, lambda: disable_unsafe_pairs(
-            problem, grid, boxes, kern, holds, post)) if proven else None)
+            problem, grid, boxes, kern, holds, post, _pipe_half(problem, grid.n, semantics),
+            _budget(problem)))
+                 if proven else None)
         check_growth_sampling(problem, grid, inputs, kern, boxes, semantics, post)
         dm = DynamicModel.whole_space(regions[0], grid, boxes, d.omega, hd, period)
         dm.pipes, dm.post = pipes, post
@@ -1269,8 +1289,11 @@ def _dynamic_model(problem, regions, kern, inputs, semantics, reuse=None):
                        post_error=post,
                        pair_filter=None if not proven else
                        lambda model, centres, half: _pipes_or_fallback(
-                           problem, lambda: keep_safe_pairs(problem, model, centres, half, kern,
-                                                            holds, d.Lambda, post))
+                           problem, lambda: keep_safe_pairs(
+                               problem, model, centres,
+                               half if semantics != "bisimulation" else
+                               np.full_like(half, _epsilon(problem)),
+                               kern, holds, d.Lambda, post, _budget(problem)))
                        or (model, None))
     if semantics == "bisimulation":  # sets eroded / dilated by ε, as for uniform grids
         eps = _epsilon(problem)

@@ -4,6 +4,7 @@ at all times is decided on the sets' geometry (periodic headings included), and 
 that a fast system jumps over between samples is crossed under "sampled" and routed around
 under "proven"."""
 import json
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -17,6 +18,8 @@ from dqverify.games.formula import always_holds, between_samples_obligation
 from dqverify.pipeline import input_lattice, problem_kernels
 from dqverify.systems.growth import auto_growth_affine
 from dqverify.systems.kernels import compile_kernels
+
+ROOT = Path(__file__).resolve().parents[1]
 
 CONTRACTING = """
 name = "contracting"
@@ -137,7 +140,7 @@ def test_a_narrowed_pipe_is_caught(contracting, monkeypatch):
     """Fault injection: pieces that do not widen beyond their start boxes (only the boxes at
     t_q) miss the states in between: the containment check above finds them."""
     p, kern, grid, U, k, growth = contracting
-    monkeypatch.setattr(pipes, "_enclose", lambda f, lo, hi, U, h, max_iter=50:
+    monkeypatch.setattr(pipes, "_enclose", lambda f, lo, hi, U, h, max_iter=50, w=None:
                         (lo.copy(), hi.copy(), np.ones(len(lo), bool)))
     rng = np.random.default_rng(3)
     cells = rng.integers(0, grid.size, 6)
@@ -358,4 +361,26 @@ def test_a_disturbed_spec_is_proven(tmp_path, capsys):
     assert main(["verify", str(f), "--out", str(tmp_path / "o")]) == 0, capsys.readouterr().err
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
     assert rep["between_samples"]["guarantee"] == "proven", rep["between_samples"]
+    assert rep["simulation"]["ok"]
+
+
+@pytest.mark.e2e
+def test_the_bisimulation_semantics_under_proven(tmp_path, capsys):
+    """The bisimulation semantics: pipes start from the ε-box around each centre (the states
+    related to it), and a coarser copy of specs/contracting_reach_bisim.toml (Theorem 1 still
+    holds) is verified with the guarantee "proven" (an explicit "proven": no budget; about
+    20 s of pipes, so end-to-end)."""
+    text = (ROOT / "specs" / "contracting_reach_bisim.toml").read_text()
+    text = text.replace("eta = [0.05, 0.05]", "eta = [0.08, 0.08]").replace(
+        "eta = [0.25, 0.25]", "eta = [0.625, 0.625]").replace(
+        'initial = [-1.5, -1.5]', 'initial = [-1.5, -1.5]\nbetween_samples = "proven"')
+    f = tmp_path / "b.toml"
+    f.write_text(text)
+    rc = main(["verify", str(f), "--out", str(tmp_path / "o")])
+    out = capsys.readouterr()
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert rep["semantics"] == "bisimulation", out.err[-2000:]
+    assert rep["between_samples"]["guarantee"] == "proven"
+    assert rep["between_samples"]["disabled"] > 0
+    assert rc == 0, out.err[-2000:]
     assert rep["simulation"]["ok"]

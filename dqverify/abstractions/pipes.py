@@ -41,13 +41,22 @@ import numpy as np
 
 from ..systems.growth import auto_growth_affine, directed_enclosure as _enclose
 from ..systems.interval import interval_eval
+from ..errors import DQVerifyError
 from .explicit import keep_pairs
 
-__all__ = ["PipeCheck", "MAX_PIECES", "pieces_for", "flow_pipes", "unsafe_pairs",
+__all__ = ["PipeCheck", "PipeBudget", "MAX_PIECES", "DEFAULT_BUDGET", "pieces_for", "flow_pipes", "unsafe_pairs",
            "disable_unsafe_pairs", "keep_safe_pairs"]
 
 #: the most pieces a period is cut into
 MAX_PIECES = 64
+#: pipe pieces (translation classes × pieces) the default ``between_samples`` spends at most:
+#: about 4.4 µs each on this machine (DC-DC in the bisimulation semantics: 6·10⁷ in 260 s),
+#: so about 20 s; beyond it the default falls back to "sampled" (an explicit "proven" runs)
+DEFAULT_BUDGET = 4_000_000
+
+
+class PipeBudget(DQVerifyError):
+    """The flow pipes would take more pieces than the default's budget."""
 #: pairs per batch of the pipe computation at 4 pieces in 3 dimensions (bounds the
 #: temporaries: the batch shrinks with pieces × dimensions)
 BATCH = 1 << 16
@@ -132,7 +141,7 @@ def flow_pipes(problem, kern, centres, r0, U, pair_input, pieces, growth,
 
 
 def unsafe_pairs(problem, kern, U, centres, r0, js, cls, lo_space, hi_space, eta,
-                 holds, post_error=None) -> tuple:
+                 holds, post_error=None, budget=None) -> tuple:
     """Per pair (the centre (P, n) and half-widths ``r0`` (P, n) of its cell, its input index
     ``js`` (P,)) whether its flow pipe may leave what must hold at all times (``holds(lo, hi)``
     per box, :func:`dqverify.games.formula.always_holds`; None: nothing must). ``cls`` (P,):
@@ -140,7 +149,8 @@ def unsafe_pairs(problem, kern, U, centres, r0, js, cls, lo_space, hi_space, eta
     where f reads the state, so their pipes are translates: one pipe is computed per class and
     moved, widened by a billionth of a cell for the rounding of the move. ``[lo_space,
     hi_space]`` holds every centre; ``eta`` is the cell size the looseness is counted in;
-    ``post_error`` (M, n) as for :func:`flow_pipes`.
+    ``post_error`` (M, n) as for :func:`flow_pipes`. ``budget``: the most pieces (classes ×
+    pieces per period) to compute, else :class:`PipeBudget` before any is (None: no limit).
     Returns (bad (P,), :class:`PipeCheck` without the disabled count)."""
     t0 = time.perf_counter()
     f_fn = problem.system.rhs_function()
@@ -148,11 +158,16 @@ def unsafe_pairs(problem, kern, U, centres, r0, js, cls, lo_space, hi_space, eta
     top_r0 = r0.max(axis=0) if len(r0) else np.asarray(eta, float) / 2
     w = problem.disturbance_radius
     k = pieces_for(f_fn, lo_space - top_r0, hi_space + top_r0, U, problem.tau, eta, w)
+    _, first, cls = np.unique(cls, return_index=True, return_inverse=True)
+    cls = cls.ravel()
+    if budget is not None and len(first) * k > budget:
+        raise PipeBudget(f"the flow pipes would compute {len(first):,} pipes of {k} pieces "
+                         f"({len(first) * k:,} pieces, more than the default's {budget:,}: about "
+                         f"{len(first) * k * 4.4e-6:.0f} s); set between_samples = \"proven\" "
+                         f"to run them")
     growth = [None] + [auto_growth_affine(problem.system, lo_space, hi_space, U,
                                           q * problem.tau / k, top_r0, w=w)
                        for q in range(1, k)]
-    _, first, cls = np.unique(cls, return_index=True, return_inverse=True)
-    cls = cls.ravel()
     rep = centres[first]  # one representative per class
     rlo, rhi, rok, rwiden = flow_pipes(problem, kern, rep, r0[first], U, js[first], k, growth,
                                        post_error)
@@ -193,10 +208,12 @@ def _half_widths(problem, grid_half) -> np.ndarray:
     return grid_half + np.asarray(problem.measurement_error, float)
 
 
-def disable_unsafe_pairs(problem, grid, boxes, kern, holds, post_error=None) -> PipeCheck:
+def disable_unsafe_pairs(problem, grid, boxes, kern, holds, post_error=None,
+                         half=None, budget=None) -> PipeCheck:
     """Disable (in place) every enabled pair of the stored uniform ``boxes`` whose flow pipe
     may leave what must hold at all times (:func:`unsafe_pairs`); returns the
-    :class:`PipeCheck`.
+    :class:`PipeCheck`. ``half`` (n): the half-widths the pipes start from (default the
+    cell's; the bisimulation semantics passes ε, the radius of the states related to a centre).
 
     The state space itself is not part of it: at samples it is where the model is defined (a
     post outside it disables the pair, as before), and between samples only the formula's sets
@@ -207,20 +224,21 @@ def disable_unsafe_pairs(problem, grid, boxes, kern, holds, post_error=None) -> 
     cells, js = pairs // M, pairs % M
     inv = np.zeros(grid.n, bool)
     inv[list(problem.system.translation_invariant_dims())] = True
-    r0 = _half_widths(problem, grid.eta / 2.0)
+    r0 = _half_widths(problem, grid.eta / 2.0 if half is None else np.asarray(half, float))
     top = grid.first + (grid.npts - 1) * grid.eta
     bad, check = unsafe_pairs(problem, kern, U, grid.centres(cells),
                               np.broadcast_to(r0, (len(pairs), grid.n)), js,
                               _class_key(js, grid.coords(cells), grid.npts, inv), grid.first,
                               top, grid.eta, holds,
-                              None if post_error is None else post_error.any_time)
+                              None if post_error is None else post_error.any_time, budget)
     allowed = np.ones((grid.size, M), bool)
     allowed.ravel()[pairs[bad]] = False
     disabled = boxes.restrict(allowed) if not allowed.all() else 0
     return replace(check, disabled=disabled)
 
 
-def keep_safe_pairs(problem, model, centres, half, kern, holds, eta, post_error=None) -> tuple:
+def keep_safe_pairs(problem, model, centres, half, kern, holds, eta, post_error=None,
+                    budget=None) -> tuple:
     """The explicit ``model`` (the rows of a dynamic abstraction, before U₂ picks one input per
     successor set, since pipes differ per input) with every pair whose flow pipe may leave
     what must hold at all times disabled: (the model, the :class:`PipeCheck`). ``centres``
@@ -236,7 +254,7 @@ def keep_safe_pairs(problem, model, centres, half, kern, holds, eta, post_error=
     bad, check = unsafe_pairs(problem, kern, np.asarray(model.inputs, float), centres[states],
                               r0, js, key.ravel(), centres.min(axis=0), centres.max(axis=0),
                               eta, holds,
-                              None if post_error is None else post_error.any_time)
+                              None if post_error is None else post_error.any_time, budget)
     keep = np.ones(model.n_cells * M, bool)
     keep[pairs[bad]] = False
     out = keep_pairs(model, keep) if bad.any() else model

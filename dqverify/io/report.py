@@ -167,7 +167,9 @@ def _between_samples(sol) -> dict:
     rule = getattr(sol, "between_fallback", "") or p.between_rule
     if p.between_samples == "proven" and rule == "default":  # the pipes could not be enclosed
         rule = ("default \"proven\" fell back to \"sampled\": the flow pipes could not be "
-                "enclosed (f not finite or unbounded on the state space; see the log)")
+                "enclosed (f not finite or unbounded on the state space), or would exceed the "
+                "default's budget of pieces (see the log; an explicit between_samples = "
+                "\"proven\" runs them)")
     return {"guarantee": "sampled", "rule": rule,
             "note": "the verdict is about the sampling instants; between them the simulation "
                     "checks every sub-step"}
@@ -200,6 +202,8 @@ def _post_line(po) -> str:
         return (f"  post: validated RK4, error at most {max(po['error_bound']):.3g}{cells} "
                 f"(proven, added to every successor box; {po['seconds']:.3f} s)")
     if po.get("method") == "rk4":
+        if "bisimulation" in po.get("note", ""):
+            return "  post: RK4 (the bisimulation semantics' Δ₂(q, u) = Q(x(τ, q, u)))"
         return "  post: RK4, its error covered by the margin z only (not proven; post = \"rk4\")"
     return ""
 

@@ -1031,19 +1031,16 @@ def _parse_between(v, data, task, formula, ab, discrete) -> tuple:
     """[specification] between_samples: ("proven" | "sampled", the rule that decided).
     "proven" (flow pipes) needs stored uniform boxes or a dynamic model, a formula whose truth
     at samples carries to all times (:func:`~dqverify.games.formula.between_samples_obligation`),
-    and the refinement semantics. It is the default where those hold (tiles,
+    in either semantics. It is the default where those hold (tiles,
     dask and block tables are decided by the pipeline, which knows where the boxes live);
     elsewhere the default is "sampled", and the rule says why. Asked for where it cannot
     hold, it is bad input naming the key."""
     key = "specification.between_samples"
     spec = data.get("specification") or {}
     why = None
-    if ab.semantics != "refinement":
-        why = "\"proven\" is built for the refinement semantics (yet)"
-    else:
-        _, w = between_samples_obligation(task, formula)
-        if w is not None:
-            why = f"\"proven\" cannot be shown for this formula: {w}"
+    _, w = between_samples_obligation(task, formula)
+    if w is not None:
+        why = f"\"proven\" cannot be shown for this formula: {w}"
     if "between_samples" not in spec:
         if discrete:
             return "sampled", "a discrete-time system: nothing happens between steps"
