@@ -1,6 +1,7 @@
 """Audit: does any verified run enter an avoided set between samples? (issue #26, done-when)
 
     python benchmarks/audit_between_samples.py [SPEC ...]
+    python benchmarks/audit_between_samples.py --fuzz N
 
 For each spec (default: every spec in specs/), ``dqverify verify`` runs in a fresh process
 into a scratch folder with the spec's own settings. For a verified run (exit 0) its
@@ -11,6 +12,8 @@ as avoided at all times (``simulation.clearance``), by the sets' exact membershi
 coordinates wrapped into the state space's range). Prints per spec the exit code, the guarantee
 the verdict carries (``between_samples`` and ``post``), the points checked and the points found
 inside an avoided set (must be 0 under "proven"), and the smallest clearance the tool reported.
+``--fuzz N``: N specs drawn from the spec fuzzer (:func:`dqverify.fuzz.spec_documents`,
+hypothesis derandomised: the same N every time) instead. A summary line ends the table.
 """
 import json
 import subprocess
@@ -73,8 +76,36 @@ def audit(spec: Path) -> tuple:
                 min(clearance.values()), secs)
 
 
+def _fuzzed(n: int, folder: Path) -> list:
+    """N spec files drawn from the fuzzer's generator (hypothesis, derandomised)."""
+    from hypothesis import HealthCheck, given, settings
+
+    from dqverify.fuzz import spec_documents, to_toml
+    docs = []
+
+    @settings(max_examples=n, database=None, derandomize=True, deadline=None,
+              suppress_health_check=list(HealthCheck))
+    @given(spec_documents())
+    def draw(doc):
+        docs.append(doc)
+    draw()
+    out = []
+    for k, doc in enumerate(docs[:n]):
+        f = folder / f"fuzz{k:03d}.toml"
+        f.write_text(to_toml(doc))
+        out.append(f)
+    return out
+
+
 def main():
-    specs = [Path(a) for a in sys.argv[1:]] or sorted((ROOT / "specs").glob("*.toml"))
+    args = sys.argv[1:]
+    tmp = None
+    if args[:1] == ["--fuzz"]:
+        tmp = tempfile.TemporaryDirectory()
+        specs = _fuzzed(int(args[1]), Path(tmp.name))
+    else:
+        specs = [Path(a) for a in args] or sorted((ROOT / "specs").glob("*.toml"))
+    totals = {"verified": 0, "proven": 0, "points": 0, "inside": 0, "inside_proven": 0}
     print(f"{'spec':30} {'exit':>4} {'between':>8} {'post':>9} {'points':>9} {'inside':>6} "
           f"{'clearance':>10} {'s':>6}")
     for spec in specs:
@@ -82,6 +113,16 @@ def main():
         c = "-" if clear is None else f"{clear:.4g}"
         print(f"{spec.stem:30} {rc:>4} {g:>8} {post:>9} {pts:>9} {bad:>6} {c:>10} {secs:>6.1f}",
               flush=True)
+        totals["verified"] += rc == 0
+        totals["proven"] += rc == 0 and g == "proven"
+        totals["points"] += pts
+        totals["inside"] += bad
+        totals["inside_proven"] += bad if g == "proven" else 0
+    print(f"{len(specs)} specs: {totals['verified']} verified ({totals['proven']} proven between "
+          f"samples); {totals['points']:,} re-integrated points, {totals['inside']} inside an "
+          f"avoided set ({totals['inside_proven']} under \"proven\")")
+    if tmp is not None:
+        tmp.cleanup()
 
 
 if __name__ == "__main__":

@@ -312,8 +312,9 @@ def _only_between_samples(rep, doc) -> bool:
     """The one documented way a valid spec ends inconclusive (docs/soundness.md, limits): the
     real trajectory crosses a set between two samples (the formula is about the sampled
     system; the simulation checks between samples too). True when every reported violation
-    lies strictly between sampling instants and the abstraction stayed consistent."""
-    if rep is None:
+    lies strictly between sampling instants and the abstraction stayed consistent. Never under
+    the guarantee "proven": a crossing between samples is then a soundness alarm, not a limit."""
+    if rep is None or (rep.get("between_samples") or {}).get("guarantee") == "proven":
         return False
     sim = rep.get("simulation") or {}
     tau = doc["sampling"]["tau"]
@@ -329,8 +330,8 @@ def _only_integration_error(rep, doc) -> bool:
     successors of its (cell, input) — caught by the simulation (exit 3, "a sample left the
     abstract successors"), never a "holds". The spec fuzzer found one: x' = -x + u/2,
     τ = 0.25 with one RK4 step, G safe."""
-    if rep is None:
-        return False
+    if rep is None or (rep.get("post") or {}).get("method") == "validated":
+        return False  # under the validated post the error is in the boxes: never a limit
     sim = rep.get("simulation") or {}
     coarser = doc["sampling"].get("substeps", 10) < sim.get("between_samples", {}).get(
         "substeps_per_period", 0)
