@@ -7,9 +7,12 @@ For each spec (default: every spec in specs/), ``dqverify verify`` runs in a fre
 into a scratch folder with the spec's own settings. For a verified run (exit 0) its
 ``trajectory.csv`` is re-integrated independently: casadi's own RK4 expression (not the
 compiled kernels the tool integrates with), 200 steps per period, from each recorded state
-under its recorded input, and every step's point is tested against every set the report lists
-as avoided at all times (``simulation.clearance``), by the sets' exact membership (periodic
-coordinates wrapped into the state space's range). Prints per spec the exit code, the guarantee
+under its recorded input, and every step's point is tested against what must hold at all times
+(the formula's obligation, :func:`dqverify.games.formula.between_samples_obligation`: the
+``stay`` of G p, p or q for p U q, the G p conjuncts of an automaton formula) and against every
+set the report lists as avoided (``simulation.clearance``), by the sets' exact membership
+(periodic coordinates wrapped into the state space's range). Formulas with no obligation and
+no avoided set are not re-integrated. Prints per spec the exit code, the guarantee
 the verdict carries (``between_samples`` and ``post``), the points checked and the points found
 inside an avoided set (must be 0 under "proven"), and the smallest clearance the tool reported.
 ``--fuzz N``: N specs drawn from the spec fuzzer (:func:`dqverify.fuzz.spec_documents`,
@@ -27,6 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from dqverify.games.formula import between_samples_obligation, holds_at  # noqa: E402
 from dqverify.io.spec import load_spec  # noqa: E402
 
 STEPS = 200
@@ -48,11 +52,13 @@ def audit(spec: Path) -> tuple:
         sim = rep.get("simulation") or {}
         clearance = sim.get("clearance") or {}
         traj = out / "trajectory.csv"
-        if r.returncode != 0 or not traj.exists() or not clearance:
-            return r.returncode, guarantee, post, 0, 0, None, secs
         p = load_spec(spec)
+        preds, _ = between_samples_obligation(p.task, p.formula)
+        if r.returncode != 0 or not traj.exists() or not (clearance or preds):
+            return r.returncode, guarantee, post, 0, 0, None, secs
         if p.system.discrete:
-            return r.returncode, guarantee, post, 0, 0, min(clearance.values()), secs
+            return r.returncode, guarantee, post, 0, 0, min(clearance.values(), default=None), \
+                secs
         rows = np.genfromtxt(traj, delimiter=",", names=True, dtype=float)
         names = rows.dtype.names
         n, m = p.system.n, len(p.system.input_names)
@@ -69,11 +75,17 @@ def audit(spec: Path) -> tuple:
         per = np.asarray(p.periodic, bool)
         lo, hi = np.asarray(p.state_lower, float), np.asarray(p.state_upper, float)
         P[:, per] = lo[per] + np.mod(P[:, per] - lo[per], (hi - lo)[per])
+        member = {name: np.asarray(s.contains(P), bool) for name, s in p.sets.items()}
         inside = np.zeros(len(P), bool)
         for name in clearance:
-            inside |= np.asarray(p.sets[name].contains(P), bool)
+            inside |= member[name]
+        if preds:  # what must hold at all times: one of the obligation's predicates
+            ok = np.zeros(len(P), bool)
+            for f in preds:
+                ok |= np.broadcast_to(np.asarray(holds_at(f, member), bool), ok.shape)
+            inside |= ~ok
         return (r.returncode, guarantee, post, len(P), int(inside.sum()),
-                min(clearance.values()), secs)
+                min(clearance.values(), default=None), secs)
 
 
 def _fuzzed(n: int, folder: Path) -> list:

@@ -110,17 +110,23 @@ def _escapes(p, kern, grid, U, cells, js, starts, k, growth, fine=40, step=None)
     return bad
 
 
-@pytest.fixture(scope="module")
-def contracting(tmp_path_factory):
-    p, _ = _problem(tmp_path_factory.mktemp("pipes"), CONTRACTING)
+def _pipe_setup(p, w=None):
+    """(kernels, grid, inputs, pieces, growth tables at the t_q) for the pipes of ``p``'s grid,
+    with the disturbance radius ``w`` in the pieces and the growth bounds (None: left out)."""
     kern = problem_kernels(p, {})
     grid, U = p.state_grid(), input_lattice(p)
     top = grid.first + (grid.npts - 1) * grid.eta
     k = pipes.pieces_for(p.system.rhs_function(), grid.first - grid.eta / 2,
-                         top + grid.eta / 2, U, p.tau, grid.eta)
+                         top + grid.eta / 2, U, p.tau, grid.eta, w)
     growth = [None] + [auto_growth_affine(p.system, grid.first, top, U, q * p.tau / k,
-                                          grid.eta / 2) for q in range(1, k)]
-    return p, kern, grid, U, k, growth
+                                          grid.eta / 2, w=w) for q in range(1, k)]
+    return kern, grid, U, k, growth
+
+
+@pytest.fixture(scope="module")
+def contracting(tmp_path_factory):
+    p, _ = _problem(tmp_path_factory.mktemp("pipes"), CONTRACTING)
+    return (p, *_pipe_setup(p))
 
 
 @given(st.data())
@@ -292,15 +298,7 @@ DISTURBED = CONTRACTING.replace('x2 = "-2*x2 + 0.3*cos(x1) + u2"\n',
 @pytest.fixture(scope="module")
 def disturbed(tmp_path_factory):
     p, _ = _problem(tmp_path_factory.mktemp("pipes_d"), DISTURBED)
-    kern = problem_kernels(p, {})
-    grid, U = p.state_grid(), input_lattice(p)
-    top = grid.first + (grid.npts - 1) * grid.eta
-    w = p.disturbance_radius
-    k = pipes.pieces_for(p.system.rhs_function(), grid.first - grid.eta / 2,
-                         top + grid.eta / 2, U, p.tau, grid.eta, w)
-    growth = [None] + [auto_growth_affine(p.system, grid.first, top, U, q * p.tau / k,
-                                          grid.eta / 2, w=w) for q in range(1, k)]
-    return p, kern, grid, U, k, growth
+    return (p, *_pipe_setup(p, p.disturbance_radius))
 
 
 _KD = {}
@@ -341,11 +339,7 @@ def test_pipes_without_the_disturbance_are_caught(disturbed, monkeypatch):
     """Fault injection: pipes whose pieces and growth bounds leave the disturbance out are
     escaped by those trajectories."""
     p, kern, grid, U, _, _ = disturbed
-    top = grid.first + (grid.npts - 1) * grid.eta
-    k = pipes.pieces_for(p.system.rhs_function(), grid.first - grid.eta / 2,
-                         top + grid.eta / 2, U, p.tau, grid.eta)
-    growth = [None] + [auto_growth_affine(p.system, grid.first, top, U, q * p.tau / k,
-                                          grid.eta / 2) for q in range(1, k)]
+    _, _, _, k, growth = _pipe_setup(p)  # pieces and growth bounds without w
     real = pipes._enclose
     monkeypatch.setattr(pipes, "_enclose", lambda f, lo, hi, U, h, w=None: real(f, lo, hi, U, h))
     cells, js, starts, step = _vertex_runs(p, kern, grid, U, 200, 0)
