@@ -59,7 +59,10 @@ def audit(spec: Path) -> tuple:
         if p.system.discrete:
             return r.returncode, guarantee, post, 0, 0, min(clearance.values(), default=None), \
                 secs
-        rows = np.genfromtxt(traj, delimiter=",", names=True, dtype=float)
+        rows = np.atleast_1d(np.genfromtxt(traj, delimiter=",", names=True, dtype=float))
+        if len(rows) < 2:  # no period simulated (the start already decides the run)
+            return r.returncode, guarantee, post, 0, 0, min(clearance.values(), default=None), \
+                secs
         names = rows.dtype.names
         n, m = p.system.n, len(p.system.input_names)
         X = np.column_stack([rows[c] for c in names[1:1 + n]])
