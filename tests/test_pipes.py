@@ -346,9 +346,10 @@ def test_pipes_without_the_disturbance_are_caught(disturbed, monkeypatch):
     assert _escapes(p, kern, grid, U, cells, js, starts, k, growth, step=step) > 0
 
 
+@pytest.mark.e2e
 def test_a_disturbed_spec_is_proven(tmp_path, capsys):
     """A disturbed system under the default: the pipes are built ("proven", with the
-    disturbance in every piece), and the run is verified."""
+    disturbance in every piece), and the run is verified (12 s: end-to-end)."""
     text = DISTURBED.replace('formula = "G !block"', 'formula = "G !block"\ninitial = [1.0, 1.0]')
     f = tmp_path / "d.toml"
     f.write_text(text)
