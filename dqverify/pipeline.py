@@ -523,8 +523,8 @@ def _pipes_or_fallback(problem, build):
 
 def _post_error(problem, lo, hi, inputs, semantics, timings):
     """The proven error bound of the nominal posts (``post = "validated"``) for centres in
-    [lo, hi], or None (``"rk4"``, the bisimulation semantics' exact posts, a map); logged and
-    timed as the stage ``post_s``."""
+    [lo, hi], or None (``"rk4"``; the bisimulation semantics, whose Δ₂(q, u) = Q(x(τ, q, u))
+    is the RK4 post by definition; a map); logged and timed as the stage ``post_s``."""
     if semantics != "refinement" or problem.system.discrete:
         return None
     t = time.perf_counter()
