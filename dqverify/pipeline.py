@@ -1274,7 +1274,8 @@ def _dynamic_model(problem, regions, kern, inputs, semantics, reuse=None):
         raise InvalidSpec(str(e), file=problem.file, key="abstraction.dynamic.quantizer") \
             from None
     check_memory(pairs_estimate(cells, len(inputs), problem.system.n, 4,
-                                memory_states(problem.task)),
+                                memory_states(problem.task))
+                 + _pipe_bytes(problem, cells * len(inputs), problem.system.n),
                  f"{describe_pairs(cells, len(inputs))} in {len(regions)} regions",
                  problem.max_memory, file=problem.file, key="abstraction.dynamic.Lambda")
     dm = build_dynamic(problem.system, kern, regions, d.Lambda, d.omega, inputs,

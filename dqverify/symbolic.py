@@ -140,11 +140,12 @@ def auto_table_of(problem, grid, inputs):
 
 
 def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", tiles=None,
-                        auto_table=None, excluded=None, post_error=None):
+                        auto_table=None, excluded=None, post_error="auto"):
     """The uniform abstraction of ``problem`` on ``grid``: (TransitionBoxes, inner, outer);
     ``auto_table`` (the automatic growth bound), ``excluded`` (the cells given no
-    transitions) and ``post_error`` (:func:`post_error_of`) are computed when not given (a
-    dask worker gets the client's tables and bounds the post's error itself)."""
+    transitions) are computed when not given (a dask worker gets the client's tables);
+    ``post_error`` is the post's proven error bound (:func:`post_error_of`), None for none,
+    or "auto" to compute it here (a dask worker bounds the post's error itself)."""
     inner, outer, excl = uniform_labels(problem, grid, semantics)
     excluded = excl if excluded is None else excluded
     z = measurement_margin(problem, grid)
@@ -156,7 +157,7 @@ def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", til
     if semantics == "bisimulation":  # Δ₂(q, u) = Q(x(τ, q, u)): one successor per pair
         growth, margin = GrowthSpec("zero"), np.zeros(grid.n)
     else:
-        if post_error is None:
+        if isinstance(post_error, str):  # "auto"
             post_error = post_error_of(problem, grid.first, grid.last, inputs)
         err = _error_bound(post_error, grid.n)
     boxes = build_uniform(problem.system, kern, grid, inputs, problem.tau, problem.substeps,
