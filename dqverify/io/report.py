@@ -243,9 +243,8 @@ def summary(rep: dict) -> str:
                                          if rep.get("refinement") else []) + [
         f"  abstraction: {rep['states']} states x {rep['inputs']} inputs, "
         f"{rep['transitions']} transitions ({t.get('abstraction_s', 0):.3f} s)",
-    ] + ([_post_line(rep["post"])] if _post_line(rep.get("post") or {}) else []) + (
-        [_between_line(rep["between_samples"])]
-         if _between_line(rep.get("between_samples") or {}) else []) + [
+    ] + [line for line in (_post_line(rep.get("post") or {}),
+                           _between_line(rep.get("between_samples") or {})) if line] + [
         f"  synthesis:   winning domain {rep['domain_size']} states "
         f"({rep['goal_cells_in_domain']} goal) ({t.get('synthesis_s', 0):.3f} s)",
     ]
