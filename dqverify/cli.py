@@ -547,6 +547,16 @@ def _quiet_unraisable(hook=sys.unraisablehook):
     return quiet
 
 
+def _record_and_raise(signum, frame):
+    """Python's own Ctrl-C handler, except that it first records the interrupt. The record
+    is set in the main thread before KeyboardInterrupt is raised, so when a compiled kernel
+    or numba's compiler turns the interrupt into another exception (a SystemError, a KeyError
+    from a half-filled dispatch table), the last-resort handler already knows it was Ctrl-C;
+    the watchdog thread may not have run yet."""
+    _SIGINT_SEEN.set()
+    raise KeyboardInterrupt
+
+
 def entry() -> None:
     """The ``dqverify`` console script. A Ctrl-C that arrives after the work is done (while
     the interpreter shuts down) no longer kills the process by the signal: it is ignored once
@@ -554,6 +564,8 @@ def entry() -> None:
     import signal
     sys.unraisablehook = _quiet_unraisable()
     _interrupt_watchdog()
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _record_and_raise)
     code = EXIT_INTERRUPTED
     try:
         code = main()

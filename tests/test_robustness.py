@@ -532,6 +532,39 @@ def test_unraisable_keyboard_interrupt_is_quiet():
     assert seen == [other]
 
 
+def test_ctrl_c_turned_into_another_exception_still_exits_130(monkeypatch, capsys):
+    """numba's compiler, interrupted half way, can raise a KeyError from its dispatch table
+    instead of the KeyboardInterrupt (seen in CI). The handler records the interrupt in the
+    main thread before raising, so the run ends "interrupted", exit 130, not "internal error";
+    without the record (the fault: Python's default handler) the same run is a bug report."""
+    import signal
+    from dqverify import cli
+
+    def compile_interrupted(args):
+        try:
+            signal.raise_signal(signal.SIGINT)
+        except KeyboardInterrupt:
+            pass  # swallowed, as the compiler's cleanup does: the KeyError has no context
+        else:
+            raise AssertionError("the signal did not arrive")
+        raise KeyError("(Array(int16, 2, 'C'), ...)")
+
+    monkeypatch.setattr(cli, "_plugins", lambda: compile_interrupted(None))
+    old = signal.getsignal(signal.SIGINT)
+    try:
+        cli._SIGINT_SEEN.clear()
+        signal.signal(signal.SIGINT, cli._record_and_raise)
+        assert cli.main(["plugins"]) == cli.EXIT_INTERRUPTED
+        assert "interrupted" in capsys.readouterr().err
+        cli._SIGINT_SEEN.clear()
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # the fault
+        assert cli.main(["plugins"]) == cli.EXIT_INTERNAL
+        assert "internal error" in capsys.readouterr().err
+    finally:
+        signal.signal(signal.SIGINT, old)
+        cli._SIGINT_SEEN.clear()
+
+
 @pytest.mark.e2e
 def test_determinism_across_thread_counts(tmp_path):
     """Two runs, NUMBA_NUM_THREADS = 1 and 2: identical report (timings and memory figures aside)
