@@ -41,6 +41,7 @@ import time
 import numpy as np
 
 from .abstractions.backend import Backend
+from .abstractions.pipes import PipeCheck, PipeFilter
 from .abstractions.succ import model_arrays
 from .abstractions.tiles import Spill, TilePlan
 from .abstractions.uniform import TransitionBoxes
@@ -54,11 +55,12 @@ from .games.fixpoints import (
     predecessor_index,
 )
 from .games.fixpoints.kernels import _merge
+from .games.formula import always_holds, between_samples_obligation
 from .games.fixpoints.sweeps import _node_dtype
 from .games.onthefly import LocalCells
 from .io.report import peak_memory_mb
 from .io.spec import parse_spec
-from .symbolic import input_lattice, problem_kernels, uniform_abstraction
+from .symbolic import input_lattice, post_error_of, problem_kernels, uniform_abstraction
 
 __all__ = ["Cluster", "RemoteBoxes", "RemoteCells", "RemoteTiles", "TileWorker",
            "solve_remote", "distribute_boxes"]
@@ -189,8 +191,12 @@ class TileWorker:
     their successor boxes, indexes and the state of the current fixed point."""
 
     def __init__(self, data, file, ranges, semantics, auto_table, spill_dir=None, boxes=None,
-                 threads=None, expect=None, excluded=None):
+                 threads=None, expect=None, excluded=None, pipes=None):
         self.threads = threads
+        #: the flow pipes of between_samples = "proven": None (off) or {"half": the
+        #: half-widths they start from, None for the cells'}
+        self.pipes = pipes
+        self.pipe_check = None
         self.data, self.file, self.ranges = data, file, [tuple(r) for r in ranges]
         self.semantics, self.auto_table, self.spill_dir = semantics, auto_table, spill_dir
         self.c0, self.c1 = self.ranges[0][0], self.ranges[-1][1]
@@ -225,7 +231,8 @@ class TileWorker:
         self.index = predecessor_index(self.boxes)
         M = self.boxes.n_inputs
         enabled = int(np.count_nonzero(self.boxes.lo[self.c0 * M:self.c1 * M, 0] >= 0))
-        return {"transitions": int(self.boxes.n_transitions),
+        return {"pipes": self.pipe_check,
+                "transitions": int(self.boxes.n_transitions),
                 "nonfinite_pairs": int(self.boxes.nonfinite_pairs), "enabled_pairs": enabled,
                 "kernels_s": t1 - t0, "abstraction_s": t2 - t1,
                 "index_s": time.perf_counter() - t2}
@@ -245,9 +252,20 @@ class TileWorker:
         # in this worker's memory; spilled to disk only into a folder the user names
         plan = TilePlan(self.ranges, Spill(self.spill_dir) if self.spill_dir else None, 0,
                         "dask worker")
+        post, filt = "auto", None
+        if self.pipes is not None:  # the same post bound and pipes as the client would use
+            post = (post_error_of(p, grid.first, grid.last, inputs)
+                    if self.semantics == "refinement" and not p.system.discrete else None)
+            preds, _ = between_samples_obligation(p.task, p.formula)
+            holds = always_holds(preds, p.sets, p.periodic, p.state_lower, p.state_upper)
+            half = self.pipes["half"]
+            filt = PipeFilter(p, grid, kern, inputs, holds, post,
+                              None if half is None else np.asarray(half, float))
         self.boxes, _, _ = uniform_abstraction(p, grid, inputs, kern, self.semantics,
                                                tiles=plan, auto_table=self.auto_table,
-                                               excluded=self.excluded)
+                                               excluded=self.excluded, post_error=post,
+                                               pipes=filt)
+        self.pipe_check = None if filt is None else filt.check().to_dict()
         self.excluded = None
         return t1
 
@@ -717,6 +735,8 @@ class RemoteBoxes(TransitionBoxes):
     handle."""
 
     enabled_pairs: int = 0
+    #: the workers' flow pipes, joined (None where they did not run)
+    pipes: object = None
 
     @property
     def remote(self) -> "RemoteTiles":
@@ -747,17 +767,37 @@ def _deal(cluster, ranges, args_of, grid, inputs):
 def _remote_boxes(grid, inputs, tiles, excluded, transitions, nonfinite, stats) -> RemoteBoxes:
     return RemoteBoxes(grid, inputs, RemoteRows(tiles, 0), RemoteRows(tiles, 1), excluded,
                        transitions, nonfinite_pairs=nonfinite, backend=DaskBackend(tiles),
-                       enabled_pairs=sum(s["enabled_pairs"] for s in stats))
+                       enabled_pairs=sum(s["enabled_pairs"] for s in stats),
+                       pipes=_joined_pipes([s.get("pipes") for s in stats]))
 
 
-def solve_remote(problem, grid, inputs, semantics, plan, cluster, auto_table, excluded):
+def _joined_pipes(checks):
+    """The workers' :class:`PipeCheck` records as one (None when the pipes did not run): the
+    pairs summed, the looseness the largest, the time the slowest worker's."""
+    checks = [c for c in checks if c is not None]
+    if not checks:
+        return None
+    return PipeCheck(checks[0]["pieces"], sum(c["pairs"] for c in checks),
+                     sum(c["disabled"] for c in checks), sum(c["unsettled"] for c in checks),
+                     max(c["looseness_cells"] for c in checks),
+                     max(c["seconds"] for c in checks))
+
+
+def solve_remote(problem, grid, inputs, semantics, plan, cluster, auto_table, excluded,
+                 pipes=False):
     """Build the tiles of ``plan`` on the workers of ``cluster``: a :class:`RemoteBoxes`
-    (``excluded``: the cells given no transitions, per cell, computed by the client)."""
+    (``excluded``: the cells given no transitions, per cell, computed by the client).
+    ``pipes``: False, or the half-widths the flow pipes start from (None: the cells'), each
+    worker then disabling the pairs of its tiles whose pipe may leave what must hold
+    (:class:`~dqverify.abstractions.pipes.PipeFilter`, whose canonical centres make the
+    result independent of the split)."""
     expect = fingerprint(problem, grid, inputs)
     t0 = time.perf_counter()
+    spec = None if pipes is False else {"half": None if pipes is None else
+                                        np.asarray(pipes, float).tolist()}
     tiles, stats = _deal(cluster, plan.ranges, lambda b: (
         problem.raw, problem.file, b, semantics, auto_table, problem.spill_dir, None,
-        cluster.threads, expect, excluded), grid, inputs)
+        cluster.threads, expect, excluded, spec), grid, inputs)
     log.info("dask: %d actors built %d tiles in %.2f s (kernels %.2f s, boxes %.2f s, index "
              "%.2f s, slowest worker)", len(tiles.actors), plan.n_tiles,
              time.perf_counter() - t0, max(s["kernels_s"] for s in stats),

@@ -18,7 +18,8 @@ import numpy as np
 from . import plugins
 from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
 from .abstractions.guide import guide_path_of
-from .abstractions.pipes import DEFAULT_BUDGET, PipeBudget, disable_unsafe_pairs, keep_safe_pairs
+from .abstractions.pipes import (CHUNK_PAIRS, DEFAULT_BUDGET, MAX_PIECES, PipeBudget,
+                                 PipeCheck, PipeFilter, keep_safe_pairs)
 from .abstractions.quantizer import UniformQuantizer
 from .abstractions.regions import AUTO_MU, coarsest_mu, first_region
 from .abstractions.refinement import (
@@ -148,17 +149,39 @@ PARITY_BYTES_PER_NODE_FRAME = 10
 
 
 #: bytes per (cell, input) pair, besides 16 per state coordinate, of the flow pipes' per-pair
-#: arrays (pair ids, inputs, the centres, integer coordinates and class keys;
-#: :func:`dqverify.abstractions.pipes.disable_unsafe_pairs`), measured on vehicle_sequence
+#: arrays of a dynamic model (pair ids, inputs, the centres, integer coordinates and class
+#: keys; :func:`dqverify.abstractions.pipes.keep_safe_pairs`), measured on vehicle_sequence
 #: (benchmarks/memory_guard.py)
 PIPE_BYTES_PER_PAIR = 16
+#: bytes per pair of a :class:`~dqverify.abstractions.pipes.PipeFilter` chunk (pair ids,
+#: cells, inputs, the enabled test and the verdicts), and of its batches (the pipes of a
+#: batch, moved: bounded by the batch size whatever the grid)
+FILTER_BYTES_PER_PAIR = 48
+FILTER_BATCH_BYTES = 160 * 2 ** 20
 
 
 def _pipe_bytes(problem, pairs: int, n: int) -> int:
-    """The flow pipes' per-pair arrays under ``between_samples = "proven"`` (0 otherwise)."""
+    """The flow pipes' per-pair arrays of a dynamic model under ``between_samples =
+    "proven"`` (0 otherwise)."""
     if problem.between_samples != "proven" or problem.system.discrete:
         return 0
     return (PIPE_BYTES_PER_PAIR + 16 * n) * pairs
+
+
+def _filter_bytes(problem, grid, M: int) -> int:
+    """The :class:`PipeFilter` of a uniform run under ``between_samples = "proven"`` (0
+    otherwise): a chunk of pairs, a batch, and the pipes kept per class where some coordinate
+    is translation invariant (at most :data:`MAX_PIECES` boxes each)."""
+    if problem.between_samples != "proven" or problem.system.discrete:
+        return 0
+    inv = np.zeros(grid.n, bool)
+    inv[list(problem.system.translation_invariant_dims())] = True
+    kept = 0
+    if inv.any():
+        classes = M * int(np.prod(grid.npts[~inv], dtype=np.float64))
+        kept = classes * (MAX_PIECES * 16 * grid.n + 9)
+    return (FILTER_BYTES_PER_PAIR * min(grid.size * M, CHUNK_PAIRS) + FILTER_BATCH_BYTES
+            + kept)
 
 
 def _sweep_bytes(Q: int, N: int, dpa=None) -> int:
@@ -195,11 +218,11 @@ def uniform_estimate(problem, grid) -> tuple:
         dpa = task.automaton
         need = (LIBRARY_BASELINE + 2 * grid.n * idx * grid.size * ig.size
                 + _sweep_bytes(dpa.n_states, grid.size, dpa)
-                + _pipe_bytes(problem, grid.size * ig.size, grid.n))
+                + _filter_bytes(problem, grid, ig.size))
         return need, ig.size
     need = LIBRARY_BASELINE + pairs_estimate(grid.size, ig.size, grid.n, idx,
                                              memory_states(task))
-    need += _pipe_bytes(problem, grid.size * ig.size, grid.n)
+    need += _filter_bytes(problem, grid, ig.size)
     if task.kind == "automaton":
         need += _product_bytes(task.automaton.n_states, grid.size * ig.size)
     return need, ig.size
@@ -464,26 +487,60 @@ def _always(problem):
                         problem.state_upper)
 
 
-def _pipes_apply(problem, plan, cluster, blocks) -> tuple:
+def _pipes_apply(problem, blocks) -> tuple:
     """(the flow pipes run, why not under the default): ``between_samples = "proven"`` on
-    stored boxes in memory. On tiles, dask or block tables the pipes are not built (yet): the
-    spec's own "proven" is bad input; the default falls back to "sampled", with a warning and
-    the reason in the report."""
+    stored boxes (in memory, in tiles, on dask workers). Block tables store no per-pair rows
+    to disable: the spec's own "proven" is bad input there; the default falls back to
+    "sampled", with a warning and the reason in the report."""
     if problem.between_samples != "proven" or problem.system.discrete:
         return False, ""
-    where = ("tiles" if plan is not None else "dask" if cluster is not None else
-             "block tables" if blocks is not None else None)
-    if where is None:
+    if blocks is None:
         return True, ""
     if problem.between_rule != "default":
-        raise InvalidSpec("between_samples = \"proven\" is built for stored boxes in memory "
-                          "(yet), not for tiles, dask or block tables: raise the memory "
-                          "limit, or use \"sampled\"", file=problem.file,
+        raise InvalidSpec("between_samples = \"proven\" is built for stored boxes (in memory, "
+                          "tiles or dask), not for block tables: raise the memory limit, or "
+                          "use \"sampled\"", file=problem.file,
                           key="specification.between_samples")
-    why = (f"default \"proven\" fell back to \"sampled\": the flow pipes are built for stored "
-           f"boxes in memory (yet), and this run uses {where}")
+    why = ("default \"proven\" fell back to \"sampled\": the flow pipes disable pairs of "
+           "stored boxes, and this run uses block tables")
     log.warning("warning: %s", why)
     return False, why
+
+
+def _pipe_filter(problem, grid, inputs, kern, semantics, post):
+    """The :class:`PipeFilter` of a uniform run (None: the default fell back to "sampled",
+    the enclosures failing, :func:`_pipes_or_fallback`)."""
+    return _pipes_or_fallback(problem, lambda: PipeFilter(
+        problem, grid, kern, inputs, _always(problem), post,
+        _pipe_half(problem, grid.n, semantics), _budget(problem)))
+
+
+def _pipe_result(problem, filt):
+    """The :class:`PipeCheck` of a filter that ran, or None where the default's budget
+    stopped it (logged: the run is "sampled")."""
+    if filt is None:
+        return None
+    if filt.over_budget is not None:
+        log.warning("warning: default between_samples = \"proven\" falls back to "
+                    "\"sampled\": %s", filt.over_budget)
+        return None
+    return filt.check()
+
+
+def _remote_budget(problem, filt, excluded):
+    """``filt`` where the default's budget allows the pipes of a dask run, else None (logged:
+    "sampled"). The enabled pairs are known only on the workers, so the budget counts the
+    classes of every pair of a cell that is not excluded (an upper bound)."""
+    if filt.budget is None:
+        return filt
+    C = filt.classes_bound(excluded)
+    if C * filt.k <= filt.budget:
+        return filt
+    log.warning("warning: default between_samples = \"proven\" falls back to \"sampled\": "
+                "the flow pipes would compute up to %s pipes of %d pieces on the workers "
+                "(more than the default's %s pieces); set between_samples = \"proven\" to "
+                "run them", f"{C:,}", filt.k, f"{filt.budget:,}")
+    return None
 
 
 def _pipe_half(problem, n, semantics):
@@ -557,8 +614,9 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     """Abstraction, synthesis and checks of a uniform run: stored boxes (in memory, in the
     tiles of ``plan``, or on the dask ``cluster``) or, with ``blocks``, block tables whose
     games are solved on the fly."""
-    proven, fallback = _pipes_apply(problem, plan, cluster, blocks)
+    proven, fallback = _pipes_apply(problem, blocks)
     post = _post_error(problem, grid.first, grid.last, inputs, semantics, timings)
+    filt = _pipe_filter(problem, grid, inputs, kern, semantics, post) if proven else None
     t, c = time.perf_counter(), compile_seconds()
     with _enclosure_errors(problem):
         if blocks is not None:
@@ -566,23 +624,25 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
                                                        semantics, post_error=post)
         elif cluster is None:
             boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics,
-                                                      tiles=plan, post_error=post)
+                                                      tiles=plan, post_error=post, pipes=filt)
         else:
             inner, outer, excluded = uniform_labels(problem, grid, semantics)
+            if filt is not None:
+                filt = _remote_budget(problem, filt, excluded)
             boxes = solve_remote(problem, grid, inputs, semantics, plan, cluster,
-                                 auto_table_of(problem, grid, inputs), excluded)
+                                 auto_table_of(problem, grid, inputs), excluded,
+                                 pipes=False if filt is None else
+                                 _pipe_half(problem, grid.n, semantics))
+            if filt is not None:
+                filt = boxes.pipes  # the workers' checks, joined
     _stage(timings, "abstraction_s", t, c)
+    pipes = filt if isinstance(filt, PipeCheck) else _pipe_result(problem, filt)
+    if pipes is not None:  # the pipes ran inside the build: their time is their own stage
+        _log_pipes(pipes)
+        timings["pipes_s"] = pipes.seconds
+        timings["abstraction_s"] = max(0.0, timings["abstraction_s"] - pipes.seconds)
     check_nonfinite(problem, boxes.nonfinite_pairs,
                     int((~boxes.excluded).sum()) * boxes.n_inputs)
-    pipes = None
-    if proven:
-        t, c = time.perf_counter(), compile_seconds()
-        pipes = _pipes_or_fallback(problem, lambda: disable_unsafe_pairs(
-            problem, grid, boxes, kern, _always(problem), post,
-            _pipe_half(problem, grid.n, semantics), _budget(problem)))
-        _stage(timings, "pipes_s", t, c)
-        if pipes is not None:
-            _log_pipes(pipes)
     log.info("abstraction: %d transitions in %.3f s%s", boxes.n_transitions,
              timings["abstraction_s"], "" if blocks is None else
              f" ({len(blocks)} block tables, {boxes.nbytes():,} bytes)")
@@ -1247,12 +1307,10 @@ def _dynamic_model(problem, regions, kern, inputs, semantics, reuse=None):
         grid = problem.state_grid()
         guard_uniform(problem, grid)
         post = _post_error(problem, grid.first, grid.last, inputs, semantics, {})
+        filt = _pipe_filter(problem, grid, inputs, kern, semantics, post) if proven else None
         boxes, inner, outer = uniform_abstraction(problem, grid, inputs, kern, semantics,
-                                                  post_error=post)
-        pipes = (_pipes_or_fallback(problem, lambda: disable_unsafe_pairs(
-            problem, grid, boxes, kern, holds, post, _pipe_half(problem, grid.n, semantics),
-            _budget(problem)))
-                 if proven else None)
+                                                  post_error=post, pipes=filt)
+        pipes = _pipe_result(problem, filt)  # logged by the caller
         check_growth_sampling(problem, grid, inputs, kern, boxes, semantics, post)
         dm = DynamicModel.whole_space(regions[0], grid, boxes, d.omega, hd, period)
         dm.pipes, dm.post = pipes, post

@@ -140,12 +140,13 @@ def auto_table_of(problem, grid, inputs):
 
 
 def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", tiles=None,
-                        auto_table=None, excluded=None, post_error="auto"):
+                        auto_table=None, excluded=None, post_error="auto", pipes=None):
     """The uniform abstraction of ``problem`` on ``grid``: (TransitionBoxes, inner, outer);
     ``auto_table`` (the automatic growth bound), ``excluded`` (the cells given no
     transitions) are computed when not given (a dask worker gets the client's tables);
     ``post_error`` is the post's proven error bound (:func:`post_error_of`), None for none,
-    or "auto" to compute it here (a dask worker bounds the post's error itself)."""
+    or "auto" to compute it here (a dask worker bounds the post's error itself); ``pipes``
+    a :class:`~dqverify.abstractions.pipes.PipeFilter` applied as the boxes are built."""
     inner, outer, excl = uniform_labels(problem, grid, semantics)
     excluded = excl if excluded is None else excluded
     z = measurement_margin(problem, grid)
@@ -162,7 +163,7 @@ def uniform_abstraction(problem, grid, inputs, kern, semantics="refinement", til
         err = _error_bound(post_error, grid.n)
     boxes = build_uniform(problem.system, kern, grid, inputs, problem.tau, problem.substeps,
                           growth, excluded=excluded, auto_table=auto_table, margin=margin,
-                          tiles=tiles, post_error=err)
+                          tiles=tiles, post_error=err, pair_filter=pipes)
     return boxes, inner, outer
 
 

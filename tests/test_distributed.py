@@ -150,21 +150,10 @@ def _strip(d):
     return d
 
 
-def _sampled(spec, tmp_path, tag):
-    """The spec under between_samples = "sampled": the flow pipes are built for stored boxes
-    in memory only, so a dask run falls back to "sampled" and the in-memory run must too for
-    the two to be compared."""
-    text = (ROOT / "specs" / spec).read_text()
-    if "between_samples" not in text:
-        text = text.replace("[specification]\n", '[specification]\nbetween_samples = "sampled"\n',
-                            1)
-    out = tmp_path / f"{tag}_{spec}"
-    out.write_text(text)
-    return out
-
-
 def _same_run(tmp_path, spec, where, tag):
-    src = _sampled(spec, tmp_path, tag)
+    """The spec in memory and on dask, under its own settings (the default "proven" builds
+    the flow pipes on the workers): the same report and controller bytes."""
+    src = ROOT / "specs" / spec
     a = _verify(src, tmp_path / f"{tag}_mem")
     b = _verify(src, tmp_path / f"{tag}_dask", "--scheduler", where)
     assert a.returncode == b.returncode, b.stderr[-2000:]

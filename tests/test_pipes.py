@@ -379,3 +379,71 @@ def test_the_bisimulation_semantics_under_proven(tmp_path, capsys):
     assert rep["between_samples"]["disabled"] > 0
     assert rc == 0, out.err[-2000:]
     assert rep["simulation"]["ok"]
+
+
+def _filtered(p, grid, kern, inputs, ranges, tiles=None):
+    """The boxes of ``p`` built with a :class:`PipeFilter` over ``ranges`` of cells."""
+    from dqverify.abstractions.tiles import TilePlan
+    from dqverify.symbolic import uniform_abstraction
+    pre, _ = between_samples_obligation(p.task, p.formula)
+    holds = always_holds(pre, p.sets, p.periodic, p.state_lower, p.state_upper)
+    filt = pipes.PipeFilter(p, grid, kern, inputs, holds)
+    plan = None if ranges is None else TilePlan(ranges, None, 0, "test")
+    boxes, _, _ = uniform_abstraction(p, grid, inputs, kern, post_error=None, tiles=plan,
+                                      pipes=filt)
+    return boxes, filt.check()
+
+
+def test_the_pipe_filter_does_not_depend_on_the_split(tmp_path, monkeypatch):
+    """The flow pipes disable the same pairs whether the boxes are one piece (in memory), cut
+    into uneven tiles, or visited a few pairs at a time in tiny batches (the canonical centre
+    of a class makes every translate's pipe the same numbers): the rows are equal, and so are
+    the counts of the check; every disabled pair's pipe meets the wall."""
+    p, _ = _problem(tmp_path, WALL)
+    grid, inputs = p.state_grid(), input_lattice(p)
+    kern = problem_kernels(p, {})
+    whole, a = _filtered(p, grid, kern, inputs, None)
+    assert a.disabled > 0 and a.pairs == a.disabled + whole.enabled_count()
+    monkeypatch.setattr(pipes, "CHUNK_PAIRS", 97)
+    monkeypatch.setattr(pipes, "BATCH", 16)
+    N = grid.size
+    cuts = [(0, 5), (5, 400), (400, 401), (401, N)]
+    tiled, b = _filtered(p, grid, kern, inputs, cuts)
+    assert np.array_equal(whole.lo, tiled.lo) and np.array_equal(whole.hi, tiled.hi)
+    assert whole.n_transitions == tiled.n_transitions
+    assert (a.pieces, a.pairs, a.disabled, a.unsettled, a.looseness_cells) == \
+        (b.pieces, b.pairs, b.disabled, b.unsettled, b.looseness_cells)
+    # the fault: no filter at all keeps pairs that the filter found crossing the wall
+    bare, _, _ = __import__("dqverify.symbolic", fromlist=["x"]).uniform_abstraction(
+        p, grid, inputs, kern, post_error=None)
+    off = np.flatnonzero((bare.lo[:, 0] >= 0) & (whole.lo[:, 0] < 0))
+    assert len(off) == a.disabled
+    M = len(inputs)
+    cells, js = off // M, off % M
+    growth = [None] + [auto_growth_affine(p.system, grid.first, grid.last, inputs,
+                                          q * p.tau / a.pieces, grid.eta / 2)
+                       for q in range(1, a.pieces)]
+    lo, hi, ok, _ = pipes.flow_pipes(p, kern, grid.centres(cells), grid.eta / 2, inputs, js,
+                                     a.pieces, growth)
+    wall = (lo[..., 0] <= 0.05) & (hi[..., 0] >= -0.05) & (lo[..., 1] <= 1.0)
+    assert np.all(wall.any(axis=1) | ~ok)
+
+
+def test_tiles_run_the_pipes_and_give_the_bytes_of_memory(tmp_path):
+    """Under the default "proven" a tiled run builds the flow pipes (it no longer falls back
+    to "sampled"): the same controller bytes and the same between_samples record as in
+    memory."""
+    _, f = _problem(tmp_path, WALL.replace('between_samples = "proven"\n', ""))
+    t = tmp_path / "t.toml"
+    t.write_text(f.read_text() + "\n[execution]\ntile_cells = 300\n")
+    assert main(["verify", str(f), "--out", str(tmp_path / "mem"), "-q"]) == 0
+    assert main(["verify", str(t), "--out", str(tmp_path / "tiled"), "-q"]) == 0
+    ra = json.loads((tmp_path / "mem" / "report.json").read_text())
+    rb = json.loads((tmp_path / "tiled" / "report.json").read_text())
+    assert rb["execution"]["mode"] == "tiled" and rb["execution"]["tiles"] > 1
+    for r in (ra, rb):
+        r["between_samples"].pop("seconds")
+    assert ra["between_samples"] == rb["between_samples"]
+    assert ra["between_samples"]["guarantee"] == "proven"
+    assert (tmp_path / "mem" / "controller.npz").read_bytes() == \
+        (tmp_path / "tiled" / "controller.npz").read_bytes()

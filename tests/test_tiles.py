@@ -123,13 +123,7 @@ def _with_execution(src: Path, dst: Path, lines: str) -> Path:
                                         ("dcdc_recurrence", 5000),
                                         ("vehicle_patrol_uniform", 20000)])
 def test_tiled_spec_gives_the_same_controller_bytes(tmp_path, spec, cells):
-    src = ROOT / "specs" / f"{spec}.toml"
-    text = src.read_text()
-    if "between_samples" not in text:  # tiles fall back to "sampled": compare like with like
-        text = text.replace("[specification]\n", '[specification]\nbetween_samples = "sampled"\n',
-                            1)
-    src = tmp_path / f"{spec}.toml"
-    src.write_text(text)
+    src = ROOT / "specs" / f"{spec}.toml"  # the default "proven" runs in tiles too
     a = _verify(src, tmp_path / "mem")
     b = _verify(_with_execution(src, tmp_path / "t.toml", f"tile_cells = {cells}"),
                 tmp_path / "tiled")
@@ -141,6 +135,9 @@ def test_tiled_spec_gives_the_same_controller_bytes(tmp_path, spec, cells):
     rb = json.loads((tmp_path / "tiled" / "report.json").read_text())
     for k in ("states", "transitions", "domain", "verdict"):
         assert ra.get(k) == rb.get(k), k
+    ra["between_samples"].pop("seconds", None)
+    rb["between_samples"].pop("seconds", None)
+    assert ra["between_samples"] == rb["between_samples"]
 
 
 @pytest.mark.e2e

@@ -45,7 +45,7 @@ from ..errors import DQVerifyError
 from .explicit import keep_pairs
 
 __all__ = ["PipeCheck", "PipeBudget", "MAX_PIECES", "DEFAULT_BUDGET", "pieces_for", "flow_pipes", "unsafe_pairs",
-           "disable_unsafe_pairs", "keep_safe_pairs"]
+           "PipeFilter", "keep_safe_pairs"]
 
 #: the most pieces a period is cut into
 MAX_PIECES = 64
@@ -57,6 +57,8 @@ DEFAULT_BUDGET = 4_000_000
 
 class PipeBudget(DQVerifyError):
     """The flow pipes would take more pieces than the default's budget."""
+#: pairs a :class:`PipeFilter` takes at a time (bounds its per-pair temporaries)
+CHUNK_PAIRS = 1 << 20
 #: pairs per batch of the pipe computation at 4 pieces in 3 dimensions (bounds the
 #: temporaries: the batch shrinks with pieces × dimensions)
 BATCH = 1 << 16
@@ -208,33 +210,185 @@ def _half_widths(problem, grid_half) -> np.ndarray:
     return grid_half + np.asarray(problem.measurement_error, float)
 
 
-def disable_unsafe_pairs(problem, grid, boxes, kern, holds, post_error=None,
-                         half=None, budget=None) -> PipeCheck:
-    """Disable (in place) every enabled pair of the stored uniform ``boxes`` whose flow pipe
-    may leave what must hold at all times (:func:`unsafe_pairs`); returns the
-    :class:`PipeCheck`. ``half`` (n): the half-widths the pipes start from (default the
-    cell's; the bisimulation semantics passes ε, the radius of the states related to a centre).
+class PipeFilter:
+    """The flow pipes of a uniform grid's pairs, applied where the boxes are written: after
+    the posts of every tile are filled and before their transitions are counted
+    (:func:`dqverify.abstractions.uniform.build_uniform`), so the same code serves the boxes
+    in memory, the tiles of a memory plan (memory-mapped or not) and the share of a dask
+    worker. Every enabled pair whose pipe may leave what must hold at all times
+    (``holds(lo, hi)``, :func:`dqverify.games.formula.always_holds`) is disabled in place.
 
-    The state space itself is not part of it: at samples it is where the model is defined (a
-    post outside it disables the pair, as before), and between samples only the formula's sets
-    count."""
-    U = np.asarray(boxes.inputs, float)
-    M = len(U)
-    pairs = np.flatnonzero(boxes.lo[:, 0] >= 0)
-    cells, js = pairs // M, pairs % M
-    inv = np.zeros(grid.n, bool)
-    inv[list(problem.system.translation_invariant_dims())] = True
-    r0 = _half_widths(problem, grid.eta / 2.0 if half is None else np.asarray(half, float))
-    top = grid.first + (grid.npts - 1) * grid.eta
-    bad, check = unsafe_pairs(problem, kern, U, grid.centres(cells),
-                              np.broadcast_to(r0, (len(pairs), grid.n)), js,
-                              _class_key(js, grid.coords(cells), grid.npts, inv), grid.first,
-                              top, grid.eta, holds,
-                              None if post_error is None else post_error.any_time, budget)
-    allowed = np.ones((grid.size, M), bool)
-    allowed.ravel()[pairs[bad]] = False
-    disabled = boxes.restrict(allowed) if not allowed.all() else 0
-    return replace(check, disabled=disabled)
+    Pairs of one class (same input, same cell coordinates where f reads the state) have pipes
+    that are translates of each other: the pipe is computed once per class, at the class's
+    *canonical* centre (the translation-invariant coordinates at the grid's first centre), and
+    moved, widened by a billionth of a cell for the rounding of the move. Canonical centres
+    make the result independent of how the cells are split into tiles or workers. Pairs are
+    taken :data:`CHUNK_PAIRS` at a time, so the per-pair temporaries are bounded whatever the
+    grid; the pipes of the classes are kept only when some coordinate is translation invariant
+    (otherwise every pair is its own class, and a pipe is dropped after its chunk).
+
+    Construction computes what every tile shares (the pieces per period, the growth bounds at
+    the pieces' ends: :class:`~dqverify.errors.EnclosureError` when they cannot be enclosed,
+    before any box is built). ``budget``: the most pieces (classes × pieces per period) to
+    compute; over it the filter leaves the boxes as they are and ``over_budget`` says why
+    (the caller runs "sampled"). The filter visits the ranges it is given: a dask worker's
+    build gives its own tiles."""
+
+    def __init__(self, problem, grid, kern, inputs, holds, post_error=None, half=None,
+                 budget=None):
+        self.problem, self.grid, self.kern, self.holds = problem, grid, kern, holds
+        self.U = np.ascontiguousarray(np.atleast_2d(inputs), float)
+        self.post = None if post_error is None else post_error.any_time
+        self.budget = budget
+        n = grid.n
+        self.inv = np.zeros(n, bool)
+        self.inv[list(problem.system.translation_invariant_dims())] = True
+        self.r0 = _half_widths(problem, grid.eta / 2.0 if half is None
+                               else np.asarray(half, float))
+        self.top = grid.first + (grid.npts - 1) * grid.eta
+        f_fn = problem.system.rhs_function()
+        w = problem.disturbance_radius
+        self.k = pieces_for(f_fn, grid.first - self.r0, self.top + self.r0, self.U,
+                            problem.tau, grid.eta, w)
+        self.growth = [None] + [auto_growth_affine(problem.system, grid.first, self.top,
+                                                   self.U, q * problem.tau / self.k, self.r0,
+                                                   w=w)
+                                for q in range(1, self.k)]
+        self.keys = np.empty(0, np.int64)  # the classes whose pipes are kept (sorted)
+        self.lo = self.hi = None
+        self.ok = np.empty(0, bool)
+        self.classes = self.pairs = self.disabled = self.unsettled = 0
+        self.loose = 0.0
+        self.seconds = 0.0
+        self.over_budget = None
+
+    # ------------------------------------------------------------------ the pairs
+    def _key(self, cells, js):
+        return _class_key(js, self.grid.coords(cells), self.grid.npts, self.inv)
+
+    def _chunks(self, lo, ranges):
+        """(first pair id, enabled pair ids) per chunk of the filter's cells in ``ranges``."""
+        M = len(self.U)
+        step = max(1, CHUNK_PAIRS // M)
+        for t0, t1 in ranges:
+            for a in range(t0, t1, step):
+                b = min(t1, a + step)
+                en = np.flatnonzero(np.asarray(lo[a * M:b * M, 0]) >= 0)
+                yield en + a * M
+
+    def count_classes(self, lo, ranges) -> int:
+        """The classes of the enabled pairs (each pair its own class without invariance)."""
+        if not self.inv.any():
+            return sum(len(p) for p in self._chunks(lo, ranges))
+        M = len(self.U)
+        seen = [np.unique(self._key(p // M, p % M)) for p in self._chunks(lo, ranges)]
+        return len(np.unique(np.concatenate(seen))) if seen else 0
+
+    def classes_bound(self, excluded) -> int:
+        """An upper bound of :meth:`count_classes` before any box is built: the classes of
+        every pair of a cell that is not ``excluded`` (N,)."""
+        cells = np.flatnonzero(~np.asarray(excluded, bool))
+        M = len(self.U)
+        if not self.inv.any():
+            return len(cells) * M
+        key = _class_key(np.zeros(len(cells), np.int64), self.grid.coords(cells),
+                         self.grid.npts, self.inv)
+        return len(np.unique(key)) * M
+
+    def _step(self, pipes=False) -> int:
+        """Pairs per batch: about 2 M coordinates per temporary (16 MB) when moving and
+        testing pipes; 8 times as many when computing them (fewer, larger numpy calls over
+        the k pieces: each call's overhead is paid per piece)."""
+        return max(1024, BATCH * (32 if pipes else 4) // (self.k * self.grid.n))
+
+    def _pipes(self, centres, js):
+        """flow_pipes of pairs at their canonical centres, in batches; the looseness and the
+        classes counted."""
+        P, n, k = len(js), self.grid.n, self.k
+        lo, hi = np.empty((P, k, n)), np.empty((P, k, n))
+        ok = np.empty(P, bool)
+        step = self._step(pipes=True)
+        for a in range(0, P, step):
+            sel = slice(a, a + step)
+            lo[sel], hi[sel], ok[sel], widen = flow_pipes(
+                self.problem, self.kern, centres[sel], self.r0, self.U, js[sel], k,
+                self.growth, self.post)
+            if ok[sel].any():
+                self.loose = max(self.loose, float(np.max(widen[ok[sel]] / self.grid.eta)))
+        self.classes += P
+        return lo, hi, ok
+
+    def _keep_classes(self, cells, js, key) -> None:
+        """The pipes of the classes among ``key`` not kept yet, computed and kept."""
+        uk, first = np.unique(key, return_index=True)
+        new = ~np.isin(uk, self.keys, assume_unique=True)
+        if not new.any():
+            return
+        sel = first[new]
+        canon = np.where(self.inv, self.grid.first, self.grid.centres(cells[sel]))
+        lo, hi, ok = self._pipes(canon, js[sel])
+        keys = np.concatenate([self.keys, uk[new]])
+        order = np.argsort(keys, kind="stable")
+        self.keys = keys[order]
+        self.lo = (lo if self.lo is None else np.concatenate([self.lo, lo]))[order]
+        self.hi = (hi if self.hi is None else np.concatenate([self.hi, hi]))[order]
+        self.ok = np.concatenate([self.ok, ok])[order]
+
+    def _bad(self, cells, js) -> np.ndarray:
+        """Per pair whether its pipe may leave what must hold (or did not settle)."""
+        g, n, k = self.grid, self.grid.n, self.k
+        shared = bool(self.inv.any())
+        if shared:
+            key = self._key(cells, js)
+            self._keep_classes(cells, js, key)
+        bad = np.zeros(len(js), bool)
+        step = self._step(pipes=not shared)
+        margin = self.r0 * 2e-9
+        for a in range(0, len(js), step):
+            sel = slice(a, a + step)
+            centres = g.centres(cells[sel])
+            if shared:  # the class's pipe at its canonical centre, moved to the pair's
+                c = np.searchsorted(self.keys, key[sel])
+                lo, hi, ok = self.lo[c], self.hi[c], self.ok[c]
+                move = np.where(self.inv, centres - g.first, 0.0)[:, None, :]
+                lo, hi = lo + move, hi + move
+            else:  # every pair is its own class: its pipe, dropped after the batch
+                lo, hi, ok = self._pipes(centres, js[sel])
+            if self.holds is not None:
+                out = ~self.holds((lo - margin).reshape(-1, n), (hi + margin).reshape(-1, n))
+                bad[sel] = out.reshape(-1, k).any(axis=1)
+            bad[sel] |= ~ok
+            self.unsettled += int((~ok).sum())
+        return bad
+
+    def __call__(self, lo, hi, ranges) -> None:
+        """Disable, in place in the rows ``lo``/``hi`` (N·M, n) of the cell ``ranges``, the
+        enabled pairs whose pipe may leave what must hold at all times."""
+        t0 = time.perf_counter()
+        M = len(self.U)
+        if self.budget is not None:
+            C = self.count_classes(lo, ranges)
+            if C * self.k > self.budget:
+                self.over_budget = (
+                    f"the flow pipes would compute {C:,} pipes of {self.k} pieces "
+                    f"({C * self.k:,} pieces, more than the default's {self.budget:,}: about "
+                    f"{C * self.k * 4.4e-6:.0f} s); set between_samples = \"proven\" to run "
+                    f"them")
+                return
+        for pairs in self._chunks(lo, ranges):
+            bad = self._bad(pairs // M, pairs % M)
+            off = pairs[bad]
+            lo[off] = 0
+            hi[off] = 0
+            lo[off, 0] = -1
+            self.pairs += len(pairs)
+            self.disabled += len(off)
+        self.seconds += time.perf_counter() - t0
+
+    def check(self) -> PipeCheck:
+        """What the filter proved, as the report gives it."""
+        return PipeCheck(self.k, self.pairs, self.disabled, self.unsettled,
+                         round(self.loose, 4), round(self.seconds, 4))
 
 
 def keep_safe_pairs(problem, model, centres, half, kern, holds, eta, post_error=None,

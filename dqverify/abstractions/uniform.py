@@ -235,7 +235,7 @@ def _index_dtype(grid):
 def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: float,
                   substeps: int, growth: GrowthSpec, *, excluded=None, auto_table=None,
                   margin=None, use_invariance=True, chunk_pairs=1 << 20, post_error=None,
-                  tiles=None) -> TransitionBoxes:
+                  tiles=None, pair_filter=None) -> TransitionBoxes:
     """Compute the successor boxes of every (cell, input) pair.
 
     Parameters
@@ -262,6 +262,10 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
         Build into memory-mapped arrays of the plan's spill folder, one tile of cells at a
         time, handing each tile's pages back when it is written
         (:mod:`dqverify.abstractions.tiles`).
+    pair_filter : callable, optional
+        ``pair_filter(lo, hi, ranges)`` disables pairs in place once every post is written and
+        before the transitions are counted: the flow pipes of ``between_samples = "proven"``
+        (:class:`~dqverify.abstractions.pipes.PipeFilter`), on every back-end alike.
     """
     t0 = time.perf_counter()
     n, M, N = grid.n, len(inputs), grid.size
@@ -297,6 +301,8 @@ def build_uniform(system, kernels, grid: UniformGrid, inputs: np.ndarray, tau: f
         _boxes_by_class(job, inv)
     else:
         _boxes_by_chunk(job, chunk_pairs)
+    if pair_filter is not None:
+        pair_filter(lo, hi, ranges)
     T = nonfinite = 0
     for c0, c1 in ranges:  # one tile at a time (the whole grid in memory)
         a, b = lo[c0 * M:c1 * M], hi[c0 * M:c1 * M]
