@@ -102,6 +102,19 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"dqverify: error: {message}\n")
 
 
+EXIT_HELP = """exit codes:
+  0    the specification holds from the initial state (checked independently, simulated)
+  1    unrealizable from the initial state (the "why" lines and suggestions say why)
+  2    bad input or usage (the message names the file and the key)
+  3    inconclusive: an independent check disagrees (a soundness alarm), or an internal error
+  130  interrupted (Ctrl-C)
+
+example:
+  dqverify verify specs/vehicle_reach_avoid.toml --out out/vehicle --plot
+  dqverify explain my_spec.toml      # why a spec is unrealizable, suggestions tried
+"""
+
+
 def _parser():
     p = _Parser(prog="dqverify", description="Symbolic abstractions with dynamic quantization "
                                              "and correct-by-construction controllers.")
@@ -110,7 +123,8 @@ def _parser():
     p.set_defaults(spec=None, spill_dir=None, max_steps=None, scheduler=None, max_boxes=None,
                    max_depth=None, quiet=False, debug=False)
     sub = p.add_subparsers(dest="command", required=True)
-    v = sub.add_parser("verify", help="build, synthesize, model-check and simulate a spec file")
+    v = sub.add_parser("verify", help="build, synthesize, model-check and simulate a spec file",
+                       epilog=EXIT_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     _common(v)
     v.add_argument("--scheduler", type=_scheduler, default=None, metavar="WHERE",
                    help="run the tiles on dask.distributed: local (2 workers), local:N, or "
@@ -123,6 +137,16 @@ def _parser():
     v.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     v.add_argument("--plot", action="store_true",
                    help="write DIR/plot.png: sets, regions coloured by μ, guide path, trajectory")
+    e = sub.add_parser("explain", help="verify a spec and, when it is unrealizable, say why "
+                                       "(facts), what to change (suggestions) and what each "
+                                       "change gives (the spec solved again)",
+                       epilog=EXIT_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    _common(e)
+    e.add_argument("--out", default=None, help="output folder (default: out/<spec name>); "
+                                               "report.json holds the explanation")
+    e.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
+    e.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
+    e.set_defaults(plot=False, max_steps=None)
     c = sub.add_parser("conditions", help="δ-GAS certificate and Theorems 1-2 of a spec, "
                                           "without building the abstraction")
     _common(c)
@@ -196,9 +220,6 @@ def _outside_notes(problem, grid) -> list:
         tol = 1e-9 * float(grid.eta[k])
         if grid.periodic[k]:
             continue
-        if grid.npts[k] == 1:
-            out.append(f"  note: {name} has a single grid point (eta {float(grid.eta[k]):g} on "
-                       f"[{lk:g}, {hk:g}]): the abstraction cannot tell its values apart")
         if a < lk - tol or b > hk + tol:
             out.append(f"  note: the cells of {name} cover [{a:g}, {b:g}], beyond the state "
                        f"space [{lk:g}, {hk:g}]: a closed loop may reach there (up to eta/2 "
@@ -222,7 +243,10 @@ def _check(args) -> int:
                  f"{problem.formula_text!r}, task {problem.task.kind}, abstraction "
                  f"{problem.kind})"))
     if problem.kind == "uniform":
+        from .checks.diagnose import grid_warnings  # deferred: start-up (numpy)
         grid = problem.state_grid()
+        for line in grid_warnings(problem, grid, problem.input_grid()):
+            print(_clean(f"  warning: {line}"))
         for line in _outside_notes(problem, grid):
             print(_clean(line))
         need, inputs = uniform_estimate(problem, grid)
@@ -400,7 +424,17 @@ def _verify(args) -> int:
     except (OSError, ValueError) as e:
         raise _BadUsage(f"cannot create the output folder {out}: "
                         f"{reason(e)}")
+    if problem.kind == "uniform":  # hopeless grids said before any work
+        from .checks.diagnose import grid_warnings  # deferred: start-up (numpy)
+        for line in grid_warnings(problem, problem.state_grid(), problem.input_grid()):
+            log.warning("warning: %s", _clean(line))
     sol = solve(problem)
+    lost = sol.realizable is False or (sol.realizable is None
+                                       and sol.controller.domain_size == 0)
+    if lost:  # why, what to change, and (explain) what each change gives
+        from .explain import explain  # deferred: start-up (numba)
+        e = explain(sol, try_suggestions=args.command == "explain")
+        sol.diagnosis, sol.suggestions, sol.tried = e.facts, e.suggestions, e.tried
     rep = sol.save(out, plot=args.plot)
     if args.json:
         print(json.dumps(rep, indent=2))
@@ -413,8 +447,8 @@ def _verify(args) -> int:
                 if part in cx:
                     cells = " -> ".join(str(s["cell"]) for s in cx[part][:30])
                     print(f"    {part}: {cells}{' ...' if len(cx[part]) > 30 else ''}")
-        print(f"  wrote {out}/report.json, controller.npz"
-              + (", trajectory.csv" if sol.trajectory is not None else ""))
+        names = [Path(f).name for f in (rep.get("files") or {}).values()]
+        print(f"  wrote {out}/" + ", ".join(dict.fromkeys(["report.json", *names])))
     return sol.exit_code
 
 
@@ -441,7 +475,7 @@ def main(argv=None) -> int:
         logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                             format="dqverify: %(message)s")
     debug = args.debug
-    commands = {"verify": _verify, "export": _export, "conditions": _conditions,
+    commands = {"verify": _verify, "explain": _verify, "export": _export, "conditions": _conditions,
                 "check": _check, "automaton": _automaton, "plugins": lambda a: _plugins()}
     import numpy as np
     try:

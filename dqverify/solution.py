@@ -201,8 +201,12 @@ class Solution(SolutionBase):
     #: why the default ``between_samples = "proven"`` was not applied on this run ("": it was,
     #: or the spec decided)
     between_fallback: str = ""
-    #: why the initial state is not in the winning domain (:func:`dqverify.checks.diagnose`)
+    #: why the initial state is not in the winning domain (:func:`dqverify.checks.diagnose`,
+    #: then the facts of :func:`dqverify.explain.explain`)
     diagnosis: tuple = ()
+    #: what to change, ranked by the facts, and the changes tried (:mod:`dqverify.explain`)
+    suggestions: tuple = ()
+    tried: tuple = ()
     #: how the run was executed (in process, tiled, dask)
     execution: Execution = field(default_factory=Execution)
     #: the closed loop on the real dynamics (:func:`dqverify.api.solve`)
@@ -254,6 +258,8 @@ class DynamicSolution(SolutionBase):
     trajectory: Trajectory | None = None
     condition_results: ConditionsResult | None = None
     diagnosis: tuple = ()
+    suggestions: tuple = ()
+    tried: tuple = ()
     grid = None
 
     @property

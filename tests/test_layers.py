@@ -28,7 +28,7 @@ LAYERS = [
     ("solution", ["dqverify.solution"]),
     ("distributed", ["dqverify.distributed"]),
     ("pipeline", ["dqverify.pipeline"]),
-    ("api", ["dqverify.api"]),
+    ("api", ["dqverify.api", "dqverify.explain"]),
     ("front", ["dqverify.cli", "dqverify.testing", "dqverify.fuzz", "dqverify.pytest_plugin",
                "dqverify._conformance", "dqverify.__main__", "dqverify"]),
 ]

@@ -28,9 +28,45 @@ from ..errors import UnsupportedFormula
 from ..games.formula import classify, conjuncts
 from ..games.synthesize import synthesize
 
-__all__ = ["diagnose", "diagnose_on_the_fly"]
+__all__ = ["diagnose", "diagnose_on_the_fly", "grid_warnings"]
 
 log = logging.getLogger(__name__)
+
+
+def grid_warnings(problem, grid, input_grid) -> list:
+    """Facts of a uniform spec's grids that make it hopeless or nearly so, known before any
+    work (``dqverify check`` prints them, ``verify`` logs them before the abstraction): a state
+    coordinate with a single grid point, an input coordinate with a single value where its
+    range is wider, and a set the formula reads that is narrower than a cell on some
+    coordinate (no run can be sure to be inside it)."""
+    names, out = problem.system.state_names, []
+    for k in range(grid.n):
+        if grid.npts[k] == 1 and not grid.periodic[k]:
+            out.append(f"{names[k]} has a single grid point (eta {float(grid.eta[k]):g} on "
+                       f"[{float(problem.state_lower[k]):g}, {float(problem.state_upper[k]):g}]):"
+                       " the abstraction cannot tell its values apart; a finer eta on it")
+    for k, name in enumerate(problem.system.input_names):
+        wide = float(problem.input_upper[k]) > float(problem.input_lower[k])
+        if input_grid.npts[k] == 1 and wide:
+            out.append(f"input {name} has a single value on [{float(problem.input_lower[k]):g}, "
+                       f"{float(problem.input_upper[k]):g}] (eta {float(problem.input_eta[k]):g})"
+                       ": the controller has no choice in it; a finer input eta")
+    text = str(problem.formula) if problem.formula is not None else ""
+    import re
+    for name, ns in problem.sets.items():
+        if name in problem.exclude or not re.search(
+                rf"(?<![A-Za-z0-9_]){re.escape(name)}(?![A-Za-z0-9_])", text):
+            continue
+        widths = [np.minimum(np.asarray(b.hi, float), problem.state_upper)
+                  - np.maximum(np.asarray(b.lo, float), problem.state_lower) for b in ns.boxes]
+        narrow = [k for k in range(grid.n) if not grid.periodic[k]
+                  and all(w[k] < grid.eta[k] for w in widths)]
+        for k in narrow[:1]:
+            w = max(float(w[k]) for w in widths)
+            out.append(f"the set {name} is narrower than a cell on {names[k]} (width {w:g}, "
+                       f"eta {float(grid.eta[k]):g}): no cell lies inside it, so no run can be "
+                       f"sure to be in it; a finer eta on {names[k]}")
+    return out
 
 
 def _conjunct_lines(problem, boxes, inner, outer, c0) -> list:

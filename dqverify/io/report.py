@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..abstractions.grid import UniformGrid
+from ..games.formula import label
 from ..resources import peak_memory
 
 __all__ = ["peak_memory_mb", "build_report", "summary"]
@@ -27,12 +28,25 @@ def _set_entry(ns) -> dict:
     return {"boxes": boxes, "where": [c.text for c in ns.where]}
 
 
+def _goal_in_domain(sol):
+    """The winning cells that lie in the task's goal: the reach target (reach, until,
+    reach-and-stay) or the set a persistence task stays in at last (F G p; counted on the
+    cells that surely lie in it). None where the task has no single goal (safety, recurrence,
+    automata): the report then says nothing about one."""
+    ctrl, task = sol.controller, sol.problem.task
+    if ctrl.kind in ("reach", "until", "reach_safe"):
+        return int((ctrl.domain & ctrl.goal[0]).sum())
+    if task.kind == "persistence" and sol.grid is not None:
+        inside = label(task.persist, sol.inner, sol.outer, ctrl.domain.size)
+        return int((ctrl.domain & np.asarray(inside, bool)).sum())
+    return None
+
+
 def build_report(sol, traj=None, files=None) -> dict:
     p = sol.problem
     ctrl = sol.controller
     domain = ctrl.domain_size
-    reachk = ctrl.kind in ("reach", "until", "reach_safe")
-    goal_in = int((ctrl.domain & ctrl.goal[0]).sum()) if reachk else 0
+    goal_in = _goal_in_domain(sol)
     rep = {
         "spec": p.name,
         "file": p.file,
@@ -57,13 +71,15 @@ def build_report(sol, traj=None, files=None) -> dict:
         "transitions": int(sol.boxes.n_transitions),
         "domain_size": domain,
         "goal_cells_in_domain": goal_in,
-        "domain_size_without_goal": domain - goal_in,
+        "domain_size_without_goal": None if goal_in is None else domain - goal_in,
         "memory": list(ctrl.memory_names),
         "sets": {name: _set_entry(ns) for name, ns in p.sets.items()},
         "initial": None if p.initial is None else [float(v) for v in p.initial],
         "initial_cell": sol.initial_cell,
         "realizable": sol.realizable,
         "diagnosis": list(sol.diagnosis),
+        "suggestions": list(sol.suggestions),
+        "suggestions_tried": list(sol.tried),
         "controller_check": sol.certificate.to_dict(),
         "growth_check": None if sol.growth_check is None else sol.growth_check.to_dict(),
         "between_samples": _between_samples(sol),
@@ -210,7 +226,8 @@ def _post_line(po) -> str:
 
 def _between_line(bs) -> str:
     if bs.get("guarantee") == "proven":
-        return (f"  between samples: proven by flow pipes ({bs['pieces']} pieces per period, "
+        return (f"  between samples: proven by flow pipes ({bs['pieces']} piece"
+                f"{'s' * (bs['pieces'] != 1)} per period, "
                 f"looseness {bs['looseness_cells']:.3g} cells; {bs['disabled']} of {bs['pairs']} "
                 f"pairs disabled, {bs['seconds']:.3f} s)")
     if bs.get("guarantee") == "sampled":
@@ -246,7 +263,9 @@ def summary(rep: dict) -> str:
     ] + [line for line in (_post_line(rep.get("post") or {}),
                            _between_line(rep.get("between_samples") or {})) if line] + [
         f"  synthesis:   winning domain {rep['domain_size']} states "
-        f"({rep['goal_cells_in_domain']} goal) ({t.get('synthesis_s', 0):.3f} s)",
+        + ("" if rep.get("goal_cells_in_domain") is None else
+           f"({rep['goal_cells_in_domain']} goal) ")
+        + f"({t.get('synthesis_s', 0):.3f} s)",
     ]
     if rep["realizable"] is None:
         lines.append("  no initial state given: the verdict is the winning domain's ("
@@ -256,12 +275,19 @@ def summary(rep: dict) -> str:
     else:
         lines.append(f"  initial state {rep['initial']}: "
                      + ("in the winning domain" if rep["realizable"] else "NOT in the winning domain"))
-        lines += [f"    why: {d}" for d in rep.get("diagnosis") or ()]
+    lines += [f"    why: {d}" for d in rep.get("diagnosis") or ()]
+    lines += [f"  suggestion {i}: {t}" for i, t in enumerate(rep.get("suggestions") or (), 1)]
+    lines += [f"  tried: {t}" for t in rep.get("suggestions_tried") or ()]
+    if rep.get("suggestions") and not rep.get("suggestions_tried"):
+        lines.append("  (dqverify explain solves the spec again with each suggestion and says "
+                     "what happened)")
     cc = rep.get("controller_check") or {}
     if cc:
         n = cc.get("checked", cc.get("states", 0))
         lines.append(f"  independent check on the abstraction ({cc['method']}, {n} states): "
-                     + ("holds" if cc["holds"] else "FAILED"))
+                     + ("nothing to check (the winning domain is empty)"
+                        if not rep["domain_size"] and cc["holds"] else
+                        "holds" if cc["holds"] else "FAILED"))
     mc = rep.get("model_check")
     if mc:
         lines.append(f"  model check of the closed loop ({mc['states']} states, {mc['edges']} edges): "

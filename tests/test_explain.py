@@ -1,0 +1,133 @@
+"""``dqverify explain`` and the diagnosis after every exit 1 (dqverify.explain): facts the tool
+computes, suggestions ranked by them, and the suggestions tried; the grid warnings of ``check``
+before any work; the report's wording on empty domains and goals."""
+import json
+
+import pytest
+
+import dqverify as dq
+from dqverify.cli import main
+from dqverify.explain import explain, input_authority
+
+DI = """
+name = "double_integrator"
+[system]
+states = ["p", "v"]
+inputs = ["a"]
+[system.dynamics]
+p = "v"
+v = "a"
+[sampling]
+tau = 0.5
+[state_space]
+lower = [0, -2]
+upper = [10, 2]
+eta = [0.1, 0.1]
+[input_space]
+lower = [-0.1]
+upper = [0.1]
+eta = [0.05]
+[growth_bound]
+kind = "auto"
+[sets.obstacle]
+boxes = [[[4, 5], [-2, 0.8]]]
+[sets.target]
+boxes = [[[8, 9], [-0.5, 0.5]]]
+[specification]
+formula = "G !obstacle & F target"
+initial = [1, 0]
+[abstraction]
+exclude = ["obstacle"]
+"""
+
+
+def _spec(tmp_path, text, name="di.toml"):
+    f = tmp_path / name
+    f.write_text(text)
+    return f
+
+
+def test_explain_names_the_empty_safety_conjunct_and_the_input_range(tmp_path, capsys):
+    """The issue's double integrator with |a| <= 0.1: the safety conjunct alone is empty, the
+    inputs move v by half a cell per period, the first suggestion is the input range, and
+    solving again with it wins the initial state."""
+    f = _spec(tmp_path, DI)
+    assert main(["explain", str(f), "--out", str(tmp_path / "o"), "-q"]) == 1
+    out = capsys.readouterr().out
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    facts = rep["diagnosis"]
+    assert any("the conjunct G !obstacle alone has an empty winning domain" in d for d in facts)
+    assert any(d.startswith("the inputs move v by at most 0.05") for d in facts)
+    assert not any(d.startswith("the inputs move p") for d in facts)
+    assert rep["suggestions"][0].startswith("widen the input range")
+    assert rep["suggestions_tried"][0].startswith("suggestion 1, the input range x3")
+    assert rep["suggestions_tried"][0].endswith("the initial state WON")
+    assert "suggestion 1: widen the input range" in out and "tried: suggestion 1" in out
+
+
+def test_verify_gives_the_suggestions_without_solving_again(tmp_path, capsys):
+    f = _spec(tmp_path, DI)
+    assert main(["verify", str(f), "--out", str(tmp_path / "o"), "-q"]) == 1
+    out = capsys.readouterr().out
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert rep["suggestions"] and rep["suggestions_tried"] == []
+    assert "dqverify explain solves the spec again" in out
+    assert "nothing to check (the winning domain is empty)" in out and ": holds" not in out
+
+
+def test_a_wide_input_range_gives_no_authority_fact(tmp_path):
+    """The fault the authority fact must not fire on: with |a| <= 1 the inputs move v by 5
+    cells, the spec is realizable, and explain has nothing to say."""
+    text = DI.replace("lower = [-0.1]", "lower = [-1]").replace("upper = [0.1]", "upper = [1]")
+    text = text.replace("eta = [0.05]", "eta = [0.25]")
+    sol = dq.solve(dq.load_spec(_spec(tmp_path, text)), simulate=False)
+    a = input_authority(sol)
+    assert a.cells[1] == pytest.approx(5.0, rel=0.05)
+    e = explain(sol)
+    assert sol.realizable and e.facts == () and e.suggestions == ()
+    sol = dq.solve(dq.load_spec(_spec(tmp_path, DI, "slow.toml")), simulate=False)
+    assert input_authority(sol).cells[1] == pytest.approx(0.5, rel=0.05)
+
+
+def test_check_warns_before_any_work(tmp_path, capsys, caplog):
+    """eta = [20, 0.1] on a 10-wide box: check warns about the single grid point and the
+    target narrower than a cell; verify logs the same warnings before the abstraction."""
+    f = _spec(tmp_path, DI.replace("eta = [0.1, 0.1]", "eta = [20, 0.1]"))
+    assert main(["check", str(f)]) == 0
+    out = capsys.readouterr().out
+    assert "warning: p has a single grid point (eta 20 on [0, 10])" in out
+    assert "warning: the set target is narrower than a cell on p" in out
+    with caplog.at_level("INFO", logger="dqverify"):
+        assert main(["verify", str(f), "--out", str(tmp_path / "o")]) == 1
+    msgs = [r.getMessage() for r in caplog.records]
+    first = next(i for i, m in enumerate(msgs) if "p has a single grid point" in m)
+    assert first < next(i for i, m in enumerate(msgs) if m.startswith("grid 1x41"))
+    g = _spec(tmp_path, DI, "fine.toml")
+    assert main(["check", str(g)]) == 0
+    assert "warning:" not in capsys.readouterr().out
+
+
+def test_goal_counts_follow_the_task(tmp_path, capsys):
+    """F G target counts the target cells in the domain; a safety task has no goal, and the
+    summary says none."""
+    wide = DI.replace("lower = [-0.1]", "lower = [-1]").replace("upper = [0.1]", "upper = [1]")
+    wide = wide.replace("eta = [0.05]", "eta = [0.25]")
+    f = _spec(tmp_path, wide.replace('formula = "G !obstacle & F target"',
+                                     'formula = "F G target"'), "fg.toml")
+    assert main(["verify", str(f), "--out", str(tmp_path / "fg"), "-q"]) == 0
+    rep = json.loads((tmp_path / "fg" / "report.json").read_text())
+    assert rep["goal_cells_in_domain"] > 0
+    g = _spec(tmp_path, wide.replace('formula = "G !obstacle & F target"',
+                                     'formula = "G !obstacle"'), "g.toml")
+    capsys.readouterr()
+    assert main(["verify", str(g), "--out", str(tmp_path / "g"), "-q"]) == 0
+    rep = json.loads((tmp_path / "g" / "report.json").read_text())
+    assert rep["goal_cells_in_domain"] is None
+    assert "goal)" not in capsys.readouterr().out
+
+
+def test_help_lists_the_exit_codes(capsys):
+    with pytest.raises(SystemExit):
+        main(["verify", "--help"])
+    out = capsys.readouterr().out
+    assert "exit codes:" in out and "130" in out and "example:" in out
