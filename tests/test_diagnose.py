@@ -19,7 +19,10 @@ def test_unrealizable_says_which_conjunct_and_why(tmp_path, capsys):
            "163 cells)" in text
     assert "keeps the initial cell among its own successors" in text
     rep = json.loads((out / "report.json").read_text())
-    assert len(rep["diagnosis"]) == 3 and rep["verdict"] == "unrealizable"
+    assert rep["verdict"] == "unrealizable"
+    assert rep["diagnosis"][:3] == [ln[len("    why: "):] for ln in text.splitlines()
+                                    if ln.startswith("    why: ")][:3]
+    assert any(d.startswith("the inputs move v by at most") for d in rep["diagnosis"])
 
 
 def test_faster_inputs_remove_the_diagnosis():
