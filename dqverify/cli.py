@@ -102,6 +102,17 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"dqverify: error: {message}\n")
 
 
+def _plot_options(p):
+    p.add_argument("--plot", action="store_true",
+                   help="write DIR/plot.png: the winning domain, the sets, the start, the "
+                        "regions coloured by μ, the guide path and the trajectory")
+    p.add_argument("--plot-dims", default=None, metavar="X,Y",
+                   help="the two state coordinates the plot shows (names or indices; default "
+                        "the first two; the others are projected)")
+    p.add_argument("--plot-format", choices=("png", "svg"), default="png",
+                   help="the plot as PNG (default) or SVG")
+
+
 EXIT_HELP = """exit codes:
   0    the specification holds from the initial state (checked independently, simulated)
   1    unrealizable from the initial state (the "why" lines and suggestions say why)
@@ -135,8 +146,7 @@ def _parser():
     v.add_argument("--out", default=None, help="output folder (default: out/<spec name>)")
     v.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     v.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
-    v.add_argument("--plot", action="store_true",
-                   help="write DIR/plot.png: sets, regions coloured by μ, guide path, trajectory")
+    _plot_options(v)
     e = sub.add_parser("explain", help="verify a spec and, when it is unrealizable, say why "
                                        "(facts), what to change (suggestions) and what each "
                                        "change gives (the spec solved again)",
@@ -146,7 +156,24 @@ def _parser():
                                                "report.json holds the explanation")
     e.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     e.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
-    e.set_defaults(plot=False, max_steps=None)
+    _plot_options(e)
+    e.set_defaults(max_steps=None)
+    pl = sub.add_parser("plot", help="redraw the picture of a run from the files it wrote "
+                                     "(report.json, controller.npz, trajectory.csv), without "
+                                     "solving again")
+    pl.add_argument("folder", help="the output folder of a verify run")
+    pl.add_argument("--spec", default=None, help="the spec file (default: the one report.json "
+                                                 "names)")
+    pl.add_argument("--plot-dims", default=None, metavar="X,Y",
+                    help="the two state coordinates to draw (names or indices; default the "
+                         "first two)")
+    pl.add_argument("--plot-format", choices=("png", "svg"), default="png",
+                    help="PNG (default) or SVG")
+    pl.add_argument("--out", default=None, metavar="FILE",
+                    help="the picture's file (default FOLDER/plot.png or .svg)")
+    pl.add_argument("--debug", action="store_true",
+                    help="print the traceback of an internal error")
+    pl.set_defaults(max_spec_size=None, max_memory=None)
     c = sub.add_parser("conditions", help="δ-GAS certificate and Theorems 1-2 of a spec, "
                                           "without building the abstraction")
     _common(c)
@@ -435,7 +462,15 @@ def _verify(args) -> int:
         from .explain import explain  # deferred: start-up (numba)
         e = explain(sol, try_suggestions=args.command == "explain")
         sol.diagnosis, sol.suggestions, sol.tried = e.facts, e.suggestions, e.tried
-    rep = sol.save(out, plot=args.plot)
+    dims = (0, 1)
+    if args.plot_dims is not None:
+        from .io.plot import parse_dims  # deferred: start-up (matplotlib is imported later)
+        try:
+            dims = parse_dims(args.plot_dims, problem.system.state_names)
+        except DQVerifyError as e:
+            raise _BadUsage(str(e)) from None
+    rep = sol.save(out, plot=args.plot or args.plot_dims is not None, plot_dims=dims,
+                   plot_format=args.plot_format)
     if args.json:
         print(json.dumps(rep, indent=2))
     else:
@@ -450,6 +485,22 @@ def _verify(args) -> int:
         names = [Path(f).name for f in (rep.get("files") or {}).values()]
         print(f"  wrote {out}/" + ", ".join(dict.fromkeys(["report.json", *names])))
     return sol.exit_code
+
+
+def _plot(args) -> int:
+    """Redraw the picture of a run from its folder."""
+    from .io.plot import parse_dims, plot_data_from_folder, render  # deferred: matplotlib
+    folder = Path(args.folder)
+    problem = _load(args) if args.spec else None
+    data = plot_data_from_folder(folder, problem)
+    names = data.problem.system.state_names
+    if len(names) < 2:
+        raise _BadUsage("a plot needs two state coordinates; this system has one")
+    dims = parse_dims(args.plot_dims, names) if args.plot_dims else (0, 1)
+    f = Path(args.out) if args.out else folder / f"plot.{args.plot_format}"
+    render(data, f, dims=dims, fmt=f.suffix.lstrip(".") or args.plot_format)
+    print(f"  wrote {f}")
+    return EXIT_HOLDS
 
 
 class _BadUsage(Exception):
@@ -475,7 +526,7 @@ def main(argv=None) -> int:
         logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                             format="dqverify: %(message)s")
     debug = args.debug
-    commands = {"verify": _verify, "explain": _verify, "export": _export, "conditions": _conditions,
+    commands = {"verify": _verify, "explain": _verify, "plot": _plot, "export": _export, "conditions": _conditions,
                 "check": _check, "automaton": _automaton, "plugins": lambda a: _plugins()}
     import numpy as np
     try:

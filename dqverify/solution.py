@@ -124,19 +124,21 @@ class SolutionBase:
         state in the domain."""
         return self.closed_loop_check
 
-    def plot(self, file=None, dims=(0, 1)):
-        """A matplotlib figure of the sets, regions, guide path and trajectory (PNG to
-        ``file`` when given)."""
-        return plot_solution(self, self.trajectory, file=file, dims=dims)
+    def plot(self, file=None, dims=(0, 1), fmt=None):
+        """A matplotlib figure of the sets, the winning domain, the regions, the guide path
+        and the trajectory, projected on the state coordinates ``dims`` (PNG or SVG to
+        ``file`` when given: :mod:`dqverify.io.plot`)."""
+        return plot_solution(self, self.trajectory, file=file, dims=dims, fmt=fmt)
 
     def to_networkx(self, limit=None):
         """The abstraction as a networkx MultiDiGraph (small ones)."""
         return model_graph(self.abstraction, limit)
 
-    def save(self, out, *, plot=False) -> dict:
+    def save(self, out, *, plot=False, plot_dims=(0, 1), plot_format="png") -> dict:
         """Write ``report.json``, ``controller.npz``, ``trajectory.csv`` (when simulated),
-        ``regions.json`` (dynamic) and ``plot.png`` (``plot=True``) into the folder ``out``,
-        each atomically; returns the report written."""
+        ``regions.json`` (dynamic) and ``plot.png`` / ``plot.svg`` (``plot=True``, projected
+        on ``plot_dims``) into the folder ``out``, each atomically; returns the report
+        written."""
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         p, traj = self.problem, self.trajectory
@@ -163,8 +165,9 @@ class SolutionBase:
         if traj is not None:
             files["trajectory"] = str(out / "trajectory.csv")
         if plot:
-            self.plot(file=out / "plot.png")
-            files["plot"] = str(out / "plot.png")
+            f = out / f"plot.{plot_format}"
+            self.plot(file=f, dims=tuple(plot_dims), fmt=plot_format)
+            files["plot"] = str(f)
         rep = self.report_dict(files)
         write_atomic(out / "report.json", json.dumps(rep, indent=2) + "\n")
         return rep
