@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import threading
 import time
 
 import numpy as np
@@ -50,24 +49,16 @@ def cell_masks(sets: dict, grid: UniformGrid, z=None):
 
 
 def problem_kernels(problem, timings):
-    """The problem's compiled kernels (loaded from the cache when possible), timed. A load that
-    takes more than two seconds is a compilation: it says so on the log, once."""
+    """The problem's compiled kernels (loaded from the cache when possible), timed. A
+    compilation says so on the log while it runs (:func:`dqverify.systems.kernels.
+    compile_seconds` starts the watch)."""
     t = time.perf_counter()
-    compile_seconds()  # start the clock of numba's compilations before the first one
-    note = threading.Timer(2.0, log.info, ("compiling the kernels of this system and "
-                                           "dqverify's own with numba (the first run on this "
-                                           "machine takes about a minute; later runs load "
-                                           "them from the cache)",))
-    note.daemon = True
-    note.start()
-    try:
-        kern = compile_kernels(problem.system, problem.growth_kind, problem.growth_fn)
-        # warm up inside the spaces: f need not be defined elsewhere (SCOTS's aircraft: 1/v)
-        kern.warm_up(x=(problem.state_lower + problem.state_upper) / 2,
-                     u=(problem.input_lower + problem.input_upper) / 2)
-        warm_static_kernels()
-    finally:
-        note.cancel()
+    compile_seconds()  # start the clock (and the log's note) before the first compilation
+    kern = compile_kernels(problem.system, problem.growth_kind, problem.growth_fn)
+    # warm up inside the spaces: f need not be defined elsewhere (SCOTS's aircraft: 1/v)
+    kern.warm_up(x=(problem.state_lower + problem.state_upper) / 2,
+                 u=(problem.input_lower + problem.input_upper) / 2)
+    warm_static_kernels()
     timings["compile_s"] = timings.get("compile_s", 0.0) + time.perf_counter() - t
     return kern
 

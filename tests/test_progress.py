@@ -21,30 +21,31 @@ def test_stage_time_excludes_the_compilation_inside_it(monkeypatch):
     assert timings["compile_s"] == 4.5
 
 
-def test_a_slow_kernel_load_says_it_compiles(monkeypatch, caplog):
-    import dqverify as dq
-    p = dq.load_spec(SPECS / "dcdc_safety.toml")
-    real = symbolic.compile_kernels
-
-    def slow(*a, **k):
-        time.sleep(2.3)
-        return real(*a, **k)
-    monkeypatch.setattr(symbolic, "compile_kernels", slow)
-    with caplog.at_level(logging.INFO, logger="dqverify.symbolic"):
-        timings = {}
-        symbolic.problem_kernels(p, timings)
-    assert any("compiling the kernels" in r.getMessage() for r in caplog.records)
-    assert timings["compile_s"] >= 2.3
-    assert compile_seconds() >= 0.0
+def test_a_running_compilation_says_so(caplog):
+    """A numba compilation that runs for more than half a second is noted on the log while it
+    runs, then every few seconds (here the compile events are raised by hand, as numba raises
+    them around a compilation), and its time is counted."""
+    from numba.core import event
+    import dqverify.systems.kernels as kernels
+    before = compile_seconds()  # the clock and its watch are running
+    with caplog.at_level(logging.INFO, logger="dqverify.systems.kernels"):
+        event.start_event("numba:compile", data={})
+        time.sleep(kernels.COMPILE_NOTE_S + 0.6)
+        assert kernels._CLOCK.compiling_since() is not None
+        event.end_event("numba:compile", data={})
+    msgs = [r.getMessage() for r in caplog.records]
+    assert any(m.startswith("compiling numba kernels") for m in msgs), msgs
+    assert compile_seconds() - before >= kernels.COMPILE_NOTE_S + 0.5
+    assert kernels._CLOCK.compiling_since() is None
 
 
 def test_a_fast_load_says_nothing(caplog):
     import dqverify as dq
     p = dq.load_spec(SPECS / "dcdc_safety.toml")
     symbolic.problem_kernels(p, {})  # warm
-    with caplog.at_level(logging.INFO, logger="dqverify.symbolic"):
+    with caplog.at_level(logging.INFO, logger="dqverify"):
         symbolic.problem_kernels(p, {})
-        time.sleep(2.2)
+        time.sleep(1.0)
     assert not any("compiling" in r.getMessage() for r in caplog.records)
 
 

@@ -30,6 +30,8 @@ import logging
 import os
 import sys
 import tempfile
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -195,7 +197,11 @@ def _load_module(source: str):
 
 class _CompileClock:
     """Seconds numba has spent compiling in this process: a listener of its "numba:compile"
-    events (outermost ones only: nested compilations are not counted twice)."""
+    events (outermost ones only: nested compilations are not counted twice). It also says so
+    on the log while a compilation runs: a daemon thread notes the first compilation that has
+    run for :data:`COMPILE_NOTE_S`, then, while compilations run, at most every
+    :data:`COMPILE_TICK_S` the compilation time so far, so a first run on a machine is never
+    silent for long while its kernels compile."""
 
     def __init__(self):
         self.listener = None
@@ -205,11 +211,42 @@ class _CompileClock:
             return
         self.listener = event.TimingListener()
         event.register("numba:compile", self.listener)
+        threading.Thread(target=self._watch, name="dqverify-compile-note", daemon=True).start()
 
     def seconds(self) -> float:
         lst = self.listener
         return float(lst.duration) if lst is not None and lst.done else 0.0
 
+    def compiling_since(self):
+        """perf_counter() when the running outermost compilation started, or None."""
+        lst = self.listener
+        if lst is None or getattr(lst, "_depth", 0) <= 0:
+            return None
+        return getattr(lst, "_ts", None)
+
+    def _watch(self) -> None:
+        first, last = True, 0.0
+        while True:
+            time.sleep(0.25)
+            since = self.compiling_since()
+            if since is None:
+                continue
+            now = time.perf_counter()
+            if now - since < COMPILE_NOTE_S:
+                continue
+            if first:
+                log.info("compiling numba kernels (the first run on this machine compiles them, "
+                         "about a minute in all; later runs load them from the cache)")
+                first, last = False, now
+            elif now - last >= COMPILE_TICK_S:
+                log.info("still compiling numba kernels (%.0f s of compilation so far)",
+                         self.seconds() + now - since)
+                last = now
+
+
+#: seconds a numba compilation runs before the log says so, and between its later notes
+COMPILE_NOTE_S = 0.5
+COMPILE_TICK_S = 4.0
 
 _CLOCK = None
 
