@@ -30,7 +30,8 @@ from pathlib import Path
 from . import __version__
 from .errors import DQVerifyError, InvalidSpec, SoundnessAlarm
 from .plugins import status
-from .resources import check_memory, format_bytes, memory_limit, parse_scheduler, parse_size
+from .resources import (MemoryLimit, check_memory, format_bytes, memory_limit, parse_scheduler,
+                        parse_size)
 
 # The stages are imported inside the commands that need them ("# deferred: start-up"): numpy,
 # casadi, numba and networkx take from 0.15 s to about 1 s to load, and `dqverify --help` or a
@@ -56,7 +57,7 @@ def _clean(text: str, limit: int = 4000) -> str:
 
 def _size(text):
     try:
-        return parse_size(text)
+        return MemoryLimit(parse_size(text), "--max-memory")
     except InvalidSpec as e:
         raise argparse.ArgumentTypeError(str(e)) from None
 

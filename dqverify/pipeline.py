@@ -268,7 +268,8 @@ def guard_uniform(problem, grid, plan=None) -> None:
         raise ResourceLimit(f"needs about {format_bytes(fixed)} in memory even when solved in "
                             f"tiles (the arrays kept per cell of {describe_pairs(grid.size, inputs)}"
                             f", besides about 350 MB for the libraries); limit "
-                            f"{format_bytes(plan.budget)} (--max-memory)", file=problem.file,
+                            f"{format_bytes(plan.budget)} ({memory_limit(problem.max_memory)[1]})",
+                            file=problem.file,
                             key=key)
     if problem.task.kind == "automaton" and not _by_sweeps(problem.task):
         raise InvalidSpec(f"the automaton has {sweep_priorities(problem.task.automaton)} "

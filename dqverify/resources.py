@@ -82,10 +82,22 @@ def available_memory() -> int:
         return 8 << 30
 
 
+class MemoryLimit(int):
+    """A memory limit in bytes that remembers where it was set (``--max-memory`` or the spec's
+    ``[execution] max_memory``), so that a refusal names the right knob."""
+
+    source: str = "--max-memory"
+
+    def __new__(cls, value, source="--max-memory"):
+        obj = super().__new__(cls, int(value))
+        obj.source = source
+        return obj
+
+
 def memory_limit(max_memory=None) -> tuple[int, str]:
     """(limit in bytes, where it comes from)."""
     if max_memory is not None:
-        return int(max_memory), "--max-memory"
+        return int(max_memory), getattr(max_memory, "source", "--max-memory")
     return int(DEFAULT_FRACTION * available_memory()), \
         f"{DEFAULT_FRACTION:.0%} of the available memory; raise it with --max-memory"
 

@@ -167,13 +167,17 @@ def _compare_auto(problem, grid, inputs, js, claimed) -> str | None:
     a = tab[js]
     if not np.all(np.isfinite(a)):
         return None
-    user_tighter = np.mean(np.all(claimed <= a, axis=1))
-    auto_tighter = np.mean(np.all(a <= claimed, axis=1))
-    verdict = ("the user's is tighter" if user_tighter > auto_tighter else
+    tol = 1e-9  # relative: the two bounds computed along different roundings
+    user_tighter = np.mean(np.all(claimed <= a * (1 + tol), axis=1))
+    auto_tighter = np.mean(np.all(a <= claimed * (1 + tol), axis=1))
+    ratio = claimed / np.maximum(a, 1e-300)
+    same = user_tighter == 1.0 and auto_tighter == 1.0
+    verdict = ("the two are equal to a relative 1e-9" if same else
+               "the user's is tighter" if user_tighter > auto_tighter else
                "the automatic one is tighter" if auto_tighter > user_tighter else "neither")
     return (f"user bound <= automatic (proven) bound in every dimension on {user_tighter:.0%} "
             f"of the sampled pairs, >= on {auto_tighter:.0%} ({verdict}; largest ratio "
-            f"user/automatic {float(np.max(claimed / np.maximum(a, 1e-300))):.3g})")
+            f"user/automatic {float(np.max(ratio)):.3g})")
 
 
 def sample_dynamic(problem, dm, inputs, kern, *, pairs=DEFAULT_PAIRS, random_points=4,

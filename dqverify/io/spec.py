@@ -38,7 +38,7 @@ from ..games.formula import (Task, atoms, between_samples_obligation, input_inva
                              parse_formula)
 from ..plugins import PluginError, available, load, missing_message
 from ..problem import CertificateOptions, Conditions, DynamicOptions, GuideOptions, Problem
-from ..resources import parse_scheduler, parse_size
+from ..resources import MemoryLimit, parse_scheduler, parse_size
 from ..systems.control import ControlSystem, symbols
 from ..systems.codegen import KINKS, jumps_in
 from ..systems.expr import depends_on, folded_away, parse_expression, top_comparison
@@ -1142,7 +1142,8 @@ def _parse_execution(v, data, akind) -> _Execution:
     max_memory = None
     if "max_memory" in exe:
         try:
-            max_memory = parse_size(exe["max_memory"])
+            max_memory = MemoryLimit(parse_size(exe["max_memory"]),
+                                     "[execution] max_memory in the spec")
         except InvalidSpec as e:
             v.fail("execution.max_memory", str(e))
     tile_cells = None
