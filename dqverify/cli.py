@@ -198,7 +198,9 @@ def _parser():
                    help="write the automaton in the Hanoi Omega-Automata format")
     a.add_argument("--hoa", action="store_true", help="print the HOA text on stdout")
     _common(a, spec=False)
-    e = sub.add_parser("export", help="export the closed loop or the abstraction as GraphML/DOT")
+    e = sub.add_parser("export", help="export the controller as C99 (--controller-c), the "
+                                      "closed loop (--graph) or the abstraction "
+                                      "(--abstraction) as GraphML/DOT")
     _common(e)
     e.add_argument("--graph", help="closed loop from the initial state (.graphml, .dot, .gv)")
     e.add_argument("--abstraction", help="the whole abstraction (small ones only)")

@@ -131,3 +131,14 @@ def test_help_lists_the_exit_codes(capsys):
         main(["verify", "--help"])
     out = capsys.readouterr().out
     assert "exit codes:" in out and "130" in out and "example:" in out
+
+
+def test_a_memory_refusal_names_where_the_limit_was_set(tmp_path, capsys):
+    """The limit from the spec's [execution] is named as such, the command line's as
+    --max-memory (the newcomer read "--max-memory" for a limit the spec had set)."""
+    f = _spec(tmp_path, DI + '\n[execution]\nmax_memory = "20MB"\n', "mm.toml")
+    assert main(["verify", str(f), "--out", str(tmp_path / "o"), "-q"]) == 2
+    assert "limit 20 MB ([execution] max_memory in the spec)" in capsys.readouterr().err
+    g = _spec(tmp_path, DI, "plain.toml")
+    assert main(["verify", str(g), "--out", str(tmp_path / "o"), "-q", "--max-memory", "20MB"]) == 2
+    assert "limit 20 MB (--max-memory)" in capsys.readouterr().err
