@@ -25,6 +25,7 @@ from .errors import InvalidSpec
 from .io.spec import parse_spec, parse_spec_text
 from .pipeline import regions_of, solve_dynamic
 from .pipeline import solve as solve_uniform
+from .progress import listen, stage
 from .resources import parse_size
 from .solution import VERDICTS
 from .stability.conditions import ConditionsResult, certificate_of, check_conditions_of
@@ -181,7 +182,7 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau=N
     return parse_spec(doc, file=f"<{name}>", system=prebuilt)
 
 
-def solve(problem, *, max_memory=None, max_steps=None, simulate=True):
+def solve(problem, *, max_memory=None, max_steps=None, simulate=True, progress=None):
     """Build the abstraction, synthesize, check independently and simulate the real dynamics.
 
     Parameters
@@ -195,6 +196,10 @@ def solve(problem, *, max_memory=None, max_steps=None, simulate=True):
         Overrides the problem's simulation length.
     simulate : bool
         Run the closed loop on the real dynamics from the initial state (when realizable).
+    progress : callable, optional
+        ``progress(stage, seconds)``, called when a long stage starts (``seconds`` 0) and
+        every few seconds while it runs (:mod:`dqverify.progress`); the same stages are on
+        the ``dqverify`` log.
 
     Returns
     -------
@@ -211,12 +216,14 @@ def solve(problem, *, max_memory=None, max_steps=None, simulate=True):
     if changes:
         problem = dataclasses.replace(problem, **changes)
     dynamic = problem.kind == "dynamic"
-    sol = solve_dynamic(problem) if dynamic else solve_uniform(problem)
-    sol.trajectory = None
-    if simulate and sol.realizable:
-        t = time.perf_counter()
-        sol.trajectory = run_simulation(sol)
-        sol.timings["simulation_s"] = time.perf_counter() - t
+    with listen(progress):
+        sol = solve_dynamic(problem) if dynamic else solve_uniform(problem)
+        sol.trajectory = None
+        if simulate and sol.realizable:
+            t = time.perf_counter()
+            with stage("simulating the real dynamics"):
+                sol.trajectory = run_simulation(sol)
+            sol.timings["simulation_s"] = time.perf_counter() - t
     cond = sol.conditions  # computed already when the semantics needed it
     if cond is None and "conditions" in problem.raw:  # explicit [conditions]: Theorems 1-2
         cond = check_conditions_of(problem, None if not dynamic else
@@ -245,3 +252,66 @@ def conditions(problem) -> ConditionsResult:
         cert = certificate_of(problem)
         regions = [(r.mu, r.eta) for r in regions_of(problem, cert=cert)[1]]
     return check_conditions_of(problem, regions, cert)
+
+
+#: the small problem :func:`warm_up` solves under each formula: a double integrator on a coarse
+#: grid (the tutorial's system)
+_WARM_SPEC = """
+name = "warm_up"
+[system]
+states = ["p", "v"]
+inputs = ["a"]
+[system.dynamics]
+p = "v"
+v = "a"
+[sampling]
+tau = 0.5
+[state_space]
+lower = [0, -2]
+upper = [10, 2]
+eta = [0.5, 0.25]
+[input_space]
+lower = [-1]
+upper = [1]
+eta = [0.5]
+[growth_bound]
+kind = "auto"
+[sets.obstacle]
+boxes = [[[4, 5], [-2, 0.8]]]
+[sets.target]
+boxes = [[[8, 9], [-0.5, 0.5]]]
+[sets.home]
+boxes = [[[0.5, 2], [-0.5, 0.5]]]
+[specification]
+formula = "FORMULA"
+initial = [1, 0]
+[abstraction]
+exclude = ["obstacle"]
+[simulation]
+max_steps = 40
+"""
+
+#: formulas covering the fixed points, the automaton route and the checks of each
+WARM_FORMULAS = ("G !obstacle & F target", "!obstacle U target", "G !obstacle",
+                 "G !obstacle & G F target & G F home", "F G target",
+                 "F (target & F home) & G !obstacle", "G (target -> F home) & G F target")
+
+
+def warm_up(specs=(), report=print) -> float:
+    """Compile dqverify's own kernels into numba's on-disk cache by solving a small problem
+    under each of :data:`WARM_FORMULAS`, then the kernels of each spec in ``specs`` (a spec's
+    own system is compiled per system); returns the seconds spent. Later runs load the kernels
+    from the cache instead of compiling them (``dqverify warm-up``)."""
+    from .io.spec import load_spec
+    from .symbolic import problem_kernels
+    t0 = time.perf_counter()
+    for f in WARM_FORMULAS:
+        t = time.perf_counter()
+        solve(problem_from_toml(_WARM_SPEC.replace("FORMULA", f), "<warm-up>"))
+        report(f"  {f}: {time.perf_counter() - t:.1f} s")
+    for path in specs:
+        t = time.perf_counter()
+        problem_kernels(load_spec(path), {})
+        report(f"  the kernels of {path}: {time.perf_counter() - t:.1f} s")
+    return time.perf_counter() - t0
+

@@ -159,6 +159,12 @@ def _parser():
     e.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     _plot_options(e)
     e.set_defaults(max_steps=None)
+    w = sub.add_parser("warm-up", help="compile dqverify's kernels (and those of the specs "
+                                       "given) into the on-disk cache, so that later runs "
+                                       "start at once")
+    w.add_argument("specs", nargs="*", help="spec files whose systems to compile as well")
+    w.add_argument("--debug", action="store_true",
+                   help="print the traceback of an internal error")
     pl = sub.add_parser("plot", help="redraw the picture of a run from the files it wrote "
                                      "(report.json, controller.npz, trajectory.csv), without "
                                      "solving again")
@@ -472,8 +478,10 @@ def _verify(args) -> int:
             dims = parse_dims(args.plot_dims, problem.system.state_names)
         except DQVerifyError as e:
             raise _BadUsage(str(e)) from None
-    rep = sol.save(out, plot=args.plot or args.plot_dims is not None, plot_dims=dims,
-                   plot_format=args.plot_format)
+    from .progress import stage  # deferred: start-up
+    with stage("writing the files"):
+        rep = sol.save(out, plot=args.plot or args.plot_dims is not None, plot_dims=dims,
+                       plot_format=args.plot_format)
     if args.json:
         print(json.dumps(rep, indent=2))
     else:
@@ -488,6 +496,25 @@ def _verify(args) -> int:
         names = [Path(f).name for f in (rep.get("files") or {}).values()]
         print(f"  wrote {out}/" + ", ".join(dict.fromkeys(["report.json", *names])))
     return sol.exit_code
+
+
+def _warm_up(args) -> int:
+    """Compile the kernels into the cache (the first run's compilation, done once)."""
+    from .api import warm_up  # deferred: start-up (numba)
+    print("dqverify warm-up: solving a small problem under each kind of formula")
+    quiet = logging.getLogger("dqverify")
+    level = quiet.level
+    quiet.setLevel(logging.WARNING)  # the small problems' own lines are not the point,
+    kernels = logging.getLogger("dqverify.systems.kernels")  # the compilations' notes are
+    klevel = kernels.level
+    kernels.setLevel(logging.INFO)
+    try:
+        seconds = warm_up(args.specs)
+    finally:
+        quiet.setLevel(level)
+        kernels.setLevel(klevel)
+    print(f"  done in {seconds:.1f} s: later runs load the kernels from the cache")
+    return EXIT_HOLDS
 
 
 def _plot(args) -> int:
@@ -529,7 +556,8 @@ def main(argv=None) -> int:
         logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                             format="dqverify: %(message)s")
     debug = args.debug
-    commands = {"verify": _verify, "explain": _verify, "plot": _plot, "export": _export, "conditions": _conditions,
+    commands = {"verify": _verify, "explain": _verify, "plot": _plot, "warm-up": _warm_up,
+                "export": _export, "conditions": _conditions,
                 "check": _check, "automaton": _automaton, "plugins": lambda a: _plugins()}
     import numpy as np
     try:

@@ -82,6 +82,7 @@ from .symbolic import (
     uniform_labels,
 )
 from .systems.growth import auto_growth_affine
+from .progress import stage
 from .systems.kernels import compile_seconds
 
 __all__ = ["DynamicSolution", "Solution", "cell_masks", "input_lattice", "solve", "solve_dynamic"]
@@ -619,7 +620,7 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     post = _post_error(problem, grid.first, grid.last, inputs, semantics, timings)
     filt = _pipe_filter(problem, grid, inputs, kern, semantics, post) if proven else None
     t, c = time.perf_counter(), compile_seconds()
-    with _enclosure_errors(problem):
+    with _enclosure_errors(problem), stage("building the abstraction"):
         if blocks is not None:
             boxes, inner, outer = factored_abstraction(problem, grid, inputs, kern, blocks,
                                                        semantics, post_error=post)
@@ -647,16 +648,19 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     log.info("abstraction: %d transitions in %.3f s%s", boxes.n_transitions,
              timings["abstraction_s"], "" if blocks is None else
              f" ({len(blocks)} block tables, {boxes.nbytes():,} bytes)")
-    growth_check = check_growth_sampling(problem, grid, inputs, kern, boxes, semantics, post)
+    with stage("sampling the growth bound"):
+        growth_check = check_growth_sampling(problem, grid, inputs, kern, boxes, semantics, post)
     restricted = _restrict_inputs(problem, boxes, inner, outer, inputs, plan, cluster)
 
     t, c = time.perf_counter(), compile_seconds()
     memory, index = None, None
     if plan is None and cluster is None and blocks is None:  # stored boxes in memory
-        if problem.task.kind != "automaton":
-            index = predecessor_index(boxes)
-        memory = _guard_synthesis(problem, grid, boxes, index, peak0)
-    ctrl = synthesize(problem.task, boxes, inner, outer, index=index)
+        with stage("indexing the transitions"):
+            if problem.task.kind != "automaton":
+                index = predecessor_index(boxes)
+            memory = _guard_synthesis(problem, grid, boxes, index, peak0)
+    with stage(f"synthesis ({problem.task.kind})"):
+        ctrl = synthesize(problem.task, boxes, inner, outer, index=index)
     del index
     _stage(timings, "synthesis_s", t, c)
     log.info("synthesis (%s%s): domain %d cells in %.3f s", problem.task.kind,
@@ -667,7 +671,8 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
                    inputs_restricted=restricted, pipes=pipes, post=post,
                    between_fallback=fallback)
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
-    _independent_checks(sol)
+    with stage("checking the controller independently"):
+        _independent_checks(sol)
     if sol.realizable is False and cluster is None and plan is None:  # why, from facts
         sol.diagnosis = (diagnose(problem, boxes, inner, outer, sol.initial_cell)
                          if blocks is None else
@@ -1162,7 +1167,8 @@ def solve_dynamic(problem) -> DynamicSolution:
     if problem.semantics != "refinement":
         cert = certificate_of(problem)
     t = time.perf_counter()
-    path, regions = regions_of(problem, kern, cert)
+    with stage("choosing the regions"):
+        path, regions = regions_of(problem, kern, cert)
     timings["regions_s"] = time.perf_counter() - t
     semantics, conditions = _choose_semantics(problem, [(r.mu, r.eta) for r in regions], cert)
     dm, inner, outer, ctrl, memory, growth, rounds = _refine_chain(
@@ -1242,7 +1248,7 @@ def _solve_chain(problem, regions, kern, inputs, semantics, timings, peak0: int 
     the previous round's model, whose rows of unchanged regions are taken over
     (:func:`dqverify.abstractions.dynamic.build_dynamic`)."""
     t, c = time.perf_counter(), compile_seconds()
-    with _enclosure_errors(problem):
+    with _enclosure_errors(problem), stage("building the dynamic model"):
         dm, inner, outer = _dynamic_model(problem, regions, kern, inputs, semantics, reuse)
     _stage(timings, "abstraction_s", t, c)
     if dm.pipes is not None:

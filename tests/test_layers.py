@@ -16,7 +16,8 @@ PKG = Path(__file__).resolve().parent.parent / "dqverify"
 
 #: lowest first: a module may import its own layer's modules (without cycles) and lower layers
 LAYERS = [
-    ("ground", ["dqverify.errors", "dqverify.resources", "dqverify.plugins", "dqverify.io.files"]),
+    ("ground", ["dqverify.errors", "dqverify.resources", "dqverify.plugins", "dqverify.io.files",
+                "dqverify.progress"]),
     ("systems", ["dqverify.systems"]),
     ("abstractions", ["dqverify.abstractions"]),
     ("games", ["dqverify.games"]),

@@ -39,7 +39,8 @@ def _check(fig, problem, dims, png):
     assert _not_blank(png) > 0.05
 
 
-@pytest.mark.parametrize("spec", ["integrator_patrol_dynamic.toml", "unicycle_reach.toml"])
+@pytest.mark.parametrize("spec", ["integrator_patrol_dynamic.toml",
+                                  pytest.param("unicycle_reach.toml", marks=pytest.mark.e2e)])
 def test_the_plot_shows_the_domain_labels_and_every_set(tmp_path, spec):
     out = tmp_path / "o"
     assert main(["verify", str(SPECS / spec), "--out", str(out), "-q", "--plot"]) in (0, 1)

@@ -34,7 +34,8 @@ def test_a_running_compilation_says_so(caplog):
         assert kernels._CLOCK.compiling_since() is not None
         event.end_event("numba:compile", data={})
     msgs = [r.getMessage() for r in caplog.records]
-    assert any(m.startswith("compiling numba kernels") for m in msgs), msgs
+    # the first compilation of the process says what it is, later ones how long so far
+    assert any("compiling numba kernels" in m for m in msgs), msgs
     assert compile_seconds() - before >= kernels.COMPILE_NOTE_S + 0.5
     assert kernels._CLOCK.compiling_since() is None
 
@@ -56,3 +57,36 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as e:
         main(["--version"])
     assert e.value.code == 0 and capsys.readouterr().out.strip() == f"dqverify {dq.__version__}"
+
+
+def test_a_silent_stage_says_it_is_still_running(monkeypatch, caplog):
+    """A stage that logs nothing for BEAT_S seconds gets a "... still <stage>" line, and the
+    progress callback hears the stage start and the beat; a stage that logs often gets none
+    (the fault: a beat that ignores the log's own lines would print over them)."""
+    import dqverify.progress as progress
+    monkeypatch.setattr(progress, "BEAT_S", 0.6)
+    heard = []
+    with caplog.at_level(logging.INFO, logger="dqverify"):
+        with progress.listen(lambda name, s: heard.append((name, s))):
+            with progress.stage("testing the beat"):
+                time.sleep(1.8)
+    msgs = [r.getMessage() for r in caplog.records]
+    assert any(m.startswith("... still testing the beat (") for m in msgs), msgs
+    assert heard[0] == ("testing the beat", 0.0) and any(s > 0 for _, s in heard[1:])
+    caplog.clear()
+    chatty = logging.getLogger("dqverify.test")
+    with caplog.at_level(logging.INFO, logger="dqverify"):
+        with progress.stage("a chatty stage"):
+            for _ in range(12):
+                chatty.info("working")
+                time.sleep(0.15)
+    assert not any("still a chatty stage" in r.getMessage() for r in caplog.records)
+
+
+def test_solve_reports_its_stages_to_a_callback():
+    import dqverify as dq
+    heard = []
+    dq.solve(dq.load_spec(SPECS / "dcdc_safety.toml"), max_steps=5,
+             progress=lambda name, s: heard.append(name))
+    assert "building the abstraction" in heard and "synthesis (safety)" in heard
+    assert "simulating the real dynamics" in heard

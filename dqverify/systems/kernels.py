@@ -246,7 +246,7 @@ class _CompileClock:
 
 #: seconds a numba compilation runs before the log says so, and between its later notes
 COMPILE_NOTE_S = 0.5
-COMPILE_TICK_S = 4.0
+COMPILE_TICK_S = 3.0
 
 _CLOCK = None
 

@@ -1,0 +1,109 @@
+"""Progress you can see: no stage of a run stays silent for long.
+
+The pipeline marks its long stages with :func:`stage` (the abstraction, the flow pipes, the
+synthesis, the independent checks, the simulation, ...). A daemon thread watches the
+``dqverify`` log: when a stage has printed nothing for :data:`BEAT_S` seconds it logs
+"… still <stage> (N s)", so a run on a terminal or in a CI log shows a line at least every few
+seconds; numba's compilations say so themselves (:mod:`dqverify.systems.kernels`). Under
+``--quiet`` the log is not shown, and neither are these lines.
+
+A caller can also follow the stages directly: :func:`listen` registers a callback
+``progress(stage, seconds)`` that is called when a stage starts (``seconds`` 0) and at every
+beat (``dqverify.api.solve(..., progress=...)``; a notebook can drive a bar with it).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+import time
+
+__all__ = ["stage", "listen", "BEAT_S"]
+
+log = logging.getLogger("dqverify.progress")
+
+#: seconds without a line on the log after which a running stage says it is still running
+BEAT_S = 3.0
+
+_lock = threading.Lock()
+_stages: list = []  # (name, start) of the running stages, innermost last
+_listeners: list = []
+_last = [time.perf_counter()]
+_started = [False]
+
+
+class _Seen(logging.Handler):
+    """Notes the time of every record of the ``dqverify`` log (shown or not)."""
+
+    def emit(self, record) -> None:
+        _last[0] = time.perf_counter()
+
+
+def _start() -> None:
+    with _lock:
+        if _started[0]:
+            return
+        _started[0] = True
+    logging.getLogger("dqverify").addHandler(_Seen(level=logging.INFO))
+    threading.Thread(target=_watch, name="dqverify-progress", daemon=True).start()
+
+
+def _watch() -> None:
+    while True:
+        time.sleep(0.5)
+        with _lock:
+            top = _stages[-1] if _stages else None
+            listeners = list(_listeners)
+        if top is None:
+            continue
+        now = time.perf_counter()
+        if now - _last[0] >= BEAT_S and now - top[1] >= BEAT_S:
+            log.info("... still %s (%.0f s)", top[0], now - top[1])
+            _last[0] = now
+            for f in listeners:
+                _call(f, top[0], now - top[1])
+
+
+def _call(f, name, seconds) -> None:
+    try:
+        f(name, seconds)
+    except Exception:  # noqa: BLE001 - a caller's callback must not break the run
+        log.debug("progress callback failed", exc_info=True)
+
+
+@contextlib.contextmanager
+def stage(name: str):
+    """Mark the running stage ``name`` (e.g. "synthesis (until)") for the progress lines."""
+    _start()
+    now = time.perf_counter()
+    with _lock:
+        _stages.append((name, now))
+        listeners = list(_listeners)
+    for f in listeners:
+        _call(f, name, 0.0)
+    try:
+        yield
+    finally:
+        with _lock:
+            if _stages and _stages[-1][0] == name:
+                _stages.pop()
+            else:  # unbalanced (an exception between nested stages): drop this one
+                _stages[:] = [s for s in _stages if s[0] != name]
+
+
+@contextlib.contextmanager
+def listen(callback):
+    """Call ``callback(stage, seconds)`` at every stage start and beat while inside."""
+    if callback is None:
+        yield
+        return
+    _start()
+    with _lock:
+        _listeners.append(callback)
+    try:
+        yield
+    finally:
+        with _lock:
+            if callback in _listeners:
+                _listeners.remove(callback)
