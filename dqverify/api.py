@@ -22,13 +22,14 @@ import casadi as ca
 
 from .checks.simulate import simulate as run_simulation
 from .errors import InvalidSpec
-from .io.spec import parse_spec, parse_spec_text
+from .io.spec import load_spec, parse_spec, parse_spec_text
 from .pipeline import regions_of, solve_dynamic
 from .pipeline import solve as solve_uniform
 from .progress import listen, stage
 from .resources import parse_size
 from .solution import VERDICTS
 from .stability.conditions import ConditionsResult, certificate_of, check_conditions_of
+from .symbolic import problem_kernels
 from .systems.control import ControlSystem
 
 __all__ = ["build_problem", "problem_from_toml", "solve", "conditions", "system_from_casadi",
@@ -302,8 +303,6 @@ def warm_up(specs=(), report=print) -> float:
     under each of :data:`WARM_FORMULAS`, then the kernels of each spec in ``specs`` (a spec's
     own system is compiled per system); returns the seconds spent. Later runs load the kernels
     from the cache instead of compiling them (``dqverify warm-up``)."""
-    from .io.spec import load_spec
-    from .symbolic import problem_kernels
     t0 = time.perf_counter()
     for f in WARM_FORMULAS:
         t = time.perf_counter()

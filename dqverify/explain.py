@@ -34,7 +34,7 @@ import numpy as np
 
 from .abstractions.refinement import WINNING, broken_regions, win_fractions
 from .api import solve as _solve
-from .games.fixpoints import reach
+from .games.fixpoints import pairs_inside, reach
 from .games.formula import label
 from .errors import DQVerifyError
 from .io.spec import parse_spec
@@ -199,6 +199,8 @@ def _facts(sol) -> tuple:
     for n in thin:
         facts.append(f"the set {n} holds no whole cell: a run can be sure to be in it only at "
                      "a finer eta")
+    facts += _safety_facts(sol)
+    facts += _reach_facts(sol)
     near = _nearest_winning(sol)
     if near is not None and not sol.realizable:
         facts.append(f"the nearest winning cell is {near[0]} cells from the initial cell "
@@ -263,6 +265,67 @@ def _chain_facts(sol) -> list:
         out.append(f"the chain was refined {len(sol.refinement) - 1} times"
                    + (f" and stopped: {last.stopped}" if getattr(last, "stopped", "") else ""))
     return out, named
+
+
+def _safety_facts(sol) -> list:
+    """For a formula that keeps a set (the ``stay`` of G p, p U q, G p & F q): the cells of the
+    set from which every enabled input may leave it in one step, and where they are."""
+    p, task = sol.problem, sol.problem.task
+    if sol.grid is None or task.stay is None or task.kind == "automaton":
+        return []
+    g = sol.grid
+    N = g.size
+    S = label(task.stay, sol.inner, sol.outer, N) & ~np.asarray(sol.boxes.excluded, bool)
+    if task.kind == "until" and task.goal is not None:
+        S = S | label(task.goal, sol.inner, sol.outer, N)
+    if not S.any():
+        return [f"no cell lies surely in {task.stay}: nothing can be kept in it"]
+    good = pairs_inside(sol.boxes, S).reshape(N, sol.boxes.n_inputs)
+    lost = S & ~good.any(axis=1)
+    if not lost.any():
+        return []
+    ids = np.flatnonzero(lost)
+    coords = g.coords(ids)
+    per = np.asarray(g.periodic, bool)
+    edge = np.any(((coords == 0) | (coords == g.npts - 1)) & ~per, axis=1)
+    near = _next_to(g, ~S)[ids] & ~edge
+    rest = int(len(ids) - edge.sum() - near.sum())
+    return [f"{len(ids):,} of the {int(S.sum()):,} cells that keep {task.stay} have no input "
+            f"whose successors all stay in it: {int(edge.sum()):,} on the state space's edge, "
+            f"{int(near.sum()):,} next to a cell outside the set, {rest:,} elsewhere (the safe "
+            "set shrinks from there)"]
+
+
+def _next_to(g, mask) -> np.ndarray:
+    """Per cell, whether a neighbour (±1 cell on one coordinate; periodic ones wrap) is in
+    ``mask`` (N,)."""
+    coords = g.coords(np.arange(g.size))
+    grid = np.zeros(tuple(int(v) for v in g.npts), bool)
+    grid[tuple(coords.T)] = mask
+    out = np.zeros_like(grid)
+    for k in range(g.n):
+        if g.periodic[k]:
+            out |= np.roll(grid, 1, axis=k) | np.roll(grid, -1, axis=k)
+            continue
+        sl = [slice(None)] * g.n
+        sr = [slice(None)] * g.n
+        sl[k], sr[k] = slice(1, None), slice(None, -1)
+        out[tuple(sl)] |= grid[tuple(sr)]
+        out[tuple(sr)] |= grid[tuple(sl)]
+    return out[tuple(coords.T)]
+
+
+def _reach_facts(sol) -> list:
+    """For a reach part: how far the backward reach from the target got."""
+    ctrl = sol.controller
+    if sol.grid is None or ctrl.kind not in ("reach", "until", "reach_safe"):
+        return []
+    value = np.asarray(ctrl.value[0])
+    won = value >= 0
+    if not won.any():
+        return ["the backward reach from the target wins no cell"]
+    return [f"the backward reach from the target stopped after {int(value[won].max()) + 1} "
+            f"levels at {int(won.sum()):,} cells"]
 
 
 def _empty_conjuncts(sol) -> list:

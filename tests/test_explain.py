@@ -59,6 +59,9 @@ def test_explain_names_the_empty_safety_conjunct_and_the_input_range(tmp_path, c
     assert any("the conjunct G !obstacle alone has an empty winning domain" in d for d in facts)
     assert any(d.startswith("the inputs move v by at most 0.05") for d in facts)
     assert not any(d.startswith("the inputs move p") for d in facts)
+    assert any(" of the 3,822 cells that keep !obstacle have no input whose successors all "
+               "stay in it: " in d for d in facts)
+    assert "the backward reach from the target wins no cell" in facts
     assert rep["suggestions"][0].startswith("widen the input range")
     assert rep["suggestions_tried"][0].startswith("suggestion 1, the input range x3")
     assert rep["suggestions_tried"][0].endswith("the initial state WON")

@@ -90,3 +90,15 @@ def test_solve_reports_its_stages_to_a_callback():
              progress=lambda name, s: heard.append(name))
     assert "building the abstraction" in heard and "synthesis (safety)" in heard
     assert "simulating the real dynamics" in heard
+
+
+def test_warm_up_solves_every_kind_of_formula(capsys):
+    """dqverify warm-up: a small problem under each formula kind (the fixed points, the
+    automaton route, responses), each solved and reported."""
+    from dqverify.api import WARM_FORMULAS
+    from dqverify.cli import main
+    assert main(["warm-up"]) == 0
+    out = capsys.readouterr().out
+    for f in WARM_FORMULAS:
+        assert f"  {f}: " in out
+    assert "later runs load the kernels from the cache" in out
