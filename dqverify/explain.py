@@ -34,9 +34,9 @@ import numpy as np
 
 from .abstractions.refinement import WINNING, broken_regions, win_fractions
 from .api import solve as _solve
+from .errors import DQVerifyError
 from .games.fixpoints import pairs_inside, reach
 from .games.formula import label
-from .errors import DQVerifyError
 from .io.spec import parse_spec
 
 __all__ = ["Explanation", "explain", "input_authority", "TRY_PAIRS"]
