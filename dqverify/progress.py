@@ -19,7 +19,7 @@ import logging
 import threading
 import time
 
-__all__ = ["stage", "listen", "BEAT_S"]
+__all__ = ["stage", "listen", "note", "BEAT_S"]
 
 log = logging.getLogger("dqverify.progress")
 
@@ -31,6 +31,7 @@ _stages: list = []  # (name, start) of the running stages, innermost last
 _listeners: list = []
 _last = [time.perf_counter()]
 _started = [False]
+_detail = [""]  # what the innermost stage last said of itself (a fixed point's level)
 
 
 class _Seen(logging.Handler):
@@ -59,7 +60,9 @@ def _watch() -> None:
             continue
         now = time.perf_counter()
         if now - _last[0] >= BEAT_S and now - top[1] >= BEAT_S:
-            log.info("... still %s (%.0f s)", top[0], now - top[1])
+            detail = _detail[0]
+            log.info("... still %s (%.0f s%s)", top[0], now - top[1],
+                     f"; {detail}" if detail else "")
             _last[0] = now
             for f in listeners:
                 _call(f, top[0], now - top[1])
@@ -80,6 +83,7 @@ def stage(name: str):
     with _lock:
         _stages.append((name, now))
         listeners = list(_listeners)
+        _detail[0] = ""
     for f in listeners:
         _call(f, name, 0.0)
     try:
@@ -90,6 +94,12 @@ def stage(name: str):
                 _stages.pop()
             else:  # unbalanced (an exception between nested stages): drop this one
                 _stages[:] = [s for s in _stages if s[0] != name]
+
+
+def note(detail: str) -> None:
+    """What the running stage is at (e.g. "level 57 of the backward reach"), shown on its next
+    beat; cheap enough to call once per fixed-point level."""
+    _detail[0] = detail
 
 
 @contextlib.contextmanager

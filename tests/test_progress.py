@@ -69,9 +69,11 @@ def test_a_silent_stage_says_it_is_still_running(monkeypatch, caplog):
     with caplog.at_level(logging.INFO, logger="dqverify"):
         with progress.listen(lambda name, s: heard.append((name, s))):
             with progress.stage("testing the beat"):
+                progress.note("level 3 of something")
                 time.sleep(1.8)
     msgs = [r.getMessage() for r in caplog.records]
-    assert any(m.startswith("... still testing the beat (") for m in msgs), msgs
+    assert any(m.startswith("... still testing the beat (") and m.endswith("; level 3 of something)")
+               for m in msgs), msgs
     assert heard[0] == ("testing the beat", 0.0) and any(s > 0 for _, s in heard[1:])
     caplog.clear()
     chatty = logging.getLogger("dqverify.test")

@@ -9,6 +9,7 @@ import numpy as np
 
 from ...abstractions.explicit import ex_reach, ex_safety
 from ...abstractions.succ import model_arrays
+from ...progress import note
 from .index import _explicit, _parts, predecessor_index
 from .kernels import _choose, _merge, _pairs_inside_kernel, _reach_allowed_kernel
 from .sweeps import (
@@ -90,6 +91,7 @@ def _reach_local(boxes, index, mon, target, domain, pair_ok):
     nf = first_frontier(target, frontier)
     level = 0
     while nf > 0:
+        note(f"level {level} of the backward reach, {nf:,} new states")
         sweep.level(frontier, nf, level)
         nf = _merge(sweep.found, sweep.nfound, queued, frontier)
         level += 1
@@ -141,9 +143,12 @@ def _safety_local(boxes, index, mon, safe, sure):
     sweep = SafetySweep(boxes, _parts(boxes, index), mon, safe, sure)
     frontier = np.empty(Q * N, dtype=sweep.found.dtype)
     nf = sweep.start(frontier)
+    level = 0
     while nf > 0:
+        note(f"level {level} of the safety fixed point, {nf:,} states lost")
         sweep.level(frontier, nf)
         nf = sweep.merge(frontier)
+        level += 1
     sweep.gct = sweep.found = None
     good = np.zeros((Q, N * boxes.n_inputs), dtype=np.bool_)
     sweep.good(good)
