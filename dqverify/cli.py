@@ -112,6 +112,9 @@ def _plot_options(p):
                         "the first two; the others are projected)")
     p.add_argument("--plot-format", choices=("png", "svg"), default="png",
                    help="the plot as PNG (default) or SVG")
+    p.add_argument("--plot-input", default=None, metavar="U",
+                   help="colour the winning domain by the input U the controller applies "
+                        "first in each cell (a 2-D uniform grid)")
 
 
 EXIT_HELP = """exit codes:
@@ -178,6 +181,9 @@ def _parser():
                     help="PNG (default) or SVG")
     pl.add_argument("--out", default=None, metavar="FILE",
                     help="the picture's file (default FOLDER/plot.png or .svg)")
+    pl.add_argument("--plot-input", default=None, metavar="U",
+                    help="colour the winning domain by the input U the controller applies "
+                         "first in each cell (a 2-D uniform grid)")
     pl.add_argument("--debug", action="store_true",
                     help="print the traceback of an internal error")
     pl.set_defaults(max_spec_size=None, max_memory=None)
@@ -460,6 +466,12 @@ def _verify(args) -> int:
     except (OSError, ValueError) as e:
         raise _BadUsage(f"cannot create the output folder {out}: "
                         f"{reason(e)}")
+    if args.plot_input is not None and (problem.kind != "uniform" or problem.system.n != 2):
+        raise _BadUsage("--plot-input colours the winning domain of a uniform grid in two "
+                        f"state coordinates (a cell is then a pixel); {problem.name} has "
+                        + (f"{problem.system.n} state coordinates" if problem.system.n != 2
+                           else "a dynamic abstraction"))
+    _input_index(args.plot_input, problem)
     if problem.kind == "uniform":  # hopeless grids said before any work
         from .checks.diagnose import grid_warnings  # deferred: start-up (numpy)
         for line in grid_warnings(problem, problem.state_grid(), problem.input_grid()):
@@ -480,8 +492,10 @@ def _verify(args) -> int:
             raise _BadUsage(str(e)) from None
     from .progress import stage  # deferred: start-up
     with stage("writing the files"):
-        rep = sol.save(out, plot=args.plot or args.plot_dims is not None, plot_dims=dims,
-                       plot_format=args.plot_format)
+        rep = sol.save(out, plot=args.plot or args.plot_dims is not None
+                       or args.plot_input is not None, plot_dims=dims,
+                       plot_format=args.plot_format,
+                       plot_input=_input_index(args.plot_input, problem))
     if args.json:
         print(json.dumps(rep, indent=2))
     else:
@@ -496,6 +510,19 @@ def _verify(args) -> int:
         names = [Path(f).name for f in (rep.get("files") or {}).values()]
         print(f"  wrote {out}/" + ", ".join(dict.fromkeys(["report.json", *names])))
     return sol.exit_code
+
+
+def _input_index(name, problem):
+    """The index of the input coordinate ``name`` (a name or a 0-based index), or None."""
+    if name is None:
+        return None
+    names = list(problem.system.input_names)
+    if name in names:
+        return names.index(name)
+    if name.isdigit() and int(name) < len(names):
+        return int(name)
+    raise _BadUsage(f"--plot-input: {name!r} is no input coordinate (the inputs are "
+                    f"{', '.join(names)})")
 
 
 def _warm_up(args) -> int:
@@ -528,7 +555,8 @@ def _plot(args) -> int:
         raise _BadUsage("a plot needs two state coordinates; this system has one")
     dims = parse_dims(args.plot_dims, names) if args.plot_dims else (0, 1)
     f = Path(args.out) if args.out else folder / f"plot.{args.plot_format}"
-    render(data, f, dims=dims, fmt=f.suffix.lstrip(".") or args.plot_format)
+    render(data, f, dims=dims, fmt=f.suffix.lstrip(".") or args.plot_format,
+           show_input=_input_index(args.plot_input, data.problem))
     print(f"  wrote {f}")
     return EXIT_HOLDS
 

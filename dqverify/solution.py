@@ -124,17 +124,19 @@ class SolutionBase:
         state in the domain."""
         return self.closed_loop_check
 
-    def plot(self, file=None, dims=(0, 1), fmt=None):
+    def plot(self, file=None, dims=(0, 1), fmt=None, show_input=None):
         """A matplotlib figure of the sets, the winning domain, the regions, the guide path
         and the trajectory, projected on the state coordinates ``dims`` (PNG or SVG to
         ``file`` when given: :mod:`dqverify.io.plot`)."""
-        return plot_solution(self, self.trajectory, file=file, dims=dims, fmt=fmt)
+        return plot_solution(self, self.trajectory, file=file, dims=dims, fmt=fmt,
+                             show_input=show_input)
 
     def to_networkx(self, limit=None):
         """The abstraction as a networkx MultiDiGraph (small ones)."""
         return model_graph(self.abstraction, limit)
 
-    def save(self, out, *, plot=False, plot_dims=(0, 1), plot_format="png") -> dict:
+    def save(self, out, *, plot=False, plot_dims=(0, 1), plot_format="png",
+             plot_input=None) -> dict:
         """Write ``report.json``, ``controller.npz``, ``trajectory.csv`` (when simulated),
         ``regions.json`` (dynamic) and ``plot.png`` / ``plot.svg`` (``plot=True``, projected
         on ``plot_dims``) into the folder ``out``, each atomically; returns the report
@@ -166,7 +168,7 @@ class SolutionBase:
             files["trajectory"] = str(out / "trajectory.csv")
         if plot:
             f = out / f"plot.{plot_format}"
-            self.plot(file=f, dims=tuple(plot_dims), fmt=plot_format)
+            self.plot(file=f, dims=tuple(plot_dims), fmt=plot_format, show_input=plot_input)
             files["plot"] = str(f)
         rep = self.report_dict(files)
         write_atomic(out / "report.json", json.dumps(rep, indent=2) + "\n")

@@ -88,3 +88,21 @@ def test_reference_specs_plot_their_winning_domains(tmp_path, spec):
     problem = dq.load_spec(SPECS / spec)
     fig = render(plot_data_from_folder(out), tmp_path / "again.png")
     _check(fig, problem, (0, 1), out / "plot.png")
+
+
+def test_the_chosen_input_colours_a_2d_domain(tmp_path, capsys):
+    """--plot-input: on a 2-D grid the winning cells are coloured by the input applied first;
+    the colour image holds exactly the domain's cells with the controller's inputs; a 3-D
+    system is refused with the reason (exit 2)."""
+    out = tmp_path / "o"
+    spec = ROOT / "examples" / "double_integrator.toml"
+    assert main(["verify", str(spec), "--out", str(out), "-q", "--plot-input", "a"]) == 0
+    data = plot_data_from_folder(out)
+    won = ~np.isnan(data.chosen[:, 0])
+    assert np.array_equal(won, data.domain) and won.sum() == 3152
+    assert set(np.unique(data.chosen[won, 0])) <= set(np.arange(-1, 1.01, 0.25))
+    fig = render(data, tmp_path / "i.png", show_input=0)
+    assert any("coloured by" in t for t in _texts(fig)[3])
+    assert main(["verify", str(SPECS / "unicycle_reach.toml"), "--out", str(tmp_path / "u"),
+                 "-q", "--plot-input", "0"]) == 2
+    assert "two state coordinates" in capsys.readouterr().err

@@ -12,7 +12,9 @@ without solving again. :func:`render` draws it:
   model, the centres of the winning states;
 * every set of the spec with a legend entry (excluded sets black), the start and the end of the
   trajectory; the legend sits beside the axes, never over the trajectory;
-* the regions of a dynamic model, coloured by μ.
+* the regions of a dynamic model, coloured by μ;
+* optionally (``--plot-input a``) the winning domain coloured by the input the controller
+  applies first in each cell, on a 2-D uniform grid.
 
 PNG or SVG, by the file's suffix or ``fmt``. matplotlib is imported only here.
 """
@@ -48,6 +50,8 @@ class PlotData:
     states: np.ndarray | None = None
     path: np.ndarray | None = None
     states_count: int = 0
+    #: (N, m) the input the controller chooses per cell (NaN where none; uniform grids)
+    chosen: np.ndarray | None = None
 
 
 def plot_data(sol, traj=None, path=None) -> PlotData:
@@ -62,7 +66,23 @@ def plot_data(sol, traj=None, path=None) -> PlotData:
     return PlotData(sol.problem, sol.grid, None if dm is not None else np.asarray(ctrl.domain),
                     points, regions, None if traj is None or not len(traj.states)
                     else np.asarray(traj.states), path,
-                    int(dm.n_states if dm is not None else sol.grid.size))
+                    int(dm.n_states if dm is not None else sol.grid.size),
+                    None if dm is not None else _chosen(ctrl))
+
+
+def _chosen(ctrl):
+    """(N, m) the input a run starting in each cell applies first (NaN where none)."""
+    if ctrl.automaton is not None or ctrl.grid is None:
+        return None
+    N = ctrl.grid.size
+    first = np.full(N, -1, np.int64)
+    for k in np.flatnonzero(np.asarray(ctrl.initial, bool)):
+        pick = (first < 0) & np.asarray(ctrl.winning[k], bool)
+        first[pick] = np.asarray(ctrl.choice[k])[pick]
+    U = np.asarray(ctrl.inputs, float)
+    out = np.full((N, U.shape[1]), np.nan)
+    out[first >= 0] = U[first[first >= 0]]
+    return out
 
 
 def plot_data_from_folder(out, problem=None) -> PlotData:
@@ -100,6 +120,7 @@ def plot_data_from_folder(out, problem=None) -> PlotData:
     else:
         domain = np.asarray(ctrl.domain)
         count = grid.size
+    chosen = _chosen(ctrl) if grid is not None else None
     states = path = None
     tf = out / "trajectory.csv"
     if tf.exists():
@@ -114,7 +135,7 @@ def plot_data_from_folder(out, problem=None) -> PlotData:
     if rf.exists():
         gp = json.loads(rf.read_text()).get("guide_path")
         path = None if gp is None else np.asarray(gp, float)
-    return PlotData(problem, grid, domain, points, regions, states, path, count)
+    return PlotData(problem, grid, domain, points, regions, states, path, count, chosen)
 
 
 def parse_dims(text, names) -> tuple:
@@ -165,9 +186,12 @@ def _shade_constrained(ax, s, p, dims, colour, res=240):
     ax.contour(A, B, inside, levels=[0.5], colors=[colour], linewidths=0.8)
 
 
-def render(data: PlotData, file=None, *, dims=(0, 1), fmt=None):
+def render(data: PlotData, file=None, *, dims=(0, 1), fmt=None, show_input=None):
     """Draw ``data`` projected on the state coordinates ``dims``; save to ``file`` (PNG or SVG
-    by its suffix, or ``fmt``). Returns the matplotlib figure (closed: read its artists)."""
+    by its suffix, or ``fmt``). ``show_input``: the index of an input coordinate to colour the
+    winning domain by (the input the controller applies first in each cell; 2-D uniform
+    grids, where a cell is a pixel). Returns the matplotlib figure (closed: read its
+    artists)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -190,7 +214,26 @@ def render(data: PlotData, file=None, *, dims=(0, 1), fmt=None):
     ax.set_ylabel(names[b])
     handles = []
     # the winning domain first, under everything else
-    if data.domain is not None and data.grid is not None:
+    if show_input is not None:
+        if data.chosen is None or data.grid is None or data.grid.n != 2:
+            raise DQVerifyError("--plot-input colours the winning domain of a uniform grid in "
+                                "two state coordinates (a cell is then a pixel); this run has "
+                                + ("a dynamic model" if data.grid is None else
+                                   f"{n} state coordinates" if data.chosen is not None else
+                                   "an automaton controller"))
+        j = int(show_input)
+        ea, eb, _ = _domain_image(data.grid, data.domain, a, b)
+        coords = data.grid.coords(np.arange(data.grid.size))
+        img = np.full((int(data.grid.npts[b]), int(data.grid.npts[a])), np.nan)
+        img[coords[:, b], coords[:, a]] = data.chosen[:, j]
+        mesh = ax.pcolormesh(ea, eb, np.ma.masked_invalid(img), cmap="coolwarm", alpha=0.7,
+                             shading="flat", zorder=0.5)
+        uname = p.system.input_names[j]
+        fig.colorbar(mesh, ax=ax, shrink=0.7, pad=0.02, label=f"{uname} chosen (first step)")
+        handles.append(Patch(facecolor="lightgray", label=f"winning domain, coloured by "
+                                                          f"{uname}, "
+                                                          f"{int(np.count_nonzero(data.domain)):,} cells"))
+    elif data.domain is not None and data.grid is not None:
         ea, eb, frac = _domain_image(data.grid, data.domain, a, b)
         ax.pcolormesh(ea, eb, np.ma.masked_where(frac <= 0, frac), cmap="Blues", vmin=0,
                       vmax=1, alpha=0.55, shading="flat", zorder=0.5)
@@ -259,8 +302,8 @@ def render(data: PlotData, file=None, *, dims=(0, 1), fmt=None):
     if data.regions:
         title += f"; {len(data.regions)} regions, {data.states_count:,} abstract states"
     ax.set_title(title, fontsize=9)
-    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02 if not data.regions
-                                                                 else 1.25, 1.0),
+    bar = bool(data.regions) or show_input is not None  # a colour bar sits right of the axes
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.3 if bar else 1.02, 1.0),
               fontsize=8, frameon=False, borderaxespad=0)
     if file is not None:
         fmt = fmt or (Path(file).suffix.lstrip(".").lower() or "png")
@@ -272,7 +315,8 @@ def render(data: PlotData, file=None, *, dims=(0, 1), fmt=None):
     return fig
 
 
-def plot_solution(sol, traj=None, path=None, *, file=None, dims=(0, 1), fmt=None):
+def plot_solution(sol, traj=None, path=None, *, file=None, dims=(0, 1), fmt=None,
+                  show_input=None):
     """Draw ``sol`` (a uniform or dynamic solution) and optionally a trajectory; save to
     ``file``."""
-    return render(plot_data(sol, traj, path), file, dims=dims, fmt=fmt)
+    return render(plot_data(sol, traj, path), file, dims=dims, fmt=fmt, show_input=show_input)
