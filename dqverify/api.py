@@ -255,8 +255,9 @@ def conditions(problem) -> ConditionsResult:
     return check_conditions_of(problem, regions, cert)
 
 
-#: the small problem :func:`warm_up` solves under each formula: a double integrator on a coarse
-#: grid (the tutorial's system)
+#: the small problem :func:`warm_up` solves under each formula: the tutorial's double integrator,
+#: with an obstacle it can pass both ways so that every formula is realizable (an unrealizable
+#: run would leave the model check's and the simulation's kernels uncompiled)
 _WARM_SPEC = """
 name = "warm_up"
 [system]
@@ -270,15 +271,15 @@ tau = 0.5
 [state_space]
 lower = [0, -2]
 upper = [10, 2]
-eta = [0.5, 0.25]
+eta = [0.1, 0.1]
 [input_space]
 lower = [-1]
 upper = [1]
-eta = [0.5]
+eta = [0.25]
 [growth_bound]
 kind = "auto"
 [sets.obstacle]
-boxes = [[[4, 5], [-2, 0.8]]]
+boxes = [[[4, 5], [-0.8, 0.8]]]
 [sets.target]
 boxes = [[[8, 9], [-0.5, 0.5]]]
 [sets.home]
@@ -289,7 +290,7 @@ initial = [1, 0]
 [abstraction]
 exclude = ["obstacle"]
 [simulation]
-max_steps = 40
+max_steps = 60
 """
 
 #: formulas covering the fixed points, the automaton route and the checks of each

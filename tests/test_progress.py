@@ -97,8 +97,11 @@ def test_solve_reports_its_stages_to_a_callback():
 def test_warm_up_solves_every_kind_of_formula(capsys):
     """dqverify warm-up: a small problem under each formula kind (the fixed points, the
     automaton route, responses), each solved and reported."""
-    from dqverify.api import WARM_FORMULAS
+    import dqverify as dq
+    from dqverify.api import _WARM_SPEC, WARM_FORMULAS
     from dqverify.cli import main
+    for f in WARM_FORMULAS[:1]:  # realizable, so the checks' and simulation's kernels compile
+        assert dq.solve(dq.problem_from_toml(_WARM_SPEC.replace("FORMULA", f))).verdict == "holds"
     assert main(["warm-up"]) == 0
     out = capsys.readouterr().out
     for f in WARM_FORMULAS:
