@@ -588,10 +588,14 @@ def main(argv=None) -> int:
                 "export": _export, "conditions": _conditions,
                 "check": _check, "automaton": _automaton, "plugins": lambda a: _plugins()}
     import numpy as np
+    import contextlib
+    from .progress import bars  # deferred: start-up
+    shown = bars(sys.stderr) if not args.quiet and sys.stderr.isatty() \
+        else contextlib.nullcontext()
     try:
         # inf/NaN are handled where they arise (disabled pairs, refused enclosures, a
         # stopped simulation): numpy's warnings would only be noise on the terminal
-        with np.errstate(all="ignore"):
+        with np.errstate(all="ignore"), shown:
             return commands[args.command](args)
     except SoundnessAlarm as e:  # a check refuted the abstraction: inconclusive, exit 3
         print(f"dqverify: soundness alarm: {_clean(str(e), 2000)}", file=sys.stderr)

@@ -7,6 +7,10 @@ synthesis, the independent checks, the simulation, ...). A daemon thread watches
 seconds; numba's compilations say so themselves (:mod:`dqverify.systems.kernels`). Under
 ``--quiet`` the log is not shown, and neither are these lines.
 
+On a terminal the command line shows a bar instead (:func:`bars`, tqdm): one line per running
+stage with its elapsed time and what it is at, and the log's lines printed above it; the
+"still" lines are then not printed.
+
 A caller can also follow the stages directly: :func:`listen` registers a callback
 ``progress(stage, seconds)`` that is called when a stage starts (``seconds`` 0) and at every
 beat (``dqverify.api.solve(..., progress=...)``; a notebook can drive a bar with it).
@@ -19,7 +23,7 @@ import logging
 import threading
 import time
 
-__all__ = ["stage", "listen", "note", "BEAT_S"]
+__all__ = ["stage", "listen", "note", "bars", "BEAT_S"]
 
 log = logging.getLogger("dqverify.progress")
 
@@ -32,6 +36,7 @@ _listeners: list = []
 _last = [time.perf_counter()]
 _started = [False]
 _detail = [""]  # what the innermost stage last said of itself (a fixed point's level)
+_bar = {"on": False, "file": None, "bars": []}  # terminal bars (tqdm): one per running stage
 
 
 class _Seen(logging.Handler):
@@ -58,6 +63,9 @@ def _watch() -> None:
             listeners = list(_listeners)
         if top is None:
             continue
+        if _bar["on"]:
+            _refresh_bar()
+            continue
         now = time.perf_counter()
         if now - _last[0] >= BEAT_S and now - top[1] >= BEAT_S:
             detail = _detail[0]
@@ -66,6 +74,45 @@ def _watch() -> None:
             _last[0] = now
             for f in listeners:
                 _call(f, top[0], now - top[1])
+
+
+def _refresh_bar() -> None:
+    with _lock:
+        bar = _bar["bars"][-1] if _bar["bars"] else None
+    if bar is not None:
+        bar.set_postfix_str(_detail[0], refresh=True)
+
+
+def _open_bar(name):
+    import shutil
+
+    from tqdm import tqdm
+    # the terminal's width (a terminal that reports none, as some ptys do, gets 100)
+    size = shutil.get_terminal_size((100, 24))
+    return tqdm(total=None, desc=name, file=_bar["file"], leave=False, mininterval=0.5,
+                bar_format="dqverify: {desc} {elapsed}{postfix}", ncols=size.columns,
+                nrows=max(size.lines, 2))
+
+
+@contextlib.contextmanager
+def bars(file):
+    """Inside: the stages show as tqdm bars on ``file`` (a terminal), and the ``dqverify``
+    log's lines are printed above them. Without tqdm installed, the plain lines stay."""
+    try:
+        from tqdm.contrib.logging import logging_redirect_tqdm
+    except ImportError:
+        yield
+        return
+    _bar["on"], _bar["file"] = True, file
+    try:
+        with logging_redirect_tqdm(loggers=[logging.getLogger()]):
+            yield
+    finally:
+        _bar["on"] = False
+        with _lock:
+            left, _bar["bars"] = _bar["bars"], []
+        for b in left:
+            b.close()
 
 
 def _call(f, name, seconds) -> None:
@@ -80,10 +127,13 @@ def stage(name: str):
     """Mark the running stage ``name`` (e.g. "synthesis (until)") for the progress lines."""
     _start()
     now = time.perf_counter()
+    bar = _open_bar(name) if _bar["on"] else None
     with _lock:
         _stages.append((name, now))
         listeners = list(_listeners)
         _detail[0] = ""
+        if bar is not None:
+            _bar["bars"].append(bar)
     for f in listeners:
         _call(f, name, 0.0)
     try:
@@ -94,6 +144,10 @@ def stage(name: str):
                 _stages.pop()
             else:  # unbalanced (an exception between nested stages): drop this one
                 _stages[:] = [s for s in _stages if s[0] != name]
+            if bar is not None and bar in _bar["bars"]:
+                _bar["bars"].remove(bar)
+        if bar is not None:
+            bar.close()
 
 
 def note(detail: str) -> None:

@@ -107,3 +107,20 @@ def test_warm_up_solves_every_kind_of_formula(capsys):
     for f in WARM_FORMULAS:
         assert f"  {f}: " in out
     assert "later runs load the kernels from the cache" in out
+
+
+def test_on_a_terminal_the_stages_are_bars(monkeypatch):
+    """bars(): each stage draws a tqdm status line (its name, the elapsed time and what it is
+    at) on the terminal stream, and no "still" line is printed."""
+    import io
+    import dqverify.progress as progress
+    pytest = __import__("pytest")
+    pytest.importorskip("tqdm")
+    term = io.StringIO()
+    with progress.bars(term):
+        with progress.stage("testing the bar"):
+            progress.note("level 7")
+            time.sleep(1.2)
+    text = term.getvalue()
+    assert "dqverify: testing the bar 00:0" in text and "level 7" in text
+    assert "still" not in text and not progress._bar["on"]
