@@ -103,10 +103,12 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"dqverify: error: {message}\n")
 
 
-def _plot_options(p):
-    p.add_argument("--plot", action="store_true",
-                   help="write DIR/plot.png: the winning domain, the sets, the start, the "
-                        "regions coloured by μ, the guide path and the trajectory")
+def _plot_options(p, redraw=False):
+    """The picture's options: of ``verify``/``explain``, or of ``plot`` (``redraw``)."""
+    if not redraw:
+        p.add_argument("--plot", action="store_true",
+                       help="write DIR/plot.png: the winning domain, the sets, the start, the "
+                            "regions coloured by μ, the guide path and the trajectory")
     p.add_argument("--plot-dims", default=None, metavar="X,Y",
                    help="the two state coordinates the plot shows (names or indices; default "
                         "the first two; the others are projected)")
@@ -174,16 +176,9 @@ def _parser():
     pl.add_argument("folder", help="the output folder of a verify run")
     pl.add_argument("--spec", default=None, help="the spec file (default: the one report.json "
                                                  "names)")
-    pl.add_argument("--plot-dims", default=None, metavar="X,Y",
-                    help="the two state coordinates to draw (names or indices; default the "
-                         "first two)")
-    pl.add_argument("--plot-format", choices=("png", "svg"), default="png",
-                    help="PNG (default) or SVG")
+    _plot_options(pl, redraw=True)
     pl.add_argument("--out", default=None, metavar="FILE",
                     help="the picture's file (default FOLDER/plot.png or .svg)")
-    pl.add_argument("--plot-input", default=None, metavar="U",
-                    help="colour the winning domain by the input U the controller applies "
-                         "first in each cell (a 2-D uniform grid)")
     pl.add_argument("--debug", action="store_true",
                     help="print the traceback of an internal error")
     pl.set_defaults(max_spec_size=None, max_memory=None)

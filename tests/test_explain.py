@@ -2,6 +2,7 @@
 computes, suggestions ranked by them, and the suggestions tried; the grid warnings of ``check``
 before any work; the report's wording on empty domains and goals."""
 import json
+from pathlib import Path
 
 import pytest
 
@@ -9,36 +10,9 @@ import dqverify as dq
 from dqverify.cli import main
 from dqverify.explain import explain, input_authority
 
-DI = """
-name = "double_integrator"
-[system]
-states = ["p", "v"]
-inputs = ["a"]
-[system.dynamics]
-p = "v"
-v = "a"
-[sampling]
-tau = 0.5
-[state_space]
-lower = [0, -2]
-upper = [10, 2]
-eta = [0.1, 0.1]
-[input_space]
-lower = [-0.1]
-upper = [0.1]
-eta = [0.05]
-[growth_bound]
-kind = "auto"
-[sets.obstacle]
-boxes = [[[4, 5], [-2, 0.8]]]
-[sets.target]
-boxes = [[[8, 9], [-0.5, 0.5]]]
-[specification]
-formula = "G !obstacle & F target"
-initial = [1, 0]
-[abstraction]
-exclude = ["obstacle"]
-"""
+ROOT = Path(__file__).resolve().parents[1]
+#: the issue's double integrator with |a| <= 0.1 (the tutorial's unrealizable example)
+DI = (ROOT / "examples" / "double_integrator_slow.toml").read_text()
 
 
 def _spec(tmp_path, text, name="di.toml"):
