@@ -40,10 +40,28 @@ _bar = {"on": False, "file": None, "bars": []}  # terminal bars (tqdm): one per 
 
 
 class _Seen(logging.Handler):
-    """Notes the time of every record of the ``dqverify`` log (shown or not)."""
+    """Notes the time of every record of the ``dqverify`` log (shown or not). Being a handler
+    of that logger, it would hide Python's last-resort handler (warnings on stderr when the
+    application configured no logging): it passes such records on to it itself."""
 
     def emit(self, record) -> None:
         _last[0] = time.perf_counter()
+        if record.levelno >= logging.WARNING and not _configured(record.name):
+            last = logging.lastResort
+            if last is not None and record.levelno >= last.level:
+                last.handle(record)
+
+
+def _configured(name: str) -> bool:
+    """Whether a handler other than ours would see a record of logger ``name``."""
+    lg = logging.getLogger(name)
+    while lg is not None:
+        if any(not isinstance(h, _Seen) for h in lg.handlers):
+            return True
+        if not lg.propagate:
+            return False
+        lg = lg.parent
+    return False
 
 
 def _start() -> None:

@@ -124,3 +124,16 @@ def test_on_a_terminal_the_stages_are_bars(monkeypatch):
     text = term.getvalue()
     assert "dqverify: testing the bar 00:0" in text and "level 7" in text
     assert "still" not in text and not progress._bar["on"]
+
+
+def test_the_watch_does_not_hide_warnings_of_an_unconfigured_application():
+    """The progress watch is a handler of the dqverify logger; without any logging set up by
+    the application, dqverify's warnings still reach stderr (Python's last resort), and info
+    lines do not."""
+    import subprocess
+    import sys
+    code = ("import logging\nfrom dqverify import progress\nwith progress.stage('x'):\n    pass\n"
+            "logging.getLogger('dqverify.t').warning('w-line')\n"
+            "logging.getLogger('dqverify.t').info('i-line')\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert "w-line" in r.stderr and "i-line" not in r.stderr
