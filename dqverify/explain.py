@@ -36,7 +36,7 @@ from .abstractions.refinement import WINNING, broken_regions, win_fractions
 from .api import solve as _solve
 from .errors import DQVerifyError
 from .games.fixpoints import pairs_inside, reach
-from .games.formula import label
+from .games.formula import between_samples_obligation, label
 from .io.spec import parse_spec
 
 __all__ = ["Explanation", "explain", "input_authority", "TRY_PAIRS"]
@@ -209,10 +209,14 @@ def _facts(sol) -> tuple:
     if sol.grid is None:
         lines, chain = _chain_facts(sol)
         facts += lines
+    if sol.grid is not None:
+        facts += _wide_boxes(sol)
     pipes = sol.pipes
     if pipes is not None and pipes.disabled:
+        preds, _ = between_samples_obligation(p.task, p.formula)
+        what = " | ".join(f"({q})" for q in preds) if preds else "what must hold"
         facts.append(f"the between-samples proof disabled {pipes.disabled:,} of {pipes.pairs:,} "
-                     "pairs (their flow between samples may touch a set the formula avoids)")
+                     f"pairs: their flow between samples may leave {what}")
     return tuple(facts), slow, thin, chain
 
 
@@ -267,10 +271,29 @@ def _chain_facts(sol) -> list:
     return out, named
 
 
+def _wide_boxes(sol) -> list:
+    """Coordinates whose successor boxes span most of the axis: the growth bound (or the
+    spread of the post) is as wide as the state space there."""
+    g, boxes = sol.grid, sol.boxes
+    lo = np.asarray(boxes.lo)
+    on = np.flatnonzero(lo[:, 0] >= 0)
+    if not len(on):
+        return []
+    if len(on) > 200_000:
+        on = np.random.default_rng(0).choice(on, 200_000, replace=False)
+    width = ((np.asarray(boxes.hi)[on].astype(np.int64) - lo[on]) % g.npts) + 1
+    med = np.median(width, axis=0)
+    names = sol.problem.system.state_names
+    return [f"a successor box spans {int(med[k])} of the {int(g.npts[k])} cells of {names[k]} "
+            f"(the median over the enabled pairs): the growth bound over one period is about "
+            f"as wide as the state space there (a shorter tau, or a smaller growth bound)"
+            for k in range(g.n) if g.npts[k] > 2 and med[k] >= 0.5 * g.npts[k]]
+
+
 def _safety_facts(sol) -> list:
     """For a formula that keeps a set (the ``stay`` of G p, p U q, G p & F q): the cells of the
     set from which every enabled input may leave it in one step, and where they are."""
-    p, task = sol.problem, sol.problem.task
+    task = sol.problem.task
     if sol.grid is None or task.stay is None or task.kind == "automaton":
         return []
     g = sol.grid
@@ -324,8 +347,9 @@ def _reach_facts(sol) -> list:
     won = value >= 0
     if not won.any():
         return ["the backward reach from the target wins no cell"]
-    return [f"the backward reach from the target stopped after {int(value[won].max()) + 1} "
-            f"levels at {int(won.sum()):,} cells"]
+    levels = int(value[won].max()) + 1
+    return [f"the backward reach from the target stopped after {levels} level"
+            f"{'s' * (levels != 1)} at {int(won.sum()):,} cells"]
 
 
 def _empty_conjuncts(sol) -> list:

@@ -119,3 +119,41 @@ def test_a_memory_refusal_names_where_the_limit_was_set(tmp_path, capsys):
     g = _spec(tmp_path, DI, "plain.toml")
     assert main(["verify", str(g), "--out", str(tmp_path / "o"), "-q", "--max-memory", "20MB"]) == 2
     assert "limit 20 MB (--max-memory)" in capsys.readouterr().err
+
+
+def test_successor_boxes_as_wide_as_the_axis_are_named(tmp_path):
+    """An unstable x' = 2 x + u over a long period (growth e^2.4 = 11 cells): the growth bound
+    spans most of the axis,
+    and explain says so (the fact that points at a shorter tau)."""
+    text = """
+name = "unstable"
+[system]
+states = ["x", "y"]
+inputs = ["u"]
+[system.dynamics]
+x = "2*x + u"
+y = "-y"
+[sampling]
+tau = 1.2
+[state_space]
+lower = [-1, -1]
+upper = [1, 1]
+eta = [0.1, 0.1]
+[input_space]
+lower = [-1]
+upper = [1]
+eta = [0.5]
+[growth_bound]
+kind = "auto"
+[sets.goal]
+boxes = [[[-0.1, 0.1], [-0.1, 0.1]]]
+[specification]
+formula = "F goal"
+initial = [0.5, 0.5]
+"""
+    sol = dq.solve(dq.load_spec(_spec(tmp_path, text, "unstable.toml")), simulate=False)
+    assert not sol.realizable
+    e = explain(sol, try_suggestions=False)
+    assert any(f.startswith("a successor box spans") and "cells of x" in f for f in e.facts), \
+        e.facts
+    assert not any("cells of y" in f for f in e.facts)  # y contracts: its boxes are narrow
