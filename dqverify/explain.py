@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .abstractions.refinement import WINNING, broken_regions, win_fractions
+from .abstractions.uniform import TransitionBoxes
 from .api import solve as _solve
 from .errors import DQVerifyError
 from .games.fixpoints import pairs_inside, reach
@@ -171,6 +172,14 @@ def _verdict(sol) -> str:
             f"({sol.controller.domain_size:,} states)")
 
 
+def _stored(sol) -> bool:
+    """Whether the run's successor boxes are rows in this process (in memory or in tiles):
+    the facts that read boxes need them (block tables and dask workers keep none here)."""
+    b = sol.boxes
+    return (sol.grid is not None and type(b) is TransitionBoxes
+            and b.backend.name in ("in-process", "tiled"))
+
+
 def _facts(sol) -> tuple:
     """(facts, the coordinates no input moves by a cell, the sets holding no whole cell)."""
     p = sol.problem
@@ -186,7 +195,8 @@ def _facts(sol) -> tuple:
                              f"typical cell ({c:.2f} cells of {sol.grid.eta[k]:g}): no input "
                              f"forces {names[k]} into another cell, so every cell keeps its own "
                              f"{names[k]} among its successors")
-    if sol.grid is not None:
+    stored = _stored(sol)
+    if stored:
         share = _self_loops(sol.boxes)
         if share is not None and share > 0.5:
             facts.append(f"{share:.0%} of the enabled (cell, input) pairs keep their own cell "
@@ -199,7 +209,8 @@ def _facts(sol) -> tuple:
     for n in thin:
         facts.append(f"the set {n} holds no whole cell: a run can be sure to be in it only at "
                      "a finer eta")
-    facts += _safety_facts(sol)
+    if stored:
+        facts += _safety_facts(sol)
     facts += _reach_facts(sol)
     near = _nearest_winning(sol)
     if near is not None and not sol.realizable:
@@ -209,7 +220,7 @@ def _facts(sol) -> tuple:
     if sol.grid is None:
         lines, chain = _chain_facts(sol)
         facts += lines
-    if sol.grid is not None:
+    if stored:
         facts += _wide_boxes(sol)
     pipes = sol.pipes
     if pipes is not None and pipes.disabled:
@@ -341,7 +352,7 @@ def _next_to(g, mask) -> np.ndarray:
 def _reach_facts(sol) -> list:
     """For a reach part: how far the backward reach from the target got."""
     ctrl = sol.controller
-    if sol.grid is None or ctrl.kind not in ("reach", "until", "reach_safe"):
+    if sol.grid is None or ctrl.kind not in ("reach", "until", "reach_safe") or ctrl.value is None:
         return []
     value = np.asarray(ctrl.value[0])
     won = value >= 0

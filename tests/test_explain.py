@@ -157,3 +157,46 @@ initial = [0.5, 0.5]
     assert any(f.startswith("a successor box spans") and "cells of x" in f for f in e.facts), \
         e.facts
     assert not any("cells of y" in f for f in e.facts)  # y contracts: its boxes are narrow
+
+
+def test_explain_on_tiles_and_block_tables(tmp_path):
+    """The facts that read boxes run on stored boxes (in memory or tiles) and are left out on
+    block tables, where the rows are not stored: explain still answers, never crashes."""
+    tiled = _spec(tmp_path, DI + "\n[execution]\ntile_cells = 700\n", "tiled.toml")
+    sol = dq.solve(dq.load_spec(tiled), simulate=False)
+    assert sol.execution.mode == "tiled" and not sol.realizable
+    e = explain(sol, try_suggestions=False)
+    assert any(" cells that keep !obstacle have no input" in f for f in e.facts)
+    text = """
+name = "two_slow_integrators"
+[system]
+states = ["x", "y"]
+inputs = ["a", "b"]
+[system.dynamics]
+x = "a"
+y = "b"
+[sampling]
+tau = 0.5
+[state_space]
+lower = [0, 0]
+upper = [4, 4]
+eta = [0.1, 0.1]
+[input_space]
+lower = [-0.05, -0.05]
+upper = [0.05, 0.05]
+eta = [0.05, 0.05]
+[growth_bound]
+kind = "auto"
+[sets.goal]
+boxes = [[[3, 4], [3, 4]]]
+[specification]
+formula = "F goal"
+initial = [0.5, 0.5]
+[execution]
+representation = "factored"
+"""
+    sol = dq.solve(dq.load_spec(_spec(tmp_path, text, "f.toml")), simulate=False)
+    assert sol.execution.mode == "factored" and not sol.realizable
+    e = explain(sol, try_suggestions=False)
+    assert any(f.startswith("the inputs move x by at most") for f in e.facts), e.facts
+    assert not any("successor box spans" in f for f in e.facts)
