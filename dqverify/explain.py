@@ -90,11 +90,12 @@ def input_authority(sol, sample: int = SAMPLE_CELLS, seed: int = 0):
     if not len(cells):
         return None
     rng = np.random.default_rng(seed)
+    U = np.asarray(sol.inputs, float)
+    M = len(U)
+    sample = max(50, min(sample, 400_000 // max(M, 1)))  # at most about 4·10⁵ posts
     if len(cells) > sample:
         cells = np.sort(rng.choice(cells, sample, replace=False))
     X = g.centres(cells)
-    U = np.asarray(sol.inputs, float)
-    M = len(U)
     Xr = np.repeat(X, M, axis=0)
     Ur = np.tile(U, (len(X), 1))
     if p.system.discrete:
@@ -234,9 +235,10 @@ def _facts(sol) -> tuple:
 def _chain_facts(sol) -> list:
     """Where the region chain of a dynamic abstraction breaks: for each target the formula must
     reach (its goal, or each recurrence target), the backward reach to it (staying in what
-    must hold) solved on the dynamic model alone; walking the chain back from the target's
-    region, the first region with no state that reaches the target is where the handover
-    breaks. (fact lines, the regions named)"""
+    must hold) solved on the dynamic model alone, and the share of each region's states it
+    wins; the regions just before and after each winning stretch of the chain
+    (:func:`dqverify.abstractions.refinement.broken_regions`, the refinement's own rule) are
+    where the handover breaks. (fact lines, the regions named)"""
     dm, p = sol.dm, sol.problem
     task = p.task
     targets = list(task.targets) if task.kind == "recurrence" else (
