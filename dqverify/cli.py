@@ -461,6 +461,10 @@ def _verify(args) -> int:
     except (OSError, ValueError) as e:
         raise _BadUsage(f"cannot create the output folder {out}: "
                         f"{reason(e)}")
+    wants_plot = args.plot or args.plot_dims is not None or args.plot_input is not None
+    if wants_plot and problem.system.n < 2:
+        raise _BadUsage(f"a plot draws two state coordinates; {problem.name} has one "
+                        "(leave out --plot)")
     if args.plot_input is not None and (problem.kind != "uniform" or problem.system.n != 2):
         raise _BadUsage("--plot-input colours the winning domain of a uniform grid in two "
                         f"state coordinates (a cell is then a pixel); {problem.name} has "

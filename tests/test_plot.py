@@ -106,3 +106,35 @@ def test_the_chosen_input_colours_a_2d_domain(tmp_path, capsys):
     assert main(["verify", str(SPECS / "unicycle_reach.toml"), "--out", str(tmp_path / "u"),
                  "-q", "--plot-input", "0"]) == 2
     assert "two state coordinates" in capsys.readouterr().err
+
+
+def test_a_one_dimensional_system_is_told_before_any_work(tmp_path, capsys):
+    spec = tmp_path / "one.toml"
+    spec.write_text("""
+name = "one"
+[system]
+states = ["x"]
+inputs = ["u"]
+[system.dynamics]
+x = "u"
+[sampling]
+tau = 0.5
+[state_space]
+lower = [0]
+upper = [1]
+eta = [0.1]
+[input_space]
+lower = [-1]
+upper = [1]
+eta = [0.5]
+[growth_bound]
+kind = "auto"
+[sets.goal]
+boxes = [[[0.8, 1.0]]]
+[specification]
+formula = "F goal"
+initial = [0.1]
+""")
+    assert main(["verify", str(spec), "--out", str(tmp_path / "o"), "--plot"]) == 2
+    assert "a plot draws two state coordinates" in capsys.readouterr().err
+    assert not (tmp_path / "o" / "report.json").exists()
