@@ -470,7 +470,7 @@ def _verify(args) -> int:
                         f"state coordinates (a cell is then a pixel); {problem.name} has "
                         + (f"{problem.system.n} state coordinates" if problem.system.n != 2
                            else "a dynamic abstraction"))
-    _input_index(args.plot_input, problem)
+    plot_input = _input_index(args.plot_input, problem)
     if problem.kind == "uniform":  # hopeless grids said before any work
         from .checks.diagnose import grid_warnings  # deferred: start-up (numpy)
         for line in grid_warnings(problem, problem.state_grid(), problem.input_grid()):
@@ -491,10 +491,8 @@ def _verify(args) -> int:
             raise _BadUsage(str(e)) from None
     from .progress import stage  # deferred: start-up
     with stage("writing the files"):
-        rep = sol.save(out, plot=args.plot or args.plot_dims is not None
-                       or args.plot_input is not None, plot_dims=dims,
-                       plot_format=args.plot_format,
-                       plot_input=_input_index(args.plot_input, problem))
+        rep = sol.save(out, plot=wants_plot, plot_dims=dims, plot_format=args.plot_format,
+                       plot_input=plot_input)
     if args.json:
         print(json.dumps(rep, indent=2))
     else:

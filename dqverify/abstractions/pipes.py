@@ -43,6 +43,7 @@ from ..systems.growth import auto_growth_affine, directed_enclosure as _enclose
 from ..systems.interval import interval_eval
 from ..errors import DQVerifyError
 from .explicit import keep_pairs
+from .uniform import disable_rows
 
 __all__ = ["PipeCheck", "PipeBudget", "MAX_PIECES", "DEFAULT_BUDGET", "pieces_for", "flow_pipes", "unsafe_pairs",
            "PipeFilter", "keep_safe_pairs"]
@@ -57,6 +58,15 @@ DEFAULT_BUDGET = 4_000_000
 
 class PipeBudget(DQVerifyError):
     """The flow pipes would take more pieces than the default's budget."""
+
+
+def budget_message(classes: int, pieces: int, budget: int) -> str:
+    """Why the default's budget stops the pipes: ``classes`` pipes of ``pieces`` pieces."""
+    return (f"the flow pipes would compute {classes:,} pipes of {pieces} pieces "
+            f"({classes * pieces:,} pieces, more than the default's {budget:,}: about "
+            f"{classes * pieces * 4.4e-6:.0f} s); set between_samples = \"proven\" to run them")
+
+
 #: pairs a :class:`PipeFilter` takes at a time (bounds its per-pair temporaries)
 CHUNK_PAIRS = 1 << 20
 #: pairs per batch of the pipe computation at 4 pieces in 3 dimensions (bounds the
@@ -163,10 +173,7 @@ def unsafe_pairs(problem, kern, U, centres, r0, js, cls, lo_space, hi_space, eta
     _, first, cls = np.unique(cls, return_index=True, return_inverse=True)
     cls = cls.ravel()
     if budget is not None and len(first) * k > budget:
-        raise PipeBudget(f"the flow pipes would compute {len(first):,} pipes of {k} pieces "
-                         f"({len(first) * k:,} pieces, more than the default's {budget:,}: about "
-                         f"{len(first) * k * 4.4e-6:.0f} s); set between_samples = \"proven\" "
-                         f"to run them")
+        raise PipeBudget(budget_message(len(first), k, budget))
     growth = [None] + [auto_growth_affine(problem.system, lo_space, hi_space, U,
                                           q * problem.tau / k, top_r0, w=w)
                        for q in range(1, k)]
@@ -257,7 +264,7 @@ class PipeFilter:
         self.keys = np.empty(0, np.int64)  # the classes whose pipes are kept (sorted)
         self.lo = self.hi = None
         self.ok = np.empty(0, bool)
-        self.classes = self.pairs = self.disabled = self.unsettled = 0
+        self.pairs = self.disabled = self.unsettled = 0
         self.loose = 0.0
         self.seconds = 0.0
         self.over_budget = None
@@ -267,7 +274,7 @@ class PipeFilter:
         return _class_key(js, self.grid.coords(cells), self.grid.npts, self.inv)
 
     def _chunks(self, lo, ranges):
-        """(first pair id, enabled pair ids) per chunk of the filter's cells in ``ranges``."""
+        """The enabled pair ids of each chunk of the cells in ``ranges``."""
         M = len(self.U)
         step = max(1, CHUNK_PAIRS // M)
         for t0, t1 in ranges:
@@ -302,8 +309,7 @@ class PipeFilter:
         return max(1024, BATCH * (32 if pipes else 4) // (self.k * self.grid.n))
 
     def _pipes(self, centres, js):
-        """flow_pipes of pairs at their canonical centres, in batches; the looseness and the
-        classes counted."""
+        """flow_pipes of pairs at their canonical centres, in batches; the looseness noted."""
         P, n, k = len(js), self.grid.n, self.k
         lo, hi = np.empty((P, k, n)), np.empty((P, k, n))
         ok = np.empty(P, bool)
@@ -315,7 +321,6 @@ class PipeFilter:
                 self.growth, self.post)
             if ok[sel].any():
                 self.loose = max(self.loose, float(np.max(widen[ok[sel]] / self.grid.eta)))
-        self.classes += P
         return lo, hi, ok
 
     def _keep_classes(self, cells, js, key) -> None:
@@ -369,18 +374,12 @@ class PipeFilter:
         if self.budget is not None:
             C = self.count_classes(lo, ranges)
             if C * self.k > self.budget:
-                self.over_budget = (
-                    f"the flow pipes would compute {C:,} pipes of {self.k} pieces "
-                    f"({C * self.k:,} pieces, more than the default's {self.budget:,}: about "
-                    f"{C * self.k * 4.4e-6:.0f} s); set between_samples = \"proven\" to run "
-                    f"them")
+                self.over_budget = budget_message(C, self.k, self.budget)
                 return
         for pairs in self._chunks(lo, ranges):
             bad = self._bad(pairs // M, pairs % M)
             off = pairs[bad]
-            lo[off] = 0
-            hi[off] = 0
-            lo[off, 0] = -1
+            disable_rows(lo, hi, off)
             self.pairs += len(pairs)
             self.disabled += len(off)
         self.seconds += time.perf_counter() - t0

@@ -137,11 +137,17 @@ class TransitionBoxes:
         over input atoms forbids at a cell): their rows become [-1, 0, ...] / 0 and the
         transition count is recounted. In-memory boxes only. Returns the pairs disabled."""
         off = np.flatnonzero(~np.asarray(allowed, bool).ravel() & (self.lo[:, 0] >= 0))
-        self.lo[off] = 0
-        self.hi[off] = 0
-        self.lo[off, 0] = -1
+        disable_rows(self.lo, self.hi, off)
         self.n_transitions = int(_count_transitions(self.lo, self.hi))
         return int(len(off))
+
+
+def disable_rows(lo, hi, rows) -> None:
+    """Disable the pairs ``rows`` of the box arrays in place: [-1, 0, ...] / 0, as the kernels
+    write a disabled pair (:func:`_disabled`)."""
+    lo[rows] = 0
+    hi[rows] = 0
+    lo[rows, 0] = -1
 
 
 @njit(cache=True, inline="always")
