@@ -35,6 +35,7 @@ import numpy as np
 from .abstractions.refinement import WINNING, broken_regions, win_fractions
 from .abstractions.uniform import TransitionBoxes
 from .api import solve as _solve
+from .checks.diagnose import formula_sets
 from .errors import DQVerifyError
 from .games.fixpoints import pairs_inside, reach
 from .games.formula import between_samples_obligation, label
@@ -127,17 +128,6 @@ def _self_loops(boxes) -> float | None:
     return float(inside.mean())
 
 
-def _formula_sets(problem) -> list:
-    """The names of the sets the formula reads, in the order the spec declares them."""
-    text = str(problem.formula) if problem.formula is not None else ""
-    return [n for n in problem.sets if _mentions(text, n)]
-
-
-def _mentions(text: str, name: str) -> bool:
-    import re
-    return re.search(rf"(?<![A-Za-z0-9_]){re.escape(name)}(?![A-Za-z0-9_])", text) is not None
-
-
 def _nearest_winning(sol):
     """(distance in cells, centre) of the winning cell nearest the initial cell, or None."""
     c0 = sol.initial_cell
@@ -205,7 +195,7 @@ def _facts(sol) -> tuple:
         if share is None:
             facts.append("no (cell, input) pair is enabled: every post leaves the state space "
                          "or is not finite")
-    thin = [n for n in _formula_sets(p) if n in sol.inner and not np.any(sol.inner[n])
+    thin = [n for n in formula_sets(p) if n in sol.inner and not np.any(sol.inner[n])
             and n not in p.exclude]
     for n in thin:
         facts.append(f"the set {n} holds no whole cell: a run can be sure to be in it only at "

@@ -8,8 +8,8 @@ dynamics. Stage timings are measured here; long stages log progress
 
 from __future__ import annotations
 
-import dataclasses
 import contextlib
+import dataclasses
 import logging
 import time
 
@@ -17,11 +17,20 @@ import numpy as np
 
 from . import plugins
 from .abstractions.dynamic import DynamicModel, build_dynamic, region_lattice
+from .abstractions.explicit import ExplicitModel
+from .abstractions.factored import FactoredBoxes, decoupled_blocks
 from .abstractions.guide import guide_path_of
-from .abstractions.pipes import (CHUNK_PAIRS, DEFAULT_BUDGET, MAX_PIECES, PipeBudget,
-                                 PipeCheck, PipeFilter, keep_safe_pairs)
+from .abstractions.pipes import (
+    CHUNK_PAIRS,
+    DEFAULT_BUDGET,
+    MAX_PIECES,
+    PipeBudget,
+    PipeCheck,
+    PipeFilter,
+    budget_message,
+    keep_safe_pairs,
+)
 from .abstractions.quantizer import UniformQuantizer
-from .abstractions.regions import AUTO_MU, coarsest_mu, first_region
 from .abstractions.refinement import (
     GROWTH,
     ZOOM,
@@ -29,16 +38,20 @@ from .abstractions.refinement import (
     RefinementRound,
     win_fractions,
 )
+from .abstractions.regions import AUTO_MU, coarsest_mu, first_region
 from .abstractions.tiles import TilePlan, fixed_bytes, plan_tiles, release, tile_ranges
-from .abstractions.explicit import ExplicitModel
-from .abstractions.factored import FactoredBoxes, decoupled_blocks
 from .abstractions.uniform import _index_dtype
 from .checks.automaton_loop import check_formula, check_parity, closed_loop
 from .checks.certify import certify
 from .checks.diagnose import diagnose, diagnose_on_the_fly
 from .checks.growth_check import sample_dynamic, sample_growth
-from .checks.results import BisimulationComparison, ControllerCheck, Execution, GrowthCheck
 from .checks.modelcheck import model_check
+from .checks.results import (
+    BisimulationComparison,
+    ControllerCheck,
+    Execution,
+    GrowthCheck,
+)
 from .checks.simulate import simulate
 from .distributed import Cluster, solve_remote
 from .errors import (
@@ -50,17 +63,18 @@ from .errors import (
     UnsupportedFormula,
 )
 from .games.automata import task_of
+from .games.fixpoints import predecessor_index
+from .games.fixpoints.memory import explicit_synthesis_bytes, synthesis_bytes
 from .games.formula import always_holds, between_samples_obligation, label
 from .games.onthefly import MAX_SWEEP_PRIORITIES, is_safety_automaton, sweep_priorities
 from .games.synthesize import synthesize
-from .games.fixpoints import predecessor_index
-from .games.fixpoints.memory import explicit_synthesis_bytes, synthesis_bytes
+from .progress import stage
 from .resources import (
+    LIBRARY_BASELINE,
     check_memory,
     describe_pairs,
     format_bytes,
     memory_limit,
-    LIBRARY_BASELINE,
     pairs_estimate,
     peak_memory,
     resident_memory,
@@ -70,9 +84,9 @@ from .stability.conditions import certificate_of, check_conditions_of
 from .stability.lyapunov import theorem2
 from .symbolic import (
     auto_table_of,
+    cell_masks,
     chosen_model,
     factored_abstraction,
-    cell_masks,
     input_lattice,
     input_restriction,
     measurement_margin,
@@ -82,7 +96,6 @@ from .symbolic import (
     uniform_labels,
 )
 from .systems.growth import auto_growth_affine
-from .progress import stage
 from .systems.kernels import compile_seconds
 
 __all__ = ["DynamicSolution", "Solution", "cell_masks", "input_lattice", "solve", "solve_dynamic"]
@@ -539,9 +552,8 @@ def _remote_budget(problem, filt, excluded):
     if C * filt.k <= filt.budget:
         return filt
     log.warning("warning: default between_samples = \"proven\" falls back to \"sampled\": "
-                "the flow pipes would compute up to %s pipes of %d pieces on the workers "
-                "(more than the default's %s pieces); set between_samples = \"proven\" to "
-                "run them", f"{C:,}", filt.k, f"{filt.budget:,}")
+                "%s (at most, counted before the workers build the boxes)",
+                budget_message(C, filt.k, filt.budget))
     return None
 
 

@@ -21,6 +21,7 @@ real system (the abstraction is conservative).
 from __future__ import annotations
 
 import logging
+import re
 
 import numpy as np
 
@@ -28,9 +29,16 @@ from ..errors import UnsupportedFormula
 from ..games.formula import classify, conjuncts
 from ..games.synthesize import synthesize
 
-__all__ = ["diagnose", "diagnose_on_the_fly", "grid_warnings"]
+__all__ = ["diagnose", "diagnose_on_the_fly", "formula_sets", "grid_warnings"]
 
 log = logging.getLogger(__name__)
+
+
+def formula_sets(problem) -> list:
+    """The names of the sets the formula reads, in the order the spec declares them."""
+    text = str(problem.formula) if problem.formula is not None else ""
+    return [n for n in problem.sets
+            if re.search(rf"(?<![A-Za-z0-9_]){re.escape(n)}(?![A-Za-z0-9_])", text)]
 
 
 def grid_warnings(problem, grid, input_grid) -> list:
@@ -51,11 +59,9 @@ def grid_warnings(problem, grid, input_grid) -> list:
             out.append(f"input {name} has a single value on [{float(problem.input_lower[k]):g}, "
                        f"{float(problem.input_upper[k]):g}] (eta {float(problem.input_eta[k]):g})"
                        ": the controller has no choice in it; a finer input eta")
-    text = str(problem.formula) if problem.formula is not None else ""
-    import re
+    read = set(formula_sets(problem))
     for name, ns in problem.sets.items():
-        if name in problem.exclude or not re.search(
-                rf"(?<![A-Za-z0-9_]){re.escape(name)}(?![A-Za-z0-9_])", text):
+        if name in problem.exclude or name not in read:
             continue
         widths = [np.minimum(np.asarray(b.hi, float), problem.state_upper)
                   - np.maximum(np.asarray(b.lo, float), problem.state_lower) for b in ns.boxes]
