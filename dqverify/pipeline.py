@@ -41,7 +41,7 @@ from .abstractions.refinement import (
 from .abstractions.regions import AUTO_MU, coarsest_mu, first_region
 from .abstractions.tiles import TilePlan, fixed_bytes, plan_tiles, release, tile_ranges
 from .abstractions.uniform import _index_dtype
-from .checks.automaton_loop import check_formula, check_parity, closed_loop
+from .checks.automaton_loop import check_formula, check_parity, check_steady, closed_loop
 from .checks.certify import certify
 from .checks.diagnose import diagnose, diagnose_on_the_fly
 from .checks.growth_check import sample_dynamic, sample_growth
@@ -65,7 +65,13 @@ from .errors import (
 from .games.automata import task_of
 from .games.fixpoints import predecessor_index
 from .games.fixpoints.memory import explicit_synthesis_bytes, synthesis_bytes
-from .games.formula import always_holds, between_samples_obligation, label
+from .games.formula import (
+    always_holds,
+    between_samples_obligation,
+    box_letters,
+    label,
+    letters_between,
+)
 from .games.onthefly import MAX_SWEEP_PRIORITIES, is_safety_automaton, sweep_priorities
 from .games.synthesize import synthesize
 from .progress import stage
@@ -194,8 +200,9 @@ def _filter_bytes(problem, grid, M: int) -> int:
     if inv.any():
         classes = M * int(np.prod(grid.npts[~inv], dtype=np.float64))
         kept = classes * (MAX_PIECES * 16 * grid.n + 9)
+    classes = 4 * grid.size * M if letters_between(problem.task, problem.formula) else 0
     return (FILTER_BYTES_PER_PAIR * min(grid.size * M, CHUNK_PAIRS) + FILTER_BATCH_BYTES
-            + kept)
+            + kept + classes)
 
 
 def _sweep_bytes(Q: int, N: int, dpa=None) -> int:
@@ -366,8 +373,10 @@ def representation_of(problem, grid) -> tuple:
     time and memory: quadrotor4d at η = (0.25, 0.2), 1.6 s and 247 MB against 14 s and
     1.75 GB), and for the fixed shapes where the stored boxes exceed the memory limit (in
     memory their fixed points also give the permissive table; on block tables the shapes
-    other than reach and until go through their automaton). "factored" asked for where it is
-    not allowed is bad input."""
+    other than reach and until go through their automaton). Under ``between_samples =
+    "proven"`` an automaton formula too takes block tables only where the stored boxes exceed
+    the memory limit: the flow pipes disable pairs of stored boxes, and block tables would make
+    the default "sampled". "factored" asked for where it is not allowed is bad input."""
     if problem.representation == "boxes" or problem.kind != "uniform":
         return "boxes", None
     blocks, why = factored_route(problem, grid)
@@ -376,7 +385,9 @@ def representation_of(problem, grid) -> tuple:
             raise InvalidSpec(f"no factored abstraction: {why}", file=problem.file,
                               key="execution.representation")
         return "boxes", None
-    if problem.representation == "factored" or problem.task.kind == "automaton":
+    proven = problem.between_samples == "proven" and not problem.system.discrete
+    if problem.representation == "factored" or (problem.task.kind == "automaton"
+                                                 and not proven):
         return "factored", blocks
     need, _ = uniform_estimate(problem, grid)
     limit, _ = memory_limit(problem.max_memory)
@@ -494,6 +505,15 @@ def _restrict_inputs(problem, boxes, inner, outer, inputs, plan, cluster) -> int
     return off
 
 
+def _letters(problem):
+    """``letters(lo, hi)`` of the automaton's atoms where ``between_samples = "proven"``
+    follows the automaton through the letters between samples (None elsewhere)."""
+    if not letters_between(problem.task, problem.formula):
+        return None
+    return box_letters(problem.task.automaton.atoms, problem.sets, problem.periodic,
+                       problem.state_lower, problem.state_upper)
+
+
 def _always(problem):
     """``holds(lo, hi)`` of what must hold at all times between samples (the spec parser has
     refused the formulas for which there is none, :func:`between_samples_obligation`)."""
@@ -502,22 +522,27 @@ def _always(problem):
                         problem.state_upper)
 
 
-def _pipes_apply(problem, blocks) -> tuple:
+def _pipes_apply(problem, blocks, cluster=None) -> tuple:
     """(the flow pipes run, why not under the default): ``between_samples = "proven"`` on
     stored boxes (in memory, in tiles, on dask workers). Block tables store no per-pair rows
     to disable: the spec's own "proven" is bad input there; the default falls back to
-    "sampled", with a warning and the reason in the report."""
+    "sampled", with a warning and the reason in the report. The letters between samples
+    (:func:`_letters`) are recorded per pair in this process: not on dask workers."""
     if problem.between_samples != "proven" or problem.system.discrete:
         return False, ""
-    if blocks is None:
+    where = ("block tables" if blocks is not None else
+             "dask workers" if cluster is not None and _letters(problem) is not None else None)
+    if where is None:
         return True, ""
+    what = ("the flow pipes disable pairs of stored boxes" if blocks is not None else
+            "the letters the flow shows between samples are recorded per pair in this "
+            "process")
     if problem.between_rule != "default":
-        raise InvalidSpec("between_samples = \"proven\" is built for stored boxes (in memory, "
-                          "tiles or dask), not for block tables: raise the memory limit, or "
-                          "use \"sampled\"", file=problem.file,
+        raise InvalidSpec(f"between_samples = \"proven\": {what}, and this run uses {where}: "
+                          f"raise the memory limit (or leave out the cluster), or use "
+                          f"\"sampled\"", file=problem.file,
                           key="specification.between_samples")
-    why = ("default \"proven\" fell back to \"sampled\": the flow pipes disable pairs of "
-           "stored boxes, and this run uses block tables")
+    why = f"default \"proven\" fell back to \"sampled\": {what}, and this run uses {where}"
     log.warning("warning: %s", why)
     return False, why
 
@@ -527,7 +552,7 @@ def _pipe_filter(problem, grid, inputs, kern, semantics, post):
     the enclosures failing, :func:`_pipes_or_fallback`)."""
     return _pipes_or_fallback(problem, lambda: PipeFilter(
         problem, grid, kern, inputs, _always(problem), post,
-        _pipe_half(problem, grid.n, semantics), _budget(problem)))
+        _pipe_half(problem, grid.n, semantics), _budget(problem), _letters(problem)))
 
 
 def _pipe_result(problem, filt):
@@ -628,7 +653,7 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     """Abstraction, synthesis and checks of a uniform run: stored boxes (in memory, in the
     tiles of ``plan``, or on the dask ``cluster``) or, with ``blocks``, block tables whose
     games are solved on the fly."""
-    proven, fallback = _pipes_apply(problem, blocks)
+    proven, fallback = _pipes_apply(problem, blocks, cluster)
     post = _post_error(problem, grid.first, grid.last, inputs, semantics, timings)
     filt = _pipe_filter(problem, grid, inputs, kern, semantics, post) if proven else None
     t, c = time.perf_counter(), compile_seconds()
@@ -651,6 +676,8 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
                 filt = boxes.pipes  # the workers' checks, joined
     _stage(timings, "abstraction_s", t, c)
     pipes = filt if isinstance(filt, PipeCheck) else _pipe_result(problem, filt)
+    pipe_letters = filt.letter_result() if pipes is not None and isinstance(
+        filt, PipeFilter) else None
     if pipes is not None:  # the pipes ran inside the build: their time is their own stage
         _log_pipes(pipes)
         timings["pipes_s"] = pipes.seconds
@@ -672,7 +699,8 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
                 index = predecessor_index(boxes)
             memory = _guard_synthesis(problem, grid, boxes, index, peak0)
     with stage(f"synthesis ({problem.task.kind})"):
-        ctrl = synthesize(problem.task, boxes, inner, outer, index=index)
+        ctrl = synthesize(problem.task, boxes, inner, outer, index=index,
+                          pipe_letters=pipe_letters)
     del index
     _stage(timings, "synthesis_s", t, c)
     log.info("synthesis (%s%s): domain %d cells in %.3f s", problem.task.kind,
@@ -681,7 +709,7 @@ def _solve_uniform(problem, grid, inputs, kern, semantics, conditions, plan, clu
     sol = Solution(problem, grid, inputs, kern, boxes, ctrl, inner, outer, timings,
                    semantics=semantics, conditions=conditions, growth_check=growth_check,
                    inputs_restricted=restricted, pipes=pipes, post=post,
-                   between_fallback=fallback)
+                   between_fallback=fallback, pipe_letters=pipe_letters)
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
     with stage("checking the controller independently"):
         _independent_checks(sol)
@@ -977,6 +1005,15 @@ def _automaton_checks(sol) -> None:
         view, model = model.backend.closed_loop_view(ctrl, model)
     loop = closed_loop(view, model, cells)
     sol.certificate = check_parity(loop, ctrl.automaton)
+    if sol.pipe_letters is not None and sol.certificate.holds:  # letters between samples
+        why = check_steady(loop, view, sol.pipe_letters, model.n_inputs)
+        if why:
+            sol.certificate = dataclasses.replace(
+                sol.certificate, holds=False, why=f"between samples: {why}")
+        else:
+            sol.certificate = dataclasses.replace(
+                sol.certificate, method=sol.certificate.method + "; the letters between "
+                "samples steady at every node")
     log.info("independent check of the controller (%s): %s", sol.certificate.method,
              "holds" if sol.certificate.holds else "FAILED")
     if p.formula is not None:

@@ -19,7 +19,7 @@ from .abstractions.grid import UniformGrid
 from .abstractions.uniform import TransitionBoxes
 from .checks.results import (BisimulationComparison, ControllerCheck, Execution, GrowthCheck,
                              ModelCheck)
-from .abstractions.pipes import PipeCheck
+from .abstractions.pipes import PipeCheck, PipeLetters
 from .systems.validated import PostError
 from .checks.simulate import Trajectory, simulate, write_csv
 from .games.controller import Controller
@@ -200,6 +200,9 @@ class Solution(SolutionBase):
     inputs_restricted: int | None = None
     #: the flow pipes of ``between_samples = "proven"`` (None: the guarantee is "sampled")
     pipes: PipeCheck | None = None
+    #: the letters the flow pipes show between samples, per pair, where the automaton
+    #: follows them (``between_samples = "proven"``; None elsewhere)
+    pipe_letters: PipeLetters | None = None
     #: the proven error bound of the nominal posts (``[abstraction] post = "validated"``), or
     #: None (RK4 trusted, as in SCOTS)
     post: PostError | None = None

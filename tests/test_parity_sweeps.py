@@ -249,7 +249,7 @@ def test_block_tables_offsets_and_live_cells(which):
     p = dq.problem_from_toml(MIXED.format(formula="F left") if which == "mixed" else ODD)
     boxes, fb, *_ = _stored_and_factored(p)
     letters = (np.zeros(boxes.n_cells, np.int32), np.zeros(2, np.int64),
-               np.zeros(1, np.int32))
+               np.zeros(1, np.int32), np.zeros(0, np.int32), np.ones((1, 1), bool))
     per = np.asarray(boxes.grid.periodic_mask, bool)
     a0, a1, live_a = LocalCells(boxes, letters).offset_range(per)
     b0, b1, live_b = LocalCells(fb, letters).offset_range(per)

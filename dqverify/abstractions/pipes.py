@@ -45,7 +45,7 @@ from ..errors import DQVerifyError
 from .explicit import keep_pairs
 from .uniform import disable_rows
 
-__all__ = ["PipeCheck", "PipeBudget", "MAX_PIECES", "DEFAULT_BUDGET", "pieces_for", "flow_pipes", "unsafe_pairs",
+__all__ = ["PipeCheck", "PipeLetters", "PipeBudget", "MAX_PIECES", "DEFAULT_BUDGET", "pieces_for", "flow_pipes", "unsafe_pairs",
            "PipeFilter", "keep_safe_pairs"]
 
 #: the most pieces a period is cut into
@@ -89,9 +89,63 @@ class PipeCheck:
     looseness_cells: float
     seconds: float
     guarantee: str = "proven"
+    #: the automaton follows the letters the pipes show (:class:`PipeLetters`): the classes
+    #: of (letters shown, letters at τ) among the pairs (0: the route is not used)
+    letter_classes: int = 0
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class PipeLetters:
+    """The letters the flow pipes may show, per pair (the automaton's route of
+    ``between_samples = "proven"``, :func:`dqverify.games.formula.letters_between`):
+    ``combo`` (N·M,) int32, each examined pair's class (−1: a pair not examined, disabled
+    anyway); per class ``shown`` (K,), the letters the pipe may show over the period, and
+    ``landing`` (K,), those of its box at τ, as 64-bit masks
+    (:func:`dqverify.games.formula.box_letters`). The games keep a pair at an automaton
+    state only where :func:`dqverify.games.dpa.steady_pairs` says so."""
+
+    combo: np.ndarray
+    shown: np.ndarray
+    landing: np.ndarray
+
+    @property
+    def n_classes(self) -> int:
+        return int(len(self.shown))
+
+
+class _LetterClasses:
+    """The (shown, landing) classes met so far, numbered in order of first appearance."""
+
+    def __init__(self):
+        self.ids = {}
+        self.shown, self.landing = [], []
+
+    def number(self, shown, landing) -> np.ndarray:
+        key = np.stack([shown, landing], axis=1)
+        uk, inv = np.unique(key, axis=0, return_inverse=True)
+        out = np.empty(len(uk), np.int32)
+        for i, (a, b) in enumerate(uk.tolist()):
+            k = self.ids.get((a, b))
+            if k is None:
+                k = self.ids[(a, b)] = len(self.shown)
+                self.shown.append(a)
+                self.landing.append(b)
+            out[i] = k
+        return out[inv.ravel()]
+
+    def arrays(self) -> tuple:
+        return np.array(self.shown, np.uint64), np.array(self.landing, np.uint64)
+
+
+def _pipe_letters(letters, lo, hi, llo, lhi, margin) -> tuple:
+    """(shown, landing) masks per pair of pipes (P, k, n) and landing boxes (P, n)."""
+    P, k, n = lo.shape
+    m = letters((lo - margin).reshape(-1, n), (hi + margin).reshape(-1, n)).reshape(P, k)
+    return (np.bitwise_or.reduce(m, axis=1) if k else np.zeros(P, np.uint64),
+            letters(llo - margin, lhi + margin))
 
 
 def _speed(f_fn, lo, hi, U) -> np.ndarray:
@@ -115,13 +169,15 @@ def pieces_for(f_fn, lo, hi, U, tau, eta, w=None) -> int:
 
 
 def flow_pipes(problem, kern, centres, r0, U, pair_input, pieces, growth,
-               post_error=None) -> tuple:
+               post_error=None, landing=False) -> tuple:
     """The pipes of the pairs (centre, input) as k boxes each: (lo, hi), each (P, k, n),
     ``settled`` (P,) and the widening of the pieces beyond their start boxes (P, n, the
     largest over the pieces). ``growth[q]`` = (Φ, g) of the automatic bound at t_q for every
     input, valid for cells up to the widest ``r0``; ``pair_input`` indexes U. ``r0``: the
     cells' half-widths, (n,) or per pair (P, n). ``post_error``: the proven error bound of
-    the nominal posts at every time up to τ, per input (M, n), or None (RK4 trusted)."""
+    the nominal posts at every time up to τ, per input (M, n), or None (RK4 trusted).
+    ``landing``: also the box B_k at τ, (lo, hi) each (P, n), appended to the result (it
+    needs ``growth[k]``, the bound at τ)."""
     P, n = centres.shape
     r0 = np.broadcast_to(np.asarray(r0, float), (P, n))
     k = pieces
@@ -149,7 +205,13 @@ def flow_pipes(problem, kern, centres, r0, U, pair_input, pieces, growth,
         lo[:, q], hi[:, q] = Dlo, Dhi
         settled &= ok & np.all(np.isfinite(x), axis=1)
         widen = np.maximum(widen, np.maximum(Blo - Dlo, Dhi - Bhi))
-    return lo, hi, settled, widen
+    if not landing:
+        return lo, hi, settled, widen
+    x = kern.post(centres, Uc, problem.tau, problem.substeps)
+    Phi, g = growth[k]
+    r = np.einsum("pkl,pl->pk", Phi[pair_input], r0) + g[pair_input]
+    settled &= np.all(np.isfinite(x), axis=1)
+    return lo, hi, settled, widen, x - r - z, x + r + z
 
 
 def unsafe_pairs(problem, kern, U, centres, r0, js, cls, lo_space, hi_space, eta,
@@ -242,8 +304,13 @@ class PipeFilter:
     build gives its own tiles."""
 
     def __init__(self, problem, grid, kern, inputs, holds, post_error=None, half=None,
-                 budget=None):
+                 budget=None, letters=None):
         self.problem, self.grid, self.kern, self.holds = problem, grid, kern, holds
+        #: ``letters(lo, hi)`` of the automaton's atoms (:func:`~dqverify.games.formula.
+        #: box_letters`): every pair's letter class is recorded (:class:`PipeLetters`)
+        self.letters = letters
+        self.classes = _LetterClasses()
+        self.combo = None
         self.U = np.ascontiguousarray(np.atleast_2d(inputs), float)
         self.post = None if post_error is None else post_error.any_time
         self.budget = budget
@@ -261,8 +328,11 @@ class PipeFilter:
                                                    self.U, q * problem.tau / self.k, self.r0,
                                                    w=w)
                                 for q in range(1, self.k)]
+        if letters is not None:  # the box at τ: its letters are the next sample's
+            self.growth.append(auto_growth_affine(problem.system, grid.first, self.top,
+                                                  self.U, problem.tau, self.r0, w=w))
         self.keys = np.empty(0, np.int64)  # the classes whose pipes are kept (sorted)
-        self.lo = self.hi = None
+        self.lo = self.hi = self.llo = self.lhi = None
         self.ok = np.empty(0, bool)
         self.pairs = self.disabled = self.unsettled = 0
         self.loose = 0.0
@@ -309,19 +379,25 @@ class PipeFilter:
         return max(1024, BATCH * (32 if pipes else 4) // (self.k * self.grid.n))
 
     def _pipes(self, centres, js):
-        """flow_pipes of pairs at their canonical centres, in batches; the looseness noted."""
+        """flow_pipes of pairs at their canonical centres, in batches; the looseness noted.
+        Returns (lo, hi, ok, llo, lhi): the landing boxes at τ where letters are recorded
+        (else None)."""
         P, n, k = len(js), self.grid.n, self.k
         lo, hi = np.empty((P, k, n)), np.empty((P, k, n))
         ok = np.empty(P, bool)
+        land = self.letters is not None
+        llo, lhi = (np.empty((P, n)), np.empty((P, n))) if land else (None, None)
         step = self._step(pipes=True)
         for a in range(0, P, step):
             sel = slice(a, a + step)
-            lo[sel], hi[sel], ok[sel], widen = flow_pipes(
-                self.problem, self.kern, centres[sel], self.r0, self.U, js[sel], k,
-                self.growth, self.post)
+            out = flow_pipes(self.problem, self.kern, centres[sel], self.r0, self.U, js[sel],
+                             k, self.growth, self.post, landing=land)
+            lo[sel], hi[sel], ok[sel], widen = out[:4]
+            if land:
+                llo[sel], lhi[sel] = out[4:]
             if ok[sel].any():
                 self.loose = max(self.loose, float(np.max(widen[ok[sel]] / self.grid.eta)))
-        return lo, hi, ok
+        return lo, hi, ok, llo, lhi
 
     def _keep_classes(self, cells, js, key) -> None:
         """The pipes of the classes among ``key`` not kept yet, computed and kept."""
@@ -331,22 +407,26 @@ class PipeFilter:
             return
         sel = first[new]
         canon = np.where(self.inv, self.grid.first, self.grid.centres(cells[sel]))
-        lo, hi, ok = self._pipes(canon, js[sel])
+        lo, hi, ok, llo, lhi = self._pipes(canon, js[sel])
         keys = np.concatenate([self.keys, uk[new]])
         order = np.argsort(keys, kind="stable")
         self.keys = keys[order]
-        self.lo = (lo if self.lo is None else np.concatenate([self.lo, lo]))[order]
-        self.hi = (hi if self.hi is None else np.concatenate([self.hi, hi]))[order]
+        join = lambda kept, a: (a if kept is None else np.concatenate([kept, a]))[order]  # noqa: E731
+        self.lo, self.hi = join(self.lo, lo), join(self.hi, hi)
         self.ok = np.concatenate([self.ok, ok])[order]
+        if llo is not None:
+            self.llo, self.lhi = join(self.llo, llo), join(self.lhi, lhi)
 
-    def _bad(self, cells, js) -> np.ndarray:
-        """Per pair whether its pipe may leave what must hold (or did not settle)."""
+    def _bad(self, cells, js) -> tuple:
+        """Per pair whether its pipe may leave what must hold (or did not settle), and its
+        letter class (None where letters are not recorded)."""
         g, n, k = self.grid, self.grid.n, self.k
         shared = bool(self.inv.any())
         if shared:
             key = self._key(cells, js)
             self._keep_classes(cells, js, key)
         bad = np.zeros(len(js), bool)
+        ids = None if self.letters is None else np.empty(len(js), np.int32)
         step = self._step(pipes=not shared)
         margin = self.r0 * 2e-9
         for a in range(0, len(js), step):
@@ -355,16 +435,21 @@ class PipeFilter:
             if shared:  # the class's pipe at its canonical centre, moved to the pair's
                 c = np.searchsorted(self.keys, key[sel])
                 lo, hi, ok = self.lo[c], self.hi[c], self.ok[c]
-                move = np.where(self.inv, centres - g.first, 0.0)[:, None, :]
-                lo, hi = lo + move, hi + move
+                move = np.where(self.inv, centres - g.first, 0.0)
+                lo, hi = lo + move[:, None, :], hi + move[:, None, :]
+                if ids is not None:
+                    llo, lhi = self.llo[c] + move, self.lhi[c] + move
             else:  # every pair is its own class: its pipe, dropped after the batch
-                lo, hi, ok = self._pipes(centres, js[sel])
+                lo, hi, ok, llo, lhi = self._pipes(centres, js[sel])
             if self.holds is not None:
                 out = ~self.holds((lo - margin).reshape(-1, n), (hi + margin).reshape(-1, n))
                 bad[sel] = out.reshape(-1, k).any(axis=1)
+            if ids is not None:
+                ids[sel] = self.classes.number(*_pipe_letters(self.letters, lo, hi, llo, lhi,
+                                                              margin))
             bad[sel] |= ~ok
             self.unsettled += int((~ok).sum())
-        return bad
+        return bad, ids
 
     def __call__(self, lo, hi, ranges) -> None:
         """Disable, in place in the rows ``lo``/``hi`` (N·M, n) of the cell ``ranges``, the
@@ -376,8 +461,12 @@ class PipeFilter:
             if C * self.k > self.budget:
                 self.over_budget = budget_message(C, self.k, self.budget)
                 return
+        if self.letters is not None and self.combo is None:
+            self.combo = np.full(lo.shape[0], -1, np.int32)
         for pairs in self._chunks(lo, ranges):
-            bad = self._bad(pairs // M, pairs % M)
+            bad, ids = self._bad(pairs // M, pairs % M)
+            if ids is not None:
+                self.combo[pairs] = ids
             off = pairs[bad]
             disable_rows(lo, hi, off)
             self.pairs += len(pairs)
@@ -387,7 +476,15 @@ class PipeFilter:
     def check(self) -> PipeCheck:
         """What the filter proved, as the report gives it."""
         return PipeCheck(self.k, self.pairs, self.disabled, self.unsettled,
-                         round(self.loose, 4), round(self.seconds, 4))
+                         round(self.loose, 4), round(self.seconds, 4),
+                         letter_classes=len(self.classes.shown))
+
+    def letter_result(self):
+        """The :class:`PipeLetters` of the pairs examined (None: letters not recorded)."""
+        if self.letters is None:
+            return None
+        combo = self.combo if self.combo is not None else np.zeros(0, np.int32)
+        return PipeLetters(combo, *self.classes.arrays())
 
 
 def keep_safe_pairs(problem, model, centres, half, kern, holds, eta, post_error=None,

@@ -39,7 +39,8 @@ from .graphs import bfs_path, tarjan
 from .ltl_check import check_ltl
 from .results import ControllerCheck, ModelCheck
 
-__all__ = ["AutomatonLoop", "closed_loop", "check_parity", "check_formula", "MAX_LOOP_NODES"]
+__all__ = ["AutomatonLoop", "closed_loop", "check_parity", "check_formula", "check_steady",
+           "MAX_LOOP_NODES"]
 
 #: most closed-loop nodes built
 MAX_LOOP_NODES = 50_000_000
@@ -263,6 +264,63 @@ def check_parity(loop: AutomatonLoop, dpa) -> ControllerCheck:
                           prefix=_describe(loop, prefix, dpa.atoms),
                           cycle=_describe(loop, cyc, dpa.atoms))
     return result(True, time.perf_counter() - t0 + loop.seconds)
+
+
+def _steady(dpa, q, shown, landing) -> str:
+    """"" when the letters ``shown`` between samples and ``landing`` at the next sample are
+    steady at automaton state q, else why not: a search over (state, largest priority passed)
+    with a stack of Python sets, written apart from :func:`dqverify.games.dpa.steady_pairs`,
+    whose docstring states the condition."""
+    L = [a for a in range(dpa.n_letters) if int(shown) >> a & 1]
+    Lam = [a for a in range(dpa.n_letters) if int(landing) >> a & 1]
+    pri = [int(x) for x in dpa.priority]
+    row = [tuple(int(x) for x in r) for r in dpa.delta]
+    nxt = lambda s, a: int(dpa.delta[s, a])  # noqa: E731
+    seen, todo = {(q, -1)}, [(q, -1)]  # -1: no state passed yet
+    while todo:
+        s, m = todo.pop()
+        for a in L:
+            t = nxt(s, a)
+            node = (t, max(m, pri[t]))
+            if node not in seen:
+                seen.add(node)
+                todo.append(node)
+    for sg in Lam:
+        target = nxt(q, sg)
+        top = max(pri[q], pri[target])
+        before = {(q, -1)} | {(nxt(s, a), max(m, pri[nxt(s, a)])) for s, m in seen for a in L
+                              if a != sg}
+        for s, m in sorted(before):
+            s2 = nxt(s, sg)
+            if s2 != target and not (row[s2] == row[target] and max(m, pri[s2]) >= pri[target]):
+                return (f"from state {q}, letters shown between samples reach state {s}, "
+                        f"where the next sample's letter {sg} leads to {s2}, not {target}")
+            if max(pri[s], pri[s2]) > top:
+                return (f"from state {q}, letters shown between samples pass a state of "
+                        f"priority {max(pri[s], pri[s2])}, above both samples' states")
+    return ""
+
+
+def check_steady(loop: AutomatonLoop, ctrl, pipe_letters, M: int) -> str:
+    """"" when at every reachable node of the closed loop the controller's input keeps the
+    automaton where the sampled run goes whatever letters the flow shows between samples
+    (``between_samples = "proven"`` through the automaton), else why not (the first node)."""
+    real = np.flatnonzero((loop.state >= 0) & ~loop.dead)
+    if not len(real):
+        return ""
+    q, c = loop.state[real], loop.cell[real]
+    j = ctrl.choice[q, c]
+    use = j >= 0
+    k = np.asarray(pipe_letters.combo)[c[use] * M + j[use]]
+    if (k < 0).any():
+        return "the controller uses a pair the flow pipes did not examine"
+    done = {}
+    for kk, qq in np.unique(np.stack([k, q[use]], axis=1), axis=0).tolist():
+        why = done.setdefault((kk, qq), _steady(ctrl.automaton, qq, pipe_letters.shown[kk],
+                                                 pipe_letters.landing[kk]))
+        if why:
+            return why
+    return ""
 
 
 def check_formula(loop: AutomatonLoop, formula, atoms) -> ModelCheck:

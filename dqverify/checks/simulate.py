@@ -73,6 +73,8 @@ class Trajectory:
     automaton: dict | None = None
     #: bisimulation semantics: the largest distance between the real and the abstract state
     relation_max_distance: float | None = None
+    #: the automaton's run on the flow's letters, sub-step by sub-step (:class:`_FlowWord`)
+    flow_automaton: dict | None = None
 
     @property
     def steps(self):
@@ -300,6 +302,13 @@ class _Reader:
         inside = self._atoms(pt)
         return self.dpa.letter({a: bool(inside[a][0]) for a in self.dpa.atoms})
 
+    def letters_at(self, P) -> np.ndarray:
+        """The automaton's letters of the rows of P (the sub-steps between two samples)."""
+        P = np.atleast_2d(P)
+        if not len(P):
+            return np.zeros(0, np.int64)
+        return self.dpa.letters_of(self._atoms(P), len(P))
+
     def violations_in(self, P) -> np.ndarray:
         """Rows of P where what must hold at all times fails: the ``stay`` predicate (fixed
         points), or a letter that decides the formula false wherever it is read (automaton
@@ -377,10 +386,12 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     checks = 1 if p.system.discrete else max(p.sim_substeps, p.sim_check_points)
     h_tau = p.tau / checks
     letters, violations = [], []
+    flow = None
     if dpa is not None:  # the automaton reads the letter of the real state at every sample
         letters.append(rd.letter_at(x))
         m = int(dpa.delta[dpa.initial, letters[0]]) if c >= 0 and ctrl.domain[c] else -1
         univ = dpa.verdicts() == 1
+        flow = _FlowWord(dpa, letters[0], solution)
     else:
         m = ctrl.initial_memory(c)
     if rd.violations_in(x)[0] and not (task.stay is not None and rd.goal_here(x)):
@@ -426,6 +437,8 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
         if dpa is not None:
             letters.append(rd.letter_at(x))
             m_next = int(dpa.delta[m, letters[-1]])
+            violations += flow.period(rd.letters_at(P[:-1]), letters[-1], m_next, times[-1],
+                                      h_tau, P)
         visits.update(x)
         inputs.append(u.copy())
         states.append(x.copy())
@@ -452,8 +465,77 @@ def simulate(solution, x0=None, max_steps=None) -> Trajectory:
     traj.clearance = clear.result()
     if dpa is not None:
         traj.letters = np.array(letters, np.int64)
+        traj.flow_automaton = flow.result()
+        if (flow.violated or flow.differ) and not traj.reason:
+            traj.reason = flow.first
+            traj.ok = False
     _finish(traj, solution, tr, dist, dpa, len(states), len(inputs))
     return traj
+
+
+class _FlowWord:
+    """The automaton run on the word of the *flow*, not only of the samples: between two
+    samples it reads every change of letter at the integration sub-steps, then the next
+    sample's letter unless it was the last change (a stuttering of the signal's word, which
+    a formula without X cannot tell from it). A state that accepts no continuation is a violation in continuous time at
+    that sub-step, on every route and under either ``between_samples``: the sampled run can
+    miss it (a wall of ``!wall U target`` jumped between samples). Where the game followed
+    the letters between samples (``between_samples = "proven"`` through the automaton,
+    :class:`~dqverify.abstractions.pipes.PipeLetters`), the theorem of
+    :func:`dqverify.games.dpa.steady_pairs` says the flow's run is at every sample in the
+    sampled run's state or in one with the same transitions: anything else is reported as a
+    violation (a soundness alarm)."""
+
+    def __init__(self, dpa, first_letter, solution):
+        self.dpa, self.v = dpa, dpa.verdicts()
+        self.q = int(dpa.delta[dpa.initial, first_letter])
+        self.last = int(first_letter)
+        pipes = solution.pipes
+        self.steady = bool(pipes is not None and pipes.letter_classes)
+        self.violated = self.v[self.q] < 0
+        self.changes = 0
+        self.differ = 0
+        self.first = None
+
+    def period(self, between, sample_letter, m_next, t0, h, P) -> list:
+        """Read one period: the sub-steps' letters ``between`` (the points P[:-1]), then the
+        sample's; returns the violations found ((t, point) pairs)."""
+        out = []
+        d = self.dpa.delta
+        changed = False
+        for i, a in enumerate(np.asarray(between, np.int64).tolist()):
+            if a != self.last:
+                self.q, self.last = int(d[self.q, a]), a
+                self.changes += 1
+                changed = True
+                if self.v[self.q] < 0 and not self.violated:
+                    self.violated = True
+                    self.first = ("the letters the flow shows between samples lead the "
+                                  f"automaton to state {self.q}, which accepts no "
+                                  f"continuation")
+                    out.append((t0 + (i + 1) * h, P[i].tolist()))
+        if not changed or sample_letter != self.last:  # a change read once, not twice
+            self.q, self.last = int(d[self.q, sample_letter]), int(sample_letter)
+        if self.v[self.q] < 0 and not self.violated:
+            self.violated = True
+            self.first = f"the automaton's state {self.q} accepts no continuation"
+            out.append((t0 + len(P) * h, P[-1].tolist()))
+        if (self.steady and m_next >= 0 and self.q != m_next
+                and not np.array_equal(d[self.q], d[m_next])):  # the same row: the same run
+            self.differ += 1
+            if self.differ == 1:
+                self.first = self.first or (
+                    f"soundness alarm: over the flow's letters the automaton is in state "
+                    f"{self.q} at t = {t0 + len(P) * h:g}, the sampled run in {m_next} (the "
+                    f"letters between samples were proven steady)")
+                out.append((t0 + len(P) * h, P[-1].tolist()))
+            self.q = m_next  # go on from the sampled run's state
+        return out
+
+    def result(self) -> dict:
+        return {"letter_changes_between_samples": self.changes,
+                "final_state": self.q, "violated": bool(self.violated),
+                "differs_from_sampled_run": self.differ, "note": self.first or ""}
 
 
 class _Clearance:
@@ -531,6 +613,9 @@ def _finish(traj, solution, tr, dist, dpa, n_states, n_inputs) -> None:
     disturbance applied and the bisimulation distance, into ``traj``."""
     if dpa is not None:
         traj.automaton = _automaton_verdict(dpa, traj)
+        if (traj.flow_automaton or {}).get("violated"):  # decided false between samples
+            traj.automaton["verdict"] = "violated"
+            traj.automaton["between_samples"] = True
         if traj.automaton["verdict"] == "violated" and not traj.reason:
             traj.reason = (f"the formula is violated by the simulated prefix (automaton state "
                            f"{traj.automaton['violated_at_state']} at step "

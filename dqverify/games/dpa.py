@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DPA", "MAX_ATOMS", "MAX_STATES"]
+__all__ = ["DPA", "MAX_ATOMS", "MAX_STATES", "MAX_STEADY_NODES", "steady_nodes", "steady_pairs",
+           "mask_letters"]
 
 #: most atoms of an automaton (letters are enumerated: 2^MAX_ATOMS of them)
 MAX_ATOMS = 12
@@ -174,3 +175,103 @@ class DPA:
         out.flags.writeable = False
         object.__setattr__(self, "_verdicts", out)  # frozen dataclass: a private cache
         return out
+
+
+def mask_letters(mask) -> np.ndarray:
+    """The letters (bit indices) of a 64-bit letter mask."""
+    m = int(mask)
+    return np.array([s for s in range(64) if m >> s & 1], np.int64)
+
+
+#: most (state, priority) nodes of the search behind :func:`steady_pairs`
+MAX_STEADY_NODES = 4096
+
+
+def steady_nodes(dpa: DPA) -> int:
+    """The (state, largest priority so far) nodes :func:`steady_pairs` searches."""
+    return dpa.n_states * (len(np.unique(dpa.priority)) + 1)
+
+
+def steady_pairs(dpa: DPA, shown, landing) -> np.ndarray:
+    """(K, Q) bool: for each class k of pairs — ``shown[k]``, the letters its flow pipe may
+    show over the period (a 64-bit mask, :func:`dqverify.games.formula.box_letters`), and
+    ``landing[k]``, those of its box at τ — and each automaton state q the automaton is in
+    after the sample's letter, whether the letters between samples are *steady*.
+
+    Between two samples the flow shows a finite sequence of letter changes ℓ₁ … ℓ_m, each in
+    ``shown``, the last the next sample's letter σ ∈ ``landing`` (m = 0: no change, and the
+    sample's letter is read again, as the sampled word does). Read from q, a path passes
+    states s₁ … s_m; before the final σ it is at a state of R≠σ(q) = {q} ∪ {δ*(q, w) : w a
+    word over ``shown`` whose last letter is not σ}. Steady means, for every σ ∈ ``landing``,
+    with t = δ(q, σ) the sampled run's next state, for every such path:
+
+    * it ends in t, or in a state with t's transitions (the same row of δ) after passing a
+      priority ≥ priority(t): from the next letter on the two runs are the same run, and the
+      flow's saw t's priority in the period;
+    * every state it passes has a priority ≤ max(priority(q), priority(t)).
+
+    Then the run on the flow's word (a stuttering of the signal's, which a formula without X
+    cannot tell from it) is at every sample in the sampled run's state or in one with its
+    transitions, and the largest priority it sees infinitely often is the sampled run's
+    (docs/soundness.md, "Letters between samples"): one is accepting iff the other is. The
+    paths are searched over (state, largest priority so far) nodes, at most
+    :data:`MAX_STEADY_NODES` (ValueError beyond)."""
+    shown = np.atleast_1d(np.asarray(shown, np.uint64))
+    landing = np.atleast_1d(np.asarray(landing, np.uint64))
+    Q, A = dpa.n_states, dpa.n_letters
+    d = dpa.delta
+    pv = np.unique(dpa.priority)  # the priorities, ranked: level 0 = nothing passed yet
+    V = len(pv) + 1
+    if Q * V > MAX_STEADY_NODES:
+        raise ValueError(f"{Q * V} (state, priority) nodes, more than {MAX_STEADY_NODES}")
+    lv = np.searchsorted(pv, dpa.priority) + 1  # the level of each state's priority
+    pr = dpa.priority.astype(np.int64)
+    row = np.unique(d, axis=0, return_inverse=True)[1].ravel()  # equal: the same row of δ
+    nodes = np.arange(Q * V)
+    ns, nv = nodes // V, nodes % V
+    out = np.zeros((len(shown), Q), bool)
+    start = np.zeros((Q, Q * V), bool)
+    start[np.arange(Q), np.arange(Q) * V] = True  # (q, level 0)
+
+    def step(a):  # (s, v) --a--> (δ(s, a), max(v, level of δ(s, a))), one-hot (QV, QV)
+        t = d[ns, a]
+        m = np.zeros((Q * V, Q * V), np.int32)
+        m[nodes, t * V + np.maximum(nv, lv[t])] = 1
+        return m
+    for k in range(len(shown)):
+        L, Lam = mask_letters(shown[k]), mask_letters(landing[k])
+        L, Lam = L[L < A].tolist(), Lam[Lam < A].tolist()
+        steps = {a: step(a) for a in L}
+        R = start.copy()  # R[q, (s, v)]: a word over L leads q to s passing level v at most
+        while True:
+            nxt = R.copy()
+            for a in L:
+                nxt |= (R.astype(np.int32) @ steps[a]) > 0
+            if (nxt == R).all():
+                break
+            R = nxt
+        Ri = R.astype(np.int32)
+        ok = np.ones(Q, bool)
+        for sg in Lam:
+            before = start.copy()  # the paths' nodes before the final σ: R≠σ
+            for a in L:
+                if a != sg:
+                    before |= (Ri @ steps[a]) > 0
+            t = d[:, sg]
+            s2 = d[ns, sg]  # per node (s, v): the state after σ, and the top level passed
+            v2 = np.maximum(nv, lv[s2])
+            top = np.maximum(pr, pr[t])  # per q
+            ends = (s2[None, :] == t[:, None]) | ((row[s2][None, :] == row[t][:, None])
+                                                  & (pv[np.maximum(v2, 1) - 1][None, :]
+                                                     >= pr[t][:, None]))
+            low = np.maximum(pr[ns], pr[s2])[None, :] <= top[:, None]
+            ok &= np.all(~before | (ends & low), axis=1)
+        out[k] = ok
+    return out
+
+
+def _one_hot(targets, Q) -> np.ndarray:
+    """(Q, Q) int32: row s has a 1 in column targets[s]."""
+    m = np.zeros((Q, Q), np.int32)
+    m[np.arange(Q), targets] = 1
+    return m

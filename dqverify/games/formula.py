@@ -39,7 +39,7 @@ __all__ = ["Atom", "Const", "Not", "And", "Or", "Implies", "Iff", "Next", "Event
            "Always", "Until", "Release", "parse_formula", "classify", "label", "Task",
            "SUPPORTED", "is_state_predicate", "atoms", "conjuncts", "input_invariants", "weaken",
            "MAX_TOKENS", "MAX_NESTING", "MAX_DEPTH", "always_holds",
-           "between_samples_obligation"]
+           "between_samples_obligation", "letters_between", "box_letters", "MAX_BOX_ATOMS"]
 
 #: most tokens in one formula
 MAX_TOKENS = 10_000
@@ -642,32 +642,73 @@ def _carried_over(f):
     return f
 
 
+def _has_next(f) -> bool:
+    if isinstance(f, Next):
+        return True
+    return any(_has_next(getattr(f, k)) for k in ("arg", "left", "right") if hasattr(f, k))
+
+
+def _automaton_split(formula) -> tuple:
+    """(stays, bad) of a translated formula: the state predicates of its top-level G p
+    conjuncts (in negation normal form), and the first subformula outside class E
+    (:func:`between_samples_obligation`; None: the formula is in it)."""
+    stays, bad = [], None
+    for c in _conjuncts(_nnf(formula)):
+        if isinstance(c, Always):
+            rest = []
+            for d in _conjuncts(c.arg):
+                (stays if is_state_predicate(d) else rest).append(d)
+            b = next((b for b in map(_carried_over, rest) if b is not None), None)
+        else:
+            b = _carried_at(c)
+        bad = bad or b
+    return stays, bad
+
+
+def letters_between(task, formula) -> bool:
+    """Whether ``between_samples = "proven"`` must follow the automaton through the letters
+    the flow shows between samples (issue #26, the second route of docs/soundness.md,
+    "Letters between samples"): a translated formula without X outside class E (``!b U a``
+    beside another goal, F G p, responses, R). The pipes then give every pair the letters its
+    flow may show, and the game keeps a pair at an automaton state only where those letters
+    cannot move the automaton anywhere the sampled run does not go
+    (:func:`dqverify.games.dpa.steady_pairs`)."""
+    if task.kind != "automaton" or formula is None or task.source != "translated":
+        return False
+    return not _has_next(formula) and _automaton_split(formula)[1] is not None
+
+
 def between_samples_obligation(task, formula) -> tuple:
     """(preds, why) for ``between_samples = "proven"``: the state predicates of which one
     must hold at every instant (``preds``, read as a disjunction; () when nothing must), such
     that a run whose sampled word satisfies the formula and whose flow stays in ``preds``
     between samples satisfies the formula in continuous time; ``why`` (a sentence) when the
-    formula is outside what that argument covers (``preds`` is then None).
+    formula is outside what the pipes prove (``preds`` is then None).
 
     Fixed points: the ``stay`` of G p, p ∨ q for p U q (the obligation ends in q). F G p and
     response conjuncts read a state predicate from some time on or whenever another one
-    occurs, which pipes over all times do not decide: refused.
+    occurs: the spec parser sends them through the automaton under "proven"
+    (:func:`dqverify.io.spec`), where the second route below decides them.
 
     Through an automaton, the formula in negation normal form is split into top-level
     conjuncts G p (p a state predicate, also the state-predicate conjuncts of a G (ψ₁ ∧ …)):
-    their conjunction is ``preds``; every other conjunct must be in class E, built from
+    their conjunction is ``preds``. When every other conjunct is in class E, built from
 
         E ::= p | E ∧ E | E ∨ E | F E | G A        A ::= true | false | A ∧ A | A ∨ A | F E | G A
 
-    (docs/soundness.md, "Letters between samples"): truth of an E formula at sample k carries
-    to time kτ, of an A formula to every time in ((k−1)τ, kτ], by induction (a witness at a
-    sample j ≥ k is a witness at jτ ≥ t). X, U and R, and a state predicate under G beside a
-    temporal one, are outside: refused. An automaton read from a file has no formula: refused.
+    (docs/soundness.md, "Letters between samples"), that is all: truth of an E formula at
+    sample k carries to time kτ, of an A formula to every time in ((k−1)τ, kτ], by induction
+    (a witness at a sample j ≥ k is a witness at jτ ≥ t). Otherwise (U, R, a state predicate
+    under G beside a temporal one) the automaton follows the letters between samples
+    (:func:`letters_between`), which needs a stutter-invariant formula: X is refused, and so
+    is an automaton read from a file (its formula, and so its stutter invariance, is not
+    known).
     """
     if task.kind != "automaton":
         if task.kind == "persistence" or task.responses:
             return None, ("F G p and G (a -> F b) read the sets between samples (p from some "
-                          "time on, a whenever it occurs), which the pipes do not check yet")
+                          "time on, a whenever it occurs): under \"proven\" they are solved "
+                          "through an automaton")
         if task.stay is None:
             return (), None
         return ((task.stay, task.goal) if task.kind == "until" and task.goal is not None
@@ -675,29 +716,69 @@ def between_samples_obligation(task, formula) -> tuple:
     if formula is None or task.source != "translated":
         return None, ("the automaton comes from a file: the letters its formula reads between "
                       "samples are not known")
-    stays = []
-    for c in _conjuncts(_nnf(formula)):
-        if isinstance(c, Always):
-            rest = []
-            for d in _conjuncts(c.arg):
-                (stays if is_state_predicate(d) else rest).append(d)
-            bad = next((b for b in map(_carried_over, rest) if b is not None), None)
-        else:
-            bad = _carried_at(c)
-        if bad is not None:
-            what = (f"the state predicate {str(bad)!r} must hold over stretches of time that "
-                    f"are not all time (under G beside a temporal operator, in F G or in a "
-                    f"response), which the pipes do not decide" if is_state_predicate(bad) else
-                    f"{str(bad)!r} reads letters between samples (X, U and R), which the pipes "
-                    f"do not decide")
-            return None, (f"{what}; proven are the G p conjuncts, and the rest must be built "
-                          f"from F, G, & and | over state predicates")
+    if _has_next(formula):
+        return None, ("X speaks of the next sample, not of a time: a formula with X has no "
+                      "meaning between samples; proven are formulas without X")
+    stays, _ = _automaton_split(formula)
     if not stays:
         return (), None
     stay = stays[0]
     for s in stays[1:]:
         stay = And(stay, s)
     return (stay,), None
+
+
+def _into_range(lo, hi, per, lower, upper) -> tuple:
+    """Copies of the boxes (rows of lo/hi) brought into the state space's range in the
+    periodic coordinates ``per`` (one that straddles the end of the range is widened to the
+    whole period)."""
+    lo, hi = np.array(lo, float, copy=True), np.array(hi, float, copy=True)
+    for k in per:
+        P = upper[k] - lower[k]
+        shift = np.floor((lo[:, k] - lower[k]) / P) * P
+        lo[:, k] -= shift
+        hi[:, k] -= shift
+        wide = hi[:, k] > upper[k]
+        lo[wide, k], hi[wide, k] = lower[k], upper[k]
+    return lo, hi
+
+
+#: most atoms whose letters a box can show as one 64-bit mask (:func:`box_letters`)
+MAX_BOX_ATOMS = 6
+
+
+def box_letters(atoms, sets, periodic, lower, upper):
+    """``letters(lo, hi)``: per box (rows of lo/hi) the letters over ``atoms`` its points
+    may have, as a 64-bit mask (bit σ: the valuation σ, atom k in bit k of σ): every σ with
+    must ⊆ σ ⊆ may, where an atom is in *must* when the box lies inside its set and in *may*
+    when it touches it, decided on the sets' own boxes and ``where`` constraints (as
+    :func:`always_holds`; periodic coordinates brought into range). At most
+    :data:`MAX_BOX_ATOMS` atoms (ValueError beyond)."""
+    atoms = list(atoms)
+    if len(atoms) > MAX_BOX_ATOMS:
+        raise ValueError(f"{len(atoms)} atoms: the letters of a box are counted for at most "
+                         f"{MAX_BOX_ATOMS}")
+    per = np.flatnonzero(np.asarray(periodic, bool))
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    sig = np.arange(1 << len(atoms), dtype=np.int64)
+
+    def letters(lo, hi):
+        lo, hi = _into_range(lo, hi, per, lower, upper)
+        must = np.zeros(len(lo), np.int64)
+        may = np.zeros(len(lo), np.int64)
+        for k, a in enumerate(atoms):
+            i = np.asarray(sets[a].inner_cells(lo, hi), bool)
+            o = np.asarray(sets[a].outer_cells(lo, hi), bool) | i
+            must |= i.astype(np.int64) << k
+            may |= o.astype(np.int64) << k
+        key = must << len(atoms) | may
+        uk, inv = np.unique(key, return_inverse=True)
+        mu, ma = uk >> len(atoms), uk & ((1 << len(atoms)) - 1)
+        ok = ((sig[None, :] & mu[:, None]) == mu[:, None]) & ((sig[None, :] & ~ma[:, None]) == 0)
+        masks = (ok.astype(np.uint64) << sig.astype(np.uint64)[None, :]).sum(
+            axis=1, dtype=np.uint64)
+        return masks[inv.ravel()]
+    return letters
 
 
 def always_holds(preds, sets, periodic, lower, upper):
@@ -715,14 +796,7 @@ def always_holds(preds, sets, periodic, lower, upper):
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
 
     def holds(lo, hi):
-        lo, hi = np.array(lo, float, copy=True), np.array(hi, float, copy=True)
-        for k in per:
-            P = upper[k] - lower[k]
-            shift = np.floor((lo[:, k] - lower[k]) / P) * P
-            lo[:, k] -= shift
-            hi[:, k] -= shift
-            wide = hi[:, k] > upper[k]
-            lo[wide, k], hi[wide, k] = lower[k], upper[k]
+        lo, hi = _into_range(lo, hi, per, lower, upper)
         inner = _Lazy(lambda nm: sets[nm].inner_cells(lo, hi))  # only the masks the
         outer = _Lazy(lambda nm: sets[nm].outer_cells(lo, hi))  # predicate reads
         ok = label(preds[0], inner, outer, len(lo))

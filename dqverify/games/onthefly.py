@@ -48,7 +48,7 @@ from ..abstractions.factored import FactoredBoxes, _row_bases, factored_box, sin
 from ..abstractions.succ import cursor_advance, cursor_cell
 from .dpa import DPA
 from .parity import compress_priorities
-from .product import ProductResult, _tables, class_letters, letter_classes
+from .product import ProductResult, _tables, class_letters, letter_classes, veto_tables
 
 __all__ = ["is_safety_automaton", "solve_safety_product", "reach_on_the_fly",
            "solve_parity_product", "sweep_priorities", "MAX_SWEEP_PRIORITIES", "LocalCells",
@@ -68,11 +68,15 @@ _GOOD, _ESCAPES, _IN_GAME, _INSIDE = 0, 1, 2, 3
 
 
 @njit(cache=True, inline="always")
-def _pair_avoids(mode, tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi, cur):
+def _pair_avoids(mode, tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi, cur, pid, vc, vok):
     """(c, j) is enabled and none of its successor post nodes (t, c′) lies in D (a pair of
     the sub-game), nor, by ``mode``: ``_GOOD`` (the controller's test) in G outside A, so
     every one in G lies in A; ``_ESCAPES`` (the environment's) in A, so the controller avoids
-    A through it; ``_IN_GAME``: nothing more."""
+    A through it; ``_IN_GAME``: nothing more. ``pid`` = c·M + j; ``vc``/``vok``: the letters
+    between samples (empty ``vc``: none), the pair is kept at q only where
+    ``vok[vc[pid], q]`` (:func:`dqverify.games.dpa.steady_pairs`)."""
+    if len(vc) and (vc[pid] < 0 or not vok[vc[pid], q]):
+        return False
     if not factored_box(j, tabs, rb, lo, hi):
         return False
     cur[:] = lo
@@ -96,7 +100,8 @@ def _pair_avoids(mode, tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi, cur):
 
 
 @njit(cache=True, parallel=True)
-def _sweep(tabs, excluded, M, active, sure, alive, nxt, witness, cls, T_off, T, c0, c1):
+def _sweep(tabs, excluded, M, active, sure, alive, nxt, witness, cls, T_off, T, vc, vok,
+           c0, c1):
     """One sweep over the cells c0..c1-1 (module docstring): reads ``alive``, writes the
     deaths into ``nxt``; returns the nodes killed."""
     Q, N = alive.shape
@@ -121,12 +126,12 @@ def _sweep(tabs, excluded, M, active, sure, alive, nxt, witness, cls, T_off, T, 
                 based = True
             w = witness[q, c]
             if w >= 0 and _pair_avoids(_INSIDE, tabs, rb, w, q, alive, alive, alive, cls,
-                                       T_off, T, Q, lo, hi, cur):
+                                       T_off, T, Q, lo, hi, cur, c * M + w, vc, vok):
                 continue
             found = -1
             for j in range(M):
                 if j != w and _pair_avoids(_INSIDE, tabs, rb, j, q, alive, alive, alive, cls,
-                                           T_off, T, Q, lo, hi, cur):
+                                           T_off, T, Q, lo, hi, cur, c * M + j, vc, vok):
                     found = j
                     break
             witness[q, c] = found
@@ -137,7 +142,7 @@ def _sweep(tabs, excluded, M, active, sure, alive, nxt, witness, cls, T_off, T, 
 
 
 @njit(cache=True, parallel=True)
-def _choose(tabs, M, active, sure, alive, cls, T_off, T, choice, c0, c1):
+def _choose(tabs, M, active, sure, alive, cls, T_off, T, vc, vok, choice, c0, c1):
     """choice[q, c] for the cells c0..c1-1: the smallest input whose box stays in the fixed
     point (−1 elsewhere)."""
     Q, N = alive.shape
@@ -155,7 +160,7 @@ def _choose(tabs, M, active, sure, alive, cls, T_off, T, choice, c0, c1):
                 continue
             for j in range(M):
                 if _pair_avoids(_INSIDE, tabs, rb, j, q, alive, alive, alive, cls, T_off, T,
-                                Q, lo, hi, cur):
+                                Q, lo, hi, cur, c * M + j, vc, vok):
                     choice[q, c] = j
                     break
 
@@ -247,7 +252,7 @@ class LocalCells:
         self.tabs, own, self.handed_back, self.finish = _source(model)
         self.ranges = own if ranges is None else [tuple(r) for r in ranges]
         self.excluded, self.M = model.excluded, model.n_inputs
-        self.cls, self.T_off, self.T = letters
+        self.cls, self.T_off, self.T, self.vc, self.vok = letters
         self.blocks = isinstance(model, FactoredBoxes)
 
     def _run(self, kernel, *args) -> int:
@@ -286,14 +291,15 @@ class LocalCells:
     def safety_sweep(self) -> int:
         """One sweep; ``alive`` becomes its result. Returns the nodes lost."""
         killed = self._run(_sweep, self.excluded, self.M, self.active, self.sure, self.alive,
-                           self.nxt, self.witness, self.cls, self.T_off, self.T)
+                           self.nxt, self.witness, self.cls, self.T_off, self.T, self.vc,
+                           self.vok)
         self.alive[...] = self.nxt
         return killed
 
     def safety_choose(self, choice) -> None:
         self.witness = self.nxt = None
         self._run(_choose, self.M, self.active, self.sure, self.alive, self.cls, self.T_off,
-                  self.T, choice)
+                  self.T, self.vc, self.vok, choice)
 
     # ---------------------------------------------------------------- attractors
     def attract_begin(self, player, G, D, A) -> None:
@@ -303,14 +309,15 @@ class LocalCells:
         """One level: the nodes forced into A go to ``new`` (the controller's inputs to
         ``choice``); returns their number."""
         return self._run(_attract_level, self.excluded, self.M, self.player, self.G, self.D,
-                         self.A, cand, self.cls, self.T_off, self.T, choice, new)
+                         self.A, cand, self.cls, self.T_off, self.T, self.vc, self.vok, choice,
+                         new)
 
     def attract_add(self, new) -> None:
         self.A |= new
 
     def stay_choice(self, D, nodes, choice) -> None:
         self._run(_stay_choice, self.excluded, self.M, D, nodes, self.cls, self.T_off, self.T,
-                  choice)
+                  self.vc, self.vok, choice)
 
 
 def sweep_cells(model, letters):
@@ -346,7 +353,7 @@ def _post_nodes(dpa: DPA, letters, cls, reach) -> np.ndarray:
     return np.ascontiguousarray((post_of & reach[None, :]).T[:, cls])
 
 
-def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
+def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict, pipe_letters=None) -> tuple:
     """Solve the game of ``model`` × ``dpa`` for a safety automaton (module docstring):
     ``model`` is a :class:`~dqverify.abstractions.factored.FactoredBoxes` or stored
     :class:`~dqverify.abstractions.uniform.TransitionBoxes`, in memory or in tiles (the sweeps
@@ -354,7 +361,8 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
     the same arithmetic in the same order, so the same result). Returns (ProductResult, cls,
     must, may): the winning pre and post nodes, the controller's inputs and the letter
     classes of the cells (what :func:`dqverify.games.synthesize.automaton_controller`
-    stores)."""
+    stores). ``pipe_letters``: the letters between samples
+    (:func:`~dqverify.games.product.veto_tables`)."""
     if not is_safety_automaton(dpa):
         raise ValueError("not a safety automaton")
     t0 = time.perf_counter()
@@ -362,7 +370,7 @@ def solve_safety_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
     cls, must, may = letter_classes(dpa.atoms, inner, outer, N)
     letters = class_letters(must, may, dpa.n_letters)
     T_off, T, _, _ = _tables(dpa, letters)
-    cells = sweep_cells(model, (cls, T_off, T))
+    cells = sweep_cells(model, (cls, T_off, T, *veto_tables(dpa, pipe_letters)))
     verdict = dpa.verdicts()
     rejecting = verdict == -1
     sure = verdict == 1
@@ -499,8 +507,8 @@ PROGRESS_SECONDS = 10.0
 
 
 @njit(cache=True, parallel=True)
-def _attract_level(tabs, excluded, M, player, G, D, A, cand, cls, T_off, T, choice, new,
-                   c0, c1):
+def _attract_level(tabs, excluded, M, player, G, D, A, cand, cls, T_off, T, vc, vok, choice,
+                   new, c0, c1):
     """One level of ``player``'s attractor over the candidate cells of c0..c1-1: marks in
     ``new`` the nodes of G \\ A forced into A in one step (the controller's input into
     ``choice``); returns their number. Reads A, writes only ``new`` and ``choice``."""
@@ -527,7 +535,7 @@ def _attract_level(tabs, excluded, M, player, G, D, A, cand, cls, T_off, T, choi
                     continue
                 for j in range(M):
                     if _pair_avoids(_GOOD, tabs, rb, j, q, G, D, A, cls, T_off, T, Q, lo, hi,
-                                    cur):
+                                    cur, c * M + j, vc, vok):
                         new[q, c] = True
                         choice[q, c] = j
                         joined[c - c0] += 1
@@ -537,7 +545,7 @@ def _attract_level(tabs, excluded, M, player, G, D, A, cand, cls, T_off, T, choi
                 if not excluded[c]:
                     for j in range(M):
                         if _pair_avoids(_ESCAPES, tabs, rb, j, q, G, D, A, cls, T_off, T, Q,
-                                        lo, hi, cur):
+                                        lo, hi, cur, c * M + j, vc, vok):
                             forced = False
                             break
                 if forced:
@@ -547,7 +555,7 @@ def _attract_level(tabs, excluded, M, player, G, D, A, cand, cls, T_off, T, choi
 
 
 @njit(cache=True, parallel=True)
-def _stay_choice(tabs, excluded, M, D, nodes, cls, T_off, T, choice, c0, c1):
+def _stay_choice(tabs, excluded, M, D, nodes, cls, T_off, T, vc, vok, choice, c0, c1):
     """choice[q, c] for the ``nodes`` of cells c0..c1-1: the smallest input that is a pair of
     the sub-game (the environment then stays in it)."""
     Q, N = D.shape
@@ -569,7 +577,7 @@ def _stay_choice(tabs, excluded, M, D, nodes, cls, T_off, T, choice, c0, c1):
                 based = True
             for j in range(M):
                 if _pair_avoids(_IN_GAME, tabs, rb, j, q, D, D, D, cls, T_off, T, Q, lo, hi,
-                                cur):
+                                cur, c * M + j, vc, vok):
                     choice[q, c] = j
                     break
 
@@ -647,13 +655,14 @@ class _SweepParity:
     """The state of :func:`solve_parity_product` (the comment above): the model's tables, the
     automaton's letter tables and the offset range of the boxes."""
 
-    def __init__(self, model, dpa: DPA, inner: dict, outer: dict):
+    def __init__(self, model, dpa: DPA, inner: dict, outer: dict, pipe_letters=None):
         self.N, self.M, self.Q = model.n_cells, model.n_inputs, dpa.n_states
         self.dpa = dpa
         self.cls, self.must, self.may = letter_classes(dpa.atoms, inner, outer, self.N)
         self.letters = class_letters(self.must, self.may, dpa.n_letters)
         self.T_off, self.T, _, _ = _tables(dpa, self.letters)
-        self.cells = sweep_cells(model, (self.cls, self.T_off, self.T))
+        self.cells = sweep_cells(model, (self.cls, self.T_off, self.T,
+                                         *veto_tables(dpa, pipe_letters)))
         self.excluded = model.excluded
         g = model.grid
         self.per = np.asarray(g.periodic_mask, bool)
@@ -774,7 +783,7 @@ def sweep_priorities(dpa: DPA) -> int:
     return int(len(np.unique(compress_priorities(dpa.priority))))
 
 
-def solve_parity_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
+def solve_parity_product(model, dpa: DPA, inner: dict, outer: dict, pipe_letters=None) -> tuple:
     """Solve the parity game of ``model`` × ``dpa`` (any deterministic parity automaton) by
     Zielonka's algorithm with attractors computed by sweeps (the comment above this
     section): ``model`` is a :class:`~dqverify.abstractions.factored.FactoredBoxes` or stored
@@ -783,5 +792,5 @@ def solve_parity_product(model, dpa: DPA, inner: dict, outer: dict) -> tuple:
     pair. Returns (ProductResult, cls, must, may) like :func:`solve_safety_product`."""
     if sweep_priorities(dpa) > MAX_SWEEP_PRIORITIES:
         raise ValueError(f"more than {MAX_SWEEP_PRIORITIES} priorities")
-    game = _SweepParity(model, dpa, inner, outer)
+    game = _SweepParity(model, dpa, inner, outer, pipe_letters)
     return game.solve(), game.cls, game.must, game.may

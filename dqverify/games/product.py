@@ -53,7 +53,7 @@ from numba import njit, prange
 
 from ..abstractions.succ import fill_succ, max_successors, model_arrays
 from ..errors import ResourceLimit, UnsupportedFormula
-from .dpa import DPA
+from .dpa import DPA, steady_pairs
 from .fixpoints.index import (
     PredIndex,
     _covers,
@@ -64,7 +64,7 @@ from .fixpoints.index import (
     predecessor_index,
 )
 
-__all__ = ["ProductGame", "ProductResult", "letter_classes", "solve_product",
+__all__ = ["ProductGame", "ProductResult", "letter_classes", "solve_product", "veto_tables",
            "MAX_PRIORITIES"]
 
 #: most distinct priorities (Zielonka's recursion depth); translated automata have a few
@@ -85,6 +85,19 @@ def letter_classes(atoms, inner: dict, outer: dict, N: int):
     uniq, cls = np.unique(key, return_inverse=True)
     A = 1 << len(atoms)
     return cls.astype(np.int32).reshape(-1), (uniq // A).astype(np.int64), (uniq % A).astype(np.int64)
+
+
+def veto_tables(dpa: DPA, pipe_letters=None) -> tuple:
+    """(vc, vok) of the letters between samples (:class:`~dqverify.abstractions.pipes.
+    PipeLetters`): ``vc`` (N·M,) each pair's letter class (−1: keep it nowhere), ``vok``
+    (K, Q) where the class is steady at an automaton state
+    (:func:`~dqverify.games.dpa.steady_pairs`). Without pipe letters an empty ``vc``: every
+    enabled pair is kept at every state."""
+    if pipe_letters is None:
+        return np.zeros(0, np.int32), np.ones((1, dpa.n_states), np.bool_)
+    ok = steady_pairs(dpa, pipe_letters.shown, pipe_letters.landing)
+    return (np.ascontiguousarray(pipe_letters.combo, np.int32),
+            np.ascontiguousarray(ok if len(ok) else np.zeros((1, dpa.n_states), bool)))
 
 
 def class_letters(must, may, n_letters):
@@ -393,7 +406,7 @@ class ProductResult:
 class ProductGame:
     """The product of ``model`` with ``dpa`` under the cell letters of ``inner``/``outer``."""
 
-    def __init__(self, model, dpa: DPA, inner: dict, outer: dict):
+    def __init__(self, model, dpa: DPA, inner: dict, outer: dict, pipe_letters=None):
         t0 = time.perf_counter()
         self.model, self.dpa = model, dpa
         N, M = model.n_cells, model.n_inputs
@@ -433,6 +446,10 @@ class ProductGame:
                                dpa.initial, len(self.buf))
         enabled = (np.diff(succ_off) > 0) if self.explicit else np.ones(len(self.slot_pair), bool)
         pair = _slot_mask(self.slot_pair, enabled, M, post)
+        vc, vok = veto_tables(dpa, pipe_letters)
+        if len(vc):  # the letters between samples: a pair only where they are steady
+            c = vc[self.slot_pair]
+            pair &= (c >= 0)[None, :] & vok[np.maximum(c, 0)].T
         self.full = _Sub(post, pair, pre, True)  # closed under successors
         self.priority = dpa.priority.astype(np.int64)
         self.build_s = time.perf_counter() - t0

@@ -46,11 +46,15 @@ def _first(mask2d):
 
 
 def synthesize(task, boxes: TransitionBoxes, inner: dict, outer: dict, *,
-               index=None) -> Controller:
+               index=None, pipe_letters=None) -> Controller:
     """Solve the game of ``task`` (a :class:`dqverify.games.formula.Task`) on ``boxes``;
-    ``index``: their predecessor index where the caller built it already (the fixed shapes)."""
+    ``index``: their predecessor index where the caller built it already (the fixed shapes);
+    ``pipe_letters``: the letters the flow pipes show between samples, for an automaton
+    (:class:`~dqverify.abstractions.pipes.PipeLetters`)."""
     if task.kind == "automaton":
-        return automaton_controller(task.automaton, boxes, inner, outer)
+        return automaton_controller(task.automaton, boxes, inner, outer, pipe_letters)
+    if pipe_letters is not None:
+        raise ValueError("letters between samples are followed through an automaton only")
     if isinstance(boxes, FactoredBoxes):
         return _factored_controller(task, boxes, inner, outer)
     N, M = boxes.n_cells, boxes.n_inputs
@@ -191,9 +195,11 @@ def _recurrence_controller(task, boxes, lab, stay, idx) -> Controller:
     return ctrl
 
 
-def automaton_controller(dpa, model, inner: dict, outer: dict) -> Controller:
+def automaton_controller(dpa, model, inner: dict, outer: dict, pipe_letters=None) -> Controller:
     """The controller of the parity game on ``model`` × ``dpa`` (:mod:`dqverify.games.product`):
-    memory = automaton state, moved by the letter of the measured state."""
+    memory = automaton state, moved by the letter of the measured state. With
+    ``pipe_letters`` a pair is kept at an automaton state only where the letters its flow may
+    show between samples are steady there (:func:`dqverify.games.dpa.steady_pairs`)."""
     log = logging.getLogger("dqverify.games")
     boxes = isinstance(model, (FactoredBoxes, TransitionBoxes))
     safety = boxes and is_safety_automaton(dpa)
@@ -205,15 +211,15 @@ def automaton_controller(dpa, model, inner: dict, outer: dict) -> Controller:
              "building the product")
     if safety:
         # a safety game: sweeps, nothing per (automaton state, pair), in memory or in tiles
-        res, cls, must, may = solve_safety_product(model, dpa, inner, outer)
+        res, cls, must, may = solve_safety_product(model, dpa, inner, outer, pipe_letters)
     elif sweeps:
-        res, cls, must, may = solve_parity_product(model, dpa, inner, outer)
+        res, cls, must, may = solve_parity_product(model, dpa, inner, outer, pipe_letters)
     elif isinstance(model, FactoredBoxes):
         raise UnsupportedFormula(f"the automaton has {sweep_priorities(dpa)} priorities; a "
                                  f"factored abstraction solves at most "
                                  f"{MAX_SWEEP_PRIORITIES}")
     else:
-        game = ProductGame(model, dpa, inner, outer)
+        game = ProductGame(model, dpa, inner, outer, pipe_letters)
         log.info("product: %d post, %d pre nodes, %d pairs (%.3f s); solving the parity game",
                  int(game.full.post.sum()), int(game.full.pre.sum()),
                  int(game.full.pair.sum()), game.build_s)

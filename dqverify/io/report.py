@@ -161,6 +161,8 @@ def build_report(sol, traj=None, files=None) -> dict:
             rep["simulation"]["responses"] = traj.responses
         if traj.automaton is not None:
             rep["simulation"]["automaton"] = traj.automaton
+        if traj.flow_automaton is not None:
+            rep["simulation"]["automaton_between_samples"] = traj.flow_automaton
         if traj.relation_max_distance is not None:
             rep["simulation"]["relation_max_distance"] = traj.relation_max_distance
             rep["simulation"]["epsilon"] = p.conditions.epsilon
@@ -229,7 +231,10 @@ def _between_line(bs) -> str:
         return (f"  between samples: proven by flow pipes ({bs['pieces']} piece"
                 f"{'s' * (bs['pieces'] != 1)} per period, "
                 f"looseness {bs['looseness_cells']:.3g} cells; {bs['disabled']} of {bs['pairs']} "
-                f"pairs disabled, {bs['seconds']:.3f} s)")
+                f"pairs disabled, {bs['seconds']:.3f} s)"
+                + (f"; the automaton follows the letters between samples "
+                   f"({bs['letter_classes']} letter classes)" if bs.get("letter_classes")
+                   else ""))
     if bs.get("guarantee") == "sampled":
         rule = bs.get("rule") or ""
         return ("  between samples: not proven (\"sampled\": the verdict is about the sampling "

@@ -34,8 +34,8 @@ from ..errors import (
     UnsupportedFormula,
 )
 from ..games.automata import simplify, task_of
-from ..games.formula import (Task, atoms, between_samples_obligation, input_invariants,
-                             parse_formula)
+from ..games.formula import (MAX_BOX_ATOMS, Task, atoms, between_samples_obligation,
+                             input_invariants, letters_between, parse_formula)
 from ..plugins import PluginError, available, load, missing_message
 from ..problem import CertificateOptions, Conditions, DynamicOptions, GuideOptions, Problem
 from ..resources import MemoryLimit, parse_scheduler, parse_size
@@ -1027,6 +1027,24 @@ def _parse_specification(v, data, sets, file, sy: _System, space: _Space, input_
     return formula, task, ftext, initial, inv
 
 
+def _between_task(v, data, task, formula, ab, discrete):
+    """The task under ``between_samples``: F G p and response conjuncts read their sets
+    between samples in a way the fixed points' pipes do not decide, so where "proven" may
+    apply (not asked "sampled", a flow, a translatable formula) they are solved through
+    their automaton, which follows the letters between samples
+    (:func:`~dqverify.games.formula.letters_between`). ``task`` unchanged elsewhere."""
+    spec = data.get("specification") or {}
+    if (discrete or task.kind == "automaton" or formula is None or ab.kind == "dynamic"
+            or spec.get("between_samples", "proven") != "proven"
+            or not (task.kind == "persistence" or task.responses)):
+        return task
+    try:
+        alt = task_of(formula, "automaton")
+    except (UnsupportedFormula, ResourceLimit):
+        return task  # "proven" then says why not
+    return alt if len(alt.automaton.atoms) <= MAX_BOX_ATOMS else task
+
+
 def _parse_between(v, data, task, formula, ab, discrete) -> tuple:
     """[specification] between_samples: ("proven" | "sampled", the rule that decided).
     "proven" (flow pipes) needs stored uniform boxes or a dynamic model, a formula whose truth
@@ -1041,6 +1059,15 @@ def _parse_between(v, data, task, formula, ab, discrete) -> tuple:
     _, w = between_samples_obligation(task, formula)
     if w is not None:
         why = f"\"proven\" cannot be shown for this formula: {w}"
+    elif letters_between(task, formula):
+        if ab.kind == "dynamic":
+            why = ("\"proven\" follows the automaton through the letters between samples "
+                   "(this formula reads them) on uniform abstractions only, not on a dynamic "
+                   "one")
+        elif len(task.automaton.atoms) > MAX_BOX_ATOMS:
+            why = (f"\"proven\" follows the automaton through the letters between samples "
+                   f"(this formula reads them) for at most {MAX_BOX_ATOMS} sets, not "
+                   f"{len(task.automaton.atoms)}")
     if "between_samples" not in spec:
         if discrete:
             return "sampled", "a discrete-time system: nothing happens between steps"
@@ -1299,6 +1326,7 @@ def parse_spec(data: dict, file: str = "<spec>", system: ControlSystem | None = 
     exe = _parse_execution(v, data, ab.kind)
     task, conditions, cert_options, meas = _cross_check(v, data, sy, state, ab, formula, task,
                                                         bool(inv), initial)
+    task = _between_task(v, data, task, formula, ab, sy.system.discrete)
     between, between_rule = _parse_between(v, data, task, formula, ab, sy.system.discrete)
     post, post_rule = _parse_post(v, data, sy.system)
     return Problem(
