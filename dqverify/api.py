@@ -100,7 +100,7 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau=N
                   name="problem", parameters=None, definitions=None, growth_bound=None,
                   abstraction=None, simulation=None, conditions=None, description="",
                   disturbance=None, route=None, formula_automaton=None, time=None,
-                  execution=None):
+                  execution=None, between_samples=None):
     """A problem built in code, validated exactly as a spec file.
 
     Parameters
@@ -129,6 +129,9 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau=N
         its parity automaton) or ``"automaton"`` (every formula through its automaton).
     formula_automaton : str, optional
         A HOA file with the automaton to play against (docs/spec-format.md).
+    between_samples : str, optional
+        ``"proven"`` (the default where it holds: the verdict covers every instant, by flow
+        pipes) or ``"sampled"`` (the sampling instants only; docs/soundness.md).
     initial : list of float, optional
         The initial state (needed for a verdict).
     growth_bound, abstraction, simulation, conditions, execution : dict, optional
@@ -153,6 +156,8 @@ def build_problem(*, states=None, inputs=None, dynamics=None, system=None, tau=N
         doc["sampling"] = sampling
     if route is not None:
         doc["specification"]["route"] = route
+    if between_samples is not None:
+        doc["specification"]["between_samples"] = between_samples
     if formula_automaton is not None:
         doc["specification"]["formula_automaton"] = str(formula_automaton)
     if initial is not None:

@@ -255,6 +255,9 @@ class DynamicSolution(SolutionBase):
     bisimulation: BisimulationComparison | None = None
     #: the flow pipes of ``between_samples = "proven"`` (None: the guarantee is "sampled")
     pipes: PipeCheck | None = None
+    #: the letters between samples (the uniform :class:`Solution`'s field; the letters'
+    #: route does not run on dynamic models, so None)
+    pipe_letters: PipeLetters | None = None
     #: the proven error bound of the nominal posts (``[abstraction] post = "validated"``), or
     #: None (RK4 trusted, as in SCOTS)
     post: PostError | None = None

@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from dqverify.cli import main
 from dqverify.games.automata import task_of, translate
+from dqverify.games.dpa import steady_pairs
 from dqverify.games.formula import (
     Always,
     And,
@@ -26,7 +27,10 @@ from dqverify.games.formula import (
     Implies,
     Not,
     Or,
+    Release,
+    Until,
     between_samples_obligation,
+    letters_between,
     parse_formula,
 )
 
@@ -244,12 +248,14 @@ def test_truth_at_samples_carries_to_all_times(f, dense):
 
 
 @pytest.mark.parametrize("text", ["F G a", "G (a -> F b)", "G (!c | F a)", "(F a -> G !c)"])
-def test_the_refused_formulas_really_need_it(text):
-    """Each refused shape has a dense word that satisfies it at samples, keeps the obligation,
-    and still fails it: the refusals are not timid (sampled every 2nd point, a dense letter
-    that differs between samples)."""
+def test_the_formulas_outside_the_fragment_really_need_the_letters(text):
+    """Each shape outside class E has a dense word that satisfies it at samples, keeps the
+    obligation, and still fails it: these go the letters' route (the automaton reads what
+    the flow shows between samples, :func:`letters_between`), not the fragment's argument
+    (sampled every 2nd point, a dense letter that differs between samples)."""
     f = parse_formula(text, set(NAMES))
-    assert between_samples_obligation(task_of(f, "automaton"), f)[1] is not None
+    task = task_of(f, "automaton")
+    assert between_samples_obligation(task, f)[1] is None and letters_between(task, f)
     def w(a, b, c):
         return {"a": a, "b": b, "c": c}
     word = {"F G a": [w(1, 0, 0), w(0, 0, 0)],            # a only at samples
@@ -257,3 +263,105 @@ def test_the_refused_formulas_really_need_it(text):
             "G (!c | F a)": [w(0, 0, 0), w(0, 0, 1)],     # c between samples, never a
             "(F a -> G !c)": [w(1, 0, 0), w(1, 0, 1)]}[text]  # c between samples
     assert _holds(f, word[::2], 0) and not _holds(f, word, 0)
+
+
+# ------------------------------------------- the letters between samples through the automaton
+def _holds_full(f, word, loop, i=0):
+    """:func:`_holds` with U and R: positions from i in lasso order, each once."""
+    n = len(word)
+    seq = list(range(i, n)) + (list(range(loop, i)) if i >= loop else [])
+    if isinstance(f, Until):
+        for j in seq:
+            if _holds_full(f.right, word, loop, j):
+                return True
+            if not _holds_full(f.left, word, loop, j):
+                return False
+        return False
+    if isinstance(f, Release):
+        return not _holds_full(Until(Not(f.left), Not(f.right)), word, loop, i)
+    if isinstance(f, Not):
+        return not _holds_full(f.arg, word, loop, i)
+    if isinstance(f, And):
+        return _holds_full(f.left, word, loop, i) and _holds_full(f.right, word, loop, i)
+    if isinstance(f, Or):
+        return _holds_full(f.left, word, loop, i) or _holds_full(f.right, word, loop, i)
+    if isinstance(f, Eventually):
+        return any(_holds_full(f.arg, word, loop, j) for j in seq)
+    if isinstance(f, Always):
+        return all(_holds_full(f.arg, word, loop, j) for j in seq)
+    return _holds(f, word, loop, i)
+
+
+_ltl = st.recursive(_pred, lambda s: (st.builds(And, s, s) | st.builds(Or, s, s)
+                                      | st.builds(Eventually, s) | st.builds(Always, s)
+                                      | st.builds(Until, s, s) | st.builds(Release, s, s)),
+                    max_leaves=4)
+
+
+def _mask(letters):
+    m = 0
+    for s in letters:
+        m |= 1 << int(s)
+    return m
+
+
+def _letter(dpa, point):
+    return dpa.letter({a: bool(point[a]) for a in dpa.atoms})
+
+
+@settings(max_examples=400, deadline=None)
+@given(_ltl, _dense())
+def test_steady_letters_keep_the_verdict(f, dense):
+    """The theorem behind :func:`dqverify.games.dpa.steady_pairs`: where every period of a
+    dense lasso word shows letters that are steady at the sampled run's automaton state
+    (each period: the letters of its dense points, both samples included; landing: the
+    next sample's), the dense word satisfies the formula iff its sampled word does — on
+    random X-free formulas (U, R, F, G, ∧, ∨, ¬) and random dense words, against the brute-force
+    semantics written here."""
+    word, loop, sampled, sloop = dense
+    m = len(word) // len(sampled)
+    dpa = translate(f)
+    letters = [_letter(dpa, w) for w in word]
+    K, L0 = len(sampled), sloop
+    q = int(dpa.delta[dpa.initial, letters[0]])
+    # follow the sampled run long enough for its states on the loop to repeat
+    k = 0
+    for _ in range(K + (K - L0) * (dpa.n_states + 1)):
+        nxt = k + 1 if k + 1 < K else L0
+        a, b = k * m, nxt * m
+        period = letters[a:(k + 1) * m] + [letters[b]]
+        if not steady_pairs(dpa, [_mask(period)], [_mask([letters[b]])])[0, q]:
+            return  # the game would not keep such a pair here
+        q = int(dpa.delta[q, letters[b]])
+        k = nxt
+    assert _holds_full(f, sampled, sloop) == _holds_full(f, word, loop), (str(f), word, loop)
+
+
+@settings(max_examples=150, deadline=None)
+@given(_ltl, st.integers(0, 2 ** 32 - 1))
+def test_steady_pairs_agrees_with_the_independent_check(f, seed):
+    """The game's table (:func:`steady_pairs`, boolean matrices) and the closed-loop check's
+    search (``checks.automaton_loop._steady``, Python sets), written apart, agree on random
+    automata and letter sets."""
+    from dqverify.checks.automaton_loop import _steady
+    dpa = translate(f)
+    rng = np.random.default_rng(seed)
+    A = dpa.n_letters
+    shown = [int(rng.integers(1, 2 ** A)) for _ in range(6)]
+    landing = [s & int(rng.integers(1, 2 ** A)) or s for s in shown]
+    table = steady_pairs(dpa, shown, landing)
+    for k in range(len(shown)):
+        for q in range(dpa.n_states):
+            assert table[k, q] == (_steady(dpa, q, shown[k], landing[k]) == ""), (str(f), k, q)
+
+
+def test_the_letters_route_is_needed_and_enough():
+    """``!b U a`` beside another goal: a flow that touches b between two samples before a
+    is caught (its period is not steady at the waiting state); one that reaches a first is
+    kept."""
+    f = parse_formula("(!b U a) & G F a", {"a", "b"})
+    dpa = translate(f)
+    none, a, b = (dpa.letter({}), dpa.letter({"a": True}), dpa.letter({"b": True}))
+    q = int(dpa.delta[dpa.initial, none])  # waiting for a
+    table = steady_pairs(dpa, [_mask([none, b, a]), _mask([none, a])], [_mask([a])] * 2)
+    assert not table[0, q] and table[1, q]

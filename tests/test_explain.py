@@ -90,7 +90,8 @@ def test_goal_counts_follow_the_task(tmp_path, capsys):
     wide = DI.replace("lower = [-0.1]", "lower = [-1]").replace("upper = [0.1]", "upper = [1]")
     wide = wide.replace("eta = [0.05]", "eta = [0.25]")
     f = _spec(tmp_path, wide.replace('formula = "G !obstacle & F target"',
-                                     'formula = "F G target"'), "fg.toml")
+                                     'formula = "F G target"').replace(
+        "[specification]\n", '[specification]\nbetween_samples = "sampled"\n'), "fg.toml")
     assert main(["verify", str(f), "--out", str(tmp_path / "fg"), "-q"]) == 0
     rep = json.loads((tmp_path / "fg" / "report.json").read_text())
     assert rep["goal_cells_in_domain"] > 0

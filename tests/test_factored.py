@@ -228,7 +228,13 @@ def test_representation_choice():
     stored = _quadrotor(extra='\n[execution]\nrepresentation = "boxes"\n')
     assert representation_of(stored, g)[0] == "boxes"
     other = dq.problem_from_toml(MIXED.format(formula="F (left & F (safe & !left))"))
-    assert representation_of(other, other.state_grid())[0] == "factored"
+    # between_samples = "proven" (the default) disables pairs of stored boxes: they win
+    # where they fit, and block tables take over beyond the memory limit
+    assert other.between_samples == "proven"
+    assert representation_of(other, other.state_grid())[0] == "boxes"
+    sampled = dq.problem_from_toml(MIXED.format(formula="F (left & F (safe & !left))").replace(
+        "[specification]\n", '[specification]\nbetween_samples = "sampled"\n'))
+    assert representation_of(sampled, sampled.state_grid())[0] == "factored"
     fixed = dq.problem_from_toml(MIXED.format(formula="G safe & F left"))  # a fixed shape
     assert representation_of(fixed, fixed.state_grid())[0] == "boxes"
     full = _quadrotor(coarse=False)

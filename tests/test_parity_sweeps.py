@@ -169,7 +169,8 @@ def test_block_tables_give_the_stored_boxes_winning_region(formula):
 
 
 def test_parity_automata_take_block_tables_and_tiles():
-    p = dq.problem_from_toml(MIXED.format(formula="F (left & F (safe & !left))"))
+    p = dq.problem_from_toml(MIXED.format(formula="F (left & F (safe & !left))").replace(
+        "[specification]\n", '[specification]\nbetween_samples = "sampled"\n'))
     assert factored_route(p, p.state_grid())[0] is not None
     assert representation_of(p, p.state_grid())[0] == "factored"
     r = dq.load_spec(SPECS / "integrator_recharge.toml")
@@ -180,8 +181,10 @@ def test_parity_automata_take_block_tables_and_tiles():
 def test_tiles_and_block_tables_give_the_bytes_of_memory(tmp_path):
     """A non-safety automaton (three priorities) on stored boxes in memory, in tiles and on
     block tables: the same controller, byte for byte, each verified by the independent
-    checks."""
-    text = (SPECS / "integrator_recharge.toml").read_text()
+    checks (at samples: block tables store no rows for the flow pipes; under "proven",
+    memory and tiles, below)."""
+    text = (SPECS / "integrator_recharge.toml").read_text().replace(
+        "[specification]\n", '[specification]\nbetween_samples = "sampled"\n')
     runs = {"mem": '[execution]\nrepresentation = "boxes"\n',
             "til": "[execution]\ntile_cells = 300\n", "fac": ""}
     reps = {}
@@ -200,6 +203,17 @@ def test_tiles_and_block_tables_give_the_bytes_of_memory(tmp_path):
     ref = (tmp_path / "mem" / "controller.npz").read_bytes()
     assert ref == (tmp_path / "til" / "controller.npz").read_bytes()
     assert ref == (tmp_path / "fac" / "controller.npz").read_bytes()
+    # under the default "proven" the automaton follows the letters between samples: the
+    # letter classes are recorded in tiles as in memory, and give the same controller
+    text = (SPECS / "integrator_recharge.toml").read_text()
+    for name, extra in (("pm", ""), ("pt", "[execution]\ntile_cells = 300\n")):
+        f = tmp_path / f"{name}.toml"
+        f.write_text(text + "\n" + extra)
+        assert main(["verify", str(f), "--out", str(tmp_path / name), "-q"]) == 0
+        rep = json.loads((tmp_path / name / "report.json").read_text())
+        assert rep["between_samples"]["letter_classes"] > 0
+    assert ((tmp_path / "pm" / "controller.npz").read_bytes()
+            == (tmp_path / "pt" / "controller.npz").read_bytes())
 
 
 def test_closed_loop_with_many_start_cells():

@@ -113,7 +113,10 @@ def test_declared_periodic_but_not(tmp_path, capsys):
 
 def test_persistence_and_violation_report(tmp_path, capsys):
     spec = tmp_path / "p.toml"
-    spec.write_text(SMALL.replace('formula = "G F a & G F b"', 'formula = "F G a"'))
+    # "sampled": the persistence fixed point (under "proven" F G a goes through its
+    # automaton, which keeps a only where the flow pipes stay in a: a thinner domain)
+    spec.write_text(SMALL.replace('formula = "G F a & G F b"', 'formula = "F G a"').replace(
+        "[specification]\n", '[specification]\nbetween_samples = "sampled"\n'))
     out = tmp_path / "o"
     assert main(["verify", str(spec), "--out", str(out), "-q"]) == 0
     rep = json.loads((out / "report.json").read_text())
@@ -124,7 +127,8 @@ def test_persistence_and_violation_report(tmp_path, capsys):
 
 def test_response_with_recurrence(tmp_path):
     spec = tmp_path / "r.toml"
-    spec.write_text(SMALL.replace('formula = "G F a & G F b"', 'formula = "G (b -> F a) & G F b"'))
+    spec.write_text(SMALL.replace('formula = "G F a & G F b"', 'formula = "G (b -> F a) & G F b"')
+                    .replace("[specification]\n", '[specification]\nbetween_samples = "sampled"\n'))
     out = tmp_path / "o"
     assert main(["verify", str(spec), "--out", str(out), "-q"]) == 0
     rep = json.loads((out / "report.json").read_text())

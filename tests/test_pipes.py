@@ -235,19 +235,94 @@ def test_a_thin_wall_is_jumped_under_sampled_and_routed_around_under_proven(tmp_
 @pytest.mark.parametrize("edit, fragment", [
     (('between_samples = "proven"', 'between_samples = "always"'), 'expected "proven"'),
     (('formula = "G !wall & F target"', 'formula = "F (target & X target) & G !wall"'),
-     "reads letters between samples"),
-    (('formula = "G !wall & F target"', 'formula = "(!wall U target) & G F target"'),
-     "reads letters between samples"),
-    (('formula = "G !wall & F target"', 'formula = "F G target"'), "F G p"),
-    (('formula = "G !wall & F target"', 'formula = "G !wall & G (target -> F wall)"'),
-     "G (a -> F b)"),
+     "X speaks of the next sample"),
+    (('formula = "G !wall & F target"', 'formula = "(!wall U target) & G F (s1 | s2 | s3 | s4 '
+      '| s5 | s6)"'), "for at most 6 sets, not 8"),
 ])
 def test_between_samples_errors(tmp_path, capsys, edit, fragment):
     f = tmp_path / "p.toml"
-    f.write_text(WALL.replace(*edit))
+    extra = "".join(f"[sets.s{i}]\nboxes = [[[{i / 10 - 2}, {i / 10 - 1.95}], \"any\"]]\n"
+                    for i in range(1, 7))
+    f.write_text(WALL.replace(*edit).replace("[specification]", extra + "[specification]"))
     assert main(["check", str(f)]) == 2
     err = capsys.readouterr().err
     assert fragment in err and "between_samples" in err
+
+
+WALL_U = WALL.replace('formula = "G !wall & F target"',
+                      'formula = "(!wall U target) & G F target"')
+
+
+@pytest.mark.e2e
+def test_a_thin_wall_through_the_automaton(tmp_path):
+    """``(!wall U target) & G F target`` goes through its automaton, where !wall must hold
+    only before the target: under "sampled" the controller jumps the wall between samples
+    and the simulation's run of the automaton on the flow's letters finds it (exit 3), an
+    independent re-integration of trajectory.csv confirms the crossing; under "proven" the
+    automaton follows the letters between samples, the run is verified, and the
+    re-integrated flow never enters the wall before the target."""
+    def crossing(out):  # the exact flow of x' = a, y' = b, inputs held per period
+        rows = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
+        for r0, r1 in zip(rows[:-1], rows[1:]):
+            for s in np.linspace(0.0, 1.0, 201):
+                x, y = r0["x"] + s * r0["a"], r0["y"] + s * r0["b"]
+                if 1.0 <= x <= 1.5 and -1.5 <= y <= -1.0:
+                    return False  # the target first: the wall is allowed after it
+                if -0.05 <= x <= 0.05 and -2.0 <= y <= 1.0:
+                    return True
+        return False
+    f = tmp_path / "p.toml"
+    f.write_text(WALL_U)
+    assert main(["verify", str(f), "--out", str(tmp_path / "proven")]) == 0
+    rep = json.loads((tmp_path / "proven" / "report.json").read_text())
+    assert rep["task"] == "automaton"
+    assert rep["between_samples"]["guarantee"] == "proven"
+    assert rep["between_samples"]["letter_classes"] > 0
+    assert "letters between samples steady" in rep["controller_check"]["method"]
+    assert rep["simulation"]["automaton_between_samples"]["differs_from_sampled_run"] == 0
+    assert not crossing(tmp_path / "proven")
+    g = tmp_path / "sampled.toml"
+    g.write_text(WALL_U.replace('between_samples = "proven"', 'between_samples = "sampled"'))
+    assert main(["verify", str(g), "--out", str(tmp_path / "sampled")]) == 3
+    rep = json.loads((tmp_path / "sampled" / "report.json").read_text())
+    assert rep["simulation"]["automaton_between_samples"]["violated"]
+    assert "between samples" in rep["simulation"]["reason"]
+    assert crossing(tmp_path / "sampled")
+
+
+@pytest.mark.e2e
+def test_a_game_that_ignores_the_letters_is_caught(tmp_path, monkeypatch):
+    """Fault injection: the games' steadiness table switched off (every pair kept at every
+    automaton state). The certificate check's own search finds the unsteady input, and the
+    simulation's automaton on the flow's letters finds the wall: exit 3."""
+    import dqverify.games.product as product
+    monkeypatch.setattr(product, "steady_pairs",
+                        lambda dpa, shown, landing: np.ones((len(shown), dpa.n_states), bool))
+    f = tmp_path / "p.toml"
+    f.write_text(WALL_U)
+    assert main(["verify", str(f), "--out", str(tmp_path / "o")]) == 3
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert not rep["controller_check"]["holds"]
+    assert "between samples" in rep["controller_check"]["why"]
+    assert not rep["simulation"]["ok"]
+
+
+def test_the_letters_route_on_a_dynamic_abstraction_is_refused(tmp_path, capsys):
+    """The letters between samples are recorded for uniform abstractions: an explicit
+    "proven" on a dynamic one is exit 2 naming the key; the default is "sampled" with the
+    reason in the problem."""
+    text = (Path(__file__).resolve().parent.parent / "specs" /
+            "integrator_patrol_dynamic.toml").read_text()
+    text = text.replace('formula = "G !hole & G F t1 & G F t2"',
+                        'formula = "(!hole U t1) & G F t2"')
+    f = tmp_path / "d.toml"
+    f.write_text(text)
+    p = dq.load_spec(f)
+    assert p.between_samples == "sampled" and "dynamic" in p.between_rule
+    f.write_text(text.replace("[specification]\n", '[specification]\nbetween_samples = "proven"\n'))
+    assert main(["check", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "specification.between_samples" in err and "uniform abstractions only" in err
 
 
 def _proven(spec):

@@ -83,7 +83,7 @@ def explicit_game(model, dpa, inner, outer):
 
 
 def integrator(formula, route="automaton", sets=None, n=10, initial=(1.0, 1.0), kind=None,
-               representation="boxes"):
+               representation="boxes", between_samples="sampled"):
     sets = sets or {"a": [[[0, 3], [0, 3]]], "b": [[[7, 10], [7, 10]]],
                     "c": [[[4, 6], [4, 6]]], "d": [[[0, 3], [7, 10]]]}
     ab = {"kind": kind} if kind else None
@@ -92,7 +92,7 @@ def integrator(formula, route="automaton", sets=None, n=10, initial=(1.0, 1.0), 
         substeps=2, state_space={"lower": [0, 0], "upper": [n, n], "eta": [0.5, 0.5]},
         input_space={"lower": [-1, -1], "upper": [1, 1], "eta": [0.5, 0.5]}, sets=sets,
         formula=formula, initial=list(initial), growth_bound={"kind": "auto"}, route=route,
-        simulation={"max_steps": 60}, abstraction=ab,
+        simulation={"max_steps": 60}, abstraction=ab, between_samples=between_samples,
         execution=None if kind == "dynamic" else {"representation": representation})
 
 

@@ -729,18 +729,27 @@ def between_samples_obligation(task, formula) -> tuple:
 
 
 def _into_range(lo, hi, per, lower, upper) -> tuple:
-    """Copies of the boxes (rows of lo/hi) brought into the state space's range in the
-    periodic coordinates ``per`` (one that straddles the end of the range is widened to the
-    whole period)."""
+    """(lo, hi, owner): the boxes (rows of lo/hi) brought into the state space's range in the
+    periodic coordinates ``per``, a box that straddles the end of the range split into its two
+    parts (one row each, ``owner`` giving the box a row belongs to); a box as wide as the
+    period becomes the whole period."""
     lo, hi = np.array(lo, float, copy=True), np.array(hi, float, copy=True)
+    owner = np.arange(len(lo))
     for k in per:
         P = upper[k] - lower[k]
         shift = np.floor((lo[:, k] - lower[k]) / P) * P
         lo[:, k] -= shift
         hi[:, k] -= shift
-        wide = hi[:, k] > upper[k]
-        lo[wide, k], hi[wide, k] = lower[k], upper[k]
-    return lo, hi
+        whole = hi[:, k] - lo[:, k] >= P
+        lo[whole, k], hi[whole, k] = lower[k], upper[k]
+        cut = np.flatnonzero(hi[:, k] > upper[k])  # straddles the end: [lo, upper] ∪ [lower, hi − P]
+        if len(cut):
+            lo2, hi2 = lo[cut].copy(), hi[cut].copy()
+            lo2[:, k], hi2[:, k] = lower[k], hi[cut, k] - P
+            hi[cut, k] = upper[k]
+            lo, hi = np.concatenate([lo, lo2]), np.concatenate([hi, hi2])
+            owner = np.concatenate([owner, owner[cut]])
+    return lo, hi, owner
 
 
 #: most atoms whose letters a box can show as one 64-bit mask (:func:`box_letters`)
@@ -752,7 +761,8 @@ def box_letters(atoms, sets, periodic, lower, upper):
     may have, as a 64-bit mask (bit σ: the valuation σ, atom k in bit k of σ): every σ with
     must ⊆ σ ⊆ may, where an atom is in *must* when the box lies inside its set and in *may*
     when it touches it, decided on the sets' own boxes and ``where`` constraints (as
-    :func:`always_holds`; periodic coordinates brought into range). At most
+    :func:`always_holds`; periodic coordinates brought into range, a box straddling the end
+    of the range showing the letters of both its parts). At most
     :data:`MAX_BOX_ATOMS` atoms (ValueError beyond)."""
     atoms = list(atoms)
     if len(atoms) > MAX_BOX_ATOMS:
@@ -763,7 +773,8 @@ def box_letters(atoms, sets, periodic, lower, upper):
     sig = np.arange(1 << len(atoms), dtype=np.int64)
 
     def letters(lo, hi):
-        lo, hi = _into_range(lo, hi, per, lower, upper)
+        rows = len(lo)
+        lo, hi, owner = _into_range(lo, hi, per, lower, upper)
         must = np.zeros(len(lo), np.int64)
         may = np.zeros(len(lo), np.int64)
         for k, a in enumerate(atoms):
@@ -777,7 +788,9 @@ def box_letters(atoms, sets, periodic, lower, upper):
         ok = ((sig[None, :] & mu[:, None]) == mu[:, None]) & ((sig[None, :] & ~ma[:, None]) == 0)
         masks = (ok.astype(np.uint64) << sig.astype(np.uint64)[None, :]).sum(
             axis=1, dtype=np.uint64)
-        return masks[inv.ravel()]
+        out = np.zeros(rows, np.uint64)
+        np.bitwise_or.at(out, owner, masks[inv.ravel()])  # a split box: either part's letters
+        return out
     return letters
 
 
@@ -787,8 +800,8 @@ def always_holds(preds, sets, periodic, lower, upper):
     decided on the sets' own boxes and ``where`` constraints
     (:meth:`~dqverify.abstractions.sets.NamedSet.inner_cells`, ``outer_cells``), not on grid
     cells. A box is first brought into the state space's range in the periodic coordinates
-    (one that straddles the end of the range is widened to the whole period). None when
-    nothing must hold at all times."""
+    (one that straddles the end of the range is split into its two parts, and holds where
+    both do). None when nothing must hold at all times."""
     if not preds:
         return None
     preds = list(preds)
@@ -796,11 +809,14 @@ def always_holds(preds, sets, periodic, lower, upper):
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
 
     def holds(lo, hi):
-        lo, hi = _into_range(lo, hi, per, lower, upper)
+        rows = len(lo)
+        lo, hi, owner = _into_range(lo, hi, per, lower, upper)
         inner = _Lazy(lambda nm: sets[nm].inner_cells(lo, hi))  # only the masks the
         outer = _Lazy(lambda nm: sets[nm].outer_cells(lo, hi))  # predicate reads
         ok = label(preds[0], inner, outer, len(lo))
         for f in preds[1:]:
             ok = ok | label(f, inner, outer, len(lo))
-        return ok
+        out = np.ones(rows, bool)
+        np.logical_and.at(out, owner, ok)  # a split box: both parts
+        return out
     return holds

@@ -34,6 +34,7 @@ from ..errors import (
     UnsupportedFormula,
 )
 from ..games.automata import simplify, task_of
+from ..games.dpa import MAX_STEADY_NODES, steady_nodes
 from ..games.formula import (MAX_BOX_ATOMS, Task, atoms, between_samples_obligation,
                              input_invariants, letters_between, parse_formula)
 from ..plugins import PluginError, available, load, missing_message
@@ -1042,7 +1043,9 @@ def _between_task(v, data, task, formula, ab, discrete):
         alt = task_of(formula, "automaton")
     except (UnsupportedFormula, ResourceLimit):
         return task  # "proven" then says why not
-    return alt if len(alt.automaton.atoms) <= MAX_BOX_ATOMS else task
+    fits = (len(alt.automaton.atoms) <= MAX_BOX_ATOMS
+            and steady_nodes(alt.automaton) <= MAX_STEADY_NODES)
+    return alt if fits else task
 
 
 def _parse_between(v, data, task, formula, ab, discrete) -> tuple:
@@ -1068,6 +1071,11 @@ def _parse_between(v, data, task, formula, ab, discrete) -> tuple:
             why = (f"\"proven\" follows the automaton through the letters between samples "
                    f"(this formula reads them) for at most {MAX_BOX_ATOMS} sets, not "
                    f"{len(task.automaton.atoms)}")
+        elif steady_nodes(task.automaton) > MAX_STEADY_NODES:
+            why = (f"\"proven\" follows the automaton through the letters between samples "
+                   f"(this formula reads them) by a search over at most {MAX_STEADY_NODES} "
+                   f"(state, priority) nodes; this automaton has "
+                   f"{steady_nodes(task.automaton)}")
     if "between_samples" not in spec:
         if discrete:
             return "sampled", "a discrete-time system: nothing happens between steps"
