@@ -37,6 +37,7 @@ from .abstractions.uniform import TransitionBoxes
 from .api import solve as _solve
 from .checks.diagnose import formula_sets
 from .errors import DQVerifyError
+from .games.dpa import mask_letters, steady_pairs
 from .games.fixpoints import pairs_inside, reach
 from .games.formula import between_samples_obligation, label
 from .io.spec import parse_spec
@@ -219,7 +220,34 @@ def _facts(sol) -> tuple:
         what = " | ".join(f"({q})" for q in preds) if preds else "what must hold"
         facts.append(f"the between-samples proof disabled {pipes.disabled:,} of {pipes.pairs:,} "
                      f"pairs: their flow between samples may leave {what}")
+    if sol.pipe_letters is not None:
+        facts += _letter_facts(sol)
     return tuple(facts), slow, thin, chain
+
+
+def _letter_facts(sol) -> list:
+    """How many pairs the automaton keeps at fewer states because of the letters their flow
+    may show between samples (:func:`dqverify.games.dpa.steady_pairs`), and the commonest
+    such letters."""
+    pl, dpa = sol.pipe_letters, sol.problem.task.automaton
+    steady = steady_pairs(dpa, pl.shown, pl.landing)
+    live = dpa.reachable()
+    weak = np.flatnonzero(~steady[:, live].all(axis=1))
+    if not len(weak):
+        return []
+    count = np.bincount(pl.combo[pl.combo >= 0], minlength=len(pl.shown))
+    hit = int(count[weak].sum())
+    if not hit:
+        return []
+    top = weak[np.argsort(-count[weak], kind="stable")][:2]
+    names = lambda m: " | ".join(  # noqa: E731
+        "{" + ", ".join(a for k, a in enumerate(dpa.atoms) if s >> k & 1) + "}"
+        for s in mask_letters(m))
+    shown = "; ".join(f"letters {names(pl.shown[k])} between samples, {names(pl.landing[k])} "
+                      f"at the next sample ({int(count[k]):,} pairs)" for k in top)
+    return [f"the letters between samples: {hit:,} of {int(count.sum()):,} pairs are kept at "
+            f"only some automaton states, because their flow may show letters the sampled run "
+            f"does not read (the commonest: {shown})"]
 
 
 def _chain_facts(sol) -> list:
@@ -395,10 +423,10 @@ def _suggest(sol, slow, thin, chain=()) -> list:
         out.append(("[abstraction.dynamic] refine = 3 (this spec sets 0): the tool then "
                     "enlarges or refines the regions where the chain breaks and solves again "
                     "(docs/dynamic.md, \"Refining the chain\")", _refine(3)))
-    if sol.pipes is not None and sol.pipes.disabled:
+    if sol.pipes is not None and (sol.pipes.disabled or sol.pipes.letter_classes):
         out.append(('between_samples = "sampled" keeps the pairs the between-samples proof '
-                    "disabled (a weaker guarantee: about the sampling instants only)",
-                    _sampled))
+                    "disabled or kept at fewer automaton states (a weaker guarantee: about the "
+                    "sampling instants only)", _sampled))
     if not out and _empty_conjuncts(sol):
         out.append(("a finer eta everywhere (the conjunct named above is lost on this grid)",
                     _halve_all()))

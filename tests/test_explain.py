@@ -201,3 +201,18 @@ representation = "factored"
     e = explain(sol, try_suggestions=False)
     assert any(f.startswith("the inputs move x by at most") for f in e.facts), e.facts
     assert not any("successor box spans" in f for f in e.facts)
+
+
+def test_the_letters_between_samples_are_a_fact(tmp_path, capsys):
+    """F G a on a fast periodic system under the default "proven": the automaton keeps a pair
+    in a only where its flow stays in a between samples, the start is lost, and the "no" says
+    so (pairs kept at fewer automaton states, the commonest letters) and suggests "sampled"."""
+    from test_patrol import SMALL
+    f = _spec(tmp_path, SMALL.replace('formula = "G F a & G F b"', 'formula = "F G a"'),
+              "fga.toml")
+    assert main(["verify", str(f), "--out", str(tmp_path / "o"), "-q"]) == 1
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert rep["between_samples"]["letter_classes"] > 0
+    why = " ".join(rep["diagnosis"])
+    assert "the letters between samples" in why and "{a}" in why
+    assert any("between_samples = \"sampled\"" in s for s in rep["suggestions"])
