@@ -44,7 +44,7 @@ from .abstractions.uniform import _index_dtype
 from .checks.automaton_loop import check_formula, check_parity, check_steady, closed_loop
 from .checks.certify import certify
 from .checks.diagnose import diagnose, diagnose_on_the_fly
-from .checks.growth_check import sample_dynamic, sample_growth
+from .checks.growth_check import enclose_sample, sample_dynamic, sample_growth
 from .checks.modelcheck import model_check
 from .checks.results import (
     BisimulationComparison,
@@ -842,6 +842,9 @@ def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics,
              gc.escapes, gc.seconds)
     if gc.auto:
         log.info("growth bound against the automatic one: %s", gc.auto)
+    if post is not None and not problem.system.discrete:
+        gc = dataclasses.replace(gc, enclosed=_enclosed_check(problem, grid, inputs, kern,
+                                                              boxes, post))
     _post_error_alarm(problem, gc, grid.eta, post, inputs, measurement_margin(problem, grid))
     if gc.escapes:
         ce = gc.counterexample
@@ -854,6 +857,37 @@ def check_growth_sampling(problem, grid, inputs, kern, boxes, semantics,
             f"trajectory started in the cell", file=problem.file, key="growth_bound",
             check="growth-bound sampling")
     return gc
+
+
+def _enclosed_check(problem, grid, inputs, kern, boxes, post) -> dict:
+    """Under ``post = "validated"``: the sampled pairs against proven enclosures of the real
+    flow (:func:`~dqverify.checks.growth_check.enclose_sample`). A proven escape, or a
+    nominal post farther from its enclosure than the proven RK4 error bound and the rounding
+    margin 2z, refutes the abstraction (:class:`SoundnessAlarm`, exit 3: a bug)."""
+    with stage("enclosing sampled posts"):
+        ec = enclose_sample(problem, grid, inputs, kern, boxes)
+    log.info("sampled posts enclosed by interval Taylor steps: %d pairs, %d points, %d "
+             "escapes, widest enclosure %s (%.3f s)", ec["pairs"], ec["points"], ec["escapes"],
+             ", ".join(f"{v:.2g}" for v in ec["widest"]), ec["seconds"])
+    if ec["escapes"]:
+        e = ec["escape"]
+        raise SoundnessAlarm(
+            f"{_refuted(problem)}: from x = {_fmt(e['point'])} in cell {e['cell']} under "
+            f"u = {_fmt(e['input'])} the exact flow lies in {_fmt(e['enclosure'][0])}.."
+            f"{_fmt(e['enclosure'][1])} (proven by interval Taylor steps), not inside the "
+            f"successor box {e['box'][0]}..{e['box'][1]}", file=problem.file,
+            key="growth_bound", check="proven enclosure of the sampled posts")
+    allowed = post.bound + 2.0 * np.asarray(measurement_margin(problem, grid), float)
+    over = np.asarray(ec["post_error"], float) > allowed
+    if over.any():
+        k = int(np.argmax(over))
+        raise SoundnessAlarm(
+            f"the proven RK4 error bound is refuted (a bug of dqverify's validated post: "
+            f"please report it): a nominal post lies {ec['post_error'][k]:.3g} from the "
+            f"proven enclosure of the exact flow in {problem.system.state_names[k]}, beyond "
+            f"the bound {post.bound[k]:.3g} and the rounding margin", file=problem.file,
+            key="abstraction.post", check="integration error")
+    return ec
 
 
 def _refuted(problem) -> str:

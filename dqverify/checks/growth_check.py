@@ -30,12 +30,17 @@ import numpy as np
 
 from ..errors import DQVerifyError
 from ..systems.growth import auto_growth_table
+from ..systems.taylor import taylor_post
 from .results import GrowthCheck
 
-__all__ = ["sample_growth", "sample_dynamic", "DEFAULT_PAIRS"]
+__all__ = ["sample_growth", "sample_dynamic", "enclose_sample", "DEFAULT_PAIRS",
+           "ENCLOSED_PAIRS"]
 
 #: (cell, input) pairs sampled by default
 DEFAULT_PAIRS = 2000
+#: (cell, input) pairs whose centre and corners are enclosed by interval Taylor steps
+#: (:func:`enclose_sample`: about 0.3 ms a point on the vehicle, 0.9 ms on the aircraft)
+ENCLOSED_PAIRS = 100
 
 
 def _cell_points(n: int, rng, random_points: int) -> np.ndarray:
@@ -93,15 +98,7 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
     hi_r = np.repeat(hi, K, axis=0)
     # the landing cell, as the abstraction computes cell coordinates (SCOTS's xtoi)
     c = np.floor((Y - grid.first + grid.eta / 2.0) / grid.eta)
-    per = np.asarray(grid.periodic_mask, bool)
-    npts = grid.npts.astype(np.int64)
-    inside = np.isfinite(c).all(axis=1)
-    for k in range(n):
-        ck = np.where(np.isfinite(c[:, k]), c[:, k], 0).astype(np.int64)
-        if per[k]:
-            inside &= np.mod(ck - lo_r[:, k], npts[k]) <= hi_r[:, k] - lo_r[:, k]
-        else:
-            inside &= (ck >= lo_r[:, k]) & (ck <= hi_r[:, k])
+    inside = _landing_inside(grid, Y, lo_r, hi_r)
     finite = np.isfinite(Y).all(axis=1)
     # a trajectory along which f is not finite (outside its domain: sqrt of a negative number,
     # a pole) has no landing point; the model assumes f defined on the state space, so it is
@@ -135,6 +132,77 @@ def sample_growth(problem, grid, inputs, kern, boxes, margin, *, pairs=DEFAULT_P
                        undefined=undefined, counterexample=ce, post_error=post_error,
                        ratio=[round(v, 4) for v in ratio], auto=auto,
                        seconds=round(time.perf_counter() - t0, 6))
+
+
+def _landing_inside(grid, Y, lo_r, hi_r) -> np.ndarray:
+    """Per row of Y (points, rows of the boxes' cell ranges lo_r..hi_r): the cell it lands in,
+    as the abstraction computes cell coordinates (SCOTS's xtoi), lies in the range."""
+    c = np.floor((Y - grid.first + grid.eta / 2.0) / grid.eta)
+    per = np.asarray(grid.periodic_mask, bool)
+    npts = grid.npts.astype(np.int64)
+    inside = np.isfinite(c).all(axis=1)
+    for k in range(grid.n):
+        ck = np.where(np.isfinite(c[:, k]), c[:, k], 0).astype(np.int64)
+        if per[k]:
+            inside &= np.mod(ck - lo_r[:, k], npts[k]) <= hi_r[:, k] - lo_r[:, k]
+        else:
+            inside &= (ck >= lo_r[:, k]) & (ck <= hi_r[:, k])
+    return inside
+
+
+def enclose_sample(problem, grid, inputs, kern, boxes, *, pairs=ENCLOSED_PAIRS,
+                   seed=1) -> dict:
+    """The abstraction against *proven* enclosures of the real flow, not a finer RK4
+    (``post = "validated"``): for ``pairs`` enabled (cell, input) pairs (seeded), the centre and
+    the corners of the cell are integrated by interval Taylor steps
+    (:func:`dqverify.systems.taylor.taylor_post`: outward rounded, so the box holds the exact
+    φ_τ, floating-point rounding included). An enclosure whose both ends land outside the
+    pair's successor cells is a proven escape (one end outside: ``undecided``, counted). The
+    nominal post of each centre (the abstraction's RK4, in floating point) must lie within the
+    proven error bound of the exact flow: ``post_error`` is the largest distance per
+    coordinate from a nominal post to its centre's enclosure, which the caller compares with
+    the bound. Returns the record's dict (GrowthCheck ``enclosed``); ``escape``
+    the first, or None."""
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    M, n = len(inputs), grid.n
+    P = grid.size * M
+    cand = np.unique(rng.integers(0, P, size=min(P, 8 * pairs)))
+    lo_c, hi_c = boxes.rows_of(cand)
+    on = np.asarray(lo_c[:, 0]) >= 0
+    cand, lo_c, hi_c = cand[on][:pairs], np.asarray(lo_c[on][:pairs], np.int64), \
+        np.asarray(hi_c[on][:pairs], np.int64)
+    cells, js = cand // M, cand % M
+    offs = np.concatenate([np.zeros((1, n)), _cell_points(n, rng, 0)])  # centre first
+    K = len(offs)
+    centres = grid.centres(cells)
+    X = (centres[:, None, :] + offs[None, :, :] * grid.eta).reshape(-1, n)
+    U = np.repeat(inputs[js], K, axis=0)
+    lo, hi, ok = taylor_post(problem.system, X, X, U, problem.tau, problem.substeps)
+    lo_r, hi_r = np.repeat(lo_c, K, axis=0), np.repeat(hi_c, K, axis=0)
+    a_in, b_in = _landing_inside(grid, lo, lo_r, hi_r), _landing_inside(grid, hi, lo_r, hi_r)
+    # both ends outside: the exact point is outside (the enclosure is far narrower than a
+    # cell, so it cannot span the box); one end outside: not decided, counted
+    bad = np.flatnonzero(ok & ~a_in & ~b_in)
+    undecided = int(np.count_nonzero(ok & (a_in != b_in)))
+    escape = None
+    if len(bad):
+        b = int(bad[0])
+        a = b // K
+        escape = {"cell": int(cells[a]), "input": inputs[js[a]].tolist(),
+                  "point": X[b].tolist(), "enclosure": [lo[b].tolist(), hi[b].tolist()],
+                  "box": [lo_c[a].tolist(), hi_c[a].tolist()]}
+    with np.errstate(all="ignore"):
+        nominal = kern.post(centres, inputs[js], problem.tau, int(problem.substeps))
+    c_lo, c_hi, c_ok = lo[::K], hi[::K], ok[::K]
+    gap = np.maximum(np.maximum(c_lo - nominal, nominal - c_hi), 0.0)  # to the nearest point
+    gap = np.where(c_ok[:, None] & np.isfinite(gap), gap, 0.0)
+    width = np.where(ok[:, None], hi - lo, 0.0)
+    return {"pairs": int(len(cand)), "points": int(len(X)), "enclosed": int(ok.sum()),
+            "escapes": int(len(bad)), "undecided": undecided, "escape": escape,
+            "widest": [float(v) for v in width.max(axis=0)] if len(X) else [0.0] * n,
+            "post_error": [float(v) for v in gap.max(axis=0)] if len(cand) else [0.0] * n,
+            "seconds": round(time.perf_counter() - t0, 6)}
 
 
 def _fine_posts(problem, kern, X, U, centres, Uc, refine, pair_of) -> tuple:

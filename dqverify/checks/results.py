@@ -111,6 +111,10 @@ class GrowthCheck(Record):
     ratio: list
     auto: str | None
     seconds: float
+    #: under ``post = "validated"``: points of a smaller sample enclosed by interval Taylor
+    #: steps (:func:`dqverify.checks.growth_check.enclose_sample`): {"pairs", "points",
+    #: "escapes", "widest", "post_error", "seconds"}
+    enclosed: dict | None = optional()
 
 
 @dataclass(frozen=True)

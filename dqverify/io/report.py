@@ -213,12 +213,14 @@ def _post(sol) -> dict:
             "note": "the RK4 error is covered by the margin z only (as in SCOTS), not proven"}
 
 
-def _post_line(po) -> str:
+def _post_line(po, enclosed=None) -> str:
     if po.get("method") == "validated":
         cells = (f" = {po['error_bound_cells']:.2g} cells"
                  if po.get("error_bound_cells") is not None else "")
+        checked = (f"; {enclosed['points']} sampled posts checked against interval Taylor "
+                   f"enclosures of the exact flow" if enclosed else "")
         return (f"  post: validated RK4, error at most {max(po['error_bound']):.3g}{cells} "
-                f"(proven, added to every successor box; {po['seconds']:.3f} s)")
+                f"(proven, added to every successor box; {po['seconds']:.3f} s{checked})")
     if po.get("method") == "rk4":
         if "bisimulation" in po.get("note", ""):
             return "  post: RK4 (the bisimulation semantics' Δ₂(q, u) = Q(x(τ, q, u)))"
@@ -265,7 +267,8 @@ def summary(rep: dict) -> str:
                                          if rep.get("refinement") else []) + [
         f"  abstraction: {rep['states']} states x {rep['inputs']} inputs, "
         f"{rep['transitions']} transitions ({t.get('abstraction_s', 0):.3f} s)",
-    ] + [line for line in (_post_line(rep.get("post") or {}),
+    ] + [line for line in (_post_line(rep.get("post") or {},
+                                      (rep.get("growth_check") or {}).get("enclosed")),
                            _between_line(rep.get("between_samples") or {})) if line] + [
         f"  synthesis:   winning domain {rep['domain_size']} states "
         + ("" if rep.get("goal_cells_in_domain") is None else
