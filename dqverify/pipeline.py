@@ -41,7 +41,12 @@ from .abstractions.refinement import (
 from .abstractions.regions import AUTO_MU, coarsest_mu, first_region
 from .abstractions.tiles import TilePlan, fixed_bytes, plan_tiles, release, tile_ranges
 from .abstractions.uniform import _index_dtype
-from .checks.automaton_loop import check_formula, check_parity, check_steady, closed_loop
+from .checks.automaton_loop import (
+    check_formula,
+    check_parity,
+    check_steady,
+    closed_loop,
+)
 from .checks.certify import certify
 from .checks.diagnose import diagnose, diagnose_on_the_fly
 from .checks.growth_check import enclose_sample, sample_dynamic, sample_growth
