@@ -190,7 +190,8 @@ def _pipe_bytes(problem, pairs: int, n: int) -> int:
     "proven"`` (0 otherwise)."""
     if problem.between_samples != "proven" or problem.system.discrete:
         return 0
-    return (PIPE_BYTES_PER_PAIR + 16 * n) * pairs
+    classes = 4 if letters_between(problem.task, problem.formula) else 0
+    return (PIPE_BYTES_PER_PAIR + classes + 16 * n) * pairs
 
 
 def _filter_bytes(problem, grid, M: int) -> int:
@@ -1269,7 +1270,7 @@ def solve_dynamic(problem) -> DynamicSolution:
     timings["total_s"] = time.perf_counter() - t_start
     sol = DynamicSolution(problem, dm, inputs, kern, ctrl, inner, outer, path, timings,
                           semantics=semantics, conditions=conditions, growth_check=growth,
-                          pipes=dm.pipes, post=dm.post,
+                          pipes=dm.pipes, post=dm.post, pipe_letters=dm.pipe_letters,
                           refinement=tuple(rounds) if len(rounds) > 1 or rounds[-1].stopped
                           else ())
     sol.controller.sets = sol.problem.sets  # letters on boundary cells (automaton memory)
@@ -1346,7 +1347,8 @@ def _solve_chain(problem, regions, kern, inputs, semantics, timings, peak0: int 
               if isinstance(dm.model, ExplicitModel) else None)  # one region: sampled as boxes
     t, c = time.perf_counter(), compile_seconds()
     memory, index = _guard_explicit_synthesis(problem, dm.model, peak0)
-    ctrl = synthesize(problem.task, dm.model, inner, outer, index=index)
+    ctrl = synthesize(problem.task, dm.model, inner, outer, index=index,
+                      pipe_letters=dm.pipe_letters)
     del index
     ctrl.chain = dm  # the runtime locates states in the regions the choosing rule tracks
     if dm.heading_dim is not None:  # letters of automaton controllers: the sets' heading range
@@ -1409,6 +1411,7 @@ def _dynamic_model(problem, regions, kern, inputs, semantics, reuse=None):
         check_growth_sampling(problem, grid, inputs, kern, boxes, semantics, post)
         dm = DynamicModel.whole_space(regions[0], grid, boxes, d.omega, hd, period)
         dm.pipes, dm.post = pipes, post
+        dm.pipe_letters = filt.letter_result() if pipes is not None else None
         return dm, inner, outer
     # every centre of every region lies in the hull of the state box and the regions (a
     # region that grows past the state box in a refinement round widens it)
@@ -1447,8 +1450,9 @@ def _dynamic_model(problem, regions, kern, inputs, semantics, reuse=None):
                                problem, model, centres,
                                half if semantics != "bisimulation" else
                                np.full_like(half, _epsilon(problem)),
-                               kern, holds, d.Lambda, post, _budget(problem)))
-                       or (model, None))
+                               kern, holds, d.Lambda, post, _budget(problem),
+                               _letters(problem)))
+                       or (model, None, None))
     if semantics == "bisimulation":  # sets eroded / dilated by ε, as for uniform grids
         eps = _epsilon(problem)
         inner = {k: dm.label_within(s, eps) for k, s in problem.sets.items()}

@@ -255,8 +255,8 @@ class DynamicSolution(SolutionBase):
     bisimulation: BisimulationComparison | None = None
     #: the flow pipes of ``between_samples = "proven"`` (None: the guarantee is "sampled")
     pipes: PipeCheck | None = None
-    #: the letters between samples (the uniform :class:`Solution`'s field; the letters'
-    #: route does not run on dynamic models, so None)
+    #: the letters the flow pipes show between samples, per pair of the dynamic model, where
+    #: the automaton follows them (None elsewhere)
     pipe_letters: PipeLetters | None = None
     #: the proven error bound of the nominal posts (``[abstraction] post = "validated"``), or
     #: None (RK4 trusted, as in SCOTS)

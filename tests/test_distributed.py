@@ -150,10 +150,16 @@ def _strip(d):
     return d
 
 
-def _same_run(tmp_path, spec, where, tag):
+def _same_run(tmp_path, spec, where, tag, sampled=False):
     """The spec in memory and on dask, under its own settings (the default "proven" builds
-    the flow pipes on the workers): the same report and controller bytes."""
+    the flow pipes on the workers; ``sampled``: the spec made "sampled"): the same report and
+    controller bytes."""
     src = ROOT / "specs" / spec
+    if sampled:
+        text = src.read_text().replace("[specification]\n",
+                                       '[specification]\nbetween_samples = "sampled"\n')
+        src = tmp_path / spec
+        src.write_text(text)
     a = _verify(src, tmp_path / f"{tag}_mem")
     b = _verify(src, tmp_path / f"{tag}_dask", "--scheduler", where)
     assert a.returncode == b.returncode, b.stderr[-2000:]
@@ -245,10 +251,28 @@ def test_bad_scheduler_key_exits_2(tmp_path, value):
 @pytest.mark.parametrize("spec", ["integrator_ordering.toml", "glb_discrete.toml"])
 def test_automaton_specs_on_a_local_cluster(tmp_path, spec):
     """Formulas solved through their automaton (Zielonka by sweeps, the boxes on the workers):
-    the in-process report and controller bytes."""
-    rep = _same_run(tmp_path, spec, "local:2", "local")
+    the in-process report and controller bytes. integrator_ordering's ``!b U a`` reads the
+    letters between samples, which dask workers do not record: compared at the samples (the
+    default on dask, below)."""
+    rep = _same_run(tmp_path, spec, "local:2", "local", sampled=spec == "integrator_ordering.toml")
     assert rep["automaton"]["product"]["route"] == "parity automaton, boxes on the fly"
     assert rep["controller_check"]["holds"] and rep["model_check"]["holds"]
+
+
+def test_the_letters_route_on_dask_falls_back(tmp_path):
+    """The letters between samples are recorded per pair in this process, not on dask
+    workers: the default falls back to "sampled" with the reason in the report; an explicit
+    "proven" is exit 2 naming the key."""
+    src = ROOT / "specs" / "integrator_ordering.toml"
+    r = _verify(src, tmp_path / "d", "--scheduler", "local:1")
+    assert r.returncode == 0, r.stderr[-2000:]
+    bs = json.loads((tmp_path / "d" / "report.json").read_text())["between_samples"]
+    assert bs["guarantee"] == "sampled" and "dask workers" in bs["rule"]
+    spec = tmp_path / "p.toml"
+    spec.write_text(src.read_text().replace("[specification]\n",
+                                            '[specification]\nbetween_samples = "proven"\n'))
+    r = _verify(spec, tmp_path / "e", "--scheduler", "local:1")
+    assert r.returncode == 2 and "[specification.between_samples]" in r.stderr
 
 
 def test_automaton_past_the_sweeps_priorities_is_refused(tmp_path, monkeypatch, capsys):

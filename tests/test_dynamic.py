@@ -544,12 +544,16 @@ def test_ambiguous_heading_windows_are_refused(vehicle_problem):
 
 def test_response_formula_on_a_dynamic_abstraction_goes_through_the_automaton(tmp_path):
     """G (a -> F b) conjuncts need successor boxes on the fixed-point route; on a dynamic
-    abstraction the formula is solved as a parity game on its automaton instead."""
+    abstraction the formula is solved as a parity game on its automaton instead. At the
+    samples ("sampled"): under "proven" the letters' route keeps no pair whose flow may touch
+    t1 between samples without landing in it outside a pending obligation, and these regions'
+    boxes straddle t1's edge (docs/soundness.md, the conservative cases)."""
     src = (SPECS / "integrator_patrol_dynamic.toml").read_text()
     old = 'formula = "G !hole & G F t1 & G F t2"'
     assert old in src
     spec = tmp_path / "s.toml"
-    spec.write_text(src.replace(old, 'formula = "G !hole & G (t1 -> F t2) & G F t1"'))
+    spec.write_text(src.replace(old, 'formula = "G !hole & G (t1 -> F t2) & G F t1"\n'
+                                     'between_samples = "sampled"'))
     rc, rep = verify_spec(spec, tmp_path / "o")
     assert rc == 0
     assert rep["automaton"]["source"] == "translated"

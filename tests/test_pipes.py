@@ -307,22 +307,38 @@ def test_a_game_that_ignores_the_letters_is_caught(tmp_path, monkeypatch):
     assert not rep["simulation"]["ok"]
 
 
-def test_the_letters_route_on_a_dynamic_abstraction_is_refused(tmp_path, capsys):
-    """The letters between samples are recorded for uniform abstractions: an explicit
-    "proven" on a dynamic one is exit 2 naming the key; the default is "sampled" with the
-    reason in the problem."""
+@pytest.mark.e2e
+def test_the_letters_route_on_a_dynamic_abstraction(tmp_path):
+    """``G !hole & (!t2 U t1) & G F t2`` on the dynamic integrator patrol goes through its automaton,
+    which follows the letters between samples on the explicit model too (U₂ keeps inputs of
+    different letter classes apart): verified, the certificate re-decides steadiness at every
+    node, the flow's automaton never disagrees with the sampled run; the same under the
+    refinement loop's rebuild (its reused rows equal a scratch build's, below)."""
     text = (Path(__file__).resolve().parent.parent / "specs" /
             "integrator_patrol_dynamic.toml").read_text()
     text = text.replace('formula = "G !hole & G F t1 & G F t2"',
-                        'formula = "(!hole U t1) & G F t2"')
+                        'formula = "G !hole & (!t2 U t1) & G F t2"')
     f = tmp_path / "d.toml"
     f.write_text(text)
     p = dq.load_spec(f)
-    assert p.between_samples == "sampled" and "dynamic" in p.between_rule
-    f.write_text(text.replace("[specification]\n", '[specification]\nbetween_samples = "proven"\n'))
-    assert main(["check", str(f)]) == 2
-    err = capsys.readouterr().err
-    assert "specification.between_samples" in err and "uniform abstractions only" in err
+    assert p.between_samples == "proven" and p.task.kind == "automaton"
+    assert main(["verify", str(f), "--out", str(tmp_path / "o"), "-q"]) == 0
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert rep["between_samples"]["guarantee"] == "proven"
+    assert rep["between_samples"]["letter_classes"] > 0
+    assert "letters between samples steady" in rep["controller_check"]["method"]
+    assert rep["simulation"]["automaton_between_samples"]["differs_from_sampled_run"] == 0
+
+
+def test_u2_keeps_letter_classes_apart():
+    """Two inputs with the same successors but different letters between samples are not
+    interchangeable: U₂ keeps both."""
+    from dqverify.abstractions.explicit import ExplicitModel, reduce_inputs
+    m = ExplicitModel(2, np.array([[0.0], [1.0]]), np.array([0, 1, 2, 3, 4]),
+                      np.array([1, 1, 0, 0], np.int32), np.zeros(2, bool))
+    assert np.diff(reduce_inputs(m).succ_off).tolist() == [1, 0, 1, 0]
+    kept = reduce_inputs(m, np.array([0, 1, 2, 2], np.int32))
+    assert np.diff(kept.succ_off).tolist() == [1, 1, 1, 0]
 
 
 def _proven(spec):

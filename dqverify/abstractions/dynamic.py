@@ -157,6 +157,8 @@ class DynamicModel:
     region_pairs: np.ndarray | None = None
     #: the flow pipes' record (``between_samples = "proven"``), or None
     pipes: object = None
+    #: the letters the pipes show between samples, per pair (a PipeLetters), or None
+    pipe_letters: object = None
     #: the proven post error bound the radii were widened by (``post_error`` of
     #: build_dynamic, a PostError), or None
     post: object = None
@@ -636,9 +638,10 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
     states go through the pair kernel (``tests/test_refinement.py`` checks the result
     against a model built from scratch, array for array).
 
-    ``pair_filter(model, centres, half)`` -> (model, record): disables pairs before U₂
+    ``pair_filter(model, centres, half)`` -> (model, record, letters): disables pairs before U₂
     (``between_samples = "proven"``: :func:`dqverify.abstractions.pipes.keep_safe_pairs`);
-    the record goes to ``DynamicModel.pipes``.
+    the record goes to ``DynamicModel.pipes``, the letters between samples (or None) to
+    ``DynamicModel.pipe_letters``, and U₂ keeps inputs of different letter classes apart.
     """
     t0 = time.perf_counter()
     L = len(regions)
@@ -735,17 +738,18 @@ def build_dynamic(system, kernels, regions, Lambda, omega, inputs, tau, substeps
         region_pairs[i] = reuse.region_pairs[i]
     model = ExplicitModel(S, np.asarray(inputs, float), succ_off, succ, excluded)
     pairs_before = int(region_pairs.sum())
-    pipes = None
+    pipes = letters = None
     if pair_filter is not None:  # before U₂: a kept input must be one whose pipe is safe
-        model, pipes = pair_filter(model, centres, half)
-    if input_reduction == "successors":
-        model = reduce_inputs(model)  # U₂: one input per distinct successor set
+        model, pipes, letters = pair_filter(model, centres, half)
+    if input_reduction == "successors":  # U₂: one input per distinct successor set (and
+        model = reduce_inputs(model, None if letters is None else letters.combo)  # letters)
     dm = DynamicModel(regions, lat, offsets, nxt, omega, heading_dim, float(period), model,
                       centres, state_region, prev_region=prv, _bounds=(bounds_lo, bounds_hi))
     dm.timings["abstraction_s"] = time.perf_counter() - t0
     dm.pairs_before_u2 = pairs_before
     dm.region_pairs = region_pairs
     dm.pipes = pipes
+    dm.pipe_letters = letters
     dm.post = None if deterministic else post_error
     dm.nonfinite_pairs = nonfinite
     dm.candidate_pairs = int((~excluded).sum()) * M

@@ -168,8 +168,9 @@ def ex_safety(succ_off, pred_off, pred, M, safe, sure):
 
 
 @njit(cache=True)
-def _dedup_kernel(succ_off, succ, M):
-    """keep[p]: pair p is enabled and no earlier input of its state has the same successors."""
+def _dedup_kernel(succ_off, succ, M, classes):
+    """keep[p]: pair p is enabled and no earlier input of its state has the same successors
+    (and the same ``classes`` entry, where it is not empty)."""
     P = len(succ_off) - 1
     keep = np.zeros(P, dtype=np.bool_)
     N = P // M
@@ -182,7 +183,7 @@ def _dedup_kernel(succ_off, succ, M):
             dup = False
             for j2 in range(j):
                 p2 = i * M + j2
-                if not keep[p2]:
+                if not keep[p2] or (len(classes) and classes[p2] != classes[p]):
                     continue
                 a2, b2 = succ_off[p2], succ_off[p2 + 1]
                 if b2 - a2 != b - a:
@@ -210,10 +211,13 @@ def keep_pairs(model: ExplicitModel, keep) -> ExplicitModel:
                          model.excluded, model.grid, dict(model.timings))
 
 
-def reduce_inputs(model: ExplicitModel) -> ExplicitModel:
+def reduce_inputs(model: ExplicitModel, classes=None) -> ExplicitModel:
     """U₂ of Section IV-C: per state, one input for each distinct successor set.
 
     Inputs with the same successors are interchangeable in every game, so the winning sets
-    are unchanged; transitions and pairs shrink.
+    are unchanged; transitions and pairs shrink. ``classes`` (N·M,): inputs are
+    interchangeable only within a class too (the letters their flow pipes show between
+    samples, :class:`~dqverify.abstractions.pipes.PipeLetters`), or None.
     """
-    return keep_pairs(model, _dedup_kernel(model.succ_off, model.succ, model.n_inputs))
+    cls = np.zeros(0, np.int32) if classes is None else np.ascontiguousarray(classes, np.int32)
+    return keep_pairs(model, _dedup_kernel(model.succ_off, model.succ, model.n_inputs, cls))

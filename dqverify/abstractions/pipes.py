@@ -215,7 +215,7 @@ def flow_pipes(problem, kern, centres, r0, U, pair_input, pieces, growth,
 
 
 def unsafe_pairs(problem, kern, U, centres, r0, js, cls, lo_space, hi_space, eta,
-                 holds, post_error=None, budget=None) -> tuple:
+                 holds, post_error=None, budget=None, letters=None) -> tuple:
     """Per pair (the centre (P, n) and half-widths ``r0`` (P, n) of its cell, its input index
     ``js`` (P,)) whether its flow pipe may leave what must hold at all times (``holds(lo, hi)``
     per box, :func:`dqverify.games.formula.always_holds`; None: nothing must). ``cls`` (P,):
@@ -225,7 +225,9 @@ def unsafe_pairs(problem, kern, U, centres, r0, js, cls, lo_space, hi_space, eta
     hi_space]`` holds every centre; ``eta`` is the cell size the looseness is counted in;
     ``post_error`` (M, n) as for :func:`flow_pipes`. ``budget``: the most pieces (classes ×
     pieces per period) to compute, else :class:`PipeBudget` before any is (None: no limit).
-    Returns (bad (P,), :class:`PipeCheck` without the disabled count)."""
+    ``letters``: ``letters(lo, hi)`` of the automaton's atoms, or None.
+    Returns (bad (P,), :class:`PipeCheck` without the disabled count, per pair its letter
+    class (P,) int32 and the classes' (shown, landing) masks, or None without ``letters``)."""
     t0 = time.perf_counter()
     f_fn = problem.system.rhs_function()
     n = centres.shape[1]
@@ -238,14 +240,17 @@ def unsafe_pairs(problem, kern, U, centres, r0, js, cls, lo_space, hi_space, eta
         raise PipeBudget(budget_message(len(first), k, budget))
     growth = [None] + [auto_growth_affine(problem.system, lo_space, hi_space, U,
                                           q * problem.tau / k, top_r0, w=w)
-                       for q in range(1, k)]
+                       for q in range(1, k + (letters is not None))]
     rep = centres[first]  # one representative per class
-    rlo, rhi, rok, rwiden = flow_pipes(problem, kern, rep, r0[first], U, js[first], k, growth,
-                                       post_error)
+    out = flow_pipes(problem, kern, rep, r0[first], U, js[first], k, growth, post_error,
+                     landing=letters is not None)
+    rlo, rhi, rok, rwiden = out[:4]
     loose = float(np.max(rwiden[rok] / eta)) if rok.any() else 0.0
     inv = np.zeros(n, bool)
     inv[list(problem.system.translation_invariant_dims())] = True
     bad = np.zeros(len(js), bool)
+    classes = _LetterClasses() if letters is not None else None
+    ids = np.empty(len(js), np.int32) if letters is not None else None
     step = max(1024, BATCH * 4 // (k * n))  # about 2 M coordinates per temporary (16 MB)
     for a in range(0, len(js), step):
         sel = slice(a, a + step)
@@ -256,9 +261,16 @@ def unsafe_pairs(problem, kern, U, centres, r0, js, cls, lo_space, hi_space, eta
         hi = (rhi[c] + move + margin).reshape(-1, n)
         b = np.zeros(len(lo), bool) if holds is None else ~holds(lo, hi)
         bad[sel] = b.reshape(-1, k).any(axis=1) | ~rok[c]
+        if letters is not None:
+            B = len(c)
+            ids[sel] = classes.number(*_pipe_letters(  # the pieces carry the margin already
+                letters, lo.reshape(B, k, n), hi.reshape(B, k, n),
+                out[4][c] + move[:, 0] - margin[:, 0], out[5][c] + move[:, 0] + margin[:, 0],
+                np.zeros(n)))
     check = PipeCheck(k, int(len(js)), 0, int((~rok[cls]).sum()), round(loose, 4),
-                      round(time.perf_counter() - t0, 4))
-    return bad, check
+                      round(time.perf_counter() - t0, 4),
+                      letter_classes=0 if classes is None else len(classes.shown))
+    return bad, check, None if classes is None else (ids, *classes.arrays())
 
 
 def _class_key(js, coords, npts, inv) -> np.ndarray:
@@ -488,10 +500,11 @@ class PipeFilter:
 
 
 def keep_safe_pairs(problem, model, centres, half, kern, holds, eta, post_error=None,
-                    budget=None) -> tuple:
+                    budget=None, letters=None) -> tuple:
     """The explicit ``model`` (the rows of a dynamic abstraction, before U₂ picks one input per
     successor set, since pipes differ per input) with every pair whose flow pipe may leave
-    what must hold at all times disabled: (the model, the :class:`PipeCheck`). ``centres``
+    what must hold at all times disabled: (the model, the :class:`PipeCheck`, the
+    :class:`PipeLetters` of its pairs where ``letters`` is given, else None). ``centres``
     and ``half`` (S, n): each state's cell, from its own region's lattice (its μ)."""
     M = model.n_inputs
     pairs = np.flatnonzero(np.diff(model.succ_off) > 0)
@@ -501,11 +514,16 @@ def keep_safe_pairs(problem, model, centres, half, kern, holds, eta, post_error=
     inv[list(problem.system.translation_invariant_dims())] = True
     rows = np.column_stack([js, r0, centres[states][:, ~inv]])
     _, key = np.unique(rows, axis=0, return_inverse=True)
-    bad, check = unsafe_pairs(problem, kern, np.asarray(model.inputs, float), centres[states],
-                              r0, js, key.ravel(), centres.min(axis=0), centres.max(axis=0),
-                              eta, holds,
-                              None if post_error is None else post_error.any_time, budget)
+    bad, check, lets = unsafe_pairs(
+        problem, kern, np.asarray(model.inputs, float), centres[states], r0, js, key.ravel(),
+        centres.min(axis=0), centres.max(axis=0), eta, holds,
+        None if post_error is None else post_error.any_time, budget, letters)
     keep = np.ones(model.n_cells * M, bool)
     keep[pairs[bad]] = False
     out = keep_pairs(model, keep) if bad.any() else model
-    return out, replace(check, disabled=int(bad.sum()))
+    found = None
+    if lets is not None:
+        combo = np.full(model.n_cells * M, -1, np.int32)
+        combo[pairs] = lets[0]
+        found = PipeLetters(combo, lets[1], lets[2])
+    return out, replace(check, disabled=int(bad.sum())), found

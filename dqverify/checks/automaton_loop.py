@@ -266,38 +266,66 @@ def check_parity(loop: AutomatonLoop, dpa) -> ControllerCheck:
     return result(True, time.perf_counter() - t0 + loop.seconds)
 
 
-def _steady(dpa, q, shown, landing) -> str:
+def _simulates(dpa) -> set:
+    """{(t, s)}: s simulates t (its priority at least as good for max-even parity, and every
+    letter leads to related states), the greatest such relation by refinement over Python
+    sets (written apart from :func:`dqverify.games.dpa.simulation_preorder`)."""
+    def good(p):  # evens above odds, larger evens and smaller odds better
+        return (1, p) if p % 2 == 0 else (0, -p)
+    Q = dpa.n_states
+    rel = {(t, s) for t in range(Q) for s in range(Q)
+           if good(int(dpa.priority[s])) >= good(int(dpa.priority[t]))}
+    changed = True
+    while changed:
+        changed = False
+        for t, s in list(rel):
+            if any((int(dpa.delta[t, a]), int(dpa.delta[s, a])) not in rel
+                   for a in range(dpa.n_letters)):
+                rel.discard((t, s))
+                changed = True
+    return rel
+
+
+def _steady(dpa, q, shown, landing, rel=None) -> str:
     """"" when the letters ``shown`` between samples and ``landing`` at the next sample are
-    steady at automaton state q, else why not: a search over (state, largest priority passed)
-    with a stack of Python sets, written apart from :func:`dqverify.games.dpa.steady_pairs`,
-    whose docstring states the condition."""
+    steady at automaton state q, else why not: a search over (state, best priority passed,
+    largest odd priority passed) with Python sets, written apart from
+    :func:`dqverify.games.dpa.steady_pairs`, whose docstring states the condition."""
+    rel = _simulates(dpa) if rel is None else rel
     L = [a for a in range(dpa.n_letters) if int(shown) >> a & 1]
     Lam = [a for a in range(dpa.n_letters) if int(landing) >> a & 1]
     pri = [int(x) for x in dpa.priority]
-    row = [tuple(int(x) for x in r) for r in dpa.delta]
+    good = [(1, p) if p % 2 == 0 else (0, -p) for p in pri]
     nxt = lambda s, a: int(dpa.delta[s, a])  # noqa: E731
-    seen, todo = {(q, -1)}, [(q, -1)]  # -1: no state passed yet
+    none = (-1, 0)
+
+    def move(node, a):
+        s, best, odd = node
+        t = nxt(s, a)
+        return (t, max(best, good[t]), max(odd, pri[t] if pri[t] % 2 else -1))
+    seen, todo = {(q, none, -1)}, [(q, none, -1)]
     while todo:
-        s, m = todo.pop()
+        node = todo.pop()
         for a in L:
-            t = nxt(s, a)
-            node = (t, max(m, pri[t]))
-            if node not in seen:
-                seen.add(node)
-                todo.append(node)
+            m = move(node, a)
+            if m not in seen:
+                seen.add(m)
+                todo.append(m)
     for sg in Lam:
         target = nxt(q, sg)
         top = max(pri[q], pri[target])
-        before = {(q, -1)} | {(nxt(s, a), max(m, pri[nxt(s, a)])) for s, m in seen for a in L
-                              if a != sg}
-        for s, m in sorted(before):
-            s2 = nxt(s, sg)
-            if s2 != target and not (row[s2] == row[target] and max(m, pri[s2]) >= pri[target]):
-                return (f"from state {q}, letters shown between samples reach state {s}, "
-                        f"where the next sample's letter {sg} leads to {s2}, not {target}")
-            if max(pri[s], pri[s2]) > top:
-                return (f"from state {q}, letters shown between samples pass a state of "
-                        f"priority {max(pri[s], pri[s2])}, above both samples' states")
+        before = {(q, none, -1)} | {move(node, a) for node in seen for a in L if a != sg}
+        for node in sorted(before):
+            s2, best, odd = move(node, sg)
+            if not all((nxt(target, a), nxt(s2, a)) in rel for a in range(dpa.n_letters)):
+                return (f"from state {q}, letters shown between samples and then {sg} lead to "
+                        f"state {s2}, which does not simulate {target} (the sampled run's)")
+            if best < good[target]:
+                return (f"from state {q}, a path of letters shown between samples passes no "
+                        f"priority as good as {pri[target]} (state {target}'s)")
+            if odd > top:
+                return (f"from state {q}, letters shown between samples pass the odd priority "
+                        f"{odd}, above both samples' states")
     return ""
 
 
@@ -314,10 +342,9 @@ def check_steady(loop: AutomatonLoop, ctrl, pipe_letters, M: int) -> str:
     k = np.asarray(pipe_letters.combo)[c[use] * M + j[use]]
     if (k < 0).any():
         return "the controller uses a pair the flow pipes did not examine"
-    done = {}
+    rel = _simulates(ctrl.automaton)
     for kk, qq in np.unique(np.stack([k, q[use]], axis=1), axis=0).tolist():
-        why = done.setdefault((kk, qq), _steady(ctrl.automaton, qq, pipe_letters.shown[kk],
-                                                 pipe_letters.landing[kk]))
+        why = _steady(ctrl.automaton, qq, pipe_letters.shown[kk], pipe_letters.landing[kk], rel)
         if why:
             return why
     return ""

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..games.dpa import simulation_preorder
 from ..games.formula import atoms, holds_at
 from ..io.files import write_atomic
 from ..systems.kernels import compile_kernels
@@ -482,8 +483,8 @@ class _FlowWord:
     miss it (a wall of ``!wall U target`` jumped between samples). Where the game followed
     the letters between samples (``between_samples = "proven"`` through the automaton,
     :class:`~dqverify.abstractions.pipes.PipeLetters`), the theorem of
-    :func:`dqverify.games.dpa.steady_pairs` says the flow's run is at every sample in the
-    sampled run's state or in one with the same transitions: anything else is reported as a
+    :func:`dqverify.games.dpa.steady_pairs` says the flow's run is at every sample in a state
+    that simulates the sampled run's from the next letter on: anything else is reported as a
     violation (a soundness alarm)."""
 
     def __init__(self, dpa, first_letter, solution):
@@ -492,6 +493,7 @@ class _FlowWord:
         self.last = int(first_letter)
         pipes = solution.pipes
         self.steady = bool(pipes is not None and pipes.letter_classes)
+        self.sim = simulation_preorder(dpa) if self.steady else None
         self.violated = self.v[self.q] < 0
         self.changes = 0
         self.differ = 0
@@ -521,7 +523,7 @@ class _FlowWord:
             self.first = f"the automaton's state {self.q} accepts no continuation"
             out.append((t0 + len(P) * h, P[-1].tolist()))
         if (self.steady and m_next >= 0 and self.q != m_next
-                and not np.array_equal(d[self.q], d[m_next])):  # the same row: the same run
+                and not self.sim[d[m_next], d[self.q]].all()):  # R′: simulates it from here
             self.differ += 1
             if self.differ == 1:
                 self.first = self.first or (
@@ -529,7 +531,6 @@ class _FlowWord:
                     f"{self.q} at t = {t0 + len(P) * h:g}, the sampled run in {m_next} (the "
                     f"letters between samples were proven steady)")
                 out.append((t0 + len(P) * h, P[-1].tolist()))
-            self.q = m_next  # go on from the sampled run's state
         return out
 
     def result(self) -> dict:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["DPA", "MAX_ATOMS", "MAX_STATES", "MAX_STEADY_NODES", "steady_nodes", "steady_pairs",
-           "mask_letters"]
+           "mask_letters", "simulation_preorder", "dominance_rank"]
 
 #: most atoms of an automaton (letters are enumerated: 2^MAX_ATOMS of them)
 MAX_ATOMS = 12
@@ -183,89 +183,126 @@ def mask_letters(mask) -> np.ndarray:
     return np.array([s for s in range(64) if m >> s & 1], np.int64)
 
 
-#: most (state, priority) nodes of the search behind :func:`steady_pairs`
+#: most (state, best priority, largest odd priority) nodes of the search behind
+#: :func:`steady_pairs`
 MAX_STEADY_NODES = 4096
 
 
+def dominance_rank(priority) -> np.ndarray:
+    """The order of priorities by how good they are for acceptance (max-even parity): every
+    even priority above every odd one, larger evens better, smaller odds better. A run whose
+    priorities dominate another's position by position is accepting if the other is."""
+    p = np.asarray(priority, np.int64)
+    return np.where(p % 2 == 0, p + 1, -p)
+
+
+def simulation_preorder(dpa: DPA) -> np.ndarray:
+    """(Q, Q) bool ``R[t, s]``: s simulates t — the greatest relation in which s's priority
+    dominates t's (:func:`dominance_rank`) and every letter leads to related states. Runs of s
+    and t on any word then stay related, so s accepts every word t accepts."""
+    rank = dominance_rank(dpa.priority)
+    R = rank[None, :] >= rank[:, None]
+    d = dpa.delta
+    while True:
+        nxt = R.copy()
+        for a in range(dpa.n_letters):
+            nxt &= R[np.ix_(d[:, a], d[:, a])]
+        if (nxt == R).all():
+            return R
+        R = nxt
+
+
 def steady_nodes(dpa: DPA) -> int:
-    """The (state, largest priority so far) nodes :func:`steady_pairs` searches."""
-    return dpa.n_states * (len(np.unique(dpa.priority)) + 1)
+    """The nodes :func:`steady_pairs` searches: (state, best priority passed, largest odd
+    priority passed)."""
+    pr = np.unique(dpa.priority)
+    return dpa.n_states * (len(pr) + 1) * (int(np.sum(pr % 2 == 1)) + 1)
 
 
 def steady_pairs(dpa: DPA, shown, landing) -> np.ndarray:
     """(K, Q) bool: for each class k of pairs — ``shown[k]``, the letters its flow pipe may
     show over the period (a 64-bit mask, :func:`dqverify.games.formula.box_letters`), and
     ``landing[k]``, those of its box at τ — and each automaton state q the automaton is in
-    after the sample's letter, whether the letters between samples are *steady*.
+    after the sample's letter (the controller's memory), whether the letters between samples
+    are *steady*.
 
     Between two samples the flow shows a finite sequence of letter changes ℓ₁ … ℓ_m, each in
-    ``shown``, the last the next sample's letter σ ∈ ``landing`` (m = 0: no change, and the
-    sample's letter is read again, as the sampled word does). Read from q, a path passes
-    states s₁ … s_m; before the final σ it is at a state of R≠σ(q) = {q} ∪ {δ*(q, w) : w a
-    word over ``shown`` whose last letter is not σ}. Steady means, for every σ ∈ ``landing``,
-    with t = δ(q, σ) the sampled run's next state, for every such path:
+    ``shown``, the last the next sample's letter σ ∈ ``landing`` (m = 1 and ℓ₁ = σ when nothing
+    changes: the sample's letter read again, as the sampled word does). Read from q it passes
+    y₁ … y_m. With t = δ(q, σ) the sampled run's next state, R the simulation preorder
+    (:func:`simulation_preorder`) and R′(t, s) ⇔ R(δ(t, a), δ(s, a)) for every letter a,
+    steady means that for every σ and every such path:
 
-    * it ends in t, or in a state with t's transitions (the same row of δ) after passing a
-      priority ≥ priority(t): from the next letter on the two runs are the same run, and the
-      flow's saw t's priority in the period;
-    * every state it passes has a priority ≤ max(priority(q), priority(t)).
+    * (A) R′(t, y_m): from the next letter on, the path's end simulates t;
+    * (B) some y_i has a priority that dominates t's;
+    * (C) every odd priority among the y_i is at most max(priority(q), priority(t)).
 
-    Then the run on the flow's word (a stuttering of the signal's, which a formula without X
-    cannot tell from it) is at every sample in the sampled run's state or in one with its
-    transitions, and the largest priority it sees infinitely often is the sampled run's
-    (docs/soundness.md, "Letters between samples"): one is accepting iff the other is. The
-    paths are searched over (state, largest priority so far) nodes, at most
-    :data:`MAX_STEADY_NODES` (ValueError beyond)."""
+    Then, by induction over the samples, the flow's automaton state R′-simulates the
+    controller's at every sample, and each of the flow's states dominates the matching state
+    of a path from the controller's; the largest priority the flow's run sees infinitely often
+    is even whenever the sampled run's is (docs/soundness.md, "Letters between samples"). The
+    paths are searched over (state, best priority passed, largest odd priority passed) nodes,
+    at most :data:`MAX_STEADY_NODES` (ValueError beyond)."""
     shown = np.atleast_1d(np.asarray(shown, np.uint64))
     landing = np.atleast_1d(np.asarray(landing, np.uint64))
     Q, A = dpa.n_states, dpa.n_letters
     d = dpa.delta
-    pv = np.unique(dpa.priority)  # the priorities, ranked: level 0 = nothing passed yet
-    V = len(pv) + 1
-    if Q * V > MAX_STEADY_NODES:
-        raise ValueError(f"{Q * V} (state, priority) nodes, more than {MAX_STEADY_NODES}")
-    lv = np.searchsorted(pv, dpa.priority) + 1  # the level of each state's priority
     pr = dpa.priority.astype(np.int64)
-    row = np.unique(d, axis=0, return_inverse=True)[1].ravel()  # equal: the same row of δ
-    nodes = np.arange(Q * V)
-    ns, nv = nodes // V, nodes % V
-    out = np.zeros((len(shown), Q), bool)
-    start = np.zeros((Q, Q * V), bool)
-    start[np.arange(Q), np.arange(Q) * V] = True  # (q, level 0)
+    rank = dominance_rank(pr)
+    ranks = np.unique(rank)  # level b: ranks[b - 1] the best passed (0: none yet)
+    odds = np.unique(pr[pr % 2 == 1])  # level o: odds[o - 1] the largest odd passed
+    Vb, Vo = len(ranks) + 1, len(odds) + 1
+    N = Q * Vb * Vo
+    if N > MAX_STEADY_NODES:
+        raise ValueError(f"{N} search nodes, more than {MAX_STEADY_NODES}")
+    bl = np.searchsorted(ranks, rank) + 1  # each state's rank level
+    ol = np.where(pr % 2 == 1, np.searchsorted(odds, pr) + 1, 0)  # its odd level (0: even)
+    R = simulation_preorder(dpa)
+    R1 = np.ones((Q, Q), bool)  # R′
+    for a in range(A):
+        R1 &= R[np.ix_(d[:, a], d[:, a])]
+    nodes = np.arange(N)
+    ns, nb, no = nodes // (Vb * Vo), (nodes // Vo) % Vb, nodes % Vo
+    start = np.zeros((Q, N), bool)
+    start[np.arange(Q), np.arange(Q) * Vb * Vo] = True  # (q, none, none)
 
-    def step(a):  # (s, v) --a--> (δ(s, a), max(v, level of δ(s, a))), one-hot (QV, QV)
+    def after(a):  # per node: the node after letter a
         t = d[ns, a]
-        m = np.zeros((Q * V, Q * V), np.int32)
-        m[nodes, t * V + np.maximum(nv, lv[t])] = 1
+        return (t * Vb + np.maximum(nb, bl[t])) * Vo + np.maximum(no, ol[t])
+
+    def step(a):
+        m = np.zeros((N, N), np.int32)
+        m[nodes, after(a)] = 1
         return m
+    top_odd = np.concatenate([[-1], odds])  # the odd value of each odd level
+    top_rank = np.concatenate([[np.iinfo(np.int64).min], ranks])
+    out = np.zeros((len(shown), Q), bool)
     for k in range(len(shown)):
         L, Lam = mask_letters(shown[k]), mask_letters(landing[k])
         L, Lam = L[L < A].tolist(), Lam[Lam < A].tolist()
         steps = {a: step(a) for a in L}
-        R = start.copy()  # R[q, (s, v)]: a word over L leads q to s passing level v at most
+        Rn = start.copy()  # Rn[q, node]: a word over L leads q to the node
         while True:
-            nxt = R.copy()
+            nxt = Rn.copy()
             for a in L:
-                nxt |= (R.astype(np.int32) @ steps[a]) > 0
-            if (nxt == R).all():
+                nxt |= (Rn.astype(np.int32) @ steps[a]) > 0
+            if (nxt == Rn).all():
                 break
-            R = nxt
-        Ri = R.astype(np.int32)
+            Rn = nxt
+        Ri = Rn.astype(np.int32)
         ok = np.ones(Q, bool)
         for sg in Lam:
-            before = start.copy()  # the paths' nodes before the final σ: R≠σ
+            before = start.copy()  # the paths' nodes before the final σ
             for a in L:
                 if a != sg:
                     before |= (Ri @ steps[a]) > 0
+            end = after(sg)  # per node: the node after σ
+            es, eb, eo = end // (Vb * Vo), (end // Vo) % Vb, end % Vo
             t = d[:, sg]
-            s2 = d[ns, sg]  # per node (s, v): the state after σ, and the top level passed
-            v2 = np.maximum(nv, lv[s2])
-            top = np.maximum(pr, pr[t])  # per q
-            ends = (s2[None, :] == t[:, None]) | ((row[s2][None, :] == row[t][:, None])
-                                                  & (pv[np.maximum(v2, 1) - 1][None, :]
-                                                     >= pr[t][:, None]))
-            low = np.maximum(pr[ns], pr[s2])[None, :] <= top[:, None]
-            ok &= np.all(~before | (ends & low), axis=1)
+            good = (R1[t[:, None], es[None, :]]  # (A)
+                    & (top_rank[eb][None, :] >= rank[t][:, None])  # (B)
+                    & (top_odd[eo][None, :] <= np.maximum(pr, pr[t])[:, None]))  # (C)
+            ok &= np.all(~before | good, axis=1)
         out[k] = ok
     return out
 

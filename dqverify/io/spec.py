@@ -35,13 +35,26 @@ from ..errors import (
 )
 from ..games.automata import simplify, task_of
 from ..games.dpa import MAX_STEADY_NODES, steady_nodes
-from ..games.formula import (MAX_BOX_ATOMS, Task, atoms, between_samples_obligation,
-                             input_invariants, letters_between, parse_formula)
+from ..games.formula import (
+    MAX_BOX_ATOMS,
+    Task,
+    atoms,
+    between_samples_obligation,
+    input_invariants,
+    letters_between,
+    parse_formula,
+)
 from ..plugins import PluginError, available, load, missing_message
-from ..problem import CertificateOptions, Conditions, DynamicOptions, GuideOptions, Problem
+from ..problem import (
+    CertificateOptions,
+    Conditions,
+    DynamicOptions,
+    GuideOptions,
+    Problem,
+)
 from ..resources import MemoryLimit, parse_scheduler, parse_size
-from ..systems.control import ControlSystem, symbols
 from ..systems.codegen import KINKS, jumps_in
+from ..systems.control import ControlSystem, symbols
 from ..systems.expr import depends_on, folded_away, parse_expression, top_comparison
 from ..systems.growth import growth_function, radius_symbols
 from .files import reason
@@ -1035,7 +1048,7 @@ def _between_task(v, data, task, formula, ab, discrete):
     their automaton, which follows the letters between samples
     (:func:`~dqverify.games.formula.letters_between`). ``task`` unchanged elsewhere."""
     spec = data.get("specification") or {}
-    if (discrete or task.kind == "automaton" or formula is None or ab.kind == "dynamic"
+    if (discrete or task.kind == "automaton" or formula is None
             or spec.get("between_samples", "proven") != "proven"
             or not (task.kind == "persistence" or task.responses)):
         return task
@@ -1063,11 +1076,7 @@ def _parse_between(v, data, task, formula, ab, discrete) -> tuple:
     if w is not None:
         why = f"\"proven\" cannot be shown for this formula: {w}"
     elif letters_between(task, formula):
-        if ab.kind == "dynamic":
-            why = ("\"proven\" follows the automaton through the letters between samples "
-                   "(this formula reads them) on uniform abstractions only, not on a dynamic "
-                   "one")
-        elif len(task.automaton.atoms) > MAX_BOX_ATOMS:
+        if len(task.automaton.atoms) > MAX_BOX_ATOMS:
             why = (f"\"proven\" follows the automaton through the letters between samples "
                    f"(this formula reads them) for at most {MAX_BOX_ATOMS} sets, not "
                    f"{len(task.automaton.atoms)}")
