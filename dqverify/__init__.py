@@ -35,6 +35,7 @@ _EXPORTS = {
     "build_problem": ("dqverify.api", "build_problem"),
     "system_from_casadi": ("dqverify.api", "system_from_casadi"),
     "solve": ("dqverify.api", "solve"),
+    "compress": ("dqverify.api", "compress"),
     "conditions": ("dqverify.api", "conditions"),
     "Controller": ("dqverify.games.controller", "Controller"),
     "ControlSystem": ("dqverify.systems.control", "ControlSystem"),

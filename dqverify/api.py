@@ -19,11 +19,14 @@ import dataclasses
 import time
 
 import casadi as ca
+import numpy as np
 
 from .checks.simulate import simulate as run_simulation
 from .errors import InvalidSpec
+from .games.compress import DONE, grow
+from .games.compress import compress as tree_of
 from .io.spec import load_spec, parse_spec, parse_spec_text
-from .pipeline import regions_of, solve_dynamic
+from .pipeline import _independent_checks, regions_of, solve_dynamic
 from .pipeline import solve as solve_uniform
 from .progress import listen, stage
 from .resources import parse_size
@@ -33,7 +36,7 @@ from .symbolic import problem_kernels
 from .systems.control import ControlSystem
 
 __all__ = ["build_problem", "problem_from_toml", "solve", "conditions", "system_from_casadi",
-           "VERDICTS"]
+           "VERDICTS", "compress", "Compression"]
 
 
 def problem_from_toml(text, file: str = "<toml>"):
@@ -320,3 +323,70 @@ def warm_up(specs=(), report=print) -> float:
         report(f"  the kernels of {path}: {time.perf_counter() - t:.1f} s")
     return time.perf_counter() - t0
 
+
+
+@dataclasses.dataclass(frozen=True)
+class Compression:
+    """A controller compressed into decision trees and checked again (:func:`compress`):
+    ``controller`` (the tree's choices as a :class:`~dqverify.games.controller.Controller`;
+    for reach kinds the synthesized ranking still certifies it, every choice being a
+    value-decreasing input), ``tree`` and ``domain`` (the winning domain's tree, the
+    runtime's LOSING test), and the independent checks of the compressed controller:
+    ``certificate``,
+    ``model_check`` (None without an initial state in the domain), ``simulation_ok`` (None
+    when not simulated). ``verified`` is all of them."""
+
+    controller: object
+    tree: object
+    domain: object
+    certificate: object
+    model_check: object
+    simulation_ok: bool | None
+    seconds: float
+
+    @property
+    def verified(self) -> bool:
+        return bool(self.certificate.holds
+                    and (self.model_check is None or self.model_check.holds)
+                    and self.simulation_ok is not False)
+
+    def to_dict(self) -> dict:
+        return {"tree": self.tree.to_dict(), "domain_tree": self.domain.to_dict(),
+                "certificate": self.certificate.holds,
+                "model_check": None if self.model_check is None else self.model_check.holds,
+                "simulation": self.simulation_ok, "verified": self.verified,
+                "seconds": round(self.seconds, 3)}
+
+
+def compress(sol, simulate: bool = True) -> Compression:
+    """Compress ``sol``'s controller (a uniform reach, until or safety controller in memory)
+    into decision trees (:mod:`dqverify.games.compress`) and check the compressed controller
+    again by the independent certificate check, the closed-loop model check and the
+    simulation of the real dynamics, as the synthesized one was. Raises ValueError for the
+    controllers not compressed yet (memory, automaton, dynamic ones)."""
+    t0 = time.perf_counter()
+    ctrl = sol.controller
+    if sol.grid is None or ctrl.automaton is not None or ctrl.n_memory != 1:
+        raise ValueError(f"a {ctrl.kind!r} controller with {ctrl.n_memory} memories (or on a "
+                         f"dynamic model) is not compressed yet: reach, until and safety "
+                         f"controllers on uniform grids are")
+    tree = tree_of(ctrl)  # every leaf's input is allowed on all its cells
+    g = sol.grid
+    cells = np.flatnonzero(ctrl.winning[0])
+    lab = tree.predict(g.coords(cells))
+    choice = np.full_like(ctrl.choice, -1)
+    choice[0, cells] = np.where(lab == DONE, -1, lab)
+    small = dataclasses.replace(ctrl, choice=choice, permissive=None)
+    everywhere = np.arange(g.size)
+    inside = np.zeros((g.size, 2), bool)
+    inside[ctrl.winning[0], 0] = True
+    inside[~ctrl.winning[0], 1] = True
+    domain = grow(g, everywhere, inside)  # label 0: in the domain, DONE: outside
+    twin = dataclasses.replace(sol, controller=small, trajectory=None)
+    _independent_checks(twin)
+    ok = None
+    if simulate and sol.problem.initial is not None and twin.realizable:
+        traj = twin.simulate()
+        ok = bool(traj.ok)
+    return Compression(small, tree, domain, twin.certificate, twin.closed_loop_check, ok,
+                       time.perf_counter() - t0)

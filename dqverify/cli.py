@@ -213,6 +213,10 @@ def _parser():
     e.add_argument("--abstraction", help="the whole abstraction (small ones only)")
     e.add_argument("--controller-c", metavar="DIR",
                    help="the controller as self-contained C99 (NAME.h, NAME.c) in DIR")
+    e.add_argument("--compress", action="store_true",
+                   help="with --controller-c: the controller compressed into decision trees "
+                        "(reach, until and safety controllers), checked again by the "
+                        "certificate check, the closed-loop model check and the simulation")
     e.add_argument("--c-name", default="dqv", help="prefix of the C files and functions")
     e.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     return p
@@ -380,6 +384,8 @@ def _export(args) -> int:
     from .io.ccode import write_c  # deferred: start-up (numpy, casadi)
     from .io.export import abstraction_graph_of, closed_loop_graph, write_graph  # deferred: start-up (numba)
     from .pipeline import solve, solve_dynamic  # deferred: start-up (numba)
+    if args.compress and not args.controller_c:
+        raise _BadUsage("--compress needs --controller-c DIR (the compressed controller is C)")
     if not args.graph and not args.abstraction and not args.controller_c:
         raise _BadUsage("export needs --graph FILE, --abstraction FILE and/or "
                         "--controller-c DIR")
@@ -395,6 +401,8 @@ def _export(args) -> int:
         write_graph(G, args.abstraction)
         print(f"abstraction: {G.number_of_nodes()} nodes, {G.number_of_edges()} edges -> "
               f"{args.abstraction}")
+    if args.controller_c and args.compress:
+        return _export_compressed(sol, args)
     if args.controller_c:
         paths = write_c(sol.controller, args.controller_c, args.c_name)
         print(f"controller: {', '.join(str(p) for p in paths)}")
@@ -403,6 +411,35 @@ def _export(args) -> int:
         write_graph(G, args.graph)
         print(f"closed loop: {G.number_of_nodes()} nodes, {G.number_of_edges()} edges -> "
               f"{args.graph}")
+    return EXIT_HOLDS
+
+
+def _export_compressed(sol, args) -> int:
+    """``export --controller-c DIR --compress``: the decision trees, checked again; a tree that
+    fails a check is a bug (exit 3)."""
+    from .api import compress  # deferred: start-up (numba)
+    from .io.ccode import write_tree_c  # deferred: start-up (numpy, casadi)
+    if not sol.realizable:
+        raise _BadUsage("nothing to compress: the initial state is not in the winning domain")
+    try:
+        c = compress(sol)
+    except ValueError as e:
+        raise _BadUsage(str(e)) from None
+    t, d = c.tree, c.domain
+    print(f"compressed: input tree {t.n_decisions} decisions (depth {t.depth}), domain tree "
+          f"{d.n_decisions} decisions (depth {d.depth}), against a table of "
+          f"{sol.grid.size} cells; {c.seconds:.2f} s")
+    mc = c.model_check
+    print(f"  checked again: certificate {'holds' if c.certificate.holds else 'FAILED'}, "
+          f"closed-loop model check "
+          f"{'-' if mc is None else 'holds' if mc.holds else 'VIOLATED'}, simulation "
+          f"{'-' if c.simulation_ok is None else 'ok' if c.simulation_ok else 'FAILED'}")
+    if not c.verified:
+        print("dqverify: error: the compressed controller fails an independent check (a bug "
+              "of dqverify: please report it); nothing written", file=sys.stderr)
+        return EXIT_VIOLATED
+    paths = write_tree_c(c.controller, t, d, args.controller_c, args.c_name)
+    print(f"controller: {', '.join(str(p) for p in paths)}")
     return EXIT_HOLDS
 
 

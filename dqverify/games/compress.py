@@ -1,0 +1,210 @@
+"""Certified compression: a permissive controller determinized into a small decision tree.
+
+A symbolic controller is a lookup table over the cells of its domain; its size is the field's
+known deployment problem (issue #28). The games here leave, per cell, a *set* of inputs that
+keep the guarantee (:attr:`~dqverify.games.controller.Controller.permissive`):
+
+* reach and until: the inputs whose successors all have a smaller ranking value
+  (:func:`dqverify.games.fixpoints.reach_allowed`), so any choice among them keeps the ranking
+  argument (the value decreases along every run until the goal);
+* safety: the inputs whose successors all stay in the invariant.
+
+:func:`compress` builds an axis-aligned decision tree over the cells' integer coordinates
+whose every leaf names **one input allowed on every domain cell that reaches it** (cells
+outside the domain are don't-cares: the runtime and the monitor test the domain apart). So the
+tree's controller is a choice inside the permissive controller on every cell, and correct by
+the same argument; it is nevertheless checked again by the independent certificate check, the
+closed-loop model check and the simulation (:meth:`dqverify.solution.Solution.compress`), and
+a tree that fails one is a bug (exit 3).
+
+The tree is grown greedily, top down, as dtControl does: a node whose cells share an allowed
+input is a leaf; otherwise it is split at the threshold of the coordinate that leaves the
+fewest cells without their side's most common input, counted for every coordinate and every
+threshold at once from per-value label counts (no Python loop per cell or threshold). Reach
+goals are the label ``DONE``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["DecisionTree", "DONE", "compress", "grow", "allowed_labels"]
+
+#: the label of reach goals: no input, the run is done
+DONE = -2
+
+
+@dataclass(frozen=True)
+class DecisionTree:
+    """An axis-aligned decision tree over integer cell coordinates. Node i is a leaf when
+    ``feature[i] < 0``, with ``label[i]`` (an input index, or :data:`DONE`); else a cell goes to
+    ``left[i]`` when its coordinate ``feature[i]`` is at most ``threshold[i]``, to ``right[i]``
+    otherwise. Node 0 is the root."""
+
+    feature: np.ndarray
+    threshold: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+    label: np.ndarray
+    seconds: float = 0.0
+
+    @property
+    def n_nodes(self) -> int:
+        return int(len(self.feature))
+
+    @property
+    def n_decisions(self) -> int:
+        return int(np.count_nonzero(self.feature >= 0))
+
+    @property
+    def depth(self) -> int:
+        d = np.zeros(self.n_nodes, np.int64)
+        for i in range(self.n_nodes):  # children come after their parent
+            if self.feature[i] >= 0:
+                d[self.left[i]] = d[self.right[i]] = d[i] + 1
+        return int(d.max()) if self.n_nodes else 0
+
+    def predict(self, coords) -> np.ndarray:
+        """The labels of cells given by their integer coordinates (rows), all at once: every
+        cell descends one level per round."""
+        coords = np.atleast_2d(np.asarray(coords, np.int64))
+        node = np.zeros(len(coords), np.int64)
+        rows = np.arange(len(coords))
+        while True:
+            f = self.feature[node]
+            inner = f >= 0
+            if not inner.any():
+                return self.label[node].astype(np.int64)
+            r = rows[inner]
+            go_left = coords[r, f[inner]] <= self.threshold[node[inner]]
+            node[r] = np.where(go_left, self.left[node[inner]], self.right[node[inner]])
+
+    def to_dict(self) -> dict:
+        return {"nodes": self.n_nodes, "decisions": self.n_decisions, "depth": self.depth,
+                "seconds": round(self.seconds, 6)}
+
+
+def allowed_labels(ctrl, memory: int = 0) -> tuple:
+    """(cells, allowed) of one memory of ``ctrl``: its domain cells (N_d,) and per cell the
+    labels that keep the guarantee, (N_d, M + 1) bool, the last column :data:`DONE`. Raises
+    ValueError for a controller without a permissive table (memory and automaton
+    controllers: not compressed yet)."""
+    if ctrl.permissive is None or ctrl.n_memory != 1:
+        raise ValueError(f"a {ctrl.kind!r} controller with {ctrl.n_memory} memories is not "
+                         f"compressed yet (reach, until and safety controllers are)")
+    win = ctrl.winning[memory]
+    cells = np.flatnonzero(win)
+    allowed = np.zeros((len(cells), ctrl.permissive.shape[1] + 1), bool)
+    allowed[:, :-1] = ctrl.permissive[cells]
+    done = ctrl.choice[memory, cells] < 0
+    if ctrl.goal is not None:
+        done &= ctrl.goal[memory, cells]
+    allowed[done, :] = False
+    allowed[done, -1] = True
+    stuck = ~allowed.any(axis=1)
+    if stuck.any():  # the controller's own choice is always allowed
+        j = ctrl.choice[memory, cells[stuck]]
+        allowed[np.flatnonzero(stuck), np.where(j >= 0, j, allowed.shape[1] - 1)] = True
+    return cells, allowed
+
+
+def _best_split(coords, allowed):
+    """(dimension, threshold, errors) of the split of these rows that leaves the fewest rows
+    without their side's most common label, or None when no coordinate varies."""
+    n_rows, n_dims = coords.shape
+    total = allowed.sum(axis=0)
+    best = None
+    for k in range(n_dims):
+        v = coords[:, k]
+        u, inv = np.unique(v, return_inverse=True)
+        if len(u) < 2:
+            continue
+        counts = np.zeros((len(u), allowed.shape[1]), np.int64)
+        np.add.at(counts, inv, allowed.astype(np.int64))
+        sizes = np.bincount(inv, minlength=len(u))
+        left = np.cumsum(counts, axis=0)[:-1]  # rows with v ≤ u[t]
+        nl = np.cumsum(sizes)[:-1]
+        err = (nl - left.max(axis=1)) + ((n_rows - nl) - (total[None, :] - left).max(axis=1))
+        # ties: the more balanced split
+        score = err * (n_rows + 1) + np.abs(2 * nl - n_rows)
+        t = int(np.argmin(score))
+        cand = (int(score[t]), k, int(u[t]), int(err[t]))
+        if best is None or cand[0] < best[0]:
+            best = cand
+    return None if best is None else best[1:]
+
+
+def compress(ctrl, memory: int = 0, max_nodes: int = 1_000_000) -> DecisionTree:
+    """The decision tree of memory ``memory`` of ``ctrl`` (module docstring)."""
+    t0 = time.perf_counter()
+    cells, allowed = allowed_labels(ctrl, memory)
+    tree = grow(ctrl.grid, cells, allowed, max_nodes)
+    return DecisionTree(tree.feature, tree.threshold, tree.left, tree.right, tree.label,
+                        time.perf_counter() - t0)
+
+
+def grow(grid, cells, allowed, max_nodes: int = 1_000_000) -> DecisionTree:
+    """The greedy tree over ``cells`` (their integer coordinates on ``grid``) whose every leaf
+    names a label allowed on all its cells (``allowed`` (N_d, M + 1), the last column
+    :data:`DONE`)."""
+    coords = grid.coords(cells).astype(np.int64) if len(cells) else np.zeros(
+        (0, grid.n), np.int64)
+    M = allowed.shape[1] - 1
+    feature, threshold, left, right, label = [], [], [], [], []
+
+    def new():
+        for a in (feature, threshold, left, right, label):
+            a.append(-1)
+        return len(feature) - 1
+    root = new()
+    stack = [(root, np.arange(len(cells)))]
+    while stack:
+        node, rows = stack.pop()
+        if len(feature) > max_nodes:
+            raise ValueError(f"the tree grew past {max_nodes} nodes")
+        common = allowed[rows].all(axis=0) if len(rows) else np.ones(M + 1, bool)
+        if common.any():
+            # a leaf: the common label most often allowed in the whole domain (stable ties)
+            j = int(np.flatnonzero(common)[0])
+            label[node] = DONE if j == M else j
+            continue
+        split = _best_split(coords[rows], allowed[rows])
+        if split is None:  # cells with the same coordinates and no common input: impossible
+            raise AssertionError("two rows of one cell")
+        k, thr, _ = split
+        go = coords[rows, k] <= thr
+        a, b = new(), new()
+        feature[node], threshold[node], left[node], right[node] = k, thr, a, b
+        stack.append((b, rows[~go]))
+        stack.append((a, rows[go]))
+    order = _preorder(feature, left, right)
+    return _renumber(order, feature, threshold, left, right, label, 0.0)
+
+
+def _preorder(feature, left, right) -> list:
+    out, stack = [], [0]
+    while stack:
+        i = stack.pop()
+        out.append(i)
+        if feature[i] >= 0:
+            stack.append(right[i])
+            stack.append(left[i])
+    return out
+
+
+def _renumber(order, feature, threshold, left, right, label, seconds) -> DecisionTree:
+    """The tree with its nodes in preorder (children after parents)."""
+    pos = np.empty(len(order), np.int64)
+    pos[order] = np.arange(len(order))
+    f = np.array(feature, np.int64)[order]
+    lft = np.array(left, np.int64)[order]
+    rgt = np.array(right, np.int64)[order]
+    inner = f >= 0
+    lft = np.where(inner, pos[np.maximum(lft, 0)], -1)
+    rgt = np.where(inner, pos[np.maximum(rgt, 0)], -1)
+    return DecisionTree(f.astype(np.int16), np.array(threshold, np.int64)[order].astype(np.int32),
+                        lft.astype(np.int32), rgt.astype(np.int32),
+                        np.array(label, np.int64)[order].astype(np.int32), seconds)

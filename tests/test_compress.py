@@ -1,0 +1,152 @@
+"""Certified compression (issue #28, item 1): a permissive controller determinized into
+decision trees whose every leaf input is allowed on all its cells, checked again by the
+independent checks, and exported as C that a firmware engineer can drop in."""
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import dqverify as dq
+from dqverify.abstractions.grid import UniformGrid
+from dqverify.cli import main
+from dqverify.games.compress import DONE, grow
+
+ROOT = Path(__file__).resolve().parents[1]
+DI_TEXT = (ROOT / "examples" / "double_integrator.toml").read_text()
+#: the tutorial's cart as an until formula (one memory: compressed)
+DI_U = DI_TEXT.replace('formula = "G !obstacle & F target"', 'formula = "!obstacle U target"')
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(2, 9), st.integers(2, 9), st.integers(1, 4), st.integers(0, 2 ** 31 - 1))
+def test_every_leaf_input_is_allowed_on_its_cells(a, b, labels, seed):
+    """Random allowed sets on a random grid: the tree's label of every cell is one of its
+    allowed labels (the DONE column included), whatever the sets."""
+    rng = np.random.default_rng(seed)
+    g = UniformGrid.lattice([0, 0], [a - 1, b - 1], [1, 1])
+    cells = np.flatnonzero(rng.random(g.size) < 0.8)
+    allowed = rng.random((len(cells), labels + 1)) < 0.4
+    allowed[np.arange(len(cells)), rng.integers(0, labels + 1, len(cells))] = True
+    tree = grow(g, cells, allowed)
+    lab = tree.predict(g.coords(cells))
+    col = np.where(lab == DONE, labels, lab)
+    assert allowed[np.arange(len(cells)), col].all()
+    assert tree.n_decisions <= len(cells)
+
+
+def _compile(folder, name="dqv"):
+    harness = folder / "harness.c"
+    harness.write_text(f"""#include <stdio.h>
+#include "{name}.h"
+int main(void) {{
+  double x[{name.upper()}_N], u[{name.upper()}_NU];
+  {name}_state s;
+  while (1) {{
+    for (int k = 0; k < {name.upper()}_N; ++k) if (scanf("%lf", &x[k]) != 1) return 0;
+    {name}_reset(&s);
+    int r = {name}_step(&s, x, u);
+    printf("%d", r);
+    if (r == {name.upper()}_OK) for (int k = 0; k < {name.upper()}_NU; ++k) printf(" %.17g", u[k]);
+    printf("\\n");
+  }}
+}}
+""")
+    exe = folder / "harness"
+    subprocess.run(["cc", "-std=c99", "-Os", "-Wall", "-Wextra", "-Werror", "-o", str(exe),
+                    str(harness), str(folder / f"{name}.c"), "-lm"], check=True)
+    obj = folder / f"{name}.o"
+    subprocess.run(["cc", "-std=c99", "-Os", "-c", "-o", str(obj), str(folder / f"{name}.c")],
+                   check=True)
+    return exe, obj
+
+
+def _text_rodata(obj) -> int:
+    out = subprocess.run(["size", "-A", str(obj)], check=True, capture_output=True,
+                         text=True).stdout
+    return sum(int(line.split()[1]) for line in out.splitlines()
+               if line.startswith((".text", ".rodata")))
+
+
+@pytest.mark.e2e
+def test_dcdc_compresses_is_checked_again_and_its_c_matches(tmp_path, capsys):
+    """SCOTS's DC-DC safety controller: a 3-decision input tree, checked again (certificate,
+    model check, simulation), C with no warning at -Wall -Wextra -std=c99 that answers as the
+    Python trees do on random states, more than 100× smaller than the lookup table."""
+    spec = ROOT / "specs" / "dcdc_safety.toml"
+    out = tmp_path / "c"
+    assert main(["export", str(spec), "--controller-c", str(out), "--compress", "-q"]) == 0
+    printed = capsys.readouterr().out
+    assert "certificate holds" in printed and "model check holds" in printed
+    sol = dq.solve(dq.load_spec(spec), simulate=False)
+    c = dq.compress(sol)
+    assert c.verified and c.tree.n_decisions <= 10
+    exe, obj = _compile(out)
+    g = sol.grid
+    rng = np.random.default_rng(0)
+    X = rng.uniform(g.first - g.eta, g.last + g.eta, size=(2000, g.n))
+    run = subprocess.run([str(exe)], input="\n".join(" ".join(repr(float(v)) for v in x)
+                                                      for x in X) + "\n",
+                         capture_output=True, text=True, check=True).stdout.splitlines()
+    cells = g.locate(X)
+    for x, cell, line in zip(X, cells, run):
+        f = line.split()
+        if cell < 0:
+            assert f[0] == "-1"
+            continue
+        co = g.coords(np.array([cell]))
+        if c.domain.predict(co)[0] != 0:
+            assert f[0] == "-2" and not sol.controller.winning[0, cell]
+            continue
+        assert sol.controller.winning[0, cell]
+        j = c.tree.predict(co)[0]
+        assert f[0] == "0" and np.allclose([float(v) for v in f[1:]], sol.inputs[j])
+        assert sol.controller.permissive[cell, j]
+    table = tmp_path / "t"
+    assert main(["export", str(spec), "--controller-c", str(table), "-q"]) == 0
+    _, tobj = _compile(table)
+    small, big = _text_rodata(obj), _text_rodata(tobj)
+    assert small * 100 < big, (small, big)
+
+
+def test_a_wrong_leaf_is_caught(monkeypatch):
+    """Fault injection: every leaf of the input tree set to input 0. The compressed
+    controller no longer decreases the ranking, and the certificate check says so."""
+    import dqverify.api as api
+    import dqverify.games.compress as gc
+    sol = dq.solve(dq.problem_from_toml(DI_U), simulate=False)
+    assert dq.compress(sol, simulate=False).verified
+    real = gc.compress
+
+    def wrong(ctrl, memory=0, max_nodes=1_000_000):
+        t = real(ctrl, memory, max_nodes)
+        return gc.DecisionTree(t.feature, t.threshold, t.left, t.right,
+                               np.where(t.feature < 0, 0, t.label).astype(np.int32))
+    monkeypatch.setattr(api, "tree_of", wrong)
+    bad = dq.compress(sol, simulate=False)
+    assert not bad.verified and not bad.certificate.holds
+
+
+def test_compress_refuses_what_it_does_not_cover(tmp_path, capsys):
+    di = tmp_path / "di.toml"
+    di.write_text(DI_TEXT)
+    assert main(["export", str(di), "--compress", "-q"]) == 2
+    assert "--compress needs --controller-c" in capsys.readouterr().err
+    auto = tmp_path / "a.toml"
+    auto.write_text(DI_TEXT.replace('formula = "G !obstacle & F target"',
+                                    'formula = "G !obstacle & G F target"'))
+    assert main(["export", str(auto), "--controller-c", str(tmp_path / "c"), "--compress",
+                 "-q"]) == 2
+    assert "not compressed yet" in capsys.readouterr().err
+
+
+def test_the_compression_record():
+    sol = dq.solve(dq.problem_from_toml(DI_U), simulate=False)
+    rec = dq.compress(sol).to_dict()
+    assert rec["verified"] and rec["certificate"] and rec["model_check"]
+    assert rec["tree"]["decisions"] > 0 and rec["domain_tree"]["decisions"] > 0
+    json.dumps(rec)
