@@ -23,7 +23,7 @@ import numpy as np
 
 from .checks.simulate import simulate as run_simulation
 from .errors import InvalidSpec
-from .games.compress import DONE, grow
+from .games.compress import LOSING
 from .games.compress import compress as tree_of
 from .io.spec import load_spec, parse_spec, parse_spec_text
 from .pipeline import _independent_checks, regions_of, solve_dynamic
@@ -327,18 +327,16 @@ def warm_up(specs=(), report=print) -> float:
 
 @dataclasses.dataclass(frozen=True)
 class Compression:
-    """A controller compressed into decision trees and checked again (:func:`compress`):
+    """A controller compressed into a decision tree and checked again (:func:`compress`):
     ``controller`` (the tree's choices as a :class:`~dqverify.games.controller.Controller`;
     for reach kinds the synthesized ranking still certifies it, every choice being a
-    value-decreasing input), ``tree`` and ``domain`` (the winning domain's tree, the
-    runtime's LOSING test), and the independent checks of the compressed controller:
-    ``certificate``,
-    ``model_check`` (None without an initial state in the domain), ``simulation_ok`` (None
-    when not simulated). ``verified`` is all of them."""
+    value-decreasing input), ``tree`` (over every cell: an input, DONE at a reach goal, or
+    LOSING outside the winning domain), and the independent checks of the compressed
+    controller: ``certificate``, ``model_check`` (None without an initial state in the
+    domain), ``simulation_ok`` (None when not simulated). ``verified`` is all of them."""
 
     controller: object
     tree: object
-    domain: object
     certificate: object
     model_check: object
     simulation_ok: bool | None
@@ -351,8 +349,7 @@ class Compression:
                     and self.simulation_ok is not False)
 
     def to_dict(self) -> dict:
-        return {"tree": self.tree.to_dict(), "domain_tree": self.domain.to_dict(),
-                "certificate": self.certificate.holds,
+        return {"tree": self.tree.to_dict(), "certificate": self.certificate.holds,
                 "model_check": None if self.model_check is None else self.model_check.holds,
                 "simulation": self.simulation_ok, "verified": self.verified,
                 "seconds": round(self.seconds, 3)}
@@ -360,7 +357,7 @@ class Compression:
 
 def compress(sol, simulate: bool = True) -> Compression:
     """Compress ``sol``'s controller (a uniform reach, until or safety controller in memory)
-    into decision trees (:mod:`dqverify.games.compress`) and check the compressed controller
+    into a decision tree (:mod:`dqverify.games.compress`) and check the compressed controller
     again by the independent certificate check, the closed-loop model check and the
     simulation of the real dynamics, as the synthesized one was. Raises ValueError for the
     controllers not compressed yet (memory, automaton, dynamic ones)."""
@@ -372,21 +369,17 @@ def compress(sol, simulate: bool = True) -> Compression:
                          f"controllers on uniform grids are")
     tree = tree_of(ctrl)  # every leaf's input is allowed on all its cells
     g = sol.grid
-    cells = np.flatnonzero(ctrl.winning[0])
-    lab = tree.predict(g.coords(cells))
-    choice = np.full_like(ctrl.choice, -1)
-    choice[0, cells] = np.where(lab == DONE, -1, lab)
-    small = dataclasses.replace(ctrl, choice=choice, permissive=None)
-    everywhere = np.arange(g.size)
-    inside = np.zeros((g.size, 2), bool)
-    inside[ctrl.winning[0], 0] = True
-    inside[~ctrl.winning[0], 1] = True
-    domain = grow(g, everywhere, inside)  # label 0: in the domain, DONE: outside
+    lab = tree.predict(g.coords(np.arange(g.size)))
+    win = lab != LOSING
+    choice = np.where(win & (lab >= 0), lab, -1).astype(ctrl.choice.dtype)[None]
+    small = dataclasses.replace(ctrl, choice=choice, permissive=None, winning=win[None],
+                                value=None if ctrl.value is None else
+                                np.where(win[None], ctrl.value, -1))
     twin = dataclasses.replace(sol, controller=small, trajectory=None)
     _independent_checks(twin)
     ok = None
     if simulate and sol.problem.initial is not None and twin.realizable:
         traj = twin.simulate()
         ok = bool(traj.ok)
-    return Compression(small, tree, domain, twin.certificate, twin.closed_loop_check, ok,
+    return Compression(small, tree, twin.certificate, twin.closed_loop_check, ok,
                        time.perf_counter() - t0)

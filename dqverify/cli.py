@@ -425,10 +425,10 @@ def _export_compressed(sol, args) -> int:
         c = compress(sol)
     except ValueError as e:
         raise _BadUsage(str(e)) from None
-    t, d = c.tree, c.domain
-    print(f"compressed: input tree {t.n_decisions} decisions (depth {t.depth}), domain tree "
-          f"{d.n_decisions} decisions (depth {d.depth}), against a table of "
-          f"{sol.grid.size} cells; {c.seconds:.2f} s")
+    t = c.tree
+    print(f"compressed: a decision tree of {t.n_decisions} decisions (depth {t.depth}) for "
+          f"the domain and the inputs, against a table of {sol.grid.size} cells; "
+          f"{c.seconds:.2f} s")
     mc = c.model_check
     print(f"  checked again: certificate {'holds' if c.certificate.holds else 'FAILED'}, "
           f"closed-loop model check "
@@ -438,7 +438,7 @@ def _export_compressed(sol, args) -> int:
         print("dqverify: error: the compressed controller fails an independent check (a bug "
               "of dqverify: please report it); nothing written", file=sys.stderr)
         return EXIT_VIOLATED
-    paths = write_tree_c(c.controller, t, d, args.controller_c, args.c_name)
+    paths = write_tree_c(c.controller, t, args.controller_c, args.c_name)
     print(f"controller: {', '.join(str(p) for p in paths)}")
     return EXIT_HOLDS
 

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 import dqverify as dq
 from dqverify.abstractions.grid import UniformGrid
 from dqverify.cli import main
-from dqverify.games.compress import DONE, grow
+from dqverify.games.compress import DONE, LOSING, grow
 
 ROOT = Path(__file__).resolve().parents[1]
 DI_TEXT = (ROOT / "examples" / "double_integrator.toml").read_text()
@@ -74,9 +74,10 @@ def _text_rodata(obj) -> int:
 
 @pytest.mark.e2e
 def test_dcdc_compresses_is_checked_again_and_its_c_matches(tmp_path, capsys):
-    """SCOTS's DC-DC safety controller: a 3-decision input tree, checked again (certificate,
-    model check, simulation), C with no warning at -Wall -Wextra -std=c99 that answers as the
-    Python trees do on random states, more than 100× smaller than the lookup table."""
+    """SCOTS's DC-DC safety controller: one tree for the domain and the inputs (391 decisions,
+    most of them the domain's edge), checked again (certificate, model check, simulation), C
+    with no warning at -Wall -Wextra -std=c99 that answers as the Python tree does on random
+    states, more than 100× smaller than the lookup table."""
     spec = ROOT / "specs" / "dcdc_safety.toml"
     out = tmp_path / "c"
     assert main(["export", str(spec), "--controller-c", str(out), "--compress", "-q"]) == 0
@@ -84,7 +85,7 @@ def test_dcdc_compresses_is_checked_again_and_its_c_matches(tmp_path, capsys):
     assert "certificate holds" in printed and "model check holds" in printed
     sol = dq.solve(dq.load_spec(spec), simulate=False)
     c = dq.compress(sol)
-    assert c.verified and c.tree.n_decisions <= 10
+    assert c.verified and c.tree.n_decisions <= 500
     exe, obj = _compile(out)
     g = sol.grid
     rng = np.random.default_rng(0)
@@ -99,11 +100,11 @@ def test_dcdc_compresses_is_checked_again_and_its_c_matches(tmp_path, capsys):
             assert f[0] == "-1"
             continue
         co = g.coords(np.array([cell]))
-        if c.domain.predict(co)[0] != 0:
+        j = c.tree.predict(co)[0]
+        if j == LOSING:
             assert f[0] == "-2" and not sol.controller.winning[0, cell]
             continue
         assert sol.controller.winning[0, cell]
-        j = c.tree.predict(co)[0]
         assert f[0] == "0" and np.allclose([float(v) for v in f[1:]], sol.inputs[j])
         assert sol.controller.permissive[cell, j]
     table = tmp_path / "t"
@@ -125,7 +126,8 @@ def test_a_wrong_leaf_is_caught(monkeypatch):
     def wrong(ctrl, memory=0, max_nodes=1_000_000):
         t = real(ctrl, memory, max_nodes)
         return gc.DecisionTree(t.feature, t.threshold, t.left, t.right,
-                               np.where(t.feature < 0, 0, t.label).astype(np.int32))
+                               np.where((t.feature < 0) & (t.label >= 0), 0,
+                                        t.label).astype(np.int32))
     monkeypatch.setattr(api, "tree_of", wrong)
     bad = dq.compress(sol, simulate=False)
     assert not bad.verified and not bad.certificate.holds
@@ -148,5 +150,5 @@ def test_the_compression_record():
     sol = dq.solve(dq.problem_from_toml(DI_U), simulate=False)
     rec = dq.compress(sol).to_dict()
     assert rec["verified"] and rec["certificate"] and rec["model_check"]
-    assert rec["tree"]["decisions"] > 0 and rec["domain_tree"]["decisions"] > 0
+    assert rec["tree"]["decisions"] > 0
     json.dumps(rec)

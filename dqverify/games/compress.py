@@ -10,8 +10,8 @@ keep the guarantee (:attr:`~dqverify.games.controller.Controller.permissive`):
 * safety: the inputs whose successors all stay in the invariant.
 
 :func:`compress` builds an axis-aligned decision tree over the cells' integer coordinates
-whose every leaf names **one input allowed on every domain cell that reaches it** (cells
-outside the domain are don't-cares: the runtime and the monitor test the domain apart). So the
+whose every leaf names **one input allowed on every domain cell that reaches it**, or LOSING
+for the cells outside the domain (the runtime's domain test, in the same tree). So the
 tree's controller is a choice inside the permissive controller on every cell, and correct by
 the same argument; it is nevertheless checked again by the independent certificate check, the
 closed-loop model check and the simulation (:meth:`dqverify.solution.Solution.compress`), and
@@ -31,16 +31,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DecisionTree", "DONE", "compress", "grow", "allowed_labels"]
+__all__ = ["DecisionTree", "DONE", "LOSING", "compress", "grow", "allowed_labels"]
 
 #: the label of reach goals: no input, the run is done
 DONE = -2
+#: the label of cells outside the winning domain
+LOSING = -3
 
 
 @dataclass(frozen=True)
 class DecisionTree:
     """An axis-aligned decision tree over integer cell coordinates. Node i is a leaf when
-    ``feature[i] < 0``, with ``label[i]`` (an input index, or :data:`DONE`); else a cell goes to
+    ``feature[i] < 0``, with ``label[i]`` (an input index, :data:`DONE` or :data:`LOSING`);
+    else a cell goes to
     ``left[i]`` when its coordinate ``feature[i]`` is at most ``threshold[i]``, to ``right[i]``
     otherwise. Node 0 is the root."""
 
@@ -138,11 +141,23 @@ def _best_split(coords, allowed):
 
 
 def compress(ctrl, memory: int = 0, max_nodes: int = 1_000_000) -> DecisionTree:
-    """The decision tree of memory ``memory`` of ``ctrl`` (module docstring)."""
+    """The decision tree of memory ``memory`` of ``ctrl`` over every cell of the grid (module
+    docstring): a domain cell gets one of its allowed inputs (or :data:`DONE`), every other
+    cell :data:`LOSING` — one tree for the runtime's domain test and its input, which shares
+    its splits between the two (on SCOTS's vehicle 7,426 decisions against 9,779 for two
+    trees)."""
     t0 = time.perf_counter()
     cells, allowed = allowed_labels(ctrl, memory)
-    tree = grow(ctrl.grid, cells, allowed, max_nodes)
-    return DecisionTree(tree.feature, tree.threshold, tree.left, tree.right, tree.label,
+    N, M = ctrl.grid.size, allowed.shape[1] - 1
+    every = np.zeros((N, M + 2), bool)  # inputs, LOSING, DONE (the last column)
+    every[cells, :M] = allowed[:, :M]
+    every[cells, M + 1] = allowed[:, M]
+    outside = np.ones(N, bool)
+    outside[cells] = False
+    every[outside, M] = True
+    tree = grow(ctrl.grid, np.arange(N), every, max_nodes)
+    label = np.where(tree.label == M, LOSING, tree.label).astype(np.int32)
+    return DecisionTree(tree.feature, tree.threshold, tree.left, tree.right, label,
                         time.perf_counter() - t0)
 
 
