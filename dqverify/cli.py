@@ -213,6 +213,9 @@ def _parser():
     e.add_argument("--abstraction", help="the whole abstraction (small ones only)")
     e.add_argument("--controller-c", metavar="DIR",
                    help="the controller as self-contained C99 (NAME.h, NAME.c) in DIR")
+    e.add_argument("--scs", metavar="FILE",
+                   help="the permissive controller in SCOTS v0.2's StaticController format "
+                        "(.scs: SCOTS's tools and dtControl read it; reach, until, safety)")
     e.add_argument("--compress", action="store_true",
                    help="with --controller-c: the controller compressed into decision trees "
                         "(reach, until and safety controllers), checked again by the "
@@ -386,9 +389,9 @@ def _export(args) -> int:
     from .pipeline import solve, solve_dynamic  # deferred: start-up (numba)
     if args.compress and not args.controller_c:
         raise _BadUsage("--compress needs --controller-c DIR (the compressed controller is C)")
-    if not args.graph and not args.abstraction and not args.controller_c:
-        raise _BadUsage("export needs --graph FILE, --abstraction FILE and/or "
-                        "--controller-c DIR")
+    if not args.graph and not args.abstraction and not args.controller_c and not args.scs:
+        raise _BadUsage("export needs --graph FILE, --abstraction FILE, --controller-c DIR "
+                        "and/or --scs FILE")
     problem = _load(args)
     if problem.scheduler is not None and (args.abstraction or args.graph):
         # the graphs read the successor boxes, which a distributed run leaves on the workers
@@ -401,6 +404,9 @@ def _export(args) -> int:
         write_graph(G, args.abstraction)
         print(f"abstraction: {G.number_of_nodes()} nodes, {G.number_of_edges()} edges -> "
               f"{args.abstraction}")
+    if args.scs:
+        from .io.scs import write_scs  # deferred: start-up (numpy)
+        print(f"SCOTS controller: {write_scs(sol.controller, args.scs)}")
     if args.controller_c and args.compress:
         return _export_compressed(sol, args)
     if args.controller_c:

@@ -152,3 +152,57 @@ def test_the_compression_record():
     assert rec["verified"] and rec["certificate"] and rec["model_check"]
     assert rec["tree"]["decisions"] > 0
     json.dumps(rec)
+
+
+def _read_scs(path):
+    """A reader written from SCOTS v0.2's FileReader: the grids and the winning domain."""
+    lines = Path(path).read_text().splitlines()
+    assert lines[0] == "#SCOTS:v0.2" and lines[1] == "#TYPE:STATICCONTROLLER"
+
+    def vector(start, name):
+        i = lines.index(f"#VECTOR:{name}", start)
+        k = int(lines[i + 1].split(":")[1])
+        return [float(v) for v in lines[i + 2:i + 2 + k]]
+    grids = {}
+    for title in ("STATE_SPACE", "INPUT_SPACE"):
+        s = lines.index(f"#SCOTS:{title}")
+        grids[title] = tuple(vector(s, v) for v in ("ETA", "LOWER_LEFT", "UPPER_RIGHT"))
+    i = lines.index("#MATRIX:DATA")
+    rows, cols = map(int, lines[i + 1].split(":")[1].split())
+    dom = {}
+    for line in lines[i + 2:]:
+        if line == "#END":
+            break
+        f = [int(v) for v in line.split()]
+        dom[f[0]] = set(f[1:])
+    return grids, rows, cols, dom
+
+
+def test_the_scots_file_holds_the_permissive_controller(tmp_path):
+    """export --scs: SCOTS's grids (first and last points, eta), every winning state with its
+    valid inputs numbered as SCOTS numbers them (the first coordinate fastest)."""
+    spec = tmp_path / "u.toml"
+    spec.write_text(DI_U)
+    assert main(["export", str(spec), "--scs", str(tmp_path / "c.scs"), "-q"]) == 0
+    grids, rows, cols, dom = _read_scs(tmp_path / "c.scs")
+    sol = dq.solve(dq.problem_from_toml(DI_U), simulate=False)
+    g, ctrl = sol.grid, sol.controller
+    eta, lo, hi = grids["STATE_SPACE"]
+    assert np.allclose(eta, g.eta) and np.allclose(lo, g.first)
+    assert np.allclose(hi, g.first + (g.npts - 1) * g.eta)
+    assert rows == g.size and cols == len(sol.inputs)
+    ueta, ulo, _ = grids["INPUT_SPACE"]
+    assert set(dom) == set(np.flatnonzero(ctrl.winning[0]).tolist())
+    for i, js in list(dom.items())[:500]:
+        # SCOTS's state index: the cell of the grid point, the first coordinate fastest
+        x = g.centres(np.array([i]))[0]
+        c = np.rint((x - np.array(lo)) / np.array(eta)).astype(int)
+        assert int(c @ g.strides) == i
+        got = set()
+        for j in js:
+            u = np.array(ulo) + np.array(
+                [(j // int(np.prod([len(np.unique(sol.inputs[:, q])) for q in range(k)]))) %
+                 len(np.unique(sol.inputs[:, k])) for k in range(sol.inputs.shape[1])]) * ueta
+            got.add(int(np.flatnonzero(np.all(np.isclose(sol.inputs, u), axis=1))[0]))
+        want = set(np.flatnonzero(ctrl.permissive[i]).tolist()) or set(range(cols))
+        assert got == want
