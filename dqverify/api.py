@@ -23,7 +23,7 @@ import numpy as np
 
 from .checks.simulate import simulate as run_simulation
 from .errors import InvalidSpec
-from .games.compress import LOSING
+from .games.compress import LOSING, allowed_labels, grow
 from .games.compress import compress as tree_of
 from .io.spec import load_spec, parse_spec, parse_spec_text
 from .pipeline import _independent_checks, regions_of, solve_dynamic
@@ -337,6 +337,9 @@ class Compression:
 
     controller: object
     tree: object
+    #: the tree of the inputs alone, over the domain's cells (outside it don't-cares): what
+    #: dtControl builds from a SCOTS controller, for comparison; the runtime uses ``tree``
+    inputs_only: object
     certificate: object
     model_check: object
     simulation_ok: bool | None
@@ -349,7 +352,8 @@ class Compression:
                     and self.simulation_ok is not False)
 
     def to_dict(self) -> dict:
-        return {"tree": self.tree.to_dict(), "certificate": self.certificate.holds,
+        return {"tree": self.tree.to_dict(), "inputs_only_tree": self.inputs_only.to_dict(),
+                "certificate": self.certificate.holds,
                 "model_check": None if self.model_check is None else self.model_check.holds,
                 "simulation": self.simulation_ok, "verified": self.verified,
                 "seconds": round(self.seconds, 3)}
@@ -369,6 +373,9 @@ def compress(sol, simulate: bool = True) -> Compression:
                          f"controllers on uniform grids are")
     tree = tree_of(ctrl)  # every leaf's input is allowed on all its cells
     g = sol.grid
+    t1 = time.perf_counter()
+    inputs_only = grow(g, *allowed_labels(ctrl))
+    inputs_only = dataclasses.replace(inputs_only, seconds=time.perf_counter() - t1)
     lab = tree.predict(g.coords(np.arange(g.size)))
     win = lab != LOSING
     choice = np.where(win & (lab >= 0), lab, -1).astype(ctrl.choice.dtype)[None]
@@ -381,5 +388,5 @@ def compress(sol, simulate: bool = True) -> Compression:
     if simulate and sol.problem.initial is not None and twin.realizable:
         traj = twin.simulate()
         ok = bool(traj.ok)
-    return Compression(small, tree, twin.certificate, twin.closed_loop_check, ok,
+    return Compression(small, tree, inputs_only, twin.certificate, twin.closed_loop_check, ok,
                        time.perf_counter() - t0)

@@ -433,7 +433,8 @@ def _export_compressed(sol, args) -> int:
         raise _BadUsage(str(e)) from None
     t = c.tree
     print(f"compressed: a decision tree of {t.n_decisions} decisions (depth {t.depth}) for "
-          f"the domain and the inputs, against a table of {sol.grid.size} cells; "
+          f"the domain and the inputs, against a table of {sol.grid.size} cells "
+          f"({c.inputs_only.n_decisions} decisions for the inputs alone on the domain); "
           f"{c.seconds:.2f} s")
     mc = c.model_check
     print(f"  checked again: certificate {'holds' if c.certificate.holds else 'FAILED'}, "
