@@ -19,9 +19,10 @@ a tree that fails one is a bug (exit 3).
 
 The tree is grown greedily, top down, as dtControl does: a node whose cells share an allowed
 input is a leaf; otherwise it is split at the threshold of the coordinate that leaves the
-fewest cells without their side's most common input, counted for every coordinate and every
-threshold at once from per-value label counts (no Python loop per cell or threshold). Reach
-goals are the label ``DONE``.
+fewest cells without their side's most common input (or, in a second tree, that leaves the
+least entropy of the sides' label frequencies; the smaller tree is kept), counted for every
+coordinate and every threshold at once from per-value label counts (no Python loop per cell
+or threshold). Reach goals are the label ``DONE``.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DecisionTree", "DONE", "LOSING", "compress", "grow", "allowed_labels"]
+__all__ = ["DecisionTree", "DONE", "LOSING", "compress", "grow", "grow_by", "allowed_labels"]
 
 #: the label of reach goals: no input, the run is done
 DONE = -2
@@ -114,9 +115,19 @@ def allowed_labels(ctrl, memory: int = 0) -> tuple:
     return cells, allowed
 
 
-def _best_split(coords, allowed):
-    """(dimension, threshold, errors) of the split of these rows that leaves the fewest rows
-    without their side's most common label, or None when no coordinate varies."""
+def _entropy(counts, n):
+    """Per row, the entropy of the label frequencies ``counts`` (a multi-label count,
+    normalised over the labels), times the rows ``n`` it stands for."""
+    p = counts / np.maximum(counts.sum(axis=1, keepdims=True), 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return n * -np.where(p > 0, p * np.log2(p), 0.0).sum(axis=1)
+
+
+def _best_split(coords, allowed, criterion="misclassified"):
+    """(dimension, threshold) of the best split of these rows, or None when no coordinate
+    varies: by ``criterion`` "misclassified" the fewest rows without their side's most common
+    label (ties: the more balanced split), by "entropy" the least weighted entropy of the
+    sides' label frequencies."""
     n_rows, n_dims = coords.shape
     total = allowed.sum(axis=0)
     best = None
@@ -130,11 +141,14 @@ def _best_split(coords, allowed):
         sizes = np.bincount(inv, minlength=len(u))
         left = np.cumsum(counts, axis=0)[:-1]  # rows with v ≤ u[t]
         nl = np.cumsum(sizes)[:-1]
-        err = (nl - left.max(axis=1)) + ((n_rows - nl) - (total[None, :] - left).max(axis=1))
-        # ties: the more balanced split
-        score = err * (n_rows + 1) + np.abs(2 * nl - n_rows)
+        right = total[None, :] - left
+        if criterion == "entropy":
+            score = _entropy(left, nl) + _entropy(right, n_rows - nl)
+        else:
+            err = (nl - left.max(axis=1)) + ((n_rows - nl) - right.max(axis=1))
+            score = err * (n_rows + 1) + np.abs(2 * nl - n_rows)
         t = int(np.argmin(score))
-        cand = (int(score[t]), k, int(u[t]), int(err[t]))
+        cand = (float(score[t]), k, int(u[t]))
         if best is None or cand[0] < best[0]:
             best = cand
     return None if best is None else best[1:]
@@ -162,9 +176,19 @@ def compress(ctrl, memory: int = 0, max_nodes: int = 1_000_000) -> DecisionTree:
 
 
 def grow(grid, cells, allowed, max_nodes: int = 1_000_000) -> DecisionTree:
+    """The smaller of the two greedy trees (:func:`grow_by`, both criteria) over ``cells``
+    whose every leaf names a label allowed on all its cells: neither criterion wins
+    everywhere (SCOTS's DC-DC: 3 decisions by misclassification, 14 by entropy; its vehicle:
+    5,653 and 4,874)."""
+    trees = [grow_by(grid, cells, allowed, c, max_nodes) for c in ("misclassified", "entropy")]
+    return min(trees, key=lambda t: (t.n_nodes, t.depth))
+
+
+def grow_by(grid, cells, allowed, criterion="misclassified",
+            max_nodes: int = 1_000_000) -> DecisionTree:
     """The greedy tree over ``cells`` (their integer coordinates on ``grid``) whose every leaf
     names a label allowed on all its cells (``allowed`` (N_d, M + 1), the last column
-    :data:`DONE`)."""
+    :data:`DONE`), split by ``criterion`` (:func:`_best_split`)."""
     coords = grid.coords(cells).astype(np.int64) if len(cells) else np.zeros(
         (0, grid.n), np.int64)
     M = allowed.shape[1] - 1
@@ -186,10 +210,10 @@ def grow(grid, cells, allowed, max_nodes: int = 1_000_000) -> DecisionTree:
             j = int(np.flatnonzero(common)[0])
             label[node] = DONE if j == M else j
             continue
-        split = _best_split(coords[rows], allowed[rows])
+        split = _best_split(coords[rows], allowed[rows], criterion)
         if split is None:  # cells with the same coordinates and no common input: impossible
             raise AssertionError("two rows of one cell")
-        k, thr, _ = split
+        k, thr = split
         go = coords[rows, k] <= thr
         a, b = new(), new()
         feature[node], threshold[node], left[node], right[node] = k, thr, a, b
