@@ -134,6 +134,20 @@ int {name}_step({name}_state *s, const double x[{P}_N], double u[{P}_NU]);
 """
 
 
+#: numpy's float mod in C, shared by both runtimes (the periodic axes' wrap)
+_PY_MOD = """/* numpy's float mod (npy_divmod): the result has the sign of the divisor */
+static double py_mod(double a, double b) {
+  double r = fmod(a, b);
+  if (r != 0.0) {
+    if ((b < 0) != (r < 0)) r += b;
+  } else {
+    r = copysign(0.0, b);
+  }
+  return r;
+}
+"""
+
+
 def _runtime_text(name, P) -> str:
     """The runtime of ``name.c`` after its tables: cell lookup (SCOTS's rounding, numpy's
     float mod on periodic axes), reset and step."""
@@ -142,17 +156,7 @@ static int is_winning(int m, long c) {{
   return (winning[(long)m * NBYTES + (c >> 3)] >> (c & 7)) & 1;
 }}
 
-/* numpy's float mod (npy_divmod): the result has the sign of the divisor */
-static double py_mod(double a, double b) {{
-  double r = fmod(a, b);
-  if (r != 0.0) {{
-    if ((b < 0) != (r < 0)) r += b;
-  }} else {{
-    r = copysign(0.0, b);
-  }}
-  return r;
-}}
-
+{_PY_MOD}
 void {name}_reset({name}_state *s) {{ s->memory = -1; }}
 
 int {name}_cell(const double x[{P}_N], long *cell) {{
@@ -247,17 +251,7 @@ def _tree_runtime_text(name, P) -> str:
     """The runtime of a compressed controller: the cell's coordinates as in :func:`write_c`'s
     lookup (the same floating-point operations), then the two trees."""
     return f"""
-/* numpy's float mod (npy_divmod): the result has the sign of the divisor */
-static double py_mod(double a, double b) {{
-  double r = fmod(a, b);
-  if (r != 0.0) {{
-    if ((b < 0) != (r < 0)) r += b;
-  }} else {{
-    r = copysign(0.0, b);
-  }}
-  return r;
-}}
-
+{_PY_MOD}
 static int coords(const double x[{P}_N], long c[{P}_N]) {{
   for (int k = 0; k < {P}_N; ++k) {{
     double xk = x[k];
