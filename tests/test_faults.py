@@ -149,7 +149,8 @@ def _spec(name, tmp_path):
 MATRIX = {
     "growth_shrunk": [("vehicle_reach_avoid", 3, "growth-bound sampling"),
                       ("dcdc_safety", 3, "growth-bound sampling"),
-                      ("integrator_ordering", 3, "growth-bound sampling")],
+                      # the sampled points miss it; the corners' proven enclosures do not
+                      ("integrator_ordering", 3, "proven enclosure of the sampled posts")],
     "successor_dropped": [("vehicle_reach_avoid", 3, "growth-bound sampling"),
                           ("dcdc_safety", 3, "growth-bound sampling")],
     "losing_input": [("vehicle_reach_avoid", 3, "independent check on the abstraction"),
