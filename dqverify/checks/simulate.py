@@ -478,9 +478,10 @@ class _FlowWord:
     """The automaton run on the word of the *flow*, not only of the samples: between two
     samples it reads every change of letter at the integration sub-steps, then the next
     sample's letter unless it was the last change (a stuttering of the signal's word, which
-    a formula without X cannot tell from it). A state that accepts no continuation is a violation in continuous time at
-    that sub-step, on every route and under either ``between_samples``: the sampled run can
-    miss it (a wall of ``!wall U target`` jumped between samples). Where the game followed
+    a formula without X cannot tell from it). A state that accepts no continuation is a
+    violation in continuous time at that sub-step, on every route and under either
+    ``between_samples``: the sampled run can miss it (a wall of ``!wall U target`` jumped
+    between samples). Where the game followed
     the letters between samples (``between_samples = "proven"`` through the automaton,
     :class:`~dqverify.abstractions.pipes.PipeLetters`), the theorem of
     :func:`dqverify.games.dpa.steady_pairs` says the flow's run is at every sample in a state
