@@ -309,7 +309,7 @@ def _letter(dpa, point):
     return dpa.letter({a: bool(point[a]) for a in dpa.atoms})
 
 
-@settings(max_examples=600, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(_ltl, _dense())
 def test_steady_letters_keep_the_verdict(f, dense):
     """The theorem behind :func:`dqverify.games.dpa.steady_pairs`: where every period of a

@@ -297,6 +297,7 @@ def _dcdc_safety(tmp_path, name, extra=""):
     return f
 
 
+@pytest.mark.e2e  # about 23 s: the quick suite's budget
 def test_safety_automaton_in_tiles_is_the_in_memory_run(tmp_path):
     mem = _dcdc_safety(tmp_path, "mem")
     til = _dcdc_safety(tmp_path, "til", "\n[execution]\ntile_cells = 100000\n")
