@@ -148,6 +148,48 @@ static double py_mod(double a, double b) {
 """
 
 
+def _coords_text(P) -> str:
+    """``coords``: a state's integer cell coordinates, with SCOTS's rounding and numpy's float
+    mod on periodic axes (wrapped values always have a cell, as UniformGrid.locate), shared by
+    both runtimes so that they locate states alike."""
+    return f"""static int coords(const double x[{P}_N], long c[{P}_N]) {{
+  for (int k = 0; k < {P}_N; ++k) {{
+    double xk = x[k];
+    if (!isfinite(xk)) return {P}_OUTSIDE;
+    if (periodic[k]) {{
+      double lo = first[k] - eta[k] / 2.0;
+      xk = lo + py_mod(xk - lo, (double)npts[k] * eta[k]);
+    }}
+    double d = xk - first[k];
+    double h = eta[k] / 2.0;
+    double ck = floor((d + h) / eta[k]);
+    if (periodic[k]) {{
+      if (!(ck >= 0)) return {P}_OUTSIDE;
+      if (ck > (double)(npts[k] - 1)) ck = (double)(npts[k] - 1);
+    }} else {{
+      if (!(d > -h && d < (double)npts[k] * eta[k] + h)) return {P}_OUTSIDE;
+      if (ck < 0 || ck >= (double)npts[k]) return {P}_OUTSIDE;
+    }}
+    c[k] = (long)ck;
+  }}
+  return {P}_OK;
+}}
+"""
+
+
+def _cell_text(name, P) -> str:
+    """``NAME_cell``: the cell id from the coordinates and the strides."""
+    return f"""int {name}_cell(const double x[{P}_N], long *cell) {{
+  long c[{P}_N];
+  long id = 0;
+  if (coords(x, c) != {P}_OK) return {P}_OUTSIDE;
+  for (int k = 0; k < {P}_N; ++k) id += c[k] * (long)strides[k];
+  *cell = id;
+  return {P}_OK;
+}}
+"""
+
+
 def _runtime_text(name, P) -> str:
     """The runtime of ``name.c`` after its tables: cell lookup (SCOTS's rounding, numpy's
     float mod on periodic axes), reset and step."""
@@ -159,31 +201,8 @@ static int is_winning(int m, long c) {{
 {_PY_MOD}
 void {name}_reset({name}_state *s) {{ s->memory = -1; }}
 
-int {name}_cell(const double x[{P}_N], long *cell) {{
-  long id = 0;
-  for (int k = 0; k < {P}_N; ++k) {{
-    double xk = x[k];
-    if (!isfinite(xk)) return {P}_OUTSIDE;
-    if (periodic[k]) {{
-      double lo = first[k] - eta[k] / 2.0;
-      xk = lo + py_mod(xk - lo, (double)npts[k] * eta[k]);
-    }}
-    double d = xk - first[k];
-    double h = eta[k] / 2.0;
-    double c = floor((d + h) / eta[k]);
-    if (periodic[k]) {{  /* wrapped: every value has a cell (as UniformGrid.locate) */
-      if (!(c >= 0)) return {P}_OUTSIDE;
-      if (c > (double)(npts[k] - 1)) c = (double)(npts[k] - 1);
-    }} else {{
-      if (!(d > -h && d < (double)npts[k] * eta[k] + h)) return {P}_OUTSIDE;
-      if (c < 0 || c >= (double)npts[k]) return {P}_OUTSIDE;
-    }}
-    id += (long)c * (long)strides[k];
-  }}
-  *cell = id;
-  return {P}_OK;
-}}
-
+{_coords_text(P)}
+{_cell_text(name, P)}
 int {name}_step({name}_state *s, const double x[{P}_N], double u[{P}_NU]) {{
   long c;
   if ({name}_cell(x, &c) != {P}_OK) return {P}_OUTSIDE;
@@ -249,32 +268,10 @@ def write_tree_c(ctrl, tree, folder, name: str = "dqv") -> list:
 
 def _tree_runtime_text(name, P) -> str:
     """The runtime of a compressed controller: the cell's coordinates as in :func:`write_c`'s
-    lookup (the same floating-point operations), then the two trees."""
+    lookup (the same ``coords``), then the tree."""
     return f"""
 {_PY_MOD}
-static int coords(const double x[{P}_N], long c[{P}_N]) {{
-  for (int k = 0; k < {P}_N; ++k) {{
-    double xk = x[k];
-    if (!isfinite(xk)) return {P}_OUTSIDE;
-    if (periodic[k]) {{
-      double lo = first[k] - eta[k] / 2.0;
-      xk = lo + py_mod(xk - lo, (double)npts[k] * eta[k]);
-    }}
-    double d = xk - first[k];
-    double h = eta[k] / 2.0;
-    double ck = floor((d + h) / eta[k]);
-    if (periodic[k]) {{
-      if (!(ck >= 0)) return {P}_OUTSIDE;
-      if (ck > (double)(npts[k] - 1)) ck = (double)(npts[k] - 1);
-    }} else {{
-      if (!(d > -h && d < (double)npts[k] * eta[k] + h)) return {P}_OUTSIDE;
-      if (ck < 0 || ck >= (double)npts[k]) return {P}_OUTSIDE;
-    }}
-    c[k] = (long)ck;
-  }}
-  return {P}_OK;
-}}
-
+{_coords_text(P)}
 static long walk(const long c[{P}_N]) {{
   long i = 0;
   while (feature[i] >= 0)
@@ -284,15 +281,7 @@ static long walk(const long c[{P}_N]) {{
 
 void {name}_reset({name}_state *s) {{ s->memory = -1; }}
 
-int {name}_cell(const double x[{P}_N], long *cell) {{
-  long c[{P}_N];
-  long id = 0;
-  if (coords(x, c) != {P}_OK) return {P}_OUTSIDE;
-  for (int k = 0; k < {P}_N; ++k) id += c[k] * (long)strides[k];
-  *cell = id;
-  return {P}_OK;
-}}
-
+{_cell_text(name, P)}
 int {name}_step({name}_state *s, const double x[{P}_N], double u[{P}_NU]) {{
   long c[{P}_N];
   if (coords(x, c) != {P}_OK) return {P}_OUTSIDE;
