@@ -97,6 +97,53 @@ def test_random_games_agree_with_the_stored_product(seed, periodic):
     _agree(*_random_game(seed, periodic))
 
 
+def _random_letters(seed, boxes, dpa):
+    """Random letters between samples: each pair gets one of a few classes, each class a
+    random set of letters shown over the period holding its landing letters."""
+    from dqverify.abstractions.pipes import PipeLetters
+    rng = np.random.default_rng(seed + 1)
+    K = int(rng.integers(1, 4))
+    L = dpa.n_letters
+    landing = rng.integers(1, 1 << L, K).astype(np.uint64)
+    shown = landing | rng.integers(0, 1 << L, K).astype(np.uint64)
+    combo = rng.integers(-1, K, boxes.n_cells * boxes.n_inputs).astype(np.int32)
+    return PipeLetters(combo, shown, landing)
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10 ** 6))
+def test_random_games_with_letters_between_samples_agree(seed):
+    """Under the letters between samples (random classes per pair, random shown and landing
+    letters) the sweeps give the stored product's winning region, and their closed loop has
+    no dead end and passes the parity check."""
+    boxes, dpa, inner, outer = _random_game(seed)
+    lets = _random_letters(seed, boxes, dpa)
+    game = ProductGame(boxes, dpa, inner, outer, lets)
+    ref = game.solve()
+    res, cls, must, may = solve_parity_product(boxes, dpa, inner, outer, lets)
+    post = game.full.post
+    assert np.array_equal(res.win_post & post, ref.win_post & post)
+    assert np.array_equal(res.win_pre[dpa.initial], ref.win_pre[dpa.initial])
+    start = np.flatnonzero(res.win_pre[dpa.initial])
+    if len(start):
+        ctrl = _controller(boxes, dpa, res, cls, must, may)
+        loop = closed_loop(ctrl, boxes, start)
+        assert not loop.dead.any() and check_parity(loop, dpa).holds
+
+
+def test_nodes_whose_inputs_are_all_vetoed_are_lost(tmp_path, capsys):
+    """Regression (found by the spec fuzzer): every input of the initial cell is vetoed at the
+    automaton state its letter leads to, though the cell has enabled inputs. The sweeps once
+    counted that node won (Zielonka's "top even, opponent wins nothing" step) and the
+    closed-loop check refused the controller (exit 3); the node is lost, the start with it."""
+    rc = main(["verify", str(SPECS.parent / "tests" / "data" / "vetoed_everywhere.toml"), "--out", str(tmp_path), "-q"])
+    out = capsys.readouterr().out
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rc == 1 and rep["verdict"] == "unrealizable", out
+    assert "letters between samples" in out
+    assert rep["controller_check"]["holds"]
+
+
 def test_random_games_are_not_trivial():
     """The random games above win somewhere and lose somewhere (else agreeing means little)."""
     wins = [_agree(*_random_game(s)) for s in range(40)]

@@ -663,6 +663,7 @@ class _SweepParity:
         self.T_off, self.T, _, _ = _tables(dpa, self.letters)
         self.cells = sweep_cells(model, (self.cls, self.T_off, self.T,
                                          *veto_tables(dpa, pipe_letters)))
+        self.vetoed = pipe_letters is not None
         self.excluded = model.excluded
         g = model.grid
         self.per = np.asarray(g.periodic_mask, bool)
@@ -760,6 +761,15 @@ class _SweepParity:
         G = V & ~won
         # lost outright: automaton states that accept nothing, cells without an enabled input
         dead = G & ((verdict == -1)[:, None] | (self.excluded | ~self.live)[None, :])
+        if self.vetoed:
+            # under the letters between samples a cell's inputs may all be vetoed at some
+            # automaton states only: those nodes are dead ends too. One environment level
+            # towards nothing marks exactly the nodes with no kept enabled input (Zielonka's
+            # step "the top is even and the opponent wins nothing" assumes none is left in G).
+            stuck = np.zeros_like(G)
+            self.cells.attract_begin(1, G, none, np.zeros_like(G))
+            self.cells.attract_level(np.ones(N, bool), choice, stuck)
+            dead |= stuck
         lost = self.attract(1, G, none, dead, choice)
         G &= ~lost
         W0 = self.zielonka(G, lost, choice, 0) | won if G.any() else won
