@@ -16,18 +16,26 @@ from pathlib import Path
 import numpy as np
 
 from .abstractions.grid import UniformGrid
-from .abstractions.uniform import TransitionBoxes
-from .checks.results import (BisimulationComparison, ControllerCheck, Execution, GrowthCheck,
-                             ModelCheck)
 from .abstractions.pipes import PipeCheck, PipeLetters
-from .systems.validated import PostError
+from .abstractions.uniform import TransitionBoxes
+from .checks.results import (
+    BisimulationComparison,
+    ControllerCheck,
+    Execution,
+    GrowthCheck,
+    ModelCheck,
+)
 from .checks.simulate import Trajectory, simulate, write_csv
+from .errors import DQVerifyError
 from .games.controller import Controller
+from .games.monitor import Monitor, SuccessorModel
 from .io.export import model_graph
 from .io.files import write_atomic
 from .io.plot import plot_solution
 from .io.report import build_report
 from .stability.conditions import ConditionsResult
+from .symbolic import successor_model
+from .systems.validated import PostError
 
 __all__ = ["DynamicSolution", "Solution", "SolutionBase", "VERDICTS"]
 
@@ -232,6 +240,18 @@ class Solution(SolutionBase):
         p = self.problem
         return None if p.initial is None else self.controller.cell(p.initial)
 
+    def successor_model(self) -> SuccessorModel:
+        """What the runtime monitor recomputes the successor boxes from
+        (:func:`dqverify.symbolic.successor_model`)."""
+        return successor_model(self.problem, self.grid, self.inputs, self.kernels,
+                               self.semantics, self.post)
+
+    def monitor(self, fallback=None) -> Monitor:
+        """The controller with the runtime monitor (:class:`dqverify.games.monitor.Monitor`):
+        each step also checks that the measured state lies in the successor box predicted at
+        the previous step; ``fallback(x, status, message)`` answers instead of an exception."""
+        return Monitor(self.controller, self.successor_model(), fallback)
+
 
 @dataclass
 class DynamicSolution(SolutionBase):
@@ -274,6 +294,12 @@ class DynamicSolution(SolutionBase):
     grid = None
 
     @property
+
+    def monitor(self, fallback=None):
+        """Not available: the runtime monitor recomputes boxes on a uniform grid, and a
+        dynamic model's states live in its regions' lattices."""
+        raise DQVerifyError("the runtime monitor needs a uniform abstraction (a dynamic "
+                            "model's states live in its regions' lattices)")
     def abstraction(self):
         """The symbolic model: the dynamic model T_{τ,μ̄,η̄}(Σ)."""
         return self.dm

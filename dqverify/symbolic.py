@@ -28,6 +28,7 @@ from .abstractions.uniform import (
 from .errors import EnclosureError, InvalidSpec
 from .games.fixpoints import predecessor_index, reach, reach_allowed, safety
 from .games.formula import label
+from .games.monitor import SuccessorModel
 from .resources import check_memory, pairs_estimate
 from .systems.growth import auto_growth_table
 from .systems.kernels import compile_kernels, compile_seconds
@@ -37,7 +38,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["auto_table_of", "cell_masks", "chosen_model", "factored_abstraction", "input_lattice",
            "input_restriction", "measurement_margin", "post_error_of", "problem_kernels",
-           "uniform_abstraction", "uniform_labels", "warm_static_kernels"]
+           "successor_model", "uniform_abstraction", "uniform_labels", "warm_static_kernels"]
 
 
 def cell_masks(sets: dict, grid: UniformGrid, z=None):
@@ -177,6 +178,30 @@ def chosen_model(problem, grid, inputs, kernels, ctrl, excluded, semantics="refi
     log.info("checks: the boxes of the %d chosen pairs recomputed from the whole system "
              "(%.3f s)", int((ctrl.choice >= 0).sum()), time.perf_counter() - t)
     return model, dataclasses.replace(ctrl, choice=slot.astype(np.int32))
+
+
+def successor_model(problem, grid, inputs, kernels, semantics="refinement",
+                    post_error=None) -> SuccessorModel:
+    """What the runtime monitor recomputes a pair's successor box from
+    (:class:`dqverify.games.monitor.SuccessorModel`): the rules of :func:`uniform_abstraction`
+    — r(τ) from r₀ = η/2 + z (the automatic table, or the user's expressions at the centre),
+    the box widened by z plus the proven post error; in the bisimulation semantics the cell of
+    the post alone."""
+    n = grid.n
+    z = measurement_margin(problem, grid)
+    bisim = semantics == "bisimulation"
+    kind = "table" if bisim or problem.growth_kind in ("auto", "zero", "none") \
+        else problem.growth_kind
+    table = None
+    if kind == "table":
+        auto = None if bisim else auto_table_of(problem, grid, inputs)
+        table = np.zeros((len(inputs), n)) if auto is None else np.asarray(auto, np.float64)
+    margin = np.zeros(n) if bisim else z + _error_bound(post_error, n)
+    return SuccessorModel(grid, np.asarray(inputs, np.float64), float(problem.tau),
+                          int(problem.substeps), bool(problem.system.discrete),
+                          problem.system.rhs_function(), kind, table,
+                          None if kind == "table" else problem.growth_fn, grid.eta / 2.0 + z,
+                          margin, kernels)
 
 
 def factored_abstraction(problem, grid, inputs, kern, blocks, semantics="refinement",

@@ -11,8 +11,10 @@ import json
 
 import numpy as np
 import pytest
+from conftest import SPECS
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from test_factored import MIXED, _stored_and_factored
 
 import dqverify as dq
 from dqverify.abstractions.grid import UniformGrid
@@ -26,9 +28,6 @@ from dqverify.games.onthefly import _SweepParity, solve_parity_product
 from dqverify.games.product import ProductGame
 from dqverify.pipeline import factored_route, representation_of, uniform_estimate
 from dqverify.symbolic import input_lattice, problem_kernels, uniform_abstraction
-
-from conftest import SPECS
-from test_factored import MIXED, _stored_and_factored
 
 
 def _random_game(seed: int, periodic: bool = False):
@@ -306,6 +305,7 @@ def test_block_tables_offsets_and_live_cells(which):
     range) and the live cells by enabled checks: the stored boxes' pass must fall inside the
     one and equal the other."""
     from test_factored import ODD
+
     from dqverify.games.onthefly import LocalCells
     p = dq.problem_from_toml(MIXED.format(formula="F left") if which == "mixed" else ODD)
     boxes, fb, *_ = _stored_and_factored(p)

@@ -276,14 +276,22 @@ class Controller:
         Raises :class:`OutOfDomain` when ``x`` is outside the grid or the winning domain (no
         input is guaranteed to work there).
         """
+        j = self.step_index(x, letter)
+        if j < 0:
+            return None
+        return np.array(self.inputs[j], dtype=np.float64)
+
+    def step_index(self, x, letter=None) -> int:
+        """:meth:`step` as the index of the input in ``inputs`` (−1: nothing more is needed,
+        ``done`` set), for runtimes that look the input's successors up (the monitor of
+        :mod:`dqverify.games.monitor`)."""
         if self.automaton is not None:
             c = self._cell_of(x)
             j = self._automaton_step(x, c, letter, True)
             self._cell_of(x, commit=True)  # move the tracked region only after success
             if j < 0:  # the automaton accepts every continuation: nothing more is needed
                 self.done = True
-                return None
-            return np.array(self.inputs[j], dtype=np.float64)
+            return j
         c = self._cell_of(x, commit=True)
         m = self.memory
         if m is None:
@@ -298,8 +306,7 @@ class Controller:
         self._memory = nm
         if j < 0:
             self.done = True
-            return None
-        return np.array(self.inputs[j], dtype=np.float64)
+        return j
 
     def allowed(self, x) -> np.ndarray:
         """Every input (rows, M'×m) that keeps the guarantee at ``x`` from the current memory:

@@ -15,7 +15,7 @@ import casadi as ca
 
 from ..errors import KernelError
 
-__all__ = ["instructions", "scalar_function_source", "OPS"]
+__all__ = ["instructions", "scalar_function_source", "c_function_source", "OPS"]
 
 OPS = {name: getattr(ca, name) for name in dir(ca) if name.startswith("OP_")}
 _NAME = {v: k for k, v in OPS.items()}
@@ -182,3 +182,76 @@ def scalar_function_source(fn: ca.Function, name: str, arg_names: list) -> str:
     outs = ", ".join(f"o{t}" for t in range(total))
     lines.append(f"    return ({outs}{',' if total == 1 else ''})")
     return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------------ C99
+# The same instruction list as straight-line C (the runtime monitor and the automaton sets of
+# dqverify.io.ccode): math.h's functions, which casadi's own C code generator also calls, so a
+# function computes what casadi computes; comparisons give 1.0 or 0.0 as casadi's.
+_C_BINARY = {
+    ca.OP_ADD: "({0} + {1})", ca.OP_SUB: "({0} - {1})", ca.OP_MUL: "({0} * {1})",
+    ca.OP_DIV: "({0} / {1})", ca.OP_POW: "pow({0}, {1})", ca.OP_CONSTPOW: "pow({0}, {1})",
+    ca.OP_LT: "({0} < {1} ? 1.0 : 0.0)", ca.OP_LE: "({0} <= {1} ? 1.0 : 0.0)",
+    ca.OP_EQ: "({0} == {1} ? 1.0 : 0.0)", ca.OP_NE: "({0} != {1} ? 1.0 : 0.0)",
+    ca.OP_AND: "(({0} != 0.0 && {1} != 0.0) ? 1.0 : 0.0)",
+    ca.OP_OR: "(({0} != 0.0 || {1} != 0.0) ? 1.0 : 0.0)",
+    ca.OP_FMOD: "fmod({0}, {1})", ca.OP_COPYSIGN: "copysign({0}, {1})",
+    ca.OP_IF_ELSE_ZERO: "({0} != 0.0 ? {1} : 0.0)", ca.OP_FMIN: "fmin({0}, {1})",
+    ca.OP_FMAX: "fmax({0}, {1})", ca.OP_ATAN2: "atan2({0}, {1})", ca.OP_HYPOT: "hypot({0}, {1})",
+}
+_C_UNARY = {
+    ca.OP_ASSIGN: "{0}", ca.OP_NEG: "(-{0})", ca.OP_EXP: "exp({0})", ca.OP_LOG: "log({0})",
+    ca.OP_SQRT: "sqrt({0})", ca.OP_SQ: "({0} * {0})", ca.OP_TWICE: "(2.0 * {0})",
+    ca.OP_SIN: "sin({0})", ca.OP_COS: "cos({0})", ca.OP_TAN: "tan({0})", ca.OP_ASIN: "asin({0})",
+    ca.OP_ACOS: "acos({0})", ca.OP_ATAN: "atan({0})", ca.OP_NOT: "({0} == 0.0 ? 1.0 : 0.0)",
+    ca.OP_FLOOR: "floor({0})", ca.OP_CEIL: "ceil({0})", ca.OP_FABS: "fabs({0})",
+    ca.OP_SIGN: "({0} > 0.0 ? 1.0 : ({0} < 0.0 ? -1.0 : {0} * 0.0))", ca.OP_ERF: "erf({0})",
+    ca.OP_INV: "(1.0 / {0})", ca.OP_SINH: "sinh({0})", ca.OP_COSH: "cosh({0})",
+    ca.OP_TANH: "tanh({0})", ca.OP_ASINH: "asinh({0})", ca.OP_ACOSH: "acosh({0})",
+    ca.OP_ATANH: "atanh({0})", ca.OP_LOG1P: "log1p({0})", ca.OP_EXPM1: "expm1({0})",
+}
+
+
+def _c_const(v: float) -> str:
+    r = repr(float(v))
+    return {"inf": "INFINITY", "-inf": "(-INFINITY)", "nan": "NAN"}.get(r, r)
+
+
+def c_function_source(fn: ca.Function, name: str) -> str:
+    """C99 source of ``static void name(const double *a0, ..., double *out)`` computing
+    ``fn``: input i is the dense column-major array ``a<i>``, the outputs concatenated (dense,
+    structural zeros as 0.0) into ``out``. Only ``<math.h>``; no allocation."""
+    sizes_in = [fn.sparsity_in(i) for i in range(fn.n_in())]
+    offsets, total = [], 0
+    for i in range(fn.n_out()):
+        offsets.append(total)
+        total += fn.sparsity_out(i).numel()
+    params = [f"const double *a{i}" for i in range(fn.n_in())] + ["double *out"]
+    body = [f"  out[{t}] = 0.0;" for t in range(total)]
+    used = set()
+    for op, o, i, c in instructions(fn):
+        if op == ca.OP_OUTPUT:
+            sp = fn.sparsity_out(o[0])
+            row, col = sp.row()[o[1]], sp.get_col()[o[1]]
+            body.append(f"  out[{offsets[o[0]] + row + col * sp.size1()}] = w{i[0]};")
+            continue
+        w = f"w{o[0]}"
+        used.add(o[0])
+        if op == ca.OP_INPUT:
+            sp = sizes_in[i[0]]
+            row, col = sp.row()[i[1]], sp.get_col()[i[1]]
+            rhs = f"a{i[0]}[{row + col * sp.size1()}]"
+        elif op == ca.OP_CONST:
+            rhs = _c_const(c)
+        elif op in _C_BINARY:
+            rhs = _C_BINARY[op].format(f"w{i[0]}", f"w{i[1]}")
+        elif op in _C_UNARY:
+            rhs = _C_UNARY[op].format(f"w{i[0]}")
+        else:
+            raise KernelError(f"casadi operation {_NAME.get(op, op)} is not supported by the "
+                              f"C code generator (function {fn.name()})")
+        body.append(f"  {w} = {rhs};")
+    decl = [f"  double {', '.join(f'w{k}' for k in sorted(used))};"] if used else []
+    unused = [f"  (void)a{i};" for i in range(fn.n_in())]
+    return (f"static void {name}({', '.join(params)}) {{\n" + "\n".join(unused + decl + body)
+            + "\n}\n")
