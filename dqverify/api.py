@@ -327,23 +327,36 @@ def warm_up(specs=(), report=print) -> float:
 
 @dataclasses.dataclass(frozen=True)
 class Compression:
-    """A controller compressed into a decision tree and checked again (:func:`compress`):
-    ``controller`` (the tree's choices as a :class:`~dqverify.games.controller.Controller`;
-    for reach kinds the synthesized ranking still certifies it, every choice being a
-    value-decreasing input), ``tree`` (over every cell: an input, DONE at a reach goal, or
-    LOSING outside the winning domain), and the independent checks of the compressed
-    controller: ``certificate``, ``model_check`` (None without an initial state in the
-    domain), ``simulation_ok`` (None when not simulated). ``verified`` is all of them."""
+    """A controller compressed into decision trees and checked again (:func:`compress`):
+    ``controller`` (the trees' choices as a :class:`~dqverify.games.controller.Controller`,
+    certified by the synthesized values and winning sets, every choice passing their local
+    test), ``trees`` (one per memory value or automaton state, over every cell: a label, DONE
+    at a reach goal, or LOSING outside that memory's winning domain; a label ℓ ≥ 0 is input
+    ℓ // ``label_stride`` with next memory ℓ % ``label_stride``, the stride 1 where the next
+    memory is not the tree's to say: one memory, or an automaton's letters), and the
+    independent checks of the compressed controller: ``certificate``, ``model_check`` (None
+    without an initial state in the domain), ``simulation_ok`` (None when not simulated).
+    ``verified`` is all of them."""
 
     controller: object
-    tree: object
-    #: the tree of the inputs alone, over the domain's cells (outside it don't-cares): what
-    #: dtControl builds from a SCOTS controller, for comparison; the runtime uses ``tree``
+    trees: tuple
+    label_stride: int
+    #: the tree of the inputs alone over memory 0's domain (outside it don't-cares): what
+    #: dtControl builds from a SCOTS controller, for comparison; the runtime uses ``trees``
     inputs_only: object
     certificate: object
     model_check: object
     simulation_ok: bool | None
     seconds: float
+
+    @property
+    def tree(self):
+        """The first memory's tree (the only one of a memoryless controller)."""
+        return self.trees[0]
+
+    @property
+    def n_decisions(self) -> int:
+        return int(sum(t.n_decisions for t in self.trees))
 
     @property
     def verified(self) -> bool:
@@ -352,7 +365,8 @@ class Compression:
                     and self.simulation_ok is not False)
 
     def to_dict(self) -> dict:
-        return {"tree": self.tree.to_dict(), "inputs_only_tree": self.inputs_only.to_dict(),
+        return {"trees": [t.to_dict() for t in self.trees], "label_stride": self.label_stride,
+                "inputs_only_tree": self.inputs_only.to_dict(),
                 "certificate": self.certificate.holds,
                 "model_check": None if self.model_check is None else self.model_check.holds,
                 "simulation": self.simulation_ok, "verified": self.verified,
@@ -360,33 +374,40 @@ class Compression:
 
 
 def compress(sol, simulate: bool = True) -> Compression:
-    """Compress ``sol``'s controller (a uniform reach, until or safety controller in memory)
-    into a decision tree (:mod:`dqverify.games.compress`) and check the compressed controller
-    again by the independent certificate check, the closed-loop model check and the
-    simulation of the real dynamics, as the synthesized one was. Raises ValueError for the
-    controllers not compressed yet (memory, automaton, dynamic ones)."""
+    """Compress ``sol``'s controller (uniform, in memory: memoryless, memory or automaton)
+    into one decision tree per memory value (:mod:`dqverify.games.compress`) and check the
+    compressed controller again by the independent certificate check, the closed-loop model
+    check and the simulation of the real dynamics, as the synthesized one was. Raises
+    ValueError for the controllers not compressed (dynamic models)."""
     t0 = time.perf_counter()
     ctrl = sol.controller
-    if sol.grid is None or ctrl.automaton is not None or ctrl.n_memory != 1:
-        raise ValueError(f"a {ctrl.kind!r} controller with {ctrl.n_memory} memories (or on a "
-                         f"dynamic model) is not compressed yet: reach, until and safety "
-                         f"controllers on uniform grids are")
-    tree = tree_of(ctrl)  # every leaf's input is allowed on all its cells
+    if sol.grid is None or ctrl.grid is None:
+        raise ValueError("a controller on a dynamic model is not compressed: its states live "
+                         "in its regions' lattices (compress uniform controllers)")
+    K = ctrl.n_memory
+    stride = 1 if ctrl.automaton is not None or K == 1 else K
+    model = None if stride == 1 else sol.boxes
     g = sol.grid
+    trees = tuple(tree_of(ctrl, m, model=model) for m in range(K))
     t1 = time.perf_counter()
-    inputs_only = grow(g, *allowed_labels(ctrl))
+    inputs_only = grow(g, *allowed_labels(ctrl, 0, model))
     inputs_only = dataclasses.replace(inputs_only, seconds=time.perf_counter() - t1)
-    lab = tree.predict(g.coords(np.arange(g.size)))
+    coords = g.coords(np.arange(g.size))
+    lab = np.stack([t.predict(coords) for t in trees])  # (K, N)
     win = lab != LOSING
-    choice = np.where(win & (lab >= 0), lab, -1).astype(ctrl.choice.dtype)[None]
-    small = dataclasses.replace(ctrl, choice=choice, permissive=None, winning=win[None],
+    inner = win & (lab >= 0)
+    choice = np.where(inner, lab // stride, -1).astype(ctrl.choice.dtype)
+    nxt = ctrl.next_memory if stride == 1 else np.where(
+        inner, lab % stride, ctrl.next_memory).astype(ctrl.next_memory.dtype)
+    small = dataclasses.replace(ctrl, choice=choice, permissive=None, winning=win,
+                                next_memory=nxt,
                                 value=None if ctrl.value is None else
-                                np.where(win[None], ctrl.value, -1))
+                                np.where(win, ctrl.value, -1))
     twin = dataclasses.replace(sol, controller=small, trajectory=None)
     _independent_checks(twin)
     ok = None
     if simulate and sol.problem.initial is not None and twin.realizable:
         traj = twin.simulate()
         ok = bool(traj.ok)
-    return Compression(small, tree, inputs_only, twin.certificate, twin.closed_loop_check, ok,
-                       time.perf_counter() - t0)
+    return Compression(small, trees, stride, inputs_only, twin.certificate,
+                       twin.closed_loop_check, ok, time.perf_counter() - t0)

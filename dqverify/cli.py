@@ -220,6 +220,11 @@ def _parser():
                    help="with --controller-c: the controller compressed into decision trees "
                         "(reach, until and safety controllers), checked again by the "
                         "certificate check, the closed-loop model check and the simulation")
+    e.add_argument("--monitor", action="store_true",
+                   help="with --controller-c: the runtime monitor beside the controller "
+                        "(NAME_monitor.c): each NAME_step also checks that the measured "
+                        "state lies in the successor box predicted at the previous step "
+                        "(NAME_OFF_MODEL otherwise, with the fallback hook)")
     e.add_argument("--c-name", default="dqv", help="prefix of the C files and functions")
     e.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     return p
@@ -389,6 +394,8 @@ def _export(args) -> int:
     from .pipeline import solve, solve_dynamic  # deferred: start-up (numba)
     if args.compress and not args.controller_c:
         raise _BadUsage("--compress needs --controller-c DIR (the compressed controller is C)")
+    if args.monitor and not args.controller_c:
+        raise _BadUsage("--monitor needs --controller-c DIR (the monitor is C)")
     if not args.graph and not args.abstraction and not args.controller_c and not args.scs:
         raise _BadUsage("export needs --graph FILE, --abstraction FILE, --controller-c DIR "
                         "and/or --scs FILE")
@@ -410,7 +417,7 @@ def _export(args) -> int:
     if args.controller_c and args.compress:
         return _export_compressed(sol, args)
     if args.controller_c:
-        paths = write_c(sol.controller, args.controller_c, args.c_name)
+        paths = write_c(sol.controller, args.controller_c, args.c_name, _monitor_of(sol, args))
         print(f"controller: {', '.join(str(p) for p in paths)}")
     if args.graph:
         G = closed_loop_graph(sol)
@@ -431,11 +438,14 @@ def _export_compressed(sol, args) -> int:
         c = compress(sol)
     except ValueError as e:
         raise _BadUsage(str(e)) from None
-    t = c.tree
-    print(f"compressed: a decision tree of {t.n_decisions} decisions (depth {t.depth}) for "
-          f"the domain and the inputs, against a table of {sol.grid.size} cells "
-          f"({c.inputs_only.n_decisions} decisions for the inputs alone on the domain); "
-          f"{c.seconds:.2f} s")
+    trees = c.trees
+    size = (f"a decision tree of {c.n_decisions} decisions (depth {trees[0].depth})"
+            if len(trees) == 1 else
+            f"{len(trees)} decision trees (one per memory value) of {c.n_decisions} decisions "
+            f"in all (depth at most {max(t.depth for t in trees)})")
+    print(f"compressed: {size} for the domain and the inputs, against a table of "
+          f"{sol.grid.size} cells ({c.inputs_only.n_decisions} decisions for the inputs alone "
+          f"on the first memory's domain); {c.seconds:.2f} s")
     mc = c.model_check
     print(f"  checked again: certificate {'holds' if c.certificate.holds else 'FAILED'}, "
           f"closed-loop model check "
@@ -445,9 +455,20 @@ def _export_compressed(sol, args) -> int:
         print("dqverify: error: the compressed controller fails an independent check (a bug "
               "of dqverify: please report it); nothing written", file=sys.stderr)
         return EXIT_VIOLATED
-    paths = write_tree_c(c.controller, t, args.controller_c, args.c_name)
+    paths = write_tree_c(c.controller, trees, args.controller_c, args.c_name,
+                         _monitor_of(sol, args), stride=c.label_stride)
     print(f"controller: {', '.join(str(p) for p in paths)}")
     return EXIT_HOLDS
+
+
+def _monitor_of(sol, args):
+    """The successor model of ``--monitor`` (None without it); a dynamic solution has none."""
+    if not args.monitor:
+        return None
+    if not hasattr(sol, "successor_model"):
+        raise _BadUsage("--monitor needs a uniform abstraction (a dynamic model's states live "
+                        "in its regions' lattices)")
+    return sol.successor_model()
 
 
 def _automaton(args) -> int:

@@ -3,7 +3,9 @@ decision trees whose every leaf input is allowed on all its cells, checked again
 independent checks, and exported as C that a firmware engineer can drop in."""
 
 import json
+import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +19,7 @@ from dqverify.cli import main
 from dqverify.games.compress import DONE, LOSING, grow
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
 DI_TEXT = (ROOT / "examples" / "double_integrator.toml").read_text()
 #: the tutorial's cart as an until formula (one memory: compressed)
 DI_U = DI_TEXT.replace('formula = "G !obstacle & F target"', 'formula = "!obstacle U target"')
@@ -37,6 +40,10 @@ def test_every_leaf_input_is_allowed_on_its_cells(a, b, labels, seed):
     col = np.where(lab == DONE, labels, lab)
     assert allowed[np.arange(len(cells)), col].all()
     assert tree.n_decisions <= len(cells)
+
+
+def _cc():
+    return shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
 
 
 def _compile(folder, name="dqv"):
@@ -123,8 +130,8 @@ def test_a_wrong_leaf_is_caught(monkeypatch):
     assert dq.compress(sol, simulate=False).verified
     real = gc.compress
 
-    def wrong(ctrl, memory=0, max_nodes=1_000_000):
-        t = real(ctrl, memory, max_nodes)
+    def wrong(ctrl, memory=0, max_nodes=1_000_000, model=None):
+        t = real(ctrl, memory, max_nodes, model)
         return gc.DecisionTree(t.feature, t.threshold, t.left, t.right,
                                np.where((t.feature < 0) & (t.label >= 0), 0,
                                         t.label).astype(np.int32))
@@ -138,19 +145,17 @@ def test_compress_refuses_what_it_does_not_cover(tmp_path, capsys):
     di.write_text(DI_TEXT)
     assert main(["export", str(di), "--compress", "-q"]) == 2
     assert "--compress needs --controller-c" in capsys.readouterr().err
-    auto = tmp_path / "a.toml"
-    auto.write_text(DI_TEXT.replace('formula = "G !obstacle & F target"',
-                                    'formula = "G !obstacle & G F target"'))
-    assert main(["export", str(auto), "--controller-c", str(tmp_path / "c"), "--compress",
+    dyn = ROOT / "specs" / "integrator_patrol_dynamic.toml"
+    assert main(["export", str(dyn), "--controller-c", str(tmp_path / "c"), "--compress",
                  "-q"]) == 2
-    assert "not compressed yet" in capsys.readouterr().err
+    assert "dynamic model" in capsys.readouterr().err
 
 
 def test_the_compression_record():
     sol = dq.solve(dq.problem_from_toml(DI_U), simulate=False)
     rec = dq.compress(sol).to_dict()
     assert rec["verified"] and rec["certificate"] and rec["model_check"]
-    assert rec["tree"]["decisions"] > 0
+    assert rec["trees"][0]["decisions"] > 0 and rec["label_stride"] == 1
     json.dumps(rec)
 
 
@@ -206,3 +211,62 @@ def test_the_scots_file_holds_the_permissive_controller(tmp_path):
             got.add(int(np.flatnonzero(np.all(np.isclose(sol.inputs, u), axis=1))[0]))
         want = set(np.flatnonzero(ctrl.permissive[i]).tolist()) or set(range(cols))
         assert got == want
+
+
+ORDERING = (ROOT / "specs" / "integrator_ordering.toml").read_text()
+
+
+@pytest.fixture(scope="module", params=["reach_safe", "patrol", "automaton"])
+def memory_compressed(request):
+    """Controllers with memory: the tutorial's `G !obstacle & F target` (reach, then stay
+    safe: 2 memories), a patrol between two boxes (one memory per target) and an automaton
+    controller (`!b U a & F b & G !block`)."""
+    from test_runtime import HEADING  # G F goal & G F home on a unicycle (a periodic axis)
+    text = {"reach_safe": DI_TEXT, "patrol": HEADING, "automaton": ORDERING}[request.param]
+    sol = dq.solve(dq.problem_from_toml(text))
+    assert sol.verdict == "holds", sol.report
+    return sol, dq.compress(sol)
+
+
+def test_memory_and_automaton_controllers_compress_and_are_checked_again(memory_compressed):
+    sol, c = memory_compressed
+    ctrl = sol.controller
+    assert len(c.trees) == ctrl.n_memory > 1
+    assert c.verified and c.certificate.holds and c.model_check.holds and c.simulation_ok
+    # the trees keep every memory's winning domain and choose inputs the certificate accepts
+    assert np.array_equal(c.controller.winning, ctrl.winning)
+    assert c.n_decisions < ctrl.winning.sum()
+    if ctrl.automaton is None:
+        assert c.label_stride == ctrl.n_memory
+
+
+@pytest.mark.skipif(_cc() is None, reason="no C compiler on this machine")
+def test_compressed_memory_controllers_in_c_match_python(memory_compressed, tmp_path):
+    """The trees in C (with the monitor) answer as the Python runtime of the compressed
+    controller, status for status, on the closed loop, fresh starts and bent runs."""
+    from dqverify.games.monitor import Monitor
+    from dqverify.io.ccode import write_tree_c
+    from test_monitor import MONITOR_DRIVER, _compile as compile_monitor, _runs
+    sol, c = memory_compressed
+    model = sol.successor_model()
+    write_tree_c(c.controller, c.trees, tmp_path, "dqv", monitor=model, stride=c.label_stride)
+    (tmp_path / "main.c").write_text(MONITOR_DRIVER)
+    exe = compile_monitor(tmp_path, ["main.c", "dqv.c", "dqv_monitor.c"])
+    runs = _runs(sol, np.random.default_rng(3), count=300)
+    lines = [f"{1 if k == 0 else 0} " + " ".join(repr(float(v)) for v in x)
+             for states in runs for k, x in enumerate(states)]
+    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, (r.returncode, r.stderr)
+    got = [(p[0], tuple(float(v) for v in p[1:]) if p[0] == "0" else None)
+           for p in (line.split() for line in r.stdout.split("\n")[:-1])]
+    codes = {"outside": "-1", "losing": "-2", "off_model": "-3"}
+    mon = Monitor(c.controller, model, fallback=lambda x, status, msg: codes[status])
+    want = []
+    for states in runs:
+        mon.reset()
+        for x in states:
+            u = mon.step(x)
+            want.append(("1", None) if u is None else (u, None) if isinstance(u, str)
+                        else ("0", tuple(u)))
+    assert got == want

@@ -239,3 +239,51 @@ def test_c_monitor_matches_the_python_monitor(solved, tmp_path):
     want = _python_codes(solved, runs)
     assert got == want
     assert {"0", "-1", "-3"} <= {c for c, _ in want}  # the monitor fired on the bent runs
+
+
+ORDERING = (ROOT / "specs" / "integrator_ordering.toml").read_text()
+#: the ordering with ``a`` cut by a ``where`` constraint: its letter is decided in C by the
+#: constraint's straight-line code on the boundary cells
+ORDERING_WHERE = ORDERING.replace(
+    'boxes = [[[8.0, 9.5], [8.0, 9.5]]]',
+    'boxes = [[[8.0, 9.5], [8.0, 9.5]]]\nwhere = ["(x - 8.75)^2 + (y - 8.75)^2 <= 0.6"]')
+
+
+@pytest.fixture(scope="module", params=["ordering", "ordering_where", "response"])
+def automaton_solved(request):
+    text = {"ordering": ORDERING, "ordering_where": ORDERING_WHERE,
+            "response": (ROOT / "specs" / "integrator_response.toml").read_text()}[request.param]
+    sol = dq.solve(dq.problem_from_toml(text))
+    assert sol.verdict == "holds" and sol.controller.automaton is not None, sol.report
+    return sol
+
+
+@pytest.mark.skipif(_cc() is None, reason="no C compiler on this machine")
+def test_automaton_controllers_export_to_c_and_match_python(automaton_solved, tmp_path):
+    """An automaton controller in C: the letter of the measured state from the cell's class
+    or from the sets (boxes, ``where`` constraints), q ← δ(q, letter), the input of (q, cell);
+    with the monitor. Same answers as the Python runtime on the closed loop, on simulations
+    from other starts (the memory moves), on fresh starts and on bent runs."""
+    from dqverify.io.ccode import write_c
+    sol = automaton_solved
+    write_c(sol.controller, tmp_path, "dqv", monitor=sol.successor_model())
+    (tmp_path / "main.c").write_text(MONITOR_DRIVER)
+    exe = _compile(tmp_path, ["main.c", "dqv.c", "dqv_monitor.c"])
+    rng = np.random.default_rng(2)
+    runs = _runs(sol, rng, count=400)
+    dom = np.flatnonzero(sol.controller.start_winning)
+    for c in rng.choice(dom, 8, replace=False):
+        runs.append(list(sol.simulate(sol.grid.centres([c])[0], steps=40).states))
+    lines = [f"{1 if k == 0 else 0} " + " ".join(repr(float(v)) for v in x)
+             for states in runs for k, x in enumerate(states)]
+    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, (r.returncode, r.stderr)
+    got = [(p[0], tuple(float(v) for v in p[1:]) if p[0] == "0" else None)
+           for p in (line.split() for line in r.stdout.split("\n")[:-1])]
+    want = _python_codes(sol, runs)
+    assert got == want
+    codes = {c for c, _ in want}
+    assert {"0", "-3"} <= codes
+    boundary = sol.controller.class_must != sol.controller.class_may
+    assert boundary.any()  # some letters were decided from the sets

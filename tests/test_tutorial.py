@@ -83,20 +83,30 @@ def test_the_spec_shown_is_the_example_file():
     assert toml == body
 
 
-def test_the_c_harness_reaches_the_target(tmp_path):
+@pytest.mark.parametrize("compress", [False, True], ids=["table", "tree"])
+@pytest.mark.parametrize("monitor", [False, True], ids=["plain", "monitor"])
+def test_the_c_harness_reaches_the_target(tmp_path, compress, monitor):
+    """examples/main.c, the one C harness: the closed loop reaches the target without a
+    fallback; with the monitor an injected off-model state answers DQV_OFF_MODEL and calls the
+    fallback; the timing line comes last. Compiled with -Wall -Wextra -pedantic -Werror."""
     if _cc() is None:
         pytest.skip("no C compiler")
     from dqverify.cli import main
     out = tmp_path / "c"
-    assert main(["export", str(ROOT / "examples" / "double_integrator.toml"), "--controller-c",
-                 str(out), "--c-name", "dqv", "-q"]) == 0
+    args = ["export", str(ROOT / "examples" / "double_integrator.toml"), "--controller-c",
+            str(out), "--c-name", "dqv", "-q"]
+    assert main(args + ["--compress"] * compress + ["--monitor"] * monitor) == 0
     exe = tmp_path / "di"
-    r = subprocess.run([_cc(), "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I", str(out),
-                        str(ROOT / "examples" / "main.c"), str(out / "dqv.c"), "-lm", "-o",
-                        str(exe)], capture_output=True, text=True)
+    sources = [str(out / "dqv.c")] + [str(out / "dqv_monitor.c")] * monitor
+    r = subprocess.run([_cc(), "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror",
+                        "-I", str(out), str(ROOT / "examples" / "main.c"), *sources, "-lm",
+                        "-o", str(exe)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     r = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0 and r.stdout.startswith("target reached after "), r.stdout
+    lines = r.stdout.splitlines()
+    assert r.returncode == 0 and lines[0].startswith("target reached after "), r.stdout
+    assert lines[-1].startswith("dqv_step: ") and ("monitor on" in lines[-1]) == monitor
+    assert any(ln.startswith("monitor fired") for ln in lines) == monitor
 
 
 def test_the_notebook_holds_the_tutorials_python():

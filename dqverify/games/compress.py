@@ -31,6 +31,9 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, prange
+
+from ..abstractions.succ import model_arrays, pair_count, pair_succ
 
 __all__ = ["DecisionTree", "DONE", "LOSING", "compress", "grow", "grow_by", "allowed_labels"]
 
@@ -91,20 +94,34 @@ class DecisionTree:
                 "seconds": round(self.seconds, 6)}
 
 
-def allowed_labels(ctrl, memory: int = 0) -> tuple:
+def allowed_labels(ctrl, memory: int = 0, model=None) -> tuple:
     """(cells, allowed) of one memory of ``ctrl``: its domain cells (N_d,) and per cell the
-    labels that keep the guarantee, (N_d, M + 1) bool, the last column :data:`DONE`. Raises
-    ValueError for a controller without a permissive table (memory and automaton
-    controllers: not compressed yet)."""
-    if ctrl.permissive is None or ctrl.n_memory != 1:
-        raise ValueError(f"a {ctrl.kind!r} controller with {ctrl.n_memory} memories is not "
-                         f"compressed yet (reach, until and safety controllers are)")
+    labels that keep the guarantee, (N_d, L + 1) bool, the last column :data:`DONE`.
+
+    * One memory with a permissive table (reach, until, safety): L = M, the table's inputs.
+    * Other memory controllers (reach-and-stay, patrolling, responses): label j·K + m′ is
+      input j with next memory m′ (K memories), allowed where m′ is the table's next memory
+      and input j passes the certificate's local test (:mod:`dqverify.checks.certify`) on the
+      boxes of ``model``: every successor wins in m′ and, in a ranked memory above value 0,
+      has a smaller value there. So the value function and the winning sets stay a
+      certificate of every choice the tree makes.
+    * Automaton controllers: only the controller's own input (their certificate is the
+      parity condition on the closed loop, not a local one), L = M.
+    """
     win = ctrl.winning[memory]
     cells = np.flatnonzero(win)
-    allowed = np.zeros((len(cells), ctrl.permissive.shape[1] + 1), bool)
-    allowed[:, :-1] = ctrl.permissive[cells]
+    M = len(ctrl.inputs)
+    K = ctrl.n_memory
+    if ctrl.automaton is None and not (ctrl.permissive is not None and K == 1):
+        if model is None:
+            raise ValueError(f"a {ctrl.kind!r} controller with {K} memories is compressed "
+                             "with its abstraction's boxes (the solution's)")
+        return cells, _memory_allowed(ctrl, memory, model, cells)
+    allowed = np.zeros((len(cells), M + 1), bool)
+    if ctrl.automaton is None:
+        allowed[:, :-1] = ctrl.permissive[cells]
     done = ctrl.choice[memory, cells] < 0
-    if ctrl.goal is not None:
+    if ctrl.goal is not None and ctrl.automaton is None:
         done &= ctrl.goal[memory, cells]
     allowed[done, :] = False
     allowed[done, -1] = True
@@ -113,6 +130,57 @@ def allowed_labels(ctrl, memory: int = 0) -> tuple:
         j = ctrl.choice[memory, cells[stuck]]
         allowed[np.flatnonzero(stuck), np.where(j >= 0, j, allowed.shape[1] - 1)] = True
     return cells, allowed
+
+
+@njit(cache=True, parallel=True)
+def _local_test(arrays, M, m, winning, nxt, value, ranked, cells, out):
+    """out[r, j]: input j at cell cells[r] of memory m passes the certificate's local test
+    with the table's next memory (:func:`allowed_labels`)."""
+    lo, hi, strides, npts, succ_off, succ, explicit = arrays
+    for r in prange(len(cells)):
+        i = cells[r]
+        m2 = nxt[m, i]
+        if m2 < 0:
+            continue
+        v = value[m, i]
+        for j in range(M):
+            p = i * M + j
+            tot = pair_count(lo, hi, succ_off, explicit, p)
+            if tot == 0:
+                continue
+            ok = True
+            for t in range(tot):
+                c = pair_succ(lo, hi, strides, npts, succ_off, succ, explicit, p, t)
+                if not winning[m2, c] or (ranked[m] and v > 0 and value[m2, c] >= v):
+                    ok = False
+                    break
+            out[r, j] = ok
+
+
+def _memory_allowed(ctrl, memory, model, cells):
+    """The (cell, input, next memory) labels of :func:`allowed_labels` for memory
+    controllers."""
+    K, N = ctrl.winning.shape
+    M = len(ctrl.inputs)
+    value = ctrl.value if ctrl.value is not None else np.full((K, N), -1, np.int32)
+    ranked = ctrl.ranked if ctrl.ranked is not None else np.zeros(K, bool)
+    ok = np.zeros((len(cells), M), bool)
+    _local_test(model_arrays(model), M, memory, np.ascontiguousarray(ctrl.winning),
+                np.ascontiguousarray(ctrl.next_memory, np.int64),
+                np.ascontiguousarray(value, np.int64), np.ascontiguousarray(ranked, bool),
+                cells.astype(np.int64), ok)
+    nxt = ctrl.next_memory[memory, cells].astype(np.int64)
+    own = ctrl.choice[memory, cells].astype(np.int64)
+    allowed = np.zeros((len(cells), M * K + 1), bool)
+    rows = np.arange(len(cells))
+    for j in range(M):  # one column per input: label j·K + m′ where m′ is the next memory
+        allowed[rows, j * K + np.maximum(nxt, 0)] |= ok[:, j] & (nxt >= 0)
+    done = own < 0
+    allowed[done] = False
+    allowed[done, -1] = True
+    keep = ~done & (nxt >= 0)  # the controller's own choice passes (the certificate holds)
+    allowed[rows[keep], own[keep] * K + nxt[keep]] = True
+    return allowed
 
 
 def _entropy(counts, n):
@@ -154,14 +222,14 @@ def _best_split(coords, allowed, criterion="misclassified"):
     return None if best is None else best[1:]
 
 
-def compress(ctrl, memory: int = 0, max_nodes: int = 1_000_000) -> DecisionTree:
+def compress(ctrl, memory: int = 0, max_nodes: int = 1_000_000, model=None) -> DecisionTree:
     """The decision tree of memory ``memory`` of ``ctrl`` over every cell of the grid (module
     docstring): a domain cell gets one of its allowed inputs (or :data:`DONE`), every other
     cell :data:`LOSING` — one tree for the runtime's domain test and its input, which shares
     its splits between the two (on SCOTS's vehicle 7,426 decisions against 9,779 for two
     trees)."""
     t0 = time.perf_counter()
-    cells, allowed = allowed_labels(ctrl, memory)
+    cells, allowed = allowed_labels(ctrl, memory, model)
     N, M = ctrl.grid.size, allowed.shape[1] - 1
     every = np.zeros((N, M + 2), bool)  # inputs, LOSING, DONE (the last column)
     every[cells, :M] = allowed[:, :M]

@@ -96,7 +96,8 @@ def write_c(ctrl, folder, name: str = "dqv", monitor=None) -> list:
     P = name.upper()
     win = np.packbits(ctrl.winning, axis=1, bitorder="little")  # K × ceil(N/8)
     if ctrl.automaton is not None:
-        tables, choose = _automaton_tables(ctrl, P)
+        tables, letter = _automaton_parts(ctrl, P)
+        choose = letter + _AUTOMATON_CHOOSE
     else:
         tables = [_array("uint8_t", "initial", np.asarray(ctrl.initial, np.uint8)),
                   _array(_ctype(ctrl.next_memory), "next_memory", ctrl.next_memory)]
@@ -161,10 +162,44 @@ static long choose(NAME_state *s, const double x[PFX_N], const long c[PFX_N]) {
 """
 
 
-def _automaton_tables(ctrl, P) -> tuple:
-    """(the tables, the choice function) of an automaton controller: q ← δ(q, letter(x)),
-    the letter from the cell's class where it is certain, else from the sets' boxes and
-    ``where`` constraints at the (wrapped) state, as :meth:`Controller.letter_of`."""
+#: the automaton table runtime's choice: the winning bit and the input of (q, cell)
+_AUTOMATON_CHOOSE = """
+/* the input index (>= 0), -1: every continuation is accepted, -2: losing; the memory is the
+ * automaton's state after the measured state's letter */
+static long choose(NAME_state *s, const double x[PFX_N], const long c[PFX_N]) {
+  long cell = 0;
+  for (int k = 0; k < PFX_N; ++k) cell += c[k] * (long)strides[k];
+  int q = automaton_state(s, x, cell);
+  if (q < 0 || !is_winning(q, cell)) return -2;
+  s->memory = q;
+  long j = (long)choice[(long)q * NCELLS + cell];
+  return j < 0 ? -1 : j;
+}
+"""
+
+#: the automaton tree runtime's choice: the tree of the state the letter leads to
+_AUTOMATON_TREE_CHOOSE = """
+/* the tree of the automaton's state after the letter: an input index (>= 0), -1: every
+ * continuation is accepted, -2: losing */
+static long choose(NAME_state *s, const double x[PFX_N], const long c[PFX_N]) {
+  long cell = 0;
+  for (int k = 0; k < PFX_N; ++k) cell += c[k] * (long)strides[k];
+  int q = automaton_state(s, x, cell);
+  if (q < 0) return -2;
+  long l = walk((long)roots[q], c);
+  if (l == -3) return -2;
+  s->memory = q;
+  return l < 0 ? -1 : l;
+}
+"""
+
+
+def _automaton_parts(ctrl, P) -> tuple:
+    """(the tables and set tests, ``letter_of``) of an automaton controller, C text: the
+    letter from the cell's class where it is certain, else from the sets' boxes and ``where``
+    constraints at the (wrapped) state, as :meth:`Controller.letter_of`; then
+    ``automaton_state``: q ← δ(q, letter(x)) from the memory (the initial state where a run
+    starts, if its cell is in the start domain)."""
     dpa = ctrl.automaton
     must = np.asarray(ctrl.class_must, np.int64)
     may = np.asarray(ctrl.class_may, np.int64)
@@ -208,7 +243,7 @@ def _automaton_tables(ctrl, P) -> tuple:
               _array(_ctype(ctrl.cell_class), "cell_class", ctrl.cell_class),
               _array("int64_t", "class_must", must), _array("int64_t", "class_may", may),
               *funcs, *tests]
-    choose = f"""
+    letter = f"""
 #define NLETTERS {dpa.n_letters}L
 #define Q0 {int(dpa.initial)}
 
@@ -231,24 +266,17 @@ static long letter_of(const double x[PFX_N], long cell) {{
   return s;
 }}
 
-/* the input index (>= 0), -1: every continuation is accepted, -2: losing; the memory is the
- * automaton's state after the measured state's letter */
-static long choose(NAME_state *s, const double x[PFX_N], const long c[PFX_N]) {{
-  long cell = 0;
-  for (int k = 0; k < PFX_N; ++k) cell += c[k] * (long)strides[k];
+/* the automaton's state after the measured state's letter, -1: a run cannot start here */
+static int automaton_state(const NAME_state *s, const double x[PFX_N], long cell) {{
   int prev = s->memory;
   if (prev < 0) {{
-    if (!((start_winning[cell >> 3] >> (cell & 7)) & 1)) return -2;
+    if (!((start_winning[cell >> 3] >> (cell & 7)) & 1)) return -1;
     prev = Q0;
   }}
-  int q = (int)delta[(long)prev * NLETTERS + letter_of(x, cell)];
-  if (!is_winning(q, cell)) return -2;
-  s->memory = q;
-  long j = (long)choice[(long)q * NCELLS + cell];
-  return j < 0 ? -1 : j;
+  return (int)delta[(long)prev * NLETTERS + letter_of(x, cell)];
 }}
 """
-    return tables, choose
+    return tables, letter
 
 
 def _cdouble(v) -> str:
@@ -390,55 +418,87 @@ int {name}_step({name}_state *s, const double x[{P}_N], double u[{P}_NU]) {{
 """
 
 
-def write_tree_c(ctrl, tree, folder, name: str = "dqv", monitor=None) -> list:
+def write_tree_c(ctrl, trees, folder, name: str = "dqv", monitor=None, stride: int = 1) -> list:
     """``folder/name.h`` and ``folder/name.c`` for a compressed controller
-    (:func:`dqverify.games.compress.compress`): the same functions as :func:`write_c`, with
-    the lookup table replaced by a decision tree over the cells' integer coordinates whose
-    leaves hold an input index, DONE (−2, a reach goal) or LOSING (−3, outside the winning
-    domain). The nodes are in preorder (a node's left child follows it), each a coordinate, a
-    threshold and the index of its right child, in ``const`` tables of the narrowest types; no
-    floating-point division after the cell's coordinates; one memory value only. With
-    ``monitor``, the runtime monitor beside it (:func:`write_monitor_c`). Returns the
-    paths."""
+    (:func:`dqverify.api.compress`): the same functions as :func:`write_c`, with the lookup
+    tables replaced by one decision tree per memory value (or automaton state) over the cells'
+    integer coordinates, whose leaves hold a label — input ℓ // ``stride`` with next memory
+    ℓ % ``stride`` (stride 1: the memory is not the tree's to say) — DONE (−2, a reach goal)
+    or LOSING (−3, outside that memory's winning domain). The nodes are in preorder (a node's
+    left child follows it), each a coordinate, a threshold and the index of its right child,
+    in ``const`` tables of the narrowest types, the trees one after the other from their
+    ``roots``; no floating-point division after the cell's coordinates. An automaton
+    controller keeps its letter tables and reads the tree of the state the letter leads to.
+    ``trees``: a sequence of :class:`~dqverify.games.compress.DecisionTree` (one tree: a
+    memoryless controller). With ``monitor``, the runtime monitor beside it
+    (:func:`write_monitor_c`). Returns the paths."""
     _check_name(name)
     g = _grid_of(ctrl)
+    if hasattr(trees, "feature"):
+        trees = [trees]
+    K, N = ctrl.winning.shape
+    if len(trees) != K:
+        raise DQVerifyError(f"{len(trees)} trees for a controller with {K} memory values")
     folder = Path(folder)
     n, nu = g.n, ctrl.inputs.shape[1]
     P = name.upper()
-    K, N = ctrl.winning.shape
+    roots = np.cumsum([0] + [t.n_nodes for t in trees])[:-1]
+    feature = np.concatenate([t.feature for t in trees])
+    threshold = np.concatenate([t.threshold for t in trees])
+    right = np.concatenate([np.where(t.feature >= 0, t.right + r, -1)
+                            for t, r in zip(trees, roots)])
+    label = np.concatenate([t.label for t in trees])
     header = _header_text(ctrl, name, P, K, N, n, nu, monitor is not None).replace(
         "Generated by dqverify;", "Compressed into decision trees by dqverify;")
-    src = [f"""/* {name}.c: generated by dqverify (see {name}.h): a compressed controller, a decision
- * tree over the cells' integer coordinates (its leaves: an input, DONE or LOSING). */
-#include <math.h>
-#include <stdint.h>
-#include "{name}.h"
-{_monitor_include(name, monitor)}""", *_grid_arrays(g, _ctype(g.npts)),
-           _array("double", "inputs", ctrl.inputs),
-           _array(_ctype(tree.feature), "feature", tree.feature),
-           _array(_ctype(tree.threshold), "threshold", tree.threshold),
-           _array(_ctype(tree.right), "right", tree.right),
-           _array(_ctype(tree.label), "label", tree.label),
-           f"""
-{_PY_MOD}
-{_coords_text(P)}
-{_cell_text(name, P)}
-static long walk(const long c[{P}_N]) {{
-  long i = 0;
+    tables = [_array(_ctype(feature), "feature", feature),
+              _array(_ctype(threshold), "threshold", threshold),
+              _array(_ctype(right), "right", right), _array(_ctype(label), "label", label),
+              _array(_ctype(roots), "roots", roots)]
+    walk = f"""
+static long walk(long i, const long c[{P}_N]) {{
   while (feature[i] >= 0)
     i = (c[feature[i]] <= (long)threshold[i]) ? i + 1 : (long)right[i];
   return (long)label[i];
 }}
-
-/* the tree's leaf: an input index (>= 0), -1: a reach goal is reached, -2: losing */
+"""
+    if ctrl.automaton is not None:
+        extra, letter = _automaton_parts(ctrl, P)
+        choose = letter + _AUTOMATON_TREE_CHOOSE
+        defs = f"#define NCELLS {N}L\n"
+    else:
+        extra = [_array("uint8_t", "initial", np.asarray(ctrl.initial, np.uint8))]
+        choose = f"""
+/* the tree of the current memory: an input index (>= 0), -1: a reach goal is reached (the
+ * memory stays), -2: losing */
 static long choose({name}_state *s, const double x[{P}_N], const long c[{P}_N]) {{
   (void)x;
-  long j = walk(c);
-  if (j == -3) return -2;
-  s->memory = 0;
-  return j < 0 ? -1 : j;
+  int m = s->memory;
+  if (m < 0) {{
+    for (m = 0; m < NMEM; ++m)
+      if (initial[m] && walk((long)roots[m], c) != -3) break;
+    if (m == NMEM) return -2;
+  }}
+  long l = walk((long)roots[m], c);
+  if (l == -3) return -2;
+  if (l < 0) {{
+    s->memory = m;
+    return -1;
+  }}
+  s->memory = (int)(l % STRIDE);
+  return l / STRIDE;
 }}
-""", _step_text(name, P, monitor is not None)]
+"""
+        defs = f"#define NMEM {K}\n#define STRIDE {int(stride)}L\n"
+    src = [f"""/* {name}.c: generated by dqverify (see {name}.h): a compressed controller, a decision
+ * tree per memory value over the cells' integer coordinates (its leaves: an input, DONE or
+ * LOSING). */
+#include <math.h>
+#include <stdint.h>
+#include "{name}.h"
+{_monitor_include(name, monitor)}
+{defs}""", *_grid_arrays(g, _ctype(g.npts)), _array("double", "inputs", ctrl.inputs), *tables,
+           f"\n{_PY_MOD}\n{_coords_text(P)}\n{_cell_text(name, P)}{walk}", *extra,
+           choose.replace("NAME", name).replace("PFX", P), _step_text(name, P, monitor is not None)]
     return _write(folder, name, header, "".join(src), ctrl, monitor)
 
 
