@@ -28,7 +28,7 @@ from .checks.results import (
 from .checks.simulate import Trajectory, simulate, write_csv
 from .errors import DQVerifyError
 from .games.controller import Controller
-from .games.monitor import Monitor, SuccessorModel
+from .games.monitor import RuntimeMonitor, SuccessorModel
 from .io.export import model_graph
 from .io.files import write_atomic
 from .io.plot import plot_solution
@@ -246,11 +246,12 @@ class Solution(SolutionBase):
         return successor_model(self.problem, self.grid, self.inputs, self.kernels,
                                self.semantics, self.post)
 
-    def monitor(self, fallback=None) -> Monitor:
-        """The controller with the runtime monitor (:class:`dqverify.games.monitor.Monitor`):
+    def monitor(self, fallback=None) -> RuntimeMonitor:
+        """The controller with the runtime monitor
+        (:class:`dqverify.games.monitor.RuntimeMonitor`):
         each step also checks that the measured state lies in the successor box predicted at
         the previous step; ``fallback(x, status, message)`` answers instead of an exception."""
-        return Monitor(self.controller, self.successor_model(), fallback)
+        return RuntimeMonitor(self.controller, self.successor_model(), fallback)
 
 
 @dataclass

@@ -244,7 +244,7 @@ def test_memory_and_automaton_controllers_compress_and_are_checked_again(memory_
 def test_compressed_memory_controllers_in_c_match_python(memory_compressed, tmp_path):
     """The trees in C (with the monitor) answer as the Python runtime of the compressed
     controller, status for status, on the closed loop, fresh starts and bent runs."""
-    from dqverify.games.monitor import Monitor
+    from dqverify.games.monitor import RuntimeMonitor
     from dqverify.io.ccode import write_tree_c
     from test_monitor import MONITOR_DRIVER, _compile as compile_monitor, _runs
     sol, c = memory_compressed
@@ -261,7 +261,7 @@ def test_compressed_memory_controllers_in_c_match_python(memory_compressed, tmp_
     got = [(p[0], tuple(float(v) for v in p[1:]) if p[0] == "0" else None)
            for p in (line.split() for line in r.stdout.split("\n")[:-1])]
     codes = {"outside": "-1", "losing": "-2", "off_model": "-3"}
-    mon = Monitor(c.controller, model, fallback=lambda x, status, msg: codes[status])
+    mon = RuntimeMonitor(c.controller, model, fallback=lambda x, status, msg: codes[status])
     want = []
     for states in runs:
         mon.reset()

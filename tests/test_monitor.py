@@ -5,7 +5,7 @@ the abstraction predicted for the previous (cell, input).
   of every pair the controller uses, on systems with the automatic, ``map`` and ``ode`` growth
   bounds, a periodic axis and the validated post.
 * The C monitor (``write_monitor_c``) computes the same boxes as the Python one, and the C
-  runtime with the monitor answers as :class:`Monitor` on the closed loop, on fresh starts
+  runtime with the monitor answers as :class:`RuntimeMonitor` on the closed loop, on fresh starts
   and on trajectories with states moved off the model (the injected fault fires in both).
 * The fallback hook is called with the status and may write the input.
 """

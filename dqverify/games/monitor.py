@@ -16,7 +16,7 @@ afterwards), and another libm may round a sine differently; a box bound that fal
 10⁻⁹ cells of a cell edge then still covers the stored box's cells. The monitor can thus
 accept a state 10⁻⁹ cells beyond what the abstraction predicted, never refuse one inside it.
 
-:class:`Monitor` is the Python runtime with the monitor (the C runtime's ``NAME_step`` with
+:class:`RuntimeMonitor` is the Python runtime with the monitor (the C runtime's ``NAME_step`` with
 ``--monitor``): before the controller answers, the measured state's cell must lie in the box
 predicted at the previous step, else the step is *off model* (:class:`OffModel`, or the
 caller's ``fallback``). The winning-domain check is the controller's own (``LOSING``).
@@ -32,7 +32,7 @@ from ..abstractions.grid import UniformGrid
 from ..errors import DQVerifyError
 from .controller import OutOfDomain
 
-__all__ = ["SuccessorModel", "Monitor", "OffModel", "TOLERANCE_CELLS", "STATUS"]
+__all__ = ["SuccessorModel", "RuntimeMonitor", "OffModel", "TOLERANCE_CELLS", "STATUS"]
 
 #: how far (in cells) the recomputed box is widened on each side (module docstring)
 TOLERANCE_CELLS = 1e-9
@@ -120,7 +120,7 @@ class SuccessorModel:
         return bool(np.all((off >= 0) & (off <= hi - lo)))
 
 
-class Monitor:
+class RuntimeMonitor:
     """The controller ``ctrl`` run with the runtime monitor of ``model`` (module docstring).
 
     :meth:`step` returns the input to apply (None: a reach goal is reached, nothing more is
