@@ -226,7 +226,15 @@ def _parser():
                         "state lies in the successor box predicted at the previous step "
                         "(NAME_OFF_MODEL otherwise, with the fallback hook)")
     e.add_argument("--c-name", default="dqv", help="prefix of the C files and functions")
+    e.add_argument("--proof", metavar="DIR",
+                   help="the proof bundle in DIR: what `dqverify recheck DIR` needs to re-check "
+                        "the verdict without the synthesizer (docs/proof-bundle.md)")
     e.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
+    r = sub.add_parser("recheck", help="re-check a proof bundle (export --proof) with the small "
+                                       "independent checker: exit 0 when it holds, 3 when not")
+    r.add_argument("bundle", metavar="DIR", help="the folder export --proof wrote")
+    r.add_argument("--json", action="store_true", help="print the answer as JSON")
+    _common(r, spec=False)
     return p
 
 
@@ -396,9 +404,9 @@ def _export(args) -> int:
         raise _BadUsage("--compress needs --controller-c DIR (the compressed controller is C)")
     if args.monitor and not args.controller_c:
         raise _BadUsage("--monitor needs --controller-c DIR (the monitor is C)")
-    if not args.graph and not args.abstraction and not args.controller_c and not args.scs:
-        raise _BadUsage("export needs --graph FILE, --abstraction FILE, --controller-c DIR "
-                        "and/or --scs FILE")
+    if not (args.graph or args.abstraction or args.controller_c or args.scs or args.proof):
+        raise _BadUsage("export needs --graph FILE, --abstraction FILE, --controller-c DIR, "
+                        "--scs FILE and/or --proof DIR")
     problem = _load(args)
     if problem.scheduler is not None and (args.abstraction or args.graph):
         # the graphs read the successor boxes, which a distributed run leaves on the workers
@@ -414,6 +422,16 @@ def _export(args) -> int:
     if args.scs:
         from .io.scs import write_scs  # deferred: start-up (numpy)
         print(f"SCOTS controller: {write_scs(sol.controller, args.scs)}")
+    if args.proof:
+        from .io.proof import write_proof  # deferred: start-up (numpy, casadi)
+        if not hasattr(sol, "grid") or sol.grid is None:
+            raise _BadUsage("--proof needs a uniform abstraction (a dynamic model's bundle is "
+                            "not written yet)")
+        bundle = write_proof(sol, args.proof)
+        doc = json.loads(bundle.read_text())
+        print(f"proof bundle: {bundle.parent}"
+              + ("" if doc["rechecked"] else
+                 f" (not re-checkable: {doc['not_rechecked_because']})"))
     if args.controller_c and args.compress:
         return _export_compressed(sol, args)
     if args.controller_c:
@@ -454,11 +472,31 @@ def _export_compressed(sol, args) -> int:
     if not c.verified:
         print("dqverify: error: the compressed controller fails an independent check (a bug "
               "of dqverify: please report it); nothing written", file=sys.stderr)
-        return EXIT_VIOLATED
+        return EXIT_INTERNAL
     paths = write_tree_c(c.controller, trees, args.controller_c, args.c_name,
                          _monitor_of(sol, args), stride=c.label_stride)
     print(f"controller: {', '.join(str(p) for p in paths)}")
     return EXIT_HOLDS
+
+
+def _recheck(args) -> int:
+    """``dqverify recheck DIR``: the independent re-checker's answer (exit 0 / 3)."""
+    from .recheck import recheck  # deferred: start-up (numpy, casadi)
+    if not Path(args.bundle, "bundle.json").is_file():
+        raise _BadUsage(f"{args.bundle}: no bundle.json (write one with dqverify export SPEC "
+                        "--proof DIR)")
+    res = recheck(args.bundle)
+    if args.json:
+        print(json.dumps(res.to_dict(), indent=1))
+    else:
+        print(f"recheck {args.bundle}: {'holds' if res.holds else 'REFUSED'}")
+        for line in res.checked:
+            print(f"  checked: {line}")
+        for line in res.declared:
+            print(f"  declared (taken from the bundle): {line}")
+        for line in res.why:
+            print(f"  why: {line}")
+    return EXIT_HOLDS if res.holds else EXIT_INCONCLUSIVE
 
 
 def _monitor_of(sol, args):
@@ -647,7 +685,7 @@ def main(argv=None) -> int:
                             format="dqverify: %(message)s")
     debug = args.debug
     commands = {"verify": _verify, "explain": _verify, "plot": _plot, "warm-up": _warm_up,
-                "export": _export, "conditions": _conditions,
+                "export": _export, "conditions": _conditions, "recheck": _recheck,
                 "check": _check, "automaton": _automaton, "plugins": lambda a: _plugins()}
     import numpy as np
     import contextlib

@@ -17,6 +17,7 @@ PKG = Path(__file__).resolve().parent.parent / "dqverify"
 #: lowest first: a module may import its own layer's modules (without cycles) and lower layers
 LAYERS = [
     ("ground", ["dqverify.errors", "dqverify.resources", "dqverify.plugins", "dqverify.io.files",
+                "dqverify.recheck",
                 "dqverify.progress"]),
     ("systems", ["dqverify.systems"]),
     ("abstractions", ["dqverify.abstractions"]),
