@@ -84,13 +84,20 @@ def _casadi(folder, name):
     return ca.Function.deserialize((folder / name).read_text())
 
 
+#: rows evaluated per casadi call, and its threads
+CHUNK, THREADS = 1 << 16, 2
+
+
 def _eval(fn, *args):
-    """fn on rows (P×k each), vectorised by casadi's map: (P, n)."""
+    """fn on rows (P×k each), vectorised by casadi's map in chunks: (P, n)."""
     P = len(args[0])
-    if P == 0:
-        return np.zeros((0, fn.size1_out(0)))
-    out = fn.map(P)(*[np.ascontiguousarray(a.T) for a in args])
-    return np.asarray(out, np.float64).reshape(-1, P).T
+    out = np.empty((P, fn.size1_out(0)))
+    for a in range(0, P, CHUNK):
+        b = min(P, a + CHUNK)
+        F = fn.map(b - a, "thread", THREADS)
+        r = F(*[np.ascontiguousarray(x[a:b].T) for x in args])
+        out[a:b] = np.asarray(r, np.float64).reshape(-1, b - a).T
+    return out
 
 
 def _rk4(fn, s, extra, h, steps):

@@ -149,7 +149,7 @@ def test_factored_rows_are_the_stored_boxes(which):
 
 
 @pytest.mark.parametrize("formula", [
-    "G safe",
+    pytest.param("G safe", marks=pytest.mark.e2e),  # 20 s: the whole automaton route
     "(left -> G (safe & left)) & (!left -> G safe)",
     "G safe & (X X !left)",
     "safe & X G (left | safe)",

@@ -132,6 +132,7 @@ def contracting():
     return solve(load_spec(SPECS / "contracting_reach_bisim.toml"))
 
 
+@pytest.mark.e2e
 @given(st.data())
 @settings(max_examples=60, deadline=None)
 def test_successors_stay_epsilon_related(contracting, data):
@@ -154,6 +155,7 @@ def test_successors_stay_epsilon_related(contracting, data):
     assert np.linalg.norm(x2 - q2) <= eps
 
 
+@pytest.mark.e2e
 def test_contracting_reach_end_to_end(contracting):
     from dqverify.checks.simulate import simulate
     sol = contracting

@@ -224,6 +224,7 @@ def test_parity_automata_take_block_tables_and_tiles():
     assert need > 0
 
 
+@pytest.mark.e2e
 def test_tiles_and_block_tables_give_the_bytes_of_memory(tmp_path):
     """A non-safety automaton (three priorities) on stored boxes in memory, in tiles and on
     block tables: the same controller, byte for byte, each verified by the independent

@@ -22,6 +22,7 @@ def patrol(tmp_path_factory):
     return rc, out, rep
 
 
+@pytest.mark.e2e
 def test_patrol_uniform_verified(patrol):
     rc, out, rep = patrol
     assert rc == 0
@@ -36,6 +37,7 @@ def test_patrol_uniform_verified(patrol):
     assert all(a != b for a, b in zip(order, order[1:]))  # alternating
 
 
+@pytest.mark.e2e
 def test_patrol_trajectory_avoids_obstacles(patrol):
     from dqverify.io.spec import load_spec
     rc, out, rep = patrol

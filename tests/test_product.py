@@ -107,7 +107,12 @@ def small():
     return sol
 
 
-@pytest.mark.parametrize("text", FORMULAS)
+#: the explicit game (a brute-force oracle) takes 10-18 s on these: end-to-end
+_SLOW_ORACLE = {"F G b | G F a", "(G F a -> G F b) & G !c", "X X b | G (a -> X a)"}
+
+
+@pytest.mark.parametrize("text", [pytest.param(f, marks=pytest.mark.e2e) if f in _SLOW_ORACLE
+                                  else f for f in FORMULAS])
 def test_product_matches_explicit_parity_game(small, text):
     dpa = translate(text)
     game = ProductGame(small.boxes, dpa, small.inner, small.outer)

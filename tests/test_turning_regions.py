@@ -116,10 +116,11 @@ def _spec(tmp_path, text=SPEC):
 
 
 @pytest.fixture(scope="module")
-def turning(tmp_path_factory):
+def turning(tmp_path_factory):  # 20-30 s: the tests that use it are end-to-end
     return dq.solve(dq.load_spec(_spec(tmp_path_factory.mktemp("turn"))))
 
 
+@pytest.mark.e2e
 def test_an_open_chain_of_turning_regions_is_repaired_and_patrols(turning):
     """The guide ends at r2 and the chain is open (its last region is its own next). The
     chooser's chain wins nothing (the wall's corner breaks it); the loop enlarges the regions
@@ -146,6 +147,7 @@ def test_an_open_chain_of_turning_regions_is_repaired_and_patrols(turning):
             assert dm.track(x, 1) == 1 and dm.locate(x, 1) >= 0
 
 
+@pytest.mark.e2e
 def test_a_wrong_wrap_in_the_kernel_is_caught(turning, monkeypatch):
     """Fault injection: successors whose heading index is not taken modulo the period (a
     kernel that clips instead of wrapping) leave successors out; the sampling check of dynamic
