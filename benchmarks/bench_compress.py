@@ -2,11 +2,13 @@
 
     python benchmarks/bench_compress.py [--dtcontrol PATH] [--timeout S] [SPEC ...]
 
-For each spec (default: SCOTS's DC-DC safety and vehicle reach-avoid controllers, the
-memoryless ones dqverify compresses): the compressed controller's tree (decisions and depth,
-for the domain and the inputs; and the inputs alone on the domain, which is what dtControl
-builds), whether it passed the independent checks again, the time, and the `.text` +
-`.rodata` bytes at `cc -std=c99 -Os` of the compressed C and of the lookup table's C.
+For each spec (default: SCOTS's DC-DC safety, vehicle reach-avoid and aircraft landing
+controllers, the uniform vehicle patrol (one memory per target) and `vehicle_sequence` (an
+automaton controller)): the compressed controller's trees (decisions in all and the deepest,
+for the domain and the inputs; and the inputs alone on the first memory's domain, which is
+what dtControl builds), whether it passed the independent checks again, the time, the
+`.text` + `.rodata` bytes at `cc -std=c99 -Os` of the compressed C and of the lookup table's
+C, and of the runtime monitor (`--monitor`, counted apart).
 
 With ``--dtcontrol PATH`` (the `dtcontrol` executable: `pip install .[dtcontrol]` in a
 separate environment), the same permissive controller is written as SCOTS's `.scs`
@@ -29,12 +31,13 @@ import dqverify as dq  # noqa: E402
 from dqverify.io.ccode import write_c, write_tree_c  # noqa: E402
 from dqverify.io.scs import write_scs  # noqa: E402
 
-SPECS = ["dcdc_safety", "vehicle_reach_avoid"]
+SPECS = ["dcdc_safety", "vehicle_reach_avoid", "aircraft_landing", "vehicle_patrol_uniform",
+         "vehicle_sequence"]
 
 
-def c_bytes(folder: Path) -> int:
-    obj = folder / "dqv.o"
-    subprocess.run(["cc", "-std=c99", "-Os", "-c", "-o", str(obj), str(folder / "dqv.c")],
+def c_bytes(folder: Path, name="dqv") -> int:
+    obj = folder / f"{name}.o"
+    subprocess.run(["cc", "-std=c99", "-Os", "-c", "-o", str(obj), str(folder / f"{name}.c")],
                    check=True)
     out = subprocess.run(["size", "-A", str(obj)], check=True, capture_output=True,
                          text=True).stdout
@@ -69,19 +72,22 @@ def main():
         c = dq.compress(sol)
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)
-            write_tree_c(c.controller, c.tree, tmp / "tree")
+            write_tree_c(c.controller, c.trees, tmp / "tree", stride=c.label_stride)
             write_c(sol.controller, tmp / "table")
+            write_c(sol.controller, tmp / "mon", monitor=sol.successor_model())
             small, big = c_bytes(tmp / "tree"), c_bytes(tmp / "table")
+            mon = c_bytes(tmp / "mon", "dqv_monitor")
             dtc = "not run"
-            if a.dtcontrol:
+            if a.dtcontrol and sol.controller.n_memory == 1:
                 scs = tmp / "dtc" / f"{spec.stem}.scs"
                 scs.parent.mkdir()
                 write_scs(sol.controller, scs)
                 dtc = dtcontrol(a.dtcontrol, scs, a.timeout)
-        print(f"{spec.stem}: tree {c.tree.n_decisions} decisions (depth {c.tree.depth}), "
-              f"inputs alone {c.inputs_only.n_decisions}; checked again: "
-              f"{'yes' if c.verified else 'NO'}; {c.seconds:.1f} s; C {small:,} B against "
-              f"the table's {big:,} B ({big / small:.1f}x); dtControl maxfreq: {dtc}")
+        print(f"{spec.stem}: {len(c.trees)} tree(s), {c.n_decisions} decisions (depth "
+              f"{max(t.depth for t in c.trees)}), inputs alone {c.inputs_only.n_decisions}; "
+              f"checked again: {'yes' if c.verified else 'NO'}; {c.seconds:.1f} s; C {small:,} B "
+              f"against the table's {big:,} B ({big / small:.1f}x); monitor {mon:,} B; "
+              f"dtControl maxfreq: {dtc}", flush=True)
 
 
 if __name__ == "__main__":

@@ -287,3 +287,28 @@ def test_automaton_controllers_export_to_c_and_match_python(automaton_solved, tm
     assert {"0", "-3"} <= codes
     boundary = sol.controller.class_must != sol.controller.class_may
     assert boundary.any()  # some letters were decided from the sets
+
+
+@pytest.mark.e2e
+@pytest.mark.skipif(_cc() is None, reason="no C compiler on this machine")
+def test_vehicle_sequence_exports_to_c_and_matches_python(tmp_path):
+    """Issue #28's automaton case: `vehicle_sequence` (r1, then m, then r2 among SCOTS's
+    obstacles; 91,035 cells, a parity automaton) in C with the monitor, compiled at -Wall
+    -Wextra without a warning, answers as the Python runtime on its closed loop, fresh starts
+    and bent runs."""
+    from dqverify.io.ccode import write_c
+    sol = dq.solve(dq.load_spec(ROOT / "specs" / "vehicle_sequence.toml"))
+    assert sol.verdict == "holds" and sol.controller.automaton is not None
+    write_c(sol.controller, tmp_path, "dqv", monitor=sol.successor_model())
+    (tmp_path / "main.c").write_text(MONITOR_DRIVER)
+    exe = _compile(tmp_path, ["main.c", "dqv.c", "dqv_monitor.c"])
+    runs = _runs(sol, np.random.default_rng(4), count=1500)
+    lines = [f"{1 if k == 0 else 0} " + " ".join(repr(float(v)) for v in x)
+             for states in runs for k, x in enumerate(states)]
+    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, (r.returncode, r.stderr)
+    got = [(p[0], tuple(float(v) for v in p[1:]) if p[0] == "0" else None)
+           for p in (line.split() for line in r.stdout.split("\n")[:-1])]
+    assert got == _python_codes(sol, runs)
+    assert {"0", "-3"} <= {c for c, _ in got}
