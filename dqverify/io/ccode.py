@@ -1,23 +1,30 @@
 """A controller as self-contained C99 for embedded targets: ``NAME.h`` and ``NAME.c``.
 
 The source holds the grid (first point, spacing, points, periodic flags), the input values and
-the packed tables (winning bits, input choices, next memories, initial memories) as ``static
-const`` arrays, and three functions — no allocation, no I/O, only ``<math.h>``'s ``floor`` and
-``fmod``:
+the packed tables (winning bits, input choices, next memories, initial memories; for automaton
+controllers the transition table, the start cells, the cells' letter classes and the sets'
+tests) or the decision trees of a compressed controller, as ``static const`` arrays, and four
+functions — no allocation, no I/O, only ``<math.h>``:
 
 ``void NAME_reset(NAME_state *s)``
     forget the memory (a run starts at the next step);
+``void NAME_set_fallback(NAME_fallback fn, void *ctx)``
+    the hook ``NAME_step`` calls before it returns ``NAME_OUTSIDE``, ``NAME_LOSING`` or
+    ``NAME_OFF_MODEL`` (it may write a fallback input, e.g. a safe stop; NULL: none);
 ``int NAME_cell(const double x[NAME_N], long *cell)``
     the cell of a state, computed with the same floating-point operations as
     :meth:`dqverify.abstractions.grid.UniformGrid.locate` (and ``wrap`` for periodic
     coordinates, numpy's ``mod``), so both agree bit for bit;
 ``int NAME_step(NAME_state *s, const double x[NAME_N], double u[NAME_NU])``
     the input to apply: ``NAME_OK`` (u written), ``NAME_DONE`` (a reach goal is reached, no
-    input), ``NAME_OUTSIDE`` (x outside the grid) or ``NAME_LOSING`` (x not in the winning
-    domain of the current memory); the same semantics as :meth:`Controller.step`.
+    input), ``NAME_OUTSIDE`` (x outside the grid), ``NAME_LOSING`` (x not in the winning
+    domain of the current memory) or, with the runtime monitor, ``NAME_OFF_MODEL`` (x not in
+    the successor box predicted at the previous step); the same semantics as
+    :meth:`Controller.step` and :class:`dqverify.games.monitor.RuntimeMonitor`.
 
-The tables are those of the controller file; the winning bits are packed 8 to a byte, choices
-and memories in the narrowest integer type that holds them.
+The runtime monitor (:func:`write_monitor_c`) is ``NAME_monitor.c``, compiled apart. The
+winning bits are packed 8 to a byte, choices, memories and tree nodes in the narrowest integer
+type that holds them.
 """
 
 from __future__ import annotations
