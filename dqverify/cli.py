@@ -437,6 +437,7 @@ def _export(args) -> int:
     if args.controller_c:
         paths = write_c(sol.controller, args.controller_c, args.c_name, _monitor_of(sol, args))
         print(f"controller: {', '.join(str(p) for p in paths)}")
+        _print_sizes(paths)
     if args.graph:
         G = closed_loop_graph(sol)
         write_graph(G, args.graph)
@@ -476,7 +477,19 @@ def _export_compressed(sol, args) -> int:
     paths = write_tree_c(c.controller, trees, args.controller_c, args.c_name,
                          _monitor_of(sol, args), stride=c.label_stride)
     print(f"controller: {', '.join(str(p) for p in paths)}")
+    _print_sizes(paths)
     return EXIT_HOLDS
+
+
+def _print_sizes(paths):
+    """The flash the C takes: .text + .rodata at cc -std=c99 -Os, the monitor apart."""
+    from .io.ccode import object_bytes  # deferred: start-up (numpy, casadi)
+    sizes = [(p, object_bytes(p)) for p in paths if p.suffix == ".c"]
+    if any(b is None for _, b in sizes):
+        print("  size: not measured (no C compiler or no size tool on this machine)")
+        return
+    print("  size (.text + .rodata at cc -std=c99 -Os): " + ", ".join(
+        f"{p.name} {b:,} B" for p, b in sizes))
 
 
 def _recheck(args) -> int:

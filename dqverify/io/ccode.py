@@ -30,6 +30,9 @@ type that holds them.
 from __future__ import annotations
 
 import re
+import shutil
+import subprocess
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +42,7 @@ from ..games.monitor import TOLERANCE_CELLS
 from ..systems.codegen import c_function_source
 from .files import write_atomic
 
-__all__ = ["write_c", "write_tree_c", "write_monitor_c"]
+__all__ = ["write_c", "write_tree_c", "write_monitor_c", "object_bytes"]
 
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z_0-9]{0,30}$")
 
@@ -660,3 +663,24 @@ static void {fname}(const double s0[{n}], {extra_decl}, double y[{n}]) {{
   }}
 }}
 """
+
+
+def object_bytes(c_file, include=None) -> int | None:
+    """``.text`` + ``.rodata`` bytes of ``c_file`` compiled by the system C compiler at
+    ``-std=c99 -Os`` (what a microcontroller's flash holds), or None where no compiler or no
+    ``size`` tool is found, or the compilation fails."""
+    cc = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    size = shutil.which("size")
+    if cc is None or size is None:
+        return None
+    c_file = Path(c_file)
+    with tempfile.TemporaryDirectory() as tmp:
+        obj = Path(tmp) / "a.o"
+        r = subprocess.run([cc, "-std=c99", "-Os", "-c", "-I", str(include or c_file.parent),
+                            "-o", str(obj), str(c_file)], capture_output=True, timeout=600)
+        if r.returncode != 0:
+            return None
+        out = subprocess.run([size, "-A", str(obj)], capture_output=True, text=True,
+                             timeout=60).stdout
+    return sum(int(line.split()[1]) for line in out.splitlines()
+               if line.startswith((".text", ".rodata")) and len(line.split()) > 1)
