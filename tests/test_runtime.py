@@ -224,6 +224,54 @@ def test_dynamic_runtime_tracks_regions(dynamic_solved, tmp_path):
         ctrl.step([19.5, 19.5])  # far from S_0
 
 
+DYNAMIC_AUTOMATON = (Path(__file__).resolve().parent.parent / "specs"
+                     / "integrator_patrol_dynamic.toml").read_text().replace(
+    'formula = "G !hole & G F t1 & G F t2"',
+    'formula = "G !hole & G (t1 -> F t2) & G F t1"\nbetween_samples = "sampled"')
+
+
+@pytest.mark.skipif(_cc() is None, reason="no C compiler on this machine")
+@pytest.mark.parametrize("which", ["patrol", "automaton"])
+def test_dynamic_controllers_export_to_c_and_match_python(dynamic_solved, tmp_path, which):
+    """A dynamic model's controller in C: the regions, their lattices and the choosing rule
+    (stay while in S_i^ω, else next, else back), the tables over the global states; the same
+    answers as the Python runtime on the closed loop, simulations from other starts (the
+    region and the memory move), random states and runs that jump between regions."""
+    from dqverify.io.ccode import write_c
+    sol = dynamic_solved if which == "patrol" else dq.solve(
+        dq.problem_from_toml(DYNAMIC_AUTOMATON))
+    assert sol.verdict == "holds"
+    write_c(sol.controller, tmp_path, "dqv")
+    (tmp_path / "main.c").write_text(DRIVER)
+    exe = tmp_path / "ctrl"
+    r = subprocess.run([_cc(), "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror",
+                        "-o", str(exe), "main.c", "dqv.c", "-lm"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rng = np.random.default_rng(5)
+    p = sol.problem
+    lo, hi = p.state_lower - 0.5, p.state_upper + 0.5
+    runs = [[lo + rng.random(len(lo)) * (hi - lo)] for _ in range(1500)]
+    tr = list(sol.trajectory.states)
+    runs.append(tr)
+    for k in (3, 11, 25):
+        runs.append(list(sol.simulate(tr[min(k, len(tr) - 1)], steps=80).states))
+    for k in range(2, min(len(tr), 40), 6):  # a jump to a random state mid-run
+        runs.append(tr[:k] + [lo + rng.random(len(lo)) * (hi - lo)] + tr[k:k + 5])
+    lines = [f"{1 if k == 0 else 0} " + " ".join(repr(float(v)) for v in x)
+             for states in runs for k, x in enumerate(states)]
+    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    got = []
+    for line in r.stdout.split("\n")[:-1]:
+        parts = line.split()
+        got.append((parts[0], tuple(float(v) for v in parts[1:]) if parts[0] == "0" else None))
+    want = _python_runs(sol.controller, runs)
+    assert got == want
+    assert {"0", "-1"} <= {c for c, _ in want}
+
+
 def test_packed_bits_decode_as_the_format_document_says(solved, tmp_path):
     """docs/controller-format.md: cell i of row k is bit 7 - i % 8 of byte i // 8 (numpy's
     packbits order). A reader written from that sentence alone gets the winning domain."""
