@@ -75,5 +75,5 @@ def test_export_of_automaton_controllers(tmp_path, capsys):
     g = tmp_path / "cl.graphml"
     assert main(["export", spec, "--graph", str(g), "-q"]) == 0
     assert g.exists() and "automaton_state" in g.read_text()
-    assert main(["export", spec, "--controller-c", str(tmp_path / "c"), "-q"]) == 2
-    assert "not available yet" in capsys.readouterr().err
+    assert main(["export", spec, "--controller-c", str(tmp_path / "c"), "-q"]) == 0
+    assert "delta" in (tmp_path / "c" / "dqv.c").read_text()  # the automaton's table in C

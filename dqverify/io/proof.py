@@ -27,11 +27,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
 from ..errors import DQVerifyError
 from ..games import formula as F
 from ..symbolic import auto_table_of, chosen_model, measurement_margin
@@ -60,6 +60,13 @@ def _expr(p):
         a, b = _expr(p.left), _expr(p.right)
         return ["or", ["and", a, b], ["and", ["not", a], ["not", b]]]
     raise DQVerifyError(f"not a state predicate: {p}")
+
+
+def _version() -> str:
+    try:
+        return metadata.version("dqverify")
+    except metadata.PackageNotFoundError:  # a source tree that is not installed
+        return "unknown"
 
 
 def _sha(path: Path) -> str:
@@ -125,7 +132,7 @@ def write_proof(sol, folder) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     p, ctrl = sol.problem, sol.controller
     scope = _scope(sol)
-    doc = {"format": FORMAT, "version": 1, "dqverify": __version__, "spec": p.name,
+    doc = {"format": FORMAT, "version": 1, "dqverify": _version(), "spec": p.name,
            "file": str(p.file), "formula": p.formula_text, "kind": p.task.kind,
            "semantics": sol.semantics, "verdict": sol.verdict,
            "rechecked": not scope, "not_rechecked_because": scope}
