@@ -408,6 +408,9 @@ def _export(args) -> int:
         raise _BadUsage("export needs --graph FILE, --abstraction FILE, --controller-c DIR, "
                         "--scs FILE and/or --proof DIR")
     problem = _load(args)
+    if args.proof and problem.kind == "dynamic":
+        raise _BadUsage("--proof needs a uniform abstraction (a dynamic model's bundle is not "
+                        "written yet)")
     if problem.scheduler is not None and (args.abstraction or args.graph):
         # the graphs read the successor boxes, which a distributed run leaves on the workers
         log.info("export: [execution] scheduler ignored (the graphs need the abstraction in "
