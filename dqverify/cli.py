@@ -411,10 +411,11 @@ def _export(args) -> int:
     if args.proof and problem.kind == "dynamic":
         raise _BadUsage("--proof needs a uniform abstraction (a dynamic model's bundle is not "
                         "written yet)")
-    if problem.scheduler is not None and (args.abstraction or args.graph):
-        # the graphs read the successor boxes, which a distributed run leaves on the workers
-        log.info("export: [execution] scheduler ignored (the graphs need the abstraction in "
-                 "this process)")
+    if problem.scheduler is not None and (args.abstraction or args.graph or args.proof):
+        # the graphs and the bundle read the successor boxes, which a distributed run leaves
+        # on the workers
+        log.info("export: [execution] scheduler ignored (the graphs and the proof bundle need "
+                 "the abstraction in this process)")
         problem.scheduler = None
     sol = solve_dynamic(problem) if problem.kind == "dynamic" else solve(problem)
     if args.abstraction:
