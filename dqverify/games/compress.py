@@ -18,11 +18,16 @@ closed-loop model check and the simulation (:meth:`dqverify.solution.Solution.co
 a tree that fails one is a bug (exit 3).
 
 The tree is grown greedily, top down, as dtControl does: a node whose cells share an allowed
-input is a leaf; otherwise it is split at the threshold of the coordinate that leaves the
-fewest cells without their side's most common input (or, in a second tree, that leaves the
-least entropy of the sides' label frequencies; the smaller tree is kept), counted for every
-coordinate and every threshold at once from per-value label counts (no Python loop per cell
-or threshold). Reach goals are the label ``DONE``.
+label is a leaf; otherwise it is split at the threshold of one coordinate, chosen by one of
+three criteria — the fewest cells without their side's most common label, the least entropy of
+the sides' label frequencies, or dtControl's MaxFreq (each cell given its allowed label most
+frequent in the node, then the least entropy) — counted for every coordinate and every
+threshold at once from per-value label counts (no Python loop per cell or threshold). The
+smallest of the three trees is kept, and a small one is searched again with one level of
+lookahead at its root. Reach goals are the label ``DONE``.
+
+Memory controllers get one tree per memory value, their labels an input and the next memory
+(:func:`allowed_labels`); automaton controllers one tree per automaton state.
 """
 
 from __future__ import annotations
@@ -191,15 +196,22 @@ def _entropy(counts, n):
         return n * -np.where(p > 0, p * np.log2(p), 0.0).sum(axis=1)
 
 
-def _best_split(coords, allowed, criterion="misclassified"):
+def _best_split(coords, allowed, criterion="misclassified", dims=None):
     """(dimension, threshold) of the best split of these rows, or None when no coordinate
     varies: by ``criterion`` "misclassified" the fewest rows without their side's most common
     label (ties: the more balanced split), by "entropy" the least weighted entropy of the
-    sides' label frequencies."""
+    sides' label frequencies, by "maxfreq" (dtControl's MaxFreq) the least weighted entropy
+    of the labels after each row is given its allowed label most frequent in this node."""
     n_rows, n_dims = coords.shape
+    if criterion == "maxfreq":  # determinize in this node, then split on single labels
+        freq = allowed.sum(axis=0)
+        det = np.argmax(np.where(allowed, freq[None, :] + 1, 0), axis=1)
+        allowed = np.zeros_like(allowed)
+        allowed[np.arange(n_rows), det] = True
+        criterion = "entropy"
     total = allowed.sum(axis=0)
     best = None
-    for k in range(n_dims):
+    for k in (range(n_dims) if dims is None else dims):
         v = coords[:, k]
         u, inv = np.unique(v, return_inverse=True)
         if len(u) < 2:
@@ -243,13 +255,55 @@ def compress(ctrl, memory: int = 0, max_nodes: int = 1_000_000, model=None) -> D
                         time.perf_counter() - t0)
 
 
-def grow(grid, cells, allowed, max_nodes: int = 1_000_000) -> DecisionTree:
-    """The smaller of the two greedy trees (:func:`grow_by`, both criteria) over ``cells``
-    whose every leaf names a label allowed on all its cells: neither criterion wins
-    everywhere (SCOTS's DC-DC: 3 decisions by misclassification, 14 by entropy; its vehicle:
-    5,653 and 4,874)."""
-    trees = [grow_by(grid, cells, allowed, c, max_nodes) for c in ("misclassified", "entropy")]
-    return min(trees, key=lambda t: (t.n_nodes, t.depth))
+#: a greedy tree at most this many decisions large is searched once more with one level of
+#: lookahead at its root (every criterion's best threshold on every coordinate)
+LOOKAHEAD_DECISIONS = 64
+CRITERIA = ("misclassified", "entropy", "maxfreq")
+
+
+def grow(grid, cells, allowed, max_nodes: int = 1_000_000, lookahead: int = 1) -> DecisionTree:
+    """The smallest of the greedy trees (:func:`grow_by`, every criterion) over ``cells``
+    whose every leaf names a label allowed on all its cells: no criterion wins everywhere
+    (SCOTS's DC-DC: 3 decisions by misclassification, 14 by entropy, 4 by MaxFreq; its vehicle:
+    5,653, 4,874 and 3,959). A small tree is searched again with ``lookahead`` levels of
+    lookahead: at its root every criterion's best split on every coordinate, its children
+    grown the same way, the smallest kept (DC-DC: 2 decisions with one level)."""
+    best = min((grow_by(grid, cells, allowed, c, max_nodes) for c in CRITERIA),
+               key=lambda t: (t.n_nodes, t.depth))
+    if lookahead <= 0 or not 0 < best.n_decisions <= LOOKAHEAD_DECISIONS:
+        return best
+    coords = grid.coords(cells).astype(np.int64)
+    seen = set()
+    for c in CRITERIA:
+        for k in range(grid.n):
+            split = _best_split(coords, allowed, c, dims=(k,))
+            if split is None or split in seen:
+                continue
+            seen.add(split)
+            go = coords[:, split[0]] <= split[1]
+            a = grow(grid, cells[go], allowed[go], max_nodes, lookahead - 1)
+            b = grow(grid, cells[~go], allowed[~go], max_nodes, lookahead - 1)
+            if a.n_nodes + b.n_nodes + 1 < best.n_nodes:
+                best = _join(split, a, b)
+    return best
+
+
+def _join(split, a: DecisionTree, b: DecisionTree) -> DecisionTree:
+    """The tree whose root splits by ``split`` = (coordinate, threshold) with the preorder
+    subtrees ``a`` (left) and ``b`` (right)."""
+    na = a.n_nodes
+
+    def shift(t, by):
+        inner = t.feature >= 0
+        return (np.where(inner, t.left + by, -1), np.where(inner, t.right + by, -1))
+    al, ar = shift(a, 1)
+    bl, br = shift(b, 1 + na)
+    cat = np.concatenate
+    return DecisionTree(cat([[split[0]], a.feature, b.feature]).astype(np.int16),
+                        cat([[split[1]], a.threshold, b.threshold]).astype(np.int32),
+                        cat([[1], al, bl]).astype(np.int32),
+                        cat([[1 + na], ar, br]).astype(np.int32),
+                        cat([[-1], a.label, b.label]).astype(np.int32))
 
 
 def grow_by(grid, cells, allowed, criterion="misclassified",
