@@ -72,12 +72,22 @@ def write_scs(ctrl, path) -> str:
     _grid(out, "INPUT_SPACE", ufirst, ulast, ueta)
     out.write("#TYPE:WINNINGDOMAIN\n#SCOTS:i (state) j_0 ... j_n (valid inputs)\n")
     out.write(f"#MATRIX:DATA\n#BEGIN:{g.size} {M}\n")
-    allowed = ctrl.permissive
     win = ctrl.winning[0]
-    goal_only = win & ~allowed.any(axis=1)  # reach goals: every input is fine there (done)
-    for i in np.flatnonzero(win):
-        js = np.sort(order[np.flatnonzero(allowed[i])]) if not goal_only[i] else np.arange(M)
-        out.write(f"{i} " + "".join(f"{j} " for j in js) + "\n")
+    cells = np.flatnonzero(win)
+    rows = np.zeros((len(cells), M), bool)  # columns in SCOTS's input order
+    rows[:, order] = ctrl.permissive[cells]
+    rows[~rows.any(axis=1)] = True  # reach goals: every input is fine there (done)
+    r, j = np.nonzero(rows)  # row-major: each row's inputs in increasing order
+    counts = np.bincount(r, minlength=len(cells))
+    # one token per cell, one per input, one line end per cell, all formatted at once
+    parts = np.empty(2 * len(cells) + len(j), dtype=object)
+    start = np.concatenate([[0], np.cumsum(counts + 2)[:-1]])
+    parts[start] = np.char.mod("%d ", cells).tolist()
+    parts[start + counts + 1] = "\n"
+    pos = np.repeat(start + 1, counts) + (np.arange(len(j)) - np.repeat(np.cumsum(counts)
+                                                                         - counts, counts))
+    parts[pos] = np.char.mod("%d ", j).tolist()
+    out.write("".join(parts.tolist()))
     out.write("#END\n")
     write_atomic(path, out.getvalue())
     return str(path)
