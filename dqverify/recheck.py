@@ -159,7 +159,8 @@ def _boxes_ok(folder, doc, arrays, res):
     a = np.floor((left - first + eta / 2.0) / eta).astype(np.int64)
     b = np.floor((right - first + eta / 2.0) / eta).astype(np.int64)
     lo, hi = arrays["box_lo"][q, c], arrays["box_hi"][q, c]
-    inside = (a >= 0) & (b <= npts - 1)
+    # the box inside the state space, strictly (a state on its outer edge has no cell)
+    inside = (left > first - eta / 2.0) & (right < first + eta * (npts - 1) + eta / 2.0)
     if np.any(~inside[:, ~per]):
         k = int(np.flatnonzero((~inside[:, ~per]).any(axis=1))[0])
         raise _Refused(f"the successors of cell {int(c[k])} under input {int(j[k])} leave the "
