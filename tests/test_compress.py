@@ -246,27 +246,13 @@ def test_compressed_memory_controllers_in_c_match_python(memory_compressed, tmp_
     controller, status for status, on the closed loop, fresh starts and bent runs."""
     from dqverify.games.monitor import RuntimeMonitor
     from dqverify.io.ccode import write_tree_c
-    from test_monitor import MONITOR_DRIVER, _compile as compile_monitor, _runs
+    from test_monitor import MONITOR_DRIVER, _runs, c_answers, monitor_answers
+    from test_monitor import _compile as compile_monitor
     sol, c = memory_compressed
     model = sol.successor_model()
     write_tree_c(c.controller, c.trees, tmp_path, "dqv", monitor=model, stride=c.label_stride)
     (tmp_path / "main.c").write_text(MONITOR_DRIVER)
     exe = compile_monitor(tmp_path, ["main.c", "dqv.c", "dqv_monitor.c"])
     runs = _runs(sol, np.random.default_rng(3), count=300)
-    lines = [f"{1 if k == 0 else 0} " + " ".join(repr(float(v)) for v in x)
-             for states in runs for k, x in enumerate(states)]
-    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
-                       text=True, timeout=300)
-    assert r.returncode == 0, (r.returncode, r.stderr)
-    got = [(p[0], tuple(float(v) for v in p[1:]) if p[0] == "0" else None)
-           for p in (line.split() for line in r.stdout.split("\n")[:-1])]
-    codes = {"outside": "-1", "losing": "-2", "off_model": "-3"}
-    mon = RuntimeMonitor(c.controller, model, fallback=lambda x, status, msg: codes[status])
-    want = []
-    for states in runs:
-        mon.reset()
-        for x in states:
-            u = mon.step(x)
-            want.append(("1", None) if u is None else (u, None) if isinstance(u, str)
-                        else ("0", tuple(u)))
-    assert got == want
+    mon = RuntimeMonitor(c.controller, model)
+    assert c_answers(exe, runs) == monitor_answers(mon, runs)

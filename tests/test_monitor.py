@@ -179,9 +179,11 @@ def _compile(tmp_path, files, exe="mon"):
     return tmp_path / exe
 
 
-def _python_codes(sol, runs):
+def monitor_answers(mon, runs):
+    """What the Python runtime with the monitor answers, as the C driver prints it: (code,
+    input) per state; each run starts with a reset."""
     codes = {"outside": "-1", "losing": "-2", "off_model": "-3"}
-    mon = sol.monitor(fallback=lambda x, status, msg: codes[status])
+    mon.fallback = lambda x, status, msg: codes[status]
     out = []
     for states in runs:
         mon.reset()
@@ -190,6 +192,21 @@ def _python_codes(sol, runs):
             out.append(("1", None) if u is None else (u, None) if isinstance(u, str)
                        else ("0", tuple(u)))
     return out
+
+
+def _python_codes(sol, runs):
+    return monitor_answers(sol.monitor(), runs)
+
+
+def c_answers(exe, runs):
+    """What the compiled driver answers on ``runs`` (its lines "reset x_0 ... x_n-1")."""
+    lines = [f"{1 if k == 0 else 0} " + " ".join(repr(float(v)) for v in x)
+             for states in runs for k, x in enumerate(states)]
+    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, (r.returncode, r.stderr)
+    return [(p[0], tuple(float(v) for v in p[1:]) if p[0] == "0" else None)
+            for p in (line.split() for line in r.stdout.split("\n")[:-1])]
 
 
 def _runs(sol, rng, count=600):
@@ -229,13 +246,7 @@ def test_c_monitor_matches_the_python_monitor(solved, tmp_path):
     assert np.array_equal(got, want)
     # the runtime, status by status
     runs = _runs(solved, rng)
-    lines = [f"{1 if k == 0 else 0} " + " ".join(repr(float(v)) for v in x)
-             for states in runs for k, x in enumerate(states)]
-    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
-                       text=True, timeout=300)
-    assert r.returncode == 0, (r.returncode, r.stderr)
-    got = [(p[0], tuple(float(v) for v in p[1:]) if p[0] == "0" else None)
-           for p in (line.split() for line in r.stdout.split("\n")[:-1])]
+    got = c_answers(exe, runs)
     want = _python_codes(solved, runs)
     assert got == want
     assert {"0", "-1", "-3"} <= {c for c, _ in want}  # the monitor fired on the bent runs
@@ -274,13 +285,7 @@ def test_automaton_controllers_export_to_c_and_match_python(automaton_solved, tm
     dom = np.flatnonzero(sol.controller.start_winning)
     for c in rng.choice(dom, 8, replace=False):
         runs.append(list(sol.simulate(sol.grid.centres([c])[0], steps=40).states))
-    lines = [f"{1 if k == 0 else 0} " + " ".join(repr(float(v)) for v in x)
-             for states in runs for k, x in enumerate(states)]
-    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
-                       text=True, timeout=300)
-    assert r.returncode == 0, (r.returncode, r.stderr)
-    got = [(p[0], tuple(float(v) for v in p[1:]) if p[0] == "0" else None)
-           for p in (line.split() for line in r.stdout.split("\n")[:-1])]
+    got = c_answers(exe, runs)
     want = _python_codes(sol, runs)
     assert got == want
     codes = {c for c, _ in want}
@@ -303,12 +308,6 @@ def test_vehicle_sequence_exports_to_c_and_matches_python(tmp_path):
     (tmp_path / "main.c").write_text(MONITOR_DRIVER)
     exe = _compile(tmp_path, ["main.c", "dqv.c", "dqv_monitor.c"])
     runs = _runs(sol, np.random.default_rng(4), count=1500)
-    lines = [f"{1 if k == 0 else 0} " + " ".join(repr(float(v)) for v in x)
-             for states in runs for k, x in enumerate(states)]
-    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
-                       text=True, timeout=300)
-    assert r.returncode == 0, (r.returncode, r.stderr)
-    got = [(p[0], tuple(float(v) for v in p[1:]) if p[0] == "0" else None)
-           for p in (line.split() for line in r.stdout.split("\n")[:-1])]
+    got = c_answers(exe, runs)
     assert got == _python_codes(sol, runs)
     assert {"0", "-3"} <= {c for c, _ in got}

@@ -154,6 +154,17 @@ def _cc():
     return shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
 
 
+def _c_runs(exe, runs):
+    """The compiled DRIVER's answers on ``runs``: (code, input) per state, a reset per run."""
+    lines = [f"{1 if k == 0 else 0} " + " ".join(repr(float(v)) for v in x)
+             for states in runs for k, x in enumerate(states)]
+    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return [(p[0], tuple(float(v) for v in p[1:]) if p[0] == "0" else None)
+            for p in (line.split() for line in r.stdout.split("\n")[:-1])]
+
+
 @pytest.mark.skipif(_cc() is None, reason="no C compiler on this machine")
 def test_c_export_matches_python_runtime(solved, tmp_path):
     from dqverify.io.ccode import write_c
@@ -167,17 +178,7 @@ def test_c_export_matches_python_runtime(solved, tmp_path):
     assert r.returncode == 0, r.stderr
     rng = np.random.default_rng(0)
     runs = _runs(solved, rng)
-    lines = []
-    for states in runs:
-        for k, x in enumerate(states):
-            lines.append(f"{1 if k == 0 else 0} " + " ".join(repr(float(v)) for v in x))
-    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
-                       text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    got = []
-    for line in r.stdout.split("\n")[:-1]:
-        parts = line.split()
-        got.append((parts[0], tuple(float(v) for v in parts[1:]) if parts[0] == "0" else None))
+    got = _c_runs(exe, runs)
     want = _python_runs(solved.controller, runs)
     assert len(got) == len(want) > 3000
     assert got == want
@@ -258,15 +259,7 @@ def test_dynamic_controllers_export_to_c_and_match_python(dynamic_solved, tmp_pa
         runs.append(list(sol.simulate(tr[min(k, len(tr) - 1)], steps=80).states))
     for k in range(2, min(len(tr), 40), 6):  # a jump to a random state mid-run
         runs.append(tr[:k] + [lo + rng.random(len(lo)) * (hi - lo)] + tr[k:k + 5])
-    lines = [f"{1 if k == 0 else 0} " + " ".join(repr(float(v)) for v in x)
-             for states in runs for k, x in enumerate(states)]
-    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
-                       text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    got = []
-    for line in r.stdout.split("\n")[:-1]:
-        parts = line.split()
-        got.append((parts[0], tuple(float(v) for v in parts[1:]) if parts[0] == "0" else None))
+    got = _c_runs(exe, runs)
     want = _python_runs(sol.controller, runs)
     assert got == want
     assert {"0", "-1"} <= {c for c, _ in want}

@@ -274,15 +274,7 @@ int {name}_cell(const double x[{P}_N], long *cell) {{
   *cell = c;
   return {P}_OK;
 }}
-""", choose.replace("NAME", name).replace("PFX", P), f"""
-static {name}_fallback fallback_fn; /* zero-initialised: no fallback */
-static void *fallback_ctx;
-
-void {name}_set_fallback({name}_fallback fn, void *ctx) {{
-  fallback_fn = fn;
-  fallback_ctx = ctx;
-}}
-
+""", choose.replace("NAME", name).replace("PFX", P), _fallback_text(name), f"""
 void {name}_reset({name}_state *s) {{
   s->memory = -1;
   s->region = -1;
@@ -568,14 +560,8 @@ def _cell_text(name, P) -> str:
 """
 
 
-def _step_text(name, P, monitor) -> str:
-    """reset, the fallback hook and ``NAME_step`` around a runtime's ``choose`` (the table's,
-    the automaton's or the tree's), with the monitor's two calls where it is exported."""
-    arm0 = "\n  s->armed = 0;" if monitor else ""
-    check = (f"\n  if (s->armed && !{name}_in_box(c, s->lo, s->hi)) "
-             f"return fail(s, x, u, {P}_OFF_MODEL);") if monitor else ""
-    done = "{ s->armed = 0; return " + P + "_DONE; }" if monitor else f"return {P}_DONE;"
-    predict = f"\n  {name}_predict(c, j, s->lo, s->hi);\n  s->armed = 1;" if monitor else ""
+def _fallback_text(name) -> str:
+    """The fallback hook: a static pointer (zero-initialised: none) and its setter."""
     return f"""
 static {name}_fallback fallback_fn; /* zero-initialised: no fallback */
 static void *fallback_ctx;
@@ -584,7 +570,18 @@ void {name}_set_fallback({name}_fallback fn, void *ctx) {{
   fallback_fn = fn;
   fallback_ctx = ctx;
 }}
+"""
 
+
+def _step_text(name, P, monitor) -> str:
+    """reset, the fallback hook and ``NAME_step`` around a runtime's ``choose`` (the table's,
+    the automaton's or the tree's), with the monitor's two calls where it is exported."""
+    arm0 = "\n  s->armed = 0;" if monitor else ""
+    check = (f"\n  if (s->armed && !{name}_in_box(c, s->lo, s->hi)) "
+             f"return fail(s, x, u, {P}_OFF_MODEL);") if monitor else ""
+    done = "{ s->armed = 0; return " + P + "_DONE; }" if monitor else f"return {P}_DONE;"
+    predict = f"\n  {name}_predict(c, j, s->lo, s->hi);\n  s->armed = 1;" if monitor else ""
+    return _fallback_text(name) + f"""
 void {name}_reset({name}_state *s) {{
   s->memory = -1;{arm0}
 }}
