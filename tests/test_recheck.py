@@ -179,7 +179,7 @@ def test_the_commands(tmp_path, capsys):
 
 
 def test_out_of_scope_bundles_say_so(tmp_path, capsys):
-    bisim = ROOT / "specs" / "contracting_reach_bisim.toml"
+    bisim = ROOT / "specs" / "dcdc_safety_bisim.toml"
     assert main(["export", str(bisim), "--proof", str(tmp_path / "p"), "-q"]) == 0
     assert "not re-checkable: the bisimulation semantics" in capsys.readouterr().out
     assert main(["recheck", str(tmp_path / "p")]) == 3
