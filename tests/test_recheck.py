@@ -184,3 +184,14 @@ def test_out_of_scope_bundles_say_so(tmp_path, capsys):
     assert "not re-checkable: the bisimulation semantics" in capsys.readouterr().out
     assert main(["recheck", str(tmp_path / "p")]) == 3
     assert "not re-checkable" in capsys.readouterr().out
+
+
+def test_input_atoms_are_out_of_scope(tmp_path):
+    """A formula over input atoms restricts the inputs per cell; the re-checker does not
+    re-check that restriction, and the bundle says so instead of a wrong "holds"."""
+    from test_inputs import _toy
+    sol = dq.solve(dq.problem_from_toml(_toy()), simulate=False)
+    assert sol.verdict == "holds" and sol.problem.input_sets
+    write_proof(sol, tmp_path)
+    res = recheck(tmp_path)
+    assert not res.holds and "input atoms" in res.why[0]

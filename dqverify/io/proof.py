@@ -80,6 +80,8 @@ def _scope(sol) -> str:
         return "a dynamic abstraction (regions with their own lattices)"
     if sol.semantics != "refinement":
         return "the bisimulation semantics (its certificate is Theorem 1/2's, not re-checked)"
+    if sol.problem.input_sets:
+        return "input atoms (the inputs' restriction is not re-checked)"
     if task.kind == "persistence":
         return "persistence (F G p): its certificate proves the invariant part only"
     if task.kind == "recurrence" and task.responses:
@@ -105,12 +107,12 @@ def _predicates(task, ctrl):
 
 
 def _chosen_boxes(sol):
-    """(lo, hi) (K, N, n) int64 of the pairs the controller uses (−1 where none)."""
+    """(lo, hi) (K, N, n) int32 of the pairs the controller uses (−1 where none)."""
     ctrl, b = sol.controller, sol.boxes
     K, N = ctrl.choice.shape
     n = sol.grid.n
-    lo = np.full((K, N, n), -1, np.int64)
-    hi = np.full((K, N, n), -1, np.int64)
+    lo = np.full((K, N, n), -1, np.int32)
+    hi = np.full((K, N, n), -1, np.int32)
     use = (ctrl.choice >= 0) & ctrl.winning
     if not hasattr(b, "lo") or b.lo is None:
         model, view = chosen_model(sol.problem, sol.grid, sol.inputs, sol.kernels, ctrl,
@@ -120,8 +122,8 @@ def _chosen_boxes(sol):
         model, M, pairs_j = b, b.n_inputs, ctrl.choice
     q, c = np.nonzero(use)
     rows = c * M + pairs_j[q, c].astype(np.int64)
-    lo[q, c] = np.asarray(model.lo[rows], np.int64)
-    hi[q, c] = np.asarray(model.hi[rows], np.int64)
+    lo[q, c] = np.asarray(model.lo[rows], np.int32)
+    hi[q, c] = np.asarray(model.hi[rows], np.int32)
     return lo, hi
 
 
@@ -153,14 +155,10 @@ def write_proof(sol, folder) -> Path:
         write_atomic(gp, p.growth_fn.serialize())
         files["growth.casadi"] = gp
     sets, declared = {}, []
-    atoms = set()
     for name, s in p.sets.items():
-        if not hasattr(s, "boxes"):
-            continue
         sets[name] = [[list(map(float, b.lo)), list(map(float, b.hi))] for b in s.boxes]
-        if getattr(s, "where", ()):
+        if s.where:
             declared.append(name)
-        atoms.add(name)
     arrays = {"winning": ctrl.winning, "choice": ctrl.choice.astype(np.int64),
               "next_memory": ctrl.next_memory.astype(np.int64),
               "initial": np.asarray(ctrl.initial, bool)}
