@@ -3,7 +3,8 @@ synthesizer.
 
 This module is the *trusted base* of a re-checked verdict, written apart from synthesis and
 the checks: it imports nothing of dqverify, only numpy, and casadi to evaluate f and the
-user's growth-bound expressions from the bundle's serialised functions. It
+user's growth-bound expressions, rebuilt from the bundle's instruction lists with an
+allow-list of arithmetic operations (a bundle never makes it load code). It
 
 1. verifies the SHA-256 of every file the bundle lists;
 2. recomputes, for every pair (memory, cell) the controller uses, the successor box: the
@@ -79,9 +80,53 @@ def _load(folder: Path):
     return doc, arrays
 
 
-def _casadi(folder, name):
+#: the operations a bundle's functions may use (casadi's names), as casadi SX arithmetic
+_UNARY = {"OP_ASSIGN": lambda a: a, "OP_NEG": lambda a: -a, "OP_SQ": lambda a: a * a,
+          "OP_TWICE": lambda a: 2.0 * a, "OP_INV": lambda a: 1.0 / a,
+          "OP_NOT": lambda a: _ca().logic_not(a), "OP_SIGN": lambda a: _ca().sign(a),
+          "OP_FABS": lambda a: _ca().fabs(a)}
+for _n in ("exp", "log", "sqrt", "sin", "cos", "tan", "asin", "acos", "atan", "floor", "ceil",
+           "erf", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "log1p", "expm1"):
+    _UNARY["OP_" + _n.upper()] = (lambda name: lambda a: getattr(_ca(), name)(a))(_n)
+_BINARY = {"OP_ADD": lambda a, b: a + b, "OP_SUB": lambda a, b: a - b,
+           "OP_MUL": lambda a, b: a * b, "OP_DIV": lambda a, b: a / b,
+           "OP_POW": lambda a, b: a ** b, "OP_CONSTPOW": lambda a, b: a ** b,
+           "OP_LT": lambda a, b: a < b, "OP_LE": lambda a, b: a <= b,
+           "OP_EQ": lambda a, b: a == b, "OP_NE": lambda a, b: a != b,
+           "OP_AND": lambda a, b: _ca().logic_and(a, b),
+           "OP_OR": lambda a, b: _ca().logic_or(a, b),
+           "OP_IF_ELSE_ZERO": lambda a, b: _ca().if_else(a, b, 0)}
+for _n in ("fmod", "copysign", "fmin", "fmax", "atan2", "hypot"):
+    _BINARY["OP_" + _n.upper()] = (lambda name: lambda a, b: getattr(_ca(), name)(a, b))(_n)
+
+
+def _ca():
     import casadi as ca  # the one dependency beyond numpy: f and the growth bound
-    return ca.Function.deserialize((folder / name).read_text())
+    return ca
+
+
+def _casadi(folder, name):
+    """The bundle's function ``name`` (f.json, growth.json) rebuilt as a casadi SX Function
+    from its instruction list, every operation from the allow-list above."""
+    ca = _ca()
+    prog = json.loads((folder / name).read_text())
+    args = [ca.SX.sym(f"a{k}", int(m)) for k, m in enumerate(prog["inputs"])]
+    outs = [ca.SX.zeros(int(m)) for m in prog["outputs"]]
+    w = {}
+    for op, o, i, c in prog["code"]:
+        if op == "OP_INPUT":
+            w[o] = args[i[0]][i[1]]
+        elif op == "OP_OUTPUT":
+            outs[o[0]][o[1]] = w[i[0]]
+        elif op == "OP_CONST":
+            w[o] = ca.SX(float(c))
+        elif op in _UNARY and len(i) >= 1:
+            w[o] = _UNARY[op](w[i[0]])
+        elif op in _BINARY and len(i) >= 2:
+            w[o] = _BINARY[op](w[i[0]], w[i[1]])
+        else:
+            raise _Refused(f"{name}: operation {op!r} is not one a bundle may use")
+    return ca.Function(name.split(".")[0], args, outs)
 
 
 #: rows evaluated per casadi call, and its threads
@@ -135,7 +180,7 @@ def _boxes_ok(folder, doc, arrays, res):
     co = _coords(c, npts, strides)
     X = first + co * eta
     u = U[j]
-    f = _casadi(folder, "f.casadi")
+    f = _casadi(folder, "f.json")
     tau, steps = float(doc["tau"]), int(doc["substeps"])
     y = _eval(f, X, u) if doc["discrete"] else _rk4(f, X, (u,), tau / float(steps), steps)
     gr = doc["growth"]
@@ -144,9 +189,9 @@ def _boxes_ok(folder, doc, arrays, res):
         r = np.array(gr["table_declared"], float)[j]
         res.declared.append("the automatic growth bound r(tau) per input (numbers)")
     elif gr["kind"] == "map":
-        r = _eval(_casadi(folder, "growth.casadi"), r0, X, u)
+        r = _eval(_casadi(folder, "growth.json"), r0, X, u)
     elif gr["kind"] == "ode":
-        r = _rk4(_casadi(folder, "growth.casadi"), np.array(r0), (X, u), tau / float(steps),
+        r = _rk4(_casadi(folder, "growth.json"), np.array(r0), (X, u), tau / float(steps),
                  steps)
     else:
         raise _Refused(f"growth bound kind {gr['kind']!r} is not re-checked")

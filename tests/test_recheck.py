@@ -126,8 +126,23 @@ def _changed_input(folder):
 
 
 def _tampered_file(folder):
-    f = folder / "f.casadi"
-    f.write_text(f.read_text().replace("a", "b", 1))
+    f = folder / "f.json"
+    prog = json.loads(f.read_text())
+    prog["code"] = [[("OP_SUB" if op == "OP_ADD" else "OP_ADD" if op == "OP_SUB" else op),
+                     *rest] for op, *rest in prog["code"]]
+    text = json.dumps(prog)
+    assert text != f.read_text()
+    f.write_text(text)
+
+
+def _foreign_operation(folder):
+    """A function that asks for an operation outside the allow-list (an external call),
+    with the hashes rewritten: refused, never evaluated."""
+    f = folder / "f.json"
+    prog = json.loads(f.read_text())
+    prog["code"].insert(1, ["OP_CALL", 999, [0], None])
+    f.write_text(json.dumps(prog))
+    _rehash(folder)
 
 
 CORRUPTIONS = [
@@ -140,6 +155,7 @@ CORRUPTIONS = [
     ("automaton", "start outside the domain", lambda d: _arrays(d, _start_outside)),
     ("automaton", "dropped box cell", lambda d: _arrays(d, _drop_a_box_cell)),
     ("safety", "tampered file, hashes kept", _tampered_file),
+    ("reach_ode", "an operation outside the allow-list", _foreign_operation),
 ]
 
 

@@ -11,8 +11,10 @@ The folder holds
     boxes (a set with ``where`` constraints: its cell labels declared), the predicates the
     certificate reads (what is kept at every step, the goal of each memory), the growth-bound
     sampling report (evidence), and the SHA-256 of every other file;
-``f.casadi`` (and ``growth.casadi``)
-    f(x, u) (and the growth bound's function) serialised by casadi;
+``f.json`` (and ``growth.json``)
+    f(x, u) (and the growth bound's function) as casadi's straight-line instruction list
+    (operation names, work-vector slots, constants): readable, and rebuilt by the re-checker
+    from an allow-list of arithmetic operations, so a bundle never makes it load code;
 ``arrays.npz``
     the controller (winning sets, choices, next memories, initial memories, ranking values;
     for automaton controllers the automaton and the cells' letter classes), the successor
@@ -30,11 +32,13 @@ import json
 from importlib import metadata
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
 from ..errors import DQVerifyError
 from ..games import formula as F
 from ..symbolic import auto_table_of, chosen_model, measurement_margin
+from ..systems.codegen import instructions
 from .files import write_atomic
 
 __all__ = ["write_proof", "FORMAT"]
@@ -60,6 +64,27 @@ def _expr(p):
         a, b = _expr(p.left), _expr(p.right)
         return ["or", ["and", a, b], ["and", ["not", a], ["not", b]]]
     raise DQVerifyError(f"not a state predicate: {p}")
+
+
+def _program(fn) -> dict:
+    """An SX Function as JSON: its inputs' and outputs' dense sizes and its instructions
+    [operation name, output slot, input slots, constant], inputs and outputs by dense
+    element (column-major)."""
+    names = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
+    code = []
+    for op, o, i, c in instructions(fn):
+        if op == ca.OP_INPUT:
+            sp = fn.sparsity_in(i[0])
+            code.append(["OP_INPUT", o[0], [i[0], int(sp.row()[i[1]] + sp.get_col()[i[1]]
+                                                      * sp.size1())], None])
+        elif op == ca.OP_OUTPUT:
+            sp = fn.sparsity_out(o[0])
+            code.append(["OP_OUTPUT", [o[0], int(sp.row()[o[1]] + sp.get_col()[o[1]]
+                                                 * sp.size1())], [i[0]], None])
+        else:
+            code.append([names[op], o[0], list(i), None if c is None else float(c)])
+    return {"inputs": [fn.sparsity_in(k).numel() for k in range(fn.n_in())],
+            "outputs": [fn.sparsity_out(k).numel() for k in range(fn.n_out())], "code": code}
 
 
 def _version() -> str:
@@ -145,15 +170,15 @@ def write_proof(sol, folder) -> Path:
     z = measurement_margin(p, g)
     err = np.zeros(g.n) if sol.post is None else np.asarray(sol.post.bound, float)
     growth = {"kind": p.growth_kind, "r0": (g.eta / 2.0 + z).tolist()}
-    f_path = folder / "f.casadi"
-    write_atomic(f_path, p.system.rhs_function().serialize())
-    files = {"f.casadi": f_path}
+    f_path = folder / "f.json"
+    write_atomic(f_path, json.dumps(_program(p.system.rhs_function())) + "\n")
+    files = {"f.json": f_path}
     if p.growth_kind == "auto":
         growth["table_declared"] = np.asarray(auto_table_of(p, g, sol.inputs)).tolist()
     elif p.growth_kind in ("map", "ode"):
-        gp = folder / "growth.casadi"
-        write_atomic(gp, p.growth_fn.serialize())
-        files["growth.casadi"] = gp
+        gp = folder / "growth.json"
+        write_atomic(gp, json.dumps(_program(p.growth_fn)) + "\n")
+        files["growth.json"] = gp
     sets, declared = {}, []
     for name, s in p.sets.items():
         sets[name] = [[list(map(float, b.lo)), list(map(float, b.hi))] for b in s.boxes]
