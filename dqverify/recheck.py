@@ -255,7 +255,9 @@ def _labels(doc, arrays, res):
 
 
 def _holds(expr, inner, outer, N, positive=True):
-    """Cells (of N) where the predicate surely holds (negations pushed to the atoms)."""
+    """Cells (of N) where the predicate surely holds (negations pushed to the atoms);
+    ``inner``/``outer`` may also be masks over any N items (the used pairs of
+    :func:`_input_invariants`)."""
     if isinstance(expr, bool):
         return np.full(N, expr if positive else not expr)
     if isinstance(expr, str):
@@ -271,6 +273,36 @@ def _holds(expr, inner, outer, N, positive=True):
     if op == "or":
         return (a | b) if positive else (a & b)
     raise _Refused(f"unknown predicate operator {op!r}")
+
+
+def _input_invariants(doc, arrays, inner, outer, res):
+    """G ψ over states and inputs: at every used pair (memory, cell, input) ψ surely holds,
+    its state atoms by the cell's labels, its input atoms at the input (each box grown by the
+    set's lattice tolerance)."""
+    invs = doc.get("input_invariants") or []
+    if not invs:
+        return
+    U = np.array(doc["inputs"], float)
+    win, choice = arrays["winning"], arrays["choice"]
+    q, c = np.nonzero(win & (choice >= 0))
+    j = choice[q, c]
+    pin = {k: v[c] for k, v in inner.items()}
+    pout = {k: v[c] for k, v in outer.items()}
+    for name, s in doc["input_sets"].items():
+        tol = np.array(s["tol"], float)
+        m = np.zeros(len(U), bool)
+        for lo, hi in s["boxes"]:
+            m |= np.all((U >= np.array(lo, float) - tol) & (U <= np.array(hi, float) + tol),
+                        axis=1)
+        pin[name] = pout[name] = m[j]
+    for psi in invs:
+        bad = ~_holds(psi, pin, pout, len(c))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise _Refused(f"cell {int(c[k])} (memory {int(q[k])}) uses input {int(j[k])}, "
+                           "where an invariant over states and inputs does not surely hold")
+    res.checked.append(f"{len(invs)} invariant(s) over states and inputs at {len(c)} used "
+                       "pairs")
 
 
 def _successors(arrays, doc, q, c):
@@ -505,6 +537,7 @@ def recheck(folder) -> Recheck:
         res.checked.append("the SHA-256 of " + ", ".join(sorted(doc["sha256"])))
         _boxes_ok(folder, doc, arrays, res)
         inner, outer = _labels(doc, arrays, res)
+        _input_invariants(doc, arrays, inner, outer, res)
         if "automaton" in doc:
             _automaton(doc, arrays, inner, outer, res)
         else:

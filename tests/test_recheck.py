@@ -202,12 +202,32 @@ def test_out_of_scope_bundles_say_so(tmp_path, capsys):
     assert "not re-checkable" in capsys.readouterr().out
 
 
-def test_input_atoms_are_out_of_scope(tmp_path):
-    """A formula over input atoms restricts the inputs per cell; the re-checker does not
-    re-check that restriction, and the bundle says so instead of a wrong "holds"."""
+def test_invariants_over_inputs_are_rechecked(tmp_path):
+    """G ψ over states and inputs (an input atom): every used pair must satisfy ψ. The
+    bundle holds; the choice of one cell switched to an input outside the atom's set (its box
+    and the hashes rewritten so that only this check can catch it) is refused."""
     from test_inputs import _toy
     sol = dq.solve(dq.problem_from_toml(_toy()), simulate=False)
-    assert sol.verdict == "holds" and sol.problem.input_sets
-    write_proof(sol, tmp_path)
-    res = recheck(tmp_path)
-    assert not res.holds and "input atoms" in res.why[0]
+    assert sol.verdict == "holds" and sol.problem.input_invariants
+    write_proof(sol, tmp_path / "b")
+    res = recheck(tmp_path / "b")
+    assert res.holds, res.why
+    assert any("invariant(s) over states and inputs" in c for c in res.checked)
+    slow = sol.problem.input_sets["slow"]
+    fast = np.flatnonzero(~slow.contains(sol.inputs))
+    near = sol.inner["near"]
+
+    def use_a_fast_input(a):
+        q, c = _used(a)
+        k = int(np.flatnonzero(near[c])[0])  # a cell where "near -> slow" binds
+        a["choice"][q[k], c[k]] = int(fast[0])
+        # the box of the new pair, recomputed the abstraction's way, so that the box check
+        # passes and only the invariant can refuse it
+        m = sol.successor_model()
+        lo, hi = m.predict([c[k]], [int(fast[0])])
+        a["box_lo"][q[k], c[k]] = lo[0]
+        a["box_hi"][q[k], c[k]] = hi[0]
+    _arrays(tmp_path / "b", use_a_fast_input)
+    res = recheck(tmp_path / "b")
+    assert not res.holds, res.checked
+    assert "invariant over states and inputs" in res.why[0], res.why

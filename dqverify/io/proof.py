@@ -105,8 +105,6 @@ def _scope(sol) -> str:
         return "a dynamic abstraction (regions with their own lattices)"
     if sol.semantics != "refinement":
         return "the bisimulation semantics (its certificate is Theorem 1/2's, not re-checked)"
-    if sol.problem.input_sets:
-        return "input atoms (the inputs' restriction is not re-checked)"
     if task.kind == "persistence":
         return "persistence (F G p): its certificate proves the invariant part only"
     if task.kind == "recurrence" and task.responses:
@@ -220,6 +218,13 @@ def write_proof(sol, folder) -> Path:
         "label_margin": (np.zeros(g.n) if p.measurement_error is None else
                          np.broadcast_to(np.asarray(p.measurement_error, float), (g.n,))).tolist(),
         "sets": sets, "labels_declared": declared,
+        # G ψ over states and inputs: every used pair must satisfy ψ (the input atoms at the
+        # input, each box grown by its lattice tolerance)
+        "input_invariants": [_expr(psi) for psi in p.input_invariants],
+        "input_sets": {k: {"boxes": [[list(map(float, b.lo)), list(map(float, b.hi))]
+                                     for b in v.boxes],
+                           "tol": [float(t) for t in (v.tol or [0.0] * sol.inputs.shape[1])]}
+                       for k, v in p.input_sets.items()},
         "growth_check": None if sol.growth_check is None else sol.growth_check.to_dict(),
         "sha256": {k: _sha(v) for k, v in files.items()}})
     write_atomic(folder / "bundle.json", json.dumps(doc, indent=1) + "\n")
