@@ -16,7 +16,9 @@ allow-list of arithmetic operations (a bundle never makes it load code). It
    on the other axes;
 3. recomputes the cells' labels from the sets' boxes (a positive atom: the cell, widened by
    the measurement error, inside one box; a negated one: not touching any box, with a 10⁻¹⁰ contact margin);
-   sets with ``where`` constraints keep their declared labels (reported as declared);
+   sets with ``where`` constraints keep their declared labels (reported as declared), and
+   checks the invariants over states and inputs (``G ψ`` with input atoms) at every used
+   (memory, cell, input);
 4. re-checks the certificate on the bundle's boxes: for the fixed shapes the local
    conditions of a ranking function / invariant at every winning (memory, cell) — the kept
    predicate holds, every successor wins in the next memory, a ranked memory's value
