@@ -437,8 +437,10 @@ def _export(args) -> int:
               + ("" if doc["rechecked"] else
                  f" (not re-checkable: {doc['not_rechecked_because']})"))
     if args.controller_c and args.compress:
-        return _export_compressed(sol, args)
-    if args.controller_c:
+        rc = _export_compressed(sol, args)
+        if rc != EXIT_HOLDS:
+            return rc
+    elif args.controller_c:
         paths = write_c(sol.controller, args.controller_c, args.c_name, _monitor_of(sol, args))
         print(f"controller: {', '.join(str(p) for p in paths)}")
         _print_sizes(paths)
