@@ -294,13 +294,13 @@ class DynamicSolution(SolutionBase):
     tried: tuple = ()
     grid = None
 
-    @property
-
     def monitor(self, fallback=None):
         """Not available: the runtime monitor recomputes boxes on a uniform grid, and a
         dynamic model's states live in its regions' lattices."""
         raise DQVerifyError("the runtime monitor needs a uniform abstraction (a dynamic "
                             "model's states live in its regions' lattices)")
+
+    @property
     def abstraction(self):
         """The symbolic model: the dynamic model T_{τ,μ̄,η̄}(Σ)."""
         return self.dm

@@ -210,6 +210,17 @@ def _replay(ctrl, tr):
         assert ctrl.memory == tr.memory[k + 1] and ctrl.region == tr.region[k], k
 
 
+def test_a_dynamic_solution_has_its_model_and_no_monitor(dynamic_solved):
+    """``abstraction`` is the dynamic model (a property, as on uniform solutions) and the
+    runtime monitor is refused with the reason (it needs a uniform grid)."""
+    from dqverify.errors import DQVerifyError
+    assert dynamic_solved.abstraction is dynamic_solved.dm
+    assert dynamic_solved.to_networkx(limit=10 ** 7).number_of_nodes() == \
+        dynamic_solved.dm.n_states
+    with pytest.raises(DQVerifyError, match="uniform abstraction"):
+        dynamic_solved.monitor()
+
+
 def test_dynamic_runtime_tracks_regions(dynamic_solved, tmp_path):
     """On a dynamic model the runtime tracks the region by the choosing rule and replays the
     simulated closed loop, in memory and from the files (controller.npz + regions.json)."""
