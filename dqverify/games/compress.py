@@ -178,8 +178,9 @@ def _memory_allowed(ctrl, memory, model, cells):
     own = ctrl.choice[memory, cells].astype(np.int64)
     allowed = np.zeros((len(cells), M * K + 1), bool)
     rows = np.arange(len(cells))
-    for j in range(M):  # one column per input: label j·K + m′ where m′ is the next memory
-        allowed[rows, j * K + np.maximum(nxt, 0)] |= ok[:, j] & (nxt >= 0)
+    # label j·K + m′ for every input j, m′ the cell's next memory
+    labels = np.arange(M)[None, :] * K + np.maximum(nxt, 0)[:, None]
+    allowed[rows[:, None], labels] = ok & (nxt >= 0)[:, None]
     done = own < 0
     allowed[done] = False
     allowed[done, -1] = True
