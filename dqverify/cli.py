@@ -218,7 +218,7 @@ def _parser():
                         "(.scs: SCOTS's tools and dtControl read it; reach, until, safety)")
     e.add_argument("--compress", action="store_true",
                    help="with --controller-c: the controller compressed into decision trees "
-                        "(reach, until and safety controllers), checked again by the "
+                        "(one per memory value; uniform controllers), checked again by the "
                         "certificate check, the closed-loop model check and the simulation")
     e.add_argument("--monitor", action="store_true",
                    help="with --controller-c: the runtime monitor beside the controller "
@@ -408,9 +408,9 @@ def _export(args) -> int:
         raise _BadUsage("export needs --graph FILE, --abstraction FILE, --controller-c DIR, "
                         "--scs FILE and/or --proof DIR")
     problem = _load(args)
-    if args.proof and problem.kind == "dynamic":
-        raise _BadUsage("--proof needs a uniform abstraction (a dynamic model's bundle is not "
-                        "written yet)")
+    if problem.kind == "dynamic" and (args.proof or args.monitor):
+        raise _BadUsage(f"{'--proof' if args.proof else '--monitor'} needs a uniform "
+                        "abstraction (a dynamic model's states live in its regions' lattices)")
     if problem.scheduler is not None and (args.abstraction or args.graph or args.proof):
         # the graphs and the bundle read the successor boxes, which a distributed run leaves
         # on the workers
@@ -428,9 +428,6 @@ def _export(args) -> int:
         print(f"SCOTS controller: {write_scs(sol.controller, args.scs)}")
     if args.proof:
         from .io.proof import write_proof  # deferred: start-up (numpy, casadi)
-        if not hasattr(sol, "grid") or sol.grid is None:
-            raise _BadUsage("--proof needs a uniform abstraction (a dynamic model's bundle is "
-                            "not written yet)")
         bundle = write_proof(sol, args.proof)
         doc = json.loads(bundle.read_text())
         print(f"proof bundle: {bundle.parent}"
@@ -519,13 +516,9 @@ def _recheck(args) -> int:
 
 
 def _monitor_of(sol, args):
-    """The successor model of ``--monitor`` (None without it); a dynamic solution has none."""
-    if not args.monitor:
-        return None
-    if not hasattr(sol, "successor_model"):
-        raise _BadUsage("--monitor needs a uniform abstraction (a dynamic model's states live "
-                        "in its regions' lattices)")
-    return sol.successor_model()
+    """The successor model of ``--monitor`` (None without it; a dynamic spec is refused
+    before it is solved)."""
+    return sol.successor_model() if args.monitor else None
 
 
 def _automaton(args) -> int:
