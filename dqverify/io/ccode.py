@@ -208,7 +208,7 @@ static int is_winning(int m, long c) {{
   return (winning[(long)m * NBYTES + (c >> 3)] >> (c & 7)) & 1;
 }}
 
-{_PY_MOD}
+{_PY_MOD}{_AXIS_CELL}
 /* x with its heading shifted by a multiple of the period towards region r */
 static void align(const double x[{P}_N], int r, double xa[{P}_N]) {{
   for (int k = 0; k < {P}_N; ++k) xa[k] = x[k];
@@ -248,22 +248,9 @@ static long locate(const double x[{P}_N], int r) {{
   long id = 0;
   for (int k = 0; k < {P}_N; ++k) {{
     const int i = r * {P}_N + k;
-    double xk = xa[k];
-    if (l_periodic[i]) {{
-      double lo = l_first[i] - l_eta[i] / 2.0;
-      xk = lo + py_mod(xk - lo, (double)l_npts[i] * l_eta[i]);
-    }}
-    double d = xk - l_first[i];
-    double h = l_eta[i] / 2.0;
-    double ck = floor((d + h) / l_eta[i]);
-    if (l_periodic[i]) {{
-      if (!(ck >= 0)) return -1;
-      if (ck > (double)(l_npts[i] - 1)) ck = (double)(l_npts[i] - 1);
-    }} else {{
-      if (!(d > -h && d < (double)l_npts[i] * l_eta[i] + h)) return -1;
-      if (ck < 0 || ck >= (double)l_npts[i]) return -1;
-    }}
-    id += (long)ck * (long)l_strides[i];
+    long ck = axis_cell(xa[k], l_first[i], l_eta[i], (long)l_npts[i], l_periodic[i]);
+    if (ck < 0) return -1;
+    id += ck * (long)l_strides[i];
   }}
   return (long)offsets[r] + id;
 }}
@@ -517,30 +504,40 @@ static double py_mod(double a, double b) {
 }
 """
 
+#: SCOTS's cell rule on one axis (numpy's float mod on a periodic one, as UniformGrid.locate:
+#: wrapped values always have a cell), shared by the uniform runtimes' ``coords`` and the
+#: dynamic runtime's ``locate``, so that every runtime locates states alike
+_AXIS_CELL = """
+/* the cell index of xk on an axis (first point, spacing, points, periodic), -1 outside */
+static long axis_cell(double xk, double first_k, double eta_k, long npts_k, int periodic_k) {
+  if (periodic_k) {
+    double lo = first_k - eta_k / 2.0;
+    xk = lo + py_mod(xk - lo, (double)npts_k * eta_k);
+  }
+  double d = xk - first_k;
+  double h = eta_k / 2.0;
+  double ck = floor((d + h) / eta_k);
+  if (periodic_k) {
+    if (!(ck >= 0)) return -1;
+    if (ck > (double)(npts_k - 1)) ck = (double)(npts_k - 1);
+  } else {
+    if (!(d > -h && d < (double)npts_k * eta_k + h)) return -1;
+    if (ck < 0 || ck >= (double)npts_k) return -1;
+  }
+  return (long)ck;
+}
+"""
+
 
 def _coords_text(P) -> str:
-    """``coords``: a state's integer cell coordinates, with SCOTS's rounding and numpy's float
-    mod on periodic axes (wrapped values always have a cell, as UniformGrid.locate), shared by
-    both runtimes so that they locate states alike."""
-    return f"""static int coords(const double x[{P}_N], long c[{P}_N]) {{
+    """``coords``: a state's integer cell coordinates by :data:`_AXIS_CELL` (after it), shared
+    by the table and tree runtimes."""
+    return _AXIS_CELL + f"""
+static int coords(const double x[{P}_N], long c[{P}_N]) {{
   for (int k = 0; k < {P}_N; ++k) {{
-    double xk = x[k];
-    if (!isfinite(xk)) return {P}_OUTSIDE;
-    if (periodic[k]) {{
-      double lo = first[k] - eta[k] / 2.0;
-      xk = lo + py_mod(xk - lo, (double)npts[k] * eta[k]);
-    }}
-    double d = xk - first[k];
-    double h = eta[k] / 2.0;
-    double ck = floor((d + h) / eta[k]);
-    if (periodic[k]) {{
-      if (!(ck >= 0)) return {P}_OUTSIDE;
-      if (ck > (double)(npts[k] - 1)) ck = (double)(npts[k] - 1);
-    }} else {{
-      if (!(d > -h && d < (double)npts[k] * eta[k] + h)) return {P}_OUTSIDE;
-      if (ck < 0 || ck >= (double)npts[k]) return {P}_OUTSIDE;
-    }}
-    c[k] = (long)ck;
+    if (!isfinite(x[k])) return {P}_OUTSIDE;
+    c[k] = axis_cell(x[k], first[k], eta[k], (long)npts[k], periodic[k]);
+    if (c[k] < 0) return {P}_OUTSIDE;
   }}
   return {P}_OK;
 }}
