@@ -22,7 +22,7 @@ import pytest
 
 import dqverify as dq
 from dqverify.games.controller import OutOfDomain
-from dqverify.games.monitor import OffModel
+from dqverify.games.monitor import STATUS, OffModel
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from corpus import BASE  # noqa: E402
@@ -182,8 +182,7 @@ def _compile(tmp_path, files, exe="mon"):
 def monitor_answers(mon, runs):
     """What the Python runtime with the monitor answers, as the C driver prints it: (code,
     input) per state; each run starts with a reset."""
-    codes = {"outside": "-1", "losing": "-2", "off_model": "-3"}
-    mon.fallback = lambda x, status, msg: codes[status]
+    mon.fallback = lambda x, status, msg: str(STATUS[status])  # the C header's codes
     out = []
     for states in runs:
         mon.reset()

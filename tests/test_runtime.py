@@ -154,6 +154,17 @@ def _cc():
     return shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
 
 
+def _driver(folder):
+    """DRIVER compiled against ``folder``'s dqv.c at -Wall -Wextra -pedantic -Werror."""
+    (folder / "main.c").write_text(DRIVER)
+    exe = folder / "ctrl"
+    r = subprocess.run([_cc(), "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror",
+                        "-o", str(exe), "main.c", "dqv.c", "-lm"], cwd=folder,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return exe
+
+
 def _c_runs(exe, runs):
     """The compiled DRIVER's answers on ``runs``: (code, input) per state, a reset per run."""
     lines = [f"{1 if k == 0 else 0} " + " ".join(repr(float(v)) for v in x)
@@ -170,12 +181,7 @@ def test_c_export_matches_python_runtime(solved, tmp_path):
     from dqverify.io.ccode import write_c
     paths = write_c(solved.controller, tmp_path, "dqv")
     assert [p.name for p in paths] == ["dqv.h", "dqv.c"]
-    (tmp_path / "main.c").write_text(DRIVER)
-    exe = tmp_path / "ctrl"
-    r = subprocess.run([_cc(), "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror",
-                        "-o", str(exe), "main.c", "dqv.c", "-lm"], cwd=tmp_path,
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    exe = _driver(tmp_path)
     rng = np.random.default_rng(0)
     runs = _runs(solved, rng)
     got = _c_runs(exe, runs)
@@ -254,12 +260,7 @@ def test_dynamic_controllers_export_to_c_and_match_python(dynamic_solved, tmp_pa
         dq.problem_from_toml(DYNAMIC_AUTOMATON))
     assert sol.verdict == "holds"
     write_c(sol.controller, tmp_path, "dqv")
-    (tmp_path / "main.c").write_text(DRIVER)
-    exe = tmp_path / "ctrl"
-    r = subprocess.run([_cc(), "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror",
-                        "-o", str(exe), "main.c", "dqv.c", "-lm"], cwd=tmp_path,
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    exe = _driver(tmp_path)
     rng = np.random.default_rng(5)
     p = sol.problem
     lo, hi = p.state_lower - 0.5, p.state_upper + 0.5
