@@ -38,7 +38,7 @@ import numpy as np
 from ..errors import DQVerifyError
 from ..games import formula as F
 from ..symbolic import auto_table_of, chosen_model, measurement_margin
-from ..systems.codegen import instructions
+from ..systems.codegen import OP_NAMES, dense_element, instructions
 from .files import write_atomic
 
 __all__ = ["write_proof", "FORMAT"]
@@ -70,19 +70,16 @@ def _program(fn) -> dict:
     """An SX Function as JSON: its inputs' and outputs' dense sizes and its instructions
     [operation name, output slot, input slots, constant], inputs and outputs by dense
     element (column-major)."""
-    names = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
     code = []
     for op, o, i, c in instructions(fn):
         if op == ca.OP_INPUT:
-            sp = fn.sparsity_in(i[0])
-            code.append(["OP_INPUT", o[0], [i[0], int(sp.row()[i[1]] + sp.get_col()[i[1]]
-                                                      * sp.size1())], None])
+            code.append(["OP_INPUT", o[0], [i[0], dense_element(fn.sparsity_in(i[0]), i[1])],
+                         None])
         elif op == ca.OP_OUTPUT:
-            sp = fn.sparsity_out(o[0])
-            code.append(["OP_OUTPUT", [o[0], int(sp.row()[o[1]] + sp.get_col()[o[1]]
-                                                 * sp.size1())], [i[0]], None])
+            code.append(["OP_OUTPUT", [o[0], dense_element(fn.sparsity_out(o[0]), o[1])],
+                         [i[0]], None])
         else:
-            code.append([names[op], o[0], list(i), None if c is None else float(c)])
+            code.append([OP_NAMES[op], o[0], list(i), None if c is None else float(c)])
     return {"inputs": [fn.sparsity_in(k).numel() for k in range(fn.n_in())],
             "outputs": [fn.sparsity_out(k).numel() for k in range(fn.n_out())], "code": code}
 

@@ -15,10 +15,13 @@ import casadi as ca
 
 from ..errors import KernelError
 
-__all__ = ["instructions", "scalar_function_source", "c_function_source", "OPS"]
+__all__ = ["instructions", "scalar_function_source", "c_function_source", "dense_element",
+           "OPS", "OP_NAMES"]
 
 OPS = {name: getattr(ca, name) for name in dir(ca) if name.startswith("OP_")}
 _NAME = {v: k for k, v in OPS.items()}
+#: operation code -> casadi's name ("OP_ADD", ...)
+OP_NAMES = _NAME
 
 # op -> format with {0}, {1} for the operands
 _BINARY = {
@@ -74,6 +77,12 @@ _UNARY = {
     ca.OP_LOG1P: "math.log1p({0})",
     ca.OP_EXPM1: "math.expm1({0})",
 }
+
+
+def dense_element(sp, nz: int) -> int:
+    """The dense (column-major) element of nonzero ``nz`` of the sparsity ``sp``: how the
+    instructions' input and output indices map to the flat arrays of every generator."""
+    return int(sp.row()[nz] + sp.get_col()[nz] * sp.size1())
 
 
 def instructions(fn: ca.Function):
@@ -160,14 +169,10 @@ def scalar_function_source(fn: ca.Function, name: str, arg_names: list) -> str:
     for op, o, i, c in instructions(fn):
         if op == ca.OP_INPUT:
             # i = (input index, nonzero index); map nonzero to dense element
-            sp = sizes_in[i[0]]
-            row, col = sp.row()[i[1]], sp.get_col()[i[1]]
-            elem = row + col * sp.size1()
+            elem = dense_element(sizes_in[i[0]], i[1])
             lines.append(f"    w{o[0]} = {arg_names[i[0]][elem]}")
         elif op == ca.OP_OUTPUT:
-            sp = rows_out[o[0]]
-            row, col = sp.row()[o[1]], sp.get_col()[o[1]]
-            elem = offsets[o[0]] + row + col * sp.size1()
+            elem = offsets[o[0]] + dense_element(rows_out[o[0]], o[1])
             lines.append(f"    o{elem} = w{i[0]}")
         elif op == ca.OP_CONST:
             lines.append(f"    w{o[0]} = {_const(c)}")
@@ -231,16 +236,13 @@ def c_function_source(fn: ca.Function, name: str) -> str:
     used = set()
     for op, o, i, c in instructions(fn):
         if op == ca.OP_OUTPUT:
-            sp = fn.sparsity_out(o[0])
-            row, col = sp.row()[o[1]], sp.get_col()[o[1]]
-            body.append(f"  out[{offsets[o[0]] + row + col * sp.size1()}] = w{i[0]};")
+            elem = offsets[o[0]] + dense_element(fn.sparsity_out(o[0]), o[1])
+            body.append(f"  out[{elem}] = w{i[0]};")
             continue
         w = f"w{o[0]}"
         used.add(o[0])
         if op == ca.OP_INPUT:
-            sp = sizes_in[i[0]]
-            row, col = sp.row()[i[1]], sp.get_col()[i[1]]
-            rhs = f"a{i[0]}[{row + col * sp.size1()}]"
+            rhs = f"a{i[0]}[{dense_element(sizes_in[i[0]], i[1])}]"
         elif op == ca.OP_CONST:
             rhs = _c_const(c)
         elif op in _C_BINARY:
