@@ -388,11 +388,13 @@ def _scc(n, src, dst):
     src, dst = src[order], dst[order]
     off = np.zeros(n + 1, np.int64)
     np.add.at(off, src + 1, 1)
-    off = np.cumsum(off)
-    index = np.full(n, -1, np.int64)
-    low = np.zeros(n, np.int64)
-    on = np.zeros(n, bool)
-    comp = np.full(n, -1, np.int64)
+    off_a = np.cumsum(off)
+    # the search itself on Python lists: element access to numpy arrays costs ~10x more
+    off, nxt = off_a.tolist(), dst.tolist()
+    index = [-1] * n
+    low = [0] * n
+    on = [False] * n
+    comp_l = [-1] * n
     stack, counter, ncomp = [], 0, 0
     for root in range(n):
         if index[root] >= 0:
@@ -406,7 +408,7 @@ def _scc(n, src, dst):
             v, e = work[-1]
             if e < off[v + 1]:
                 work[-1] = (v, e + 1)
-                w = dst[e]
+                w = nxt[e]
                 if index[w] < 0:
                     index[w] = low[w] = counter
                     counter += 1
@@ -423,10 +425,11 @@ def _scc(n, src, dst):
                 while True:
                     w = stack.pop()
                     on[w] = False
-                    comp[w] = ncomp
+                    comp_l[w] = ncomp
                     if w == v:
                         break
                 ncomp += 1
+    comp = np.array(comp_l, np.int64)
     size = np.bincount(comp, minlength=ncomp)
     cyclic = size > 1
     self_loop = src == dst
