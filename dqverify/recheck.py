@@ -128,21 +128,33 @@ def _casadi(folder, name):
             w[o] = _BINARY[op](w[i[0]], w[i[1]])
         else:
             raise _Refused(f"{name}: operation {op!r} is not one a bundle may use")
-    return ca.Function(name.split(".")[0], args, outs)
+    return _Batched(ca.Function(name.split(".")[0], args, outs))
 
 
 #: rows evaluated per casadi call, and its threads
 CHUNK, THREADS = 1 << 16, 2
 
 
-def _eval(fn, *args):
+class _Batched:
+    """A casadi Function with its ``map`` over a chunk of rows built once per chunk size (an
+    RK4 of N steps evaluates it 4N times on the same sizes)."""
+
+    def __init__(self, fn):
+        self.fn, self.maps = fn, {}
+
+    def mapped(self, size):
+        if size not in self.maps:
+            self.maps[size] = self.fn.map(size, "thread", THREADS)
+        return self.maps[size]
+
+
+def _eval(fn: _Batched, *args):
     """fn on rows (P×k each), vectorised by casadi's map in chunks: (P, n)."""
     P = len(args[0])
-    out = np.empty((P, fn.size1_out(0)))
+    out = np.empty((P, fn.fn.size1_out(0)))
     for a in range(0, P, CHUNK):
         b = min(P, a + CHUNK)
-        F = fn.map(b - a, "thread", THREADS)
-        r = F(*[np.ascontiguousarray(x[a:b].T) for x in args])
+        r = fn.mapped(b - a)(*[np.ascontiguousarray(x[a:b].T) for x in args])
         out[a:b] = np.asarray(r, np.float64).reshape(-1, b - a).T
     return out
 
